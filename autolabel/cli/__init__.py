@@ -1,0 +1,21 @@
+"""The command line: a thin click group over the library; each command lives in its own module."""
+
+from __future__ import annotations
+
+import click
+
+from autolabel import __version__
+from autolabel.cli.common import Group
+
+
+@click.group(cls=Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="autolabel")
+def main() -> None:
+    """Robot-supervised crop-row labels from field-robot recordings.
+
+    Turns ROS bags from a robot with a fisheye camera and RTK-GNSS into a dataset of frames,
+    ground-projected label masks (0 background, 1 crop, 2 lane) and virtual pinhole views.
+    """
+
+
+# Commands register here, one module each.

@@ -1,0 +1,163 @@
+"""The dataset folder: Parquet tables, PNG files and a `dataset.json` manifest.
+
+Every file is written atomically (a temporary file in the same folder, then a rename), so an
+interrupted run leaves each file either complete or absent. Stages record their parameters
+and state in the manifest; a stage is complete only when its entry says so.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from numpy.typing import NDArray
+
+from autolabel.errors import DatasetError
+
+MANIFEST = "dataset.json"
+FRAMES = "frames.parquet"
+GNSS = "gnss.parquet"
+VIEWS = "views.parquet"
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside `path`; rename it onto `path` when the block succeeds."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        tmp_path.replace(target)
+    finally:
+        tmp_path.unlink(missing_ok=True)
+
+
+def write_bytes(path: str | Path, data: bytes) -> None:
+    """Write `data` to `path` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def write_json(path: str | Path, obj: Any) -> None:
+    """Write `obj` as indented JSON atomically."""
+    write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False, default=str) + "\n").encode())
+
+
+def encode_png(image: NDArray[Any]) -> bytes:
+    """Return PNG bytes of an 8- or 16-bit image (grey, BGR or BGRA, OpenCV channel order)."""
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise ValueError(f"cannot encode an image of shape {image.shape} and {image.dtype} as PNG")
+    return buf.tobytes()
+
+
+def write_png(path: str | Path, image: NDArray[Any]) -> None:
+    """Write an image (OpenCV channel order) as PNG atomically."""
+    write_bytes(path, encode_png(image))
+
+
+def read_png(path: str | Path) -> NDArray[Any]:
+    """Read a PNG (or any image OpenCV decodes) unchanged: grey stays 2-D, 16-bit stays 16-bit."""
+    data = np.fromfile(str(path), dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise DatasetError(f"{path}: cannot decode the image; delete it and re-run the stage")
+    return image
+
+
+def write_table(path: str | Path, table: pa.Table) -> None:
+    """Write a pyarrow table as Parquet atomically."""
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+
+
+def read_table(path: str | Path) -> pa.Table:
+    """Read a Parquet table, with a clear error when it is missing or unreadable."""
+    p = Path(path)
+    if not p.is_file():
+        raise DatasetError(f"{p}: not found; run the stage that writes it first")
+    try:
+        return pq.read_table(p)
+    except (pa.ArrowInvalid, OSError) as err:
+        raise DatasetError(f"{p}: not a readable Parquet file ({err}); re-run its stage") from err
+
+
+class Dataset:
+    """A dataset folder: its manifest, tables and files, addressed relative to `root`."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+
+    def path(self, relative: str) -> Path:
+        """Return the absolute path of a file given relative to the dataset."""
+        return self.root / relative
+
+    @property
+    def manifest_path(self) -> Path:
+        """Path of `dataset.json`."""
+        return self.root / MANIFEST
+
+    def exists(self) -> bool:
+        """Return True when the folder holds a manifest."""
+        return self.manifest_path.is_file()
+
+    def manifest(self) -> dict[str, Any]:
+        """Return the parsed manifest, or raise DatasetError when there is none."""
+        if not self.exists():
+            raise DatasetError(
+                f"{self.root}: not a dataset (no {MANIFEST}); run 'autolabel extract' first"
+            )
+        try:
+            data: dict[str, Any] = json.loads(self.manifest_path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise DatasetError(f"{self.manifest_path}: corrupt manifest ({err})") from err
+        return data
+
+    def update_manifest(self, **entries: Any) -> dict[str, Any]:
+        """Merge top-level `entries` into the manifest (creating it) and write it atomically."""
+        data = self.manifest() if self.exists() else {}
+        data.update(entries)
+        write_json(self.manifest_path, data)
+        return data
+
+    def stage(self, name: str) -> dict[str, Any] | None:
+        """Return the manifest entry of stage `name`, or None when it never ran."""
+        if not self.exists():
+            return None
+        entry: dict[str, Any] | None = self.manifest().get("stages", {}).get(name)
+        return entry
+
+    def set_stage(self, name: str, entry: dict[str, Any]) -> None:
+        """Record the state of stage `name` (its parameters, `complete` flag and counts)."""
+        data = self.manifest() if self.exists() else {}
+        data.setdefault("stages", {})[name] = entry
+        write_json(self.manifest_path, data)
+
+    def read(self, table: str = FRAMES) -> pa.Table:
+        """Read one of the dataset's Parquet tables."""
+        return read_table(self.root / table)
+
+    def write(self, table: str, data: pa.Table) -> None:
+        """Write one of the dataset's Parquet tables atomically."""
+        write_table(self.root / table, data)
+
+
+def replace_columns(table: pa.Table, columns: dict[str, pa.Array | list[Any]]) -> pa.Table:
+    """Return `table` with `columns` set (added, or replaced where the name exists)."""
+    for name, values in columns.items():
+        array = values if isinstance(values, pa.Array | pa.ChunkedArray) else pa.array(values)
+        idx = table.schema.get_field_index(name)
+        table = table.append_column(name, array) if idx < 0 else table.set_column(idx, name, array)
+    return table

@@ -1,0 +1,41 @@
+"""Errors for user mistakes: each names the file, key or topic and what to do.
+
+The CLI turns any `AutolabelError` into one line on stderr and exit code 2. Any other
+exception is a bug and keeps its traceback.
+"""
+
+
+class AutolabelError(Exception):
+    """Base of every error caused by input the user can fix."""
+
+
+class RigError(AutolabelError):
+    """The rig file is missing, malformed or inconsistent."""
+
+
+class CameraError(AutolabelError):
+    """A camera calibration is missing, malformed or cannot be used."""
+
+
+class BagError(AutolabelError):
+    """A recording cannot be read, or lacks a topic that is needed."""
+
+
+class SyncError(AutolabelError):
+    """Poses cannot be synchronised to frames (no overlap, no heading, bad clocks)."""
+
+
+class FieldMapError(AutolabelError):
+    """A surveyed field is malformed, or does not fit the recording."""
+
+
+class ProjectError(AutolabelError):
+    """Masks cannot be projected (bad geometry, size mismatch, missing inputs)."""
+
+
+class ViewError(AutolabelError):
+    """Virtual views cannot be cut (bad field of view, size or sampling)."""
+
+
+class DatasetError(AutolabelError):
+    """A dataset folder is missing, incomplete, or would be overwritten."""

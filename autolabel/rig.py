@@ -1,0 +1,220 @@
+"""The rig file: one TOML file that describes a robot. The one place that reads configuration.
+
+See `examples/rig.toml` for an annotated example. Relative paths resolve against the rig file.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autolabel.errors import RigError
+from autolabel.transform import Rigid, camera_mount
+
+CAMERA_INFO = "camera_info"
+"""Value of `[camera].intrinsics` that means: use the recording's sensor_msgs/CameraInfo."""
+
+
+@dataclass(frozen=True, slots=True)
+class CameraRig:
+    """The camera: where its calibration is, which topic it publishes, how it is mounted."""
+
+    intrinsics: Path | None
+    """Calibration file, or None to use the recording's CameraInfo."""
+    image_topic: str | None
+    info_topic: str | None
+    xyz: tuple[float, float, float]
+    """Optical centre in the base frame, metres."""
+    rpy: tuple[float, float, float]
+    """Camera body orientation in the base frame, radians (REP 103, positive pitch = down)."""
+
+    @property
+    def T_base_camera(self) -> Rigid:
+        """Transform from the camera optical frame into the robot base frame."""
+        return camera_mount(self.xyz, self.rpy)
+
+
+@dataclass(frozen=True, slots=True)
+class GnssRig:
+    """The GNSS receiver: topics and antenna positions in the base frame."""
+
+    fix_topic: str | None
+    heading_topic: str | None
+    antenna_xyz: tuple[float, float, float]
+    """Primary antenna (the one whose fixes are published) in the base frame, metres."""
+    secondary_antenna_xyz: tuple[float, float, float] | None
+    """Second antenna of a dual-antenna receiver; the heading is that of primary -> secondary."""
+    heading_offset: float
+    """Extra yaw (radians) added to the measured heading, e.g. for a baseline not along x."""
+
+    @property
+    def baseline_yaw(self) -> float:
+        """Yaw (radians) of the antenna baseline in the base frame; 0 without a second antenna."""
+        if self.secondary_antenna_xyz is None:
+            return 0.0
+        d = np.subtract(self.secondary_antenna_xyz, self.antenna_xyz)
+        return float(math.atan2(d[1], d[0]))
+
+
+@dataclass(frozen=True, slots=True)
+class FieldDefaults:
+    """Field geometry defaults for the field-map stage."""
+
+    lane_spacing: float = 1.25
+    """Centre of one crop row to the centre of the next, metres."""
+    crop_width: float = 0.6125
+    """Width of a crop row, metres."""
+    rows_each_side: int = 1
+    """Unsurveyed neighbouring rows generated on each side of a surveyed row."""
+    extent: float = 5.0
+    """Look-ahead distance of the labelled ground, metres."""
+
+
+@dataclass(frozen=True, slots=True)
+class Rig:
+    """A robot: camera, GNSS and field defaults, plus the raw table for provenance."""
+
+    path: Path | None
+    camera: CameraRig
+    gnss: GnssRig
+    field: FieldDefaults
+    pipeline: dict[str, Any] = field(default_factory=dict)
+    """The optional `[pipeline]` table: per-stage options for `autolabel run`."""
+    raw: dict[str, Any] = field(default_factory=dict)
+    """The parsed TOML, copied into every dataset."""
+
+
+class _Table:
+    """Typed access to one TOML table, with errors that name the file and key."""
+
+    def __init__(self, data: dict[str, Any], name: str, where: str, base: Path) -> None:
+        self.data, self.name, self.where, self.base = data, name, where, base
+        self.used: set[str] = set()
+
+    def error(self, key: str, msg: str) -> RigError:
+        return RigError(f"{self.where}: [{self.name}].{key}: {msg}")
+
+    def get(self, key: str, default: Any = None) -> Any:
+        self.used.add(key)
+        return self.data.get(key, default)
+
+    def str_(self, key: str, default: str | None = None) -> str | None:
+        v = self.get(key, default)
+        if v is not None and not isinstance(v, str):
+            raise self.error(key, f"expected a string, got {v!r}")
+        return v
+
+    def num(self, key: str, default: float, *, positive: bool = False) -> float:
+        v = self.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise self.error(key, f"expected a number, got {v!r}")
+        if positive and v <= 0:
+            raise self.error(key, f"must be > 0, got {v!r}")
+        return float(v)
+
+    def vec3(self, key: str, default: tuple[float, float, float] | None) -> Any:
+        v = self.get(key, default)
+        if v is None:
+            return None
+        ok = isinstance(v, list | tuple) and len(v) == 3
+        if not ok or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+            raise self.error(key, f"expected three numbers [x, y, z], got {v!r}")
+        return tuple(float(x) for x in v)
+
+    def path(self, key: str) -> Path | None:
+        v = self.str_(key)
+        if v is None or v == CAMERA_INFO:
+            return None
+        p = Path(v).expanduser()
+        p = p if p.is_absolute() else self.base / p
+        if not p.is_file():
+            raise self.error(key, f"file not found: {p}")
+        return p
+
+    def check_unknown(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise self.error(unknown[0], "unknown key (check the spelling; see examples/rig.toml)")
+
+
+def _table(data: dict[str, Any], name: str, where: str, base: Path) -> _Table:
+    sub = data.get(name, {})
+    if not isinstance(sub, dict):
+        raise RigError(f"{where}: [{name}] must be a table")
+    return _Table(sub, name, where, base)
+
+
+def parse_rig(data: dict[str, Any], where: str = "rig", base: Path | None = None) -> Rig:
+    """Validate a parsed rig table; `where` names it in errors, `base` resolves paths."""
+    base = base or Path.cwd()
+    known = {"camera", "gnss", "field", "pipeline"}
+    for key in data:
+        if key not in known:
+            raise RigError(f"{where}: [{key}]: unknown table (expected one of {sorted(known)})")
+
+    cam = _table(data, "camera", where, base)
+    intrinsics_value = cam.str_("intrinsics")
+    if intrinsics_value is None:
+        raise cam.error("intrinsics", f"missing: give a calibration file or {CAMERA_INFO!r}")
+    camera = CameraRig(
+        intrinsics=cam.path("intrinsics"),
+        image_topic=cam.str_("topic"),
+        info_topic=cam.str_("info_topic"),
+        xyz=cam.vec3("xyz", (0.0, 0.0, 1.0)),
+        rpy=tuple(math.radians(a) for a in cam.vec3("rpy_deg", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
+    )
+    if camera.xyz[2] <= 0:
+        raise cam.error("xyz", f"the camera must be above the ground (z > 0), got {camera.xyz[2]}")
+    cam.check_unknown()
+
+    gn = _table(data, "gnss", where, base)
+    gnss = GnssRig(
+        fix_topic=gn.str_("fix_topic"),
+        heading_topic=gn.str_("heading_topic"),
+        antenna_xyz=gn.vec3("antenna_xyz", (0.0, 0.0, 0.0)),
+        secondary_antenna_xyz=gn.vec3("secondary_antenna_xyz", None),
+        heading_offset=math.radians(gn.num("heading_offset_deg", 0.0)),
+    )
+    if gnss.secondary_antenna_xyz is not None and np.allclose(
+        gnss.secondary_antenna_xyz[:2], gnss.antenna_xyz[:2]
+    ):
+        raise gn.error("secondary_antenna_xyz", "must differ from antenna_xyz in x or y")
+    gn.check_unknown()
+
+    fd = _table(data, "field", where, base)
+    spacing = fd.num("lane_spacing_m", FieldDefaults.lane_spacing, positive=True)
+    width = fd.num("crop_width_m", spacing * 0.49, positive=True)
+    rows = fd.get("rows_each_side", FieldDefaults.rows_each_side)
+    if isinstance(rows, bool) or not isinstance(rows, int) or rows < 0:
+        raise fd.error("rows_each_side", f"expected a whole number >= 0, got {rows!r}")
+    if width >= spacing:
+        raise fd.error("crop_width_m", f"must be less than lane_spacing_m ({spacing}), got {width}")
+    field_defaults = FieldDefaults(spacing, width, rows, fd.num("extent_m", 5.0, positive=True))
+    fd.check_unknown()
+
+    pipeline = data.get("pipeline", {})
+    if not isinstance(pipeline, dict):
+        raise RigError(f"{where}: [pipeline] must be a table")
+    return Rig(None, camera, gnss, field_defaults, pipeline, data)
+
+
+def load_rig(path: str | Path) -> Rig:
+    """Read and validate a rig TOML file.
+
+    Raises:
+        RigError: naming the file and key, for a missing file, bad TOML or a bad value.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise RigError(f"{p}: rig file not found")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise RigError(f"{p}: not valid TOML: {err}") from err
+    rig = parse_rig(data, where=p.name, base=p.resolve().parent)
+    return Rig(p.resolve(), rig.camera, rig.gnss, rig.field, rig.pipeline, rig.raw)
