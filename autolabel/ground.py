@@ -1,0 +1,86 @@
+"""Ground labellers: label ids of points on the ground plane, whole arrays at a time.
+
+A labeller works in a *ground frame* whose z = 0 plane is the (flat) ground. The projection
+stage intersects camera rays with that plane and asks the labeller for the ids of the hits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autolabel.transform import Rigid
+
+BACKGROUND, CROP, LANE = 0, 1, 2
+LABELS = {BACKGROUND: "background", CROP: "crop", LANE: "lane"}
+
+Labels = NDArray[np.uint8]
+
+
+class GroundLabeller(Protocol):
+    """Anything that labels ground points given in its own ground frame."""
+
+    def label(self, xy: NDArray[np.float64]) -> Labels:
+        """Return uint8 ids (N,) of ground points (N, 2); NaN points are background."""
+        ...
+
+
+@dataclass(frozen=True, slots=True)
+class StraightRows:
+    """The paper's local model: straight parallel crop rows and lanes in the row frame.
+
+    The row frame has its origin on the centreline of the row under the robot, x along the
+    row in the direction of travel, y left. Crop rows are centred at y = k * lane_spacing for
+    |k| <= rows_each_side, each `crop_width` wide; lanes fill the gaps between neighbouring
+    crop rows. Everything runs from x = 0 (under the robot base) to x = extent.
+    """
+
+    lane_spacing: float
+    crop_width: float
+    rows_each_side: int = 1
+    extent: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not 0 < self.crop_width < self.lane_spacing:
+            raise ValueError(
+                f"crop width {self.crop_width} m must be > 0 and less than the lane spacing "
+                f"{self.lane_spacing} m"
+            )
+        if self.extent <= 0:
+            raise ValueError(f"extent must be > 0 m, got {self.extent}")
+        if self.rows_each_side < 0:
+            raise ValueError(f"rows_each_side must be >= 0, got {self.rows_each_side}")
+
+    def label(self, xy: NDArray[np.float64]) -> Labels:
+        """Return uint8 ids (N,) of row-frame ground points (N, 2)."""
+        x, y = xy[:, 0], xy[:, 1]
+        s, half, n = self.lane_spacing, 0.5 * self.crop_width, self.rows_each_side
+        with np.errstate(invalid="ignore"):
+            ahead = (x >= 0.0) & (x <= self.extent)
+            k = np.rint(y / s)
+            crop = ahead & (np.abs(y - k * s) <= half) & (np.abs(k) <= n)
+            lane = ahead & ~crop & (np.abs(y) < n * s)
+        out = np.zeros(x.shape, dtype=np.uint8)
+        out[lane] = LANE
+        out[crop] = CROP
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class Ground:
+    """What a frame's camera sees the ground against: a frame on the ground and its labeller.
+
+    `T_ground_base` places the robot base in the ground frame, whose z = 0 plane is the
+    ground; it is planar (x, y, yaw) unless the measured roll and pitch are applied.
+    """
+
+    T_ground_base: Rigid
+    labeller: GroundLabeller
+
+
+def planar_pose(x: float, y: float, yaw: float) -> Rigid:
+    """Return the ground-frame pose of a base at (x, y) with heading `yaw` (rad), z = 0."""
+    return Rigid.from_xyz_rpy([x, y, 0.0], [0.0, 0.0, yaw])
