@@ -1,0 +1,152 @@
+import cv2
+import numpy as np
+import pyarrow as pa
+import pytest
+
+from autolabel.dataset import FRAMES, VIEWS, Dataset, write_bytes, write_png
+from autolabel.ground import CROP, LANE
+from autolabel.preview import (
+    PALETTE,
+    PreviewError,
+    contact_sheet,
+    overlay,
+    to_bgr8,
+    write_contact_sheet,
+    write_video,
+)
+
+W, H = 160, 120
+
+
+def _mask():
+    mask = np.zeros((H, W), np.uint8)
+    mask[H // 2 :, : W // 2] = CROP
+    mask[H // 2 :, W // 2 :] = LANE
+    return mask
+
+
+def _dataset(root, n_frames=5, masks=True, view_angles=(30.0, -30.0)):
+    ds = Dataset(root)
+    ds.update_manifest(tool="autolabel", stages={})
+    rows = []
+    for i in range(n_frames):
+        image = np.full((H, W, 3), 100, np.uint8)
+        ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 100])
+        assert ok
+        write_bytes(ds.path(f"frames/drive/{i:06d}.jpg"), jpg.tobytes())
+        row = {"frame_id": i, "recording": "drive", "stamp_ns": 10**9 * (n_frames - i)}
+        row["image_path"] = f"frames/drive/{i:06d}.jpg"
+        if masks:
+            write_png(ds.path(f"masks/drive/{i:06d}.png"), _mask())
+            row["mask_path"] = f"masks/drive/{i:06d}.png"
+        rows.append(row)
+    ds.write(FRAMES, pa.Table.from_pylist(rows))
+    if view_angles:
+        vrows = []
+        for j, angle in enumerate(view_angles):
+            write_png(ds.path(f"views/images/{j}.png"), np.full((64, 80, 3), 90, np.uint8))
+            write_png(ds.path(f"views/masks/{j}.png"), np.zeros((64, 80), np.uint8))
+            vrows.append(
+                {
+                    "view_id": j,
+                    "frame_id": 0,
+                    "image_path": f"views/images/{j}.png",
+                    "mask_path": f"views/masks/{j}.png",
+                    "yaw_deg": 0.0,
+                    "row_angle_deg": angle,
+                    "class": "left" if angle > 0 else "right",
+                }
+            )
+        ds.write(VIEWS, pa.Table.from_pylist(vrows))
+    return ds
+
+
+def test_overlay_tints_only_labelled_pixels():
+    image = np.full((H, W, 3), 100, np.uint8)
+    out = overlay(image, _mask(), alpha=0.5)
+    np.testing.assert_array_equal(out[: H // 2], image[: H // 2])
+    np.testing.assert_allclose(out[-1, 0], 0.5 * 100 + 0.5 * np.array(PALETTE[CROP]), atol=1)
+    np.testing.assert_allclose(out[-1, -1], 0.5 * 100 + 0.5 * np.array(PALETTE[LANE]), atol=1)
+    with pytest.raises(PreviewError, match="does not fit image"):
+        overlay(image, np.zeros((H, W + 1), np.uint8))
+
+
+def test_to_bgr8():
+    assert to_bgr8(np.zeros((4, 5), np.uint8)).shape == (4, 5, 3)
+    assert to_bgr8(np.zeros((4, 5, 4), np.uint8)).shape == (4, 5, 3)
+    sixteen = np.full((4, 5), 0xABCD, np.uint16)
+    assert to_bgr8(sixteen)[0, 0, 0] == 0xAB
+
+
+def test_contact_sheet_shows_overlays_and_arrows(tmp_path):
+    _dataset(tmp_path / "ds")
+    sheet = contact_sheet(tmp_path / "ds", frames=4, views=2, columns=4, width=640)
+    assert sheet.shape[1] == 640
+    assert sheet.dtype == np.uint8
+    # The first frame tile starts below the 28-pixel banner; it is 160 px wide (no scaling).
+    tile = sheet[28 : 28 + H, :W].astype(int)
+    want = overlay(np.full((H, W, 3), 100, np.uint8), _mask()).astype(int)
+    np.testing.assert_allclose(
+        tile[H // 2 + 10 : H - 20, 10:60], want[H // 2 + 10 : H - 20, 10:60], atol=3
+    )
+    np.testing.assert_allclose(
+        tile[H // 2 + 10 : H - 20, 100:150], want[H // 2 + 10 : H - 20, 100:150], atol=3
+    )
+    # Views: 8 columns of 80 px below the frames and a second banner; the arrow (yellow) leans
+    # to the left for a positive row angle and to the right for a negative one.
+    top = 28 + H + 28
+    for j, side in ((0, -1), (1, 1)):
+        view = sheet[top : top + 64, j * 80 : (j + 1) * 80]
+        yellow = (view[..., 0] < 60) & (view[..., 1] > 180) & (view[..., 2] > 200)
+        _, us = np.nonzero(yellow[: 64 // 2])
+        assert us.size > 0
+        assert np.sign(us.mean() - 40) == side
+
+
+def test_contact_sheet_without_masks_or_views(tmp_path):
+    _dataset(tmp_path / "ds", n_frames=3, masks=False, view_angles=())
+    sheet = contact_sheet(tmp_path / "ds", frames=8, columns=4, width=640)
+    assert sheet.shape == (28 + H, 640, 3)
+    out = write_contact_sheet(tmp_path / "ds", tmp_path / "sheet.png", width=640)
+    assert cv2.imread(str(out)).shape == sheet.shape
+
+
+def test_empty_and_missing_datasets(tmp_path):
+    ds = Dataset(tmp_path / "empty")
+    ds.update_manifest(stages={})
+    ds.write(
+        FRAMES,
+        pa.table({"frame_id": pa.array([], pa.int64()), "image_path": pa.array([], pa.string())}),
+    )
+    with pytest.raises(PreviewError, match="no frames to show"):
+        contact_sheet(ds.root)
+    with pytest.raises(Exception, match="not a dataset"):
+        contact_sheet(tmp_path / "nowhere")
+
+
+def test_video_round_trip(tmp_path):
+    _dataset(tmp_path / "ds", n_frames=6)
+    seen = []
+    n = write_video(tmp_path / "ds", tmp_path / "drive.mp4", fps=5, advance=seen.append)
+    assert n == 6
+    assert sum(seen) == 6
+    cap = cv2.VideoCapture(str(tmp_path / "drive.mp4"))
+    frames = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        frames.append(frame)
+    assert len(frames) == 6
+    assert frames[0].shape == (H, W, 3)
+    # The lower-left quarter carries the crop tint (green dominates).
+    b, g, r = frames[0][H - 20, 20].astype(int)
+    assert g > b + 30
+    assert g > r + 30
+    assert not list(tmp_path.glob(".drive*"))
+
+
+def test_video_bad_suffix(tmp_path):
+    _dataset(tmp_path / "ds", n_frames=1)
+    with pytest.raises(PreviewError, match=r"unsupported video type; use \.mp4 or \.avi"):
+        write_video(tmp_path / "ds", tmp_path / "drive.gif")
