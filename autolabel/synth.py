@@ -1,0 +1,319 @@
+"""Synthetic field scenes: curved crop rows rendered through any camera, with exact labels.
+
+The scene lives in a local field frame (x east, y north, z up; the ground is z = 0). Its crop
+rows are concentric circular arcs (straight lines for an infinite radius), so every row is an
+exact offset of the surveyed one, as the field-map stage builds its neighbours. Row
+coordinates `(s, lat)` measure arc length along the surveyed row's centreline from its start
+and the signed distance from it, positive to the left of the direction of travel.
+
+Rendering casts every pixel's ray (cached per camera) onto the ground and evaluates a
+procedural texture at the hits; the true label mask of a frame is computed from the same
+exact geometry, independently of the texture. `autolabel.synth_record` turns a drive through
+a scene into a real ROS recording.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autolabel.camera.base import CameraModel, pixel_grid
+from autolabel.ground import CROP, LANE
+from autolabel.transform import Rigid
+
+F64 = NDArray[np.float64]
+
+_SOIL = np.array([52.0, 78.0, 112.0])  # BGR, moist loam
+_STRAW = np.array([92.0, 168.0, 196.0])
+_GRASS = np.array([60.0, 120.0, 92.0])
+_PLANT = np.array([40.0, 150.0, 70.0])
+_HAZE = np.array([205.0, 200.0, 190.0])
+_ZENITH = np.array([200.0, 130.0, 70.0])
+
+
+@dataclass(frozen=True, slots=True)
+class FieldScene:
+    """A field of parallel curved crop rows; the middle one is surveyed and driven."""
+
+    lane_spacing: float = 1.25
+    """Crop-row centre to the next crop-row centre, metres."""
+    crop_width: float = 0.6125
+    """Width of a crop row, metres."""
+    radius: float = 80.0
+    """Curvature radius of the surveyed centreline, metres; > 0 curves left, inf is straight."""
+    row_length: float = 30.0
+    """Length of the surveyed row, metres; every row spans the same arc of angle."""
+    rows: int = 10
+    """Rows rendered on each side of the surveyed one (the field beyond is grass)."""
+    origin: tuple[float, float] = (0.0, 0.0)
+    """Start of the surveyed centreline in the field frame, metres."""
+    heading: float = math.radians(35.0)
+    """Direction of the surveyed row at its start (ENU yaw, radians)."""
+    seed: int = 0
+    """Seed of the procedural texture."""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.crop_width < self.lane_spacing:
+            raise ValueError(
+                f"crop width {self.crop_width} m must be > 0 and less than the lane spacing "
+                f"{self.lane_spacing} m"
+            )
+        if abs(self.radius) <= (self.rows + 1) * self.lane_spacing:
+            raise ValueError(f"radius {self.radius} m is too tight for {self.rows} rows a side")
+
+    @property
+    def curvature(self) -> float:
+        """Signed curvature (1/m) of the surveyed centreline."""
+        return 0.0 if math.isinf(self.radius) else 1.0 / self.radius
+
+    def to_row(self, x: F64, y: F64) -> tuple[F64, F64]:
+        """Return row coordinates (s, lat) of field points, arrays of any shape."""
+        c, s_ = math.cos(self.heading), math.sin(self.heading)
+        dx, dy = x - self.origin[0], y - self.origin[1]
+        a, b = c * dx + s_ * dy, -s_ * dx + c * dy  # along and left of the start direction
+        if self.curvature == 0.0:
+            return a, b
+        r = self.radius
+        # The centre of curvature is at (0, r) in the start frame; the centreline point of arc
+        # length s sits at r * (sin(s/r), 1 - cos(s/r)).
+        theta = np.arctan2(a / r, (r - b) / r)
+        return r * theta, r - np.sign(r) * np.hypot(a, b - r)
+
+    def to_field(self, s: F64, lat: F64) -> tuple[F64, F64]:
+        """Return field (x, y) of row coordinates (s, lat)."""
+        s, lat = np.asarray(s, dtype=np.float64), np.asarray(lat, dtype=np.float64)
+        k = self.curvature
+        if k == 0.0:
+            a, b = s, lat
+        else:
+            th = s * k
+            a = np.sin(th) / k - lat * np.sin(th)
+            b = (1.0 - np.cos(th)) / k + lat * np.cos(th)
+        c, s_ = math.cos(self.heading), math.sin(self.heading)
+        return self.origin[0] + c * a - s_ * b, self.origin[1] + s_ * a + c * b
+
+    def direction(self, s: F64) -> F64:
+        """Return the ENU yaw (radians) of the rows at arc length `s`."""
+        return self.heading + np.asarray(s, dtype=np.float64) * self.curvature
+
+    def labels(
+        self, s: F64, lat: F64, rows_each_side: int, s_range: tuple[float, float]
+    ) -> NDArray[np.uint8]:
+        """Return the true label ids of ground points given in row coordinates.
+
+        The labelled ground is the surveyed row and `rows_each_side` offset rows on each side,
+        with the lanes between neighbouring rows (the field-map stage's semantics), between
+        arc lengths `s_range` of the surveyed centreline, within the surveyed row's ends.
+        """
+        half, sp = 0.5 * self.crop_width, self.lane_spacing
+        lo, hi = max(s_range[0], 0.0), min(s_range[1], self.row_length)
+        with np.errstate(invalid="ignore"):
+            inside = (s >= lo) & (s <= hi)
+            k = np.rint(lat / sp)
+            crop = inside & (np.abs(lat - k * sp) <= half) & (np.abs(k) <= rows_each_side)
+            lane = inside & ~crop & (np.abs(lat) < rows_each_side * sp)
+        out = np.zeros(np.shape(s), dtype=np.uint8)
+        out[lane] = LANE
+        out[crop] = CROP
+        return out
+
+
+class Poses(NamedTuple):
+    """Robot base poses at a series of times; arrays of one length, SI units and radians."""
+
+    t: F64
+    """Seconds since the start of the drive."""
+    x: F64
+    y: F64
+    z: F64
+    roll: F64
+    pitch: F64
+    yaw: F64
+    """ENU yaw of the base, radians."""
+    along: F64
+    """Arc length of the base along the surveyed centreline, metres."""
+    lateral: F64
+    """Base offset from the centreline, metres, positive left."""
+    heading_error: F64
+    """Base yaw minus the row direction, radians, positive left."""
+
+    def rigid(self, i: int) -> Rigid:
+        """Return `T_field_base` of sample `i`."""
+        return Rigid.from_xyz_rpy(
+            [self.x[i], self.y[i], self.z[i]], [self.roll[i], self.pitch[i], self.yaw[i]]
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Slalom:
+    """A drive along the surveyed row, weaving sinusoidally about its centreline."""
+
+    speed: float = 0.5
+    """Speed along the row, m/s."""
+    start: float = 1.0
+    """Arc length at t = 0, metres."""
+    amplitude: float = 0.12
+    """Lateral amplitude of the slalom, metres."""
+    wavelength: float = 6.0
+    """Along-row length of one slalom period, metres."""
+    roll_amplitude: float = math.radians(1.5)
+    pitch_amplitude: float = math.radians(1.0)
+
+    def poses(self, scene: FieldScene, t: F64) -> Poses:
+        """Return the exact base poses at times `t` (seconds)."""
+        t = np.asarray(t, dtype=np.float64)
+        s = self.start + self.speed * t
+        w = 2 * np.pi / self.wavelength
+        lat = self.amplitude * np.sin(w * s)
+        dlat = self.amplitude * w * np.cos(w * s)
+        # The path P(s) = C(s) + lat(s) N(s) has tangent T (1 - k lat) + lat' N.
+        heading_error = np.arctan2(dlat, 1.0 - scene.curvature * lat)
+        x, y = scene.to_field(s, lat)
+        yaw = scene.direction(s) + heading_error
+        roll = self.roll_amplitude * np.sin(2 * np.pi * t / 7.0)
+        pitch = self.pitch_amplitude * np.sin(2 * np.pi * t / 5.3 + 1.0)
+        z = np.zeros_like(t)
+        return Poses(t, x, y, z, roll, pitch, yaw, s, lat, heading_error)
+
+
+def _hash(ix: NDArray[np.int64], iy: NDArray[np.int64], seed: int) -> F64:
+    """Return pseudo-random values in [0, 1) of integer lattice points (a 32-bit mix)."""
+    h = ix.astype(np.uint32) * np.uint32(374761393) + iy.astype(np.uint32) * np.uint32(668265263)
+    h = h + np.uint32((seed * 2654435761) & 0xFFFFFFFF)
+    h = (h ^ (h >> np.uint32(13))) * np.uint32(1274126177)
+    h = h ^ (h >> np.uint32(16))
+    return h.astype(np.float64) / 4294967296.0
+
+
+def value_noise(x: F64, y: F64, seed: int) -> F64:
+    """Return smooth noise in [0, 1) at points (x, y) (lattice spacing 1)."""
+    fx, fy = np.floor(x), np.floor(y)
+    ix, iy = fx.astype(np.int64), fy.astype(np.int64)
+    tx, ty = x - fx, y - fy
+    tx, ty = tx * tx * (3 - 2 * tx), ty * ty * (3 - 2 * ty)
+    a, b = _hash(ix, iy, seed), _hash(ix + 1, iy, seed)
+    c, d = _hash(ix, iy + 1, seed), _hash(ix + 1, iy + 1, seed)
+    return (a + (b - a) * tx) * (1 - ty) + (c + (d - c) * tx) * ty
+
+
+def _fbm(x: F64, y: F64, seed: int, octaves: int = 3) -> F64:
+    total, amp, norm = np.zeros_like(x), 1.0, 0.0
+    for o in range(octaves):
+        total += amp * value_noise(x * 2**o, y * 2**o, seed + 17 * o)
+        norm += amp
+        amp *= 0.5
+    return total / norm
+
+
+def _plants(scene: FieldScene, s: F64, lat: F64) -> tuple[F64, F64]:
+    """Return plant cover in [0, 1] and a shade factor at ground points near crop centrelines.
+
+    Plants sit every 0.24 m along each row with random size, jitter and about one gap in eight;
+    each is a lobed rosette no wider than the crop row.
+    """
+    pitch, half = 0.24, 0.5 * scene.crop_width
+    k = np.rint(lat / scene.lane_spacing)
+    d_lat = lat - k * scene.lane_spacing
+    cover = np.zeros_like(s)
+    base = np.floor(s / pitch).astype(np.int64)
+    ik = k.astype(np.int64) * 7919
+    for di in (-1, 0, 1):
+        cell = base + di
+        present = _hash(cell, ik, scene.seed + 1) > 0.12
+        size = half * (0.6 + 0.5 * _hash(cell, ik, scene.seed + 2))
+        cs = (cell + 0.5 + 0.3 * (_hash(cell, ik, scene.seed + 3) - 0.5)) * pitch
+        cl = 0.25 * half * (_hash(cell, ik, scene.seed + 4) - 0.5)
+        ds, dl = s - cs, d_lat - cl
+        rho = np.hypot(ds, dl)
+        phase = 6.283 * _hash(cell, ik, scene.seed + 5)
+        lobes = 0.75 + 0.25 * np.cos(6.0 * np.arctan2(dl, ds) + phase)
+        inside = present & (rho < size * lobes)
+        cover = np.maximum(cover, inside * (1.0 - 0.45 * (rho / size) ** 2))
+    cover[np.abs(d_lat) > half] = 0.0
+    return cover, _fbm(s * 18.0, lat * 18.0, scene.seed + 6, octaves=2)
+
+
+def ground_colour(scene: FieldScene, s: F64, lat: F64, distance: F64) -> F64:
+    """Return BGR colours (N, 3) of ground points in row coordinates seen from `distance` m."""
+    n_rows = scene.rows
+    in_field = (s >= -0.5) & (s <= scene.row_length + 0.5)
+    in_field &= np.abs(lat) <= (n_rows + 0.5) * scene.lane_spacing
+    grain = _fbm(s * 6.0, lat * 6.0, scene.seed + 10)
+    fine = value_noise(s * 35.0, lat * 35.0, scene.seed + 11)
+    soil = _SOIL * (0.75 + 0.35 * grain[:, None] + 0.15 * fine[:, None])
+    # Straw mulch in the lanes: streaks stretched along the rows.
+    straw = value_noise(s * 4.0, lat * 30.0, scene.seed + 12)
+    k = np.rint(lat / scene.lane_spacing)
+    in_lane = np.abs(lat - k * scene.lane_spacing) > 0.5 * scene.crop_width
+    mulch = (in_lane & (straw > 0.55))[:, None] * (straw[:, None] - 0.55) * 2.2
+    colour = soil * (1 - mulch) + _STRAW * mulch * (0.8 + 0.3 * fine[:, None])
+    cover, shade = _plants(scene, s, lat)
+    plant = _PLANT * (0.65 + 0.5 * shade[:, None])
+    colour = colour * (1 - cover[:, None]) + plant * cover[:, None]
+    grass = _GRASS * (0.7 + 0.5 * _fbm(s * 3.0, lat * 3.0, scene.seed + 13)[:, None])
+    colour = np.where(in_field[:, None], colour, grass)
+    # Far ground: fade the detail (which would alias) to its mean, then into haze.
+    far = np.clip((distance - 12.0) / 25.0, 0.0, 1.0)[:, None]
+    mean = np.where(in_field[:, None], 0.6 * _SOIL + 0.4 * _PLANT, _GRASS)
+    colour = colour * (1 - far) + mean * far
+    haze = (1.0 - np.exp(-distance / 120.0))[:, None]
+    return colour * (1 - haze) + _HAZE * haze
+
+
+def sky_colour(rays: F64, seed: int) -> F64:
+    """Return BGR colours (N, 3) of the sky along field-frame rays (N, 3)."""
+    up = np.clip(rays[:, 2], 0.0, 1.0)[:, None]
+    colour = _HAZE * (1 - up**0.5) + _ZENITH * up**0.5
+    # Clouds on a plane 1 km up.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = 1000.0 / np.maximum(rays[:, 2], 1e-3)
+    cloud = _fbm(rays[:, 0] * scale / 400.0, rays[:, 1] * scale / 400.0, seed + 20)
+    cloud = np.clip((cloud - 0.5) * 2.5, 0.0, 1.0)[:, None] * np.clip((up - 0.08) * 5, 0, 1)
+    return colour * (1 - cloud) + 245.0 * cloud
+
+
+class Renderer:
+    """Ray-cast a scene through one camera; the rays of every pixel are computed once."""
+
+    def __init__(self, scene: FieldScene, camera: CameraModel) -> None:
+        self.scene, self.camera = scene, camera
+        self.rays = camera.pixel_to_ray(pixel_grid(camera.width, camera.height))
+        self.valid = np.isfinite(self.rays).all(axis=1)
+
+    def _ground(self, T_field_camera: Rigid) -> tuple[F64, F64, F64, F64, NDArray[np.bool_]]:
+        """Return field rays, row coordinates and distance of every valid pixel's ground hit."""
+        d = T_field_camera.rotate(self.rays[self.valid])
+        origin = T_field_camera.translation
+        if origin[2] <= 0:
+            raise ValueError(f"camera below the ground: z = {origin[2]:.3f} m")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = -origin[2] / d[:, 2]
+        hit = d[:, 2] < -1e-9
+        lam = np.where(hit, lam, np.nan)
+        x, y = origin[0] + lam * d[:, 0], origin[1] + lam * d[:, 1]
+        s, lat = self.scene.to_row(x, y)
+        return d, s, lat, lam, hit
+
+    def render(self, T_field_camera: Rigid) -> NDArray[np.uint8]:
+        """Return the BGR image (height, width, 3) seen by a camera at `T_field_camera`."""
+        d, s, lat, lam, hit = self._ground(T_field_camera)
+        colour = np.empty((d.shape[0], 3))
+        colour[hit] = ground_colour(self.scene, s[hit], lat[hit], lam[hit])
+        colour[~hit] = sky_colour(d[~hit], self.scene.seed)
+        out = np.zeros((self.valid.size, 3))
+        out[self.valid] = colour
+        image = np.clip(out, 0, 255).astype(np.uint8)
+        return image.reshape(self.camera.height, self.camera.width, 3)
+
+    def truth(
+        self, T_field_camera: Rigid, rows_each_side: int, s_range: tuple[float, float]
+    ) -> NDArray[np.uint8]:
+        """Return the true label mask (height, width) of uint8 ids; see `FieldScene.labels`."""
+        _, s, lat, _, _ = self._ground(T_field_camera)
+        out = np.zeros(self.valid.size, dtype=np.uint8)
+        out[self.valid] = self.scene.labels(s, lat, rows_each_side, s_range)
+        return out.reshape(self.camera.height, self.camera.width)

@@ -1,0 +1,166 @@
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autolabel.camera import OcamCamera
+from autolabel.ground import BACKGROUND, CROP, LANE
+from autolabel.synth import FieldScene, Renderer, Slalom, value_noise
+from autolabel.transform import camera_mount
+
+MOUNT = camera_mount([0.3, 0.0, 1.0], [0.0, math.radians(22.5), 0.0])
+
+
+@pytest.fixture(scope="module")
+def camera():
+    return OcamCamera.fit_equidistant(200, 150, 190.0)
+
+
+@given(
+    radius=st.sampled_from([math.inf, 80.0, -45.0]),
+    s=st.floats(-5, 40),
+    lat=st.floats(-10, 10),
+)
+@settings(max_examples=60, deadline=None)
+def test_row_coordinates_round_trip(radius, s, lat):
+    scene = FieldScene(radius=radius, rows=6, origin=(3.0, -2.0))
+    x, y = scene.to_field(np.array([s]), np.array([lat]))
+    s2, lat2 = scene.to_row(x, y)
+    np.testing.assert_allclose([s2[0], lat2[0]], [s, lat], atol=1e-9)
+
+
+@pytest.mark.parametrize("radius", [80.0, -60.0])
+def test_rows_are_concentric_arcs(radius):
+    scene = FieldScene(radius=radius, origin=(1.0, 2.0), heading=0.4)
+    s = np.linspace(0, 30, 7)
+    # The centre of curvature sits `radius` to the left of the start point.
+    centre = np.array([1.0 - radius * math.sin(0.4), 2.0 + radius * math.cos(0.4)])
+    for lat in (0.0, 1.25, -2.5):
+        x, y = scene.to_field(s, np.full_like(s, lat))
+        np.testing.assert_allclose(np.hypot(x - centre[0], y - centre[1]), abs(radius - lat))
+    # The row direction is the derivative of the centreline.
+    x, y = scene.to_field(np.array([10.0, 10.001]), np.zeros(2))
+    want = math.atan2(y[1] - y[0], x[1] - x[0])
+    assert scene.direction(10.0005) == pytest.approx(want, abs=1e-6)
+
+
+def test_slalom_poses_are_consistent():
+    scene = FieldScene()
+    drive = Slalom(speed=0.5, amplitude=0.12, wavelength=6.0)
+    t = np.linspace(0, 20, 401)
+    p = drive.poses(scene, t)
+    s, lat = scene.to_row(p.x, p.y)
+    np.testing.assert_allclose(s, p.along, atol=1e-9)
+    np.testing.assert_allclose(lat, p.lateral, atol=1e-9)
+    assert np.abs(p.lateral).max() == pytest.approx(0.12, abs=1e-3)
+    # The heading is the direction of travel of the path (central differences).
+    path_dir = np.arctan2(np.gradient(p.y, t), np.gradient(p.x, t))
+    np.testing.assert_allclose(p.yaw[1:-1], path_dir[1:-1], atol=2e-4)
+    np.testing.assert_allclose(p.heading_error, p.yaw - scene.direction(p.along), atol=1e-12)
+    assert np.ptp(p.roll) > 0
+    assert np.ptp(p.pitch) > 0
+
+
+def _shapely_labels(scene, xy, rows_each_side, s_range):
+    """Label field points with shapely polygons of densely sampled arcs: independent geometry."""
+    lo, hi = max(s_range[0], 0.0), min(s_range[1], scene.row_length)
+    s = np.linspace(lo, hi, 4001)
+    out = np.zeros(len(xy), np.uint8)
+    sp, half = scene.lane_spacing, scene.crop_width / 2
+    n = rows_each_side
+    for k in range(-n, n + 1):
+        band = [(k * sp - half, k * sp + half)]
+        if k < n:
+            band.append((k * sp + half, (k + 1) * sp - half))
+        for j, (a, b) in enumerate(band):
+            left = np.stack(scene.to_field(s, np.full_like(s, b)), 1)
+            right = np.stack(scene.to_field(s[::-1], np.full_like(s, a)), 1)
+            poly = shapely.Polygon(np.vstack([left, right]))
+            inside = shapely.contains_xy(poly, xy[:, 0], xy[:, 1])
+            out[inside & (out == 0)] = CROP if j == 0 else LANE
+    return out
+
+
+def test_truth_mask_matches_independent_geometry(camera):
+    scene = FieldScene(radius=40.0, rows=6)
+    renderer = Renderer(scene, camera)
+    p = Slalom().poses(scene, np.array([3.0]))
+    T = p.rigid(0) @ MOUNT
+    s_range = (p.along[0], p.along[0] + 5.0)
+    mask = renderer.truth(T, 1, s_range)
+    assert set(np.unique(mask)) == {BACKGROUND, CROP, LANE}
+    # Intersect each valid pixel's ray with the ground by hand and label it with shapely.
+    uv = np.stack(np.meshgrid(np.arange(200.0), np.arange(150.0)), -1).reshape(-1, 2)
+    rays = camera.pixel_to_ray(uv)
+    valid = np.isfinite(rays[:, 0])
+    d = rays[valid] @ T.rotation.T
+    down = d[:, 2] < 0
+    c = T.translation
+    hits = c[:2] + d[down, :2] * (c[2] / -d[down, 2])[:, None]
+    want = np.zeros(len(rays), np.uint8)
+    idx = np.flatnonzero(valid)[down]
+    want[idx] = _shapely_labels(scene, hits, 1, s_range)
+    # Only pixels within ~1 mm of an edge may differ (a 1 cm wider crop row moves ~40).
+    assert (want == CROP).sum() > 1000
+    assert (mask.ravel() != want).sum() <= 0.001 * (want > 0).sum()
+
+
+def test_truth_extent_and_rows(camera):
+    scene = FieldScene(rows=6)
+    renderer = Renderer(scene, camera)
+    p = Slalom().poses(scene, np.array([2.0]))
+    T = p.rigid(0) @ MOUNT
+    near = renderer.truth(T, 1, (p.along[0], p.along[0] + 2.0))
+    far = renderer.truth(T, 1, (p.along[0], p.along[0] + 5.0))
+    wide = renderer.truth(T, 2, (p.along[0], p.along[0] + 5.0))
+    assert (near > 0).sum() < (far > 0).sum() < (wide > 0).sum()
+    assert np.all(far[near > 0] == near[near > 0])
+    assert np.all(wide[far > 0] == far[far > 0])
+
+
+def test_render_sky_ground_and_colours(camera):
+    scene = FieldScene()
+    renderer = Renderer(scene, camera)
+    p = Slalom().poses(scene, np.array([0.0]))
+    T = p.rigid(0) @ MOUNT
+    image = renderer.render(T).astype(int)
+    assert image.shape == (150, 200, 3)
+    mask = renderer.truth(T, 1, (p.along[0], p.along[0] + 5.0))
+    b, g, r = image[..., 0], image[..., 1], image[..., 2]
+    # Outside the image circle: black; crop rows greener than lanes; the sky blue.
+    assert np.all(image[~renderer.valid.reshape(150, 200)] == 0)
+    excess_green = 2 * g - r - b
+    assert excess_green[mask == CROP].mean() > excess_green[mask == LANE].mean() + 20
+    up = T.rotate(np.nan_to_num(renderer.rays))[:, 2].reshape(150, 200) > 0.3
+    assert (b[up] > r[up]).mean() > 0.8
+
+
+def test_render_is_deterministic_by_seed(camera):
+    p = Slalom().poses(FieldScene(), np.array([1.0]))
+    T = p.rigid(0) @ MOUNT
+    a = Renderer(FieldScene(seed=3), camera).render(T)
+    b = Renderer(FieldScene(seed=3), camera).render(T)
+    c = Renderer(FieldScene(seed=4), camera).render(T)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a.astype(int) - c).mean() > 2
+
+
+def test_value_noise_is_smooth_and_bounded():
+    x = np.linspace(0, 20, 20001)
+    v = value_noise(x, np.full_like(x, 0.3), seed=1)
+    assert v.min() >= 0
+    assert v.max() < 1
+    assert np.abs(np.diff(v)).max() < 0.01  # continuous: steps of 1e-3 change it little
+    lattice = value_noise(np.arange(5.0), np.zeros(5), 1)
+    np.testing.assert_array_equal(lattice, value_noise(np.arange(5.0), np.zeros(5), 1))
+    assert np.ptp(lattice) > 0.1
+
+
+def test_bad_scene():
+    with pytest.raises(ValueError, match="less than the lane spacing"):
+        FieldScene(crop_width=1.3)
+    with pytest.raises(ValueError, match="too tight"):
+        FieldScene(radius=5.0)
