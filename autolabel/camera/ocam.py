@@ -25,7 +25,15 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 from numpy.typing import NDArray
 
-from autolabel.camera.base import Pixels, Rays, check_points
+from autolabel.camera.base import (
+    EDGE_SLACK,
+    Pixels,
+    Rays,
+    blockwise,
+    check_points,
+    monotonic_limit,
+    outside_image,
+)
 from autolabel.errors import CameraError
 
 F64 = NDArray[np.float64]
@@ -37,10 +45,6 @@ _NEWTON_STEPS = 2
 _MIN_SLOPE = 0.01
 """The derived valid region ends where d(incidence)/d(rho) falls below this fraction of its
 value at the centre: near a fold-over one pixel no longer changes the ray."""
-_BLOCK = 1 << 14
-"""Rows per block: whole-array numpy work in cache-sized blocks (2-3x faster than one pass)."""
-_EDGE_SLACK = 1e-9
-"""Pixels (px) and angles (rad) this close outside a bound still count as inside (rounding)."""
 
 
 def _horner(a: F64, r: F64, *, derivative: bool = True) -> tuple[F64, F64 | None]:
@@ -54,15 +58,6 @@ def _horner(a: F64, r: F64, *, derivative: bool = True) -> tuple[F64, F64 | None
         p *= r
         p += ak
     return p, dp
-
-
-def outside_image(u: F64, v: F64, width: int, height: int) -> NDArray[np.bool_]:
-    """Return where pixels fall outside [-0.5, width - 0.5] x [-0.5, height - 0.5], or are NaN."""
-    du = np.abs(u - (width - 1) / 2)
-    bad = ~(du <= width / 2 + _EDGE_SLACK)
-    np.abs(v - (height - 1) / 2, out=du)
-    bad |= ~(du <= height / 2 + _EDGE_SLACK)
-    return bad
 
 
 def incidence_of_rho(pol: F64, rho: F64) -> F64:
@@ -205,23 +200,14 @@ class OcamCamera:
 
     def _rho_monotonic(self, rho_hi: float) -> float:
         """Return where d(incidence)/d(rho) first falls to `_MIN_SLOPE` of its centre value."""
-        a = self._a
-        da = P.polyder(a)
+        a, da = self._a, P.polyder(self._a)
 
         def slope(r: F64) -> F64:
             z, dz = P.polyval(r, a), P.polyval(r, da)
-            return (r * dz - z) / (r * r + z * z)
+            return np.asarray((r * dz - z) / (r * r + z * z))
 
-        floor = _MIN_SLOPE * float(slope(np.array(0.0)))
-        r = np.linspace(0.0, rho_hi, max(int(rho_hi * 2), 16) + 1)
-        bad = np.flatnonzero(slope(r) <= floor)
-        if bad.size == 0:
-            return rho_hi
-        lo, hi = float(r[bad[0] - 1]), float(r[bad[0]])
-        for _ in range(60):  # bisection on one scalar, at construction only
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if float(slope(np.array(mid))) > floor else (lo, mid)
-        return lo
+        floor = _MIN_SLOPE * float(slope(np.zeros(1))[0])
+        return monotonic_limit(slope, rho_hi, floor, max(int(rho_hi * 2), 16) + 1)
 
     def _build_table(self, rho_lim: float) -> None:
         """Tabulate rho at uniform incidence over [0, max_incidence] (exact after Newton)."""
@@ -263,19 +249,11 @@ class OcamCamera:
 
     def pixel_to_ray(self, uv: Pixels) -> Rays:
         """Return unit optical-frame rays (N, 3) for pixels (N, 2); NaN outside the valid region."""
-        uv = check_points(uv, 2, "uv")
-        rays = np.empty((len(uv), 3))
-        for i in range(0, len(uv), _BLOCK):
-            rays[i : i + _BLOCK] = self._pixel_to_ray(uv[i : i + _BLOCK])
-        return rays
+        return blockwise(self._pixel_to_ray, check_points(uv, 2, "uv"), 3)
 
     def ray_to_pixel(self, rays: Rays) -> Pixels:
         """Return pixels (N, 2) of optical-frame rays (N, 3) of any length; NaN where not imaged."""
-        rays = check_points(rays, 3, "rays")
-        uv = np.empty((len(rays), 2))
-        for i in range(0, len(rays), _BLOCK):
-            uv[i : i + _BLOCK] = self._ray_to_pixel(rays[i : i + _BLOCK])
-        return uv
+        return blockwise(self._ray_to_pixel, check_points(rays, 3, "rays"), 2)
 
     def _pixel_to_ray(self, uv: Pixels) -> Rays:
         u, v = uv[:, 0], uv[:, 1]
@@ -294,7 +272,7 @@ class OcamCamera:
         inv += rho2
         np.sqrt(inv, out=inv)
         np.divide(1.0, inv, out=inv)
-        bad = rho2 > (self.rho_max * (1 + _EDGE_SLACK)) ** 2
+        bad = rho2 > (self.rho_max * (1 + EDGE_SLACK)) ** 2
         bad |= self._outside(u, v)
         np.copyto(inv, np.nan, where=bad)
         rays = np.empty((len(uv), 3))
@@ -311,7 +289,7 @@ class OcamCamera:
         zero = s == 0
         np.sqrt(s, out=s)
         inc = np.arctan2(s, z)
-        bad = ~(inc <= self.max_incidence + _EDGE_SLACK)
+        bad = ~(inc <= self.max_incidence + EDGE_SLACK)
         bad |= zero & ~(z > 0)
         np.copyto(inc, 0.0, where=bad)
         np.minimum(inc, self.max_incidence, out=inc)
