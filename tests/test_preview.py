@@ -2,7 +2,9 @@ import cv2
 import numpy as np
 import pyarrow as pa
 import pytest
+from click.testing import CliRunner
 
+from autolabel.cli import main
 from autolabel.dataset import FRAMES, VIEWS, Dataset, write_bytes, write_png
 from autolabel.ground import CROP, LANE
 from autolabel.preview import (
@@ -150,3 +152,16 @@ def test_video_bad_suffix(tmp_path):
     _dataset(tmp_path / "ds", n_frames=1)
     with pytest.raises(PreviewError, match=r"unsupported video type; use \.mp4 or \.avi"):
         write_video(tmp_path / "ds", tmp_path / "drive.gif")
+
+
+def test_cli_preview(tmp_path):
+    _dataset(tmp_path / "ds", n_frames=3)
+    runner = CliRunner()
+    args = ["preview", str(tmp_path / "ds"), "--width", "640", "--video", str(tmp_path / "d.avi")]
+    result = runner.invoke(main, args)
+    assert result.exit_code == 0, result.output
+    assert cv2.imread(str(tmp_path / "ds" / "contact_sheet.png")).shape[1] == 640
+    assert cv2.VideoCapture(str(tmp_path / "d.avi")).get(cv2.CAP_PROP_FRAME_COUNT) == 3
+    result = runner.invoke(main, ["preview", str(tmp_path / "nothing")])
+    assert result.exit_code == 2
+    assert "not a dataset" in result.output

@@ -19,3 +19,6 @@ def main() -> None:
 
 
 # Commands register here, one module each.
+from autolabel.cli.preview import preview  # noqa: E402
+
+main.add_command(preview)

@@ -1,0 +1,88 @@
+"""`autolabel preview`: a contact sheet of a dataset, and optionally a video of the drive."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from autolabel.cli.common import progress, quiet_option, say
+from autolabel.dataset import FRAMES, Dataset
+from autolabel.preview import write_contact_sheet, write_video
+
+
+@click.command()
+@click.argument("dataset", type=click.Path(file_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Contact sheet PNG to write (default: DATASET/contact_sheet.png).",
+)
+@click.option(
+    "--frames",
+    type=click.IntRange(min=1),
+    default=8,
+    show_default=True,
+    help="Frames on the sheet, spread evenly over the drive.",
+)
+@click.option(
+    "--views",
+    type=click.IntRange(min=0),
+    default=16,
+    show_default=True,
+    help="Virtual views on the sheet (0: none).",
+)
+@click.option(
+    "--columns",
+    type=click.IntRange(min=1),
+    default=4,
+    show_default=True,
+    help="Frames per row of the sheet (views use twice as many).",
+)
+@click.option(
+    "--width",
+    type=click.IntRange(min=64),
+    default=1280,
+    show_default=True,
+    help="Sheet width, pixels.",
+)
+@click.option(
+    "--video",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also render the drive with overlays to this .mp4 or .avi file.",
+)
+@click.option(
+    "--fps",
+    type=click.FloatRange(min=0.1),
+    default=5.0,
+    show_default=True,
+    help="Frames per second of the video.",
+)
+@quiet_option
+def preview(
+    dataset: Path,
+    output: Path | None,
+    frames: int,
+    views: int,
+    columns: int,
+    width: int,
+    video: Path | None,
+    fps: float,
+    quiet: bool,
+) -> None:
+    """Draw a contact sheet of DATASET: frames with their masks, views with their row angles.
+
+    Crop pixels are tinted green and lane pixels magenta; each view carries an arrow along
+    the row direction its row_angle_deg gives, and its class.
+    """
+    out = output or dataset / "contact_sheet.png"
+    write_contact_sheet(dataset, out, frames=frames, views=views, columns=columns, width=width)
+    say(quiet, f"contact sheet: {out}")
+    if video is not None:
+        total = Dataset(dataset).read(FRAMES).num_rows
+        with progress(total, "video", quiet, unit="frame") as advance:
+            n = write_video(dataset, video, fps=fps, advance=advance)
+        say(quiet, f"video: {video} ({n} frames at {fps:g} fps)")
