@@ -101,18 +101,19 @@ class FieldScene:
         return self.heading + np.asarray(s, dtype=np.float64) * self.curvature
 
     def labels(
-        self, s: F64, lat: F64, rows_each_side: int, s_range: tuple[float, float]
+        self, s: F64, lat: F64, rows_each_side: int, keep: NDArray[np.bool_] | None = None
     ) -> NDArray[np.uint8]:
         """Return the true label ids of ground points given in row coordinates.
 
         The labelled ground is the surveyed row and `rows_each_side` offset rows on each side,
         with the lanes between neighbouring rows (the field-map stage's semantics), between
-        arc lengths `s_range` of the surveyed centreline, within the surveyed row's ends.
+        the surveyed row's flat ends, and where `keep` (a look-ahead clip) is True.
         """
         half, sp = 0.5 * self.crop_width, self.lane_spacing
-        lo, hi = max(s_range[0], 0.0), min(s_range[1], self.row_length)
         with np.errstate(invalid="ignore"):
-            inside = (s >= lo) & (s <= hi)
+            inside = (s >= 0.0) & (s <= self.row_length)
+            if keep is not None:
+                inside &= keep
             k = np.rint(lat / sp)
             crop = inside & (np.abs(lat - k * sp) <= half) & (np.abs(k) <= rows_each_side)
             lane = inside & ~crop & (np.abs(lat) < rows_each_side * sp)
@@ -284,25 +285,27 @@ class Renderer:
         self.rays = camera.pixel_to_ray(pixel_grid(camera.width, camera.height))
         self.valid = np.isfinite(self.rays).all(axis=1)
 
-    def _ground(self, T_field_camera: Rigid) -> tuple[F64, F64, F64, F64, NDArray[np.bool_]]:
-        """Return field rays, row coordinates and distance of every valid pixel's ground hit."""
+    def _ground(self, T_field_camera: Rigid) -> tuple[F64, F64, F64, NDArray[np.bool_]]:
+        """Return field rays, ground hits (N, 2) and distances of every valid pixel.
+
+        Rays that do not point down get NaN hits and distances.
+        """
         d = T_field_camera.rotate(self.rays[self.valid])
         origin = T_field_camera.translation
         if origin[2] <= 0:
             raise ValueError(f"camera below the ground: z = {origin[2]:.3f} m")
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lam = -origin[2] / d[:, 2]
         hit = d[:, 2] < -1e-9
-        lam = np.where(hit, lam, np.nan)
-        x, y = origin[0] + lam * d[:, 0], origin[1] + lam * d[:, 1]
-        s, lat = self.scene.to_row(x, y)
-        return d, s, lat, lam, hit
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = np.where(hit, -origin[2] / d[:, 2], np.nan)
+        xy = origin[:2] + lam[:, None] * d[:, :2]
+        return d, xy, lam, hit
 
     def render(self, T_field_camera: Rigid) -> NDArray[np.uint8]:
         """Return the BGR image (height, width, 3) seen by a camera at `T_field_camera`."""
-        d, s, lat, lam, hit = self._ground(T_field_camera)
+        d, xy, lam, hit = self._ground(T_field_camera)
+        s, lat = self.scene.to_row(xy[hit, 0], xy[hit, 1])
         colour = np.empty((d.shape[0], 3))
-        colour[hit] = ground_colour(self.scene, s[hit], lat[hit], lam[hit])
+        colour[hit] = ground_colour(self.scene, s, lat, lam[hit])
         colour[~hit] = sky_colour(d[~hit], self.scene.seed)
         out = np.zeros((self.valid.size, 3))
         out[self.valid] = colour
@@ -310,10 +313,21 @@ class Renderer:
         return image.reshape(self.camera.height, self.camera.width, 3)
 
     def truth(
-        self, T_field_camera: Rigid, rows_each_side: int, s_range: tuple[float, float]
+        self, T_field_camera: Rigid, T_field_base: Rigid, rows_each_side: int, extent: float
     ) -> NDArray[np.uint8]:
-        """Return the true label mask (height, width) of uint8 ids; see `FieldScene.labels`."""
-        _, s, lat, _, _ = self._ground(T_field_camera)
+        """Return the true label mask (height, width) of uint8 ids.
+
+        The labels are `FieldScene.labels` clipped, like the field map's `map` geometry, to
+        ground points whose x in the planar base frame (origin under the base, x along its
+        heading) lies in [0, extent].
+        """
+        _, xy, _, _ = self._ground(T_field_camera)
+        s, lat = self.scene.to_row(xy[:, 0], xy[:, 1])
+        yaw = T_field_base.rpy()[2]
+        base = T_field_base.translation
+        with np.errstate(invalid="ignore"):
+            ahead = (xy[:, 0] - base[0]) * math.cos(yaw) + (xy[:, 1] - base[1]) * math.sin(yaw)
+            keep = (ahead >= 0.0) & (ahead <= extent)
         out = np.zeros(self.valid.size, dtype=np.uint8)
-        out[self.valid] = self.scene.labels(s, lat, rows_each_side, s_range)
+        out[self.valid] = self.scene.labels(s, lat, rows_each_side, keep)
         return out.reshape(self.camera.height, self.camera.width)

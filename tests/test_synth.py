@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 import shapely
+import shapely.affinity
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -64,10 +65,9 @@ def test_slalom_poses_are_consistent():
     assert np.ptp(p.pitch) > 0
 
 
-def _shapely_labels(scene, xy, rows_each_side, s_range):
+def _shapely_labels(scene, xy, rows_each_side, clip):
     """Label field points with shapely polygons of densely sampled arcs: independent geometry."""
-    lo, hi = max(s_range[0], 0.0), min(s_range[1], scene.row_length)
-    s = np.linspace(lo, hi, 4001)
+    s = np.linspace(0.0, scene.row_length, 8001)
     out = np.zeros(len(xy), np.uint8)
     sp, half = scene.lane_spacing, scene.crop_width / 2
     n = rows_each_side
@@ -78,7 +78,7 @@ def _shapely_labels(scene, xy, rows_each_side, s_range):
         for j, (a, b) in enumerate(band):
             left = np.stack(scene.to_field(s, np.full_like(s, b)), 1)
             right = np.stack(scene.to_field(s[::-1], np.full_like(s, a)), 1)
-            poly = shapely.Polygon(np.vstack([left, right]))
+            poly = shapely.Polygon(np.vstack([left, right])).intersection(clip)
             inside = shapely.contains_xy(poly, xy[:, 0], xy[:, 1])
             out[inside & (out == 0)] = CROP if j == 0 else LANE
     return out
@@ -89,8 +89,7 @@ def test_truth_mask_matches_independent_geometry(camera):
     renderer = Renderer(scene, camera)
     p = Slalom().poses(scene, np.array([3.0]))
     T = p.rigid(0) @ MOUNT
-    s_range = (p.along[0], p.along[0] + 5.0)
-    mask = renderer.truth(T, 1, s_range)
+    mask = renderer.truth(T, p.rigid(0), 1, 5.0)
     assert set(np.unique(mask)) == {BACKGROUND, CROP, LANE}
     # Intersect each valid pixel's ray with the ground by hand and label it with shapely.
     uv = np.stack(np.meshgrid(np.arange(200.0), np.arange(150.0)), -1).reshape(-1, 2)
@@ -102,7 +101,11 @@ def test_truth_mask_matches_independent_geometry(camera):
     hits = c[:2] + d[down, :2] * (c[2] / -d[down, 2])[:, None]
     want = np.zeros(len(rays), np.uint8)
     idx = np.flatnonzero(valid)[down]
-    want[idx] = _shapely_labels(scene, hits, 1, s_range)
+    # The look-ahead: a 5 m x 20 m box ahead of the base, along its heading.
+    box = shapely.box(0.0, -10.0, 5.0, 10.0)
+    box = shapely.affinity.rotate(box, p.yaw[0], origin=(0, 0), use_radians=True)
+    box = shapely.affinity.translate(box, p.x[0], p.y[0])
+    want[idx] = _shapely_labels(scene, hits, 1, box)
     # Only pixels within ~1 mm of an edge may differ (a 1 cm wider crop row moves ~40).
     assert (want == CROP).sum() > 1000
     assert (mask.ravel() != want).sum() <= 0.001 * (want > 0).sum()
@@ -113,9 +116,9 @@ def test_truth_extent_and_rows(camera):
     renderer = Renderer(scene, camera)
     p = Slalom().poses(scene, np.array([2.0]))
     T = p.rigid(0) @ MOUNT
-    near = renderer.truth(T, 1, (p.along[0], p.along[0] + 2.0))
-    far = renderer.truth(T, 1, (p.along[0], p.along[0] + 5.0))
-    wide = renderer.truth(T, 2, (p.along[0], p.along[0] + 5.0))
+    near = renderer.truth(T, p.rigid(0), 1, 2.0)
+    far = renderer.truth(T, p.rigid(0), 1, 5.0)
+    wide = renderer.truth(T, p.rigid(0), 2, 5.0)
     assert (near > 0).sum() < (far > 0).sum() < (wide > 0).sum()
     assert np.all(far[near > 0] == near[near > 0])
     assert np.all(wide[far > 0] == far[far > 0])
@@ -128,7 +131,7 @@ def test_render_sky_ground_and_colours(camera):
     T = p.rigid(0) @ MOUNT
     image = renderer.render(T).astype(int)
     assert image.shape == (150, 200, 3)
-    mask = renderer.truth(T, 1, (p.along[0], p.along[0] + 5.0))
+    mask = renderer.truth(T, p.rigid(0), 1, 5.0)
     b, g, r = image[..., 0], image[..., 1], image[..., 2]
     # Outside the image circle: black; crop rows greener than lanes; the sky blue.
     assert np.all(image[~renderer.valid.reshape(150, 200)] == 0)
