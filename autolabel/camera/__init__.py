@@ -2,5 +2,6 @@
 
 from autolabel.camera.base import CameraModel, Pixels, Rays, pixel_grid
 from autolabel.camera.ocam import OcamCamera
+from autolabel.camera.pinhole import PinholeCamera
 
-__all__ = ["CameraModel", "OcamCamera", "Pixels", "Rays", "pixel_grid"]
+__all__ = ["CameraModel", "OcamCamera", "PinholeCamera", "Pixels", "Rays", "pixel_grid"]
