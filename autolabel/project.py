@@ -191,8 +191,8 @@ class Projector:
             dy += np.float32(oy)
             return _straight_rows(labeller, dx, dy, self._f[3][: len(dx)], self._b)
         xy = np.empty((len(dx), 2))
-        np.add(dx, ox, out=xy[:, 0])
-        np.add(dy, oy, out=xy[:, 1])
+        np.add(dx, np.float64(ox), out=xy[:, 0])  # a float64 scalar: the sum is float64
+        np.add(dy, np.float64(oy), out=xy[:, 1])
         with np.errstate(invalid="ignore"):
             labels = np.asarray(labeller.label(xy), dtype=np.uint8)
         if labels.shape != (len(dx),):
