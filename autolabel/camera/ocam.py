@@ -105,7 +105,9 @@ class OcamCamera:
         nums = [*self.pol, self.xc, self.yc, self.c, self.d, self.e, *(self.invpol or ())]
         if len(a) < 2 or not all(math.isfinite(x) for x in nums):
             raise CameraError(f"pol needs at least 2 finite numbers, got {self.pol!r}")
-        if a[0] >= 0:
+        if a[0] == 0:
+            raise CameraError("pol[0] is 0: zero focal length (pol[0] is minus the focal length)")
+        if a[0] > 0:
             raise CameraError(f"pol[0] must be negative (it is minus the focal length), got {a[0]}")
         if self.width <= 0 or self.height <= 0:
             raise CameraError(f"image size must be positive, got {self.width}x{self.height}")
