@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel, pixel_grid
+from autolabel.camera.pinhole import PinholeCamera
 from autolabel.errors import ProjectError
 from autolabel.ground import CROP, LANE, GroundLabeller, Labels, StraightRows
 from autolabel.transform import Rigid
@@ -92,11 +93,19 @@ class Projector:
     """
 
     def __init__(self, camera: CameraModel | RayGrid, R_ref_camera: F64 | Rigid | None = None):
-        grid = camera if isinstance(camera, RayGrid) else RayGrid.of(camera)
         rot = R_ref_camera.rotation if isinstance(R_ref_camera, Rigid) else R_ref_camera
         r = np.eye(3) if rot is None else np.asarray(rot, dtype=np.float64)
-        self.width, self.height = grid.width, grid.height
         self.R_ref_camera: F64 = r
+        self._plane = _ideal_pinhole(camera)
+        if self._plane is not None:
+            # An ideal pinhole's rays are linear in (u, v): no grid, see `_plane_offsets`.
+            self.width, self.height = int(camera.width), int(camera.height)
+            n = self.width * self.height
+            self._f = [np.empty(n, dtype=np.float32) for _ in range(4)]
+            self._b = [np.empty(n, dtype=np.bool_) for _ in range(5)]
+            return
+        grid = camera if isinstance(camera, RayGrid) else RayGrid.of(camera)
+        self.width, self.height = grid.width, grid.height
         index = np.flatnonzero(grid.valid)
         rays = grid.rays[index].astype(np.float64) @ r.T
         band = np.searchsorted(_BAND_EDGES, rays[:, 2], side="right").astype(np.int8)
@@ -114,7 +123,7 @@ class Projector:
     @property
     def n_valid(self) -> int:
         """Number of pixels with a ray."""
-        return len(self._index)
+        return self.width * self.height if self._plane is not None else len(self._index)
 
     def label(
         self, T_ground_camera: Rigid, labeller: GroundLabeller, out: Mask | None = None
@@ -133,6 +142,14 @@ class Projector:
                 f"the camera is {-h:.3f} m below the ground plane (height {h:.3f} m); "
                 "check the camera z in the rig and the pose's height"
             )
+        if self._plane is not None:
+            dx, dy = self._plane_offsets(T_ground_camera.rotation, h)
+            labels = self._label_offsets(labeller, T_ground_camera.translation, dx, dy)
+            labels = labels.reshape(self.height, self.width)
+            if out is None:
+                return labels
+            out[...] = labels
+            return out
         R_ground_ref = T_ground_camera.rotation @ self.R_ref_camera.T
         up = R_ground_ref[2]
         tilt = float(np.sqrt(max(0.0, 2.0 - 2.0 * up[2])))  # |up - e_z| = 2 sin(tilt / 2)
@@ -181,6 +198,32 @@ class Projector:
         dx *= dz
         dy *= dz
         return n, (dx, dy)
+
+    def _plane_offsets(self, R_ground_camera: F64, h: float) -> tuple[F32, F32]:
+        """Return the ground offsets of every pixel of an ideal pinhole (NaN: no hit).
+
+        The ray of pixel (u, v) is K^-1 (u, v, 1), so each ground-frame component is a row
+        term plus a column term: one broadcast add per component instead of a rotation.
+        """
+        fx, fy, cx, cy = self._plane
+        w, hgt = self.width, self.height
+        u = (np.arange(w, dtype=np.float64) - cx) / fx
+        v = (np.arange(hgt, dtype=np.float64) - cy) / fy
+        dz, dx, dy = (f.reshape(hgt, w) for f in self._f[:3])
+        for out, row in (
+            (dz, R_ground_camera[2]),
+            (dx, R_ground_camera[0]),
+            (dy, R_ground_camera[1]),
+        ):
+            col = (row[0] * u + row[2]).astype(np.float32)
+            np.add((row[1] * v).astype(np.float32)[:, None], col[None, :], out=out)
+        dz, dx, dy = (f.reshape(-1) for f in (dz, dx, dy))
+        miss = np.greater_equal(dz, np.float32(0.0), out=self._b[0])
+        np.copyto(dz, np.float32(np.nan), where=miss)
+        np.divide(np.float32(-h), dz, out=dz)
+        dx *= dz
+        dy *= dz
+        return dx, dy
 
     def _label_offsets(self, labeller: GroundLabeller, origin: F64, dx: F32, dy: F32) -> Labels:
         """Label ground points at `origin[:2] + (dx, dy)`; overwrites dx and dy."""
@@ -234,6 +277,19 @@ def _straight_rows(
     labels = lanes.view(np.uint8) * np.uint8(LANE)
     labels |= inside.view(np.uint8) * np.uint8(CROP)
     return labels
+
+
+def _ideal_pinhole(camera: CameraModel | RayGrid) -> tuple[float, float, float, float] | None:
+    """Return (fx, fy, cx, cy) of a distortion-free pinhole imaging every pixel, else None."""
+    if not isinstance(camera, PinholeCamera) or camera.model == "equidistant":
+        return None
+    if camera.model != "none" and any(camera.coeffs):
+        return None
+    w, h = camera.width, camera.height
+    corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
+    if not np.isfinite(camera.pixel_to_ray(corners)).all():
+        return None
+    return camera.fx, camera.fy, camera.cx, camera.cy
 
 
 _CACHE: OrderedDict[tuple[int, bytes], tuple[CameraModel, Projector]] = OrderedDict()

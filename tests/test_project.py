@@ -65,10 +65,12 @@ def test_fisheye_matches_rendered_truth(fisheye, T_ground_base):
     T = T_ground_base @ MOUNT
     mask = Projector(fisheye, MOUNT).label(T, ROWS)
     want = truth(fisheye, T, ROWS)
-    assert mask.shape == (240, 320) and mask.dtype == np.uint8
+    assert mask.shape == (240, 320)
+    assert mask.dtype == np.uint8
     for k in (BACKGROUND, CROP, LANE):
         assert iou(mask, want, k) >= 0.999
-    assert np.count_nonzero(want == CROP) > 1000 and np.count_nonzero(want == LANE) > 1000
+    assert np.count_nonzero(want == CROP) > 1000
+    assert np.count_nonzero(want == LANE) > 1000
 
 
 def test_generic_labeller_and_far_origin(fisheye):
@@ -91,7 +93,8 @@ def test_background_sky_outside_circle_and_beyond_extent(fisheye):
     rays = fisheye.pixel_to_ray(pixel_grid(320, 240))
     invalid = ~np.isfinite(rays[:, 0])
     up = np.isfinite(rays[:, 0]) & (MOUNT.rotate(rays)[:, 2] >= 0)
-    assert invalid.any() and up.any()
+    assert invalid.any()
+    assert up.any()
     assert not mask.reshape(-1)[invalid | up].any()
     near = StraightRows(1.25, 0.6125, 1, extent=1.0)
     assert np.count_nonzero(label_image(fisheye, T, near)) < np.count_nonzero(mask)
@@ -108,7 +111,9 @@ def test_level_and_tilted_paths_agree(fisheye):
 def test_label_image_reuses_rays_and_fills_out(fisheye):
     T = planar_pose(0.0, 0.3, 0.1) @ MOUNT
     first = label_image(fisheye, T, ROWS)
-    again = label_image(fisheye, planar_pose(5.0, 0.3, 0.1) @ MOUNT, StraightRows(1.25, 0.6125, 1, 10))
+    again = label_image(
+        fisheye, planar_pose(5.0, 0.3, 0.1) @ MOUNT, StraightRows(1.25, 0.6125, 1, 10)
+    )
     assert np.array_equal(first, label_image(fisheye, T, ROWS))
     assert np.count_nonzero(again) > 0
     out = np.full((240, 320), 7, np.uint8)
@@ -129,7 +134,8 @@ def test_resolution_does_not_move_edges():
 
 def test_ray_grid_is_float32_with_nan_outside(fisheye):
     grid = RayGrid.of(fisheye)
-    assert grid.rays.dtype == np.float32 and grid.rays.shape == (240 * 320, 3)
+    assert grid.rays.dtype == np.float32
+    assert grid.rays.shape == (240 * 320, 3)
     want = fisheye.pixel_to_ray(pixel_grid(320, 240))
     np.testing.assert_array_equal(np.isnan(grid.rays), np.isnan(want))
     ok = np.isfinite(want[:, 0])
