@@ -302,8 +302,9 @@ class OcamCamera:
         rho = self._slope[i]
         rho *= inc
         rho += self._table[i]
-        for _ in range(_NEWTON_STEPS):
-            rho = self._newton(rho, s, z)
+        with np.errstate(invalid="ignore", divide="ignore"):  # NaN rays stay NaN
+            for _ in range(_NEWTON_STEPS):
+                rho = self._newton(rho, s, z)
         np.copyto(s, 1.0, where=zero)
         k = np.divide(rho, s, out=rho)
         np.copyto(k, np.nan, where=bad)
