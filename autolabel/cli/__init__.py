@@ -19,6 +19,8 @@ def main() -> None:
 
 
 # Commands register here, one module each.
+from autolabel.cli.fieldmap import fieldmap  # noqa: E402
 from autolabel.cli.preview import preview  # noqa: E402
 
+main.add_command(fieldmap)
 main.add_command(preview)

@@ -1,0 +1,134 @@
+"""`autolabel fieldmap`: crop-row and lane polygons from a survey, and row-relative poses."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from autolabel.cli.common import progress, quiet_option, say
+from autolabel.fieldmap import DEFAULT_WINDOW
+from autolabel.fieldstage import Geometry, make_fieldmap
+from autolabel.rig import load_rig
+
+_DIR = click.Path(file_okay=False, exists=True, path_type=Path)
+
+
+@click.command()
+@click.argument(
+    "centrelines", required=False, type=click.Path(dir_okay=False, exists=True, path_type=Path)
+)
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Field map GeoJSON (WGS84) to write.",
+)
+@click.option(
+    "--dataset",
+    type=_DIR,
+    default=None,
+    help="Use this dataset's local frame, check the survey against its track, and add the "
+    "row-relative pose columns to its frames.parquet.",
+)
+@click.option(
+    "--from-track",
+    type=_DIR,
+    default=None,
+    help="No survey: take the rows from this dataset's own RTK track (straight, centred drives).",
+)
+@click.option(
+    "--lane-spacing",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Centre of one crop row to the next, m (default: rig, else 1.25).",
+)
+@click.option(
+    "--crop-width",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Crop row width, m (default: rig, else 0.49 x lane spacing).",
+)
+@click.option(
+    "--crop-fraction",
+    type=click.FloatRange(min=0, max=1, min_open=True, max_open=True),
+    default=None,
+    help="Crop row width as a fraction of the lane spacing.",
+)
+@click.option(
+    "--rows-each-side",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Unsurveyed rows generated on each side of a surveyed one (default: rig, else 1).",
+)
+@click.option(
+    "--rig",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="Rig file whose [field] table gives the defaults.",
+)
+@click.option(
+    "--plot",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="PNG plot of the map, with the dataset's track.",
+)
+@click.option(
+    "--window",
+    type=click.FloatRange(min=0, min_open=True),
+    default=DEFAULT_WINDOW,
+    show_default=True,
+    help="Length of centreline (m) fitted for the local row direction.",
+)
+@quiet_option
+def fieldmap(
+    centrelines: Path | None,
+    output: Path,
+    dataset: Path | None,
+    from_track: Path | None,
+    lane_spacing: float | None,
+    crop_width: float | None,
+    crop_fraction: float | None,
+    rows_each_side: int | None,
+    rig: Path | None,
+    plot: Path | None,
+    window: float,
+    quiet: bool,
+) -> None:
+    """Build the field map of CENTRELINES (a survey CSV/GeoJSON, or a field GeoJSON).
+
+    Crop rows are the centrelines buffered by half the crop width; lanes fill the ground
+    between neighbouring rows; unsurveyed neighbours are offsets of the surveyed rows. With
+    --dataset, every frame gets row, lateral_offset_m, heading_error_deg, along_row_m and
+    on_row columns.
+    """
+    if crop_width is not None and crop_fraction is not None:
+        raise click.UsageError("give --crop-width or --crop-fraction, not both")
+    if (centrelines is None) == (from_track is None):
+        raise click.UsageError("give CENTRELINES or --from-track DATASET (one of them)")
+    geometry = Geometry(lane_spacing, crop_width, crop_fraction, rows_each_side)
+    defaults = load_rig(rig).field if rig is not None else None
+    with progress(5, "fieldmap", quiet, unit="step") as advance:
+        summary = make_fieldmap(
+            centrelines,
+            output,
+            dataset=dataset,
+            from_track=from_track,
+            geometry=geometry,
+            rig=defaults,
+            window=window,
+            plot=plot,
+            advance=advance,
+        )
+    line = (
+        f"{output}: {summary['rows_surveyed']} surveyed and {summary['rows_generated']} "
+        f"generated rows, {summary['regions']} polygons (lane spacing "
+        f"{summary['lane_spacing_m']:g} m, crop width {summary['crop_width_m']:g} m)"
+    )
+    if "frames" in summary:
+        line += (
+            f"; {dataset}: {summary['posed']} of {summary['frames']} frames posed, "
+            f"{summary['on_row']} over a surveyed row"
+        )
+    say(quiet, line)
