@@ -217,10 +217,12 @@ class PinholeCamera:
             theta = np.arctan(np.hypot(xd, yd))
         else:
             rd = np.hypot(xd, yd)
-            t = np.minimum(rd * self._scale, _TABLE_SIZE - 1)
+            t = rd * self._scale
+            bad |= ~(t <= _TABLE_SIZE - 1 + EDGE_SLACK)
+            t[bad] = 0.0
+            np.minimum(t, _TABLE_SIZE - 1, out=t)
             i = np.minimum(t.astype(np.intp), _TABLE_SIZE - 2)
             theta = self._table[i] + (t - i) * (self._table[i + 1] - self._table[i])
-            bad |= rd * self._scale > _TABLE_SIZE - 1 + EDGE_SLACK
             if self.model == "equidistant":
                 theta = self._newton_equidistant(theta, rd)
                 with np.errstate(invalid="ignore", divide="ignore"):
