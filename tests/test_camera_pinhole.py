@@ -137,6 +137,17 @@ def test_bad_models_are_refused(args, message):
         PinholeCamera(*args)
 
 
+def radial_distorted(cam, theta):
+    """The distorted radius at incidence theta, radial terms only (OpenCV's formulas)."""
+    c = cam.coeffs
+    if cam.model == "equidistant":
+        return theta * (1 + c[0] * theta**2 + c[1] * theta**4 + c[2] * theta**6 + c[3] * theta**8)
+    r2 = math.tan(min(theta, math.radians(89.9))) ** 2
+    num = 1 + c[0] * r2 + c[1] * r2**2 + c[4] * r2**3
+    den = 1 + (c[5] * r2 + c[6] * r2**2 + c[7] * r2**3 if len(c) == 8 else 0)
+    return math.sqrt(r2) * num / den
+
+
 @st.composite
 def distorted(draw):
     k1 = draw(st.floats(-0.3, 0.3))
@@ -164,6 +175,9 @@ def test_property_round_trip_and_opencv(cam, seed):
     rays = cam.pixel_to_ray(uv)
     ok = np.isfinite(rays[:, 0])
     assert np.abs(cam.ray_to_pixel(rays[ok]) - uv[ok]).max(initial=0) <= 1e-6
+    # Only pixels beyond the fold-over (radially, with slack for tangential terms) are NaN.
+    rd = np.hypot((uv[:, 0] - cam.cx) / cam.fx, (uv[:, 1] - cam.cy) / cam.fy)
+    assert (rd[~ok] >= 0.98 * radial_distorted(cam, cam.incidence_limit)).all()
     k = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]])
     front = rays[ok][rays[ok][:, 2] > 1e-3]
     if cam.model == "equidistant":
