@@ -1,15 +1,32 @@
 import math
 
+import cv2
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import shapely
 import shapely.affinity
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
 
 from autolabel.camera import OcamCamera
+from autolabel.camera.formats import load_camera
+from autolabel.geo import LocalFrame
 from autolabel.ground import BACKGROUND, CROP, LANE
+from autolabel.msgdefs import bundled_types
+from autolabel.rig import load_rig
+from autolabel.survey import read_centrelines
 from autolabel.synth import FieldScene, Renderer, Slalom, value_noise
+from autolabel.synth_record import (
+    FIX_TOPIC,
+    HEADING_TOPIC,
+    IMAGE_TOPIC,
+    SynthConfig,
+    SynthError,
+    write_synthetic,
+)
 from autolabel.transform import camera_mount
 
 MOUNT = camera_mount([0.3, 0.0, 1.0], [0.0, math.radians(22.5), 0.0])
@@ -167,3 +184,120 @@ def test_bad_scene():
         FieldScene(crop_width=1.3)
     with pytest.raises(ValueError, match="too tight"):
         FieldScene(radius=5.0)
+
+
+# --- the recording -------------------------------------------------------------------------
+
+
+def _small(**kw):
+    base = {"frames": 3, "width": 96, "height": 72, "scene": FieldScene(rows=4)}
+    return SynthConfig(**{**base, **kw})
+
+
+def _messages(path, raw=False):
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    ts.register(bundled_types(2))
+    out = {}
+    with AnyReader([path], default_typestore=ts) as reader:
+        for conn, t, data in reader.messages():
+            msg = bytes(data) if raw else reader.deserialize(data, conn.msgtype)
+            out.setdefault(conn.topic, []).append((t, conn.msgtype, msg))
+    return out
+
+
+@pytest.mark.parametrize("container", ["mcap", "db3", "ros1"])
+def test_recording_reads_back(tmp_path, container):
+    rec = write_synthetic(tmp_path / "demo", _small(container=container))
+    assert rec.recording.exists()
+    msgs = _messages(rec.recording)
+    assert sorted(msgs) == sorted([FIX_TOPIC, HEADING_TOPIC, IMAGE_TOPIC])
+    images = msgs[IMAGE_TOPIC]
+    assert len(images) == 3
+    assert images[0][1] == "sensor_msgs/msg/CompressedImage"
+    decoded = cv2.imdecode(np.asarray(images[0][2].data), cv2.IMREAD_COLOR)
+    assert decoded.shape == (72, 96, 3)
+    truth = pq.read_table(rec.truth / "poses.parquet").to_pandas()
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, _, m in images]
+    assert stamps == truth.stamp_ns.tolist()
+    assert all(t > s for (t, _, _), s in zip(images, stamps, strict=True))  # received later
+    # 10 Hz fixes and attitude, covering the frames with half a second to spare.
+    fixes = msgs[FIX_TOPIC]
+    assert fixes[0][1] == "sensor_msgs/msg/NavSatFix"
+    fix_t = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, _, m in fixes]
+    assert fix_t[0] < stamps[0] - 4 * 10**8
+    assert fix_t[-1] > stamps[-1] + 4 * 10**8
+    np.testing.assert_allclose(np.diff(fix_t), 10**8, atol=2)
+    assert len(msgs[HEADING_TOPIC]) == len(fixes)
+    for i in range(3):
+        mask = cv2.imread(str(rec.truth / truth.mask_path[i]), cv2.IMREAD_UNCHANGED)
+        assert mask.shape == (72, 96)
+        assert mask.dtype == np.uint8
+
+
+def test_noise_free_recording_is_exact(tmp_path):
+    c = _small(position_noise=0.0, heading_noise=0.0, survey_noise=0.0)
+    rec = write_synthetic(tmp_path / "demo", c)
+    frame = LocalFrame.enu(*c.datum)
+    scene = c.field_scene()
+    msgs = _messages(rec.recording)
+    t0 = c.start_ns
+    for _, _, m in msgs[FIX_TOPIC][:5]:
+        t = (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec - t0) / 1e9
+        p = c.drive.poses(scene, np.array([t]))
+        antenna = p.rigid(0).apply(c.antenna_xyz)
+        got = frame.to_local(m.latitude, m.longitude, m.altitude)[0]
+        np.testing.assert_allclose(got, antenna, atol=1e-6)  # NavSatFix holds float64 degrees
+    for _, _, m in msgs[HEADING_TOPIC][:5]:
+        t = (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec - t0) / 1e9
+        p = c.drive.poses(scene, np.array([t]))
+        # Septentrio AttEuler: degrees clockwise from north, NED pitch (positive nose up).
+        assert 90.0 - m.heading == pytest.approx(math.degrees(p.yaw[0]), abs=1e-4)
+        assert -m.pitch == pytest.approx(math.degrees(p.pitch[0]), abs=1e-4)
+        assert m.roll == pytest.approx(math.degrees(p.roll[0]), abs=1e-4)
+    (row,) = read_centrelines(rec.centrelines)
+    xy = frame.to_local(row.lat, row.lon, row.alt)
+    s, lat = scene.to_row(xy[:, 0], xy[:, 1])
+    # The CSV holds 10 decimals of a degree: 11 micrometres.
+    np.testing.assert_allclose(lat, 0.0, atol=2e-5)
+    np.testing.assert_allclose(np.diff(s), 0.25, atol=3e-5)
+    assert s[0] == pytest.approx(0.0, abs=2e-5)
+    assert s[-1] == pytest.approx(scene.row_length, abs=2e-5)
+
+
+def test_rig_and_calibration_load(tmp_path):
+    c = _small()
+    rec = write_synthetic(tmp_path / "demo", c)
+    rig = load_rig(rec.rig)
+    assert rig.camera.intrinsics == rec.calibration.resolve()
+    np.testing.assert_allclose(rig.camera.T_base_camera.matrix(), MOUNT.matrix(), atol=1e-12)
+    assert rig.gnss.baseline_yaw == 0.0
+    assert rig.field.lane_spacing == c.scene.lane_spacing
+    # The file cannot hold the image circle (the loaded model extends past it), so compare
+    # rays inside it.
+    cam = load_camera(rec.calibration)
+    uv = np.array([[48.0, 36.0], [20.0, 36.0], [70.0, 60.0]])
+    np.testing.assert_allclose(cam.pixel_to_ray(uv), c.camera().pixel_to_ray(uv), atol=1e-9)
+
+
+def test_noise_is_seeded(tmp_path):
+    a = write_synthetic(tmp_path / "a", _small(seed=5))
+    b = write_synthetic(tmp_path / "b", _small(seed=5))
+    c = write_synthetic(tmp_path / "c", _small(seed=6))
+    assert a.centrelines.read_bytes() == b.centrelines.read_bytes()
+    assert a.centrelines.read_bytes() != c.centrelines.read_bytes()
+    ma, mb, mc = (_messages(r.recording, raw=True) for r in (a, b, c))
+    assert ma == mb
+    assert ma[FIX_TOPIC] != mc[FIX_TOPIC]
+    assert ma[IMAGE_TOPIC] != mc[IMAGE_TOPIC]  # the pixel noise
+    ta, tc = (pq.read_table(r.truth / "poses.parquet") for r in (a, c))
+    assert ta.equals(tc)  # the truth does not depend on the noise
+
+
+def test_synth_errors(tmp_path):
+    with pytest.raises(SynthError, match="container 'zip': expected one of"):
+        SynthConfig(container="zip")
+    with pytest.raises(SynthError, match="position_noise must be >= 0"):
+        SynthConfig(position_noise=-1.0)
+    write_synthetic(tmp_path / "demo", _small(frames=1))
+    with pytest.raises(SynthError, match="exists already; give an empty folder"):
+        write_synthetic(tmp_path / "demo", _small(frames=1))
