@@ -142,14 +142,15 @@ class Projector:
                 f"the camera is {-h:.3f} m below the ground plane (height {h:.3f} m); "
                 "check the camera z in the rig and the pose's height"
             )
+        mask = np.zeros((self.height, self.width), np.uint8) if out is None else out
+        if out is not None:
+            mask[...] = 0
         if self._plane is not None:
-            dx, dy = self._plane_offsets(T_ground_camera.rotation, h)
-            labels = self._label_offsets(labeller, T_ground_camera.translation, dx, dy)
-            labels = labels.reshape(self.height, self.width)
-            if out is None:
-                return labels
-            out[...] = labels
-            return out
+            window, (dx, dy) = self._plane_offsets(T_ground_camera.rotation, h)
+            if dx.size:
+                labels = self._label_offsets(labeller, T_ground_camera.translation, dx, dy)
+                mask[window] = labels.reshape(mask[window].shape)
+            return mask
         R_ground_ref = T_ground_camera.rotation @ self.R_ref_camera.T
         up = R_ground_ref[2]
         tilt = float(np.sqrt(max(0.0, 2.0 - 2.0 * up[2])))  # |up - e_z| = 2 sin(tilt / 2)
@@ -158,11 +159,8 @@ class Projector:
         else:
             n, (dx, dy) = self._tilted(R_ground_ref, h, tilt)
         labels = self._label_offsets(labeller, T_ground_camera.translation, dx, dy)
-        mask = np.zeros(self.width * self.height, np.uint8) if out is None else out.reshape(-1)
-        if out is not None:
-            mask[:] = 0
-        mask[self._index[:n]] = labels
-        return mask.reshape(self.height, self.width)
+        mask.reshape(-1)[self._index[:n]] = labels
+        return mask
 
     def _level(self, R_ground_ref: F64, h: float) -> tuple[int, tuple[F32, F32]]:
         """Return the ground offsets (from the camera) of the stored footprint, rotated."""
@@ -199,31 +197,40 @@ class Projector:
         dy *= dz
         return n, (dx, dy)
 
-    def _plane_offsets(self, R_ground_camera: F64, h: float) -> tuple[F32, F32]:
-        """Return the ground offsets of every pixel of an ideal pinhole (NaN: no hit).
+    def _plane_offsets(
+        self, R_ground_camera: F64, h: float
+    ) -> tuple[tuple[slice, slice], tuple[F32, F32]]:
+        """Return the ground offsets of an ideal pinhole's pixels (NaN: no hit).
 
-        The ray of pixel (u, v) is K^-1 (u, v, 1), so each ground-frame component is a row
-        term plus a column term: one broadcast add per component instead of a rotation.
+        The ray of pixel (u, v) is K^-1 (u, v, 1), so each ground-frame component is a column
+        term plus a row term: one broadcast add each instead of a rotation. Both terms are
+        linear, so the pixels that can look down form one window of rows and columns: only
+        that window is computed (the window's slices are returned with the offsets).
         """
         fx, fy, cx, cy = self._plane
-        w, hgt = self.width, self.height
-        u = (np.arange(w, dtype=np.float64) - cx) / fx
-        v = (np.arange(hgt, dtype=np.float64) - cy) / fy
-        dz, dx, dy = (f.reshape(hgt, w) for f in self._f[:3])
-        for out, row in (
-            (dz, R_ground_camera[2]),
-            (dx, R_ground_camera[0]),
-            (dy, R_ground_camera[1]),
-        ):
-            col = (row[0] * u + row[2]).astype(np.float32)
-            np.add((row[1] * v).astype(np.float32)[:, None], col[None, :], out=out)
-        dz, dx, dy = (f.reshape(-1) for f in (dz, dx, dy))
-        miss = np.greater_equal(dz, np.float32(0.0), out=self._b[0])
+        u = (np.arange(self.width, dtype=np.float64) - cx) / fx
+        v = (np.arange(self.height, dtype=np.float64) - cy) / fy
+        terms = [(row[0] * u + row[2], row[1] * v) for row in R_ground_camera]
+        zu, zv = terms[2]
+        rows = np.flatnonzero(zv + zu.min() < 0)
+        cols = np.flatnonzero(zu + zv.min() < 0)
+        if rows.size == 0 or cols.size == 0:
+            empty = np.empty(0, np.float32)
+            return (slice(0, 0), slice(0, 0)), (empty, empty)
+        window = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        shape = (rows[-1] + 1 - rows[0], cols[-1] + 1 - cols[0])
+        n = shape[0] * shape[1]
+        dx, dy, dz = (f[:n].reshape(shape) for f in self._f[:3])
+        for out, (tu, tv) in zip((dx, dy, dz), terms, strict=True):
+            col = tu[window[1]].astype(np.float32)
+            np.add(tv[window[0]].astype(np.float32)[:, None], col[None, :], out=out)
+        dx, dy, dz = (a.reshape(-1) for a in (dx, dy, dz))
+        miss = np.greater_equal(dz, np.float32(0.0), out=self._b[0][:n])
         np.copyto(dz, np.float32(np.nan), where=miss)
         np.divide(np.float32(-h), dz, out=dz)
         dx *= dz
         dy *= dz
-        return dx, dy
+        return window, (dx, dy)
 
     def _label_offsets(self, labeller: GroundLabeller, origin: F64, dx: F32, dy: F32) -> Labels:
         """Label ground points at `origin[:2] + (dx, dy)`; overwrites dx and dy."""
