@@ -81,8 +81,12 @@ def test_write_ocam_calib_round_trips_bit_for_bit(tmp_path):
     cam = dataclasses.replace(cam, xc=239.123456789012345, c=1.0 + 1e-13)
     write_ocam_calib(cam, tmp_path / "out" / "calib_results.txt")
     back = load_camera(tmp_path / "out" / "calib_results.txt")
-    # calib_results.txt has no field for the valid region: it is derived again on reading
-    assert dataclasses.replace(back, max_incidence=cam.max_incidence) == cam
+    assert back == cam  # the 95 deg image circle travels in a trailing comment
+    text = (tmp_path / "out" / "calib_results.txt").read_text()
+    assert text.rstrip().endswith("rad (95 deg from the optical axis)")
+    untagged = write(tmp_path, "untagged.txt", text[: text.index("#autolabel")])
+    derived = load_camera(untagged)  # without it, the valid region reaches the image corners
+    assert derived.max_incidence == derived.incidence_limit > cam.max_incidence
     # without invpol one is fitted, and the file stays readable by the toolbox's layout
     no_inv = dataclasses.replace(cam, invpol=None)
     write_ocam_calib(no_inv, tmp_path / "b.txt")

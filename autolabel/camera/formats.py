@@ -19,6 +19,7 @@ docs/cameras.md.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -71,6 +72,11 @@ def load_camera(path: str | Path) -> Camera:
 
 
 # --- OcamCalib calib_results.txt --------------------------------------------------------
+
+
+_VALID_TAG = "#autolabel valid region: max_incidence"
+"""A comment after the OcamCalib data (other readers stop before it) carrying the valid region."""
+_VALID_RE = re.compile(r"^#autolabel valid region: max_incidence (\S+) rad", re.MULTILINE)
 
 
 def _numeric_lines(text: str) -> list[tuple[int, list[str]]] | None:
@@ -132,7 +138,9 @@ def _parse_ocam_calib(text: str) -> OcamCamera:
         raise CameraError(
             f"line {blocks['size'][0]} (size): height and width must be positive whole numbers"
         )
-    return OcamCamera(pol, xc, yc, c, d, e, int(width), int(height), invpol or None)
+    found = _VALID_RE.search(text)
+    max_inc = float(found.group(1)) if found else math.inf
+    return OcamCamera(pol, xc, yc, c, d, e, int(width), int(height), invpol or None, max_inc)
 
 
 def write_ocam_calib(camera: OcamCamera, path: str | Path) -> None:
@@ -160,6 +168,11 @@ def write_ocam_calib(camera: OcamCamera, path: str | Path) -> None:
         '#image size: "height" and "width"\n\n'
         f"{camera.height} {camera.width}\n\n"
     )
+    if camera.max_incidence < camera.incidence_limit:  # narrower than the calibration allows
+        text += (
+            f"{_VALID_TAG} {camera.max_incidence!r} rad "
+            f"({math.degrees(camera.max_incidence):.6g} deg from the optical axis)\n"
+        )
     write_bytes(path, text.encode())
 
 

@@ -19,8 +19,10 @@ def main() -> None:
 
 
 # Commands register here, one module each.
+from autolabel.cli.camera import camera  # noqa: E402
 from autolabel.cli.fieldmap import fieldmap  # noqa: E402
 from autolabel.cli.preview import preview  # noqa: E402
 
+main.add_command(camera)
 main.add_command(fieldmap)
 main.add_command(preview)
