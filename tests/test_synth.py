@@ -2,6 +2,7 @@ import math
 
 import cv2
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import shapely
@@ -13,12 +14,14 @@ from rosbags.typesys import Stores, get_typestore
 
 from autolabel.camera import OcamCamera
 from autolabel.camera.formats import load_camera
+from autolabel.dataset import FRAMES, VIEWS, Dataset, write_png
 from autolabel.geo import LocalFrame
 from autolabel.ground import BACKGROUND, CROP, LANE
 from autolabel.msgdefs import bundled_types
 from autolabel.rig import load_rig
 from autolabel.survey import read_centrelines
 from autolabel.synth import FieldScene, Renderer, Slalom, value_noise
+from autolabel.synth_eval import load_scene, score, true_row_angle
 from autolabel.synth_record import (
     FIX_TOPIC,
     HEADING_TOPIC,
@@ -301,3 +304,75 @@ def test_synth_errors(tmp_path):
     write_synthetic(tmp_path / "demo", _small(frames=1))
     with pytest.raises(SynthError, match="exists already; give an empty folder"):
         write_synthetic(tmp_path / "demo", _small(frames=1))
+
+
+# --- scoring -------------------------------------------------------------------------------
+
+
+def _truth_as_dataset(rec, root):
+    """A dataset whose masks and pose columns are the truth itself."""
+    truth = pq.read_table(rec.truth / "poses.parquet").to_pandas()
+    ds = Dataset(root)
+    ds.update_manifest(stages={})
+    rows = []
+    for i, r in truth.iterrows():
+        mask = cv2.imread(str(rec.truth / r.mask_path), cv2.IMREAD_UNCHANGED)
+        write_png(ds.path(f"masks/d/{i}.png"), mask)
+        rows.append(
+            {
+                "frame_id": i,
+                "stamp_ns": r.stamp_ns,
+                "mask_path": f"masks/d/{i}.png",
+                "lateral_offset_m": r.lateral_offset_m,
+                "heading_error_deg": r.heading_error_deg,
+            }
+        )
+    ds.write(FRAMES, pa.Table.from_pylist(rows))
+    return ds, truth
+
+
+def test_score_of_the_truth_is_perfect_and_errors_count(tmp_path):
+    rec = write_synthetic(tmp_path / "demo", _small(frames=2, width=160, height=120))
+    ds, truth = _truth_as_dataset(rec, tmp_path / "ds")
+    s = score(ds.root, rec.truth)
+    assert s.frames == 2
+    assert s.iou_crop == 1.0
+    assert s.mean_iou == 1.0
+    assert s.lateral_rms_m == 0.0
+    # Turn 10 crop pixels of frame 0 into lane: crop IoU = (n - 10) / n, lane n' / (n' + 10).
+    masks = [cv2.imread(str(rec.truth / p), cv2.IMREAD_UNCHANGED) for p in truth.mask_path]
+    n_crop = sum(int((m == CROP).sum()) for m in masks)
+    n_lane = sum(int((m == LANE).sum()) for m in masks)
+    m0 = masks[0].copy()
+    vs, us = np.nonzero(m0 == CROP)
+    m0[vs[:10], us[:10]] = LANE
+    write_png(ds.path("masks/d/0.png"), m0)
+    frames = ds.read(FRAMES).to_pandas()
+    frames["lateral_offset_m"] += [0.03, -0.03]
+    ds.write(FRAMES, pa.Table.from_pandas(frames, preserve_index=False))
+    s = score(ds.root, rec.truth)
+    assert s.iou_crop == pytest.approx((n_crop - 10) / n_crop)
+    assert s.iou_lane == pytest.approx(n_lane / (n_lane + 10))
+    assert s.lateral_rms_m == pytest.approx(0.03)
+
+
+def test_score_views_against_the_true_row_angle(tmp_path):
+    rec = write_synthetic(tmp_path / "demo", _small(frames=1))
+    ds, truth = _truth_as_dataset(rec, tmp_path / "ds")
+    scene, _ = load_scene(rec.truth)
+    pose = truth.iloc[0].to_dict()
+    # A level view straight ahead sees the row at minus the heading error (plus what the
+    # base's roll and pitch do to its projected axis, which is tiny for a level view).
+    level = {"yaw_deg": 0.0, "pitch_deg": 0.0, "roll_deg": 0.0}
+    want = -pose["heading_error_deg"]
+    assert math.degrees(true_row_angle(scene, pose, level)) == pytest.approx(want, abs=0.05)
+    yawed = {"yaw_deg": 20.0, "pitch_deg": 0.0, "roll_deg": 0.0}
+    assert math.degrees(true_row_angle(scene, pose, yawed)) == pytest.approx(want - 20, abs=0.05)
+    rows = [
+        {"view_id": 0, "frame_id": 0, "row_angle_deg": want - 20 + 1.0, **yawed},
+        {"view_id": 1, "frame_id": 0, "row_angle_deg": want - 1.0, **level},
+    ]
+    ds.write(VIEWS, pa.Table.from_pylist(rows))
+    s = score(ds.root, rec.truth)
+    assert s.views == 2
+    assert s.row_angle_max_deg == pytest.approx(1.0, abs=0.06)
