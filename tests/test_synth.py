@@ -275,11 +275,11 @@ def test_rig_and_calibration_load(tmp_path):
     np.testing.assert_allclose(rig.camera.T_base_camera.matrix(), MOUNT.matrix(), atol=1e-12)
     assert rig.gnss.baseline_yaw == 0.0
     assert rig.field.lane_spacing == c.scene.lane_spacing
-    # The file cannot hold the image circle (the loaded model extends past it), so compare
-    # rays inside it.
+    # The same rays, and the same image circle (pixel (10, 36) lies outside it).
     cam = load_camera(rec.calibration)
-    uv = np.array([[48.0, 36.0], [20.0, 36.0], [70.0, 60.0]])
+    uv = np.array([[48.0, 36.0], [10.0, 36.0], [70.0, 60.0]])
     np.testing.assert_allclose(cam.pixel_to_ray(uv), c.camera().pixel_to_ray(uv), atol=1e-9)
+    assert np.isnan(cam.pixel_to_ray(uv)[1]).all()
 
 
 def test_noise_is_seeded(tmp_path):
