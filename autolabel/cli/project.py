@@ -1,0 +1,185 @@
+"""`autolabel project`: ground-projected label masks, for a dataset or for one image."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import click
+
+from autolabel.cli.common import default_jobs, jobs_option, progress, quiet_option, say
+from autolabel.dataset import FRAMES, Dataset
+from autolabel.errors import ProjectError
+from autolabel.project_stage import GEOMETRIES, project_dataset, project_image
+
+_SINGLE = ("camera", "camera_xyz", "camera_rpy", "output")
+"""Options single-image mode needs."""
+_SINGLE_ONLY = (
+    "camera",
+    "camera_xyz",
+    "camera_rpy",
+    "lateral_offset",
+    "yaw",
+    "lane_spacing",
+    "crop_width",
+    "rows_each_side",
+    "output",
+)
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+@click.command()
+@click.argument("target", type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "--field",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="Field map GeoJSON or centreline survey (default: the fieldmap stage's).",
+)
+@click.option(
+    "--geometry",
+    type=click.Choice(GEOMETRIES),
+    default="local",
+    show_default=True,
+    help="local: straight rows at the nearest row (the paper's); map: the curved polygons.",
+)
+@click.option(
+    "--extent",
+    type=float,
+    default=None,
+    help="Look-ahead of the labels, m (default: the rig's, else 5).",
+)
+@click.option(
+    "--attitude", is_flag=True, help="Apply the measured roll and pitch (default: level robot)."
+)
+@click.option(
+    "--overlay",
+    "overlay",
+    is_flag=False,
+    flag_value="",
+    default=None,
+    help="Also write colour overlays (dataset: overlays/...; one image: --overlay OUT.png).",
+)
+@click.option("--overwrite", is_flag=True, help="Redo every mask, even with other parameters.")
+@jobs_option
+@click.option(
+    "--camera",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="One image: its calibration file.",
+)
+@click.option(
+    "--camera-xyz",
+    type=float,
+    nargs=3,
+    default=None,
+    help="One image: camera position X Y Z in the base frame, m.",
+)
+@click.option(
+    "--camera-rpy",
+    type=float,
+    nargs=3,
+    default=None,
+    help="One image: camera roll pitch yaw in the base frame, deg (positive pitch down).",
+)
+@click.option(
+    "--lateral-offset",
+    type=float,
+    default=None,
+    help="One image: the base's y in the row frame, m (positive left of the row) [0].",
+)
+@click.option(
+    "--yaw",
+    type=float,
+    default=None,
+    help="One image: robot heading relative to the row, deg (positive left) [0].",
+)
+@click.option("--lane-spacing", type=float, default=None, help="One image: row to row, m [1.25].")
+@click.option(
+    "--crop-width",
+    type=float,
+    default=None,
+    help="One image: crop row width, m [0.49 x lane spacing].",
+)
+@click.option(
+    "--rows-each-side",
+    type=int,
+    default=None,
+    help="One image: rows beside the one under the robot [1].",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="One image: the mask PNG to write.",
+)
+@quiet_option
+def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None:
+    """Label every pixel by the field-map region its ray hits on the ground.
+
+    TARGET is a dataset folder (masks/ for every posed frame, columns added to
+    frames.parquet; resumable), or one IMAGE with --camera, --camera-xyz, --camera-rpy and -o.
+    """
+    if target.is_dir():
+        given = [_flag(k) for k in _SINGLE_ONLY if options[k] is not None]
+        if given:
+            raise ProjectError(f"{given[0]} is for one image; TARGET {target} is a dataset")
+        if options["overlay"]:
+            raise ProjectError("--overlay takes no file name for a dataset (overlays/...)")
+        with progress(_frames(target), "project", quiet, unit="frame") as advance:
+            counts = project_dataset(
+                target,
+                field=options["field"],
+                geometry=options["geometry"],
+                extent=options["extent"],
+                attitude=options["attitude"],
+                overlay=options["overlay"] is not None,
+                jobs=default_jobs(jobs),
+                advance=advance,
+                overwrite=options["overwrite"],
+            )
+        say(
+            quiet,
+            f"project: {counts['projected']} masks written, {counts['reused']} up to date, "
+            f"{counts['skipped_no_pose']} frames without a pose skipped -> {target / 'masks'}",
+        )
+        return
+    for k in ("field", "attitude", "overwrite"):
+        if options[k]:
+            raise ProjectError(f"{_flag(k)} is for a dataset; TARGET {target} is one image")
+    missing = [_flag(k) for k in _SINGLE if options[k] is None]
+    if missing:
+        raise ProjectError(f"one image needs {', '.join(missing)} (see --help)")
+    if options["overlay"] == "":
+        raise ProjectError("--overlay needs a file name for one image: --overlay OUT.png")
+    xyz = options["camera_xyz"]
+    fractions = project_image(
+        target,
+        options["camera"],
+        options["output"],
+        camera_xyz=xyz,
+        camera_rpy=[math.radians(a) for a in options["camera_rpy"]],
+        lateral_offset=options["lateral_offset"] or 0.0,
+        yaw=math.radians(options["yaw"] or 0.0),
+        lane_spacing=1.25 if options["lane_spacing"] is None else options["lane_spacing"],
+        crop_width=options["crop_width"],
+        rows_each_side=1 if options["rows_each_side"] is None else options["rows_each_side"],
+        extent=5.0 if options["extent"] is None else options["extent"],
+        overlay=options["overlay"],
+    )
+    say(
+        quiet,
+        f"project: {options['output']} (crop {fractions[1]:.1%}, lane {fractions[2]:.1%})",
+    )
+
+
+def _frames(root: Path) -> int | None:
+    ds = Dataset(root)
+    if not ds.path(FRAMES).is_file():
+        return None
+    return int(ds.read(FRAMES).num_rows)

@@ -1,0 +1,337 @@
+"""The project stage: a label mask for every posed frame of a dataset, in parallel, resumably.
+
+Per frame the work is one pure function of the frame's pose (`frame_mask`); worker processes
+each hold the camera's `Projector` and the field map, built once. Masks are written as PNG
+(uint8 ids, the frame's size) to `masks/<recording>/<frame_id>.png` atomically, so a mask
+that exists is complete. frames.parquet gains `mask_path`, the label fractions and the
+row-relative pose columns of the field map; the stage's parameters go into dataset.json.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import cv2
+import numpy as np
+import pyarrow as pa
+
+from autolabel.camera.base import CameraModel
+from autolabel.camera.formats import load_camera
+from autolabel.dataset import FRAMES, Dataset, read_png, replace_columns, write_bytes, write_png
+from autolabel.errors import ProjectError
+from autolabel.fieldio import add_row_pose, check_track, load_field
+from autolabel.fieldmap import DEFAULT_WINDOW, FieldMap
+from autolabel.geo import LocalFrame
+from autolabel.ground import Ground, StraightRows, planar_pose
+from autolabel.preview import overlay as tint
+from autolabel.preview import to_bgr8
+from autolabel.project import Mask, Projector, label_fractions, label_image
+from autolabel.transform import Rigid, camera_mount
+
+STAGE = "project"
+GEOMETRIES = ("local", "map")
+FRACTION_COLUMNS = ("background_fraction", "crop_fraction", "lane_fraction")
+
+
+class Pose(NamedTuple):
+    """A frame's base pose in the dataset's local frame: metres and radians (ENU yaw)."""
+
+    x: float
+    y: float
+    yaw: float
+    roll: float = 0.0
+    pitch: float = 0.0
+
+
+class Task(NamedTuple):
+    """One frame's work: where its files are and its pose."""
+
+    index: int
+    pose: Pose
+    image: Path
+    mask: Path
+    overlay: Path | None
+    reuse: bool
+    """The mask exists and is up to date: only read it back for its fractions."""
+
+
+def dataset_camera(ds: Dataset) -> tuple[CameraModel, Rigid, dict[str, Any]]:
+    """Return a dataset's camera model, `T_base_camera` and manifest camera entry."""
+    entry = ds.manifest().get("camera")
+    try:
+        intrinsics = ds.path(entry["intrinsics"])
+        xyz = [float(a) for a in entry["xyz"]]
+        rpy = [math.radians(float(a)) for a in entry["rpy_deg"]]
+    except (KeyError, TypeError, ValueError) as err:
+        raise ProjectError(
+            f"{ds.manifest_path}: no usable 'camera' entry (intrinsics, xyz, rpy_deg); "
+            "re-run 'autolabel extract'"
+        ) from err
+    if not xyz[2] > 0:
+        raise ProjectError(
+            f"{ds.manifest_path}: camera z {xyz[2]} m: the camera must be above the ground; "
+            "fix [camera].xyz in the rig and re-run 'autolabel extract'"
+        )
+    return load_camera(intrinsics), camera_mount(xyz, rpy), entry
+
+
+def ground_for(fmap: FieldMap, pose: Pose, params: dict[str, Any]) -> Ground:
+    """Return the ground a frame's camera sees: the field map's, tilted by the attitude."""
+    ground = fmap.ground(
+        pose.x,
+        pose.y,
+        pose.yaw,
+        geometry=params["geometry"],
+        extent=params["extent_m"],
+        window=params["window_m"],
+    )
+    if not params["attitude"]:
+        return ground
+    tilt = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [pose.roll, pose.pitch, 0.0])
+    return Ground(ground.T_ground_base @ tilt, ground.labeller)
+
+
+def frame_mask(
+    projector: Projector, T_base_camera: Rigid, fmap: FieldMap, pose: Pose, params: dict[str, Any]
+) -> Mask:
+    """Return one frame's (H, W) uint8 mask: a pure function of its pose."""
+    ground = ground_for(fmap, pose, params)
+    return projector.label(ground.T_ground_base @ T_base_camera, ground.labeller)
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init(
+    camera: CameraModel, T_base_camera: Rigid, fmap: FieldMap, params: dict[str, Any]
+) -> None:
+    cv2.setNumThreads(1)
+    _WORKER.update(
+        projector=Projector(camera, T_base_camera), mount=T_base_camera, field=fmap, params=params
+    )
+
+
+def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
+    if task.reuse:
+        return task.index, label_fractions(read_png(task.mask))
+    w = _WORKER
+    mask = frame_mask(w["projector"], w["mount"], w["field"], task.pose, w["params"])
+    write_png(task.mask, mask)
+    if task.overlay is not None:
+        image = to_bgr8(read_png(task.image))
+        _, jpg = cv2.imencode(".jpg", tint(image, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        write_bytes(task.overlay, jpg.tobytes())
+    return task.index, label_fractions(mask)
+
+
+def run_tasks(
+    tasks: Sequence[Any],
+    work: Callable[[Any], Any],
+    init: Callable[..., None],
+    initargs: tuple[Any, ...],
+    jobs: int,
+) -> Iterator[Any]:
+    """Yield `work(task)` for every task, in worker processes (`jobs` > 1) or in-process."""
+    if jobs <= 1 or len(tasks) <= 1:
+        init(*initargs)
+        yield from map(work, tasks)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=init, initargs=initargs) as pool:
+        yield from pool.map(work, tasks, chunksize=max(1, min(16, len(tasks) // (4 * jobs))))
+
+
+def _column(table: pa.Table, name: str) -> np.ndarray:
+    if name not in table.column_names:
+        return np.full(table.num_rows, np.nan)
+    return np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=np.float64)
+
+
+def project_dataset(
+    dataset: str | Path,
+    field: str | Path | None = None,
+    geometry: str = "local",
+    extent: float | None = None,
+    attitude: bool = False,
+    overlay: bool = False,
+    jobs: int = 1,
+    advance: Callable[[int], None] | None = None,
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """Write the mask of every posed frame of a dataset and widen its frames.parquet.
+
+    Args:
+        dataset: The dataset folder (from `autolabel extract`).
+        field: Field GeoJSON or centreline survey; None uses the fieldmap stage's field.
+        geometry: `local` (straight rows at the nearest row, the paper's) or `map` (the
+            curved polygons).
+        extent: Look-ahead of the labels, m; None: the rig's, else 5.
+        attitude: Apply the measured roll and pitch (else the robot is level).
+        overlay: Also write colour overlays to `overlays/<recording>/<frame_id>.jpg`.
+        jobs: Worker processes.
+        advance: Progress callback, one unit per frame.
+        overwrite: Redo every mask even when the stage ran with other parameters.
+
+    Returns:
+        Counts: frames, projected, reused (up to date), skipped_no_pose; and the parameters.
+
+    Raises:
+        ProjectError: for a missing field map, bad parameters, a camera model whose size is
+            not the frames', or parameters that differ from the recorded run's.
+    """
+    ds = Dataset(dataset)
+    manifest = ds.manifest()
+    step = advance or (lambda n: None)
+    if geometry not in GEOMETRIES:
+        raise ProjectError(f"unknown geometry {geometry!r}: give 'local' or 'map'")
+    fieldmap_stage = (manifest.get("stages") or {}).get("fieldmap") or {}
+    field = field or fieldmap_stage.get("field")
+    if field is None:
+        raise ProjectError(
+            f"{ds.root}: no field map; give --field FIELD.geojson (or a centreline survey), "
+            "or run 'autolabel fieldmap ... --dataset' first"
+        )
+    if extent is None:
+        rig_field = (manifest.get("rig") or {}).get("field") or {}
+        extent = float(rig_field.get("extent_m", 5.0))
+    if not extent > 0:
+        raise ProjectError(f"extent {extent} m: the look-ahead must be > 0 m (give --extent)")
+    camera, mount, cam_entry = dataset_camera(ds)
+    window = float(fieldmap_stage.get("window_m", DEFAULT_WINDOW))
+    params = {
+        "field": str(Path(field).resolve()),
+        "geometry": geometry,
+        "extent_m": float(extent),
+        "attitude": bool(attitude),
+        "window_m": window,
+        "camera": cam_entry,
+    }
+    previous = ds.stage(STAGE)
+    if previous is not None and previous.get("params") != params and not overwrite:
+        raise ProjectError(
+            f"{ds.root}: masks were projected with other parameters "
+            f"({_diff(previous.get('params') or {}, params)}); give --overwrite to redo them"
+        )
+    frame = LocalFrame.from_dict(manifest["local_frame"]) if "local_frame" in manifest else None
+    fmap = load_field(field, frame)
+    table = ds.read(FRAMES)
+    x, y = _column(table, "x_m"), _column(table, "y_m")
+    check_track(fmap, x, y, f"the track of {ds.root}")
+    _check_sizes(table, camera)
+    ds.set_stage(STAGE, {"params": params, "complete": False})
+    add_row_pose(ds.root, fmap, window)
+    table = ds.read(FRAMES)
+
+    yaw = np.radians(_column(table, "yaw_deg"))
+    roll = np.nan_to_num(np.radians(_column(table, "roll_deg")))
+    pitch = np.nan_to_num(np.radians(_column(table, "pitch_deg")))
+    posed = np.isfinite(x) & np.isfinite(y) & np.isfinite(yaw)
+    recordings = table.column("recording").to_pylist()
+    frame_ids = table.column("frame_id").to_pylist()
+    images = table.column("image_path").to_pylist()
+    redo = overwrite or previous is None or previous.get("params") != params
+    tasks, mask_paths = [], [None] * table.num_rows
+    for i in np.flatnonzero(posed):
+        rel = f"masks/{recordings[i]}/{frame_ids[i]}.png"
+        mask_paths[i] = rel
+        over = ds.path(f"overlays/{recordings[i]}/{frame_ids[i]}.jpg") if overlay else None
+        reuse = not redo and ds.path(rel).is_file() and (over is None or over.is_file())
+        pose = Pose(float(x[i]), float(y[i]), float(yaw[i]), float(roll[i]), float(pitch[i]))
+        tasks.append(Task(int(i), pose, ds.path(images[i]), ds.path(rel), over, reuse))
+    step(int((~posed).sum()))
+    fractions = np.full((table.num_rows, 3), np.nan)
+    for index, fr in run_tasks(tasks, _run, _init, (camera, mount, fmap, params), jobs):
+        fractions[index] = fr
+        step(1)
+    columns: dict[str, Any] = {"mask_path": pa.array(mask_paths, pa.string())}
+    for k, name in enumerate(FRACTION_COLUMNS):
+        columns[name] = pa.array(fractions[:, k], pa.float64(), mask=~posed)
+    ds.write(FRAMES, replace_columns(table, columns))
+    counts = {
+        "frames": table.num_rows,
+        "projected": sum(not t.reuse for t in tasks),
+        "reused": sum(t.reuse for t in tasks),
+        "skipped_no_pose": int((~posed).sum()),
+    }
+    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": counts})
+    return counts
+
+
+def _check_sizes(table: pa.Table, camera: CameraModel) -> None:
+    w, h = _column(table, "width"), _column(table, "height")
+    bad = np.flatnonzero((w != camera.width) | (h != camera.height))
+    if bad.size:
+        i = int(bad[0])
+        rec, fid = table.column("recording")[i].as_py(), table.column("frame_id")[i].as_py()
+        raise ProjectError(
+            f"frame {rec}/{fid} is {w[i]:.0f}x{h[i]:.0f} px but the camera model is "
+            f"{camera.width}x{camera.height}: give the calibration of this camera at this "
+            f"resolution ({bad.size} frames differ)"
+        )
+
+
+def _diff(old: dict[str, Any], new: dict[str, Any]) -> str:
+    keys = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    return ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in keys) or "unknown"
+
+
+def project_image(
+    image: str | Path,
+    camera: str | Path,
+    output: str | Path,
+    *,
+    camera_xyz: Sequence[float],
+    camera_rpy: Sequence[float],
+    lateral_offset: float = 0.0,
+    yaw: float = 0.0,
+    lane_spacing: float = 1.25,
+    crop_width: float | None = None,
+    rows_each_side: int = 1,
+    extent: float = 5.0,
+    overlay: str | Path | None = None,
+) -> tuple[float, float, float]:
+    """Label one image from a calibrated camera at a known pose over straight rows.
+
+    The row frame has its origin on the centreline, x along the row, y left, z up; the robot
+    base stands at y = `lateral_offset` (m) with heading `yaw` (rad, positive left) relative
+    to the row. `camera_xyz` (m) and `camera_rpy` (rad, REP 103, positive pitch down) place
+    the camera in the base frame. The labelled rows run from the base to `extent` m ahead.
+
+    Returns:
+        The background, crop and lane fractions of the mask written to `output`.
+    """
+    width = 0.49 * lane_spacing if crop_width is None else crop_width
+    if not 0 < width < lane_spacing:
+        raise ProjectError(
+            f"crop width {width:g} m must be > 0 and less than the lane spacing "
+            f"{lane_spacing:g} m (give --crop-width and --lane-spacing)"
+        )
+    if not extent > 0:
+        raise ProjectError(f"extent {extent} m: the look-ahead must be > 0 m (give --extent)")
+    if rows_each_side < 0:
+        raise ProjectError(f"rows each side {rows_each_side}: give 0 or more")
+    if not camera_xyz[2] > 0:
+        raise ProjectError(
+            f"camera height {camera_xyz[2]} m: the camera must be above the ground "
+            "(give a positive z in --camera-xyz)"
+        )
+    model = load_camera(camera)
+    picture = read_png(image)
+    h, w = picture.shape[:2]
+    if (w, h) != (model.width, model.height):
+        raise ProjectError(
+            f"{image} is {w}x{h} px but the camera model {camera} is "
+            f"{model.width}x{model.height}; give the calibration of this camera"
+        )
+    rows = StraightRows(lane_spacing, width, rows_each_side, extent)
+    T = planar_pose(0.0, lateral_offset, yaw) @ camera_mount(camera_xyz, camera_rpy)
+    mask = label_image(model, T, rows)
+    write_png(output, mask)
+    if overlay is not None:
+        write_png(overlay, tint(to_bgr8(picture), mask))
+    return label_fractions(mask)
