@@ -187,9 +187,10 @@ def parse_rig(data: dict[str, Any], where: str = "rig", base: Path | None = None
     gn.check_unknown()
 
     fd = _table(data, "field", where, base)
-    spacing = fd.num("lane_spacing_m", FieldDefaults.lane_spacing, positive=True)
+    defaults = FieldDefaults()  # (a slots dataclass has no class-level default values)
+    spacing = fd.num("lane_spacing_m", defaults.lane_spacing, positive=True)
     width = fd.num("crop_width_m", spacing * 0.49, positive=True)
-    rows = fd.get("rows_each_side", FieldDefaults.rows_each_side)
+    rows = fd.get("rows_each_side", defaults.rows_each_side)
     if isinstance(rows, bool) or not isinstance(rows, int) or rows < 0:
         raise fd.error("rows_each_side", f"expected a whole number >= 0, got {rows!r}")
     if width >= spacing:
