@@ -3,7 +3,8 @@
 For each base position the nearest point on any centreline (polylines in the local frame) is
 found with a shapely STRtree over the centreline segments. The local row direction there is
 the principal axis (a total-least-squares line fit) of the centreline sampled at `FIT_SAMPLES`
-stations evenly spread over `window` metres of arc length centred on that point. A row's
+stations evenly spread over `window` metres of arc length centred on that point (slid inward
+to stay on the row near its ends). A row's
 direction of travel is whichever way the robot drives it: the fitted direction is flipped to
 lie within 90 degrees of the robot's yaw.
 
@@ -108,9 +109,10 @@ class Polylines:
         points are ordered.
         """
         r = self.seg_row[seg]
-        lo, hi = self.start[r], self.start[r] + self.length[r]
-        offsets = np.linspace(-0.5, 0.5, FIT_SAMPLES) * window
-        s = np.clip(station[:, None] + offsets[None, :], lo[:, None], hi[:, None])
+        # The window slides inside the row near its ends (and is the whole of a short row).
+        half = np.minimum(0.5 * window, 0.5 * self.length[r])
+        centre = np.clip(station, self.start[r] + half, self.start[r] + self.length[r] - half)
+        s = centre[:, None] + np.linspace(-1.0, 1.0, FIT_SAMPLES)[None, :] * half[:, None]
         px = np.interp(s, self.vs, self.vx)
         py = np.interp(s, self.vs, self.vy)
         px -= px.mean(axis=1, keepdims=True)

@@ -212,7 +212,7 @@ def _read_csv(p: Path, text: str) -> list[Centreline]:
     for row, pts in order.items():
         a = np.array(pts, dtype=np.float64)
         alt_a = a[:, 2] if i_alt is not None else None
-        out.append(Centreline.from_points(row, a[:, 0], a[:, 1], alt_a, source=p.name))
+        out.append(Centreline.from_points(row, a[:, 0], a[:, 1], alt_a, source=str(p)))
     return out
 
 
@@ -325,7 +325,7 @@ def _centreline(p: Path, row: int, xyz: F64, transformer: Transformer | None) ->
     z = xyz[:, 2] if has_alt else np.zeros_like(x)
     if transformer is not None:
         x, y, z = (np.asarray(v, dtype=np.float64) for v in transformer.transform(x, y, z))
-    return Centreline.from_points(row, y, x, z if has_alt else None, source=p.name)
+    return Centreline.from_points(row, y, x, z if has_alt else None, source=str(p))
 
 
 def concat_rows(rows: Iterable[Centreline]) -> tuple[F64, F64]:
