@@ -301,6 +301,10 @@ class RecordingWriter:
         self._connections[key] = conn
         return conn
 
+    def add_topic(self, topic: str, msgtype: str) -> None:
+        """Declare a topic without writing to it (an empty topic, as recorders leave them)."""
+        self._connection(topic, msgtype)
+
     def serialize(self, message: Any, msgtype: str) -> bytes:
         """Serialise a message the way this container stores it (ROS 1 or CDR)."""
         if self.ros == 1:

@@ -1,0 +1,261 @@
+"""GNSS fixes and heading/attitude messages as arrays, in one convention.
+
+Every heading source is turned into a true-ENU yaw (radians, 0 = east, counter-clockwise)
+with REP 103 pitch and roll (positive pitch = nose down; NaN where the message does not
+measure it). Receivers that report NED angles clockwise from north are converted with
+yaw = 90 deg - heading, pitch negated. Dual-antenna sources report the direction of the
+antenna baseline; `base_attitude` turns that into the robot base's attitude with the rig.
+
+Messages come from rosbags (fields `sec`/`nanosec`, numpy arrays) or from the mcap ROS 1
+decoder (genpy: `secs`/`nsecs`, tuples); the accessors here read both.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "BASELINE_KINDS",
+    "HEADING_KINDS_BY_TYPE",
+    "FixTable",
+    "HeadingTable",
+    "base_attitude",
+    "header_stamp_ns",
+    "read_attitude",
+    "read_fix",
+    "stamp_ns",
+]
+
+F64 = NDArray[np.float64]
+
+FIX_TYPE = "sensor_msgs/msg/NavSatFix"
+
+HEADING_KINDS_BY_TYPE: dict[str, str] = {
+    "sensor_msgs/msg/Imu": "imu",
+    "geometry_msgs/msg/QuaternionStamped": "quaternion",
+    "nav_msgs/msg/Odometry": "odometry",
+    "gps_common/msg/GPSFix": "gpsfix",
+    "gps_msgs/msg/GPSFix": "gpsfix",
+    "septentrio_gnss_driver/msg/AttEuler": "atteuler",
+    "novatel_oem7_msgs/msg/HEADING2": "heading2",
+    "ublox_msgs/msg/NavRELPOSNED9": "relposned",
+}
+"""Message types accepted as heading sources, and the kind each one is read as."""
+
+BASELINE_KINDS = frozenset({"atteuler", "heading2", "relposned"})
+"""Kinds that measure the dual-antenna baseline (primary -> secondary), not the base itself."""
+
+SEPTENTRIO_DO_NOT_USE = -1e10
+"""Septentrio marks unusable float fields with -2e10; anything below this is such a value."""
+
+RELPOS_HEADING_VALID = 256
+"""u-blox NAV-RELPOSNED flags bit: relPosHeading is valid."""
+
+
+def stamp_ns(stamp: Any) -> int:
+    """Return integer nanoseconds of a ROS time (rosbags `sec`/`nanosec` or genpy)."""
+    if hasattr(stamp, "nanosec"):
+        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    return int(stamp.secs) * 1_000_000_000 + int(stamp.nsecs)
+
+
+def header_stamp_ns(msg: Any) -> int | None:
+    """Return the header stamp (ns) of a message, or None when it has no header."""
+    header = getattr(msg, "header", None)
+    if header is None:
+        header = getattr(msg, "ROS_Header", None)
+    return None if header is None else stamp_ns(header.stamp)
+
+
+def _get(msg: Any, *names: str) -> Any:
+    for name in names:
+        if hasattr(msg, name):
+            return getattr(msg, name)
+    raise AttributeError(f"message has none of the fields {names}")
+
+
+def read_fix(msg: Any) -> tuple[float, float, float, int, F64, int]:
+    """Return (lat_deg, lon_deg, alt_m, status, covariance (9,) m^2 ENU, covariance type)."""
+    cov = np.asarray(msg.position_covariance, dtype=np.float64).reshape(9)
+    return (
+        float(msg.latitude),
+        float(msg.longitude),
+        float(msg.altitude),
+        int(msg.status.status),
+        cov,
+        int(msg.position_covariance_type),
+    )
+
+
+def _quaternion_rpy(q: Any) -> tuple[float, float, float] | None:
+    x, y, z, w = float(q.x), float(q.y), float(q.z), float(q.w)
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(norm) or norm < 1e-6:
+        return None
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    return yaw, pitch, roll
+
+
+def _ned(
+    heading_deg: float, pitch_deg: float = math.nan, roll_deg: float = math.nan
+) -> tuple[float, float, float] | None:
+    """Return ENU yaw and REP 103 pitch, roll (rad) of NED heading, pitch, roll (degrees)."""
+    if not math.isfinite(heading_deg):
+        return None
+    return (
+        math.radians(90.0 - heading_deg),
+        -math.radians(pitch_deg),
+        math.radians(roll_deg),
+    )
+
+
+def _dnu(value: float) -> float:
+    v = float(value)
+    return math.nan if not math.isfinite(v) or v < SEPTENTRIO_DO_NOT_USE else v
+
+
+def read_attitude(kind: str, msg: Any) -> tuple[float, float, float] | None:
+    """Return (yaw ENU, pitch, roll) in radians of one heading message, or None when invalid.
+
+    Invalid means the message itself says so: an Imu with orientation covariance -1 (no
+    orientation), a zero quaternion, a GPSFix without a fix, septentrio do-not-use values or
+    error bits, a HEADING2 whose solution is not computed, a NAV-RELPOSNED9 without its
+    heading-valid flag. Angles a message does not measure are NaN.
+    """
+    if kind == "imu":
+        cov = np.asarray(msg.orientation_covariance, dtype=np.float64)
+        return None if cov.size and cov[0] == -1 else _quaternion_rpy(msg.orientation)
+    if kind == "quaternion":
+        return _quaternion_rpy(msg.quaternion)
+    if kind == "odometry":
+        return _quaternion_rpy(msg.pose.pose.orientation)
+    if kind == "gpsfix":
+        if int(msg.status.status) < 0:
+            return None
+        return _ned(float(msg.track), float(msg.pitch), float(msg.roll))
+    if kind == "atteuler":
+        error = int(_get(msg, "error", "Error"))
+        mode = int(_get(msg, "mode", "Mode"))
+        heading = _dnu(_get(msg, "heading", "Heading"))
+        if error & 0b11 or mode == 0:
+            return None
+        pitch = _dnu(_get(msg, "pitch", "Pitch"))
+        roll = _dnu(_get(msg, "roll", "Roll"))
+        return _ned(heading, pitch, roll)
+    if kind == "heading2":
+        if int(msg.sol_status.status) != 0:
+            return None
+        return _ned(float(msg.heading), float(msg.pitch))
+    if kind == "relposned":
+        flags = int(msg.flags)
+        if not flags & RELPOS_HEADING_VALID:
+            return None
+        return _ned(int(_get(msg, "relPosHeading", "rel_pos_heading")) * 1e-5)
+    raise ValueError(f"unknown heading kind {kind!r}")
+
+
+def base_attitude(
+    kind: str,
+    yaw: F64,
+    pitch: F64,
+    roll: F64,
+    baseline_yaw: float,
+    heading_offset: float,
+) -> tuple[F64, F64, F64]:
+    """Return the base's (yaw, pitch, roll) from measured angles (true ENU, REP 103, rad).
+
+    For sensors mounted on the base (imu, quaternion, odometry, gpsfix) the measured angles
+    are the base's, plus the rig's `heading_offset` on yaw. A dual-antenna source measures the
+    baseline's direction: the base yaw is that minus the baseline's yaw in the base frame
+    (`GnssRig.baseline_yaw`), and the baseline's tilt is the base's pitch when the baseline
+    runs mostly along x, or its roll when it runs mostly along y (the other angle is unknown).
+    """
+    yaw = np.asarray(yaw, dtype=np.float64) + heading_offset
+    pitch = np.asarray(pitch, dtype=np.float64)
+    roll = np.asarray(roll, dtype=np.float64)
+    if kind not in BASELINE_KINDS:
+        return yaw, pitch, roll
+    yaw = yaw - baseline_yaw
+    c, s = math.cos(baseline_yaw), math.sin(baseline_yaw)
+    unknown = np.full_like(pitch, np.nan)
+    # `pitch` holds minus the baseline's elevation; a rising baseline along +y lifts the left
+    # side (positive roll), along +x it lifts the nose (negative pitch).
+    if abs(c) >= abs(s):
+        return yaw, pitch / c, unknown
+    return yaw, unknown, -pitch / s
+
+
+@dataclass
+class FixTable:
+    """Every NavSatFix of one topic, in recording order."""
+
+    receive_ns: list[int] = field(default_factory=list)
+    header_ns: list[int] = field(default_factory=list)
+    lat: list[float] = field(default_factory=list)
+    lon: list[float] = field(default_factory=list)
+    alt: list[float] = field(default_factory=list)
+    status: list[int] = field(default_factory=list)
+    cov: list[F64] = field(default_factory=list)
+    cov_type: list[int] = field(default_factory=list)
+
+    def add(self, receive_ns: int, msg: Any) -> None:
+        """Append one NavSatFix message."""
+        lat, lon, alt, status, cov, cov_type = read_fix(msg)
+        self.receive_ns.append(receive_ns)
+        self.header_ns.append(header_stamp_ns(msg) or 0)
+        self.lat.append(lat)
+        self.lon.append(lon)
+        self.alt.append(alt)
+        self.status.append(status)
+        self.cov.append(cov)
+        self.cov_type.append(cov_type)
+
+    def __len__(self) -> int:
+        return len(self.receive_ns)
+
+    def horizontal_std(self) -> F64:
+        """Return sqrt(var_east + var_north) (m) per fix; NaN where the covariance is unknown."""
+        if not self.cov:
+            return np.zeros(0)
+        cov = np.stack(self.cov)
+        std = np.sqrt(np.clip(cov[:, 0], 0, None) + np.clip(cov[:, 4], 0, None))
+        return np.where(np.asarray(self.cov_type) == 0, np.nan, std)
+
+
+@dataclass
+class HeadingTable:
+    """Every usable heading sample of one topic, and how many were marked invalid."""
+
+    kind: str
+    receive_ns: list[int] = field(default_factory=list)
+    header_ns: list[int] = field(default_factory=list)
+    yaw: list[float] = field(default_factory=list)
+    pitch: list[float] = field(default_factory=list)
+    roll: list[float] = field(default_factory=list)
+    invalid: int = 0
+    has_header: bool = True
+
+    def add(self, receive_ns: int, msg: Any) -> None:
+        """Append one heading message, or count it when the message marks itself invalid."""
+        angles = read_attitude(self.kind, msg)
+        if angles is None or not math.isfinite(angles[0]):
+            self.invalid += 1
+            return
+        stamp = header_stamp_ns(msg)
+        self.has_header = stamp is not None
+        self.receive_ns.append(receive_ns)
+        self.header_ns.append(receive_ns if stamp is None else stamp)
+        self.yaw.append(angles[0])
+        self.pitch.append(angles[1])
+        self.roll.append(angles[2])
+
+    def __len__(self) -> int:
+        return len(self.receive_ns)
