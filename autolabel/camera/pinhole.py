@@ -40,9 +40,9 @@ MODELS = {"none": (0,), "plumb_bob": (4, 5), "rational_polynomial": (8,), "equid
 """Distortion model name -> accepted numbers of coefficients."""
 _NORMALISED = {"none": 0, "plumb_bob": 5, "rational_polynomial": 8, "equidistant": 4}
 _TABLE_SIZE = 4096
-_NEWTON_STEPS = 5
+_NEWTON_STEPS = 4
 """Newton steps of the undistortion: three converge to 1e-13 px from the radial table for
-typical lenses; two more are margin. The residual check catches the rest."""
+typical lenses; one more is margin. The residual check catches the rest."""
 _RESIDUAL_PX = 1e-7
 _MIN_SLOPE = 0.01
 """The derived valid region ends where d(r_distorted)/d(angle) falls below this fraction of
@@ -149,7 +149,10 @@ class PinholeCamera:
         return slope
 
     def _build_table(self) -> None:
-        """Tabulate the undistorted angle at uniform distorted radius, up to the image corners."""
+        """Tabulate the inverse at uniform distorted radius, up to the image corners.
+
+        Equidistant: the incidence; rectilinear: the ratio undistorted / distorted radius.
+        """
         corners_u = np.array([-0.5, self.width - 0.5]) - self.cx
         corners_v = np.array([-0.5, self.height - 0.5]) - self.cy
         rd_img = math.hypot(np.abs(corners_u / self.fx).max(), np.abs(corners_v / self.fy).max())
@@ -160,7 +163,11 @@ class PinholeCamera:
         rd = self._radial(theta)
         hi = min(float(rd[-1]), rd_img * 1.01)
         nodes = np.linspace(0.0, hi, _TABLE_SIZE)
-        object.__setattr__(self, "_table", np.interp(nodes, rd, theta))
+        table = np.interp(nodes, rd, theta)
+        if self.model != "equidistant":  # rectilinear: tabulate r_undistorted / r_distorted
+            with np.errstate(invalid="ignore", divide="ignore"):
+                table = np.where(nodes > 0, np.tan(table) / nodes, 1.0)
+        object.__setattr__(self, "_table", table)
         object.__setattr__(self, "_scale", (_TABLE_SIZE - 1) / hi)
 
     # --- the protocol -----------------------------------------------------------------------
@@ -212,9 +219,10 @@ class PinholeCamera:
         yd = (v - self.cy) / self.fy
         bad = outside_image(u, v, self.width, self.height)
         rays = np.empty((len(uv), 3))
+        tan_max2 = math.tan(min(self.max_incidence, _RIGHT)) ** 2 * (1 + 1e-9)
         if self.model == "none":
             rays[:, 0], rays[:, 1], rays[:, 2] = xd, yd, 1.0
-            theta = np.arctan(np.hypot(xd, yd))
+            bad |= ~(xd * xd + yd * yd <= tan_max2)
         else:
             rd = np.hypot(xd, yd)
             t = rd * self._scale
@@ -222,23 +230,24 @@ class PinholeCamera:
             t[bad] = 0.0
             np.minimum(t, _TABLE_SIZE - 1, out=t)
             i = np.minimum(t.astype(np.intp), _TABLE_SIZE - 2)
-            theta = self._table[i] + (t - i) * (self._table[i + 1] - self._table[i])
+            start = self._table[i] + (t - i) * (self._table[i + 1] - self._table[i])
             if self.model == "equidistant":
+                theta = start
                 theta = self._newton_equidistant(theta, rd)
                 with np.errstate(invalid="ignore", divide="ignore"):
                     k = np.where(rd > 0, np.sin(theta) / rd, 0.0)
                 rays[:, 0], rays[:, 1], rays[:, 2] = xd * k, yd * k, np.cos(theta)
                 resid = np.abs(self._radial(theta) - rd)
+                bad |= ~(theta <= self.max_incidence + EDGE_SLACK)
             else:
-                x, y = self._newton_rectilinear(xd, yd, theta, rd)
+                x, y, resid = self._newton_rectilinear(xd, yd, start)
                 rays[:, 0], rays[:, 1], rays[:, 2] = x, y, 1.0
-                ex, ey = self._distort(x, y)
-                resid = np.hypot(ex - xd, ey - yd)
-                theta = np.arctan(np.hypot(x, y))
+                bad |= ~(x * x + y * y <= tan_max2)
             bad |= ~(resid * max(self.fx, self.fy) <= _RESIDUAL_PX)
-        bad |= ~(theta <= self.max_incidence + EDGE_SLACK)
-        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-        rays[bad] = np.nan
+        x, y, z = rays[:, 0], rays[:, 1], rays[:, 2]
+        inv = 1.0 / np.sqrt(x * x + y * y + z * z)
+        inv[bad] = np.nan
+        rays *= inv[:, None]
         return rays
 
     def _newton_equidistant(self, theta: F64, rd: F64) -> F64:
@@ -250,34 +259,39 @@ class PinholeCamera:
             theta = theta - f / df
         return theta
 
-    def _newton_rectilinear(self, xd: F64, yd: F64, theta: F64, rd: F64) -> tuple[F64, F64]:
-        """Solve distort(x, y) = (xd, yd) by 2-D Newton from the radial-only inverse."""
-        _, _, p1, p2, *_ = self._k
-        with np.errstate(invalid="ignore", divide="ignore"):
-            k = np.where(rd > 0, np.tan(theta) / rd, 1.0)
-        x, y = xd * k, yd * k
-        for _ in range(_NEWTON_STEPS):
-            r2 = x * x + y * y
+    def _newton_rectilinear(self, xd: F64, yd: F64, ratio0: F64) -> tuple[F64, F64, F64]:
+        """Solve distort(x, y) = (xd, yd) by 2-D Newton from the radial-only inverse.
+
+        Returns x, y and the residual |distort(x, y) - (xd, yd)| (normalised units).
+        """
+        p1, p2 = self._k[2], self._k[3]
+        x, y = xd * ratio0, yd * ratio0
+        for step in range(_NEWTON_STEPS + 1):
+            xx, yy, xy = x * x, y * y, x * y
+            r2 = xx + yy
             ratio, dratio, _ = _rational(self._k, r2)
-            fx, fy = self._distort(x, y)
-            fx -= xd
-            fy -= yd
-            a = ratio + 2 * x * x * dratio + 2 * p1 * y + 6 * p2 * x
-            b = 2 * x * y * dratio + 2 * p1 * x + 2 * p2 * y
-            d = ratio + 2 * y * y * dratio + 6 * p1 * y + 2 * p2 * x
-            det = a * d - b * b
+            fx = x * ratio + 2 * p1 * xy + p2 * (r2 + 2 * xx) - xd
+            fy = y * ratio + p1 * (r2 + 2 * yy) + 2 * p2 * xy - yd
+            if step == _NEWTON_STEPS:
+                return x, y, np.hypot(fx, fy)
+            a = ratio + 2 * xx * dratio + 2 * p1 * y + 6 * p2 * x
+            b = 2 * xy * dratio + 2 * p1 * x + 2 * p2 * y
+            d = ratio + 2 * yy * dratio + 6 * p1 * y + 2 * p2 * x
             with np.errstate(invalid="ignore", divide="ignore"):
+                det = a * d - b * b
                 x = x - (d * fx - b * fy) / det
                 y = y - (a * fy - b * fx) / det
-        return x, y
+        raise AssertionError("unreachable")
 
 
 def _rational(k: F64, r2: F64) -> tuple[F64, F64, F64]:
     """Return the radial factor, its derivative in r^2, and its denominator, at r^2."""
     k1, k2, _, _, k3 = k[:5]
-    k4, k5, k6 = k[5:8] if len(k) >= 8 else (0.0, 0.0, 0.0)
     num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    dnum = k1 + r2 * (2 * k2 + r2 * (3 * k3))
+    if len(k) < 8:  # plumb_bob: no denominator
+        return num, dnum, np.ones_like(r2)
+    k4, k5, k6 = k[5:8]
     den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
-    dnum = k1 + r2 * (2 * k2 + r2 * 3 * k3)
-    dden = k4 + r2 * (2 * k5 + r2 * 3 * k6)
+    dden = k4 + r2 * (2 * k5 + r2 * (3 * k6))
     return num / den, (dnum * den - num * dden) / (den * den), den
