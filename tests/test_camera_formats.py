@@ -229,6 +229,10 @@ def test_camera_info_yaml_defaults_and_dumped_messages(tmp_path):
     (tmp_path / "ros2.yaml").write_text(yaml.safe_dump(ros2))
     cam2 = load_camera(tmp_path / "ros2.yaml")
     assert cam2.coeffs == (0.1, 0.01, 0, 0, 0, 0, 0, 0)  # trailing zeros dropped
+    # an uncalibrated-looking model name and a name YAML must quote still read back
+    write_camera_info_yaml(tmp_path / "q.yaml", 640, 480, "", [], k, name="cam: left")
+    assert yaml.safe_load((tmp_path / "q.yaml").read_text())["camera_name"] == "cam: left"
+    assert load_camera(tmp_path / "q.yaml").model == "none"
 
 
 def test_describe_fitted_and_virtual():

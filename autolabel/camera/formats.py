@@ -316,6 +316,7 @@ def _parse_camera_info(data: dict[str, Any]) -> PinholeCamera:
         if isinstance(v, bool) or not isinstance(v, int):
             raise CameraError(f"{key}: expected the image size in pixels, got {v!r}")
     model = data.get("distortion_model", "plumb_bob")  # older files have none: plumb_bob
+    model = "" if model is None else model
     if not isinstance(model, str):
         raise CameraError(f"distortion_model: expected a name, got {model!r}")
     try:
@@ -356,14 +357,19 @@ def write_camera_info_yaml(
 
     text = (
         f"image_width: {int(width)}\nimage_height: {int(height)}\n"
-        f"camera_name: {yaml.safe_dump(name, default_style=None).splitlines()[0]}\n"
+        f"camera_name: {_scalar(name)}\n"
         + mat("camera_matrix", 3, 3, k)
-        + f"distortion_model: {distortion_model}\n"
+        + f"distortion_model: {_scalar(distortion_model)}\n"
         + mat("distortion_coefficients", 1, d.size, d)
         + mat("rectification_matrix", 3, 3, r)
         + mat("projection_matrix", 3, 4, p)
     )
     write_bytes(path, text.encode())
+
+
+def _scalar(text: str) -> str:
+    """Return `text` as one YAML scalar, quoted where YAML needs it."""
+    return str(yaml.safe_dump(str(text), default_flow_style=True, width=10**6)).splitlines()[0]
 
 
 # --- a summary for people -----------------------------------------------------------------
