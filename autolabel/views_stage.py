@@ -115,12 +115,18 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 def preset(name: str, **overrides: Any) -> Sampling:
-    """Return a preset sampling with `overrides` (None values are ignored)."""
+    """Return a preset sampling with `overrides` (None values are ignored).
+
+    Yaws given in either form (a list or ranges) replace both of the preset's.
+    """
     if name not in PRESETS:
         raise ViewError(f"unknown preset {name!r}: choose one of {', '.join(PRESETS)}")
-    return replace(
-        Sampling(**PRESETS[name]), **{k: v for k, v in overrides.items() if v is not None}
-    )
+    given = {k: v for k, v in overrides.items() if v is not None}
+    base = dict(PRESETS[name])
+    if "yaw_deg" in given or "yaw_ranges" in given:
+        base.pop("yaw_deg", None)
+        base.pop("yaw_ranges", None)
+    return replace(Sampling(**base), **given)
 
 
 class FrameTask(NamedTuple):

@@ -23,8 +23,10 @@ from autolabel.cli.camera import camera  # noqa: E402
 from autolabel.cli.fieldmap import fieldmap  # noqa: E402
 from autolabel.cli.preview import preview  # noqa: E402
 from autolabel.cli.project import project  # noqa: E402
+from autolabel.cli.views import views  # noqa: E402
 
 main.add_command(camera)
 main.add_command(fieldmap)
 main.add_command(preview)
 main.add_command(project)
+main.add_command(views)
