@@ -138,16 +138,16 @@ def generate_rows(surveyed: Sequence[Row], spacing: float, n: int) -> list[Row]:
     next_id = max(r.id for r in surveyed) + 1
     out: list[Row] = []
     for k in range(1, n + 1):
-        occupied = shapely.union_all(
-            [shapely.buffer(g, 0.5 * spacing, cap_style="flat") for g in taken]
-        )
+        zones = shapely.buffer(taken, 0.5 * spacing, cap_style="flat")
+        tree = shapely.STRtree(zones)
         level: list[shapely.LineString] = []
         for r in surveyed:
             for side in (1, -1):
                 offset = shapely.offset_curve(
                     shapely.LineString(r.line), side * k * spacing, join_style="mitre"
                 )
-                free = shapely.difference(offset, occupied)
+                near = tree.query(offset, predicate="intersects")
+                free = shapely.difference(offset, shapely.union_all(zones[near]))
                 for part in shapely.get_parts(shapely.line_merge(free)):
                     if part.length < _MIN_PIECE or any(part.intersects(g) for g in level):
                         continue
@@ -173,7 +173,8 @@ def lane_polygons(
     ]
     tree = shapely.STRtree(lines)
     near = tree.query(lines, predicate="dwithin", distance=band)
-    all_crops = shapely.union_all(list(crops.values()))
+    crop_list = np.array(list(crops.values()), dtype=object)
+    crop_tree = shapely.STRtree(crop_list)
     lanes: list[Region] = []
     neighbours: dict[int, set[int]] = {r.id: set() for r in rows}
     for i, j in near.T:
@@ -184,7 +185,8 @@ def lane_polygons(
         if side_i == 0 or side_j == 0:
             continue
         between = shapely.intersection(sides[i][side_i], sides[j][side_j])
-        lane = shapely.set_precision(shapely.difference(between, all_crops), _GRID)
+        crops_here = shapely.union_all(crop_list[crop_tree.query(between, predicate="intersects")])
+        lane = shapely.set_precision(shapely.difference(between, crops_here), _GRID)
         parts = [p for p in shapely.get_parts(lane) if p.area > 1e-6]
         if not parts:
             continue

@@ -13,7 +13,6 @@ import csv
 import json
 import math
 import re
-from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,8 +29,10 @@ _GEOD = Geod(ellps="WGS84")
 
 MIN_STEP_M = 0.001
 """Consecutive points closer than this are duplicates."""
-MAX_TURN_DEG = 90.0
-"""A row that turns more than this between consecutive segments doubles back: out of order."""
+MAX_TURN_DEG = 60.0
+"""A row that turns more than this between consecutive segments has its points out of order."""
+MIN_TURN_STEP_M = 0.1
+"""Segments shorter than this (a surveyor standing still, GNSS jitter) are not checked for turns."""
 
 _LAT = {"lat", "latitude", "lat_deg", "latitude_deg", "phi"}
 _LON = {"lon", "long", "lng", "longitude", "lon_deg", "longitude_deg", "lambda"}
@@ -117,6 +118,9 @@ def read_centrelines(path: str | Path) -> list[Centreline]:
 def check_centreline(c: Centreline) -> None:
     """Check one row: two or more points, in range, no duplicates, in order along the row.
 
+    Out of order means a turn of more than `MAX_TURN_DEG` between consecutive segments of at
+    least `MIN_TURN_STEP_M`; shorter steps (jitter while standing still) are not judged.
+
     Raises:
         FieldMapError: naming the file, the row and the problem.
     """
@@ -147,20 +151,14 @@ def check_centreline(c: Centreline) -> None:
             "remove one"
         )
     turn = np.abs((np.diff(az) + 180.0) % 360.0 - 180.0)
-    back = turn > MAX_TURN_DEG
+    long = dist >= MIN_TURN_STEP_M
+    back = (turn > MAX_TURN_DEG) & long[:-1] & long[1:]
     if back.any():
         i = int(np.argmax(back)) + 1
         raise FieldMapError(
-            f"{c.where}: points out of order: the row turns back by {turn[i - 1]:.0f} deg at "
-            f"point {i}; sort the points along the row"
+            f"{c.where}: points out of order: the row turns {turn[i - 1]:.0f} deg at point {i}; "
+            "sort the points along the row, and give each row its own row id"
         )
-
-
-def survey_bounds(rows: Sequence[Centreline]) -> tuple[float, float, float, float]:
-    """Return (lat_min, lon_min, lat_max, lon_max) of all rows, degrees."""
-    lat = np.concatenate([c.lat for c in rows])
-    lon = np.concatenate([c.lon for c in rows])
-    return float(lat.min()), float(lon.min()), float(lat.max()), float(lon.max())
 
 
 # --- CSV -----------------------------------------------------------------------------------
@@ -326,9 +324,3 @@ def _centreline(p: Path, row: int, xyz: F64, transformer: Transformer | None) ->
     if transformer is not None:
         x, y, z = (np.asarray(v, dtype=np.float64) for v in transformer.transform(x, y, z))
     return Centreline.from_points(row, y, x, z if has_alt else None, source=str(p))
-
-
-def concat_rows(rows: Iterable[Centreline]) -> tuple[F64, F64]:
-    """Return all rows' (lat, lon) concatenated, degrees."""
-    rs = list(rows)
-    return np.concatenate([c.lat for c in rs]), np.concatenate([c.lon for c in rs])

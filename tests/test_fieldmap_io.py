@@ -124,7 +124,7 @@ BAD = [
     (
         "order.csv",
         "lat,lon,row\n59.66,10.77,1\n59.66002,10.77,1\n59.66001,10.77,1\n59.66003,10.77,1\n",
-        r"row 1: points out of order: the row turns back by 180 deg at point 1",
+        r"row 1: points out of order: the row turns 180 deg at point 1; sort the points",
     ),
     (
         "swap.csv",
@@ -328,3 +328,24 @@ def test_plot(tmp_path):
 
     plot_field(fmap, tmp_path / "p.png", track, size=300)
     assert read_png(tmp_path / "p.png").shape[2] == 3
+
+
+def test_standing_still_is_not_out_of_order(tmp_path):
+    # A surveyor pausing mid-row logs a cluster of jittering points: accepted.
+    rng = np.random.default_rng(3)
+    xy = straight_xy(0, SPACING, 10.0, 0.2)
+    pause = xy[20] + rng.normal(0, 0.01, (15, 2))
+    c = centreline(1, np.concatenate([xy[:20], pause, xy[21:]]))
+    (got,) = read_centrelines(write_csv(tmp_path / "pause.csv", [c]))
+    assert len(got) == len(c)
+
+
+def test_two_rows_without_row_ids_are_out_of_order(tmp_path):
+    # A serpentine survey saved without its row column: one "row" that turns 90 deg twice.
+    up = straight_xy(0, SPACING, 10.0, 0.0)
+    down = straight_xy(1, SPACING, 10.0, 0.0)[::-1]
+    c = centreline(0, np.concatenate([up, down]))
+    with pytest.raises(
+        FieldMapError, match=r"row 0: points out of order: the row turns 90 deg at point 40"
+    ):
+        read_centrelines(write_csv(tmp_path / "serp.csv", [c]))
