@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -64,13 +64,15 @@ BLOCK = 1 << 14
 """Rows per block for whole-array work: cache-sized blocks run 2-3x faster than one pass."""
 
 
-def outside_image(u: NDArray[np.float64], v: NDArray[np.float64], width: int, height: int) -> Any:
+def outside_image(
+    u: NDArray[np.float64], v: NDArray[np.float64], width: int, height: int
+) -> NDArray[np.bool_]:
     """Return where pixels are NaN or outside [-0.5, width - 0.5] x [-0.5, height - 0.5]."""
     d = np.abs(u - (width - 1) / 2)
     bad = ~(d <= width / 2 + EDGE_SLACK)
     np.abs(v - (height - 1) / 2, out=d)
     bad |= ~(d <= height / 2 + EDGE_SLACK)
-    return bad
+    return np.asarray(bad, dtype=np.bool_)
 
 
 def blockwise(

@@ -26,7 +26,7 @@ from typing import Any
 
 import cv2
 import numpy as np
-import yaml
+import yaml  # type: ignore[import-untyped]
 
 from autolabel.camera.ocam import OcamCamera, fit_invpol
 from autolabel.camera.pinhole import PinholeCamera
@@ -298,6 +298,8 @@ def _matrix(data: dict[str, Any], key: str, rows: int, cols: int | None) -> list
 
 
 def _parse_camera_info(data: dict[str, Any]) -> PinholeCamera:
+    k: Any
+    d: Any
     if "camera_matrix" in data:  # camera_calibration_parsers layout
         width, height = data.get("image_width"), data.get("image_height")
         k = _matrix(data, "camera_matrix", 3, 3)
@@ -315,6 +317,8 @@ def _parse_camera_info(data: dict[str, Any]) -> PinholeCamera:
     for key, v in ((wkey, width), (hkey, height)):
         if isinstance(v, bool) or not isinstance(v, int):
             raise CameraError(f"{key}: expected the image size in pixels, got {v!r}")
+    assert isinstance(width, int)
+    assert isinstance(height, int)
     model = data.get("distortion_model", "plumb_bob")  # older files have none: plumb_bob
     model = "" if model is None else model
     if not isinstance(model, str):

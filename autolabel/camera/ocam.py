@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.polynomial import polynomial as P
@@ -94,10 +95,10 @@ class OcamCamera:
     """What the calibration supports: monotonic and inside the image, radians."""
     rho_max: float = field(init=False, default=0.0)
     """Sensor radius (px, ideal coordinates) of `max_incidence`."""
-    _a: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
-    _ainv: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
-    _table: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
-    _slope: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
+    _a: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
+    _ainv: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
+    _table: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
+    _slope: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
     _scale: float = field(init=False, repr=False, compare=False, default=0.0)
 
     def __post_init__(self) -> None:
@@ -336,7 +337,7 @@ def fit_invpol(camera: OcamCamera, tol_px: float = 0.01, max_terms: int = 20) ->
     a = np.asarray(camera.pol, dtype=np.float64)
     rho = np.linspace(0.0, camera.rho_max, 2001)
     theta = np.arctan2(P.polyval(rho, a), rho)
-    best: F64 | None = None
+    best: Any = None
     for n in range(2, max_terms + 1):
         coef = P.polyfit(theta, rho, n - 1)
         best = coef

@@ -75,8 +75,8 @@ class PinholeCamera:
     """Largest imaged angle from the optical axis, radians."""
     incidence_limit: float = field(init=False, default=0.0)
     """Where the distortion stops being monotonic, radians."""
-    _k: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
-    _table: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
+    _k: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
+    _table: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
     _scale: float = field(init=False, repr=False, compare=False, default=0.0)
 
     def __post_init__(self) -> None:
@@ -130,9 +130,11 @@ class PinholeCamera:
         k = self._k
         if self.model == "equidistant":
             t2 = theta * theta
-            return theta * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
-        r = np.tan(theta)
-        return r * _rational(k, r * r)[0]
+            out = theta * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
+        else:
+            r = np.tan(theta)
+            out = r * _rational(k, r * r)[0]
+        return np.asarray(out, dtype=np.float64)
 
     def _slope_of(self, k: F64) -> Callable[[F64], F64]:
         """Return d(distorted radius)/d(incidence) as a function of the incidence."""
@@ -140,7 +142,8 @@ class PinholeCamera:
         def slope(theta: F64) -> F64:
             if self.model == "equidistant":
                 t2 = theta * theta
-                return 1 + t2 * (3 * k[0] + t2 * (5 * k[1] + t2 * (7 * k[2] + t2 * 9 * k[3])))
+                d = 1 + t2 * (3 * k[0] + t2 * (5 * k[1] + t2 * (7 * k[2] + t2 * 9 * k[3])))
+                return np.asarray(d, dtype=np.float64)
             r = np.tan(theta)
             ratio, dratio, den = _rational(k, r * r)
             out = (ratio + 2 * r * r * dratio) * (1 + r * r)  # d(r * ratio)/dr * dr/dtheta
