@@ -148,7 +148,8 @@ def generate_rows(surveyed: Sequence[Row], spacing: float, n: int) -> list[Row]:
                 )
                 near = tree.query(offset, predicate="intersects")
                 free = shapely.difference(offset, shapely.union_all(zones[near]))
-                for part in shapely.get_parts(shapely.line_merge(free)):
+                free = shapely.remove_repeated_points(shapely.line_merge(free), 0.01)
+                for part in shapely.get_parts(free):
                     if part.length < _MIN_PIECE or any(part.intersects(g) for g in level):
                         continue
                     out.append(Row(next_id, shapely.get_coordinates(part), False, r.id, side * k))

@@ -46,7 +46,7 @@ def to_geojson(fieldmap: FieldMap) -> dict[str, Any]:
     features: list[dict[str, Any]] = []
     for region in fieldmap.regions:
         geom = shapely.orient_polygons(shapely.transform(region.polygon, to_lonlat))
-        props = {
+        props: dict[str, Any] = {
             "kind": LABELS[region.label],
             "label": region.label,
             "row": region.row,
@@ -55,7 +55,7 @@ def to_geojson(fieldmap: FieldMap) -> dict[str, Any]:
         features.append({"type": "Feature", "properties": props, "geometry": mapping(geom)})
     surveyed = {c.row: c for c in fieldmap.centrelines}
     for row in fieldmap.rows:
-        props: dict[str, Any] = {"kind": "centreline", "row": row.id, "surveyed": row.surveyed}
+        props = {"kind": "centreline", "row": row.id, "surveyed": row.surveyed}
         if row.surveyed:
             c = surveyed[row.id]
             cols = [c.lon, c.lat, c.alt] if c.has_alt else [c.lon, c.lat]
@@ -145,7 +145,7 @@ def load_field(
     side). `frame` None uses the field file's frame, or ENU at the survey's first point.
     """
     p = Path(path)
-    geometry = {
+    geometry: dict[str, Any] = {
         "lane_spacing": lane_spacing,
         "crop_width": crop_width,
         "crop_fraction": crop_fraction,

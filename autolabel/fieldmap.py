@@ -244,19 +244,23 @@ class FieldMap:
             raise FieldMapError(f"extent must be > 0 m, got {extent}")
         pose = self.row_pose([x], [y], [yaw], window=window)
         if geometry == "local":
-            labeller = StraightRows(
+            rows = StraightRows(
                 self.lane_spacing, self.crop_width, self.rows_each_side, float(extent)
             )
             T = planar_pose(0.0, float(pose.lateral_offset[0]), float(pose.heading_error[0]))
-            return Ground(T, labeller)
+            return Ground(T, rows)
         if geometry == "map":
             polygons = self._nearby(int(pose.row[0]), float(pose.lateral_offset[0]))
-            clip = {"origin": (x, y), "yaw": yaw, "extent": float(extent)}
-            labeller: GroundLabeller = (
-                PolygonLabeller.clipped(polygons, **clip)
-                if resolution is None
-                else RasterLabeller.clipped(polygons, resolution=resolution, **clip)
-            )
+            origin = (float(x), float(y))
+            labeller: GroundLabeller
+            if resolution is None:
+                labeller = PolygonLabeller.clipped(
+                    polygons, origin=origin, yaw=yaw, extent=float(extent)
+                )
+            else:
+                labeller = RasterLabeller.clipped(
+                    polygons, origin=origin, yaw=yaw, extent=float(extent), resolution=resolution
+                )
             return Ground(planar_pose(0.0, 0.0, yaw), labeller)
         raise FieldMapError(f"unknown ground geometry {geometry!r}: give 'local' or 'map'")
 

@@ -47,7 +47,8 @@ def render_field(
     def px(xy: F64) -> NDArray[np.int32]:
         u = (xy[:, 0] - xmin) * k + margin * (1 << _SHIFT)
         v = (ymax - xy[:, 1]) * k + margin * (1 << _SHIFT)
-        return np.rint(np.column_stack([u, v])).astype(np.int32)
+        out: NDArray[np.int32] = np.rint(np.column_stack([u, v])).astype(np.int32)
+        return out
 
     for label in (LANE, CROP):
         contours = [
@@ -62,8 +63,9 @@ def render_field(
         colour, thick = (_SURVEYED, 2) if row.surveyed else (_GENERATED, 1)
         cv2.polylines(image, [px(row.line)], False, colour, thick, cv2.LINE_AA, _SHIFT)
     flags = on_row if on_row is not None else [np.ones(len(t), bool) for t in track]
-    for t, ok in zip(track, flags, strict=True):
-        finite = np.isfinite(t[:, :2]).all(axis=1)
+    for t, flag in zip(track, flags, strict=True):
+        ok = np.asarray(flag, dtype=bool)
+        finite = np.asarray(np.isfinite(t[:, :2]).all(axis=1), dtype=bool)
         p = px(np.nan_to_num(t[:, :2]))
         seg = finite[:-1] & finite[1:]
         for mask, colour in ((seg & ok[:-1], _TRACK), (seg & ~ok[:-1], _OFF_ROW)):

@@ -93,7 +93,7 @@ def make_fieldmap(
     geometry = geometry or Geometry()
     if (survey is None) == (from_track is None):
         raise FieldMapError("give a centreline file or --from-track DATASET (one of them)")
-    frame = read_track(dataset)[0] if dataset is not None else None
+    frame, tracks = read_track(dataset) if dataset is not None else (None, [])
     step(1)
     if from_track is not None:
         fmap = FieldMap.from_track(from_track, **geometry.resolved(rig))
@@ -105,12 +105,11 @@ def make_fieldmap(
         assert survey is not None
         fmap = load_field(survey, frame, **geometry.resolved(rig))
     step(1)
-    tracks: list[np.ndarray] = []
-    track_source = dataset or from_track
-    if track_source is not None:
-        tracks = read_track(track_source)[1]
+    if dataset is None and from_track is not None:
+        tracks = read_track(from_track)[1]
+    if dataset is not None:
         xy = np.concatenate(tracks) if tracks else np.zeros((0, 3))
-        check_track(fmap, xy[:, 0], xy[:, 1], f"the track of {track_source}")
+        check_track(fmap, xy[:, 0], xy[:, 1], f"the track of {dataset}")
     step(1)
     write_geojson(fmap, output)
     summary: dict[str, Any] = {

@@ -85,7 +85,8 @@ def _smooth(path: F64, half: int) -> F64:
     k = np.arange(n)
     w = np.minimum(np.minimum(k, n - 1 - k), half)
     c = np.vstack([np.zeros((1, 2)), np.cumsum(path, axis=0)])
-    return (c[k + w + 1] - c[k - w]) / (2 * w + 1)[:, None]
+    out: F64 = (c[k + w + 1] - c[k - w]) / (2 * w + 1)[:, None]
+    return out
 
 
 def dedupe(lines: Sequence[F64], spacing: float, min_length: float = 5.0) -> list[F64]:
@@ -102,7 +103,10 @@ def dedupe(lines: Sequence[F64], spacing: float, min_length: float = 5.0) -> lis
             zone = shapely.union_all(
                 [shapely.buffer(k, 0.5 * spacing, cap_style="flat") for _, k in kept]
             )
-            g = shapely.line_merge(shapely.difference(g, zone))
+            # A cut can land next to a vertex: drop the near-duplicate it leaves.
+            g = shapely.remove_repeated_points(
+                shapely.line_merge(shapely.difference(g, zone)), 0.01
+            )
         for part in shapely.get_parts(g):
             if not part.is_empty and part.length >= min_length:
                 kept.append((i, part))

@@ -47,6 +47,13 @@ class RowPose(NamedTuple):
     centreline and between its ends."""
 
 
+def _distinct(line: F64) -> F64:
+    """Drop points that repeat the one before (a zero-length segment has no direction)."""
+    keep = np.concatenate([[True], np.hypot(*np.diff(line, axis=0).T) > 1e-9])
+    out: F64 = line[keep]
+    return out
+
+
 class Polylines:
     """Centrelines (M_i, 2) in the local frame, indexed for nearest-point queries."""
 
@@ -55,7 +62,7 @@ class Polylines:
             raise ValueError("no centrelines")
         self.ids = np.asarray(ids, dtype=np.int64)
         self.surveyed = np.asarray(surveyed, dtype=bool)
-        pts = [np.asarray(line, dtype=np.float64)[:, :2] for line in lines]
+        pts = [_distinct(np.asarray(line, dtype=np.float64)[:, :2]) for line in lines]
         seg_len = [np.hypot(*np.diff(p, axis=0).T) for p in pts]
         self.length = np.array([s.sum() for s in seg_len])
         # One concatenated station axis; rows are 1 m apart on it so none interpolates into
@@ -121,7 +128,8 @@ class Polylines:
         angle = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
         a = self.seg_a[seg]
         seg_yaw = np.arctan2(self.vy[a + 1] - self.vy[a], self.vx[a + 1] - self.vx[a])
-        return np.where(np.cos(angle - seg_yaw) < 0.0, angle + np.pi, angle)
+        out: F64 = np.where(np.cos(angle - seg_yaw) < 0.0, angle + np.pi, angle)
+        return out
 
     def pose(
         self,
