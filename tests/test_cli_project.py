@@ -93,10 +93,10 @@ def test_dataset_mode(tmp_path):
     assert "3 masks written, 0 up to date, 1 frames without a pose skipped" in result.output
     assert (root / "overlays/run1/0.jpg").is_file()
     assert Dataset(root).read(FRAMES).column("mask_path").null_count == 1
-    again = run(root, "--field", survey_path(root), "--overlay", "-q")
+    again = run(root, "--field", survey_path(root), "--overlay", "-q", "-j", "1")
     assert again.exit_code == 0
     assert again.output == ""
-    other = run(root, "--field", survey_path(root), "--extent", "4")
+    other = run(root, "--field", survey_path(root), "--extent", "4", "-j", "1")
     assert other.exit_code == 2
     assert "give --overwrite to redo them" in other.output
     wrong = run(root, "--camera-xyz", "0", "0", "1")
