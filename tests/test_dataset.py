@@ -1,0 +1,73 @@
+import os
+import stat
+
+import numpy as np
+import pyarrow as pa
+import pytest
+
+from autolabel.dataset import (
+    Dataset,
+    atomic_path,
+    read_png,
+    replace_columns,
+    write_bytes,
+    write_png,
+)
+from autolabel.errors import DatasetError
+
+
+def test_atomic_write_leaves_nothing_on_failure(tmp_path):
+    target = tmp_path / "a.txt"
+
+    def crash():
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("crash")
+
+    with pytest.raises(RuntimeError, match="crash"):
+        crash()
+    assert not target.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_atomic_write_has_ordinary_mode(tmp_path):
+    umask = os.umask(0o022)
+    try:
+        write_bytes(tmp_path / "x.bin", b"abc")
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE((tmp_path / "x.bin").stat().st_mode) == 0o644
+
+
+def test_png_round_trip_keeps_depth(tmp_path):
+    grey16 = np.arange(12, dtype=np.uint16).reshape(3, 4) * 5000
+    write_png(tmp_path / "g.png", grey16)
+    back = read_png(tmp_path / "g.png")
+    assert back.dtype == np.uint16
+    np.testing.assert_array_equal(back, grey16)
+
+
+def test_manifest_and_stages(tmp_path):
+    ds = Dataset(tmp_path / "d")
+    with pytest.raises(DatasetError, match="not a dataset"):
+        ds.manifest()
+    ds.update_manifest(tool="autolabel")
+    ds.set_stage("extract", {"complete": True})
+    assert ds.stage("extract") == {"complete": True}
+    assert ds.manifest()["tool"] == "autolabel"
+    assert ds.stage("project") is None
+
+
+def test_tables_and_replace_columns(tmp_path):
+    ds = Dataset(tmp_path)
+    t = pa.table({"frame_id": ["a", "b"], "x": [1.0, 2.0]})
+    t = replace_columns(t, {"x": [3.0, 4.0], "y": [5, 6]})
+    ds.write("frames.parquet", t)
+    back = ds.read("frames.parquet")
+    assert back.column_names == ["frame_id", "x", "y"]
+    assert back["x"].to_pylist() == [3.0, 4.0]
+    with pytest.raises(DatasetError, match="not found"):
+        ds.read("views.parquet")
+    (tmp_path / "bad.parquet").write_bytes(b"nope")
+    with pytest.raises(DatasetError, match="not a readable Parquet"):
+        ds.read("bad.parquet")
