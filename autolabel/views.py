@@ -84,15 +84,18 @@ def _ray_norm(camera: PinholeCamera) -> F32:
     return np.sqrt(v[:, None] ** 2 + u[None, :] ** 2 + 1.0).astype(np.float32)
 
 
-def _linear_rays(camera: PinholeCamera, R: F64) -> tuple[F32, F32, F32]:
+def _linear_rays(
+    camera: PinholeCamera, R: F64, out: tuple[F32, F32, F32] | None = None
+) -> tuple[F32, F32, F32]:
     """Return the unnormalised rays R K^-1 (u, v, 1) of every pixel as three (H, W) arrays."""
     u = (np.arange(camera.width) - camera.cx) / camera.fx
     v = (np.arange(camera.height) - camera.cy) / camera.fy
-    out = []
-    for row in R:
+    shape = (camera.height, camera.width)
+    bufs = out or tuple(np.empty(shape, np.float32) for _ in range(3))
+    for row, buf in zip(R, bufs, strict=True):
         col = (row[0] * u + row[2]).astype(np.float32)
-        out.append((row[1] * v).astype(np.float32)[:, None] + col[None, :])
-    return out[0], out[1], out[2]
+        np.add((row[1] * v).astype(np.float32)[:, None], col[None, :], out=buf)
+    return bufs  # type: ignore[return-value]
 
 
 class StereoTable:
@@ -157,6 +160,8 @@ class ViewCutter:
         self.exact = exact
         self.table = None if exact else (table or StereoTable(fisheye))
         self.projector = Projector(self.camera)
+        shape = (self.camera.height, self.camera.width)
+        self._work = tuple(np.empty(shape, np.float32) for _ in range(3))
 
     def T_base_view(self, view: View) -> Rigid:
         """Return the view's optical frame in the base frame (at the fisheye's optical centre)."""
@@ -171,12 +176,12 @@ class ViewCutter:
         Pixels the fisheye does not image map far outside the frame (and are not valid).
         """
         R = self.T_base_camera.rotation.T @ self.T_base_view(view).rotation
-        x, y, z = _linear_rays(self.camera, R)
+        x, y, z = _linear_rays(self.camera, R, self._work)
         if self.table is None:
             maps = self._exact(x, y, z)
             return maps, maps[..., 0] > _TOUCHED
         t = self.table
-        d = _ray_norm(self.camera) + z  # |r| + z: (x, y) / d is stereographic
+        d = np.add(_ray_norm(self.camera), z, out=z)  # |r| + z: (x, y) / d is stereographic
         np.divide(np.float32(t.scale), d, out=d)
         half = np.float32(0.5 * (t.size - 1))
         for a in (x, y):
@@ -190,6 +195,8 @@ class ViewCutter:
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=(_SENTINEL, _SENTINEL, 0.0, 0.0),
         )
+        if float(maps.min()) >= _TOUCHED:  # the common case: every pixel inside the circle
+            return maps, np.ones(maps.shape[:2], dtype=np.bool_)
         touched = maps[..., 0] < _TOUCHED
         if touched.any():
             edge = touched & (maps[..., 0] >= _OUTSIDE)

@@ -1,0 +1,131 @@
+"""Ground-projection speed: ms per full-resolution 1920x1200 fisheye mask on one core.
+
+Compares the `Projector` (level and tilted poses, the stage's own labeller fast path and a
+generic labeller) with a plain vectorised float64 implementation and with a per-pixel Python
+loop (timed on a random subsample of pixels and extrapolated), all measured in this run.
+
+    python benchmarks/bench_project.py
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import math  # noqa: E402
+import time  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from autolabel.camera import OcamCamera, pixel_grid  # noqa: E402
+from autolabel.ground import StraightRows, planar_pose  # noqa: E402
+from autolabel.project import Projector, RayGrid  # noqa: E402
+from autolabel.transform import Rigid, camera_mount  # noqa: E402
+
+cv2.setNumThreads(1)
+W, H = 1920, 1200
+ROWS = StraightRows(1.25, 0.6125, 1, 5.0)
+MOUNT = camera_mount([0.4, 0.033, 0.9], np.radians([0.0, 22.5, 0.0]))
+
+
+class Generic:
+    """The same rows behind the plain labeller protocol (no fast path)."""
+
+    def label(self, xy):
+        return ROWS.label(xy)
+
+
+def best_ms(fn, repeat=5, number=10):
+    fn()
+    best = math.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        for _ in range(number):
+            fn()
+        best = min(best, (time.perf_counter() - t) / number)
+    return best * 1e3
+
+
+def poses(n, tilted):
+    rng = np.random.default_rng(0)
+    out = []
+    for _ in range(n):
+        lat, he = rng.uniform(-0.2, 0.2), rng.uniform(-0.15, 0.15)
+        if tilted:
+            roll, pitch = rng.uniform(-0.05, 0.05, 2)
+            out.append(Rigid.from_xyz_rpy([0, lat, 0], [roll, pitch, he]) @ MOUNT)
+        else:
+            out.append(planar_pose(0.0, lat, he) @ MOUNT)
+    return out
+
+
+def vectorised_reference(rays, T):
+    d = rays @ T.rotation.T
+    c = T.translation
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(d[:, 2] < 0, -c[2] / d[:, 2], np.nan)
+    xy = c[:2] + s[:, None] * d[:, :2]
+    return ROWS.label(xy).reshape(H, W)
+
+
+def naive_per_pixel(camera, T, pixels):
+    out = []
+    for u, v in pixels:
+        ray = camera.pixel_to_ray(np.array([[u, v]], dtype=float))[0]
+        if not np.isfinite(ray[0]):
+            out.append(0)
+            continue
+        d = T.rotation @ ray
+        if d[2] >= 0:
+            out.append(0)
+            continue
+        s = -T.translation[2] / d[2]
+        p = T.translation + s * d
+        out.append(int(ROWS.label(np.array([[p[0], p[1]]]))[0]))
+    return out
+
+
+def main():
+    camera = OcamCamera.fit_equidistant(W, H, 190.0)
+    t = time.perf_counter()
+    grid = RayGrid.of(camera)
+    t_grid = time.perf_counter() - t
+    t = time.perf_counter()
+    projector = Projector(grid, MOUNT)
+    t_prep = time.perf_counter() - t
+    level, tilted = poses(8, False), poses(8, True)
+    it_l, it_t = iter(level * 1000), iter(tilted * 1000)
+    ms_level = best_ms(lambda: projector.label(next(it_l), ROWS))
+    ms_tilted = best_ms(lambda: projector.label(next(it_t), ROWS))
+    generic = Generic()
+    ms_generic = best_ms(lambda: projector.label(level[0], generic), repeat=3, number=3)
+    rays = camera.pixel_to_ray(pixel_grid(W, H))
+    ms_ref = best_ms(lambda: vectorised_reference(rays, level[0]), repeat=3, number=2)
+    agree = np.mean(projector.label(level[0], ROWS) == vectorised_reference(rays, level[0]))
+    rng = np.random.default_rng(1)
+    sample = np.column_stack([rng.integers(0, W, 3000), rng.integers(0, H, 3000)])
+    t = time.perf_counter()
+    naive_per_pixel(camera, level[0], sample)
+    ms_naive = (time.perf_counter() - t) / len(sample) * W * H * 1e3
+
+    mb = grid.rays.nbytes / 1e6
+    print(f"fisheye {W}x{H}, {grid.valid_fraction:.0%} of pixels imaged, one core")
+    print(f"  ray grid (once per camera):       {t_grid * 1e3:8.1f} ms, {mb:.1f} MB float32")
+    print(f"  projector (once per mount):       {t_prep * 1e3:8.1f} ms")
+    print(f"  mask, level pose:                 {ms_level:8.2f} ms/frame")
+    print(f"  mask, tilted pose (--attitude):   {ms_tilted:8.2f} ms/frame")
+    print(f"  mask, generic labeller:           {ms_generic:8.2f} ms/frame")
+    print(f"  plain vectorised float64:         {ms_ref:8.2f} ms/frame  (agree {agree:.5%})")
+    print(f"  per-pixel Python loop (extrap.):  {ms_naive:8.0f} ms/frame")
+    print(
+        f"  speed-up vs per-pixel loop:       {ms_naive / ms_level:8.0f}x level, "
+        f"{ms_naive / ms_tilted:.0f}x tilted"
+    )
+    print(f"  speed-up vs plain vectorised:     {ms_ref / ms_level:8.1f}x level")
+
+
+if __name__ == "__main__":
+    main()
