@@ -70,7 +70,7 @@ def dataset_camera(ds: Dataset) -> tuple[CameraModel, Rigid, dict[str, Any]]:
     except (KeyError, TypeError, ValueError) as err:
         raise ProjectError(
             f"{ds.manifest_path}: no usable 'camera' entry (intrinsics, xyz, rpy_deg); "
-            "re-run 'autolabel extract'"
+            "re-run 'autolabel extract' with a rig file whose [camera] places the camera"
         ) from err
     if not xyz[2] > 0:
         raise ProjectError(
