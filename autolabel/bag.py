@@ -9,11 +9,9 @@ connections asked for are read, message by message, so memory stays bounded.
 from __future__ import annotations
 
 import heapq
-import re
 import sqlite3
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass
-from pathlib import Path
+import struct
+from collections.abc import Callable, Iterator, Sequence
 from types import TracebackType
 from typing import Any, NamedTuple
 
@@ -29,56 +27,33 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 from rosbags.typesys.msg import normalize_msgtype
 
 from autolabel.errors import BagError
-from autolabel.gnss import FIX_TYPE, HEADING_KINDS_BY_TYPE
+from autolabel.recording import Recording, container_of, group_recordings
+from autolabel.topics import (
+    CAMERA_INFO_TYPE,
+    IMAGE_TYPES,
+    KIND_OPTIONS,
+    TopicInfo,
+    select_topic,
+    topic_kind,
+)
 
 __all__ = [
+    "CAMERA_INFO_TYPE",
     "IMAGE_TYPES",
+    "KIND_OPTIONS",
     "Message",
     "Recording",
     "RecordingReader",
     "TopicInfo",
+    "container_of",
     "group_recordings",
-    "open_recording",
     "select_topic",
     "topic_kind",
 ]
 
-IMAGE_TYPES = frozenset({"sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"})
-CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
-KIND_OPTIONS = {
-    "image": "--image-topic",
-    "camera_info": "[camera].info_topic",
-    "fix": "--fix-topic",
-    "heading": "--heading-topic",
-}
-_READ_ERRORS = (AnyReaderError, Reader1Error, Reader2Error, McapError, sqlite3.Error, EOFError)
-
-
-def topic_kind(msgtype: str) -> str | None:
-    """Return 'image', 'camera_info', 'fix', 'heading' or None for a message type."""
-    if msgtype in IMAGE_TYPES:
-        return "image"
-    if msgtype == CAMERA_INFO_TYPE:
-        return "camera_info"
-    if msgtype == FIX_TYPE:
-        return "fix"
-    if msgtype in HEADING_KINDS_BY_TYPE:
-        return "heading"
-    return None
-
-
-class TopicInfo(NamedTuple):
-    """One topic of a recording."""
-
-    name: str
-    msgtype: str
-    """Normalised type name, e.g. 'sensor_msgs/msg/NavSatFix'."""
-    count: int
-
-    @property
-    def kind(self) -> str | None:
-        """What autolabel uses the topic for, or None."""
-        return topic_kind(self.msgtype)
+_READ_ERRORS = (
+    AnyReaderError, Reader1Error, Reader2Error, McapError, sqlite3.Error, EOFError, struct.error,
+)  # fmt: skip
 
 
 class Message(NamedTuple):
@@ -89,95 +64,6 @@ class Message(NamedTuple):
     receive_ns: int
     msg: Any
     error: str | None = None
-
-
-@dataclass(frozen=True)
-class Recording:
-    """One drive: one or more files (split bags) read as one stream."""
-
-    name: str
-    paths: tuple[Path, ...]
-    container: str
-    """'ros1', 'ros2' (bag folder, .db3 or ros2-profile .mcap) or 'ros1-mcap'."""
-
-    def __str__(self) -> str:
-        return ", ".join(str(p) for p in self.paths)
-
-
-def _mcap_profile(path: Path) -> str:
-    try:
-        with path.open("rb") as f:
-            reader = make_reader(f)
-            profile = reader.get_header().profile
-            if profile:
-                return profile
-            summary = reader.get_summary()
-            encodings = (
-                {c.message_encoding for c in summary.channels.values()} if summary else set()
-            )
-    except (McapError, EOFError, ValueError) as err:
-        raise BagError(
-            f"{path}: not a readable MCAP file ({err}); check the file is complete"
-        ) from err
-    return "ros1" if "ros1" in encodings else "ros2"
-
-
-def container_of(path: Path) -> str:
-    """Return the container of one recording path, or raise BagError saying what is wrong."""
-    if not path.exists():
-        raise BagError(f"{path}: recording not found")
-    if path.is_dir():
-        if (path / "metadata.yaml").is_file():
-            return "ros2"
-        inside = sorted(p.name for p in path.iterdir() if p.suffix in {".db3", ".mcap"})
-        if inside:
-            raise BagError(
-                f"{path}: ROS 2 bag folder without metadata.yaml; restore it, or give the "
-                f"storage file(s) inside directly ({', '.join(inside)})"
-            )
-        raise BagError(f"{path}: folder is not a ROS 2 bag (no metadata.yaml)")
-    if path.suffix == ".bag":
-        return "ros1"
-    if path.suffix == ".db3":
-        return "ros2"
-    if path.suffix == ".mcap":
-        return "ros1-mcap" if _mcap_profile(path) == "ros1" else "ros2"
-    raise BagError(
-        f"{path}: not a recording (expected a .bag, .db3 or .mcap file or a ROS 2 bag folder)"
-    )
-
-
-_SPLIT = re.compile(r"^(?P<stem>.+?)_(?P<index>\d+)$")
-
-
-def group_recordings(paths: Iterable[str | Path]) -> list[Recording]:
-    """Group recording paths into drives: files named `<stem>_<N>` beside each other are one.
-
-    `rosbag record --split` names its files `<stem>_0.bag`, `<stem>_1.bag`, ...; ROS 2 writes
-    `<stem>_0.db3`, ... inside one bag folder (read through its metadata.yaml). Recordings
-    keep the order of their first file; names are made unique with a numeric suffix.
-    """
-    groups: dict[tuple[Path, str, str], list[tuple[int, Path]]] = {}
-    for raw in paths:
-        path = Path(raw)
-        container = container_of(path)
-        name = path.name if path.is_dir() else path.stem
-        index = 0
-        match = _SPLIT.match(name)
-        if match and not path.is_dir():
-            name, index = match["stem"], int(match["index"])
-        key = (path.parent.resolve(), name, container)
-        groups.setdefault(key, []).append((index, path))
-    recordings: list[Recording] = []
-    used: set[str] = set()
-    for (_, name, container), members in groups.items():
-        unique, n = name, 2
-        while unique in used:
-            unique, n = f"{name}-{n}", n + 1
-        used.add(unique)
-        ordered = tuple(p for _, p in sorted(members, key=lambda m: m[0]))
-        recordings.append(Recording(unique, ordered, container))
-    return recordings
 
 
 class RecordingReader:
@@ -200,9 +86,9 @@ class RecordingReader:
 
     def _error(self, err: BaseException, doing: str) -> BagError:
         hint = {
-            "ros1": "if the recording was cut short, run 'rosbag reindex' on it",
-            "ros1-mcap": "if the recording was cut short, run 'mcap recover' on it",
-            "ros2": "if the recording was cut short, re-export it (e.g. 'ros2 bag convert')",
+            "ros1": "if it was cut short, run 'rosbag reindex' on it",
+            "ros1-mcap": "if it was cut short, run 'mcap recover' on it",
+            "ros2": "if it was cut short, re-export or repair it (sqlite3 .recover)",
         }[self.recording.container]
         detail = str(err).strip().rstrip(".") or type(err).__name__
         return BagError(f"{self.recording}: cannot {doing} ({detail}); {hint}")
@@ -403,55 +289,3 @@ class RecordingReader:
         except _READ_ERRORS as err:
             raise self._error(err, "read messages") from err
         return ranges
-
-
-def open_recording(recording: Recording, extra_types: Typesdict | None = None) -> RecordingReader:
-    """Return a `RecordingReader` (enter it with `with`)."""
-    return RecordingReader(recording, extra_types)
-
-
-def _listing(topics: Iterable[TopicInfo]) -> str:
-    return ", ".join(f"{t.name} ({t.msgtype}, {t.count})" for t in topics)
-
-
-def select_topic(
-    recording: Recording,
-    topics: dict[str, TopicInfo],
-    kind: str,
-    requested: str | None,
-) -> str | None:
-    """Return the topic of `kind` to use: `requested`, else the only candidate, else None.
-
-    Raises:
-        BagError: when `requested` is missing, of the wrong type or empty, or when several
-            candidates exist and none was requested (the message lists them).
-    """
-    option = KIND_OPTIONS[kind]
-    candidates = [t for t in topics.values() if t.kind == kind]
-    if requested is not None:
-        if requested not in topics:
-            raise BagError(
-                f"{recording}: no topic {requested!r} ({option}); "
-                f"{kind} topics: {_listing(candidates) or 'none'}"
-            )
-        info = topics[requested]
-        if info.kind != kind:
-            raise BagError(
-                f"{recording}: topic {requested} is {info.msgtype}, not a {kind} topic; "
-                f"{kind} topics: {_listing(candidates) or 'none'}"
-            )
-        if info.count == 0:
-            others = [t for t in candidates if t.count and t.name != requested]
-            raise BagError(
-                f"{recording}: topic {requested} has no messages; choose another with {option}"
-                f" ({_listing(others) or 'no other candidates'})"
-            )
-        return requested
-    usable = [t for t in candidates if t.count > 0]
-    if len(usable) == 1:
-        return usable[0].name
-    if not usable:
-        return None
-    raise BagError(
-        f"{recording}: {len(usable)} {kind} topics, choose one with {option}: {_listing(usable)}"
-    )

@@ -132,7 +132,10 @@ def _prepare(root: Path, params: dict[str, Any], overwrite: bool) -> tuple[Datas
     if root.is_dir() and any(root.iterdir()) and not ds.exists():
         raise DatasetError(f"{root}: folder is not empty and not a dataset; choose a new folder")
     entry = ds.stage(STAGE)
-    if entry is not None and overwrite:
+    frames = root / "frames"
+    nothing_yet = not frames.is_dir() or not any(frames.iterdir())
+    if entry is not None and (overwrite or (not entry.get("complete") and nothing_yet)):
+        # replacing a dataset, or one whose run stopped before writing any frame
         for name in (*_OWNED, "dataset.json"):
             p = root / name
             if p.is_dir():

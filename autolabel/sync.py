@@ -196,7 +196,7 @@ class Trajectory:
         j, w, gap, inside = _bracket(self.fix_ns, t)
         k = np.minimum(j + 1, self.fix_ns.size - 1)
         a, b = self.antenna_xyz[j], self.antenna_xyz[k]
-        antenna = a + w[:, None] * (b - a)
+        antenna = (1.0 - w)[:, None] * a + w[:, None] * b  # exact at both ends
         hj, hw, hgap, hinside = _bracket(self.heading_ns, t)
         hk = np.minimum(hj + 1, self.heading_ns.size - 1)
         yaw = _lerp_angle(self.yaw[hj], self.yaw[hk], hw)
@@ -218,6 +218,9 @@ class Trajectory:
         base[bad] = np.nan
         for arr in (yaw, pitch, roll):
             arr[bad] = np.nan
-        status = np.minimum(self.fix_status[j], self.fix_status[k])
-        std = np.fmax(self.horizontal_std[j], self.horizontal_std[k])
+        # on a fix only that fix counts; between two, the worse of them
+        sj, sk = self.fix_status[j], self.fix_status[k]
+        dj, dk = self.horizontal_std[j], self.horizontal_std[k]
+        status = np.where(w == 0, sj, np.where(w == 1, sk, np.minimum(sj, sk)))
+        std = np.where(w == 0, dj, np.where(w == 1, dk, np.fmax(dj, dk)))
         return Poses(base, roll, pitch, yaw, gap, hgap, status, std, reason)

@@ -1,0 +1,203 @@
+"""`autolabel info` and `autolabel extract`: what a recording holds, and frames with poses."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+
+import click
+
+from autolabel.cli.common import progress, quiet_option, say
+from autolabel.extract import NO_HEADING, ExtractOptions, extract
+from autolabel.info import describe_recordings
+from autolabel.msgdefs import types_from_dir
+from autolabel.rig import load_rig
+
+_recordings = click.argument("recordings", nargs=-1, required=True, type=click.Path(path_type=Path))
+_msg_dir = click.option(
+    "--msg-dir",
+    type=click.Path(file_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="Folder of .msg files (<package>/msg/<Name>.msg) for ROS 2 bags without definitions.",
+)
+
+
+def _time(ns: int | None) -> str:
+    if ns is None:
+        return "-"
+    return datetime.fromtimestamp(ns / 1e9, tz=UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
+
+
+@click.command()
+@_recordings
+@_msg_dir
+@quiet_option
+def info(recordings: tuple[Path, ...], msg_dir: Path | None, quiet: bool) -> None:
+    """List the topics of RECORDINGS with types, counts, rates and time ranges.
+
+    The last column marks what `autolabel extract` can use (image, camera_info, fix, heading)
+    and the summary says which topic it would pick when none is given.
+    """
+    types = types_from_dir(msg_dir) if msg_dir else None
+    with progress(None, "reading", quiet, unit="msg") as advance:
+        summaries = describe_recordings(recordings, types, advance)
+    for s in summaries:
+        span = (
+            ""
+            if s.start_ns is None or s.end_ns is None
+            else f" ({(s.end_ns - s.start_ns) / 1e9:.1f} s)"
+        )
+        click.echo(f"{s.recording.name}  [{s.recording.container}]  {s.recording}")
+        click.echo(f"  {_time(s.start_ns)} .. {_time(s.end_ns)} UTC{span}")
+        width = max([len(t.name) for t in s.topics] + [5])
+        twidth = max([len(t.msgtype) for t in s.topics] + [4])
+        click.echo(f"  {'topic':<{width}}  {'type':<{twidth}}  {'count':>7}  {'rate':>9}  use")
+        for t in s.topics:
+            rate = "" if t.rate_hz is None else f"{t.rate_hz:.2f} Hz"
+            click.echo(
+                f"  {t.name:<{width}}  {t.msgtype:<{twidth}}  {t.count:>7}  {rate:>9}  {t.use}"
+            )
+        for kind, chosen in s.choice.items():
+            click.echo(f"  {kind}: {chosen}")
+
+
+@click.command("extract")
+@_recordings
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Dataset folder to write (or resume).",
+)
+@click.option(
+    "--rig",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="Rig TOML: topics, antenna lever arm, camera calibration and mount.",
+)
+@click.option("--image-topic", default=None, help="Image topic (Image or CompressedImage).")
+@click.option("--fix-topic", default=None, help="sensor_msgs/NavSatFix topic.")
+@click.option(
+    "--heading-topic",
+    default=None,
+    help=f"Heading/attitude topic; '{NO_HEADING}' uses the course over ground.",
+)
+@_msg_dir
+@click.option("--every-distance", type=float, default=None, help="Keep a frame every M metres.")
+@click.option("--every-time", type=float, default=None, help="Keep a frame every S seconds.")
+@click.option("--stride", type=click.IntRange(min=1), default=1, help="Keep every Nth frame.")
+@click.option("--start", type=float, default=None, help="Skip frames before S seconds.")
+@click.option("--end", type=float, default=None, help="Skip frames after S seconds.")
+@click.option(
+    "--min-status",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Lowest NavSatStatus kept (-1 none, 0 fix, 1 SBAS, 2 GBAS/RTK).",
+)
+@click.option(
+    "--max-std", type=float, default=None, help="Largest horizontal standard deviation, m."
+)
+@click.option(
+    "--clock",
+    type=click.Choice(["auto", "header", "receive"]),
+    default="auto",
+    show_default=True,
+    help="Time stamps: header when plausible (auto), or forced.",
+)
+@click.option(
+    "--max-gap",
+    type=float,
+    default=0.3,
+    show_default=True,
+    help="Largest time from a frame to the fix on either side, s.",
+)
+@click.option(
+    "--max-heading-gap",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Largest time from a frame to the heading sample on either side, s.",
+)
+@click.option("--track-only", is_flag=True, help="Write the GNSS track alone (no camera).")
+@click.option(
+    "--field",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="Surveyed centrelines: the local frame's datum is their first point.",
+)
+@click.option("--crs", default=None, help="Projected CRS for the local frame, e.g. EPSG:25832.")
+@click.option("--overwrite", is_flag=True, help="Replace a dataset made with other parameters.")
+@quiet_option
+def extract_command(
+    recordings: tuple[Path, ...],
+    output: Path,
+    rig: Path | None,
+    image_topic: str | None,
+    fix_topic: str | None,
+    heading_topic: str | None,
+    msg_dir: Path | None,
+    every_distance: float | None,
+    every_time: float | None,
+    stride: int,
+    start: float | None,
+    end: float | None,
+    min_status: int,
+    max_std: float | None,
+    clock: str,
+    max_gap: float,
+    max_heading_gap: float,
+    track_only: bool,
+    field: Path | None,
+    crs: str | None,
+    overwrite: bool,
+    quiet: bool,
+) -> None:
+    """Extract camera frames with time-synchronised base poses from RECORDINGS.
+
+    Split files of one drive are read as one recording; separate drives stay separate.
+    Re-running on the same OUTPUT resumes; other parameters need --overwrite.
+    """
+    options = ExtractOptions(
+        image_topic=image_topic,
+        fix_topic=fix_topic,
+        heading_topic=heading_topic,
+        msg_dir=str(msg_dir) if msg_dir else None,
+        every_distance=every_distance,
+        every_time=every_time,
+        stride=stride,
+        start=start,
+        end=end,
+        min_status=min_status,
+        max_std=max_std,
+        clock=clock,
+        max_gap=max_gap,
+        max_heading_gap=max_heading_gap,
+        track_only=track_only,
+        field=str(field) if field else None,
+        crs=crs,
+    )
+    loaded = load_rig(rig) if rig else None
+    command = shlex.join(["autolabel", *sys.argv[1:]])
+    with progress(None, "extract", quiet, unit="msg") as advance:
+        result = extract(
+            recordings, output, loaded, options, overwrite=overwrite, command_line=command,
+            advance=advance,
+        )  # fmt: skip
+    for note in result.notes:
+        say(quiet, f"note: {note}")
+    if result.already_complete:
+        say(quiet, f"{output}: already complete ({result.frames} frames); nothing to do")
+        return
+    for r in result.recordings:
+        dropped = ", ".join(f"{k} {v}" for k, v in r["frames_dropped"].items()) or "none"
+        say(
+            quiet,
+            f"{r['name']}: {r['frames']} frames (dropped: {dropped}); "
+            f"{r['gnss']['fixes_used']}/{r['gnss']['fixes']} fixes; clock {r['clock']}; "
+            f"heading {r['heading_source']}",
+        )
+    say(quiet, f"{output}: {result.frames} frames, {result.fixes} fixes")
