@@ -207,6 +207,7 @@ class Projector:
         linear, so the pixels that can look down form one window of rows and columns: only
         that window is computed (the window's slices are returned with the offsets).
         """
+        assert self._plane is not None
         fx, fy, cx, cy = self._plane
         u = (np.arange(self.width, dtype=np.float64) - cx) / fx
         v = (np.arange(self.height, dtype=np.float64) - cy) / fy

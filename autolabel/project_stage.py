@@ -51,7 +51,8 @@ class Pose(NamedTuple):
 class Task(NamedTuple):
     """One frame's work: where its files are and its pose."""
 
-    index: int
+    row: int
+    """The frame's row in frames.parquet."""
     pose: Pose
     image: Path
     mask: Path
@@ -62,7 +63,7 @@ class Task(NamedTuple):
 
 def dataset_camera(ds: Dataset) -> tuple[CameraModel, Rigid, dict[str, Any]]:
     """Return a dataset's camera model, `T_base_camera` and manifest camera entry."""
-    entry = ds.manifest().get("camera")
+    entry: dict[str, Any] = ds.manifest().get("camera") or {}
     try:
         intrinsics = ds.path(entry["intrinsics"])
         xyz = [float(a) for a in entry["xyz"]]
@@ -118,7 +119,7 @@ def _init(
 
 def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
     if task.reuse:
-        return task.index, label_fractions(read_png(task.mask))
+        return task.row, label_fractions(read_png(task.mask))
     w = _WORKER
     mask = frame_mask(w["projector"], w["mount"], w["field"], task.pose, w["params"])
     write_png(task.mask, mask)
@@ -126,7 +127,7 @@ def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
         image = to_bgr8(read_png(task.image))
         _, jpg = cv2.imencode(".jpg", tint(image, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
         write_bytes(task.overlay, jpg.tobytes())
-    return task.index, label_fractions(mask)
+    return task.row, label_fractions(mask)
 
 
 def run_tasks(
@@ -235,7 +236,8 @@ def project_dataset(
     frame_ids = table.column("frame_id").to_pylist()
     images = table.column("image_path").to_pylist()
     redo = overwrite or previous is None or previous.get("params") != params
-    tasks, mask_paths = [], [None] * table.num_rows
+    tasks: list[Task] = []
+    mask_paths: list[str | None] = [None] * table.num_rows
     for i in np.flatnonzero(posed):
         rel = f"masks/{recordings[i]}/{frame_ids[i]}.png"
         mask_paths[i] = rel

@@ -85,7 +85,7 @@ def _ray_norm(camera: PinholeCamera) -> F32:
 
 
 def _linear_rays(
-    camera: PinholeCamera, R: F64, out: tuple[F32, F32, F32] | None = None
+    camera: PinholeCamera, R: F64, out: tuple[NDArray[np.float32], ...] | None = None
 ) -> tuple[F32, F32, F32]:
     """Return the unnormalised rays R K^-1 (u, v, 1) of every pixel as three (H, W) arrays."""
     u = (np.arange(camera.width) - camera.cx) / camera.fx
@@ -114,9 +114,9 @@ class StereoTable:
         pq = rays[:, :2] / (1.0 + rays[:, 2:3])
         self.extent = float(np.abs(pq).max()) * 1.02 + 1e-9
         # Stereographic distance between neighbouring pixels: at most one table cell per pixel.
-        g = np.full((grid.height * grid.width, 2), np.nan)
-        g[grid.valid] = pq
-        g = g.reshape(grid.height, grid.width, 2)
+        flat = np.full((grid.height * grid.width, 2), np.nan)
+        flat[grid.valid] = pq
+        g = flat.reshape(grid.height, grid.width, 2)
         step = np.hypot(*np.moveaxis(np.diff(g, axis=1), -1, 0))
         finest = float(np.nanmin(step)) if np.isfinite(step).any() else self.extent
         n = int(min(_MAX_TABLE, max(64, math.ceil(2 * self.extent / finest) + 1)))
@@ -161,7 +161,9 @@ class ViewCutter:
         self.table = None if exact else (table or StereoTable(fisheye))
         self.projector = Projector(self.camera)
         shape = (self.camera.height, self.camera.width)
-        self._work = tuple(np.empty(shape, np.float32) for _ in range(3))
+        self._work: tuple[NDArray[np.float32], ...] = tuple(
+            np.empty(shape, np.float32) for _ in range(3)
+        )
 
     def T_base_view(self, view: View) -> Rigid:
         """Return the view's optical frame in the base frame (at the fisheye's optical centre)."""
@@ -178,8 +180,8 @@ class ViewCutter:
         R = self.T_base_camera.rotation.T @ self.T_base_view(view).rotation
         x, y, z = _linear_rays(self.camera, R, self._work)
         if self.table is None:
-            maps = self._exact(x, y, z)
-            return maps, maps[..., 0] > _TOUCHED
+            exact = self._exact(x, y, z)
+            return exact, exact[..., 0] > _TOUCHED
         t = self.table
         d = np.add(_ray_norm(self.camera), z, out=z)  # |r| + z: (x, y) / d is stereographic
         np.divide(np.float32(t.scale), d, out=d)
@@ -187,7 +189,7 @@ class ViewCutter:
         for a in (x, y):
             a *= d
             a += half
-        maps = cv2.remap(
+        maps: F32 = cv2.remap(  # type: ignore[assignment]
             t.table,
             x,
             y,
@@ -222,8 +224,11 @@ class ViewCutter:
                 f"{self.fisheye.width}x{self.fisheye.height}; use this camera's calibration"
             )
         # OpenCV's fixed-point maps: the same 1/32 px weights remap uses for float maps.
-        m1, m2 = cv2.convertMaps(maps, None, cv2.CV_16SC2)
-        return cv2.remap(frame, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        m1, m2 = cv2.convertMaps(maps, None, cv2.CV_16SC2)  # type: ignore[call-overload]
+        view: NDArray[np.uint8] = cv2.remap(  # type: ignore[assignment]
+            frame, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+        )
+        return view
 
     def mask(
         self,

@@ -65,7 +65,9 @@ class Sampling:
             raise ViewError(
                 f"--fov {self.fov_deg:g}: a pinhole view needs a field of view in (0, 180) deg"
             )
-        ranges = [("--yaw-range", r) for r in self.yaw_ranges]
+        ranges: list[tuple[str, tuple[float, float] | None]] = [
+            ("--yaw-range", r) for r in self.yaw_ranges
+        ]
         ranges += [("--pitch-range", self.pitch_range), ("--roll-range", self.roll_range)]
         for flag, r in ranges:
             if r is not None and not r[0] < r[1]:
@@ -91,7 +93,8 @@ class Sampling:
                 for roll in self.roll_deg if self.roll_range is None else [None]:
                     p = rng.uniform(*self.pitch_range) if pitch is None else pitch  # type: ignore[misc]
                     r = rng.uniform(*self.roll_range) if roll is None else roll  # type: ignore[misc]
-                    out.append(View(*np.radians([yaw, p, r]).tolist(), self.relative_to))
+                    a, b, c = np.radians([yaw, p, r]).tolist()
+                    out.append(View(a, b, c, self.relative_to))
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -132,7 +135,8 @@ def preset(name: str, **overrides: Any) -> Sampling:
 class FrameTask(NamedTuple):
     """One frame's views: where its image is, its pose (None without one), its view files."""
 
-    index: int
+    row: int
+    """The frame's row in frames.parquet."""
     key: str
     image: Path
     pose: Pose | None
@@ -217,7 +221,7 @@ def frame_views(state: _State, task: FrameTask) -> list[dict[str, Any]]:
             offset = float(T_row_view.translation[1])
         rows.append(
             {
-                "index": task.index,
+                "row": task.row,
                 "k": k,
                 "yaw_deg": math.degrees(view.yaw),
                 "pitch_deg": math.degrees(view.pitch),
@@ -282,7 +286,7 @@ def views_dataset(
     stages = manifest.get("stages") or {}
     projected = (stages.get("project") or {}).get("params") or {}
     field = field or projected.get("field") or (stages.get("fieldmap") or {}).get("field")
-    params = {
+    params: dict[str, Any] = {
         "sampling": sampling.to_dict(),
         "field": str(Path(field).resolve()) if field else None,
         "geometry": geometry or projected.get("geometry", "local"),
@@ -317,8 +321,8 @@ def views_dataset(
     posed = np.isfinite(x) & np.isfinite(y) & np.isfinite(yaw)
     lateral, heading = np.full(n, np.nan), np.full(n, np.nan)
     if fmap is not None and posed.any():
-        pose = fmap.row_pose(x[posed], y[posed], yaw[posed], window=params["window_m"])
-        lateral[posed], heading[posed] = pose.lateral_offset, pose.heading_error
+        rp = fmap.row_pose(x[posed], y[posed], yaw[posed], window=params["window_m"])
+        lateral[posed], heading[posed] = rp.lateral_offset, rp.heading_error
     posed &= np.isfinite(lateral) | (fmap is None)
     sizes = _column(table, "width"), _column(table, "height")
     recordings = table.column("recording").to_pylist()
@@ -384,10 +388,10 @@ def _views_table(
     def rel(p: Path | None) -> str | None:
         return None if p is None else p.relative_to(ds.root).as_posix()
 
-    by_index = {t.index: t for t in tasks}
+    by_index = {t.row: t for t in tasks}
     cols: dict[str, list[Any]] = {}
     for r in rows:
-        i, k = r["index"], r["k"]
+        i, k = r["row"], r["k"]
         image, mask = by_index[i].outputs[k]
         values = {
             "view_id": f"{recordings[i]}/{frame_ids[i]}/{k}",

@@ -12,7 +12,7 @@ from autolabel.dataset import FRAMES, Dataset
 from autolabel.views_stage import PRESETS, Sampling, preset, views_dataset
 
 
-class _Floats(click.ParamType):
+class _Floats(click.ParamType):  # type: ignore[type-arg]
     """Comma-separated numbers: `-27,0,27`."""
 
     name = "LIST"
@@ -26,7 +26,7 @@ class _Floats(click.ParamType):
             self.fail(f"{value!r} is not a comma-separated list of numbers, e.g. -27,0,27")
 
 
-class _Interval(click.ParamType):
+class _Interval(click.ParamType):  # type: ignore[type-arg]
     """`LOW:HIGH` in degrees."""
 
     name = "LOW:HIGH"
@@ -42,7 +42,7 @@ class _Interval(click.ParamType):
         return (lo, hi)
 
 
-class _Size(click.ParamType):
+class _Size(click.ParamType):  # type: ignore[type-arg]
     """`WxH` in pixels."""
 
     name = "WxH"
