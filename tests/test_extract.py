@@ -26,7 +26,7 @@ from drive_fixtures import (
 from autolabel.bagwriter import HEADING_KINDS, RecordingWriter
 from autolabel.camera import load_camera
 from autolabel.dataset import Dataset, read_png
-from autolabel.errors import DatasetError, SyncError
+from autolabel.errors import BagError, DatasetError, SyncError
 from autolabel.extract import ExtractOptions, extract
 from autolabel.geo import LocalFrame, wrap_angle
 
@@ -378,3 +378,71 @@ def test_the_dataset_loads_with_pyarrow_pandas_and_json(tmp_path):
         table = pq.read_table(tmp_path / "ds" / name)
         assert table.num_rows == len(pd.read_parquet(tmp_path / "ds" / name))
     json.loads((tmp_path / "ds" / "dataset.json").read_text())
+
+
+def test_one_bad_frame_does_not_abort_the_drive(tmp_path):
+    """A corrupt message and a cut-off JPEG are skipped and counted; out-of-order stamps kept."""
+    path = tmp_path / "drive.bag"
+    write_drive(path, duration=2.0)
+    bad = tmp_path / "bad.bag"
+    from autolabel.bag import RecordingReader, group_recordings
+
+    (rec,) = group_recordings([path])
+    jpeg = cv2.imencode(".jpg", card_image())[1].tobytes()
+    with RecordingReader(rec) as reader, RecordingWriter(bad) as w:
+        for m in reader.messages(list(reader.topics)):
+            w.write(m.topic, m.msgtype, m.receive_ns, m.msg)
+        w.write_raw(IMAGE, "sensor_msgs/msg/CompressedImage", T0 + 1_010_000_000, b"\x00\x01")
+        w.write_compressed(
+            IMAGE, T0 + 1_020_000_000, jpeg[:100], header_stamp_ns=T0 + 1_000_000_000
+        )
+        w.write_compressed(IMAGE, T0 + 1_900_000_000, jpeg, header_stamp_ns=T0 + 500_000_000)
+    result = extract([bad], tmp_path / "ds", rig(tmp_path), ExtractOptions())
+    assert result.dropped == {"corrupt_image": 1, "corrupt_message": 1}
+    assert result.frames == 11
+    assert any("1 frames arrived out of stamp order" in n for n in result.notes)
+    assert_poses_match(tmp_path / "ds")
+
+
+def test_unsupported_encoding_and_empty_image_topic(tmp_path):
+    path = tmp_path / "depth.bag"
+    write_drive(path, image=None, duration=1.0)
+    with RecordingWriter(tmp_path / "d.bag") as w:
+        from autolabel.bag import RecordingReader, group_recordings
+
+        (rec,) = group_recordings([path])
+        with RecordingReader(rec) as reader:
+            for m in reader.messages(list(reader.topics)):
+                w.write(m.topic, m.msgtype, m.receive_ns, m.msg)
+        w.write_image("/depth", T0 + 10**8, np.zeros((4, 4), np.float32), "32FC1")
+        w.add_topic("/cam/empty", "sensor_msgs/msg/CompressedImage")
+    d = tmp_path / "d.bag"
+    with pytest.raises(BagError, match=r"/depth: image encoding '32FC1' is not a camera image"):
+        extract([d], tmp_path / "a", None, ExtractOptions(image_topic="/depth"))
+    with pytest.raises(
+        BagError, match=r"topic /cam/empty has no messages; choose another with --image-topic"
+    ):
+        extract([d], tmp_path / "b", None, ExtractOptions(image_topic="/cam/empty"))
+
+
+def test_msg_dir_for_old_ros2_bags(tmp_path):
+    from autolabel.msgdefs import HERE
+
+    path = write_drive(tmp_path / "old", "db3", strip_definitions=True)
+    with pytest.raises(BagError, match=r"give its \.msg files with --msg-dir DIR"):
+        extract([path], tmp_path / "a", rig(tmp_path), ExtractOptions())
+    options = ExtractOptions(msg_dir=str(HERE / "ros2"))
+    extract([path], tmp_path / "b", rig(tmp_path), options)
+    assert_poses_match(tmp_path / "b")
+
+
+def test_field_survey_sets_the_datum(tmp_path):
+    survey = tmp_path / "centreline.csv"
+    survey.write_text(
+        "lat,lon,alt,row\n59.6601,10.7702,88.5,1\n59.6602,10.7702,88.6,1\n59.6603,10.7702,88.7,1\n"
+    )
+    path = write_drive(tmp_path / "drive.bag")
+    extract([path], tmp_path / "ds", rig(tmp_path), ExtractOptions(field=str(survey)))
+    frame = Dataset(tmp_path / "ds").manifest()["local_frame"]
+    assert frame == {"kind": "enu", "lat_deg": 59.6601, "lon_deg": 10.7702, "alt_m": 88.5}
+    assert_poses_match(tmp_path / "ds")

@@ -1,0 +1,135 @@
+"""`autolabel info` and `autolabel extract` through the command line."""
+
+import json
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from drive_fixtures import FIX, IMAGE, LEVER, SECONDARY, write_drive
+
+from autolabel.cli import main
+
+
+def _run(*args):
+    result = CliRunner().invoke(main, [str(a) for a in args])
+    return result
+
+
+def _rig_file(tmp_path):
+    path = tmp_path / "rig.toml"
+    path.write_text(
+        '[camera]\nintrinsics = "camera_info"\nxyz = [0.3, 0.0, 1.0]\nrpy_deg = [0, 20, 0]\n'
+        f'[gnss]\nfix_topic = "{FIX}"\nheading_topic = "/h/heading2"\n'
+        f"antenna_xyz = {LEVER.tolist()}\nsecondary_antenna_xyz = {SECONDARY.tolist()}\n"
+    )
+    return path
+
+
+def test_info_lists_topics_and_choices(tmp_path):
+    path = write_drive(tmp_path / "drive", "mcap", kinds=("heading2", "imu"))
+    result = _run("info", path, "-q")
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    assert lines[0].startswith("drive  [ros2]")
+    row = next(line for line in lines if line.strip().startswith(FIX))
+    assert row.split()[1:] == ["sensor_msgs/msg/NavSatFix", "30", "10.00", "Hz", "fix"]
+    assert any("heading (heading2)" in line for line in lines)
+    assert f"  image: {IMAGE}" in lines
+    assert "  heading: choose one with --heading-topic: /h/heading2, /h/imu" in lines
+
+
+def test_info_on_the_real_bags(shared_data):
+    bags = shared_data / "bags"
+    result = _run("info", bags / "husky_gnss_imu.bag", bags / "aruco_images.bag", "-q")
+    assert result.exit_code == 0, result.output
+    assert "/imu/data" in result.output
+    assert "  11865" in result.output
+    assert "heading (odometry)" in result.output
+    assert "  image: /raspicam_node/image/compressed" in result.output
+
+
+def test_extract_end_to_end(tmp_path):
+    path = write_drive(tmp_path / "drive.bag", kinds=("heading2", "imu"))
+    out = tmp_path / "ds"
+    result = _run(
+        "extract", path, "-o", out, "--rig", _rig_file(tmp_path), "--every-distance", "0.5"
+    )
+    assert result.exit_code == 0, result.output
+    assert "drive: 5 frames (dropped: every_distance 10)" in result.output
+    frames = pd.read_parquet(out / "frames.parquet")
+    assert len(frames) == 5  # one frame in three: 0.6 m apart
+    assert (out / frames["image_path"][0]).is_file()
+    manifest = json.loads((out / "dataset.json").read_text())
+    stage = manifest["stages"]["extract"]
+    assert stage["command_line"].startswith("autolabel ")
+    assert stage["parameters"]["options"]["every_distance"] == 0.5
+    again = _run(
+        "extract", path, "-o", out, "--rig", _rig_file(tmp_path), "--every-distance", "0.5"
+    )
+    assert again.exit_code == 0
+    assert "already complete (5 frames); nothing to do" in again.output
+    quiet = _run("extract", path, "-o", tmp_path / "q", "--rig", _rig_file(tmp_path), "-q")
+    assert quiet.exit_code == 0
+    assert quiet.output == ""
+
+
+def test_errors_are_one_line_with_exit_code_2(tmp_path):
+    path = write_drive(tmp_path / "drive.bag", image=None)
+    result = _run("extract", path, "-o", tmp_path / "ds", "-q", "--heading-topic", "/h/heading2")
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1
+    assert lines[0].startswith("autolabel: error: ")
+    assert "no image topic (sensor_msgs/Image or CompressedImage); topics: " in lines[0]
+    assert "pass --track-only to extract the GNSS track alone" in lines[0]
+    missing = _run("info", tmp_path / "nope.bag")
+    assert missing.exit_code == 2
+    assert "nope.bag: recording not found" in missing.output
+    refused = _run("extract", path, "-o", tmp_path / "t", "-q", "--track-only")
+    assert refused.exit_code == 0
+    other = _run("extract", path, "-o", tmp_path / "t", "-q", "--track-only", "--max-gap", "1")
+    assert other.exit_code == 2
+    assert "pass --overwrite to replace the dataset" in other.output
+    assert (
+        _run(
+            "extract",
+            path,
+            "-o",
+            tmp_path / "t",
+            "-q",
+            "--track-only",
+            "--max-gap",
+            "1",
+            "--overwrite",
+        ).exit_code
+        == 0
+    )
+
+
+def test_husky_drive_track_only(shared_data, tmp_path):
+    """A real GNSS + IMU drive without a camera: the GNSS outputs alone."""
+    bag = shared_data / "bags" / "husky_gnss_imu.bag"
+    out = tmp_path / "husky"
+    ambiguous = _run("extract", bag, "-o", out, "--track-only", "-q")
+    assert ambiguous.exit_code == 2
+    assert "2 heading topics, choose one with --heading-topic" in ambiguous.output
+    result = _run("extract", bag, "-o", out, "--track-only", "--heading-topic", "none")
+    assert result.exit_code == 0, result.output
+    assert "course over ground" in result.output
+    gnss = pd.read_parquet(out / "gnss.parquet")
+    fixes = gnss[gnss["kind"] == "fix"]
+    assert len(fixes) == 989
+    assert fixes["used"].all()
+    assert set(fixes["fix_status"]) == {1}
+    assert fixes["horizontal_std_m"].min() == pytest.approx(1.131, abs=1e-3)  # sqrt(0.64 * 2)
+    span = (fixes["stamp_ns"].max() - fixes["stamp_ns"].min()) / 1e9
+    assert span == pytest.approx(395, abs=1)
+    extent = max(fixes["x_m"].max() - fixes["x_m"].min(), fixes["y_m"].max() - fixes["y_m"].min())
+    assert 50 < extent < 500
+    headings = gnss[gnss["kind"] == "heading"]
+    assert len(headings) > 500  # course over ground while the Husky drives
+    assert fixes["base_x_m"].notna().mean() > 0.9
+    assert pd.read_parquet(out / "frames.parquet").empty
+    manifest = json.loads((out / "dataset.json").read_text())
+    assert manifest["recordings"][0]["clock"] == "header"
+    assert "camera" not in manifest
