@@ -62,6 +62,7 @@ def _flag(name: str) -> str:
     is_flag=False,
     flag_value="",
     default=None,
+    metavar="[OUT.png]",
     help="Also write colour overlays (dataset: overlays/...; one image: --overlay OUT.png).",
 )
 @click.option("--overwrite", is_flag=True, help="Redo every mask, even with other parameters.")

@@ -69,7 +69,9 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
     "pitch 10 down). Other options override it.",
 )
 @click.option("--fov", type=float, default=None, help="Horizontal field of view, deg [60].")
-@click.option("--size", type=_Size(), default=None, help="View size in pixels [640x480].")
+@click.option(
+    "--size", type=_Size(), default=None, metavar="WxH", help="View size in pixels [640x480]."
+)
 @click.option("--yaw", type=_Floats(), default=None, help="Fixed yaws, deg (positive left) [0].")
 @click.option(
     "--yaw-range",
