@@ -15,9 +15,13 @@ OUT/
 ```
 
 The recording holds `CompressedImage` JPEG frames, `NavSatFix` fixes of the primary antenna
-with RTK-like noise, and a dual-antenna attitude stream (heading, pitch, roll of the antenna
-baseline, which points along the base's x) with its own noise. Noise comes from one seeded
-numpy Generator, so a configuration always writes the same recording.
+with RTK-like noise, and the attitude of a dual-antenna GNSS/INS receiver with its own noise:
+by default its fused `sensor_msgs/Imu` orientation (yaw, pitch and roll of the base). Any
+other heading message `RecordingWriter` writes can be chosen; the dual-antenna-only ones
+(`atteuler`, `heading2`, `relposned`) measure the baseline, which points along the base's x,
+so they give yaw and pitch but no roll, and the labels then show the paper's roll bias.
+Noise comes from one seeded numpy Generator, so a configuration always writes the same
+recording.
 """
 
 from __future__ import annotations
@@ -70,7 +74,7 @@ class SynthConfig:
     secondary_antenna_xyz: tuple[float, float, float] = (0.4, 0.0, 1.25)
     fix_rate: float = 10.0
     heading_rate: float = 10.0
-    heading_kind: str = "atteuler"
+    heading_kind: str = "imu"
     position_noise: float = 0.015
     """Standard deviation of each horizontal fix coordinate (twice that vertically), m."""
     heading_noise: float = math.radians(0.3)

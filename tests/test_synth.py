@@ -238,7 +238,7 @@ def test_recording_reads_back(tmp_path, container):
 
 
 def test_noise_free_recording_is_exact(tmp_path):
-    c = _small(position_noise=0.0, heading_noise=0.0, survey_noise=0.0)
+    c = _small(position_noise=0.0, heading_noise=0.0, survey_noise=0.0, heading_kind="atteuler")
     rec = write_synthetic(tmp_path / "demo", c)
     frame = LocalFrame.enu(*c.datum)
     scene = c.field_scene()
