@@ -7,9 +7,9 @@ polygons to that box.
 
 - `RasterLabeller` draws the clipped polygons into a uint8 grid aligned with the base, x
   forward (OpenCV `fillPoly`, sub-cell vertex precision), and labels a point by the cell it
-  falls in: about 20 array operations per point. A point further than one cell diagonal
-  (1.42 x `resolution`) from every polygon edge gets the exact label; nearer, it may take the
-  label across the edge. The near end of the look-ahead, base x = 0, is a grid edge and exact.
+  falls in: about 20 array operations per point. Cells that an edge may cross are marked and
+  the few points falling in them are asked of the exact `PolygonLabeller`, so the labels are
+  exact everywhere (no edge moves by a fraction of a cell) at nearly the raster's speed.
 - `PolygonLabeller` asks shapely (`contains_xy` on prepared polygons) and is exact, but slower.
 """
 
@@ -30,6 +30,11 @@ from autolabel.ground import Labels
 F64 = NDArray[np.float64]
 _SHIFT = 8
 """Fractional bits of the vertex coordinates handed to cv2.fillPoly."""
+EDGE = 255
+"""Grid value of a cell that an edge may cross: its points get the exact label."""
+_EDGE_THICKNESS = 3
+"""Width (cells) of the band marked along every edge. A cell can hold points on both sides of
+an edge only when its centre is within half a diagonal (0.71 cell) of it; 3 covers 1.5."""
 
 
 def clip_ahead(
@@ -78,6 +83,8 @@ class RasterLabeller:
     resolution: float
     yaw: float
     """Yaw (rad) of the base grid frame's x axis in the ground frame."""
+    exact: PolygonLabeller | None = None
+    """Asked for the points in cells marked `EDGE`."""
 
     @classmethod
     def clipped(
@@ -104,6 +111,7 @@ class RasterLabeller:
             return np.stack([c * dx + s * dy, c * dy - s * dx], axis=1)
 
         clipped = clip_ahead(polygons, origin, yaw, extent, half_width)
+        exact = PolygonLabeller.prepared(clipped, origin)
         parts = [(label, shapely.transform(g, to_base)) for label, g in clipped]
         width = max(1, math.ceil(extent / resolution - 1e-9))
         if not parts:
@@ -114,6 +122,7 @@ class RasterLabeller:
         height = max(1, math.ceil((ymax - y0) / resolution))
         grid = np.zeros((height, width), np.uint8)
         scale = (1 << _SHIFT) / resolution
+        edges = []
         for label, geom in parts:
             for poly in shapely.get_parts(geom):
                 if not isinstance(poly, shapely.Polygon):
@@ -127,7 +136,9 @@ class RasterLabeller:
                     py = (xy[:, 1] - y0) * scale - (1 << (_SHIFT - 1))
                     contours.append(np.rint(np.stack([px, py], 1)).astype(np.int32))
                 cv2.fillPoly(grid, contours, int(label), lineType=cv2.LINE_8, shift=_SHIFT)
-        return cls(grid, y0, resolution, yaw)
+                edges += contours
+        cv2.polylines(grid, edges, True, EDGE, _EDGE_THICKNESS, lineType=cv2.LINE_8, shift=_SHIFT)
+        return cls(grid, y0, resolution, yaw, exact)
 
     def label(self, xy: F64) -> Labels:
         """Return uint8 ids (N,) of ground-frame points (N, 2); NaN points are background."""
@@ -142,6 +153,9 @@ class RasterLabeller:
         out = np.zeros(x.shape, dtype=np.uint8)
         idx = v[ok].astype(np.intp) * w + u[ok].astype(np.intp)
         out[ok] = self.grid.ravel()[idx]
+        near = np.flatnonzero(out == EDGE)
+        if len(near):
+            out[near] = self.exact.label(xy[near]) if self.exact is not None else 0
         return out
 
 
@@ -165,7 +179,13 @@ class PolygonLabeller:
         half_width: float = 20.0,
     ) -> PolygonLabeller:
         """Clip local-frame (label, polygon)s like `RasterLabeller.clipped`, and prepare them."""
-        parts = clip_ahead(polygons, origin, yaw, extent, half_width)
+        return cls.prepared(clip_ahead(polygons, origin, yaw, extent, half_width), origin)
+
+    @classmethod
+    def prepared(
+        cls, parts: Sequence[tuple[int, BaseGeometry]], origin: tuple[float, float]
+    ) -> PolygonLabeller:
+        """Prepare already clipped local-frame (label, polygon)s for repeated queries."""
         for _, g in parts:
             shapely.prepare(g)
         return cls(tuple(parts), (float(origin[0]), float(origin[1])))

@@ -94,7 +94,7 @@ def main() -> None:
         print(f"{name:42s} {rate:11.1f} {t_naive / t:9.0f}  {verdict}")
     print(f"raster build (clip + fillPoly) per frame: {t_build * 1e3:.1f} ms")
     share = 100 * agree.mean()
-    print(f"raster vs exact: {share:.3f} % of points agree (the rest lie within a cell of an edge)")
+    print(f"raster vs exact: {share:.3f} % of points agree (edge cells are labelled exactly)")
 
 
 if __name__ == "__main__":

@@ -134,14 +134,15 @@ def test_map_ground_agrees_with_the_local_model_on_a_straight_row():
     far = (np.abs(base[:, :1] - edges).min(1) > 0.015) & (
         np.abs(base[:, 1:2] - y_edges).min(1) > 0.015
     )
-    np.testing.assert_array_equal(a[far], b[far])
+    np.testing.assert_array_equal(a, b)
+    assert far.mean() < 0.99  # points near the edges are part of the comparison
     assert {0, CROP, LANE} <= set(np.unique(a[far]))
 
 
 @pytest.mark.parametrize("yaw_offset", [0.0, 0.4, -2.8])
 def test_raster_labeller_agrees_with_shapely(yaw_offset):
     # The base on the arc, possibly turned away from the row: labels within the look-ahead
-    # equal shapely's point-in-polygon, except within one cell diagonal of an edge.
+    # equal shapely's point-in-polygon everywhere, edges included (edge cells ask shapely).
     phi = -np.pi / 2 + 0.8
     base = CENTRE + RADIUS * np.array([np.cos(phi), np.sin(phi)])
     yaw = phi + np.pi / 2 + yaw_offset
@@ -160,11 +161,10 @@ def test_raster_labeller_agrees_with_shapely(yaw_offset):
         for g in ARC.regions:
             if g.label == label:
                 want[ahead & shapely.contains_xy(g.polygon, world[:, 0], world[:, 1])] = label
+    np.testing.assert_array_equal(got, want)
     boundary = shapely.union_all([g.polygon.boundary for g in ARC.regions])
     d_edge = shapely.distance(boundary, shapely.points(world))
-    far = (d_edge > 1.5 * res) & (np.abs(xb) > 1.5 * res) & (np.abs(xb - 5.0) > 1.5 * res)
-    np.testing.assert_array_equal(got[far], want[far])
-    assert far.mean() > 0.8
+    assert (ahead & (d_edge < 1.5 * res)).sum() > 500  # the test does probe the edges
     exact = ARC.ground(*base, yaw, geometry="map", extent=5.0, resolution=None)
     inside = np.abs(xb - 2.5) < 2.5 - 1e-9
     np.testing.assert_array_equal(exact.labeller.label(pts)[inside], want[inside])
