@@ -21,30 +21,24 @@ from pathlib import Path
 from typing import Any
 
 from autolabel import __version__
-from autolabel.bag import Recording, RecordingReader, group_recordings, select_topic
-from autolabel.dataset import Dataset, write_bytes
+from autolabel.bag import RecordingReader, group_recordings, select_topic
+from autolabel.dataset import FRAMES, GNSS, Dataset, atomic_path
 from autolabel.errors import BagError, DatasetError
+from autolabel.extract_frames import Selection, write_frames
 from autolabel.extract_io import (
+    FrameSink,
     camera_entry,
-    frame_table,
     gnss_columns,
     gnss_table,
     info_topic_for,
     input_files,
     save_camera_info,
 )
-from autolabel.frames import (
-    CorruptFrame,
-    check_encoding,
-    compressed_frame,
-    raw_frame,
-    raw_stored_as,
-)
+from autolabel.frames import check_encoding
 from autolabel.geo import LocalFrame
-from autolabel.gnss import header_stamp_ns
 from autolabel.msgdefs import types_from_dir
 from autolabel.rig import GnssRig, Rig
-from autolabel.track import PLAUSIBLE_OFFSET_S, Track, image_header_samples, read_track
+from autolabel.track import Track, image_header_samples, read_track
 
 __all__ = ["STAGE", "ExtractOptions", "ExtractResult", "extract"]
 
@@ -212,32 +206,32 @@ def extract(
     ds.set_stage(STAGE, {"complete": False, "command_line": command_line, "parameters": params})
 
     frame, make_frame = _local_frame_maker(options)
-    frame_rows: list[dict[str, Any]] = []
     gnss: list[dict[str, Any]] = []
     summaries: list[dict[str, Any]] = []
     camera_info: tuple[str, Any] | None = None
     dropped: Counter[str] = Counter()
-    for rec in groups:
-        with RecordingReader(rec, extra_types) as reader:
-            summary, track, frame, rows = _one_recording(
-                reader, ds, rig, gnss_rig, options, frame, make_frame, advance
-            )
-        frame_rows.extend(rows)
-        gnss.append(gnss_columns(rec.name, track))
-        summaries.append(summary)
-        dropped.update(summary["frames_dropped"])
-        result.notes.extend(track.notes)
-        if camera_info is None and track.camera_info is not None:
-            camera_info = (summary["topics"]["camera_info"], track.camera_info)
-    assert frame is not None
-    camera = None
-    if not options.track_only:
-        saved = save_camera_info(ds, camera_info, result.notes) if camera_info else None
-        camera = camera_entry(ds, rig, saved, groups)
-    ds.write("gnss.parquet", gnss_table(gnss))
-    ds.write("frames.parquet", frame_table(frame_rows))
+    # frames.parquet is streamed in batches to a temporary file, renamed when all went well
+    with atomic_path(ds.path(FRAMES)) as frames_tmp:
+        with FrameSink(frames_tmp) as sink:
+            for rec in groups:
+                with RecordingReader(rec, extra_types) as reader:
+                    summary, track, frame = _one_recording(
+                        reader, ds, rig, gnss_rig, options, frame, make_frame, sink.add, advance
+                    )
+                gnss.append(gnss_columns(rec.name, track))
+                summaries.append(summary)
+                dropped.update(summary["frames_dropped"])
+                result.notes.extend(track.notes)
+                if camera_info is None and track.camera_info is not None:
+                    camera_info = (summary["topics"]["camera_info"], track.camera_info)
+        assert frame is not None
+        camera = None
+        if not options.track_only:
+            saved = save_camera_info(ds, camera_info, result.notes) if camera_info else None
+            camera = camera_entry(ds, rig, saved, groups)
+        ds.write(GNSS, gnss_table(gnss))
     counts = {
-        "frames": len(frame_rows),
+        "frames": sink.count,
         "frames_dropped": dict(sorted(dropped.items())),
         "fixes": sum(s["gnss"]["fixes"] for s in summaries),
         "fixes_used": sum(s["gnss"]["fixes_used"] for s in summaries),
@@ -271,8 +265,9 @@ def _one_recording(
     options: ExtractOptions,
     frame: LocalFrame | None,
     make_frame: Callable[..., LocalFrame],
+    emit: Callable[[dict[str, Any]], None],
     advance: Callable[[int], None] | None,
-) -> tuple[dict[str, Any], Track, LocalFrame, list[dict[str, Any]]]:
+) -> tuple[dict[str, Any], Track, LocalFrame]:
     rec = reader.recording
     topics = reader.topics
     want = {
@@ -312,12 +307,16 @@ def _one_recording(
         min_status=options.min_status, max_std=options.max_std, max_gap=options.max_gap,
         max_heading_gap=options.max_heading_gap, advance=advance,
     )  # fmt: skip
-    rows: list[dict[str, Any]] = []
+    kept = 0
     dropped: Counter[str] = Counter()
     if image is not None:
         if track.trajectory is None:
             raise BagError(f"{rec}: no heading samples to place frames; see the notes above")
-        rows = _frames(reader, ds, image, track, frame, options, dropped, advance)
+        selection = Selection(
+            options.start, options.end, options.stride, options.every_time,
+            options.every_distance, options.clock,
+        )  # fmt: skip
+        kept = write_frames(reader, ds, image, track, frame, selection, dropped, emit, advance)
     summary = {
         "name": rec.name,
         "container": rec.container,
@@ -326,137 +325,8 @@ def _one_recording(
         "clock": track.clock,
         "clock_reason": track.clock_reason,
         "heading_source": track.heading_source,
-        "frames": len(rows),
+        "frames": kept,
         "frames_dropped": dict(sorted(dropped.items())),
         "gnss": track.counts,
     }
-    return summary, track, frame, rows
-
-
-def _frames(
-    reader: RecordingReader,
-    ds: Dataset,
-    topic: str,
-    track: Track,
-    frame: LocalFrame,
-    options: ExtractOptions,
-    dropped: Counter[str],
-    advance: Callable[[int], None] | None,
-) -> list[dict[str, Any]]:
-    rec = reader.recording
-    traj = track.trajectory
-    assert traj is not None
-    start0 = reader.start_ns
-    lo = None if options.start is None else start0 + round(options.start * 1e9)
-    hi = None if options.end is None else start0 + round(options.end * 1e9)
-    rows: list[dict[str, Any]] = []
-    seen: set[int] = set()
-    last_t: int | None = None
-    last_xy: tuple[float, float] | None = None
-    prev_stamp = -1
-    out_of_order = 0
-    for index, m in enumerate(reader.messages([topic])):
-        if advance:
-            advance(1)
-        if (lo is not None and m.receive_ns < lo) or (hi is not None and m.receive_ns > hi):
-            dropped["outside_time_window"] += 1
-            continue
-        if index % options.stride:
-            dropped["stride"] += 1
-            continue
-        if m.msg is None:
-            dropped["corrupt_message"] += 1
-            continue
-        stamp = m.receive_ns
-        if track.clock == "header":
-            stamp = header_stamp_ns(m.msg) or 0
-            if options.clock == "auto" and abs(stamp - m.receive_ns) > PLAUSIBLE_OFFSET_S * 1e9:
-                dropped["implausible_stamp"] += 1
-                continue
-        if stamp < prev_stamp:
-            out_of_order += 1
-        prev_stamp = max(prev_stamp, stamp)
-        if stamp in seen:
-            dropped["duplicate_stamp"] += 1
-            continue
-        pose = traj.pose_at([stamp])
-        if pose.reason[0]:
-            dropped[str(pose.reason[0])] += 1
-            continue
-        x, y, z = (float(v) for v in pose.xyz[0])
-        if options.every_time and last_t is not None and stamp - last_t < options.every_time * 1e9:
-            dropped["every_time"] += 1
-            continue
-        if (
-            options.every_distance
-            and last_xy is not None
-            and math.hypot(x - last_xy[0], y - last_xy[1]) < options.every_distance
-        ):
-            dropped["every_distance"] += 1
-            continue
-        frame_id = f"{rec.name}-{index:06d}"
-        try:
-            stored = _store(ds, rec, frame_id, m.msg)
-        except CorruptFrame:
-            dropped["corrupt_image"] += 1
-            continue
-        seen.add(stamp)
-        last_t, last_xy = stamp, (x, y)
-        lat, lon, alt = (float(v) for v in frame.to_wgs84(pose.xyz)[0])
-        roll, pitch = float(pose.roll[0]), float(pose.pitch[0])
-        measured = [n for n, v in (("roll", roll), ("pitch", pitch)) if math.isfinite(v)]
-        rows.append(
-            {
-                "frame_id": frame_id,
-                "recording": rec.name,
-                "topic": topic,
-                "index": index,
-                "stamp_ns": stamp,
-                "receive_ns": m.receive_ns,
-                "clock": track.clock,
-                **stored,
-                "lat_deg": lat,
-                "lon_deg": lon,
-                "alt_m": alt,
-                "x_m": x,
-                "y_m": y,
-                "z_m": z,
-                "roll_deg": math.degrees(roll) if math.isfinite(roll) else 0.0,
-                "pitch_deg": math.degrees(pitch) if math.isfinite(pitch) else 0.0,
-                "yaw_deg": math.degrees(float(pose.yaw[0])),
-                "attitude": ",".join([*measured, "yaw"]),
-                "fix_status": int(pose.fix_status[0]),
-                "horizontal_std_m": float(pose.horizontal_std[0]),
-                "gap_s": float(pose.gap_s[0]),
-                "heading_gap_s": float(pose.heading_gap_s[0]),
-                "heading_source": track.heading_source,
-            }
-        )
-    if out_of_order:
-        track.notes.append(f"{rec.name}: {out_of_order} frames arrived out of stamp order (kept)")
-    return rows
-
-
-def _store(ds: Dataset, rec: Recording, frame_id: str, msg: Any) -> dict[str, Any]:
-    """Write a frame's file unless it exists (a resumed run); return its table columns."""
-    if hasattr(msg, "format"):
-        frame = compressed_frame(str(msg.format), bytes(memoryview(msg.data)))
-    else:
-        relative = f"frames/{rec.name}/{frame_id}.png"
-        encoding = str(msg.encoding)
-        if ds.path(relative).is_file():
-            return {
-                "image_path": relative, "width": int(msg.width), "height": int(msg.height),
-                "encoding": encoding, "stored_as": raw_stored_as(encoding),
-            }  # fmt: skip
-        frame = raw_frame(
-            int(msg.width), int(msg.height), encoding, int(msg.step), msg.data,
-            bool(msg.is_bigendian),
-        )  # fmt: skip
-    relative = f"frames/{rec.name}/{frame_id}{frame.ext}"
-    if not ds.path(relative).is_file():
-        write_bytes(ds.path(relative), frame.data)
-    return {
-        "image_path": relative, "width": frame.width, "height": frame.height,
-        "encoding": frame.encoding, "stored_as": frame.stored_as,
-    }  # fmt: skip
+    return summary, track, frame

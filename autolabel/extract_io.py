@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from autolabel.bag import CAMERA_INFO_TYPE, Recording, TopicInfo
 from autolabel.dataset import Dataset, write_bytes
@@ -25,6 +26,7 @@ from autolabel.track import Track
 __all__ = [
     "FRAME_SCHEMA",
     "GNSS_SCHEMA",
+    "FrameSink",
     "camera_entry",
     "frame_table",
     "gnss_columns",
@@ -107,6 +109,40 @@ def frame_table(rows: Sequence[dict[str, Any]]) -> pa.Table:
     """Return frames.parquet's table of frame rows (typed even when empty)."""
     columns = {f.name: [r[f.name] for r in rows] for f in FRAME_SCHEMA}
     return pa.table(columns, schema=FRAME_SCHEMA)
+
+
+class FrameSink:
+    """Write frames.parquet rows to `path` in batches, so memory stays bounded."""
+
+    def __init__(self, path: Path, batch: int = 4096) -> None:
+        self.path, self.batch = path, batch
+        self.rows: list[dict[str, Any]] = []
+        self.count = 0
+        self._writer: pq.ParquetWriter | None = None
+
+    def __enter__(self) -> FrameSink:
+        self._writer = pq.ParquetWriter(self.path, FRAME_SCHEMA, compression="zstd")
+        return self
+
+    def add(self, row: dict[str, Any]) -> None:
+        """Queue one row; write a batch when enough are queued."""
+        self.rows.append(row)
+        self.count += 1
+        if len(self.rows) >= self.batch:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the queued rows."""
+        if self.rows and self._writer is not None:
+            self._writer.write_table(frame_table(self.rows))
+            self.rows = []
+
+    def __exit__(self, *exc: object) -> None:
+        if self._writer is not None:
+            if exc[0] is None:
+                self.flush()
+            self._writer.close()
+            self._writer = None
 
 
 def _deg(a: Any) -> np.ndarray:

@@ -446,3 +446,16 @@ def test_field_survey_sets_the_datum(tmp_path):
     frame = Dataset(tmp_path / "ds").manifest()["local_frame"]
     assert frame == {"kind": "enu", "lat_deg": 59.6601, "lon_deg": 10.7702, "alt_m": 88.5}
     assert_poses_match(tmp_path / "ds")
+
+
+def test_frame_rows_stream_to_parquet_in_batches(tmp_path):
+    from autolabel.extract_io import FRAME_SCHEMA, FrameSink
+
+    row = {f.name: None for f in FRAME_SCHEMA}
+    with FrameSink(tmp_path / "f.parquet", batch=2) as sink:
+        for i in range(5):
+            sink.add({**row, "frame_id": f"r-{i:06d}", "index": i})
+        assert len(sink.rows) == 1  # two batches written, one row queued
+    table = pd.read_parquet(tmp_path / "f.parquet")
+    assert table["index"].tolist() == [0, 1, 2, 3, 4]
+    assert list(table.columns) == FRAME_SCHEMA.names

@@ -89,8 +89,18 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, quiet: bool) -> Non
 @click.option("--every-distance", type=float, default=None, help="Keep a frame every M metres.")
 @click.option("--every-time", type=float, default=None, help="Keep a frame every S seconds.")
 @click.option("--stride", type=click.IntRange(min=1), default=1, help="Keep every Nth frame.")
-@click.option("--start", type=float, default=None, help="Skip frames before S seconds.")
-@click.option("--end", type=float, default=None, help="Skip frames after S seconds.")
+@click.option(
+    "--start",
+    type=float,
+    default=None,
+    help="Skip frames before S seconds from the start of each recording.",
+)
+@click.option(
+    "--end",
+    type=float,
+    default=None,
+    help="Skip frames after S seconds from the start of each recording.",
+)
 @click.option(
     "--min-status",
     type=int,
