@@ -23,7 +23,7 @@ from typing import Any
 from autolabel import __version__
 from autolabel.bag import RecordingReader, group_recordings, select_topic
 from autolabel.dataset import FRAMES, GNSS, Dataset, atomic_path
-from autolabel.errors import BagError, DatasetError
+from autolabel.errors import AutolabelError, BagError, DatasetError
 from autolabel.extract_frames import Selection, write_frames
 from autolabel.extract_io import (
     FrameSink,
@@ -40,12 +40,16 @@ from autolabel.msgdefs import types_from_dir
 from autolabel.rig import GnssRig, Rig
 from autolabel.track import Track, image_header_samples, read_track
 
-__all__ = ["STAGE", "ExtractOptions", "ExtractResult", "extract"]
+__all__ = ["NO_HEADING", "STAGE", "ExtractError", "ExtractOptions", "ExtractResult", "extract"]
 
 STAGE = "extract"
 NO_HEADING = "none"
 """`heading_topic` value that forces the course-over-ground fallback."""
 _OWNED = ("frames", "camera", "masks", "views", "frames.parquet", "gnss.parquet", "views.parquet")
+
+
+class ExtractError(AutolabelError):
+    """An extract option is out of range."""
 
 
 @dataclass(frozen=True)
@@ -74,15 +78,15 @@ class ExtractOptions:
 
     def __post_init__(self) -> None:
         if self.clock not in {"auto", "header", "receive"}:
-            raise BagError(f"clock must be auto, header or receive, got {self.clock!r}")
+            raise ExtractError(f"clock must be auto, header or receive, got {self.clock!r}")
         if self.stride < 1:
-            raise BagError(f"stride must be >= 1, got {self.stride}")
+            raise ExtractError(f"stride must be >= 1, got {self.stride}")
         for name in ("every_distance", "every_time", "max_std", "max_gap", "max_heading_gap"):
             v = getattr(self, name)
             if v is not None and not (v > 0 and math.isfinite(v)):
-                raise BagError(f"{name.replace('_', '-')} must be > 0, got {v}")
+                raise ExtractError(f"{name.replace('_', '-')} must be > 0, got {v}")
         if self.start is not None and self.end is not None and self.end <= self.start:
-            raise BagError(f"end ({self.end} s) must be after start ({self.start} s)")
+            raise ExtractError(f"end ({self.end} s) must be after start ({self.start} s)")
 
 
 @dataclass

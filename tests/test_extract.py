@@ -459,3 +459,14 @@ def test_frame_rows_stream_to_parquet_in_batches(tmp_path):
     table = pd.read_parquet(tmp_path / "f.parquet")
     assert table["index"].tolist() == [0, 1, 2, 3, 4]
     assert list(table.columns) == FRAME_SCHEMA.names
+
+
+def test_option_errors():
+    from autolabel.extract import ExtractError
+
+    with pytest.raises(ExtractError, match="every-distance must be > 0, got -1"):
+        ExtractOptions(every_distance=-1)
+    with pytest.raises(ExtractError, match=r"end \(1.0 s\) must be after start \(2.0 s\)"):
+        ExtractOptions(start=2.0, end=1.0)
+    with pytest.raises(ExtractError, match="clock must be auto, header or receive"):
+        ExtractOptions(clock="gps")
