@@ -63,8 +63,14 @@ def overlay(image: Image, mask: NDArray[np.uint8], alpha: float = 0.45) -> Image
 
 def _text(image: Image, text: str, org: tuple[int, int], scale: float = 0.45) -> None:
     """Draw legible text: white over a dark outline."""
-    cv2.putText(image, text, org, _FONT, scale, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(image, text, org, _FONT, scale, (0, 0, 0), 2, cv2.LINE_AA)
     cv2.putText(image, text, org, _FONT, scale, (255, 255, 255), 1, cv2.LINE_AA)
+
+
+def _name(row: dict[str, Any]) -> str:
+    """Return a frame's caption: its id, prefixed by its recording unless the id holds it."""
+    rec, fid = str(row.get("recording") or ""), str(row.get("frame_id", ""))
+    return fid if not rec or fid.startswith(rec) else f"{rec} {fid}"
 
 
 def _fit(image: Image, width: int) -> Image:
@@ -91,7 +97,7 @@ def _pick(n_rows: int, n: int) -> list[int]:
 
 def _frame_tile(ds: Dataset, row: dict[str, Any], width: int) -> Image:
     tile = _fit(_labelled(ds, row), width)
-    _text(tile, f"{row.get('recording', '')} #{row.get('frame_id', '')}", (6, 18))
+    _text(tile, _name(row), (6, 18))
     off, err = row.get("lateral_offset_m"), row.get("heading_error_deg")
     if off is not None and err is not None and not (math.isnan(off) or math.isnan(err)):
         _text(tile, f"offset {off:+.2f} m  heading {err:+.1f} deg", (6, tile.shape[0] - 8))
@@ -246,7 +252,7 @@ def write_video(
                 if not writer.isOpened():
                     raise PreviewError(f"{out}: OpenCV cannot write {fourcc!r} video here")
             frame = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-            _text(frame, f"{row.get('recording', '')} #{row.get('frame_id', '')}", (8, 20))
+            _text(frame, _name(row), (8, 20))
             writer.write(frame)
             if advance:
                 advance(1)

@@ -160,6 +160,17 @@ lane_spacing_m = {scene.lane_spacing:.6g}
 crop_width_m = {scene.crop_width:.6g}
 rows_each_side = {c.rows_each_side}
 extent_m = {c.extent:.6g}
+
+# What `autolabel run` does with this robot's recordings (see autolabel/pipeline.py).
+[pipeline]
+field = "centreline.csv"
+
+[pipeline.project]
+geometry = "map"        # the rows curve: label the curved polygons, not straight ones
+attitude = true         # the receiver measures roll and pitch: apply them
+
+[pipeline.views]
+preset = "ranges-60"    # 60 deg views, one yaw from each of [-15,-5], [-5,5], [5,15]
 """
 
 
