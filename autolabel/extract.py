@@ -23,7 +23,7 @@ from typing import Any
 from autolabel import __version__
 from autolabel.bag import RecordingReader, group_recordings, select_topic
 from autolabel.dataset import FRAMES, GNSS, Dataset, atomic_path
-from autolabel.errors import AutolabelError, BagError, DatasetError
+from autolabel.errors import AutolabelError, BagError, DatasetError, SyncError
 from autolabel.extract_frames import Selection, write_frames
 from autolabel.extract_io import (
     FrameSink,
@@ -38,6 +38,7 @@ from autolabel.frames import check_encoding
 from autolabel.geo import LocalFrame
 from autolabel.msgdefs import types_from_dir
 from autolabel.rig import GnssRig, Rig
+from autolabel.sync import COG_MIN_SPEED
 from autolabel.track import Track, image_header_samples, read_track
 
 __all__ = ["NO_HEADING", "STAGE", "ExtractError", "ExtractOptions", "ExtractResult", "extract"]
@@ -315,7 +316,11 @@ def _one_recording(
     dropped: Counter[str] = Counter()
     if image is not None:
         if track.trajectory is None:
-            raise BagError(f"{rec}: no heading samples to place frames; see the notes above")
+            raise SyncError(
+                f"{rec}: no heading topic, and the robot never moved faster than "
+                f"{COG_MIN_SPEED} m/s, so there is no course over ground to place frames; "
+                "give --heading-topic"
+            )
         selection = Selection(
             options.start, options.end, options.stride, options.every_time,
             options.every_distance, options.clock,

@@ -470,3 +470,16 @@ def test_option_errors():
         ExtractOptions(start=2.0, end=1.0)
     with pytest.raises(ExtractError, match="clock must be auto, header or receive"):
         ExtractOptions(clock="gps")
+
+
+def test_standing_still_without_heading_is_a_clear_error(tmp_path):
+    path = tmp_path / "still.bag"
+    card = cv2.imencode(".jpg", card_image())[1].tobytes()
+    with RecordingWriter(path) as w:
+        for t in np.arange(0.0, 2.0, 0.1):
+            w.write_fix(FIX, T0 + round(t * 1e9), 59.66, 10.77, 90.0)
+        w.write_compressed(IMAGE, T0 + 500_000_000, card)
+    with pytest.raises(SyncError, match=r"never moved faster than 0\.3 m/s.*give --heading-topic"):
+        extract([path], tmp_path / "ds", None, ExtractOptions())
+    result = extract([path], tmp_path / "track", None, ExtractOptions(track_only=True))
+    assert any("no heading samples" in n for n in result.notes)

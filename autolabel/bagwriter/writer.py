@@ -1,21 +1,7 @@
-"""Write real ROS recordings: ROS 1 `.bag`, ROS 2 sqlite3 and MCAP, and ROS 1-encoded MCAP.
-
-Tests and the synthetic demo use this to produce recordings the readers in `autolabel.bag`
-must handle. ROS 1 bags and ROS 2 bags are written with rosbags' writers; ROS 1-encoded MCAP
-(which rosbags does not write) with the `mcap` writer in the `ros1` profile, exactly the
-records `mcap-ros1-support` writes. The GNSS heading types ROS does not ship are registered
-from the `.msg` files in `autolabel/msgdefs/`.
-
-Example:
-    >>> with RecordingWriter(tmp / "drive.bag", "ros1") as w:  # doctest: +SKIP
-    ...     w.write_fix("/gnss/fix", t, 59.66, 10.77, 95.0)
-    ...     w.write_heading("/gnss/heading", t, "heading2", yaw=0.3)
-    ...     w.write_compressed("/camera/image/compressed", t, jpeg_bytes, "jpeg")
-"""
+"""The recording writer: one class over rosbags' writers and the mcap writer."""
 
 from __future__ import annotations
 
-import math
 import shutil
 import sqlite3
 from enum import StrEnum
@@ -23,11 +9,10 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-import cv2
 import numpy as np
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from rosbags.interfaces import Connection, Nodetype
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
@@ -36,15 +21,10 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.msg import denormalize_msgtype
 from rosbags.typesys.store import Typestore
 
+from autolabel.bagwriter.heading import heading_message
 from autolabel.msgdefs import bundled_types
 
-__all__ = [
-    "HEADING_KINDS",
-    "HEADING_TYPES",
-    "Container",
-    "RecordingWriter",
-    "encode_raw",
-]
+__all__ = ["Container", "RecordingWriter"]
 
 
 class Container(StrEnum):
@@ -64,28 +44,6 @@ class Container(StrEnum):
     """A single `.mcap` file in the ros1 profile (ROS 1 serialisation)."""
 
 
-HEADING_TYPES: dict[str, dict[int, str]] = {
-    "imu": {1: "sensor_msgs/msg/Imu", 2: "sensor_msgs/msg/Imu"},
-    "quaternion": {
-        1: "geometry_msgs/msg/QuaternionStamped",
-        2: "geometry_msgs/msg/QuaternionStamped",
-    },
-    "odometry": {1: "nav_msgs/msg/Odometry", 2: "nav_msgs/msg/Odometry"},
-    "gpsfix": {1: "gps_common/msg/GPSFix", 2: "gps_msgs/msg/GPSFix"},
-    "atteuler": {
-        1: "septentrio_gnss_driver/msg/AttEuler",
-        2: "septentrio_gnss_driver/msg/AttEuler",
-    },
-    "heading2": {1: "novatel_oem7_msgs/msg/HEADING2", 2: "novatel_oem7_msgs/msg/HEADING2"},
-    "relposned": {1: "ublox_msgs/msg/NavRELPOSNED9", 2: "ublox_msgs/msg/NavRELPOSNED9"},
-}
-"""Message type of each heading kind in ROS 1 and ROS 2 recordings."""
-
-HEADING_KINDS = tuple(HEADING_TYPES)
-
-SEPTENTRIO_DO_NOT_USE = -2e10
-"""Septentrio's do-not-use value for float fields."""
-
 _BASE_DTYPES = {
     "bool": np.bool_,
     "byte": np.uint8,
@@ -101,24 +59,6 @@ _BASE_DTYPES = {
     "float32": np.float32,
     "float64": np.float64,
 }
-
-
-def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """Return (x, y, z, w) of R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
-
-
-def _heading_deg(yaw: float) -> float:
-    """Return the heading clockwise from north in [0, 360) degrees of an ENU yaw (rad)."""
-    return (90.0 - math.degrees(yaw)) % 360.0
 
 
 class RecordingWriter:
@@ -503,130 +443,7 @@ class RecordingWriter:
         pitch = nose down). NED messages get heading = 90 deg - yaw, pitch negated.
         `valid=False` writes the message's own "do not use" marking.
         """
-        if kind not in HEADING_TYPES:
-            raise ValueError(f"unknown heading kind {kind!r}; expected one of {HEADING_KINDS}")
-        msgtype = HEADING_TYPES[kind][self.ros]
-        hdr = self.header(stamp_ns if header_stamp_ns is None else header_stamp_ns, frame_id, topic)
-        heading = _heading_deg(yaw)
-        pitch_ned, roll_ned = -math.degrees(pitch), math.degrees(roll)
-        if kind in {"imu", "quaternion", "odometry"}:
-            x, y, z, w = _quaternion(roll, pitch, yaw)
-            q = self.make("geometry_msgs/msg/Quaternion", x=x, y=y, z=z, w=w)
-            if kind == "imu":
-                cov = np.zeros(9) if valid else np.array([-1.0, *[0.0] * 8])
-                msg = self.make(msgtype, header=hdr, orientation=q, orientation_covariance=cov)
-            elif kind == "quaternion":
-                msg = self.make(msgtype, header=hdr, quaternion=q)
-            else:
-                pose = self.make("geometry_msgs/msg/Pose", orientation=q)
-                cov = self.make("geometry_msgs/msg/PoseWithCovariance", pose=pose)
-                msg = self.make(msgtype, header=hdr, child_frame_id="base_link", pose=cov)
-        elif kind == "gpsfix":
-            status = self.make(msgtype.replace("GPSFix", "GPSStatus"), status=0 if valid else -1)
-            msg = self.make(
-                msgtype, header=hdr, status=status, track=heading, pitch=pitch_ned, roll=roll_ned
-            )
-        elif kind == "atteuler":
-            dnu = SEPTENTRIO_DO_NOT_USE
-            msg = self.make(
-                msgtype,
-                header=hdr,
-                nr_sv=12,
-                error=0 if valid else 1,
-                mode=3 if valid else 0,
-                heading=heading if valid else dnu,
-                pitch=pitch_ned if valid else dnu,
-                roll=roll_ned if valid else dnu,
-            )
-        elif kind == "heading2":
-            msg = self.make(
-                msgtype,
-                header=hdr,
-                sol_status=self.make(
-                    "novatel_oem7_msgs/msg/SolutionStatus", status=0 if valid else 1
-                ),
-                pos_type=self.make("novatel_oem7_msgs/msg/PositionOrVelocityType", type=50),
-                length=1.0,
-                heading=heading,
-                pitch=pitch_ned,
-            )
-        else:
-            h = math.radians(heading)
-            flags = 1 | 2 | 4 | 16 | 32 | (256 if valid else 0)
-            names = (
-                ("relPosN", "relPosE", "relPosLength", "relPosHeading", "iTOW")
-                if self.ros == 1
-                else ("rel_pos_n", "rel_pos_e", "rel_pos_length", "rel_pos_heading", "i_tow")
-            )
-            values = (
-                round(100 * math.cos(h)),
-                round(100 * math.sin(h)),
-                100,
-                round(heading * 1e5),
-                (int(stamp_ns) // 1_000_000) % (7 * 86_400_000),
-            )
-            msg = self.make(
-                msgtype, version=1, flags=flags, **dict(zip(names, values, strict=True))
-            )
+        stamp = stamp_ns if header_stamp_ns is None else header_stamp_ns
+        hdr = self.header(stamp, frame_id, topic)
+        msgtype, msg = heading_message(self, kind, stamp_ns, hdr, yaw, pitch, roll, valid)
         self.write(topic, msgtype, stamp_ns, msg)
-
-
-def encode_raw(bgr: ArrayLike, encoding: str) -> NDArray[Any]:
-    """Return a BGR (or BGR 16-bit, or grey) image laid out as `encoding` stores it.
-
-    The inverse of decoding for tests and synthetic recordings: colour orders swap, bayer
-    patterns sample one channel per pixel, YUV encodings use the BT.601 limited-range formulas
-    (written out here, not OpenCV's, so decoding is checked independently). nv12/nv21
-    return (1.5 H, W) arrays.
-    """
-    img = np.asarray(bgr)
-    grey = img if img.ndim == 2 else None
-    if encoding in {"mono8", "mono16"}:
-        out = grey if grey is not None else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        return out.astype(np.uint16 if encoding == "mono16" else np.uint8)
-    if img.ndim != 3:
-        raise ValueError(f"{encoding} needs a colour (H, W, 3) image")
-    b, g, r = img[..., 0], img[..., 1], img[..., 2]
-    if encoding in {"bgr8", "bgr16"}:
-        return img.copy()
-    if encoding in {"rgb8", "rgb16"}:
-        return img[..., ::-1].copy()
-    alpha = np.full_like(b, np.iinfo(img.dtype).max)
-    if encoding in {"bgra8", "bgra16"}:
-        return np.dstack([b, g, r, alpha])
-    if encoding in {"rgba8", "rgba16"}:
-        return np.dstack([r, g, b, alpha])
-    if encoding.startswith("bayer_"):
-        pattern = encoding[6:10]
-        channel = {"r": r, "g": g, "b": b}
-        out = np.empty(img.shape[:2], dtype=img.dtype)
-        for i, (dy, dx) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
-            out[dy::2, dx::2] = channel[pattern[i]][dy::2, dx::2]
-        return out
-    if img.dtype != np.uint8:
-        raise ValueError(f"{encoding} is an 8-bit encoding")
-    # BT.601 limited range (Y in 16..235), the variant camera drivers emit for YUV 4:2:x.
-    f = img.astype(np.float64) / 255.0
-    y = 16 + 65.481 * f[..., 2] + 128.553 * f[..., 1] + 24.966 * f[..., 0]
-    u = 128 - 37.797 * f[..., 2] - 74.203 * f[..., 1] + 112.0 * f[..., 0]
-    v = 128 + 112.0 * f[..., 2] - 93.786 * f[..., 1] - 18.214 * f[..., 0]
-
-    def u8(a: NDArray[np.float64]) -> NDArray[np.uint8]:
-        return np.clip(np.rint(a), 0, 255).astype(np.uint8)
-
-    if encoding in {"uyvy", "yuv422", "yuyv", "yuv422_yuy2"}:
-        u2 = (u[:, 0::2] + u[:, 1::2]) / 2
-        v2 = (v[:, 0::2] + v[:, 1::2]) / 2
-        chroma = np.empty(y.shape)
-        chroma[:, 0::2], chroma[:, 1::2] = u2, v2
-        first, second = (chroma, y) if encoding in {"uyvy", "yuv422"} else (y, chroma)
-        return np.dstack([u8(first), u8(second)])
-    if encoding in {"nv12", "nv21"}:
-        h, w = y.shape
-        u4 = u.reshape(h // 2, 2, w // 2, 2).mean(axis=(1, 3))
-        v4 = v.reshape(h // 2, 2, w // 2, 2).mean(axis=(1, 3))
-        uv = np.empty((h // 2, w))
-        first, second = (u4, v4) if encoding == "nv12" else (v4, u4)
-        uv[:, 0::2], uv[:, 1::2] = first, second
-        return np.vstack([u8(y), u8(uv)])
-    raise ValueError(f"encode_raw does not know encoding {encoding!r}")
