@@ -273,7 +273,7 @@ def info_topic_for(
 ) -> str | None:
     """Return the camera's CameraInfo topic: the rig's, the image namespace's, or the only one."""
     wanted = rig.camera.info_topic if rig else None
-    infos = [t for t in topics.values() if t.msgtype == CAMERA_INFO_TYPE and t.count]
+    infos = [t for t in topics.values() if t.msgtype == CAMERA_INFO_TYPE and t.msgcount]
     if wanted:
         if wanted not in topics or topics[wanted].msgtype != CAMERA_INFO_TYPE:
             listing = ", ".join(t.name for t in infos) or "none"

@@ -74,13 +74,15 @@ def describe_recordings(
                 if use == "heading":
                     use = f"heading ({HEADING_KINDS_BY_TYPE[t.msgtype]})"
                 first, last = ranges.get(t.name, (None, None))
-                topics.append(TopicSummary(t.name, t.msgtype, t.count, first, last, use))
+                topics.append(TopicSummary(t.name, t.msgtype, t.msgcount, first, last, use))
             choice = {}
             for kind in ("image", "fix", "heading"):
                 try:
                     chosen = select_topic(rec, reader.topics, kind, None)
                 except BagError:
-                    names = [t.name for t in reader.topics.values() if t.kind == kind and t.count]
+                    names = [
+                        t.name for t in reader.topics.values() if t.kind == kind and t.msgcount
+                    ]
                     chosen = f"choose one with {KIND_OPTIONS[kind]}: {', '.join(names)}"
                 default = "none (course over ground)" if kind == "heading" else "none"
                 choice[kind] = chosen or default

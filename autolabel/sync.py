@@ -65,7 +65,8 @@ class Poses(NamedTuple):
     @property
     def valid(self) -> NDArray[np.bool_]:
         """(N,) True where a pose was interpolated."""
-        return self.reason == ""
+        valid: NDArray[np.bool_] = np.char.str_len(self.reason) == 0
+        return valid
 
 
 def sort_unique(stamps_ns: ArrayLike) -> tuple[I64, int]:

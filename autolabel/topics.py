@@ -47,7 +47,8 @@ class TopicInfo(NamedTuple):
     name: str
     msgtype: str
     """Normalised type name, e.g. 'sensor_msgs/msg/NavSatFix'."""
-    count: int
+    msgcount: int
+    """Messages on the topic."""
 
     @property
     def kind(self) -> str | None:
@@ -56,7 +57,7 @@ class TopicInfo(NamedTuple):
 
 
 def _listing(topics: Iterable[TopicInfo]) -> str:
-    return ", ".join(f"{t.name} ({t.msgtype}, {t.count})" for t in topics)
+    return ", ".join(f"{t.name} ({t.msgtype}, {t.msgcount})" for t in topics)
 
 
 def select_topic(
@@ -85,14 +86,14 @@ def select_topic(
                 f"{recording}: topic {requested} is {info.msgtype}, not a {kind} topic; "
                 f"{kind} topics: {_listing(candidates) or 'none'}"
             )
-        if info.count == 0:
-            others = [t for t in candidates if t.count and t.name != requested]
+        if info.msgcount == 0:
+            others = [t for t in candidates if t.msgcount and t.name != requested]
             raise BagError(
                 f"{recording}: topic {requested} has no messages; choose another with {option}"
                 f" ({_listing(others) or 'no other candidates'})"
             )
         return requested
-    usable = [t for t in candidates if t.count > 0]
+    usable = [t for t in candidates if t.msgcount > 0]
     if len(usable) == 1:
         return usable[0].name
     if not usable:

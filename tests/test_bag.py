@@ -266,7 +266,7 @@ def test_split_files_group_into_one_recording(tmp_path):
     assert [r.name for r in recs] == ["drive", "other"]
     assert [p.name for p in recs[0].paths] == ["drive_0.bag", "drive_1.bag", "drive_10.bag"]
     with RecordingReader(recs[0]) as r:
-        assert r.topics[FIX].count == 15
+        assert r.topics[FIX].msgcount == 15
         times = [m.receive_ns for m in r.messages([FIX])]
     assert times == sorted(times)
 
@@ -279,7 +279,7 @@ def test_single_storage_files_and_ros2_folders(tmp_path):
             (rec,) = group_recordings([path])
             assert rec.container == "ros2"
             with RecordingReader(rec) as r:
-                assert r.topics[IMAGE].count == 3
+                assert r.topics[IMAGE].msgcount == 3
                 assert r.start_ns == T0  # the camera_info
                 assert r.time_ranges()[FIX] == (T0 + 3_000_000, T0 + 403_000_000)
 
@@ -317,7 +317,7 @@ def test_topic_selection(tmp_path):
         select_topic(rec, topics, "fix", "/h/imu")
     (empty,) = group_recordings([tmp_path / "e.bag"])
     with RecordingReader(empty) as r:
-        assert r.topics["/empty/fix"].count == 0
+        assert r.topics["/empty/fix"].msgcount == 0
         assert select_topic(empty, r.topics, "fix", None) == FIX  # empty topics are no candidates
         with pytest.raises(
             BagError,
@@ -425,7 +425,7 @@ def test_undecodable_messages_are_yielded_with_their_error(tmp_path):
 def test_real_husky_bag_topics_and_times(shared_data):
     (rec,) = group_recordings([shared_data / "bags" / "husky_gnss_imu.bag"])
     with RecordingReader(rec) as r:
-        counts = {t.name: t.count for t in r.topics.values()}
+        counts = {t.name: t.msgcount for t in r.topics.values()}
         ranges = r.time_ranges()
     assert counts == {"/fix": 989, "/imu/data": 11865, "/husky_velocity_controller/odom": 3952}
     first, last = ranges["/fix"]

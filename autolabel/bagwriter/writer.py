@@ -7,7 +7,7 @@ import sqlite3
 from enum import StrEnum
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from mcap.writer import CompressionType
@@ -86,12 +86,8 @@ class RecordingWriter:
     ) -> None:
         self.path = Path(path)
         self.container = Container(container)
-        self.ros = (
-            1
-            if self.container
-            in {Container.ROS1, Container.ROS1_BZ2, Container.ROS1_LZ4, Container.ROS1_MCAP}
-            else 2
-        )
+        ros1 = {Container.ROS1, Container.ROS1_BZ2, Container.ROS1_LZ4, Container.ROS1_MCAP}
+        self.ros: Literal[1, 2] = 1 if self.container in ros1 else 2
         if single_file and self.container not in {Container.DB3, Container.MCAP}:
             raise ValueError("single_file applies to the db3 and mcap containers only")
         if strip_definitions and self.container is not Container.DB3:
