@@ -154,7 +154,8 @@ class PipelineOptions:
     stages: tuple[str, ...] = STAGES
     field: Path | None = None
     """Surveyed centrelines (CSV/GeoJSON) or a field GeoJSON; None: rows from the track."""
-    jobs: int = 1
+    jobs: int | None = None
+    """Worker processes of the project and views stages; None: one (the CLI: all cores)."""
     stage: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     """{stage: {option: value}}, checked against `option_names()`."""
 
@@ -174,7 +175,7 @@ def parse_options(
     base = base or Path.cwd()
     known = option_names()
     stage_opts: dict[str, dict[str, Any]] = {}
-    top: dict[str, Any] = {"stages": STAGES, "field": None, "jobs": 1}
+    top: dict[str, Any] = {"stages": STAGES, "field": None, "jobs": None}
     for key, value in table.items():
         here = f"{where}: [pipeline].{key}"
         if key in known:
@@ -301,6 +302,7 @@ def run(
     bar = progress or _no_progress
     done = on_stage or (lambda name, summary: None)
     root = Path(out)
+    jobs = options.jobs or 1
     result = PipelineResult(root)
     survey = options.field
     if "extract" in options.stages:
@@ -343,7 +345,7 @@ def run(
         with bar("project", n_frames) as advance:
             summary = project_dataset(
                 root,
-                jobs=options.jobs,
+                jobs=jobs,
                 advance=advance,
                 overwrite=overwrite,
                 **options.of("project"),
@@ -357,7 +359,7 @@ def run(
         sampling = preset(name, **vo) if name else Sampling(**vo)
         with bar("views", n_frames) as advance:
             summary = views_dataset(
-                root, sampling, exact=exact, jobs=options.jobs, advance=advance, overwrite=overwrite
+                root, sampling, exact=exact, jobs=jobs, advance=advance, overwrite=overwrite
             )
         result.outputs["views"] = root / "views"
         result.summaries["views"] = summary

@@ -62,8 +62,10 @@ def overlay(image: Image, mask: NDArray[np.uint8], alpha: float = 0.45) -> Image
 
 
 def _text(image: Image, text: str, org: tuple[int, int], scale: float = 0.45) -> None:
-    """Draw legible text: white over a dark outline."""
-    cv2.putText(image, text, org, _FONT, scale, (0, 0, 0), 2, cv2.LINE_AA)
+    """Draw legible text: white over a dark shadow (an outline would widen the glyphs)."""
+    x, y = org
+    for dx, dy in ((1, 1), (-1, 1), (1, -1), (-1, -1)):
+        cv2.putText(image, text, (x + dx, y + dy), _FONT, scale, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(image, text, org, _FONT, scale, (255, 255, 255), 1, cv2.LINE_AA)
 
 
@@ -201,9 +203,21 @@ def _pad(image: Image, width: int) -> Image:
     return out
 
 
-def write_contact_sheet(dataset: str | Path, out: str | Path, **options: Any) -> Path:
-    """Write `contact_sheet(dataset, **options)` as a PNG atomically and return its path."""
+def write_contact_sheet(
+    dataset: str | Path, out: str | Path, *, bits: int = 8, **options: Any
+) -> Path:
+    """Write `contact_sheet(dataset, **options)` as a PNG atomically and return its path.
+
+    `bits` < 8 keeps that many bits of each colour channel (rounded to the middle of its
+    step), which makes the PNG of noisy field images several times smaller, e.g. for a web
+    page.
+    """
+    if not 1 <= bits <= 8:
+        raise PreviewError(f"bits per channel must be in 1..8, got {bits}")
     sheet = contact_sheet(dataset, **options)
+    if bits < 8:
+        drop = 8 - bits
+        sheet = ((sheet >> drop) << drop) | (1 << (drop - 1))
     write_bytes(out, encode_png(sheet))
     return Path(out)
 

@@ -27,7 +27,9 @@ recording.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -209,6 +211,10 @@ def write_synthetic(
 ) -> SynthRecording:
     """Render and write a synthetic recording, its rig, calibration, survey and truth.
 
+    The recording is written in `OUT/.partial/` and moved into place when complete;
+    `truth/truth.json` is written last, so an interrupted run is never taken for a finished
+    one (see `existing_synthetic`).
+
     Args:
         out: Folder to create (it may exist, but must not hold a recording already).
         config: What to write; the defaults are the demo's.
@@ -222,7 +228,10 @@ def write_synthetic(
     recording = root / CONTAINERS[c.container]
     if recording.exists():
         raise SynthError(f"{recording} exists already; give an empty folder")
-    root.mkdir(parents=True, exist_ok=True)
+    partial = root / ".partial"
+    if partial.exists():
+        shutil.rmtree(partial)
+    partial.mkdir(parents=True)
     rng = np.random.default_rng(c.seed)
     scene = c.field_scene()
     camera = c.camera()
@@ -256,7 +265,7 @@ def write_synthetic(
     poses = c.drive.poses(scene, t_frames)
     truth = root / "truth"
     masks = []
-    with RecordingWriter(recording, c.container) as w:
+    with RecordingWriter(partial / recording.name, c.container) as w:
         for i, t in enumerate(t_fix):
             lat, lon, alt = fix_llh[i]
             var = max(c.position_noise, 0.005) ** 2
@@ -302,6 +311,8 @@ def write_synthetic(
             masks.append(mask_path)
             if advance:
                 advance(1)
+    (partial / recording.name).replace(recording)
+    partial.rmdir()
     stamps = np.array([ns(t) for t in t_frames], dtype=np.int64)
     write_table(truth / "poses.parquet", _table(poses, frame, stamps, masks))
     write_json(truth / "truth.json", _describe(c, scene))
@@ -313,6 +324,38 @@ def write_synthetic(
         root / "centreline.csv",
         truth,
         c.frames,
+    )
+
+
+def existing_synthetic(out: str | Path, config: SynthConfig) -> SynthRecording | None:
+    """Return the recording `write_synthetic(out, config)` wrote, or None when OUT holds none.
+
+    Raises:
+        SynthError: when OUT holds another synthetic recording, or an interrupted one.
+    """
+    root = Path(out)
+    recording = root / CONTAINERS[config.container]
+    info = root / "truth" / "truth.json"
+    if not recording.exists() and not info.exists():
+        return None
+    want = json.loads(json.dumps(_describe(config, config.field_scene()), default=str))
+    try:
+        have = json.loads(info.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        have = None
+    if have != want or not recording.exists():
+        raise SynthError(
+            f"{root}: holds another or an interrupted synthetic recording; "
+            "give a new folder or delete this one"
+        )
+    return SynthRecording(
+        root,
+        recording,
+        root / "rig.toml",
+        root / "calib_results.txt",
+        root / "centreline.csv",
+        root / "truth",
+        config.frames,
     )
 
 

@@ -165,3 +165,15 @@ def test_cli_preview(tmp_path):
     result = runner.invoke(main, ["preview", str(tmp_path / "nothing")])
     assert result.exit_code == 2
     assert "not a dataset" in result.output
+
+
+def test_fewer_bits_make_a_smaller_sheet(tmp_path):
+    ds = _dataset(tmp_path / "ds", n_frames=2)
+    noisy = np.random.default_rng(0).integers(0, 256, (H, W, 3), dtype=np.uint8)
+    write_png(ds.path("frames/drive/000000.jpg"), noisy)  # PNG bytes: decoded by content
+    full = write_contact_sheet(ds.root, tmp_path / "full.png", width=640)
+    small = write_contact_sheet(ds.root, tmp_path / "small.png", width=640, bits=5)
+    assert small.stat().st_size < 0.8 * full.stat().st_size
+    assert np.all(cv2.imread(str(small)) % 8 == 4)
+    with pytest.raises(PreviewError, match=r"bits per channel must be in 1\.\.8"):
+        write_contact_sheet(ds.root, tmp_path / "x.png", bits=0)

@@ -28,6 +28,7 @@ from autolabel.synth_record import (
     IMAGE_TOPIC,
     SynthConfig,
     SynthError,
+    existing_synthetic,
     write_synthetic,
 )
 from autolabel.transform import camera_mount
@@ -376,3 +377,16 @@ def test_score_views_against_the_true_row_angle(tmp_path):
     s = score(ds.root, rec.truth)
     assert s.views == 2
     assert s.row_angle_max_deg == pytest.approx(1.0, abs=0.06)
+
+
+def test_existing_synthetic(tmp_path):
+    c = _small(frames=1)
+    assert existing_synthetic(tmp_path / "demo", c) is None
+    rec = write_synthetic(tmp_path / "demo", c)
+    assert not (tmp_path / "demo" / ".partial").exists()
+    assert existing_synthetic(tmp_path / "demo", c) == rec
+    with pytest.raises(SynthError, match="holds another or an interrupted synthetic recording"):
+        existing_synthetic(tmp_path / "demo", _small(frames=1, seed=9))
+    (rec.truth / "truth.json").unlink()
+    with pytest.raises(SynthError, match="give a new folder or delete this one"):
+        existing_synthetic(tmp_path / "demo", c)

@@ -20,16 +20,20 @@ def main() -> None:
 
 # Commands register here, one module each.
 from autolabel.cli.camera import camera  # noqa: E402
+from autolabel.cli.demo import demo  # noqa: E402
 from autolabel.cli.extract import extract_command, info  # noqa: E402
 from autolabel.cli.fieldmap import fieldmap  # noqa: E402
 from autolabel.cli.preview import preview  # noqa: E402
 from autolabel.cli.project import project  # noqa: E402
+from autolabel.cli.run import run_command  # noqa: E402
 from autolabel.cli.views import views  # noqa: E402
 
 main.add_command(camera)
+main.add_command(demo)
 main.add_command(extract_command)
 main.add_command(info)
 main.add_command(fieldmap)
 main.add_command(preview)
 main.add_command(project)
+main.add_command(run_command)
 main.add_command(views)

@@ -49,6 +49,13 @@ from autolabel.preview import write_contact_sheet, write_video
     help="Sheet width, pixels.",
 )
 @click.option(
+    "--bits",
+    type=click.IntRange(1, 8),
+    default=8,
+    show_default=True,
+    help="Bits kept per colour channel: fewer make a much smaller PNG (e.g. 5 for a web page).",
+)
+@click.option(
     "--video",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
@@ -69,6 +76,7 @@ def preview(
     views: int,
     columns: int,
     width: int,
+    bits: int,
     video: Path | None,
     fps: float,
     quiet: bool,
@@ -79,7 +87,9 @@ def preview(
     the row direction its row_angle_deg gives, and its class.
     """
     out = output or dataset / "contact_sheet.png"
-    write_contact_sheet(dataset, out, frames=frames, views=views, columns=columns, width=width)
+    write_contact_sheet(
+        dataset, out, bits=bits, frames=frames, views=views, columns=columns, width=width
+    )
     say(quiet, f"contact sheet: {out}")
     if video is not None:
         total = Dataset(dataset).read(FRAMES).num_rows

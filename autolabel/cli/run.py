@@ -1,0 +1,154 @@
+"""`autolabel run`: the whole chain, recordings to a finished dataset, in one command."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import shlex
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import click
+
+from autolabel.cli.common import Advance, default_jobs, jobs_option, progress, quiet_option, say
+from autolabel.pipeline import STAGES, PipelineError, PipelineResult, rig_options, run
+from autolabel.rig import load_rig
+
+
+def bars(quiet: bool) -> Callable[[str, int | None], contextlib.AbstractContextManager[Advance]]:
+    """Return the pipeline's progress factory: one tqdm bar per stage."""
+
+    @contextlib.contextmanager
+    def bar(name: str, total: int | None) -> Iterator[Advance]:
+        unit = "msg" if name == "extract" else ("step" if name == "fieldmap" else "frame")
+        with progress(total, name, quiet, unit=unit) as advance:
+            yield advance
+
+    return bar
+
+
+def stage_line(name: str, s: Any) -> str:
+    """Return a one-line summary of a finished stage."""
+    if name == "extract":
+        dropped = ", ".join(f"{k} {v}" for k, v in s.dropped.items()) or "none"
+        note = " (already complete)" if s.already_complete else ""
+        return f"extract: {s.frames} frames with poses{note}; dropped: {dropped}"
+    if name == "fieldmap":
+        return (
+            f"fieldmap: {s['rows_surveyed']} surveyed + {s['rows_generated']} generated rows, "
+            f"{s.get('on_row', 0)} of {s.get('frames', 0)} frames over a surveyed row"
+        )
+    if name == "project":
+        return (
+            f"project: {s['projected']} masks projected, {s['reused']} up to date, "
+            f"{s['skipped_no_pose']} frames without a pose"
+        )
+    if name == "views":
+        return f"views: {s['views']} views of {s['frames']} frames ({s['reused_frames']} reused)"
+    line = f"preview: contact sheet {s['contact_sheet']}"
+    if "video" in s:
+        line += f", video {s['video']} ({s['frames']} frames)"
+    return line
+
+
+def report(quiet: bool) -> Callable[[str, Any], None]:
+    """Return the pipeline's `on_stage` callback: a summary line per stage."""
+    return lambda name, summary: say(quiet, stage_line(name, summary))
+
+
+def outputs_lines(result: PipelineResult) -> list[str]:
+    """Return lines telling where the outputs are."""
+    lines = [f"dataset: {result.dataset}"]
+    lines += [f"  {k}: {v}" for k, v in result.outputs.items()]
+    return lines
+
+
+@click.command("run")
+@click.argument("rig", type=click.Path(dir_okay=False, exists=True, path_type=Path))
+@click.argument("recordings", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Dataset folder to create or resume.",
+)
+@click.option(
+    "--field",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="Surveyed centrelines (CSV/GeoJSON) or a field GeoJSON (default: [pipeline].field "
+    "of the rig; without one the rows come from the robot's own track).",
+)
+@click.option(
+    "--options",
+    "options_file",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="TOML file with a [pipeline] table; it updates the rig's.",
+)
+@click.option(
+    "--stages",
+    default=None,
+    metavar="LIST",
+    help=f"Comma-separated stages to run (default: all: {','.join(STAGES)}).",
+)
+@click.option(
+    "--video",
+    default=None,
+    metavar="NAME.mp4",
+    help="Also render the drive with overlays to this file in the dataset.",
+)
+@click.option("--overwrite", is_flag=True, help="Redo stages that ran with other parameters.")
+@jobs_option
+@quiet_option
+def run_command(
+    rig: Path,
+    recordings: tuple[Path, ...],
+    output: Path,
+    field: Path | None,
+    options_file: Path | None,
+    stages: str | None,
+    video: str | None,
+    overwrite: bool,
+    jobs: int | None,
+    quiet: bool,
+) -> None:
+    """Turn RECORDING(s) of the robot in RIG into a finished dataset.
+
+    Runs extract -> fieldmap -> project -> views -> preview on one dataset folder, each stage
+    with the options of the rig's [pipeline] table (or --options FILE). Every stage resumes:
+    running the command again after an interruption finishes only the missing work.
+    """
+    loaded = load_rig(rig)
+    options = rig_options(loaded, options_file)
+    changes: dict[str, Any] = {}
+    if field is not None:
+        changes["field"] = field
+    if stages is not None:
+        names = [s.strip() for s in stages.split(",") if s.strip()]
+        bad = [s for s in names if s not in STAGES]
+        if bad or not names:
+            raise PipelineError(
+                f"--stages: unknown stage {bad[0] if bad else ''!r}; stages are {','.join(STAGES)}"
+            )
+        changes["stages"] = tuple(s for s in STAGES if s in names)
+    changes["jobs"] = default_jobs(jobs or options.jobs)
+    if video is not None:
+        stage = {**options.stage, "preview": {**options.of("preview"), "video": video}}
+        changes["stage"] = stage
+    options = dataclasses.replace(options, **changes)
+    result = run(
+        loaded,
+        recordings,
+        output,
+        options,
+        overwrite=overwrite,
+        command_line=shlex.join(["autolabel", *sys.argv[1:]]),
+        progress=bars(quiet),
+        on_stage=report(quiet),
+    )
+    for line in outputs_lines(result):
+        say(quiet, line)
