@@ -1,0 +1,113 @@
+"""End to end: a tiny synthetic recording in each container, through the CLI, against truth."""
+
+import math
+import re
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from autolabel.cli import main
+from autolabel.synth import FieldScene
+from autolabel.synth_eval import load_scene, score, true_row_angle
+from autolabel.synth_record import SynthConfig, write_synthetic
+
+W, H, FRAMES = 160, 120, 4
+OPTIONS = """
+[pipeline.views]
+width = 80
+height = 60
+"""
+
+
+def _record(tmp_path, container, **kw):
+    config = SynthConfig(
+        frames=FRAMES,
+        width=W,
+        height=H,
+        container=container,
+        position_noise=0.0,
+        heading_noise=0.0,
+        survey_noise=0.0,
+        scene=FieldScene(rows=4),
+        **kw,
+    )
+    return write_synthetic(tmp_path / "synthetic", config)
+
+
+def _invoke(*args):
+    result = CliRunner().invoke(main, [str(a) for a in args])
+    assert result.exit_code == 0, result.output
+    return result
+
+
+@pytest.mark.parametrize("container", ["mcap", "ros1", "db3"])
+def test_run_on_each_container(tmp_path, container):
+    rec = _record(tmp_path, container)
+    (tmp_path / "options.toml").write_text("[pipeline]\n" + OPTIONS)
+    ds = tmp_path / "dataset"
+    args = ["run", rec.rig, rec.recording, "-o", ds, "--options", tmp_path / "options.toml"]
+    _invoke(*args, "--jobs", "1", "-q")
+
+    frames = pd.read_parquet(ds / "frames.parquet")
+    truth = pd.read_parquet(rec.truth / "poses.parquet")
+    assert len(frames) == FRAMES
+    assert frames.stamp_ns.tolist() == truth.stamp_ns.tolist()
+    for path in frames.image_path:
+        assert cv2.imread(str(ds / path)).shape == (H, W, 3)
+    for path in frames.mask_path:
+        mask = cv2.imread(str(ds / path), cv2.IMREAD_UNCHANGED)
+        assert mask.shape == (H, W)
+        assert mask.dtype == np.uint8
+        assert set(np.unique(mask)) <= {0, 1, 2}
+
+    # Masks against the rendered truth; the row-relative pose against the true drive.
+    s = score(ds, rec.truth, view_masks=True)
+    assert s.frames == FRAMES
+    assert s.iou_crop >= 0.99
+    assert s.iou_lane >= 0.99
+    np.testing.assert_allclose(frames.lateral_offset_m, truth.lateral_offset_m, atol=2e-3)
+    np.testing.assert_allclose(frames.heading_error_deg, truth.heading_error_deg, atol=0.02)
+
+    # Views (the 60 deg preset: one yaw from each of three ranges), their angle labels
+    # computed here from the true pose, their masks against masks rendered for them.
+    views = pd.read_parquet(ds / "views.parquet")
+    assert len(views) == 3 * FRAMES
+    assert sorted(views.groupby("frame_id").size().unique()) == [3]
+    scene, _ = load_scene(rec.truth)
+    by_stamp = truth.set_index("stamp_ns")
+    for v in views.to_dict("records"):
+        pose = by_stamp.loc[v["stamp_ns"]].to_dict()
+        want = math.degrees(true_row_angle(scene, pose, v))
+        assert v["row_angle_deg"] == pytest.approx(want, abs=0.02)
+        assert cv2.imread(str(ds / v["image_path"])).shape == (60, 80, 3)
+        mask = cv2.imread(str(ds / v["mask_path"]), cv2.IMREAD_UNCHANGED)
+        assert mask.shape == (60, 80)
+    assert s.views == 3 * FRAMES
+    assert s.view_iou >= 0.99
+    assert set(views["class"]) <= {"left", "straight", "right"}
+    assert cv2.imread(str(ds / "contact_sheet.png")) is not None
+
+    # Running again finds everything done.
+    out = _invoke(*args, "--jobs", "1").output
+    assert f"project: 0 masks projected, {FRAMES} up to date" in out
+    assert f"views: {3 * FRAMES} views of {FRAMES} frames ({FRAMES} reused)" in out
+
+
+def test_demo_command(tmp_path):
+    out = tmp_path / "demo"
+    args = ["demo", out, "--frames", "3", "--size", "96x72", "--no-noise", "--no-video", "-j", "1"]
+    result = _invoke(*args)
+    line = result.output.strip().splitlines()[-1]
+    m = re.match(r"quality: mean IoU (\d\.\d+) of the projected masks", line)
+    assert m, result.output
+    assert float(m.group(1)) >= 0.99
+    assert (out / "dataset" / "contact_sheet.png").is_file()
+    assert (out / "recording" / "metadata.yaml").is_file()
+    assert "autolabel run" in result.output
+    # The second time it reuses the recording and the finished stages.
+    again = _invoke(*args).output
+    assert "reusing the synthetic recording" in again
+    assert "up to date" in again
