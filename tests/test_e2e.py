@@ -2,6 +2,9 @@
 
 import math
 import re
+import subprocess
+import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -111,3 +114,30 @@ def test_demo_command(tmp_path):
     again = _invoke(*args).output
     assert "reusing the synthetic recording" in again
     assert "up to date" in again
+
+
+@pytest.fixture(scope="module")
+def demo_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("examples") / "demo"
+    _invoke("demo", out, "--frames", "3", "--size", "96x72", "--no-video", "-j", "1", "-q")
+    return out / "dataset"
+
+
+def test_load_dataset_example(demo_dataset):
+    script = Path(__file__).resolve().parents[1] / "examples" / "load_dataset.py"
+    run = subprocess.run(
+        [sys.executable, str(script), str(demo_dataset)], capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+    assert "3 frames with masks from 1 recording(s)" in run.stdout
+    assert "9 views with a row angle" in run.stdout
+
+
+def test_torch_dataset_example(demo_dataset):
+    pytest.importorskip("torch")  # torch is not a dependency: the example is checked where it is
+    script = Path(__file__).resolve().parents[1] / "examples" / "torch_dataset.py"
+    run = subprocess.run(
+        [sys.executable, str(script), str(demo_dataset)], capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+    assert "segmentation: 3 frames" in run.stdout
