@@ -269,7 +269,10 @@ class PipelineResult:
 
 @contextlib.contextmanager
 def _no_progress(name: str, total: int | None) -> Iterator[Advance]:
-    yield lambda n=1: None
+    def advance(n: int = 1) -> None:
+        pass
+
+    yield advance
 
 
 def run(

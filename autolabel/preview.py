@@ -42,10 +42,10 @@ def to_bgr8(image: NDArray[Any]) -> Image:
     elif image.dtype != np.uint8:
         image = np.clip(image, 0, 255).astype(np.uint8)
     if image.ndim == 2:
-        return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
     if image.shape[2] == 4:
-        return cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
-    return image
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGRA2BGR), dtype=np.uint8)
+    return np.asarray(image, dtype=np.uint8)
 
 
 def overlay(image: Image, mask: NDArray[np.uint8], alpha: float = 0.45) -> Image:
@@ -78,7 +78,7 @@ def _name(row: dict[str, Any]) -> str:
 def _fit(image: Image, width: int) -> Image:
     h, w = image.shape[:2]
     height = max(1, round(h * width / w))
-    return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
+    return np.asarray(cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA), np.uint8)
 
 
 def _labelled(ds: Dataset, row: dict[str, Any]) -> Image:
@@ -217,7 +217,7 @@ def write_contact_sheet(
     sheet = contact_sheet(dataset, **options)
     if bits < 8:
         drop = 8 - bits
-        sheet = ((sheet >> drop) << drop) | (1 << (drop - 1))
+        sheet = (((sheet >> drop) << drop) | (1 << (drop - 1))).astype(np.uint8)
     write_bytes(out, encode_png(sheet))
     return Path(out)
 
@@ -262,10 +262,10 @@ def write_video(
                 h = round(image.shape[0] * w / image.shape[1])
                 size = (w - w % 2, h - h % 2)  # most codecs want even sizes
                 out.parent.mkdir(parents=True, exist_ok=True)
-                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*fourcc), fps, size)
+                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter.fourcc(*fourcc), fps, size)
                 if not writer.isOpened():
                     raise PreviewError(f"{out}: OpenCV cannot write {fourcc!r} video here")
-            frame = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+            frame = np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
             _text(frame, _name(row), (8, 20))
             writer.write(frame)
             if advance:

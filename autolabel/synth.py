@@ -187,7 +187,8 @@ def _hash(ix: NDArray[np.int64], iy: NDArray[np.int64], seed: int) -> F64:
     h = h + np.uint32((seed * 2654435761) & 0xFFFFFFFF)
     h = (h ^ (h >> np.uint32(13))) * np.uint32(1274126177)
     h = h ^ (h >> np.uint32(16))
-    return h.astype(np.float64) / 4294967296.0
+    out: F64 = h.astype(np.float64)
+    return out / 4294967296.0
 
 
 def value_noise(x: F64, y: F64, seed: int) -> F64:

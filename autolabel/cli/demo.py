@@ -59,7 +59,7 @@ def _synth_line(rec: SynthRecording, reused: bool) -> str:
 @click.argument(
     "out",
     required=False,
-    default="autolabel-demo",
+    default="demo",
     type=click.Path(file_okay=False, path_type=Path),
 )
 @click.option(
