@@ -20,7 +20,7 @@ from autolabel.ground import BACKGROUND, CROP, LANE
 from autolabel.msgdefs import bundled_types
 from autolabel.rig import load_rig
 from autolabel.survey import read_centrelines
-from autolabel.synth import FieldScene, Renderer, Slalom, value_noise
+from autolabel.synth import FieldScene, Renderer, Slalom
 from autolabel.synth_eval import load_scene, score, true_row_angle
 from autolabel.synth_record import (
     FIX_TOPIC,
@@ -31,6 +31,7 @@ from autolabel.synth_record import (
     existing_synthetic,
     write_synthetic,
 )
+from autolabel.synth_texture import value_noise
 from autolabel.transform import camera_mount
 
 MOUNT = camera_mount([0.3, 0.0, 1.0], [0.0, math.radians(22.5), 0.0])
