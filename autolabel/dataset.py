@@ -12,6 +12,7 @@ import json
 import os
 import tempfile
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from autolabel.errors import DatasetError
+from autolabel.errors import AutolabelError, DatasetError
 
 MANIFEST = "dataset.json"
 FRAMES = "frames.parquet"
@@ -149,6 +150,27 @@ class Dataset:
         data.setdefault("stages", {})[name] = entry
         write_json(self.manifest_path, data)
 
+    def check_params(
+        self, name: str, params: dict[str, Any], overwrite: bool, error: type[AutolabelError]
+    ) -> tuple[dict[str, Any], bool]:
+        """Compare a stage's parameters with those it last ran with.
+
+        Returns the parameters as the manifest will hold them (JSON types) and whether the
+        stage must redo its finished work: on its first run, or with new parameters and
+        `overwrite`. With new parameters and no `overwrite`, raises `error` naming what changed.
+        """
+        params = json.loads(json.dumps(params, default=str))
+        previous = self.stage(name)
+        old = None if previous is None else previous.get("params")
+        if old == params:
+            return params, False
+        if old is not None and not overwrite:
+            raise error(
+                f"{self.root}: the {name} stage ran here with other parameters "
+                f"({', '.join(describe_changes(old, params))}); give --overwrite to redo it"
+            )
+        return params, True
+
     def read(self, table: str = FRAMES) -> pa.Table:
         """Read one of the dataset's Parquet tables."""
         return read_table(self.root / table)
@@ -165,3 +187,60 @@ def replace_columns(table: pa.Table, columns: dict[str, pa.Array | list[Any]]) -
         idx = table.schema.get_field_index(name)
         table = table.append_column(name, array) if idx < 0 else table.set_column(idx, name, array)
     return table
+
+
+def describe_changes(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:
+    """Return 'key: old -> new' for every changed scalar, and the key alone for lists.
+
+    >>> describe_changes({"a": 1, "b": {"c": [1]}}, {"a": 2, "b": {"c": [2]}})
+    ['a: 1 -> 2', 'b.c']
+    """
+    out: list[str] = []
+    for key in sorted(set(old) | set(new)):
+        a, b = old.get(key), new.get(key)
+        if a == b:
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += describe_changes(a, b, f"{prefix}{key}.")
+        elif isinstance(a, dict | list) or isinstance(b, dict | list):
+            out.append(f"{prefix}{key}")
+        else:
+            out.append(f"{prefix}{key}: {a!r} -> {b!r}")
+    return out
+
+
+def float_column(table: pa.Table, name: str) -> NDArray[np.float64]:
+    """Return a numeric column as float64, NaN for nulls, all NaN where the column is absent."""
+    if name not in table.column_names:
+        return np.full(table.num_rows, np.nan)
+    column = table.column(name).cast(pa.float64()).fill_null(np.nan)
+    return np.asarray(column.to_numpy(), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class FramePoses:
+    """The base poses of a frames table in the local frame: metres and radians, NaN if none."""
+
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    yaw: NDArray[np.float64]
+    roll: NDArray[np.float64]
+    """Measured roll, 0 where the heading source measured none."""
+    pitch: NDArray[np.float64]
+    """Measured pitch, 0 where the heading source measured none."""
+
+    @classmethod
+    def of(cls, table: pa.Table) -> FramePoses:
+        """Read the pose columns written by the extract stage."""
+        return cls(
+            float_column(table, "x_m"),
+            float_column(table, "y_m"),
+            np.radians(float_column(table, "yaw_deg")),
+            np.nan_to_num(np.radians(float_column(table, "roll_deg"))),
+            np.nan_to_num(np.radians(float_column(table, "pitch_deg"))),
+        )
+
+    @property
+    def posed(self) -> NDArray[np.bool_]:
+        """True for frames that have a pose."""
+        return np.isfinite(self.x) & np.isfinite(self.y) & np.isfinite(self.yaw)

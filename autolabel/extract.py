@@ -22,7 +22,7 @@ from typing import Any
 
 from autolabel import __version__
 from autolabel.bag import RecordingReader, group_recordings, select_topic
-from autolabel.dataset import FRAMES, GNSS, Dataset, atomic_path
+from autolabel.dataset import FRAMES, GNSS, Dataset, atomic_path, describe_changes
 from autolabel.errors import AutolabelError, BagError, DatasetError, SyncError
 from autolabel.extract_frames import Selection, write_frames
 from autolabel.extract_io import (
@@ -145,10 +145,9 @@ def _prepare(root: Path, params: dict[str, Any], overwrite: bool) -> tuple[Datas
     if entry is None:
         return ds, False, False
     if entry.get("parameters") != params:
-        old = entry.get("parameters") or {}
-        changed = sorted(k for k in set(old) | set(params) if old.get(k) != params.get(k))
+        changed = describe_changes(entry.get("parameters") or {}, params)
         raise DatasetError(
-            f"{root}: extract ran here with other parameters (changed: {', '.join(changed)}); "
+            f"{root}: extract ran here with other parameters ({', '.join(changed)}); "
             "pass --overwrite to replace the dataset"
         )
     return ds, True, bool(entry.get("complete"))

@@ -22,7 +22,16 @@ import pyarrow as pa
 
 from autolabel.camera.base import CameraModel
 from autolabel.camera.formats import load_camera
-from autolabel.dataset import FRAMES, Dataset, read_png, replace_columns, write_bytes, write_png
+from autolabel.dataset import (
+    FRAMES,
+    Dataset,
+    FramePoses,
+    float_column,
+    read_png,
+    replace_columns,
+    write_bytes,
+    write_png,
+)
 from autolabel.errors import ProjectError
 from autolabel.fieldio import add_row_pose, check_track, load_field
 from autolabel.fieldmap import DEFAULT_WINDOW, FieldMap
@@ -147,12 +156,6 @@ def run_tasks(
         yield from pool.map(work, tasks, chunksize=max(1, min(16, len(tasks) // (4 * jobs))))
 
 
-def _column(table: pa.Table, name: str) -> np.ndarray:
-    if name not in table.column_names:
-        return np.full(table.num_rows, np.nan)
-    return np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=np.float64)
-
-
 def project_dataset(
     dataset: str | Path,
     field: str | Path | None = None,
@@ -212,30 +215,21 @@ def project_dataset(
         "window_m": window,
         "camera": cam_entry,
     }
-    previous = ds.stage(STAGE)
-    if previous is not None and previous.get("params") != params and not overwrite:
-        raise ProjectError(
-            f"{ds.root}: masks were projected with other parameters "
-            f"({_diff(previous.get('params') or {}, params)}); give --overwrite to redo them"
-        )
+    params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
     frame = LocalFrame.from_dict(manifest["local_frame"]) if "local_frame" in manifest else None
     fmap = load_field(field, frame)
     table = ds.read(FRAMES)
-    x, y = _column(table, "x_m"), _column(table, "y_m")
-    check_track(fmap, x, y, f"the track of {ds.root}")
+    poses = FramePoses.of(table)
+    check_track(fmap, poses.x, poses.y, f"the track of {ds.root}")
     _check_sizes(table, camera)
     ds.set_stage(STAGE, {"params": params, "complete": False})
     add_row_pose(ds.root, fmap, window)
     table = ds.read(FRAMES)
-
-    yaw = np.radians(_column(table, "yaw_deg"))
-    roll = np.nan_to_num(np.radians(_column(table, "roll_deg")))
-    pitch = np.nan_to_num(np.radians(_column(table, "pitch_deg")))
-    posed = np.isfinite(x) & np.isfinite(y) & np.isfinite(yaw)
+    x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch
+    posed = poses.posed
     recordings = table.column("recording").to_pylist()
     frame_ids = table.column("frame_id").to_pylist()
     images = table.column("image_path").to_pylist()
-    redo = overwrite or previous is None or previous.get("params") != params
     tasks: list[Task] = []
     mask_paths: list[str | None] = [None] * table.num_rows
     for i in np.flatnonzero(posed):
@@ -265,7 +259,7 @@ def project_dataset(
 
 
 def _check_sizes(table: pa.Table, camera: CameraModel) -> None:
-    w, h = _column(table, "width"), _column(table, "height")
+    w, h = float_column(table, "width"), float_column(table, "height")
     bad = np.flatnonzero((w != camera.width) | (h != camera.height))
     if bad.size:
         i = int(bad[0])
@@ -275,11 +269,6 @@ def _check_sizes(table: pa.Table, camera: CameraModel) -> None:
             f"{camera.width}x{camera.height}: give the calibration of this camera at this "
             f"resolution ({bad.size} frames differ)"
         )
-
-
-def _diff(old: dict[str, Any], new: dict[str, Any]) -> str:
-    keys = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-    return ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in keys) or "unknown"
 
 
 def project_image(

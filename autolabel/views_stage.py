@@ -9,7 +9,6 @@ field map, `views/masks/<recording>/<frame_id>_<k>.png`; `views.parquet` has one
 
 from __future__ import annotations
 
-import json
 import math
 import zlib
 from collections.abc import Callable, Sequence
@@ -22,7 +21,15 @@ import numpy as np
 import pyarrow as pa
 
 from autolabel.camera.base import CameraModel
-from autolabel.dataset import FRAMES, VIEWS, Dataset, read_png, write_png
+from autolabel.dataset import (
+    FRAMES,
+    VIEWS,
+    Dataset,
+    FramePoses,
+    float_column,
+    read_png,
+    write_png,
+)
 from autolabel.errors import ViewError
 from autolabel.fieldio import load_field
 from autolabel.fieldmap import DEFAULT_WINDOW, FieldMap
@@ -243,12 +250,6 @@ def _run(task: FrameTask) -> list[dict[str, Any]]:
     return frame_views(_WORKER["state"], task)
 
 
-def _column(table: pa.Table, name: str) -> np.ndarray:
-    if name not in table.column_names:
-        return np.full(table.num_rows, np.nan)
-    return np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=np.float64)
-
-
 def views_dataset(
     dataset: str | Path,
     sampling: Sampling,
@@ -301,30 +302,20 @@ def views_dataset(
         raise ViewError(f"extent {params['extent_m']} m: the look-ahead must be > 0 m")
     camera, mount, cam_entry = dataset_camera(ds)
     params["camera"] = cam_entry
-    params = json.loads(json.dumps(params))  # as the manifest will hold it: lists, not tuples
-    previous = ds.stage(STAGE)
-    if previous is not None and previous.get("params") != params and not overwrite:
-        keys = sorted(k for k in params if (previous.get("params") or {}).get(k) != params[k])
-        raise ViewError(
-            f"{ds.root}: views were cut with other parameters ({', '.join(keys)}); "
-            "give --overwrite to redo them"
-        )
-    redo = overwrite or previous is None or previous.get("params") != params
+    params, redo = ds.check_params(STAGE, params, overwrite, ViewError)
     frame = LocalFrame.from_dict(manifest["local_frame"]) if "local_frame" in manifest else None
     fmap = load_field(field, frame) if field else None
     table = ds.read(FRAMES)
     n = table.num_rows
-    x, y = _column(table, "x_m"), _column(table, "y_m")
-    yaw = np.radians(_column(table, "yaw_deg"))
-    roll = np.nan_to_num(np.radians(_column(table, "roll_deg")))
-    pitch = np.nan_to_num(np.radians(_column(table, "pitch_deg")))
-    posed = np.isfinite(x) & np.isfinite(y) & np.isfinite(yaw)
+    poses = FramePoses.of(table)
+    x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch
+    posed = poses.posed
     lateral, heading = np.full(n, np.nan), np.full(n, np.nan)
     if fmap is not None and posed.any():
         rp = fmap.row_pose(x[posed], y[posed], yaw[posed], window=params["window_m"])
         lateral[posed], heading[posed] = rp.lateral_offset, rp.heading_error
     posed &= np.isfinite(lateral) | (fmap is None)
-    sizes = _column(table, "width"), _column(table, "height")
+    sizes = float_column(table, "width"), float_column(table, "height")
     recordings = table.column("recording").to_pylist()
     frame_ids = table.column("frame_id").to_pylist()
     images = table.column("image_path").to_pylist()

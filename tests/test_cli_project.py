@@ -98,7 +98,7 @@ def test_dataset_mode(tmp_path):
     assert again.output == ""
     other = run(root, "--field", survey_path(root), "--extent", "4", "-j", "1")
     assert other.exit_code == 2
-    assert "give --overwrite to redo them" in other.output
+    assert "give --overwrite to redo it" in other.output
     wrong = run(root, "--camera-xyz", "0", "0", "1")
     assert wrong.exit_code == 2
     assert "--camera-xyz is for one image" in wrong.output

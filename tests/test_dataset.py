@@ -7,7 +7,10 @@ import pytest
 
 from autolabel.dataset import (
     Dataset,
+    FramePoses,
     atomic_path,
+    describe_changes,
+    float_column,
     read_png,
     replace_columns,
     write_bytes,
@@ -71,3 +74,44 @@ def test_tables_and_replace_columns(tmp_path):
     (tmp_path / "bad.parquet").write_bytes(b"nope")
     with pytest.raises(DatasetError, match="not a readable Parquet"):
         ds.read("bad.parquet")
+
+
+def test_check_params_and_changes(tmp_path):
+    ds = Dataset(tmp_path)
+    params, redo = ds.check_params("project", {"extent_m": 5.0, "xyz": (1, 2)}, False, DatasetError)
+    assert redo
+    assert params == {"extent_m": 5.0, "xyz": [1, 2]}  # JSON types, as the manifest holds them
+    ds.set_stage("project", {"params": params})
+    assert (
+        ds.check_params("project", {"extent_m": 5.0, "xyz": (1, 2)}, False, DatasetError)[1]
+        is False
+    )
+    with pytest.raises(
+        DatasetError,
+        match=r"project stage ran here with other parameters \(extent_m: 5\.0 -> 3\.0\)",
+    ):
+        ds.check_params("project", {"extent_m": 3.0, "xyz": (1, 2)}, False, DatasetError)
+    assert ds.check_params("project", {"extent_m": 3.0, "xyz": (1, 2)}, True, DatasetError)[1]
+    assert describe_changes(
+        {"a": 1, "b": {"c": [1], "d": 2}}, {"a": 2, "b": {"c": [2], "d": 2}, "e": None}
+    ) == [
+        "a: 1 -> 2",
+        "b.c",
+    ]
+
+
+def test_float_column_and_poses():
+    t = pa.table(
+        {
+            "x_m": [1.0, None],
+            "y_m": [2.0, 3.0],
+            "yaw_deg": [90.0, 0.0],
+            "width": pa.array([4, 5], pa.int32()),
+        }
+    )
+    np.testing.assert_array_equal(float_column(t, "width"), [4.0, 5.0])
+    assert np.isnan(float_column(t, "missing")).all()
+    poses = FramePoses.of(t)
+    assert poses.posed.tolist() == [True, False]
+    np.testing.assert_allclose(poses.yaw, [np.pi / 2, 0.0])
+    np.testing.assert_array_equal(poses.roll, [0.0, 0.0])

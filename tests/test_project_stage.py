@@ -77,7 +77,7 @@ def test_resume_redoes_only_missing_masks(dataset):
 def test_other_parameters_refuse_without_overwrite(dataset):
     field = survey_path(dataset)
     project_dataset(dataset, field=field)
-    with pytest.raises(ProjectError, match=r"other parameters \(extent_m: 5\.0 -> 3\.0\)"):
+    with pytest.raises(ProjectError, match=r"project stage ran here with other parameters \(extent_m: 5\.0 -> 3\.0\); give --overwrite"):
         project_dataset(dataset, field=field, extent=3.0)
     counts = project_dataset(dataset, field=field, extent=3.0, overwrite=True)
     assert counts["projected"] == 3

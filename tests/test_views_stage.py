@@ -96,7 +96,7 @@ def test_resume_and_parameters(dataset):
     assert (dataset / "views/images/run1/1_0.png").stat().st_mtime_ns == kept
     first = rows(dataset)
     assert len(first) == 8
-    with pytest.raises(ViewError, match=r"other parameters \(sampling\); give --overwrite"):
+    with pytest.raises(ViewError, match=r"views stage ran here with other parameters \(sampling\.\w+"):
         views_dataset(dataset, Sampling(yaw_deg=(5.0,), **SMALL))
     assert views_dataset(dataset, Sampling(yaw_deg=(5.0,), **SMALL), overwrite=True)["views"] == 4
 
