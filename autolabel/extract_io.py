@@ -341,8 +341,11 @@ def camera_entry(
             f"{rig.path or 'rig'}: [camera].intrinsics = 'camera_info' but {names} hold no "
             "usable sensor_msgs/CameraInfo; give a calibration file or [camera].info_topic"
         )
-    return {
+    entry: dict[str, Any] = {
         "intrinsics": relative,
         "xyz": list(rig.camera.xyz),
         "rpy_deg": [math.degrees(a) for a in rig.camera.rpy],
     }
+    if rig.camera.max_incidence is not None:
+        entry["max_incidence_deg"] = math.degrees(rig.camera.max_incidence)
+    return entry

@@ -9,6 +9,7 @@ row-relative pose columns of the field map; the stage's parameters go into datas
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import multiprocessing
 from collections.abc import Callable, Iterator, Sequence
@@ -87,7 +88,12 @@ def dataset_camera(ds: Dataset) -> tuple[CameraModel, Rigid, dict[str, Any]]:
             f"{ds.manifest_path}: camera z {xyz[2]} m: the camera must be above the ground; "
             "fix [camera].xyz in the rig and re-run 'autolabel extract'"
         )
-    return load_camera(intrinsics), camera_mount(xyz, rpy), entry
+    camera = load_camera(intrinsics)
+    if entry.get("max_incidence_deg") is not None:
+        # The rig's image circle narrows the valid region the calibration itself allows.
+        limit = math.radians(float(entry["max_incidence_deg"]))
+        camera = dataclasses.replace(camera, max_incidence=limit)  # type: ignore[type-var]
+    return camera, camera_mount(xyz, rpy), entry
 
 
 def ground_for(fmap: FieldMap, pose: Pose, params: dict[str, Any]) -> Ground:

@@ -32,6 +32,10 @@ class CameraRig:
     """Optical centre in the base frame, metres."""
     rpy: tuple[float, float, float]
     """Camera body orientation in the base frame, radians (REP 103, positive pitch = down)."""
+    max_incidence: float | None = None
+    """Largest angle (rad) from the optical axis that the lens images, i.e. half the field of
+    view of its image circle; None: what the calibration allows. Calibration files such as
+    OcamCalib's have no image circle, so pixels in a fisheye's black corners would be labelled."""
 
     @property
     def T_base_camera(self) -> Rigid:
@@ -161,12 +165,19 @@ def parse_rig(data: dict[str, Any], where: str = "rig", base: Path | None = None
     intrinsics_value = cam.str_("intrinsics")
     if intrinsics_value is None:
         raise cam.error("intrinsics", f"missing: give a calibration file or {CAMERA_INFO!r}")
+    max_incidence = None
+    if cam.get("max_incidence_deg") is not None:
+        value = cam.num("max_incidence_deg", 0.0)
+        if not 0 < value < 180:
+            raise cam.error("max_incidence_deg", f"must be between 0 and 180 degrees, got {value}")
+        max_incidence = math.radians(value)
     camera = CameraRig(
         intrinsics=cam.path("intrinsics"),
         image_topic=cam.str_("topic"),
         info_topic=cam.str_("info_topic"),
         xyz=cam.vec3("xyz", (0.0, 0.0, 1.0)),
         rpy=tuple(math.radians(a) for a in cam.vec3("rpy_deg", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
+        max_incidence=max_incidence,
     )
     if camera.xyz[2] <= 0:
         raise cam.error("xyz", f"the camera must be above the ground (z > 0), got {camera.xyz[2]}")

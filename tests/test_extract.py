@@ -190,9 +190,11 @@ def test_rig_calibration_file_is_copied(tmp_path):
     )
     (tmp_path / "mycam.yaml").write_bytes(calib.read_bytes())
     path = write_drive(tmp_path / "drive.bag")
-    extract([path], tmp_path / "ds", rig(tmp_path, intrinsics="mycam.yaml"), ExtractOptions())
+    r = rig(tmp_path, intrinsics="mycam.yaml", max_incidence_deg=50.0)
+    extract([path], tmp_path / "ds", r, ExtractOptions())
     m = Dataset(tmp_path / "ds").manifest()
     assert m["camera"]["intrinsics"] == "camera/mycam.yaml"
+    assert m["camera"]["max_incidence_deg"] == pytest.approx(50.0)
     assert (tmp_path / "ds" / "camera" / "mycam.yaml").read_bytes() == calib.read_bytes()
     assert (tmp_path / "ds" / "camera" / "camera_info.yaml").is_file()  # the recorded one too
 

@@ -9,7 +9,7 @@ from autolabel.dataset import FRAMES, Dataset, read_png
 from autolabel.errors import FieldMapError, ProjectError
 from autolabel.ground import CROP, LANE, StraightRows, planar_pose
 from autolabel.project import label_image
-from autolabel.project_stage import project_dataset
+from autolabel.project_stage import dataset_camera, project_dataset
 from autolabel.transform import Rigid, camera_mount
 
 MOUNT = camera_mount(XYZ, np.radians(RPY_DEG))
@@ -168,3 +168,26 @@ def test_camera_below_ground_in_manifest(dataset):
         ProjectError, match=r"camera z -0\.1 m: the camera must be above the ground"
     ):
         project_dataset(dataset, field=survey_path(dataset))
+
+
+def test_rig_image_circle_narrows_the_labelled_region(dataset):
+    ds = Dataset(dataset)
+    camera, _, _ = dataset_camera(ds)
+    wide = project_dataset(dataset, field=survey_path(dataset))
+    assert wide["projected"] == 3
+    full = read_png(ds.path(ds.read(FRAMES).to_pylist()[0]["mask_path"]))
+    entry = ds.manifest()["camera"]
+    ds.update_manifest(camera={**entry, "max_incidence_deg": 60.0})
+    narrow_camera, _, _ = dataset_camera(ds)
+    assert narrow_camera.max_incidence == pytest.approx(np.radians(60.0))
+    assert camera.max_incidence > narrow_camera.max_incidence
+    project_dataset(dataset, field=survey_path(dataset), overwrite=True)
+    narrow = read_png(ds.path(ds.read(FRAMES).to_pylist()[0]["mask_path"]))
+    grid = narrow_camera.pixel_to_ray(
+        np.stack(np.meshgrid(np.arange(160.0), np.arange(120.0)), -1).reshape(-1, 2)
+    )
+    outside = ~np.isfinite(grid[:, 0]).reshape(120, 160)
+    assert outside.any()
+    assert not narrow[outside].any()
+    np.testing.assert_array_equal(narrow[~outside], full[~outside])
+    assert full[outside].any()  # the narrowed circle did drop labelled pixels

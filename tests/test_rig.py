@@ -106,6 +106,8 @@ BAD_RIGS = [
     (CAM + "[field]\ncrop_width_m = 2.0\n",
      "[field].crop_width_m: must be less than lane_spacing_m (1.25), got 2.0"),
     (CAM + "[field]\nextent_m = -5\n", "[field].extent_m: must be > 0, got -5"),
+    (CAM + "max_incidence_deg = 180\n",
+     "[camera].max_incidence_deg: must be between 0 and 180 degrees, got 180.0"),
     (CAM + "pipeline = 1\n", "[camera].pipeline: unknown key"),
     ('pipeline = 1\n[camera]\nintrinsics = "camera_info"\n', "[pipeline] must be a table"),
     (CAM + "[cameras]\n",
@@ -131,3 +133,9 @@ def test_file_errors(tmp_path):
 def test_parse_rig_names_its_source(tmp_path):
     with pytest.raises(RigError, match=r"^inline: \[camera\].intrinsics: missing"):
         parse_rig({"camera": {}}, where="inline", base=tmp_path)
+
+
+def test_max_incidence_is_radians(tmp_path):
+    rig = load_rig(write_rig(tmp_path, CAM + "max_incidence_deg = 95\n", "robot.toml"))
+    assert rig.camera.max_incidence == pytest.approx(math.radians(95.0))
+    assert load_rig(write_rig(tmp_path, CAM, "plain.toml")).camera.max_incidence is None
