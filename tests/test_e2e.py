@@ -141,3 +141,19 @@ def test_torch_dataset_example(demo_dataset):
     )
     assert run.returncode == 0, run.stderr
     assert "segmentation: 3 frames" in run.stdout
+
+
+def test_tables_load_in_pyarrow_pandas_and_polars(demo_dataset):
+    import polars as pl
+    import pyarrow.parquet as pq
+
+    for name in ("frames.parquet", "gnss.parquet", "views.parquet"):
+        path = demo_dataset / name
+        table = pq.read_table(path)
+        frame = pd.read_parquet(path)
+        polars = pl.read_parquet(path)
+        assert table.num_rows == len(frame) == polars.height > 0
+        assert table.column_names == list(frame.columns) == polars.columns
+    frames = pl.read_parquet(demo_dataset / "frames.parquet")
+    assert frames["stamp_ns"].dtype == pl.Int64
+    assert frames["mask_path"].null_count() == 0
