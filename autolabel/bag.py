@@ -88,8 +88,16 @@ class RecordingReader:
         hint = {
             "ros1": "if it was cut short, run 'rosbag reindex' on it",
             "ros1-mcap": "if it was cut short, run 'mcap recover' on it",
-            "ros2": "if it was cut short, re-export or repair it (sqlite3 .recover)",
+            "ros2": "if it was cut short, repair it ('mcap recover' for .mcap, "
+            "sqlite3's .recover for .db3)",
         }[self.recording.container]
+        if self.recording.container == "ros2":
+            suffixes = {p.suffix for p in self.recording.paths}
+            storage = {s for s in (".mcap", ".db3") if s in suffixes}
+            if storage == {".mcap"}:
+                hint = "if it was cut short, repair it with 'mcap recover'"
+            elif storage == {".db3"}:
+                hint = "if it was cut short, repair it with sqlite3's .recover"
         detail = str(err).strip().rstrip(".") or type(err).__name__
         return BagError(f"{self.recording}: cannot {doing} ({detail}); {hint}")
 

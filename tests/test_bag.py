@@ -378,13 +378,27 @@ def test_truncated_ros1_mcap(tmp_path):
         RecordingReader(rec).__enter__()
 
 
+def test_truncated_ros2_mcap(tmp_path):
+    path = write_drive(tmp_path / "d.mcap", "mcap", duration=1.0, single_file=True)
+    _truncate(path)
+    (rec,) = group_recordings([path])
+    with pytest.raises(
+        BagError,
+        match=r"d.mcap: cannot open the recording \(.*\); "
+        r"if it was cut short, repair it with 'mcap recover'$",
+    ):
+        RecordingReader(rec).__enter__()
+
+
 def test_corrupt_db3(tmp_path):
     path = write_drive(tmp_path / "d.db3", "db3", duration=1.0, single_file=True)
     data = bytearray(path.read_bytes())
     data[:16] = b"definitely nope!"
     path.write_bytes(bytes(data))
     (rec,) = group_recordings([path])
-    with pytest.raises(BagError, match=r"d.db3: cannot open the recording"):
+    with pytest.raises(
+        BagError, match=r"d.db3: cannot open the recording .*repair it with sqlite3's .recover$"
+    ):
         RecordingReader(rec).__enter__()
 
 
