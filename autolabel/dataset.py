@@ -49,6 +49,21 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         tmp_path.unlink(missing_ok=True)
 
 
+def remove_temporaries(folder: str | Path) -> int:
+    """Delete the temporary files that writes cut short (a killed process) left under `folder`.
+
+    Returns how many were removed. Only names `atomic_path` makes (`.<name>.<random>.tmp`)
+    are touched; call it before a stage writes into `folder`, never while another run does.
+    """
+    root = Path(folder)
+    if not root.is_dir():
+        return 0
+    stale = [p for p in root.rglob(".*.tmp") if p.is_file()]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return len(stale)
+
+
 def write_bytes(path: str | Path, data: bytes) -> None:
     """Write `data` to `path` atomically."""
     with atomic_path(path) as tmp:

@@ -9,9 +9,12 @@ row-relative pose columns of the field map; the stage's parameters go into datas
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import multiprocessing
+import signal
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -29,6 +32,7 @@ from autolabel.dataset import (
     FramePoses,
     float_column,
     read_png,
+    remove_temporaries,
     replace_columns,
     write_bytes,
     write_png,
@@ -158,8 +162,51 @@ def run_tasks(
         yield from map(work, tasks)
         return
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=init, initargs=initargs) as pool:
-        yield from pool.map(work, tasks, chunksize=max(1, min(16, len(tasks) // (4 * jobs))))
+    chunksize = max(1, min(16, len(tasks) // (4 * jobs)))
+    before = set(multiprocessing.active_children())
+    pool = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=init, initargs=initargs)
+    try:
+        # map() submits every task, and so starts every worker, at once. Workers started with
+        # SIGINT blocked leave Ctrl-C to this process, which stops them all below.
+        with _sigint_deferred():
+            results = pool.map(work, tasks, chunksize=chunksize)
+        yield from results
+    except BaseException:
+        # Ctrl-C, an error or an abandoned generator: drop the queued work and stop every
+        # worker this pool started (registered with the pool or not yet), so none outlives
+        # this process. Files they finished are complete (written atomically); the stage
+        # resumes from those and sweeps away the temporary file of a write cut short.
+        processes = set(multiprocessing.active_children()) - before
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            process.join(timeout=10)
+        raise
+    pool.shutdown()
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Hold Ctrl-C back until the block ends; processes started in it never see it.
+
+    Processes inherit the blocked signal mask of the thread that starts them. In this process
+    SIGINT may still reach another thread (numpy's BLAS threads do not block it), so a Python
+    handler records it, and KeyboardInterrupt is raised once the block is over.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    handler = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        signal.signal(signal.SIGINT, handler)
+    if caught:
+        raise KeyboardInterrupt
 
 
 def project_dataset(
@@ -229,6 +276,8 @@ def project_dataset(
     check_track(fmap, poses.x, poses.y, f"the track of {ds.root}")
     _check_sizes(table, camera)
     ds.set_stage(STAGE, {"params": params, "complete": False})
+    for folder in ("masks", "overlays"):
+        remove_temporaries(ds.path(folder))
     add_row_pose(ds.root, fmap, window)
     table = ds.read(FRAMES)
     x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch

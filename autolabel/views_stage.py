@@ -28,6 +28,7 @@ from autolabel.dataset import (
     FramePoses,
     float_column,
     read_png,
+    remove_temporaries,
     write_png,
 )
 from autolabel.errors import ViewError
@@ -344,6 +345,7 @@ def views_dataset(
             )
         )
     ds.set_stage(STAGE, {"params": params, "complete": False})
+    remove_temporaries(ds.path("views"))
     table_ = StereoTable(camera) if not exact else None
     initargs = (camera, mount, table_, sampling, fmap, params)
     rows: list[dict[str, Any]] = []

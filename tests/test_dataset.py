@@ -12,6 +12,7 @@ from autolabel.dataset import (
     describe_changes,
     float_column,
     read_png,
+    remove_temporaries,
     replace_columns,
     write_bytes,
     write_png,
@@ -115,3 +116,13 @@ def test_float_column_and_poses():
     assert poses.posed.tolist() == [True, False]
     np.testing.assert_allclose(poses.yaw, [np.pi / 2, 0.0])
     np.testing.assert_array_equal(poses.roll, [0.0, 0.0])
+
+
+def test_remove_temporaries_sweeps_only_cut_short_writes(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / ".0001.png.x1y2.tmp").write_bytes(b"half")
+    (tmp_path / "a" / "0001.png").write_bytes(b"whole")
+    (tmp_path / "a" / "notes.tmp").write_bytes(b"not ours")
+    assert remove_temporaries(tmp_path) == 1
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["0001.png", "notes.tmp"]
+    assert remove_temporaries(tmp_path / "missing") == 0

@@ -1,0 +1,54 @@
+"""Ctrl-C during a parallel stage: one line, exit 130, no worker left behind, a clean resume."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from projection_fixtures import make_dataset, survey_path
+
+from autolabel.dataset import Dataset
+
+
+def _children(pid):
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True)
+    return [int(p) for p in out.stdout.split()]
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="process groups and ps as on Linux")
+def test_ctrl_c_while_workers_start(tmp_path):
+    dataset = make_dataset(tmp_path / "ds")
+    cmd = [sys.executable, "-m", "autolabel", "project", str(dataset)]
+    cmd += ["--field", str(survey_path(dataset)), "--jobs", "2"]
+    # A terminal's Ctrl-C signals the whole process group, the workers included.
+    proc = subprocess.Popen(
+        cmd,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    seen = ""
+    while "project:" not in seen:  # the stage has begun: its workers are being started
+        line = proc.stderr.readline()
+        assert line, f"the stage ended before it began: {seen}"
+        seen += line
+    workers = _children(proc.pid)
+    os.killpg(proc.pid, signal.SIGINT)
+    rest = proc.stderr.read()
+    assert proc.wait(timeout=60) == 130
+    assert "Traceback" not in rest
+    assert rest.strip().splitlines()[-1] == (
+        "autolabel: interrupted; finished work is kept, re-run to resume"
+    )
+    time.sleep(0.5)
+    alive = [pid for pid in workers if os.path.exists(f"/proc/{pid}")]
+    stray = [p for p in alive if "spawn_main" in open(f"/proc/{p}/cmdline").read()]
+    assert not stray, "a worker outlived the interrupted run"
+    assert not Dataset(dataset).stage("project")["complete"]
+    again = subprocess.run(cmd + ["-q"], capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr
+    assert Dataset(dataset).stage("project")["complete"]
+    assert not list(dataset.rglob(".*.tmp"))
