@@ -16,7 +16,8 @@ from autolabel.fieldio import add_row_pose, check_track, is_field_geojson, load_
 from autolabel.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.fieldplot import plot_field
 from autolabel.fieldtrack import read_track
-from autolabel.rig import FieldDefaults
+from autolabel.geo import LocalFrame
+from autolabel.rig import FieldDefaults, parse_field
 
 STAGE = "fieldmap"
 
@@ -144,3 +145,18 @@ def _params(fmap: FieldMap) -> dict[str, Any]:
         "crop_width": fmap.crop_width,
         "rows_each_side": fmap.rows_each_side,
     }
+
+
+def dataset_field(manifest: dict[str, Any], field: str | Path, where: str) -> FieldMap:
+    """Load the field map a dataset's later stages label against.
+
+    The map is built in the dataset's local frame. A field GeoJSON brings its own geometry; a
+    raw survey takes lane spacing, crop width and rows each side from the rig the dataset was
+    extracted with (its copy in dataset.json), else the defaults.
+    """
+    frame = LocalFrame.from_dict(manifest["local_frame"]) if "local_frame" in manifest else None
+    if is_field_geojson(Path(field)):
+        return load_field(field, frame)
+    rig = manifest.get("rig")
+    defaults = parse_field(rig, f"{where} (its copy of the rig)") if rig else None
+    return load_field(field, frame, **Geometry().resolved(defaults))

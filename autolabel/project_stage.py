@@ -38,9 +38,9 @@ from autolabel.dataset import (
     write_png,
 )
 from autolabel.errors import ProjectError
-from autolabel.fieldio import add_row_pose, check_track, load_field
+from autolabel.fieldio import add_row_pose, check_track
 from autolabel.fieldmap import DEFAULT_WINDOW, FieldMap
-from autolabel.geo import LocalFrame
+from autolabel.fieldstage import dataset_field
 from autolabel.ground import Ground, StraightRows, planar_pose
 from autolabel.preview import overlay as tint
 from autolabel.preview import to_bgr8
@@ -269,8 +269,7 @@ def project_dataset(
         "camera": cam_entry,
     }
     params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
-    frame = LocalFrame.from_dict(manifest["local_frame"]) if "local_frame" in manifest else None
-    fmap = load_field(field, frame)
+    fmap = dataset_field(manifest, field, str(ds.manifest_path))
     table = ds.read(FRAMES)
     poses = FramePoses.of(table)
     check_track(fmap, poses.x, poses.y, f"the track of {ds.root}")

@@ -197,7 +197,17 @@ def parse_rig(data: dict[str, Any], where: str = "rig", base: Path | None = None
         raise gn.error("secondary_antenna_xyz", "must differ from antenna_xyz in x or y")
     gn.check_unknown()
 
-    fd = _table(data, "field", where, base)
+    field_defaults = parse_field(data, where)
+
+    pipeline = data.get("pipeline", {})
+    if not isinstance(pipeline, dict):
+        raise RigError(f"{where}: [pipeline] must be a table")
+    return Rig(None, camera, gnss, field_defaults, pipeline, data)
+
+
+def parse_field(data: dict[str, Any], where: str = "rig") -> FieldDefaults:
+    """Validate the `[field]` table of a parsed rig (a dataset keeps a copy of its rig)."""
+    fd = _table(data, "field", where, Path.cwd())
     defaults = FieldDefaults()  # (a slots dataclass has no class-level default values)
     spacing = fd.num("lane_spacing_m", defaults.lane_spacing, positive=True)
     width = fd.num("crop_width_m", spacing * 0.49, positive=True)
@@ -208,11 +218,7 @@ def parse_rig(data: dict[str, Any], where: str = "rig", base: Path | None = None
         raise fd.error("crop_width_m", f"must be less than lane_spacing_m ({spacing}), got {width}")
     field_defaults = FieldDefaults(spacing, width, rows, fd.num("extent_m", 5.0, positive=True))
     fd.check_unknown()
-
-    pipeline = data.get("pipeline", {})
-    if not isinstance(pipeline, dict):
-        raise RigError(f"{where}: [pipeline] must be a table")
-    return Rig(None, camera, gnss, field_defaults, pipeline, data)
+    return field_defaults
 
 
 def load_rig(path: str | Path) -> Rig:

@@ -32,9 +32,8 @@ from autolabel.dataset import (
     write_png,
 )
 from autolabel.errors import ViewError
-from autolabel.fieldio import load_field
 from autolabel.fieldmap import DEFAULT_WINDOW, FieldMap
-from autolabel.geo import LocalFrame
+from autolabel.fieldstage import dataset_field
 from autolabel.ground import planar_pose
 from autolabel.preview import to_bgr8
 from autolabel.project import label_fractions
@@ -304,8 +303,7 @@ def views_dataset(
     camera, mount, cam_entry = dataset_camera(ds)
     params["camera"] = cam_entry
     params, redo = ds.check_params(STAGE, params, overwrite, ViewError)
-    frame = LocalFrame.from_dict(manifest["local_frame"]) if "local_frame" in manifest else None
-    fmap = load_field(field, frame) if field else None
+    fmap = dataset_field(manifest, field, str(ds.manifest_path)) if field else None
     table = ds.read(FRAMES)
     n = table.num_rows
     poses = FramePoses.of(table)

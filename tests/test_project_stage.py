@@ -6,7 +6,7 @@ from projection_fixtures import POSES, RPY_DEG, XYZ, make_dataset, survey_path
 
 from autolabel.camera import load_camera
 from autolabel.dataset import FRAMES, Dataset, read_png
-from autolabel.errors import FieldMapError, ProjectError
+from autolabel.errors import FieldMapError, ProjectError, RigError
 from autolabel.ground import CROP, LANE, StraightRows, planar_pose
 from autolabel.project import label_image
 from autolabel.project_stage import dataset_camera, project_dataset
@@ -21,14 +21,14 @@ def dataset(tmp_path):
     return make_dataset(tmp_path / "ds")
 
 
-def expected(root, pose, attitude=False):
+def expected(root, pose, attitude=False, rows=ROWS):
     """The mask of a frame from its known row-relative pose, without the field map."""
     _, lateral, heading, roll, pitch = pose
     T = planar_pose(0.0, lateral, math.radians(heading))
     if attitude:
         T = T @ Rigid.from_xyz_rpy([0, 0, 0], np.radians([roll, pitch, 0.0]))
     camera = load_camera(root / "camera" / "calib_results.txt")
-    return label_image(camera, T @ MOUNT, ROWS)
+    return label_image(camera, T @ MOUNT, rows)
 
 
 def test_masks_columns_and_manifest(dataset):
@@ -77,7 +77,10 @@ def test_resume_redoes_only_missing_masks(dataset):
 def test_other_parameters_refuse_without_overwrite(dataset):
     field = survey_path(dataset)
     project_dataset(dataset, field=field)
-    with pytest.raises(ProjectError, match=r"project stage ran here with other parameters \(extent_m: 5\.0 -> 3\.0\); give --overwrite"):
+    with pytest.raises(
+        ProjectError,
+        match=r"project stage ran here with other parameters \(extent_m: 5\.0 -> 3\.0\); give --overwrite",
+    ):
         project_dataset(dataset, field=field, extent=3.0)
     counts = project_dataset(dataset, field=field, extent=3.0, overwrite=True)
     assert counts["projected"] == 3
@@ -191,3 +194,18 @@ def test_rig_image_circle_narrows_the_labelled_region(dataset):
     assert not narrow[outside].any()
     np.testing.assert_array_equal(narrow[~outside], full[~outside])
     assert full[outside].any()  # the narrowed circle did drop labelled pixels
+
+
+def test_a_raw_survey_takes_the_geometry_of_the_datasets_rig(dataset):
+    ds = Dataset(dataset)
+    rig = {"field": {"lane_spacing_m": 0.8, "crop_width_m": 0.3, "rows_each_side": 2}}
+    ds.update_manifest(rig=rig)
+    project_dataset(dataset, field=survey_path(dataset))
+    rows = StraightRows(0.8, 0.3, 2, 5.0)
+    for row, pose in zip(ds.read(FRAMES).to_pylist(), POSES, strict=True):
+        if pose is not None:
+            mask = read_png(ds.path(row["mask_path"]))
+            assert np.count_nonzero(mask != expected(dataset, pose, rows=rows)) <= 2
+    ds.update_manifest(rig={"field": {"lane_spacing_m": 0.8, "crop_width_m": 0.9}})
+    with pytest.raises(RigError, match=r"copy of the rig\): \[field\]\.crop_width_m: must be less"):
+        project_dataset(dataset, field=survey_path(dataset), overwrite=True)
