@@ -10,6 +10,7 @@ field map, `views/masks/<recording>/<frame_id>_<k>.png`; `views.parquet` has one
 from __future__ import annotations
 
 import math
+import shutil
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
@@ -343,6 +344,8 @@ def views_dataset(
             )
         )
     ds.set_stage(STAGE, {"params": params, "complete": False})
+    if redo:  # views of other parameters (perhaps more per frame) must not linger beside these
+        shutil.rmtree(ds.path("views"), ignore_errors=True)
     remove_temporaries(ds.path("views"))
     table_ = StereoTable(camera) if not exact else None
     initargs = (camera, mount, table_, sampling, fmap, params)

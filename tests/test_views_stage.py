@@ -99,6 +99,11 @@ def test_resume_and_parameters(dataset):
     with pytest.raises(ViewError, match=r"views stage ran here with other parameters \(sampling\.\w+"):
         views_dataset(dataset, Sampling(yaw_deg=(5.0,), **SMALL))
     assert views_dataset(dataset, Sampling(yaw_deg=(5.0,), **SMALL), overwrite=True)["views"] == 4
+    # The second view of each frame went with the old parameters: no file of it lingers.
+    on_disk = sorted(p.relative_to(dataset).as_posix() for p in (dataset / "views").rglob("*.png"))
+    listed = sorted(r[k] for r in rows(dataset) for k in ("image_path", "mask_path") if r[k])
+    assert on_disk == listed
+    assert not (dataset / "views/images/run1/1_1.png").exists()
 
 
 def test_project_parameters_are_the_default(dataset):
