@@ -96,7 +96,7 @@ def dataset_camera(ds: Dataset) -> tuple[CameraModel, Rigid, dict[str, Any]]:
     if entry.get("max_incidence_deg") is not None:
         # The rig's image circle narrows the valid region the calibration itself allows.
         limit = math.radians(float(entry["max_incidence_deg"]))
-        camera = dataclasses.replace(camera, max_incidence=limit)  # type: ignore[type-var]
+        camera = dataclasses.replace(camera, max_incidence=limit)
     return camera, camera_mount(xyz, rpy), entry
 
 

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 from pathlib import Path
 from typing import Any
 
@@ -87,9 +88,9 @@ class Rig:
     camera: CameraRig
     gnss: GnssRig
     field: FieldDefaults
-    pipeline: dict[str, Any] = field(default_factory=dict)
+    pipeline: dict[str, Any] = dataclass_field(default_factory=dict)
     """The optional `[pipeline]` table: per-stage options for `autolabel run`."""
-    raw: dict[str, Any] = field(default_factory=dict)
+    raw: dict[str, Any] = dataclass_field(default_factory=dict)
     """The parsed TOML, copied into every dataset."""
 
 

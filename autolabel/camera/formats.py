@@ -26,7 +26,7 @@ from typing import Any
 
 import cv2
 import numpy as np
-import yaml  # type: ignore[import-untyped]
+import yaml  # type: ignore[import-untyped, unused-ignore]
 
 from autolabel.camera.ocam import OcamCamera, fit_invpol
 from autolabel.camera.pinhole import PinholeCamera

@@ -66,7 +66,7 @@ def default_jobs(jobs: int | None) -> int:
 def progress(total: int | None, desc: str, quiet: bool, unit: str = "it") -> Iterator[Advance]:
     """Show a progress bar on stderr (none when quiet) and yield its advance callback."""
     if quiet:
-        yield lambda n=1: None
+        yield _no_progress
         return
     with tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True) as bar:
         yield bar.update
@@ -76,3 +76,7 @@ def say(quiet: bool, message: str) -> None:
     """Print a summary line on stderr unless quiet."""
     if not quiet:
         click.echo(message, err=True)
+
+
+def _no_progress(n: int = 1) -> None:
+    """Advance no bar (quiet)."""
