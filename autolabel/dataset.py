@@ -159,6 +159,11 @@ class Dataset:
         entry: dict[str, Any] | None = self.manifest().get("stages", {}).get(name)
         return entry
 
+    def stage_params(self, name: str) -> dict[str, Any]:
+        """Return the parameters stage `name` last ran with ({} when it never ran)."""
+        params: dict[str, Any] = (self.stage(name) or {}).get("params") or {}
+        return params
+
     def set_stage(self, name: str, entry: dict[str, Any]) -> None:
         """Record the state of stage `name` (its parameters, `complete` flag and counts)."""
         data = self.manifest() if self.exists() else {}

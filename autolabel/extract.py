@@ -144,8 +144,8 @@ def _prepare(root: Path, params: dict[str, Any], overwrite: bool) -> tuple[Datas
         entry = None
     if entry is None:
         return ds, False, False
-    if entry.get("parameters") != params:
-        changed = describe_changes(entry.get("parameters") or {}, params)
+    if entry.get("params") != params:
+        changed = describe_changes(entry.get("params") or {}, params)
         raise DatasetError(
             f"{root}: extract ran here with other parameters ({', '.join(changed)}); "
             "pass --overwrite to replace the dataset"
@@ -207,7 +207,7 @@ def extract(
         rig_path=str(rig.path) if rig and rig.path else None,
         inputs=inputs,
     )
-    ds.set_stage(STAGE, {"complete": False, "command_line": command_line, "parameters": params})
+    ds.set_stage(STAGE, {"complete": False, "command_line": command_line, "params": params})
 
     frame, make_frame = _local_frame_maker(options)
     gnss: list[dict[str, Any]] = []
@@ -249,7 +249,7 @@ def extract(
         {
             "complete": True,
             "command_line": command_line,
-            "parameters": params,
+            "params": params,
             "counts": counts,
             "notes": result.notes,
             "deterministic": "no randomness: the same inputs and parameters give the same output",

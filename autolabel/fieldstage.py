@@ -122,14 +122,13 @@ def make_fieldmap(
     if dataset is not None and Dataset(dataset).path(FRAMES).is_file():
         counts = add_row_pose(dataset, fmap, window)
         summary |= counts
-        entry = {
-            "complete": True,
+        params = {
             "field": str(output.resolve()),
             "survey": str(survey or from_track),
             "window_m": window,
             **fmap.geometry(),
-            "counts": counts,
         }
+        entry = {"params": params, "complete": True, "counts": counts}
         Dataset(dataset).set_stage(STAGE, entry)
     step(1)
     if plot is not None:

@@ -246,7 +246,7 @@ def project_dataset(
     step = advance or (lambda n: None)
     if geometry not in GEOMETRIES:
         raise ProjectError(f"unknown geometry {geometry!r}: give 'local' or 'map'")
-    fieldmap_stage = (manifest.get("stages") or {}).get("fieldmap") or {}
+    fieldmap_stage = ds.stage_params("fieldmap")
     field = field or fieldmap_stage.get("field")
     if field is None:
         raise ProjectError(

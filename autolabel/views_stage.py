@@ -285,9 +285,8 @@ def views_dataset(
     ds = Dataset(dataset)
     manifest = ds.manifest()
     step = advance or (lambda n: None)
-    stages = manifest.get("stages") or {}
-    projected = (stages.get("project") or {}).get("params") or {}
-    field = field or projected.get("field") or (stages.get("fieldmap") or {}).get("field")
+    projected = ds.stage_params("project")
+    field = field or projected.get("field") or ds.stage_params("fieldmap").get("field")
     params: dict[str, Any] = {
         "sampling": sampling.to_dict(),
         "field": str(Path(field).resolve()) if field else None,

@@ -62,7 +62,7 @@ def test_extract_end_to_end(tmp_path):
     manifest = json.loads((out / "dataset.json").read_text())
     stage = manifest["stages"]["extract"]
     assert stage["command_line"].startswith("autolabel ")
-    assert stage["parameters"]["options"]["every_distance"] == 0.5
+    assert stage["params"]["options"]["every_distance"] == 0.5
     again = _run(
         "extract", path, "-o", out, "--rig", _rig_file(tmp_path), "--every-distance", "0.5"
     )

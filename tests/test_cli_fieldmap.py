@@ -48,7 +48,7 @@ def test_fieldmap_with_dataset_and_plot(tmp_path, survey, dataset):
     stage = Dataset(dataset).stage("fieldmap")
     assert stage["complete"] is True
     assert stage["counts"]["on_row"] == 40
-    assert stage["crop_width_m"] == pytest.approx(0.5)
+    assert stage["params"]["crop_width_m"] == pytest.approx(0.5)
     assert read_png(png).ndim == 3
 
 

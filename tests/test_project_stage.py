@@ -139,7 +139,8 @@ def test_no_field_map(dataset):
 
 
 def test_fieldmap_stage_field_is_the_default(dataset):
-    Dataset(dataset).set_stage("fieldmap", {"complete": True, "field": str(survey_path(dataset))})
+    entry = {"params": {"field": str(survey_path(dataset))}, "complete": True}
+    Dataset(dataset).set_stage("fieldmap", entry)
     assert project_dataset(dataset)["projected"] == 3
 
 
