@@ -290,6 +290,7 @@ BAD_CALIBS = [
     (MSG, "missing key 'K'"),
     (MSG + "K: [0, 0, 0, 0, 0, 0, 0, 0, 0]\n", "K is all zeros: the camera is not calibrated"),
     (xml("<other>1</other>"), "no <cam_model> node"),
+    (xml("<cam_model>RectilinearCameraModel</cam_model>"), "<cam_model> holds no parameters"),
     (xml("<cam_model><className>Fancy</className><width>4</width><height>4</height></cam_model>"),
      "unknown <className> 'Fancy'"),
     (rect("<verticalFOV>0.7</verticalFOV>", "<centreX>1</centreX>"),

@@ -260,7 +260,9 @@ def test_fix_filters(tmp_path):
     assert fixes["used"].sum() == 10
     frames = Dataset(tmp_path / "ds").read().to_pandas()
     assert frames["fix_status"].tolist() == [2]
-    with pytest.raises(SyncError, match=r"0 of 20 fixes on /gnss/fix pass the filters"):
+    with pytest.raises(
+        SyncError, match=r"0 of 20 fixes on /gnss/fix pass the filters \(rejected: 20 status\); "
+    ):
         extract([path], tmp_path / "ds2", None, ExtractOptions(min_status=3))
 
 

@@ -188,6 +188,8 @@ def _parse_autolabel_storage(text: str) -> Camera:
     node = fs.getNode("cam_model")
     if node.empty():
         raise CameraError("no <cam_model> node (expected the autolabel camera XML)")
+    if not node.isMap():
+        raise CameraError("<cam_model> holds no parameters (expected className, width, ...)")
 
     def num(key: str, default: float | None = None) -> float:
         n = node.getNode(key)
