@@ -129,6 +129,25 @@ class Dataset:
         """Path of `dataset.json`."""
         return self.root / MANIFEST
 
+    def store_path(self, path: str | Path) -> str:
+        """Return `path` as the manifest keeps it: relative when inside the dataset.
+
+        A dataset that refers to its own files relatively can be moved or copied and still
+        resume; files outside it are kept absolute.
+        """
+        p = Path(path).resolve()
+        try:
+            return p.relative_to(self.root.resolve()).as_posix()
+        except ValueError:
+            return str(p)
+
+    def stored_path(self, value: str | None) -> Path | None:
+        """Return the path a manifest value names (inverse of `store_path`), None for None."""
+        if value is None:
+            return None
+        p = Path(value)
+        return p if p.is_absolute() else self.root / p
+
     def exists(self) -> bool:
         """Return True when the folder holds a manifest."""
         return self.manifest_path.is_file()

@@ -123,7 +123,7 @@ def make_fieldmap(
         counts = add_row_pose(dataset, fmap, window)
         summary |= counts
         params = {
-            "field": str(output.resolve()),
+            "field": Dataset(dataset).store_path(output),
             "survey": str(survey or from_track),
             "window_m": window,
             **fmap.geometry(),

@@ -224,7 +224,8 @@ def project_dataset(
 
     Args:
         dataset: The dataset folder (from `autolabel extract`).
-        field: Field GeoJSON or centreline survey; None uses the fieldmap stage's field.
+        field: Field GeoJSON or centreline survey; None uses the fieldmap stage's field, else
+            the one this stage last ran with.
         geometry: `local` (straight rows at the nearest row, the paper's) or `map` (the
             curved polygons).
         extent: Look-ahead of the labels, m; None: the rig's, else 5.
@@ -247,7 +248,9 @@ def project_dataset(
     if geometry not in GEOMETRIES:
         raise ProjectError(f"unknown geometry {geometry!r}: give 'local' or 'map'")
     fieldmap_stage = ds.stage_params("fieldmap")
-    field = field or fieldmap_stage.get("field")
+    # Default: the fieldmap stage's map, else the one this stage last used.
+    stored = fieldmap_stage.get("field") or ds.stage_params(STAGE).get("field")
+    field = Path(field).resolve() if field else ds.stored_path(stored)
     if field is None:
         raise ProjectError(
             f"{ds.root}: no field map; give --field FIELD.geojson (or a centreline survey), "
@@ -261,7 +264,7 @@ def project_dataset(
     camera, mount, cam_entry = dataset_camera(ds)
     window = float(fieldmap_stage.get("window_m", DEFAULT_WINDOW))
     params = {
-        "field": str(Path(field).resolve()),
+        "field": ds.store_path(field),
         "geometry": geometry,
         "extent_m": float(extent),
         "attitude": bool(attitude),

@@ -197,8 +197,8 @@ def read_track(
     reason[used & duplicated] = "duplicate_stamp"
     used = reason == ""
     if used.sum() < 2:
-        counts = Counter(str(r) for r in reason if r)
-        rejected = ", ".join(f"{n} {why}" for why, n in sorted(counts.items())) or "none"
+        tally = Counter(str(r) for r in reason if r)
+        rejected = ", ".join(f"{n} {r}" for r, n in sorted(tally.items())) or "none"
         raise SyncError(
             f"{rec}: {int(used.sum())} of {len(fixes)} fixes on {fix_topic} pass the filters "
             f"(rejected: {rejected}); at least 2 are needed: check --min-status and --max-std"

@@ -286,10 +286,11 @@ def views_dataset(
     manifest = ds.manifest()
     step = advance or (lambda n: None)
     projected = ds.stage_params("project")
-    field = field or projected.get("field") or ds.stage_params("fieldmap").get("field")
+    stored = projected.get("field") or ds.stage_params("fieldmap").get("field")
+    field = Path(field).resolve() if field else ds.stored_path(stored)
     params: dict[str, Any] = {
         "sampling": sampling.to_dict(),
-        "field": str(Path(field).resolve()) if field else None,
+        "field": ds.store_path(field) if field else None,
         "geometry": geometry or projected.get("geometry", "local"),
         "extent_m": float(extent if extent is not None else projected.get("extent_m", 5.0)),
         "attitude": bool(attitude if attitude is not None else projected.get("attitude", False)),

@@ -52,6 +52,17 @@ def test_fieldmap_with_dataset_and_plot(tmp_path, survey, dataset):
     assert read_png(png).ndim == 3
 
 
+def test_fieldmap_plot_by_default_with_a_dataset(tmp_path, survey, dataset):
+    out = tmp_path / "maps" / "field.geojson"
+    result = run(survey, "-o", out, "--dataset", dataset)
+    assert result.exit_code == 0, result.output
+    assert f"plot: {out.with_suffix('.png')}" in result.stderr
+    assert read_png(out.with_suffix(".png")).ndim == 3
+    bare = tmp_path / "bare.geojson"
+    assert run(survey, "-o", bare).exit_code == 0
+    assert not bare.with_suffix(".png").exists()  # no track to show: no plot unless asked
+
+
 def test_fieldmap_geometry_from_the_rig(tmp_path, survey):
     rig = tmp_path / "rig.toml"
     rig.write_text(

@@ -210,3 +210,17 @@ def test_a_raw_survey_takes_the_geometry_of_the_datasets_rig(dataset):
     ds.update_manifest(rig={"field": {"lane_spacing_m": 0.8, "crop_width_m": 0.9}})
     with pytest.raises(RigError, match=r"copy of the rig\): \[field\]\.crop_width_m: must be less"):
         project_dataset(dataset, field=survey_path(dataset), overwrite=True)
+
+
+def test_a_moved_dataset_keeps_its_own_field_map(tmp_path):
+    import shutil
+
+    root = make_dataset(tmp_path / "ds")
+    shutil.copy(survey_path(root), root / "rows.csv")
+    project_dataset(root, field=root / "rows.csv")
+    assert Dataset(root).stage_params("project")["field"] == "rows.csv"
+    moved = tmp_path / "elsewhere" / "ds"
+    shutil.move(root, moved)
+    counts = project_dataset(moved)  # the same parameters: nothing to redo, nothing missing
+    assert counts["reused"] == 3
+    assert counts["projected"] == 0

@@ -72,7 +72,8 @@ _DIR = click.Path(file_okay=False, exists=True, path_type=Path)
     "--plot",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="PNG plot of the map, with the dataset's track.",
+    help="PNG plot of the map, with the dataset's track (default with --dataset or "
+    "--from-track: beside the GeoJSON, as .png).",
 )
 @click.option(
     "--window",
@@ -108,6 +109,8 @@ def fieldmap(
     if (centrelines is None) == (from_track is None):
         raise click.UsageError("give CENTRELINES or --from-track DATASET (one of them)")
     geometry = Geometry(lane_spacing, crop_width, crop_fraction, rows_each_side)
+    if plot is None and (dataset is not None or from_track is not None):
+        plot = output.with_suffix(".png")
     defaults = load_rig(rig).field if rig is not None else None
     with progress(5, "fieldmap", quiet, unit="step") as advance:
         summary = make_fieldmap(
@@ -132,3 +135,5 @@ def fieldmap(
             f"{summary['on_row']} over a surveyed row"
         )
     say(quiet, line)
+    if plot is not None:
+        say(quiet, f"plot: {plot}")
