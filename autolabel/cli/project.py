@@ -38,7 +38,8 @@ def _flag(name: str) -> str:
     "--field",
     type=click.Path(dir_okay=False, exists=True, path_type=Path),
     default=None,
-    help="Field map GeoJSON or centreline survey (default: the fieldmap stage's, else the last used).",
+    help="Field map GeoJSON or centreline survey (default: the fieldmap stage's, else the "
+    "last used).",
 )
 @click.option(
     "--geometry",
