@@ -109,50 +109,60 @@ def score(dataset: str | Path, truth: str | Path, *, view_masks: bool = False) -
     """
     ds, truth = Dataset(dataset), Path(truth)
     scene, info = load_scene(truth)
-    poses = read_table(truth / "poses.parquet").to_pandas().set_index("stamp_ns")
-    frames = ds.read(FRAMES).to_pandas()
-    frames = frames[frames.stamp_ns.isin(poses.index)]
-    if frames.empty:
+    # Plain records: a few hundred rows, and the library does not depend on pandas.
+    poses = {r["stamp_ns"]: r for r in read_table(truth / "poses.parquet").to_pylist()}
+    frames = [r for r in ds.read(FRAMES).to_pylist() if r["stamp_ns"] in poses]
+    if not frames:
         raise EvalError(f"{ds.root}: no frame matches the truth in {truth} (by header stamp)")
     out = Score()
     ious = _IoU()
-    if "mask_path" in frames:
-        for row in frames[frames.mask_path.notna()].itertuples():
-            want = read_png(truth / poses.at[row.stamp_ns, "mask_path"])
-            ious.add(read_png(ds.path(row.mask_path)), want)
+    for row in frames:
+        if row.get("mask_path") is not None:
+            want = read_png(truth / poses[row["stamp_ns"]]["mask_path"])
+            ious.add(read_png(ds.path(row["mask_path"])), want)
             out.frames += 1
     out.iou_crop, out.iou_lane = ious.iou(CROP), ious.iou(LANE)
-    matched = poses.loc[frames.stamp_ns]
-    if "lateral_offset_m" in frames:
-        out.lateral_rms_m = _rms(frames.lateral_offset_m.to_numpy() - matched.lateral_offset_m)
-        d = np.radians(frames.heading_error_deg.to_numpy() - matched.heading_error_deg)
-        out.heading_rms_deg = math.degrees(_rms(wrap_angle(d)))
+    if "lateral_offset_m" in frames[0]:
+        got, want_pose = _pairs(frames, poses, "lateral_offset_m")
+        out.lateral_rms_m = _rms(got - want_pose)
+        got, want_pose = _pairs(frames, poses, "heading_error_deg")
+        out.heading_rms_deg = math.degrees(_rms(wrap_angle(np.radians(got - want_pose))))
     if ds.path(VIEWS).is_file():
         _score_views(ds, scene, info, frames, poses, out, view_masks)
     return out
+
+
+def _pairs(
+    frames: list[dict[str, Any]], poses: dict[int, dict[str, Any]], key: str
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return a column of the frames and of their true poses (NaN for nulls)."""
+    got = [r[key] for r in frames]
+    want = [poses[r["stamp_ns"]][key] for r in frames]
+    return (
+        np.array([np.nan if v is None else v for v in got], dtype=np.float64),
+        np.array([np.nan if v is None else v for v in want], dtype=np.float64),
+    )
 
 
 def _score_views(
     ds: Dataset,
     scene: FieldScene,
     info: dict[str, Any],
-    frames: Any,
-    poses: Any,
+    frames: list[dict[str, Any]],
+    poses: dict[int, dict[str, Any]],
     out: Score,
     view_masks: bool,
 ) -> None:
     from autolabel.views import view_camera  # the views stage is optional here
 
-    views = ds.read(VIEWS).to_pandas()
-    stamp_of = dict(zip(frames.frame_id, frames.stamp_ns, strict=True))
-    views = views[views.frame_id.isin(stamp_of)]
+    stamp_of = {r["frame_id"]: r["stamp_ns"] for r in frames}
+    views = [v for v in ds.read(VIEWS).to_pylist() if v["frame_id"] in stamp_of]
     errors = []
     ious = _IoU()
     mount = Rigid.from_xyz_rpy(info["camera_xyz"], [0.0, 0.0, 0.0])
     renderers: dict[tuple[int, int, float], Renderer] = {}
-    for v in views.to_dict("records"):
-        pose = poses.loc[stamp_of[v["frame_id"]]].to_dict()
-        pose["stamp_ns"] = stamp_of[v["frame_id"]]
+    for v in views:
+        pose = dict(poses[stamp_of[v["frame_id"]]])
         if v.get("relative_to", "base") != "base":
             continue
         if v.get("row_angle_deg") is not None and math.isfinite(v["row_angle_deg"]):

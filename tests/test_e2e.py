@@ -157,3 +157,27 @@ def test_tables_load_in_pyarrow_pandas_and_polars(demo_dataset):
     frames = pl.read_parquet(demo_dataset / "frames.parquet")
     assert frames["stamp_ns"].dtype == pl.Int64
     assert frames["mask_path"].null_count() == 0
+
+
+BLOCK_TEST_EXTRAS = """
+import importlib.abc, sys
+
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name.partition(".")[0] in ("pandas", "polars"):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+
+sys.meta_path.insert(0, Block())
+from autolabel.cli import main
+main(sys.argv[1:])
+"""
+
+
+def test_demo_needs_only_the_runtime_dependencies(tmp_path):
+    # pandas and polars are test extras: the tool itself must run without them.
+    args = ["demo", tmp_path / "demo", "--frames", "3", "--size", "96x72", "--no-video", "-j", "1"]
+    run = subprocess.run(
+        [sys.executable, "-c", BLOCK_TEST_EXTRAS, *map(str, args)], capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "quality: mean IoU" in run.stdout
