@@ -20,7 +20,7 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry import mapping
 
-from autolabel.dataset import FRAMES, Dataset, replace_columns, write_bytes
+from autolabel.dataset import FRAMES, Dataset, FramePoses, replace_columns, write_bytes
 from autolabel.errors import FieldMapError
 from autolabel.fieldmap import DEFAULT_WINDOW, FieldMap, local_line
 from autolabel.geo import GeoError, LocalFrame
@@ -216,15 +216,9 @@ def add_row_pose(
     ds = Dataset(root)
     table = ds.read(FRAMES)
     n = table.num_rows
-
-    def col(name: str) -> F64:
-        if name not in table.column_names:
-            return np.full(n, np.nan)
-        return np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=np.float64)
-
-    x, y, yaw = col("x_m"), col("y_m"), np.radians(col("yaw_deg"))
     if n:
-        pose = fieldmap.row_pose(x, y, yaw, window=window)
+        poses = FramePoses.of(table)
+        pose = fieldmap.row_pose(poses.x, poses.y, poses.yaw, window=window)
     else:
         empty = np.zeros(0)
         pose = RowPose(empty.astype(np.int64), empty, empty, empty, empty, empty.astype(bool))
