@@ -94,7 +94,10 @@ def make_fieldmap(
     geometry = geometry or Geometry()
     if (survey is None) == (from_track is None):
         raise FieldMapError("give a centreline file or --from-track DATASET (one of them)")
-    frame, tracks = read_track(dataset) if dataset is not None else (None, [])
+    # The plotted track is the dataset's, else that of the dataset the rows come from (whose
+    # frame `FieldMap.from_track` uses anyway).
+    source = dataset if dataset is not None else from_track
+    frame, tracks = read_track(source) if source is not None else (None, [])
     step(1)
     if from_track is not None:
         fmap = FieldMap.from_track(from_track, **geometry.resolved(rig))
@@ -106,8 +109,6 @@ def make_fieldmap(
         assert survey is not None
         fmap = load_field(survey, frame, **geometry.resolved(rig))
     step(1)
-    if dataset is None and from_track is not None:
-        tracks = read_track(from_track)[1]
     if dataset is not None:
         xy = np.concatenate(tracks) if tracks else np.zeros((0, 3))
         check_track(fmap, xy[:, 0], xy[:, 1], f"the track of {dataset}")
