@@ -38,6 +38,7 @@ from autolabel.dataset import (
     write_png,
 )
 from autolabel.errors import ProjectError
+from autolabel.fieldgeom import DEFAULT_CROP_FRACTION
 from autolabel.fieldio import add_row_pose, check_track
 from autolabel.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.fieldstage import dataset_field
@@ -353,7 +354,7 @@ def project_image(
     Returns:
         The background, crop and lane fractions of the mask written to `output`.
     """
-    width = 0.49 * lane_spacing if crop_width is None else crop_width
+    width = DEFAULT_CROP_FRACTION * lane_spacing if crop_width is None else crop_width
     if not 0 < width < lane_spacing:
         raise ProjectError(
             f"crop width {width:g} m must be > 0 and less than the lane spacing "
