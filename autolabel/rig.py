@@ -127,7 +127,9 @@ class _Table:
         if v is None:
             return None
         ok = isinstance(v, list | tuple) and len(v) == 3
-        if not ok or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+        if not ok or not all(
+            isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v
+        ):
             raise self.error(key, f"expected three numbers [x, y, z], got {v!r}")
         return tuple(float(x) for x in v)
 
