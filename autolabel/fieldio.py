@@ -198,23 +198,15 @@ def _km(d: float) -> str:
     return f"{d / 1000:.1f} km" if d >= 1000 else f"{d:.0f} m"
 
 
-POSE_COLUMNS = ("row", "lateral_offset_m", "heading_error_deg", "along_row_m", "on_row")
-
-
-def add_row_pose(
-    root: str | Path, fieldmap: FieldMap, window: float = DEFAULT_WINDOW
-) -> dict[str, int]:
-    """Add the row-relative pose columns to a dataset's frames.parquet (atomically).
+def row_pose_columns(
+    table: pa.Table, fieldmap: FieldMap, window: float = DEFAULT_WINDOW
+) -> tuple[dict[str, pa.Array], dict[str, int]]:
+    """Return the row-relative pose columns of a frames table, and their counts.
 
     Columns: `row` (int64), `lateral_offset_m`, `heading_error_deg`, `along_row_m` (float64)
-    and `on_row` (bool); all null where a frame has no pose. Returns counts of frames,
-    frames with a pose, and frames over a surveyed row.
-
-    Raises:
-        DatasetError: when the dataset or its frames table is missing.
+    and `on_row` (bool); all null where a frame has no pose. Counts: frames, frames with a
+    pose, and frames over a surveyed row.
     """
-    ds = Dataset(root)
-    table = ds.read(FRAMES)
     n = table.num_rows
     if n:
         poses = FramePoses.of(table)
@@ -232,5 +224,20 @@ def add_row_pose(
         "along_row_m": pa.array(pose.along_row, pa.float64(), mask=missing),
         "on_row": pa.array(pose.on_row, pa.bool_(), mask=missing),
     }
+    counts = {"frames": n, "posed": int((~missing).sum()), "on_row": int(pose.on_row.sum())}
+    return columns, counts
+
+
+def add_row_pose(
+    root: str | Path, fieldmap: FieldMap, window: float = DEFAULT_WINDOW
+) -> dict[str, int]:
+    """Add `row_pose_columns` to a dataset's frames.parquet (atomically); return the counts.
+
+    Raises:
+        DatasetError: when the dataset or its frames table is missing.
+    """
+    ds = Dataset(root)
+    table = ds.read(FRAMES)
+    columns, counts = row_pose_columns(table, fieldmap, window)
     ds.write(FRAMES, replace_columns(table, columns))
-    return {"frames": n, "posed": int((~missing).sum()), "on_row": int(pose.on_row.sum())}
+    return counts

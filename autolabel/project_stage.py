@@ -39,7 +39,7 @@ from autolabel.dataset import (
 )
 from autolabel.errors import ProjectError
 from autolabel.fieldgeom import DEFAULT_CROP_FRACTION
-from autolabel.fieldio import add_row_pose, check_track
+from autolabel.fieldio import check_track, row_pose_columns
 from autolabel.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.fieldstage import dataset_field
 from autolabel.ground import Ground, StraightRows, planar_pose
@@ -281,8 +281,6 @@ def project_dataset(
     ds.set_stage(STAGE, {"params": params, "complete": False})
     for folder in ("masks", "overlays"):
         remove_temporaries(ds.path(folder))
-    add_row_pose(ds.root, fmap, window)
-    table = ds.read(FRAMES)
     x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch
     posed = poses.posed
     recordings = table.column("recording").to_pylist()
@@ -302,7 +300,8 @@ def project_dataset(
     for index, fr in run_tasks(tasks, _run, _init, (camera, mount, fmap, params), jobs):
         fractions[index] = fr
         step(1)
-    columns: dict[str, Any] = {"mask_path": pa.array(mask_paths, pa.string())}
+    columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0]
+    columns["mask_path"] = pa.array(mask_paths, pa.string())
     for k, name in enumerate(FRACTION_COLUMNS):
         columns[name] = pa.array(fractions[:, k], pa.float64(), mask=~posed)
     ds.write(FRAMES, replace_columns(table, columns))
