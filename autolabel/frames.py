@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from autolabel.dataset import encode_png
 from autolabel.errors import BagError
 
 __all__ = [
@@ -146,13 +147,6 @@ def decode_raw(
         raise CorruptFrame(f"cannot convert {encoding} pixels: {err}") from err
 
 
-def _png(image: NDArray[Any]) -> bytes:
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:  # pragma: no cover - OpenCV encodes every 8/16-bit grey or BGR image
-        raise CorruptFrame(f"cannot encode an image of shape {image.shape} as PNG")
-    return buf.tobytes()
-
-
 def raw_stored_as(encoding: str) -> str:
     """Return `Frame.stored_as` of a raw encoding: 'png:mono8', 'png:bgr16', ..."""
     dtype, channels, conversion = RAW_ENCODINGS[encoding]
@@ -166,7 +160,7 @@ def raw_frame(
 ) -> Frame:
     """Decode a raw image message into a PNG `Frame` (see `decode_raw`)."""
     pixels = decode_raw(width, height, encoding, step, data, is_bigendian)
-    return Frame(_png(pixels), ".png", width, height, encoding, raw_stored_as(encoding))
+    return Frame(encode_png(pixels), ".png", width, height, encoding, raw_stored_as(encoding))
 
 
 _SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
@@ -225,4 +219,4 @@ def compressed_frame(fmt: str, data: bytes) -> Frame:
     depth = 16 if image.dtype == np.uint16 else 8
     kind = "mono" if image.ndim == 2 else "bgr"
     height, width = image.shape[:2]
-    return Frame(_png(image), ".png", width, height, fmt, f"png:{kind}{depth}")
+    return Frame(encode_png(image), ".png", width, height, fmt, f"png:{kind}{depth}")
