@@ -219,7 +219,8 @@ def parse_field(data: dict[str, Any], where: str = "rig") -> FieldDefaults:
         raise fd.error("rows_each_side", f"expected a whole number >= 0, got {rows!r}")
     if width >= spacing:
         raise fd.error("crop_width_m", f"must be less than lane_spacing_m ({spacing}), got {width}")
-    field_defaults = FieldDefaults(spacing, width, rows, fd.num("extent_m", defaults.extent, positive=True))
+    extent = fd.num("extent_m", defaults.extent, positive=True)
+    field_defaults = FieldDefaults(spacing, width, rows, extent)
     fd.check_unknown()
     return field_defaults
 
