@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from dataclasses import field as dataclass_field
 from pathlib import Path
 from typing import Any
@@ -239,4 +239,4 @@ def load_rig(path: str | Path) -> Rig:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise RigError(f"{p}: not valid TOML: {err}") from err
     rig = parse_rig(data, where=p.name, base=p.resolve().parent)
-    return Rig(p.resolve(), rig.camera, rig.gnss, rig.field, rig.pipeline, rig.raw)
+    return replace(rig, path=p.resolve())
