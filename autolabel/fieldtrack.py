@@ -134,7 +134,12 @@ def read_track(root: str | Path) -> tuple[LocalFrame, list[F64]]:
         table = ds.read(name)
         if table.num_rows == 0 or not {"x_m", "y_m"} <= set(table.column_names):
             continue
-        cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
+        wanted = ("x_m", "y_m", "z_m", "recording", "stamp_ns")
+        cols = {
+            c: table.column(c).to_numpy(zero_copy_only=False)
+            for c in wanted
+            if c in table.column_names
+        }
         n = table.num_rows
         z = np.asarray(cols.get("z_m", np.zeros(n)), dtype=np.float64)
         xyz = np.column_stack([cols["x_m"], cols["y_m"], z]).astype(np.float64)
