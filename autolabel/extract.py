@@ -293,9 +293,6 @@ def _one_recording(
     if want["heading"] != NO_HEADING:
         heading = select_topic(rec, topics, "heading", want["heading"])
     info = None if image is None else info_topic_for(rec, topics, image, rig)
-    for t in (fix, heading, image, info):
-        if t:
-            reader.check_decodable(t)
     samples = image_header_samples(reader, image) if image else None
     if image:
         first = reader.topic(image)
