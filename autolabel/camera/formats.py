@@ -29,7 +29,7 @@ import numpy as np
 import yaml  # type: ignore[import-untyped, unused-ignore]
 
 from autolabel.camera.ocam import OcamCamera, fit_invpol
-from autolabel.camera.pinhole import PinholeCamera
+from autolabel.camera.pinhole import FULL_COEFFS, PinholeCamera
 from autolabel.dataset import write_bytes
 from autolabel.errors import CameraError
 
@@ -269,8 +269,7 @@ def camera_from_camera_info(
     model = DISTORTION_ALIASES.get(distortion_model, distortion_model)
     if not d:
         model = "none"
-    counts = {"plumb_bob": 5, "rational_polynomial": 8, "equidistant": 4, "none": 0}
-    n = counts.get(model)
+    n = FULL_COEFFS.get(model)
     if n is not None and len(d) > n and not any(d[n:]):
         d = d[:n]
     try:

@@ -38,7 +38,8 @@ F64 = NDArray[np.float64]
 
 MODELS = {"none": (0,), "plumb_bob": (4, 5), "rational_polynomial": (8,), "equidistant": (4,)}
 """Distortion model name -> accepted numbers of coefficients."""
-_NORMALISED = {"none": 0, "plumb_bob": 5, "rational_polynomial": 8, "equidistant": 4}
+FULL_COEFFS = {"none": 0, "plumb_bob": 5, "rational_polynomial": 8, "equidistant": 4}
+"""Distortion model name -> its full number of coefficients (shorter lists are zero-padded)."""
 _TABLE_SIZE = 4096
 _NEWTON_STEPS = 4
 """Newton steps of the undistortion: three converge to 1e-13 px from the radial table for
@@ -96,7 +97,7 @@ class PinholeCamera:
             )
         if not self.max_incidence > 0:
             raise CameraError(f"max_incidence must be > 0 rad, got {self.max_incidence}")
-        k = np.zeros(max(_NORMALISED[self.model], 1))
+        k = np.zeros(max(FULL_COEFFS[self.model], 1))
         k[: len(self.coeffs)] = self.coeffs
         if self.model == "none" or not k.any():
             limit = _RIGHT if self.model != "equidistant" else math.pi
