@@ -402,8 +402,8 @@ def describe(camera: Camera) -> dict[str, Any]:
         info["distortion"] = list(camera.coeffs)
     info["width"], info["height"] = w, h
     info["centre_uv"] = [u0, v0]
-    info["fov_horizontal_deg"] = _span_deg(camera, np.linspace(-0.5, w - 0.5, 8 * w + 1), v0, 0)
-    info["fov_vertical_deg"] = _span_deg(camera, np.linspace(-0.5, h - 0.5, 8 * h + 1), u0, 1)
+    info["fov_horizontal_deg"] = _span_deg(camera, np.linspace(-0.5, w - 0.5, 8 * w + 1), centre, 0)
+    info["fov_vertical_deg"] = _span_deg(camera, np.linspace(-0.5, h - 0.5, 8 * h + 1), centre, 1)
     info["fov_circle_deg"] = 2 * _largest_incidence_deg(camera)
     info["max_incidence_deg"] = math.degrees(camera.max_incidence)
     return info
@@ -413,16 +413,18 @@ def _incidence_deg(rays: Any) -> Any:
     return np.degrees(np.arctan2(np.hypot(rays[:, 0], rays[:, 1]), rays[:, 2]))
 
 
-def _span_deg(camera: Camera, t: Any, other: float, axis: int) -> float:
-    """Return the angle spanned by valid pixels along the line through the optical axis."""
-    if not math.isfinite(other):
+def _span_deg(camera: Camera, t: Any, centre: Any, axis: int) -> float:
+    """Return the angle spanned by valid pixels along the line through the optical axis.
+
+    `t` are positions along image axis `axis` (0: u, 1: v); `centre` is the optical axis' pixel.
+    """
+    if not np.isfinite(centre).all():
         return float("nan")
     uv = np.empty((len(t), 2))
-    uv[:, axis], uv[:, 1 - axis] = t, other
+    uv[:, axis], uv[:, 1 - axis] = t, centre[1 - axis]
     inc = _incidence_deg(camera.pixel_to_ray(uv))
-    centre = camera.ray_to_pixel(np.array([[0.0, 0.0, 1.0]]))[0, axis]
-    before = inc[(t <= centre) & np.isfinite(inc)]
-    after = inc[(t >= centre) & np.isfinite(inc)]
+    before = inc[(t <= centre[axis]) & np.isfinite(inc)]
+    after = inc[(t >= centre[axis]) & np.isfinite(inc)]
     return float((before.max() if before.size else 0.0) + (after.max() if after.size else 0.0))
 
 
