@@ -50,7 +50,7 @@ HEADING_KINDS_BY_TYPE: dict[str, str] = {
 BASELINE_KINDS = frozenset({"atteuler", "heading2", "relposned"})
 """Kinds that measure the dual-antenna baseline (primary -> secondary), not the base itself."""
 
-SEPTENTRIO_DO_NOT_USE = -1e10
+SEPTENTRIO_DNU_BELOW = -1e10
 """Septentrio marks unusable float fields with -2e10; anything below this is such a value."""
 
 RELPOS_HEADING_VALID = 256
@@ -119,7 +119,7 @@ def _ned(
 
 def _dnu(value: float) -> float:
     v = float(value)
-    return math.nan if not math.isfinite(v) or v < SEPTENTRIO_DO_NOT_USE else v
+    return math.nan if not math.isfinite(v) or v < SEPTENTRIO_DNU_BELOW else v
 
 
 def read_attitude(kind: str, msg: Any) -> tuple[float, float, float] | None:
