@@ -57,6 +57,15 @@ def check_points(a: NDArray[np.float64], dim: int, what: str) -> NDArray[np.floa
     return arr
 
 
+def ring_rays(angles: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    """Return (len(angles), n + 1, 3) closed rings of unit rays at incidence `angles` (rad)."""
+    phi = np.linspace(0.0, 2 * np.pi, n + 1)
+    a = np.asarray(angles, dtype=np.float64)[:, None]
+    return np.stack(
+        [np.sin(a) * np.cos(phi), np.sin(a) * np.sin(phi), np.cos(a) * np.ones_like(phi)], axis=-1
+    )
+
+
 EDGE_SLACK = 1e-9
 """Pixels (px) and angles (rad) this close outside a bound still count as inside (rounding)."""
 

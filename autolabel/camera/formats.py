@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 import yaml  # type: ignore[import-untyped, unused-ignore]
 
+from autolabel.camera.base import ring_rays
 from autolabel.camera.ocam import OcamCamera, fit_invpol
 from autolabel.camera.pinhole import FULL_COEFFS, PinholeCamera
 from autolabel.dataset import write_bytes
@@ -443,10 +444,7 @@ def _largest_incidence_deg(camera: Camera) -> float:
     inc = _incidence_deg(camera.pixel_to_ray(border))
     best = float(np.nanmax(inc)) if np.isfinite(inc).any() else 0.0
     a = min(camera.max_incidence, math.pi - 1e-9)
-    phi = np.linspace(0.0, 2 * math.pi, 3601)
-    ring = np.stack(
-        [np.sin(a) * np.cos(phi), np.sin(a) * np.sin(phi), np.full_like(phi, math.cos(a))], 1
-    )
+    ring = ring_rays(np.array([a]), 3600)[0]
     if np.isfinite(camera.ray_to_pixel(ring)[:, 0]).any():
         best = max(best, math.degrees(camera.max_incidence))
     return best

@@ -14,22 +14,13 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.camera.base import CameraModel
+from autolabel.camera.base import CameraModel, ring_rays
 from autolabel.errors import CameraError
 
 RING_COLOUR = (0, 255, 255)  # BGR yellow
 OUTLINE_COLOUR = (0, 0, 255)  # BGR red
 _SHIFT = 4  # cv2 fixed-point bits: sub-pixel polylines
 _AZIMUTHS = 1440
-
-
-def ring_rays(angles: NDArray[np.float64], n: int = _AZIMUTHS) -> NDArray[np.float64]:
-    """Return (len(angles), n + 1, 3) closed rings of unit rays at incidence `angles` (rad)."""
-    phi = np.linspace(0.0, 2 * math.pi, n + 1)
-    a = np.asarray(angles, dtype=np.float64)[:, None]
-    return np.stack(
-        [np.sin(a) * np.cos(phi), np.sin(a) * np.sin(phi), np.cos(a) * np.ones_like(phi)], axis=-1
-    )
 
 
 def _runs(points: NDArray[np.float64]) -> list[NDArray[np.int32]]:
@@ -64,7 +55,7 @@ def draw_overlay(camera: CameraModel, image: NDArray[Any], step_deg: float = 10.
     thick = max(1, round(min(w, h) / 500))
     max_inc = float(getattr(camera, "max_incidence", math.pi / 2))
     angles = np.arange(step_deg, math.degrees(max_inc) - 1e-6, step_deg)
-    rings = camera.ray_to_pixel(ring_rays(np.radians(angles)).reshape(-1, 3))
+    rings = camera.ray_to_pixel(ring_rays(np.radians(angles), _AZIMUTHS).reshape(-1, 3))
     rings = rings.reshape(len(angles), -1, 2)
     for deg, ring in zip(angles, rings, strict=True):
         pieces = _runs(ring)
@@ -74,7 +65,7 @@ def draw_overlay(camera: CameraModel, image: NDArray[Any], step_deg: float = 10.
             x, y = valid[np.argmax(valid[:, 0] - valid[:, 1])]  # label towards upper right
             cv2.putText(out, f"{deg:g}", (int(x) + 3, int(y) - 3), cv2.FONT_HERSHEY_SIMPLEX,
                         0.4 * thick, RING_COLOUR, thick, cv2.LINE_AA)  # fmt: skip
-    edge = camera.ray_to_pixel(ring_rays(np.array([min(max_inc, math.pi - 1e-9)]))[0])
+    edge = camera.ray_to_pixel(ring_rays(np.array([min(max_inc, math.pi - 1e-9)]), _AZIMUTHS)[0])
     border = _border(w, h)
     border[np.isnan(camera.pixel_to_ray(border)[:, 0])] = np.nan
     outline = _runs(edge) + _runs(border)
