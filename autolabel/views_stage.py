@@ -353,7 +353,9 @@ def views_dataset(
     for result in run_tasks(tasks, _run, _init, initargs, jobs):
         rows += result
         step(1)
-    ds.write(VIEWS, _views_table(rows, tasks, sampling, recordings, frame_ids, stamps, heading, ds))
+    id_type = table.schema.field("frame_id").type
+    views = _views_table(rows, tasks, sampling, recordings, frame_ids, id_type, stamps, heading, ds)
+    ds.write(VIEWS, views)
     counts = {
         "frames": n,
         "views": len(rows),
@@ -363,6 +365,46 @@ def views_dataset(
     }
     ds.set_stage(STAGE, {"params": params, "complete": True, "counts": counts})
     return counts
+
+
+_COLUMNS = (
+    "view_id",
+    "recording",
+    "frame_id",
+    "stamp_ns",
+    "image_path",
+    "mask_path",
+    "fov_deg",
+    "width",
+    "height",
+    "relative_to",
+    "yaw_deg",
+    "pitch_deg",
+    "roll_deg",
+    "row_angle_deg",
+    "heading_error_deg",
+    "lateral_offset_m",
+    "class",
+    "background_fraction",
+    "crop_fraction",
+    "lane_fraction",
+    "valid_fraction",
+    "seed",
+)
+"""The columns of views.parquet, in order (an empty table has them too)."""
+_TYPES = {
+    "view_id": pa.string(),
+    "recording": pa.string(),
+    "stamp_ns": pa.int64(),
+    "image_path": pa.string(),
+    "mask_path": pa.string(),
+    "width": pa.int32(),
+    "height": pa.int32(),
+    "relative_to": pa.string(),
+    "class": pa.string(),
+    "seed": pa.int64(),
+}
+"""Column types other than float64 (frame_id keeps the type it has in frames.parquet)."""
 
 
 def _finite(value: float | None) -> float | None:
@@ -375,6 +417,7 @@ def _views_table(
     s: Sampling,
     recordings: list[Any],
     frame_ids: list[Any],
+    id_type: pa.DataType,
     stamps: list[Any],
     heading: np.ndarray,
     ds: Dataset,
@@ -383,7 +426,8 @@ def _views_table(
         return None if p is None else p.relative_to(ds.root).as_posix()
 
     by_index = {t.row: t for t in tasks}
-    cols: dict[str, list[Any]] = {}
+    types = _TYPES | {"frame_id": id_type}
+    cols: dict[str, list[Any]] = {name: [] for name in _COLUMNS}
     for r in rows:
         i, k = r["row"], r["k"]
         image, mask = by_index[i].outputs[k]
@@ -412,25 +456,5 @@ def _views_table(
             "seed": s.seed,
         }
         for key, v in values.items():
-            cols.setdefault(key, []).append(v)
-    types = {
-        "view_id": pa.string(),
-        "recording": pa.string(),
-        "stamp_ns": pa.int64(),
-        "image_path": pa.string(),
-        "mask_path": pa.string(),
-        "width": pa.int32(),
-        "height": pa.int32(),
-        "relative_to": pa.string(),
-        "class": pa.string(),
-        "seed": pa.int64(),
-    }
-    if not cols:
-        names = [*types, "frame_id"]
-        return pa.table({k: pa.array([], types.get(k, pa.float64())) for k in names})
-    return pa.table(
-        {
-            k: pa.array(v, types.get(k, pa.float64()) if k != "frame_id" else None)
-            for k, v in cols.items()
-        }
-    )
+            cols[key].append(v)
+    return pa.table({k: pa.array(v, types.get(k, pa.float64())) for k, v in cols.items()})

@@ -5,7 +5,7 @@ import pytest
 from projection_fixtures import POSES, make_dataset, survey_path
 
 from autolabel.camera import OcamCamera
-from autolabel.dataset import VIEWS, Dataset, read_png
+from autolabel.dataset import FRAMES, VIEWS, Dataset, read_png
 from autolabel.errors import ViewError
 from autolabel.project_stage import project_dataset
 from autolabel.views_stage import PRESETS, Sampling, preset, views_dataset
@@ -96,7 +96,9 @@ def test_resume_and_parameters(dataset):
     assert (dataset / "views/images/run1/1_0.png").stat().st_mtime_ns == kept
     first = rows(dataset)
     assert len(first) == 8
-    with pytest.raises(ViewError, match=r"views stage ran here with other parameters \(sampling\.\w+"):
+    with pytest.raises(
+        ViewError, match=r"views stage ran here with other parameters \(sampling\.\w+"
+    ):
         views_dataset(dataset, Sampling(yaw_deg=(5.0,), **SMALL))
     assert views_dataset(dataset, Sampling(yaw_deg=(5.0,), **SMALL), overwrite=True)["views"] == 4
     # The second view of each frame went with the old parameters: no file of it lingers.
@@ -119,6 +121,18 @@ def test_without_field_map_views_are_images_only(tmp_path):
     assert counts["frames_without_labels"] == 4
     assert all(r["mask_path"] is None and r["row_angle_deg"] is None for r in rows(root))
     assert all(read_png(root / r["image_path"]).shape == (36, 48, 3) for r in rows(root))
+
+
+def test_no_frames_give_an_empty_table_with_every_column(tmp_path):
+    full = make_dataset(tmp_path / "full")
+    views_dataset(full, Sampling(**SMALL))
+    empty = make_dataset(tmp_path / "empty")
+    ds = Dataset(empty)
+    ds.write(FRAMES, ds.read(FRAMES).slice(0, 0))
+    assert views_dataset(empty, Sampling(**SMALL))["views"] == 0
+    table = ds.read(VIEWS)
+    assert table.num_rows == 0
+    assert table.schema == Dataset(full).read(VIEWS).schema
 
 
 def test_view_that_sees_nothing(tmp_path):
