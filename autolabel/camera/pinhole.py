@@ -128,23 +128,17 @@ class PinholeCamera:
 
     def _radial(self, theta: F64) -> F64:
         """Return the distorted radius (normalised image plane) at incidence `theta`."""
-        k = self._k
         if self.model == "equidistant":
-            t2 = theta * theta
-            out = theta * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
-        else:
-            r = np.tan(theta)
-            out = r * _rational(k, r * r)[0]
-        return np.asarray(out, dtype=np.float64)
+            return _equidistant(self._k, theta)[0]
+        r = np.tan(theta)
+        return np.asarray(r * _rational(self._k, r * r)[0], dtype=np.float64)
 
     def _slope_of(self, k: F64) -> Callable[[F64], F64]:
         """Return d(distorted radius)/d(incidence) as a function of the incidence."""
 
         def slope(theta: F64) -> F64:
             if self.model == "equidistant":
-                t2 = theta * theta
-                d = 1 + t2 * (3 * k[0] + t2 * (5 * k[1] + t2 * (7 * k[2] + t2 * 9 * k[3])))
-                return np.asarray(d, dtype=np.float64)
+                return _equidistant(k, theta)[1]
             r = np.tan(theta)
             ratio, dratio, den = _rational(k, r * r)
             out = (ratio + 2 * r * r * dratio) * (1 + r * r)  # d(r * ratio)/dr * dr/dtheta
@@ -236,8 +230,7 @@ class PinholeCamera:
             i = np.minimum(t.astype(np.intp), _TABLE_SIZE - 2)
             start = self._table[i] + (t - i) * (self._table[i + 1] - self._table[i])
             if self.model == "equidistant":
-                theta = start
-                theta = self._newton_equidistant(theta, rd)
+                theta = self._newton_equidistant(start, rd)
                 with np.errstate(invalid="ignore", divide="ignore"):
                     k = np.where(rd > 0, np.sin(theta) / rd, 0.0)
                 rays[:, 0], rays[:, 1], rays[:, 2] = xd * k, yd * k, np.cos(theta)
@@ -255,12 +248,9 @@ class PinholeCamera:
         return rays
 
     def _newton_equidistant(self, theta: F64, rd: F64) -> F64:
-        k1, k2, k3, k4 = self._k
         for _ in range(_NEWTON_STEPS):
-            t2 = theta * theta
-            f = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - rd
-            df = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
-            theta = theta - f / df
+            f, df = _equidistant(self._k, theta)
+            theta = theta - (f - rd) / df
         return theta
 
     def _newton_rectilinear(self, xd: F64, yd: F64, ratio0: F64) -> tuple[F64, F64, F64]:
@@ -286,6 +276,15 @@ class PinholeCamera:
                 x = x - (d * fx - b * fy) / det
                 y = y - (a * fy - b * fx) / det
         raise AssertionError("unreachable")
+
+
+def _equidistant(k: F64, theta: F64) -> tuple[F64, F64]:
+    """Return r_d = theta (1 + k1 theta^2 + ... + k4 theta^8) and d r_d / d theta."""
+    k1, k2, k3, k4 = k
+    t2 = theta * theta
+    r = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+    dr = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+    return np.asarray(r, dtype=np.float64), np.asarray(dr, dtype=np.float64)
 
 
 def _rational(k: F64, r2: F64) -> tuple[F64, F64, F64]:
