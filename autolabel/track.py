@@ -187,7 +187,7 @@ def read_track(
         checks.append((~(std <= max_std), "std"))
     if chosen == "header" and clock == "auto":
         checks.append((np.abs(stamps - receive) > PLAUSIBLE_OFFSET_S * 1e9, "implausible_stamp"))
-    for bad, r in reversed(checks):
+    for bad, r in checks:  # the first failing check names the reason
         reason[bad & (reason == "")] = r
     used = reason == ""
     order, _ = sort_unique(np.where(used, stamps, -1))

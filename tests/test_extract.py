@@ -266,6 +266,22 @@ def test_fix_filters(tmp_path):
         extract([path], tmp_path / "ds2", None, ExtractOptions(min_status=3))
 
 
+def test_reject_reason_is_the_first_failing_check(tmp_path):
+    # receivers publish "no fix" as status -1 with NaN position and unknown covariance
+    path = tmp_path / "drive.bag"
+    with RecordingWriter(path) as w:
+        for i, t in enumerate(np.arange(0.0, 2.0, 0.1)):
+            lat, status = (math.nan, -1) if i % 5 == 3 else (59.66 + t * 1e-5, 2)
+            w.write_fix(FIX, T0 + round(t * 1e9), lat, 10.77, 90.0, status, [1e-4] * 3)
+        for t in np.arange(0.0, 2.0, 0.05):
+            w.write_heading("/h", T0 + round(t * 1e9), "imu", 0.0)
+    extract([path], tmp_path / "ds", None, ExtractOptions(min_status=0, track_only=True))
+    gnss = Dataset(tmp_path / "ds").read("gnss.parquet").to_pandas()
+    fixes = gnss[gnss["kind"] == "fix"]
+    expected = ["not_finite" if i % 5 == 3 else "" for i in range(20)]
+    assert fixes["reject_reason"].tolist() == expected
+
+
 def test_course_over_ground_without_a_heading_topic(tmp_path):
     path = write_drive(tmp_path / "drive.bag", kinds=())
     result = extract([path], tmp_path / "ds", rig(tmp_path, secondary=None), ExtractOptions())
