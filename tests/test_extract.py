@@ -377,7 +377,8 @@ def test_resume_refuse_and_overwrite(tmp_path):
     assert again.already_complete
     with pytest.raises(
         DatasetError,
-        match=r"extract ran here with other parameters \(options\.stride: 1 -> 2\); pass --overwrite",
+        match=r"extract ran here with other parameters \(options\.stride: 1 -> 2\); "
+        r"pass --overwrite",
     ):
         extract([path], out, r, ExtractOptions(stride=2))
     redone = extract([path], out, r, ExtractOptions(stride=2), overwrite=True)
