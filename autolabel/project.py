@@ -189,12 +189,7 @@ class Projector:
             out += tmp
             np.multiply(z, np.float32(row[2]), out=tmp)
             out += tmp
-        # Rays at or above the horizon become NaN points, which every labeller calls background.
-        miss = np.greater_equal(dz, np.float32(0.0), out=self._b[0][:n])
-        np.copyto(dz, np.float32(np.nan), where=miss)
-        np.divide(np.float32(-h), dz, out=dz)
-        dx *= dz
-        dy *= dz
+        self._to_ground(dx, dy, dz, h)
         return n, (dx, dy)
 
     def _plane_offsets(
@@ -226,12 +221,19 @@ class Projector:
             col = tu[window[1]].astype(np.float32)
             np.add(tv[window[0]].astype(np.float32)[:, None], col[None, :], out=out)
         dx, dy, dz = (a.reshape(-1) for a in (dx, dy, dz))
-        miss = np.greater_equal(dz, np.float32(0.0), out=self._b[0][:n])
+        self._to_ground(dx, dy, dz, h)
+        return window, (dx, dy)
+
+    def _to_ground(self, dx: F32, dy: F32, dz: F32, h: float) -> None:
+        """Scale ground-frame ray components in place to offsets on the ground `h` m below.
+
+        Rays at or above the horizon become NaN points, which every labeller calls background.
+        """
+        miss = np.greater_equal(dz, np.float32(0.0), out=self._b[0][: len(dz)])
         np.copyto(dz, np.float32(np.nan), where=miss)
         np.divide(np.float32(-h), dz, out=dz)
         dx *= dz
         dy *= dz
-        return window, (dx, dy)
 
     def _label_offsets(self, labeller: GroundLabeller, origin: F64, dx: F32, dy: F32) -> Labels:
         """Label ground points at `origin[:2] + (dx, dy)`; overwrites dx and dy."""
