@@ -267,7 +267,7 @@ def test_fix_filters(tmp_path):
 
 
 def test_reject_reason_is_the_first_failing_check(tmp_path):
-    # receivers publish "no fix" as status -1 with NaN position and unknown covariance
+    # receivers publish "no fix" as status -1 with a NaN position
     path = tmp_path / "drive.bag"
     with RecordingWriter(path) as w:
         for i, t in enumerate(np.arange(0.0, 2.0, 0.1)):
