@@ -100,9 +100,7 @@ class Projector:
         if self._plane is not None:
             # An ideal pinhole's rays are linear in (u, v): no grid, see `_plane_offsets`.
             self.width, self.height = int(camera.width), int(camera.height)
-            n = self.width * self.height
-            self._f = [np.empty(n, dtype=np.float32) for _ in range(4)]
-            self._b = [np.empty(n, dtype=np.bool_) for _ in range(5)]
+            self._alloc(self.width * self.height)
             return
         grid = camera if isinstance(camera, RayGrid) else RayGrid.of(camera)
         self.width, self.height = grid.width, grid.height
@@ -116,14 +114,17 @@ class Projector:
         self._rays = [np.ascontiguousarray(rays[:, i], dtype=np.float32) for i in range(3)]
         down = rays[: self._band_end[0]]
         self._foot = [(down[:, i] / -down[:, 2]).astype(np.float32) for i in (0, 1)]
-        n = len(self._index)
-        self._f = [np.empty(n, dtype=np.float32) for _ in range(4)]
-        self._b = [np.empty(n, dtype=np.bool_) for _ in range(5)]
+        self._alloc(len(self._index))
 
     @property
     def n_valid(self) -> int:
         """Number of pixels with a ray."""
         return self.width * self.height if self._plane is not None else len(self._index)
+
+    def _alloc(self, n: int) -> None:
+        """Allocate the work buffers for `n` rays: four float32 and five bool."""
+        self._f = [np.empty(n, dtype=np.float32) for _ in range(4)]
+        self._b = [np.empty(n, dtype=np.bool_) for _ in range(5)]
 
     def label(
         self, T_ground_camera: Rigid, labeller: GroundLabeller, out: Mask | None = None
