@@ -116,11 +116,6 @@ class Projector:
         self._foot = [(down[:, i] / -down[:, 2]).astype(np.float32) for i in (0, 1)]
         self._alloc(len(self._index))
 
-    @property
-    def n_valid(self) -> int:
-        """Number of pixels with a ray."""
-        return self.width * self.height if self._plane is not None else len(self._index)
-
     def _alloc(self, n: int) -> None:
         """Allocate the work buffers for `n` rays: four float32 and five bool."""
         self._f = [np.empty(n, dtype=np.float32) for _ in range(4)]
