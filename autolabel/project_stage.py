@@ -37,7 +37,7 @@ from autolabel.dataset import (
     write_bytes,
     write_png,
 )
-from autolabel.errors import ProjectError
+from autolabel.errors import AutolabelError, ProjectError
 from autolabel.fieldgeom import DEFAULT_CROP_FRACTION
 from autolabel.fieldio import check_track, row_pose_columns
 from autolabel.fieldmap import DEFAULT_WINDOW, FieldMap
@@ -277,7 +277,7 @@ def project_dataset(
     table = ds.read(FRAMES)
     poses = FramePoses.of(table)
     check_track(fmap, poses.x, poses.y, f"the track of {ds.root}")
-    _check_sizes(table, camera)
+    check_sizes(table, camera, ProjectError)
     ds.set_stage(STAGE, {"params": params, "complete": False})
     for folder in ("masks", "overlays"):
         remove_temporaries(ds.path(folder))
@@ -315,13 +315,18 @@ def project_dataset(
     return counts
 
 
-def _check_sizes(table: pa.Table, camera: CameraModel) -> None:
+def check_sizes(table: pa.Table, camera: CameraModel, error: type[AutolabelError]) -> None:
+    """Check that every frame of a frames table is the camera model's size.
+
+    Raises:
+        error: naming the first frame that differs, and how many do.
+    """
     w, h = float_column(table, "width"), float_column(table, "height")
     bad = np.flatnonzero((w != camera.width) | (h != camera.height))
     if bad.size:
         i = int(bad[0])
         rec, fid = table.column("recording")[i].as_py(), table.column("frame_id")[i].as_py()
-        raise ProjectError(
+        raise error(
             f"frame {rec}/{fid} is {w[i]:.0f}x{h[i]:.0f} px but the camera model is "
             f"{camera.width}x{camera.height}: give the calibration of this camera at this "
             f"resolution ({bad.size} frames differ)"

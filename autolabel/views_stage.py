@@ -27,7 +27,6 @@ from autolabel.dataset import (
     VIEWS,
     Dataset,
     FramePoses,
-    float_column,
     read_png,
     remove_temporaries,
     write_png,
@@ -38,7 +37,7 @@ from autolabel.fieldstage import dataset_field
 from autolabel.ground import planar_pose
 from autolabel.preview import to_bgr8
 from autolabel.project import label_fractions
-from autolabel.project_stage import Pose, dataset_camera, ground_for, run_tasks
+from autolabel.project_stage import Pose, check_sizes, dataset_camera, ground_for, run_tasks
 from autolabel.transform import Rigid
 from autolabel.views import RELATIVE_TO, StereoTable, View, ViewCutter, angle_class, row_angle
 
@@ -315,7 +314,7 @@ def views_dataset(
         rp = fmap.row_pose(x[posed], y[posed], yaw[posed], window=params["window_m"])
         lateral[posed], heading[posed] = rp.lateral_offset, rp.heading_error
     posed &= np.isfinite(lateral) | (fmap is None)
-    sizes = float_column(table, "width"), float_column(table, "height")
+    check_sizes(table, camera, ViewError)
     recordings = table.column("recording").to_pylist()
     frame_ids = table.column("frame_id").to_pylist()
     images = table.column("image_path").to_pylist()
@@ -324,11 +323,6 @@ def views_dataset(
     )
     tasks = []
     for i in range(n):
-        if (sizes[0][i], sizes[1][i]) != (camera.width, camera.height):
-            raise ViewError(
-                f"frame {recordings[i]}/{frame_ids[i]} is {sizes[0][i]:.0f}x{sizes[1][i]:.0f} px "
-                f"but the camera model is {camera.width}x{camera.height}; use its calibration"
-            )
         key = f"{recordings[i]}/{frame_ids[i]}"
         stem = f"{recordings[i]}/{frame_ids[i]}"
         outputs = []

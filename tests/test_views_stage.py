@@ -135,6 +135,19 @@ def test_no_frames_give_an_empty_table_with_every_column(tmp_path):
     assert table.schema == Dataset(full).read(VIEWS).schema
 
 
+def test_camera_size_must_match_frames(tmp_path):
+    from autolabel.camera.formats import write_ocam_calib
+
+    root = make_dataset(tmp_path / "ds")
+    write_ocam_calib(OcamCamera.fit_equidistant(320, 240, 190.0), root / "camera/calib_results.txt")
+    with pytest.raises(
+        ViewError,
+        match=r"frame run1/0 is 160x120 px but the camera model is 320x240: .*\(4 frames differ\)",
+    ):
+        views_dataset(root, Sampling(**SMALL))
+    assert not (root / VIEWS).exists()
+
+
 def test_view_that_sees_nothing(tmp_path):
     narrow = OcamCamera.fit_equidistant(160, 120, 100.0)
     root = make_dataset(tmp_path / "ds", camera=narrow)
