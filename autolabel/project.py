@@ -24,7 +24,7 @@ from autolabel.camera.base import CameraModel, pixel_grid
 from autolabel.camera.pinhole import PinholeCamera
 from autolabel.errors import ProjectError
 from autolabel.ground import CROP, LANE, GroundLabeller, Labels, StraightRows
-from autolabel.transform import Rigid
+from autolabel.transform import Rigid, rot_z
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -324,9 +324,7 @@ def label_image(camera: CameraModel, T_ground_camera: Rigid, labeller: GroundLab
     """
     r = T_ground_camera.rotation
     axis = r[:2, 2] if np.hypot(r[0, 2], r[1, 2]) > 1e-6 else r[:2, 0]
-    yaw = float(np.arctan2(axis[1], axis[0]))
-    c, s = np.cos(yaw), np.sin(yaw)
-    R_level = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) @ r
+    R_level = rot_z(-float(np.arctan2(axis[1], axis[0]))) @ r
     return projector_for(camera, R_level).label(T_ground_camera, labeller)
 
 
