@@ -324,11 +324,10 @@ def views_dataset(
     tasks = []
     for i in range(n):
         key = f"{recordings[i]}/{frame_ids[i]}"
-        stem = f"{recordings[i]}/{frame_ids[i]}"
         outputs = []
         for k in range(len(sampling.draw(key))):
-            image = ds.path(f"views/images/{stem}_{k}.png")
-            mask = ds.path(f"views/masks/{stem}_{k}.png") if fmap and posed[i] else None
+            image = ds.path(f"views/images/{key}_{k}.png")
+            mask = ds.path(f"views/masks/{key}_{k}.png") if fmap and posed[i] else None
             outputs.append((image, mask))
         done = all(a.is_file() and (b is None or b.is_file()) for a, b in outputs)
         pose = Pose(x[i], y[i], yaw[i], roll[i], pitch[i]) if posed[i] else None
