@@ -258,8 +258,11 @@ def row_angle(T_row_view: Rigid) -> float:
 
 
 def angle_class(angle_deg: float, bins: tuple[float, float]) -> str | None:
-    """Return 'right', 'straight' or 'left' for a row angle (deg) and bin edges (lo, hi)."""
-    if angle_deg is None or not math.isfinite(angle_deg):
+    """Return 'right', 'straight' or 'left' for a row angle (deg) and bin edges (lo, hi).
+
+    None for a NaN angle (no pose, or a view looking straight down).
+    """
+    if not math.isfinite(angle_deg):
         return None
     if angle_deg < bins[0]:
         return "right"
