@@ -17,6 +17,7 @@ from typing import Any
 
 from autolabel.dataset import FRAMES, Dataset
 from autolabel.extract import ExtractOptions, extract
+from autolabel.fieldmap import DEFAULT_WINDOW
 from autolabel.fieldstage import Geometry, make_fieldmap
 from autolabel.pipeline_options import (
     STAGES,
@@ -120,7 +121,7 @@ def run(
     if "fieldmap" in options.stages:
         fo = options.of("fieldmap")
         plot = root / FIELD_PLOT if fo.pop("plot", True) else None
-        window = fo.pop("window", 2.0)
+        window = fo.pop("window", DEFAULT_WINDOW)
         with bar("fieldmap", 5) as advance:
             summary = make_fieldmap(
                 survey,

@@ -40,6 +40,7 @@ from typing import Any
 
 from autolabel.errors import AutolabelError
 from autolabel.extract import ExtractOptions
+from autolabel.fieldmap import DEFAULT_WINDOW
 from autolabel.fieldstage import Geometry
 from autolabel.project_stage import project_dataset
 from autolabel.rig import Rig
@@ -63,7 +64,7 @@ def _preview_options(
     """The preview stage's options (a signature to check them against)."""
 
 
-def _fieldmap_options(window: float = 2.0, plot: bool = True) -> None:
+def _fieldmap_options(window: float = DEFAULT_WINDOW, plot: bool = True) -> None:
     """The fieldmap stage's options beyond `Geometry`."""
 
 
