@@ -189,9 +189,7 @@ class RecordingReader:
                 "recording does not carry; give its .msg files with --msg-dir DIR"
             )
 
-    def messages(
-        self, topics: Sequence[str], start_ns: int | None = None, stop_ns: int | None = None
-    ) -> Iterator[Message]:
+    def messages(self, topics: Sequence[str]) -> Iterator[Message]:
         """Yield the messages of `topics` in receive-time order, decoded.
 
         A message that does not decode is yielded with `msg=None` and the reason in `error`;
@@ -201,22 +199,20 @@ class RecordingReader:
             self.check_decodable(name)
         try:
             if self._any is not None:
-                yield from self._rosbags_messages(topics, start_ns, stop_ns)
+                yield from self._rosbags_messages(topics)
             else:
-                yield from self._mcap_messages(topics, start_ns, stop_ns)
+                yield from self._mcap_messages(topics)
         except _READ_ERRORS as err:
             raise self._error(err, "read messages") from err
 
-    def _rosbags_messages(
-        self, topics: Sequence[str], start_ns: int | None, stop_ns: int | None
-    ) -> Iterator[Message]:
+    def _rosbags_messages(self, topics: Sequence[str]) -> Iterator[Message]:
         reader = self._any
         assert reader is not None
         wanted = set(topics)
         connections = [c for c in reader.connections if c.topic in wanted]
         if not connections:
             return
-        for conn, t, raw in reader.messages(connections=connections, start=start_ns, stop=stop_ns):
+        for conn, t, raw in reader.messages(connections=connections):
             try:
                 msg = reader.deserialize(raw, conn.msgtype)
             except (AnyReaderError, SerdeError, ValueError, IndexError, UnicodeDecodeError) as err:
@@ -224,18 +220,14 @@ class RecordingReader:
                 continue
             yield Message(conn.topic, conn.msgtype, t, msg)
 
-    def _mcap_messages(
-        self, topics: Sequence[str], start_ns: int | None, stop_ns: int | None
-    ) -> Iterator[Message]:
+    def _mcap_messages(self, topics: Sequence[str]) -> Iterator[Message]:
         factory = DecoderFactory()
         streams = []
         for reader in self._mcap_readers:
             decoders: dict[int, Callable[[bytes], Any] | None] = {}
 
             def stream(r: Any = reader, d: dict[int, Any] = decoders) -> Iterator[Message]:
-                for schema, channel, record in r.iter_messages(
-                    topics=list(topics), start_time=start_ns, end_time=stop_ns
-                ):
+                for schema, channel, record in r.iter_messages(topics=list(topics)):
                     msgtype = normalize_msgtype(schema.name) if schema else "(no schema)"
                     try:
                         if channel.id not in d:
