@@ -281,6 +281,8 @@ BAD_CALIBS = [
     ("hello: world\n", "unknown calibration format"),
     (YAML_SIZE + "camera_matrix:\n  rows: 3\n  cols: 3\n  data: [1, 0, 1, 0, 1, 1, 0, 0]\n",
      "camera_matrix: size mismatch: rows 3 x cols 3 but 8 numbers"),
+    (YAML_SIZE + "camera_matrix:\n  rows: '3'\n  cols: '3'\n  data: [1, 0, 1, 0, 1, 1, 0, 0, 1]\n",
+     "camera_matrix: rows and cols must be whole numbers, got '3' and '3'"),
     (YAML_SIZE + K9.replace("[9, 0, 1, 0, 9", "[0, 0, 1, 0, 0"), "zero focal length (K[0] = 0.0"),
     (YAML_SIZE.replace("640", "0") + K9, "image size is 0x480"),
     (YAML_SIZE + "distortion_model: plumb_bob\n" + K9

@@ -290,6 +290,8 @@ def _matrix(data: dict[str, Any], key: str, rows: int, cols: int | None) -> list
     if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in values):
         raise CameraError(f"{key}: data must be numbers")
     r, c = m.get("rows"), m.get("cols")
+    if any(x is not None and (isinstance(x, bool) or not isinstance(x, int)) for x in (r, c)):
+        raise CameraError(f"{key}: rows and cols must be whole numbers, got {r!r} and {c!r}")
     if r is not None and c is not None and r * c != len(values):
         raise CameraError(f"{key}: size mismatch: rows {r} x cols {c} but {len(values)} numbers")
     if cols is not None and len(values) != rows * cols:
