@@ -6,11 +6,15 @@ import contextlib
 import os
 import sys
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any, TypeVar
 
 import click
+import pyarrow as pa
+import pyarrow.parquet as pq
 from tqdm import tqdm
 
+from autolabel.dataset import FRAMES, Dataset
 from autolabel.errors import AutolabelError
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -70,6 +74,17 @@ def progress(total: int | None, desc: str, quiet: bool, unit: str = "it") -> Ite
         return
     with tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True) as bar:
         yield bar.update
+
+
+def frame_total(dataset: Path) -> int | None:
+    """Return a dataset's frame count, a progress bar's total; None without a readable table.
+
+    Reads only the Parquet footer; the stage itself reports a missing or broken table.
+    """
+    try:
+        return int(pq.read_metadata(Dataset(dataset).path(FRAMES)).num_rows)
+    except (pa.ArrowInvalid, OSError):
+        return None
 
 
 def say(quiet: bool, message: str) -> None:

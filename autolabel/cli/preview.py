@@ -6,8 +6,7 @@ from pathlib import Path
 
 import click
 
-from autolabel.cli.common import progress, quiet_option, say
-from autolabel.dataset import FRAMES, Dataset
+from autolabel.cli.common import frame_total, progress, quiet_option, say
 from autolabel.preview import write_contact_sheet, write_video
 
 
@@ -92,7 +91,6 @@ def preview(
     )
     say(quiet, f"contact sheet: {out}")
     if video is not None:
-        total = Dataset(dataset).read(FRAMES).num_rows
-        with progress(total, "video", quiet, unit="frame") as advance:
+        with progress(frame_total(dataset), "video", quiet, unit="frame") as advance:
             n = write_video(dataset, video, fps=fps, advance=advance)
         say(quiet, f"video: {video} ({n} frames at {fps:g} fps)")

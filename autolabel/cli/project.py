@@ -8,8 +8,14 @@ from typing import Any
 
 import click
 
-from autolabel.cli.common import default_jobs, jobs_option, progress, quiet_option, say
-from autolabel.dataset import FRAMES, Dataset
+from autolabel.cli.common import (
+    default_jobs,
+    frame_total,
+    jobs_option,
+    progress,
+    quiet_option,
+    say,
+)
 from autolabel.errors import ProjectError
 from autolabel.project_stage import GEOMETRIES, project_dataset, project_image
 
@@ -133,7 +139,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
             raise ProjectError(f"{given[0]} is for one image; TARGET {target} is a dataset")
         if options["overlay"]:
             raise ProjectError("--overlay takes no file name for a dataset (overlays/...)")
-        with progress(_frames(target), "project", quiet, unit="frame") as advance:
+        with progress(frame_total(target), "project", quiet, unit="frame") as advance:
             counts = project_dataset(
                 target,
                 field=options["field"],
@@ -178,10 +184,3 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         quiet,
         f"project: {options['output']} (crop {fractions[1]:.1%}, lane {fractions[2]:.1%})",
     )
-
-
-def _frames(root: Path) -> int | None:
-    ds = Dataset(root)
-    if not ds.path(FRAMES).is_file():
-        return None
-    return int(ds.read(FRAMES).num_rows)

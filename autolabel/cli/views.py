@@ -7,8 +7,14 @@ from typing import Any
 
 import click
 
-from autolabel.cli.common import default_jobs, jobs_option, progress, quiet_option, say
-from autolabel.dataset import FRAMES, Dataset
+from autolabel.cli.common import (
+    default_jobs,
+    frame_total,
+    jobs_option,
+    progress,
+    quiet_option,
+    say,
+)
 from autolabel.views_stage import PRESETS, Sampling, preset, views_dataset
 
 
@@ -155,8 +161,7 @@ def views(
         sampling = preset(preset_name, **sampling_options)
     else:
         sampling = Sampling(**{k: v for k, v in sampling_options.items() if v is not None})
-    total = Dataset(dataset).read(FRAMES).num_rows
-    with progress(total, "views", quiet, unit="frame") as advance:
+    with progress(frame_total(dataset), "views", quiet, unit="frame") as advance:
         counts = views_dataset(
             dataset, sampling, jobs=default_jobs(jobs), advance=advance, **options
         )
