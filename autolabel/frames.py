@@ -211,7 +211,10 @@ def compressed_frame(fmt: str, data: bytes) -> Frame:
         if not data.endswith(b"IEND\xaeB`\x82"):
             raise CorruptFrame(f"truncated or corrupt PNG ({len(data)} bytes)")
         return Frame(data, ".png", width, height, fmt, "png")
-    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    try:
+        image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error:  # OpenCV asserts on an empty buffer instead of returning None
+        image = None
     if image is None:
         raise CorruptFrame(f"format {fmt!r}: {len(data)} bytes OpenCV cannot decode")
     if image.ndim == 3 and image.shape[2] == 4:

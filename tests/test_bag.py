@@ -146,6 +146,8 @@ def test_compressed_bytes_pass_through_with_their_size():
         compressed_frame("png", png[:-20])
     with pytest.raises(CorruptFrame, match="OpenCV cannot decode"):
         compressed_frame("jpeg", b"not an image at all")
+    with pytest.raises(CorruptFrame, match="format 'jpeg': 0 bytes OpenCV cannot decode"):
+        compressed_frame("jpeg", b"")  # a driver's empty message
 
 
 def test_real_jpeg_frame_passes_through_unchanged(shared_data):
