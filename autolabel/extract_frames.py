@@ -46,7 +46,8 @@ def write_frames(
     Returns the number of frames kept.
 
     Frames are dropped (counted in `dropped` by reason) outside the time window, by stride,
-    when undecodable, without a pose, and by the distance/time subsampling, in that order.
+    when the message does not decode, for an implausible or repeated stamp, without a pose,
+    by the time/distance subsampling, and when the image itself is corrupt, in that order.
     A frame file that exists already (a resumed run) is not decoded or written again.
     """
     rec = reader.recording
