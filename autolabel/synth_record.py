@@ -316,15 +316,7 @@ def write_synthetic(
     stamps = np.array([ns(t) for t in t_frames], dtype=np.int64)
     write_table(truth / "poses.parquet", _table(poses, frame, stamps, masks))
     write_json(truth / "truth.json", _describe(c, scene))
-    return SynthRecording(
-        root,
-        recording,
-        root / "rig.toml",
-        root / "calib_results.txt",
-        root / "centreline.csv",
-        truth,
-        c.frames,
-    )
+    return _files(root, c)
 
 
 def existing_synthetic(out: str | Path, config: SynthConfig) -> SynthRecording | None:
@@ -348,9 +340,14 @@ def existing_synthetic(out: str | Path, config: SynthConfig) -> SynthRecording |
             f"{root}: holds another or an interrupted synthetic recording; "
             "give a new folder or delete this one"
         )
+    return _files(root, config)
+
+
+def _files(root: Path, config: SynthConfig) -> SynthRecording:
+    """Return where `write_synthetic(root, config)` puts everything."""
     return SynthRecording(
         root,
-        recording,
+        root / CONTAINERS[config.container],
         root / "rig.toml",
         root / "calib_results.txt",
         root / "centreline.csv",
