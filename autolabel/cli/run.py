@@ -13,11 +13,11 @@ from typing import Any
 import click
 
 from autolabel.cli.common import Advance, default_jobs, jobs_option, progress, quiet_option, say
-from autolabel.pipeline import STAGES, PipelineError, PipelineResult, rig_options, run
+from autolabel.pipeline import STAGES, PipelineError, PipelineResult, Progress, rig_options, run
 from autolabel.rig import load_rig
 
 
-def bars(quiet: bool) -> Callable[[str, int | None], contextlib.AbstractContextManager[Advance]]:
+def bars(quiet: bool) -> Progress:
     """Return the pipeline's progress factory: one tqdm bar per stage."""
 
     @contextlib.contextmanager
