@@ -182,6 +182,8 @@ def extract(
     options = options or ExtractOptions()
     root = Path(out)
     groups = group_recordings(recordings)
+    if not groups:
+        raise BagError("no recording given: name a .bag, .mcap or .db3 file or a ROS 2 bag folder")
     extra_types = types_from_dir(options.msg_dir) if options.msg_dir else None
     gnss_rig = rig.gnss if rig else GnssRig(None, None, (0.0, 0.0, 0.0), None, 0.0)
     inputs = input_files(groups)

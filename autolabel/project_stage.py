@@ -374,7 +374,9 @@ def project_image(
             "(give a positive z in --camera-xyz)"
         )
     model = load_camera(camera)
-    picture = read_png(image)
+    picture = cv2.imread(str(image), cv2.IMREAD_UNCHANGED)
+    if picture is None:
+        raise ProjectError(f"{image}: not an image OpenCV can read (give a PNG or JPEG file)")
     h, w = picture.shape[:2]
     if (w, h) != (model.width, model.height):
         raise ProjectError(

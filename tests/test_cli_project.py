@@ -108,3 +108,12 @@ def test_help():
     result = run("--help")
     assert result.exit_code == 0
     assert "TARGET is a dataset folder" in result.output
+
+
+def test_unreadable_image_is_one_line(shared_data, tmp_path):
+    bad = tmp_path / "photo.png"
+    bad.write_bytes(b"not an image")
+    calib = shared_data / "sintef" / "realsense_model.xml"
+    result = run(bad, "--camera", calib, *SINTEF, "-o", tmp_path / "m.png")
+    assert result.exit_code == 2
+    assert "photo.png: not an image OpenCV can read (give a PNG or JPEG file)" in result.output

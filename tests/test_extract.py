@@ -504,3 +504,8 @@ def test_standing_still_without_heading_is_a_clear_error(tmp_path):
         extract([path], tmp_path / "ds", None, ExtractOptions())
     result = extract([path], tmp_path / "track", None, ExtractOptions(track_only=True))
     assert any("no heading samples" in n for n in result.notes)
+
+
+def test_no_recording_is_one_line(tmp_path):
+    with pytest.raises(BagError, match=r"^no recording given: name a \.bag, \.mcap or \.db3 file"):
+        extract([], tmp_path / "ds", None, ExtractOptions())
