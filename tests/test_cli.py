@@ -18,5 +18,7 @@ def test_help_and_version():
 
 
 def test_python_m():
-    out = subprocess.run([sys.executable, "-m", "autolabel", "--version"], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "autolabel", "--version"], capture_output=True, text=True, check=True
+    )
     assert __version__ in out.stdout

@@ -24,7 +24,9 @@ def test_zero_rows_each_side_has_no_lanes():
     np.testing.assert_array_equal(rows.label(xy), [CROP, BACKGROUND, BACKGROUND])
 
 
-@pytest.mark.parametrize(("spacing", "width", "extent"), [(1.0, 1.0, 5), (1.0, 0.0, 5), (1.0, 0.5, 0)])
+@pytest.mark.parametrize(
+    ("spacing", "width", "extent"), [(1.0, 1.0, 5), (1.0, 0.0, 5), (1.0, 0.5, 0)]
+)
 def test_bad_geometry(spacing, width, extent):
     with pytest.raises(ValueError, match="must be"):
         StraightRows(spacing, width, 1, extent)

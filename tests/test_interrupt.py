@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from projection_fixtures import make_dataset, survey_path
@@ -44,11 +45,11 @@ def test_ctrl_c_while_workers_start(tmp_path):
         "autolabel: interrupted; finished work is kept, re-run to resume"
     )
     time.sleep(0.5)
-    alive = [pid for pid in workers if os.path.exists(f"/proc/{pid}")]
-    stray = [p for p in alive if "spawn_main" in open(f"/proc/{p}/cmdline").read()]
+    alive = [Path(f"/proc/{pid}") for pid in workers if Path(f"/proc/{pid}").exists()]
+    stray = [p for p in alive if "spawn_main" in (p / "cmdline").read_text()]
     assert not stray, "a worker outlived the interrupted run"
     assert not Dataset(dataset).stage("project")["complete"]
-    again = subprocess.run(cmd + ["-q"], capture_output=True, text=True)
+    again = subprocess.run([*cmd, "-q"], capture_output=True, text=True)
     assert again.returncode == 0, again.stderr
     assert Dataset(dataset).stage("project")["complete"]
     assert not list(dataset.rglob(".*.tmp"))

@@ -79,7 +79,8 @@ def test_other_parameters_refuse_without_overwrite(dataset):
     project_dataset(dataset, field=field)
     with pytest.raises(
         ProjectError,
-        match=r"project stage ran here with other parameters \(extent_m: 5\.0 -> 3\.0\); give --overwrite",
+        match=r"project stage ran here with other parameters \(extent_m: 5\.0 -> 3\.0\); "
+        r"give --overwrite",
     ):
         project_dataset(dataset, field=field, extent=3.0)
     counts = project_dataset(dataset, field=field, extent=3.0, overwrite=True)

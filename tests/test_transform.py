@@ -36,7 +36,9 @@ def test_rpy_round_trip(r):
 
 def test_rep103_signs():
     # Yaw +90 deg turns x (forward) into y (left).
-    np.testing.assert_allclose(Rigid.from_xyz_rpy([0, 0, 0], [0, 0, np.pi / 2]).apply([1, 0, 0]), [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(
+        Rigid.from_xyz_rpy([0, 0, 0], [0, 0, np.pi / 2]).apply([1, 0, 0]), [0, 1, 0], atol=1e-12
+    )
     # Positive pitch tilts the nose down.
     fwd = Rigid.from_xyz_rpy([0, 0, 0], [0, 0.3, 0]).apply([1, 0, 0])
     assert fwd[2] < 0
@@ -53,7 +55,9 @@ def test_camera_mount_axes():
     np.testing.assert_allclose(t.rotate([0, 1, 0]), [0, 0, -1], atol=1e-12)
     np.testing.assert_allclose(t.apply([0, 0, 0]), [0.3, 0, 1.0])
     tilted = camera_mount([0, 0, 1], [0, np.radians(30), 0]).rotate([0, 0, 1])
-    np.testing.assert_allclose(tilted, [np.cos(np.radians(30)), 0, -np.sin(np.radians(30))], atol=1e-12)
+    np.testing.assert_allclose(
+        tilted, [np.cos(np.radians(30)), 0, -np.sin(np.radians(30))], atol=1e-12
+    )
 
 
 def test_bad_shapes():
