@@ -178,6 +178,16 @@ class Dataset:
         entry: dict[str, Any] | None = self.manifest().get("stages", {}).get(name)
         return entry
 
+    def frame_count(self) -> int | None:
+        """Return the rows of frames.parquet from its footer alone; None without a readable one.
+
+        For progress-bar totals: the stage that reads the table reports a missing or broken one.
+        """
+        try:
+            return int(pq.read_metadata(self.path(FRAMES)).num_rows)
+        except (pa.ArrowInvalid, OSError):
+            return None
+
     def stage_params(self, name: str) -> dict[str, Any]:
         """Return the parameters stage `name` last ran with ({} when it never ran)."""
         params: dict[str, Any] = (self.stage(name) or {}).get("params") or {}

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from autolabel.dataset import FRAMES, Dataset
+from autolabel.dataset import Dataset
 from autolabel.extract import ExtractOptions, extract
 from autolabel.fieldmap import DEFAULT_WINDOW
 from autolabel.fieldstage import Geometry, make_fieldmap
@@ -139,7 +139,7 @@ def run(
             result.outputs["field_plot"] = plot
         result.summaries["fieldmap"] = summary
         done("fieldmap", summary)
-    n_frames = _frame_count(root)
+    n_frames = Dataset(root).frame_count()
     if "project" in options.stages:
         with bar("project", n_frames) as advance:
             summary = project_dataset(
@@ -176,8 +176,3 @@ def run(
         result.summaries["preview"] = summary
         done("preview", summary)
     return result
-
-
-def _frame_count(root: Path) -> int | None:
-    ds = Dataset(root)
-    return ds.read(FRAMES).num_rows if ds.path(FRAMES).is_file() else None

@@ -126,3 +126,12 @@ def test_remove_temporaries_sweeps_only_cut_short_writes(tmp_path):
     assert remove_temporaries(tmp_path) == 1
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["0001.png", "notes.tmp"]
     assert remove_temporaries(tmp_path / "missing") == 0
+
+
+def test_frame_count_reads_the_footer(tmp_path):
+    ds = Dataset(tmp_path)
+    assert ds.frame_count() is None
+    ds.write("frames.parquet", pa.table({"frame_id": ["a", "b", "c"]}))
+    assert ds.frame_count() == 3
+    (tmp_path / "frames.parquet").write_bytes(b"broken")
+    assert ds.frame_count() is None

@@ -10,11 +10,9 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import click
-import pyarrow as pa
-import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from autolabel.dataset import FRAMES, Dataset
+from autolabel.dataset import Dataset
 from autolabel.errors import AutolabelError
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -77,14 +75,8 @@ def progress(total: int | None, desc: str, quiet: bool, unit: str = "it") -> Ite
 
 
 def frame_total(dataset: Path) -> int | None:
-    """Return a dataset's frame count, a progress bar's total; None without a readable table.
-
-    Reads only the Parquet footer; the stage itself reports a missing or broken table.
-    """
-    try:
-        return int(pq.read_metadata(Dataset(dataset).path(FRAMES)).num_rows)
-    except (pa.ArrowInvalid, OSError):
-        return None
+    """Return a dataset's frame count, a progress bar's total (`Dataset.frame_count`)."""
+    return Dataset(dataset).frame_count()
 
 
 def say(quiet: bool, message: str) -> None:
