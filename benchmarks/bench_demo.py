@@ -19,9 +19,9 @@ import numpy as np
 
 from autolabel.camera import pixel_grid
 from autolabel.cli.common import default_jobs
-from autolabel.demo import run_demo
-from autolabel.synth import Renderer
-from autolabel.synth_record import SynthConfig
+from autolabel.synth.demo import run_demo
+from autolabel.synth.scene import Renderer
+from autolabel.synth.record import SynthConfig
 from autolabel.transform import camera_mount
 
 SUBSAMPLE = 3000

@@ -2,7 +2,7 @@
 
 Writes, in a temporary folder, a ROS 1 bag of 1920x1200 JPEG frames (about --size-mb MB, with
 10 Hz fixes and 20 Hz HEADING2) and a smaller one of raw 1920x1200 bgr8 frames, then times
-`autolabel.extract.extract` on each in a child process pinned to one core, reading its peak
+`autolabel.stages.extract.stage.extract` on each in a child process pinned to one core, reading its peak
 RSS. Baselines measured in the same run on the same files:
 
 - floor: rosbags AnyReader reading and deserialising the image topic, nothing else;
@@ -91,7 +91,7 @@ def child(mode: str, recording: str, out: str) -> None:
     _pin()
     from rosbags.highlevel import AnyReader
 
-    from autolabel.extract import ExtractOptions, extract
+    from autolabel.stages.extract.stage import ExtractOptions, extract
 
     start = time.perf_counter()
     frames = 0

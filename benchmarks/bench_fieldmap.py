@@ -16,9 +16,9 @@ import time
 import numpy as np
 import shapely
 
-from autolabel.fieldmap import FieldMap
+from autolabel.field.fieldmap import FieldMap
 from autolabel.geo import LocalFrame
-from autolabel.survey import Centreline
+from autolabel.field.survey import Centreline
 
 FRAME = LocalFrame.enu(59.66, 10.77, 95.0)
 

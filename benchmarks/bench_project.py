@@ -21,8 +21,8 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from autolabel.camera import OcamCamera, pixel_grid  # noqa: E402
-from autolabel.ground import StraightRows, planar_pose  # noqa: E402
-from autolabel.project import Projector, RayGrid  # noqa: E402
+from autolabel.field.ground import StraightRows, planar_pose  # noqa: E402
+from autolabel.label.project import Projector, RayGrid  # noqa: E402
 from autolabel.transform import Rigid, camera_mount  # noqa: E402
 
 cv2.setNumThreads(1)

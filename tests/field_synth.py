@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from autolabel.dataset import FRAMES, Dataset
+from autolabel.dataset.manifest import FRAMES, Dataset
 from autolabel.geo import LocalFrame
-from autolabel.survey import Centreline
+from autolabel.field.survey import Centreline
 
 DATUM = (59.66, 10.77, 95.0)
 FRAME = LocalFrame.enu(*DATUM)

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from drive_fixtures import FIX, IMAGE, T0, card_image, write_drive
 
-from autolabel.bag import RecordingReader, group_recordings, select_topic
+from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
 from autolabel.bagwriter import RecordingWriter, encode_raw
 from autolabel.errors import BagError
-from autolabel.frames import (
+from autolabel.recording.frames import (
     RAW_ENCODINGS,
     CorruptFrame,
     UnsupportedEncoding,
@@ -18,8 +18,8 @@ from autolabel.frames import (
     compressed_frame,
     decode_raw,
 )
-from autolabel.gnss import base_attitude, read_attitude
-from autolabel.msgdefs import HERE as MSGDEFS
+from autolabel.recording.gnss import base_attitude, read_attitude
+from autolabel.recording.msgdefs import HERE as MSGDEFS
 
 # -- frames -----------------------------------------------------------------------------
 
@@ -415,7 +415,7 @@ def test_types_missing_from_old_db3_need_msg_dir(tmp_path):
             r"the recording does not carry; give its .msg files with --msg-dir DIR",
         ):
             list(r.messages(["/h/heading2"]))
-    from autolabel.msgdefs import types_from_dir
+    from autolabel.recording.msgdefs import types_from_dir
 
     with RecordingReader(rec, types_from_dir(MSGDEFS / "ros2")) as r:
         msgs = [m.msg for m in r.messages(["/h/heading2"])]

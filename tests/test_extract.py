@@ -25,9 +25,9 @@ from drive_fixtures import (
 
 from autolabel.bagwriter import HEADING_KINDS, RecordingWriter
 from autolabel.camera import load_camera
-from autolabel.dataset import Dataset, read_png
+from autolabel.dataset.manifest import Dataset, read_png
 from autolabel.errors import BagError, DatasetError, SyncError
-from autolabel.extract import ExtractOptions, extract
+from autolabel.stages.extract.stage import ExtractOptions, extract
 from autolabel.geo import LocalFrame, wrap_angle
 
 
@@ -319,7 +319,7 @@ def test_implausible_header_stamps_fall_back_to_receive_time(tmp_path):
 def test_split_bags_are_one_recording_and_drives_stay_separate(tmp_path):
     whole = write_drive(tmp_path / "whole.bag", duration=3.0)
     parts = [tmp_path / "split_0.bag", tmp_path / "split_1.bag"]
-    from autolabel.bag import RecordingReader, group_recordings
+    from autolabel.recording.reader import RecordingReader, group_recordings
 
     (rec,) = group_recordings([whole])
     with (
@@ -406,7 +406,7 @@ def test_one_bad_frame_does_not_abort_the_drive(tmp_path):
     path = tmp_path / "drive.bag"
     write_drive(path, duration=2.0)
     bad = tmp_path / "bad.bag"
-    from autolabel.bag import RecordingReader, group_recordings
+    from autolabel.recording.reader import RecordingReader, group_recordings
 
     (rec,) = group_recordings([path])
     jpeg = cv2.imencode(".jpg", card_image())[1].tobytes()
@@ -429,7 +429,7 @@ def test_unsupported_encoding_and_empty_image_topic(tmp_path):
     path = tmp_path / "depth.bag"
     write_drive(path, image=None, duration=1.0)
     with RecordingWriter(tmp_path / "d.bag") as w:
-        from autolabel.bag import RecordingReader, group_recordings
+        from autolabel.recording.reader import RecordingReader, group_recordings
 
         (rec,) = group_recordings([path])
         with RecordingReader(rec) as reader:
@@ -447,7 +447,7 @@ def test_unsupported_encoding_and_empty_image_topic(tmp_path):
 
 
 def test_msg_dir_for_old_ros2_bags(tmp_path):
-    from autolabel.msgdefs import HERE
+    from autolabel.recording.msgdefs import HERE
 
     path = write_drive(tmp_path / "old", "db3", strip_definitions=True)
     with pytest.raises(BagError, match=r"give its \.msg files with --msg-dir DIR"):
@@ -470,7 +470,7 @@ def test_field_survey_sets_the_datum(tmp_path):
 
 
 def test_frame_rows_stream_to_parquet_in_batches(tmp_path):
-    from autolabel.extract_io import FRAME_SCHEMA, FrameSink
+    from autolabel.stages.extract.outputs import FRAME_SCHEMA, FrameSink
 
     row = {f.name: None for f in FRAME_SCHEMA}
     with FrameSink(tmp_path / "f.parquet", batch=2) as sink:
@@ -483,7 +483,7 @@ def test_frame_rows_stream_to_parquet_in_batches(tmp_path):
 
 
 def test_option_errors():
-    from autolabel.extract import ExtractError
+    from autolabel.stages.extract.stage import ExtractError
 
     with pytest.raises(ExtractError, match="every-distance must be > 0, got -1"):
         ExtractOptions(every_distance=-1)

@@ -4,8 +4,8 @@ import shapely
 from field_synth import FRAME, arc_xy, centreline, straight_xy
 
 from autolabel.errors import FieldMapError
-from autolabel.fieldmap import FieldMap
-from autolabel.ground import CROP, LANE
+from autolabel.field.fieldmap import FieldMap
+from autolabel.field.ground import CROP, LANE
 
 SPACING, WIDTH = 1.25, 0.6
 

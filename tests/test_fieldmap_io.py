@@ -15,9 +15,9 @@ from field_synth import (
 )
 from pyproj import Transformer
 
-from autolabel.dataset import FRAMES, Dataset, read_png
+from autolabel.dataset.manifest import FRAMES, Dataset, read_png
 from autolabel.errors import FieldMapError
-from autolabel.fieldio import (
+from autolabel.field.io import (
     add_row_pose,
     check_track,
     is_field_geojson,
@@ -25,8 +25,8 @@ from autolabel.fieldio import (
     read_geojson,
     write_geojson,
 )
-from autolabel.fieldmap import FieldMap, read_centrelines
-from autolabel.fieldplot import render_field
+from autolabel.field.fieldmap import FieldMap, read_centrelines
+from autolabel.field.plot import render_field
 from autolabel.geo import LocalFrame
 
 SPACING = 1.25
@@ -324,7 +324,7 @@ def test_plot(tmp_path):
     colours = {tuple(c) for c in image.reshape(-1, 3)[::7]}
     assert (60, 160, 60) in colours  # crop
     assert (120, 170, 210) in colours  # lane
-    from autolabel.fieldplot import plot_field
+    from autolabel.field.plot import plot_field
 
     plot_field(fmap, tmp_path / "p.png", track, size=300)
     assert read_png(tmp_path / "p.png").shape[2] == 3

@@ -6,10 +6,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autolabel.errors import FieldMapError
-from autolabel.fieldmap import FieldMap
+from autolabel.field.fieldmap import FieldMap
 from autolabel.geo import wrap_angle
-from autolabel.ground import CROP, LANE, StraightRows
-from autolabel.maplabel import RasterLabeller
+from autolabel.field.ground import CROP, LANE, StraightRows
+from autolabel.field.maplabel import RasterLabeller
 
 SPACING, WIDTH, LENGTH = 1.25, 0.6, 30.0
 YAW0 = 0.6

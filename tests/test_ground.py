@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from autolabel.ground import BACKGROUND, CROP, LANE, StraightRows
+from autolabel.field.ground import BACKGROUND, CROP, LANE, StraightRows
 
 
 def test_straight_rows_stripes():

@@ -3,7 +3,7 @@ from pathlib import Path
 import pytest
 
 from autolabel.errors import AutolabelError
-from autolabel.pipeline import (
+from autolabel.stages.pipeline import (
     STAGES,
     PipelineError,
     load_options,

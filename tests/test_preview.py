@@ -5,9 +5,9 @@ import pytest
 from click.testing import CliRunner
 
 from autolabel.cli import main
-from autolabel.dataset import FRAMES, VIEWS, Dataset, write_bytes, write_png
-from autolabel.ground import CROP, LANE
-from autolabel.preview import (
+from autolabel.dataset.manifest import FRAMES, VIEWS, Dataset, write_bytes, write_png
+from autolabel.field.ground import CROP, LANE
+from autolabel.stages.preview import (
     PALETTE,
     PreviewError,
     contact_sheet,

@@ -4,8 +4,8 @@ import pytest
 from autolabel.camera.base import pixel_grid
 from autolabel.camera.ocam import OcamCamera
 from autolabel.errors import ProjectError
-from autolabel.ground import BACKGROUND, CROP, LANE, StraightRows, planar_pose
-from autolabel.project import Projector, RayGrid, label_fractions, label_image
+from autolabel.field.ground import BACKGROUND, CROP, LANE, StraightRows, planar_pose
+from autolabel.label.project import Projector, RayGrid, label_fractions, label_image
 from autolabel.transform import Rigid, camera_mount
 
 ROWS = StraightRows(lane_spacing=1.25, crop_width=0.6125, rows_each_side=1, extent=5.0)

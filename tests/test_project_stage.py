@@ -5,11 +5,11 @@ import pytest
 from projection_fixtures import POSES, RPY_DEG, XYZ, make_dataset, survey_path
 
 from autolabel.camera import load_camera
-from autolabel.dataset import FRAMES, Dataset, read_png
+from autolabel.dataset.manifest import FRAMES, Dataset, read_png
 from autolabel.errors import FieldMapError, ProjectError, RigError
-from autolabel.ground import CROP, LANE, StraightRows, planar_pose
-from autolabel.project import label_image
-from autolabel.project_stage import dataset_camera, project_dataset
+from autolabel.field.ground import CROP, LANE, StraightRows, planar_pose
+from autolabel.label.project import label_image
+from autolabel.stages.project import dataset_camera, project_dataset
 from autolabel.transform import Rigid, camera_mount
 
 MOUNT = camera_mount(XYZ, np.radians(RPY_DEG))

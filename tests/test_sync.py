@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autolabel.errors import SyncError
-from autolabel.sync import Trajectory, course_over_ground, rotate_rpy, sort_unique
+from autolabel.sync.trajectory import Trajectory, course_over_ground, rotate_rpy, sort_unique
 from autolabel.transform import rpy_to_matrix
 
 S = 1_000_000_000

@@ -14,15 +14,15 @@ from rosbags.typesys import Stores, get_typestore
 
 from autolabel.camera import OcamCamera
 from autolabel.camera.formats import load_camera
-from autolabel.dataset import FRAMES, VIEWS, Dataset, write_png
+from autolabel.dataset.manifest import FRAMES, VIEWS, Dataset, write_png
 from autolabel.geo import LocalFrame
-from autolabel.ground import BACKGROUND, CROP, LANE
-from autolabel.msgdefs import bundled_types
+from autolabel.field.ground import BACKGROUND, CROP, LANE
+from autolabel.recording.msgdefs import bundled_types
 from autolabel.rig import load_rig
-from autolabel.survey import read_centrelines
-from autolabel.synth import FieldScene, Renderer, Slalom
-from autolabel.synth_eval import load_scene, score, true_row_angle
-from autolabel.synth_record import (
+from autolabel.field.survey import read_centrelines
+from autolabel.synth.scene import FieldScene, Renderer, Slalom
+from autolabel.synth.score import load_scene, score, true_row_angle
+from autolabel.synth.record import (
     FIX_TOPIC,
     HEADING_TOPIC,
     IMAGE_TOPIC,
@@ -31,7 +31,7 @@ from autolabel.synth_record import (
     existing_synthetic,
     write_synthetic,
 )
-from autolabel.synth_texture import value_noise
+from autolabel.synth.texture import value_noise
 from autolabel.transform import camera_mount
 
 MOUNT = camera_mount([0.3, 0.0, 1.0], [0.0, math.radians(22.5), 0.0])

@@ -5,9 +5,9 @@ import pytest
 
 from autolabel.camera import OcamCamera, PinholeCamera
 from autolabel.errors import ViewError
-from autolabel.ground import BACKGROUND, CROP, LANE, StraightRows, planar_pose
+from autolabel.field.ground import BACKGROUND, CROP, LANE, StraightRows, planar_pose
 from autolabel.transform import camera_mount
-from autolabel.views import StereoTable, View, ViewCutter, angle_class, row_angle, view_camera
+from autolabel.label.views import StereoTable, View, ViewCutter, angle_class, row_angle, view_camera
 
 MOUNT = camera_mount([0.4, 0.033, 0.9], np.radians([0.0, 22.5, 0.0]))
 ROWS = StraightRows(1.25, 0.6125, 1, 5.0)
@@ -113,7 +113,7 @@ def test_view_masks_equal_rendered_truth(fisheye, table, view):
 
 def test_view_image_and_mask_line_up(fisheye, table):
     """The remapped image of a labelled fisheye frame shows the rows where the mask has them."""
-    from autolabel.project import label_image
+    from autolabel.label.project import label_image
 
     T_gb = planar_pose(0.0, -0.1, math.radians(4))
     frame = label_image(fisheye, T_gb @ MOUNT, ROWS).astype(np.float32) * 100

@@ -5,10 +5,10 @@ import pytest
 from projection_fixtures import POSES, make_dataset, survey_path
 
 from autolabel.camera import OcamCamera
-from autolabel.dataset import FRAMES, VIEWS, Dataset, read_png
+from autolabel.dataset.manifest import FRAMES, VIEWS, Dataset, read_png
 from autolabel.errors import ViewError
-from autolabel.project_stage import project_dataset
-from autolabel.views_stage import PRESETS, Sampling, preset, views_dataset
+from autolabel.stages.project import project_dataset
+from autolabel.stages.views import PRESETS, Sampling, preset, views_dataset
 
 SMALL = {"width": 48, "height": 36}
 

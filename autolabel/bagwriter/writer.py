@@ -22,7 +22,7 @@ from rosbags.typesys.msg import denormalize_msgtype
 from rosbags.typesys.store import Typestore
 
 from autolabel.bagwriter.heading import heading_message
-from autolabel.msgdefs import bundled_types
+from autolabel.recording.msgdefs import bundled_types
 
 __all__ = ["Container", "RecordingWriter"]
 

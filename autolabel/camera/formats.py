@@ -31,7 +31,7 @@ import yaml  # type: ignore[import-untyped, unused-ignore]
 from autolabel.camera.base import ring_rays
 from autolabel.camera.ocam import OcamCamera, fit_invpol
 from autolabel.camera.pinhole import FULL_COEFFS, PinholeCamera
-from autolabel.dataset import write_bytes
+from autolabel.dataset.manifest import write_bytes
 from autolabel.errors import CameraError
 
 Camera = OcamCamera | PinholeCamera

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from autolabel.cli.common import frame_total, progress, quiet_option, say
-from autolabel.preview import write_contact_sheet, write_video
+from autolabel.stages.preview import write_contact_sheet, write_video
 
 
 @click.command()

@@ -17,7 +17,7 @@ from autolabel.cli.common import (
     say,
 )
 from autolabel.errors import ProjectError
-from autolabel.project_stage import GEOMETRIES, project_dataset, project_image
+from autolabel.stages.project import GEOMETRIES, project_dataset, project_image
 
 _SINGLE = ("camera", "camera_xyz", "camera_rpy", "output")
 """Options single-image mode needs."""

@@ -15,7 +15,7 @@ from autolabel.cli.common import (
     quiet_option,
     say,
 )
-from autolabel.views_stage import PRESETS, Sampling, preset, views_dataset
+from autolabel.stages.views import PRESETS, Sampling, preset, views_dataset
 
 
 class _Floats(click.ParamType):  # type: ignore[type-arg]

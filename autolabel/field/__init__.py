@@ -1,0 +1,1 @@
+"""The field map: surveyed rows, crop and lane polygons, row-relative poses, ground labellers."""

@@ -1,0 +1,334 @@
+"""Ground projection: the label id of every pixel, from its ray, the ground plane and a labeller.
+
+Per camera, once: the unit ray of every pixel (`RayGrid`). Per mount, once: those rays in a
+reference frame whose z is (usually) up, sorted into bands by how steeply they look down, and
+for the rays that look down, their ground footprint per metre of camera height (`Projector`).
+Per frame: one rotation, one plane intersection, one label lookup, over only the rays that
+can reach the ground. A level pose (the paper's assumption) costs a 2-D rotation of the stored
+footprint; a tilted one (measured roll and pitch) rotates the candidate rays in full.
+
+Rays are stored as float32 (a unit ray to ~6e-8 rad, sub-micrometre on the ground at 5 m);
+ground coordinates are formed relative to the camera and shifted in float64 when the frame's
+origin is far away, so a projected CRS keeps millimetres.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autolabel.camera.base import CameraModel, pixel_grid
+from autolabel.camera.pinhole import PinholeCamera
+from autolabel.errors import ProjectError
+from autolabel.field.ground import CROP, LANE, GroundLabeller, Labels, StraightRows
+from autolabel.transform import Rigid, rot_z
+
+F32 = NDArray[np.float32]
+F64 = NDArray[np.float64]
+Mask = NDArray[np.uint8]
+"""(H, W) uint8 label ids: 0 background, 1 crop, 2 lane."""
+
+_BAND_EDGES = np.array([0.0, 0.02, 0.05, 0.1, 0.2, 0.35, 0.55, 0.8])
+"""Upper bounds of the reference-frame ray z (= -sin(depression)) of each band but the last."""
+_ROW_BLOCK = 64
+"""Image rows per block when computing a ray grid (bounds the float64 temporaries)."""
+_LEVEL_TOL = 1e-9
+"""A ground frame whose up axis is this close to the reference up counts as level."""
+_FAR = 1000.0
+"""Beyond this distance (m) of the camera from the ground origin, coordinates go float64."""
+
+
+@dataclass(frozen=True, eq=False)
+class RayGrid:
+    """The unit optical-frame ray of every pixel of a camera, NaN where the lens does not image.
+
+    `rays` is (height * width, 3) float32 in row-major pixel order: 27.6 MB for 1920x1200.
+    """
+
+    width: int
+    height: int
+    rays: F32
+
+    @classmethod
+    def of(cls, camera: CameraModel) -> RayGrid:
+        """Compute the grid of a camera (in blocks of rows, so temporaries stay small)."""
+        w, h = int(camera.width), int(camera.height)
+        if w <= 0 or h <= 0:
+            raise ProjectError(f"camera image size {w}x{h}: width and height must be > 0")
+        rays = np.empty((w * h, 3), dtype=np.float32)
+        block = pixel_grid(w, _ROW_BLOCK)
+        for top in range(0, h, _ROW_BLOCK):
+            n = min(_ROW_BLOCK, h - top)
+            uv = block[: n * w].copy()
+            uv[:, 1] += top
+            rays[top * w : (top + n) * w] = camera.pixel_to_ray(uv)
+        rays.flags.writeable = False
+        return cls(w, h, rays)
+
+    @property
+    def valid(self) -> NDArray[np.bool_]:
+        """(H * W,) True where the pixel has a ray."""
+        return np.isfinite(self.rays[:, 0])
+
+    @property
+    def valid_fraction(self) -> float:
+        """Fraction of the image the lens images."""
+        return float(self.valid.mean())
+
+
+class Projector:
+    """Label images of one camera on one mount, fast: rays are prepared once, frames are cheap.
+
+    Args:
+        camera: The camera, or its already computed `RayGrid`.
+        R_ref_camera: (3, 3) rotation of the camera optical frame in a reference frame whose
+            z is up when the robot stands level, such as the robot base (`T_base_camera`'s
+            rotation; a `Rigid` is accepted). Any rotation gives the same masks; a good one
+            lets level frames take the fast path and tilted frames skip the sky.
+
+    Not thread-safe (it reuses work buffers); use one per process.
+    """
+
+    def __init__(self, camera: CameraModel | RayGrid, R_ref_camera: F64 | Rigid | None = None):
+        rot = R_ref_camera.rotation if isinstance(R_ref_camera, Rigid) else R_ref_camera
+        r = np.eye(3) if rot is None else np.asarray(rot, dtype=np.float64)
+        self.R_ref_camera: F64 = r
+        self._plane = _ideal_pinhole(camera)
+        if self._plane is not None:
+            # An ideal pinhole's rays are linear in (u, v): no grid, see `_plane_offsets`.
+            self.width, self.height = int(camera.width), int(camera.height)
+            self._alloc(self.width * self.height)
+            return
+        grid = camera if isinstance(camera, RayGrid) else RayGrid.of(camera)
+        self.width, self.height = grid.width, grid.height
+        index = np.flatnonzero(grid.valid)
+        rays = grid.rays[index].astype(np.float64) @ r.T
+        band = np.searchsorted(_BAND_EDGES, rays[:, 2], side="right").astype(np.int8)
+        order = np.argsort(band, kind="stable")
+        self._index = index[order].astype(np.int32)
+        rays = rays[order]
+        self._band_end = np.searchsorted(band[order], np.arange(len(_BAND_EDGES) + 1), "right")
+        self._rays = [np.ascontiguousarray(rays[:, i], dtype=np.float32) for i in range(3)]
+        down = rays[: self._band_end[0]]
+        self._foot = [(down[:, i] / -down[:, 2]).astype(np.float32) for i in (0, 1)]
+        self._alloc(len(self._index))
+
+    def _alloc(self, n: int) -> None:
+        """Allocate the work buffers for `n` rays: four float32 and five bool."""
+        self._f = [np.empty(n, dtype=np.float32) for _ in range(4)]
+        self._b = [np.empty(n, dtype=np.bool_) for _ in range(5)]
+
+    def label(
+        self, T_ground_camera: Rigid, labeller: GroundLabeller, out: Mask | None = None
+    ) -> Mask:
+        """Return the (H, W) uint8 mask of a camera pose over a labeller's ground.
+
+        Args:
+            T_ground_camera: Camera optical frame in the ground frame (whose z = 0 plane is
+                the ground), e.g. `Ground.T_ground_base @ T_base_camera`.
+            labeller: Labels ground points given in the ground frame.
+            out: Optional (H, W) uint8 array to fill (it is cleared first).
+        """
+        h = float(T_ground_camera.translation[2])
+        if not h > 0:
+            raise ProjectError(
+                f"the camera is {-h:.3f} m below the ground plane (height {h:.3f} m); "
+                "check the camera z in the rig and the pose's height"
+            )
+        mask = np.zeros((self.height, self.width), np.uint8) if out is None else out
+        if out is not None:
+            mask[...] = 0
+        if self._plane is not None:
+            window, (dx, dy) = self._plane_offsets(T_ground_camera.rotation, h)
+            if dx.size:
+                labels = self._label_offsets(labeller, T_ground_camera.translation, dx, dy)
+                mask[window] = labels.reshape(mask[window].shape)
+            return mask
+        R_ground_ref = T_ground_camera.rotation @ self.R_ref_camera.T
+        up = R_ground_ref[2]
+        tilt = float(np.sqrt(max(0.0, 2.0 - 2.0 * up[2])))  # |up - e_z| = 2 sin(tilt / 2)
+        if tilt <= _LEVEL_TOL:
+            n, (dx, dy) = self._level(R_ground_ref, h)
+        else:
+            n, (dx, dy) = self._tilted(R_ground_ref, h, tilt)
+        labels = self._label_offsets(labeller, T_ground_camera.translation, dx, dy)
+        mask.reshape(-1)[self._index[:n]] = labels
+        return mask
+
+    def _level(self, R_ground_ref: F64, h: float) -> tuple[int, tuple[F32, F32]]:
+        """Return the ground offsets (from the camera) of the stored footprint, rotated."""
+        n = int(self._band_end[0])
+        c, s = np.float32(R_ground_ref[0, 0] * h), np.float32(R_ground_ref[1, 0] * h)
+        a, b = self._foot
+        dx, dy, tmp = self._f[0][:n], self._f[1][:n], self._f[2][:n]
+        np.multiply(a, c, out=dx)
+        np.multiply(b, s, out=tmp)
+        dx -= tmp
+        np.multiply(a, s, out=dy)
+        np.multiply(b, c, out=tmp)
+        dy += tmp
+        return n, (dx, dy)
+
+    def _tilted(self, R_ground_ref: F64, h: float, tilt: float) -> tuple[int, tuple[F32, F32]]:
+        """Return ground offsets of every candidate ray rotated in full (NaN: no hit)."""
+        # A ray reaches the ground only if its ground z < 0; ground z differs from the
+        # reference z by at most |up - e_z|, so rays with reference z above that never can.
+        n = int(self._band_end[np.searchsorted(_BAND_EDGES, tilt + 1e-6, side="left")])
+        x, y, z = (r[:n] for r in self._rays)
+        dz, dx, dy, tmp = (f[:n] for f in self._f)
+        for out, row in ((dz, R_ground_ref[2]), (dx, R_ground_ref[0]), (dy, R_ground_ref[1])):
+            np.multiply(x, np.float32(row[0]), out=out)
+            np.multiply(y, np.float32(row[1]), out=tmp)
+            out += tmp
+            np.multiply(z, np.float32(row[2]), out=tmp)
+            out += tmp
+        self._to_ground(dx, dy, dz, h)
+        return n, (dx, dy)
+
+    def _plane_offsets(
+        self, R_ground_camera: F64, h: float
+    ) -> tuple[tuple[slice, slice], tuple[F32, F32]]:
+        """Return the ground offsets of an ideal pinhole's pixels (NaN: no hit).
+
+        The ray of pixel (u, v) is K^-1 (u, v, 1), so each ground-frame component is a column
+        term plus a row term: one broadcast add each instead of a rotation. Both terms are
+        linear, so the pixels that can look down form one window of rows and columns: only
+        that window is computed (the window's slices are returned with the offsets).
+        """
+        assert self._plane is not None
+        fx, fy, cx, cy = self._plane
+        u = (np.arange(self.width, dtype=np.float64) - cx) / fx
+        v = (np.arange(self.height, dtype=np.float64) - cy) / fy
+        terms = [(row[0] * u + row[2], row[1] * v) for row in R_ground_camera]
+        zu, zv = terms[2]
+        rows = np.flatnonzero(zv + zu.min() < 0)
+        cols = np.flatnonzero(zu + zv.min() < 0)
+        if rows.size == 0 or cols.size == 0:
+            empty = np.empty(0, np.float32)
+            return (slice(0, 0), slice(0, 0)), (empty, empty)
+        window = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        shape = (rows[-1] + 1 - rows[0], cols[-1] + 1 - cols[0])
+        n = shape[0] * shape[1]
+        dx, dy, dz = (f[:n].reshape(shape) for f in self._f[:3])
+        for out, (tu, tv) in zip((dx, dy, dz), terms, strict=True):
+            col = tu[window[1]].astype(np.float32)
+            np.add(tv[window[0]].astype(np.float32)[:, None], col[None, :], out=out)
+        dx, dy, dz = (a.reshape(-1) for a in (dx, dy, dz))
+        self._to_ground(dx, dy, dz, h)
+        return window, (dx, dy)
+
+    def _to_ground(self, dx: F32, dy: F32, dz: F32, h: float) -> None:
+        """Scale ground-frame ray components in place to offsets on the ground `h` m below.
+
+        Rays at or above the horizon become NaN points, which every labeller calls background.
+        """
+        miss = np.greater_equal(dz, np.float32(0.0), out=self._b[0][: len(dz)])
+        np.copyto(dz, np.float32(np.nan), where=miss)
+        np.divide(np.float32(-h), dz, out=dz)
+        dx *= dz
+        dy *= dz
+
+    def _label_offsets(self, labeller: GroundLabeller, origin: F64, dx: F32, dy: F32) -> Labels:
+        """Label ground points at `origin[:2] + (dx, dy)`; overwrites dx and dy."""
+        ox, oy = float(origin[0]), float(origin[1])
+        far = max(abs(ox), abs(oy)) > _FAR
+        if isinstance(labeller, StraightRows) and not far:
+            dx += np.float32(ox)
+            dy += np.float32(oy)
+            return _straight_rows(labeller, dx, dy, self._f[3][: len(dx)], self._b)
+        xy = np.empty((len(dx), 2))
+        np.add(dx, np.float64(ox), out=xy[:, 0])  # a float64 scalar: the sum is float64
+        np.add(dy, np.float64(oy), out=xy[:, 1])
+        with np.errstate(invalid="ignore"):
+            labels = np.asarray(labeller.label(xy), dtype=np.uint8)
+        if labels.shape != (len(dx),):
+            raise ProjectError(
+                f"labeller {type(labeller).__name__} returned shape {labels.shape} for "
+                f"{len(dx)} points; it must return one uint8 id per point"
+            )
+        return labels
+
+
+def _straight_rows(
+    rows: StraightRows, x: F32, y: F32, tmp: F32, bools: list[NDArray[np.bool_]]
+) -> Labels:
+    """`StraightRows.label` of (x, y), in place over float32 work buffers (same ids).
+
+    Crop: |y| within half the crop width of a multiple k * spacing with |k| <= rows_each_side;
+    lane: |y| < rows_each_side * spacing and not crop; both only for 0 <= x <= extent.
+    """
+    n = len(x)
+    s, half, k = rows.lane_spacing, 0.5 * rows.crop_width, rows.rows_each_side
+    inside, lanes, crop, ahead, far = (b[:n] for b in bools)
+    with np.errstate(invalid="ignore"):
+        np.abs(y, out=y)
+        np.less_equal(y, np.float32(k * s + half), out=inside)
+        np.less(y, np.float32(k * s), out=lanes)
+        y *= np.float32(1.0 / s)
+        np.rint(y, out=tmp)
+        y -= tmp
+        np.abs(y, out=y)
+        np.less_equal(y, np.float32(half / s), out=crop)
+        np.greater_equal(x, np.float32(0.0), out=ahead)
+        np.less_equal(x, np.float32(rows.extent), out=far)
+    ahead &= far
+    inside &= crop
+    inside &= ahead
+    np.logical_not(crop, out=crop)
+    lanes &= crop
+    lanes &= ahead
+    labels = lanes.view(np.uint8) * np.uint8(LANE)
+    labels |= inside.view(np.uint8) * np.uint8(CROP)
+    return labels
+
+
+def _ideal_pinhole(camera: CameraModel | RayGrid) -> tuple[float, float, float, float] | None:
+    """Return (fx, fy, cx, cy) of a distortion-free pinhole imaging every pixel, else None."""
+    if not isinstance(camera, PinholeCamera) or camera.model == "equidistant":
+        return None
+    if camera.model != "none" and any(camera.coeffs):
+        return None
+    w, h = camera.width, camera.height
+    corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
+    if not np.isfinite(camera.pixel_to_ray(corners)).all():
+        return None
+    return camera.fx, camera.fy, camera.cx, camera.cy
+
+
+_CACHE: OrderedDict[tuple[int, bytes], tuple[CameraModel, Projector]] = OrderedDict()
+_CACHE_SIZE = 4
+
+
+def projector_for(camera: CameraModel, R_ref_camera: F64) -> Projector:
+    """Return a cached `Projector` of `camera` (held, so ids stay unique) and a reference."""
+    key = (id(camera), np.round(np.asarray(R_ref_camera, dtype=np.float64), 9).tobytes())
+    hit = _CACHE.get(key)
+    if hit is not None and hit[0] is camera:
+        _CACHE.move_to_end(key)
+        return hit[1]
+    projector = Projector(camera, R_ref_camera)
+    _CACHE[key] = (camera, projector)
+    while len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return projector
+
+
+def label_image(camera: CameraModel, T_ground_camera: Rigid, labeller: GroundLabeller) -> Mask:
+    """Return the (H, W) uint8 label mask of a camera at a pose over a labeller's ground.
+
+    The camera's projector is cached: repeated calls with the same camera object and the same
+    tilt of the camera against the ground (any position and heading) reuse its rays.
+    """
+    r = T_ground_camera.rotation
+    axis = r[:2, 2] if np.hypot(r[0, 2], r[1, 2]) > 1e-6 else r[:2, 0]
+    R_level = rot_z(-float(np.arctan2(axis[1], axis[0]))) @ r
+    return projector_for(camera, R_level).label(T_ground_camera, labeller)
+
+
+def label_fractions(mask: Mask) -> tuple[float, float, float]:
+    """Return the fractions of background, crop and lane pixels of a mask."""
+    counts = np.bincount(mask.reshape(-1), minlength=3)[:3]
+    return tuple(float(c) / mask.size for c in counts)  # type: ignore[return-value]

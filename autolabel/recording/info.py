@@ -1,0 +1,96 @@
+"""What is in a recording: topics with types, counts, rates and time ranges, and their uses."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rosbags.interfaces.typing import Typesdict
+
+from autolabel.recording.reader import (
+    KIND_OPTIONS,
+    Recording,
+    RecordingReader,
+    group_recordings,
+    select_topic,
+)
+from autolabel.errors import BagError
+from autolabel.recording.gnss import HEADING_KINDS_BY_TYPE
+
+__all__ = ["RecordingSummary", "TopicSummary", "describe_recordings"]
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    """One topic: type, message count, first and last receive time (ns), and its use."""
+
+    name: str
+    msgtype: str
+    count: int
+    first_ns: int | None
+    last_ns: int | None
+    use: str
+    """'image', 'camera_info', 'fix', 'heading (<kind>)' or '' for topics autolabel ignores."""
+
+    @property
+    def rate_hz(self) -> float | None:
+        """Mean message rate, or None with fewer than two messages."""
+        if self.count < 2 or self.first_ns is None or self.last_ns is None:
+            return None
+        span = (self.last_ns - self.first_ns) / 1e9
+        return (self.count - 1) / span if span > 0 else None
+
+
+@dataclass(frozen=True)
+class RecordingSummary:
+    """One recording and what `autolabel extract` would pick from it."""
+
+    recording: Recording
+    topics: list[TopicSummary]
+    start_ns: int | None
+    end_ns: int | None
+    choice: dict[str, str] = field(default_factory=dict)
+    """Per use ('image', 'fix', 'heading'): the topic chosen automatically, or why none is."""
+
+
+def describe_recordings(
+    paths: Sequence[str | Path],
+    extra_types: Typesdict | None = None,
+    advance: Callable[[int], None] | None = None,
+) -> list[RecordingSummary]:
+    """Summarise each recording among `paths` (split files grouped into one).
+
+    Raises:
+        BagError: for a path that is not a readable recording.
+    """
+    out = []
+    for rec in group_recordings(paths):
+        with RecordingReader(rec, extra_types) as reader:
+            ranges = reader.time_ranges(advance)
+            topics = []
+            for t in reader.topics.values():
+                use = t.kind or ""
+                if use == "heading":
+                    use = f"heading ({HEADING_KINDS_BY_TYPE[t.msgtype]})"
+                first, last = ranges.get(t.name, (None, None))
+                topics.append(TopicSummary(t.name, t.msgtype, t.msgcount, first, last, use))
+            choice = {}
+            for kind in ("image", "fix", "heading"):
+                try:
+                    chosen = select_topic(rec, reader.topics, kind, None)
+                except BagError:
+                    names = [
+                        t.name for t in reader.topics.values() if t.kind == kind and t.msgcount
+                    ]
+                    chosen = f"choose one with {KIND_OPTIONS[kind]}: {', '.join(names)}"
+                default = "none (course over ground)" if kind == "heading" else "none"
+                choice[kind] = chosen or default
+        starts = [t.first_ns for t in topics if t.first_ns is not None]
+        ends = [t.last_ns for t in topics if t.last_ns is not None]
+        out.append(
+            RecordingSummary(
+                rec, topics, min(starts, default=None), max(ends, default=None), choice
+            )
+        )
+    return out

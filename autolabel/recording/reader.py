@@ -1,0 +1,291 @@
+"""Read ROS 1, ROS 2 and MCAP recordings as one time-ordered stream of decoded messages.
+
+rosbags' `AnyReader` reads ROS 1 bags (plain, bz2, lz4), ROS 2 bag folders and single
+`.db3` / `.mcap` files; ROS 1-encoded MCAP, which rosbags refuses, is read with `mcap` and its
+ROS 1 decoder. Several files of one drive (split bags) are one `Recording`. Only the
+connections asked for are read, message by message, so memory stays bounded.
+"""
+
+from __future__ import annotations
+
+import heapq
+import sqlite3
+import struct
+from collections.abc import Callable, Iterator, Sequence
+from types import TracebackType
+from typing import Any, NamedTuple
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap_ros1.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.interfaces.typing import Typesdict
+from rosbags.rosbag1 import ReaderError as Reader1Error
+from rosbags.rosbag2 import ReaderError as Reader2Error
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, TypesysError, get_typestore
+from rosbags.typesys.msg import normalize_msgtype
+
+from autolabel.errors import BagError
+from autolabel.recording.containers import Recording, container_of, group_recordings
+from autolabel.recording.topics import (
+    CAMERA_INFO_TYPE,
+    IMAGE_TYPES,
+    KIND_OPTIONS,
+    TopicInfo,
+    select_topic,
+    topic_kind,
+)
+
+__all__ = [
+    "CAMERA_INFO_TYPE",
+    "IMAGE_TYPES",
+    "KIND_OPTIONS",
+    "Message",
+    "Recording",
+    "RecordingReader",
+    "TopicInfo",
+    "container_of",
+    "group_recordings",
+    "select_topic",
+    "topic_kind",
+]
+
+_READ_ERRORS = (
+    AnyReaderError, Reader1Error, Reader2Error, McapError, sqlite3.Error, EOFError, struct.error,
+)  # fmt: skip
+
+
+class Message(NamedTuple):
+    """One message, decoded; `msg` is None and `error` says why when it cannot be decoded."""
+
+    topic: str
+    msgtype: str
+    receive_ns: int
+    msg: Any
+    error: str | None = None
+
+
+class RecordingReader:
+    """Topics and decoded messages of one `Recording`; use as a context manager.
+
+    Args:
+        recording: The recording to read.
+        extra_types: Message definitions for ROS 2 bags that carry none (`--msg-dir`).
+    """
+
+    def __init__(self, recording: Recording, extra_types: Typesdict | None = None) -> None:
+        self.recording = recording
+        self.extra_types = extra_types or {}
+        self._any: AnyReader | None = None
+        self._mcap_files: list[Any] = []
+        self._mcap_readers: list[Any] = []
+        self.topics: dict[str, TopicInfo] = {}
+        self.start_ns = 0
+        """Receive time of the recording's first message (ns)."""
+
+    def _error(self, err: BaseException, doing: str) -> BagError:
+        hint = {
+            "ros1": "if it was cut short, run 'rosbag reindex' on it",
+            "ros1-mcap": "if it was cut short, run 'mcap recover' on it",
+            "ros2": "if it was cut short, repair it ('mcap recover' for .mcap, "
+            "sqlite3's .recover for .db3)",
+        }[self.recording.container]
+        if self.recording.container == "ros2":
+            suffixes = {p.suffix for p in self.recording.paths}
+            storage = {s for s in (".mcap", ".db3") if s in suffixes}
+            if storage == {".mcap"}:
+                hint = "if it was cut short, repair it with 'mcap recover'"
+            elif storage == {".db3"}:
+                hint = "if it was cut short, repair it with sqlite3's .recover"
+        detail = str(err).strip().rstrip(".") or type(err).__name__
+        return BagError(f"{self.recording}: cannot {doing} ({detail}); {hint}")
+
+    def __enter__(self) -> RecordingReader:
+        try:
+            if self.recording.container == "ros1-mcap":
+                self._open_mcap()
+            else:
+                self._open_rosbags()
+        except (*_READ_ERRORS, TypesysError, KeyError) as err:
+            self.close()
+            raise self._error(err, "open the recording") from err
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close every file."""
+        if self._any is not None:
+            any_reader, self._any = self._any, None
+            if any_reader.stack is not None:
+                any_reader.close()
+        for f in self._mcap_files:
+            f.close()
+        self._mcap_files, self._mcap_readers = [], []
+
+    def _open_rosbags(self) -> None:
+        ros1 = self.recording.container == "ros1"
+        default = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.LATEST)
+        if self.extra_types:
+            default.register(self.extra_types)
+        reader = AnyReader(list(self.recording.paths), default_typestore=default)
+        reader.open()
+        self._any = reader
+        self.start_ns = reader.start_time if reader.message_count else 0
+        for name, info in reader.topics.items():
+            if info.msgtype is not None:
+                self.topics[name] = TopicInfo(name, info.msgtype, info.msgcount)
+        if self.extra_types:
+            # Bags that carry definitions ignore the default typestore; add --msg-dir types.
+            missing = {
+                k: v for k, v in self.extra_types.items() if k not in reader.typestore.fielddefs
+            }
+            if missing:
+                reader.typestore.register(missing)
+
+    def _open_mcap(self) -> None:
+        counts: dict[str, int] = {}
+        types: dict[str, str] = {}
+        starts: list[int] = []
+        for path in self.recording.paths:
+            f = path.open("rb")
+            self._mcap_files.append(f)
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                raise McapError("no summary section")
+            self._mcap_readers.append(reader)
+            if summary.statistics.message_count:
+                starts.append(summary.statistics.message_start_time)
+            for cid, channel in summary.channels.items():
+                schema = summary.schemas.get(channel.schema_id)
+                msgtype = normalize_msgtype(schema.name) if schema else "(no schema)"
+                types[channel.topic] = msgtype
+                n = summary.statistics.channel_message_counts.get(cid, 0)
+                counts[channel.topic] = counts.get(channel.topic, 0) + n
+        self.topics = {t: TopicInfo(t, types[t], counts[t]) for t in sorted(types)}
+        self.start_ns = min(starts, default=0)
+
+    def topic(self, name: str) -> TopicInfo:
+        """Return one topic, or raise BagError listing the topics there are."""
+        if name not in self.topics:
+            listing = ", ".join(f"{t.name} ({t.msgtype})" for t in self.topics.values())
+            raise BagError(f"{self.recording}: no topic {name!r}; topics: {listing or 'none'}")
+        return self.topics[name]
+
+    def check_decodable(self, name: str) -> None:
+        """Raise BagError when the messages of topic `name` cannot be decoded."""
+        info = self.topic(name)
+        if self._any is not None and info.msgtype not in self._any.typestore.fielddefs:
+            raise BagError(
+                f"{self.recording}: topic {name} has type {info.msgtype}, whose definition the "
+                "recording does not carry; give its .msg files with --msg-dir DIR"
+            )
+
+    def messages(self, topics: Sequence[str]) -> Iterator[Message]:
+        """Yield the messages of `topics` in receive-time order, decoded.
+
+        A message that does not decode is yielded with `msg=None` and the reason in `error`;
+        a container that cannot be read any further raises BagError.
+        """
+        for name in topics:
+            self.check_decodable(name)
+        try:
+            if self._any is not None:
+                yield from self._rosbags_messages(topics)
+            else:
+                yield from self._mcap_messages(topics)
+        except _READ_ERRORS as err:
+            raise self._error(err, "read messages") from err
+
+    def _rosbags_messages(self, topics: Sequence[str]) -> Iterator[Message]:
+        reader = self._any
+        assert reader is not None
+        wanted = set(topics)
+        connections = [c for c in reader.connections if c.topic in wanted]
+        if not connections:
+            return
+        for conn, t, raw in reader.messages(connections=connections):
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+            except (AnyReaderError, SerdeError, ValueError, IndexError, UnicodeDecodeError) as err:
+                yield Message(conn.topic, conn.msgtype, t, None, str(err) or type(err).__name__)
+                continue
+            yield Message(conn.topic, conn.msgtype, t, msg)
+
+    def _mcap_messages(self, topics: Sequence[str]) -> Iterator[Message]:
+        factory = DecoderFactory()
+        streams = []
+        for reader in self._mcap_readers:
+            decoders: dict[int, Callable[[bytes], Any] | None] = {}
+
+            def stream(r: Any = reader, d: dict[int, Any] = decoders) -> Iterator[Message]:
+                for schema, channel, record in r.iter_messages(topics=list(topics)):
+                    msgtype = normalize_msgtype(schema.name) if schema else "(no schema)"
+                    try:
+                        if channel.id not in d:
+                            d[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                        decoder = d[channel.id]
+                        if decoder is None:
+                            raise ValueError(
+                                f"no ROS 1 decoder for encoding {channel.message_encoding!r}"
+                            )
+                        msg = decoder(record.data)
+                    except Exception as err:  # genpy raises anything on bad bytes
+                        yield Message(
+                            channel.topic,
+                            msgtype,
+                            record.log_time,
+                            None,
+                            str(err) or type(err).__name__,
+                        )
+                        continue
+                    yield Message(channel.topic, msgtype, record.log_time, msg)
+
+            streams.append(stream())
+        yield from heapq.merge(*streams, key=lambda m: m.receive_ns)
+
+    def time_ranges(
+        self, advance: Callable[[int], None] | None = None
+    ) -> dict[str, tuple[int, int]]:
+        """Return (first, last) receive time (ns) of every topic with messages.
+
+        ROS 1 bags answer from their index; other containers are scanned without decoding.
+        """
+        ranges: dict[str, tuple[int, int]] = {}
+
+        def note(topic: str, t: int) -> None:
+            lo, hi = ranges.get(topic, (t, t))
+            ranges[topic] = (min(lo, t), max(hi, t))
+
+        try:
+            if self._any is not None and self.recording.container == "ros1":
+                for reader in self._any.readers:
+                    for conn in reader.connections:
+                        index = reader.indexes.get(conn.id, [])  # type: ignore[union-attr]
+                        if index:
+                            note(conn.topic, index[0].time)
+                            note(conn.topic, index[-1].time)
+                            if advance:
+                                advance(len(index))
+            elif self._any is not None:
+                for conn, t, _ in self._any.messages():
+                    note(conn.topic, t)
+                    if advance:
+                        advance(1)
+            else:
+                for reader in self._mcap_readers:
+                    for _, channel, record in reader.iter_messages(log_time_order=False):
+                        note(channel.topic, record.log_time)
+                        if advance:
+                            advance(1)
+        except _READ_ERRORS as err:
+            raise self._error(err, "read messages") from err
+        return ranges

@@ -1,0 +1,1 @@
+"""The pipeline's stages over a dataset folder: extract, fieldmap, project, views, preview."""

@@ -1,0 +1,1 @@
+"""The extract stage: recordings in, frames with synchronised base poses out."""

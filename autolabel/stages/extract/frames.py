@@ -1,0 +1,170 @@
+"""The extract stage's frame pass: stream image messages, place them, store the kept ones."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from autolabel.recording.reader import Recording, RecordingReader
+from autolabel.dataset.manifest import Dataset, write_bytes
+from autolabel.recording.frames import CorruptFrame, compressed_frame, raw_frame, raw_stored_as
+from autolabel.geo import LocalFrame
+from autolabel.recording.gnss import header_stamp_ns
+from autolabel.sync.track import PLAUSIBLE_OFFSET_S, Track
+
+__all__ = ["Selection", "write_frames"]
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which frames to keep (see `ExtractOptions`)."""
+
+    start: float | None = None
+    end: float | None = None
+    stride: int = 1
+    every_time: float | None = None
+    every_distance: float | None = None
+    clock: str = "auto"
+
+
+def write_frames(
+    reader: RecordingReader,
+    ds: Dataset,
+    topic: str,
+    track: Track,
+    frame: LocalFrame,
+    options: Selection,
+    dropped: Counter[str],
+    emit: Callable[[dict[str, Any]], None],
+    advance: Callable[[int], None] | None = None,
+) -> int:
+    """Stream the frames of `topic`, store each one kept, `emit` its frames.parquet row.
+
+    Returns the number of frames kept.
+
+    Frames are dropped (counted in `dropped` by reason) outside the time window, by stride,
+    when the message does not decode, for an implausible or repeated stamp, without a pose,
+    by the time/distance subsampling, and when the image itself is corrupt, in that order.
+    A frame file that exists already (a resumed run) is not decoded or written again.
+    """
+    rec = reader.recording
+    traj = track.trajectory
+    assert traj is not None
+    start0 = reader.start_ns
+    lo = None if options.start is None else start0 + round(options.start * 1e9)
+    hi = None if options.end is None else start0 + round(options.end * 1e9)
+    kept = 0
+    seen: set[int] = set()
+    last_t: int | None = None
+    last_xy: tuple[float, float] | None = None
+    prev_stamp = -1
+    out_of_order = 0
+    for index, m in enumerate(reader.messages([topic])):
+        if advance:
+            advance(1)
+        if (lo is not None and m.receive_ns < lo) or (hi is not None and m.receive_ns > hi):
+            dropped["outside_time_window"] += 1
+            continue
+        if index % options.stride:
+            dropped["stride"] += 1
+            continue
+        if m.msg is None:
+            dropped["corrupt_message"] += 1
+            continue
+        stamp = m.receive_ns
+        if track.clock == "header":
+            stamp = header_stamp_ns(m.msg) or 0
+            if options.clock == "auto" and abs(stamp - m.receive_ns) > PLAUSIBLE_OFFSET_S * 1e9:
+                dropped["implausible_stamp"] += 1
+                continue
+        if stamp < prev_stamp:
+            out_of_order += 1
+        prev_stamp = max(prev_stamp, stamp)
+        if stamp in seen:
+            dropped["duplicate_stamp"] += 1
+            continue
+        pose = traj.pose_at([stamp])
+        if pose.reason[0]:
+            dropped[str(pose.reason[0])] += 1
+            continue
+        x, y, z = (float(v) for v in pose.xyz[0])
+        if options.every_time and last_t is not None and stamp - last_t < options.every_time * 1e9:
+            dropped["every_time"] += 1
+            continue
+        if (
+            options.every_distance
+            and last_xy is not None
+            and math.hypot(x - last_xy[0], y - last_xy[1]) < options.every_distance
+        ):
+            dropped["every_distance"] += 1
+            continue
+        frame_id = f"{rec.name}-{index:06d}"
+        try:
+            stored = _store(ds, rec, frame_id, m.msg)
+        except CorruptFrame:
+            dropped["corrupt_image"] += 1
+            continue
+        seen.add(stamp)
+        last_t, last_xy = stamp, (x, y)
+        lat, lon, alt = (float(v) for v in frame.to_wgs84(pose.xyz)[0])
+        roll, pitch = float(pose.roll[0]), float(pose.pitch[0])
+        measured = [n for n, v in (("roll", roll), ("pitch", pitch)) if math.isfinite(v)]
+        kept += 1
+        emit(
+            {
+                "frame_id": frame_id,
+                "recording": rec.name,
+                "topic": topic,
+                "index": index,
+                "stamp_ns": stamp,
+                "receive_ns": m.receive_ns,
+                "clock": track.clock,
+                **stored,
+                "lat_deg": lat,
+                "lon_deg": lon,
+                "alt_m": alt,
+                "x_m": x,
+                "y_m": y,
+                "z_m": z,
+                "roll_deg": math.degrees(roll) if math.isfinite(roll) else 0.0,
+                "pitch_deg": math.degrees(pitch) if math.isfinite(pitch) else 0.0,
+                "yaw_deg": math.degrees(float(pose.yaw[0])),
+                "attitude": ",".join([*measured, "yaw"]),
+                "fix_status": int(pose.fix_status[0]),
+                "horizontal_std_m": float(pose.horizontal_std[0]),
+                "gap_s": float(pose.gap_s[0]),
+                "heading_gap_s": float(pose.heading_gap_s[0]),
+                "heading_source": track.heading_source,
+            }
+        )
+    if out_of_order:
+        track.notes.append(f"{rec.name}: {out_of_order} frames arrived out of stamp order (kept)")
+    return kept
+
+
+def _store(ds: Dataset, rec: Recording, frame_id: str, msg: Any) -> dict[str, Any]:
+    """Write a frame's file unless it exists (a resumed run); return its table columns."""
+    if hasattr(msg, "format"):
+        frame = compressed_frame(str(msg.format), bytes(memoryview(msg.data)))
+    else:
+        relative = f"frames/{rec.name}/{frame_id}.png"
+        encoding = str(msg.encoding)
+        if ds.path(relative).is_file():
+            return {
+                "image_path": relative, "width": int(msg.width), "height": int(msg.height),
+                "encoding": encoding, "stored_as": raw_stored_as(encoding),
+            }  # fmt: skip
+        frame = raw_frame(
+            int(msg.width), int(msg.height), encoding, int(msg.step), msg.data,
+            bool(msg.is_bigendian),
+        )  # fmt: skip
+    relative = f"frames/{rec.name}/{frame_id}{frame.ext}"
+    if not ds.path(relative).is_file():
+        write_bytes(ds.path(relative), frame.data)
+    return {
+        "image_path": relative, "width": frame.width, "height": frame.height,
+        "encoding": frame.encoding, "stored_as": frame.stored_as,
+    }  # fmt: skip

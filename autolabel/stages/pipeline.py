@@ -1,0 +1,178 @@
+"""The whole chain in one call: extract -> fieldmap -> project -> views -> preview.
+
+`run(rig, recordings, out, options)` calls each stage's library function in turn on one
+dataset folder. Every stage resumes by itself (work already done with the same parameters is
+kept), so running the chain again after an interruption finishes only what is missing. The
+options (a `[pipeline]` table of the rig or of a separate TOML file) are described and
+checked in `autolabel.stages.options`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from autolabel.dataset.manifest import Dataset
+from autolabel.stages.extract.stage import ExtractOptions, extract
+from autolabel.field.fieldmap import DEFAULT_WINDOW
+from autolabel.stages.fieldmap import Geometry, make_fieldmap
+from autolabel.stages.options import (
+    STAGES,
+    PipelineError,
+    PipelineOptions,
+    load_options,
+    option_names,
+    parse_options,
+    rig_options,
+)
+from autolabel.stages.preview import write_contact_sheet, write_video
+from autolabel.stages.project import project_dataset
+from autolabel.rig import Rig
+from autolabel.stages.views import Sampling, preset, views_dataset
+
+__all__ = [
+    "STAGES",
+    "PipelineError",
+    "PipelineOptions",
+    "PipelineResult",
+    "Progress",
+    "load_options",
+    "option_names",
+    "parse_options",
+    "rig_options",
+    "run",
+]
+FIELD_MAP = "field.geojson"
+FIELD_PLOT = "field.png"
+CONTACT_SHEET = "contact_sheet.png"
+
+Advance = Callable[[int], None]
+Progress = Callable[[str, int | None], contextlib.AbstractContextManager[Advance]]
+"""A progress factory: (stage name, total units or None) -> a context yielding `advance`."""
+
+
+@dataclass
+class PipelineResult:
+    """What `run` did: each stage's summary, and where the outputs are."""
+
+    dataset: Path
+    summaries: dict[str, Any] = field(default_factory=dict)
+    outputs: dict[str, Path] = field(default_factory=dict)
+
+
+@contextlib.contextmanager
+def _no_progress(name: str, total: int | None) -> Iterator[Advance]:
+    def advance(n: int = 1) -> None:
+        pass
+
+    yield advance
+
+
+def run(
+    rig: Rig,
+    recordings: Sequence[str | Path],
+    out: str | Path,
+    options: PipelineOptions | None = None,
+    *,
+    overwrite: bool = False,
+    command_line: str | None = None,
+    progress: Progress | None = None,
+    on_stage: Callable[[str, Any], None] | None = None,
+) -> PipelineResult:
+    """Run the chain of stages on recordings into the dataset folder `out`.
+
+    Args:
+        rig: The robot (`load_rig`).
+        recordings: Recording paths, as for `autolabel extract`.
+        out: The dataset folder.
+        options: Stages, survey and per-stage options; default `rig_options(rig)`.
+        overwrite: Let the stages replace work done with other parameters.
+        command_line: Recorded in the manifest by the extract stage.
+        progress: Progress bar factory (see `Progress`); none by default.
+        on_stage: Called with (stage name, summary) when a stage finishes.
+
+    Raises:
+        AutolabelError: from any stage, naming the file, topic or option to fix.
+    """
+    options = options or rig_options(rig)
+    bar = progress or _no_progress
+    done = on_stage or (lambda name, summary: None)
+    root = Path(out)
+    jobs = options.jobs or 1
+    result = PipelineResult(root)
+    survey = options.field
+    if "extract" in options.stages:
+        opts = ExtractOptions(field=str(survey) if survey else None, **options.of("extract"))
+        with bar("extract", None) as advance:
+            summary: Any = extract(
+                recordings,
+                root,
+                rig,
+                opts,
+                overwrite=overwrite,
+                command_line=command_line,
+                advance=advance,
+            )
+        result.summaries["extract"] = summary
+        done("extract", summary)
+    if "fieldmap" in options.stages:
+        fo = options.of("fieldmap")
+        plot = root / FIELD_PLOT if fo.pop("plot", True) else None
+        window = fo.pop("window", DEFAULT_WINDOW)
+        with bar("fieldmap", 5) as advance:
+            summary = make_fieldmap(
+                survey,
+                root / FIELD_MAP,
+                dataset=root,
+                from_track=None if survey else root,
+                geometry=Geometry(**fo),
+                rig=rig.field,
+                window=window,
+                plot=plot,
+                advance=advance,
+            )
+        result.outputs["field"] = root / FIELD_MAP
+        if plot:
+            result.outputs["field_plot"] = plot
+        result.summaries["fieldmap"] = summary
+        done("fieldmap", summary)
+    n_frames = Dataset(root).frame_count()
+    if "project" in options.stages:
+        with bar("project", n_frames) as advance:
+            summary = project_dataset(
+                root,
+                jobs=jobs,
+                advance=advance,
+                overwrite=overwrite,
+                **options.of("project"),
+            )
+        result.outputs["masks"] = root / "masks"
+        result.summaries["project"] = summary
+        done("project", summary)
+    if "views" in options.stages:
+        vo = options.of("views")
+        name, exact = vo.pop("preset", None), vo.pop("exact", False)
+        sampling = preset(name, **vo) if name else Sampling(**vo)
+        with bar("views", n_frames) as advance:
+            summary = views_dataset(
+                root, sampling, exact=exact, jobs=jobs, advance=advance, overwrite=overwrite
+            )
+        result.outputs["views"] = root / "views"
+        result.summaries["views"] = summary
+        done("views", summary)
+    if "preview" in options.stages:
+        po = options.of("preview")
+        video, fps = po.pop("video", None), po.pop("fps", 5.0)
+        sheet = write_contact_sheet(root, root / CONTACT_SHEET, **po)
+        result.outputs["contact_sheet"] = sheet
+        summary = {"contact_sheet": sheet}
+        if video:
+            with bar("video", n_frames) as advance:
+                summary["frames"] = write_video(root, root / video, fps=fps, advance=advance)
+            result.outputs["video"] = summary["video"] = root / video
+        result.summaries["preview"] = summary
+        done("preview", summary)
+    return result

@@ -1,0 +1,281 @@
+"""Look at a dataset: a contact sheet of frames and views with their labels, or a video.
+
+The contact sheet is a grid of frames with their masks laid over them (crop green, lane
+magenta), then a grid of virtual views, each with an arrow along the row direction its
+`row_angle_deg` gives and its class. The video shows every frame of the drive with its
+overlay, in recording order.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pyarrow as pa
+from numpy.typing import NDArray
+
+from autolabel.dataset.manifest import FRAMES, VIEWS, Dataset, encode_png, read_png, write_bytes
+from autolabel.errors import AutolabelError
+from autolabel.field.ground import CROP, LANE
+
+Image = NDArray[np.uint8]
+
+PALETTE = {CROP: (60, 210, 60), LANE: (200, 60, 220)}
+"""BGR overlay colour of each label id."""
+
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+_FOURCC = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG"}
+
+
+class PreviewError(AutolabelError):
+    """A preview cannot be made (nothing to show, or an output format OpenCV cannot write)."""
+
+
+def to_bgr8(image: NDArray[Any]) -> Image:
+    """Return a decoded image as 8-bit BGR: grey is expanded, 16-bit scaled, alpha dropped."""
+    if image.dtype == np.uint16:
+        image = (image >> 8).astype(np.uint8)
+    elif image.dtype != np.uint8:
+        image = np.clip(image, 0, 255).astype(np.uint8)
+    if image.ndim == 2:
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
+    if image.shape[2] == 4:
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGRA2BGR), dtype=np.uint8)
+    return np.asarray(image, dtype=np.uint8)
+
+
+def overlay(image: Image, mask: NDArray[np.uint8], alpha: float = 0.45) -> Image:
+    """Return `image` (BGR) with labelled pixels of `mask` (same size) tinted by class."""
+    if mask.shape[:2] != image.shape[:2]:
+        raise PreviewError(f"mask of size {mask.shape[:2]} does not fit image {image.shape[:2]}")
+    lut = np.zeros((256, 3), dtype=np.float32)
+    for label, colour in PALETTE.items():
+        lut[label] = colour
+    tint = lut[mask]
+    labelled = (mask > 0)[..., None]
+    mixed = image.astype(np.float32) * (1 - alpha) + tint * alpha
+    return np.where(labelled, mixed, image).astype(np.uint8)
+
+
+def _text(image: Image, text: str, org: tuple[int, int], scale: float = 0.45) -> None:
+    """Draw legible text: white over a dark shadow (an outline would widen the glyphs)."""
+    x, y = org
+    for dx, dy in ((1, 1), (-1, 1), (1, -1), (-1, -1)):
+        cv2.putText(image, text, (x + dx, y + dy), _FONT, scale, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(image, text, org, _FONT, scale, (255, 255, 255), 1, cv2.LINE_AA)
+
+
+def _name(row: dict[str, Any]) -> str:
+    """Return a frame's caption: its id, prefixed by its recording unless the id holds it."""
+    rec, fid = str(row.get("recording") or ""), str(row.get("frame_id", ""))
+    return fid if not rec or fid.startswith(rec) else f"{rec} {fid}"
+
+
+def _fit(image: Image, width: int) -> Image:
+    h, w = image.shape[:2]
+    height = max(1, round(h * width / w))
+    return np.asarray(cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA), np.uint8)
+
+
+def _labelled(ds: Dataset, row: dict[str, Any]) -> Image:
+    """Return the row's image with its mask laid over it (when it has one)."""
+    image = to_bgr8(read_png(ds.path(row["image_path"])))
+    mask_path = row.get("mask_path")
+    if mask_path:
+        image = overlay(image, read_png(ds.path(mask_path)))
+    return image
+
+
+def _pick(n_rows: int, n: int) -> list[int]:
+    """Return up to `n` indices spread evenly over `n_rows` rows."""
+    if n_rows <= n:
+        return list(range(n_rows))
+    return [round(i) for i in np.linspace(0, n_rows - 1, n)]
+
+
+def _frame_tile(ds: Dataset, row: dict[str, Any], width: int) -> Image:
+    tile = _fit(_labelled(ds, row), width)
+    _text(tile, _name(row), (6, 18))
+    off, err = row.get("lateral_offset_m"), row.get("heading_error_deg")
+    if off is not None and err is not None and not (math.isnan(off) or math.isnan(err)):
+        _text(tile, f"offset {off:+.2f} m  heading {err:+.1f} deg", (6, tile.shape[0] - 8))
+    return tile
+
+
+def _view_tile(ds: Dataset, row: dict[str, Any], width: int) -> Image:
+    tile = _fit(_labelled(ds, row), width)
+    h, w = tile.shape[:2]
+    angle = row.get("row_angle_deg")
+    if angle is not None and not math.isnan(angle):
+        a = math.radians(angle)
+        length = 0.55 * h
+        start = (w // 2, h - 6)
+        end = (round(w / 2 - length * math.sin(a)), round(h - 6 - length * math.cos(a)))
+        cv2.arrowedLine(tile, start, end, (0, 0, 0), 5, cv2.LINE_AA, tipLength=0.2)
+        cv2.arrowedLine(tile, start, end, (0, 230, 255), 2, cv2.LINE_AA, tipLength=0.2)
+        _text(tile, f"{row.get('class') or '-'} {angle:+.1f}", (4, 16), 0.42)
+    else:
+        _text(tile, "no row angle", (4, 16), 0.42)
+    _text(tile, f"yaw {row.get('yaw_deg', 0.0):+.0f}", (4, h - 8), 0.38)
+    return tile
+
+
+def _grid(tiles: list[Image], columns: int, width: int) -> Image:
+    """Return the tiles (equal width) in rows of `columns`, padded to a common row height."""
+    rows = []
+    for i in range(0, len(tiles), columns):
+        chunk = tiles[i : i + columns]
+        height = max(t.shape[0] for t in chunk)
+        row = np.zeros((height, columns * width, 3), dtype=np.uint8)
+        for j, t in enumerate(chunk):
+            row[: t.shape[0], j * width : j * width + t.shape[1]] = t
+        rows.append(row)
+    return np.vstack(rows)
+
+
+def _banner(text: str, width: int, height: int = 28) -> Image:
+    bar = np.full((height, width, 3), 40, dtype=np.uint8)
+    _text(bar, text, (8, height - 9), 0.5)
+    x = width - 180
+    for label, name in ((CROP, "crop"), (LANE, "lane")):
+        cv2.rectangle(bar, (x, 8), (x + 14, height - 8), PALETTE[label], -1)
+        _text(bar, name, (x + 20, height - 9), 0.5)
+        x += 85
+    return bar
+
+
+def _rows(table: pa.Table) -> list[dict[str, Any]]:
+    rows: list[dict[str, Any]] = table.to_pylist()
+    return rows
+
+
+def _frame_rows(ds: Dataset) -> list[dict[str, Any]]:
+    table = ds.read(FRAMES)
+    keys = [k for k in ("recording", "stamp_ns") if k in table.column_names]
+    if keys:
+        table = table.sort_by([(k, "ascending") for k in keys])
+    return _rows(table)
+
+
+def contact_sheet(
+    dataset: str | Path, *, frames: int = 8, views: int = 12, columns: int = 4, width: int = 1280
+) -> Image:
+    """Return a contact sheet (BGR) of a dataset: frames with overlays, then views with arrows.
+
+    Args:
+        dataset: the dataset folder.
+        frames: frames to show, spread evenly over the drive (those with masks when any).
+        views: virtual views to show, spread evenly (none when the views stage has not run).
+        columns: frames per row; views use twice as many columns.
+        width: sheet width in pixels.
+    """
+    ds = Dataset(dataset)
+    ds.manifest()
+    rows = _frame_rows(ds)
+    masked = [r for r in rows if r.get("mask_path")]
+    chosen = [(masked or rows)[i] for i in _pick(len(masked or rows), frames)]
+    if not chosen:
+        raise PreviewError(f"{ds.root}: the dataset holds no frames to show")
+    tile_w = width // columns
+    parts = [
+        _banner(f"{ds.root.name}: {len(rows)} frames, {len(masked)} with masks", width),
+        _grid([_frame_tile(ds, r, tile_w) for r in chosen], columns, tile_w),
+    ]
+    if ds.path(VIEWS).is_file() and views > 0:
+        vrows = _rows(ds.read(VIEWS))
+        picked = [vrows[i] for i in _pick(len(vrows), views)]
+        if picked:
+            view_w = width // (2 * columns)
+            parts.append(_banner(f"{len(vrows)} views: row angle (arrow) and class", width))
+            parts.append(_grid([_view_tile(ds, r, view_w) for r in picked], 2 * columns, view_w))
+    return np.vstack([_pad(p, width) for p in parts])
+
+
+def _pad(image: Image, width: int) -> Image:
+    if image.shape[1] == width:
+        return image
+    out = np.zeros((image.shape[0], width, 3), dtype=np.uint8)
+    out[:, : image.shape[1]] = image
+    return out
+
+
+def write_contact_sheet(
+    dataset: str | Path, out: str | Path, *, bits: int = 8, **options: Any
+) -> Path:
+    """Write `contact_sheet(dataset, **options)` as a PNG atomically and return its path.
+
+    `bits` < 8 keeps that many bits of each colour channel (rounded to the middle of its
+    step), which makes the PNG of noisy field images several times smaller, e.g. for a web
+    page.
+    """
+    if not 1 <= bits <= 8:
+        raise PreviewError(f"bits per channel must be in 1..8, got {bits}")
+    sheet = contact_sheet(dataset, **options)
+    if bits < 8:
+        drop = 8 - bits
+        sheet = (((sheet >> drop) << drop) | (1 << (drop - 1))).astype(np.uint8)
+    write_bytes(out, encode_png(sheet))
+    return Path(out)
+
+
+def write_video(
+    dataset: str | Path,
+    out: str | Path,
+    *,
+    fps: float = 5.0,
+    width: int | None = None,
+    advance: Callable[[int], None] | None = None,
+) -> int:
+    """Render every frame of a dataset with its overlay into a video; return the frame count.
+
+    The container follows the suffix: `.mp4` (MPEG-4 part 2, `mp4v`, which every OpenCV wheel
+    can write) or `.avi` (Motion JPEG).
+
+    Args:
+        dataset: the dataset folder.
+        out: the video file to write.
+        fps: frames per second of the video.
+        width: video width in pixels (default: the frames' own width).
+        advance: progress callback, called once per frame.
+    """
+    ds = Dataset(dataset)
+    ds.manifest()
+    out = Path(out)
+    fourcc = _FOURCC.get(out.suffix.lower())
+    if fourcc is None:
+        raise PreviewError(f"{out}: unsupported video type; use .mp4 or .avi")
+    rows = _frame_rows(ds)
+    if not rows:
+        raise PreviewError(f"{ds.root}: the dataset holds no frames to show")
+    writer = None
+    tmp = out.with_name(f".{out.stem}.part{out.suffix}")
+    size = (0, 0)
+    try:
+        for row in rows:
+            image = _labelled(ds, row)
+            if writer is None:
+                w = width or image.shape[1]
+                h = round(image.shape[0] * w / image.shape[1])
+                size = (w - w % 2, h - h % 2)  # most codecs want even sizes
+                out.parent.mkdir(parents=True, exist_ok=True)
+                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter.fourcc(*fourcc), fps, size)
+                if not writer.isOpened():
+                    raise PreviewError(f"{out}: OpenCV cannot write {fourcc!r} video here")
+            frame = np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
+            _text(frame, _name(row), (8, 20))
+            writer.write(frame)
+            if advance:
+                advance(1)
+        assert writer is not None
+        writer.release()
+        writer = None
+        tmp.replace(out)
+    finally:
+        if writer is not None:
+            writer.release()
+        tmp.unlink(missing_ok=True)
+    return len(rows)

@@ -1,0 +1,392 @@
+"""The project stage: a label mask for every posed frame of a dataset, in parallel, resumably.
+
+Per frame the work is one pure function of the frame's pose (`frame_mask`); worker processes
+each hold the camera's `Projector` and the field map, built once. Masks are written as PNG
+(uint8 ids, the frame's size) to `masks/<recording>/<frame_id>.png` atomically, so a mask
+that exists is complete. frames.parquet gains `mask_path`, the label fractions and the
+row-relative pose columns of the field map; the stage's parameters go into dataset.json.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import multiprocessing
+import signal
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import cv2
+import numpy as np
+import pyarrow as pa
+
+from autolabel.camera.base import CameraModel
+from autolabel.camera.formats import load_camera
+from autolabel.dataset.manifest import (
+    FRAMES,
+    Dataset,
+    FramePoses,
+    float_column,
+    read_png,
+    remove_temporaries,
+    replace_columns,
+    write_bytes,
+    write_png,
+)
+from autolabel.errors import AutolabelError, ProjectError
+from autolabel.field.geometry import DEFAULT_CROP_FRACTION
+from autolabel.field.io import check_track, row_pose_columns
+from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
+from autolabel.stages.fieldmap import dataset_field
+from autolabel.field.ground import Ground, StraightRows, planar_pose
+from autolabel.stages.preview import overlay as tint
+from autolabel.stages.preview import to_bgr8
+from autolabel.label.project import Mask, Projector, label_fractions, label_image
+from autolabel.transform import Rigid, camera_mount
+
+STAGE = "project"
+GEOMETRIES = ("local", "map")
+FRACTION_COLUMNS = ("background_fraction", "crop_fraction", "lane_fraction")
+
+
+class Pose(NamedTuple):
+    """A frame's base pose in the dataset's local frame: metres and radians (ENU yaw)."""
+
+    x: float
+    y: float
+    yaw: float
+    roll: float = 0.0
+    pitch: float = 0.0
+
+
+class Task(NamedTuple):
+    """One frame's work: where its files are and its pose."""
+
+    row: int
+    """The frame's row in frames.parquet."""
+    pose: Pose
+    image: Path
+    mask: Path
+    overlay: Path | None
+    reuse: bool
+    """The mask exists and is up to date: only read it back for its fractions."""
+
+
+def dataset_camera(ds: Dataset) -> tuple[CameraModel, Rigid, dict[str, Any]]:
+    """Return a dataset's camera model, `T_base_camera` and manifest camera entry."""
+    entry: dict[str, Any] = ds.manifest().get("camera") or {}
+    try:
+        intrinsics = ds.path(entry["intrinsics"])
+        xyz = [float(a) for a in entry["xyz"]]
+        rpy = [math.radians(float(a)) for a in entry["rpy_deg"]]
+    except (KeyError, TypeError, ValueError) as err:
+        raise ProjectError(
+            f"{ds.manifest_path}: no usable 'camera' entry (intrinsics, xyz, rpy_deg); "
+            "re-run 'autolabel extract' with a rig file whose [camera] places the camera"
+        ) from err
+    if not xyz[2] > 0:
+        raise ProjectError(
+            f"{ds.manifest_path}: camera z {xyz[2]} m: the camera must be above the ground; "
+            "fix [camera].xyz in the rig and re-run 'autolabel extract'"
+        )
+    camera = load_camera(intrinsics)
+    if entry.get("max_incidence_deg") is not None:
+        # The rig's image circle narrows the valid region the calibration itself allows.
+        limit = math.radians(float(entry["max_incidence_deg"]))
+        camera = dataclasses.replace(camera, max_incidence=limit)
+    return camera, camera_mount(xyz, rpy), entry
+
+
+def ground_for(fmap: FieldMap, pose: Pose, params: dict[str, Any]) -> Ground:
+    """Return the ground a frame's camera sees: the field map's, tilted by the attitude."""
+    ground = fmap.ground(
+        pose.x,
+        pose.y,
+        pose.yaw,
+        geometry=params["geometry"],
+        extent=params["extent_m"],
+        window=params["window_m"],
+    )
+    if not params["attitude"]:
+        return ground
+    tilt = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [pose.roll, pose.pitch, 0.0])
+    return Ground(ground.T_ground_base @ tilt, ground.labeller)
+
+
+def frame_mask(
+    projector: Projector, T_base_camera: Rigid, fmap: FieldMap, pose: Pose, params: dict[str, Any]
+) -> Mask:
+    """Return one frame's (H, W) uint8 mask: a pure function of its pose."""
+    ground = ground_for(fmap, pose, params)
+    return projector.label(ground.T_ground_base @ T_base_camera, ground.labeller)
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init(
+    camera: CameraModel, T_base_camera: Rigid, fmap: FieldMap, params: dict[str, Any]
+) -> None:
+    cv2.setNumThreads(1)
+    _WORKER.update(
+        projector=Projector(camera, T_base_camera), mount=T_base_camera, field=fmap, params=params
+    )
+
+
+def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
+    if task.reuse:
+        return task.row, label_fractions(read_png(task.mask))
+    w = _WORKER
+    mask = frame_mask(w["projector"], w["mount"], w["field"], task.pose, w["params"])
+    write_png(task.mask, mask)
+    if task.overlay is not None:
+        image = to_bgr8(read_png(task.image))
+        _, jpg = cv2.imencode(".jpg", tint(image, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        write_bytes(task.overlay, jpg.tobytes())
+    return task.row, label_fractions(mask)
+
+
+def run_tasks(
+    tasks: Sequence[Any],
+    work: Callable[[Any], Any],
+    init: Callable[..., None],
+    initargs: tuple[Any, ...],
+    jobs: int,
+) -> Iterator[Any]:
+    """Yield `work(task)` for every task, in worker processes (`jobs` > 1) or in-process."""
+    if jobs <= 1 or len(tasks) <= 1:
+        init(*initargs)
+        yield from map(work, tasks)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    chunksize = max(1, min(16, len(tasks) // (4 * jobs)))
+    before = set(multiprocessing.active_children())
+    pool = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=init, initargs=initargs)
+    try:
+        # map() submits every task, and so starts every worker, at once. Workers started with
+        # SIGINT blocked leave Ctrl-C to this process, which stops them all below.
+        with _sigint_deferred():
+            results = pool.map(work, tasks, chunksize=chunksize)
+        yield from results
+    except BaseException:
+        # Ctrl-C, an error or an abandoned generator: drop the queued work and stop every
+        # worker this pool started (registered with the pool or not yet), so none outlives
+        # this process. Files they finished are complete (written atomically); the stage
+        # resumes from those and sweeps away the temporary file of a write cut short.
+        processes = set(multiprocessing.active_children()) - before
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            process.join(timeout=10)
+        raise
+    pool.shutdown()
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Hold Ctrl-C back until the block ends; processes started in it never see it.
+
+    Processes inherit the blocked signal mask of the thread that starts them. In this process
+    SIGINT may still reach another thread (numpy's BLAS threads do not block it), so a Python
+    handler records it, and KeyboardInterrupt is raised once the block is over.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    handler = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        signal.signal(signal.SIGINT, handler)
+    if caught:
+        raise KeyboardInterrupt
+
+
+def project_dataset(
+    dataset: str | Path,
+    field: str | Path | None = None,
+    geometry: str = "local",
+    extent: float | None = None,
+    attitude: bool = False,
+    overlay: bool = False,
+    jobs: int = 1,
+    advance: Callable[[int], None] | None = None,
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """Write the mask of every posed frame of a dataset and widen its frames.parquet.
+
+    Args:
+        dataset: The dataset folder (from `autolabel extract`).
+        field: Field GeoJSON or centreline survey; None uses the fieldmap stage's field, else
+            the one this stage last ran with.
+        geometry: `local` (straight rows at the nearest row, the paper's) or `map` (the
+            curved polygons).
+        extent: Look-ahead of the labels, m; None: the rig's, else 5.
+        attitude: Apply the measured roll and pitch (else the robot is level).
+        overlay: Also write colour overlays to `overlays/<recording>/<frame_id>.jpg`.
+        jobs: Worker processes.
+        advance: Progress callback, one unit per frame.
+        overwrite: Redo every mask even when the stage ran with other parameters.
+
+    Returns:
+        Counts: frames, projected, reused (up to date), skipped_no_pose; and the parameters.
+
+    Raises:
+        ProjectError: for a missing field map, bad parameters, a camera model whose size is
+            not the frames', or parameters that differ from the recorded run's.
+    """
+    ds = Dataset(dataset)
+    manifest = ds.manifest()
+    step = advance or (lambda n: None)
+    if geometry not in GEOMETRIES:
+        raise ProjectError(f"unknown geometry {geometry!r}: give 'local' or 'map'")
+    fieldmap_stage = ds.stage_params("fieldmap")
+    # Default: the fieldmap stage's map, else the one this stage last used.
+    stored = fieldmap_stage.get("field") or ds.stage_params(STAGE).get("field")
+    field = Path(field).resolve() if field else ds.stored_path(stored)
+    if field is None:
+        raise ProjectError(
+            f"{ds.root}: no field map; give --field FIELD.geojson (or a centreline survey), "
+            "or run 'autolabel fieldmap ... --dataset' first"
+        )
+    if extent is None:
+        rig_field = (manifest.get("rig") or {}).get("field") or {}
+        extent = float(rig_field.get("extent_m", 5.0))
+    if not extent > 0:
+        raise ProjectError(f"extent {extent} m: the look-ahead must be > 0 m (give --extent)")
+    camera, mount, cam_entry = dataset_camera(ds)
+    window = float(fieldmap_stage.get("window_m", DEFAULT_WINDOW))
+    params = {
+        "field": ds.store_path(field),
+        "geometry": geometry,
+        "extent_m": float(extent),
+        "attitude": bool(attitude),
+        "window_m": window,
+        "camera": cam_entry,
+    }
+    params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
+    fmap = dataset_field(manifest, field, str(ds.manifest_path))
+    table = ds.read(FRAMES)
+    poses = FramePoses.of(table)
+    check_track(fmap, poses.x, poses.y, f"the track of {ds.root}")
+    check_sizes(table, camera, ProjectError)
+    ds.set_stage(STAGE, {"params": params, "complete": False})
+    for folder in ("masks", "overlays"):
+        remove_temporaries(ds.path(folder))
+    x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch
+    posed = poses.posed
+    recordings = table.column("recording").to_pylist()
+    frame_ids = table.column("frame_id").to_pylist()
+    images = table.column("image_path").to_pylist()
+    tasks: list[Task] = []
+    mask_paths: list[str | None] = [None] * table.num_rows
+    for i in np.flatnonzero(posed):
+        rel = f"masks/{recordings[i]}/{frame_ids[i]}.png"
+        mask_paths[i] = rel
+        over = ds.path(f"overlays/{recordings[i]}/{frame_ids[i]}.jpg") if overlay else None
+        reuse = not redo and ds.path(rel).is_file() and (over is None or over.is_file())
+        pose = Pose(float(x[i]), float(y[i]), float(yaw[i]), float(roll[i]), float(pitch[i]))
+        tasks.append(Task(int(i), pose, ds.path(images[i]), ds.path(rel), over, reuse))
+    step(int((~posed).sum()))
+    fractions = np.full((table.num_rows, 3), np.nan)
+    for index, fr in run_tasks(tasks, _run, _init, (camera, mount, fmap, params), jobs):
+        fractions[index] = fr
+        step(1)
+    columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0]
+    columns["mask_path"] = pa.array(mask_paths, pa.string())
+    for k, name in enumerate(FRACTION_COLUMNS):
+        columns[name] = pa.array(fractions[:, k], pa.float64(), mask=~posed)
+    ds.write(FRAMES, replace_columns(table, columns))
+    counts = {
+        "frames": table.num_rows,
+        "projected": sum(not t.reuse for t in tasks),
+        "reused": sum(t.reuse for t in tasks),
+        "skipped_no_pose": int((~posed).sum()),
+    }
+    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": counts})
+    return counts
+
+
+def check_sizes(table: pa.Table, camera: CameraModel, error: type[AutolabelError]) -> None:
+    """Check that every frame of a frames table is the camera model's size.
+
+    Raises:
+        error: naming the first frame that differs, and how many do.
+    """
+    w, h = float_column(table, "width"), float_column(table, "height")
+    bad = np.flatnonzero((w != camera.width) | (h != camera.height))
+    if bad.size:
+        i = int(bad[0])
+        rec, fid = table.column("recording")[i].as_py(), table.column("frame_id")[i].as_py()
+        raise error(
+            f"frame {rec}/{fid} is {w[i]:.0f}x{h[i]:.0f} px but the camera model is "
+            f"{camera.width}x{camera.height}: give the calibration of this camera at this "
+            f"resolution ({bad.size} frames differ)"
+        )
+
+
+def project_image(
+    image: str | Path,
+    camera: str | Path,
+    output: str | Path,
+    *,
+    camera_xyz: Sequence[float],
+    camera_rpy: Sequence[float],
+    lateral_offset: float = 0.0,
+    yaw: float = 0.0,
+    lane_spacing: float = 1.25,
+    crop_width: float | None = None,
+    rows_each_side: int = 1,
+    extent: float = 5.0,
+    overlay: str | Path | None = None,
+) -> tuple[float, float, float]:
+    """Label one image from a calibrated camera at a known pose over straight rows.
+
+    The row frame has its origin on the centreline, x along the row, y left, z up; the robot
+    base stands at y = `lateral_offset` (m) with heading `yaw` (rad, positive left) relative
+    to the row. `camera_xyz` (m) and `camera_rpy` (rad, REP 103, positive pitch down) place
+    the camera in the base frame. The labelled rows run from the base to `extent` m ahead.
+
+    Returns:
+        The background, crop and lane fractions of the mask written to `output`.
+    """
+    width = DEFAULT_CROP_FRACTION * lane_spacing if crop_width is None else crop_width
+    if not 0 < width < lane_spacing:
+        raise ProjectError(
+            f"crop width {width:g} m must be > 0 and less than the lane spacing "
+            f"{lane_spacing:g} m (give --crop-width and --lane-spacing)"
+        )
+    if not extent > 0:
+        raise ProjectError(f"extent {extent} m: the look-ahead must be > 0 m (give --extent)")
+    if rows_each_side < 0:
+        raise ProjectError(f"rows each side {rows_each_side}: give 0 or more")
+    if not camera_xyz[2] > 0:
+        raise ProjectError(
+            f"camera height {camera_xyz[2]} m: the camera must be above the ground "
+            "(give a positive z in --camera-xyz)"
+        )
+    model = load_camera(camera)
+    picture = cv2.imread(str(image), cv2.IMREAD_UNCHANGED)
+    if picture is None:
+        raise ProjectError(f"{image}: not an image OpenCV can read (give a PNG or JPEG file)")
+    h, w = picture.shape[:2]
+    if (w, h) != (model.width, model.height):
+        raise ProjectError(
+            f"{image} is {w}x{h} px but the camera model {camera} is "
+            f"{model.width}x{model.height}; give the calibration of this camera"
+        )
+    rows = StraightRows(lane_spacing, width, rows_each_side, extent)
+    T = planar_pose(0.0, lateral_offset, yaw) @ camera_mount(camera_xyz, camera_rpy)
+    mask = label_image(model, T, rows)
+    write_png(output, mask)
+    if overlay is not None:
+        write_png(overlay, tint(to_bgr8(picture), mask))
+    return label_fractions(mask)

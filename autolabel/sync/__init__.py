@@ -1,0 +1,1 @@
+"""The GNSS track of a recording, and base poses interpolated at frame stamps."""

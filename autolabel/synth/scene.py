@@ -1,0 +1,231 @@
+"""Synthetic field scenes: curved crop rows rendered through any camera, with exact labels.
+
+The scene lives in a local field frame (x east, y north, z up; the ground is z = 0). Its crop
+rows are concentric circular arcs (straight lines for an infinite radius), so every row is an
+exact offset of the surveyed one, as the field-map stage builds its neighbours. Row
+coordinates `(s, lat)` measure arc length along the surveyed row's centreline from its start
+and the signed distance from it, positive to the left of the direction of travel.
+
+Rendering casts every pixel's ray (cached per camera) onto the ground and evaluates a
+procedural texture at the hits; the true label mask of a frame is computed from the same
+exact geometry, independently of the texture. `autolabel.synth.record` turns a drive through
+a scene into a real ROS recording.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autolabel.camera.base import CameraModel, pixel_grid
+from autolabel.field.ground import CROP, LANE
+from autolabel.synth.texture import ground_colour, sky_colour
+from autolabel.transform import Rigid
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class FieldScene:
+    """A field of parallel curved crop rows; the middle one is surveyed and driven."""
+
+    lane_spacing: float = 1.25
+    """Crop-row centre to the next crop-row centre, metres."""
+    crop_width: float = 0.6125
+    """Width of a crop row, metres."""
+    radius: float = 80.0
+    """Curvature radius of the surveyed centreline, metres; > 0 curves left, inf is straight."""
+    row_length: float = 30.0
+    """Length of the surveyed row, metres; every row spans the same arc of angle."""
+    rows: int = 10
+    """Rows rendered on each side of the surveyed one (the field beyond is grass)."""
+    origin: tuple[float, float] = (0.0, 0.0)
+    """Start of the surveyed centreline in the field frame, metres."""
+    heading: float = math.radians(35.0)
+    """Direction of the surveyed row at its start (ENU yaw, radians)."""
+    seed: int = 0
+    """Seed of the procedural texture."""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.crop_width < self.lane_spacing:
+            raise ValueError(
+                f"crop width {self.crop_width} m must be > 0 and less than the lane spacing "
+                f"{self.lane_spacing} m"
+            )
+        if abs(self.radius) <= (self.rows + 1) * self.lane_spacing:
+            raise ValueError(f"radius {self.radius} m is too tight for {self.rows} rows a side")
+
+    @property
+    def curvature(self) -> float:
+        """Signed curvature (1/m) of the surveyed centreline."""
+        return 0.0 if math.isinf(self.radius) else 1.0 / self.radius
+
+    def to_row(self, x: F64, y: F64) -> tuple[F64, F64]:
+        """Return row coordinates (s, lat) of field points, arrays of any shape."""
+        c, s_ = math.cos(self.heading), math.sin(self.heading)
+        dx, dy = x - self.origin[0], y - self.origin[1]
+        a, b = c * dx + s_ * dy, -s_ * dx + c * dy  # along and left of the start direction
+        if self.curvature == 0.0:
+            return a, b
+        r = self.radius
+        # The centre of curvature is at (0, r) in the start frame; the centreline point of arc
+        # length s sits at r * (sin(s/r), 1 - cos(s/r)).
+        theta = np.arctan2(a / r, (r - b) / r)
+        return r * theta, r - np.sign(r) * np.hypot(a, b - r)
+
+    def to_field(self, s: F64, lat: F64) -> tuple[F64, F64]:
+        """Return field (x, y) of row coordinates (s, lat)."""
+        s, lat = np.asarray(s, dtype=np.float64), np.asarray(lat, dtype=np.float64)
+        k = self.curvature
+        if k == 0.0:
+            a, b = s, lat
+        else:
+            th = s * k
+            a = np.sin(th) / k - lat * np.sin(th)
+            b = (1.0 - np.cos(th)) / k + lat * np.cos(th)
+        c, s_ = math.cos(self.heading), math.sin(self.heading)
+        return self.origin[0] + c * a - s_ * b, self.origin[1] + s_ * a + c * b
+
+    def direction(self, s: F64) -> F64:
+        """Return the ENU yaw (radians) of the rows at arc length `s`."""
+        return self.heading + np.asarray(s, dtype=np.float64) * self.curvature
+
+    def labels(
+        self, s: F64, lat: F64, rows_each_side: int, keep: NDArray[np.bool_] | None = None
+    ) -> NDArray[np.uint8]:
+        """Return the true label ids of ground points given in row coordinates.
+
+        The labelled ground is the surveyed row and `rows_each_side` offset rows on each side,
+        with the lanes between neighbouring rows (the field-map stage's semantics), between
+        the surveyed row's flat ends, and where `keep` (a look-ahead clip) is True.
+        """
+        half, sp = 0.5 * self.crop_width, self.lane_spacing
+        with np.errstate(invalid="ignore"):
+            inside = (s >= 0.0) & (s <= self.row_length)
+            if keep is not None:
+                inside &= keep
+            k = np.rint(lat / sp)
+            crop = inside & (np.abs(lat - k * sp) <= half) & (np.abs(k) <= rows_each_side)
+            lane = inside & ~crop & (np.abs(lat) < rows_each_side * sp)
+        out = np.zeros(np.shape(s), dtype=np.uint8)
+        out[lane] = LANE
+        out[crop] = CROP
+        return out
+
+
+class Poses(NamedTuple):
+    """Robot base poses at a series of times; arrays of one length, SI units and radians."""
+
+    t: F64
+    """Seconds since the start of the drive."""
+    x: F64
+    y: F64
+    z: F64
+    roll: F64
+    pitch: F64
+    yaw: F64
+    """ENU yaw of the base, radians."""
+    along: F64
+    """Arc length of the base along the surveyed centreline, metres."""
+    lateral: F64
+    """Base offset from the centreline, metres, positive left."""
+    heading_error: F64
+    """Base yaw minus the row direction, radians, positive left."""
+
+    def rigid(self, i: int) -> Rigid:
+        """Return `T_field_base` of sample `i`."""
+        return Rigid.from_xyz_rpy(
+            [self.x[i], self.y[i], self.z[i]], [self.roll[i], self.pitch[i], self.yaw[i]]
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Slalom:
+    """A drive along the surveyed row, weaving sinusoidally about its centreline."""
+
+    speed: float = 0.5
+    """Speed along the row, m/s."""
+    start: float = 1.0
+    """Arc length at t = 0, metres."""
+    amplitude: float = 0.12
+    """Lateral amplitude of the slalom, metres."""
+    wavelength: float = 6.0
+    """Along-row length of one slalom period, metres."""
+    roll_amplitude: float = math.radians(1.5)
+    pitch_amplitude: float = math.radians(1.0)
+
+    def poses(self, scene: FieldScene, t: F64) -> Poses:
+        """Return the exact base poses at times `t` (seconds)."""
+        t = np.asarray(t, dtype=np.float64)
+        s = self.start + self.speed * t
+        w = 2 * np.pi / self.wavelength
+        lat = self.amplitude * np.sin(w * s)
+        dlat = self.amplitude * w * np.cos(w * s)
+        # The path P(s) = C(s) + lat(s) N(s) has tangent T (1 - k lat) + lat' N.
+        heading_error = np.arctan2(dlat, 1.0 - scene.curvature * lat)
+        x, y = scene.to_field(s, lat)
+        yaw = scene.direction(s) + heading_error
+        roll = self.roll_amplitude * np.sin(2 * np.pi * t / 7.0)
+        pitch = self.pitch_amplitude * np.sin(2 * np.pi * t / 5.3 + 1.0)
+        z = np.zeros_like(t)
+        return Poses(t, x, y, z, roll, pitch, yaw, s, lat, heading_error)
+
+
+class Renderer:
+    """Ray-cast a scene through one camera; the rays of every pixel are computed once."""
+
+    def __init__(self, scene: FieldScene, camera: CameraModel) -> None:
+        self.scene, self.camera = scene, camera
+        self.rays = camera.pixel_to_ray(pixel_grid(camera.width, camera.height))
+        self.valid = np.isfinite(self.rays).all(axis=1)
+
+    def _ground(self, T_field_camera: Rigid) -> tuple[F64, F64, F64, NDArray[np.bool_]]:
+        """Return field rays, ground hits (N, 2) and distances of every valid pixel.
+
+        Rays that do not point down get NaN hits and distances.
+        """
+        d = T_field_camera.rotate(self.rays[self.valid])
+        origin = T_field_camera.translation
+        if origin[2] <= 0:
+            raise ValueError(f"camera below the ground: z = {origin[2]:.3f} m")
+        hit = d[:, 2] < -1e-9
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = np.where(hit, -origin[2] / d[:, 2], np.nan)
+        xy = origin[:2] + lam[:, None] * d[:, :2]
+        return d, xy, lam, hit
+
+    def render(self, T_field_camera: Rigid) -> NDArray[np.uint8]:
+        """Return the BGR image (height, width, 3) seen by a camera at `T_field_camera`."""
+        d, xy, lam, hit = self._ground(T_field_camera)
+        s, lat = self.scene.to_row(xy[hit, 0], xy[hit, 1])
+        colour = np.empty((d.shape[0], 3))
+        colour[hit] = ground_colour(self.scene, s, lat, lam[hit])
+        colour[~hit] = sky_colour(d[~hit], self.scene.seed)
+        out = np.zeros((self.valid.size, 3))
+        out[self.valid] = colour
+        image = np.clip(out, 0, 255).astype(np.uint8)
+        return image.reshape(self.camera.height, self.camera.width, 3)
+
+    def truth(
+        self, T_field_camera: Rigid, T_field_base: Rigid, rows_each_side: int, extent: float
+    ) -> NDArray[np.uint8]:
+        """Return the true label mask (height, width) of uint8 ids.
+
+        The labels are `FieldScene.labels` clipped, like the field map's `map` geometry, to
+        ground points whose x in the planar base frame (origin under the base, x along its
+        heading) lies in [0, extent].
+        """
+        _, xy, _, _ = self._ground(T_field_camera)
+        s, lat = self.scene.to_row(xy[:, 0], xy[:, 1])
+        yaw = T_field_base.rpy()[2]
+        base = T_field_base.translation
+        with np.errstate(invalid="ignore"):
+            ahead = (xy[:, 0] - base[0]) * math.cos(yaw) + (xy[:, 1] - base[1]) * math.sin(yaw)
+            keep = (ahead >= 0.0) & (ahead <= extent)
+        out = np.zeros(self.valid.size, dtype=np.uint8)
+        out[self.valid] = self.scene.labels(s, lat, rows_each_side, keep)
+        return out.reshape(self.camera.height, self.camera.width)
