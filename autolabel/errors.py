@@ -39,3 +39,35 @@ class ViewError(AutolabelError):
 
 class DatasetError(AutolabelError):
     """A dataset folder is missing, incomplete, or would be overwritten."""
+
+
+class GeoError(AutolabelError):
+    """A coordinate reference system is unknown or unusable."""
+
+
+class ExtractError(AutolabelError):
+    """An extract option is out of range."""
+
+
+class EvalError(AutolabelError):
+    """A dataset cannot be scored against a truth folder."""
+
+
+class PreviewError(AutolabelError):
+    """A preview cannot be made (nothing to show, or an output format OpenCV cannot write)."""
+
+
+class CorruptFrame(BagError):
+    """One image message cannot be decoded (skipped and counted by the extract stage)."""
+
+
+class UnsupportedEncoding(BagError):
+    """An image encoding autolabel cannot turn into a camera image."""
+
+
+class PipelineError(AutolabelError):
+    """The pipeline options are malformed (unknown stage or option, wrong type)."""
+
+
+class SynthError(AutolabelError):
+    """A synthetic recording cannot be written (bad option, or the output exists)."""

@@ -16,14 +16,10 @@ from pyproj import CRS, Geod, Transformer
 from pyproj.enums import TransformDirection
 from pyproj.exceptions import CRSError, ProjError
 
-from autolabel.errors import AutolabelError
+from autolabel.errors import GeoError
 
 F64 = NDArray[np.float64]
 _GEOD = Geod(ellps="WGS84")
-
-
-class GeoError(AutolabelError):
-    """A coordinate reference system is unknown or unusable."""
 
 
 @dataclass(frozen=True)
@@ -120,10 +116,3 @@ class LocalFrame:
         a = self.to_local(lat_a, lon_a, 0.0)
         b = self.to_local(lat2, lon2, 0.0)
         return np.arctan2(b[:, 1] - a[:, 1], b[:, 0] - a[:, 0])
-
-
-def wrap_angle(a: ArrayLike) -> F64:
-    """Wrap angles (rad) to (-pi, pi]."""
-    arr = np.asarray(a, dtype=np.float64)
-    wrapped = np.mod(arr + np.pi, 2 * np.pi) - np.pi
-    return np.where(wrapped == -np.pi, np.pi, wrapped)

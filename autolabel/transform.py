@@ -139,3 +139,10 @@ def camera_mount(xyz: ArrayLike, rpy: ArrayLike) -> Rigid:
     """
     body = Rigid.from_xyz_rpy(xyz, rpy)
     return body @ Rigid(BODY_TO_OPTICAL.T, np.zeros(3))
+
+
+def wrap_angle(a: ArrayLike) -> F64:
+    """Wrap angles (rad) to (-pi, pi]."""
+    arr = np.asarray(a, dtype=np.float64)
+    wrapped = np.mod(arr + np.pi, 2 * np.pi) - np.pi
+    return np.where(wrapped == -np.pi, np.pi, wrapped)

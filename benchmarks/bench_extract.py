@@ -2,8 +2,8 @@
 
 Writes, in a temporary folder, a ROS 1 bag of 1920x1200 JPEG frames (about --size-mb MB, with
 10 Hz fixes and 20 Hz HEADING2) and a smaller one of raw 1920x1200 bgr8 frames, then times
-`autolabel.stages.extract.stage.extract` on each in a child process pinned to one core, reading its peak
-RSS. Baselines measured in the same run on the same files:
+`autolabel.stages.extract.stage.extract` on each in a child process pinned to one core,
+reading its peak RSS. Baselines measured in the same run on the same files:
 
 - floor: rosbags AnyReader reading and deserialising the image topic, nothing else;
 - naive: the same, plus decoding every JPEG and re-encoding it (what a tool that treats

@@ -17,8 +17,8 @@ import numpy as np
 import shapely
 
 from autolabel.field.fieldmap import FieldMap
-from autolabel.geo import LocalFrame
 from autolabel.field.survey import Centreline
+from autolabel.geo import LocalFrame
 
 FRAME = LocalFrame.enu(59.66, 10.77, 95.0)
 

@@ -21,10 +21,10 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from autolabel.camera import OcamCamera  # noqa: E402
-from autolabel.dataset.manifest import encode_png  # noqa: E402
+from autolabel.dataset import encode_png  # noqa: E402
 from autolabel.field.ground import StraightRows, planar_pose  # noqa: E402
-from autolabel.transform import camera_mount  # noqa: E402
 from autolabel.label.views import StereoTable, View, ViewCutter  # noqa: E402
+from autolabel.transform import camera_mount  # noqa: E402
 
 cv2.setNumThreads(1)
 ROWS = StraightRows(1.25, 0.6125, 1, 5.0)

@@ -16,7 +16,7 @@ import pyarrow as pa
 
 from autolabel.camera.formats import write_ocam_calib
 from autolabel.camera.ocam import OcamCamera
-from autolabel.dataset.manifest import FRAMES, Dataset, write_png
+from autolabel.dataset import FRAMES, Dataset, write_png
 from autolabel.geo import LocalFrame
 
 DATUM = (59.66, 10.77, 95.0)

@@ -7,19 +7,12 @@ import numpy as np
 import pytest
 from drive_fixtures import FIX, IMAGE, T0, card_image, write_drive
 
-from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
 from autolabel.bagwriter import RecordingWriter, encode_raw
-from autolabel.errors import BagError
-from autolabel.recording.frames import (
-    RAW_ENCODINGS,
-    CorruptFrame,
-    UnsupportedEncoding,
-    check_encoding,
-    compressed_frame,
-    decode_raw,
-)
+from autolabel.errors import BagError, CorruptFrame, UnsupportedEncoding
+from autolabel.recording.frames import RAW_ENCODINGS, check_encoding, compressed_frame, decode_raw
 from autolabel.recording.gnss import base_attitude, read_attitude
 from autolabel.recording.msgdefs import HERE as MSGDEFS
+from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
 
 # -- frames -----------------------------------------------------------------------------
 

@@ -6,7 +6,7 @@ from click.testing import CliRunner
 from field_synth import FRAME, centreline, make_dataset, straight_xy, write_csv
 
 from autolabel.cli import main
-from autolabel.dataset.manifest import FRAMES, Dataset, read_png
+from autolabel.dataset import FRAMES, Dataset, read_png
 from autolabel.field.io import read_geojson
 
 

@@ -3,7 +3,7 @@ from click.testing import CliRunner
 from projection_fixtures import make_dataset, survey_path
 
 from autolabel.cli import main
-from autolabel.dataset.manifest import FRAMES, Dataset, read_png, write_png
+from autolabel.dataset import FRAMES, Dataset, read_png, write_png
 from autolabel.field.ground import CROP, LANE
 
 SINTEF = ["--camera-xyz", "0", "0.033", "0.9", "--camera-rpy", "0", "22.15", "0"]

@@ -2,7 +2,7 @@ from click.testing import CliRunner
 from projection_fixtures import make_dataset, survey_path
 
 from autolabel.cli import main
-from autolabel.dataset.manifest import VIEWS, Dataset
+from autolabel.dataset import VIEWS, Dataset
 from autolabel.stages.project import project_dataset
 
 

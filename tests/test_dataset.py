@@ -5,7 +5,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from autolabel.dataset.manifest import (
+from autolabel.dataset import (
     Dataset,
     FramePoses,
     atomic_path,

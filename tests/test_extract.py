@@ -25,10 +25,11 @@ from drive_fixtures import (
 
 from autolabel.bagwriter import HEADING_KINDS, RecordingWriter
 from autolabel.camera import load_camera
-from autolabel.dataset.manifest import Dataset, read_png
+from autolabel.dataset import Dataset, read_png
 from autolabel.errors import BagError, DatasetError, SyncError
+from autolabel.geo import LocalFrame
 from autolabel.stages.extract.stage import ExtractOptions, extract
-from autolabel.geo import LocalFrame, wrap_angle
+from autolabel.transform import wrap_angle
 
 
 def _name(container):
@@ -483,7 +484,7 @@ def test_frame_rows_stream_to_parquet_in_batches(tmp_path):
 
 
 def test_option_errors():
-    from autolabel.stages.extract.stage import ExtractError
+    from autolabel.errors import ExtractError
 
     with pytest.raises(ExtractError, match="every-distance must be > 0, got -1"):
         ExtractOptions(every_distance=-1)

@@ -8,7 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pyproj import Geod, Proj
 
-from autolabel.geo import GeoError, LocalFrame, wrap_angle
+from autolabel.errors import GeoError
+from autolabel.geo import LocalFrame
+from autolabel.transform import wrap_angle
 
 GEOD = Geod(ellps="WGS84")
 ENU = LocalFrame.enu(59.66, 10.77, 95.0)

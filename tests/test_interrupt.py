@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from projection_fixtures import make_dataset, survey_path
 
-from autolabel.dataset.manifest import Dataset
+from autolabel.dataset import Dataset
 
 
 def _children(pid):

@@ -2,16 +2,9 @@ from pathlib import Path
 
 import pytest
 
-from autolabel.errors import AutolabelError
-from autolabel.stages.pipeline import (
-    STAGES,
-    PipelineError,
-    load_options,
-    option_names,
-    parse_options,
-    rig_options,
-)
+from autolabel.errors import AutolabelError, PipelineError
 from autolabel.rig import load_rig
+from autolabel.stages.pipeline import STAGES, load_options, option_names, parse_options, rig_options
 
 RIG = """
 [camera]

@@ -5,11 +5,11 @@ import pytest
 from click.testing import CliRunner
 
 from autolabel.cli import main
-from autolabel.dataset.manifest import FRAMES, VIEWS, Dataset, write_bytes, write_png
+from autolabel.dataset import FRAMES, VIEWS, Dataset, write_bytes, write_png
+from autolabel.errors import PreviewError
 from autolabel.field.ground import CROP, LANE
 from autolabel.stages.preview import (
     PALETTE,
-    PreviewError,
     contact_sheet,
     overlay,
     to_bgr8,

@@ -5,7 +5,7 @@ import pytest
 from projection_fixtures import POSES, RPY_DEG, XYZ, make_dataset, survey_path
 
 from autolabel.camera import load_camera
-from autolabel.dataset.manifest import FRAMES, Dataset, read_png
+from autolabel.dataset import FRAMES, Dataset, read_png
 from autolabel.errors import FieldMapError, ProjectError, RigError
 from autolabel.field.ground import CROP, LANE, StraightRows, planar_pose
 from autolabel.label.project import label_image

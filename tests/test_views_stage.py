@@ -5,7 +5,7 @@ import pytest
 from projection_fixtures import POSES, make_dataset, survey_path
 
 from autolabel.camera import OcamCamera
-from autolabel.dataset.manifest import FRAMES, VIEWS, Dataset, read_png
+from autolabel.dataset import FRAMES, VIEWS, Dataset, read_png
 from autolabel.errors import ViewError
 from autolabel.stages.project import project_dataset
 from autolabel.stages.views import PRESETS, Sampling, preset, views_dataset

@@ -1,6 +1,6 @@
 """Write real ROS recordings: ROS 1 `.bag`, ROS 2 sqlite3 and MCAP, and ROS 1-encoded MCAP.
 
-Tests and the synthetic demo use this to produce recordings the readers in `autolabel.recording.reader`
+Tests and the synthetic demo use this to produce recordings the readers in `recording.reader`
 must handle. ROS 1 bags and ROS 2 bags are written with rosbags' writers; ROS 1-encoded MCAP
 (which rosbags does not write) with the `mcap` writer in the `ros1` profile, exactly the
 records `mcap-ros1-support` writes. The GNSS heading types ROS does not ship are registered

@@ -28,10 +28,10 @@ import cv2
 import numpy as np
 import yaml  # type: ignore[import-untyped, unused-ignore]
 
+from autolabel.atomic import write_bytes
 from autolabel.camera.base import ring_rays
 from autolabel.camera.ocam import OcamCamera, fit_invpol
 from autolabel.camera.pinhole import FULL_COEFFS, PinholeCamera
-from autolabel.dataset.manifest import write_bytes
 from autolabel.errors import CameraError
 
 Camera = OcamCamera | PinholeCamera

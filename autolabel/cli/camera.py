@@ -14,7 +14,7 @@ import numpy as np
 from autolabel.camera.formats import describe, load_camera
 from autolabel.camera.overlay import draw_overlay
 from autolabel.cli.common import quiet_option, say
-from autolabel.dataset.manifest import write_png
+from autolabel.dataset import write_png
 from autolabel.errors import CameraError
 
 _LABELS = {

@@ -12,7 +12,7 @@ from typing import Any, TypeVar
 import click
 from tqdm import tqdm
 
-from autolabel.dataset.manifest import Dataset
+from autolabel.dataset import Dataset
 from autolabel.errors import AutolabelError
 
 F = TypeVar("F", bound=Callable[..., Any])

@@ -1,1 +1,34 @@
 """The dataset folder: atomic files and PNG, Parquet tables and the dataset.json manifest."""
+
+from autolabel.atomic import atomic_path, remove_temporaries, write_bytes
+from autolabel.dataset.files import (
+    encode_png,
+    read_png,
+    read_table,
+    write_json,
+    write_png,
+    write_table,
+)
+from autolabel.dataset.manifest import MANIFEST, Dataset, describe_changes
+from autolabel.dataset.tables import FRAMES, GNSS, VIEWS, FramePoses, float_column, replace_columns
+
+__all__ = [
+    "FRAMES",
+    "GNSS",
+    "MANIFEST",
+    "VIEWS",
+    "Dataset",
+    "FramePoses",
+    "atomic_path",
+    "describe_changes",
+    "encode_png",
+    "float_column",
+    "read_png",
+    "read_table",
+    "remove_temporaries",
+    "replace_columns",
+    "write_bytes",
+    "write_json",
+    "write_png",
+    "write_table",
+]

@@ -7,111 +7,18 @@ and state in the manifest; a stage is complete only when its entry says so.
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import tempfile
-from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
-import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-from numpy.typing import NDArray
 
+from autolabel.dataset.files import read_table, write_json, write_table
+from autolabel.dataset.tables import FRAMES
 from autolabel.errors import AutolabelError, DatasetError
 
 MANIFEST = "dataset.json"
-FRAMES = "frames.parquet"
-GNSS = "gnss.parquet"
-VIEWS = "views.parquet"
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; rename it onto `path` when the block succeeds."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        # mkstemp creates the file 0600; give it the mode an ordinary open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        tmp_path.chmod(0o666 & ~umask)
-        tmp_path.replace(target)
-    finally:
-        tmp_path.unlink(missing_ok=True)
-
-
-def remove_temporaries(folder: str | Path) -> int:
-    """Delete the temporary files that writes cut short (a killed process) left under `folder`.
-
-    Returns how many were removed. Only names `atomic_path` makes (`.<name>.<random>.tmp`)
-    are touched; call it before a stage writes into `folder`, never while another run does.
-    """
-    root = Path(folder)
-    if not root.is_dir():
-        return 0
-    stale = [p for p in root.rglob(".*.tmp") if p.is_file()]
-    for p in stale:
-        p.unlink(missing_ok=True)
-    return len(stale)
-
-
-def write_bytes(path: str | Path, data: bytes) -> None:
-    """Write `data` to `path` atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
-
-
-def write_json(path: str | Path, obj: Any) -> None:
-    """Write `obj` as indented JSON atomically."""
-    write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False, default=str) + "\n").encode())
-
-
-def encode_png(image: NDArray[Any]) -> bytes:
-    """Return PNG bytes of an 8- or 16-bit image (grey, BGR or BGRA, OpenCV channel order)."""
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:
-        raise ValueError(f"cannot encode an image of shape {image.shape} and {image.dtype} as PNG")
-    return buf.tobytes()
-
-
-def write_png(path: str | Path, image: NDArray[Any]) -> None:
-    """Write an image (OpenCV channel order) as PNG atomically."""
-    write_bytes(path, encode_png(image))
-
-
-def read_png(path: str | Path) -> NDArray[Any]:
-    """Read a PNG (or any image OpenCV decodes) unchanged: grey stays 2-D, 16-bit stays 16-bit."""
-    data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise DatasetError(f"{path}: cannot decode the image; delete it and re-run the stage")
-    return image
-
-
-def write_table(path: str | Path, table: pa.Table) -> None:
-    """Write a pyarrow table as Parquet atomically."""
-    with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
-
-
-def read_table(path: str | Path) -> pa.Table:
-    """Read a Parquet table, with a clear error when it is missing or unreadable."""
-    p = Path(path)
-    if not p.is_file():
-        raise DatasetError(f"{p}: not found; run the stage that writes it first")
-    try:
-        return pq.read_table(p)
-    except (pa.ArrowInvalid, OSError) as err:
-        raise DatasetError(f"{p}: not a readable Parquet file ({err}); re-run its stage") from err
 
 
 class Dataset:
@@ -229,15 +136,6 @@ class Dataset:
         write_table(self.root / table, data)
 
 
-def replace_columns(table: pa.Table, columns: dict[str, pa.Array | list[Any]]) -> pa.Table:
-    """Return `table` with `columns` set (added, or replaced where the name exists)."""
-    for name, values in columns.items():
-        array = values if isinstance(values, pa.Array | pa.ChunkedArray) else pa.array(values)
-        idx = table.schema.get_field_index(name)
-        table = table.append_column(name, array) if idx < 0 else table.set_column(idx, name, array)
-    return table
-
-
 def describe_changes(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:
     """Return 'key: old -> new' for every changed scalar, and the key alone for lists.
 
@@ -256,40 +154,3 @@ def describe_changes(old: dict[str, Any], new: dict[str, Any], prefix: str = "")
         else:
             out.append(f"{prefix}{key}: {a!r} -> {b!r}")
     return out
-
-
-def float_column(table: pa.Table, name: str) -> NDArray[np.float64]:
-    """Return a numeric column as float64, NaN for nulls, all NaN where the column is absent."""
-    if name not in table.column_names:
-        return np.full(table.num_rows, np.nan)
-    column = table.column(name).cast(pa.float64()).fill_null(np.nan)
-    return np.asarray(column.to_numpy(), dtype=np.float64)
-
-
-@dataclass(frozen=True)
-class FramePoses:
-    """The base poses of a frames table in the local frame: metres and radians, NaN if none."""
-
-    x: NDArray[np.float64]
-    y: NDArray[np.float64]
-    yaw: NDArray[np.float64]
-    roll: NDArray[np.float64]
-    """Measured roll, 0 where the heading source measured none."""
-    pitch: NDArray[np.float64]
-    """Measured pitch, 0 where the heading source measured none."""
-
-    @classmethod
-    def of(cls, table: pa.Table) -> FramePoses:
-        """Read the pose columns written by the extract stage."""
-        return cls(
-            float_column(table, "x_m"),
-            float_column(table, "y_m"),
-            np.radians(float_column(table, "yaw_deg")),
-            np.nan_to_num(np.radians(float_column(table, "roll_deg"))),
-            np.nan_to_num(np.radians(float_column(table, "pitch_deg"))),
-        )
-
-    @property
-    def posed(self) -> NDArray[np.bool_]:
-        """True for frames that have a pose."""
-        return np.isfinite(self.x) & np.isfinite(self.y) & np.isfinite(self.yaw)

@@ -17,9 +17,9 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from autolabel.dataset.manifest import FRAMES, GNSS, Dataset
-from autolabel.errors import FieldMapError
-from autolabel.geo import GeoError, LocalFrame
+from autolabel.dataset import FRAMES, GNSS, Dataset
+from autolabel.errors import FieldMapError, GeoError
+from autolabel.geo import LocalFrame
 
 F64 = NDArray[np.float64]
 

@@ -20,13 +20,13 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry import mapping
 
-from autolabel.dataset.manifest import FRAMES, Dataset, FramePoses, replace_columns, write_bytes
-from autolabel.errors import FieldMapError
+from autolabel.dataset import FRAMES, Dataset, FramePoses, replace_columns, write_bytes
+from autolabel.errors import FieldMapError, GeoError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap, local_line
-from autolabel.geo import GeoError, LocalFrame
 from autolabel.field.ground import LABELS
 from autolabel.field.rowpose import RowPose
 from autolabel.field.survey import Centreline, read_centrelines
+from autolabel.geo import LocalFrame
 
 F64 = NDArray[np.float64]
 FORMAT = "autolabel-fieldmap"

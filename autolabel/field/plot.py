@@ -11,7 +11,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from autolabel.dataset.manifest import write_png
+from autolabel.dataset import write_png
 from autolabel.field.fieldmap import FieldMap
 from autolabel.field.ground import CROP, LANE
 

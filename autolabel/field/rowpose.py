@@ -23,7 +23,7 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
-from autolabel.geo import wrap_angle
+from autolabel.transform import wrap_angle
 
 F64 = NDArray[np.float64]
 FIT_SAMPLES = 9

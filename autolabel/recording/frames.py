@@ -15,27 +15,17 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.dataset.manifest import encode_png
-from autolabel.errors import BagError
+from autolabel.dataset import encode_png
+from autolabel.errors import CorruptFrame, UnsupportedEncoding
 
 __all__ = [
     "RAW_ENCODINGS",
-    "CorruptFrame",
     "Frame",
-    "UnsupportedEncoding",
     "compressed_frame",
     "decode_raw",
     "raw_frame",
     "raw_stored_as",
 ]
-
-
-class CorruptFrame(BagError):
-    """One image message cannot be decoded (skipped and counted by the extract stage)."""
-
-
-class UnsupportedEncoding(BagError):
-    """An image encoding autolabel cannot turn into a camera image."""
 
 
 class Frame(NamedTuple):

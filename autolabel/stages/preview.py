@@ -18,8 +18,8 @@ import numpy as np
 import pyarrow as pa
 from numpy.typing import NDArray
 
-from autolabel.dataset.manifest import FRAMES, VIEWS, Dataset, encode_png, read_png, write_bytes
-from autolabel.errors import AutolabelError
+from autolabel.dataset import FRAMES, VIEWS, Dataset, encode_png, read_png, write_bytes
+from autolabel.errors import PreviewError
 from autolabel.field.ground import CROP, LANE
 
 Image = NDArray[np.uint8]
@@ -29,10 +29,6 @@ PALETTE = {CROP: (60, 210, 60), LANE: (200, 60, 220)}
 
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 _FOURCC = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG"}
-
-
-class PreviewError(AutolabelError):
-    """A preview cannot be made (nothing to show, or an output format OpenCV cannot write)."""
 
 
 def to_bgr8(image: NDArray[Any]) -> Image:

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from autolabel.errors import SyncError
-from autolabel.geo import wrap_angle
+from autolabel.transform import wrap_angle
 
 __all__ = [
     "DROP_REASONS",

@@ -42,8 +42,8 @@ import pyarrow as pa
 from autolabel.bagwriter import HEADING_KINDS, RecordingWriter
 from autolabel.camera.formats import write_ocam_calib
 from autolabel.camera.ocam import OcamCamera
-from autolabel.dataset.manifest import write_bytes, write_json, write_png, write_table
-from autolabel.errors import AutolabelError
+from autolabel.dataset import write_bytes, write_json, write_png, write_table
+from autolabel.errors import SynthError
 from autolabel.geo import LocalFrame
 from autolabel.synth.scene import FieldScene, Poses, Renderer, Slalom
 from autolabel.transform import camera_mount
@@ -55,10 +55,6 @@ IMAGE_TOPIC = "/camera/image_raw/compressed"
 FIX_TOPIC = "/gnss/fix"
 HEADING_TOPIC = "/gnss/attitude"
 _NS = 1_000_000_000
-
-
-class SynthError(AutolabelError):
-    """A synthetic recording cannot be written (bad option, or the output exists)."""
 
 
 @dataclass(frozen=True)

@@ -17,16 +17,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.dataset.manifest import FRAMES, VIEWS, Dataset, read_png, read_table
-from autolabel.errors import AutolabelError
-from autolabel.geo import wrap_angle
+from autolabel.dataset import FRAMES, VIEWS, Dataset, read_png, read_table
+from autolabel.errors import EvalError
 from autolabel.field.ground import CROP, LANE
 from autolabel.synth.scene import FieldScene, Renderer
-from autolabel.transform import BODY_TO_OPTICAL, Rigid, rpy_to_matrix
-
-
-class EvalError(AutolabelError):
-    """A dataset cannot be scored against a truth folder."""
+from autolabel.transform import BODY_TO_OPTICAL, Rigid, rpy_to_matrix, wrap_angle
 
 
 @dataclass

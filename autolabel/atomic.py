@@ -1,0 +1,62 @@
+"""Atomic file writes: a temporary file in the same folder, then a rename onto the target.
+
+An interrupted write leaves the target either complete or absent, never half-written. Every
+layer that writes files (calibrations, field maps, datasets) goes through here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+
+def _file_mode() -> int:
+    """The mode an ordinary open() gives a new file under this process's umask."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+# Read once: setting the umask to read it races with threads that create files meanwhile.
+_MODE = _file_mode()
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside `path`; rename it onto `path` when the block succeeds."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        # mkstemp creates the file 0600; give it the mode an ordinary open() would.
+        tmp_path.chmod(_MODE)
+        tmp_path.replace(target)
+    finally:
+        tmp_path.unlink(missing_ok=True)
+
+
+def remove_temporaries(folder: str | Path) -> int:
+    """Delete the temporary files that writes cut short (a killed process) left under `folder`.
+
+    Returns how many were removed. Only names `atomic_path` makes (`.<name>.<random>.tmp`)
+    are touched; call it before a stage writes into `folder`, never while another run does.
+    """
+    root = Path(folder)
+    if not root.is_dir():
+        return 0
+    stale = [p for p in root.rglob(".*.tmp") if p.is_file()]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return len(stale)
+
+
+def write_bytes(path: str | Path, data: bytes) -> None:
+    """Write `data` to `path` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)

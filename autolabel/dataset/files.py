@@ -1,0 +1,60 @@
+"""Dataset files: JSON, PNG images and Parquet tables, each written atomically."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from numpy.typing import NDArray
+
+from autolabel.atomic import atomic_path, write_bytes
+from autolabel.errors import DatasetError
+
+
+def write_json(path: str | Path, obj: Any) -> None:
+    """Write `obj` as indented JSON atomically."""
+    write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False, default=str) + "\n").encode())
+
+
+def encode_png(image: NDArray[Any]) -> bytes:
+    """Return PNG bytes of an 8- or 16-bit image (grey, BGR or BGRA, OpenCV channel order)."""
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise ValueError(f"cannot encode an image of shape {image.shape} and {image.dtype} as PNG")
+    return buf.tobytes()
+
+
+def write_png(path: str | Path, image: NDArray[Any]) -> None:
+    """Write an image (OpenCV channel order) as PNG atomically."""
+    write_bytes(path, encode_png(image))
+
+
+def read_png(path: str | Path) -> NDArray[Any]:
+    """Read a PNG (or any image OpenCV decodes) unchanged: grey stays 2-D, 16-bit stays 16-bit."""
+    data = np.fromfile(str(path), dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise DatasetError(f"{path}: cannot decode the image; delete it and re-run the stage")
+    return image
+
+
+def write_table(path: str | Path, table: pa.Table) -> None:
+    """Write a pyarrow table as Parquet atomically."""
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+
+
+def read_table(path: str | Path) -> pa.Table:
+    """Read a Parquet table, with a clear error when it is missing or unreadable."""
+    p = Path(path)
+    if not p.is_file():
+        raise DatasetError(f"{p}: not found; run the stage that writes it first")
+    try:
+        return pq.read_table(p)
+    except (pa.ArrowInvalid, OSError) as err:
+        raise DatasetError(f"{p}: not a readable Parquet file ({err}); re-run its stage") from err
