@@ -15,11 +15,10 @@ from field_synth import (
 )
 from pyproj import Transformer
 
-from autolabel.dataset import FRAMES, Dataset, read_png
+from autolabel.dataset import FRAMES, Dataset
 from autolabel.errors import FieldMapError
 from autolabel.field.fieldmap import FieldMap, read_centrelines
 from autolabel.field.io import (
-    add_row_pose,
     check_track,
     is_field_geojson,
     load_field,
@@ -28,6 +27,8 @@ from autolabel.field.io import (
 )
 from autolabel.field.plot import render_field
 from autolabel.geo import LocalFrame
+from autolabel.stages.fieldmap import read_track
+from autolabel.stages.runtime import add_row_pose
 
 SPACING = 1.25
 
@@ -291,7 +292,9 @@ def test_from_track(tmp_path):
     xy = serpentine()
     yaw = np.degrees(np.arctan2(*np.gradient(xy, axis=0).T[::-1]))
     root = make_dataset(tmp_path / "ds", xy[:, 0], xy[:, 1], yaw)
-    fmap = FieldMap.from_track(root, lane_spacing=2.5, crop_width=1.0)
+    fmap = FieldMap.from_track(
+        *read_track(root), lane_spacing=2.5, crop_width=1.0, where=f"{root} (track)"
+    )
     surveyed = [r for r in fmap.rows if r.surveyed]
     assert [r.id for r in surveyed] == [1, 2, 3]
     for k, r in enumerate(surveyed):
@@ -312,7 +315,7 @@ def test_from_track_needs_straight_driving(tmp_path):
     with pytest.raises(
         FieldMapError, match=r"ds \(track\): no straight stretch of 5 m or more; give a survey"
     ):
-        FieldMap.from_track(root)
+        FieldMap.from_track(*read_track(root), where=f"{root} (track)")
 
 
 def test_plot(tmp_path):
@@ -324,10 +327,6 @@ def test_plot(tmp_path):
     colours = {tuple(c) for c in image.reshape(-1, 3)[::7]}
     assert (60, 160, 60) in colours  # crop
     assert (120, 170, 210) in colours  # lane
-    from autolabel.field.plot import plot_field
-
-    plot_field(fmap, tmp_path / "p.png", track, size=300)
-    assert read_png(tmp_path / "p.png").shape[2] == 3
 
 
 def test_standing_still_is_not_out_of_order(tmp_path):

@@ -8,14 +8,8 @@ from autolabel.cli import main
 from autolabel.dataset import FRAMES, VIEWS, Dataset, write_bytes, write_png
 from autolabel.errors import PreviewError
 from autolabel.field.ground import CROP, LANE
-from autolabel.stages.preview import (
-    PALETTE,
-    contact_sheet,
-    overlay,
-    to_bgr8,
-    write_contact_sheet,
-    write_video,
-)
+from autolabel.label.draw import PALETTE, tint, to_bgr8
+from autolabel.stages.preview import contact_sheet, write_contact_sheet, write_video
 
 W, H = 160, 120
 
@@ -63,14 +57,14 @@ def _dataset(root, n_frames=5, masks=True, view_angles=(30.0, -30.0)):
     return ds
 
 
-def test_overlay_tints_only_labelled_pixels():
+def test_tint_tints_only_labelled_pixels():
     image = np.full((H, W, 3), 100, np.uint8)
-    out = overlay(image, _mask(), alpha=0.5)
+    out = tint(image, _mask(), alpha=0.5)
     np.testing.assert_array_equal(out[: H // 2], image[: H // 2])
     np.testing.assert_allclose(out[-1, 0], 0.5 * 100 + 0.5 * np.array(PALETTE[CROP]), atol=1)
     np.testing.assert_allclose(out[-1, -1], 0.5 * 100 + 0.5 * np.array(PALETTE[LANE]), atol=1)
     with pytest.raises(PreviewError, match="does not fit image"):
-        overlay(image, np.zeros((H, W + 1), np.uint8))
+        tint(image, np.zeros((H, W + 1), np.uint8))
 
 
 def test_to_bgr8():
@@ -87,7 +81,7 @@ def test_contact_sheet_shows_overlays_and_arrows(tmp_path):
     assert sheet.dtype == np.uint8
     # The first frame tile starts below the 28-pixel banner; it is 160 px wide (no scaling).
     tile = sheet[28 : 28 + H, :W].astype(int)
-    want = overlay(np.full((H, W, 3), 100, np.uint8), _mask()).astype(int)
+    want = tint(np.full((H, W, 3), 100, np.uint8), _mask()).astype(int)
     np.testing.assert_allclose(
         tile[H // 2 + 10 : H - 20, 10:60], want[H // 2 + 10 : H - 20, 10:60], atol=3
     )

@@ -9,7 +9,8 @@ from autolabel.dataset import FRAMES, Dataset, read_png
 from autolabel.errors import FieldMapError, ProjectError, RigError
 from autolabel.field.ground import CROP, LANE, StraightRows, planar_pose
 from autolabel.label.project import label_image
-from autolabel.stages.project import dataset_camera, project_dataset
+from autolabel.stages.project import project_dataset
+from autolabel.stages.runtime import dataset_camera
 from autolabel.transform import Rigid, camera_mount
 
 MOUNT = camera_mount(XYZ, np.radians(RPY_DEG))

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry.base import BaseGeometry
 
 from autolabel.errors import FieldMapError
-from autolabel.field.from_track import dedupe, read_track, split_track
+from autolabel.field.from_track import dedupe, split_track
 from autolabel.field.geometry import (
     DEFAULT_CROP_FRACTION,
     Region,
@@ -135,7 +134,8 @@ class FieldMap:
     @classmethod
     def from_track(
         cls,
-        dataset: str | Path,
+        frame: LocalFrame,
+        tracks: Sequence[F64],
         *,
         lane_spacing: float = 1.25,
         crop_width: float | None = None,
@@ -144,8 +144,9 @@ class FieldMap:
         turn_radius: float = 8.0,
         min_length: float = 5.0,
         smooth: float = 2.0,
+        where: str = "the track",
     ) -> FieldMap:
-        """Build a map from an extracted dataset's own RTK track, in the dataset's frame.
+        """Build a map from a robot's own RTK track: (N, 3) x, y, z (m) per drive, in `frame`.
 
         For drives straight and centred along each row (see `autolabel.field.from_track`): the
         track is split into rows where it turns tighter than `turn_radius` m, smoothed over
@@ -155,8 +156,6 @@ class FieldMap:
         Raises:
             FieldMapError: when the dataset has no local frame or no straight stretch.
         """
-        frame, tracks = read_track(dataset)
-        where = f"{dataset} (track)"
         lines = [
             line
             for t in tracks

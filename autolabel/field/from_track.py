@@ -11,15 +11,10 @@ rows already taken.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
-
-from autolabel.dataset import FRAMES, GNSS, Dataset
-from autolabel.errors import FieldMapError, GeoError
-from autolabel.geo import LocalFrame
 
 F64 = NDArray[np.float64]
 
@@ -112,42 +107,3 @@ def dedupe(lines: Sequence[F64], spacing: float, min_length: float = 5.0) -> lis
                 kept.append((i, part))
     kept.sort(key=lambda item: item[0])
     return [shapely.get_coordinates(k) for _, k in kept]
-
-
-def read_track(root: str | Path) -> tuple[LocalFrame, list[F64]]:
-    """Return a dataset's local frame and its base track, (N, 3) x, y, z (m) per recording.
-
-    The track is frames.parquet's poses, or gnss.parquet's fixes for a track-only dataset.
-
-    Raises:
-        FieldMapError: when the dataset has no local frame or no positions.
-    """
-    ds = Dataset(root)
-    manifest = ds.manifest()
-    try:
-        frame = LocalFrame.from_dict(manifest["local_frame"])
-    except (KeyError, TypeError, GeoError) as err:
-        raise FieldMapError(f"{ds.manifest_path}: no usable 'local_frame' entry: {err}") from err
-    for name in (FRAMES, GNSS):
-        if not ds.path(name).is_file():
-            continue
-        table = ds.read(name)
-        if table.num_rows == 0 or not {"x_m", "y_m"} <= set(table.column_names):
-            continue
-        wanted = ("x_m", "y_m", "z_m", "recording", "stamp_ns")
-        cols = {
-            c: table.column(c).to_numpy(zero_copy_only=False)
-            for c in wanted
-            if c in table.column_names
-        }
-        n = table.num_rows
-        z = np.asarray(cols.get("z_m", np.zeros(n)), dtype=np.float64)
-        xyz = np.column_stack([cols["x_m"], cols["y_m"], z]).astype(np.float64)
-        recording = cols.get("recording", np.zeros(n))
-        stamp = cols.get("stamp_ns", np.arange(n))
-        tracks = []
-        for rec in dict.fromkeys(recording.tolist()):
-            sel = np.flatnonzero(recording == rec)
-            tracks.append(xyz[sel[np.argsort(stamp[sel], kind="stable")]])
-        return frame, tracks
-    raise FieldMapError(f"{ds.root}: no positions (x_m, y_m) in {FRAMES} or {GNSS}")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import shapely
@@ -23,6 +24,7 @@ from autolabel.errors import FieldMapError
 from autolabel.field.ground import LANE
 from autolabel.field.survey import Centreline
 from autolabel.geo import LocalFrame
+from autolabel.rig import FieldDefaults
 
 F64 = NDArray[np.float64]
 DEFAULT_CROP_FRACTION = 0.49
@@ -206,3 +208,41 @@ def _side(bands: dict[int, BaseGeometry], other: BaseGeometry) -> int:
     if max(left, right) < _MIN_PIECE:
         return 0
     return 1 if left >= right else -1
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Field geometry as the user gave it; None means: from the field file, rig or default."""
+
+    lane_spacing: float | None = None
+    crop_width: float | None = None
+    crop_fraction: float | None = None
+    rows_each_side: int | None = None
+
+    def given(self) -> dict[str, Any]:
+        """Return the values that were given."""
+        return {k: v for k, v in self.__dict__.items() if v is not None}
+
+    def resolved(self, rig: FieldDefaults | None) -> dict[str, Any]:
+        """Return all values: given ones first, then the rig's, then the defaults."""
+        out: dict[str, Any] = {
+            "lane_spacing": (
+                self.lane_spacing
+                if self.lane_spacing is not None
+                else (rig.lane_spacing if rig else 1.25)
+            ),
+            "rows_each_side": (
+                self.rows_each_side
+                if self.rows_each_side is not None
+                else (rig.rows_each_side if rig else 1)
+            ),
+        }
+        if self.crop_width is not None:
+            out["crop_width"] = self.crop_width
+        elif self.crop_fraction is not None:
+            out["crop_fraction"] = self.crop_fraction
+        elif rig is not None:
+            out["crop_width"] = rig.crop_width
+        else:
+            out["crop_fraction"] = DEFAULT_CROP_FRACTION
+        return out

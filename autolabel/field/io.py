@@ -15,16 +15,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
 import shapely
 from numpy.typing import NDArray
 from shapely.geometry import mapping
 
-from autolabel.dataset import FRAMES, Dataset, FramePoses, replace_columns, write_bytes
+from autolabel.atomic import write_bytes
 from autolabel.errors import FieldMapError, GeoError
-from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap, local_line
+from autolabel.field.fieldmap import FieldMap, local_line
 from autolabel.field.ground import LABELS
-from autolabel.field.rowpose import RowPose
 from autolabel.field.survey import Centreline, read_centrelines
 from autolabel.geo import LocalFrame
 
@@ -196,48 +194,3 @@ def _closest(
 
 def _km(d: float) -> str:
     return f"{d / 1000:.1f} km" if d >= 1000 else f"{d:.0f} m"
-
-
-def row_pose_columns(
-    table: pa.Table, fieldmap: FieldMap, window: float = DEFAULT_WINDOW
-) -> tuple[dict[str, pa.Array], dict[str, int]]:
-    """Return the row-relative pose columns of a frames table, and their counts.
-
-    Columns: `row` (int64), `lateral_offset_m`, `heading_error_deg`, `along_row_m` (float64)
-    and `on_row` (bool); all null where a frame has no pose. Counts: frames, frames with a
-    pose, and frames over a surveyed row.
-    """
-    n = table.num_rows
-    if n:
-        poses = FramePoses.of(table)
-        pose = fieldmap.row_pose(poses.x, poses.y, poses.yaw, window=window)
-    else:
-        empty = np.zeros(0)
-        pose = RowPose(empty.astype(np.int64), empty, empty, empty, empty, empty.astype(bool))
-    missing = pose.row < 0
-    columns = {
-        "row": pa.array(pose.row, pa.int64(), mask=missing),
-        "lateral_offset_m": pa.array(pose.lateral_offset, pa.float64(), mask=missing),
-        "heading_error_deg": pa.array(
-            np.degrees(pose.heading_error), pa.float64(), mask=~np.isfinite(pose.heading_error)
-        ),
-        "along_row_m": pa.array(pose.along_row, pa.float64(), mask=missing),
-        "on_row": pa.array(pose.on_row, pa.bool_(), mask=missing),
-    }
-    counts = {"frames": n, "posed": int((~missing).sum()), "on_row": int(pose.on_row.sum())}
-    return columns, counts
-
-
-def add_row_pose(
-    root: str | Path, fieldmap: FieldMap, window: float = DEFAULT_WINDOW
-) -> dict[str, int]:
-    """Add `row_pose_columns` to a dataset's frames.parquet (atomically); return the counts.
-
-    Raises:
-        DatasetError: when the dataset or its frames table is missing.
-    """
-    ds = Dataset(root)
-    table = ds.read(FRAMES)
-    columns, counts = row_pose_columns(table, fieldmap, window)
-    ds.write(FRAMES, replace_columns(table, columns))
-    return counts

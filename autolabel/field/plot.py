@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from pathlib import Path
 
 import cv2
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from autolabel.dataset import write_png
 from autolabel.field.fieldmap import FieldMap
 from autolabel.field.ground import CROP, LANE
 
@@ -88,14 +86,3 @@ def _scale_bar(image: NDArray[np.uint8], scale: float, margin: int) -> None:
     ax = x1 + 30
     cv2.arrowedLine(image, (ax, y0), (ax, y0 - 24), (0, 0, 0), 2, tipLength=0.35)
     cv2.putText(image, "N", (ax + 6, y0 - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
-
-
-def plot_field(
-    fieldmap: FieldMap,
-    path: str | Path,
-    track: Sequence[F64] = (),
-    on_row: Sequence[NDArray[np.bool_]] | None = None,
-    size: int = 1600,
-) -> None:
-    """Write `render_field` as a PNG, atomically."""
-    write_png(path, render_field(fieldmap, track, on_row, size))

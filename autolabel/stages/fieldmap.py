@@ -3,67 +3,25 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
-from autolabel.dataset import FRAMES, Dataset
-from autolabel.errors import FieldMapError
+from autolabel.dataset import FRAMES, GNSS, Dataset, write_png
+from autolabel.errors import FieldMapError, GeoError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
-from autolabel.field.from_track import read_track
-from autolabel.field.geometry import DEFAULT_CROP_FRACTION
-from autolabel.field.io import (
-    add_row_pose,
-    check_track,
-    is_field_geojson,
-    load_field,
-    write_geojson,
-)
-from autolabel.field.plot import plot_field
+from autolabel.field.geometry import Geometry
+from autolabel.field.io import check_track, is_field_geojson, load_field, write_geojson
+from autolabel.field.plot import render_field
 from autolabel.geo import LocalFrame
-from autolabel.rig import FieldDefaults, parse_field
+from autolabel.rig import FieldDefaults
+from autolabel.stages.runtime import add_row_pose
+
+F64 = NDArray[np.float64]
 
 STAGE = "fieldmap"
-
-
-@dataclass(frozen=True)
-class Geometry:
-    """Field geometry as the user gave it; None means: from the field file, rig or default."""
-
-    lane_spacing: float | None = None
-    crop_width: float | None = None
-    crop_fraction: float | None = None
-    rows_each_side: int | None = None
-
-    def given(self) -> dict[str, Any]:
-        """Return the values that were given."""
-        return {k: v for k, v in self.__dict__.items() if v is not None}
-
-    def resolved(self, rig: FieldDefaults | None) -> dict[str, Any]:
-        """Return all values: given ones first, then the rig's, then the defaults."""
-        out: dict[str, Any] = {
-            "lane_spacing": (
-                self.lane_spacing
-                if self.lane_spacing is not None
-                else (rig.lane_spacing if rig else 1.25)
-            ),
-            "rows_each_side": (
-                self.rows_each_side
-                if self.rows_each_side is not None
-                else (rig.rows_each_side if rig else 1)
-            ),
-        }
-        if self.crop_width is not None:
-            out["crop_width"] = self.crop_width
-        elif self.crop_fraction is not None:
-            out["crop_fraction"] = self.crop_fraction
-        elif rig is not None:
-            out["crop_width"] = rig.crop_width
-        else:
-            out["crop_fraction"] = DEFAULT_CROP_FRACTION
-        return out
 
 
 def make_fieldmap(
@@ -106,7 +64,9 @@ def make_fieldmap(
     frame, tracks = read_track(source) if source is not None else (None, [])
     step(1)
     if from_track is not None:
-        fmap = FieldMap.from_track(from_track, **geometry.resolved(rig))
+        fmap = FieldMap.from_track(
+            *read_track(from_track), **geometry.resolved(rig), where=f"{from_track} (track)"
+        )
         if frame is not None and frame != fmap.frame:
             fmap = FieldMap.build(fmap.centrelines, frame, **_params(fmap))
     elif survey is not None and is_field_geojson(survey):
@@ -140,7 +100,7 @@ def make_fieldmap(
     step(1)
     if plot is not None:
         flags = [fmap.row_pose(t[:, 0], t[:, 1], np.nan, window=window).on_row for t in tracks]
-        plot_field(fmap, plot, tracks, flags)
+        write_png(plot, render_field(fmap, tracks, flags))
     step(1)
     return summary
 
@@ -153,16 +113,40 @@ def _params(fmap: FieldMap) -> dict[str, Any]:
     }
 
 
-def dataset_field(manifest: dict[str, Any], field: str | Path, where: str) -> FieldMap:
-    """Load the field map a dataset's later stages label against.
+def read_track(root: str | Path) -> tuple[LocalFrame, list[F64]]:
+    """Return a dataset's local frame and its base track, (N, 3) x, y, z (m) per recording.
 
-    The map is built in the dataset's local frame. A field GeoJSON brings its own geometry; a
-    raw survey takes lane spacing, crop width and rows each side from the rig the dataset was
-    extracted with (its copy in dataset.json), else the defaults.
+    The track is frames.parquet's poses, or gnss.parquet's fixes for a track-only dataset.
+
+    Raises:
+        FieldMapError: when the dataset has no local frame or no positions.
     """
-    frame = LocalFrame.from_dict(manifest["local_frame"]) if "local_frame" in manifest else None
-    if is_field_geojson(Path(field)):
-        return load_field(field, frame)
-    rig = manifest.get("rig")
-    defaults = parse_field(rig, f"{where} (its copy of the rig)") if rig else None
-    return load_field(field, frame, **Geometry().resolved(defaults))
+    ds = Dataset(root)
+    manifest = ds.manifest()
+    try:
+        frame = LocalFrame.from_dict(manifest["local_frame"])
+    except (KeyError, TypeError, GeoError) as err:
+        raise FieldMapError(f"{ds.manifest_path}: no usable 'local_frame' entry: {err}") from err
+    for name in (FRAMES, GNSS):
+        if not ds.path(name).is_file():
+            continue
+        table = ds.read(name)
+        if table.num_rows == 0 or not {"x_m", "y_m"} <= set(table.column_names):
+            continue
+        wanted = ("x_m", "y_m", "z_m", "recording", "stamp_ns")
+        cols = {
+            c: table.column(c).to_numpy(zero_copy_only=False)
+            for c in wanted
+            if c in table.column_names
+        }
+        n = table.num_rows
+        z = np.asarray(cols.get("z_m", np.zeros(n)), dtype=np.float64)
+        xyz = np.column_stack([cols["x_m"], cols["y_m"], z]).astype(np.float64)
+        recording = cols.get("recording", np.zeros(n))
+        stamp = cols.get("stamp_ns", np.arange(n))
+        tracks = []
+        for rec in dict.fromkeys(recording.tolist()):
+            sel = np.flatnonzero(recording == rec)
+            tracks.append(xyz[sel[np.argsort(stamp[sel], kind="stable")]])
+        return frame, tracks
+    raise FieldMapError(f"{ds.root}: no positions (x_m, y_m) in {FRAMES} or {GNSS}")

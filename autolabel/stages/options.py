@@ -40,9 +40,9 @@ from typing import Any
 
 from autolabel.errors import PipelineError
 from autolabel.field.fieldmap import DEFAULT_WINDOW
+from autolabel.field.geometry import Geometry
 from autolabel.rig import Rig
 from autolabel.stages.extract.stage import ExtractOptions
-from autolabel.stages.fieldmap import Geometry
 from autolabel.stages.project import project_dataset
 from autolabel.stages.views import Sampling, preset
 

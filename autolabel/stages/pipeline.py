@@ -18,9 +18,10 @@ from typing import Any
 from autolabel.dataset import Dataset
 from autolabel.errors import PipelineError
 from autolabel.field.fieldmap import DEFAULT_WINDOW
+from autolabel.field.geometry import Geometry
 from autolabel.rig import Rig
 from autolabel.stages.extract.stage import ExtractOptions, extract
-from autolabel.stages.fieldmap import Geometry, make_fieldmap
+from autolabel.stages.fieldmap import make_fieldmap
 from autolabel.stages.options import (
     STAGES,
     PipelineOptions,

@@ -16,45 +16,14 @@ from typing import Any
 import cv2
 import numpy as np
 import pyarrow as pa
-from numpy.typing import NDArray
 
 from autolabel.dataset import FRAMES, VIEWS, Dataset, encode_png, read_png, write_bytes
 from autolabel.errors import PreviewError
 from autolabel.field.ground import CROP, LANE
-
-Image = NDArray[np.uint8]
-
-PALETTE = {CROP: (60, 210, 60), LANE: (200, 60, 220)}
-"""BGR overlay colour of each label id."""
+from autolabel.label.draw import PALETTE, Image, tint, to_bgr8
 
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 _FOURCC = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG"}
-
-
-def to_bgr8(image: NDArray[Any]) -> Image:
-    """Return a decoded image as 8-bit BGR: grey is expanded, 16-bit scaled, alpha dropped."""
-    if image.dtype == np.uint16:
-        image = (image >> 8).astype(np.uint8)
-    elif image.dtype != np.uint8:
-        image = np.clip(image, 0, 255).astype(np.uint8)
-    if image.ndim == 2:
-        return np.asarray(cv2.cvtColor(image, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
-    if image.shape[2] == 4:
-        return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGRA2BGR), dtype=np.uint8)
-    return np.asarray(image, dtype=np.uint8)
-
-
-def overlay(image: Image, mask: NDArray[np.uint8], alpha: float = 0.45) -> Image:
-    """Return `image` (BGR) with labelled pixels of `mask` (same size) tinted by class."""
-    if mask.shape[:2] != image.shape[:2]:
-        raise PreviewError(f"mask of size {mask.shape[:2]} does not fit image {image.shape[:2]}")
-    lut = np.zeros((256, 3), dtype=np.float32)
-    for label, colour in PALETTE.items():
-        lut[label] = colour
-    tint = lut[mask]
-    labelled = (mask > 0)[..., None]
-    mixed = image.astype(np.float32) * (1 - alpha) + tint * alpha
-    return np.where(labelled, mixed, image).astype(np.uint8)
 
 
 def _text(image: Image, text: str, org: tuple[int, int], scale: float = 0.45) -> None:
@@ -82,7 +51,7 @@ def _labelled(ds: Dataset, row: dict[str, Any]) -> Image:
     image = to_bgr8(read_png(ds.path(row["image_path"])))
     mask_path = row.get("mask_path")
     if mask_path:
-        image = overlay(image, read_png(ds.path(mask_path)))
+        image = tint(image, read_png(ds.path(mask_path)))
     return image
 
 

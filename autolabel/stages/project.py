@@ -9,14 +9,7 @@ row-relative pose columns of the field map; the stage's parameters go into datas
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
-import math
-import multiprocessing
-import signal
-import threading
-from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -30,37 +23,33 @@ from autolabel.dataset import (
     FRAMES,
     Dataset,
     FramePoses,
-    float_column,
     read_png,
     remove_temporaries,
     replace_columns,
     write_bytes,
     write_png,
 )
-from autolabel.errors import AutolabelError, ProjectError
+from autolabel.errors import ProjectError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.geometry import DEFAULT_CROP_FRACTION
-from autolabel.field.ground import Ground, StraightRows, planar_pose
-from autolabel.field.io import check_track, row_pose_columns
+from autolabel.field.ground import StraightRows, planar_pose
+from autolabel.field.io import check_track
+from autolabel.label.draw import tint, to_bgr8
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
-from autolabel.stages.fieldmap import dataset_field
-from autolabel.stages.preview import overlay as tint
-from autolabel.stages.preview import to_bgr8
+from autolabel.stages.runtime import (
+    Pose,
+    check_sizes,
+    dataset_camera,
+    dataset_field,
+    ground_for,
+    row_pose_columns,
+    run_tasks,
+)
 from autolabel.transform import Rigid, camera_mount
 
 STAGE = "project"
 GEOMETRIES = ("local", "map")
 FRACTION_COLUMNS = ("background_fraction", "crop_fraction", "lane_fraction")
-
-
-class Pose(NamedTuple):
-    """A frame's base pose in the dataset's local frame: metres and radians (ENU yaw)."""
-
-    x: float
-    y: float
-    yaw: float
-    roll: float = 0.0
-    pitch: float = 0.0
 
 
 class Task(NamedTuple):
@@ -74,47 +63,6 @@ class Task(NamedTuple):
     overlay: Path | None
     reuse: bool
     """The mask exists and is up to date: only read it back for its fractions."""
-
-
-def dataset_camera(ds: Dataset) -> tuple[CameraModel, Rigid, dict[str, Any]]:
-    """Return a dataset's camera model, `T_base_camera` and manifest camera entry."""
-    entry: dict[str, Any] = ds.manifest().get("camera") or {}
-    try:
-        intrinsics = ds.path(entry["intrinsics"])
-        xyz = [float(a) for a in entry["xyz"]]
-        rpy = [math.radians(float(a)) for a in entry["rpy_deg"]]
-    except (KeyError, TypeError, ValueError) as err:
-        raise ProjectError(
-            f"{ds.manifest_path}: no usable 'camera' entry (intrinsics, xyz, rpy_deg); "
-            "re-run 'autolabel extract' with a rig file whose [camera] places the camera"
-        ) from err
-    if not xyz[2] > 0:
-        raise ProjectError(
-            f"{ds.manifest_path}: camera z {xyz[2]} m: the camera must be above the ground; "
-            "fix [camera].xyz in the rig and re-run 'autolabel extract'"
-        )
-    camera = load_camera(intrinsics)
-    if entry.get("max_incidence_deg") is not None:
-        # The rig's image circle narrows the valid region the calibration itself allows.
-        limit = math.radians(float(entry["max_incidence_deg"]))
-        camera = dataclasses.replace(camera, max_incidence=limit)
-    return camera, camera_mount(xyz, rpy), entry
-
-
-def ground_for(fmap: FieldMap, pose: Pose, params: dict[str, Any]) -> Ground:
-    """Return the ground a frame's camera sees: the field map's, tilted by the attitude."""
-    ground = fmap.ground(
-        pose.x,
-        pose.y,
-        pose.yaw,
-        geometry=params["geometry"],
-        extent=params["extent_m"],
-        window=params["window_m"],
-    )
-    if not params["attitude"]:
-        return ground
-    tilt = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [pose.roll, pose.pitch, 0.0])
-    return Ground(ground.T_ground_base @ tilt, ground.labeller)
 
 
 def frame_mask(
@@ -148,66 +96,6 @@ def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
         _, jpg = cv2.imencode(".jpg", tint(image, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
         write_bytes(task.overlay, jpg.tobytes())
     return task.row, label_fractions(mask)
-
-
-def run_tasks(
-    tasks: Sequence[Any],
-    work: Callable[[Any], Any],
-    init: Callable[..., None],
-    initargs: tuple[Any, ...],
-    jobs: int,
-) -> Iterator[Any]:
-    """Yield `work(task)` for every task, in worker processes (`jobs` > 1) or in-process."""
-    if jobs <= 1 or len(tasks) <= 1:
-        init(*initargs)
-        yield from map(work, tasks)
-        return
-    ctx = multiprocessing.get_context("spawn")
-    chunksize = max(1, min(16, len(tasks) // (4 * jobs)))
-    before = set(multiprocessing.active_children())
-    pool = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=init, initargs=initargs)
-    try:
-        # map() submits every task, and so starts every worker, at once. Workers started with
-        # SIGINT blocked leave Ctrl-C to this process, which stops them all below.
-        with _sigint_deferred():
-            results = pool.map(work, tasks, chunksize=chunksize)
-        yield from results
-    except BaseException:
-        # Ctrl-C, an error or an abandoned generator: drop the queued work and stop every
-        # worker this pool started (registered with the pool or not yet), so none outlives
-        # this process. Files they finished are complete (written atomically); the stage
-        # resumes from those and sweeps away the temporary file of a write cut short.
-        processes = set(multiprocessing.active_children()) - before
-        pool.shutdown(wait=False, cancel_futures=True)
-        for process in processes:
-            process.terminate()
-        for process in processes:
-            process.join(timeout=10)
-        raise
-    pool.shutdown()
-
-
-@contextlib.contextmanager
-def _sigint_deferred() -> Iterator[None]:
-    """Hold Ctrl-C back until the block ends; processes started in it never see it.
-
-    Processes inherit the blocked signal mask of the thread that starts them. In this process
-    SIGINT may still reach another thread (numpy's BLAS threads do not block it), so a Python
-    handler records it, and KeyboardInterrupt is raised once the block is over.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught: list[int] = []
-    handler = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-        signal.signal(signal.SIGINT, handler)
-    if caught:
-        raise KeyboardInterrupt
 
 
 def project_dataset(
@@ -313,24 +201,6 @@ def project_dataset(
     }
     ds.set_stage(STAGE, {"params": params, "complete": True, "counts": counts})
     return counts
-
-
-def check_sizes(table: pa.Table, camera: CameraModel, error: type[AutolabelError]) -> None:
-    """Check that every frame of a frames table is the camera model's size.
-
-    Raises:
-        error: naming the first frame that differs, and how many do.
-    """
-    w, h = float_column(table, "width"), float_column(table, "height")
-    bad = np.flatnonzero((w != camera.width) | (h != camera.height))
-    if bad.size:
-        i = int(bad[0])
-        rec, fid = table.column("recording")[i].as_py(), table.column("frame_id")[i].as_py()
-        raise error(
-            f"frame {rec}/{fid} is {w[i]:.0f}x{h[i]:.0f} px but the camera model is "
-            f"{camera.width}x{camera.height}: give the calibration of this camera at this "
-            f"resolution ({bad.size} frames differ)"
-        )
 
 
 def project_image(

@@ -1,0 +1,47 @@
+"""Draw labels onto images: 8-bit BGR conversion and the class tint of a mask.
+
+Shared by the project stage (overlays), the views stage (view images) and the previews, so it
+lives below all of them.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from autolabel.errors import PreviewError
+from autolabel.field.ground import CROP, LANE
+
+Image = NDArray[np.uint8]
+
+PALETTE = {CROP: (60, 210, 60), LANE: (200, 60, 220)}
+"""BGR overlay colour of each label id."""
+
+
+def to_bgr8(image: NDArray[Any]) -> Image:
+    """Return a decoded image as 8-bit BGR: grey is expanded, 16-bit scaled, alpha dropped."""
+    if image.dtype == np.uint16:
+        image = (image >> 8).astype(np.uint8)
+    elif image.dtype != np.uint8:
+        image = np.clip(image, 0, 255).astype(np.uint8)
+    if image.ndim == 2:
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
+    if image.shape[2] == 4:
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGRA2BGR), dtype=np.uint8)
+    return np.asarray(image, dtype=np.uint8)
+
+
+def tint(image: Image, mask: NDArray[np.uint8], alpha: float = 0.45) -> Image:
+    """Return `image` (BGR) with labelled pixels of `mask` (same size) tinted by class."""
+    if mask.shape[:2] != image.shape[:2]:
+        raise PreviewError(f"mask of size {mask.shape[:2]} does not fit image {image.shape[:2]}")
+    lut = np.zeros((256, 3), dtype=np.float32)
+    for label, colour in PALETTE.items():
+        lut[label] = colour
+    tinted = lut[mask]
+    labelled = (mask > 0)[..., None]
+    mixed = image.astype(np.float32) * (1 - alpha) + tinted * alpha
+    return np.where(labelled, mixed, image).astype(np.uint8)

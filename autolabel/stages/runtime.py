@@ -1,0 +1,225 @@
+"""What every stage shares: the worker pool and its Ctrl-C handling, and per-dataset helpers.
+
+`run_tasks` runs one pure function per frame in worker processes (or in-process), with
+Ctrl-C held back from the workers so that the parent stops them all; the helpers read a
+dataset's camera, field map and poses the same way for every stage. Stages import this
+module, never each other.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import multiprocessing
+import signal
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import pyarrow as pa
+
+from autolabel.camera.base import CameraModel
+from autolabel.camera.formats import load_camera
+from autolabel.dataset import FRAMES, Dataset, FramePoses, float_column, replace_columns
+from autolabel.errors import AutolabelError, ProjectError
+from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
+from autolabel.field.geometry import Geometry
+from autolabel.field.ground import Ground
+from autolabel.field.io import is_field_geojson, load_field
+from autolabel.field.rowpose import RowPose
+from autolabel.geo import LocalFrame
+from autolabel.rig import parse_field
+from autolabel.transform import Rigid, camera_mount
+
+
+class Pose(NamedTuple):
+    """A frame's base pose in the dataset's local frame: metres and radians (ENU yaw)."""
+
+    x: float
+    y: float
+    yaw: float
+    roll: float = 0.0
+    pitch: float = 0.0
+
+
+def dataset_camera(ds: Dataset) -> tuple[CameraModel, Rigid, dict[str, Any]]:
+    """Return a dataset's camera model, `T_base_camera` and manifest camera entry."""
+    entry: dict[str, Any] = ds.manifest().get("camera") or {}
+    try:
+        intrinsics = ds.path(entry["intrinsics"])
+        xyz = [float(a) for a in entry["xyz"]]
+        rpy = [math.radians(float(a)) for a in entry["rpy_deg"]]
+    except (KeyError, TypeError, ValueError) as err:
+        raise ProjectError(
+            f"{ds.manifest_path}: no usable 'camera' entry (intrinsics, xyz, rpy_deg); "
+            "re-run 'autolabel extract' with a rig file whose [camera] places the camera"
+        ) from err
+    if not xyz[2] > 0:
+        raise ProjectError(
+            f"{ds.manifest_path}: camera z {xyz[2]} m: the camera must be above the ground; "
+            "fix [camera].xyz in the rig and re-run 'autolabel extract'"
+        )
+    camera = load_camera(intrinsics)
+    if entry.get("max_incidence_deg") is not None:
+        # The rig's image circle narrows the valid region the calibration itself allows.
+        limit = math.radians(float(entry["max_incidence_deg"]))
+        camera = dataclasses.replace(camera, max_incidence=limit)
+    return camera, camera_mount(xyz, rpy), entry
+
+
+def ground_for(fmap: FieldMap, pose: Pose, params: dict[str, Any]) -> Ground:
+    """Return the ground a frame's camera sees: the field map's, tilted by the attitude."""
+    ground = fmap.ground(
+        pose.x,
+        pose.y,
+        pose.yaw,
+        geometry=params["geometry"],
+        extent=params["extent_m"],
+        window=params["window_m"],
+    )
+    if not params["attitude"]:
+        return ground
+    tilt = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [pose.roll, pose.pitch, 0.0])
+    return Ground(ground.T_ground_base @ tilt, ground.labeller)
+
+
+def run_tasks(
+    tasks: Sequence[Any],
+    work: Callable[[Any], Any],
+    init: Callable[..., None],
+    initargs: tuple[Any, ...],
+    jobs: int,
+) -> Iterator[Any]:
+    """Yield `work(task)` for every task, in worker processes (`jobs` > 1) or in-process."""
+    if jobs <= 1 or len(tasks) <= 1:
+        init(*initargs)
+        yield from map(work, tasks)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    chunksize = max(1, min(16, len(tasks) // (4 * jobs)))
+    before = set(multiprocessing.active_children())
+    pool = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=init, initargs=initargs)
+    try:
+        # map() submits every task, and so starts every worker, at once. Workers started with
+        # SIGINT blocked leave Ctrl-C to this process, which stops them all below.
+        with _sigint_deferred():
+            results = pool.map(work, tasks, chunksize=chunksize)
+        yield from results
+    except BaseException:
+        # Ctrl-C, an error or an abandoned generator: drop the queued work and stop every
+        # worker this pool started (registered with the pool or not yet), so none outlives
+        # this process. Files they finished are complete (written atomically); the stage
+        # resumes from those and sweeps away the temporary file of a write cut short.
+        processes = set(multiprocessing.active_children()) - before
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            process.join(timeout=10)
+        raise
+    pool.shutdown()
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Hold Ctrl-C back until the block ends; processes started in it never see it.
+
+    Processes inherit the blocked signal mask of the thread that starts them. In this process
+    SIGINT may still reach another thread (numpy's BLAS threads do not block it), so a Python
+    handler records it, and KeyboardInterrupt is raised once the block is over.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    handler = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        signal.signal(signal.SIGINT, handler)
+    if caught:
+        raise KeyboardInterrupt
+
+
+def check_sizes(table: pa.Table, camera: CameraModel, error: type[AutolabelError]) -> None:
+    """Check that every frame of a frames table is the camera model's size.
+
+    Raises:
+        error: naming the first frame that differs, and how many do.
+    """
+    w, h = float_column(table, "width"), float_column(table, "height")
+    bad = np.flatnonzero((w != camera.width) | (h != camera.height))
+    if bad.size:
+        i = int(bad[0])
+        rec, fid = table.column("recording")[i].as_py(), table.column("frame_id")[i].as_py()
+        raise error(
+            f"frame {rec}/{fid} is {w[i]:.0f}x{h[i]:.0f} px but the camera model is "
+            f"{camera.width}x{camera.height}: give the calibration of this camera at this "
+            f"resolution ({bad.size} frames differ)"
+        )
+
+
+def dataset_field(manifest: dict[str, Any], field: str | Path, where: str) -> FieldMap:
+    """Load the field map a dataset's later stages label against.
+
+    The map is built in the dataset's local frame. A field GeoJSON brings its own geometry; a
+    raw survey takes lane spacing, crop width and rows each side from the rig the dataset was
+    extracted with (its copy in dataset.json), else the defaults.
+    """
+    frame = LocalFrame.from_dict(manifest["local_frame"]) if "local_frame" in manifest else None
+    if is_field_geojson(Path(field)):
+        return load_field(field, frame)
+    rig = manifest.get("rig")
+    defaults = parse_field(rig, f"{where} (its copy of the rig)") if rig else None
+    return load_field(field, frame, **Geometry().resolved(defaults))
+
+
+def row_pose_columns(
+    table: pa.Table, fieldmap: FieldMap, window: float = DEFAULT_WINDOW
+) -> tuple[dict[str, pa.Array], dict[str, int]]:
+    """Return the row-relative pose columns of a frames table, and their counts.
+
+    Columns: `row` (int64), `lateral_offset_m`, `heading_error_deg`, `along_row_m` (float64)
+    and `on_row` (bool); all null where a frame has no pose. Counts: frames, frames with a
+    pose, and frames over a surveyed row.
+    """
+    n = table.num_rows
+    if n:
+        poses = FramePoses.of(table)
+        pose = fieldmap.row_pose(poses.x, poses.y, poses.yaw, window=window)
+    else:
+        empty = np.zeros(0)
+        pose = RowPose(empty.astype(np.int64), empty, empty, empty, empty, empty.astype(bool))
+    missing = pose.row < 0
+    columns = {
+        "row": pa.array(pose.row, pa.int64(), mask=missing),
+        "lateral_offset_m": pa.array(pose.lateral_offset, pa.float64(), mask=missing),
+        "heading_error_deg": pa.array(
+            np.degrees(pose.heading_error), pa.float64(), mask=~np.isfinite(pose.heading_error)
+        ),
+        "along_row_m": pa.array(pose.along_row, pa.float64(), mask=missing),
+        "on_row": pa.array(pose.on_row, pa.bool_(), mask=missing),
+    }
+    counts = {"frames": n, "posed": int((~missing).sum()), "on_row": int(pose.on_row.sum())}
+    return columns, counts
+
+
+def add_row_pose(
+    root: str | Path, fieldmap: FieldMap, window: float = DEFAULT_WINDOW
+) -> dict[str, int]:
+    """Add `row_pose_columns` to a dataset's frames.parquet (atomically); return the counts.
+
+    Raises:
+        DatasetError: when the dataset or its frames table is missing.
+    """
+    ds = Dataset(root)
+    table = ds.read(FRAMES)
+    columns, counts = row_pose_columns(table, fieldmap, window)
+    ds.write(FRAMES, replace_columns(table, columns))
+    return counts
