@@ -1,9 +1,9 @@
 """Camera models behind one protocol, and a loader that recognises calibration files."""
 
 from autolabel.camera.base import CameraModel, Pixels, Rays, pixel_grid
+from autolabel.camera.describe import describe
 from autolabel.camera.formats import (
     camera_from_camera_info,
-    describe,
     load_camera,
     write_camera_info_yaml,
     write_ocam_calib,

@@ -11,7 +11,8 @@ import click
 import cv2
 import numpy as np
 
-from autolabel.camera.formats import describe, load_camera
+from autolabel.camera.describe import describe
+from autolabel.camera.formats import load_camera
 from autolabel.camera.overlay import draw_overlay
 from autolabel.cli.common import quiet_option, say
 from autolabel.dataset import write_png
