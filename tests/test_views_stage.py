@@ -8,7 +8,8 @@ from autolabel.camera import OcamCamera
 from autolabel.dataset import FRAMES, VIEWS, Dataset, read_png
 from autolabel.errors import ViewError
 from autolabel.stages.project import project_dataset
-from autolabel.stages.views import PRESETS, Sampling, preset, views_dataset
+from autolabel.stages.sampling import PRESETS, Sampling, preset
+from autolabel.stages.views import views_dataset
 
 SMALL = {"width": 48, "height": 36}
 

@@ -15,7 +15,8 @@ from autolabel.cli.common import (
     quiet_option,
     say,
 )
-from autolabel.stages.views import PRESETS, Sampling, preset, views_dataset
+from autolabel.stages.sampling import PRESETS, Sampling, preset
+from autolabel.stages.views import views_dataset
 
 
 class _Floats(click.ParamType):  # type: ignore[type-arg]

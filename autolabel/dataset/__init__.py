@@ -10,13 +10,24 @@ from autolabel.dataset.files import (
     write_table,
 )
 from autolabel.dataset.manifest import MANIFEST, Dataset, describe_changes
-from autolabel.dataset.tables import FRAMES, GNSS, VIEWS, FramePoses, float_column, replace_columns
+from autolabel.dataset.tables import (
+    FRAMES,
+    GNSS,
+    VIEW_COLUMNS,
+    VIEW_TYPES,
+    VIEWS,
+    FramePoses,
+    float_column,
+    replace_columns,
+)
 
 __all__ = [
     "FRAMES",
     "GNSS",
     "MANIFEST",
     "VIEWS",
+    "VIEW_COLUMNS",
+    "VIEW_TYPES",
     "Dataset",
     "FramePoses",
     "atomic_path",

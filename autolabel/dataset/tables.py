@@ -58,3 +58,43 @@ class FramePoses:
     def posed(self) -> NDArray[np.bool_]:
         """True for frames that have a pose."""
         return np.isfinite(self.x) & np.isfinite(self.y) & np.isfinite(self.yaw)
+
+
+VIEW_COLUMNS = (
+    "view_id",
+    "recording",
+    "frame_id",
+    "stamp_ns",
+    "image_path",
+    "mask_path",
+    "fov_deg",
+    "width",
+    "height",
+    "relative_to",
+    "yaw_deg",
+    "pitch_deg",
+    "roll_deg",
+    "row_angle_deg",
+    "heading_error_deg",
+    "lateral_offset_m",
+    "class",
+    "background_fraction",
+    "crop_fraction",
+    "lane_fraction",
+    "valid_fraction",
+    "seed",
+)
+"""The columns of views.parquet, in order (an empty table has them too)."""
+VIEW_TYPES = {
+    "view_id": pa.string(),
+    "recording": pa.string(),
+    "stamp_ns": pa.int64(),
+    "image_path": pa.string(),
+    "mask_path": pa.string(),
+    "width": pa.int32(),
+    "height": pa.int32(),
+    "relative_to": pa.string(),
+    "class": pa.string(),
+    "seed": pa.int64(),
+}
+"""Column types other than float64 (frame_id keeps the type it has in frames.parquet)."""

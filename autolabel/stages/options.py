@@ -44,7 +44,7 @@ from autolabel.field.geometry import Geometry
 from autolabel.rig import Rig
 from autolabel.stages.extract.stage import ExtractOptions
 from autolabel.stages.project import project_dataset
-from autolabel.stages.views import Sampling, preset
+from autolabel.stages.sampling import Sampling, preset
 
 STAGES = ("extract", "fieldmap", "project", "views", "preview")
 

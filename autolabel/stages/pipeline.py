@@ -32,7 +32,8 @@ from autolabel.stages.options import (
 )
 from autolabel.stages.preview import write_contact_sheet, write_video
 from autolabel.stages.project import project_dataset
-from autolabel.stages.views import Sampling, preset, views_dataset
+from autolabel.stages.sampling import Sampling, preset
+from autolabel.stages.views import views_dataset
 
 __all__ = [
     "STAGES",
