@@ -3,7 +3,7 @@ import sys
 
 from click.testing import CliRunner
 
-from autolabel import __version__
+from autolabel._version import __version__
 from autolabel.cli import main
 
 

@@ -1,4 +1,8 @@
-"""The recording writer: one class over rosbags' writers and the mcap writer."""
+"""The recording writer: one class over rosbags' writers and the mcap writer.
+
+Long because one class puts the three back ends (rosbags' ROS 1 and ROS 2 writers, mcap's
+ROS 1 profile) behind the same typed write_* methods; each method is short.
+"""
 
 from __future__ import annotations
 

@@ -14,6 +14,9 @@ The stored `invpol` is only a fit of the inverse (the toolbox fits it to ~0.01 p
 calibrated range), so `ray_to_pixel` does not trust it: it starts from a dense table of the
 exact inverse and refines against `pol` itself with Newton steps over the whole array.
 `invpol` is kept so a calibration round-trips through `write_ocam_calib`.
+
+Long because the model, its exact inverse (table + Newton) and the invpol and equidistant
+fits are one set of facts about the same polynomials.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from autolabel import __version__
+from autolabel._version import __version__
 from autolabel.cli.common import Group
 
 

@@ -2,7 +2,6 @@
 
 from autolabel.atomic import atomic_path, remove_temporaries, write_bytes
 from autolabel.dataset.files import (
-    encode_png,
     read_png,
     read_table,
     write_json,
@@ -20,6 +19,7 @@ from autolabel.dataset.tables import (
     float_column,
     replace_columns,
 )
+from autolabel.png import encode_png
 
 __all__ = [
     "FRAMES",

@@ -14,19 +14,12 @@ from numpy.typing import NDArray
 
 from autolabel.atomic import atomic_path, write_bytes
 from autolabel.errors import DatasetError
+from autolabel.png import encode_png
 
 
 def write_json(path: str | Path, obj: Any) -> None:
     """Write `obj` as indented JSON atomically."""
     write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False, default=str) + "\n").encode())
-
-
-def encode_png(image: NDArray[Any]) -> bytes:
-    """Return PNG bytes of an 8- or 16-bit image (grey, BGR or BGRA, OpenCV channel order)."""
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:
-        raise ValueError(f"cannot encode an image of shape {image.shape} and {image.dtype} as PNG")
-    return buf.tobytes()
 
 
 def write_png(path: str | Path, image: NDArray[Any]) -> None:

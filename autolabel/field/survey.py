@@ -5,6 +5,9 @@ A survey measures the centreline of each crop row with a GNSS receiver, a point 
 (case-insensitive; `latitude`, `longitude`, `lng`, `height`, `row_id`... are understood). A
 GeoJSON file holds LineString, MultiLineString or Point features whose `row` property names
 the row; a legacy `crs` member naming another CRS is converted to WGS84 with pyproj.
+
+Long because both survey formats share one column vocabulary, one row numbering and one
+set of checks, which would otherwise be split across modules that must agree.
 """
 
 from __future__ import annotations

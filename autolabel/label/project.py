@@ -10,6 +10,9 @@ footprint; a tilted one (measured roll and pitch) rotates the candidate rays in 
 Rays are stored as float32 (a unit ray to ~6e-8 rad, sub-micrometre on the ground at 5 m);
 ground coordinates are formed relative to the camera and shifted in float64 when the frame's
 origin is far away, so a projected CRS keeps millimetres.
+
+Long because RayGrid, Projector and its straight-row fast path share the work buffers and
+the level-frame shortcut; apart they would have to expose those internals.
 """
 
 from __future__ import annotations

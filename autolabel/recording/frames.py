@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.dataset import encode_png
 from autolabel.errors import CorruptFrame, UnsupportedEncoding
+from autolabel.png import encode_png
 
 __all__ = [
     "RAW_ENCODINGS",

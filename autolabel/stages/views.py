@@ -5,6 +5,9 @@ ranges, or both, drawn from a numpy Generator seeded by the sampling seed and th
 frame's views are the same whatever the order, the number of workers or an interruption.
 Each view writes `views/images/<recording>/<frame_id>_<k>.png` and, for a posed frame with a
 field map, `views/masks/<recording>/<frame_id>_<k>.png`; `views.parquet` has one row per view.
+
+Long because the task list, the worker and the views table of one stage share the frame
+keys and output paths; sampling is in sampling.py and the schema in dataset/tables.py.
 """
 
 from __future__ import annotations

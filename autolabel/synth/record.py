@@ -22,6 +22,9 @@ other heading message `RecordingWriter` writes can be chosen; the dual-antenna-o
 so they give yaw and pitch but no roll, and the labels then show the paper's roll bias.
 Noise comes from one seeded numpy Generator, so a configuration always writes the same
 recording.
+
+Long because the configuration, the rig, the truth and the recording written must agree,
+and are kept together so that they cannot drift apart.
 """
 
 from __future__ import annotations

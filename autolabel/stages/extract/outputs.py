@@ -2,6 +2,9 @@
 
 Kept apart from `extract.py` (the stage's control flow) because these change with the
 dataset format (`docs/dataset.md`), not with how recordings are read.
+
+Long because every table extract writes is defined here, beside the camera files, so the
+whole dataset format of this stage is read in one place.
 """
 
 from __future__ import annotations

@@ -7,6 +7,9 @@ sample goes to `gnss.parquet`. The tables and the manifest's `complete` flag are
 so an interrupted run never looks complete; re-running with the same parameters resumes
 (frames already written are not decoded again), with other parameters it refuses unless
 `overwrite`. There is no randomness: the same inputs and parameters give the same dataset.
+
+Long because the stage's whole control flow (options, resume, one or many recordings, the
+manifest) reads top to bottom; per-frame work and outputs are in frames.py and outputs.py.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from autolabel import __version__
+from autolabel._version import __version__
 from autolabel.dataset import FRAMES, GNSS, Dataset, atomic_path, describe_changes
 from autolabel.errors import BagError, DatasetError, ExtractError, SyncError
 from autolabel.geo import LocalFrame
