@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +43,57 @@ class CameraModel(Protocol):
     def ray_to_pixel(self, rays: Rays) -> Pixels:
         """Return pixels (N, 2) for rays (N, 3) of any length; NaN where not imaged."""
         ...
+
+    def linear_intrinsics(self) -> LinearIntrinsics | None:
+        """Return (fx, fy, cx, cy) when every pixel's ray is K^-1 (u, v, 1), else None.
+
+        True of a distortion-free pinhole whose whole image is valid: its rays are linear in
+        (u, v), so projection needs no table of rays (the fast path of `label.project`).
+        """
+        ...
+
+
+class LinearIntrinsics(NamedTuple):
+    """The intrinsics of a camera whose rays are K^-1 (u, v, 1): focal lengths and centre, px."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def ray_terms(
+        self, R: NDArray[np.float64], width: int, height: int
+    ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        """Return, per row of R, the column and row terms of R K^-1 (u, v, 1).
+
+        Component i of the rotated, unnormalised ray of pixel (u, v) is `col[u] + row[v]` of
+        the i-th pair: two 1-D arrays instead of an (H, W) rotation.
+        """
+        u = (np.arange(width, dtype=np.float64) - self.cx) / self.fx
+        v = (np.arange(height, dtype=np.float64) - self.cy) / self.fy
+        return [(r[0] * u + r[2], r[1] * v) for r in np.asarray(R, dtype=np.float64)]
+
+    def rays(
+        self,
+        R: NDArray[np.float64],
+        width: int,
+        height: int,
+        out: tuple[NDArray[np.float32], ...] | None = None,
+    ) -> tuple[NDArray[np.float32], ...]:
+        """Return the unnormalised rays R K^-1 (u, v, 1) of every pixel as three (H, W) arrays."""
+        bufs = out or tuple(np.empty((height, width), np.float32) for _ in range(3))
+        for (col, row), buf in zip(self.ray_terms(R, width, height), bufs, strict=True):
+            np.add(row.astype(np.float32)[:, None], col.astype(np.float32)[None, :], out=buf)
+        return bufs
+
+    @lru_cache(maxsize=8)  # noqa: B019 - a few immutable view cameras per process
+    def ray_norm(self, width: int, height: int) -> NDArray[np.float32]:
+        """Return |K^-1 (u, v, 1)| of every pixel (H, W): the length of the unnormalised ray."""
+        u = (np.arange(width) - self.cx) / self.fx
+        v = (np.arange(height) - self.cy) / self.fy
+        norm = np.sqrt(v[:, None] ** 2 + u[None, :] ** 2 + 1.0).astype(np.float32)
+        norm.flags.writeable = False
+        return norm
 
 
 def pixel_grid(width: int, height: int) -> Pixels:
@@ -114,3 +167,59 @@ def monotonic_limit(
         mid = lo_hi.mean()
         lo_hi[0 if slope(np.array([mid]))[0] > floor else 1] = mid
     return float(lo_hi[0])
+
+
+@dataclass(frozen=True, eq=False)
+class InverseTable:
+    """The inverse x(y) of a monotonic y(x), tabulated at uniform nodes y in [0, hi].
+
+    Both camera models invert a radial function (OcamCalib's rho of the incidence, a lens'
+    distorted radius) this way: a table lookup that a fixed number of Newton steps then
+    refines over the whole array. The arrays are read-only, since cameras are shared and used
+    as cache keys.
+    """
+
+    values: NDArray[np.float64]
+    """x at each node."""
+    slope: NDArray[np.float64]
+    """values[i + 1] - values[i] (0 at the last node)."""
+    scale: float
+    """Nodes per unit of y: node i sits at y = i / scale."""
+
+    @classmethod
+    def fit(
+        cls, x: NDArray[np.float64], y: NDArray[np.float64], hi: float, size: int
+    ) -> InverseTable:
+        """Tabulate the inverse of dense samples y(x) (y increasing) at `size` nodes up to `hi`."""
+        return cls.of(np.interp(cls.node_values(hi, size), y, x), hi)
+
+    @classmethod
+    def of(cls, values: NDArray[np.float64], hi: float) -> InverseTable:
+        """Return the table of given node values over [0, hi]."""
+        values = np.array(values, dtype=np.float64)
+        slope = np.append(np.diff(values), 0.0)
+        values.flags.writeable = False
+        slope.flags.writeable = False
+        return cls(values, slope, (len(values) - 1) / hi)
+
+    @staticmethod
+    def node_values(hi: float, size: int) -> NDArray[np.float64]:
+        """Return the nodes' y: `size` uniform values over [0, hi]."""
+        return np.linspace(0.0, hi, size)
+
+    @property
+    def nodes(self) -> NDArray[np.float64]:
+        """The y of every node."""
+        return self.node_values((len(self.values) - 1) / self.scale, len(self.values))
+
+    def __call__(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Return x at `y` (>= 0; beyond the last node it is clamped) by linear interpolation."""
+        t = y * self.scale
+        np.minimum(t, len(self.values) - 1, out=t)
+        i = t.astype(np.intp)
+        np.minimum(i, len(self.values) - 2, out=i)
+        t -= i
+        x = self.slope[i]
+        x *= t
+        x += self.values[i]
+        return x

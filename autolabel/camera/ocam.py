@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from autolabel.camera.base import (
     EDGE_SLACK,
+    InverseTable,
     Pixels,
     Rays,
     blockwise,
@@ -100,9 +101,7 @@ class OcamCamera:
     """Sensor radius (px, ideal coordinates) of `max_incidence`."""
     _a: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
     _ainv: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
-    _table: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
-    _slope: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
-    _scale: float = field(init=False, repr=False, compare=False, default=0.0)
+    _table: InverseTable = field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         a = np.array(self.pol, dtype=np.float64)
@@ -221,7 +220,7 @@ class OcamCamera:
         dense = np.linspace(0.0, rho_lim, 65537)
         inc_dense = incidence_of_rho(a, dense)
         hi = min(self.max_incidence * (1 + 1e-9) + 1e-12, float(inc_dense[-1]))
-        nodes = np.linspace(0.0, hi, _TABLE_SIZE)
+        nodes = InverseTable.node_values(hi, _TABLE_SIZE)
         rho = np.interp(nodes, inc_dense, dense)
         s, z = np.sin(nodes), np.cos(nodes)
         for _ in range(6):
@@ -232,9 +231,7 @@ class OcamCamera:
         for _ in range(3):
             rho_max = self._newton(rho_max, s1, z1)
         object.__setattr__(self, "rho_max", min(float(rho_max[0]), rho_lim))
-        object.__setattr__(self, "_table", rho)
-        object.__setattr__(self, "_slope", np.append(np.diff(rho), 0.0))
-        object.__setattr__(self, "_scale", (_TABLE_SIZE - 1) / hi)
+        object.__setattr__(self, "_table", InverseTable.of(rho, hi))
 
     def _newton(self, rho: F64, s: F64, z: F64) -> F64:
         """One Newton step on g(rho) = rho*z + pol(rho)*s, zero where the ray (s, z) is imaged.
@@ -252,6 +249,10 @@ class OcamCamera:
         return np.subtract(rho, p, out=p)
 
     # --- the protocol ---------------------------------------------------------------------
+
+    def linear_intrinsics(self) -> None:
+        """An omnidirectional model's rays are never linear in the pixel: None."""
+        return None
 
     def pixel_to_ray(self, uv: Pixels) -> Rays:
         """Return unit optical-frame rays (N, 3) for pixels (N, 2); NaN outside the valid region."""
@@ -299,13 +300,7 @@ class OcamCamera:
         bad |= zero & ~(z > 0)
         np.copyto(inc, 0.0, where=bad)
         np.minimum(inc, self.max_incidence, out=inc)
-        inc *= self._scale
-        i = inc.astype(np.intp)
-        np.minimum(i, _TABLE_SIZE - 2, out=i)
-        inc -= i
-        rho = self._slope[i]
-        rho *= inc
-        rho += self._table[i]
+        rho = self._table(inc)
         with np.errstate(invalid="ignore", divide="ignore"):  # NaN rays stay NaN
             for _ in range(_NEWTON_STEPS):
                 rho = self._newton(rho, s, z)

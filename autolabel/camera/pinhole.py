@@ -12,6 +12,9 @@ Undistortion (pixel to ray) starts from a dense table of the radial inverse and 
 number of Newton steps over the whole array (2-D Newton with the analytic Jacobian where there
 is tangential distortion), then checks the residual: pixels where the model does not invert to
 1e-7 px come back as NaN rather than as a wrong ray.
+
+Long because the four distortion models share one inverse table, one Newton solver and one
+validity rule; split by model they would repeat them.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ from numpy.typing import NDArray
 
 from autolabel.camera.base import (
     EDGE_SLACK,
+    InverseTable,
+    LinearIntrinsics,
     Pixels,
     Rays,
     blockwise,
@@ -77,8 +82,7 @@ class PinholeCamera:
     incidence_limit: float = field(init=False, default=0.0)
     """Where the distortion stops being monotonic, radians."""
     _k: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
-    _table: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
-    _scale: float = field(init=False, repr=False, compare=False, default=0.0)
+    _table: InverseTable = field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -160,15 +164,24 @@ class PinholeCamera:
         theta = np.linspace(0.0, top, 65537)
         rd = self._radial(theta)
         hi = min(float(rd[-1]), rd_img * 1.01)
-        nodes = np.linspace(0.0, hi, _TABLE_SIZE)
+        nodes = InverseTable.node_values(hi, _TABLE_SIZE)
         table = np.interp(nodes, rd, theta)
         if self.model != "equidistant":  # rectilinear: tabulate r_undistorted / r_distorted
             with np.errstate(invalid="ignore", divide="ignore"):
                 table = np.where(nodes > 0, np.tan(table) / nodes, 1.0)
-        object.__setattr__(self, "_table", table)
-        object.__setattr__(self, "_scale", (_TABLE_SIZE - 1) / hi)
+        object.__setattr__(self, "_table", InverseTable.of(table, hi))
 
     # --- the protocol -----------------------------------------------------------------------
+
+    def linear_intrinsics(self) -> LinearIntrinsics | None:
+        """Return (fx, fy, cx, cy) when distortion-free and valid on the whole image, else None."""
+        if self.model == "equidistant" or (self.model != "none" and any(self.coeffs)):
+            return None
+        w, h = self.width, self.height
+        corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
+        if not np.isfinite(self.pixel_to_ray(corners)).all():
+            return None
+        return LinearIntrinsics(self.fx, self.fy, self.cx, self.cy)
 
     def pixel_to_ray(self, uv: Pixels) -> Rays:
         """Return unit optical-frame rays (N, 3) for pixels (N, 2); NaN outside the valid region."""
@@ -223,12 +236,8 @@ class PinholeCamera:
             bad |= ~(xd * xd + yd * yd <= tan_max2)
         else:
             rd = np.hypot(xd, yd)
-            t = rd * self._scale
-            bad |= ~(t <= _TABLE_SIZE - 1 + EDGE_SLACK)
-            t[bad] = 0.0
-            np.minimum(t, _TABLE_SIZE - 1, out=t)
-            i = np.minimum(t.astype(np.intp), _TABLE_SIZE - 2)
-            start = self._table[i] + (t - i) * (self._table[i + 1] - self._table[i])
+            bad |= ~(rd * self._table.scale <= _TABLE_SIZE - 1 + EDGE_SLACK)
+            start = self._table(np.where(bad, 0.0, rd))
             if self.model == "equidistant":
                 theta = self._newton_equidistant(start, rd)
                 with np.errstate(invalid="ignore", divide="ignore"):

@@ -56,17 +56,48 @@ class StraightRows:
 
     def label(self, xy: NDArray[np.float64]) -> Labels:
         """Return uint8 ids (N,) of row-frame ground points (N, 2)."""
-        x, y = xy[:, 0], xy[:, 1]
-        s, half, n = self.lane_spacing, 0.5 * self.crop_width, self.rows_each_side
-        with np.errstate(invalid="ignore"):
-            ahead = (x >= 0.0) & (x <= self.extent)
-            k = np.rint(y / s)
-            crop = ahead & (np.abs(y - k * s) <= half) & (np.abs(k) <= n)
-            lane = ahead & ~crop & (np.abs(y) < n * s)
-        out = np.zeros(x.shape, dtype=np.uint8)
-        out[lane] = LANE
-        out[crop] = CROP
-        return out
+        x, y = np.array(xy[:, 0], dtype=np.float64), np.array(xy[:, 1], dtype=np.float64)
+        bools = [np.empty(len(x), dtype=np.bool_) for _ in range(5)]
+        return label_rows(self, x, y, np.empty_like(x), bools)
+
+
+def label_rows(
+    rows: StraightRows,
+    x: NDArray[np.floating],
+    y: NDArray[np.floating],
+    tmp: NDArray[np.floating],
+    bools: list[NDArray[np.bool_]],
+) -> Labels:
+    """`StraightRows.label` of points (x, y), in place over work buffers (x, y are overwritten).
+
+    Crop: |y| within half the crop width of a multiple k * spacing with |k| <= rows_each_side;
+    lane: |y| < rows_each_side * spacing and not crop; both only for 0 <= x <= extent. The
+    projector calls it on float32 buffers it reuses per frame; any float dtype works.
+    """
+    n = len(x)
+    f = x.dtype.type
+    s, half, k = rows.lane_spacing, 0.5 * rows.crop_width, rows.rows_each_side
+    inside, lanes, crop, ahead, far = (b[:n] for b in bools)
+    with np.errstate(invalid="ignore"):
+        np.abs(y, out=y)
+        np.less_equal(y, f(k * s + half), out=inside)
+        np.less(y, f(k * s), out=lanes)
+        y *= f(1.0 / s)
+        np.rint(y, out=tmp)
+        y -= tmp
+        np.abs(y, out=y)
+        np.less_equal(y, f(half / s), out=crop)
+        np.greater_equal(x, f(0.0), out=ahead)
+        np.less_equal(x, f(rows.extent), out=far)
+    ahead &= far
+    inside &= crop
+    inside &= ahead
+    np.logical_not(crop, out=crop)
+    lanes &= crop
+    lanes &= ahead
+    labels = lanes.view(np.uint8) * np.uint8(LANE)
+    labels |= inside.view(np.uint8) * np.uint8(CROP)
+    return labels
 
 
 @dataclass(frozen=True, slots=True)

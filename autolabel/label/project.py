@@ -23,10 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.camera.base import CameraModel, pixel_grid
-from autolabel.camera.pinhole import PinholeCamera
+from autolabel.camera.base import CameraModel, LinearIntrinsics, pixel_grid
 from autolabel.errors import ProjectError
-from autolabel.field.ground import CROP, LANE, GroundLabeller, Labels, StraightRows
+from autolabel.field.ground import GroundLabeller, Labels, StraightRows, label_rows
 from autolabel.transform import Rigid, rot_z
 
 F32 = NDArray[np.float32]
@@ -99,7 +98,9 @@ class Projector:
         rot = R_ref_camera.rotation if isinstance(R_ref_camera, Rigid) else R_ref_camera
         r = np.eye(3) if rot is None else np.asarray(rot, dtype=np.float64)
         self.R_ref_camera: F64 = r
-        self._plane = _ideal_pinhole(camera)
+        self._plane: LinearIntrinsics | None = (
+            None if isinstance(camera, RayGrid) else camera.linear_intrinsics()
+        )
         if self._plane is not None:
             # An ideal pinhole's rays are linear in (u, v): no grid, see `_plane_offsets`.
             self.width, self.height = int(camera.width), int(camera.height)
@@ -202,10 +203,7 @@ class Projector:
         that window is computed (the window's slices are returned with the offsets).
         """
         assert self._plane is not None
-        fx, fy, cx, cy = self._plane
-        u = (np.arange(self.width, dtype=np.float64) - cx) / fx
-        v = (np.arange(self.height, dtype=np.float64) - cy) / fy
-        terms = [(row[0] * u + row[2], row[1] * v) for row in R_ground_camera]
+        terms = self._plane.ray_terms(R_ground_camera, self.width, self.height)
         zu, zv = terms[2]
         rows = np.flatnonzero(zv + zu.min() < 0)
         cols = np.flatnonzero(zu + zv.min() < 0)
@@ -241,7 +239,7 @@ class Projector:
         if isinstance(labeller, StraightRows) and not far:
             dx += np.float32(ox)
             dy += np.float32(oy)
-            return _straight_rows(labeller, dx, dy, self._f[3][: len(dx)], self._b)
+            return label_rows(labeller, dx, dy, self._f[3][: len(dx)], self._b)
         xy = np.empty((len(dx), 2))
         np.add(dx, np.float64(ox), out=xy[:, 0])  # a float64 scalar: the sum is float64
         np.add(dy, np.float64(oy), out=xy[:, 1])
@@ -253,52 +251,6 @@ class Projector:
                 f"{len(dx)} points; it must return one uint8 id per point"
             )
         return labels
-
-
-def _straight_rows(
-    rows: StraightRows, x: F32, y: F32, tmp: F32, bools: list[NDArray[np.bool_]]
-) -> Labels:
-    """`StraightRows.label` of (x, y), in place over float32 work buffers (same ids).
-
-    Crop: |y| within half the crop width of a multiple k * spacing with |k| <= rows_each_side;
-    lane: |y| < rows_each_side * spacing and not crop; both only for 0 <= x <= extent.
-    """
-    n = len(x)
-    s, half, k = rows.lane_spacing, 0.5 * rows.crop_width, rows.rows_each_side
-    inside, lanes, crop, ahead, far = (b[:n] for b in bools)
-    with np.errstate(invalid="ignore"):
-        np.abs(y, out=y)
-        np.less_equal(y, np.float32(k * s + half), out=inside)
-        np.less(y, np.float32(k * s), out=lanes)
-        y *= np.float32(1.0 / s)
-        np.rint(y, out=tmp)
-        y -= tmp
-        np.abs(y, out=y)
-        np.less_equal(y, np.float32(half / s), out=crop)
-        np.greater_equal(x, np.float32(0.0), out=ahead)
-        np.less_equal(x, np.float32(rows.extent), out=far)
-    ahead &= far
-    inside &= crop
-    inside &= ahead
-    np.logical_not(crop, out=crop)
-    lanes &= crop
-    lanes &= ahead
-    labels = lanes.view(np.uint8) * np.uint8(LANE)
-    labels |= inside.view(np.uint8) * np.uint8(CROP)
-    return labels
-
-
-def _ideal_pinhole(camera: CameraModel | RayGrid) -> tuple[float, float, float, float] | None:
-    """Return (fx, fy, cx, cy) of a distortion-free pinhole imaging every pixel, else None."""
-    if not isinstance(camera, PinholeCamera) or camera.model == "equidistant":
-        return None
-    if camera.model != "none" and any(camera.coeffs):
-        return None
-    w, h = camera.width, camera.height
-    corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
-    if not np.isfinite(camera.pixel_to_ray(corners)).all():
-        return None
-    return camera.fx, camera.fy, camera.cx, camera.cy
 
 
 _CACHE: OrderedDict[tuple[int, bytes], tuple[CameraModel, Projector]] = OrderedDict()

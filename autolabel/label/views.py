@@ -75,28 +75,6 @@ def view_camera(width: int, height: int, fov: float) -> PinholeCamera:
         raise ViewError(str(err)) from err
 
 
-@lru_cache(maxsize=8)
-def _ray_norm(camera: PinholeCamera) -> F32:
-    """Return |K^-1 (u, v, 1)| of every pixel (H, W): the length of the unnormalised ray."""
-    u = (np.arange(camera.width) - camera.cx) / camera.fx
-    v = (np.arange(camera.height) - camera.cy) / camera.fy
-    return np.sqrt(v[:, None] ** 2 + u[None, :] ** 2 + 1.0).astype(np.float32)
-
-
-def _linear_rays(
-    camera: PinholeCamera, R: F64, out: tuple[NDArray[np.float32], ...] | None = None
-) -> tuple[F32, F32, F32]:
-    """Return the unnormalised rays R K^-1 (u, v, 1) of every pixel as three (H, W) arrays."""
-    u = (np.arange(camera.width) - camera.cx) / camera.fx
-    v = (np.arange(camera.height) - camera.cy) / camera.fy
-    shape = (camera.height, camera.width)
-    bufs = out or tuple(np.empty(shape, np.float32) for _ in range(3))
-    for row, buf in zip(R, bufs, strict=True):
-        col = (row[0] * u + row[2]).astype(np.float32)
-        np.add((row[1] * v).astype(np.float32)[:, None], col[None, :], out=buf)
-    return bufs  # type: ignore[return-value]
-
-
 class StereoTable:
     """`ray_to_pixel` of a camera tabulated over the stereographic plane of its optical frame.
 
@@ -159,6 +137,9 @@ class ViewCutter:
         self.exact = exact
         self.table = None if exact else (table or StereoTable(fisheye))
         self.projector = Projector(self.camera)
+        linear = self.camera.linear_intrinsics()
+        assert linear is not None  # view_camera is an ideal pinhole
+        self._linear = linear
         shape = (self.camera.height, self.camera.width)
         self._work: tuple[NDArray[np.float32], ...] = tuple(
             np.empty(shape, np.float32) for _ in range(3)
@@ -177,12 +158,14 @@ class ViewCutter:
         Pixels the fisheye does not image map far outside the frame (and are not valid).
         """
         R = self.T_base_camera.rotation.T @ self.T_base_view(view).rotation
-        x, y, z = _linear_rays(self.camera, R, self._work)
+        x, y, z = self._rays(R, self._work)
         if self.table is None:
             exact = self._exact(x, y, z)
             return exact, exact[..., 0] > _TOUCHED
         t = self.table
-        d = np.add(_ray_norm(self.camera), z, out=z)  # |r| + z: (x, y) / d is stereographic
+        d = np.add(
+            self._linear.ray_norm(self.camera.width, self.camera.height), z, out=z
+        )  # |r| + z: (x, y) / d is stereographic
         np.divide(np.float32(t.scale), d, out=d)
         half = np.float32(0.5 * (t.size - 1))
         for a in (x, y):
@@ -203,10 +186,16 @@ class ViewCutter:
             edge = touched & (maps[..., 0] >= _OUTSIDE)
             if edge.any():
                 # Nodes outside the image circle are in the mix: evaluate these exactly.
-                x, y, z = _linear_rays(self.camera, R)
+                x, y, z = self._rays(R)
                 maps[edge] = self._exact(x[edge], y[edge], z[edge])
                 touched[edge] = maps[edge][:, 0] < _TOUCHED
         return maps, np.logical_not(touched, out=touched)
+
+    def _rays(
+        self, R: F64, out: tuple[NDArray[np.float32], ...] | None = None
+    ) -> tuple[NDArray[np.float32], ...]:
+        """Return the view's unnormalised pixel rays R K^-1 (u, v, 1), three (H, W) arrays."""
+        return self._linear.rays(R, self.camera.width, self.camera.height, out)
 
     def _exact(self, x: F32, y: F32, z: F32) -> F32:
         rays = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1).astype(np.float64)
