@@ -126,14 +126,14 @@ def fieldmap(
             advance=advance,
         )
     line = (
-        f"{output}: {summary['rows_surveyed']} surveyed and {summary['rows_generated']} "
-        f"generated rows, {summary['regions']} polygons (lane spacing "
-        f"{summary['lane_spacing_m']:g} m, crop width {summary['crop_width_m']:g} m)"
+        f"{output}: {summary.rows_surveyed} surveyed and {summary.rows_generated} "
+        f"generated rows, {summary.regions} polygons (lane spacing "
+        f"{summary.lane_spacing_m:g} m, crop width {summary.crop_width_m:g} m)"
     )
-    if "frames" in summary:
+    if dataset is not None and summary.frames:
         line += (
-            f"; {dataset}: {summary['posed']} of {summary['frames']} frames posed, "
-            f"{summary['on_row']} over a surveyed row"
+            f"; {dataset}: {summary.posed} of {summary.frames} frames posed, "
+            f"{summary.on_row} over a surveyed row"
         )
     say(quiet, line)
     if plot is not None:

@@ -153,8 +153,8 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
             )
         say(
             quiet,
-            f"project: {counts['projected']} masks written, {counts['reused']} up to date, "
-            f"{counts['skipped_no_pose']} frames without a pose skipped -> {target / 'masks'}",
+            f"project: {counts.projected} masks written, {counts.reused} up to date, "
+            f"{counts.skipped_no_pose} frames without a pose skipped -> {target / 'masks'}",
         )
         return
     for k in ("field", "attitude", "overwrite"):

@@ -15,7 +15,18 @@ import click
 from autolabel.cli.common import Advance, default_jobs, jobs_option, progress, quiet_option, say
 from autolabel.errors import PipelineError
 from autolabel.rig import load_rig
-from autolabel.stages.pipeline import STAGES, PipelineResult, Progress, rig_options, run
+from autolabel.stages.extract import ExtractResult
+from autolabel.stages.fieldmap import FieldMapResult
+from autolabel.stages.pipeline import (
+    STAGES,
+    PipelineResult,
+    Progress,
+    StageResult,
+    rig_options,
+    run,
+)
+from autolabel.stages.project import ProjectResult
+from autolabel.stages.views import ViewsResult
 
 
 def bars(quiet: bool) -> Progress:
@@ -30,31 +41,31 @@ def bars(quiet: bool) -> Progress:
     return bar
 
 
-def stage_line(name: str, s: Any) -> str:
+def stage_line(name: str, s: StageResult) -> str:
     """Return a one-line summary of a finished stage."""
-    if name == "extract":
+    if isinstance(s, ExtractResult):
         dropped = ", ".join(f"{k} {v}" for k, v in s.dropped.items()) or "none"
         note = " (already complete)" if s.already_complete else ""
         return f"extract: {s.frames} frames with poses{note}; dropped: {dropped}"
-    if name == "fieldmap":
+    if isinstance(s, FieldMapResult):
         return (
-            f"fieldmap: {s['rows_surveyed']} surveyed + {s['rows_generated']} generated rows, "
-            f"{s.get('on_row', 0)} of {s.get('frames', 0)} frames over a surveyed row"
+            f"fieldmap: {s.rows_surveyed} surveyed + {s.rows_generated} generated rows, "
+            f"{s.on_row} of {s.frames} frames over a surveyed row"
         )
-    if name == "project":
+    if isinstance(s, ProjectResult):
         return (
-            f"project: {s['projected']} masks projected, {s['reused']} up to date, "
-            f"{s['skipped_no_pose']} frames without a pose"
+            f"project: {s.projected} masks projected, {s.reused} up to date, "
+            f"{s.skipped_no_pose} frames without a pose"
         )
-    if name == "views":
-        return f"views: {s['views']} views of {s['frames']} frames ({s['reused_frames']} reused)"
-    line = f"preview: contact sheet {s['contact_sheet']}"
-    if "video" in s:
-        line += f", video {s['video']} ({s['frames']} frames)"
+    if isinstance(s, ViewsResult):
+        return f"views: {s.views} views of {s.frames} frames ({s.reused_frames} reused)"
+    line = f"preview: contact sheet {s.contact_sheet}"
+    if s.video is not None:
+        line += f", video {s.video} ({s.frames} frames)"
     return line
 
 
-def report(quiet: bool) -> Callable[[str, Any], None]:
+def report(quiet: bool) -> Callable[[str, StageResult], None]:
     """Return the pipeline's `on_stage` callback: a summary line per stage."""
     return lambda name, summary: say(quiet, stage_line(name, summary))
 

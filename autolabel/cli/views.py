@@ -168,7 +168,7 @@ def views(
         )
     say(
         quiet,
-        f"views: {counts['views']} views of {counts['frames']} frames "
-        f"({counts['reused_frames']} frames up to date, {counts['frames_without_labels']} "
+        f"views: {counts.views} views of {counts.frames} frames "
+        f"({counts.reused_frames} frames up to date, {counts.frames_without_labels} "
         f"without masks or row labels) -> {dataset / 'views.parquet'}",
     )

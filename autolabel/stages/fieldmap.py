@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,24 @@ F64 = NDArray[np.float64]
 STAGE = "fieldmap"
 
 
+@dataclass(frozen=True)
+class FieldMapResult:
+    """What a run of the fieldmap stage made: the map's rows and, with a dataset, its frames."""
+
+    rows_surveyed: int
+    rows_generated: int
+    regions: int
+    """Crop and lane polygons."""
+    lane_spacing_m: float
+    crop_width_m: float
+    rows_each_side: int
+    frames: int = 0
+    """Frames of the dataset annotated (0 without a dataset)."""
+    posed: int = 0
+    on_row: int = 0
+    """Frames over a surveyed row."""
+
+
 def make_fieldmap(
     survey: Path | None,
     output: Path,
@@ -35,7 +54,7 @@ def make_fieldmap(
     window: float = DEFAULT_WINDOW,
     plot: Path | None = None,
     advance: Callable[[int], None] | None = None,
-) -> dict[str, Any]:
+) -> FieldMapResult:
     """Build a field map, write it as GeoJSON, and annotate a dataset's frames with it.
 
     Args:
@@ -52,7 +71,7 @@ def make_fieldmap(
         advance: progress callback, one unit per step (5 steps).
 
     Returns:
-        A summary: rows surveyed and generated, regions, and frame counts.
+        The map's rows and regions, and the dataset's frame counts.
     """
     step = advance or (lambda n: None)
     geometry = geometry or Geometry()
@@ -80,15 +99,9 @@ def make_fieldmap(
         check_track(fmap, xy[:, 0], xy[:, 1], f"the track of {dataset}")
     step(1)
     write_geojson(fmap, output)
-    summary: dict[str, Any] = {
-        "rows_surveyed": sum(r.surveyed for r in fmap.rows),
-        "rows_generated": sum(not r.surveyed for r in fmap.rows),
-        "regions": len(fmap.regions),
-        **fmap.geometry(),
-    }
+    counts: dict[str, int] = {}
     if dataset is not None and Dataset(dataset).path(FRAMES).is_file():
         counts = add_row_pose(dataset, fmap, window)
-        summary |= counts
         params = {
             "field": Dataset(dataset).store_path(output),
             "survey": str(survey or from_track),
@@ -102,7 +115,15 @@ def make_fieldmap(
         flags = [fmap.row_pose(t[:, 0], t[:, 1], np.nan, window=window).on_row for t in tracks]
         write_png(plot, render_field(fmap, tracks, flags))
     step(1)
-    return summary
+    return FieldMapResult(
+        rows_surveyed=sum(r.surveyed for r in fmap.rows),
+        rows_generated=sum(not r.surveyed for r in fmap.rows),
+        regions=len(fmap.regions),
+        lane_spacing_m=fmap.lane_spacing,
+        crop_width_m=fmap.crop_width,
+        rows_each_side=fmap.rows_each_side,
+        **counts,
+    )
 
 
 def _params(fmap: FieldMap) -> dict[str, Any]:

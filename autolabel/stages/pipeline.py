@@ -13,15 +13,14 @@ import contextlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from autolabel.dataset import Dataset
 from autolabel.errors import PipelineError
 from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.field.geometry import Geometry
 from autolabel.rig import Rig
-from autolabel.stages.extract.stage import ExtractOptions, extract
-from autolabel.stages.fieldmap import make_fieldmap
+from autolabel.stages.extract import ExtractOptions, ExtractResult, extract
+from autolabel.stages.fieldmap import FieldMapResult, make_fieldmap
 from autolabel.stages.options import (
     STAGES,
     PipelineOptions,
@@ -31,9 +30,9 @@ from autolabel.stages.options import (
     rig_options,
 )
 from autolabel.stages.preview import write_contact_sheet, write_video
-from autolabel.stages.project import project_dataset
+from autolabel.stages.project import ProjectResult, project_dataset
 from autolabel.stages.sampling import Sampling, preset
-from autolabel.stages.views import views_dataset
+from autolabel.stages.views import ViewsResult, views_dataset
 
 __all__ = [
     "STAGES",
@@ -56,12 +55,29 @@ Progress = Callable[[str, int | None], contextlib.AbstractContextManager[Advance
 """A progress factory: (stage name, total units or None) -> a context yielding `advance`."""
 
 
+@dataclass(frozen=True)
+class PreviewResult:
+    """What the preview step wrote: the contact sheet, and the video with its frame count."""
+
+    contact_sheet: Path
+    video: Path | None = None
+    frames: int = 0
+
+
+StageResult = ExtractResult | FieldMapResult | ProjectResult | ViewsResult | PreviewResult
+"""What one stage of `run` returns (and `on_stage` receives)."""
+
+
 @dataclass
 class PipelineResult:
-    """What `run` did: each stage's summary, and where the outputs are."""
+    """What `run` did: each stage's result (None where it did not run), and the outputs."""
 
     dataset: Path
-    summaries: dict[str, Any] = field(default_factory=dict)
+    extract: ExtractResult | None = None
+    fieldmap: FieldMapResult | None = None
+    project: ProjectResult | None = None
+    views: ViewsResult | None = None
+    preview: PreviewResult | None = None
     outputs: dict[str, Path] = field(default_factory=dict)
 
 
@@ -82,7 +98,7 @@ def run(
     overwrite: bool = False,
     command_line: str | None = None,
     progress: Progress | None = None,
-    on_stage: Callable[[str, Any], None] | None = None,
+    on_stage: Callable[[str, StageResult], None] | None = None,
 ) -> PipelineResult:
     """Run the chain of stages on recordings into the dataset folder `out`.
 
@@ -109,7 +125,7 @@ def run(
     if "extract" in options.stages:
         opts = ExtractOptions(field=str(survey) if survey else None, **options.of("extract"))
         with bar("extract", None) as advance:
-            summary: Any = extract(
+            result.extract = extract(
                 recordings,
                 root,
                 rig,
@@ -118,14 +134,13 @@ def run(
                 command_line=command_line,
                 advance=advance,
             )
-        result.summaries["extract"] = summary
-        done("extract", summary)
+        done("extract", result.extract)
     if "fieldmap" in options.stages:
         fo = options.of("fieldmap")
         plot = root / FIELD_PLOT if fo.pop("plot", True) else None
         window = fo.pop("window", DEFAULT_WINDOW)
         with bar("fieldmap", 5) as advance:
-            summary = make_fieldmap(
+            result.fieldmap = make_fieldmap(
                 survey,
                 root / FIELD_MAP,
                 dataset=root,
@@ -139,12 +154,11 @@ def run(
         result.outputs["field"] = root / FIELD_MAP
         if plot:
             result.outputs["field_plot"] = plot
-        result.summaries["fieldmap"] = summary
-        done("fieldmap", summary)
+        done("fieldmap", result.fieldmap)
     n_frames = Dataset(root).frame_count()
     if "project" in options.stages:
         with bar("project", n_frames) as advance:
-            summary = project_dataset(
+            result.project = project_dataset(
                 root,
                 jobs=jobs,
                 advance=advance,
@@ -152,29 +166,27 @@ def run(
                 **options.of("project"),
             )
         result.outputs["masks"] = root / "masks"
-        result.summaries["project"] = summary
-        done("project", summary)
+        done("project", result.project)
     if "views" in options.stages:
         vo = options.of("views")
         name, exact = vo.pop("preset", None), vo.pop("exact", False)
         sampling = preset(name, **vo) if name else Sampling(**vo)
         with bar("views", n_frames) as advance:
-            summary = views_dataset(
+            result.views = views_dataset(
                 root, sampling, exact=exact, jobs=jobs, advance=advance, overwrite=overwrite
             )
         result.outputs["views"] = root / "views"
-        result.summaries["views"] = summary
-        done("views", summary)
+        done("views", result.views)
     if "preview" in options.stages:
         po = options.of("preview")
         video, fps = po.pop("video", None), po.pop("fps", 5.0)
         sheet = write_contact_sheet(root, root / CONTACT_SHEET, **po)
         result.outputs["contact_sheet"] = sheet
-        summary = {"contact_sheet": sheet}
+        result.preview = PreviewResult(sheet)
         if video:
             with bar("video", n_frames) as advance:
-                summary["frames"] = write_video(root, root / video, fps=fps, advance=advance)
-            result.outputs["video"] = summary["video"] = root / video
-        result.summaries["preview"] = summary
-        done("preview", summary)
+                frames = write_video(root, root / video, fps=fps, advance=advance)
+            result.outputs["video"] = root / video
+            result.preview = PreviewResult(sheet, root / video, frames)
+        done("preview", result.preview)
     return result

@@ -10,6 +10,7 @@ row-relative pose columns of the field map; the stage's parameters go into datas
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -50,6 +51,18 @@ from autolabel.transform import Rigid, camera_mount
 STAGE = "project"
 GEOMETRIES = ("local", "map")
 FRACTION_COLUMNS = ("background_fraction", "crop_fraction", "lane_fraction")
+
+
+@dataclass(frozen=True)
+class ProjectResult:
+    """What a run of the project stage did, in frames."""
+
+    frames: int
+    projected: int
+    """Masks written by this run."""
+    reused: int
+    """Masks that were up to date (read back only for their label fractions)."""
+    skipped_no_pose: int
 
 
 class Task(NamedTuple):
@@ -108,7 +121,7 @@ def project_dataset(
     jobs: int = 1,
     advance: Callable[[int], None] | None = None,
     overwrite: bool = False,
-) -> dict[str, Any]:
+) -> ProjectResult:
     """Write the mask of every posed frame of a dataset and widen its frames.parquet.
 
     Args:
@@ -125,7 +138,7 @@ def project_dataset(
         overwrite: Redo every mask even when the stage ran with other parameters.
 
     Returns:
-        Counts: frames, projected, reused (up to date), skipped_no_pose; and the parameters.
+        The counts, also recorded in dataset.json.
 
     Raises:
         ProjectError: for a missing field map, bad parameters, a camera model whose size is
@@ -193,14 +206,14 @@ def project_dataset(
     for k, name in enumerate(FRACTION_COLUMNS):
         columns[name] = pa.array(fractions[:, k], pa.float64(), mask=~posed)
     ds.write(FRAMES, replace_columns(table, columns))
-    counts = {
-        "frames": table.num_rows,
-        "projected": sum(not t.reuse for t in tasks),
-        "reused": sum(t.reuse for t in tasks),
-        "skipped_no_pose": int((~posed).sum()),
-    }
-    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": counts})
-    return counts
+    result = ProjectResult(
+        frames=table.num_rows,
+        projected=sum(not t.reuse for t in tasks),
+        reused=sum(t.reuse for t in tasks),
+        skipped_no_pose=int((~posed).sum()),
+    )
+    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": asdict(result)})
+    return result
 
 
 def project_image(

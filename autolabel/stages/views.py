@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import shutil
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -53,6 +53,19 @@ from autolabel.stages.sampling import Sampling
 from autolabel.transform import Rigid
 
 STAGE = "views"
+
+
+@dataclass(frozen=True)
+class ViewsResult:
+    """What a run of the views stage did."""
+
+    frames: int
+    views: int
+    reused_frames: int
+    """Frames whose views were all up to date."""
+    frames_without_pose: int
+    frames_without_labels: int
+    """Frames whose views have no masks (no pose, or no field map)."""
 
 
 class FrameTask(NamedTuple):
@@ -178,7 +191,7 @@ def views_dataset(
     jobs: int = 1,
     advance: Callable[[int], None] | None = None,
     overwrite: bool = False,
-) -> dict[str, Any]:
+) -> ViewsResult:
     """Cut the views of every frame of a dataset and write views.parquet.
 
     Args:
@@ -195,7 +208,7 @@ def views_dataset(
         overwrite: Redo every view even when the stage ran with other parameters.
 
     Returns:
-        Counts: frames, views, frames reused, frames without a pose.
+        The counts, also recorded in dataset.json.
     """
     ds = Dataset(dataset)
     manifest = ds.manifest()
@@ -265,15 +278,15 @@ def views_dataset(
     id_type = table.schema.field("frame_id").type
     views = _views_table(rows, tasks, sampling, recordings, frame_ids, id_type, stamps, heading, ds)
     ds.write(VIEWS, views)
-    counts = {
-        "frames": n,
-        "views": len(rows),
-        "reused_frames": sum(t.reuse for t in tasks),
-        "frames_without_pose": int((~posed).sum()),
-        "frames_without_labels": sum(t.pose is None or fmap is None for t in tasks),
-    }
-    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": counts})
-    return counts
+    result = ViewsResult(
+        frames=n,
+        views=len(rows),
+        reused_frames=sum(t.reuse for t in tasks),
+        frames_without_pose=int((~posed).sum()),
+        frames_without_labels=sum(t.pose is None or fmap is None for t in tasks),
+    )
+    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": asdict(result)})
+    return result
 
 
 def _finite(value: float | None) -> float | None:

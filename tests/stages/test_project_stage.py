@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -9,7 +10,7 @@ from autolabel.dataset import FRAMES, Dataset, read_png
 from autolabel.errors import FieldMapError, ProjectError, RigError
 from autolabel.field.ground import CROP, LANE, StraightRows, planar_pose
 from autolabel.label.project import label_image
-from autolabel.stages.project import project_dataset
+from autolabel.stages.project import ProjectResult, project_dataset
 from autolabel.stages.runtime import dataset_camera
 from autolabel.transform import Rigid, camera_mount
 
@@ -34,7 +35,7 @@ def expected(root, pose, attitude=False, rows=ROWS):
 
 def test_masks_columns_and_manifest(dataset):
     counts = project_dataset(dataset, field=survey_path(dataset))
-    assert counts == {"frames": 4, "projected": 3, "reused": 0, "skipped_no_pose": 1}
+    assert counts == ProjectResult(frames=4, projected=3, reused=0, skipped_no_pose=1)
     ds = Dataset(dataset)
     table = ds.read(FRAMES).to_pylist()
     for row, pose in zip(table, POSES, strict=True):
@@ -58,7 +59,7 @@ def test_masks_columns_and_manifest(dataset):
     assert entry["complete"]
     assert entry["params"]["geometry"] == "local"
     assert entry["params"]["extent_m"] == 5.0
-    assert entry["counts"] == counts
+    assert entry["counts"] == dataclasses.asdict(counts)
 
 
 def test_resume_redoes_only_missing_masks(dataset):
@@ -68,8 +69,8 @@ def test_resume_redoes_only_missing_masks(dataset):
     kept = ds.path("masks/run1/1.png").stat().st_mtime_ns
     ds.path("masks/run1/3.png").unlink()
     counts = project_dataset(dataset, field=field)
-    assert counts["projected"] == 1
-    assert counts["reused"] == 2
+    assert counts.projected == 1
+    assert counts.reused == 2
     assert ds.path("masks/run1/3.png").is_file()
     assert ds.path("masks/run1/1.png").stat().st_mtime_ns == kept
     assert ds.read(FRAMES).column("crop_fraction").null_count == 1
@@ -85,7 +86,7 @@ def test_other_parameters_refuse_without_overwrite(dataset):
     ):
         project_dataset(dataset, field=field, extent=3.0)
     counts = project_dataset(dataset, field=field, extent=3.0, overwrite=True)
-    assert counts["projected"] == 3
+    assert counts.projected == 3
 
 
 def test_attitude_applies_roll_and_pitch(dataset):
@@ -143,7 +144,7 @@ def test_no_field_map(dataset):
 def test_fieldmap_stage_field_is_the_default(dataset):
     entry = {"params": {"field": str(survey_path(dataset))}, "complete": True}
     Dataset(dataset).set_stage("fieldmap", entry)
-    assert project_dataset(dataset)["projected"] == 3
+    assert project_dataset(dataset).projected == 3
 
 
 def test_field_far_from_the_track(tmp_path):
@@ -180,7 +181,7 @@ def test_rig_image_circle_narrows_the_labelled_region(dataset):
     ds = Dataset(dataset)
     camera, _, _ = dataset_camera(ds)
     wide = project_dataset(dataset, field=survey_path(dataset))
-    assert wide["projected"] == 3
+    assert wide.projected == 3
     full = read_png(ds.path(ds.read(FRAMES).to_pylist()[0]["mask_path"]))
     entry = ds.manifest()["camera"]
     ds.update_manifest(camera={**entry, "max_incidence_deg": 60.0})
@@ -224,5 +225,5 @@ def test_a_moved_dataset_keeps_its_own_field_map(tmp_path):
     moved = tmp_path / "elsewhere" / "ds"
     shutil.move(root, moved)
     counts = project_dataset(moved)  # the same parameters: nothing to redo, nothing missing
-    assert counts["reused"] == 3
-    assert counts["projected"] == 0
+    assert counts.reused == 3
+    assert counts.projected == 0

@@ -28,8 +28,8 @@ def rows(root):
 def test_fixed_yaws_angles_and_files(dataset):
     s = Sampling(fov_deg=140, yaw_deg=(-27.0, 0.0, 27.0), class_bins=(-13.5, 13.5), **SMALL)
     counts = views_dataset(dataset, s)
-    assert counts["views"] == 12
-    assert counts["frames_without_pose"] == 1
+    assert counts.views == 12
+    assert counts.frames_without_pose == 1
     table = rows(dataset)
     assert [r["view_id"] for r in table[:3]] == ["run1/0/0", "run1/0/1", "run1/0/2"]
     for r in table:
@@ -92,7 +92,7 @@ def test_resume_and_parameters(dataset):
     kept = (dataset / "views/images/run1/1_0.png").stat().st_mtime_ns
     (dataset / "views/masks/run1/3_1.png").unlink()
     counts = views_dataset(dataset, s)
-    assert counts["reused_frames"] == 3
+    assert counts.reused_frames == 3
     assert (dataset / "views/masks/run1/3_1.png").is_file()
     assert (dataset / "views/images/run1/1_0.png").stat().st_mtime_ns == kept
     first = rows(dataset)
@@ -101,7 +101,7 @@ def test_resume_and_parameters(dataset):
         ViewError, match=r"views stage ran here with other parameters \(sampling\.\w+"
     ):
         views_dataset(dataset, Sampling(yaw_deg=(5.0,), **SMALL))
-    assert views_dataset(dataset, Sampling(yaw_deg=(5.0,), **SMALL), overwrite=True)["views"] == 4
+    assert views_dataset(dataset, Sampling(yaw_deg=(5.0,), **SMALL), overwrite=True).views == 4
     # The second view of each frame went with the old parameters: no file of it lingers.
     on_disk = sorted(p.relative_to(dataset).as_posix() for p in (dataset / "views").rglob("*.png"))
     listed = sorted(r[k] for r in rows(dataset) for k in ("image_path", "mask_path") if r[k])
@@ -119,7 +119,7 @@ def test_project_parameters_are_the_default(dataset):
 def test_without_field_map_views_are_images_only(tmp_path):
     root = make_dataset(tmp_path / "ds")
     counts = views_dataset(root, Sampling(**SMALL))
-    assert counts["frames_without_labels"] == 4
+    assert counts.frames_without_labels == 4
     assert all(r["mask_path"] is None and r["row_angle_deg"] is None for r in rows(root))
     assert all(read_png(root / r["image_path"]).shape == (36, 48, 3) for r in rows(root))
 
@@ -130,7 +130,7 @@ def test_no_frames_give_an_empty_table_with_every_column(tmp_path):
     empty = make_dataset(tmp_path / "empty")
     ds = Dataset(empty)
     ds.write(FRAMES, ds.read(FRAMES).slice(0, 0))
-    assert views_dataset(empty, Sampling(**SMALL))["views"] == 0
+    assert views_dataset(empty, Sampling(**SMALL)).views == 0
     table = ds.read(VIEWS)
     assert table.num_rows == 0
     assert table.schema == Dataset(full).read(VIEWS).schema
