@@ -14,7 +14,8 @@ import numpy as np
 from autolabel.camera.describe import describe
 from autolabel.camera.formats import load_camera
 from autolabel.camera.overlay import draw_overlay
-from autolabel.cli.common import quiet_option, say
+from autolabel.cli.common import say
+from autolabel.cli.options import FILE, NEW_FILE, output_option, quiet_option
 from autolabel.dataset import write_png
 from autolabel.errors import CameraError
 
@@ -44,18 +45,13 @@ def _fmt(value: Any) -> str:
 
 
 @click.command("camera")
-@click.argument("calib", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("calib", type=NEW_FILE)
 @click.option(
     "--image",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    type=FILE,
     help="An image from this camera to draw incidence rings and the valid region on.",
 )
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Output PNG (with --image).",
-)
+@output_option("Output PNG (with --image).")
 @click.option("--step", type=click.FloatRange(min=1.0, max=90.0), default=10.0, show_default=True,
               help="Degrees between incidence rings.")  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print the description as JSON.")

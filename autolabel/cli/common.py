@@ -36,24 +36,6 @@ class Group(click.Group):
             ctx.exit(130)
 
 
-def quiet_option(f: F) -> F:
-    """Add `--quiet`: no progress bars, no summary."""
-    return click.option("--quiet", "-q", is_flag=True, help="Silence progress bars and summaries.")(
-        f
-    )
-
-
-def jobs_option(f: F) -> F:
-    """Add `--jobs N`: worker processes (default: all cores)."""
-    return click.option(
-        "--jobs",
-        "-j",
-        type=click.IntRange(min=1),
-        default=None,
-        help="Worker processes (default: all cores).",
-    )(f)
-
-
 def default_jobs(jobs: int | None) -> int:
     """Return `jobs`, or the number of cores this process may use."""
     if jobs:

@@ -11,7 +11,8 @@ from typing import Any
 import click
 
 from autolabel.bagwriter import HEADING_KINDS
-from autolabel.cli.common import default_jobs, jobs_option, quiet_option, say
+from autolabel.cli.common import default_jobs, say
+from autolabel.cli.options import NEW_FOLDER, jobs_option, quiet_option
 from autolabel.cli.run import bars, outputs_lines, stage_line
 from autolabel.synth.demo import DATASET, run_demo
 from autolabel.synth.record import CONTAINERS, SynthConfig, SynthRecording
@@ -60,7 +61,7 @@ def _synth_line(rec: SynthRecording, reused: bool) -> str:
     "out",
     required=False,
     default="demo",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=NEW_FOLDER,
 )
 @click.option(
     "--frames",

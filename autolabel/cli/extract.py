@@ -9,7 +9,15 @@ from pathlib import Path
 
 import click
 
-from autolabel.cli.common import progress, quiet_option, say
+from autolabel.cli.common import progress, say
+from autolabel.cli.options import (
+    FOLDER,
+    field_option,
+    output_option,
+    overwrite_option,
+    quiet_option,
+    rig_option,
+)
 from autolabel.recording.info import describe_recordings
 from autolabel.recording.msgdefs import types_from_dir
 from autolabel.rig import load_rig
@@ -18,7 +26,7 @@ from autolabel.stages.extract.stage import NO_HEADING, ExtractOptions, extract
 _recordings = click.argument("recordings", nargs=-1, required=True, type=click.Path(path_type=Path))
 _msg_dir = click.option(
     "--msg-dir",
-    type=click.Path(file_okay=False, exists=True, path_type=Path),
+    type=FOLDER,
     default=None,
     help="Folder of .msg files (<package>/msg/<Name>.msg) for ROS 2 bags without definitions.",
 )
@@ -65,19 +73,8 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, quiet: bool) -> Non
 
 @click.command("extract")
 @_recordings
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(file_okay=False, path_type=Path),
-    required=True,
-    help="Dataset folder to write (or resume).",
-)
-@click.option(
-    "--rig",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
-    default=None,
-    help="Rig TOML: topics, antenna lever arm, camera calibration and mount.",
-)
+@output_option("Dataset folder to write (or resume).", folder=True, required=True)
+@rig_option("Rig TOML: topics, antenna lever arm, camera calibration and mount.")
 @click.option("--image-topic", default=None, help="Image topic (Image or CompressedImage).")
 @click.option("--fix-topic", default=None, help="sensor_msgs/NavSatFix topic.")
 @click.option(
@@ -133,14 +130,9 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, quiet: bool) -> Non
     help="Largest time from a frame to the heading sample on either side, s.",
 )
 @click.option("--track-only", is_flag=True, help="Write the GNSS track alone (no camera).")
-@click.option(
-    "--field",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
-    default=None,
-    help="Surveyed centrelines: the local frame's datum is their first point.",
-)
+@field_option("Surveyed centrelines: the local frame's datum is their first point.")
 @click.option("--crs", default=None, help="Projected CRS for the local frame, e.g. EPSG:25832.")
-@click.option("--overwrite", is_flag=True, help="Replace a dataset made with other parameters.")
+@overwrite_option("Replace a dataset made with other parameters.")
 @quiet_option
 def extract_command(
     recordings: tuple[Path, ...],

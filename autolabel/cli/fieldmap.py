@@ -6,50 +6,43 @@ from pathlib import Path
 
 import click
 
-from autolabel.cli.common import progress, quiet_option, say
+from autolabel.cli.common import progress, say
+from autolabel.cli.options import (
+    FILE,
+    FOLDER,
+    NEW_FILE,
+    output_option,
+    quiet_option,
+    rig_option,
+    row_options,
+)
 from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.field.geometry import Geometry
 from autolabel.rig import load_rig
 from autolabel.stages.fieldmap import make_fieldmap
 
-_DIR = click.Path(file_okay=False, exists=True, path_type=Path)
-
 
 @click.command()
-@click.argument(
-    "centrelines", required=False, type=click.Path(dir_okay=False, exists=True, path_type=Path)
-)
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Field map GeoJSON (WGS84) to write.",
-)
+@click.argument("centrelines", required=False, type=FILE)
+@output_option("Field map GeoJSON (WGS84) to write.", required=True)
 @click.option(
     "--dataset",
-    type=_DIR,
+    type=FOLDER,
     default=None,
     help="Use this dataset's local frame, check the survey against its track, and add the "
     "row-relative pose columns to its frames.parquet.",
 )
 @click.option(
     "--from-track",
-    type=_DIR,
+    type=FOLDER,
     default=None,
     help="No survey: take the rows from this dataset's own RTK track (straight, centred drives).",
 )
-@click.option(
-    "--lane-spacing",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    help="Centre of one crop row to the next, m (default: rig, else 1.25).",
-)
-@click.option(
-    "--crop-width",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    help="Crop row width, m (default: rig, else 0.49 x lane spacing).",
+@row_options(
+    "Centre of one crop row to the next, m (default: rig, else 1.25).",
+    "Crop row width, m (default: rig, else 0.49 x lane spacing).",
+    "Unsurveyed rows generated on each side of a surveyed one (default: rig, else 1).",
+    strict=True,
 )
 @click.option(
     "--crop-fraction",
@@ -57,21 +50,10 @@ _DIR = click.Path(file_okay=False, exists=True, path_type=Path)
     default=None,
     help="Crop row width as a fraction of the lane spacing.",
 )
-@click.option(
-    "--rows-each-side",
-    type=click.IntRange(min=0),
-    default=None,
-    help="Unsurveyed rows generated on each side of a surveyed one (default: rig, else 1).",
-)
-@click.option(
-    "--rig",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
-    default=None,
-    help="Rig file whose [field] table gives the defaults.",
-)
+@rig_option("Rig file whose [field] table gives the defaults.")
 @click.option(
     "--plot",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=NEW_FILE,
     default=None,
     help="PNG plot of the map, with the dataset's track (default with --dataset or "
     "--from-track: beside the GeoJSON, as .png).",

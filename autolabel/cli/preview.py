@@ -6,19 +6,14 @@ from pathlib import Path
 
 import click
 
-from autolabel.cli.common import frame_total, progress, quiet_option, say
+from autolabel.cli.common import frame_total, progress, say
+from autolabel.cli.options import NEW_FOLDER, output_option, quiet_option, video_option
 from autolabel.stages.preview import write_contact_sheet, write_video
 
 
 @click.command()
-@click.argument("dataset", type=click.Path(file_okay=False, path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Contact sheet PNG to write (default: DATASET/contact_sheet.png).",
-)
+@click.argument("dataset", type=NEW_FOLDER)
+@output_option("Contact sheet PNG to write (default: DATASET/contact_sheet.png).")
 @click.option(
     "--frames",
     type=click.IntRange(min=1),
@@ -54,12 +49,7 @@ from autolabel.stages.preview import write_contact_sheet, write_video
     show_default=True,
     help="Bits kept per colour channel: fewer make a much smaller PNG (e.g. 5 for a web page).",
 )
-@click.option(
-    "--video",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Also render the drive with overlays to this .mp4 or .avi file.",
-)
+@video_option("Also render the drive with overlays to this .mp4 or .avi file.")
 @click.option(
     "--fps",
     type=click.FloatRange(min=0.1),

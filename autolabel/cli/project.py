@@ -8,13 +8,17 @@ from typing import Any
 
 import click
 
-from autolabel.cli.common import (
-    default_jobs,
-    frame_total,
+from autolabel.cli.common import default_jobs, frame_total, progress, say
+from autolabel.cli.options import (
+    FILE,
+    extent_option,
+    field_option,
+    geometry_option,
     jobs_option,
-    progress,
+    output_option,
+    overwrite_option,
     quiet_option,
-    say,
+    row_options,
 )
 from autolabel.errors import ProjectError
 from autolabel.stages.project import GEOMETRIES, project_dataset, project_image
@@ -40,26 +44,15 @@ def _flag(name: str) -> str:
 
 @click.command()
 @click.argument("target", type=click.Path(exists=True, path_type=Path))
-@click.option(
-    "--field",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
-    default=None,
-    help="Field map GeoJSON or centreline survey (default: the fieldmap stage's, else the "
-    "last used).",
+@field_option(
+    "Field map GeoJSON or centreline survey (default: the fieldmap stage's, else the last used)."
 )
-@click.option(
-    "--geometry",
-    type=click.Choice(GEOMETRIES),
-    default="local",
-    show_default=True,
-    help="local: straight rows at the nearest row (the paper's); map: the curved polygons.",
+@geometry_option(
+    GEOMETRIES,
+    "local",
+    "local: straight rows at the nearest row (the paper's); map: the curved polygons.",
 )
-@click.option(
-    "--extent",
-    type=float,
-    default=None,
-    help="Look-ahead of the labels, m (default: the rig's, else 5).",
-)
+@extent_option("Look-ahead of the labels, m (default: the rig's, else 5).")
 @click.option(
     "--attitude", is_flag=True, help="Apply the measured roll and pitch (default: level robot)."
 )
@@ -72,11 +65,11 @@ def _flag(name: str) -> str:
     metavar="[OUT.png]",
     help="Also write colour overlays (dataset: overlays/...; one image: --overlay OUT.png).",
 )
-@click.option("--overwrite", is_flag=True, help="Redo every mask, even with other parameters.")
+@overwrite_option("Redo every mask, even with other parameters.")
 @jobs_option
 @click.option(
     "--camera",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    type=FILE,
     default=None,
     help="One image: its calibration file.",
 )
@@ -106,26 +99,12 @@ def _flag(name: str) -> str:
     default=None,
     help="One image: robot heading relative to the row, deg (positive left) [0].",
 )
-@click.option("--lane-spacing", type=float, default=None, help="One image: row to row, m [1.25].")
-@click.option(
-    "--crop-width",
-    type=float,
-    default=None,
-    help="One image: crop row width, m [0.49 x lane spacing].",
+@row_options(
+    "One image: row to row, m [1.25].",
+    "One image: crop row width, m [0.49 x lane spacing].",
+    "One image: rows beside the one under the robot [1].",
 )
-@click.option(
-    "--rows-each-side",
-    type=int,
-    default=None,
-    help="One image: rows beside the one under the robot [1].",
-)
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="One image: the mask PNG to write.",
-)
+@output_option("One image: the mask PNG to write.")
 @quiet_option
 def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None:
     """Label every pixel by the field-map region its ray hits on the ground.

@@ -12,7 +12,16 @@ from typing import Any
 
 import click
 
-from autolabel.cli.common import Advance, default_jobs, jobs_option, progress, quiet_option, say
+from autolabel.cli.common import Advance, default_jobs, progress, say
+from autolabel.cli.options import (
+    FILE,
+    field_option,
+    jobs_option,
+    output_option,
+    overwrite_option,
+    quiet_option,
+    video_option,
+)
 from autolabel.errors import PipelineError
 from autolabel.rig import load_rig
 from autolabel.stages.extract import ExtractResult
@@ -78,26 +87,17 @@ def outputs_lines(result: PipelineResult) -> list[str]:
 
 
 @click.command("run")
-@click.argument("rig", type=click.Path(dir_okay=False, exists=True, path_type=Path))
+@click.argument("rig", type=FILE)
 @click.argument("recordings", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Dataset folder to create or resume.",
-)
-@click.option(
-    "--field",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
-    default=None,
-    help="Surveyed centrelines (CSV/GeoJSON) or a field GeoJSON (default: [pipeline].field "
-    "of the rig; without one the rows come from the robot's own track).",
+@output_option("Dataset folder to create or resume.", folder=True, required=True)
+@field_option(
+    "Surveyed centrelines (CSV/GeoJSON) or a field GeoJSON (default: [pipeline].field of "
+    "the rig; without one the rows come from the robot's own track)."
 )
 @click.option(
     "--options",
     "options_file",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    type=FILE,
     default=None,
     help="TOML file with a [pipeline] table; it updates the rig's.",
 )
@@ -107,13 +107,12 @@ def outputs_lines(result: PipelineResult) -> list[str]:
     metavar="LIST",
     help=f"Comma-separated stages to run (default: all: {','.join(STAGES)}).",
 )
-@click.option(
-    "--video",
-    default=None,
+@video_option(
+    "Also render the drive with overlays to this file in the dataset.",
+    type=str,
     metavar="NAME.mp4",
-    help="Also render the drive with overlays to this file in the dataset.",
 )
-@click.option("--overwrite", is_flag=True, help="Redo stages that ran with other parameters.")
+@overwrite_option("Redo stages that ran with other parameters.")
 @jobs_option
 @quiet_option
 def run_command(

@@ -7,14 +7,17 @@ from typing import Any
 
 import click
 
-from autolabel.cli.common import (
-    default_jobs,
-    frame_total,
+from autolabel.cli.common import default_jobs, frame_total, progress, say
+from autolabel.cli.options import (
+    FOLDER,
+    extent_option,
+    field_option,
+    geometry_option,
     jobs_option,
-    progress,
+    overwrite_option,
     quiet_option,
-    say,
 )
+from autolabel.stages.project import GEOMETRIES
 from autolabel.stages.sampling import PRESETS, Sampling, preset
 from autolabel.stages.views import views_dataset
 
@@ -65,7 +68,7 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
 
 
 @click.command()
-@click.argument("dataset", type=click.Path(file_okay=False, exists=True, path_type=Path))
+@click.argument("dataset", type=FOLDER)
 @click.option(
     "--preset",
     "preset_name",
@@ -106,26 +109,18 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
     default=None,
     help="Row angle edges LOW,HIGH, deg: right below LOW, left above HIGH [-5,5].",
 )
-@click.option(
-    "--field",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
-    default=None,
-    help="Field map for masks and row labels (default: the project stage's).",
+@field_option("Field map for masks and row labels (default: the project stage's).")
+@geometry_option(
+    GEOMETRIES, None, "Ground labels: local or map (default: the project stage's, else local)."
 )
-@click.option(
-    "--geometry",
-    type=click.Choice(["local", "map"]),
-    default=None,
-    help="Ground labels: local or map (default: the project stage's, else local).",
-)
-@click.option("--extent", type=float, default=None, help="Look-ahead, m (default: project's).")
+@extent_option("Look-ahead, m (default: project's).")
 @click.option(
     "--attitude/--no-attitude",
     default=None,
     help="Apply measured roll and pitch (default: as the project stage did).",
 )
 @click.option("--exact", is_flag=True, help="Exact ray_to_pixel for every view pixel (slower).")
-@click.option("--overwrite", is_flag=True, help="Redo every view, even with other parameters.")
+@overwrite_option("Redo every view, even with other parameters.")
 @jobs_option
 @quiet_option
 def views(

@@ -1,0 +1,107 @@
+"""Options several commands share, as small decorators (each takes the command's own help).
+
+A shared option keeps one name, type and meaning on every command; the help text says what it
+does for that command. Path types: an existing file or folder to read, or one to write.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Protocol, TypeVar
+
+import click
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+class Decorator(Protocol):
+    """What an option factory returns: a decorator that keeps the command's type."""
+
+    def __call__(self, f: F, /) -> F:
+        """Return the command `f` with the option added."""
+        ...
+
+
+FILE = click.Path(dir_okay=False, exists=True, path_type=Path)
+"""An existing file to read."""
+FOLDER = click.Path(file_okay=False, exists=True, path_type=Path)
+"""An existing folder to read."""
+NEW_FILE = click.Path(dir_okay=False, path_type=Path)
+"""A file to write."""
+NEW_FOLDER = click.Path(file_okay=False, path_type=Path)
+"""A folder to write (or resume)."""
+
+
+def quiet_option(f: F) -> F:
+    """Add `--quiet`: no progress bars, no summary."""
+    return click.option("--quiet", "-q", is_flag=True, help="Silence progress bars and summaries.")(
+        f
+    )
+
+
+def jobs_option(f: F) -> F:
+    """Add `--jobs N`: worker processes (default: all cores)."""
+    return click.option(
+        "--jobs",
+        "-j",
+        type=click.IntRange(min=1),
+        default=None,
+        help="Worker processes (default: all cores).",
+    )(f)
+
+
+def output_option(help: str, *, folder: bool = False, required: bool = False) -> Decorator:
+    """Add `-o/--output`: the file (or folder) the command writes."""
+    kind = NEW_FOLDER if folder else NEW_FILE
+    return click.option("-o", "--output", type=kind, required=required, default=None, help=help)
+
+
+def rig_option(help: str) -> Decorator:
+    """Add `--rig RIG.toml`."""
+    return click.option("--rig", type=FILE, default=None, help=help)
+
+
+def field_option(help: str) -> Decorator:
+    """Add `--field FILE`: a field map GeoJSON or a centreline survey (CSV/GeoJSON)."""
+    return click.option("--field", type=FILE, default=None, help=help)
+
+
+def overwrite_option(help: str) -> Decorator:
+    """Add `--overwrite`: let the command replace work done with other parameters."""
+    return click.option("--overwrite", is_flag=True, help=help)
+
+
+def geometry_option(choices: tuple[str, ...], default: str | None, help: str) -> Decorator:
+    """Add `--geometry local|map`: the ground labels' model."""
+    return click.option(
+        "--geometry", type=click.Choice(choices), default=default, show_default=True, help=help
+    )
+
+
+def extent_option(help: str) -> Decorator:
+    """Add `--extent M`: the look-ahead of the labels, metres."""
+    return click.option("--extent", type=float, default=None, help=help)
+
+
+def row_options(spacing: str, width: str, each_side: str, *, strict: bool = False) -> Decorator:
+    """Add `--lane-spacing`, `--crop-width` and `--rows-each-side` (metres, and a count).
+
+    `strict` checks the ranges in click (widths > 0, a count >= 0); without it the library
+    checks them and says what is wrong in its own words.
+    """
+    length: Any = click.FloatRange(min=0, min_open=True) if strict else float
+    count: Any = click.IntRange(min=0) if strict else int
+
+    def add(f: F) -> F:
+        f = click.option("--rows-each-side", type=count, default=None, help=each_side)(f)
+        f = click.option("--crop-width", type=length, default=None, help=width)(f)
+        return click.option("--lane-spacing", type=length, default=None, help=spacing)(f)
+
+    return add
+
+
+def video_option(help: str, **kwargs: Any) -> Decorator:
+    """Add `--video FILE.mp4`: also render the drive with its overlays."""
+    kwargs.setdefault("type", NEW_FILE)
+    return click.option("--video", default=None, help=help, **kwargs)
