@@ -26,19 +26,36 @@ _MODE = _file_mode()
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; rename it onto `path` when the block succeeds."""
+    """Yield a temporary path beside `path`; rename it onto `path` when the block succeeds.
+
+    An error of the operating system that names no file (a full disk during a write, say) is
+    raised again naming `path`, so the user learns where it happened.
+    """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
+    with _naming(target):
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        os.close(fd)
     tmp_path = Path(tmp)
     try:
-        yield tmp_path
-        # mkstemp creates the file 0600; give it the mode an ordinary open() would.
-        tmp_path.chmod(_MODE)
-        tmp_path.replace(target)
+        with _naming(target):
+            yield tmp_path
+            # mkstemp creates the file 0600; give it the mode an ordinary open() would.
+            tmp_path.chmod(_MODE)
+            tmp_path.replace(target)
     finally:
         tmp_path.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def _naming(target: Path) -> Iterator[None]:
+    """Give an OSError without a file name the name of `target`."""
+    try:
+        yield
+    except OSError as err:
+        if err.filename is not None:
+            raise
+        raise OSError(err.errno, err.strerror or str(err), str(target)) from err
 
 
 def remove_temporaries(folder: str | Path) -> int:

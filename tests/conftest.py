@@ -1,6 +1,11 @@
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Property tests draw the same examples on every run (CI included): a failure reproduces.
+settings.register_profile("autolabel", derandomize=True, deadline=None)
+settings.load_profile("autolabel")
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+import numbers
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
+
+from autolabel.errors import CameraError
 
 Pixels = NDArray[np.float64]
 """(N, 2) pixel coordinates (u, v) = (column, row); integers are pixel centres."""
@@ -103,11 +107,42 @@ def pixel_grid(width: int, height: int) -> Pixels:
 
 
 def check_points(a: NDArray[np.float64], dim: int, what: str) -> NDArray[np.float64]:
-    """Return `a` as float64 of shape (N, dim), raising ValueError for any other shape."""
-    arr = np.asarray(a, dtype=np.float64)
+    """Return `a` as float64 of shape (N, dim), raising CameraError for any other shape."""
+    try:
+        arr = np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise CameraError(f"{what} must be numbers of shape (N, {dim}): {err}") from err
     if arr.ndim != 2 or arr.shape[1] != dim:
-        raise ValueError(f"{what} must have shape (N, {dim}), got {arr.shape}")
+        raise CameraError(f"{what} must have shape (N, {dim}), got {arr.shape}")
     return arr
+
+
+def finite_numbers(values: Sequence[object], what: str) -> list[float]:
+    """Return `values` as floats; any real number type (numpy's too) is accepted.
+
+    Raises:
+        CameraError: naming `what`, when one is not a finite real number.
+    """
+    if not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in values):
+        raise CameraError(f"{what} must be finite numbers, got {list(values)}")
+    out = [float(x) for x in values]  # type: ignore[arg-type]
+    if not all(math.isfinite(x) for x in out):
+        raise CameraError(f"{what} must be finite numbers, got {out}")
+    return out
+
+
+def image_size(width: object, height: object) -> tuple[int, int]:
+    """Return a camera's image size as ints, refusing sizes that are not positive whole numbers."""
+    ok = all(
+        isinstance(n, numbers.Real)
+        and not isinstance(n, bool)
+        and float(n).is_integer()
+        and float(n) > 0
+        for n in (width, height)
+    )
+    if not ok:
+        raise CameraError(f"image size must be positive whole numbers, got {width}x{height}")
+    return int(width), int(height)  # type: ignore[call-overload]
 
 
 def ring_rays(angles: NDArray[np.float64], n: int) -> NDArray[np.float64]:

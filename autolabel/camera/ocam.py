@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.polynomial import polynomial as P
@@ -36,6 +35,8 @@ from autolabel.camera.base import (
     Rays,
     blockwise,
     check_points,
+    finite_numbers,
+    image_size,
     monotonic_limit,
     outside_image,
 )
@@ -104,16 +105,18 @@ class OcamCamera:
     _table: InverseTable = field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        a = np.array(self.pol, dtype=np.float64)
         nums = [*self.pol, self.xc, self.yc, self.c, self.d, self.e, *(self.invpol or ())]
-        if len(a) < 2 or not all(math.isfinite(x) for x in nums):
+        finite_numbers(nums, "pol, centre, affine and invpol")
+        a = np.array(self.pol, dtype=np.float64)
+        if len(a) < 2:
             raise CameraError(f"pol needs at least 2 finite numbers, got {self.pol!r}")
+        width, height = image_size(self.width, self.height)
+        for name in ("xc", "yc", "c", "d", "e"):
+            object.__setattr__(self, name, float(getattr(self, name)))
         if a[0] == 0:
             raise CameraError("pol[0] is 0: zero focal length (pol[0] is minus the focal length)")
         if a[0] > 0:
             raise CameraError(f"pol[0] must be negative (it is minus the focal length), got {a[0]}")
-        if self.width <= 0 or self.height <= 0:
-            raise CameraError(f"image size must be positive, got {self.width}x{self.height}")
         det = self.c - self.d * self.e
         if abs(det) < 1e-9:
             raise CameraError(f"affine [[c, d], [e, 1]] is not invertible (c - d*e = {det:g})")
@@ -121,11 +124,12 @@ class OcamCamera:
             raise CameraError(f"max_incidence must be > 0 rad, got {self.max_incidence}")
         ainv = np.array([[1.0, -self.d], [-self.e, self.c]]) / det
         a.flags.writeable = False
+        ainv.flags.writeable = False  # the camera is frozen and used as a cache key
         object.__setattr__(self, "pol", tuple(float(x) for x in self.pol))
         if self.invpol is not None:
             object.__setattr__(self, "invpol", tuple(float(x) for x in self.invpol))
-        object.__setattr__(self, "width", int(self.width))
-        object.__setattr__(self, "height", int(self.height))
+        object.__setattr__(self, "width", width)
+        object.__setattr__(self, "height", height)
         object.__setattr__(self, "_a", a)
         object.__setattr__(self, "_ainv", ainv)
         rho_lim = min(self._rho_image(), self._rho_monotonic(self._rho_image()))
@@ -157,7 +161,8 @@ class OcamCamera:
             height: Image height, px.
             fov_deg: Full field of view of the image circle, degrees, in (0, 360).
             radius: Image-circle radius, px.
-            degree: Degree of `pol`; None picks the smallest in 4..12 within `tol_px`.
+            degree: Degree of `pol`, fitted as well as it can be; None picks the smallest in
+                4..12 within `tol_px` (an error when none is).
             tol_px: Largest deviation from the ideal lens, px, along the image radius.
         """
         if not 0 < fov_deg < 360:
@@ -181,6 +186,11 @@ class OcamCamera:
             if err <= tol_px:
                 break
         assert best is not None
+        if degree is None and best[0] > tol_px:
+            raise CameraError(
+                f"no pol of degree 4..12 fits an equidistant {fov_deg:g} deg lens within "
+                f"{tol_px:g} px (best {best[0]:.3g} px); raise tol_px or give a degree"
+            )
         cam = cls(
             tuple(best[1]),
             (height - 1) / 2,
@@ -335,11 +345,13 @@ def fit_invpol(camera: OcamCamera, tol_px: float = 0.01, max_terms: int = 20) ->
     a = np.asarray(camera.pol, dtype=np.float64)
     rho = np.linspace(0.0, camera.rho_max, 2001)
     theta = np.arctan2(P.polyval(rho, a), rho)
-    best: Any = None
+    err = math.inf
     for n in range(2, max_terms + 1):
         coef = P.polyfit(theta, rho, n - 1)
-        best = coef
-        if float(np.abs(P.polyval(theta, coef) - rho).max()) <= tol_px:
-            break
-    assert best is not None
-    return tuple(float(x) for x in best)
+        err = float(np.abs(P.polyval(theta, coef) - rho).max())
+        if err <= tol_px:
+            return tuple(float(x) for x in coef)
+    raise CameraError(
+        f"no invpol of up to {max_terms} terms fits this lens within {tol_px:g} px "
+        f"(best {err:.3g} px); raise tol_px or max_terms"
+    )

@@ -34,6 +34,8 @@ from autolabel.camera.base import (
     Rays,
     blockwise,
     check_points,
+    finite_numbers,
+    image_size,
     monotonic_limit,
     outside_image,
 )
@@ -87,13 +89,17 @@ class PinholeCamera:
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise CameraError(f"unknown distortion model {self.model!r} (expected {list(MODELS)})")
-        nums = [self.fx, self.fy, self.cx, self.cy, *self.coeffs]
-        if not all(isinstance(x, int | float) and math.isfinite(x) for x in nums):
-            raise CameraError(f"intrinsics must be finite numbers, got {nums}")
+        fx, fy, cx, cy, *coeffs = finite_numbers(
+            [self.fx, self.fy, self.cx, self.cy, *self.coeffs], "intrinsics"
+        )
+        width, height = image_size(self.width, self.height)
+        for name, value in (("fx", fx), ("fy", fy), ("cx", cx), ("cy", cy)):
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "coeffs", tuple(coeffs))
+        object.__setattr__(self, "width", width)
+        object.__setattr__(self, "height", height)
         if not (self.fx > 0 and self.fy > 0):
             raise CameraError(f"focal length must be > 0, got fx={self.fx}, fy={self.fy}")
-        if self.width <= 0 or self.height <= 0:
-            raise CameraError(f"image size must be positive, got {self.width}x{self.height}")
         if len(self.coeffs) not in MODELS[self.model]:
             raise CameraError(
                 f"{self.model} takes {' or '.join(map(str, MODELS[self.model]))} distortion "
@@ -108,9 +114,7 @@ class PinholeCamera:
         else:
             hi = _RIGHT - 1e-6 if self.model != "equidistant" else math.pi - 1e-6
             limit = monotonic_limit(self._slope_of(k), hi, _MIN_SLOPE, 20001)
-        object.__setattr__(self, "coeffs", tuple(float(x) for x in self.coeffs))
-        object.__setattr__(self, "width", int(self.width))
-        object.__setattr__(self, "height", int(self.height))
+        k.flags.writeable = False  # the camera is frozen and used as a cache key
         object.__setattr__(self, "_k", k)
         object.__setattr__(self, "incidence_limit", limit)
         object.__setattr__(self, "max_incidence", min(float(self.max_incidence), limit))

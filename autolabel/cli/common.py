@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -31,9 +32,33 @@ class Group(click.Group):
         except AutolabelError as err:
             click.echo(f"autolabel: error: {err}", err=True)
             ctx.exit(2)
+        except OSError as err:
+            click.echo(f"autolabel: error: {os_error_line(err)}", err=True)
+            ctx.exit(2)
         except KeyboardInterrupt:
             click.echo("autolabel: interrupted; finished work is kept, re-run to resume", err=True)
             ctx.exit(130)
+
+
+_OS_HINTS = {
+    errno.ENOSPC: "free space and re-run to resume",
+    errno.EDQUOT: "free space (the disk quota is full) and re-run to resume",
+    errno.EFBIG: "the file is larger than this filesystem or a limit allows; write elsewhere",
+    errno.EROFS: "the filesystem is read-only; give an output folder you can write",
+    errno.EACCES: "permission denied; give an output folder you can write, or fix its mode",
+    errno.EPERM: "not permitted; give an output folder you can write, or fix its mode",
+    errno.EMFILE: "too many open files; raise the limit (ulimit -n) or use fewer --jobs",
+}
+
+
+def os_error_line(err: OSError) -> str:
+    """Return one line for an error of the operating system: the path, the cause, what to do."""
+    where = err.filename or "a file"
+    if err.filename2:
+        where = f"{where} -> {err.filename2}"
+    cause = err.strerror or str(err)
+    hint = _OS_HINTS.get(err.errno or 0, "fix the cause and re-run; finished work is kept")
+    return f"{where}: {cause.lower()}: {hint}"
 
 
 def default_jobs(jobs: int | None) -> int:

@@ -29,7 +29,10 @@ def write_png(path: str | Path, image: NDArray[Any]) -> None:
 
 def read_png(path: str | Path) -> NDArray[Any]:
     """Read a PNG (or any image OpenCV decodes) unchanged: grey stays 2-D, 16-bit stays 16-bit."""
-    data = np.fromfile(str(path), dtype=np.uint8)
+    try:
+        data = np.fromfile(str(path), dtype=np.uint8)
+    except FileNotFoundError as err:
+        raise DatasetError(f"{path}: not found; re-run the stage that writes it") from err
     image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
     if image is None:
         raise DatasetError(f"{path}: cannot decode the image; delete it and re-run the stage")

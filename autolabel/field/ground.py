@@ -16,6 +16,8 @@ from autolabel.transform import Rigid
 
 BACKGROUND, CROP, LANE = 0, 1, 2
 LABELS = {BACKGROUND: "background", CROP: "crop", LANE: "lane"}
+IGNORE = 255
+"""The id segmentation trainers skip (pixels whose label is uncertain); not a class."""
 
 Labels = NDArray[np.uint8]
 

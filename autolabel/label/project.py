@@ -17,6 +17,7 @@ the level-frame shortcut; apart they would have to expose those internals.
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -25,7 +26,7 @@ from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel, LinearIntrinsics, pixel_grid
 from autolabel.errors import ProjectError
-from autolabel.field.ground import GroundLabeller, Labels, StraightRows, label_rows
+from autolabel.field.ground import IGNORE, LANE, GroundLabeller, Labels, StraightRows, label_rows
 from autolabel.transform import Rigid, rot_z
 
 F32 = NDArray[np.float32]
@@ -134,7 +135,11 @@ class Projector:
             T_ground_camera: Camera optical frame in the ground frame (whose z = 0 plane is
                 the ground), e.g. `Ground.T_ground_base @ T_base_camera`.
             labeller: Labels ground points given in the ground frame.
-            out: Optional (H, W) uint8 array to fill (it is cleared first).
+            out: Optional C-contiguous (H, W) uint8 array to fill (it is cleared first).
+
+        Raises:
+            ProjectError: for a camera below the ground, or an `out` of another shape, type
+                or memory layout (a copy would be filled instead of it).
         """
         h = float(T_ground_camera.translation[2])
         if not h > 0:
@@ -142,8 +147,11 @@ class Projector:
                 f"the camera is {-h:.3f} m below the ground plane (height {h:.3f} m); "
                 "check the camera z in the rig and the pose's height"
             )
-        mask = np.zeros((self.height, self.width), np.uint8) if out is None else out
-        if out is not None:
+        if out is None:
+            mask = np.zeros((self.height, self.width), np.uint8)
+        else:
+            _check_out(out, self.height, self.width)
+            mask = out
             mask[...] = 0
         if self._plane is not None:
             window, (dx, dy) = self._plane_offsets(T_ground_camera.rotation, h)
@@ -253,13 +261,24 @@ class Projector:
         return labels
 
 
+def _check_out(out: Mask, height: int, width: int) -> None:
+    """Refuse an output mask the labels cannot be written into in place."""
+    if not isinstance(out, np.ndarray) or out.shape != (height, width) or out.dtype != np.uint8:
+        got = f"{getattr(out, 'shape', '?')} {getattr(out, 'dtype', type(out).__name__)}"
+        raise ProjectError(f"out must be a ({height}, {width}) uint8 array, got {got}")
+    if not out.flags.c_contiguous or not out.flags.writeable:
+        raise ProjectError("out must be a writeable C-contiguous array (np.ascontiguousarray)")
+
+
 _CACHE: OrderedDict[tuple[int, bytes], tuple[CameraModel, Projector]] = OrderedDict()
 _CACHE_SIZE = 4
 
 
 def projector_for(camera: CameraModel, R_ref_camera: F64) -> Projector:
     """Return a cached `Projector` of `camera` (held, so ids stay unique) and a reference."""
-    key = (id(camera), np.round(np.asarray(R_ref_camera, dtype=np.float64), 9).tobytes())
+    # + 0.0 turns -0.0 into 0.0: rotations equal to 9 places share one key.
+    rounded = np.round(np.asarray(R_ref_camera, dtype=np.float64), 9) + 0.0
+    key = (id(camera), rounded.tobytes())
     hit = _CACHE.get(key)
     if hit is not None and hit[0] is camera:
         _CACHE.move_to_end(key)
@@ -284,6 +303,19 @@ def label_image(camera: CameraModel, T_ground_camera: Rigid, labeller: GroundLab
 
 
 def label_fractions(mask: Mask) -> tuple[float, float, float]:
-    """Return the fractions of background, crop and lane pixels of a mask."""
-    counts = np.bincount(mask.reshape(-1), minlength=3)[:3]
-    return tuple(float(c) / mask.size for c in counts)  # type: ignore[return-value]
+    """Return the fractions of background, crop and lane among a mask's labelled pixels.
+
+    Pixels marked `IGNORE` are left out, so the three always sum to 1 (all NaN when every
+    pixel is ignored).
+
+    Raises:
+        ProjectError: when the mask holds an id that is neither a class nor `IGNORE`.
+    """
+    counts = np.bincount(mask.reshape(-1), minlength=IGNORE + 1)
+    stray = np.flatnonzero(counts[LANE + 1 : IGNORE]) + LANE + 1
+    if stray.size:
+        raise ProjectError(f"mask holds label id {int(stray[0])}: ids are 0, 1, 2 and {IGNORE}")
+    labelled = int(counts[: LANE + 1].sum())
+    if labelled == 0:
+        return (math.nan, math.nan, math.nan)
+    return tuple(float(c) / labelled for c in counts[: LANE + 1])  # type: ignore[return-value]

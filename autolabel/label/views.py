@@ -84,6 +84,7 @@ class StereoTable:
     """
 
     def __init__(self, camera: CameraModel, grid: RayGrid | None = None) -> None:
+        self.camera = camera
         grid = grid if grid is not None else RayGrid.of(camera)
         rays = grid.rays[grid.valid].astype(np.float64)
         if len(rays) == 0:
@@ -135,6 +136,8 @@ class ViewCutter:
         self.fisheye, self.T_base_camera = fisheye, T_base_camera
         self.camera = view_camera(int(width), int(height), float(fov))
         self.exact = exact
+        if table is not None and table.camera != fisheye:
+            raise ViewError("the StereoTable was built for another camera than this fisheye")
         self.table = None if exact else (table or StereoTable(fisheye))
         self.projector = Projector(self.camera)
         linear = self.camera.linear_intrinsics()

@@ -53,9 +53,9 @@ def test_protocol_and_shapes():
     assert isinstance(cam, CameraModel)
     assert cam.pixel_to_ray(np.zeros((0, 2))).shape == (0, 3)
     assert cam.ray_to_pixel(np.zeros((0, 3))).shape == (0, 2)
-    with pytest.raises(ValueError, match=r"uv must have shape \(N, 2\)"):
+    with pytest.raises(CameraError, match=r"uv must have shape \(N, 2\)"):
         cam.pixel_to_ray(np.zeros(2))
-    with pytest.raises(ValueError, match=r"rays must have shape \(N, 3\)"):
+    with pytest.raises(CameraError, match=r"rays must have shape \(N, 3\)"):
         cam.ray_to_pixel(np.zeros((4, 2)))
 
 
