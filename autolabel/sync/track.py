@@ -204,7 +204,10 @@ def read_track(
             f"(rejected: {rejected}); at least 2 are needed: check --min-status and --max-std"
         )
     frame = _frame_for(frame, make_frame, fixes, used)
-    xyz = frame.to_local(lat, lon, alt)
+    # Only positions on the globe are converted: one garbage fix must not fail the others.
+    on_globe = ~np.isin(reason, ("not_finite", "out_of_range"))
+    xyz = np.full((len(fixes), 3), np.nan)
+    xyz[on_globe] = frame.to_local(lat[on_globe], lon[on_globe], alt[on_globe])
 
     fix_ns, fix_xyz = stamps[order], xyz[order]
     out_of_order = int(np.count_nonzero(np.diff(stamps[used]) < 0))

@@ -186,7 +186,7 @@ def test_fixes_are_rejected_for_the_first_reason_that_applies(tmp_path):
     used = [0, 6, 9, 11]
     np.testing.assert_array_equal(t.trajectory.fix_ns, np.asarray(header)[used])
     want = FRAME.to_local(*path_lla(n)[used].T)
-    np.testing.assert_allclose(t.trajectory.fix_xyz, want, atol=1e-6)
+    np.testing.assert_allclose(t.trajectory.antenna_xyz, want, atol=1e-6)
 
 
 @pytest.mark.parametrize("frame", [FRAME, LocalFrame.projected("EPSG:25832")], ids=["enu", "utm"])
