@@ -185,21 +185,22 @@ def _read_csv(p: Path, text: str) -> list[Centreline]:
     if first.count(delimiter) == 0:
         delimiter = " "
     reader = csv.reader(text.splitlines(), delimiter=delimiter, skipinitialspace=True)
-    lines = [r for r in reader if r and any(f.strip() for f in r)]
+    # (line number in the file, fields): blank lines are skipped but still counted
+    lines = [(reader.line_num, r) for r in reader if r and any(f.strip() for f in r)]
     if not lines:
         raise FieldMapError(f"{p}: empty file: no survey points")
-    header, body = lines[0], lines[1:]
+    (header_line, header), body = lines[0], lines[1:]
     i_lat, i_lon = _column(header, _LAT), _column(header, _LON)
     if i_lat is None or i_lon is None:
         raise FieldMapError(
-            f"{p}: line 1: no {'latitude' if i_lat is None else 'longitude'} column in the "
-            f"header {header!r}; expected columns lat, lon[, alt][, row]"
+            f"{p}: line {header_line}: no {'latitude' if i_lat is None else 'longitude'} column "
+            f"in the header {header!r}; expected columns lat, lon[, alt][, row]"
         )
     if not body:
         raise FieldMapError(f"{p}: empty file: a header but no survey points")
     i_alt, i_row = _column(header, _ALT), _column(header, _ROW)
     order: dict[int, list[tuple[float, float, float]]] = {}
-    for n, fields in enumerate(body, start=2):
+    for n, fields in body:
         if delimiter == ";":  # spreadsheets that write decimal commas
             fields = [f.replace(",", ".") for f in fields]
         try:
