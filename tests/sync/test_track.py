@@ -166,6 +166,7 @@ def test_fixes_are_rejected_for_the_first_reason_that_applies(tmp_path):
     cov[5] = [4.0, 4.0, 4.0]  # std sqrt(8) m
     header[7] = header[6]  # the same stamp twice: the first one is kept
     header[8] = header[8] + 10 * 10**9  # one stamp 10 s off, the median still fine
+    status[9] = 1  # SBAS: exactly --min-status 1, kept
     status[10] = 0  # a plain fix, below --min-status 1
 
     def fill(w):
