@@ -121,7 +121,7 @@ def test_bent_crop_keeps_its_width_and_has_width_times_length(turn, width):
     poly = crop_polygon(line, width)
     assert poly.is_valid
     assert poly.geom_type == "Polygon"
-    assert poly.area == pytest.approx(width * 18.0, rel=1e-9)
+    assert poly.area == pytest.approx(width * 18.0, rel=1e-7)  # GEOS rounding at tiny turns
     assert cut_width(poly, [5.0, 0.0], [1.0, 0.0]) == pytest.approx(width, rel=1e-9)
     mid2 = (line[1] + line[2]) / 2
     assert cut_width(poly, mid2, line[2] - line[1]) == pytest.approx(width, rel=1e-9)

@@ -18,7 +18,13 @@ from autolabel.errors import BagError, SyncError
 from autolabel.geo import LocalFrame
 from autolabel.recording.reader import RecordingReader, group_recordings
 from autolabel.rig import GnssRig
-from autolabel.sync.track import PLAUSIBLE_OFFSET_S, choose_clock, plausible, read_track
+from autolabel.sync.track import (
+    PLAUSIBLE_OFFSET_S,
+    choose_clock,
+    image_header_samples,
+    plausible,
+    read_track,
+)
 
 T0 = 1_700_000_000 * 10**9
 DT = 100_000_000  # fixes at 10 Hz
@@ -453,3 +459,35 @@ def test_the_trajectory_places_the_base_on_the_known_drive(tmp_path, kind):
     xyz, yaw = base_pose(times)
     np.testing.assert_allclose(poses.xyz, xyz, atol=2e-3)  # linear between fixes on a circle
     np.testing.assert_allclose(poses.yaw, yaw, atol=1e-4)
+
+
+def test_gap_limits_reach_the_trajectory(tmp_path):
+    def fill(w):
+        write_fixes(w, 10)
+
+    t, _ = track(recording(tmp_path, fill), max_gap=0.15, max_heading_gap=0.25)
+    assert (t.trajectory.max_gap, t.trajectory.max_heading_gap) == (0.15, 0.25)
+    stamps = T0 + DT * np.arange(10)
+    poses = t.trajectory.pose_at([stamps[4] + DT // 2])
+    assert poses.valid.all()
+    t, _ = track(recording(tmp_path, fill, "b.bag"), max_gap=0.04)
+    assert list(t.trajectory.pose_at([stamps[4] + DT // 2]).reason) == ["fix_gap"]
+
+
+def test_image_header_samples_for_the_clock_vote(tmp_path):
+    def fill(w):
+        for i in range(30):
+            if i == 1:
+                w.write_raw("/img", "sensor_msgs/msg/CompressedImage", T0 + i * DT, b"\x00")
+                continue
+            w.write_compressed("/img", T0 + i * DT + LAG, b"jpeg", header_stamp_ns=T0 + i * DT)
+
+    with RecordingReader(recording(tmp_path, fill)) as r:
+        receive, header = image_header_samples(r, "/img")
+        assert len(receive) == len(header) == 20  # the first 20 decodable messages
+        assert receive[:2] == [T0 + LAG, T0 + 2 * DT + LAG]  # the corrupt one is skipped
+        assert header[:2] == [T0, T0 + 2 * DT]
+        assert image_header_samples(r, "/img", limit=3) == (
+            [T0 + LAG, T0 + 2 * DT + LAG, T0 + 3 * DT + LAG],
+            [T0, T0 + 2 * DT, T0 + 3 * DT],
+        )
