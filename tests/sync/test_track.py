@@ -144,7 +144,7 @@ def test_receive_clock_when_a_topic_is_implausible(tmp_path):
     np.testing.assert_array_equal(t.heading_stamp_ns, T0 + off + DT * np.arange(10))
 
 
-def test_headerless_headings_do_not_vote_and_keep_their_receive_time(tmp_path):
+def test_headerless_headings_keep_their_receive_time_on_the_header_clock(tmp_path):
     def fill(w):
         write_fixes(w)
         for i in range(10):
