@@ -78,6 +78,9 @@ class FieldDefaults:
     """Unsurveyed neighbouring rows generated on each side of a surveyed row."""
     extent: float = 5.0
     """Look-ahead distance of the labelled ground, metres."""
+    crop_fraction: float | None = None
+    """The fraction of the lane spacing `crop_width` was derived from; None when the rig gave
+    the width itself (a spacing given elsewhere then scales the default width, not this one)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,6 +216,7 @@ def parse_field(data: dict[str, Any], where: str = "rig") -> FieldDefaults:
     fd = _table(data, "field", where, Path.cwd())
     defaults = FieldDefaults()  # (a slots dataclass has no class-level default values)
     spacing = fd.num("lane_spacing_m", defaults.lane_spacing, positive=True)
+    given = "crop_width_m" in fd.data
     width = fd.num("crop_width_m", spacing * 0.49, positive=True)
     rows = fd.get("rows_each_side", defaults.rows_each_side)
     if isinstance(rows, bool) or not isinstance(rows, int) or rows < 0:
@@ -220,7 +224,7 @@ def parse_field(data: dict[str, Any], where: str = "rig") -> FieldDefaults:
     if width >= spacing:
         raise fd.error("crop_width_m", f"must be less than lane_spacing_m ({spacing}), got {width}")
     extent = fd.num("extent_m", defaults.extent, positive=True)
-    field_defaults = FieldDefaults(spacing, width, rows, extent)
+    field_defaults = FieldDefaults(spacing, width, rows, extent, None if given else 0.49)
     fd.check_unknown()
     return field_defaults
 

@@ -241,8 +241,10 @@ class Geometry:
             out["crop_width"] = self.crop_width
         elif self.crop_fraction is not None:
             out["crop_fraction"] = self.crop_fraction
-        elif rig is not None:
+        elif rig is not None and (rig.crop_fraction is None or self.lane_spacing is None):
             out["crop_width"] = rig.crop_width
+        elif rig is not None:  # the rig's width is its default fraction of another spacing
+            out["crop_fraction"] = rig.crop_fraction
         else:
             out["crop_fraction"] = DEFAULT_CROP_FRACTION
         return out

@@ -124,7 +124,9 @@ def test_bent_crop_keeps_its_width_and_has_width_times_length(turn, width):
     assert poly.area == pytest.approx(width * 18.0, rel=1e-7)  # GEOS rounding at tiny turns
     assert cut_width(poly, [5.0, 0.0], [1.0, 0.0]) == pytest.approx(width, rel=1e-9)
     mid2 = (line[1] + line[2]) / 2
-    assert cut_width(poly, mid2, line[2] - line[1]) == pytest.approx(width, rel=1e-9)
+    assert cut_width(poly, mid2, line[2] - line[1]) == pytest.approx(
+        width, rel=1e-7
+    )  # GEOS rounding at tiny turns
 
 
 def test_curved_crop_follows_the_arc():
@@ -359,12 +361,9 @@ def test_resolved_geometry_gives_a_crop_width():
     assert _width(Geometry().resolved(rig)) == pytest.approx(0.3)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="rig.parse_field stores 0.49 x the rig's spacing as a crop width even when the rig "
-    "gives none, so a --lane-spacing option does not scale the default crop width "
-    "(docs/fieldmap.md: 'then the defaults 1.25 m, 0.49 x spacing')",
-)
 def test_a_rig_without_a_crop_width_keeps_the_default_fraction_of_a_given_spacing():
     rig = parse_field({"field": {}})  # a rig whose [field] table says nothing of the crops
     assert _width(Geometry(lane_spacing=0.5).resolved(rig)) == pytest.approx(0.49 * 0.5)
+    assert _width(Geometry().resolved(rig)) == pytest.approx(0.49 * 1.25)
+    given = parse_field({"field": {"crop_width_m": 0.3}})  # a width the rig gives is kept
+    assert _width(Geometry(lane_spacing=0.5).resolved(given)) == pytest.approx(0.3)
