@@ -12,6 +12,7 @@ from autolabel.cli.options import (
     FOLDER,
     NEW_FILE,
     output_option,
+    overwrite_option,
     quiet_option,
     rig_option,
     row_options,
@@ -65,6 +66,7 @@ from autolabel.stages.fieldmap import make_fieldmap
     show_default=True,
     help="Length of centreline (m) fitted for the local row direction.",
 )
+@overwrite_option("Replace the map a --dataset was labelled with, and every output made from it.")
 @quiet_option
 def fieldmap(
     centrelines: Path | None,
@@ -78,6 +80,7 @@ def fieldmap(
     rig: Path | None,
     plot: Path | None,
     window: float,
+    overwrite: bool,
     quiet: bool,
 ) -> None:
     """Build the field map of CENTRELINES (a survey CSV/GeoJSON, or a field GeoJSON).
@@ -106,6 +109,7 @@ def fieldmap(
             window=window,
             plot=plot,
             advance=advance,
+            overwrite=overwrite,
         )
     line = (
         f"{output}: {summary.rows_surveyed} surveyed and {summary.rows_generated} "

@@ -4,6 +4,7 @@ from autolabel.atomic import atomic_path, remove_temporaries, write_bytes
 from autolabel.dataset.files import (
     read_png,
     read_table,
+    sha256_of,
     write_json,
     write_png,
     write_table,
@@ -38,6 +39,7 @@ __all__ = [
     "read_table",
     "remove_temporaries",
     "replace_columns",
+    "sha256_of",
     "write_bytes",
     "write_json",
     "write_png",

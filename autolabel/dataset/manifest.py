@@ -8,6 +8,7 @@ and state in the manifest; a stage is complete only when its entry says so.
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,17 @@ from autolabel.dataset.tables import FRAMES
 from autolabel.errors import AutolabelError, DatasetError
 
 MANIFEST = "dataset.json"
+STAGES = ("extract", "fieldmap", "project", "views", "preview")
+"""The stages in the order data flows: each one's outputs depend on those before it."""
+OUTPUTS = {
+    "extract": ("frames", "camera", "frames.parquet", "gnss.parquet"),
+    "fieldmap": (),
+    "project": ("masks", "overlays"),
+    "views": ("views", "views.parquet"),
+    "preview": (),
+}
+"""Files and folders each stage writes at fixed places; a stage whose outputs are named by the
+user (the field map, the contact sheet, a video) records them in its entry's `outputs`."""
 
 
 class Dataset:
@@ -106,6 +118,32 @@ class Dataset:
         data.setdefault("stages", {})[name] = entry
         write_json(self.manifest_path, data)
 
+    def clear_from(self, name: str) -> list[str]:
+        """Remove what stage `name` and every stage after it wrote, and their manifest entries.
+
+        Run when a stage is redone with other parameters (`--overwrite`), so that no later
+        stage is left complete with outputs of the old ones. Returns the removed paths.
+        """
+        later = STAGES[STAGES.index(name) :] if name in STAGES else (name,)
+        entries = self.manifest().get("stages", {}) if self.exists() else {}
+        removed: list[str] = []
+        for stage in later:
+            recorded = (entries.get(stage) or {}).get("outputs") or []
+            for rel in (*OUTPUTS.get(stage, ()), *recorded):
+                p = self.stored_path(rel)
+                if p is None or not (p.exists() or p.is_symlink()):
+                    continue
+                if p.is_dir() and not p.is_symlink():
+                    shutil.rmtree(p)
+                else:
+                    p.unlink()
+                removed.append(str(rel))
+        if self.exists() and any(s in entries for s in later):
+            data = self.manifest()
+            data["stages"] = {k: v for k, v in entries.items() if k not in later}
+            write_json(self.manifest_path, data)
+        return removed
+
     def check_params(
         self, name: str, params: dict[str, Any], overwrite: bool, error: type[AutolabelError]
     ) -> tuple[dict[str, Any], bool]:
@@ -125,6 +163,8 @@ class Dataset:
                 f"{self.root}: the {name} stage ran here with other parameters "
                 f"({', '.join(describe_changes(old, params))}); give --overwrite to redo it"
             )
+        if old is not None:
+            self.clear_from(name)
         return params, True
 
     def read(self, table: str = FRAMES) -> pa.Table:

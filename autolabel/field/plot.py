@@ -31,8 +31,10 @@ def render_field(
     `track` is a list of (N, 2+) local x, y polylines (one per recording); `on_row`, the
     same shapes of flags, draws stretches over no surveyed row in magenta instead of red.
     """
+    # Frames without a pose are NaN: they bound nothing (and would make shapely warn).
+    points = [t[np.isfinite(t[:, :2]).all(axis=1), :2] for t in track]
     geoms = [g.polygon for g in fieldmap.regions] + [
-        shapely.LineString(t[:, :2]) for t in track if len(t) > 1
+        shapely.multipoints(p) for p in points if len(p)
     ]
     xmin, ymin, xmax, ymax = shapely.total_bounds(geoms)
     span = max(xmax - xmin, ymax - ymin, 1e-3)

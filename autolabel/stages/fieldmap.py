@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.dataset import FRAMES, GNSS, Dataset, write_png
+from autolabel.dataset import FRAMES, GNSS, Dataset, sha256_of, write_png
 from autolabel.errors import FieldMapError, GeoError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.geometry import Geometry
@@ -54,6 +54,7 @@ def make_fieldmap(
     window: float = DEFAULT_WINDOW,
     plot: Path | None = None,
     advance: Callable[[int], None] | None = None,
+    overwrite: bool = False,
 ) -> FieldMapResult:
     """Build a field map, write it as GeoJSON, and annotate a dataset's frames with it.
 
@@ -69,6 +70,12 @@ def make_fieldmap(
         window: arc length (m) of centreline fitted for the row direction.
         plot: PNG of the map (with the dataset's track) to write.
         advance: progress callback, one unit per step (5 steps).
+        overwrite: with a dataset, replace a map it was labelled with under other parameters
+            (and with it every later stage's outputs); without, that is refused.
+
+    Raises:
+        FieldMapError: for a bad survey or geometry, a track that misses the rows, or other
+            parameters than the dataset's map was made with (without `overwrite`).
 
     Returns:
         The map's rows and regions, and the dataset's frame counts.
@@ -98,18 +105,26 @@ def make_fieldmap(
         xy = np.concatenate(tracks) if tracks else np.zeros((0, 3))
         check_track(fmap, xy[:, 0], xy[:, 1], f"the track of {dataset}")
     step(1)
-    write_geojson(fmap, output)
-    counts: dict[str, int] = {}
-    if dataset is not None and Dataset(dataset).path(FRAMES).is_file():
-        counts = add_row_pose(dataset, fmap, window)
+    ds = Dataset(dataset) if dataset is not None and Dataset(dataset).exists() else None
+    if ds is not None:
         params = {
-            "field": Dataset(dataset).store_path(output),
+            "field": ds.store_path(output),
             "survey": str(survey or from_track),
+            "survey_sha256": sha256_of(survey) if survey is not None else None,
             "window_m": window,
             **fmap.geometry(),
         }
-        entry = {"params": params, "complete": True, "counts": counts}
-        Dataset(dataset).set_stage(STAGE, entry)
+        # Before the map is written: a refused run leaves the dataset's map as it was.
+        params, _ = ds.check_params(STAGE, params, overwrite, FieldMapError)
+    write_geojson(fmap, output)
+    counts: dict[str, int] = {}
+    if ds is not None:
+        if ds.path(FRAMES).is_file():
+            counts = add_row_pose(ds.root, fmap, window)
+        outputs = [ds.store_path(p) for p in (output, plot) if p is not None]
+        inside = [p for p in outputs if not Path(p).is_absolute()]  # only what is the dataset's
+        entry = {"params": params, "complete": True, "counts": counts, "outputs": inside}
+        ds.set_stage(STAGE, entry)
     step(1)
     if plot is not None:
         flags = [fmap.row_pose(t[:, 0], t[:, 1], np.nan, window=window).on_row for t in tracks]

@@ -150,6 +150,7 @@ def run(
                 window=window,
                 plot=plot,
                 advance=advance,
+                overwrite=overwrite,
             )
         result.outputs["field"] = root / FIELD_MAP
         if plot:

@@ -43,6 +43,7 @@ from autolabel.stages.runtime import (
     dataset_camera,
     dataset_field,
     ground_for,
+    input_hashes,
     row_pose_columns,
     run_tasks,
 )
@@ -172,6 +173,7 @@ def project_dataset(
         "attitude": bool(attitude),
         "window_m": window,
         "camera": cam_entry,
+        **input_hashes(ds, field, cam_entry),
     }
     params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
     fmap = dataset_field(manifest, field, str(ds.manifest_path))

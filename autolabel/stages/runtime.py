@@ -24,7 +24,14 @@ import pyarrow as pa
 
 from autolabel.camera.base import CameraModel
 from autolabel.camera.formats import load_camera
-from autolabel.dataset import FRAMES, Dataset, FramePoses, float_column, replace_columns
+from autolabel.dataset import (
+    FRAMES,
+    Dataset,
+    FramePoses,
+    float_column,
+    replace_columns,
+    sha256_of,
+)
 from autolabel.errors import AutolabelError, ProjectError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.geometry import Geometry
@@ -69,6 +76,19 @@ def dataset_camera(ds: Dataset) -> tuple[CameraModel, Rigid, dict[str, Any]]:
         limit = math.radians(float(entry["max_incidence_deg"]))
         camera = dataclasses.replace(camera, max_incidence=limit)
     return camera, camera_mount(xyz, rpy), entry
+
+
+def input_hashes(ds: Dataset, field: Path | None, camera: dict[str, Any]) -> dict[str, Any]:
+    """Return the SHA-256 of the field map and the calibration a labelling stage reads.
+
+    Part of its parameters, so a map or calibration changed in place (another `fieldmap`
+    run, an edited file) makes the stage refuse or redo instead of keeping stale labels.
+    """
+    intrinsics = ds.path(camera["intrinsics"]) if camera.get("intrinsics") else None
+    return {
+        "field_sha256": sha256_of(field) if field is not None and field.is_file() else None,
+        "camera_sha256": sha256_of(intrinsics) if intrinsics and intrinsics.is_file() else None,
+    }
 
 
 def ground_for(fmap: FieldMap, pose: Pose, params: dict[str, Any]) -> Ground:

@@ -47,6 +47,7 @@ from autolabel.stages.runtime import (
     dataset_camera,
     dataset_field,
     ground_for,
+    input_hashes,
     run_tasks,
 )
 from autolabel.stages.sampling import Sampling
@@ -231,6 +232,7 @@ def views_dataset(
         raise ViewError(f"extent {params['extent_m']} m: the look-ahead must be > 0 m")
     camera, mount, cam_entry = dataset_camera(ds)
     params["camera"] = cam_entry
+    params |= input_hashes(ds, field, cam_entry)
     params, redo = ds.check_params(STAGE, params, overwrite, ViewError)
     fmap = dataset_field(manifest, field, str(ds.manifest_path)) if field else None
     table = ds.read(FRAMES)

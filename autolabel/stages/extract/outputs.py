@@ -9,7 +9,6 @@ whole dataset format of this stage is read in one place.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,7 +18,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from autolabel.dataset import Dataset, write_bytes
+from autolabel.dataset import Dataset, sha256_of, write_bytes
 from autolabel.errors import BagError, CameraError
 from autolabel.recording.gnss import FIX_TYPE
 from autolabel.recording.reader import CAMERA_INFO_TYPE, Recording, TopicInfo
@@ -245,14 +244,6 @@ def gnss_table(parts: Sequence[dict[str, Any]]) -> pa.Table:
     return pa.Table.from_arrays(arrays, schema=GNSS_SCHEMA).combine_chunks()
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        while chunk := f.read(1 << 20):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
 def input_files(recordings: Sequence[Recording]) -> list[dict[str, Any]]:
     """Return every input file (ROS 2 folders: each file inside) with its size and sha256."""
     out = []
@@ -265,7 +256,7 @@ def input_files(recordings: Sequence[Recording]) -> list[dict[str, Any]]:
                         "recording": rec.name,
                         "path": str(file.resolve()),
                         "size": file.stat().st_size,
-                        "sha256": _sha256(file),
+                        "sha256": sha256_of(file),
                     }
                 )
     return out

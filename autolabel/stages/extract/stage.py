@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -24,7 +23,14 @@ from pathlib import Path
 from typing import Any
 
 from autolabel._version import __version__
-from autolabel.dataset import FRAMES, GNSS, Dataset, atomic_path, describe_changes
+from autolabel.dataset import (
+    FRAMES,
+    GNSS,
+    Dataset,
+    atomic_path,
+    describe_changes,
+    remove_temporaries,
+)
 from autolabel.errors import BagError, DatasetError, ExtractError, SyncError
 from autolabel.geo import LocalFrame
 from autolabel.recording.frames import check_encoding
@@ -49,7 +55,6 @@ __all__ = ["NO_HEADING", "STAGE", "ExtractOptions", "ExtractResult", "extract"]
 STAGE = "extract"
 NO_HEADING = "none"
 """`heading_topic` value that forces the course-over-ground fallback."""
-_OWNED = ("frames", "camera", "masks", "views", "frames.parquet", "gnss.parquet", "views.parquet")
 
 
 @dataclass(frozen=True)
@@ -122,27 +127,35 @@ def _local_frame_maker(
     return None, LocalFrame.enu
 
 
+def _only_temporaries(root: Path) -> bool:
+    """True when a folder holds nothing but temporaries of autolabel's naming."""
+    return all(
+        p.is_file() and p.name.startswith(".") and p.name.endswith(".tmp") for p in root.iterdir()
+    )
+
+
 def _prepare(root: Path, params: dict[str, Any], overwrite: bool) -> tuple[Dataset, bool, bool]:
     """Return (dataset, resuming, already complete); refuse or clear as the rules say."""
     ds = Dataset(root)
     if root.exists() and not root.is_dir():
         raise DatasetError(f"{root}: exists and is not a folder")
+    if root.is_dir() and not ds.exists() and _only_temporaries(root):
+        remove_temporaries(root)  # a run killed before its first manifest write
     if root.is_dir() and any(root.iterdir()) and not ds.exists():
         raise DatasetError(f"{root}: folder is not empty and not a dataset; choose a new folder")
     entry = ds.stage(STAGE)
     frames = root / "frames"
     nothing_yet = not frames.is_dir() or not any(frames.iterdir())
     if entry is not None and (overwrite or (not entry.get("complete") and nothing_yet)):
-        # replacing a dataset, or one whose run stopped before writing any frame
-        for name in (*_OWNED, "dataset.json"):
-            p = root / name
-            if p.is_dir():
-                shutil.rmtree(p)
-            else:
-                p.unlink(missing_ok=True)
+        # replacing a dataset, or one whose run stopped before writing any frame: what every
+        # stage wrote goes (later stages' outputs would no longer match these frames)
+        ds.clear_from(STAGE)
+        ds.manifest_path.unlink(missing_ok=True)
+        remove_temporaries(root)
         entry = None
     if entry is None:
         return ds, False, False
+    remove_temporaries(root)  # writes a kill cut short: frames, tables, the manifest
     if entry.get("params") != params:
         changed = describe_changes(entry.get("params") or {}, params)
         raise DatasetError(
