@@ -39,3 +39,7 @@ class ViewError(AutolabelError):
 
 class DatasetError(AutolabelError):
     """A dataset folder is missing, incomplete, or would be overwritten."""
+
+
+class EvaluateError(AutolabelError):
+    """Labels or predictions cannot be scored (unknown format, wrong size, unknown class)."""

@@ -1,0 +1,1 @@
+"""One module per hand-label format: PNG index masks, Labelme, CVAT masks, COCO."""
