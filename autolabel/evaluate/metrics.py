@@ -41,7 +41,8 @@ def confusion(
     if keep is not None:
         index = np.where(keep, index, np.uint8(IGNORE)).astype(np.uint8)
     hist = cv2.calcHist([np.ascontiguousarray(index)], [0], None, [256], [0, 256])
-    return np.rint(hist[: _N * _N, 0]).astype(np.int64).reshape(_N, _N)
+    # float32 counts are exact up to 2**24 pixels per frame (4K frames have 8.3 M).
+    return np.rint(hist.reshape(-1)[: _N * _N]).astype(np.int64).reshape(_N, _N)
 
 
 def boundary(mask: Mask) -> NDArray[np.bool_]:
@@ -55,7 +56,7 @@ def boundary(mask: Mask) -> NDArray[np.bool_]:
         edge = (mask[tuple(a)] != mask[tuple(b)]) & valid[tuple(a)] & valid[tuple(b)]
         out[tuple(a)] |= edge
         out[tuple(b)] |= edge
-    return np.asarray(out, dtype=np.float32)
+    return out
 
 
 def distance_to(edges: NDArray[np.bool_]) -> NDArray[np.float32]:

@@ -1,0 +1,134 @@
+"""The project stage's geometry of a dataset, read back for fitting row poses to masks.
+
+The camera, its mount, the field map and the project stage's parameters come from
+`dataset.json`, exactly as the stage used them, so a mask the stage would draw for a pose is
+fitted by that pose. (The stage's own loaders live in `autolabel.stages`, which this package
+does not import; these few lines read the same manifest entries.)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autolabel.camera.base import CameraModel
+from autolabel.camera.formats import load_camera
+from autolabel.dataset.manifest import Dataset
+from autolabel.errors import AutolabelError, EvaluateError
+from autolabel.evaluate.pose import PoseFit, PoseFitter
+from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
+from autolabel.field.ground import Ground
+from autolabel.field.io import is_field_geojson, load_field
+from autolabel.geo import LocalFrame
+from autolabel.rig import parse_field
+from autolabel.transform import Rigid, camera_mount, rot_z
+
+_PAD = 1.0
+"""Metres the `map` labeller reaches behind the base and past the look-ahead, so candidate
+poses near the reference still find every polygon they need (the fit clips itself)."""
+
+
+@dataclass(frozen=True, eq=False)
+class DatasetGeometry:
+    """What the project stage labelled a dataset's frames with."""
+
+    camera: CameraModel
+    mount: Rigid
+    """T_base_camera."""
+    field: FieldMap
+    geometry: str
+    extent: float
+    attitude: bool
+    window: float
+
+    @classmethod
+    def of(cls, dataset: str | Path) -> DatasetGeometry:
+        """Read a dataset's camera, field map and project parameters.
+
+        Raises:
+            EvaluateError: when the project stage has not run or its inputs are gone.
+        """
+        ds = Dataset(dataset)
+        manifest = ds.manifest()
+        params = ds.stage_params("project")
+        field = ds.stored_path(params.get("field"))
+        if not params or field is None or not field.is_file():
+            raise EvaluateError(
+                f"{ds.root}: no project stage with a readable field map; run "
+                "'autolabel project' first (the pose is read with its geometry)"
+            )
+        cam = params.get("camera") or manifest.get("camera") or {}
+        try:
+            camera = load_camera(ds.path(cam["intrinsics"]))
+            mount = camera_mount(
+                [float(a) for a in cam["xyz"]], [math.radians(float(a)) for a in cam["rpy_deg"]]
+            )
+        except (KeyError, TypeError, ValueError) as err:
+            raise EvaluateError(f"{ds.manifest_path}: no usable camera entry ({err})") from err
+        if cam.get("max_incidence_deg") is not None:
+            limit = math.radians(float(cam["max_incidence_deg"]))
+            camera = dataclasses.replace(camera, max_incidence=limit)
+        return cls(
+            camera,
+            mount,
+            _field(manifest, field),
+            str(params.get("geometry", "local")),
+            float(params.get("extent_m", 5.0)),
+            bool(params.get("attitude", False)),
+            float(params.get("window_m", DEFAULT_WINDOW)),
+        )
+
+    def fitter(self) -> PoseFitter:
+        """Return a pose fitter for the dataset's camera and mount."""
+        return PoseFitter(self.camera, self.mount)
+
+    def fit(self, fitter: PoseFitter, mask: Any, pose: tuple[float, ...]) -> PoseFit:
+        """Fit a frame's mask around its GNSS pose (x, y, yaw, roll, pitch; m and rad)."""
+        x, y, yaw, roll, pitch = pose
+        tilt = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [roll, pitch, 0.0])
+        if self.geometry == "local":
+            g = self.field.ground(x, y, yaw, extent=self.extent, window=self.window)
+            T = g.T_ground_base @ tilt if self.attitude else g.T_ground_base
+            return fitter.fit(mask, Ground(T, g.labeller))
+        c, s = math.cos(yaw), math.sin(yaw)
+        g = self.field.ground(
+            x - _PAD * c,
+            y - _PAD * s,
+            yaw,
+            geometry="map",
+            extent=self.extent + 2 * _PAD,
+            window=self.window,
+        )
+        T = Rigid(rot_z(yaw), np.array([_PAD * c, _PAD * s, 0.0]))
+        T = T @ tilt if self.attitude else T
+        direction = float(self.field.row_pose([x], [y], [yaw], window=self.window).direction[0])
+        axis = (-math.sin(direction), math.cos(direction))
+        return fitter.fit(mask, Ground(T, g.labeller), axis, clip_extent=self.extent)
+
+
+def _field(manifest: dict[str, Any], field: Path) -> FieldMap:
+    """Load the field map as the project stage did (in the dataset's local frame)."""
+    frame = LocalFrame.from_dict(manifest["local_frame"]) if "local_frame" in manifest else None
+    try:
+        if is_field_geojson(field):
+            return load_field(field, frame)
+        rig = manifest.get("rig")
+        d = parse_field(rig, "dataset.json (its copy of the rig)") if rig else None
+        if d is None:
+            return load_field(field, frame)
+        return load_field(
+            field,
+            frame,
+            lane_spacing=d.lane_spacing,
+            crop_width=d.crop_width,
+            rows_each_side=d.rows_each_side,
+        )
+    except AutolabelError:
+        raise
+    except (OSError, ValueError) as err:
+        raise EvaluateError(f"{field}: cannot load the field map ({err})") from err
