@@ -201,9 +201,11 @@ def contact_sheet(ds: Dataset, worst: list[tuple[FrameRow, Mask, Mask]]) -> np.n
         image = cv2.imread(str(ds.path(row.image_path)), cv2.IMREAD_UNCHANGED)
         image = np.zeros((h, w, 3), np.uint8) if image is None else _bgr8(image)
         tile = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-        for mask, colour in ((ref, (255, 255, 0)), (got, (0, 0, 255))):
+        for mask, colour, width in ((ref, (255, 255, 0), 3), (got, (0, 0, 255), 1)):
             small = np.asarray(cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST), np.uint8)
-            tile[boundary(small)] = colour
+            # The reference is drawn wider, so it shows beside the scored outline on top.
+            edges = cv2.dilate(boundary(small).astype(np.uint8), np.ones((width, width), np.uint8))
+            tile[edges > 0] = colour
         miou = row.score.metrics()["miou"] if row.score else math.nan
         text = f"{row.frame_id}  mIoU {_f(miou)}"
         cv2.putText(tile, text, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,13 @@ from autolabel.evaluate.tally import Tally
 from autolabel.evaluate.views import score_views
 
 AUTO, HAND, PREDICTIONS = "auto labels", "hand labels", "predictions"
+Advance = Callable[[int], None]
+Progress = Callable[[str, int | None], AbstractContextManager[Advance]]
+"""A progress factory: (name, total units) -> a context yielding `advance(n)`."""
+
+
+def _no_step(n: int = 1) -> None:
+    """Advance no bar."""
 
 
 @dataclass
@@ -102,7 +110,7 @@ def evaluate_dataset(
     classes: str | None = None,
     ignore_band: float | None = None,
     worst: int = 8,
-    advance: Callable[[int], None] | None = None,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Score a dataset and write `report.json`, `evaluation.parquet`, `report.md`, `worst.png`.
 
@@ -116,7 +124,8 @@ def evaluate_dataset(
         classes: `NAME=ID,...` class names of the labels beyond the default ones.
         ignore_band: Also score without pixels within this many px of a reference boundary.
         worst: Frames on the contact sheet of the lowest IoUs.
-        advance: Progress callback, one unit per frame.
+        progress: Progress bar factory: (name, total) -> a context yielding `advance(n)`;
+            one unit per frame.
 
     Returns:
         The report (what `report.json` holds).
@@ -131,7 +140,6 @@ def evaluate_dataset(
         raise EvaluateError("nothing to score: give --labels, --predictions or --views-predictions")
     if ignore_band is not None and not ignore_band >= 0:
         raise EvaluateError(f"--ignore-band {ignore_band}: give a distance >= 0 px")
-    step = advance or (lambda n: None)
     frames = _Frames.of(ds)
     report: dict[str, Any] = {"dataset": str(ds.root), "scored": None, "reference": None}
     hand: LabelSet | None = None
@@ -183,39 +191,43 @@ def evaluate_dataset(
     geometry, fitter, poses = _pose_inputs(ds, pred is not None, notes)
     candidates = sorted(set(hand_rows) | set(pred_rows))
     no_auto = 0
-    for i in candidates:
-        row = FrameRow(frames.ids[i], frames.recordings[i], frames.images[i])
-        ref_hand = hand.read(hand_rows[i], frames.shapes[i]) if hand and i in hand_rows else None
-        got_pred = predicted(i) if i in pred_rows else None
-        need_auto = (ref_hand is not None and (pred is None or table_one is not None)) or (
-            hand is None and got_pred is not None
-        )
-        auto_mask = auto(i) if need_auto else None
-        no_auto += need_auto and auto_mask is None
-        if pred is None:
-            ref, got, row.scored = ref_hand, auto_mask, frames.masks[i]
-        elif hand is None:
-            ref, got, row.reference = auto_mask, got_pred, frames.masks[i]
-        else:
-            ref, got = ref_hand, got_pred
-            if table_one is not None and ref_hand is not None and auto_mask is not None:
-                table_one.add(ref_hand, auto_mask)
-        if hand is not None and ref_hand is not None:
-            row.reference = hand.source(hand_rows[i])
-        if pred is not None and got_pred is not None:
-            row.scored = str(pred.files[pred_rows[i]])
-        if ref is not None and got is not None:
-            row.score = main.add(ref, got)
-            per_rec.setdefault(frames.recordings[i], Tally()).add(ref, got)
-            _keep_worst(sheet, (row, ref, got), worst)
-        if got_pred is not None and geometry is not None and poses is not None:
-            p = poses[i]
-            if all(math.isfinite(v) for v in p):
-                row.pose = geometry.fit(fitter, got_pred, p)
-                row.pose_reference = p
-        if row.score is not None or row.pose is not None:
-            rows.append(row)
-        step(1)
+    bar = progress("evaluate", len(candidates)) if progress else nullcontext(_no_step)
+    with bar as step:
+        for i in candidates:
+            row = FrameRow(frames.ids[i], frames.recordings[i], frames.images[i])
+            ref_hand = (
+                hand.read(hand_rows[i], frames.shapes[i]) if hand and i in hand_rows else None
+            )
+            got_pred = predicted(i) if i in pred_rows else None
+            need_auto = (ref_hand is not None and (pred is None or table_one is not None)) or (
+                hand is None and got_pred is not None
+            )
+            auto_mask = auto(i) if need_auto else None
+            no_auto += need_auto and auto_mask is None
+            if pred is None:
+                ref, got, row.scored = ref_hand, auto_mask, frames.masks[i]
+            elif hand is None:
+                ref, got, row.reference = auto_mask, got_pred, frames.masks[i]
+            else:
+                ref, got = ref_hand, got_pred
+                if table_one is not None and ref_hand is not None and auto_mask is not None:
+                    table_one.add(ref_hand, auto_mask)
+            if hand is not None and ref_hand is not None:
+                row.reference = hand.source(hand_rows[i])
+            if pred is not None and got_pred is not None:
+                row.scored = str(pred.files[pred_rows[i]])
+            if ref is not None and got is not None:
+                row.score = main.add(ref, got)
+                per_rec.setdefault(frames.recordings[i], Tally()).add(ref, got)
+                _keep_worst(sheet, (row, ref, got), worst)
+            if got_pred is not None and geometry is not None and poses is not None:
+                p = poses[i]
+                if all(math.isfinite(v) for v in p):
+                    row.pose = geometry.fit(fitter, got_pred, p)
+                    row.pose_reference = p
+            if row.score is not None or row.pose is not None:
+                rows.append(row)
+            step(1)
     if no_auto:
         notes.append(f"{no_auto} frames have no mask of the project stage to compare with")
     if report["scored"] is not None:
