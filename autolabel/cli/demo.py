@@ -124,6 +124,11 @@ def _synth_line(rec: SynthRecording, reused: bool) -> str:
     show_default=True,
     help="Render the drive with its overlays to DATASET/drive.mp4.",
 )
+@click.option(
+    "--labelme",
+    is_flag=True,
+    help="Also write the true masks as Labelme JSON to OUT/labels, to try autolabel evaluate.",
+)
 @jobs_option
 @quiet_option
 def demo(
@@ -138,6 +143,7 @@ def demo(
     heading_kind: str,
     seed: int,
     video: bool,
+    labelme: bool,
     jobs: int | None,
     quiet: bool,
 ) -> None:
@@ -177,10 +183,17 @@ def demo(
         command_line=shlex.join(["autolabel", *sys.argv[1:]]),
         progress=bars(quiet),
         on_stage=on_stage,
+        labelme=labelme,
     )
     for line in outputs_lines(result.pipeline):
         say(quiet, line)
     say(quiet, f"truth: {result.recording.truth}")
+    if result.labels is not None:
+        say(
+            quiet,
+            f"hand labels (the truth as Labelme JSON): {result.labels}; score the dataset: "
+            f"autolabel evaluate {out / DATASET} --labels {result.labels} -o {out / 'evaluation'}",
+        )
     say(
         quiet,
         f"again, or on your own robot: autolabel run {result.recording.rig} "
