@@ -18,7 +18,7 @@ import numpy as np
 
 from autolabel.camera.base import CameraModel
 from autolabel.camera.formats import load_camera
-from autolabel.dataset.manifest import Dataset
+from autolabel.dataset import Dataset
 from autolabel.errors import AutolabelError, EvaluateError
 from autolabel.evaluate.pose import PoseFit, PoseFitter
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 import pyarrow as pa
 
-from autolabel.dataset.manifest import Dataset, write_bytes, write_json, write_png, write_table
+from autolabel.dataset import Dataset, write_bytes, write_json, write_png, write_table
 from autolabel.evaluate.metrics import CLASSES, TOLERANCES, Mask, boundary
 from autolabel.evaluate.pose import PoseFit
 from autolabel.evaluate.tally import FrameScore

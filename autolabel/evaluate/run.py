@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from autolabel.dataset.manifest import FRAMES, Dataset, FramePoses, float_column, read_png
+from autolabel.dataset import FRAMES, Dataset, FramePoses, float_column, read_png
 from autolabel.errors import AutolabelError, EvaluateError
 from autolabel.evaluate.formats.png import PngLabels, read_index_mask
 from autolabel.evaluate.geometry import DatasetGeometry

@@ -10,9 +10,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pcsv
 
-from autolabel.dataset.manifest import VIEWS, Dataset, read_table
+from autolabel.dataset import VIEWS, Dataset, read_table
 from autolabel.errors import AutolabelError, EvaluateError
-from autolabel.geo import wrap_angle
+from autolabel.transform import wrap_angle
 
 VIEW_CLASSES = ("left", "straight", "right")
 ANGLE_COLUMNS = ("row_angle_deg", "angle_deg")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from autolabel.dataset.manifest import FRAMES, Dataset, read_png, read_table
+from autolabel.dataset import FRAMES, Dataset, read_png, read_table
 from autolabel.evaluate.formats.labelme import write_labelme
 
 LABELS = "labels"

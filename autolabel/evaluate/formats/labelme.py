@@ -17,7 +17,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from autolabel.dataset.manifest import encode_png, write_json
+from autolabel.dataset import encode_png, write_json
 from autolabel.errors import EvaluateError
 from autolabel.evaluate.labels import (
     Classes,
