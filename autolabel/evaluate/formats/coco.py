@@ -7,6 +7,7 @@ optional dependency: `pip install 'autolabel[coco]'`.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,7 +39,10 @@ def decode(segmentation: Any, height: int, width: int, where: str) -> np.ndarray
         else:
             counts = segmentation["counts"]
             rle = {"size": segmentation["size"], "counts": counts.encode("ascii")}
-        bits = api.decode(rle)
+        with warnings.catch_warnings():
+            # pycocotools 2.0.x under numpy 2 warns about its own __array__; nothing to act on.
+            warnings.simplefilter("ignore", DeprecationWarning)
+            bits = api.decode(rle)
     except (AttributeError, KeyError, TypeError, ValueError, IndexError) as err:
         raise EvaluateError(f"{where}: a segmentation pycocotools cannot decode ({err})") from err
     if bits.shape[:2] != (height, width):
