@@ -243,7 +243,8 @@ def test_each_format_scores_the_ious_of_its_masks(tmp_path, kind):
     report = evaluate_dataset(tmp_path / "ds", tmp_path / "out", labels=labels, format=kind)
     ref, got = np.stack(refs), np.stack(autos)
     assert report["frames"] == 2
-    assert report["scored"] == "auto labels" and report["reference"] == "hand labels"
+    assert report["scored"] == "auto labels"
+    assert report["reference"] == "hand labels"
     for k, name in ((CROP, "crop"), (LANE, "lane")):
         assert report["classes"][name]["iou"] == pytest.approx(iou(ref, got, k), abs=1e-12)
     assert report["per_recording"]["drive"]["miou"] == pytest.approx(report["miou"])
