@@ -55,7 +55,8 @@ class PoseFit:
     """The fitted pose relative to the reference pose the ground was built for."""
 
     lateral: float
-    """Fitted minus reference lateral offset, m (NaN when the mask shows no labels to fit)."""
+    """Fitted minus reference lateral offset, m (NaN when the mask shows no crop or lane where
+    the field map could be seen)."""
     heading: float
     """Fitted minus reference heading, rad (NaN likewise)."""
     agreement: float
@@ -142,8 +143,8 @@ class PoseFitter:
                 points[scored], want[scored], origin, axis, yaw0, dd, pp, ground.labeller
             )
             top = hits == hits.max()
-            if i == 0 and top.all():
-                return PoseFit(math.nan, math.nan, math.nan)
+            if i == 0 and (top.all() or not (want[scored] != BACKGROUND).any()):
+                return PoseFit(math.nan, math.nan, math.nan)  # no crop or lane to fit
             best = (float(dd[top].mean()), float(pp[top].mean()))
             total = int(np.count_nonzero(flat[level.index] != IGNORE))
             agreement = (int(hits.max()) + const) / total if total else math.nan

@@ -1,0 +1,239 @@
+"""`autolabel evaluate` on a noise-free demo dataset: against its truth, the pose, the CLI, docs."""
+
+import ast
+import json
+import math
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pcsv
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+
+from autolabel.cli import main
+from autolabel.dataset import FRAMES, VIEWS, Dataset, FramePoses, read_png, write_png
+from autolabel.evaluate.geometry import DatasetGeometry
+from autolabel.evaluate.run import evaluate_dataset
+from autolabel.synth.demo import run_demo
+from autolabel.synth.record import SynthConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    """A noise-free demo (4 frames, 128x96) with its truth as PNG masks and as Labelme JSON."""
+    out = tmp_path_factory.mktemp("evaluate") / "demo"
+    config = SynthConfig(
+        frames=4, width=128, height=96, position_noise=0, heading_noise=0, survey_noise=0
+    )
+    result = run_demo(out, config, video=None, labelme=True)
+    truth = {r["stamp_ns"]: r for r in pq.read_table(out / "truth" / "poses.parquet").to_pylist()}
+    masks = out / "truth_png"
+    for row in pq.read_table(out / "dataset" / FRAMES).to_pylist():
+        shutil.copy(out / "truth" / truth[row["stamp_ns"]]["mask_path"], masks_dir(masks, row))
+    return result, out / "dataset", masks
+
+
+def masks_dir(folder, row):
+    folder.mkdir(exist_ok=True)
+    return folder / f"{row['frame_id']}.png"
+
+
+def test_truth_as_hand_labels_scores_like_the_demo(demo, tmp_path):
+    result, dataset, truth = demo
+    for labels in (truth, result.labels):  # PNG masks, then the demo's Labelme files
+        report = evaluate_dataset(dataset, tmp_path / labels.name, labels=labels)
+        assert report["frames"] == result.score.frames == 4
+        assert report["classes"]["crop"]["iou"] == pytest.approx(result.score.iou_crop, abs=1e-12)
+        assert report["classes"]["lane"]["iou"] == pytest.approx(result.score.iou_lane, abs=1e-12)
+        assert report["miou"] == pytest.approx(result.score.mean_iou, abs=1e-12)
+        assert report["scored"] == "auto labels"
+
+
+def test_true_predictions_give_the_gnss_pose(demo, tmp_path):
+    result, dataset, truth = demo
+    report = evaluate_dataset(dataset, tmp_path / "out", predictions=truth)
+    assert report["reference"] == "auto labels"
+    # The same pair of masks as the demo's score, the other way round: the same IoUs.
+    assert report["classes"]["crop"]["iou"] == pytest.approx(result.score.iou_crop, abs=1e-12)
+    pose = report["pose"]
+    assert pose["frames"] == 4
+    assert pose["heading_mae_deg"] <= 0.1
+    assert pose["lateral_mae_m"] <= 0.01
+    rows = pq.read_table(tmp_path / "out" / "evaluation.parquet").to_pylist()
+    assert len(rows) == 4
+    for r in rows:
+        assert abs(r["heading_error_deg"]) <= 0.1
+        assert abs(r["lateral_error_m"]) <= 0.01
+        assert r["pose_agreement"] > 0.99
+
+
+def test_pose_fit_recovers_a_known_offset(demo):
+    _, dataset, _ = demo
+    ds = Dataset(dataset)
+    geometry = DatasetGeometry.of(dataset)
+    fitter = geometry.fitter()
+    table = ds.read(FRAMES)
+    p = FramePoses.of(table)
+    mask = read_png(ds.path(table.column("mask_path")[0].as_py()))
+    x, y, yaw = p.x[0], p.y[0], p.yaw[0]
+    direction = float(geometry.field.row_pose([x], [y], [yaw]).direction[0])
+    shift, turn = 0.037, math.radians(1.3)
+    moved = (
+        x - math.sin(direction) * shift,
+        y + math.cos(direction) * shift,
+        yaw + turn,
+        p.roll[0],
+        p.pitch[0],
+    )
+    fit = geometry.fit(fitter, mask, moved)
+    assert fit.lateral == pytest.approx(-shift, abs=0.005)
+    assert math.degrees(fit.heading) == pytest.approx(-1.3, abs=0.1)
+    empty = geometry.fit(fitter, np.zeros_like(mask), moved)
+    assert math.isnan(empty.lateral)
+
+
+def _documented(section: str) -> set[str]:
+    """Return the keys a table of docs/evaluate.md documents, braces expanded."""
+    text = (ROOT / "docs" / "evaluate.md").read_text(encoding="utf-8")
+    body = text.split(f"### {section}\n", 1)[1].split("\n## ", 1)[0].split("\n### ", 1)[0]
+    keys = set()
+    for line in body.splitlines():
+        if not line.startswith("| `"):
+            continue
+        for token in re.findall(r"`([^`]+)`", line.split("|")[1]):
+            m = re.search(r"\{([^}]+)\}", token)
+            parts = m.group(1).split(",") if m else [""]
+            keys |= {token.replace(m.group(0), p) if m else token for p in parts}
+    return keys
+
+
+def flatten(report):
+    """Dotted key paths of a report, with `<class>` and `<recording>` for the variable parts."""
+    out = set()
+
+    def walk(obj, path, parent):
+        for k, v in obj.items():
+            name = {"classes": "<class>", "per_recording": "<recording>"}.get(parent, k)
+            key = f"{path}.{name}" if path else name
+            if isinstance(v, dict):
+                walk(v, key, k if parent not in ("classes", "per_recording") else None)
+            else:
+                out.add(key)
+
+    walk(report, "", None)
+    return out
+
+
+def test_cli_writes_every_documented_key(demo, tmp_path):
+    result, dataset, truth = demo
+    views = pq.read_table(dataset / VIEWS).to_pylist()
+    pcsv.write_csv(
+        pa.Table.from_pylist(
+            [
+                {
+                    "view_id": v["view_id"],
+                    "row_angle_deg": v["row_angle_deg"] + 1.0,
+                    "class": v["class"],
+                }
+                for v in views
+            ]
+            + [{"view_id": "nowhere/x/0", "row_angle_deg": 0.0, "class": "left"}]
+        ),
+        tmp_path / "views.csv",
+    )
+    out = tmp_path / "report"
+    args = ["evaluate", dataset, "--labels", result.labels, "--predictions", truth]
+    args += ["--views-predictions", tmp_path / "views.csv", "--ignore-band", "2", "-o", out, "-q"]
+    run = CliRunner().invoke(main, [str(a) for a in args])
+    assert run.exit_code == 0, run.output
+    assert run.output == ""
+    for name in ("report.json", "evaluation.parquet", "report.md", "worst.png"):
+        assert (out / name).is_file()
+    report = json.loads((out / "report.json").read_text())
+    assert flatten(report) == _documented("report.json")
+    assert set(pq.read_table(out / "evaluation.parquet").column_names) == _documented(
+        "evaluation.parquet"
+    )
+    assert report["views"]["angle_mae_deg"] == pytest.approx(1.0)
+    assert report["views"]["class_accuracy"] == 1.0
+    assert report["views"]["unmatched"] == ["nowhere/x/0"]
+    assert report["auto_labels"]["miou"] == pytest.approx(result.score.mean_iou, abs=1e-12)
+    md = (out / "report.md").read_text()
+    for title in ("Table I:", "Table II:", "Table III:"):
+        assert title in md
+
+
+def test_cli_summary_and_errors(demo, tmp_path):
+    _, dataset, truth = demo
+    run = CliRunner().invoke(
+        main, ["evaluate", str(dataset), "--labels", str(truth), "-o", str(tmp_path / "r")]
+    )
+    assert run.exit_code == 0, run.output
+    assert "evaluate: 4 frames, auto labels against hand labels: IoU crop 0.99" in run.output
+    small = tmp_path / "small"
+    write_png(small / "recording-000000.png", np.zeros((10, 12), np.uint8))
+    run = CliRunner().invoke(
+        main, ["evaluate", str(dataset), "--labels", str(small), "-o", str(tmp_path / "r2")]
+    )
+    assert run.exit_code == 2
+    assert re.search(r"error: .*recording-000000\.png: the labels are 12x10 px", run.output)
+    run = CliRunner().invoke(main, ["evaluate", str(dataset), "-o", str(tmp_path / "r3")])
+    assert run.exit_code == 2
+    assert "nothing to score" in run.output
+
+
+BLOCK_COCO = """
+import sys
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] == "pycocotools":
+            raise ImportError(f"No module named {name!r}")
+sys.meta_path.insert(0, Block())
+from autolabel.cli import main
+main(sys.argv[1:])
+"""
+
+
+def test_coco_without_pycocotools_is_a_one_line_error(demo, tmp_path):
+    _, dataset, _ = demo
+    coco = {"images": [{"id": 1, "file_name": "recording-000000.jpg", "width": 128, "height": 96}]}
+    coco.update(
+        annotations=[
+            {"id": 1, "image_id": 1, "category_id": 1, "segmentation": [[0, 0, 9, 0, 9, 9]]}
+        ]
+    )
+    coco.update(categories=[{"id": 1, "name": "crop"}])
+    (tmp_path / "coco.json").write_text(json.dumps(coco))
+    args = [
+        "evaluate",
+        str(dataset),
+        "--labels",
+        str(tmp_path / "coco.json"),
+        "-o",
+        str(tmp_path / "r"),
+    ]
+    run = subprocess.run([sys.executable, "-c", BLOCK_COCO, *args], capture_output=True, text=True)
+    assert run.returncode == 2, run.stderr
+    assert "pip install 'autolabel[coco]'" in run.stderr
+    assert "Traceback" not in run.stderr
+
+
+def test_evaluate_imports_no_stage_and_no_cli():
+    for path in (ROOT / "autolabel" / "evaluate").rglob("*.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            for name in names:
+                assert not name.startswith(("autolabel.stages", "autolabel.cli")), (path, name)
