@@ -14,7 +14,7 @@ from autolabel.dataset import FRAMES, write_png, write_table
 from autolabel.errors import EvaluateError
 from autolabel.evaluate.formats.labelme import labelme_document
 from autolabel.evaluate.labels import Classes, detect, open_labels
-from autolabel.evaluate.metrics import Boundary, boundary, confusion, scores
+from autolabel.evaluate.metrics import boundary, boundary_counts, boundary_f1, confusion, scores
 from autolabel.evaluate.run import evaluate_dataset
 
 H, W = 48, 64
@@ -88,15 +88,32 @@ def test_confusion_and_scores_match_independent_counts():
 def test_boundary_f1_of_a_shifted_edge():
     ref = np.zeros((20, 20), np.uint8)
     ref[:, 10:] = CROP
-    b = Boundary()
-    b.add(ref, ref)
-    assert b.f1() == {"2px": 1.0, "5px": 1.0}
+    assert boundary_f1(boundary_counts(ref, ref)) == {"2px": 1.0, "5px": 1.0}
     shifted = np.zeros_like(ref)
     shifted[:, 14:] = CROP  # 4 px off (boundaries 2 px wide: 3 and 4 px apart)
-    b = Boundary()
-    b.add(ref, shifted)
-    assert b.f1() == {"2px": 0.0, "5px": 1.0}
+    assert boundary_f1(boundary_counts(ref, shifted)) == {"2px": 0.0, "5px": 1.0}
     assert boundary(ref).sum() == 2 * 20  # both sides of the edge
+
+
+def test_boundary_matches_agree_with_a_distance_transform():
+    ref, got = reference_mask(), auto_mask()
+    ref[30:34, 50:60] = IGNORE
+    counts = boundary_counts(ref, got)
+    got_masked = np.where(ref == IGNORE, IGNORE, got).astype(np.uint8)
+    ref_b, got_b = boundary(ref), boundary(got_masked)
+
+    def dist(edges):
+        free = np.where(edges, 0, 255).astype(np.uint8)
+        return cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+
+    for i, tol in enumerate((2, 5)):
+        want = [
+            np.count_nonzero(dist(ref_b)[got_b] <= tol),
+            got_b.sum(),
+            np.count_nonzero(dist(got_b)[ref_b] <= tol),
+            ref_b.sum(),
+        ]
+        assert counts[i].tolist() == want
 
 
 def test_png_masks(tmp_path):

@@ -10,7 +10,6 @@ a boundary pixel of one mask matches when the other mask has a boundary within t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import cv2
@@ -45,8 +44,15 @@ def confusion(
     return np.rint(hist.reshape(-1)[: _N * _N]).astype(np.int64).reshape(_N, _N)
 
 
+_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
+
+
 def boundary(mask: Mask) -> NDArray[np.bool_]:
     """Return the (H, W) pixels of a mask with a 4-neighbour of another class (not `IGNORE`)."""
+    if int(mask.max()) != IGNORE:
+        # A pixel differs from a 4-neighbour where the cross's max and min differ.
+        edges: NDArray[np.bool_] = cv2.dilate(mask, _CROSS) != cv2.erode(mask, _CROSS)
+        return edges
     valid = mask != IGNORE
     out = np.zeros(mask.shape, dtype=bool)
     for axis in (0, 1):
@@ -59,53 +65,78 @@ def boundary(mask: Mask) -> NDArray[np.bool_]:
     return out
 
 
-def distance_to(edges: NDArray[np.bool_]) -> NDArray[np.float32]:
-    """Return each pixel's Euclidean distance (px) to the nearest True pixel (inf if none)."""
-    if not edges.any():
-        return np.full(edges.shape, np.inf, dtype=np.float32)
-    free = np.where(edges, 0, 255).astype(np.uint8)
-    out = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return np.asarray(out, dtype=np.float32)
+def disc(radius: float) -> NDArray[np.uint8]:
+    """Return the structuring element of the pixels within `radius` (Euclidean) of the centre."""
+    r = math.floor(radius)
+    dy, dx = np.mgrid[-r : r + 1, -r : r + 1]
+    return np.asarray(dx * dx + dy * dy <= radius * radius, dtype=np.uint8)
 
 
-@dataclass
-class Boundary:
-    """Boundary match counts per tolerance: matched scored, scored, matched reference, reference."""
+def near_boundary(mask: Mask, radius: float) -> NDArray[np.bool_]:
+    """Return the pixels within `radius` px (Euclidean) of a boundary pixel of a mask."""
+    edges = boundary(mask).view(np.uint8)
+    out: NDArray[np.bool_] = cv2.dilate(edges, disc(radius)).view(bool)
+    return out
 
-    counts: NDArray[np.int64] = field(
-        default_factory=lambda: np.zeros((len(TOLERANCES), 4), np.int64)
-    )
 
-    def add(
-        self, reference: Mask, scored: Mask, ref_distance: NDArray[np.float32] | None = None
-    ) -> None:
-        """Add one frame; `ref_distance` is `distance_to(boundary(reference))` if known."""
-        ref_b = boundary(reference)
-        got_b = boundary(np.where(reference == IGNORE, np.uint8(IGNORE), scored).astype(np.uint8))
-        d_ref = distance_to(ref_b) if ref_distance is None else ref_distance
-        d_got = distance_to(got_b)
-        n_got, n_ref = int(got_b.sum()), int(ref_b.sum())
-        for i, tol in enumerate(TOLERANCES):
-            hit_got = int(np.count_nonzero(d_ref[got_b] <= tol))
-            hit_ref = int(np.count_nonzero(d_got[ref_b] <= tol))
-            self.counts[i] += (hit_got, n_got, hit_ref, n_ref)
+def _within(
+    points: NDArray[np.intp], edges: NDArray[np.bool_], radii: tuple[int, ...]
+) -> list[NDArray[np.bool_]]:
+    """Return per radius whether each point (a flat index) has an edge pixel that near.
 
-    def __iadd__(self, other: Boundary) -> Boundary:
-        self.counts += other.counts
-        return self
+    A Euclidean disc is a stack of rows: for each row offset dy, a horizontal run of
+    half-width isqrt(r^2 - dy^2). Each half-width is one fast horizontal dilation of the edges
+    (shared by the radii), so a point costs one lookup per row of a disc, whatever the image.
+    """
+    h, w = edges.shape
+    top = max(radii)
+    padded = np.zeros((h + 2 * top, w), np.uint8)
+    padded[top : top + h] = edges
+    base = points + top * w
+    runs: dict[int, NDArray[np.uint8]] = {0: padded.reshape(-1)}
+    out = []
+    for r in radii:
+        hit = np.zeros(points.shape, dtype=bool)
+        for dy in range(-r, r + 1):
+            k = math.isqrt(r * r - dy * dy)
+            if k not in runs:
+                grown = cv2.dilate(padded, np.ones((1, 2 * k + 1), np.uint8))
+                runs[k] = np.asarray(grown, np.uint8).reshape(-1)
+            hit |= runs[k][base + dy * w].view(bool)
+        out.append(hit)
+    return out
 
-    def f1(self) -> dict[str, float]:
-        """Return the boundary F1 per tolerance, keys like `2px` (NaN with no boundaries)."""
-        out = {}
-        for i, tol in enumerate(TOLERANCES):
-            hit_got, n_got, hit_ref, n_ref = (int(v) for v in self.counts[i])
-            if n_got == 0 or n_ref == 0:
-                # Neither mask has a boundary: they agree; only one has: none is matched.
-                out[f"{tol}px"] = 1.0 if n_got == n_ref else 0.0
-                continue
-            p, r = hit_got / n_got, hit_ref / n_ref
-            out[f"{tol}px"] = 2 * p * r / (p + r) if p + r else 0.0
-        return out
+
+def boundary_counts(reference: Mask, scored: Mask) -> NDArray[np.int64]:
+    """Return per tolerance: matched scored, scored, matched reference, reference boundary px.
+
+    Scored pixels where the reference is `IGNORE` are not scored, so they draw no boundary.
+    """
+    if int(reference.max()) == IGNORE:
+        scored = np.where(reference == IGNORE, np.uint8(IGNORE), scored).astype(np.uint8)
+    ref_b, got_b = boundary(reference), boundary(scored)
+    ref_i, got_i = np.flatnonzero(ref_b), np.flatnonzero(got_b)
+    near_ref = _within(got_i, ref_b, TOLERANCES)  # scored boundary near the reference's
+    near_got = _within(ref_i, got_b, TOLERANCES)
+    out = np.zeros((len(TOLERANCES), 4), np.int64)
+    for i in range(len(TOLERANCES)):
+        hits = (np.count_nonzero(near_ref[i]), np.count_nonzero(near_got[i]))
+        out[i] = (hits[0], got_i.size, hits[1], ref_i.size)
+    return out
+
+
+def boundary_f1(counts: NDArray[np.int64]) -> dict[str, float]:
+    """Return the boundary F1 per tolerance (keys `2px`, `5px`) of summed `boundary_counts`."""
+    out = {}
+    for i, tol in enumerate(TOLERANCES):
+        hit_got, n_got, hit_ref, n_ref = (int(v) for v in counts[i])
+        if n_got == 0 or n_ref == 0:
+            # Neither mask has a boundary: they agree; only one has: none is matched.
+            out[f"{tol}px"] = 1.0 if n_got == n_ref else 0.0
+            continue
+        p, r = hit_got / n_got, hit_ref / n_ref
+        out[f"{tol}px"] = 2 * p * r / (p + r) if p + r else 0.0
+    return out
 
 
 def _ratio(a: float, b: float) -> float:

@@ -37,7 +37,6 @@ class FrameRow:
     scored: str | None = None
     score: FrameScore | None = None
     pose: PoseFit | None = None
-    pose_reference: tuple[float, ...] | None = None
 
 
 def clean(value: Any) -> Any:

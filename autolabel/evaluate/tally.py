@@ -1,34 +1,66 @@
-"""Running sums of a comparison over frames: confusion matrices and boundary matches."""
+"""Per-frame scores of a comparison, and their running sums over frames."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.evaluate.metrics import (
-    Boundary,
+    TOLERANCES,
     Mask,
-    boundary,
+    boundary_counts,
+    boundary_f1,
     confusion,
-    distance_to,
+    near_boundary,
     scores,
 )
 
 
 @dataclass(frozen=True, slots=True)
 class FrameScore:
-    """One frame's comparison: its confusion matrices and boundary F1."""
+    """One frame's comparison: confusion matrices and boundary match counts."""
 
     cm: NDArray[np.int64]
     band: NDArray[np.int64] | None
-    boundary_f1: dict[str, float]
+    """The confusion matrix without the pixels near reference boundaries (None: no band)."""
+    edges: NDArray[np.int64]
+    """`boundary_counts` of the frame."""
+
+    @classmethod
+    def of(cls, reference: Mask, scored: Mask, band_px: float | None = None) -> FrameScore:
+        """Compare two masks of equal shape (the reference may hold `IGNORE`).
+
+        Only the box around the labelled pixels of either mask (grown by the boundary
+        tolerance and the band) is looked at: outside it both masks are background, which
+        adds to the matrices' background cell and holds no boundary.
+        """
+        x, y, w, h = cv2.boundingRect(cv2.bitwise_or(reference, scored))
+        if w == 0 or h == 0:
+            cm = np.zeros((3, 3), np.int64)
+            cm[0, 0] = reference.size
+            edges = np.zeros((len(TOLERANCES), 4), np.int64)
+            return cls(cm, None if band_px is None else cm.copy(), edges)
+        grow = max(TOLERANCES) + 1 + (math.ceil(band_px) if band_px is not None else 0)
+        rows = slice(max(0, y - grow), min(reference.shape[0], y + h + grow))
+        cols = slice(max(0, x - grow), min(reference.shape[1], x + w + grow))
+        ref, got = reference[rows, cols], scored[rows, cols]
+        outside = reference.size - ref.size
+        cm = confusion(ref, got)
+        cm[0, 0] += outside
+        band = None
+        if band_px is not None:
+            band = confusion(ref, got, keep=~near_boundary(ref, band_px))
+            band[0, 0] += outside
+        return cls(cm, band, boundary_counts(ref, got))
 
     def metrics(self) -> dict[str, Any]:
         """Return the frame's metrics (as `scores`, and `boundary_f1`)."""
-        return {**scores(self.cm), "boundary_f1": self.boundary_f1}
+        return {**scores(self.cm), "boundary_f1": boundary_f1(self.edges)}
 
 
 @dataclass
@@ -40,26 +72,27 @@ class Tally:
     frames: int = 0
     cm: NDArray[np.int64] = field(default_factory=lambda: np.zeros((3, 3), np.int64))
     band: NDArray[np.int64] = field(default_factory=lambda: np.zeros((3, 3), np.int64))
-    edges: Boundary = field(default_factory=Boundary)
+    edges: NDArray[np.int64] = field(
+        default_factory=lambda: np.zeros((len(TOLERANCES), 4), np.int64)
+    )
 
-    def add(self, reference: Mask, scored: Mask) -> FrameScore:
-        """Add one frame (masks of equal shape); return its own score."""
-        d_ref = distance_to(boundary(reference))
-        one = Boundary()
-        one.add(reference, scored, d_ref)
-        cm = confusion(reference, scored)
-        band = None
-        if self.band_px is not None:
-            band = confusion(reference, scored, keep=d_ref > self.band_px)
-            self.band += band
+    def score(self, reference: Mask, scored: Mask) -> FrameScore:
+        """Compare one frame, add it, and return its own score."""
+        one = FrameScore.of(reference, scored, self.band_px)
+        self.add(one)
+        return one
+
+    def add(self, one: FrameScore) -> None:
+        """Add a frame's score."""
         self.frames += 1
-        self.cm += cm
-        self.edges += one
-        return FrameScore(cm, band, one.f1())
+        self.cm += one.cm
+        self.edges += one.edges
+        if one.band is not None:
+            self.band += one.band
 
     def summary(self) -> dict[str, Any]:
         """Return frames, classes, miou, fwiou, pixel_accuracy and boundary_f1."""
-        return {"frames": self.frames, **scores(self.cm), "boundary_f1": self.edges.f1()}
+        return {"frames": self.frames, **scores(self.cm), "boundary_f1": boundary_f1(self.edges)}
 
     def band_summary(self) -> dict[str, Any] | None:
         """Return the metrics without the pixels near reference boundaries (None: no band)."""

@@ -1,0 +1,190 @@
+"""What is compared with what, frame by frame: the frames, their matched files, one frame's work.
+
+Which masks are scored against which (Paper III's tables):
+
+- hand labels only: the dataset's own masks (project stage) against them (Table I);
+- predictions: the predictions against the hand labels when given, else against the dataset's
+  masks (Table II); with hand labels the dataset's masks are scored against them too (Table I);
+  and the row pose read from every prediction is compared with the frame's GNSS pose (Table III).
+
+Frames are matched by their image's file stem or their frame_id; unmatched files and frames
+without labels are counted and listed, never guessed. `Comparison.frame(i)` is a pure
+function of the files (it reads, scores and fits one frame), so frames run in threads.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autolabel.dataset import FRAMES, Dataset, FramePoses, float_column, read_png
+from autolabel.evaluate.formats.png import PngLabels, read_index_mask
+from autolabel.evaluate.geometry import DatasetGeometry
+from autolabel.evaluate.labels import LabelSet, Mask, check_shape
+from autolabel.evaluate.pose import PoseFitter
+from autolabel.evaluate.report import FrameRow
+from autolabel.evaluate.tally import FrameScore
+
+AUTO, HAND, PREDICTIONS = "auto labels", "hand labels", "predictions"
+
+
+@dataclass
+class Frames:
+    """The frames table, as plain columns, and the keys frames are matched by."""
+
+    ids: list[str]
+    recordings: list[str]
+    images: list[str]
+    masks: list[str | None]
+    shapes: list[tuple[int, int]]
+    key_to_row: dict[str, int] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, ds: Dataset) -> Frames:
+        """Read the columns of frames.parquet that evaluation needs."""
+        table = ds.read(FRAMES)
+        col = table.column_names
+        ids = table.column("frame_id").to_pylist()
+        images = table.column("image_path").to_pylist()
+        w, h = float_column(table, "width"), float_column(table, "height")
+        out = cls(
+            ids,
+            table.column("recording").to_pylist(),
+            images,
+            table.column("mask_path").to_pylist() if "mask_path" in col else [None] * len(ids),
+            [(int(a), int(b)) for a, b in zip(h, w, strict=True)],
+        )
+        for i, (fid, image) in enumerate(zip(ids, images, strict=True)):
+            out.key_to_row.setdefault(Path(image).stem, i)
+            out.key_to_row.setdefault(fid, i)
+        return out
+
+    def match(self, keys: list[str]) -> tuple[dict[int, str], list[str]]:
+        """Return frame row -> key of the keys that name a frame, and those that do not."""
+        rows: dict[int, str] = {}
+        unmatched = []
+        for k in keys:
+            if k in self.key_to_row:
+                rows[self.key_to_row[k]] = k
+            else:
+                unmatched.append(k)
+        return rows, unmatched
+
+    def entry(
+        self, path: Path, kind: str, n: int, rows: dict[int, str], unmatched: list[str]
+    ) -> dict[str, Any]:
+        """Return the report's entry of a label or prediction source."""
+        missing = [self.ids[i] for i in range(len(self.ids)) if i not in rows]
+        return {
+            "path": str(path),
+            "format": kind,
+            "files": n,
+            "matched": len(rows),
+            "unmatched": sorted(unmatched),
+            "frames_without": len(missing),
+            "frames_without_ids": missing,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class FrameResult:
+    """One frame's outcome: its table row, the masks compared, Table I's score."""
+
+    row: FrameRow
+    reference: Mask | None
+    scored: Mask | None
+    table_one: FrameScore | None
+    no_auto: bool
+    """The frame needed a project-stage mask and has none."""
+
+
+@dataclass
+class Comparison:
+    """The sources of one evaluation, matched to the frames."""
+
+    ds: Dataset
+    frames: Frames
+    hand: LabelSet | None
+    hand_rows: dict[int, str]
+    pred: PngLabels | None
+    pred_rows: dict[int, str]
+    band_px: float | None
+    geometry: DatasetGeometry | None = None
+    fitter: PoseFitter | None = None
+    poses: list[tuple[float, ...]] | None = None
+
+    @property
+    def kind(self) -> tuple[str | None, str | None]:
+        """Return (scored, reference): what is scored against what (None, None: views only)."""
+        if self.pred is not None:
+            return PREDICTIONS, HAND if self.hand is not None else AUTO
+        return (AUTO, HAND) if self.hand is not None else (None, None)
+
+    @property
+    def candidates(self) -> list[int]:
+        """Return the frames with hand labels or predictions, in table order."""
+        return sorted(set(self.hand_rows) | set(self.pred_rows))
+
+    def fit_poses(self, geometry: DatasetGeometry) -> None:
+        """Fit the row pose of every prediction with the project stage's geometry."""
+        p = FramePoses.of(self.ds.read(FRAMES))
+        self.geometry, self.fitter = geometry, geometry.fitter()
+        columns = zip(p.x, p.y, p.yaw, p.roll, p.pitch, strict=True)
+        self.poses = [tuple(float(v) for v in q) for q in columns]
+
+    def _auto(self, i: int) -> Mask | None:
+        rel = self.frames.masks[i]
+        if rel is None or not self.ds.path(rel).is_file():
+            return None
+        mask = np.asarray(read_png(self.ds.path(rel)), dtype=np.uint8)
+        check_shape(mask.shape, self.frames.shapes[i], str(self.ds.path(rel)))
+        return mask
+
+    def _predicted(self, i: int) -> Mask | None:
+        if self.pred is None or i not in self.pred_rows:
+            return None
+        path = self.pred.files[self.pred_rows[i]]
+        mask = read_index_mask(path, allowed=(0, 1, 2))
+        check_shape(mask.shape, self.frames.shapes[i], str(path))
+        return mask
+
+    def frame(self, i: int) -> FrameResult:
+        """Read, score and fit frame `i` (a row of frames.parquet)."""
+        f = self.frames
+        row = FrameRow(f.ids[i], f.recordings[i], f.images[i])
+        hand = None
+        if self.hand is not None and i in self.hand_rows:
+            hand = self.hand.read(self.hand_rows[i], f.shapes[i])
+            row.reference = self.hand.source(self.hand_rows[i])
+        pred = self._predicted(i)
+        if pred is not None and self.pred is not None:
+            row.scored = str(self.pred.files[self.pred_rows[i]])
+        both = self.pred is not None and self.hand is not None
+        need_auto = (hand is not None and (self.pred is None or both)) or (
+            self.hand is None and pred is not None
+        )
+        auto = self._auto(i) if need_auto else None
+        table_one = None
+        if self.pred is None:
+            ref, got, row.scored = hand, auto, f.masks[i]
+        elif self.hand is None:
+            ref, got, row.reference = auto, pred, f.masks[i]
+        else:
+            ref, got = hand, pred
+            if hand is not None and auto is not None:
+                table_one = FrameScore.of(hand, auto)
+        if ref is not None and got is not None:
+            row.score = FrameScore.of(ref, got, self.band_px)
+        if pred is not None and self.geometry is not None and self.poses is not None:
+            p = self.poses[i]
+            if all(math.isfinite(v) for v in p):
+                assert self.fitter is not None
+                row.pose = self.geometry.fit(self.fitter, pred, p)
+        keep = row.score is not None
+        return FrameResult(
+            row, ref if keep else None, got if keep else None, table_one, need_auto and auto is None
+        )
