@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from autolabel.cli.common import quiet_option, say
+from autolabel.cli.common import default_jobs, jobs_option, quiet_option, say
 from autolabel.cli.run import bars
 from autolabel.evaluate.labels import FORMATS
 from autolabel.evaluate.run import evaluate_dataset
@@ -104,6 +104,7 @@ def summary_lines(report: dict[str, Any], out: Path) -> list[str]:
     required=True,
     help="The report folder: report.json, evaluation.parquet, report.md, worst.png.",
 )
+@jobs_option
 @quiet_option
 def evaluate(
     dataset: Path,
@@ -114,6 +115,7 @@ def evaluate(
     classes: str | None,
     ignore_band: float | None,
     output: Path,
+    jobs: int | None,
     quiet: bool,
 ) -> None:
     """Score DATASET's labels against hand labels, or a network's predictions against labels.
@@ -132,6 +134,7 @@ def evaluate(
         format=label_format,
         classes=classes,
         ignore_band=ignore_band,
+        jobs=default_jobs(jobs),
         progress=bars(quiet),
     )
     for line in summary_lines(report, output):
