@@ -13,6 +13,7 @@ import click
 from autolabel.bagwriter import HEADING_KINDS
 from autolabel.cli.common import default_jobs, jobs_option, quiet_option, say
 from autolabel.cli.run import bars, outputs_lines, stage_line
+from autolabel.evaluate.truth import LABELS, write_truth_labelme
 from autolabel.synth.demo import DATASET, run_demo
 from autolabel.synth.record import CONTAINERS, SynthConfig, SynthRecording
 from autolabel.synth.score import Score
@@ -183,16 +184,17 @@ def demo(
         command_line=shlex.join(["autolabel", *sys.argv[1:]]),
         progress=bars(quiet),
         on_stage=on_stage,
-        labelme=labelme,
     )
     for line in outputs_lines(result.pipeline):
         say(quiet, line)
     say(quiet, f"truth: {result.recording.truth}")
-    if result.labels is not None:
+    if labelme:
+        labels = out / LABELS
+        n = write_truth_labelme(out / DATASET, result.recording.truth, labels)
         say(
             quiet,
-            f"hand labels (the truth as Labelme JSON): {result.labels}; score the dataset: "
-            f"autolabel evaluate {out / DATASET} --labels {result.labels} -o {out / 'evaluation'}",
+            f"hand labels (the truth of {n} frames as Labelme JSON): {labels}; score the dataset: "
+            f"autolabel evaluate {out / DATASET} --labels {labels} -o {out / 'evaluation'}",
         )
     say(
         quiet,

@@ -16,7 +16,6 @@ from typing import Any
 
 from autolabel.rig import load_rig
 from autolabel.stages.pipeline import PipelineResult, Progress, rig_options, run
-from autolabel.synth.labelme import LABELS, write_truth_labelme
 from autolabel.synth.record import SynthConfig, SynthRecording, existing_synthetic, write_synthetic
 from autolabel.synth.score import Score, score
 
@@ -31,8 +30,6 @@ class DemoResult:
     reused_recording: bool
     pipeline: PipelineResult
     score: Score
-    labels: Path | None = None
-    """The true masks as Labelme JSON (`labelme=True`), for `autolabel evaluate`."""
 
 
 def run_demo(
@@ -44,7 +41,6 @@ def run_demo(
     command_line: str | None = None,
     progress: Progress | None = None,
     on_stage: Callable[[str, Any], None] | None = None,
-    labelme: bool = False,
 ) -> DemoResult:
     """Synthesise a recording in `out`, turn it into `out/dataset`, and score the labels.
 
@@ -57,7 +53,6 @@ def run_demo(
         progress: Progress bar factory (`autolabel.stages.pipeline.Progress`); the synthesis is its
             stage "synthesise".
         on_stage: Called with (stage name, summary) as each step finishes.
-        labelme: Also write the true masks as Labelme JSON into `out/labels`.
     """
     config = config or SynthConfig()
     root = Path(out)
@@ -88,8 +83,4 @@ def run_demo(
     )
     quality = score(root / DATASET, rec.truth, view_masks=True)
     done("score", quality)
-    labels = None
-    if labelme:
-        labels = root / LABELS
-        write_truth_labelme(root / DATASET, rec.truth, labels)
-    return DemoResult(rec, reused, result, quality, labels)
+    return DemoResult(rec, reused, result, quality)

@@ -1,7 +1,9 @@
-"""The demo's true masks as Labelme JSON: hand labels to try `autolabel evaluate` on.
+"""A synthetic recording's true masks as Labelme JSON: hand labels to try `evaluate` on.
 
-Each frame of the dataset is matched to the truth by its header stamp (as `score` does) and its
-true mask is written as `<frame_id>.json` with exact Labelme `mask` shapes, `imagePath`
+`autolabel demo --labelme` calls this on its dataset and `truth/` folder (`poses.parquet`
+with each frame's stamp and true mask, as `autolabel.synth.record` writes it). Each frame of
+the dataset is matched to the truth by its header stamp (as the demo's score does), and its
+true mask is written as `<frame_id>.json` with exact Labelme `mask` shapes and `imagePath`
 pointing at the frame's image, so Labelme opens it beside the picture.
 """
 

@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pyarrow as pa
@@ -20,10 +21,17 @@ from autolabel.cli import main
 from autolabel.dataset import FRAMES, VIEWS, Dataset, FramePoses, read_png, write_png
 from autolabel.evaluate.geometry import DatasetGeometry
 from autolabel.evaluate.run import evaluate_dataset
+from autolabel.evaluate.truth import write_truth_labelme
 from autolabel.synth.demo import run_demo
 from autolabel.synth.record import SynthConfig
+from autolabel.synth.score import Score
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
+
+
+class Demo(NamedTuple):
+    score: Score
+    labels: Path
 
 
 @pytest.fixture(scope="module")
@@ -33,12 +41,14 @@ def demo(tmp_path_factory):
     config = SynthConfig(
         frames=4, width=128, height=96, position_noise=0, heading_noise=0, survey_noise=0
     )
-    result = run_demo(out, config, video=None, labelme=True)
+    result = run_demo(out, config, video=None)
+    labels = out / "labels"
+    assert write_truth_labelme(out / "dataset", out / "truth", labels) == 4
     truth = {r["stamp_ns"]: r for r in pq.read_table(out / "truth" / "poses.parquet").to_pylist()}
     masks = out / "truth_png"
     for row in pq.read_table(out / "dataset" / FRAMES).to_pylist():
         shutil.copy(out / "truth" / truth[row["stamp_ns"]]["mask_path"], masks_dir(masks, row))
-    return result, out / "dataset", masks
+    return Demo(result.score, labels), out / "dataset", masks
 
 
 def masks_dir(folder, row):
