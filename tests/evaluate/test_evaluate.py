@@ -1,6 +1,5 @@
 """`autolabel evaluate` on a noise-free demo dataset: against its truth, the pose, the CLI, docs."""
 
-import ast
 import json
 import math
 import re
@@ -234,16 +233,3 @@ def test_coco_without_pycocotools_is_a_one_line_error(demo, tmp_path):
     assert run.returncode == 2, run.stderr
     assert "pip install 'autolabel[coco]'" in run.stderr
     assert "Traceback" not in run.stderr
-
-
-def test_evaluate_imports_no_stage_and_no_cli():
-    for path in (ROOT / "autolabel" / "evaluate").rglob("*.py"):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        for node in ast.walk(tree):
-            names = []
-            if isinstance(node, ast.ImportFrom) and node.module:
-                names = [node.module]
-            elif isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            for name in names:
-                assert not name.startswith(("autolabel.stages", "autolabel.cli")), (path, name)

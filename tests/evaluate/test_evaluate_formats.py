@@ -207,15 +207,21 @@ def test_cvat_export(tmp_path):
         labels.read("drive-000000", (H, W))
 
 
-def write_coco(path, masks, rle=False):
+def write_coco(path, masks, rle=False, uncompressed=False):
     """COCO JSON of masks: rectangles as polygons, or every class as an RLE (pycocotools)."""
     images, anns = [], []
     for i, (name, m) in enumerate(masks.items(), start=1):
         images.append({"id": i, "file_name": f"images/{name}.png", "width": W, "height": H})
         for k in (CROP, LANE):
             if rle:
-                enc = coco_mask.encode(np.asfortranarray((m == k).astype(np.uint8)))
+                bits = np.asfortranarray((m == k).astype(np.uint8))
+                enc = coco_mask.encode(bits)
                 seg = {"size": enc["size"], "counts": enc["counts"].decode("ascii")}
+                if uncompressed:  # COCO's iscrowd form: run lengths, column-major
+                    flat = bits.ravel(order="F")
+                    edges = np.flatnonzero(np.diff(np.concatenate([[0], flat, [2]])))
+                    counts = np.diff(np.concatenate([[0], edges]))
+                    seg = {"size": [H, W], "counts": [int(c) for c in counts]}
                 anns.append({"image_id": i, "category_id": 10 + k, "segmentation": seg})
                 continue
             rows, cols = np.nonzero(m == k)
@@ -229,10 +235,10 @@ def write_coco(path, masks, rle=False):
     path.write_text(json.dumps({"images": images, "annotations": anns, "categories": cats}))
 
 
-@pytest.mark.parametrize("rle", [False, True])
-def test_coco_polygons_and_rle(tmp_path, rle):
+@pytest.mark.parametrize(("rle", "uncompressed"), [(False, False), (True, False), (True, True)])
+def test_coco_polygons_and_rle(tmp_path, rle, uncompressed):
     ref = reference_mask() if rle else auto_mask()  # polygons: rectangles only
-    write_coco(tmp_path / "instances_default.json", {"drive-000000": ref}, rle=rle)
+    write_coco(tmp_path / "instances_default.json", {"drive-000000": ref}, rle, uncompressed)
     assert detect(tmp_path) == "coco"
     labels = open_labels(tmp_path / "instances_default.json")
     assert labels.keys() == ["drive-000000"]
