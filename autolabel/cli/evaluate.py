@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from autolabel.cli.common import default_jobs, jobs_option, quiet_option, say
+from autolabel.cli.common import default_jobs, quiet_option, say
 from autolabel.cli.run import bars
 from autolabel.evaluate.labels import FORMATS
 from autolabel.evaluate.run import evaluate_dataset
@@ -104,7 +104,13 @@ def summary_lines(report: dict[str, Any], out: Path) -> list[str]:
     required=True,
     help="The report folder: report.json, evaluation.parquet, report.md, worst.png.",
 )
-@jobs_option
+@click.option(
+    "--jobs",
+    "-j",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Threads reading and scoring frames (default: all cores).",
+)
 @quiet_option
 def evaluate(
     dataset: Path,

@@ -145,7 +145,10 @@ def evaluate_dataset(
     report["pose"] = _pose_summary(rows) if job.geometry is not None else None
     report["views"] = score_views(ds, views_predictions) if views_predictions else None
     report["notes"] = notes
-    write_report(Path(out), ds, report, rows, sheet)
+    try:
+        write_report(Path(out), ds, report, rows, sheet)
+    except OSError as err:
+        raise EvaluateError(f"{out}: cannot write the report ({err.strerror or err})") from err
     return report
 
 

@@ -197,6 +197,13 @@ def test_cli_summary_and_errors(demo, tmp_path):
     run = CliRunner().invoke(main, ["evaluate", str(dataset), "-o", str(tmp_path / "r3")])
     assert run.exit_code == 2
     assert "nothing to score" in run.output
+    (tmp_path / "a-file").write_text("")
+    out = tmp_path / "a-file" / "report"
+    run = CliRunner().invoke(
+        main, ["evaluate", str(dataset), "--labels", str(truth), "-o", str(out)]
+    )
+    assert run.exit_code == 2
+    assert f"error: {out}: cannot write the report" in run.output
 
 
 BLOCK_COCO = """
