@@ -7,7 +7,8 @@ from typing import Any
 
 import click
 
-from autolabel.cli.common import default_jobs, quiet_option, say
+from autolabel.cli.common import default_jobs, say
+from autolabel.cli.options import FILE, FOLDER, output_option, quiet_option
 from autolabel.cli.run import bars
 from autolabel.evaluate.labels import FORMATS
 from autolabel.evaluate.run import evaluate_dataset
@@ -56,7 +57,7 @@ def summary_lines(report: dict[str, Any], out: Path) -> list[str]:
 
 
 @click.command()
-@click.argument("dataset", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.argument("dataset", type=FOLDER)
 @click.option(
     "--labels",
     type=click.Path(exists=True, path_type=Path),
@@ -65,13 +66,13 @@ def summary_lines(report: dict[str, Any], out: Path) -> list[str]:
 )
 @click.option(
     "--predictions",
-    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    type=FOLDER,
     default=None,
     help="A network's PNG class-id masks, named like the frames (Tables II and III).",
 )
 @click.option(
     "--views-predictions",
-    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    type=FILE,
     default=None,
     help="CSV or Parquet of view_id and a predicted row_angle_deg and/or class.",
 )
@@ -97,12 +98,10 @@ def summary_lines(report: dict[str, Any], out: Path) -> list[str]:
     metavar="PX",
     help="Also score without the pixels within PX of a reference class boundary.",
 )
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(file_okay=False, path_type=Path),
+@output_option(
+    "The report folder: report.json, evaluation.parquet, report.md, worst.png.",
+    folder=True,
     required=True,
-    help="The report folder: report.json, evaluation.parquet, report.md, worst.png.",
 )
 @click.option(
     "--jobs",
