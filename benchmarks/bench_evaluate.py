@@ -1,5 +1,8 @@
 """Evaluation speed: scoring 1920x1200 masks, and reading the row pose from them, on one core.
 
+Per-frame figures are CPU time (best of a few runs), so a busy machine inflates them less;
+the whole-dataset run prints wall and CPU time.
+
 Times one frame's comparison (summed confusion matrix, boundary F1 at 2 and 5 px, the ignore
 band) on masks in memory, against the per-class boolean counting the demo's score does,
 and against a naive per-pixel Python loop (on a subsample, extrapolated); then a whole
@@ -43,13 +46,14 @@ MOUNT = camera_mount([0.3, 0.0, 1.0], np.radians([0.0, 22.5, 0.0]))
 
 
 def best_ms(fn, repeat=3, number=5):
+    """Best CPU time per call (single-threaded work: not inflated by waiting on a busy machine)."""
     fn()
     best = math.inf
     for _ in range(repeat):
-        t = time.perf_counter()
+        t = time.process_time()
         for _ in range(number):
             fn()
-        best = min(best, (time.perf_counter() - t) / number)
+        best = min(best, (time.process_time() - t) / number)
     return best * 1e3
 
 
@@ -65,10 +69,10 @@ def naive_ms(ref, got, n=20_000):
     """Per pixel in Python, on n pixels, extrapolated to the frame."""
     a, b = ref.reshape(-1)[:n].tolist(), got.reshape(-1)[:n].tolist()
     cm = [[0] * 3 for _ in range(3)]
-    t = time.perf_counter()
+    t = time.process_time()
     for x, y in zip(a, b, strict=True):
         cm[x][y] += 1
-    return (time.perf_counter() - t) * 1e3 * ref.size / n
+    return (time.process_time() - t) * 1e3 * ref.size / n
 
 
 def main() -> None:
@@ -77,7 +81,10 @@ def main() -> None:
     truth = label_image(camera, planar_pose(0.0, 0.05, math.radians(2.0)) @ MOUNT, ROWS)
     pred = label_image(camera, planar_pose(0.0, 0.08, math.radians(3.0)) @ MOUNT, ROWS)
     load = os.getloadavg()
-    print(f"machine load (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    print(
+        f"machine load (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} "
+        f"on {os.cpu_count()} cores"
+    )
     t_cm = best_ms(lambda: confusion(truth, pred))
     t_pc = best_ms(lambda: per_class(truth, pred))
     t_full = best_ms(lambda: Tally(band_px=2.0).score(truth, pred))
@@ -111,14 +118,15 @@ def main() -> None:
             )
         write_table(root / FRAMES, pa.Table.from_pylist(rows))
         for jobs in (1, 2):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             out = Path(tmp) / f"out{jobs}"
             report = evaluate_dataset(root, out, predictions=root / "pred", jobs=jobs)
-            dt = time.perf_counter() - t
+            dt, dc = time.perf_counter() - t, time.process_time() - c
             print(
                 f"evaluate_dataset   {frames} frames of PNG masks, {jobs} thread(s): {dt:.2f} s "
-                f"({frames / dt:.1f} frames/s, PNG decoding and report included): 1,000 "
-                f"frames in {1000 * dt / frames:.0f} s; mIoU {report['miou']:.4f}"
+                f"wall, {dc:.2f} s CPU (PNG decoding and report included): 1,000 frames in "
+                f"{1000 * dt / frames:.0f} s wall, {1000 * dc / frames:.0f} s CPU; "
+                f"mIoU {report['miou']:.4f}"
             )
         t_png = best_ms(lambda: read_png(root / "pred" / "drive-000000.png"))
         print(f"PNG decode         {t_png:7.2f} ms/mask (two per frame)")

@@ -23,6 +23,9 @@ def read_index_mask(path: Path, allowed: tuple[int, ...] = IDS) -> Mask:
             "masks of label ids (0 background, 1 crop, 2 lane, 255 not scored), or a CVAT "
             "export (--format cvat) for colour masks"
         )
+    top = int(image.max())
+    if top in allowed and all(k in allowed for k in range(top + 1)):
+        return np.asarray(image, dtype=np.uint8)  # the common case, one pass
     lut = np.ones(256, dtype=bool)
     lut[list(allowed)] = False
     bad = lut[image]
