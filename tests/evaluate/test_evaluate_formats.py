@@ -7,6 +7,7 @@ import math
 import cv2
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 from pycocotools import mask as coco_mask
 
@@ -45,21 +46,22 @@ def iou(a, b, k, keep=None):
     return np.count_nonzero(x & y) / np.count_nonzero(x | y)
 
 
-def write_dataset(root, masks):
+def write_dataset(root, masks, recordings=None):
     """A minimal dataset: frames.parquet, frame images and the project stage's masks."""
     rows = []
     for i, m in enumerate(masks):
-        fid = f"drive-{i:06d}"
-        write_png(root / f"frames/drive/{fid}.png", np.full((H, W, 3), 90, np.uint8))
-        write_png(root / f"masks/drive/{fid}.png", m)
+        rec = recordings[i] if recordings else "drive"
+        fid = f"{rec}-{i:06d}"
+        write_png(root / f"frames/{rec}/{fid}.png", np.full((H, W, 3), 90, np.uint8))
+        write_png(root / f"masks/{rec}/{fid}.png", m)
         rows.append(
             {
                 "frame_id": fid,
-                "recording": "drive",
-                "image_path": f"frames/drive/{fid}.png",
+                "recording": rec,
+                "image_path": f"frames/{rec}/{fid}.png",
                 "width": W,
                 "height": H,
-                "mask_path": f"masks/drive/{fid}.png",
+                "mask_path": f"masks/{rec}/{fid}.png",
             }
         )
     write_table(root / FRAMES, pa.Table.from_pylist(rows))
@@ -301,3 +303,24 @@ def test_ignore_band_drops_pixels_near_reference_edges(tmp_path):
     assert band["classes"]["crop"]["iou"] == pytest.approx(iou(ref, got, CROP, keep))
     assert band["classes"]["crop"]["iou"] > report["classes"]["crop"]["iou"]
     assert math.isfinite(report["boundary_f1"]["2px"])
+
+
+def test_per_recording_sums_and_dataset_sums(tmp_path):
+    refs = [reference_mask(), np.roll(reference_mask(), 5, axis=0), reference_mask()]
+    autos = [auto_mask(), auto_mask(), np.roll(auto_mask(), -4, axis=1)]
+    ids = write_dataset(tmp_path / "ds", autos, ["a", "b", "a"])
+    for fid, m in zip(ids, refs, strict=True):
+        write_png(tmp_path / "labels" / f"{fid}.png", m)
+    report = evaluate_dataset(tmp_path / "ds", tmp_path / "out", labels=tmp_path / "labels")
+    per = report["per_recording"]
+    assert sorted(per) == ["a", "b"]
+    assert per["a"]["frames"] == 2
+    ref_a, got_a = np.stack([refs[0], refs[2]]), np.stack([autos[0], autos[2]])
+    assert per["a"]["classes"]["lane"]["iou"] == pytest.approx(iou(ref_a, got_a, LANE))
+    # The dataset's IoU is of the summed counts, not the mean of the frames' IoUs.
+    ref, got = np.stack(refs), np.stack(autos)
+    assert report["classes"]["crop"]["iou"] == pytest.approx(iou(ref, got, CROP))
+    frames = pq.read_table(tmp_path / "out" / "evaluation.parquet").to_pylist()
+    assert [r["frame_id"] for r in frames] == ids
+    for r, a, b in zip(frames, refs, autos, strict=True):
+        assert r["iou_crop"] == pytest.approx(iou(a, b, CROP))
