@@ -41,7 +41,8 @@ class Search:
     """
 
     lateral: float = 0.5
-    """Half-range of the first level's lateral shifts, m."""
+    """Half-range of the first level's lateral shifts, m. Keep it under half the lane spacing:
+    rows shifted by one spacing look alike, and the fit would snap to a neighbouring row."""
     heading: float = math.radians(10.0)
     """Half-range of the first level's turns, rad."""
     steps: tuple[int, ...] = (21, 11, 11)
