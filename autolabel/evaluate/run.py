@@ -111,7 +111,7 @@ def evaluate_dataset(
     table_one = Tally() if (pred is not None and hand is not None) else None
     per_rec: dict[str, Tally] = {}
     rows: list[FrameRow] = []
-    sheet: list[tuple[FrameRow, Mask, Mask]] = []
+    sheet: list[tuple[float, FrameRow, Mask, Mask]] = []
     no_auto = 0
     candidates = job.candidates
     bar = progress("evaluate", len(candidates)) if progress else nullcontext(_no_step)
@@ -146,7 +146,7 @@ def evaluate_dataset(
     report["views"] = score_views(ds, views_predictions) if views_predictions else None
     report["notes"] = notes
     try:
-        write_report(Path(out), ds, report, rows, sheet)
+        write_report(Path(out), ds, report, rows, [t[1:] for t in sheet])
     except OSError as err:
         raise EvaluateError(f"{out}: cannot write the report ({err.strerror or err})") from err
     return report
@@ -169,17 +169,14 @@ def _in_threads(
             yield ahead.popleft().result()
 
 
-def _miou(row: FrameRow) -> float:
-    m = row.score.metrics()["miou"] if row.score else math.nan
-    return m if math.isfinite(m) else math.inf
-
-
 def _keep_worst(
-    sheet: list[tuple[FrameRow, Mask, Mask]], item: tuple[FrameRow, Mask, Mask], k: int
+    sheet: list[tuple[float, FrameRow, Mask, Mask]], item: tuple[FrameRow, Mask, Mask], k: int
 ) -> None:
     """Keep the k frames of lowest mIoU (in order) with their masks, for the contact sheet."""
-    sheet.append(item)
-    sheet.sort(key=lambda t: _miou(t[0]))
+    score = item[0].score
+    miou = score.metrics()["miou"] if score is not None else math.nan
+    sheet.append((miou if math.isfinite(miou) else math.inf, *item))
+    sheet.sort(key=lambda t: t[0])
     del sheet[k:]
 
 
