@@ -71,3 +71,7 @@ class PipelineError(AutolabelError):
 
 class SynthError(AutolabelError):
     """A synthetic recording cannot be written (bad option, or the output exists)."""
+
+
+class EvaluateError(AutolabelError):
+    """Labels or predictions cannot be scored (unknown format, wrong size, unknown class)."""
