@@ -37,7 +37,7 @@ ALLOWED: dict[str, set[str]] = {
     "field": CONFIG | {"camera", "field"},
     "label": CONFIG | {"camera", "field", "label"},
     "bagwriter": CONFIG | {"bagwriter", "recording"},
-    "evaluate": CONFIG | {"camera", "field", "label", "dataset", "evaluate"},
+    "evaluate": CONFIG | {"camera", "field", "label", "dataset", "evaluate", "stages.runtime"},
     "refine": CONFIG | {"camera", "field", "label", "refine"},
     "stages": CONFIG
     | {"camera", "dataset", "recording", "sync", "field", "label", "refine", "stages"},
@@ -101,7 +101,7 @@ def violations(module: str, source: str) -> list[str]:
         if allowed is None:
             out.append(f"{module}: no import rule for the package {top!r}; add one")
             break
-        if first not in allowed:
+        if first not in allowed and ".".join(target.split(".")[:2]) not in allowed:
             out.append(f"{module} imports {target}: {top} may import only {sorted(allowed)}")
             continue
         # Rule 5: one stage never imports another stage's module.
@@ -175,6 +175,7 @@ def test_long_modules_say_why(module, path):
         ("stages.pipeline", "from autolabel.cli.common import say", "nothing imports the CLI"),
         ("label.project", "def f():\n    from autolabel.dataset import read_png", "label.project"),
         ("", "from autolabel.cli import main", "imports the CLI"),
+        ("evaluate.run", "from autolabel.stages.project import frame_mask", "evaluate.run imports"),
     ],
 )
 def test_each_rule_fires_when_broken(module, source, broken):
@@ -191,6 +192,7 @@ def test_each_rule_fires_when_broken(module, source, broken):
         ("label.project", "from autolabel.field.ground import CROP"),
         ("cli.run", "from autolabel.stages.pipeline import run"),
         ("dataset.manifest", "from autolabel.atomic import remove_temporaries"),
+        ("evaluate.geometry", "from autolabel.stages.runtime import dataset_camera"),
     ],
 )
 def test_allowed_imports_pass(module, source):

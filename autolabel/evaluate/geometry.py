@@ -2,13 +2,11 @@
 
 The camera, its mount, the field map and the project stage's parameters come from
 `dataset.json`, exactly as the stage used them, so a mask the stage would draw for a pose is
-fitted by that pose. (The stage's own loaders live in `autolabel.stages`, which this package
-does not import; these few lines read the same manifest entries.)
+fitted by that pose: they are read with the stages' own loaders (`stages.runtime`).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,16 +15,13 @@ from typing import Any
 import numpy as np
 
 from autolabel.camera.base import CameraModel
-from autolabel.camera.formats import load_camera
 from autolabel.dataset import Dataset
-from autolabel.errors import AutolabelError, EvaluateError
+from autolabel.errors import EvaluateError
 from autolabel.evaluate.pose import PoseFit, PoseFitter
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.ground import Ground
-from autolabel.field.io import is_field_geojson, load_field
-from autolabel.geo import LocalFrame
-from autolabel.rig import parse_field
-from autolabel.transform import Rigid, camera_mount, rot_z
+from autolabel.stages.runtime import dataset_camera, dataset_field
+from autolabel.transform import Rigid, rot_z
 
 _PAD = 1.0
 """Metres the `map` labeller reaches behind the base and past the look-ahead, so candidate
@@ -62,21 +57,11 @@ class DatasetGeometry:
                 f"{ds.root}: no project stage with a readable field map; run "
                 "'autolabel project' first (the pose is read with its geometry)"
             )
-        cam = params.get("camera") or manifest.get("camera") or {}
-        try:
-            camera = load_camera(ds.path(cam["intrinsics"]))
-            mount = camera_mount(
-                [float(a) for a in cam["xyz"]], [math.radians(float(a)) for a in cam["rpy_deg"]]
-            )
-        except (KeyError, TypeError, ValueError) as err:
-            raise EvaluateError(f"{ds.manifest_path}: no usable camera entry ({err})") from err
-        if cam.get("max_incidence_deg") is not None:
-            limit = math.radians(float(cam["max_incidence_deg"]))
-            camera = dataclasses.replace(camera, max_incidence=limit)
+        camera, mount, _ = dataset_camera(ds)
         return cls(
             camera,
             mount,
-            _field(manifest, field),
+            dataset_field(manifest, field, str(ds.manifest_path)),
             str(params.get("geometry", "local")),
             float(params.get("extent_m", 5.0)),
             bool(params.get("attitude", False)),
@@ -109,26 +94,3 @@ class DatasetGeometry:
         direction = float(self.field.row_pose([x], [y], [yaw], window=self.window).direction[0])
         axis = (-math.sin(direction), math.cos(direction))
         return fitter.fit(mask, Ground(T, g.labeller), axis, clip_extent=self.extent)
-
-
-def _field(manifest: dict[str, Any], field: Path) -> FieldMap:
-    """Load the field map as the project stage did (in the dataset's local frame)."""
-    frame = LocalFrame.from_dict(manifest["local_frame"]) if "local_frame" in manifest else None
-    try:
-        if is_field_geojson(field):
-            return load_field(field, frame)
-        rig = manifest.get("rig")
-        d = parse_field(rig, "dataset.json (its copy of the rig)") if rig else None
-        if d is None:
-            return load_field(field, frame)
-        return load_field(
-            field,
-            frame,
-            lane_spacing=d.lane_spacing,
-            crop_width=d.crop_width,
-            rows_each_side=d.rows_each_side,
-        )
-    except AutolabelError:
-        raise
-    except (OSError, ValueError) as err:
-        raise EvaluateError(f"{field}: cannot load the field map ({err})") from err
