@@ -190,6 +190,20 @@ class Trajectory:
             raise ValueError("antenna_xyz must have one row per fix")
         if not (self.pitch.shape == self.roll.shape == m == self.heading_ns.shape):
             raise ValueError("yaw, pitch and roll must have one value per heading stamp")
+        # A NaN sample would interpolate into poses marked valid: refuse it here, naming it.
+        for what, values, allow_nan in (
+            ("antenna position", self.antenna_xyz, False),
+            ("yaw", self.yaw, False),
+            ("pitch", self.pitch, True),
+            ("roll", self.roll, True),
+        ):
+            bad = ~np.isfinite(values) & ~(allow_nan & np.isnan(values))
+            if bad.any():
+                i = int(np.flatnonzero(bad.reshape(len(values), -1).any(axis=1))[0])
+                raise SyncError(
+                    f"{what} of sample {i} is not finite ({values[i]}); drop such samples "
+                    "first (sync.track.read_track filters them)"
+                )
 
     def pose_at(self, stamps_ns: ArrayLike) -> Poses:
         """Return the base poses at `stamps_ns` (ns); see `Poses` for the rows without one."""

@@ -144,3 +144,30 @@ def test_sort_unique_and_construction_errors():
         _traj([0, S], np.zeros((2, 3)), head_t=[], yaw=np.zeros(0))
     with pytest.raises(ValueError, match="strictly increasing"):
         _traj([S, 0], np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("antenna", np.nan),
+        ("antenna", np.inf),
+        ("yaw", np.nan),
+        ("pitch", np.inf),
+        ("roll", -np.inf),
+    ],
+)
+def test_non_finite_samples_are_refused(field, value):
+    xyz = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.1], [2.0, 1.0, 0.2]])
+    yaw, pitch, roll = np.zeros(3), np.zeros(3), np.zeros(3)
+    target = {"antenna": xyz[1], "yaw": yaw[1:2], "pitch": pitch[1:2], "roll": roll[1:2]}[field]
+    target[0] = value
+    with pytest.raises(SyncError, match=r"of sample 1 is not finite"):
+        Trajectory([0, 10, 20], xyz, [0, 10, 20], yaw, pitch, roll)
+
+
+def test_unmeasured_pitch_and_roll_stay_allowed():
+    xyz = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.1]])
+    poses = Trajectory([0, 10], xyz, [0, 10], [0.1, 0.2]).pose_at([5])
+    assert np.allclose(poses.xyz, [[0.5, 0.25, 0.05]])
+    assert np.isnan(poses.pitch).all()
+    assert poses.reason.tolist() == [""]
