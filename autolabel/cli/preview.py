@@ -8,12 +8,22 @@ import click
 
 from autolabel.cli.common import frame_total, progress, say
 from autolabel.cli.options import NEW_FOLDER, output_option, quiet_option, video_option
-from autolabel.stages.preview import write_contact_sheet, write_video
+from autolabel.stages.preview import write_contact_sheet, write_frame_sheet
+from autolabel.stages.video import write_video
 
 
 @click.command()
 @click.argument("dataset", type=NEW_FOLDER)
-@output_option("Contact sheet PNG to write (default: DATASET/contact_sheet.png).")
+@output_option(
+    "PNG to write (default: DATASET/contact_sheet.png, or DATASET/frame_<ID>.png with --frame)."
+)
+@click.option(
+    "--frame",
+    "frame_id",
+    default=None,
+    metavar="ID",
+    help="Draw this frame (its frame_id) large, with its outlines, pose and views, instead.",
+)
 @click.option(
     "--frames",
     type=click.IntRange(min=1),
@@ -61,6 +71,7 @@ from autolabel.stages.preview import write_contact_sheet, write_video
 def preview(
     dataset: Path,
     output: Path | None,
+    frame_id: str | None,
     frames: int,
     views: int,
     columns: int,
@@ -72,9 +83,14 @@ def preview(
 ) -> None:
     """Draw a contact sheet of DATASET: frames with their masks, views with their row angles.
 
-    Crop pixels are tinted green and lane pixels magenta; each view carries an arrow along
+    Crop regions are outlined green and lane regions magenta; each view carries an arrow along
     the row direction its row_angle_deg gives, and its class.
     """
+    if frame_id is not None:
+        out = output or dataset / f"frame_{frame_id}.png"
+        write_frame_sheet(dataset, frame_id, out, width=width)
+        say(quiet, f"frame {frame_id}: {out}")
+        return
     out = output or dataset / "contact_sheet.png"
     write_contact_sheet(
         dataset, out, bits=bits, frames=frames, views=views, columns=columns, width=width

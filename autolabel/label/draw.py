@@ -1,4 +1,4 @@
-"""Draw labels onto images: 8-bit BGR conversion and the class tint of a mask.
+"""Draw labels onto images: 8-bit BGR conversion, class outlines and the class tint of a mask.
 
 Shared by the project stage (overlays), the views stage (view images) and the previews, so it
 lives below all of them.
@@ -45,3 +45,20 @@ def tint(image: Image, mask: NDArray[np.uint8], alpha: float = 0.45) -> Image:
     labelled = (mask > 0)[..., None]
     mixed = image.astype(np.float32) * (1 - alpha) + tinted * alpha
     return np.where(labelled, mixed, image).astype(np.uint8)
+
+
+def outline(image: Image, mask: NDArray[np.uint8], thickness: int = 2) -> Image:
+    """Return `image` (BGR) unaltered but for the class boundaries of `mask`, drawn over it.
+
+    Each crop and lane region gets a `thickness` px line along its inside edge in its
+    `PALETTE` colour, so whether the labels sit on the plants stays visible (a tint hides it).
+    """
+    if mask.shape[:2] != image.shape[:2]:
+        raise PreviewError(f"mask of size {mask.shape[:2]} does not fit image {image.shape[:2]}")
+    out = image.copy()
+    kernel = np.ones((2 * thickness + 1, 2 * thickness + 1), np.uint8)
+    for label, colour in PALETTE.items():
+        inside = (mask == label).view(np.uint8)
+        edge = inside > cv2.erode(inside, kernel, borderType=cv2.BORDER_REPLICATE)
+        out[edge] = colour
+    return out

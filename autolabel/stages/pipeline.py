@@ -29,9 +29,10 @@ from autolabel.stages.options import (
     parse_options,
     rig_options,
 )
-from autolabel.stages.preview import write_contact_sheet, write_video
+from autolabel.stages.preview import write_contact_sheet
 from autolabel.stages.project import ProjectResult, project_dataset
 from autolabel.stages.sampling import Sampling, preset
+from autolabel.stages.video import write_video
 from autolabel.stages.views import ViewsResult, views_dataset
 
 __all__ = [

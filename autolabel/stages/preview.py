@@ -1,15 +1,15 @@
 """Look at a dataset: a contact sheet of frames and views with their labels, or a video.
 
-The contact sheet is a grid of frames with their masks laid over them (crop green, lane
-magenta), then a grid of virtual views, each with an arrow along the row direction its
-`row_angle_deg` gives and its class. The video shows every frame of the drive with its
-overlay, in recording order.
+The contact sheet is a grid of frames, each unaltered but for its mask's class outlines (crop
+green, lane magenta) and a line with its row offset, heading error, fix status and time, then
+a grid of virtual views, each with an arrow along the row direction its `row_angle_deg` gives
+and its class. `frame_sheet` shows one frame large with its views. The video is `video.py`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -20,13 +20,14 @@ import pyarrow as pa
 from autolabel.dataset import FRAMES, VIEWS, Dataset, encode_png, read_png, write_bytes
 from autolabel.errors import PreviewError
 from autolabel.field.ground import CROP, LANE
-from autolabel.label.draw import PALETTE, Image, tint, to_bgr8
+from autolabel.label.draw import PALETTE, Image, outline, to_bgr8
 
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
-_FOURCC = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG"}
+FIX_STATUS = {-1: "no fix", 0: "GNSS fix", 1: "SBAS fix", 2: "RTK fix"}
+"""NavSatStatus as people read it (2, GBAS, is what RTK receivers report)."""
 
 
-def _text(image: Image, text: str, org: tuple[int, int], scale: float = 0.45) -> None:
+def put_text(image: Image, text: str, org: tuple[int, int], scale: float = 0.45) -> None:
     """Draw legible text: white over a dark shadow (an outline would widen the glyphs)."""
     x, y = org
     for dx, dy in ((1, 1), (-1, 1), (1, -1), (-1, -1)):
@@ -34,7 +35,7 @@ def _text(image: Image, text: str, org: tuple[int, int], scale: float = 0.45) ->
     cv2.putText(image, text, org, _FONT, scale, (255, 255, 255), 1, cv2.LINE_AA)
 
 
-def _name(row: dict[str, Any]) -> str:
+def frame_name(row: dict[str, Any]) -> str:
     """Return a frame's caption: its id, prefixed by its recording unless the id holds it."""
     rec, fid = str(row.get("recording") or ""), str(row.get("frame_id", ""))
     return fid if not rec or fid.startswith(rec) else f"{rec} {fid}"
@@ -46,13 +47,34 @@ def _fit(image: Image, width: int) -> Image:
     return np.asarray(cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA), np.uint8)
 
 
-def _labelled(ds: Dataset, row: dict[str, Any]) -> Image:
-    """Return the row's image with its mask laid over it (when it has one)."""
+def labelled(ds: Dataset, row: dict[str, Any]) -> Image:
+    """Return the row's image, unaltered but for its mask's class outlines (when it has one)."""
     image = to_bgr8(read_png(ds.path(row["image_path"])))
     mask_path = row.get("mask_path")
     if mask_path:
-        image = tint(image, read_png(ds.path(mask_path)))
+        image = outline(image, read_png(ds.path(mask_path)))
     return image
+
+
+def _finite(value: Any) -> bool:
+    return value is not None and not (isinstance(value, float) and math.isnan(value))
+
+
+def caption(row: dict[str, Any]) -> str:
+    """Return a frame's pose line: offset and heading to its row, fix status, UTC time."""
+    parts = []
+    off, err = row.get("lateral_offset_m"), row.get("heading_error_deg")
+    if _finite(off) and _finite(err):
+        parts.append(f"offset {off:+.2f} m  heading {err:+.1f} deg")
+    elif not _finite(row.get("x_m")):
+        parts.append("no pose")
+    status = row.get("fix_status")
+    if _finite(status) and _finite(row.get("x_m")):
+        parts.append(FIX_STATUS.get(int(status or 0), f"status {status}"))
+    if _finite(row.get("stamp_ns")):
+        when = datetime.fromtimestamp(int(row["stamp_ns"]) / 1e9, tz=UTC)
+        parts.append(when.strftime("%H:%M:%S.%f")[:-3])
+    return "  ".join(parts)
 
 
 def _pick(n_rows: int, n: int) -> list[int]:
@@ -63,16 +85,14 @@ def _pick(n_rows: int, n: int) -> list[int]:
 
 
 def _frame_tile(ds: Dataset, row: dict[str, Any], width: int) -> Image:
-    tile = _fit(_labelled(ds, row), width)
-    _text(tile, _name(row), (6, 18))
-    off, err = row.get("lateral_offset_m"), row.get("heading_error_deg")
-    if off is not None and err is not None and not (math.isnan(off) or math.isnan(err)):
-        _text(tile, f"offset {off:+.2f} m  heading {err:+.1f} deg", (6, tile.shape[0] - 8))
+    tile = _fit(labelled(ds, row), width)
+    put_text(tile, frame_name(row), (6, 18))
+    put_text(tile, caption(row), (6, tile.shape[0] - 8), 0.4)
     return tile
 
 
 def _view_tile(ds: Dataset, row: dict[str, Any], width: int) -> Image:
-    tile = _fit(_labelled(ds, row), width)
+    tile = _fit(labelled(ds, row), width)
     h, w = tile.shape[:2]
     angle = row.get("row_angle_deg")
     if angle is not None and not math.isnan(angle):
@@ -82,10 +102,10 @@ def _view_tile(ds: Dataset, row: dict[str, Any], width: int) -> Image:
         end = (round(w / 2 - length * math.sin(a)), round(h - 6 - length * math.cos(a)))
         cv2.arrowedLine(tile, start, end, (0, 0, 0), 5, cv2.LINE_AA, tipLength=0.2)
         cv2.arrowedLine(tile, start, end, (0, 230, 255), 2, cv2.LINE_AA, tipLength=0.2)
-        _text(tile, f"{row.get('class') or '-'} {angle:+.1f}", (4, 16), 0.42)
+        put_text(tile, f"{row.get('class') or '-'} {angle:+.1f}", (4, 16), 0.42)
     else:
-        _text(tile, "no row angle", (4, 16), 0.42)
-    _text(tile, f"yaw {row.get('yaw_deg', 0.0):+.0f}", (4, h - 8), 0.38)
+        put_text(tile, "no row angle", (4, 16), 0.42)
+    put_text(tile, f"yaw {row.get('yaw_deg', 0.0):+.0f}", (4, h - 8), 0.38)
     return tile
 
 
@@ -102,13 +122,13 @@ def _grid(tiles: list[Image], columns: int, width: int) -> Image:
     return np.vstack(rows)
 
 
-def _banner(text: str, width: int, height: int = 28) -> Image:
+def _banner(title: str, width: int, height: int = 28) -> Image:
     bar = np.full((height, width, 3), 40, dtype=np.uint8)
-    _text(bar, text, (8, height - 9), 0.5)
+    put_text(bar, title, (8, height - 9), 0.5)
     x = width - 180
     for label, name in ((CROP, "crop"), (LANE, "lane")):
         cv2.rectangle(bar, (x, 8), (x + 14, height - 8), PALETTE[label], -1)
-        _text(bar, name, (x + 20, height - 9), 0.5)
+        put_text(bar, name, (x + 20, height - 9), 0.5)
         x += 85
     return bar
 
@@ -118,7 +138,8 @@ def _rows(table: pa.Table) -> list[dict[str, Any]]:
     return rows
 
 
-def _frame_rows(ds: Dataset) -> list[dict[str, Any]]:
+def frame_rows(ds: Dataset) -> list[dict[str, Any]]:
+    """Return a dataset's frames as dicts, in recording and time order."""
     table = ds.read(FRAMES)
     keys = [k for k in ("recording", "stamp_ns") if k in table.column_names]
     if keys:
@@ -140,7 +161,7 @@ def contact_sheet(
     """
     ds = Dataset(dataset)
     ds.manifest()
-    rows = _frame_rows(ds)
+    rows = frame_rows(ds)
     masked = [r for r in rows if r.get("mask_path")]
     chosen = [(masked or rows)[i] for i in _pick(len(masked or rows), frames)]
     if not chosen:
@@ -177,6 +198,7 @@ def write_contact_sheet(
     step), which makes the PNG of noisy field images several times smaller, e.g. for a web
     page.
     """
+    _check_png(out)
     if not 1 <= bits <= 8:
         raise PreviewError(f"bits per channel must be in 1..8, got {bits}")
     sheet = contact_sheet(dataset, **options)
@@ -187,60 +209,45 @@ def write_contact_sheet(
     return Path(out)
 
 
-def write_video(
-    dataset: str | Path,
-    out: str | Path,
-    *,
-    fps: float = 5.0,
-    width: int | None = None,
-    advance: Callable[[int], None] | None = None,
-) -> int:
-    """Render every frame of a dataset with its overlay into a video; return the frame count.
+def frame_sheet(dataset: str | Path, frame_id: str, *, width: int = 1280) -> Image:
+    """Return one frame large with its mask outlines and pose line, then its views below.
 
-    The container follows the suffix: `.mp4` (MPEG-4 part 2, `mp4v`, which every OpenCV wheel
-    can write) or `.avi` (Motion JPEG).
+    For checking a single case: `frame_id` as in frames.parquet (`<recording>-<index>`).
 
-    Args:
-        dataset: the dataset folder.
-        out: the video file to write.
-        fps: frames per second of the video.
-        width: video width in pixels (default: the frames' own width).
-        advance: progress callback, called once per frame.
+    Raises:
+        PreviewError: naming the frame when the dataset has no frame of that id.
     """
     ds = Dataset(dataset)
     ds.manifest()
-    out = Path(out)
-    fourcc = _FOURCC.get(out.suffix.lower())
-    if fourcc is None:
-        raise PreviewError(f"{out}: unsupported video type; use .mp4 or .avi")
-    rows = _frame_rows(ds)
+    rows = [r for r in frame_rows(ds) if str(r.get("frame_id")) == frame_id]
     if not rows:
-        raise PreviewError(f"{ds.root}: the dataset holds no frames to show")
-    writer = None
-    tmp = out.with_name(f".{out.stem}.part{out.suffix}")
-    size = (0, 0)
-    try:
-        for row in rows:
-            image = _labelled(ds, row)
-            if writer is None:
-                w = width or image.shape[1]
-                h = round(image.shape[0] * w / image.shape[1])
-                size = (w - w % 2, h - h % 2)  # most codecs want even sizes
-                out.parent.mkdir(parents=True, exist_ok=True)
-                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter.fourcc(*fourcc), fps, size)
-                if not writer.isOpened():
-                    raise PreviewError(f"{out}: OpenCV cannot write {fourcc!r} video here")
-            frame = np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
-            _text(frame, _name(row), (8, 20))
-            writer.write(frame)
-            if advance:
-                advance(1)
-        assert writer is not None
-        writer.release()
-        writer = None
-        tmp.replace(out)
-    finally:
-        if writer is not None:
-            writer.release()
-        tmp.unlink(missing_ok=True)
-    return len(rows)
+        raise PreviewError(
+            f"{ds.root}: no frame {frame_id!r} in {FRAMES}; frame ids look like "
+            f"'<recording>-<index>' (see its frame_id column)"
+        )
+    row = rows[0]
+    big = _fit(labelled(ds, row), width)
+    put_text(big, frame_name(row), (10, 26), 0.7)
+    put_text(big, caption(row), (10, big.shape[0] - 12), 0.6)
+    parts = [_banner(f"{ds.root.name}: frame {frame_id}", width), big]
+    if ds.path(VIEWS).is_file():
+        views = [v for v in _rows(ds.read(VIEWS)) if str(v.get("frame_id")) == frame_id]
+        if views:
+            columns = min(4, len(views))
+            view_w = width // columns
+            parts.append(_banner(f"{len(views)} views of this frame", width))
+            parts.append(_grid([_view_tile(ds, v, view_w) for v in views], columns, view_w))
+    return np.vstack([_pad(p, width) for p in parts])
+
+
+def write_frame_sheet(dataset: str | Path, frame_id: str, out: str | Path, **options: Any) -> Path:
+    """Write `frame_sheet` as a PNG atomically and return its path."""
+    _check_png(out)
+    write_bytes(out, encode_png(frame_sheet(dataset, frame_id, **options)))
+    return Path(out)
+
+
+def _check_png(out: str | Path) -> None:
+    """Refuse an output whose name promises another format than the PNG written."""
+    if Path(out).suffix.lower() != ".png":
+        raise PreviewError(f"{out}: a preview is a PNG; give a file name ending in .png")

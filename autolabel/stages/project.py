@@ -35,7 +35,7 @@ from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.geometry import DEFAULT_CROP_FRACTION
 from autolabel.field.ground import StraightRows, planar_pose
 from autolabel.field.io import check_track
-from autolabel.label.draw import tint, to_bgr8
+from autolabel.label.draw import outline, to_bgr8
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
 from autolabel.stages.runtime import (
     Pose,
@@ -107,7 +107,7 @@ def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
     write_png(task.mask, mask)
     if task.overlay is not None:
         image = to_bgr8(read_png(task.image))
-        _, jpg = cv2.imencode(".jpg", tint(image, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        _, jpg = cv2.imencode(".jpg", outline(image, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
         write_bytes(task.overlay, jpg.tobytes())
     return task.row, label_fractions(mask)
 
@@ -273,5 +273,5 @@ def project_image(
     mask = label_image(model, T, rows)
     write_png(output, mask)
     if overlay is not None:
-        write_png(overlay, tint(to_bgr8(picture), mask))
+        write_png(overlay, outline(to_bgr8(picture), mask))
     return label_fractions(mask)

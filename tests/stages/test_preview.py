@@ -8,8 +8,9 @@ from autolabel.cli import main
 from autolabel.dataset import FRAMES, VIEWS, Dataset, write_bytes, write_png
 from autolabel.errors import PreviewError
 from autolabel.field.ground import CROP, LANE
-from autolabel.label.draw import PALETTE, tint, to_bgr8
-from autolabel.stages.preview import contact_sheet, write_contact_sheet, write_video
+from autolabel.label.draw import PALETTE, outline, tint, to_bgr8
+from autolabel.stages.preview import caption, contact_sheet, frame_sheet, write_contact_sheet
+from autolabel.stages.video import write_video
 
 W, H = 160, 120
 
@@ -67,6 +68,33 @@ def test_tint_tints_only_labelled_pixels():
         tint(image, np.zeros((H, W + 1), np.uint8))
 
 
+def test_outline_draws_only_the_class_edges_over_the_unaltered_image():
+    image = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8)
+    mask = np.zeros((H, W), np.uint8)
+    mask[40:80, 30:70] = CROP
+    mask[40:80, 70:110] = LANE
+    out = outline(image, mask, thickness=2)
+    changed = (out != image).any(axis=2)
+    inside = np.zeros((H, W), bool)
+    inside[42:78, 32:68] = inside[42:78, 72:108] = True
+    assert not changed[inside].any()  # region interiors keep the image itself
+    assert not changed[mask == 0].any()  # so does the background
+    assert (out[40, 30:70] == PALETTE[CROP]).all()  # the crop's top edge, 2 px
+    assert (out[41, 30:70] == PALETTE[CROP]).all()
+    assert (out[79, 70:110] == PALETTE[LANE]).all()
+    whole = outline(image, np.full((H, W), CROP, np.uint8))
+    assert np.array_equal(whole, image)  # the image border is not a class boundary
+    with pytest.raises(PreviewError, match="does not fit image"):
+        outline(image, np.zeros((H, W + 1), np.uint8))
+
+
+def test_caption_says_pose_fix_and_time():
+    row = {"x_m": 1.0, "lateral_offset_m": 0.031, "heading_error_deg": -1.25, "fix_status": 2}
+    row["stamp_ns"] = 1_700_000_000_123_456_789
+    assert caption(row) == "offset +0.03 m  heading -1.2 deg  RTK fix  22:13:20.123"
+    assert caption({"x_m": float("nan"), "stamp_ns": 0}) == "no pose  00:00:00.000"
+
+
 def test_to_bgr8():
     assert to_bgr8(np.zeros((4, 5), np.uint8)).shape == (4, 5, 3)
     assert to_bgr8(np.zeros((4, 5, 4), np.uint8)).shape == (4, 5, 3)
@@ -81,12 +109,14 @@ def test_contact_sheet_shows_overlays_and_arrows(tmp_path):
     assert sheet.dtype == np.uint8
     # The first frame tile starts below the 28-pixel banner; it is 160 px wide (no scaling).
     tile = sheet[28 : 28 + H, :W].astype(int)
-    want = tint(np.full((H, W, 3), 100, np.uint8), _mask()).astype(int)
+    want = outline(np.full((H, W, 3), 100, np.uint8), _mask()).astype(int)
+    # Inside the regions the image is unaltered (JPEG-grey 100); their edges are outlined.
+    np.testing.assert_allclose(tile[H // 2 + 10 : H - 20, 10:60], 100, atol=3)
     np.testing.assert_allclose(
-        tile[H // 2 + 10 : H - 20, 10:60], want[H // 2 + 10 : H - 20, 10:60], atol=3
+        tile[H // 2 : H // 2 + 2, 10:60], want[H // 2 : H // 2 + 2, 10:60], atol=3
     )
     np.testing.assert_allclose(
-        tile[H // 2 + 10 : H - 20, 100:150], want[H // 2 + 10 : H - 20, 100:150], atol=3
+        tile[H // 2 : H // 2 + 2, 100:150], want[H // 2 : H // 2 + 2, 100:150], atol=3
     )
     # Views: 8 columns of 80 px below the frames and a second banner; the arrow (yellow) leans
     # to the left for a positive row angle and to the right for a negative one.
@@ -120,31 +150,34 @@ def test_empty_and_missing_datasets(tmp_path):
         contact_sheet(tmp_path / "nowhere")
 
 
-def test_video_round_trip(tmp_path):
+def test_video_is_h264_that_decodes_back(tmp_path):
+    import av
+
     _dataset(tmp_path / "ds", n_frames=6)
     seen = []
     n = write_video(tmp_path / "ds", tmp_path / "drive.mp4", fps=5, advance=seen.append)
     assert n == 6
     assert sum(seen) == 6
-    cap = cv2.VideoCapture(str(tmp_path / "drive.mp4"))
-    frames = []
-    while True:
-        ok, frame = cap.read()
-        if not ok:
-            break
-        frames.append(frame)
+    with av.open(str(tmp_path / "drive.mp4")) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264"
+        assert stream.codec_context.pix_fmt == "yuv420p"  # what browsers and GitHub play
+        frames = [f.to_ndarray(format="bgr24") for f in container.decode(stream)]
     assert len(frames) == 6
     assert frames[0].shape == (H, W, 3)
-    # The lower-left quarter carries the crop tint (green dominates).
-    b, g, r = frames[0][H - 20, 20].astype(int)
+    # The crop's top edge (row H / 2, left half) is outlined green; its inside stays grey.
+    b, g, r = frames[0][H // 2, 40].astype(int)
     assert g > b + 30
     assert g > r + 30
+    assert np.abs(frames[0][H - 30, 40].astype(int) - 100).max() < 12
     assert not list(tmp_path.glob(".drive*"))
 
 
 def test_video_bad_suffix(tmp_path):
     _dataset(tmp_path / "ds", n_frames=1)
-    with pytest.raises(PreviewError, match=r"unsupported video type; use \.mp4 or \.avi"):
+    with pytest.raises(
+        PreviewError, match=r"unsupported video type; use \.mp4 \(H\.264\) or \.avi"
+    ):
         write_video(tmp_path / "ds", tmp_path / "drive.gif")
 
 
@@ -171,3 +204,24 @@ def test_fewer_bits_make_a_smaller_sheet(tmp_path):
     assert np.all(cv2.imread(str(small)) % 8 == 4)
     with pytest.raises(PreviewError, match=r"bits per channel must be in 1\.\.8"):
         write_contact_sheet(ds.root, tmp_path / "x.png", bits=0)
+
+
+def test_one_frame_large_with_its_views(tmp_path):
+    _dataset(tmp_path / "ds", n_frames=3)
+    sheet = frame_sheet(tmp_path / "ds", "0", width=640)
+    # banner, the frame scaled to 640 wide, a banner and its two views (320 px each)
+    assert sheet.shape == (28 + 480 + 28 + 256, 640, 3)
+    with pytest.raises(PreviewError, match=r"no frame '7' in frames.parquet"):
+        frame_sheet(tmp_path / "ds", "7")
+    result = CliRunner().invoke(main, ["preview", str(tmp_path / "ds"), "--frame", "1", "-q"])
+    assert result.exit_code == 0, result.output
+    assert cv2.imread(str(tmp_path / "ds" / "frame_1.png")).shape[1] == 1280
+
+
+def test_a_preview_is_a_png(tmp_path):
+    _dataset(tmp_path / "ds", n_frames=1)
+    result = CliRunner().invoke(
+        main, ["preview", str(tmp_path / "ds"), "-o", str(tmp_path / "x.jpg")]
+    )
+    assert result.exit_code == 2
+    assert "x.jpg: a preview is a PNG; give a file name ending in .png" in result.output
