@@ -6,6 +6,7 @@ import contextlib
 import errno
 import os
 import sys
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
@@ -73,12 +74,50 @@ def default_jobs(jobs: int | None) -> int:
 
 @contextlib.contextmanager
 def progress(total: int | None, desc: str, quiet: bool, unit: str = "it") -> Iterator[Advance]:
-    """Show a progress bar on stderr (none when quiet) and yield its advance callback."""
+    """Show progress on stderr and yield its advance callback; nothing when quiet.
+
+    On a terminal a live bar; elsewhere (a log file, CI, a cluster job) a plain line now and
+    then (`LINE_EVERY_S`), so logs stay readable.
+    """
     if quiet:
         yield _no_progress
         return
+    if not sys.stderr.isatty():
+        lines = _Lines(total, desc, unit)
+        yield lines.update
+        lines.close()
+        return
     with tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True) as bar:
         yield bar.update
+
+
+LINE_EVERY_S = 30.0
+"""Seconds between progress lines when stderr is not a terminal."""
+
+
+class _Lines:
+    """Progress as plain lines: at most one per `LINE_EVERY_S`, and one at the end."""
+
+    def __init__(self, total: int | None, desc: str, unit: str) -> None:
+        self.total, self.desc, self.unit = total, desc, unit
+        self.n = 0
+        self.start = self.last = time.monotonic()
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+        now = time.monotonic()
+        if now - self.last >= LINE_EVERY_S:
+            self.last = now
+            self._say(now)
+
+    def close(self) -> None:
+        if self.n:
+            self._say(time.monotonic())
+
+    def _say(self, now: float) -> None:
+        done = f"{self.n}/{self.total}" if self.total else str(self.n)
+        rate = self.n / max(now - self.start, 1e-9)
+        click.echo(f"{self.desc}: {done} {self.unit} ({rate:.1f} {self.unit}/s)", err=True)
 
 
 def frame_total(dataset: Path) -> int | None:

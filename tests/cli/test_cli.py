@@ -22,3 +22,22 @@ def test_python_m():
         [sys.executable, "-m", "autolabel", "--version"], capture_output=True, text=True, check=True
     )
     assert __version__ in out.stdout
+
+
+def test_progress_off_a_terminal_is_plain_rare_lines(capsys, monkeypatch):
+    from autolabel.cli import common
+
+    with common.progress(10, "project", quiet=False, unit="frame") as advance:
+        for _ in range(10):
+            advance(1)
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1  # pytest's stderr is no terminal: one line at the end, no bar
+    assert lines[0].startswith("project: 10/10 frame (")
+    monkeypatch.setattr(common, "LINE_EVERY_S", 0.0)
+    with common.progress(None, "reading", quiet=False, unit="msg") as advance:
+        advance(3)
+        advance(4)
+    assert capsys.readouterr().err.splitlines()[-1].startswith("reading: 7 msg (")
+    with common.progress(5, "quiet", quiet=True) as advance:
+        advance(5)
+    assert capsys.readouterr().err == ""
