@@ -17,12 +17,11 @@ line; see [conventions](conventions.md).
 
 Exit codes, the same for every command:
 
-| code | meaning |
-|---|---|
-| 0 | done |
-| 1 | a bug in autolabel: the traceback is printed; please report it |
-| 2 | a mistake in the input or a problem of the machine (a bad option or file, a missing topic, a full disk): one line on stderr says what and where, and what to do |
-| 130 | interrupted (Ctrl-C): finished work is kept, re-run the same command to resume |
+- 0: done.
+- 1: a bug in autolabel; the traceback is printed (please report it).
+- 2: a mistake in the input or a problem of the machine (a bad option or file, a missing
+  topic, a full disk); one line on stderr says what, where, and what to do.
+- 130: interrupted (Ctrl-C); finished work is kept, re-run the same command to resume.
 
 Progress goes to stderr: a live bar on a terminal, a plain line every 30 s elsewhere (a log
 file, CI, a cluster job); `-q` silences it and the summary lines.

@@ -81,6 +81,10 @@ def make_fieldmap(
         The map's rows and regions, and the dataset's frame counts.
     """
     step = advance or (lambda n: None)
+    if Path(output).suffix.lower() not in (".geojson", ".json"):
+        raise FieldMapError(f"{output}: a field map is GeoJSON; give a name ending in .geojson")
+    if plot is not None and Path(plot).suffix.lower() != ".png":
+        raise FieldMapError(f"{plot}: the plot is a PNG; give a name ending in .png")
     geometry = geometry or Geometry()
     if (survey is None) == (from_track is None):
         raise FieldMapError("give a centreline file or --from-track DATASET (one of them)")

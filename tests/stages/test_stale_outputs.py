@@ -115,3 +115,11 @@ def test_resuming_extract_sweeps_its_temporaries(tmp_path):
         p.write_bytes(b"cut short")
     extract([path], out, rig(tmp_path), ExtractOptions())
     assert not any(p.exists() for p in stale)
+
+
+@pytest.mark.parametrize(("name", "plot"), [("field.kml", None), ("field.geojson", "plot.jpg")])
+def test_output_names_must_match_what_is_written(tmp_path, name, plot):
+    root = make_dataset(tmp_path / "ds")
+    with pytest.raises(FieldMapError, match=r"give a name ending in \.(geojson|png)"):
+        make_fieldmap(survey_path(root), tmp_path / name, plot=tmp_path / plot if plot else None)
+    assert not (tmp_path / name).exists()
