@@ -1,5 +1,6 @@
 """End to end: a tiny synthetic recording in each container, through the CLI, against truth."""
 
+import json
 import math
 import re
 import subprocess
@@ -181,3 +182,17 @@ def test_demo_needs_only_the_runtime_dependencies(tmp_path):
     )
     assert run.returncode == 0, run.stderr[-2000:]
     assert "quality: mean IoU" in run.stdout
+
+
+def test_run_takes_a_time_window(tmp_path):
+    rec = _record(tmp_path, "mcap")
+    (tmp_path / "options.toml").write_text("[pipeline]\nstages = ['extract']\n")
+    ds = tmp_path / "dataset"
+    args = ["run", rec.rig, rec.recording, "-o", ds, "--options", tmp_path / "options.toml"]
+    _invoke(*args, "--start", "0.3", "--end", "0.7", "-q")
+    params = json.loads((ds / "dataset.json").read_text())["stages"]["extract"]["params"]["options"]
+    assert (params["start"], params["end"]) == (0.3, 0.7)  # the window reached extract
+    truth = pd.read_parquet(rec.truth / "poses.parquet").stamp_ns.tolist()
+    kept = pd.read_parquet(ds / "frames.parquet").stamp_ns.tolist()
+    assert 0 < len(kept) < FRAMES
+    assert kept == truth[truth.index(kept[0]) : truth.index(kept[0]) + len(kept)]

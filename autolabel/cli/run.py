@@ -112,6 +112,18 @@ def outputs_lines(result: PipelineResult) -> list[str]:
     type=str,
     metavar="NAME.mp4",
 )
+@click.option(
+    "--start",
+    type=float,
+    default=None,
+    help="Skip frames before S seconds from the start of each recording (as extract).",
+)
+@click.option(
+    "--end",
+    type=float,
+    default=None,
+    help="Skip frames after S seconds from the start of each recording (as extract).",
+)
 @overwrite_option("Redo stages that ran with other parameters.")
 @jobs_option
 @quiet_option
@@ -123,6 +135,8 @@ def run_command(
     options_file: Path | None,
     stages: str | None,
     video: str | None,
+    start: float | None,
+    end: float | None,
     overwrite: bool,
     jobs: int | None,
     quiet: bool,
@@ -147,9 +161,13 @@ def run_command(
             )
         changes["stages"] = tuple(s for s in STAGES if s in names)
     changes["jobs"] = default_jobs(jobs or options.jobs)
+    stage = dict(options.stage)
     if video is not None:
-        stage = {**options.stage, "preview": {**options.of("preview"), "video": video}}
-        changes["stage"] = stage
+        stage["preview"] = {**options.of("preview"), "video": video}
+    window = {k: v for k, v in (("start", start), ("end", end)) if v is not None}
+    if window:
+        stage["extract"] = {**options.of("extract"), **window}
+    changes["stage"] = stage
     options = dataclasses.replace(options, **changes)
     result = run(
         loaded,
