@@ -26,6 +26,7 @@ from pyproj import CRS, Geod, Transformer
 from pyproj.exceptions import CRSError
 
 from autolabel.errors import FieldMapError
+from autolabel.field.survey_gis import GIS_SUFFIXES, read_gis
 
 F64 = NDArray[np.float64]
 _GEOD = Geod(ellps="WGS84")
@@ -93,7 +94,10 @@ class Centreline:
 
 
 def read_centrelines(path: str | Path) -> list[Centreline]:
-    """Read surveyed centrelines from a CSV or GeoJSON file, checked and in file order.
+    """Read surveyed centrelines from a CSV, GeoJSON or GIS file, checked and in file order.
+
+    GIS files (GeoPackage, Shapefile, ...: `GIS_SUFFIXES`) are read with pyogrio, their CRS
+    honoured; see `survey_gis`.
 
     Raises:
         FieldMapError: naming the file (and row) for a missing, empty or malformed file, a row of
@@ -103,6 +107,11 @@ def read_centrelines(path: str | Path) -> list[Centreline]:
     p = Path(path)
     if not p.is_file():
         raise FieldMapError(f"{p}: survey file not found")
+    if p.suffix.lower() in GIS_SUFFIXES:
+        rows = _from_geojson(p, read_gis(p))
+        for c in rows:
+            check_centreline(c)
+        return rows
     try:
         text = p.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as err:
@@ -285,6 +294,11 @@ def _read_geojson(p: Path, text: str) -> list[Centreline]:
         data = json.loads(text)
     except json.JSONDecodeError as err:
         raise FieldMapError(f"{p}: not valid JSON: {err}") from err
+    return _from_geojson(p, data)
+
+
+def _from_geojson(p: Path, data: Any) -> list[Centreline]:
+    """Return the rows of a parsed GeoJSON (or GIS layer) mapping."""
     transformer = _crs_transformer(p, data)
     lines: dict[int, F64] = {}
     points: dict[int, list[F64]] = {}
