@@ -1,6 +1,8 @@
 """PyTorch `Dataset` classes over an autolabel dataset (an example: torch is not a dependency).
 
-    pip install torch
+    pip install torch        # or a CPU-only build (a few hundred MB instead of several GB
+                             # of CUDA libraries): PyTorch's install page gives the pip
+                             # command for "CPU"; any torch >= 2 works
     python examples/torch_dataset.py DATASET
 
 `CropRowSegmentation` yields (image, mask) pairs of the fisheye frames (or, with
