@@ -75,3 +75,7 @@ class SynthError(AutolabelError):
 
 class EvaluateError(AutolabelError):
     """Labels or predictions cannot be scored (unknown format, wrong size, unknown class)."""
+
+
+class ExecutorError(AutolabelError):
+    """The executor cannot run: an unknown name, Dask missing, or a scheduler out of reach."""

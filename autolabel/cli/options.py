@@ -6,11 +6,14 @@ does for that command. Path types: an existing file or folder to read, or one to
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
 import click
+
+from autolabel.stages.executors import EXECUTORS, use_executor
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -105,3 +108,35 @@ def video_option(help: str, **kwargs: Any) -> Decorator:
     """Add `--video FILE.mp4`: also render the drive with its overlays."""
     kwargs.setdefault("type", NEW_FILE)
     return click.option("--video", default=None, help=help, **kwargs)
+
+
+def _executor_flags(f: F) -> F:
+    f = click.option(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="A running Dask scheduler (e.g. tcp://host:8786); implies --executor dask.",
+    )(f)
+    return click.option(
+        "--executor",
+        type=click.Choice(EXECUTORS),
+        default=None,
+        help="Where per-frame work runs: serial, process (default: --jobs processes) or dask "
+        "(a local cluster of --jobs workers, or --scheduler's; pip install 'autolabel[dask]').",
+    )(f)
+
+
+def executor_options(f: F) -> F:
+    """Add `--executor` and `--scheduler`, and run the command on that executor."""
+
+    @functools.wraps(f)
+    def run_on(*args: Any, executor: str | None, scheduler: str | None, **kwargs: Any) -> Any:
+        with use_executor(executor or ("dask" if scheduler else "process"), scheduler):
+            return f(*args, **kwargs)
+
+    return _executor_flags(run_on)  # type: ignore[return-value]
+
+
+def executor_flags(f: F) -> F:
+    """Add `--executor` and `--scheduler` as plain parameters (for `run`, which plumbs them)."""
+    return _executor_flags(f)

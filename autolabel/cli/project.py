@@ -11,6 +11,7 @@ import click
 from autolabel.cli.common import default_jobs, frame_total, progress, say
 from autolabel.cli.options import (
     FILE,
+    executor_options,
     extent_option,
     field_option,
     geometry_option,
@@ -67,6 +68,7 @@ def _flag(name: str) -> str:
 )
 @overwrite_option("Redo every mask, even with other parameters.")
 @jobs_option
+@executor_options
 @click.option(
     "--camera",
     type=FILE,

@@ -15,6 +15,7 @@ import click
 from autolabel.cli.common import Advance, default_jobs, progress, say
 from autolabel.cli.options import (
     FILE,
+    executor_flags,
     field_option,
     jobs_option,
     output_option,
@@ -126,6 +127,7 @@ def outputs_lines(result: PipelineResult) -> list[str]:
 )
 @overwrite_option("Redo stages that ran with other parameters.")
 @jobs_option
+@executor_flags
 @quiet_option
 def run_command(
     rig: Path,
@@ -139,6 +141,8 @@ def run_command(
     end: float | None,
     overwrite: bool,
     jobs: int | None,
+    executor: str | None,
+    scheduler: str | None,
     quiet: bool,
 ) -> None:
     """Turn RECORDING(s) of the robot in RIG into a finished dataset.
@@ -161,6 +165,9 @@ def run_command(
             )
         changes["stages"] = tuple(s for s in STAGES if s in names)
     changes["jobs"] = default_jobs(jobs or options.jobs)
+    if executor is not None or scheduler is not None:
+        changes["executor"] = executor or "dask"
+        changes["scheduler"] = scheduler
     stage = dict(options.stage)
     if video is not None:
         stage["preview"] = {**options.of("preview"), "video": video}

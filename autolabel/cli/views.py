@@ -10,6 +10,7 @@ import click
 from autolabel.cli.common import default_jobs, frame_total, progress, say
 from autolabel.cli.options import (
     FOLDER,
+    executor_options,
     extent_option,
     field_option,
     geometry_option,
@@ -122,6 +123,7 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
 @click.option("--exact", is_flag=True, help="Exact ray_to_pixel for every view pixel (slower).")
 @overwrite_option("Redo every view, even with other parameters.")
 @jobs_option
+@executor_options
 @quiet_option
 def views(
     dataset: Path,

@@ -42,6 +42,7 @@ from autolabel.errors import PipelineError
 from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.field.geometry import Geometry
 from autolabel.rig import Rig
+from autolabel.stages.executors import Executor
 from autolabel.stages.extract.stage import ExtractOptions
 from autolabel.stages.project import project_dataset
 from autolabel.stages.sampling import Sampling, preset
@@ -140,6 +141,10 @@ class PipelineOptions:
     """Worker processes of the project and views stages; None: one (the CLI: all cores)."""
     stage: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     """{stage: {option: value}}, checked against `option_names()`."""
+    executor: str | None = None
+    """serial, process or dask (`stages.executors`); None: process."""
+    scheduler: str | None = None
+    """A Dask scheduler's address (with the dask executor); None: a local cluster."""
 
     def of(self, name: str) -> dict[str, Any]:
         """Return the options of one stage (empty when none were given)."""
@@ -158,6 +163,7 @@ def parse_options(
     known = option_names()
     stage_opts: dict[str, dict[str, Any]] = {}
     top: dict[str, Any] = {"stages": STAGES, "field": None, "jobs": None}
+    run_on: dict[str, str | None] = {"executor": None, "scheduler": None}
     for key, value in table.items():
         here = f"{where}: [pipeline].{key}"
         if key in known:
@@ -188,14 +194,20 @@ def parse_options(
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise PipelineError(f"{here}: expected a whole number >= 1, got {value!r}")
             top["jobs"] = value
+        elif key in run_on:
+            if not isinstance(value, str):
+                raise PipelineError(f"{here}: expected a string, got {value!r}")
+            run_on[key] = value
         else:
             raise PipelineError(
-                f"{here}: unknown key; expected field, stages, jobs or a stage table "
+                f"{here}: unknown key; expected field, stages, jobs, executor, scheduler or a "
+                "stage table "
                 f"({', '.join(known)})"
             )
     if stage_opts.get("views", {}).get("preset") is not None:
         preset(stage_opts["views"]["preset"])  # an unknown preset fails here, before any work
-    return PipelineOptions(top["stages"], top["field"], top["jobs"], stage_opts)
+    Executor(run_on["executor"] or "process", run_on["scheduler"])  # checked before any work
+    return PipelineOptions(top["stages"], top["field"], top["jobs"], stage_opts, **run_on)
 
 
 def _read_toml(p: Path) -> dict[str, Any]:

@@ -19,6 +19,7 @@ from autolabel.errors import PipelineError
 from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.field.geometry import Geometry
 from autolabel.rig import Rig
+from autolabel.stages.executors import use_executor
 from autolabel.stages.extract import ExtractOptions, ExtractResult, extract
 from autolabel.stages.fieldmap import FieldMapResult, make_fieldmap
 from autolabel.stages.options import (
@@ -121,6 +122,23 @@ def run(
     done = on_stage or (lambda name, summary: None)
     root = Path(out)
     jobs = options.jobs or 1
+    kind = options.executor or ("dask" if options.scheduler else "process")
+    with use_executor(kind, options.scheduler):
+        return _run(rig, recordings, root, options, jobs, overwrite, command_line, bar, done)
+
+
+def _run(
+    rig: Rig,
+    recordings: Sequence[str | Path],
+    root: Path,
+    options: PipelineOptions,
+    jobs: int,
+    overwrite: bool,
+    command_line: str | None,
+    bar: Progress,
+    done: Callable[[str, StageResult], None],
+) -> PipelineResult:
+    """Run the chosen stages in order (`run` without the executor's set-up)."""
     result = PipelineResult(root)
     survey = options.field
     if "extract" in options.stages:

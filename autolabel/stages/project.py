@@ -200,7 +200,7 @@ def project_dataset(
         tasks.append(Task(int(i), pose, ds.path(images[i]), ds.path(rel), over, reuse))
     step(int((~posed).sum()))
     fractions = np.full((table.num_rows, 3), np.nan)
-    for index, fr in run_tasks(tasks, _run, _init, (camera, mount, fmap, params), jobs):
+    for index, fr in run_tasks(tasks, _run, _init, (camera, mount, fmap, params), jobs, ds.root):
         fractions[index] = fr
         step(1)
     columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0]

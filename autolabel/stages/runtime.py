@@ -40,6 +40,8 @@ from autolabel.field.io import is_field_geojson, load_field
 from autolabel.field.rowpose import RowPose
 from autolabel.geo import LocalFrame
 from autolabel.rig import parse_field
+from autolabel.stages.executors import current as current_executor
+from autolabel.stages.executors import run_on_dask
 from autolabel.transform import Rigid, camera_mount
 
 
@@ -113,9 +115,19 @@ def run_tasks(
     init: Callable[..., None],
     initargs: tuple[Any, ...],
     jobs: int,
+    shared: Path | None = None,
 ) -> Iterator[Any]:
-    """Yield `work(task)` for every task, in worker processes (`jobs` > 1) or in-process."""
-    if jobs <= 1 or len(tasks) <= 1:
+    """Yield `work(task)` for every task, in task order, on the current executor.
+
+    `process` (the default) uses `jobs` worker processes (in-process for one job), `serial`
+    this process, `dask` Dask workers (see `stages.executors`), which must see `shared`,
+    the dataset folder.
+    """
+    chosen = current_executor()
+    if chosen.kind == "dask" and tasks:
+        yield from run_on_dask(tasks, work, init, initargs, jobs, chosen.scheduler, shared)
+        return
+    if chosen.kind == "serial" or jobs <= 1 or len(tasks) <= 1:
         init(*initargs)
         yield from map(work, tasks)
         return

@@ -274,7 +274,7 @@ def views_dataset(
     table_ = StereoTable(camera) if not exact else None
     initargs = (camera, mount, table_, sampling, fmap, params)
     rows: list[dict[str, Any]] = []
-    for result in run_tasks(tasks, _run, _init, initargs, jobs):
+    for result in run_tasks(tasks, _run, _init, initargs, jobs, ds.root):
         rows += result
         step(1)
     id_type = table.schema.field("frame_id").type

@@ -1,0 +1,144 @@
+"""Where the stages' per-frame work runs: in this process, a local process pool, or Dask.
+
+The executor is chosen around a stage (or the whole pipeline) with `use_executor(...)`, which
+`stages.runtime.run_tasks` consults; stage functions keep one signature whatever runs them.
+
+- `serial`: every task in this process.
+- `process` (the default): a pool of `jobs` spawned worker processes (in-process for one job).
+- `dask`: Dask distributed (`pip install 'autolabel[dask]'`): a `LocalCluster` of `jobs`
+  single-threaded worker processes, or the scheduler at `scheduler` (a cluster started with
+  dask-jobqueue on SLURM or PBS, dask-kubernetes, or `dask scheduler` by hand). Tasks go out
+  in batches; the stage's initial state (camera, field map, parameters) is scattered once to
+  every worker and set up there once. Every task writes its own files atomically and returns
+  its table rows, which this process merges, so a rerun after a lost worker finishes only the
+  missing work. The dataset folder must be on a filesystem every worker sees: that is checked
+  before any work is sent, naming the worker that cannot see it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from contextvars import ContextVar
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from autolabel.errors import ExecutorError
+
+EXECUTORS = ("serial", "process", "dask")
+CONNECT_TIMEOUT_S = 20.0
+"""How long to try reaching a Dask scheduler before giving up."""
+
+
+@dataclass(frozen=True)
+class Executor:
+    """An executor and, for Dask, the scheduler to connect to (None: a local cluster)."""
+
+    kind: str = "process"
+    scheduler: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in EXECUTORS:
+            raise ExecutorError(f"unknown executor {self.kind!r}: give serial, process or dask")
+        if self.scheduler is not None and self.kind != "dask":
+            raise ExecutorError("a scheduler address needs the dask executor (--executor dask)")
+
+
+_CURRENT: ContextVar[Executor] = ContextVar("autolabel_executor", default=Executor())  # noqa: B039 - frozen
+
+
+def current() -> Executor:
+    """Return the executor stages run their tasks on here."""
+    return _CURRENT.get()
+
+
+@contextlib.contextmanager
+def use_executor(kind: str = "process", scheduler: str | None = None) -> Iterator[Executor]:
+    """Run the stages called inside the block on this executor."""
+    token = _CURRENT.set(Executor(kind, scheduler))
+    try:
+        yield _CURRENT.get()
+    finally:
+        _CURRENT.reset(token)
+
+
+def run_on_dask(
+    tasks: Sequence[Any],
+    work: Callable[[Any], Any],
+    init: Callable[..., None],
+    initargs: tuple[Any, ...],
+    jobs: int,
+    scheduler: str | None,
+    shared: Path | None = None,
+) -> Iterator[Any]:
+    """Yield `work(task)` for every task, in task order, computed on Dask workers."""
+    try:
+        import distributed  # an optional extra: imported only when asked for
+    except ImportError as err:
+        raise ExecutorError("--executor dask needs Dask: pip install 'autolabel[dask]'") from err
+    dask_api: Any = distributed  # partly typed: used through Any
+    cluster: Any = None
+    client: Any
+    try:
+        if scheduler is None:
+            cluster = dask_api.LocalCluster(
+                n_workers=max(1, jobs),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
+            client = dask_api.Client(cluster)
+        else:
+            client = dask_api.Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
+    except OSError as err:
+        raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from err
+    futures: list[Any] = []
+    try:
+        if shared is not None:
+            _check_shared(client, shared)
+        start = client.scatter((uuid.uuid4().hex, init, initargs), broadcast=True)
+        workers = max(1, len(client.scheduler_info().get("workers", {})) or jobs)
+        size = max(1, min(16, len(tasks) // (4 * workers)))
+        batches = [list(tasks[i : i + size]) for i in range(0, len(tasks), size)]
+        futures = client.map(_run_batch, batches, start=start, work=work, pure=False)
+        for future in futures:
+            yield from future.result()
+    finally:
+        for future in futures:
+            future.cancel()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _check_shared(client: Any, folder: Path) -> None:
+    """Refuse to start when a worker cannot see the dataset folder."""
+    seen = client.run(os.path.isdir, str(folder))
+    blind = sorted(w for w, ok in seen.items() if not ok)
+    if blind:
+        raise ExecutorError(
+            f"Dask worker {blind[0]} cannot see {folder}: put the dataset on a filesystem every "
+            f"worker mounts at the same path ({len(blind)} of {len(seen)} workers cannot)"
+        )
+
+
+_READY: set[str] = set()
+"""The stage states a worker process has set up (by the token scattered with them)."""
+
+
+def _run_batch(
+    batch: list[Any],
+    start: tuple[str, Callable[..., None], tuple[Any, ...]],
+    work: Callable[[Any], Any],
+) -> list[Any]:
+    token, init, initargs = start
+    if token not in _READY:
+        _READY.clear()  # one stage's state at a time per worker
+        init(*initargs)
+        _READY.add(token)
+    return [work(task) for task in batch]
