@@ -36,7 +36,10 @@ def test_ctrl_c_while_workers_start(tmp_path):
         line = proc.stderr.readline()
         assert line, f"the stage ended before it began: {seen}"
         seen += line
-    workers = _children(proc.pid)
+    deadline = time.monotonic() + 60
+    while not (workers := _children(proc.pid)) and time.monotonic() < deadline:
+        time.sleep(0.02)  # the bar's first line comes before the stage starts its workers
+    assert workers, "no worker process started"
     os.killpg(proc.pid, signal.SIGINT)
     rest = proc.stderr.read()
     assert proc.wait(timeout=60) == 130
@@ -48,7 +51,7 @@ def test_ctrl_c_while_workers_start(tmp_path):
     alive = [Path(f"/proc/{pid}") for pid in workers if Path(f"/proc/{pid}").exists()]
     stray = [p for p in alive if "spawn_main" in (p / "cmdline").read_text()]
     assert not stray, "a worker outlived the interrupted run"
-    assert not Dataset(dataset).stage("project")["complete"]
+    assert not (Dataset(dataset).stage("project") or {}).get("complete")
     again = subprocess.run([*cmd, "-q"], capture_output=True, text=True)
     assert again.returncode == 0, again.stderr
     assert Dataset(dataset).stage("project")["complete"]

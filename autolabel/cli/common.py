@@ -96,12 +96,14 @@ LINE_EVERY_S = 30.0
 
 
 class _Lines:
-    """Progress as plain lines: at most one per `LINE_EVERY_S`, and one at the end."""
+    """Progress as plain lines: one at the start, at most one per `LINE_EVERY_S`, one at the end."""
 
     def __init__(self, total: int | None, desc: str, unit: str) -> None:
         self.total, self.desc, self.unit = total, desc, unit
         self.n = 0
         self.start = self.last = time.monotonic()
+        of = f" of {total}" if total else ""
+        click.echo(f"{desc}: started{of} {unit}", err=True)
 
     def update(self, n: int = 1) -> None:
         self.n += n

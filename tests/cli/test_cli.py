@@ -31,8 +31,9 @@ def test_progress_off_a_terminal_is_plain_rare_lines(capsys, monkeypatch):
         for _ in range(10):
             advance(1)
     lines = capsys.readouterr().err.splitlines()
-    assert len(lines) == 1  # pytest's stderr is no terminal: one line at the end, no bar
-    assert lines[0].startswith("project: 10/10 frame (")
+    assert len(lines) == 2  # pytest's stderr is no terminal: a line at the start and the end
+    assert lines[0] == "project: started of 10 frame"
+    assert lines[1].startswith("project: 10/10 frame (")
     monkeypatch.setattr(common, "LINE_EVERY_S", 0.0)
     with common.progress(None, "reading", quiet=False, unit="msg") as advance:
         advance(3)
