@@ -39,3 +39,7 @@ class ViewError(AutolabelError):
 
 class DatasetError(AutolabelError):
     """A dataset folder is missing, incomplete, or would be overwritten."""
+
+
+class RefineError(AutolabelError):
+    """Image evidence cannot refine a pose or calibrate a mount (bad cue, weak evidence)."""

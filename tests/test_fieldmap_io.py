@@ -17,6 +17,7 @@ from pyproj import Transformer
 
 from autolabel.dataset.manifest import FRAMES, Dataset, read_png
 from autolabel.errors import FieldMapError
+from autolabel.field.fieldmap import FieldMap, read_centrelines
 from autolabel.field.io import (
     add_row_pose,
     check_track,
@@ -25,7 +26,6 @@ from autolabel.field.io import (
     read_geojson,
     write_geojson,
 )
-from autolabel.field.fieldmap import FieldMap, read_centrelines
 from autolabel.field.plot import render_field
 from autolabel.geo import LocalFrame
 

@@ -49,6 +49,8 @@ class FieldScene:
     """Direction of the surveyed row at its start (ENU yaw, radians)."""
     seed: int = 0
     """Seed of the procedural texture."""
+    plant_bgr: tuple[float, float, float] = (40.0, 150.0, 70.0)
+    """Mean colour of the plants, BGR (a red-leaved crop: e.g. (60, 40, 150))."""
 
     def __post_init__(self) -> None:
         if not 0 < self.crop_width < self.lane_spacing:

@@ -19,8 +19,8 @@ from numpy.typing import NDArray
 
 from autolabel.dataset.manifest import FRAMES, VIEWS, Dataset, read_png, read_table
 from autolabel.errors import AutolabelError
-from autolabel.geo import wrap_angle
 from autolabel.field.ground import CROP, LANE
+from autolabel.geo import wrap_angle
 from autolabel.synth.scene import FieldScene, Renderer
 from autolabel.transform import BODY_TO_OPTICAL, Rigid, rpy_to_matrix
 
@@ -82,6 +82,8 @@ def load_scene(truth: Path) -> tuple[FieldScene, dict[str, Any]]:
     s = dict(info["scene"])
     s["radius"] = math.inf if s["radius"] is None else s["radius"]
     s["origin"] = tuple(s["origin"])
+    if "plant_bgr" in s:
+        s["plant_bgr"] = tuple(s["plant_bgr"])
     return FieldScene(**s), info
 
 

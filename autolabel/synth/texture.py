@@ -21,7 +21,6 @@ F64 = NDArray[np.float64]
 _SOIL = np.array([52.0, 78.0, 112.0])  # BGR, moist loam
 _STRAW = np.array([92.0, 168.0, 196.0])
 _GRASS = np.array([60.0, 120.0, 92.0])
-_PLANT = np.array([40.0, 150.0, 70.0])
 _HAZE = np.array([205.0, 200.0, 190.0])
 _ZENITH = np.array([200.0, 130.0, 70.0])
 
@@ -99,13 +98,13 @@ def ground_colour(scene: FieldScene, s: F64, lat: F64, distance: F64) -> F64:
     mulch = (in_lane & (straw > 0.55))[:, None] * (straw[:, None] - 0.55) * 2.2
     colour = soil * (1 - mulch) + _STRAW * mulch * (0.8 + 0.3 * fine[:, None])
     cover, shade = _plants(scene, s, lat)
-    plant = _PLANT * (0.65 + 0.5 * shade[:, None])
+    plant = np.asarray(scene.plant_bgr) * (0.65 + 0.5 * shade[:, None])
     colour = colour * (1 - cover[:, None]) + plant * cover[:, None]
     grass = _GRASS * (0.7 + 0.5 * _fbm(s * 3.0, lat * 3.0, scene.seed + 13)[:, None])
     colour = np.where(in_field[:, None], colour, grass)
     # Far ground: fade the detail (which would alias) to its mean, then into haze.
     far = np.clip((distance - 12.0) / 25.0, 0.0, 1.0)[:, None]
-    mean = np.where(in_field[:, None], 0.6 * _SOIL + 0.4 * _PLANT, _GRASS)
+    mean = np.where(in_field[:, None], 0.6 * _SOIL + 0.4 * np.asarray(scene.plant_bgr), _GRASS)
     colour = colour * (1 - far) + mean * far
     haze = (1.0 - np.exp(-distance / 120.0))[:, None]
     return colour * (1 - haze) + _HAZE * haze

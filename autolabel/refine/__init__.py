@@ -1,0 +1,1 @@
+"""Refine labels from the image itself: cues, agreement, pose search, mount calibration."""
