@@ -17,6 +17,9 @@ from autolabel.cli.common import (
     say,
 )
 from autolabel.errors import ProjectError
+from autolabel.refine.cues import Cue
+from autolabel.refine.record import refine_summary
+from autolabel.refine.search import SearchBox
 from autolabel.stages.project import GEOMETRIES, project_dataset, project_image
 
 _SINGLE = ("camera", "camera_xyz", "camera_rpy", "output")
@@ -73,6 +76,27 @@ def _flag(name: str) -> str:
     help="Also write colour overlays (dataset: overlays/...; one image: --overlay OUT.png).",
 )
 @click.option("--overwrite", is_flag=True, help="Redo every mask, even with other parameters.")
+@click.option(
+    "--refine",
+    is_flag=True,
+    help="Fit each pose's lateral offset and heading to the crop seen (docs/refine.md).",
+)
+@click.option(
+    "--cue",
+    default="learned",
+    show_default=True,
+    metavar="learned|exg|exgr|cive|straw|masks:DIR",
+    help="With --refine: the crop evidence (masks:DIR reads plant masks DIR/<name>.png).",
+)
+@click.option(
+    "--refine-range",
+    type=float,
+    nargs=2,
+    default=None,
+    metavar="M DEG",
+    help="With --refine: search +- M metres and +- DEG degrees (default: one image 0.25 6; "
+    "a dataset 3 sigma of each pose).",
+)
 @jobs_option
 @click.option(
     "--camera",
@@ -166,6 +190,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
     if options["overlay"] == "":
         raise ProjectError("--overlay needs a file name for one image: --overlay OUT.png")
     xyz = options["camera_xyz"]
+    cue, box = _refine_options(options)
     fractions = project_image(
         target,
         options["camera"],
@@ -179,8 +204,28 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         rows_each_side=1 if options["rows_each_side"] is None else options["rows_each_side"],
         extent=5.0 if options["extent"] is None else options["extent"],
         overlay=options["overlay"],
+        refine=cue,
+        refine_box=box,
     )
     say(
         quiet,
         f"project: {options['output']} (crop {fractions[1]:.1%}, lane {fractions[2]:.1%})",
     )
+    if cue is not None:
+        say(quiet, f"refine: {refine_summary(options['output'].with_suffix('.json'))}")
+
+
+def _refine_options(options: dict[str, Any]) -> tuple[Cue | None, SearchBox | None]:
+    """Return the cue and search box of --refine, --cue and --refine-range (None: no refine)."""
+    if not options["refine"]:
+        for k in ("refine_range",):
+            if options[k] is not None:
+                raise ProjectError(f"{_flag(k)} needs --refine")
+        return None, None
+    cue = Cue.parse(options["cue"])
+    if options["refine_range"] is None:
+        return cue, None
+    m, deg = options["refine_range"]
+    if not (m > 0 and deg > 0):
+        raise ProjectError(f"--refine-range {m:g} {deg:g}: give two values > 0 (m, degrees)")
+    return cue, SearchBox(m, math.radians(deg))

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from autolabel.camera.base import CameraModel
 from autolabel.field.ground import CROP, LANE, GroundLabeller
 from autolabel.refine.agreement import (
     SampleGrid,
@@ -252,3 +253,45 @@ def _parabola(
         return x
     shift = 0.5 * d * (lo - hi) / curve
     return float(np.clip(x + np.clip(shift, -d, d), -limit, limit))
+
+
+def refine_image(
+    image: NDArray[np.uint8],
+    camera: CameraModel,
+    T_level_camera: Rigid,
+    T_ground_level: Rigid,
+    labeller: GroundLabeller,
+    cue: Cue,
+    box: SearchBox,
+    plant_mask: F32 | None = None,
+) -> PoseFit:
+    """Return the pose correction of one full-size BGR image (grid, ground and search).
+
+    Args:
+        image: (H, W, 3) BGR uint8 frame.
+        camera: Its camera model.
+        T_level_camera: The camera in the level base frame (attitude @ mount).
+        T_ground_level: The planar base pose in the labeller's ground frame.
+        labeller: The ground labeller.
+        cue: Which evidence.
+        box: How far the pose may be wrong.
+        plant_mask: (H, W) plant mask in [0, 1], for the `masks` cue.
+    """
+    grid = grid_of(camera)
+    ground = FrameGround.of(grid, T_level_camera, T_ground_level, labeller, box)
+    mask = None if plant_mask is None else grid.coarse_float(plant_mask)
+    return refine_pose(grid.coarse(image), grid, ground, cue, box, mask)
+
+
+_GRIDS: dict[int, tuple[CameraModel, SampleGrid]] = {}
+
+
+def grid_of(camera: CameraModel) -> SampleGrid:
+    """Return the (cached) sample grid of a camera."""
+    hit = _GRIDS.get(id(camera))
+    if hit is not None and hit[0] is camera:
+        return hit[1]
+    grid = SampleGrid.of(camera)
+    _GRIDS.clear()
+    _GRIDS[id(camera)] = (camera, grid)
+    return grid

@@ -23,6 +23,7 @@ from typing import Any, NamedTuple
 import cv2
 import numpy as np
 import pyarrow as pa
+from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel
 from autolabel.camera.formats import load_camera
@@ -35,6 +36,7 @@ from autolabel.dataset.manifest import (
     remove_temporaries,
     replace_columns,
     write_bytes,
+    write_json,
     write_png,
 )
 from autolabel.errors import AutolabelError, ProjectError
@@ -43,6 +45,9 @@ from autolabel.field.geometry import DEFAULT_CROP_FRACTION
 from autolabel.field.ground import Ground, StraightRows, planar_pose
 from autolabel.field.io import check_track, row_pose_columns
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
+from autolabel.refine.cues import Cue
+from autolabel.refine.record import refine_record
+from autolabel.refine.search import SearchBox, refine_image
 from autolabel.stages.fieldmap import dataset_field
 from autolabel.stages.preview import overlay as tint
 from autolabel.stages.preview import to_bgr8
@@ -347,6 +352,8 @@ def project_image(
     rows_each_side: int = 1,
     extent: float = 5.0,
     overlay: str | Path | None = None,
+    refine: Cue | None = None,
+    refine_box: SearchBox | None = None,
 ) -> tuple[float, float, float]:
     """Label one image from a calibrated camera at a known pose over straight rows.
 
@@ -354,6 +361,8 @@ def project_image(
     base stands at y = `lateral_offset` (m) with heading `yaw` (rad, positive left) relative
     to the row. `camera_xyz` (m) and `camera_rpy` (rad, REP 103, positive pitch down) place
     the camera in the base frame. The labelled rows run from the base to `extent` m ahead.
+    With `refine`, the lateral offset and yaw that best fit the image's evidence within
+    `refine_box` label it, and `MASK.json` beside the mask records the given and refined pose.
 
     Returns:
         The background, crop and lane fractions of the mask written to `output`.
@@ -384,9 +393,44 @@ def project_image(
             f"{model.width}x{model.height}; give the calibration of this camera"
         )
     rows = StraightRows(lane_spacing, width, rows_each_side, extent)
-    T = planar_pose(0.0, lateral_offset, yaw) @ camera_mount(camera_xyz, camera_rpy)
+    mount = camera_mount(camera_xyz, camera_rpy)
+    if refine is not None:
+        lateral_offset, yaw = _refine_image(
+            picture, image, model, mount, rows, refine, refine_box, output, (lateral_offset, yaw)
+        )
+    T = planar_pose(0.0, lateral_offset, yaw) @ mount
     mask = label_image(model, T, rows)
     write_png(output, mask)
     if overlay is not None:
         write_png(overlay, tint(to_bgr8(picture), mask))
     return label_fractions(mask)
+
+
+def _refine_image(
+    picture: NDArray[Any],
+    image: str | Path,
+    model: CameraModel,
+    mount: Rigid,
+    rows: StraightRows,
+    cue: Cue,
+    box: SearchBox | None,
+    output: str | Path,
+    pose: tuple[float, float],
+) -> tuple[float, float]:
+    """Refine one image's (lateral offset, yaw) and write MASK.json; return the refined pose."""
+    plant = None
+    if cue.masks is not None:
+        plant = cue.mask_image(Path(image).stem, (model.width, model.height))
+    fit = refine_image(
+        to_bgr8(picture),
+        model,
+        mount,
+        planar_pose(0.0, *pose),
+        rows,
+        cue,
+        box or SearchBox(),
+        plant,
+    )
+    refined = (pose[0] + fit.lateral, pose[1] + fit.heading)
+    write_json(Path(output).with_suffix(".json"), refine_record(pose, refined, fit, cue))
+    return refined
