@@ -9,8 +9,8 @@ import numpy as np
 import pyarrow as pa
 
 from autolabel.dataset.manifest import FRAMES, Dataset
-from autolabel.field.survey import Centreline
 from autolabel.geo import LocalFrame
+from autolabel.field.survey import Centreline
 
 DATUM = (59.66, 10.77, 95.0)
 FRAME = LocalFrame.enu(*DATUM)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from drive_fixtures import FIX, IMAGE, T0, card_image, write_drive
 
+from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
 from autolabel.bagwriter import RecordingWriter, encode_raw
 from autolabel.errors import BagError
 from autolabel.recording.frames import (
@@ -19,7 +20,6 @@ from autolabel.recording.frames import (
 )
 from autolabel.recording.gnss import base_attitude, read_attitude
 from autolabel.recording.msgdefs import HERE as MSGDEFS
-from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
 
 # -- frames -----------------------------------------------------------------------------
 

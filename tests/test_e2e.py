@@ -13,9 +13,9 @@ import pytest
 from click.testing import CliRunner
 
 from autolabel.cli import main
-from autolabel.synth.record import SynthConfig, write_synthetic
 from autolabel.synth.scene import FieldScene
 from autolabel.synth.score import load_scene, score, true_row_angle
+from autolabel.synth.record import SynthConfig, write_synthetic
 
 W, H, FRAMES = 160, 120, 4
 OPTIONS = """

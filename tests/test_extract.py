@@ -27,8 +27,8 @@ from autolabel.bagwriter import HEADING_KINDS, RecordingWriter
 from autolabel.camera import load_camera
 from autolabel.dataset.manifest import Dataset, read_png
 from autolabel.errors import BagError, DatasetError, SyncError
-from autolabel.geo import LocalFrame, wrap_angle
 from autolabel.stages.extract.stage import ExtractOptions, extract
+from autolabel.geo import LocalFrame, wrap_angle
 
 
 def _name(container):

@@ -17,7 +17,6 @@ from pyproj import Transformer
 
 from autolabel.dataset.manifest import FRAMES, Dataset, read_png
 from autolabel.errors import FieldMapError
-from autolabel.field.fieldmap import FieldMap, read_centrelines
 from autolabel.field.io import (
     add_row_pose,
     check_track,
@@ -26,6 +25,7 @@ from autolabel.field.io import (
     read_geojson,
     write_geojson,
 )
+from autolabel.field.fieldmap import FieldMap, read_centrelines
 from autolabel.field.plot import render_field
 from autolabel.geo import LocalFrame
 

@@ -7,9 +7,9 @@ from hypothesis import strategies as st
 
 from autolabel.errors import FieldMapError
 from autolabel.field.fieldmap import FieldMap
+from autolabel.geo import wrap_angle
 from autolabel.field.ground import CROP, LANE, StraightRows
 from autolabel.field.maplabel import RasterLabeller
-from autolabel.geo import wrap_angle
 
 SPACING, WIDTH, LENGTH = 1.25, 0.6, 30.0
 YAW0 = 0.6

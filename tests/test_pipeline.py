@@ -3,7 +3,6 @@ from pathlib import Path
 import pytest
 
 from autolabel.errors import AutolabelError
-from autolabel.rig import load_rig
 from autolabel.stages.pipeline import (
     STAGES,
     PipelineError,
@@ -12,6 +11,7 @@ from autolabel.stages.pipeline import (
     parse_options,
     rig_options,
 )
+from autolabel.rig import load_rig
 
 RIG = """
 [camera]

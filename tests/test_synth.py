@@ -15,11 +15,13 @@ from rosbags.typesys import Stores, get_typestore
 from autolabel.camera import OcamCamera
 from autolabel.camera.formats import load_camera
 from autolabel.dataset.manifest import FRAMES, VIEWS, Dataset, write_png
-from autolabel.field.ground import BACKGROUND, CROP, LANE
-from autolabel.field.survey import read_centrelines
 from autolabel.geo import LocalFrame
+from autolabel.field.ground import BACKGROUND, CROP, LANE
 from autolabel.recording.msgdefs import bundled_types
 from autolabel.rig import load_rig
+from autolabel.field.survey import read_centrelines
+from autolabel.synth.scene import FieldScene, Renderer, Slalom
+from autolabel.synth.score import load_scene, score, true_row_angle
 from autolabel.synth.record import (
     FIX_TOPIC,
     HEADING_TOPIC,
@@ -29,8 +31,6 @@ from autolabel.synth.record import (
     existing_synthetic,
     write_synthetic,
 )
-from autolabel.synth.scene import FieldScene, Renderer, Slalom
-from autolabel.synth.score import load_scene, score, true_row_angle
 from autolabel.synth.texture import value_noise
 from autolabel.transform import camera_mount
 

@@ -6,8 +6,8 @@ import pytest
 from autolabel.camera import OcamCamera, PinholeCamera
 from autolabel.errors import ViewError
 from autolabel.field.ground import BACKGROUND, CROP, LANE, StraightRows, planar_pose
-from autolabel.label.views import StereoTable, View, ViewCutter, angle_class, row_angle, view_camera
 from autolabel.transform import camera_mount
+from autolabel.label.views import StereoTable, View, ViewCutter, angle_class, row_angle, view_camera
 
 MOUNT = camera_mount([0.4, 0.033, 0.9], np.radians([0.0, 22.5, 0.0]))
 ROWS = StraightRows(1.25, 0.6125, 1, 5.0)

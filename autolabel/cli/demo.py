@@ -14,8 +14,8 @@ from autolabel.bagwriter import HEADING_KINDS
 from autolabel.cli.common import default_jobs, jobs_option, quiet_option, say
 from autolabel.cli.run import bars, outputs_lines, stage_line
 from autolabel.synth.demo import DATASET, run_demo
-from autolabel.synth.record import CONTAINERS, SynthConfig, SynthRecording
 from autolabel.synth.score import Score
+from autolabel.synth.record import CONTAINERS, SynthConfig, SynthRecording
 
 
 def _size(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:

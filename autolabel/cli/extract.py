@@ -10,10 +10,10 @@ from pathlib import Path
 import click
 
 from autolabel.cli.common import progress, quiet_option, say
+from autolabel.stages.extract.stage import NO_HEADING, ExtractOptions, extract
 from autolabel.recording.info import describe_recordings
 from autolabel.recording.msgdefs import types_from_dir
 from autolabel.rig import load_rig
-from autolabel.stages.extract.stage import NO_HEADING, ExtractOptions, extract
 
 _recordings = click.argument("recordings", nargs=-1, required=True, type=click.Path(path_type=Path))
 _msg_dir = click.option(

@@ -8,8 +8,8 @@ import click
 
 from autolabel.cli.common import progress, quiet_option, say
 from autolabel.field.fieldmap import DEFAULT_WINDOW
-from autolabel.rig import load_rig
 from autolabel.stages.fieldmap import Geometry, make_fieldmap
+from autolabel.rig import load_rig
 
 _DIR = click.Path(file_okay=False, exists=True, path_type=Path)
 

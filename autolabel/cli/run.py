@@ -13,15 +13,8 @@ from typing import Any
 import click
 
 from autolabel.cli.common import Advance, default_jobs, jobs_option, progress, quiet_option, say
+from autolabel.stages.pipeline import STAGES, PipelineError, PipelineResult, Progress, rig_options, run
 from autolabel.rig import load_rig
-from autolabel.stages.pipeline import (
-    STAGES,
-    PipelineError,
-    PipelineResult,
-    Progress,
-    rig_options,
-    run,
-)
 
 
 def bars(quiet: bool) -> Progress:

@@ -18,7 +18,6 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry.base import BaseGeometry
 
 from autolabel.errors import FieldMapError
-from autolabel.field.from_track import dedupe, read_track, split_track
 from autolabel.field.geometry import (
     DEFAULT_CROP_FRACTION,
     Region,
@@ -30,11 +29,12 @@ from autolabel.field.geometry import (
     lane_polygons,
     local_line,
 )
+from autolabel.field.from_track import dedupe, read_track, split_track
+from autolabel.geo import LocalFrame
 from autolabel.field.ground import CROP, LANE, Ground, GroundLabeller, StraightRows, planar_pose
 from autolabel.field.maplabel import PolygonLabeller, RasterLabeller
 from autolabel.field.rowpose import Polylines, RowPose
 from autolabel.field.survey import Centreline, check_centreline, read_centrelines
-from autolabel.geo import LocalFrame
 
 __all__ = [
     "DEFAULT_CROP_FRACTION",

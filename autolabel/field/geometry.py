@@ -20,9 +20,9 @@ from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
 from autolabel.errors import FieldMapError
+from autolabel.geo import LocalFrame
 from autolabel.field.ground import LANE
 from autolabel.field.survey import Centreline
-from autolabel.geo import LocalFrame
 
 F64 = NDArray[np.float64]
 DEFAULT_CROP_FRACTION = 0.49

@@ -23,10 +23,10 @@ from shapely.geometry import mapping
 from autolabel.dataset.manifest import FRAMES, Dataset, FramePoses, replace_columns, write_bytes
 from autolabel.errors import FieldMapError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap, local_line
+from autolabel.geo import GeoError, LocalFrame
 from autolabel.field.ground import LABELS
 from autolabel.field.rowpose import RowPose
 from autolabel.field.survey import Centreline, read_centrelines
-from autolabel.geo import GeoError, LocalFrame
 
 F64 = NDArray[np.float64]
 FORMAT = "autolabel-fieldmap"

@@ -27,8 +27,8 @@ from numpy.typing import NDArray
 from autolabel.camera.base import CameraModel
 from autolabel.camera.pinhole import PinholeCamera
 from autolabel.errors import CameraError, ViewError
-from autolabel.field.ground import GroundLabeller
 from autolabel.geo import wrap_angle
+from autolabel.field.ground import GroundLabeller
 from autolabel.label.project import Mask, Projector, RayGrid
 from autolabel.transform import BODY_TO_OPTICAL, Rigid, rpy_to_matrix
 

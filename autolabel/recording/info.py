@@ -8,8 +8,6 @@ from pathlib import Path
 
 from rosbags.interfaces.typing import Typesdict
 
-from autolabel.errors import BagError
-from autolabel.recording.gnss import HEADING_KINDS_BY_TYPE
 from autolabel.recording.reader import (
     KIND_OPTIONS,
     Recording,
@@ -17,6 +15,8 @@ from autolabel.recording.reader import (
     group_recordings,
     select_topic,
 )
+from autolabel.errors import BagError
+from autolabel.recording.gnss import HEADING_KINDS_BY_TYPE
 
 __all__ = ["RecordingSummary", "TopicSummary", "describe_recordings"]
 

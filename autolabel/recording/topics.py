@@ -6,8 +6,8 @@ from collections.abc import Iterable
 from typing import NamedTuple
 
 from autolabel.errors import BagError
-from autolabel.recording.containers import Recording
 from autolabel.recording.gnss import FIX_TYPE, HEADING_KINDS_BY_TYPE
+from autolabel.recording.containers import Recording
 
 __all__ = [
     "CAMERA_INFO_TYPE",

@@ -11,17 +11,11 @@ import numpy as np
 
 from autolabel.dataset.manifest import FRAMES, Dataset
 from autolabel.errors import FieldMapError
-from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
-from autolabel.field.from_track import read_track
 from autolabel.field.geometry import DEFAULT_CROP_FRACTION
-from autolabel.field.io import (
-    add_row_pose,
-    check_track,
-    is_field_geojson,
-    load_field,
-    write_geojson,
-)
+from autolabel.field.io import add_row_pose, check_track, is_field_geojson, load_field, write_geojson
+from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.plot import plot_field
+from autolabel.field.from_track import read_track
 from autolabel.geo import LocalFrame
 from autolabel.rig import FieldDefaults, parse_field
 

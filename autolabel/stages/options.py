@@ -39,11 +39,11 @@ from pathlib import Path
 from typing import Any
 
 from autolabel.errors import AutolabelError
-from autolabel.field.fieldmap import DEFAULT_WINDOW
-from autolabel.rig import Rig
 from autolabel.stages.extract.stage import ExtractOptions
+from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.stages.fieldmap import Geometry
 from autolabel.stages.project import project_dataset
+from autolabel.rig import Rig
 from autolabel.stages.views import Sampling, preset
 
 STAGES = ("extract", "fieldmap", "project", "views", "preview")

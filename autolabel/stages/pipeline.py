@@ -16,9 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from autolabel.dataset.manifest import Dataset
-from autolabel.field.fieldmap import DEFAULT_WINDOW
-from autolabel.rig import Rig
 from autolabel.stages.extract.stage import ExtractOptions, extract
+from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.stages.fieldmap import Geometry, make_fieldmap
 from autolabel.stages.options import (
     STAGES,
@@ -31,6 +30,7 @@ from autolabel.stages.options import (
 )
 from autolabel.stages.preview import write_contact_sheet, write_video
 from autolabel.stages.project import project_dataset
+from autolabel.rig import Rig
 from autolabel.stages.views import Sampling, preset, views_dataset
 
 __all__ = [

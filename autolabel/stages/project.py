@@ -40,17 +40,17 @@ from autolabel.dataset.manifest import (
     write_png,
 )
 from autolabel.errors import AutolabelError, ProjectError
-from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.geometry import DEFAULT_CROP_FRACTION
-from autolabel.field.ground import Ground, StraightRows, planar_pose
 from autolabel.field.io import check_track, row_pose_columns
+from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
+from autolabel.stages.fieldmap import dataset_field
+from autolabel.field.ground import Ground, StraightRows, planar_pose
+from autolabel.stages.preview import overlay as tint
+from autolabel.stages.preview import to_bgr8
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
 from autolabel.refine.cues import Cue
 from autolabel.refine.record import refine_record
 from autolabel.refine.search import SearchBox, refine_image
-from autolabel.stages.fieldmap import dataset_field
-from autolabel.stages.preview import overlay as tint
-from autolabel.stages.preview import to_bgr8
 from autolabel.transform import Rigid, camera_mount
 
 STAGE = "project"

@@ -33,13 +33,13 @@ from autolabel.dataset.manifest import (
 )
 from autolabel.errors import ViewError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
-from autolabel.field.ground import planar_pose
-from autolabel.label.project import label_fractions
-from autolabel.label.views import RELATIVE_TO, StereoTable, View, ViewCutter, angle_class, row_angle
 from autolabel.stages.fieldmap import dataset_field
+from autolabel.field.ground import planar_pose
 from autolabel.stages.preview import to_bgr8
+from autolabel.label.project import label_fractions
 from autolabel.stages.project import Pose, check_sizes, dataset_camera, ground_for, run_tasks
 from autolabel.transform import Rigid
+from autolabel.label.views import RELATIVE_TO, StereoTable, View, ViewCutter, angle_class, row_angle
 
 STAGE = "views"
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from autolabel.recording.reader import RecordingReader
 from autolabel.errors import BagError, SyncError
 from autolabel.geo import LocalFrame
 from autolabel.recording.gnss import (
@@ -25,7 +26,6 @@ from autolabel.recording.gnss import (
     base_attitude,
     header_stamp_ns,
 )
-from autolabel.recording.reader import RecordingReader
 from autolabel.rig import GnssRig
 from autolabel.sync.trajectory import Trajectory, course_over_ground, sort_unique
 

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from autolabel.rig import load_rig
 from autolabel.stages.pipeline import PipelineResult, Progress, rig_options, run
-from autolabel.synth.record import SynthConfig, SynthRecording, existing_synthetic, write_synthetic
+from autolabel.rig import load_rig
 from autolabel.synth.score import Score, score
+from autolabel.synth.record import SynthConfig, SynthRecording, existing_synthetic, write_synthetic
 
 DATASET = "dataset"
 

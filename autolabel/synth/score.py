@@ -19,8 +19,8 @@ from numpy.typing import NDArray
 
 from autolabel.dataset.manifest import FRAMES, VIEWS, Dataset, read_png, read_table
 from autolabel.errors import AutolabelError
-from autolabel.field.ground import CROP, LANE
 from autolabel.geo import wrap_angle
+from autolabel.field.ground import CROP, LANE
 from autolabel.synth.scene import FieldScene, Renderer
 from autolabel.transform import BODY_TO_OPTICAL, Rigid, rpy_to_matrix
 

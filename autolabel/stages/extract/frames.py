@@ -8,11 +8,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from autolabel.dataset.manifest import Dataset, write_bytes
-from autolabel.geo import LocalFrame
-from autolabel.recording.frames import CorruptFrame, compressed_frame, raw_frame, raw_stored_as
-from autolabel.recording.gnss import header_stamp_ns
 from autolabel.recording.reader import Recording, RecordingReader
+from autolabel.dataset.manifest import Dataset, write_bytes
+from autolabel.recording.frames import CorruptFrame, compressed_frame, raw_frame, raw_stored_as
+from autolabel.geo import LocalFrame
+from autolabel.recording.gnss import header_stamp_ns
 from autolabel.sync.track import PLAUSIBLE_OFFSET_S, Track
 
 __all__ = ["Selection", "write_frames"]

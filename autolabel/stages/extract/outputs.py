@@ -16,10 +16,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from autolabel.recording.reader import CAMERA_INFO_TYPE, Recording, TopicInfo
 from autolabel.dataset.manifest import Dataset, write_bytes
 from autolabel.errors import BagError, CameraError
 from autolabel.recording.gnss import FIX_TYPE
-from autolabel.recording.reader import CAMERA_INFO_TYPE, Recording, TopicInfo
 from autolabel.rig import Rig
 from autolabel.sync.track import Track
 

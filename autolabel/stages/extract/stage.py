@@ -21,13 +21,9 @@ from pathlib import Path
 from typing import Any
 
 from autolabel import __version__
+from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
 from autolabel.dataset.manifest import FRAMES, GNSS, Dataset, atomic_path, describe_changes
 from autolabel.errors import AutolabelError, BagError, DatasetError, SyncError
-from autolabel.geo import LocalFrame
-from autolabel.recording.frames import check_encoding
-from autolabel.recording.msgdefs import types_from_dir
-from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
-from autolabel.rig import GnssRig, Rig
 from autolabel.stages.extract.frames import Selection, write_frames
 from autolabel.stages.extract.outputs import (
     FrameSink,
@@ -38,8 +34,12 @@ from autolabel.stages.extract.outputs import (
     input_files,
     save_camera_info,
 )
-from autolabel.sync.track import Track, image_header_samples, read_track
+from autolabel.recording.frames import check_encoding
+from autolabel.geo import LocalFrame
+from autolabel.recording.msgdefs import types_from_dir
+from autolabel.rig import GnssRig, Rig
 from autolabel.sync.trajectory import COG_MIN_SPEED
+from autolabel.sync.track import Track, image_header_samples, read_track
 
 __all__ = ["NO_HEADING", "STAGE", "ExtractError", "ExtractOptions", "ExtractResult", "extract"]
 
