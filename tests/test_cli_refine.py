@@ -3,7 +3,7 @@ import json
 from click.testing import CliRunner
 
 from autolabel.cli import main
-from autolabel.dataset.manifest import read_png
+from autolabel.dataset import read_png
 
 SINTEF = ["--camera-xyz", "0", "0.033", "0.9", "--camera-rpy", "0", "22.15", "0"]
 ROWS = ["--lane-spacing", "1.25", "--crop-width", str(0.49 * 1.25), "--extent", "5"]
