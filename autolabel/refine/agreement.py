@@ -2,21 +2,20 @@
 
 The grid (`SampleGrid`) averages the frame over blocks of `stride` x `stride` pixels and keeps
 the ray of every block centre the lens images. A candidate's labels at those rays are scored
-against the evidence e in [0, 1] (1: looks like crop) by a soft intersection over union,
-counting only pixels the candidate labels crop or lane:
+against the evidence e in [0, 1] (1: looks like crop) by a log-likelihood ratio per pixel,
+in bits, against labels that ignore the image:
 
-    IoU_crop = sum_crop e / (n_crop + sum_lane e)
-    IoU_lane = sum_lane (1 - e) / (n_lane + sum_crop (1 - e))
-    agreement = (IoU_crop + IoU_lane) / 2
+    agreement = (1/N) (sum_crop log2(2 e) + sum_lane log2(2 (1 - e)))
 
-With binary evidence this is the mean of the IoU of the crop label with the vegetation and
-of the lane label with the rest. Hundreds of candidates cost two matrix-vector products.
+over a fixed set of N pixels (background adds 0). Hundreds of candidates cost two
+matrix-vector products.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -34,6 +33,8 @@ Labels = NDArray[np.uint8]
 
 DEFAULT_SAMPLES = 20000
 """Coarse pixels the grid aims for over the whole image."""
+_CLIP = 0.02
+"""Evidence is clipped to [_CLIP, 1 - _CLIP]: no pixel may veto a label."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,6 +107,51 @@ def fast_labeller(labeller: GroundLabeller) -> GroundLabeller:
     return labeller
 
 
+@dataclass(frozen=True, slots=True)
+class CoreRows:
+    """`StraightRows` with only the cores labelled: `margin` m clear of every crop/lane edge."""
+
+    rows: StraightRows
+    margin: float
+
+    def label(self, xy: NDArray[np.floating[Any]]) -> Labels:
+        """Return uint8 ids (N,) of row-frame points: crop and lane cores, else 0."""
+        r, m = self.rows, self.margin
+        x, y = xy[:, 0], xy[:, 1]
+        s, half, n = r.lane_spacing, 0.5 * r.crop_width, r.rows_each_side
+        with np.errstate(invalid="ignore"):
+            ahead = (x >= 0.0) & (x <= r.extent)
+            k = np.rint(y / s)
+            d = np.abs(y - k * s)
+            crop = ahead & (d <= half - m) & (np.abs(k) <= n)
+            lane = ahead & (d >= half + m) & (np.abs(y) < n * s - half - m)
+        out = np.zeros(x.shape, dtype=np.uint8)
+        out[lane] = LANE
+        out[crop] = CROP
+        return out
+
+
+def core_labeller(labeller: GroundLabeller, margin: float) -> GroundLabeller:
+    """Return a labeller of the cores of crop and lane, `margin` m from their edges (for scoring).
+
+    Straight rows are narrowed analytically and a raster is eroded across its rows (its
+    edge cells count as background); other labellers are returned as they are.
+    """
+    if margin <= 0:
+        return fast_labeller(labeller)
+    if isinstance(labeller, StraightRows):
+        return CoreRows(labeller, margin)
+    if isinstance(labeller, RasterLabeller):
+        cells = max(1, round(margin / labeller.resolution))
+        kernel = np.ones((2 * cells + 1, 1), np.uint8)  # across the rows: the grid's y
+        grid = np.zeros_like(labeller.grid)
+        for k in (CROP, LANE):
+            core = cv2.erode((labeller.grid == k).astype(np.uint8), kernel, borderValue=0)
+            grid[core > 0] = k
+        return RasterLabeller(grid, labeller.y0, labeller.resolution, labeller.yaw)
+    return labeller
+
+
 def candidate_labels(
     points: F64, T_ground_level: Rigid, labeller: GroundLabeller, lateral: F64, heading: F64
 ) -> Labels:
@@ -123,7 +169,8 @@ def candidate_labels(
     oy = t[1] + math.cos(theta) * lateral[:, None]
     # float32 suffices for the coarse grid (the ground origin is near the base) and halves
     # the work; other labellers get the float64 points the protocol promises.
-    dtype = np.float32 if isinstance(labeller, StraightRows | RasterLabeller) else np.float64
+    fast = StraightRows | RasterLabeller | CoreRows
+    dtype = np.float32 if isinstance(labeller, fast) else np.float64
     xy = np.empty((len(lateral), len(points), 2), dtype=dtype)
     xy[..., 0] = c * px - s * py + ox
     xy[..., 1] = s * px + c * py + oy
@@ -134,16 +181,16 @@ def candidate_labels(
 def agreement(labels: Labels, evidence: F32) -> F64:
     """Return the agreement (M,) of candidate labels (M, N) with evidence (N,) in [0, 1].
 
-    NaN where a candidate labels no crop or no lane.
+    The mean over the N pixels of the log-likelihood ratio, in bits, of each pixel's evidence
+    under its label against a label that ignores the image: log2(2 e) for crop, log2(2 (1 - e))
+    for lane, 0 for background (e clipped to [0.02, 0.98]). 0 means no better than chance,
+    1 bit is the most a pixel can add. A sum over a fixed pixel set, not a ratio over each
+    candidate's own labelled pixels: a candidate cannot gain by labelling fewer pixels.
     """
+    e = np.clip(evidence.astype(np.float32), np.float32(_CLIP), np.float32(1 - _CLIP))
+    w_crop = np.log2(2 * e)
+    w_lane = np.log2(2 * (1 - e))
     crop = (labels == CROP).astype(np.float32)
     lane = (labels == LANE).astype(np.float32)
-    e = evidence.astype(np.float32)
-    n_crop, n_lane = crop.sum(axis=1), lane.sum(axis=1)
-    e_crop, e_lane = crop @ e, lane @ e
-    with np.errstate(divide="ignore", invalid="ignore"):
-        iou_crop = e_crop / (n_crop + e_lane)
-        iou_lane = (n_lane - e_lane) / (n_lane + n_crop - e_crop)
-        out = 0.5 * (iou_crop + iou_lane)
-    out[(n_crop == 0) | (n_lane == 0)] = np.nan
+    out = (crop @ w_crop + lane @ w_lane) / max(1, labels.shape[1])
     return np.asarray(out, dtype=np.float64)

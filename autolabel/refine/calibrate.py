@@ -1,0 +1,342 @@
+"""Camera-mount calibration: the mount correction that best fits many frames' crop evidence.
+
+Each frame keeps its recorded pose; only the mount changes, and the same change applies to
+every frame, so zero-mean pose noise averages out while a mount error does not. The search
+is a coordinate descent over roll, pitch, yaw and height (and, when asked, the lateral mount
+offset, which a single frame cannot tell from a row offset): seven values per parameter a
+round, the step halving every round, a parabola through the best and its neighbours. The
+evidence is fitted on each frame's confident interior (pixels labelled alike over the core
+of the search box) and fitted again around the corrected mount before a second descent.
+The uncertainty is a jackknife over four groups of frames.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autolabel.errors import RefineError
+from autolabel.field.ground import CROP, LANE, GroundLabeller
+from autolabel.refine.agreement import SampleGrid, agreement, core_labeller, fast_labeller
+from autolabel.refine.cues import F32, Cue, evidence
+from autolabel.refine.search import INTERIOR, MIN_PIXELS, MIN_SEPARATION
+from autolabel.transform import Rigid, camera_mount
+
+F64 = NDArray[np.float64]
+
+PARAMS = ("roll", "pitch", "yaw", "z", "y")
+"""Mount corrections: REP 103 angles of the camera body (rad) and its base-frame z, y (m)."""
+BOX = (math.radians(3.0), math.radians(3.0), math.radians(3.0), 0.10, 0.10)
+"""Default half-widths of the search per parameter."""
+PROBE = (math.radians(1.0), math.radians(1.0), math.radians(1.0), 0.05, 0.05)
+"""Steps at which a usable optimum must lose agreement (else it is flat)."""
+MIN_DROP = 0.001
+"""Agreement a parameter must lose at +-PROBE from the optimum."""
+MIN_FRAMES = 5
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationFrame:
+    """One frame for calibration: its coarse image and its ground at the recorded pose."""
+
+    image: NDArray[np.uint8]
+    """(h, w, 3) coarse BGR image (`SampleGrid.coarse`)."""
+    tilt: Rigid
+    """The measured attitude (the level base frame from the base; identity if level)."""
+    T_ground_level: Rigid
+    """The planar base pose in the labeller's ground frame."""
+    labeller: GroundLabeller
+    plant_mask: F32 | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Calibration:
+    """A mount correction and how much the evidence supports it."""
+
+    delta: tuple[float, ...]
+    """Correction per `PARAMS` (rad, rad, rad, m, m); 0 for fixed ones."""
+    uncertainty: tuple[float, ...]
+    """Jackknife standard error per `PARAMS` (0 for fixed ones)."""
+    score_before: float
+    score_after: float
+    used: tuple[int, ...]
+    """Indices of the frames whose evidence separated the classes."""
+
+
+def corrected_mount(
+    xyz: Sequence[float], rpy: Sequence[float], delta: Sequence[float] | F64
+) -> Rigid:
+    """Return `T_base_camera` of a mount (m, rad) with a correction per `PARAMS`."""
+    dr, dp, dy, dz, dl = delta
+    return camera_mount([xyz[0], xyz[1] + dl, xyz[2] + dz], [rpy[0] + dr, rpy[1] + dp, rpy[2] + dy])
+
+
+class _Problem:
+    """The frames' rays, labelled pixels and evidence, scored for candidate mounts."""
+
+    def __init__(
+        self,
+        grid: SampleGrid,
+        frames: Sequence[CalibrationFrame],
+        mount: Callable[[F64], Rigid],
+        box: Sequence[float],
+        free: Sequence[bool],
+        cue: Cue,
+        margin: float = 0.0,
+    ) -> None:
+        self.grid, self.frames, self.mount, self.box, self.free = grid, frames, mount, box, free
+        self.cue = cue
+        self.margin = margin
+        # Score only the cores of crop and lane: the labelled crop width is a convention the
+        # plants need not fill, and scoring the edges biases height by centimetres.
+        self.labellers = [core_labeller(f.labeller, margin) for f in frames]
+        self.pixels: list[NDArray[np.intp]] = []
+        self.rays: list[F64] = []
+        # A fixed support: the pixels every mount of the box's core labels. Scored over
+        # each candidate's own labelled pixels, a mount could gain by moving the look-ahead
+        # or the near edge over pixels that happen to agree.
+        corners = self._corners(INTERIOR, np.zeros(5))
+        for k, f in enumerate(frames):
+            full = fast_labeller(f.labeller)
+            labels = self._labels(k, grid.rays, grid.index, corners, full)
+            keep = (labels > 0).all(axis=0)
+            self.pixels.append(grid.index[keep])
+            self.rays.append(grid.rays[keep])
+        self.evidence: list[F32 | None] = [None] * len(frames)
+        self.separation = np.zeros(len(frames))
+
+    def _corners(self, scale: float, centre: F64) -> list[F64]:
+        out = [centre.copy()]
+        for i, (b, f) in enumerate(zip(self.box, self.free, strict=True)):
+            if f:
+                for sign in (-1.0, 1.0):
+                    d = centre.copy()
+                    d[i] += sign * scale * b
+                    out.append(d)
+        return out
+
+    def _labels(
+        self,
+        k: int,
+        rays: F64,
+        _pixels: NDArray[np.intp],
+        deltas: Sequence[F64],
+        labeller: GroundLabeller | None = None,
+    ) -> NDArray[np.uint8]:
+        """Return (M, N) labels of frame k's rays under M mount corrections (core labels)."""
+        f = self.frames[k]
+        xy = np.empty((len(deltas), len(rays), 2), dtype=np.float32)
+        for m, d in enumerate(deltas):
+            T = f.T_ground_level @ f.tilt @ self.mount(d)
+            dirs = rays @ T.rotation.T
+            o = T.translation
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lam = np.where(dirs[:, 2] < -1e-9, -o[2] / dirs[:, 2], np.nan)
+            xy[m] = o[:2] + lam[:, None] * dirs[:, :2]
+        labeller = labeller or self.labellers[k]
+        labels = labeller.label(xy.reshape(-1, 2))  # type: ignore[arg-type]
+        return np.asarray(labels, dtype=np.uint8).reshape(len(deltas), len(rays))
+
+    def fit_evidence(self, centre: F64) -> None:
+        """Fit every frame's evidence on its interior around a mount correction."""
+        corners = self._corners(INTERIOR, centre)
+        shape = self.grid.shape
+        for k, f in enumerate(self.frames):
+            labels = self._labels(k, self.rays[k], self.pixels[k], corners)
+            crop, lane = np.zeros(shape[0] * shape[1], bool), np.zeros(shape[0] * shape[1], bool)
+            crop[self.pixels[k]] = (labels == CROP).all(axis=0)
+            lane[self.pixels[k]] = (labels == LANE).all(axis=0)
+            if min(crop.sum(), lane.sum()) < MIN_PIXELS:
+                self.evidence[k], self.separation[k] = None, 0.0
+                continue
+            # No smoothing: blurring the image spreads far crop over more ground than near
+            # crop and biases pitch and height (by 2 deg on the demo), while many frames
+            # already smooth the agreement that one frame's search needs smoothed.
+            crop_, lane_ = crop.reshape(shape), lane.reshape(shape)
+            ev = evidence(f.image, self.cue, crop_, lane_, f.plant_mask, smooth=0.0)
+            self.evidence[k] = ev.score.reshape(-1)[self.pixels[k]]
+            self.separation[k] = ev.separation
+
+    def usable(self) -> list[int]:
+        return [
+            k
+            for k, e in enumerate(self.evidence)
+            if e is not None and self.separation[k] >= MIN_SEPARATION
+        ]
+
+    def frame_scores(self, deltas: Sequence[F64], frames: Sequence[int]) -> F64:
+        """Return (F, M) agreements of each of `frames` under each mount correction."""
+        out = np.zeros((len(frames), len(deltas)))
+        for row, k in enumerate(frames):
+            e = self.evidence[k]
+            assert e is not None
+            out[row] = agreement(self._labels(k, self.rays[k], self.pixels[k], deltas), e)
+        return out
+
+    def scores(self, deltas: Sequence[F64], frames: Sequence[int]) -> F64:
+        """Return the mean agreement over `frames` of each mount correction."""
+        return np.asarray(self.frame_scores(deltas, frames).mean(axis=0), dtype=np.float64)
+
+    def climb(
+        self, start: F64, frames: Sequence[int], scale: float, rounds: int
+    ) -> tuple[F64, list[F64]]:
+        """Return the correction a trust-region quadratic climb from `start` reaches.
+
+        Each round scores a central composite design of half-widths `scale * box` around
+        the current correction, fits a quadratic to the mean agreement, moves to its
+        maximum within the design (or to the best design point), and halves the scale.
+        Also returns the last round's design points' per-frame scores' argmaxes for the
+        jackknife: the quadratic maximum with each group of frames left out.
+        """
+        x = start.copy()
+        free = np.flatnonzero(self.free)
+        jack: list[F64] = []
+        for r in range(rounds):
+            h = scale * np.asarray(self.box)[free]
+            unit = _design(len(free))
+            cands = [_place(x, free, u * h) for u in unit]
+            per_frame = self.frame_scores(cands, frames)
+            total = per_frame.mean(axis=0)
+            x = _place(x, free, h * _quadratic_max(unit, total))
+            if r == rounds - 1:
+                for g in range(4):
+                    keep = [i for i in range(len(frames)) if i % 4 != g]
+                    if keep:
+                        best = _quadratic_max(unit, per_frame[keep].mean(axis=0))
+                        jack.append(_place(x, free, h * best))
+            scale *= 0.5
+        box = np.asarray(self.box)
+        return np.clip(x, -box, box), jack
+
+
+def _design(p: int) -> F64:
+    """Return a central composite design in p dimensions: centre, axes at +-1, corners at +-0.6."""
+    points = [np.zeros(p)]
+    for i in range(p):
+        for sign in (-1.0, 1.0):
+            e = np.zeros(p)
+            e[i] = sign
+            points.append(e)
+    corners = np.array(np.meshgrid(*[[-0.6, 0.6]] * p)).reshape(p, -1).T
+    return np.vstack([np.array(points), corners])
+
+
+def _place(x: F64, free: NDArray[np.intp], step: F64) -> F64:
+    """Return `x` with `step` added to its free parameters."""
+    y = x.copy()
+    y[free] += step
+    return y
+
+
+def _quadratic_max(unit: F64, scores: F64) -> F64:
+    """Return the maximum, within the design's cube, of a quadratic fitted to the scores."""
+    p = unit.shape[1]
+    iu = np.triu_indices(p)
+    quad = unit[:, iu[0]] * unit[:, iu[1]]
+    design = np.hstack([np.ones((len(unit), 1)), unit, quad])
+    coef = np.asarray(np.linalg.lstsq(design, scores, rcond=None)[0], dtype=np.float64)
+    g = coef[1 : 1 + p]
+    h = np.zeros((p, p))
+    h[iu] = coef[1 + p :]
+    hess = h + h.T  # d2/dx2 of sum_ij h_ij x_i x_j (i <= j)
+    best = unit[int(np.argmax(scores))]
+    if np.all(np.linalg.eigvalsh(hess) < 0):
+        peak = np.asarray(np.linalg.solve(hess, -g), dtype=np.float64)
+        if np.all(np.abs(peak) <= 1.0):
+            return np.asarray(peak, dtype=np.float64)
+        edge = np.asarray(np.clip(peak, -1.0, 1.0), dtype=np.float64)
+        return edge if _score(coef, p, edge) > scores.max() else np.asarray(best, np.float64)
+    return np.asarray(best, dtype=np.float64)
+
+
+def _score(coef: F64, p: int, x: F64) -> float:
+    """Return the fitted quadratic at x."""
+    iu = np.triu_indices(p)
+    return float(coef[0] + coef[1 : 1 + p] @ x + coef[1 + p :] @ (x[iu[0]] * x[iu[1]]))
+
+
+def calibrate_mount(
+    grid: SampleGrid,
+    frames: Sequence[CalibrationFrame],
+    xyz: Sequence[float],
+    rpy: Sequence[float],
+    cue: Cue,
+    *,
+    lateral: bool = False,
+    margin: float = 0.15,
+    box: Sequence[float] = BOX,
+    min_frames: int = MIN_FRAMES,
+    advance: Callable[[int], None] | None = None,
+) -> Calibration:
+    """Return the mount correction that best fits the frames' evidence.
+
+    Args:
+        grid: The camera's sample grid.
+        frames: The frames, at their recorded poses.
+        xyz: The mount's position in the base frame, m.
+        rpy: Its REP 103 roll, pitch, yaw, rad.
+        cue: Which evidence.
+        lateral: Also fit the lateral mount offset (else it stays fixed).
+        margin: Score only crop and lane this far (m) from their edges.
+        box: Half-widths of the search per `PARAMS`.
+        min_frames: Frames whose evidence separates the classes that a calibration needs.
+        advance: Progress callback: one unit per step of ten.
+
+    Raises:
+        RefineError: when too few frames show the crop, or the optimum is flat.
+    """
+    step = advance or (lambda n: None)
+    free = (True, True, True, True, lateral)
+    mount = lambda d: corrected_mount(xyz, rpy, d)  # noqa: E731
+    problem = _Problem(grid, frames, mount, box, free, cue, margin)
+    x = np.zeros(5)
+    problem.fit_evidence(x)
+    step(1)
+    used = problem.usable()
+    if len(used) < min_frames:
+        raise RefineError(
+            f"only {len(used)} of {len(frames)} frames show crop and lane apart with cue "
+            f"{cue} (need {min_frames}); give more frames, frames with vegetation, or another "
+            "--cue"
+        )
+    x, _ = problem.climb(x, used, 0.5, 5)
+    step(4)
+    problem.fit_evidence(x)
+    used = [k for k in used if k in problem.usable()] or problem.usable()
+    x, jack = problem.climb(x, used, 1 / 16, 2)
+    step(4)
+    before, after = problem.scores([np.zeros(5), x], used)
+    _check_flat(problem, x, used, free)
+    step(2)
+    e = np.array(jack)
+    se = np.sqrt(0.75 * ((e - e.mean(axis=0)) ** 2).sum(axis=0))
+    return Calibration(
+        tuple(map(float, x)), tuple(map(float, se)), float(before), float(after), tuple(used)
+    )
+
+
+def _with(x: F64, i: int, v: float) -> F64:
+    y = x.copy()
+    y[i] = v
+    return y
+
+
+def _check_flat(problem: _Problem, x: F64, used: Sequence[int], free: Sequence[bool]) -> None:
+    """Refuse an optimum the agreement hardly prefers in some free parameter."""
+    at = float(problem.scores([x], used)[0])
+    for i, (p, f) in enumerate(zip(PROBE, free, strict=True)):
+        if not f:
+            continue
+        lo, hi = problem.scores([_with(x, i, x[i] - p), _with(x, i, x[i] + p)], used)
+        drop = at - 0.5 * (lo + hi)
+        if drop < MIN_DROP:
+            unit = f"{math.degrees(p):g} deg" if i < 3 else f"{p * 100:g} cm"
+            raise RefineError(
+                f"flat optimum: the agreement changes by only {drop:.4f} with {PARAMS[i]} "
+                f"+-{unit}; the frames cannot fix it (use frames with clear rows, or keep "
+                "the measured mount)"
+            )

@@ -1,0 +1,220 @@
+"""The calibrate stage: the camera mount that best fits a dataset's crop, and applying it.
+
+`calibrate_dataset` samples posed frames spread over the drive (one drawn at random, seeded,
+from each of N equal stretches), reads their images and grounds the way the project stage
+labels them (its geometry and attitude when it ran), and runs `autolabel.refine.calibrate`.
+It writes `calibration.json` and `calibration.toml` (a `[camera]` rig snippet) atomically.
+`--apply` records the corrected mount in dataset.json's `camera` (the measured one stays in
+`camera.measured`), so later project and views runs use it; stages that ran with the old
+mount are marked incomplete and refuse to resume until re-run with `--overwrite`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autolabel.dataset import FRAMES, Dataset, FramePoses, read_png, write_bytes, write_json
+from autolabel.errors import RefineError
+from autolabel.field.fieldmap import DEFAULT_WINDOW
+from autolabel.label.draw import to_bgr8
+from autolabel.refine.agreement import SampleGrid
+from autolabel.refine.calibrate import PARAMS, CalibrationFrame, calibrate_mount
+from autolabel.refine.cues import Cue
+from autolabel.stages.runtime import Pose, check_sizes, dataset_camera, dataset_field, ground_for
+from autolabel.transform import Rigid
+
+STAGE = "calibrate"
+STALE = ("project", "views", "preview")
+"""Stages whose outputs depend on the camera mount."""
+OUTPUT = "calibration.json"
+CALIBRATION_SAMPLES = 8000
+"""Coarse pixels per frame: fewer than one frame's search needs, as many frames add up."""
+
+
+def sample_frames(posed: np.ndarray, n: int | None, seed: int) -> list[int]:
+    """Return row indices of up to `n` posed frames, one at random from each of n stretches."""
+    rows = np.flatnonzero(posed)
+    if n is None or n >= len(rows):
+        return [int(i) for i in rows]
+    rng = np.random.default_rng(seed)
+    edges = np.linspace(0, len(rows), n + 1).astype(int)
+    return [int(rows[rng.integers(a, b)]) for a, b in itertools.pairwise(edges)]
+
+
+def _ground_params(ds: Dataset, field: Path | None) -> tuple[Path, dict[str, Any]]:
+    """Return the field map and the ground parameters the project stage labels with."""
+    projected = ds.stage_params("project")
+    fieldmap_stage = ds.stage_params("fieldmap")
+    stored = fieldmap_stage.get("field") or projected.get("field")
+    path = field.resolve() if field else ds.stored_path(stored)
+    if path is None:
+        raise RefineError(
+            f"{ds.root}: no field map; give --field FIELD.geojson (or a centreline survey), "
+            "or run 'autolabel fieldmap ... --dataset' first"
+        )
+    rig_field = (ds.manifest().get("rig") or {}).get("field") or {}
+    params = {
+        "geometry": projected.get("geometry", "local"),
+        "extent_m": float(projected.get("extent_m", rig_field.get("extent_m", 5.0))),
+        "attitude": bool(projected.get("attitude", False)),
+        "window_m": float(
+            projected.get("window_m", fieldmap_stage.get("window_m", DEFAULT_WINDOW))
+        ),
+    }
+    return path, params
+
+
+def calibrate_dataset(
+    dataset: str | Path,
+    *,
+    cue: Cue | None = None,
+    frames: int | None = 200,
+    seed: int = 0,
+    lateral: bool = False,
+    field: str | Path | None = None,
+    apply: bool = False,
+    output: str | Path | None = None,
+    advance: Callable[[int], None] | None = None,
+) -> dict[str, Any]:
+    """Estimate the camera-mount correction of a dataset from its frames' crop evidence.
+
+    Args:
+        dataset: The dataset folder (extracted, with a field map).
+        cue: The crop evidence (default: learned colours).
+        frames: Frames to use, spread over the drive (None: all posed frames).
+        seed: Seed of the frame sampling (recorded).
+        lateral: Also fit the lateral mount offset.
+        field: Field map (default: the fieldmap stage's, else the project stage's).
+        apply: Record the corrected mount in dataset.json and mark mount-dependent stages stale.
+        output: Where to write calibration.json (default: in the dataset).
+        advance: Progress callback: one unit per frame read, then ten for the search.
+
+    Returns:
+        The calibration record (what calibration.json holds).
+
+    Raises:
+        RefineError: too few frames with separable crop and lane, or a flat optimum.
+    """
+    cue = cue or Cue()
+    step = advance or (lambda n: None)
+    ds = Dataset(dataset)
+    manifest = ds.manifest()
+    camera, _, entry = dataset_camera(ds)
+    xyz = [float(a) for a in entry["xyz"]]
+    rpy = [math.radians(float(a)) for a in entry["rpy_deg"]]
+    path, params = _ground_params(ds, Path(field) if field else None)
+    fmap = dataset_field(manifest, path, str(ds.manifest_path))
+    table = ds.read(FRAMES)
+    check_sizes(table, camera, RefineError)
+    poses = FramePoses.of(table)
+    rows = sample_frames(poses.posed, frames, seed)
+    grid = SampleGrid.of(camera, CALIBRATION_SAMPLES)
+    images = table.column("image_path").to_pylist()
+    keys = [
+        f"{r}/{f}"
+        for r, f in zip(
+            table.column("recording").to_pylist(), table.column("frame_id").to_pylist(), strict=True
+        )
+    ]
+    level = {**params, "attitude": False}
+    items = []
+    for i in rows:
+        pose = Pose(poses.x[i], poses.y[i], poses.yaw[i], poses.roll[i], poses.pitch[i])
+        ground = ground_for(fmap, pose, level)
+        tilt = Rigid.from_xyz_rpy([0, 0, 0], [pose.roll, pose.pitch, 0.0])
+        plant = None
+        if cue.masks is not None:
+            full = cue.mask_image(keys[i].split("/")[-1], (camera.width, camera.height))
+            plant = grid.coarse_float(full)
+        image = grid.coarse(to_bgr8(read_png(ds.path(images[i]))))
+        items.append(
+            CalibrationFrame(
+                image,
+                tilt if params["attitude"] else Rigid(),
+                ground.T_ground_base,
+                ground.labeller,
+                plant,
+            )
+        )
+        step(1)
+    result = calibrate_mount(grid, items, xyz, rpy, cue, lateral=lateral, advance=step)
+    d = result.delta
+    new_xyz = [xyz[0], xyz[1] + d[4], xyz[2] + d[3]]
+    new_rpy = [math.degrees(a + b) for a, b in zip(rpy, d[:3], strict=True)]
+    record = {
+        "camera": {"xyz": _r(new_xyz, 5), "rpy_deg": _r(new_rpy, 4)},
+        "measured": {"xyz": _r(xyz, 5), "rpy_deg": _r([math.degrees(a) for a in rpy], 4)},
+        "delta": _named(d),
+        "uncertainty": _named(result.uncertainty),
+        "score_before": round(result.score_before, 5),
+        "score_after": round(result.score_after, 5),
+        "frames": [keys[rows[k]] for k in result.used],
+        "frames_sampled": len(rows),
+        "seed": seed,
+        "cue": str(cue),
+        "lateral_fitted": lateral,
+        "geometry": params["geometry"],
+        "attitude": params["attitude"],
+    }
+    out = Path(output) if output else ds.path(OUTPUT)
+    write_json(out, record)
+    write_bytes(out.with_suffix(".toml"), rig_snippet(record).encode())
+    if apply:
+        apply_calibration(ds, record, out)
+    return record
+
+
+def _r(v: list[float], nd: int) -> list[float]:
+    return [round(float(a), nd) for a in v]
+
+
+def _named(v: tuple[float, ...]) -> dict[str, float]:
+    """Return a correction per PARAMS with units in the names (degrees for angles)."""
+    out = {f"{p}_deg": round(math.degrees(a), 4) for p, a in zip(PARAMS[:3], v[:3], strict=True)}
+    out["z_m"], out["y_m"] = round(v[3], 5), round(v[4], 5)
+    return out
+
+
+def rig_snippet(record: dict[str, Any]) -> str:
+    """Return the `[camera]` rig lines of a calibration record."""
+    cam = record["camera"]
+
+    def vec(v: list[float]) -> str:
+        return "[" + ", ".join(f"{a:.6g}" for a in v) + "]"
+
+    u = record["uncertainty"]
+    return (
+        f"# autolabel calibrate ({record['cue']}, {len(record['frames'])} frames): agreement "
+        f"{record['score_before']:.4f} -> {record['score_after']:.4f}\n"
+        f"# +- roll {u['roll_deg']:.3f}, pitch {u['pitch_deg']:.3f}, yaw {u['yaw_deg']:.3f} deg, "
+        f"z {u['z_m'] * 100:.2f} cm\n"
+        f"[camera]\nxyz = {vec(cam['xyz'])}\nrpy_deg = {vec(cam['rpy_deg'])}\n"
+    )
+
+
+def apply_calibration(ds: Dataset, record: dict[str, Any], path: Path) -> None:
+    """Record a calibrated mount in dataset.json and mark the stages that used the old one."""
+    manifest = ds.manifest()
+    camera = dict(manifest["camera"])
+    measured = camera.get("measured") or {"xyz": camera["xyz"], "rpy_deg": camera["rpy_deg"]}
+    camera.update(record["camera"])
+    camera["measured"] = measured
+    camera["calibration"] = {
+        "file": ds.store_path(path),
+        "delta": record["delta"],
+        "score_before": record["score_before"],
+        "score_after": record["score_after"],
+    }
+    stages = manifest.get("stages", {})
+    for name in STALE:
+        if name in stages:
+            stages[name] = {**stages[name], "complete": False, "stale": "camera mount calibrated"}
+    calibrate = {"params": {"file": ds.store_path(path)}, "complete": True}
+    stages[STAGE] = calibrate
+    ds.update_manifest(camera=camera, stages=stages)
