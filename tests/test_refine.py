@@ -51,13 +51,17 @@ def test_cue_parse(tmp_path):
         Cue.parse(f"masks:{tmp_path}").mask_image("f1", (8, 8))
 
 
-def test_agreement_is_one_for_matching_evidence_and_nan_without_crop():
-    labels = np.array([[1, 1, 2, 2, 0], [2, 2, 1, 1, 0], [2, 2, 2, 2, 0]], np.uint8)
+def test_agreement_is_a_log_likelihood_ratio_in_bits_over_a_fixed_support():
+    labels = np.array(
+        [[1, 1, 2, 2, 0], [2, 2, 1, 1, 0], [0, 0, 0, 0, 0], [1, 1, 0, 0, 0]], np.uint8
+    )
     e = np.array([1, 1, 0, 0, 1], np.float32)
     score = agreement(labels, e)
-    assert score[0] == pytest.approx(1.0)
-    assert score[1] == pytest.approx(0.0)
-    assert np.isnan(score[2])
+    best = 4 * np.log2(2 * 0.98) / 5  # evidence is clipped to [0.02, 0.98]
+    assert score[0] == pytest.approx(best)
+    assert score[1] == pytest.approx(4 * np.log2(2 * 0.02) / 5)
+    assert score[2] == 0.0  # labels that say nothing are as good as chance
+    assert score[3] == pytest.approx(best / 2)  # fewer labelled pixels earn less, not more
 
 
 def test_candidate_labels_match_the_projected_mask_of_the_corrected_pose():

@@ -19,6 +19,7 @@ def main() -> None:
 
 
 # Commands register here, one module each.
+from autolabel.cli.calibrate import calibrate  # noqa: E402
 from autolabel.cli.camera import camera  # noqa: E402
 from autolabel.cli.demo import demo  # noqa: E402
 from autolabel.cli.extract import extract_command, info  # noqa: E402
@@ -28,6 +29,7 @@ from autolabel.cli.project import project  # noqa: E402
 from autolabel.cli.run import run_command  # noqa: E402
 from autolabel.cli.views import views  # noqa: E402
 
+main.add_command(calibrate)
 main.add_command(camera)
 main.add_command(demo)
 main.add_command(extract_command)

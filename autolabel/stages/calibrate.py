@@ -33,7 +33,7 @@ STAGE = "calibrate"
 STALE = ("project", "views", "preview")
 """Stages whose outputs depend on the camera mount."""
 OUTPUT = "calibration.json"
-CALIBRATION_SAMPLES = 8000
+CALIBRATION_SAMPLES = 20000
 """Coarse pixels per frame: fewer than one frame's search needs, as many frames add up."""
 
 

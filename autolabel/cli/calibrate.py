@@ -1,0 +1,105 @@
+"""`autolabel calibrate`: the camera mount that best fits a dataset's crop (docs/refine.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from autolabel.cli.common import frame_total, progress, quiet_option, say
+from autolabel.refine.cues import Cue
+from autolabel.stages.calibrate import calibrate_dataset, rig_snippet
+
+
+@click.command()
+@click.argument("dataset", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option(
+    "--cue",
+    default="learned",
+    show_default=True,
+    metavar="learned|exg|exgr|cive|straw|masks:DIR",
+    help="The crop evidence (masks:DIR reads plant masks DIR/<frame_id>.png).",
+)
+@click.option(
+    "--frames",
+    type=click.IntRange(min=1),
+    default=200,
+    show_default=True,
+    help="Frames to use, one drawn from each of as many stretches of the drive.",
+)
+@click.option("--all-frames", is_flag=True, help="Use every posed frame.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the frame draw.")
+@click.option(
+    "--lateral", is_flag=True, help="Also fit the lateral mount offset (else it stays fixed)."
+)
+@click.option(
+    "--field",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="Field map GeoJSON or centreline survey (default: the fieldmap stage's).",
+)
+@click.option(
+    "--apply",
+    is_flag=True,
+    help="Record the corrected mount in dataset.json; project and views must then re-run.",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="calibration.json to write (default: DATASET/calibration.json; .toml beside it).",
+)
+@quiet_option
+def calibrate(
+    dataset: Path,
+    cue: str,
+    frames: int,
+    all_frames: bool,
+    seed: int,
+    lateral: bool,
+    field: Path | None,
+    apply: bool,
+    output: Path | None,
+    quiet: bool,
+) -> None:
+    """Estimate the camera mount's roll, pitch, yaw and height from the crop in the frames.
+
+    Writes calibration.json (the corrected mount, the change, its uncertainty, the
+    agreement before and after) and a [camera] rig snippet beside it.
+    """
+    n = None if all_frames else frames
+    total = frame_total(dataset)
+    if total is not None and n is not None:
+        total = min(total, n)
+    with progress(
+        None if total is None else total + 10, "calibrate", quiet, unit="step"
+    ) as advance:
+        record = calibrate_dataset(
+            dataset,
+            cue=Cue.parse(cue),
+            frames=n,
+            seed=seed,
+            lateral=lateral,
+            field=field,
+            apply=apply,
+            output=output,
+            advance=advance,
+        )
+    d, u = record["delta"], record["uncertainty"]
+    say(
+        quiet,
+        f"calibrate: {len(record['frames'])} frames, agreement {record['score_before']:.4f} -> "
+        f"{record['score_after']:.4f} bits/pixel; change roll {d['roll_deg']:+.3f} "
+        f"(+-{u['roll_deg']:.3f}), pitch {d['pitch_deg']:+.3f} (+-{u['pitch_deg']:.3f}), "
+        f"yaw {d['yaw_deg']:+.3f} (+-{u['yaw_deg']:.3f}) deg, z {d['z_m'] * 100:+.2f} "
+        f"(+-{u['z_m'] * 100:.2f}) cm",
+    )
+    if not quiet:
+        click.echo(rig_snippet(record), nl=False)
+    if apply:
+        say(
+            quiet,
+            "calibrate: applied; re-run 'autolabel project' and 'autolabel views' with "
+            "--overwrite to label with the corrected mount",
+        )

@@ -1,0 +1,109 @@
+import json
+import math
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from autolabel.cli import main
+from autolabel.dataset import FRAMES, Dataset
+from autolabel.synth.record import SynthConfig, write_synthetic
+from autolabel.synth.scene import FieldScene
+from autolabel.synth.score import score
+
+PERTURB = {"roll": -1.0, "pitch": 1.5, "yaw": 1.0, "z": 0.05}
+
+
+def invoke(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    """A noise-free synthetic drive, extracted, mapped and projected with the true mount."""
+    tmp = tmp_path_factory.mktemp("calibrate")
+    config = SynthConfig(
+        frames=10,
+        fps=1.0,  # frames 0.5 m apart see different plants
+        width=480,
+        height=360,
+        position_noise=0.0,
+        heading_noise=0.0,
+        survey_noise=0.0,
+        camera_xyz=(0.3, 0.04, 1.0),
+        camera_rpy=(math.radians(0.5), math.radians(22.5), math.radians(-1.0)),
+        scene=FieldScene(rows=4),
+    )
+    rec = write_synthetic(tmp / "synthetic", config)
+    (tmp / "options.toml").write_text('[pipeline]\nstages = ["extract", "fieldmap", "project"]\n')
+    ds = tmp / "dataset"
+    options = ["--options", tmp / "options.toml", "-q", "-j", "1"]
+    result = invoke("run", rec.rig, rec.recording, "-o", ds, *options)
+    assert result.exit_code == 0, result.output
+    return rec, ds, config
+
+
+def perturbed(src, dst):
+    shutil.copytree(src, dst)
+    path = dst / "dataset.json"
+    m = json.loads(path.read_text())
+    cam = m["camera"]
+    cam["xyz"][2] += PERTURB["z"]
+    r, p, y = cam["rpy_deg"]
+    cam["rpy_deg"] = [r + PERTURB["roll"], p + PERTURB["pitch"], y + PERTURB["yaw"]]
+    path.write_text(json.dumps(m))
+    return dst
+
+
+def test_calibrate_recovers_a_perturbed_mount_and_apply_relabels(synthetic, tmp_path):
+    rec, src, config = synthetic
+    ds = perturbed(src, tmp_path / "ds")
+    result = invoke("calibrate", ds, "--apply", "--seed", "3")
+    assert result.exit_code == 0, result.output
+    assert "[camera]\nxyz = [" in result.output
+    record = json.loads((ds / "calibration.json").read_text())
+    assert set(record) >= {
+        "camera",
+        "delta",
+        "uncertainty",
+        "score_before",
+        "score_after",
+        "frames",
+    }
+    assert record["seed"] == 3
+    assert record["score_after"] > record["score_before"]
+    xyz, rpy = record["camera"]["xyz"], record["camera"]["rpy_deg"]
+    true_rpy = np.degrees(config.camera_rpy)
+    # Ten small frames leave pitch and height trading off along a ridge; the demo's 100
+    # frames recover them within 0.15 deg and 1 cm (benchmarks/bench_refine.py).
+    assert abs(xyz[2] - config.camera_xyz[2]) < 0.025
+    np.testing.assert_allclose(rpy, true_rpy, atol=0.5)
+    assert xyz[1] == pytest.approx(config.camera_xyz[1])  # the lateral offset stays fixed
+    assert (ds / "calibration.toml").read_text().count("[camera]") == 1
+
+    manifest = Dataset(ds).manifest()
+    assert manifest["camera"]["xyz"] == xyz
+    assert manifest["camera"]["measured"]["xyz"][2] == pytest.approx(1.05)
+    assert manifest["stages"]["project"]["complete"] is False
+    # The masks of the old mount are stale: project refuses to resume, --overwrite redoes them.
+    refused = invoke("project", ds, "-q")
+    assert refused.exit_code == 2
+    assert "camera.rpy_deg" in refused.output
+    assert invoke("project", ds, "-q", "--overwrite", "-j", "1").exit_code == 0
+    assert score(ds, rec.truth).mean_iou > 0.9  # 0.88 with the perturbed mount
+
+
+def test_calibrate_refuses_without_evidence(synthetic, tmp_path):
+    _, src, _ = synthetic
+    ds = tmp_path / "ds"
+    shutil.copytree(src, ds)
+    masks = tmp_path / "plants"
+    masks.mkdir()
+    for fid in Dataset(ds).read(FRAMES).column("frame_id").to_pylist():
+        cv2.imwrite(str(masks / f"{fid}.png"), np.zeros((360, 480), np.uint8))
+    result = invoke("calibrate", ds, "--cue", f"masks:{masks}")
+    assert result.exit_code == 2
+    assert "only 0 of 10 frames show crop and lane apart with cue masks:" in result.output
+    assert not (ds / "calibration.json").exists()
