@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,7 @@ from autolabel.cli.common import (
 )
 from autolabel.errors import ProjectError
 from autolabel.refine.cues import Cue
+from autolabel.refine.drive import DriveRefine
 from autolabel.refine.record import refine_summary
 from autolabel.refine.search import SearchBox
 from autolabel.stages.project import GEOMETRIES, project_dataset, project_image
@@ -97,6 +99,13 @@ def _flag(name: str) -> str:
     help="With --refine: search +- M metres and +- DEG degrees (default: one image 0.25 6; "
     "a dataset 3 sigma of each pose).",
 )
+@click.option(
+    "--refine-window",
+    type=click.FloatRange(min=0),
+    default=3.0,
+    show_default=True,
+    help="Dataset --refine: smooth the refined poses over this many seconds of the drive.",
+)
 @jobs_option
 @click.option(
     "--camera",
@@ -163,6 +172,14 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
             raise ProjectError(f"{given[0]} is for one image; TARGET {target} is a dataset")
         if options["overlay"]:
             raise ProjectError("--overlay takes no file name for a dataset (overlays/...)")
+        cue, box = _refine_options(options)
+        refine = None
+        if cue is not None:
+            refine = DriveRefine(cue=str(cue), window_s=options["refine_window"])
+            if box is not None:
+                refine = replace(
+                    refine, lateral_m=box.lateral, heading_deg=options["refine_range"][1]
+                )
         with progress(frame_total(target), "project", quiet, unit="frame") as advance:
             counts = project_dataset(
                 target,
@@ -174,12 +191,19 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 jobs=default_jobs(jobs),
                 advance=advance,
                 overwrite=options["overwrite"],
+                refine=refine,
             )
         say(
             quiet,
             f"project: {counts['projected']} masks written, {counts['reused']} up to date, "
             f"{counts['skipped_no_pose']} frames without a pose skipped -> {target / 'masks'}",
         )
+        if refine is not None:
+            say(
+                quiet,
+                f"refine: {counts['refined']} poses refined, {counts['refine_weak']} left as "
+                "recorded (weak evidence or an optimum at the edge of the search)",
+            )
         return
     for k in ("field", "attitude", "overwrite"):
         if options[k]:

@@ -24,6 +24,7 @@ from autolabel.dataset import (
     FRAMES,
     Dataset,
     FramePoses,
+    float_column,
     read_png,
     remove_temporaries,
     replace_columns,
@@ -39,8 +40,16 @@ from autolabel.field.io import check_track
 from autolabel.label.draw import tint, to_bgr8
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
 from autolabel.refine.cues import Cue
+from autolabel.refine.drive import (
+    DriveRefine,
+    RefineTask,
+    corrected,
+    init_worker,
+    run_worker,
+    smoothed_corrections,
+)
 from autolabel.refine.record import refine_record
-from autolabel.refine.search import SearchBox, refine_image
+from autolabel.refine.search import REFINED, PoseFit, SearchBox, refine_image
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
@@ -113,6 +122,7 @@ def project_dataset(
     jobs: int = 1,
     advance: Callable[[int], None] | None = None,
     overwrite: bool = False,
+    refine: DriveRefine | None = None,
 ) -> dict[str, Any]:
     """Write the mask of every posed frame of a dataset and widen its frames.parquet.
 
@@ -128,9 +138,12 @@ def project_dataset(
         jobs: Worker processes.
         advance: Progress callback, one unit per frame.
         overwrite: Redo every mask even when the stage ran with other parameters.
+        refine: Fit each pose's lateral offset and heading to its image first (docs/refine.md);
+            masks are made from the refined poses, both poses go into frames.parquet.
 
     Returns:
-        Counts: frames, projected, reused (up to date), skipped_no_pose; and the parameters.
+        Counts: frames, projected, reused (up to date), skipped_no_pose (and with `refine`,
+        refined and refine_weak); and the parameters.
 
     Raises:
         ProjectError: for a missing field map, bad parameters, a camera model whose size is
@@ -165,6 +178,8 @@ def project_dataset(
         "window_m": window,
         "camera": cam_entry,
     }
+    if refine is not None:
+        params["refine"] = refine.to_dict()
     params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
     fmap = dataset_field(manifest, field, str(ds.manifest_path))
     table = ds.read(FRAMES)
@@ -179,6 +194,11 @@ def project_dataset(
     recordings = table.column("recording").to_pylist()
     frame_ids = table.column("frame_id").to_pylist()
     images = table.column("image_path").to_pylist()
+    rp_columns = row_pose_columns(table, fmap, window)[0]
+    if refine is not None:
+        rp = fmap.row_pose(x, y, yaw, window=window)
+        fits = _refine_poses(ds, table, poses, rp, (camera, mount, fmap, params, refine), jobs)
+        x, y, yaw, refine_columns = _apply_refinement(table, poses, rp, fits, refine)
     tasks: list[Task] = []
     mask_paths: list[str | None] = [None] * table.num_rows
     for i in np.flatnonzero(posed):
@@ -193,7 +213,9 @@ def project_dataset(
     for index, fr in run_tasks(tasks, _run, _init, (camera, mount, fmap, params), jobs):
         fractions[index] = fr
         step(1)
-    columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0]
+    columns: dict[str, Any] = rp_columns
+    if refine is not None:
+        columns.update(refine_columns)
     columns["mask_path"] = pa.array(mask_paths, pa.string())
     for k, name in enumerate(FRACTION_COLUMNS):
         columns[name] = pa.array(fractions[:, k], pa.float64(), mask=~posed)
@@ -204,8 +226,71 @@ def project_dataset(
         "reused": sum(t.reuse for t in tasks),
         "skipped_no_pose": int((~posed).sum()),
     }
+    if refine is not None:
+        status = refine_columns["refine_status"].to_pylist()
+        counts["refined"] = status.count(REFINED)
+        counts["refine_weak"] = sum(s is not None and s != REFINED for s in status)
     ds.set_stage(STAGE, {"params": params, "complete": True, "counts": counts})
     return counts
+
+
+def _refine_poses(
+    ds: Dataset,
+    table: pa.Table,
+    poses: FramePoses,
+    rp: Any,
+    initargs: tuple[Any, ...],
+    jobs: int,
+) -> list[PoseFit | None]:
+    """Search every posed frame on the field map for its pose correction (in workers)."""
+    images = table.column("image_path").to_pylist()
+    frame_ids = table.column("frame_id").to_pylist()
+    std = float_column(table, "horizontal_std_m")
+    ok = poses.posed & np.isfinite(rp.lateral_offset)
+    tasks = [
+        RefineTask(
+            int(i),
+            ds.path(images[i]),
+            str(frame_ids[i]),
+            (poses.x[i], poses.y[i], poses.yaw[i], poses.roll[i], poses.pitch[i]),
+            float(std[i]),
+        )
+        for i in np.flatnonzero(ok)
+    ]
+    fits: list[PoseFit | None] = [None] * table.num_rows
+    for row, fit in run_tasks(tasks, run_worker, init_worker, initargs, jobs):
+        fits[row] = fit
+    return fits
+
+
+def _apply_refinement(
+    table: pa.Table, poses: FramePoses, rp: Any, fits: list[PoseFit | None], refine: DriveRefine
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], dict[str, Any]]:
+    """Return the refined x, y, yaw of every frame and the refine columns of frames.parquet."""
+    stamps = np.asarray(table.column("stamp_ns").fill_null(0).to_numpy(), dtype=np.int64)
+    t = (stamps - (stamps.min() if len(stamps) else 0)) * 1e-9
+    group = [str(r) for r in table.column("recording").to_pylist()]
+    weights = refine.weights(float_column(table, "horizontal_std_m"))
+    dy, dh = smoothed_corrections(
+        t, group, rp.lateral_offset, rp.heading_error, fits, refine.window_s, weights
+    )
+    x, y, yaw = poses.x.copy(), poses.y.copy(), poses.yaw.copy()
+    for i in np.flatnonzero(poses.posed):
+        x[i], y[i], yaw[i] = corrected(x[i], y[i], yaw[i], dy[i], dh[i])
+    has = np.array([f is not None for f in fits], dtype=bool)
+    columns = {
+        "refined_lateral_offset_m": pa.array(rp.lateral_offset + dy, pa.float64(), mask=~has),
+        "refined_heading_error_deg": pa.array(
+            np.degrees(rp.heading_error + dh), pa.float64(), mask=~has
+        ),
+        "refine_score": pa.array([f.score_after if f else None for f in fits], pa.float64()),
+        "refine_score_before": pa.array(
+            [f.score_before if f else None for f in fits], pa.float64()
+        ),
+        "refine_separation": pa.array([f.separation if f else None for f in fits], pa.float64()),
+        "refine_status": pa.array([f.status if f else None for f in fits], pa.string()),
+    }
+    return x, y, yaw, columns
 
 
 def project_image(

@@ -1,0 +1,206 @@
+"""Refining the poses of a whole drive: one search per frame, then smoothing along the drive.
+
+Each frame's search box is `sigmas` standard deviations of its pose: the lateral from the
+fix covariance (`horizontal_std_m`, else `lateral_std`) and the heading from `heading_std`.
+A refined pose (the recorded one plus its correction) is then smoothed along each recording
+by a weighted local parabola over `window` seconds of refined neighbours (a robot does not jump
+sideways between frames); frames whose evidence is weak keep their recorded pose.
+The per-frame work is the pure function `refine_frame`, run in worker processes by the stage.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from autolabel.camera.base import CameraModel
+from autolabel.errors import RefineError
+from autolabel.field.fieldmap import FieldMap
+from autolabel.refine.cues import Cue
+from autolabel.refine.search import REFINED, PoseFit, SearchBox, refine_image
+from autolabel.transform import Rigid
+
+F64 = NDArray[np.float64]
+
+LATERAL_STD = 0.03
+"""Lateral standard deviation (m) of a pose whose fixes carry no covariance."""
+HEADING_STD = math.radians(0.5)
+"""Heading standard deviation (rad) of a pose: receivers rarely report one per fix."""
+IMAGE_LATERAL_STD = 0.01
+"""Standard deviation (m) of one frame's lateral offset from its image (synthetic scenes)."""
+IMAGE_HEADING_STD = math.radians(0.45)
+"""Standard deviation (rad) of one frame's heading from its image (synthetic scenes)."""
+
+
+@dataclass(frozen=True, slots=True)
+class DriveRefine:
+    """How a drive's poses are refined; recorded in the project stage's parameters."""
+
+    cue: str = "learned"
+    lateral_std_m: float = LATERAL_STD
+    heading_std_deg: float = math.degrees(HEADING_STD)
+    sigmas: float = 3.0
+    window_s: float = 3.0
+    """Smoothing window along the drive, seconds (0: none)."""
+    lateral_m: float | None = None
+    """A fixed search half-width (m) instead of `sigmas` standard deviations."""
+    heading_deg: float | None = None
+    image_lateral_std_m: float = IMAGE_LATERAL_STD
+    image_heading_std_deg: float = math.degrees(IMAGE_HEADING_STD)
+
+    def weights(self, horizontal_std: F64) -> tuple[F64, float]:
+        """Return the inverse-variance weights of the image's lateral and heading estimates.
+
+        The refined pose is the recorded one plus weight x the image's correction: the
+        image wins where the recorded pose is less certain than one frame's image.
+        """
+        lat = np.where(np.isfinite(horizontal_std), horizontal_std, self.lateral_std_m)
+        wl = lat**2 / (lat**2 + self.image_lateral_std_m**2)
+        h, hi = self.heading_std_deg, self.image_heading_std_deg
+        return np.asarray(wl, dtype=np.float64), h**2 / (h**2 + hi**2)
+
+    def box(self, horizontal_std: float) -> SearchBox:
+        """Return the search box of a frame whose fix has `horizontal_std` m (NaN: unknown)."""
+        lat = self.lateral_std_m if not np.isfinite(horizontal_std) else float(horizontal_std)
+        a = self.lateral_m if self.lateral_m is not None else self.sigmas * max(lat, 0.005)
+        b = self.heading_deg if self.heading_deg is not None else self.sigmas * self.heading_std_deg
+        return SearchBox(a, math.radians(b))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the settings as the manifest records them."""
+        return asdict(self)
+
+
+class RefineTask(NamedTuple):
+    """One frame's refinement: its image, recorded pose (m, rad) and fix uncertainty."""
+
+    row: int
+    image: Path
+    frame_id: str
+    pose: tuple[float, float, float, float, float]
+    """x, y, yaw, roll, pitch in the dataset's local frame."""
+    horizontal_std: float
+
+
+def refine_frame(
+    camera: CameraModel,
+    mount: Rigid,
+    fmap: FieldMap,
+    params: dict[str, Any],
+    settings: DriveRefine,
+    task: RefineTask,
+) -> PoseFit:
+    """Return one frame's pose correction (a pure function of its image and pose)."""
+    x, y, yaw, roll, pitch = task.pose
+    ground = fmap.ground(
+        x,
+        y,
+        yaw,
+        geometry=params["geometry"],
+        extent=params["extent_m"],
+        window=params["window_m"],
+    )
+    tilt = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [roll, pitch, 0.0])
+    level = tilt @ mount if params["attitude"] else mount
+    image = cv2.imread(str(task.image), cv2.IMREAD_COLOR)
+    if image is None:
+        raise RefineError(f"{task.image}: cannot decode the frame; re-run 'autolabel extract'")
+    cue = Cue.parse(settings.cue)
+    plant = None
+    if cue.masks is not None:
+        plant = cue.mask_image(task.frame_id, (camera.width, camera.height))
+    box = settings.box(task.horizontal_std)
+    bgr = np.asarray(image, dtype=np.uint8)
+    return refine_image(bgr, camera, level, ground.T_ground_base, ground.labeller, cue, box, plant)
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def init_worker(
+    camera: CameraModel,
+    mount: Rigid,
+    fmap: FieldMap,
+    params: dict[str, Any],
+    settings: DriveRefine,
+) -> None:
+    """Hold what every frame's refinement shares (a worker process's initializer)."""
+    cv2.setNumThreads(1)
+    _WORKER.update(camera=camera, mount=mount, field=fmap, params=params, settings=settings)
+
+
+def run_worker(task: RefineTask) -> tuple[int, PoseFit]:
+    """Refine one frame in a worker set up by `init_worker`."""
+    w = _WORKER
+    fit = refine_frame(w["camera"], w["mount"], w["field"], w["params"], w["settings"], task)
+    return task.row, fit
+
+
+def smooth_along(
+    t: F64, group: list[str], values: F64, ok: NDArray[np.bool_], window: float
+) -> F64:
+    """Return `values` smoothed by a local parabola over `window` s of ok neighbours per group.
+
+    Frames that are not ok keep their value; an ok frame with no ok neighbour keeps its own.
+    """
+    out = values.copy()
+    if window <= 0:
+        return out
+    groups = np.asarray(group, dtype=object)
+    for g in set(group):
+        idx = np.flatnonzero((groups == g) & ok)
+        if len(idx) < 3:
+            continue
+        tt, vv = t[idx], values[idx]
+        for j, i in enumerate(idx):
+            near = np.abs(tt - tt[j]) <= 0.5 * window
+            if near.sum() < 4:
+                continue
+            dt = (tt[near] - tt[j]) / window
+            w = 1.0 - (2.0 * dt) ** 2 + 1e-3  # Epanechnikov weights
+            a = np.stack([np.ones_like(dt), dt, dt * dt], axis=1) * w[:, None]
+            coef = np.linalg.lstsq(a, vv[near] * w, rcond=None)[0]
+            out[i] = coef[0]
+    return out
+
+
+def smoothed_corrections(
+    t: F64,
+    group: list[str],
+    lateral: F64,
+    heading: F64,
+    fits: list[PoseFit | None],
+    window: float,
+    weights: tuple[F64, float] = (np.ones(1), 1.0),
+) -> tuple[F64, F64]:
+    """Return per-frame (lateral m, heading rad) corrections after smoothing the refined poses.
+
+    Args:
+        t: Frame times, s.
+        group: Recording of each frame (smoothing never crosses recordings).
+        lateral: Recorded row-relative lateral offsets, m (NaN off the map).
+        heading: Recorded heading errors, rad.
+        fits: Each frame's search result (None: not refined).
+        window: Smoothing window, s.
+        weights: Inverse-variance weights of the image's lateral and heading estimates.
+    """
+    dy = np.array([f.lateral if f is not None else 0.0 for f in fits]) * weights[0]
+    dh = np.array([f.heading if f is not None else 0.0 for f in fits]) * weights[1]
+    ok = np.array([f is not None and f.status == REFINED for f in fits], dtype=bool)
+    ok &= np.isfinite(lateral) & np.isfinite(heading)
+    base_y = np.nan_to_num(lateral)
+    base_h = np.nan_to_num(heading)
+    ry = smooth_along(t, group, base_y + dy, ok, window)
+    rh = smooth_along(t, group, base_h + dh, ok, window)
+    return np.where(ok, ry - base_y, 0.0), np.where(ok, rh - base_h, 0.0)
+
+
+def corrected(x: float, y: float, yaw: float, dy: float, dh: float) -> tuple[float, float, float]:
+    """Return the local-frame pose of a base moved `dy` m to its left and turned `dh` rad."""
+    return x - dy * math.sin(yaw), y + dy * math.cos(yaw), yaw + dh
