@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from autolabel.cli.common import frame_total, progress, quiet_option, say
+from autolabel.cli.common import frame_total, progress, say
+from autolabel.cli.options import field_option, output_option, quiet_option
 from autolabel.refine.cues import Cue
 from autolabel.stages.calibrate import calibrate_dataset, rig_snippet
 
@@ -32,24 +33,13 @@ from autolabel.stages.calibrate import calibrate_dataset, rig_snippet
 @click.option(
     "--lateral", is_flag=True, help="Also fit the lateral mount offset (else it stays fixed)."
 )
-@click.option(
-    "--field",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
-    default=None,
-    help="Field map GeoJSON or centreline survey (default: the fieldmap stage's).",
-)
+@field_option("Field map GeoJSON or centreline survey (default: the fieldmap stage's).")
 @click.option(
     "--apply",
     is_flag=True,
     help="Record the corrected mount in dataset.json; project and views must then re-run.",
 )
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="calibration.json to write (default: DATASET/calibration.json; .toml beside it).",
-)
+@output_option("calibration.json to write (default: DATASET/calibration.json; .toml beside it).")
 @quiet_option
 def calibrate(
     dataset: Path,

@@ -12,10 +12,30 @@ from typing import Any
 
 import click
 
-from autolabel.cli.common import Advance, default_jobs, jobs_option, progress, quiet_option, say
+from autolabel.cli.common import Advance, default_jobs, progress, say
+from autolabel.cli.options import (
+    FILE,
+    field_option,
+    jobs_option,
+    output_option,
+    overwrite_option,
+    quiet_option,
+    video_option,
+)
 from autolabel.errors import PipelineError
 from autolabel.rig import load_rig
-from autolabel.stages.pipeline import STAGES, PipelineResult, Progress, rig_options, run
+from autolabel.stages.extract import ExtractResult
+from autolabel.stages.fieldmap import FieldMapResult
+from autolabel.stages.pipeline import (
+    STAGES,
+    PipelineResult,
+    Progress,
+    StageResult,
+    rig_options,
+    run,
+)
+from autolabel.stages.project import ProjectResult
+from autolabel.stages.views import ViewsResult
 
 
 def bars(quiet: bool) -> Progress:
@@ -30,31 +50,31 @@ def bars(quiet: bool) -> Progress:
     return bar
 
 
-def stage_line(name: str, s: Any) -> str:
+def stage_line(name: str, s: StageResult) -> str:
     """Return a one-line summary of a finished stage."""
-    if name == "extract":
+    if isinstance(s, ExtractResult):
         dropped = ", ".join(f"{k} {v}" for k, v in s.dropped.items()) or "none"
         note = " (already complete)" if s.already_complete else ""
         return f"extract: {s.frames} frames with poses{note}; dropped: {dropped}"
-    if name == "fieldmap":
+    if isinstance(s, FieldMapResult):
         return (
-            f"fieldmap: {s['rows_surveyed']} surveyed + {s['rows_generated']} generated rows, "
-            f"{s.get('on_row', 0)} of {s.get('frames', 0)} frames over a surveyed row"
+            f"fieldmap: {s.rows_surveyed} surveyed + {s.rows_generated} generated rows, "
+            f"{s.on_row} of {s.frames} frames over a surveyed row"
         )
-    if name == "project":
+    if isinstance(s, ProjectResult):
         return (
-            f"project: {s['projected']} masks projected, {s['reused']} up to date, "
-            f"{s['skipped_no_pose']} frames without a pose"
+            f"project: {s.projected} masks projected, {s.reused} up to date, "
+            f"{s.skipped_no_pose} frames without a pose"
         )
-    if name == "views":
-        return f"views: {s['views']} views of {s['frames']} frames ({s['reused_frames']} reused)"
-    line = f"preview: contact sheet {s['contact_sheet']}"
-    if "video" in s:
-        line += f", video {s['video']} ({s['frames']} frames)"
+    if isinstance(s, ViewsResult):
+        return f"views: {s.views} views of {s.frames} frames ({s.reused_frames} reused)"
+    line = f"preview: contact sheet {s.contact_sheet}"
+    if s.video is not None:
+        line += f", video {s.video} ({s.frames} frames)"
     return line
 
 
-def report(quiet: bool) -> Callable[[str, Any], None]:
+def report(quiet: bool) -> Callable[[str, StageResult], None]:
     """Return the pipeline's `on_stage` callback: a summary line per stage."""
     return lambda name, summary: say(quiet, stage_line(name, summary))
 
@@ -67,26 +87,17 @@ def outputs_lines(result: PipelineResult) -> list[str]:
 
 
 @click.command("run")
-@click.argument("rig", type=click.Path(dir_okay=False, exists=True, path_type=Path))
+@click.argument("rig", type=FILE)
 @click.argument("recordings", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Dataset folder to create or resume.",
-)
-@click.option(
-    "--field",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
-    default=None,
-    help="Surveyed centrelines (CSV/GeoJSON) or a field GeoJSON (default: [pipeline].field "
-    "of the rig; without one the rows come from the robot's own track).",
+@output_option("Dataset folder to create or resume.", folder=True, required=True)
+@field_option(
+    "Surveyed centrelines (CSV/GeoJSON) or a field GeoJSON (default: [pipeline].field of "
+    "the rig; without one the rows come from the robot's own track)."
 )
 @click.option(
     "--options",
     "options_file",
-    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    type=FILE,
     default=None,
     help="TOML file with a [pipeline] table; it updates the rig's.",
 )
@@ -96,13 +107,12 @@ def outputs_lines(result: PipelineResult) -> list[str]:
     metavar="LIST",
     help=f"Comma-separated stages to run (default: all: {','.join(STAGES)}).",
 )
-@click.option(
-    "--video",
-    default=None,
+@video_option(
+    "Also render the drive with overlays to this file in the dataset.",
+    type=str,
     metavar="NAME.mp4",
-    help="Also render the drive with overlays to this file in the dataset.",
 )
-@click.option("--overwrite", is_flag=True, help="Redo stages that ran with other parameters.")
+@overwrite_option("Redo stages that ran with other parameters.")
 @jobs_option
 @quiet_option
 def run_command(

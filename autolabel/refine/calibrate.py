@@ -23,6 +23,7 @@ from autolabel.errors import RefineError
 from autolabel.field.ground import CROP, LANE, GroundLabeller
 from autolabel.refine.agreement import SampleGrid, agreement, core_labeller, fast_labeller
 from autolabel.refine.cues import F32, Cue, evidence
+from autolabel.refine.quadratic import design, place, quadratic_max
 from autolabel.refine.search import INTERIOR, MIN_PIXELS, MIN_SEPARATION
 from autolabel.transform import Rigid, camera_mount
 
@@ -197,66 +198,20 @@ class _Problem:
         jack: list[F64] = []
         for r in range(rounds):
             h = scale * np.asarray(self.box)[free]
-            unit = _design(len(free))
-            cands = [_place(x, free, u * h) for u in unit]
+            unit = design(len(free))
+            cands = [place(x, free, u * h) for u in unit]
             per_frame = self.frame_scores(cands, frames)
             total = per_frame.mean(axis=0)
-            x = _place(x, free, h * _quadratic_max(unit, total))
+            x = place(x, free, h * quadratic_max(unit, total))
             if r == rounds - 1:
                 for g in range(4):
                     keep = [i for i in range(len(frames)) if i % 4 != g]
                     if keep:
-                        best = _quadratic_max(unit, per_frame[keep].mean(axis=0))
-                        jack.append(_place(x, free, h * best))
+                        best = quadratic_max(unit, per_frame[keep].mean(axis=0))
+                        jack.append(place(x, free, h * best))
             scale *= 0.5
         box = np.asarray(self.box)
         return np.clip(x, -box, box), jack
-
-
-def _design(p: int) -> F64:
-    """Return a central composite design in p dimensions: centre, axes at +-1, corners at +-0.6."""
-    points = [np.zeros(p)]
-    for i in range(p):
-        for sign in (-1.0, 1.0):
-            e = np.zeros(p)
-            e[i] = sign
-            points.append(e)
-    corners = np.array(np.meshgrid(*[[-0.6, 0.6]] * p)).reshape(p, -1).T
-    return np.vstack([np.array(points), corners])
-
-
-def _place(x: F64, free: NDArray[np.intp], step: F64) -> F64:
-    """Return `x` with `step` added to its free parameters."""
-    y = x.copy()
-    y[free] += step
-    return y
-
-
-def _quadratic_max(unit: F64, scores: F64) -> F64:
-    """Return the maximum, within the design's cube, of a quadratic fitted to the scores."""
-    p = unit.shape[1]
-    iu = np.triu_indices(p)
-    quad = unit[:, iu[0]] * unit[:, iu[1]]
-    design = np.hstack([np.ones((len(unit), 1)), unit, quad])
-    coef = np.asarray(np.linalg.lstsq(design, scores, rcond=None)[0], dtype=np.float64)
-    g = coef[1 : 1 + p]
-    h = np.zeros((p, p))
-    h[iu] = coef[1 + p :]
-    hess = h + h.T  # d2/dx2 of sum_ij h_ij x_i x_j (i <= j)
-    best = unit[int(np.argmax(scores))]
-    if np.all(np.linalg.eigvalsh(hess) < 0):
-        peak = np.asarray(np.linalg.solve(hess, -g), dtype=np.float64)
-        if np.all(np.abs(peak) <= 1.0):
-            return np.asarray(peak, dtype=np.float64)
-        edge = np.asarray(np.clip(peak, -1.0, 1.0), dtype=np.float64)
-        return edge if _score(coef, p, edge) > scores.max() else np.asarray(best, np.float64)
-    return np.asarray(best, dtype=np.float64)
-
-
-def _score(coef: F64, p: int, x: F64) -> float:
-    """Return the fitted quadratic at x."""
-    iu = np.triu_indices(p)
-    return float(coef[0] + coef[1 : 1 + p] @ x + coef[1 + p :] @ (x[iu[0]] * x[iu[1]]))
 
 
 def calibrate_mount(

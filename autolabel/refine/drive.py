@@ -61,8 +61,12 @@ class DriveRefine:
         image wins where the recorded pose is less certain than one frame's image.
         """
         lat = np.where(np.isfinite(horizontal_std), horizontal_std, self.lateral_std_m)
+        if self.lateral_m is not None:  # a given range is `sigmas` standard deviations
+            lat = np.full_like(lat, self.lateral_m / self.sigmas)
         wl = lat**2 / (lat**2 + self.image_lateral_std_m**2)
         h, hi = self.heading_std_deg, self.image_heading_std_deg
+        if self.heading_deg is not None:
+            h = self.heading_deg / self.sigmas
         return np.asarray(wl, dtype=np.float64), h**2 / (h**2 + hi**2)
 
     def box(self, horizontal_std: float) -> SearchBox:

@@ -10,13 +10,13 @@ row-relative pose columns of the field map; the stage's parameters go into datas
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
 import pyarrow as pa
-from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel
 from autolabel.camera.formats import load_camera
@@ -24,12 +24,10 @@ from autolabel.dataset import (
     FRAMES,
     Dataset,
     FramePoses,
-    float_column,
     read_png,
     remove_temporaries,
     replace_columns,
     write_bytes,
-    write_json,
     write_png,
 )
 from autolabel.errors import ProjectError
@@ -40,16 +38,9 @@ from autolabel.field.io import check_track
 from autolabel.label.draw import tint, to_bgr8
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
 from autolabel.refine.cues import Cue
-from autolabel.refine.drive import (
-    DriveRefine,
-    RefineTask,
-    corrected,
-    init_worker,
-    run_worker,
-    smoothed_corrections,
-)
-from autolabel.refine.record import refine_record
-from autolabel.refine.search import REFINED, PoseFit, SearchBox, refine_image
+from autolabel.refine.drive import DriveRefine
+from autolabel.refine.search import SearchBox
+from autolabel.stages.refine_poses import refine_counts, refine_drive, refine_one_image
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
@@ -64,6 +55,21 @@ from autolabel.transform import Rigid, camera_mount
 STAGE = "project"
 GEOMETRIES = ("local", "map")
 FRACTION_COLUMNS = ("background_fraction", "crop_fraction", "lane_fraction")
+
+
+@dataclass(frozen=True)
+class ProjectResult:
+    """What a run of the project stage did, in frames."""
+
+    frames: int
+    projected: int
+    """Masks written by this run."""
+    reused: int
+    """Masks that were up to date (read back only for their label fractions)."""
+    skipped_no_pose: int
+    refined: int = 0
+    """Poses refined from their images; `refine_weak`: left as recorded (weak evidence)."""
+    refine_weak: int = 0
 
 
 class Task(NamedTuple):
@@ -123,7 +129,7 @@ def project_dataset(
     advance: Callable[[int], None] | None = None,
     overwrite: bool = False,
     refine: DriveRefine | None = None,
-) -> dict[str, Any]:
+) -> ProjectResult:
     """Write the mask of every posed frame of a dataset and widen its frames.parquet.
 
     Args:
@@ -142,8 +148,7 @@ def project_dataset(
             masks are made from the refined poses, both poses go into frames.parquet.
 
     Returns:
-        Counts: frames, projected, reused (up to date), skipped_no_pose (and with `refine`,
-        refined and refine_weak); and the parameters.
+        The counts, also recorded in dataset.json.
 
     Raises:
         ProjectError: for a missing field map, bad parameters, a camera model whose size is
@@ -194,11 +199,9 @@ def project_dataset(
     recordings = table.column("recording").to_pylist()
     frame_ids = table.column("frame_id").to_pylist()
     images = table.column("image_path").to_pylist()
-    rp_columns = row_pose_columns(table, fmap, window)[0]
+    refined: dict[str, Any] = {}
     if refine is not None:
-        rp = fmap.row_pose(x, y, yaw, window=window)
-        fits = _refine_poses(ds, table, poses, rp, (camera, mount, fmap, params, refine), jobs)
-        x, y, yaw, refine_columns = _apply_refinement(table, poses, rp, fits, refine)
+        x, y, yaw, refined = refine_drive(ds, table, fmap, window, (mount, params, refine), jobs)
     tasks: list[Task] = []
     mask_paths: list[str | None] = [None] * table.num_rows
     for i in np.flatnonzero(posed):
@@ -213,84 +216,20 @@ def project_dataset(
     for index, fr in run_tasks(tasks, _run, _init, (camera, mount, fmap, params), jobs):
         fractions[index] = fr
         step(1)
-    columns: dict[str, Any] = rp_columns
-    if refine is not None:
-        columns.update(refine_columns)
+    columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0] | refined
     columns["mask_path"] = pa.array(mask_paths, pa.string())
     for k, name in enumerate(FRACTION_COLUMNS):
         columns[name] = pa.array(fractions[:, k], pa.float64(), mask=~posed)
     ds.write(FRAMES, replace_columns(table, columns))
-    counts = {
-        "frames": table.num_rows,
-        "projected": sum(not t.reuse for t in tasks),
-        "reused": sum(t.reuse for t in tasks),
-        "skipped_no_pose": int((~posed).sum()),
-    }
-    if refine is not None:
-        status = refine_columns["refine_status"].to_pylist()
-        counts["refined"] = status.count(REFINED)
-        counts["refine_weak"] = sum(s is not None and s != REFINED for s in status)
-    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": counts})
-    return counts
-
-
-def _refine_poses(
-    ds: Dataset,
-    table: pa.Table,
-    poses: FramePoses,
-    rp: Any,
-    initargs: tuple[Any, ...],
-    jobs: int,
-) -> list[PoseFit | None]:
-    """Search every posed frame on the field map for its pose correction (in workers)."""
-    images = table.column("image_path").to_pylist()
-    frame_ids = table.column("frame_id").to_pylist()
-    std = float_column(table, "horizontal_std_m")
-    ok = poses.posed & np.isfinite(rp.lateral_offset)
-    tasks = [
-        RefineTask(
-            int(i),
-            ds.path(images[i]),
-            str(frame_ids[i]),
-            (poses.x[i], poses.y[i], poses.yaw[i], poses.roll[i], poses.pitch[i]),
-            float(std[i]),
-        )
-        for i in np.flatnonzero(ok)
-    ]
-    fits: list[PoseFit | None] = [None] * table.num_rows
-    for row, fit in run_tasks(tasks, run_worker, init_worker, initargs, jobs):
-        fits[row] = fit
-    return fits
-
-
-def _apply_refinement(
-    table: pa.Table, poses: FramePoses, rp: Any, fits: list[PoseFit | None], refine: DriveRefine
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], dict[str, Any]]:
-    """Return the refined x, y, yaw of every frame and the refine columns of frames.parquet."""
-    stamps = np.asarray(table.column("stamp_ns").fill_null(0).to_numpy(), dtype=np.int64)
-    t = (stamps - (stamps.min() if len(stamps) else 0)) * 1e-9
-    group = [str(r) for r in table.column("recording").to_pylist()]
-    weights = refine.weights(float_column(table, "horizontal_std_m"))
-    dy, dh = smoothed_corrections(
-        t, group, rp.lateral_offset, rp.heading_error, fits, refine.window_s, weights
+    result = ProjectResult(
+        frames=table.num_rows,
+        projected=sum(not t.reuse for t in tasks),
+        reused=sum(t.reuse for t in tasks),
+        skipped_no_pose=int((~posed).sum()),
+        **refine_counts(refined),
     )
-    x, y, yaw = poses.x.copy(), poses.y.copy(), poses.yaw.copy()
-    for i in np.flatnonzero(poses.posed):
-        x[i], y[i], yaw[i] = corrected(x[i], y[i], yaw[i], dy[i], dh[i])
-    has = np.array([f is not None for f in fits], dtype=bool)
-    columns = {
-        "refined_lateral_offset_m": pa.array(rp.lateral_offset + dy, pa.float64(), mask=~has),
-        "refined_heading_error_deg": pa.array(
-            np.degrees(rp.heading_error + dh), pa.float64(), mask=~has
-        ),
-        "refine_score": pa.array([f.score_after if f else None for f in fits], pa.float64()),
-        "refine_score_before": pa.array(
-            [f.score_before if f else None for f in fits], pa.float64()
-        ),
-        "refine_separation": pa.array([f.separation if f else None for f in fits], pa.float64()),
-        "refine_status": pa.array([f.status if f else None for f in fits], pa.string()),
-    }
-    return x, y, yaw, columns
+    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": asdict(result)})
+    return result
 
 
 def project_image(
@@ -350,7 +289,7 @@ def project_image(
     rows = StraightRows(lane_spacing, width, rows_each_side, extent)
     mount = camera_mount(camera_xyz, camera_rpy)
     if refine is not None:
-        lateral_offset, yaw = _refine_image(
+        lateral_offset, yaw = refine_one_image(
             picture, image, model, mount, rows, refine, refine_box, output, (lateral_offset, yaw)
         )
     T = planar_pose(0.0, lateral_offset, yaw) @ mount
@@ -359,33 +298,3 @@ def project_image(
     if overlay is not None:
         write_png(overlay, tint(to_bgr8(picture), mask))
     return label_fractions(mask)
-
-
-def _refine_image(
-    picture: NDArray[Any],
-    image: str | Path,
-    model: CameraModel,
-    mount: Rigid,
-    rows: StraightRows,
-    cue: Cue,
-    box: SearchBox | None,
-    output: str | Path,
-    pose: tuple[float, float],
-) -> tuple[float, float]:
-    """Refine one image's (lateral offset, yaw) and write MASK.json; return the refined pose."""
-    plant = None
-    if cue.masks is not None:
-        plant = cue.mask_image(Path(image).stem, (model.width, model.height))
-    fit = refine_image(
-        to_bgr8(picture),
-        model,
-        mount,
-        planar_pose(0.0, *pose),
-        rows,
-        cue,
-        box or SearchBox(),
-        plant,
-    )
-    refined = (pose[0] + fit.lateral, pose[1] + fit.heading)
-    write_json(Path(output).with_suffix(".json"), refine_record(pose, refined, fit, cue))
-    return refined

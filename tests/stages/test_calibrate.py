@@ -107,3 +107,34 @@ def test_calibrate_refuses_without_evidence(synthetic, tmp_path):
     assert result.exit_code == 2
     assert "only 0 of 10 frames show crop and lane apart with cue masks:" in result.output
     assert not (ds / "calibration.json").exists()
+
+
+def test_project_refine_keeps_both_poses_and_fixes_an_offset_drive(synthetic, tmp_path):
+    rec, src, _ = synthetic
+    ds = tmp_path / "ds"
+    shutil.copytree(src, ds)
+    shutil.rmtree(ds / "masks")
+    # Every fix 6 cm to the right and turned 1 deg: a biased antenna lever arm.
+    table = Dataset(ds).read(FRAMES)
+    d = table.to_pydict()
+    yaw = np.radians(d["yaw_deg"])
+    d["x_m"] = list(np.array(d["x_m"]) + 0.06 * np.sin(yaw))
+    d["y_m"] = list(np.array(d["y_m"]) - 0.06 * np.cos(yaw))
+    d["yaw_deg"] = list(np.array(d["yaw_deg"]) + 1.0)
+    Dataset(ds).write(FRAMES, table.from_pydict(d, schema=table.schema))
+    args = ["project", ds, "-q", "--overwrite", "-j", "1", "--refine-range", "0.12", "2"]
+    assert invoke(*args[:-3]).exit_code == 0
+    offset = score(ds, rec.truth).mean_iou
+    shutil.rmtree(ds / "masks")
+    result = invoke(*args, "--refine")
+    assert result.exit_code == 0, result.output
+    frames = Dataset(ds).read(FRAMES).to_pandas()
+    assert set(frames.refine_status) <= {"refined", "weak_evidence", "at_limit"}
+    assert (frames.refine_status == "refined").sum() >= 8
+    moved = frames.refined_lateral_offset_m - frames.lateral_offset_m
+    assert moved.mean() == pytest.approx(0.06, abs=0.03)
+    turned = frames.refined_heading_error_deg - frames.heading_error_deg
+    assert turned.mean() < 0  # the image turns it back
+    refined = score(ds, rec.truth).mean_iou
+    assert refined > offset + 0.03
+    assert Dataset(ds).manifest()["stages"]["project"]["params"]["refine"]["cue"] == "learned"
