@@ -22,6 +22,7 @@ from autolabel.cli.options import (
     row_options,
 )
 from autolabel.errors import ProjectError
+from autolabel.label.band import Band
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.refine.record import refine_summary
@@ -91,6 +92,13 @@ def _flag(name: str) -> str:
     metavar="M DEG",
     help="With --refine: search +- M metres and +- DEG degrees (default: one image 0.25 6; "
     "a dataset 3 sigma of each pose).",
+)
+@click.option(
+    "--ignore-band",
+    default=None,
+    metavar="M|PXpx",
+    help="Mark pixels within M metres on the ground (or PX pixels: 3px) of a crop/lane "
+    "boundary 255 (ignore).",
 )
 @click.option(
     "--refine-window",
@@ -171,6 +179,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 advance=advance,
                 overwrite=options["overwrite"],
                 refine=refine,
+                ignore_band=_band(options),
             )
         say(
             quiet,
@@ -209,6 +218,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         overlay=options["overlay"],
         refine=cue,
         refine_box=box,
+        ignore_band=_band(options),
     )
     say(
         quiet,
@@ -216,6 +226,12 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
     )
     if cue is not None:
         say(quiet, f"refine: {refine_summary(options['output'].with_suffix('.json'))}")
+
+
+def _band(options: dict[str, Any]) -> Band | None:
+    """Return the --ignore-band, None when not given."""
+    text = options["ignore_band"]
+    return None if text is None else Band.parse(text)
 
 
 def _refine_options(options: dict[str, Any]) -> tuple[Cue | None, SearchBox | None]:

@@ -5,6 +5,8 @@ each hold the camera's `Projector` and the field map, built once. Masks are writ
 (uint8 ids, the frame's size) to `masks/<recording>/<frame_id>.png` atomically, so a mask
 that exists is complete. frames.parquet gains `mask_path`, the label fractions and the
 row-relative pose columns of the field map; the stage's parameters go into dataset.json.
+With `refine`, poses are first fitted to the images (`autolabel.stages.refine_poses`).
+Long because single-image mode lives here too: it checks the same parameters.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.geometry import DEFAULT_CROP_FRACTION
 from autolabel.field.ground import StraightRows, planar_pose
 from autolabel.field.io import check_track
+from autolabel.label.band import Band, apply_band
 from autolabel.label.draw import tint, to_bgr8
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
 from autolabel.refine.cues import Cue
@@ -90,7 +93,11 @@ def frame_mask(
 ) -> Mask:
     """Return one frame's (H, W) uint8 mask: a pure function of its pose."""
     ground = ground_for(fmap, pose, params)
-    return projector.label(ground.T_ground_base @ T_base_camera, ground.labeller)
+    T = ground.T_ground_base @ T_base_camera
+    mask = projector.label(T, ground.labeller)
+    if params.get("ignore_band"):
+        mask = apply_band(mask, Band(**params["ignore_band"]), projector, T, ground.labeller)
+    return mask
 
 
 _WORKER: dict[str, Any] = {}
@@ -129,6 +136,7 @@ def project_dataset(
     advance: Callable[[int], None] | None = None,
     overwrite: bool = False,
     refine: DriveRefine | None = None,
+    ignore_band: Band | None = None,
 ) -> ProjectResult:
     """Write the mask of every posed frame of a dataset and widen its frames.parquet.
 
@@ -146,6 +154,7 @@ def project_dataset(
         overwrite: Redo every mask even when the stage ran with other parameters.
         refine: Fit each pose's lateral offset and heading to its image first (docs/refine.md);
             masks are made from the refined poses, both poses go into frames.parquet.
+        ignore_band: Mark pixels near a crop/lane boundary 255 (docs/refine.md).
 
     Returns:
         The counts, also recorded in dataset.json.
@@ -185,6 +194,8 @@ def project_dataset(
     }
     if refine is not None:
         params["refine"] = refine.to_dict()
+    if ignore_band is not None:
+        params["ignore_band"] = ignore_band.to_dict()
     params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
     fmap = dataset_field(manifest, field, str(ds.manifest_path))
     table = ds.read(FRAMES)
@@ -248,6 +259,7 @@ def project_image(
     overlay: str | Path | None = None,
     refine: Cue | None = None,
     refine_box: SearchBox | None = None,
+    ignore_band: Band | None = None,
 ) -> tuple[float, float, float]:
     """Label one image from a calibrated camera at a known pose over straight rows.
 
@@ -294,6 +306,8 @@ def project_image(
         )
     T = planar_pose(0.0, lateral_offset, yaw) @ mount
     mask = label_image(model, T, rows)
+    if ignore_band is not None:
+        mask = apply_band(mask, ignore_band, Projector(model, T), T, rows)
     write_png(output, mask)
     if overlay is not None:
         write_png(overlay, tint(to_bgr8(picture), mask))
