@@ -1,0 +1,177 @@
+"""Refinement from the image: speed and accuracy on the demo, on one core.
+
+1. Speed: one 640x480 demo frame's plain mask (decode, project, PNG encode: what the project
+   stage does per frame) against the same plus `--refine`'s search (learned cue).
+2. Calibration: the noise-free demo's dataset with its mount perturbed (pitch +1.5, roll -1,
+   yaw +1 deg, height +5 cm), `calibrate` on up to 200 frames: time, the recovered mount
+   against the truth, and the masks' IoU against the truth with the perturbed and the
+   corrected mount.
+3. `project --refine` on the noisy demo: mean IoU against the truth before and after, and the
+   row-relative pose errors of the recorded and of the refined poses.
+
+    python benchmarks/bench_refine.py CLEAN_DEMO NOISY_DEMO
+
+CLEAN_DEMO and NOISY_DEMO are folders `autolabel demo OUT --no-noise` and `autolabel demo
+OUT` wrote (made here, with --frames 200 and 100, when missing).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import json  # noqa: E402
+import math  # noqa: E402
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from autolabel.dataset import FRAMES, Dataset, encode_png, read_table  # noqa: E402
+from autolabel.label.project import Projector  # noqa: E402
+from autolabel.refine.cues import Cue  # noqa: E402
+from autolabel.refine.search import SearchBox, grid_of, refine_image  # noqa: E402
+from autolabel.stages.calibrate import calibrate_dataset  # noqa: E402
+from autolabel.stages.runtime import Pose, dataset_camera, dataset_field, ground_for  # noqa: E402
+from autolabel.synth.score import score  # noqa: E402
+from autolabel.transform import Rigid  # noqa: E402
+
+cv2.setNumThreads(1)
+PERTURB = {"roll": -1.0, "pitch": 1.5, "yaw": 1.0, "z": 0.05}
+
+
+def demo(folder: Path, *args: str) -> Path:
+    if not (folder / "dataset" / "dataset.json").is_file():
+        cmd = ["autolabel", "demo", str(folder), "--no-video", "-j", "1", "-q", *args]
+        subprocess.run(cmd, check=True)
+    return folder
+
+
+def project(ds: Path, *args: str) -> None:
+    """Run the project stage with the geometry and attitude the demo's run used."""
+    params = Dataset(ds).stage_params("project")
+    same = ["--geometry", params["geometry"]] + (["--attitude"] if params["attitude"] else [])
+    cmd = ["autolabel", "project", str(ds), *same, *args, "--overwrite", "-q", "-j", "1"]
+    subprocess.run(cmd, check=True)
+
+
+def speed(clean: Path) -> None:
+    ds = Dataset(clean / "dataset")
+    camera, mount, _ = dataset_camera(ds)
+    params = ds.stage_params("project")
+    fmap = dataset_field(ds.manifest(), ds.stored_path(params["field"]), "bench")
+    row = ds.read(FRAMES).to_pylist()[len(ds.read(FRAMES)) // 2]
+    pose = Pose(row["x_m"], row["y_m"], math.radians(row["yaw_deg"]))
+    data = ds.path(row["image_path"]).read_bytes()
+    projector = Projector(camera, mount)
+    level = {**params, "attitude": False}
+
+    def plain() -> None:
+        cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+        ground = ground_for(fmap, pose, level)
+        encode_png(projector.label(ground.T_ground_base @ mount, ground.labeller))
+
+    def refined() -> None:
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+        ground = ground_for(fmap, pose, level)
+        box = SearchBox(0.064, math.radians(1.5))
+        fit = refine_image(image, camera, mount, ground.T_ground_base, ground.labeller, Cue(), box)
+        shifted = Rigid.from_xyz_rpy([0, fit.lateral, 0], [0, 0, fit.heading])
+        encode_png(projector.label(ground.T_ground_base @ shifted @ mount, ground.labeller))
+
+    grid_of(camera)
+    for name, fn in (("plain mask", plain), ("mask + --refine (learned)", refined)):
+        fn()
+        t = time.perf_counter()
+        for _ in range(10):
+            fn()
+        print(f"  {name:28s} {(time.perf_counter() - t) * 100:7.1f} ms / frame")
+
+
+def perturbed_copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    path = dst / "dataset.json"
+    m = json.loads(path.read_text())
+    cam = m["camera"]
+    cam["xyz"][2] += PERTURB["z"]
+    r, p, y = cam["rpy_deg"]
+    cam["rpy_deg"] = [r + PERTURB["roll"], p + PERTURB["pitch"], y + PERTURB["yaw"]]
+    path.write_text(json.dumps(m))
+    return dst
+
+
+def calibration(clean: Path, tmp: Path) -> None:
+    truth = json.loads((clean / "truth" / "truth.json").read_text())
+    true_z = truth["camera_xyz"][2]
+    true_rpy = np.degrees(truth["camera_rpy"])
+    ds = perturbed_copy(clean / "dataset", tmp / "calibrated")
+    t = time.perf_counter()
+    record = calibrate_dataset(ds, frames=200, apply=True)
+    took = time.perf_counter() - t
+    err = np.asarray(record["camera"]["rpy_deg"]) - true_rpy
+    dz = record["camera"]["xyz"][2] - true_z
+    print(f"  calibrate, {len(record['frames'])} frames: {took:.1f} s")
+    print(
+        f"  mount error after: roll {err[0]:+.3f}, pitch {err[1]:+.3f}, yaw {err[2]:+.3f} deg, "
+        f"height {dz * 100:+.2f} cm (uncertainty {record['uncertainty']})"
+    )
+    project(ds)
+    after = score(ds, clean / "truth").mean_iou
+    before_ds = perturbed_copy(clean / "dataset", tmp / "perturbed")
+    shutil.rmtree(before_ds / "masks")
+    project(before_ds)
+    before = score(before_ds, clean / "truth").mean_iou
+    print(f"  mean IoU vs truth: perturbed mount {before:.4f}, calibrated {after:.4f}")
+
+
+def refine(noisy: Path, tmp: Path) -> None:
+    ds = tmp / "refined"
+    shutil.copytree(noisy / "dataset", ds)
+    before = score(ds, noisy / "truth").mean_iou
+    shutil.rmtree(ds / "masks")
+    t = time.perf_counter()
+    project(ds, "--refine")
+    took = time.perf_counter() - t
+    after = score(ds, noisy / "truth").mean_iou
+    frames = read_table(ds / FRAMES).to_pandas()
+    want = read_table(noisy / "truth" / "poses.parquet").to_pandas()
+    rms = lambda a: float(np.sqrt(np.nanmean(np.square(a))))  # noqa: E731
+    lat = [
+        rms(frames[c] - want.lateral_offset_m)
+        for c in ("lateral_offset_m", "refined_lateral_offset_m")
+    ]
+    head = [
+        rms(frames[c] - want.heading_error_deg)
+        for c in ("heading_error_deg", "refined_heading_error_deg")
+    ]
+    status = frames.refine_status.value_counts().to_dict()
+    print(f"  project --refine, {len(frames)} frames: {took:.1f} s; {status}")
+    print(f"  mean IoU vs truth: recorded poses {before:.4f}, refined {after:.4f}")
+    print(
+        f"  lateral rms {lat[0] * 100:.2f} -> {lat[1] * 100:.2f} cm, "
+        f"heading rms {head[0]:.3f} -> {head[1]:.3f} deg"
+    )
+
+
+def main() -> None:
+    clean = demo(Path(sys.argv[1]), "--no-noise", "--frames", "200")
+    noisy = demo(Path(sys.argv[2]), "--frames", "100")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared)")
+    print("speed (one 640x480 demo frame, one core):")
+    speed(clean)
+    with tempfile.TemporaryDirectory() as tmp:
+        print("calibration (noise-free demo, perturbed mount):")
+        calibration(clean, Path(tmp))
+        print("per-frame refinement (noisy demo):")
+        refine(noisy, Path(tmp))
+
+
+if __name__ == "__main__":
+    main()
