@@ -157,3 +157,17 @@ def refine_one_image(
     refined = (pose[0] + fit.lateral, pose[1] + fit.heading)
     write_json(Path(output).with_suffix(".json"), refine_record(pose, refined, fit, cue))
     return refined
+
+
+def refined_poses(
+    table: pa.Table, x: NDArray[np.float64], y: NDArray[np.float64], yaw: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Return the poses `project --refine` made the masks from (the recorded ones elsewhere)."""
+    if "refined_lateral_offset_m" not in table.column_names:
+        return x, y, yaw
+    dy = float_column(table, "refined_lateral_offset_m") - float_column(table, "lateral_offset_m")
+    dh = np.radians(
+        float_column(table, "refined_heading_error_deg") - float_column(table, "heading_error_deg")
+    )
+    dy, dh = np.nan_to_num(dy), np.nan_to_num(dh)
+    return x - dy * np.sin(yaw), y + dy * np.cos(yaw), yaw + dh

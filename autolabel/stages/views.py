@@ -41,6 +41,7 @@ from autolabel.field.ground import planar_pose
 from autolabel.label.draw import to_bgr8
 from autolabel.label.project import label_fractions
 from autolabel.label.views import StereoTable, ViewCutter, angle_class, row_angle
+from autolabel.stages.refine_poses import refined_poses
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
@@ -231,12 +232,16 @@ def views_dataset(
         raise ViewError(f"extent {params['extent_m']} m: the look-ahead must be > 0 m")
     camera, mount, cam_entry = dataset_camera(ds)
     params["camera"] = cam_entry
+    if ds.stage_params("project").get("refine"):  # the masks' refined poses (docs/refine.md)
+        params["refined_poses"] = ds.stage_params("project")["refine"]
     params, redo = ds.check_params(STAGE, params, overwrite, ViewError)
     fmap = dataset_field(manifest, field, str(ds.manifest_path)) if field else None
     table = ds.read(FRAMES)
     n = table.num_rows
     poses = FramePoses.of(table)
     x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch
+    if "refined_poses" in params:
+        x, y, yaw = refined_poses(table, x, y, yaw)
     posed = poses.posed
     lateral, heading = np.full(n, np.nan), np.full(n, np.nan)
     if fmap is not None and posed.any():

@@ -138,3 +138,23 @@ def test_project_refine_keeps_both_poses_and_fixes_an_offset_drive(synthetic, tm
     refined = score(ds, rec.truth).mean_iou
     assert refined > offset + 0.03
     assert Dataset(ds).manifest()["stages"]["project"]["params"]["refine"]["cue"] == "learned"
+
+
+def test_refined_poses_move_the_base_by_the_refinement():
+    import pyarrow as pa
+
+    from autolabel.stages.refine_poses import refined_poses
+
+    table = pa.table(
+        {
+            "lateral_offset_m": [0.1, 0.2, None],
+            "refined_lateral_offset_m": [0.15, 0.2, None],
+            "heading_error_deg": [1.0, -2.0, None],
+            "refined_heading_error_deg": [0.0, -1.0, None],
+        }
+    )
+    yaw = np.radians([90.0, 0.0, 30.0])
+    x, y, out_yaw = refined_poses(table, np.zeros(3), np.zeros(3), yaw)
+    np.testing.assert_allclose(x, [-0.05, 0.0, 0.0], atol=1e-12)  # left of a north-facing base
+    np.testing.assert_allclose(y, [0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(np.degrees(out_yaw), [89.0, 1.0, 30.0])
