@@ -88,7 +88,9 @@ def option_names() -> dict[str, dict[str, Any]]:
         "extract": _hints(ExtractOptions, skip=("field", "track_only")),
         "fieldmap": {**_hints(Geometry), **_hints(_fieldmap_options)},
         "project": _hints(
-            project_dataset, skip=("dataset", "field", "jobs", "advance", "overwrite")
+            project_dataset,
+            # refine and the ignore band are the command line's for now (docs/refine.md)
+            skip=("dataset", "field", "jobs", "advance", "overwrite", "refine", "ignore_band"),
         ),
         "views": {**_hints(_views_options), **_hints(Sampling)},
         "preview": _hints(_preview_options),
