@@ -73,5 +73,9 @@ class SynthError(AutolabelError):
     """A synthetic recording cannot be written (bad option, or the output exists)."""
 
 
+class EvaluateError(AutolabelError):
+    """Labels or predictions cannot be scored (unknown format, wrong size, unknown class)."""
+
+
 class RefineError(AutolabelError):
     """Image evidence cannot refine a pose or calibrate a mount (bad cue, weak evidence)."""

@@ -14,6 +14,7 @@ from autolabel.bagwriter import HEADING_KINDS
 from autolabel.cli.common import default_jobs, say
 from autolabel.cli.options import NEW_FOLDER, jobs_option, quiet_option
 from autolabel.cli.run import bars, outputs_lines, stage_line
+from autolabel.evaluate.truth import LABELS, write_truth_labelme
 from autolabel.synth.demo import DATASET, run_demo
 from autolabel.synth.record import CONTAINERS, SynthConfig, SynthRecording
 from autolabel.synth.score import Score
@@ -125,6 +126,11 @@ def _synth_line(rec: SynthRecording, reused: bool) -> str:
     show_default=True,
     help="Render the drive with its overlays to DATASET/drive.mp4.",
 )
+@click.option(
+    "--labelme",
+    is_flag=True,
+    help="Also write the true masks as Labelme JSON to OUT/labels, to try autolabel evaluate.",
+)
 @jobs_option
 @quiet_option
 def demo(
@@ -139,6 +145,7 @@ def demo(
     heading_kind: str,
     seed: int,
     video: bool,
+    labelme: bool,
     jobs: int | None,
     quiet: bool,
 ) -> None:
@@ -182,6 +189,14 @@ def demo(
     for line in outputs_lines(result.pipeline):
         say(quiet, line)
     say(quiet, f"truth: {result.recording.truth}")
+    if labelme:
+        labels = out / LABELS
+        n = write_truth_labelme(out / DATASET, result.recording.truth, labels)
+        say(
+            quiet,
+            f"hand labels (the truth of {n} frames as Labelme JSON): {labels}; score the dataset: "
+            f"autolabel evaluate {out / DATASET} --labels {labels} -o {out / 'evaluation'}",
+        )
     say(
         quiet,
         f"again, or on your own robot: autolabel run {result.recording.rig} "

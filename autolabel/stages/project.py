@@ -38,7 +38,7 @@ from autolabel.field.geometry import DEFAULT_CROP_FRACTION
 from autolabel.field.ground import StraightRows, planar_pose
 from autolabel.field.io import check_track
 from autolabel.label.band import Band, apply_band
-from autolabel.label.draw import tint, to_bgr8
+from autolabel.label.draw import outline, to_bgr8
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
@@ -50,6 +50,7 @@ from autolabel.stages.runtime import (
     dataset_camera,
     dataset_field,
     ground_for,
+    input_hashes,
     row_pose_columns,
     run_tasks,
 )
@@ -120,7 +121,7 @@ def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
     write_png(task.mask, mask)
     if task.overlay is not None:
         image = to_bgr8(read_png(task.image))
-        _, jpg = cv2.imencode(".jpg", tint(image, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        _, jpg = cv2.imencode(".jpg", outline(image, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
         write_bytes(task.overlay, jpg.tobytes())
     return task.row, label_fractions(mask)
 
@@ -191,6 +192,7 @@ def project_dataset(
         "attitude": bool(attitude),
         "window_m": window,
         "camera": cam_entry,
+        **input_hashes(ds, field, cam_entry),
     }
     if refine is not None:
         params["refine"] = refine.to_dict()
@@ -310,5 +312,5 @@ def project_image(
         mask = apply_band(mask, ignore_band, Projector(model, T), T, rows)
     write_png(output, mask)
     if overlay is not None:
-        write_png(overlay, tint(to_bgr8(picture), mask))
+        write_png(overlay, outline(to_bgr8(picture), mask))
     return label_fractions(mask)

@@ -48,6 +48,7 @@ from autolabel.stages.runtime import (
     dataset_camera,
     dataset_field,
     ground_for,
+    input_hashes,
     run_tasks,
 )
 from autolabel.stages.sampling import Sampling
@@ -232,6 +233,7 @@ def views_dataset(
         raise ViewError(f"extent {params['extent_m']} m: the look-ahead must be > 0 m")
     camera, mount, cam_entry = dataset_camera(ds)
     params["camera"] = cam_entry
+    params |= input_hashes(ds, field, cam_entry)
     if ds.stage_params("project").get("refine"):  # the masks' refined poses (docs/refine.md)
         params["refined_poses"] = ds.stage_params("project")["refine"]
     params, redo = ds.check_params(STAGE, params, overwrite, ViewError)
