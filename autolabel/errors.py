@@ -79,3 +79,7 @@ class EvaluateError(AutolabelError):
 
 class ExecutorError(AutolabelError):
     """The executor cannot run: an unknown name, Dask missing, or a scheduler out of reach."""
+
+
+class RefineError(AutolabelError):
+    """Image evidence cannot refine a pose or calibrate a mount (bad cue, weak evidence)."""

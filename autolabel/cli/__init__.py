@@ -19,6 +19,7 @@ def main() -> None:
 
 
 # Commands register here, one module each.
+from autolabel.cli.calibrate import calibrate  # noqa: E402
 from autolabel.cli.camera import camera  # noqa: E402
 from autolabel.cli.demo import demo  # noqa: E402
 from autolabel.cli.evaluate import evaluate  # noqa: E402
@@ -29,6 +30,7 @@ from autolabel.cli.project import project  # noqa: E402
 from autolabel.cli.run import run_command  # noqa: E402
 from autolabel.cli.views import views  # noqa: E402
 
+main.add_command(calibrate)
 main.add_command(camera)
 main.add_command(demo)
 main.add_command(evaluate)

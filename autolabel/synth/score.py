@@ -77,6 +77,8 @@ def load_scene(truth: Path) -> tuple[FieldScene, dict[str, Any]]:
     s = dict(info["scene"])
     s["radius"] = math.inf if s["radius"] is None else s["radius"]
     s["origin"] = tuple(s["origin"])
+    if "plant_bgr" in s:
+        s["plant_bgr"] = tuple(s["plant_bgr"])
     return FieldScene(**s), info
 
 

@@ -1,0 +1,173 @@
+"""Refined poses for the project stage: every frame's search in workers, then the drive's fit.
+
+`refine_poses` runs `autolabel.refine.drive.refine_frame` over the posed frames of a frames
+table; `apply_refinement` fuses each correction with the recorded pose, smooths along the
+drive and returns the poses the masks are made from and the columns frames.parquet keeps.
+`refine_one_image` is single-image mode's: it writes MASK.json beside the mask.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+from numpy.typing import NDArray
+
+from autolabel.camera.base import CameraModel
+from autolabel.dataset import Dataset, FramePoses, float_column, write_json
+from autolabel.field.fieldmap import FieldMap
+from autolabel.field.ground import StraightRows, planar_pose
+from autolabel.label.draw import to_bgr8
+from autolabel.refine.cues import Cue
+from autolabel.refine.drive import (
+    DriveRefine,
+    RefineTask,
+    corrected,
+    init_worker,
+    run_worker,
+    smoothed_corrections,
+)
+from autolabel.refine.record import refine_record
+from autolabel.refine.search import REFINED, PoseFit, SearchBox, refine_image
+from autolabel.stages.runtime import dataset_camera, run_tasks
+from autolabel.transform import Rigid
+
+
+def refine_drive(
+    ds: Dataset,
+    table: pa.Table,
+    fmap: FieldMap,
+    window: float,
+    shared: tuple[Rigid, dict[str, Any], DriveRefine],
+    jobs: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], dict[str, Any]]:
+    """Return the refined x, y, yaw of every frame and the refine columns of frames.parquet.
+
+    Args:
+        ds: The dataset.
+        table: Its frames table.
+        fmap: The field map the masks are labelled on.
+        window: The field map's row-pose window, m.
+        shared: The camera mount, the project stage's parameters and the refine settings.
+        jobs: Worker processes.
+    """
+    camera = dataset_camera(ds)[0]
+    mount, params, refine = shared
+    poses = FramePoses.of(table)
+    rp = fmap.row_pose(poses.x, poses.y, poses.yaw, window=window)
+    fits = refine_poses(ds, table, poses, rp, (camera, mount, fmap, params, refine), jobs)
+    return apply_refinement(table, poses, rp, fits, refine)
+
+
+def refine_counts(columns: dict[str, Any]) -> dict[str, int]:
+    """Return the refined and the left-as-recorded frames of `refine_drive`'s columns."""
+    if not columns:
+        return {}
+    status = columns["refine_status"].to_pylist()
+    weak = sum(s is not None and s != REFINED for s in status)
+    return {"refined": status.count(REFINED), "refine_weak": weak}
+
+
+def refine_poses(
+    ds: Dataset,
+    table: pa.Table,
+    poses: FramePoses,
+    rp: Any,
+    initargs: tuple[Any, ...],
+    jobs: int,
+) -> list[PoseFit | None]:
+    """Search every posed frame on the field map for its pose correction (in workers)."""
+    images = table.column("image_path").to_pylist()
+    frame_ids = table.column("frame_id").to_pylist()
+    std = float_column(table, "horizontal_std_m")
+    ok = poses.posed & np.isfinite(rp.lateral_offset)
+    tasks = [
+        RefineTask(
+            int(i),
+            ds.path(images[i]),
+            str(frame_ids[i]),
+            (poses.x[i], poses.y[i], poses.yaw[i], poses.roll[i], poses.pitch[i]),
+            float(std[i]),
+        )
+        for i in np.flatnonzero(ok)
+    ]
+    fits: list[PoseFit | None] = [None] * table.num_rows
+    for row, fit in run_tasks(tasks, run_worker, init_worker, initargs, jobs):
+        fits[row] = fit
+    return fits
+
+
+def apply_refinement(
+    table: pa.Table, poses: FramePoses, rp: Any, fits: list[PoseFit | None], refine: DriveRefine
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], dict[str, Any]]:
+    """Return the refined x, y, yaw of every frame and the refine columns of frames.parquet."""
+    stamps = np.asarray(table.column("stamp_ns").fill_null(0).to_numpy(), dtype=np.int64)
+    t = (stamps - (stamps.min() if len(stamps) else 0)) * 1e-9
+    group = [str(r) for r in table.column("recording").to_pylist()]
+    weights = refine.weights(float_column(table, "horizontal_std_m"))
+    dy, dh = smoothed_corrections(
+        t, group, rp.lateral_offset, rp.heading_error, fits, refine.window_s, weights
+    )
+    x, y, yaw = poses.x.copy(), poses.y.copy(), poses.yaw.copy()
+    for i in np.flatnonzero(poses.posed):
+        x[i], y[i], yaw[i] = corrected(x[i], y[i], yaw[i], dy[i], dh[i])
+    has = np.array([f is not None for f in fits], dtype=bool)
+    columns = {
+        "refined_lateral_offset_m": pa.array(rp.lateral_offset + dy, pa.float64(), mask=~has),
+        "refined_heading_error_deg": pa.array(
+            np.degrees(rp.heading_error + dh), pa.float64(), mask=~has
+        ),
+        "refine_score": pa.array([f.score_after if f else None for f in fits], pa.float64()),
+        "refine_score_before": pa.array(
+            [f.score_before if f else None for f in fits], pa.float64()
+        ),
+        "refine_separation": pa.array([f.separation if f else None for f in fits], pa.float64()),
+        "refine_status": pa.array([f.status if f else None for f in fits], pa.string()),
+    }
+    return x, y, yaw, columns
+
+
+def refine_one_image(
+    picture: NDArray[Any],
+    image: str | Path,
+    model: CameraModel,
+    mount: Rigid,
+    rows: StraightRows,
+    cue: Cue,
+    box: SearchBox | None,
+    output: str | Path,
+    pose: tuple[float, float],
+) -> tuple[float, float]:
+    """Refine one image's (lateral offset, yaw) and write MASK.json; return the refined pose."""
+    plant = None
+    if cue.masks is not None:
+        plant = cue.mask_image(Path(image).stem, (model.width, model.height))
+    fit = refine_image(
+        to_bgr8(picture),
+        model,
+        mount,
+        planar_pose(0.0, *pose),
+        rows,
+        cue,
+        box or SearchBox(),
+        plant,
+    )
+    refined = (pose[0] + fit.lateral, pose[1] + fit.heading)
+    write_json(Path(output).with_suffix(".json"), refine_record(pose, refined, fit, cue))
+    return refined
+
+
+def refined_poses(
+    table: pa.Table, x: NDArray[np.float64], y: NDArray[np.float64], yaw: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Return the poses `project --refine` made the masks from (the recorded ones elsewhere)."""
+    if "refined_lateral_offset_m" not in table.column_names:
+        return x, y, yaw
+    dy = float_column(table, "refined_lateral_offset_m") - float_column(table, "lateral_offset_m")
+    dh = np.radians(
+        float_column(table, "refined_heading_error_deg") - float_column(table, "heading_error_deg")
+    )
+    dy, dh = np.nan_to_num(dy), np.nan_to_num(dh)
+    return x - dy * np.sin(yaw), y + dy * np.cos(yaw), yaw + dh
