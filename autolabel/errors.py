@@ -25,6 +25,10 @@ class SyncError(AutolabelError):
     """Poses cannot be synchronised to frames (no overlap, no heading, bad clocks)."""
 
 
+class PoseCheckError(SyncError):
+    """A pose source fails a plausibility check (heading vs track, tilt, clocks)."""
+
+
 class FieldMapError(AutolabelError):
     """A surveyed field is malformed, or does not fit the recording."""
 

@@ -1,6 +1,9 @@
 """The rig file: one TOML file that describes a robot. The one place that reads configuration.
 
 See `examples/rig.toml` for an annotated example. Relative paths resolve against the rig file.
+
+Long because every table of the rig (camera, gnss, attitude mounts, checks, field) is
+validated here, with errors naming the file and key.
 """
 
 from __future__ import annotations
@@ -67,6 +70,36 @@ class GnssRig:
 
 
 @dataclass(frozen=True, slots=True)
+class AttitudeMount:
+    """How a heading/attitude sensor is mounted: its frame's rotation in the base frame."""
+
+    topic: str | None
+    """The source this mount is for; None: whichever heading topic is used."""
+    rpy: tuple[float, float, float] | None
+    """Sensor frame in the base frame, REP 103 roll, pitch, yaw (radians); None with from_tf."""
+    from_tf: bool = False
+    """Read base_frame -> the message's header.frame_id from the recording's /tf_static."""
+    base_frame: str = "base_link"
+    """The base's frame id in /tf_static (with from_tf)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Checks:
+    """Limits of extract's pose plausibility checks (SI units, radians)."""
+
+    min_speed: float = 0.3
+    """m/s: the heading is compared with the course over ground only faster than this."""
+    max_heading_offset: float = math.radians(3.0)
+    """Largest median |base yaw - course over ground| accepted."""
+    max_tilt: float = math.radians(15.0)
+    """Largest median |roll| or |pitch| accepted."""
+    accept_heading_offset: bool = False
+    """Go on (knowingly) with a larger heading offset."""
+    accept_tilt: bool = False
+    """Go on (knowingly) with a larger median roll or pitch."""
+
+
+@dataclass(frozen=True, slots=True)
 class FieldDefaults:
     """Field geometry defaults for the field-map stage."""
 
@@ -92,6 +125,16 @@ class Rig:
     """The optional `[pipeline]` table: per-stage options for `autolabel run`."""
     raw: dict[str, Any] = dataclass_field(default_factory=dict)
     """The parsed TOML, copied into every dataset."""
+    attitude: tuple[AttitudeMount, ...] = ()
+    """The `[attitude]` mount(s) of the heading/attitude sources."""
+    checks: Checks = dataclass_field(default_factory=Checks)
+    """The `[checks]` limits."""
+
+    def mount_for(self, topic: str | None) -> AttitudeMount | None:
+        """Return the mount given for `topic` (or the one without a topic), or None."""
+        named = [m for m in self.attitude if m.topic is not None and m.topic == topic]
+        found = named or [m for m in self.attitude if m.topic is None]
+        return found[0] if found else None
 
 
 class _Table:
@@ -159,7 +202,7 @@ def _table(data: dict[str, Any], name: str, where: str, base: Path) -> _Table:
 def parse_rig(data: dict[str, Any], where: str = "rig", base: Path | None = None) -> Rig:
     """Validate a parsed rig table; `where` names it in errors, `base` resolves paths."""
     base = base or Path.cwd()
-    known = {"camera", "gnss", "field", "pipeline"}
+    known = {"camera", "gnss", "field", "pipeline", "attitude", "checks"}
     for key in data:
         if key not in known:
             raise RigError(f"{where}: [{key}]: unknown table (expected one of {sorted(known)})")
@@ -205,7 +248,60 @@ def parse_rig(data: dict[str, Any], where: str = "rig", base: Path | None = None
     pipeline = data.get("pipeline", {})
     if not isinstance(pipeline, dict):
         raise RigError(f"{where}: [pipeline] must be a table")
-    return Rig(None, camera, gnss, field_defaults, pipeline, data)
+    return Rig(
+        None, camera, gnss, field_defaults, pipeline, data,
+        attitude=parse_attitude(data, where, base), checks=parse_checks(data, where, base),
+    )  # fmt: skip
+
+
+def parse_attitude(data: dict[str, Any], where: str, base: Path) -> tuple[AttitudeMount, ...]:
+    """Validate `[attitude]` (one table) or `[[attitude]]` (one per source, each with a topic)."""
+    raw = data.get("attitude", [])
+    entries = [raw] if isinstance(raw, dict) else raw
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        raise RigError(f"{where}: [attitude] must be a table or an array of tables")
+    mounts: list[AttitudeMount] = []
+    for entry in entries:
+        at = _Table(entry, "attitude", where, base)
+        from_tf = at.get("from_tf", False)
+        if not isinstance(from_tf, bool):
+            raise at.error("from_tf", f"expected true or false, got {from_tf!r}")
+        rpy = at.vec3("rpy_deg", None)
+        if from_tf == (rpy is not None):
+            raise at.error("rpy_deg", "give either rpy_deg = [roll, pitch, yaw] or from_tf = true")
+        mount = AttitudeMount(
+            topic=at.str_("topic"),
+            rpy=None if rpy is None else tuple(math.radians(a) for a in rpy),  # type: ignore[arg-type]
+            from_tf=from_tf,
+            base_frame=at.str_("base_frame", "base_link") or "base_link",
+        )
+        if len(entries) > 1 and mount.topic is None:
+            raise at.error("topic", "each of several [[attitude]] tables names its topic")
+        at.check_unknown()
+        mounts.append(mount)
+    return tuple(mounts)
+
+
+def parse_checks(data: dict[str, Any], where: str, base: Path) -> Checks:
+    """Validate the `[checks]` table."""
+    ch = _table(data, "checks", where, base)
+    d = Checks()
+    flags = {}
+    for key in ("accept_heading_offset", "accept_tilt"):
+        flags[key] = ch.get(key, False)
+        if not isinstance(flags[key], bool):
+            raise ch.error(key, f"expected true or false, got {flags[key]!r}")
+    checks = Checks(
+        min_speed=ch.num("min_speed_m_s", d.min_speed, positive=True),
+        max_heading_offset=math.radians(
+            ch.num("max_heading_offset_deg", math.degrees(d.max_heading_offset), positive=True)
+        ),
+        max_tilt=math.radians(ch.num("max_tilt_deg", math.degrees(d.max_tilt), positive=True)),
+        accept_heading_offset=flags["accept_heading_offset"],
+        accept_tilt=flags["accept_tilt"],
+    )
+    ch.check_unknown()
+    return checks
 
 
 def parse_field(data: dict[str, Any], where: str = "rig") -> FieldDefaults:

@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from autolabel.recording.mounts import apply_mount
+
 __all__ = [
     "BASELINE_KINDS",
     "HEADING_KINDS_BY_TYPE",
@@ -169,21 +171,26 @@ def base_attitude(
     roll: F64,
     baseline_yaw: float,
     heading_offset: float,
+    mount: F64 | None = None,
 ) -> tuple[F64, F64, F64]:
     """Return the base's (yaw, pitch, roll) from measured angles (true ENU, REP 103, rad).
 
-    For sensors mounted on the base (imu, quaternion, odometry, gpsfix) the measured angles
-    are the base's, plus the rig's `heading_offset` on yaw. A dual-antenna source measures the
-    baseline's direction: the base yaw is that minus the baseline's yaw in the base frame
-    (`GnssRig.baseline_yaw`), and the baseline's tilt is the base's pitch when the baseline
-    runs mostly along x, or its roll when it runs mostly along y (the other angle is unknown).
+    For sensors that report their own frame's attitude (imu, quaternion, odometry, gpsfix),
+    `mount` is that frame's rotation in the base frame, `R_base_sensor` (None: the identity),
+    applied as `R_world_base = R_world_sensor @ R_base_sensor.T` (see `mounts.apply_mount`).
+    A dual-antenna source measures the baseline's direction: the base yaw is that minus the
+    baseline's yaw in the base frame (`baseline_yaw`), and the baseline's tilt is the base's
+    pitch when the baseline runs mostly along x, or its roll when it runs mostly along y (the
+    other angle is unknown). The rig's `heading_offset` is added to the yaw last.
     """
-    yaw = np.asarray(yaw, dtype=np.float64) + heading_offset
+    yaw = np.asarray(yaw, dtype=np.float64)
     pitch = np.asarray(pitch, dtype=np.float64)
     roll = np.asarray(roll, dtype=np.float64)
     if kind not in BASELINE_KINDS:
-        return yaw, pitch, roll
-    yaw = yaw - baseline_yaw
+        if mount is not None:
+            yaw, pitch, roll = apply_mount(yaw, pitch, roll, mount)
+        return yaw + heading_offset, pitch, roll
+    yaw = yaw - baseline_yaw + heading_offset
     c, s = math.cos(baseline_yaw), math.sin(baseline_yaw)
     unknown = np.full_like(pitch, np.nan)
     # `pitch` holds minus the baseline's elevation; a rising baseline along +y lifts the left
@@ -242,6 +249,10 @@ class HeadingTable:
     roll: list[float] = field(default_factory=list)
     invalid: int = 0
     has_header: bool = True
+    frame_id: str = ""
+    """The sensor frame of the first sample: header.frame_id (an Odometry's child_frame_id)."""
+    world_frame: str = ""
+    """The frame the attitude is given in: header.frame_id of an Odometry, else ''."""
 
     def add(self, receive_ns: int, msg: Any) -> None:
         """Append one heading message, or count it when the message marks itself invalid."""
@@ -251,6 +262,10 @@ class HeadingTable:
             return
         stamp = header_stamp_ns(msg)
         self.has_header = stamp is not None
+        if not self.receive_ns and stamp is not None:
+            header = msg.header if hasattr(msg, "header") else msg.ROS_Header
+            self.frame_id = str(getattr(msg, "child_frame_id", "") or header.frame_id)
+            self.world_frame = str(header.frame_id) if self.kind == "odometry" else ""
         self.receive_ns.append(receive_ns)
         self.header_ns.append(receive_ns if stamp is None else stamp)
         self.yaw.append(angles[0])

@@ -3,7 +3,11 @@
 `read_track` reads the (small) fix, heading and camera_info topics of a recording, decides
 which clock to trust, filters fixes by status and accuracy, converts headings to the base's
 attitude in the local frame (grid convergence and the dual-antenna baseline included) and
-builds the `Trajectory` that the frames are then interpolated on.
+builds the `Trajectory` that the frames are then interpolated on, with the plausibility
+checks' figures (`sync.checks`).
+
+Long because reading, clock choice, fix filtering and attitude conversion share one pass's
+state and read best top to bottom.
 """
 
 from __future__ import annotations
@@ -19,14 +23,17 @@ from numpy.typing import NDArray
 from autolabel.errors import BagError, SyncError
 from autolabel.geo import LocalFrame
 from autolabel.recording.gnss import (
+    BASELINE_KINDS,
     HEADING_KINDS_BY_TYPE,
     FixTable,
     HeadingTable,
     base_attitude,
     header_stamp_ns,
 )
+from autolabel.recording.mounts import resolve_mount, rpy_deg
 from autolabel.recording.reader import RecordingReader
-from autolabel.rig import GnssRig
+from autolabel.rig import AttitudeMount, Checks, GnssRig
+from autolabel.sync.checks import clock_offsets, heading_check, tilt_check
 from autolabel.sync.trajectory import Trajectory, course_over_ground, sort_unique
 
 __all__ = ["PLAUSIBLE_OFFSET_S", "Track", "choose_clock", "read_track"]
@@ -98,6 +105,8 @@ class Track:
     camera_info: Any = None
     counts: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    checks: dict[str, Any] = field(default_factory=dict)
+    """Plausibility figures: heading vs course over ground, tilt, clock offsets, the mount."""
 
 
 def _frame_for(
@@ -128,12 +137,15 @@ def read_track(
     max_std: float | None = None,
     max_gap: float = 0.3,
     max_heading_gap: float = 1.0,
+    mount: AttitudeMount | None = None,
+    limits: Checks | None = None,
     advance: Callable[[int], None] | None = None,
 ) -> tuple[Track, LocalFrame]:
     """Read and synchronise the GNSS topics of one recording.
 
     `frame` is the dataset's local frame, or None to make one (with `make_frame`) at the
-    first usable fix. Returns the track and the local frame.
+    first usable fix. `mount` says how the heading sensor sits in the base frame; `limits`
+    set the checks, whose figures are in `Track.checks`. Returns the track and the local frame.
 
     Raises:
         BagError: for an empty or unusable fix or heading topic.
@@ -171,6 +183,7 @@ def read_track(
     if image_header_samples is not None and image_topic:
         header_samples[image_topic] = image_header_samples
     chosen, why = choose_clock(clock, header_samples)
+    plaus: dict[str, Any] = {"clock_offsets": clock_offsets(header_samples)}
 
     receive = np.asarray(fixes.receive_ns, dtype=np.int64)
     stamps = np.asarray(fixes.header_ns, dtype=np.int64) if chosen == "header" else receive
@@ -222,19 +235,32 @@ def read_track(
             headings.header_ns if chosen == "header" else headings.receive_ns, dtype=np.int64
         )
         horder, _ = sort_unique(h_stamps)
+        r_mount = resolve_mount(reader, mount, headings.frame_id, heading_topic or "")
+        baseline_yaw = gnss.baseline_yaw
+        if r_mount is not None and kind in BASELINE_KINDS:
+            baseline_yaw = float(np.arctan2(r_mount[1, 0], r_mount[0, 0]))
+        plaus["mount"] = {
+            "frame_id": headings.frame_id,
+            "rpy_deg": None if r_mount is None else rpy_deg(r_mount),
+            "from_tf": bool(mount and mount.from_tf),
+        }
         yaw, pitch, roll = base_attitude(
             kind,
             np.asarray(headings.yaw)[horder],
             np.asarray(headings.pitch)[horder],
             np.asarray(headings.roll)[horder],
-            gnss.baseline_yaw,
+            baseline_yaw,
             gnss.heading_offset,
+            None if kind in BASELINE_KINDS else r_mount,
         )
         heading_ns = h_stamps[horder]
         at_lat = np.interp(heading_ns, fix_ns, lat[order])
         at_lon = np.interp(heading_ns, fix_ns, lon[order])
         base = (frame.local_yaw(at_lat, at_lon, yaw), pitch, roll)
         source = reader.topic(heading_topic or "").msgtype
+        lim = limits or Checks()
+        plaus["heading"] = heading_check(fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed)
+        plaus["tilt"] = tilt_check(pitch, roll)
     else:
         heading_ns, cog = course_over_ground(fix_ns, fix_xyz)
         base = (cog, np.full(cog.shape, np.nan), np.full(cog.shape, np.nan))
@@ -273,6 +299,7 @@ def read_track(
         clock_reason=why, fixes=fixes, fix_stamp_ns=stamps, fix_xyz=xyz, fix_reason=list(reason),
         headings=headings, heading_stamp_ns=heading_ns, heading_order=horder, heading_base=base,
         trajectory=trajectory, camera_info=camera_info, counts=counts, notes=notes,
+        checks=plaus,
     )  # fmt: skip
     return track, frame
 

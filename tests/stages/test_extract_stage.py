@@ -230,7 +230,7 @@ def test_frames_outside_gnss_or_across_gaps_are_dropped_not_extrapolated(tmp_pat
         for t in fix_t:
             w.write_fix(FIX, T0 + round(t * 1e9), 59.66 + t * 1e-5, 10.77, 90.0)
         for t in np.arange(0.0, 4.0, 0.05):
-            w.write_heading("/h", T0 + round(t * 1e9), "heading2", 0.0)
+            w.write_heading("/h", T0 + round(t * 1e9), "heading2", math.pi / 2)  # north
         for t in [0.5, 1.55, 2.3, 3.05, 3.8]:
             w.write_compressed(IMAGE, T0 + round(t * 1e9), card)
     result = extract([path], tmp_path / "ds", None, ExtractOptions())

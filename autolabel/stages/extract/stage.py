@@ -28,9 +28,10 @@ from autolabel.dataset import FRAMES, GNSS, Dataset, atomic_path, describe_chang
 from autolabel.errors import BagError, DatasetError, ExtractError, SyncError
 from autolabel.geo import LocalFrame
 from autolabel.recording.frames import check_encoding
+from autolabel.recording.gnss import BASELINE_KINDS
 from autolabel.recording.msgdefs import types_from_dir
 from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
-from autolabel.rig import GnssRig, Rig
+from autolabel.rig import Checks, GnssRig, Rig
 from autolabel.stages.extract.frames import Selection, write_frames
 from autolabel.stages.extract.outputs import (
     FrameSink,
@@ -41,6 +42,7 @@ from autolabel.stages.extract.outputs import (
     input_files,
     save_camera_info,
 )
+from autolabel.sync.checks import enforce
 from autolabel.sync.track import Track, image_header_samples, read_track
 from autolabel.sync.trajectory import COG_MIN_SPEED
 
@@ -75,6 +77,10 @@ class ExtractOptions:
     track_only: bool = False
     field: str | None = None
     crs: str | None = None
+    accept_heading_offset: bool = False
+    """Go on when the heading disagrees with the course over ground (see `sync.checks`)."""
+    accept_tilt: bool = False
+    """Go on when the median roll or pitch is implausibly large."""
 
     def __post_init__(self) -> None:
         if self.clock not in {"auto", "header", "receive"}:
@@ -303,12 +309,21 @@ def _one_recording(
             )
             if enc is not None:
                 check_encoding(enc, f"{rec}: {image}")
+    limits = rig.checks if rig else Checks()
     track, frame = read_track(
         reader, fix, heading, info, gnss_rig, frame, make_frame,
         clock=options.clock, image_header_samples=samples, image_topic=image,
         min_status=options.min_status, max_std=options.max_std, max_gap=options.max_gap,
-        max_heading_gap=options.max_heading_gap, advance=advance,
+        max_heading_gap=options.max_heading_gap, mount=rig.mount_for(heading) if rig else None,
+        limits=limits, advance=advance,
     )  # fmt: skip
+    if heading is not None and track.headings is not None:
+        enforce(
+            track.checks, limits, where=str(rec), topic=heading,
+            baseline=track.headings.kind in BASELINE_KINDS,
+            heading_offset_deg=math.degrees(gnss_rig.heading_offset),
+            accept_heading_offset=options.accept_heading_offset, accept_tilt=options.accept_tilt,
+        )  # fmt: skip
     kept = 0
     dropped: Counter[str] = Counter()
     if image is not None:
@@ -334,5 +349,6 @@ def _one_recording(
         "frames": kept,
         "frames_dropped": dict(sorted(dropped.items())),
         "gnss": track.counts,
+        "checks": track.checks,
     }
     return summary, track, frame

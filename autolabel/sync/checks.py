@@ -1,0 +1,175 @@
+"""Pose plausibility checks, always on: heading vs course over ground, roll and pitch, clocks.
+
+Labels are only as good as the poses, so no pose source is used unchecked. While the robot
+drives faster than a threshold on a nearly straight stretch, the direction of its fixes (the
+course over ground) is the base's yaw; the median difference between the two says whether
+the heading source, its mount or the antenna baseline is wrong. Samples whose offset is more
+than 90 deg from the dominant one are driving in reverse, told apart by the fix motion (the
+dominant direction of travel), and left out of the median. A level field robot's median roll
+and pitch are small; a large one is an IMU mount error. Every figure is returned as a plain
+dict for the summary and dataset.json; `enforce` refuses with one line naming the rig key.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from autolabel.errors import PoseCheckError
+from autolabel.rig import Checks
+from autolabel.transform import wrap_angle
+
+__all__ = ["clock_offsets", "enforce", "heading_check", "tilt_check"]
+
+F64 = NDArray[np.float64]
+
+WINDOW_S = 2.0
+"""Seconds of fixes per course-over-ground sample (long enough to average GNSS noise)."""
+STRAIGHT = math.radians(5.0)
+"""A stretch is nearly straight when the heading source turns less than this over it."""
+GPS_UTC_S = 18.0
+"""GPS time runs this far ahead of UTC (leap seconds since 1980, as of 2017)."""
+
+
+def _deg(a: float) -> float:
+    return round(math.degrees(a), 4)
+
+
+def heading_check(
+    fix_ns: ArrayLike,
+    fix_xyz: ArrayLike,
+    heading_ns: ArrayLike,
+    yaw: ArrayLike,
+    min_speed: float,
+    window_s: float = WINDOW_S,
+) -> dict[str, Any]:
+    """Compare the base yaw with the course over ground of the fixes (local frame, radians).
+
+    Returns samples (straight stretches used), reverse (of them, driven in reverse), and, with
+    samples, median_offset_deg (course over ground minus base yaw, forwards), spread_deg (1.4826
+    x the median absolute deviation) and min_speed_m_s.
+    """
+    t = np.asarray(fix_ns, dtype=np.int64)
+    p = np.asarray(fix_xyz, dtype=np.float64).reshape(-1, 3)
+    th = np.asarray(heading_ns, dtype=np.int64)
+    y = np.unwrap(np.asarray(yaw, dtype=np.float64))
+    out: dict[str, Any] = {"samples": 0, "reverse": 0, "min_speed_m_s": min_speed}
+    if t.size < 2 or th.size < 2:
+        return out
+    i = np.arange(t.size)
+    j = np.searchsorted(t, t + round(window_s * 1e9))
+    ok = j < t.size
+    i, j = i[ok], j[ok]
+    dt = (t[j] - t[i]) / 1e9
+    step = p[j, :2] - p[i, :2]
+    fast = np.hypot(step[:, 0], step[:, 1]) > min_speed * dt
+    covered = (t[i] >= th[0]) & (t[j] <= th[-1])
+    turn = np.abs(np.interp(t[j], th, y) - np.interp(t[i], th, y))
+    use = fast & covered & (turn < STRAIGHT)
+    if not use.any():
+        return out
+    mid = t[i[use]] + (t[j[use]] - t[i[use]]) // 2
+    cog = np.arctan2(step[use, 1], step[use, 0])
+    d = wrap_angle(cog - np.interp(mid, th, y))
+    # the dominant direction of travel relative to the heading: the axis of the offsets, on
+    # the side that holds most of them
+    axis = 0.5 * math.atan2(float(np.mean(np.sin(2 * d))), float(np.mean(np.cos(2 * d))))
+    near = np.abs(wrap_angle(d - axis)) < math.pi / 2
+    mode = axis if near.sum() * 2 >= d.size else axis + math.pi
+    forward = np.abs(wrap_angle(d - mode)) < math.pi / 2
+    rel = wrap_angle(d[forward] - mode)
+    median = float(wrap_angle(mode + np.median(rel)))
+    mad = float(np.median(np.abs(wrap_angle(d[forward] - median))))
+    out.update(
+        samples=int(d.size),
+        reverse=int(d.size - forward.sum()),
+        median_offset_deg=_deg(median),
+        spread_deg=_deg(1.4826 * mad),
+    )
+    return out
+
+
+def tilt_check(pitch: ArrayLike, roll: ArrayLike) -> dict[str, Any]:
+    """Return the median |roll| and |pitch| (degrees) of the samples that measure them."""
+    out: dict[str, Any] = {}
+    for name, a in (("roll", roll), ("pitch", pitch)):
+        v = np.asarray(a, dtype=np.float64)
+        v = v[np.isfinite(v)]
+        out[f"median_abs_{name}_deg"] = _deg(float(np.median(np.abs(v)))) if v.size else None
+    return out
+
+
+def clock_offsets(samples: dict[str, tuple[Sequence[int], Sequence[int]]]) -> dict[str, Any]:
+    """Return per topic the median header - receive stamp offset (s) and what it looks like."""
+    out: dict[str, Any] = {}
+    for topic, (r, h) in samples.items():
+        rr, hh = np.asarray(r, dtype=np.int64), np.asarray(h, dtype=np.int64)
+        good = hh > 0
+        if not good.any():
+            out[topic] = {"offset_s": None, "looks_like": "no header stamps"}
+            continue
+        off = float(np.median(hh[good] - rr[good])) / 1e9
+        looks = "receive clock"
+        if abs(off - GPS_UTC_S) < 1.0:
+            looks = "GPS time (18 s ahead of UTC)"
+        elif abs(off) >= 2.0:
+            looks = "another clock"
+        out[topic] = {"offset_s": round(off, 6), "looks_like": looks}
+    return out
+
+
+def _cause(offset_deg: float, spread_deg: float, baseline: bool) -> str:
+    a = abs(offset_deg)
+    if spread_deg > 20:
+        return "a heading in the wrong convention (NED read as ENU) or not earth-referenced"
+    if a > 150:
+        what = (
+            "the antenna baseline reversed (swapped antennas)" if baseline else "a reversed heading"
+        )
+        return f"{what}, or a drive made entirely in reverse"
+    if 60 < a < 120:
+        return "a baseline across the robot" if baseline else "a sensor mounted sideways"
+    return "the antenna baseline direction" if baseline else "the sensor's mount"
+
+
+def enforce(
+    checks: dict[str, Any],
+    limits: Checks,
+    *,
+    where: str,
+    topic: str,
+    baseline: bool,
+    heading_offset_deg: float,
+    accept_heading_offset: bool,
+    accept_tilt: bool,
+) -> None:
+    """Refuse (PoseCheckError, one line) a heading or tilt that fails its check, unless accepted.
+
+    `heading_offset_deg` is the rig's current `[gnss].heading_offset_deg`, for the fix.
+    """
+    h = checks.get("heading", {})
+    if h.get("samples") and not (accept_heading_offset or limits.accept_heading_offset):
+        off, spread = float(h["median_offset_deg"]), float(h["spread_deg"])
+        if abs(off) > math.degrees(limits.max_heading_offset):
+            key = "[gnss].secondary_antenna_xyz" if baseline else "[attitude].rpy_deg"
+            raise PoseCheckError(
+                f"{where}: the heading from {topic} is {off:+.1f} deg off the course over ground "
+                f"(median of {h['samples']} straight stretches, spread {spread:.1f} deg); likely "
+                f"{_cause(off, spread, baseline)}: fix {key}, or set [gnss].heading_offset_deg = "
+                f"{heading_offset_deg + off:.1f}, or pass --accept-heading-offset"
+            )
+    t = checks.get("tilt", {})
+    if accept_tilt or limits.accept_tilt:
+        return
+    for name in ("roll", "pitch"):
+        value = t.get(f"median_abs_{name}_deg")
+        if value is not None and value > math.degrees(limits.max_tilt):
+            raise PoseCheckError(
+                f"{where}: the base's median |{name}| from {topic} is {value:.1f} deg; likely the "
+                "IMU mount (the sensor frame is not the base frame): give [attitude].rpy_deg or "
+                "from_tf = true, or pass --accept-tilt"
+            )
