@@ -114,7 +114,8 @@ BAD_RIGS = [
     (CAM + "pipeline = 1\n", "[camera].pipeline: unknown key"),
     ('pipeline = 1\n[camera]\nintrinsics = "camera_info"\n', "[pipeline] must be a table"),
     (CAM + "[cameras]\n",
-     "[cameras]: unknown table (expected one of ['attitude', 'camera', 'checks', 'field', 'gnss', 'pipeline'])"),
+     "[cameras]: unknown table (expected one of ['attitude', 'camera', 'checks', 'field', "
+     "'gnss', 'pipeline'])"),
 ]  # fmt: skip
 
 

@@ -6,6 +6,7 @@ import shlex
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -130,6 +131,14 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, quiet: bool) -> Non
     help="Largest time from a frame to the heading sample on either side, s.",
 )
 @click.option("--track-only", is_flag=True, help="Write the GNSS track alone (no camera).")
+@click.option(
+    "--accept-heading-offset",
+    is_flag=True,
+    help="Go on when the heading disagrees with the course over ground (see the summary).",
+)
+@click.option(
+    "--accept-tilt", is_flag=True, help="Go on when the median roll or pitch is over the limit."
+)
 @field_option("Surveyed centrelines: the local frame's datum is their first point.")
 @click.option("--crs", default=None, help="Projected CRS for the local frame, e.g. EPSG:25832.")
 @overwrite_option("Replace a dataset made with other parameters.")
@@ -153,6 +162,8 @@ def extract_command(
     max_gap: float,
     max_heading_gap: float,
     track_only: bool,
+    accept_heading_offset: bool,
+    accept_tilt: bool,
     field: Path | None,
     crs: str | None,
     overwrite: bool,
@@ -179,6 +190,8 @@ def extract_command(
         max_gap=max_gap,
         max_heading_gap=max_heading_gap,
         track_only=track_only,
+        accept_heading_offset=accept_heading_offset,
+        accept_tilt=accept_tilt,
         field=str(field) if field else None,
         crs=crs,
     )
@@ -202,4 +215,32 @@ def extract_command(
             f"{r['gnss']['fixes_used']}/{r['gnss']['fixes']} fixes; clock {r['clock']}; "
             f"heading {r['heading_source']}",
         )
+        checked = _checks_line(r.get("checks", {}))
+        if checked:
+            say(quiet, f"  checks: {checked}")
     say(quiet, f"{output}: {result.frames} frames, {result.fixes} fixes")
+
+
+def _checks_line(checks: dict[str, Any]) -> str:
+    """Return the plausibility figures of one recording as one line."""
+    parts = []
+    h = checks.get("heading", {})
+    if h.get("samples"):
+        parts.append(
+            f"heading {h['median_offset_deg']:+.1f} deg off the course over ground "
+            f"(spread {h['spread_deg']:.1f} deg, {h['samples']} stretches, {h['reverse']} reverse)"
+        )
+    elif h:
+        parts.append("heading not checked (no straight stretch driven fast enough)")
+    t = checks.get("tilt", {})
+    tilt = [f"|{k}| {t[f'median_abs_{k}_deg']:.1f} deg" for k in ("roll", "pitch")
+            if t.get(f"median_abs_{k}_deg") is not None]  # fmt: skip
+    if tilt:
+        parts.append("median " + ", ".join(tilt))
+    offsets = [
+        f"{topic} {c['offset_s']:+.3f} s" for topic, c in checks.get("clock_offsets", {}).items()
+        if c.get("offset_s") is not None
+    ]  # fmt: skip
+    if offsets:
+        parts.append("header - receive: " + ", ".join(offsets))
+    return "; ".join(parts)

@@ -23,7 +23,13 @@ from autolabel.errors import PoseCheckError
 from autolabel.rig import Checks
 from autolabel.transform import wrap_angle
 
-__all__ = ["clock_offsets", "enforce", "heading_check", "tilt_check"]
+__all__ = [
+    "clock_offsets",
+    "enforce",
+    "heading_check",
+    "refuse_mixed_clocks",
+    "tilt_check",
+]
 
 F64 = NDArray[np.float64]
 
@@ -122,6 +128,31 @@ def clock_offsets(samples: dict[str, tuple[Sequence[int], Sequence[int]]]) -> di
     return out
 
 
+def refuse_mixed_clocks(
+    where: str, offsets: dict[str, Any], tolerance_s: float, reference: str | None = None
+) -> None:
+    """Refuse header stamps of topics on different clocks (PoseCheckError naming the topic).
+
+    Each topic is compared with the `reference` topic (the camera's), else with the topic
+    closest to the receive clock.
+
+    The auto clock never gets here with such stamps: it falls back to the receive clock.
+    """
+    known = {t: c["offset_s"] for t, c in offsets.items() if c.get("offset_s") is not None}
+    if len(known) < 2:
+        return
+    closest = min(known.values(), key=abs)
+    ref = known.get(reference or "", closest)
+    against = reference if reference in known else "the closest topic"
+    for topic, off in known.items():
+        if abs(off - ref) > tolerance_s:
+            raise PoseCheckError(
+                f"{where}: {topic} header stamps are {off:+.3f} s off the receive clock, the "
+                f"{against} {ref:+.3f} s ({offsets[topic]['looks_like']}); header stamps of "
+                "different clocks cannot be mixed: use --clock receive (or --clock auto)"
+            )
+
+
 def _cause(offset_deg: float, spread_deg: float, baseline: bool) -> str:
     a = abs(offset_deg)
     if spread_deg > 20:
@@ -151,6 +182,16 @@ def enforce(
 
     `heading_offset_deg` is the rig's current `[gnss].heading_offset_deg`, for the fix.
     """
+    # a wrong tilt makes the yaw meaningless too: it is named first
+    t = checks.get("tilt", {})
+    for name in ("roll", "pitch") if not (accept_tilt or limits.accept_tilt) else ():
+        value = t.get(f"median_abs_{name}_deg")
+        if value is not None and value > math.degrees(limits.max_tilt):
+            raise PoseCheckError(
+                f"{where}: the base's median |{name}| from {topic} is {value:.1f} deg; likely the "
+                "IMU mount (the sensor frame is not the base frame): give [attitude].rpy_deg or "
+                "from_tf = true, or pass --accept-tilt"
+            )
     h = checks.get("heading", {})
     if h.get("samples") and not (accept_heading_offset or limits.accept_heading_offset):
         off, spread = float(h["median_offset_deg"]), float(h["spread_deg"])
@@ -161,15 +202,4 @@ def enforce(
                 f"(median of {h['samples']} straight stretches, spread {spread:.1f} deg); likely "
                 f"{_cause(off, spread, baseline)}: fix {key}, or set [gnss].heading_offset_deg = "
                 f"{heading_offset_deg + off:.1f}, or pass --accept-heading-offset"
-            )
-    t = checks.get("tilt", {})
-    if accept_tilt or limits.accept_tilt:
-        return
-    for name in ("roll", "pitch"):
-        value = t.get(f"median_abs_{name}_deg")
-        if value is not None and value > math.degrees(limits.max_tilt):
-            raise PoseCheckError(
-                f"{where}: the base's median |{name}| from {topic} is {value:.1f} deg; likely the "
-                "IMU mount (the sensor frame is not the base frame): give [attitude].rpy_deg or "
-                "from_tf = true, or pass --accept-tilt"
             )

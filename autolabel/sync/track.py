@@ -33,7 +33,7 @@ from autolabel.recording.gnss import (
 from autolabel.recording.mounts import resolve_mount, rpy_deg
 from autolabel.recording.reader import RecordingReader
 from autolabel.rig import AttitudeMount, Checks, GnssRig
-from autolabel.sync.checks import clock_offsets, heading_check, tilt_check
+from autolabel.sync.checks import clock_offsets, heading_check, refuse_mixed_clocks, tilt_check
 from autolabel.sync.trajectory import Trajectory, course_over_ground, sort_unique
 
 __all__ = ["PLAUSIBLE_OFFSET_S", "Track", "choose_clock", "read_track"]
@@ -184,6 +184,9 @@ def read_track(
         header_samples[image_topic] = image_header_samples
     chosen, why = choose_clock(clock, header_samples)
     plaus: dict[str, Any] = {"clock_offsets": clock_offsets(header_samples)}
+    if chosen == "header":
+        reference = image_topic if image_header_samples is not None else None
+        refuse_mixed_clocks(str(rec), plaus["clock_offsets"], PLAUSIBLE_OFFSET_S, reference)
 
     receive = np.asarray(fixes.receive_ns, dtype=np.int64)
     stamps = np.asarray(fixes.header_ns, dtype=np.int64) if chosen == "header" else receive

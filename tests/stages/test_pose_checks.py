@@ -1,0 +1,199 @@
+"""Extract's plausibility checks: each one fires where it must and stays quiet where it must not.
+
+The drives are straight lines (the heading check needs straight stretches), written with the
+project's bag writer; the base has non-zero roll, pitch and yaw and the IMU a known mount.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from autolabel.bagwriter import RecordingWriter
+from autolabel.cli import main
+from autolabel.errors import PoseCheckError
+from autolabel.geo import LocalFrame
+from autolabel.rig import parse_rig
+from autolabel.stages.extract.stage import ExtractOptions, extract
+from autolabel.transform import matrix_to_rpy, rpy_to_matrix
+
+T0 = 1_700_000_000 * 10**9
+FRAME = LocalFrame.enu(59.66, 10.77, 90.0)
+BASE_RPY_DEG = (3.0, -4.0, 30.0)
+MOUNT_DEG = [25.0, -10.0, 70.0]
+FIX, HEADING = "/gnss/fix", "/imu/data"
+
+
+def ns(t: float) -> int:
+    return T0 + round(t * 1e9)
+
+
+def straight_drive(
+    path,
+    *,
+    kind="imu",
+    mount_deg=MOUNT_DEG,
+    roll_deg=BASE_RPY_DEG[0],
+    reverse_after=None,
+    duration=10.0,
+    fix_header_offset_s=0.0,
+    secondary=None,
+):
+    """Drive straight along yaw 30 deg at 1 m/s (backwards after `reverse_after` s)."""
+    roll, pitch, yaw = np.radians([roll_deg, BASE_RPY_DEG[1], BASE_RPY_DEG[2]])
+    direction = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    with RecordingWriter(path) as w:
+        for t in np.arange(0.0, duration, 0.1):
+            s = t if reverse_after is None or t < reverse_after else 2 * reverse_after - t
+            lat, lon, alt = FRAME.to_wgs84((s * direction)[None])[0]
+            w.write_fix(
+                FIX, ns(t), lat, lon, alt, 2, [1e-4, 1e-4, 4e-4],
+                header_stamp_ns=ns(t + fix_header_offset_s),
+            )  # fmt: skip
+        if kind == "imu":
+            r = rpy_to_matrix(roll, pitch, yaw) @ rpy_to_matrix(*np.radians(mount_deg))
+            sr, sp, sy = matrix_to_rpy(r)
+        else:  # a dual-antenna baseline along +x, or reversed
+            sr, sp, sy = 0.0, pitch, yaw + (0.0 if secondary is None else math.pi)
+        for t in np.arange(0.0, duration, 0.05):
+            w.write_heading(HEADING, ns(t) + 1_000_000, kind, sy, sp, sr, header_stamp_ns=ns(t))
+    return path
+
+
+def make_rig(mount_deg=MOUNT_DEG, **gnss):
+    data = {"camera": {"intrinsics": "camera_info"}, "gnss": {"fix_topic": FIX, **gnss}}
+    if mount_deg is not None:
+        data["attitude"] = {"topic": HEADING, "rpy_deg": list(mount_deg)}
+    return parse_rig(data)
+
+
+def run(path, out, rig, **options):
+    return extract(
+        [path], out, rig, ExtractOptions(heading_topic=HEADING, track_only=True, **options)
+    )
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    return straight_drive(tmp_path_factory.mktemp("straight") / "drive.bag")
+
+
+def test_a_true_heading_and_mount_pass_and_the_figures_are_recorded(tmp_path, drive):
+    result = run(drive, tmp_path / "ds", make_rig())
+    checks = result.recordings[0]["checks"]
+    assert checks["heading"]["samples"] > 50
+    assert checks["heading"]["reverse"] == 0
+    assert abs(checks["heading"]["median_offset_deg"]) < 0.01
+    assert checks["tilt"]["median_abs_roll_deg"] == pytest.approx(3.0, abs=1e-4)
+    assert checks["tilt"]["median_abs_pitch_deg"] == pytest.approx(4.0, abs=1e-4)
+    assert checks["mount"]["rpy_deg"] == pytest.approx(MOUNT_DEG)
+    manifest = json.loads((tmp_path / "ds" / "dataset.json").read_text())
+    assert manifest["recordings"][0]["checks"] == checks
+
+
+def test_a_mount_yaw_off_by_10_deg_is_refused_naming_the_rig_key(tmp_path, drive):
+    rig = make_rig([MOUNT_DEG[0], MOUNT_DEG[1], MOUNT_DEG[2] + 10.0])
+    match = r"is \+10\.0 deg off the course over ground.*\[attitude\]\.rpy_deg.*= 10\.0.*--accept"
+    with pytest.raises(PoseCheckError, match=match):
+        run(drive, tmp_path / "ds", rig)
+    result = run(drive, tmp_path / "ds2", rig, accept_heading_offset=True)
+    assert result.recordings[0]["checks"]["heading"]["median_offset_deg"] == pytest.approx(
+        10.0, abs=0.01
+    )
+
+
+def test_a_missing_imu_mount_is_refused_as_a_mount_error(tmp_path):
+    # an IMU lying on its side (y up): without a mount the base seems rolled by 90 deg
+    path = straight_drive(tmp_path / "d.bag", mount_deg=[90.0, 0.0, 0.0])
+    with pytest.raises(
+        PoseCheckError, match=r"median \|roll\| .* is 93\.0 deg; likely the IMU mount"
+    ):
+        run(path, tmp_path / "ds", make_rig(None))
+    run(path, tmp_path / "ds2", make_rig(None), accept_tilt=True)
+    run(path, tmp_path / "ds3", make_rig([90.0, 0.0, 0.0]))
+
+
+def test_driving_in_reverse_is_told_apart_by_the_fix_motion(tmp_path):
+    path = straight_drive(tmp_path / "d.bag", reverse_after=7.0, duration=11.0)
+    result = run(path, tmp_path / "ds", make_rig())
+    h = result.recordings[0]["checks"]["heading"]
+    assert h["reverse"] > 10
+    assert h["samples"] > h["reverse"]
+    assert abs(h["median_offset_deg"]) < 0.01
+
+
+def test_a_reversed_antenna_baseline_is_refused(tmp_path):
+    path = straight_drive(tmp_path / "d.bag", kind="heading2", secondary="swapped")
+    rig = make_rig(None, antenna_xyz=[0.0, 0.0, 1.0], secondary_antenna_xyz=[1.0, 0.0, 1.0])
+    with pytest.raises(
+        PoseCheckError, match=r"180\.0 deg off.*baseline reversed.*secondary_antenna_xyz"
+    ):
+        run(path, tmp_path / "ds", rig)
+    swapped = make_rig(None, antenna_xyz=[1.0, 0.0, 1.0], secondary_antenna_xyz=[0.0, 0.0, 1.0])
+    assert (
+        abs(
+            run(path, tmp_path / "ds2", swapped).recordings[0]["checks"]["heading"][
+                "median_offset_deg"
+            ]
+        )
+        < 0.01
+    )
+
+
+def test_gps_time_header_stamps_are_reported_and_never_mixed(tmp_path):
+    path = straight_drive(tmp_path / "d.bag", fix_header_offset_s=18.0)
+    result = run(path, tmp_path / "ds", make_rig())
+    rec = result.recordings[0]
+    assert rec["clock"] == "receive"
+    offsets = rec["checks"]["clock_offsets"]
+    assert offsets[FIX]["offset_s"] == pytest.approx(18.0)
+    assert offsets[FIX]["looks_like"].startswith("GPS time")
+    assert offsets[HEADING]["offset_s"] == pytest.approx(-0.001)
+    with pytest.raises(
+        PoseCheckError, match=r"/gnss/fix header stamps are \+18\.000 s off.*--clock receive"
+    ):
+        run(path, tmp_path / "ds2", make_rig(), clock="header")
+
+
+def test_the_cli_refuses_in_one_line_and_accepts_knowingly(tmp_path, drive):
+    rig = tmp_path / "rig.toml"
+    rig.write_text(
+        f'[camera]\nintrinsics = "camera_info"\n[gnss]\nfix_topic = "{FIX}"\n'
+        f"[attitude]\nrpy_deg = [25.0, -10.0, 75.0]\n"
+    )
+    args = ["extract", str(drive), "-o", str(tmp_path / "ds"), "--rig", str(rig),
+            "--heading-topic", HEADING, "--track-only", "-q"]  # fmt: skip
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 2
+    assert "+5.0 deg off the course over ground" in result.output
+    assert "Traceback" not in result.output
+    result = CliRunner().invoke(main, [*args[:-1], "--accept-heading-offset"])
+    assert result.exit_code == 0, result.output
+    assert "checks: heading +5.0 deg off the course over ground" in result.output
+
+
+def test_the_husky_imu_needs_its_mount(tmp_path, shared_data):
+    """The real Husky's IMU lies on its side: refused without a mount, agreeing with it.
+
+    The mount comes from the bag's own data: at rest the accelerometer reads +9.79 m/s^2 on
+    the IMU's y axis, so y is up (roll 90 deg); the yaw is the median heading offset extract
+    reports with that roll alone (-157 deg with rpy_deg = [90, 0, 0]).
+    """
+    bag = shared_data / "bags" / "husky_gnss_imu.bag"
+    rig = parse_rig({"camera": {"intrinsics": "camera_info"}})
+    with pytest.raises(
+        PoseCheckError, match=r"median \|roll\| from /imu/data is 89\.\d deg; likely the IMU"
+    ):
+        run(bag, tmp_path / "ds", rig)
+    mounted = parse_rig(
+        {"camera": {"intrinsics": "camera_info"}, "attitude": {"rpy_deg": [90.0, 0.0, 157.0]}}
+    )
+    checks = run(bag, tmp_path / "ds2", mounted).recordings[0]["checks"]
+    assert abs(checks["heading"]["median_offset_deg"]) < 3.0
+    assert checks["heading"]["samples"] > 300
+    assert checks["tilt"]["median_abs_roll_deg"] < 3.0
+    assert checks["tilt"]["median_abs_pitch_deg"] < 3.0
