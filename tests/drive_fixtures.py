@@ -93,9 +93,12 @@ def write_drive(
     header_offset_ns: int = 0,
     raw=None,
     step=None,
+    fixes: bool = True,
     **writer_options,
 ):
     """Write the drive; returns the path. `image` is 'jpeg', 'raw' or None (no camera).
+
+    `fixes=False` leaves the fixes out (with `kinds=()`: a camera-only file of the drive).
 
     Raw frames are `card_image()` in `encoding`, or `raw` (already laid out) when given.
     """
@@ -106,7 +109,7 @@ def write_drive(
         0.0 if secondary is None else float(np.arctan2(*(np.subtract(secondary, LEVER)[1::-1])))
     )
     with RecordingWriter(path, container, **writer_options) as w:
-        tf = np.arange(0.0, duration, FIX_DT)
+        tf = np.arange(0.0, duration, FIX_DT) if fixes else np.zeros(0)
         for t, (lat, lon, alt) in zip(tf, TRUTH.to_wgs84(antenna_xyz(tf)), strict=True):
             w.write_fix(
                 FIX,

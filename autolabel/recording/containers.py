@@ -28,7 +28,10 @@ class Recording:
     name: str
     paths: tuple[Path, ...]
     container: str
-    """'ros1', 'ros2' (bag folder, .db3 or ros2-profile .mcap) or 'ros1-mcap'."""
+    """'ros1', 'ros2' (bag folder, .db3 or ros2-profile .mcap) or 'ros1-mcap'; a drive of
+    several files joins its parts' containers with '+'."""
+    parts: tuple[Recording, ...] = ()
+    """The files of a drive recorded in several overlapping files (see `recording.drive`)."""
 
     def __str__(self) -> str:
         return ", ".join(str(p) for p in self.paths)

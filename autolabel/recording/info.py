@@ -9,6 +9,7 @@ from pathlib import Path
 from rosbags.interfaces.typing import Typesdict
 
 from autolabel.errors import BagError
+from autolabel.recording.drive import group_drives
 from autolabel.recording.gnss import HEADING_KINDS_BY_TYPE
 from autolabel.recording.reader import (
     KIND_OPTIONS,
@@ -65,7 +66,7 @@ def describe_recordings(
         BagError: for a path that is not a readable recording.
     """
     out = []
-    for rec in group_recordings(paths):
+    for rec in group_drives(group_recordings(paths), extra_types):
         with RecordingReader(rec, extra_types) as reader:
             ranges = reader.time_ranges(advance)
             topics = []

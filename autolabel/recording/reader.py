@@ -1,5 +1,8 @@
 """Read ROS 1, ROS 2 and MCAP recordings as one time-ordered stream of decoded messages.
 
+Long because the three back ends (rosbags, mcap's ROS 1 decoder, a drive's several files)
+share one reader interface; each method is short.
+
 rosbags' `AnyReader` reads ROS 1 bags (plain, bz2, lz4), ROS 2 bag folders and single
 `.db3` / `.mcap` files; ROS 1-encoded MCAP, which rosbags refuses, is read with `mcap` and its
 ROS 1 decoder. Several files of one drive (split bags) are one `Recording`. Only the
@@ -83,6 +86,10 @@ class RecordingReader:
         self.topics: dict[str, TopicInfo] = {}
         self.start_ns = 0
         """Receive time of the recording's first message (ns)."""
+        self.end_ns = 0
+        """Receive time of the recording's last message (ns)."""
+        self._parts: list[RecordingReader] = []
+        self._owner: dict[str, list[RecordingReader]] = {}
 
     def _error(self, err: BaseException, doing: str) -> BagError:
         hint = {
@@ -103,7 +110,9 @@ class RecordingReader:
 
     def __enter__(self) -> RecordingReader:
         try:
-            if self.recording.container == "ros1-mcap":
+            if self.recording.parts:
+                self._open_parts()
+            elif self.recording.container == "ros1-mcap":
                 self._open_mcap()
             else:
                 self._open_rosbags()
@@ -122,6 +131,9 @@ class RecordingReader:
 
     def close(self) -> None:
         """Close every file."""
+        for part in self._parts:
+            part.close()
+        self._parts = []
         if self._any is not None:
             any_reader, self._any = self._any, None
             if any_reader.stack is not None:
@@ -139,6 +151,7 @@ class RecordingReader:
         reader.open()
         self._any = reader
         self.start_ns = reader.start_time if reader.message_count else 0
+        self.end_ns = reader.end_time if reader.message_count else 0
         for name, info in reader.topics.items():
             if info.msgtype is not None:
                 self.topics[name] = TopicInfo(name, info.msgtype, info.msgcount)
@@ -154,6 +167,7 @@ class RecordingReader:
         counts: dict[str, int] = {}
         types: dict[str, str] = {}
         starts: list[int] = []
+        ends: list[int] = []
         for path in self.recording.paths:
             f = path.open("rb")
             self._mcap_files.append(f)
@@ -164,6 +178,7 @@ class RecordingReader:
             self._mcap_readers.append(reader)
             if summary.statistics.message_count:
                 starts.append(summary.statistics.message_start_time)
+                ends.append(summary.statistics.message_end_time)
             for cid, channel in summary.channels.items():
                 schema = summary.schemas.get(channel.schema_id)
                 msgtype = normalize_msgtype(schema.name) if schema else "(no schema)"
@@ -172,6 +187,31 @@ class RecordingReader:
                 counts[channel.topic] = counts.get(channel.topic, 0) + n
         self.topics = {t: TopicInfo(t, types[t], counts[t]) for t in sorted(types)}
         self.start_ns = min(starts, default=0)
+        self.end_ns = max(ends, default=0)
+
+    def _open_parts(self) -> None:
+        """Open each file of a drive; a topic autolabel reads may come from one file only."""
+        try:
+            self._join_parts()
+        except BagError:
+            self.close()
+            raise
+
+    def _join_parts(self) -> None:
+        for rec in self.recording.parts:
+            part = RecordingReader(rec, self.extra_types)
+            self._parts.append(part.__enter__())
+        for part in self._parts:
+            for name, info in part.topics.items():
+                owners = self._owner.setdefault(name, [])
+                if info.kind is not None and info.msgcount:
+                    for other in owners:
+                        _refuse_overlap(name, other, part)
+                owners.append(part)
+                count = info.msgcount + (self.topics[name].msgcount if name in self.topics else 0)
+                self.topics[name] = info._replace(msgcount=count)
+        self.start_ns = min(p.start_ns for p in self._parts)
+        self.end_ns = max(p.end_ns for p in self._parts)
 
     def topic(self, name: str) -> TopicInfo:
         """Return one topic, or raise BagError listing the topics there are."""
@@ -183,6 +223,10 @@ class RecordingReader:
     def check_decodable(self, name: str) -> None:
         """Raise BagError when the messages of topic `name` cannot be decoded."""
         info = self.topic(name)
+        if self._parts:
+            for part in self._owner[name]:
+                part.check_decodable(name)
+            return
         if self._any is not None and info.msgtype not in self._any.typestore.fielddefs:
             raise BagError(
                 f"{self.recording}: topic {name} has type {info.msgtype}, whose definition the "
@@ -197,6 +241,10 @@ class RecordingReader:
         """
         for name in topics:
             self.check_decodable(name)
+        if self._parts:
+            streams = [p.messages([t for t in topics if p in self._owner[t]]) for p in self._parts]
+            yield from heapq.merge(*streams, key=lambda m: m.receive_ns)
+            return
         try:
             if self._any is not None:
                 yield from self._rosbags_messages(topics)
@@ -260,6 +308,12 @@ class RecordingReader:
         ROS 1 bags answer from their index; other containers are scanned without decoding.
         """
         ranges: dict[str, tuple[int, int]] = {}
+        if self._parts:
+            for part in self._parts:
+                for name, (lo, hi) in part.time_ranges(advance).items():
+                    a, b = ranges.get(name, (lo, hi))
+                    ranges[name] = (min(a, lo), max(b, hi))
+            return ranges
 
         def note(topic: str, t: int) -> None:
             lo, hi = ranges.get(topic, (t, t))
@@ -289,3 +343,13 @@ class RecordingReader:
         except _READ_ERRORS as err:
             raise self._error(err, "read messages") from err
         return ranges
+
+
+def _refuse_overlap(topic: str, a: RecordingReader, b: RecordingReader) -> None:
+    """Raise BagError when `topic` has overlapping messages in two files of one drive."""
+    ra, rb = a.time_ranges().get(topic), b.time_ranges().get(topic)
+    if ra and rb and ra[0] <= rb[1] and rb[0] <= ra[1]:
+        raise BagError(
+            f"{a.recording} and {b.recording} both hold {topic} over the same time; one drive "
+            "needs each topic from one file: give only one of them, or extract them separately"
+        )

@@ -3,6 +3,7 @@
 import json
 import math
 import os
+import shutil
 
 import cv2
 import numpy as np
@@ -331,16 +332,22 @@ def test_split_bags_are_one_recording_and_drives_stay_separate(tmp_path):
         for m in reader.messages(list(reader.topics)):
             w = a if m.receive_ns < T0 + 1_500_000_000 else b
             w.write(m.topic, m.msgtype, m.receive_ns, m.msg)
-    result = extract([parts[1], parts[0], whole], tmp_path / "ds", rig(tmp_path), ExtractOptions())
-    names = [r["name"] for r in result.recordings]
-    assert names == ["split", "whole"]
-    frames = Dataset(tmp_path / "ds").read().to_pandas()
-    a, b = (frames[frames["recording"] == n].reset_index(drop=True) for n in names)
+    result = extract([parts[1], parts[0]], tmp_path / "ds", rig(tmp_path), ExtractOptions())
+    assert [r["name"] for r in result.recordings] == ["split"]
+    extract([whole], tmp_path / "ds-whole", rig(tmp_path), ExtractOptions())
+    a = Dataset(tmp_path / "ds").read().to_pandas()
+    b = Dataset(tmp_path / "ds-whole").read().to_pandas()
     assert len(a) == len(b) == 15
     np.testing.assert_allclose(
         a[["x_m", "y_m", "yaw_deg"]], b[["x_m", "y_m", "yaw_deg"]], atol=1e-9
     )
     assert a["image_path"][0] == "frames/split/split-000000.jpg"
+    # files of different names whose times do not overlap are separate drives
+    shutil.copy(parts[0], tmp_path / "morning.bag")
+    shutil.copy(parts[1], tmp_path / "afternoon.bag")
+    drives = [tmp_path / "morning.bag", tmp_path / "afternoon.bag"]
+    result = extract(drives, tmp_path / "ds2", rig(tmp_path), ExtractOptions())
+    assert [r["name"] for r in result.recordings] == ["morning", "afternoon"]
 
 
 def test_resume_refuse_and_overwrite(tmp_path):

@@ -27,6 +27,7 @@ from autolabel._version import __version__
 from autolabel.dataset import FRAMES, GNSS, Dataset, atomic_path, describe_changes
 from autolabel.errors import BagError, DatasetError, ExtractError, SyncError
 from autolabel.geo import LocalFrame
+from autolabel.recording.drive import group_drives
 from autolabel.recording.frames import check_encoding
 from autolabel.recording.gnss import BASELINE_KINDS
 from autolabel.recording.msgdefs import types_from_dir
@@ -172,7 +173,8 @@ def extract(
 
     Args:
         recordings: Recording paths; split files of one drive are grouped (see
-            `group_recordings`), different drives stay separate recordings.
+            `group_recordings`), files whose time ranges overlap are one drive (see
+            `group_drives`), different drives stay separate recordings.
         out: The dataset folder (created).
         rig: The robot; None means no lever arm and topics chosen automatically.
         options: Stage parameters.
@@ -186,10 +188,10 @@ def extract(
     """
     options = options or ExtractOptions()
     root = Path(out)
-    groups = group_recordings(recordings)
+    extra_types = types_from_dir(options.msg_dir) if options.msg_dir else None
+    groups = group_drives(group_recordings(recordings), extra_types)
     if not groups:
         raise BagError("no recording given: name a .bag, .mcap or .db3 file or a ROS 2 bag folder")
-    extra_types = types_from_dir(options.msg_dir) if options.msg_dir else None
     gnss_rig = rig.gnss if rig else GnssRig(None, None, (0.0, 0.0, 0.0), None, 0.0)
     inputs = input_files(groups)
     params = {
