@@ -81,6 +81,8 @@ class AttitudeMount:
     """Read base_frame -> the message's header.frame_id from the recording's /tf_static."""
     base_frame: str = "base_link"
     """The base's frame id in /tf_static (with from_tf)."""
+    earth_referenced: bool | None = None
+    """Whether the source's yaw is referenced to true north; None: by message type."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -270,13 +272,17 @@ def parse_attitude(data: dict[str, Any], where: str, base: Path) -> tuple[Attitu
         if not isinstance(from_tf, bool):
             raise at.error("from_tf", f"expected true or false, got {from_tf!r}")
         rpy = at.vec3("rpy_deg", None)
-        if from_tf == (rpy is not None):
+        if from_tf and rpy is not None:
             raise at.error("rpy_deg", "give either rpy_deg = [roll, pitch, yaw] or from_tf = true")
+        earth = at.get("earth_referenced")
+        if earth is not None and not isinstance(earth, bool):
+            raise at.error("earth_referenced", f"expected true or false, got {earth!r}")
         mount = AttitudeMount(
             topic=at.str_("topic"),
             rpy=None if rpy is None else tuple(math.radians(a) for a in rpy),  # type: ignore[arg-type]
             from_tf=from_tf,
             base_frame=at.str_("base_frame", "base_link") or "base_link",
+            earth_referenced=earth,
         )
         if len(entries) > 1 and mount.topic is None:
             raise at.error("topic", "each of several [[attitude]] tables names its topic")

@@ -75,6 +75,8 @@ def rig(tmp_path: Path, secondary=SECONDARY, **camera):
             **camera,
         },
         "gnss": {"antenna_xyz": LEVER.tolist()},
+        # the drive's odometry is written with the true yaw: tell autolabel it is north-based
+        "attitude": [{"topic": heading_topic("odometry"), "earth_referenced": True}],
     }
     if secondary is not None:
         data["gnss"]["secondary_antenna_xyz"] = list(secondary)

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.recording.mounts import apply_mount
+from autolabel.rig import AttitudeMount
 
 __all__ = [
     "BASELINE_KINDS",
@@ -27,6 +28,7 @@ __all__ = [
     "FixTable",
     "HeadingTable",
     "base_attitude",
+    "earth_referenced",
     "header_stamp_ns",
     "read_attitude",
     "read_fix",
@@ -198,6 +200,20 @@ def base_attitude(
     if abs(c) >= abs(s):
         return yaw, pitch / c, unknown
     return yaw, unknown, -pitch / s
+
+
+def earth_referenced(kind: str, world_frame: str, mount: AttitudeMount | None) -> tuple[bool, str]:
+    """Return whether a source's yaw is earth-referenced (true north), and why not.
+
+    GNSS attitude, GPSFix and IMUs (REP 145: ENU with a magnetometer) are; an Odometry's yaw
+    is relative to where its frame started. The rig's `[attitude].earth_referenced` decides.
+    """
+    if mount is not None and mount.earth_referenced is not None:
+        why = "" if mount.earth_referenced else "[attitude].earth_referenced = false"
+        return mount.earth_referenced, why
+    if kind == "odometry":
+        return False, f"odometry in frame {world_frame or '(none)'!r}"
+    return True, ""
 
 
 @dataclass

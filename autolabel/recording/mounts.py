@@ -132,8 +132,7 @@ def resolve_mount(
         return None
     if mount.from_tf:
         return mount_from_tf(reader, mount.base_frame, frame_id, topic)
-    assert mount.rpy is not None
-    return mount_matrix(mount.rpy)
+    return None if mount.rpy is None else mount_matrix(mount.rpy)
 
 
 def rpy_deg(r: F64) -> list[float]:

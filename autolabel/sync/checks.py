@@ -24,10 +24,11 @@ from autolabel.rig import Checks
 from autolabel.transform import wrap_angle
 
 __all__ = [
+    "align_to_course",
     "clock_offsets",
     "enforce",
     "heading_check",
-    "refuse_mixed_clocks",
+    "mixed_clocks",
     "tilt_check",
 ]
 
@@ -128,29 +129,61 @@ def clock_offsets(samples: dict[str, tuple[Sequence[int], Sequence[int]]]) -> di
     return out
 
 
-def refuse_mixed_clocks(
+def mixed_clocks(
     where: str, offsets: dict[str, Any], tolerance_s: float, reference: str | None = None
-) -> None:
-    """Refuse header stamps of topics on different clocks (PoseCheckError naming the topic).
+) -> str | None:
+    """Return a note when header stamps of the topics come from different clocks, else None.
 
     Each topic is compared with the `reference` topic (the camera's), else with the topic
-    closest to the receive clock.
-
-    The auto clock never gets here with such stamps: it falls back to the receive clock.
+    closest to the receive clock. The auto clock never mixes them (it falls back to the
+    receive clock); a forced `--clock header` is obeyed, and this note says what it mixes.
     """
     known = {t: c["offset_s"] for t, c in offsets.items() if c.get("offset_s") is not None}
     if len(known) < 2:
-        return
+        return None
     closest = min(known.values(), key=abs)
     ref = known.get(reference or "", closest)
     against = reference if reference in known else "the closest topic"
     for topic, off in known.items():
         if abs(off - ref) > tolerance_s:
-            raise PoseCheckError(
-                f"{where}: {topic} header stamps are {off:+.3f} s off the receive clock, the "
-                f"{against} {ref:+.3f} s ({offsets[topic]['looks_like']}); header stamps of "
-                "different clocks cannot be mixed: use --clock receive (or --clock auto)"
+            return (
+                f"{where}: --clock header mixes clocks: {topic} header stamps are {off:+.3f} s off "
+                f"the receive clock ({offsets[topic]['looks_like']}), {against} {ref:+.3f} s; "
+                "poses will be off by the difference: use --clock auto or receive"
             )
+    return None
+
+
+def align_to_course(
+    where: str,
+    topic: str,
+    why: str,
+    base: tuple[F64, F64, F64],
+    checks: dict[str, Any],
+    limits: Checks,
+) -> tuple[tuple[F64, F64, F64], str]:
+    """Turn a yaw that is not earth-referenced onto the course over ground by its median offset.
+
+    Returns the shifted (yaw, pitch, roll) and a note; records `aligned_offset_deg` in `checks`.
+
+    Raises:
+        PoseCheckError: when no straight stretch was driven fast enough to measure the offset.
+    """
+    h = checks["heading"]
+    if not h.get("samples"):
+        raise PoseCheckError(
+            f"{where}: the yaw of {topic} is not earth-referenced ({why}) and the robot never "
+            f"drove straight faster than {limits.min_speed} m/s to align it with the course over "
+            "ground; use a GNSS heading, --heading-topic none, or set "
+            "[attitude].earth_referenced = true if it is"
+        )
+    offset = math.radians(float(h["median_offset_deg"]))
+    checks["aligned_offset_deg"] = h["median_offset_deg"]
+    note = (
+        f"{where}: the yaw of {topic} is not earth-referenced ({why}): aligned to the course over "
+        f"ground by {h['median_offset_deg']:+.1f} deg (spread {h['spread_deg']:.1f} deg)"
+    )
+    return (wrap_angle(base[0] + offset), base[1], base[2]), note
 
 
 def _cause(offset_deg: float, spread_deg: float, baseline: bool) -> str:

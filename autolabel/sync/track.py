@@ -28,12 +28,19 @@ from autolabel.recording.gnss import (
     FixTable,
     HeadingTable,
     base_attitude,
+    earth_referenced,
     header_stamp_ns,
 )
 from autolabel.recording.mounts import resolve_mount, rpy_deg
 from autolabel.recording.reader import RecordingReader
 from autolabel.rig import AttitudeMount, Checks, GnssRig
-from autolabel.sync.checks import clock_offsets, heading_check, refuse_mixed_clocks, tilt_check
+from autolabel.sync.checks import (
+    align_to_course,
+    clock_offsets,
+    heading_check,
+    mixed_clocks,
+    tilt_check,
+)
 from autolabel.sync.trajectory import Trajectory, course_over_ground, sort_unique
 
 __all__ = ["PLAUSIBLE_OFFSET_S", "Track", "choose_clock", "read_track"]
@@ -183,10 +190,13 @@ def read_track(
     if image_header_samples is not None and image_topic:
         header_samples[image_topic] = image_header_samples
     chosen, why = choose_clock(clock, header_samples)
+    early_notes: list[str] = []
     plaus: dict[str, Any] = {"clock_offsets": clock_offsets(header_samples)}
     if chosen == "header":
         reference = image_topic if image_header_samples is not None else None
-        refuse_mixed_clocks(str(rec), plaus["clock_offsets"], PLAUSIBLE_OFFSET_S, reference)
+        mixed = mixed_clocks(rec.name, plaus["clock_offsets"], PLAUSIBLE_OFFSET_S, reference)
+        if mixed:
+            early_notes.append(mixed)
 
     receive = np.asarray(fixes.receive_ns, dtype=np.int64)
     stamps = np.asarray(fixes.header_ns, dtype=np.int64) if chosen == "header" else receive
@@ -227,7 +237,7 @@ def read_track(
 
     fix_ns, fix_xyz = stamps[order], xyz[order]
     out_of_order = int(np.count_nonzero(np.diff(stamps[used]) < 0))
-    notes: list[str] = []
+    notes: list[str] = early_notes
     heading_ns = np.zeros(0, dtype=np.int64)
     horder = np.zeros(0, dtype=np.int64)
     base: tuple[F64, F64, F64] = (np.zeros(0), np.zeros(0), np.zeros(0))
@@ -267,6 +277,13 @@ def read_track(
         lim = limits or Checks()
         plaus["heading"] = heading_check(fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed)
         plaus["tilt"] = tilt_check(pitch, roll)
+        earth, why_not = earth_referenced(kind, headings.world_frame, mount)
+        plaus["earth_referenced"] = earth
+        if not earth:
+            base, note = align_to_course(str(rec), heading_topic or "", why_not, base, plaus, lim)
+            plaus["heading"] = heading_check(fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed)
+            plaus["heading"]["aligned_offset_deg"] = plaus["aligned_offset_deg"]
+            notes.append(note)
     else:
         heading_ns, cog = course_over_ground(fix_ns, fix_xyz)
         base = (cog, np.full(cog.shape, np.nan), np.full(cog.shape, np.nan))

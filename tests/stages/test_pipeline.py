@@ -82,7 +82,7 @@ def test_every_stage_has_options():
         (
             {"extract": {"every_distanse": 1.0}},
             r"\[pipeline.extract\].every_distanse: unknown "
-            r"option; expected one of clock, crs, end, every_distance",
+            r"option; expected one of accept_heading_offset, accept_tilt, clock, crs, end",
         ),
         (
             {"project": {"extent": "far"}},

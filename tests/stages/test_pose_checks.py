@@ -42,6 +42,7 @@ def straight_drive(
     duration=10.0,
     fix_header_offset_s=0.0,
     secondary=None,
+    odom_yaw_deg=0.0,
 ):
     """Drive straight along yaw 30 deg at 1 m/s (backwards after `reverse_after` s)."""
     roll, pitch, yaw = np.radians([roll_deg, BASE_RPY_DEG[1], BASE_RPY_DEG[2]])
@@ -54,7 +55,9 @@ def straight_drive(
                 FIX, ns(t), lat, lon, alt, 2, [1e-4, 1e-4, 4e-4],
                 header_stamp_ns=ns(t + fix_header_offset_s),
             )  # fmt: skip
-        if kind == "imu":
+        if kind == "odometry":  # yaw relative to where the odometry frame started
+            sr, sp, sy = roll, pitch, yaw - math.radians(odom_yaw_deg)
+        elif kind == "imu":
             r = rpy_to_matrix(roll, pitch, yaw) @ rpy_to_matrix(*np.radians(mount_deg))
             sr, sp, sy = matrix_to_rpy(r)
         else:  # a dual-antenna baseline along +x, or reversed
@@ -144,7 +147,7 @@ def test_a_reversed_antenna_baseline_is_refused(tmp_path):
     )
 
 
-def test_gps_time_header_stamps_are_reported_and_never_mixed(tmp_path):
+def test_gps_time_header_stamps_are_reported_and_never_silently_mixed(tmp_path):
     path = straight_drive(tmp_path / "d.bag", fix_header_offset_s=18.0)
     result = run(path, tmp_path / "ds", make_rig())
     rec = result.recordings[0]
@@ -153,10 +156,9 @@ def test_gps_time_header_stamps_are_reported_and_never_mixed(tmp_path):
     assert offsets[FIX]["offset_s"] == pytest.approx(18.0)
     assert offsets[FIX]["looks_like"].startswith("GPS time")
     assert offsets[HEADING]["offset_s"] == pytest.approx(-0.001)
-    with pytest.raises(
-        PoseCheckError, match=r"/gnss/fix header stamps are \+18\.000 s off.*--clock receive"
-    ):
-        run(path, tmp_path / "ds2", make_rig(), clock="header")
+    forced = run(path, tmp_path / "ds2", make_rig(), clock="header")
+    mixed = "--clock header mixes clocks: /gnss/fix header stamps are +18.000 s"
+    assert any(mixed in note for note in forced.notes)
 
 
 def test_the_cli_refuses_in_one_line_and_accepts_knowingly(tmp_path, drive):
@@ -197,3 +199,33 @@ def test_the_husky_imu_needs_its_mount(tmp_path, shared_data):
     assert checks["heading"]["samples"] > 300
     assert checks["tilt"]["median_abs_roll_deg"] < 3.0
     assert checks["tilt"]["median_abs_pitch_deg"] < 3.0
+
+
+def test_odometry_yaw_is_aligned_to_the_course_over_ground(tmp_path):
+    path = straight_drive(tmp_path / "d.bag", kind="odometry", odom_yaw_deg=40.0)
+    result = run(path, tmp_path / "ds", make_rig(None))
+    checks = result.recordings[0]["checks"]
+    assert checks["earth_referenced"] is False
+    assert checks["aligned_offset_deg"] == pytest.approx(40.0, abs=1e-3)
+    assert abs(checks["heading"]["median_offset_deg"]) < 1e-3
+    assert any("not earth-referenced" in n and "+40.0 deg" in n for n in result.notes)
+
+
+def test_odometry_yaw_without_a_straight_stretch_is_refused(tmp_path):
+    path = straight_drive(tmp_path / "d.bag", kind="odometry", duration=1.5)  # too short
+    with pytest.raises(PoseCheckError, match=r"not earth-referenced.*never drove straight"):
+        run(path, tmp_path / "ds", make_rig(None))
+    rig = parse_rig(
+        {"camera": {"intrinsics": "camera_info"}, "attitude": {"earth_referenced": True}}
+    )
+    run(path, tmp_path / "ds2", rig)
+
+
+def test_the_husky_wheel_odometry_is_aligned(tmp_path, shared_data):
+    bag = shared_data / "bags" / "husky_gnss_imu.bag"
+    rig = parse_rig({"camera": {"intrinsics": "camera_info"}})
+    options = ExtractOptions(heading_topic="/husky_velocity_controller/odom", track_only=True)
+    result = extract([bag], tmp_path / "ds", rig, options)
+    checks = result.recordings[0]["checks"]
+    assert checks["earth_referenced"] is False
+    assert abs(checks["heading"]["median_offset_deg"]) < 1.0
