@@ -68,6 +68,14 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, quiet: bool) -> Non
             click.echo(
                 f"  {t.name:<{width}}  {t.msgtype:<{twidth}}  {t.count:>7}  {rate:>9}  {t.use}"
             )
+        if len(s.headings) > 1:
+            click.echo("  heading candidates, best first:")
+        for i, c in enumerate(s.headings if len(s.headings) > 1 else [], 1):
+            earth = "earth-referenced" if c.earth_referenced else "not earth-referenced"
+            frames = f"frame {c.frame_id or '(none)'!r}"
+            if c.world_frame:
+                frames += f" in {c.world_frame!r}"
+            click.echo(f"    {i}. {c.topic}: {c.source}, {frames}, {earth}")
         for kind, chosen in s.choice.items():
             click.echo(f"  {kind}: {chosen}")
 

@@ -11,6 +11,7 @@ from rosbags.interfaces.typing import Typesdict
 from autolabel.errors import BagError
 from autolabel.recording.drive import group_drives
 from autolabel.recording.gnss import HEADING_KINDS_BY_TYPE
+from autolabel.recording.ranking import HeadingCandidate, best_heading, rank_headings
 from autolabel.recording.reader import (
     KIND_OPTIONS,
     Recording,
@@ -53,6 +54,8 @@ class RecordingSummary:
     end_ns: int | None
     choice: dict[str, str] = field(default_factory=dict)
     """Per use ('image', 'fix', 'heading'): the topic chosen automatically, or why none is."""
+    headings: list[HeadingCandidate] = field(default_factory=list)
+    """The heading candidates, best first."""
 
 
 def describe_recordings(
@@ -76,8 +79,13 @@ def describe_recordings(
                     use = f"heading ({HEADING_KINDS_BY_TYPE[t.msgtype]})"
                 first, last = ranges.get(t.name, (None, None))
                 topics.append(TopicSummary(t.name, t.msgtype, t.msgcount, first, last, use))
-            choice = {}
+            choice: dict[str, str] = {}
+            ranked = rank_headings(reader)
+            best = best_heading(ranked)
             for kind in ("image", "fix", "heading"):
+                if kind == "heading" and best is not None:
+                    choice[kind] = best if len(ranked) == 1 else f"{best} (ranks first)"
+                    continue
                 try:
                     chosen = select_topic(rec, reader.topics, kind, None)
                 except BagError:
@@ -91,7 +99,7 @@ def describe_recordings(
         ends = [t.last_ns for t in topics if t.last_ns is not None]
         out.append(
             RecordingSummary(
-                rec, topics, min(starts, default=None), max(ends, default=None), choice
+                rec, topics, min(starts, default=None), max(ends, default=None), choice, ranked
             )
         )
     return out

@@ -35,7 +35,13 @@ def test_info_lists_topics_and_choices(tmp_path):
     assert row.split()[1:] == ["sensor_msgs/msg/NavSatFix", "30", "10.00", "Hz", "fix"]
     assert any("heading (heading2)" in line for line in lines)
     assert f"  image: {IMAGE}" in lines
-    assert "  heading: choose one with --heading-topic: /h/heading2, /h/imu" in lines
+    assert "  heading: /h/heading2 (ranks first)" in lines
+    i = lines.index("  heading candidates, best first:")
+    assert (
+        lines[i + 1]
+        == "    1. /h/heading2: dual-antenna GNSS attitude, frame 'gnss', earth-referenced"
+    )
+    assert lines[i + 2] == "    2. /h/imu: earth-referenced IMU, frame 'gnss', earth-referenced"
 
 
 def test_info_on_the_real_bags(shared_data):
@@ -110,9 +116,19 @@ def test_husky_drive_track_only(shared_data, tmp_path):
     """A real GNSS + IMU drive without a camera: the GNSS outputs alone."""
     bag = shared_data / "bags" / "husky_gnss_imu.bag"
     out = tmp_path / "husky"
-    ambiguous = _run("extract", bag, "-o", out, "--track-only", "-q")
-    assert ambiguous.exit_code == 2
-    assert "2 heading topics, choose one with --heading-topic" in ambiguous.output
+    info = _run("info", bag, "-q")
+    assert (
+        "    1. /imu/data: earth-referenced IMU, frame 'imu_link', earth-referenced" in info.output
+    )
+    assert (
+        "    2. /husky_velocity_controller/odom: wheel odometry, frame 'base_link' in 'odom', "
+        "not earth-referenced"
+    ) in info.output
+    assert "  heading: /imu/data (ranks first)" in info.output
+    # extract picks the IMU, and its unmounted attitude is refused before it labels anything
+    picked = _run("extract", bag, "-o", out, "--track-only", "-q")
+    assert picked.exit_code == 2
+    assert "median |roll| from /imu/data is 89.5 deg; likely the IMU mount" in picked.output
     result = _run("extract", bag, "-o", out, "--track-only", "--heading-topic", "none")
     assert result.exit_code == 0, result.output
     assert "course over ground" in result.output

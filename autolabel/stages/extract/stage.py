@@ -37,6 +37,7 @@ from autolabel.recording.drive import group_drives
 from autolabel.recording.frames import check_encoding
 from autolabel.recording.gnss import BASELINE_KINDS
 from autolabel.recording.msgdefs import types_from_dir
+from autolabel.recording.ranking import best_heading, rank_headings
 from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
 from autolabel.rig import Checks, GnssRig, Rig
 from autolabel.stages.extract.frames import Selection, write_frames
@@ -312,7 +313,9 @@ def _one_recording(
     if fix is None:
         raise BagError(f"{rec}: no sensor_msgs/NavSatFix topic; give one with --fix-topic")
     heading = None
-    if want["heading"] != NO_HEADING:
+    if want["heading"] is None:  # the best-ranked source, when it ranks first alone
+        heading = best_heading(rank_headings(reader))
+    if want["heading"] != NO_HEADING and heading is None:
         heading = select_topic(rec, topics, "heading", want["heading"])
     info = None if image is None else info_topic_for(rec, topics, image, rig)
     samples = image_header_samples(reader, image) if image else None
