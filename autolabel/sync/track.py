@@ -43,7 +43,7 @@ from autolabel.sync.checks import (
 )
 from autolabel.sync.trajectory import Trajectory, course_over_ground, sort_unique
 
-__all__ = ["PLAUSIBLE_OFFSET_S", "Track", "choose_clock", "read_track"]
+__all__ = ["PLAUSIBLE_OFFSET_S", "Track", "camera_only_track", "choose_clock", "read_track"]
 
 F64 = NDArray[np.float64]
 
@@ -325,6 +325,30 @@ def read_track(
         checks=plaus,
     )  # fmt: skip
     return track, frame
+
+
+def camera_only_track(
+    reader: RecordingReader,
+    info_topic: str | None,
+    image_topic: str,
+    image_samples: tuple[Sequence[int], Sequence[int]],
+    clock: str = "auto",
+) -> Track:
+    """Return the track of a recording with a camera and no GNSS: no fixes, no trajectory."""
+    chosen, why = choose_clock(clock, {image_topic: image_samples})
+    camera_info = None
+    if info_topic:
+        camera_info = next((m.msg for m in reader.messages([info_topic]) if m.msg), None)
+    empty = np.zeros(0)
+    return Track(
+        fix_topic="", heading_topic=None, heading_source="none", clock=chosen, clock_reason=why,
+        fixes=FixTable(), fix_stamp_ns=np.zeros(0, np.int64), fix_xyz=np.zeros((0, 3)),
+        fix_reason=[], headings=None, heading_stamp_ns=np.zeros(0, np.int64),
+        heading_order=np.zeros(0, np.int64), heading_base=(empty, empty, empty),
+        trajectory=None, camera_info=camera_info,
+        counts={"fixes": 0, "fixes_used": 0, "heading_samples": 0},
+        checks={"clock_offsets": clock_offsets({image_topic: image_samples})},
+    )  # fmt: skip
 
 
 def image_header_samples(

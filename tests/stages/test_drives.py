@@ -55,3 +55,23 @@ def test_only_overlapping_files_are_joined(tmp_path):
     assert drive.paths == (cam, gnss)
     assert [p.name for p in drive.parts] == ["cam", "gnss"]
     assert group_drives(group_recordings([cam])) == group_recordings([cam])
+
+
+def test_a_camera_without_gnss_extracts_frames_without_poses(tmp_path):
+    cam = write_drive(tmp_path / "cam.bag", kinds=(), fixes=False)
+    result = extract([cam], tmp_path / "ds", rig(tmp_path), ExtractOptions())
+    assert result.frames == len(frame_times())
+    rec = result.recordings[0]
+    assert rec["frames_without_pose"] == len(frame_times())
+    assert rec["topics"]["fix"] is None
+    assert any("no GNSS topic: frames are extracted without poses" in n for n in result.notes)
+    frames = Dataset(tmp_path / "ds").read().to_pandas()
+    assert frames[["x_m", "y_m", "yaw_deg"]].isna().all().all()
+    assert (frames["attitude"] == "").all()
+    assert "local_frame" not in Dataset(tmp_path / "ds").manifest()
+
+
+def test_no_fix_topic_at_all_never_asks_for_fix_topic(tmp_path):
+    path = write_drive(tmp_path / "imu.bag", kinds=("imu",), fixes=False, image=None)
+    with pytest.raises(BagError, match=r"no sensor_msgs/NavSatFix topic with messages$"):
+        extract([path], tmp_path / "ds", rig(tmp_path), ExtractOptions(track_only=True))

@@ -8,6 +8,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from autolabel.dataset import Dataset, write_bytes
 from autolabel.errors import CorruptFrame
 from autolabel.geo import LocalFrame
@@ -15,6 +17,7 @@ from autolabel.recording.frames import compressed_frame, raw_frame, raw_stored_a
 from autolabel.recording.gnss import header_stamp_ns
 from autolabel.recording.reader import Recording, RecordingReader
 from autolabel.sync.track import PLAUSIBLE_OFFSET_S, Track
+from autolabel.sync.trajectory import Poses
 
 __all__ = ["Selection", "write_frames"]
 
@@ -36,7 +39,7 @@ def write_frames(
     ds: Dataset,
     topic: str,
     track: Track,
-    frame: LocalFrame,
+    frame: LocalFrame | None,
     options: Selection,
     dropped: Counter[str],
     emit: Callable[[dict[str, Any]], None],
@@ -52,8 +55,7 @@ def write_frames(
     A frame file that exists already (a resumed run) is not decoded or written again.
     """
     rec = reader.recording
-    traj = track.trajectory
-    assert traj is not None
+    traj = track.trajectory  # None for a recording without GNSS: frames without poses
     start0 = reader.start_ns
     lo = None if options.start is None else start0 + round(options.start * 1e9)
     hi = None if options.end is None else start0 + round(options.end * 1e9)
@@ -87,7 +89,7 @@ def write_frames(
         if stamp in seen:
             dropped["duplicate_stamp"] += 1
             continue
-        pose = traj.pose_at([stamp])
+        pose = traj.pose_at([stamp]) if traj is not None else no_pose()
         if pose.reason[0]:
             dropped[str(pose.reason[0])] += 1
             continue
@@ -110,9 +112,12 @@ def write_frames(
             continue
         seen.add(stamp)
         last_t, last_xy = stamp, (x, y)
-        lat, lon, alt = (float(v) for v in frame.to_wgs84(pose.xyz)[0])
+        lat, lon, alt = (
+            (float(v) for v in frame.to_wgs84(pose.xyz)[0]) if frame is not None else [math.nan] * 3
+        )
         roll, pitch = float(pose.roll[0]), float(pose.pitch[0])
         measured = [n for n, v in (("roll", roll), ("pitch", pitch)) if math.isfinite(v)]
+        posed = traj is not None
         kept += 1
         emit(
             {
@@ -130,10 +135,10 @@ def write_frames(
                 "x_m": x,
                 "y_m": y,
                 "z_m": z,
-                "roll_deg": math.degrees(roll) if math.isfinite(roll) else 0.0,
-                "pitch_deg": math.degrees(pitch) if math.isfinite(pitch) else 0.0,
+                "roll_deg": _deg(roll, posed),
+                "pitch_deg": _deg(pitch, posed),
                 "yaw_deg": math.degrees(float(pose.yaw[0])),
-                "attitude": ",".join([*measured, "yaw"]),
+                "attitude": ",".join([*measured, "yaw"]) if posed else "",
                 "fix_status": int(pose.fix_status[0]),
                 "horizontal_std_m": float(pose.horizontal_std[0]),
                 "gap_s": float(pose.gap_s[0]),
@@ -144,6 +149,22 @@ def write_frames(
     if out_of_order:
         track.notes.append(f"{rec.name}: {out_of_order} frames arrived out of stamp order (kept)")
     return kept
+
+
+def _deg(angle: float, posed: bool) -> float:
+    """Return degrees of a measured angle; 0 where a pose does not measure it, NaN without one."""
+    if math.isfinite(angle):
+        return math.degrees(angle)
+    return 0.0 if posed else math.nan
+
+
+def no_pose() -> Poses:
+    """Return the pose of a frame in a recording without GNSS: none (NaN), and no reason."""
+    nan = np.full(1, np.nan)
+    return Poses(
+        np.full((1, 3), np.nan), nan, nan, nan, nan, nan, np.full(1, -1, np.int64), nan,
+        np.full(1, "", dtype="<U16"),
+    )  # fmt: skip
 
 
 def _store(ds: Dataset, rec: Recording, frame_id: str, msg: Any) -> dict[str, Any]:

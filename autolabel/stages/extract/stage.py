@@ -51,7 +51,7 @@ from autolabel.stages.extract.outputs import (
     save_camera_info,
 )
 from autolabel.sync.checks import enforce
-from autolabel.sync.track import Track, image_header_samples, read_track
+from autolabel.sync.track import Track, camera_only_track, image_header_samples, read_track
 from autolabel.sync.trajectory import COG_MIN_SPEED
 
 __all__ = ["NO_HEADING", "STAGE", "ExtractOptions", "ExtractResult", "extract"]
@@ -251,7 +251,6 @@ def extract(
                 result.notes.extend(track.notes)
                 if camera_info is None and track.camera_info is not None:
                     camera_info = (summary["topics"]["camera_info"], track.camera_info)
-        assert frame is not None
         camera = None
         if not options.track_only:
             saved = save_camera_info(ds, camera_info, result.notes) if camera_info else None
@@ -263,7 +262,9 @@ def extract(
         "fixes": sum(s["gnss"]["fixes"] for s in summaries),
         "fixes_used": sum(s["gnss"]["fixes_used"] for s in summaries),
     }
-    manifest = {"local_frame": frame.to_dict(), "recordings": summaries}
+    manifest: dict[str, Any] = {"recordings": summaries}
+    if frame is not None:  # (none when no recording has GNSS)
+        manifest["local_frame"] = frame.to_dict()
     if camera is not None:
         manifest["camera"] = camera
     ds.update_manifest(**manifest)
@@ -280,7 +281,7 @@ def extract(
     )
     result.frames, result.dropped = counts["frames"], counts["frames_dropped"]
     result.fixes, result.recordings = counts["fixes_used"], summaries
-    result.local_frame = frame.to_dict()
+    result.local_frame = frame.to_dict() if frame is not None else {}
     return result
 
 
@@ -294,7 +295,7 @@ def _one_recording(
     make_frame: Callable[..., LocalFrame],
     emit: Callable[[dict[str, Any]], None],
     advance: Callable[[int], None] | None,
-) -> tuple[dict[str, Any], Track, LocalFrame]:
+) -> tuple[dict[str, Any], Track, LocalFrame | None]:
     rec = reader.recording
     topics = reader.topics
     want = {
@@ -310,10 +311,14 @@ def _one_recording(
             f"{listing or 'none'}; pass --track-only to extract the GNSS track alone"
         )
     fix = select_topic(rec, topics, "fix", want["fix"])
-    if fix is None:
-        raise BagError(f"{rec}: no sensor_msgs/NavSatFix topic; give one with --fix-topic")
+    no_gnss = fix is None and not any(t.kind == "fix" for t in topics.values())
+    if fix is None and (image is None or not no_gnss):
+        hint = "" if no_gnss else "; give one with --fix-topic"
+        raise BagError(f"{rec}: no sensor_msgs/NavSatFix topic with messages{hint}")
     heading = None
-    if want["heading"] is None:  # the best-ranked source, when it ranks first alone
+    if no_gnss:
+        want["heading"] = NO_HEADING
+    elif want["heading"] is None:  # the best-ranked source, when it ranks first alone
         heading = best_heading(rank_headings(reader))
     if want["heading"] != NO_HEADING and heading is None:
         heading = select_topic(rec, topics, "heading", want["heading"])
@@ -328,24 +333,33 @@ def _one_recording(
             if enc is not None:
                 check_encoding(enc, f"{rec}: {image}")
     limits = rig.checks if rig else Checks()
-    track, frame = read_track(
-        reader, fix, heading, info, gnss_rig, frame, make_frame,
-        clock=options.clock, image_header_samples=samples, image_topic=image,
-        min_status=options.min_status, max_std=options.max_std, max_gap=options.max_gap,
-        max_heading_gap=options.max_heading_gap, mount=rig.mount_for(heading) if rig else None,
-        limits=limits, advance=advance,
-    )  # fmt: skip
-    if heading is not None and track.headings is not None:
-        enforce(
-            track.checks, limits, where=str(rec), topic=heading,
-            baseline=track.headings.kind in BASELINE_KINDS,
-            heading_offset_deg=math.degrees(gnss_rig.heading_offset),
-            accept_heading_offset=options.accept_heading_offset, accept_tilt=options.accept_tilt,
+    if fix is None:  # a camera and no GNSS at all: frames without poses
+        assert image is not None
+        assert samples is not None
+        track = camera_only_track(reader, info, image, samples, options.clock)
+        track.notes.append(
+            f"{rec.name}: no GNSS topic: frames are extracted without poses (no masks)"
+        )
+    else:
+        track, frame = read_track(
+            reader, fix, heading, info, gnss_rig, frame, make_frame,
+            clock=options.clock, image_header_samples=samples, image_topic=image,
+            min_status=options.min_status, max_std=options.max_std, max_gap=options.max_gap,
+            max_heading_gap=options.max_heading_gap, mount=rig.mount_for(heading) if rig else None,
+            limits=limits, advance=advance,
         )  # fmt: skip
+        if heading is not None and track.headings is not None:
+            enforce(
+                track.checks, limits, where=str(rec), topic=heading,
+                baseline=track.headings.kind in BASELINE_KINDS,
+                heading_offset_deg=math.degrees(gnss_rig.heading_offset),
+                accept_heading_offset=options.accept_heading_offset,
+                accept_tilt=options.accept_tilt,
+            )  # fmt: skip
     kept = 0
     dropped: Counter[str] = Counter()
     if image is not None:
-        if track.trajectory is None:
+        if track.trajectory is None and fix is not None:
             raise SyncError(
                 f"{rec}: no heading topic, and the robot never moved faster than "
                 f"{COG_MIN_SPEED} m/s, so there is no course over ground to place frames; "
@@ -366,6 +380,7 @@ def _one_recording(
         "heading_source": track.heading_source,
         "frames": kept,
         "frames_dropped": dict(sorted(dropped.items())),
+        "frames_without_pose": kept if fix is None else 0,
         "gnss": track.counts,
         "checks": track.checks,
     }
