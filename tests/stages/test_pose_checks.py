@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from rosbags.typesys import get_types_from_msg
 
 from autolabel.bagwriter import RecordingWriter
 from autolabel.cli import main
@@ -43,6 +44,7 @@ def straight_drive(
     fix_header_offset_s=0.0,
     secondary=None,
     odom_yaw_deg=0.0,
+    tf_static=False,
 ):
     """Drive straight along yaw 30 deg at 1 m/s (backwards after `reverse_after` s)."""
     roll, pitch, yaw = np.radians([roll_deg, BASE_RPY_DEG[1], BASE_RPY_DEG[2]])
@@ -63,8 +65,45 @@ def straight_drive(
         else:  # a dual-antenna baseline along +x, or reversed
             sr, sp, sy = 0.0, pitch, yaw + (0.0 if secondary is None else math.pi)
         for t in np.arange(0.0, duration, 0.05):
-            w.write_heading(HEADING, ns(t) + 1_000_000, kind, sy, sp, sr, header_stamp_ns=ns(t))
+            w.write_heading(
+                HEADING, ns(t) + 1_000_000, kind, sy, sp, sr, header_stamp_ns=ns(t),
+                frame_id="imu_link",
+            )  # fmt: skip
+        if tf_static:
+            write_tf_static(w, "base_link", "imu_link", rpy_to_matrix(*np.radians(mount_deg)))
     return path
+
+
+def write_tf_static(w, parent, child, rotation):
+    """Write one /tf_static message: `child` in `parent` with `rotation` (R_parent_child)."""
+    if "tf2_msgs/msg/TFMessage" not in w.typestore.fielddefs:  # not in rosbags' noetic store
+        w.typestore.register(
+            get_types_from_msg(
+                "geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"
+            )
+        )
+    r = rotation
+    qw = math.sqrt(1.0 + r[0, 0] + r[1, 1] + r[2, 2]) / 2
+    q = (
+        (r[2, 1] - r[1, 2]) / (4 * qw),
+        (r[0, 2] - r[2, 0]) / (4 * qw),
+        (r[1, 0] - r[0, 1]) / (4 * qw),
+    )
+    tf = w.make(
+        "geometry_msgs/msg/TransformStamped",
+        header=w.header(T0, parent),
+        child_frame_id=child,
+        transform=w.make(
+            "geometry_msgs/msg/Transform",
+            rotation=w.make("geometry_msgs/msg/Quaternion", x=q[0], y=q[1], z=q[2], w=qw),
+        ),
+    )
+    w.write(
+        "/tf_static",
+        "tf2_msgs/msg/TFMessage",
+        T0,
+        w.make("tf2_msgs/msg/TFMessage", transforms=[tf]),
+    )
 
 
 def make_rig(mount_deg=MOUNT_DEG, **gnss):
@@ -229,3 +268,20 @@ def test_the_husky_wheel_odometry_is_aligned(tmp_path, shared_data):
     checks = result.recordings[0]["checks"]
     assert checks["earth_referenced"] is False
     assert abs(checks["heading"]["median_offset_deg"]) < 1.0
+
+
+def test_the_mount_from_tf_static_through_extract(tmp_path):
+    path = straight_drive(tmp_path / "d.bag", tf_static=True)
+    rig = parse_rig({"camera": {"intrinsics": "camera_info"}, "attitude": {"from_tf": True}})
+    checks = run(path, tmp_path / "ds", rig).recordings[0]["checks"]
+    assert checks["mount"]["from_tf"] is True
+    assert checks["mount"]["frame_id"] == "imu_link"
+    assert checks["mount"]["rpy_deg"] == pytest.approx(MOUNT_DEG, abs=1e-6)
+    assert abs(checks["heading"]["median_offset_deg"]) < 0.01
+    assert checks["tilt"]["median_abs_roll_deg"] == pytest.approx(3.0, abs=1e-4)
+
+
+def test_a_baseline_mount_in_attitude_works_like_the_antenna_positions(tmp_path):
+    path = straight_drive(tmp_path / "d.bag", kind="heading2", secondary="swapped")
+    checks = run(path, tmp_path / "ds", make_rig([0.0, 0.0, 180.0])).recordings[0]["checks"]
+    assert abs(checks["heading"]["median_offset_deg"]) < 0.01
