@@ -16,7 +16,7 @@ from rosbags.typesys import get_types_from_msg
 
 from autolabel.bagwriter import RecordingWriter
 from autolabel.cli import main
-from autolabel.errors import PoseCheckError
+from autolabel.errors import DatasetError, PoseCheckError
 from autolabel.geo import LocalFrame
 from autolabel.rig import parse_rig
 from autolabel.stages.extract.stage import ExtractOptions, extract
@@ -285,3 +285,11 @@ def test_a_baseline_mount_in_attitude_works_like_the_antenna_positions(tmp_path)
     path = straight_drive(tmp_path / "d.bag", kind="heading2", secondary="swapped")
     checks = run(path, tmp_path / "ds", make_rig([0.0, 0.0, 180.0])).recordings[0]["checks"]
     assert abs(checks["heading"]["median_offset_deg"]) < 0.01
+
+
+def test_a_changed_mount_or_acceptance_is_refused_without_overwrite(tmp_path, drive):
+    run(drive, tmp_path / "ds", make_rig())
+    with pytest.raises(DatasetError, match="other parameters"):
+        run(drive, tmp_path / "ds", make_rig([25.0, -10.0, 71.0]))
+    with pytest.raises(DatasetError, match="other parameters"):
+        run(drive, tmp_path / "ds", make_rig(), accept_tilt=True)
