@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
+from click.testing import CliRunner
 from drive_fixtures import FIX, frame_times, rig, write_drive
 
+from autolabel.cli import main
 from autolabel.dataset import Dataset
 from autolabel.errors import BagError
 from autolabel.recording.containers import group_recordings
@@ -69,6 +72,12 @@ def test_a_camera_without_gnss_extracts_frames_without_poses(tmp_path):
     assert frames[["x_m", "y_m", "yaw_deg"]].isna().all().all()
     assert (frames["attitude"] == "").all()
     assert "local_frame" not in Dataset(tmp_path / "ds").manifest()
+    # they get views, without masks
+    views = CliRunner().invoke(main, ["views", str(tmp_path / "ds"), "--size", "16x12", "-q"])
+    assert views.exit_code == 0, views.output
+    table = pq.read_table(tmp_path / "ds" / "views.parquet")
+    assert table.num_rows == len(frame_times())
+    assert table.column("mask_path").null_count == table.num_rows
 
 
 def test_no_fix_topic_at_all_never_asks_for_fix_topic(tmp_path):
