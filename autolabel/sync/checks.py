@@ -27,6 +27,7 @@ __all__ = [
     "align_to_course",
     "clock_offsets",
     "enforce",
+    "gps_time_shift",
     "heading_check",
     "mixed_clocks",
     "tilt_check",
@@ -127,6 +128,21 @@ def clock_offsets(samples: dict[str, tuple[Sequence[int], Sequence[int]]]) -> di
             looks = "another clock"
         out[topic] = {"offset_s": round(off, 6), "looks_like": looks}
     return out
+
+
+def gps_time_shift(offsets: dict[str, Any], topic: str, image_topic: str | None) -> int:
+    """Return the ns to add to `topic`'s header stamps when they are GPS time, else 0.
+
+    A GNSS topic whose header stamps run 18 s (the leap seconds) ahead of the receive clock,
+    while the camera's (when known) do not, is stamped in GPS time; it is corrected to UTC.
+    """
+    this = offsets.get(topic, {})
+    if not str(this.get("looks_like", "")).startswith("GPS time"):
+        return 0
+    cam = offsets.get(image_topic or "", {}).get("offset_s")
+    if cam is not None and abs(cam - GPS_UTC_S) < 1.0:
+        return 0  # the camera is on GPS time too: the clocks agree
+    return -round(GPS_UTC_S * 1e9)
 
 
 def mixed_clocks(

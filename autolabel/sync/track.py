@@ -37,6 +37,7 @@ from autolabel.rig import AttitudeMount, Checks, GnssRig
 from autolabel.sync.checks import (
     align_to_course,
     clock_offsets,
+    gps_time_shift,
     heading_check,
     mixed_clocks,
     tilt_check,
@@ -189,9 +190,19 @@ def read_track(
         header_samples[heading_topic] = (headings.receive_ns, headings.header_ns)
     if image_header_samples is not None and image_topic:
         header_samples[image_topic] = image_header_samples
-    chosen, why = choose_clock(clock, header_samples)
-    early_notes: list[str] = []
     plaus: dict[str, Any] = {"clock_offsets": clock_offsets(header_samples)}
+    early_notes: list[str] = []
+    shifts: dict[str, int] = {}
+    for topic, table in ((fix_topic, fixes), (heading_topic, headings)):
+        shift = gps_time_shift(plaus["clock_offsets"], topic or "", image_topic)
+        if shift and table is not None and topic:  # a receiver stamping GPS time: back to UTC
+            shifts[topic] = shift
+            header_samples[topic] = (table.receive_ns, [h + shift for h in table.header_ns])
+            plaus["clock_offsets"][topic]["corrected_s"] = shift / 1e9
+            early_notes.append(
+                f"{rec.name}: {topic} header stamps are GPS time: corrected by {shift / 1e9:+.0f} s"
+            )
+    chosen, why = choose_clock(clock, header_samples)
     if chosen == "header":
         reference = image_topic if image_header_samples is not None else None
         mixed = mixed_clocks(rec.name, plaus["clock_offsets"], PLAUSIBLE_OFFSET_S, reference)
@@ -199,7 +210,11 @@ def read_track(
             early_notes.append(mixed)
 
     receive = np.asarray(fixes.receive_ns, dtype=np.int64)
-    stamps = np.asarray(fixes.header_ns, dtype=np.int64) if chosen == "header" else receive
+    stamps = (
+        np.asarray(fixes.header_ns, dtype=np.int64) + shifts.get(fix_topic, 0)
+        if chosen == "header"
+        else receive
+    )
     lat, lon, alt = (np.asarray(a, dtype=np.float64) for a in (fixes.lat, fixes.lon, fixes.alt))
     status = np.asarray(fixes.status, dtype=np.int64)
     std = fixes.horizontal_std()
@@ -249,7 +264,7 @@ def read_track(
             )
         h_stamps = np.asarray(
             headings.header_ns if chosen == "header" else headings.receive_ns, dtype=np.int64
-        )
+        ) + (shifts.get(heading_topic or "", 0) if chosen == "header" else 0)
         horder, _ = sort_unique(h_stamps)
         r_mount = resolve_mount(reader, mount, headings.frame_id, heading_topic or "")
         baseline_yaw = gnss.baseline_yaw

@@ -10,6 +10,7 @@ import json
 import math
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 from rosbags.typesys import get_types_from_msg
@@ -186,17 +187,35 @@ def test_a_reversed_antenna_baseline_is_refused(tmp_path):
     )
 
 
-def test_gps_time_header_stamps_are_reported_and_never_silently_mixed(tmp_path):
+def test_gps_time_header_stamps_are_corrected_to_utc(tmp_path):
     path = straight_drive(tmp_path / "d.bag", fix_header_offset_s=18.0)
     result = run(path, tmp_path / "ds", make_rig())
     rec = result.recordings[0]
-    assert rec["clock"] == "receive"
+    assert rec["clock"] == "header"
     offsets = rec["checks"]["clock_offsets"]
     assert offsets[FIX]["offset_s"] == pytest.approx(18.0)
     assert offsets[FIX]["looks_like"].startswith("GPS time")
+    assert offsets[FIX]["corrected_s"] == -18.0
     assert offsets[HEADING]["offset_s"] == pytest.approx(-0.001)
+    assert "corrected_s" not in offsets[HEADING]
+    corrected = "/gnss/fix header stamps are GPS time: corrected by -18 s"
+    assert any(corrected in n for n in result.notes)
+    gnss = pq.read_table(tmp_path / "ds" / "gnss.parquet").to_pandas()
+    fixes = gnss[gnss["kind"] == "fix"]
+    np.testing.assert_array_equal(fixes["stamp_ns"], fixes["header_ns"] - 18 * 10**9)
+    assert abs(rec["checks"]["heading"]["median_offset_deg"]) < 0.01
+
+
+def test_a_device_clock_hours_off_is_reported_and_never_silently_mixed(tmp_path):
+    path = straight_drive(tmp_path / "d.bag", fix_header_offset_s=3 * 3600.0)
+    rec = run(path, tmp_path / "ds", make_rig()).recordings[0]
+    assert rec["clock"] == "receive"
+    assert rec["checks"]["clock_offsets"][FIX] == {
+        "offset_s": 10800.0,
+        "looks_like": "another clock",
+    }
     forced = run(path, tmp_path / "ds2", make_rig(), clock="header")
-    mixed = "--clock header mixes clocks: /gnss/fix header stamps are +18.000 s"
+    mixed = "--clock header mixes clocks: /gnss/fix header stamps are +10800.000 s"
     assert any(mixed in note for note in forced.notes)
 
 
