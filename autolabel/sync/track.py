@@ -3,7 +3,11 @@
 `read_track` reads the (small) fix, heading and camera_info topics of a recording, decides
 which clock to trust, filters fixes by status and accuracy, converts headings to the base's
 attitude in the local frame (grid convergence and the dual-antenna baseline included) and
-builds the `Trajectory` that the frames are then interpolated on.
+builds the `Trajectory` that the frames are then interpolated on, with the plausibility
+checks' figures (`sync.checks`).
+
+Long because reading, clock choice, fix filtering and attitude conversion share one pass's
+state and read best top to bottom.
 """
 
 from __future__ import annotations
@@ -19,17 +23,28 @@ from numpy.typing import NDArray
 from autolabel.errors import BagError, SyncError
 from autolabel.geo import LocalFrame
 from autolabel.recording.gnss import (
+    BASELINE_KINDS,
     HEADING_KINDS_BY_TYPE,
     FixTable,
     HeadingTable,
     base_attitude,
+    earth_referenced,
     header_stamp_ns,
 )
+from autolabel.recording.mounts import resolve_mount, rpy_deg
 from autolabel.recording.reader import RecordingReader
-from autolabel.rig import GnssRig
+from autolabel.rig import AttitudeMount, Checks, GnssRig
+from autolabel.sync.checks import (
+    align_to_course,
+    clock_offsets,
+    gps_time_shift,
+    heading_check,
+    mixed_clocks,
+    tilt_check,
+)
 from autolabel.sync.trajectory import Trajectory, course_over_ground, sort_unique
 
-__all__ = ["PLAUSIBLE_OFFSET_S", "Track", "choose_clock", "read_track"]
+__all__ = ["PLAUSIBLE_OFFSET_S", "Track", "camera_only_track", "choose_clock", "read_track"]
 
 F64 = NDArray[np.float64]
 
@@ -98,6 +113,8 @@ class Track:
     camera_info: Any = None
     counts: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    checks: dict[str, Any] = field(default_factory=dict)
+    """Plausibility figures: heading vs course over ground, tilt, clock offsets, the mount."""
 
 
 def _frame_for(
@@ -128,12 +145,15 @@ def read_track(
     max_std: float | None = None,
     max_gap: float = 0.3,
     max_heading_gap: float = 1.0,
+    mount: AttitudeMount | None = None,
+    limits: Checks | None = None,
     advance: Callable[[int], None] | None = None,
 ) -> tuple[Track, LocalFrame]:
     """Read and synchronise the GNSS topics of one recording.
 
     `frame` is the dataset's local frame, or None to make one (with `make_frame`) at the
-    first usable fix. Returns the track and the local frame.
+    first usable fix. `mount` says how the heading sensor sits in the base frame; `limits`
+    set the checks, whose figures are in `Track.checks`. Returns the track and the local frame.
 
     Raises:
         BagError: for an empty or unusable fix or heading topic.
@@ -170,10 +190,31 @@ def read_track(
         header_samples[heading_topic] = (headings.receive_ns, headings.header_ns)
     if image_header_samples is not None and image_topic:
         header_samples[image_topic] = image_header_samples
+    plaus: dict[str, Any] = {"clock_offsets": clock_offsets(header_samples)}
+    early_notes: list[str] = []
+    shifts: dict[str, int] = {}
+    for topic, table in ((fix_topic, fixes), (heading_topic, headings)):
+        shift = gps_time_shift(plaus["clock_offsets"], topic or "", image_topic)
+        if shift and table is not None and topic:  # a receiver stamping GPS time: back to UTC
+            shifts[topic] = shift
+            header_samples[topic] = (table.receive_ns, [h + shift for h in table.header_ns])
+            plaus["clock_offsets"][topic]["corrected_s"] = shift / 1e9
+            early_notes.append(
+                f"{rec.name}: {topic} header stamps are GPS time: corrected by {shift / 1e9:+.0f} s"
+            )
     chosen, why = choose_clock(clock, header_samples)
+    if chosen == "header":
+        reference = image_topic if image_header_samples is not None else None
+        mixed = mixed_clocks(rec.name, plaus["clock_offsets"], PLAUSIBLE_OFFSET_S, reference)
+        if mixed:
+            early_notes.append(mixed)
 
     receive = np.asarray(fixes.receive_ns, dtype=np.int64)
-    stamps = np.asarray(fixes.header_ns, dtype=np.int64) if chosen == "header" else receive
+    stamps = (
+        np.asarray(fixes.header_ns, dtype=np.int64) + shifts.get(fix_topic, 0)
+        if chosen == "header"
+        else receive
+    )
     lat, lon, alt = (np.asarray(a, dtype=np.float64) for a in (fixes.lat, fixes.lon, fixes.alt))
     status = np.asarray(fixes.status, dtype=np.int64)
     std = fixes.horizontal_std()
@@ -211,7 +252,7 @@ def read_track(
 
     fix_ns, fix_xyz = stamps[order], xyz[order]
     out_of_order = int(np.count_nonzero(np.diff(stamps[used]) < 0))
-    notes: list[str] = []
+    notes: list[str] = early_notes
     heading_ns = np.zeros(0, dtype=np.int64)
     horder = np.zeros(0, dtype=np.int64)
     base: tuple[F64, F64, F64] = (np.zeros(0), np.zeros(0), np.zeros(0))
@@ -223,21 +264,41 @@ def read_track(
             )
         h_stamps = np.asarray(
             headings.header_ns if chosen == "header" else headings.receive_ns, dtype=np.int64
-        )
+        ) + (shifts.get(heading_topic or "", 0) if chosen == "header" else 0)
         horder, _ = sort_unique(h_stamps)
+        r_mount = resolve_mount(reader, mount, headings.frame_id, heading_topic or "")
+        baseline_yaw = gnss.baseline_yaw
+        if r_mount is not None and kind in BASELINE_KINDS:
+            baseline_yaw = float(np.arctan2(r_mount[1, 0], r_mount[0, 0]))
+        plaus["mount"] = {
+            "frame_id": headings.frame_id,
+            "rpy_deg": None if r_mount is None else rpy_deg(r_mount),
+            "from_tf": bool(mount and mount.from_tf),
+        }
         yaw, pitch, roll = base_attitude(
             kind,
             np.asarray(headings.yaw)[horder],
             np.asarray(headings.pitch)[horder],
             np.asarray(headings.roll)[horder],
-            gnss.baseline_yaw,
+            baseline_yaw,
             gnss.heading_offset,
+            None if kind in BASELINE_KINDS else r_mount,
         )
         heading_ns = h_stamps[horder]
         at_lat = np.interp(heading_ns, fix_ns, lat[order])
         at_lon = np.interp(heading_ns, fix_ns, lon[order])
         base = (frame.local_yaw(at_lat, at_lon, yaw), pitch, roll)
         source = reader.topic(heading_topic or "").msgtype
+        lim = limits or Checks()
+        plaus["heading"] = heading_check(fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed)
+        plaus["tilt"] = tilt_check(pitch, roll)
+        earth, why_not = earth_referenced(kind, headings.world_frame, mount)
+        plaus["earth_referenced"] = earth
+        if not earth:
+            base, note = align_to_course(str(rec), heading_topic or "", why_not, base, plaus, lim)
+            plaus["heading"] = heading_check(fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed)
+            plaus["heading"]["aligned_offset_deg"] = plaus["aligned_offset_deg"]
+            notes.append(note)
     else:
         heading_ns, cog = course_over_ground(fix_ns, fix_xyz)
         base = (cog, np.full(cog.shape, np.nan), np.full(cog.shape, np.nan))
@@ -276,8 +337,33 @@ def read_track(
         clock_reason=why, fixes=fixes, fix_stamp_ns=stamps, fix_xyz=xyz, fix_reason=list(reason),
         headings=headings, heading_stamp_ns=heading_ns, heading_order=horder, heading_base=base,
         trajectory=trajectory, camera_info=camera_info, counts=counts, notes=notes,
+        checks=plaus,
     )  # fmt: skip
     return track, frame
+
+
+def camera_only_track(
+    reader: RecordingReader,
+    info_topic: str | None,
+    image_topic: str,
+    image_samples: tuple[Sequence[int], Sequence[int]],
+    clock: str = "auto",
+) -> Track:
+    """Return the track of a recording with a camera and no GNSS: no fixes, no trajectory."""
+    chosen, why = choose_clock(clock, {image_topic: image_samples})
+    camera_info = None
+    if info_topic:
+        camera_info = next((m.msg for m in reader.messages([info_topic]) if m.msg), None)
+    empty = np.zeros(0)
+    return Track(
+        fix_topic="", heading_topic=None, heading_source="none", clock=chosen, clock_reason=why,
+        fixes=FixTable(), fix_stamp_ns=np.zeros(0, np.int64), fix_xyz=np.zeros((0, 3)),
+        fix_reason=[], headings=None, heading_stamp_ns=np.zeros(0, np.int64),
+        heading_order=np.zeros(0, np.int64), heading_base=(empty, empty, empty),
+        trajectory=None, camera_info=camera_info,
+        counts={"fixes": 0, "fixes_used": 0, "heading_samples": 0},
+        checks={"clock_offsets": clock_offsets({image_topic: image_samples})},
+    )  # fmt: skip
 
 
 def image_header_samples(

@@ -33,10 +33,13 @@ from autolabel.dataset import (
 )
 from autolabel.errors import BagError, DatasetError, ExtractError, SyncError
 from autolabel.geo import LocalFrame
+from autolabel.recording.drive import group_drives
 from autolabel.recording.frames import check_encoding
+from autolabel.recording.gnss import BASELINE_KINDS
 from autolabel.recording.msgdefs import types_from_dir
+from autolabel.recording.ranking import best_heading, rank_headings
 from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
-from autolabel.rig import GnssRig, Rig
+from autolabel.rig import Checks, GnssRig, Rig
 from autolabel.stages.extract.frames import Selection, write_frames
 from autolabel.stages.extract.outputs import (
     FrameSink,
@@ -47,7 +50,8 @@ from autolabel.stages.extract.outputs import (
     input_files,
     save_camera_info,
 )
-from autolabel.sync.track import Track, image_header_samples, read_track
+from autolabel.sync.checks import enforce
+from autolabel.sync.track import Track, camera_only_track, image_header_samples, read_track
 from autolabel.sync.trajectory import COG_MIN_SPEED
 
 __all__ = ["NO_HEADING", "STAGE", "ExtractOptions", "ExtractResult", "extract"]
@@ -80,6 +84,10 @@ class ExtractOptions:
     track_only: bool = False
     field: str | None = None
     crs: str | None = None
+    accept_heading_offset: bool = False
+    """Go on when the heading disagrees with the course over ground (see `sync.checks`)."""
+    accept_tilt: bool = False
+    """Go on when the median roll or pitch is implausibly large."""
 
     def __post_init__(self) -> None:
         if self.clock not in {"auto", "header", "receive"}:
@@ -179,7 +187,8 @@ def extract(
 
     Args:
         recordings: Recording paths; split files of one drive are grouped (see
-            `group_recordings`), different drives stay separate recordings.
+            `group_recordings`), files whose time ranges overlap are one drive (see
+            `group_drives`), different drives stay separate recordings.
         out: The dataset folder (created).
         rig: The robot; None means no lever arm and topics chosen automatically.
         options: Stage parameters.
@@ -193,10 +202,10 @@ def extract(
     """
     options = options or ExtractOptions()
     root = Path(out)
-    groups = group_recordings(recordings)
+    extra_types = types_from_dir(options.msg_dir) if options.msg_dir else None
+    groups = group_drives(group_recordings(recordings), extra_types)
     if not groups:
         raise BagError("no recording given: name a .bag, .mcap or .db3 file or a ROS 2 bag folder")
-    extra_types = types_from_dir(options.msg_dir) if options.msg_dir else None
     gnss_rig = rig.gnss if rig else GnssRig(None, None, (0.0, 0.0, 0.0), None, 0.0)
     inputs = input_files(groups)
     params = {
@@ -242,7 +251,6 @@ def extract(
                 result.notes.extend(track.notes)
                 if camera_info is None and track.camera_info is not None:
                     camera_info = (summary["topics"]["camera_info"], track.camera_info)
-        assert frame is not None
         camera = None
         if not options.track_only:
             saved = save_camera_info(ds, camera_info, result.notes) if camera_info else None
@@ -254,7 +262,9 @@ def extract(
         "fixes": sum(s["gnss"]["fixes"] for s in summaries),
         "fixes_used": sum(s["gnss"]["fixes_used"] for s in summaries),
     }
-    manifest = {"local_frame": frame.to_dict(), "recordings": summaries}
+    manifest: dict[str, Any] = {"recordings": summaries}
+    if frame is not None:  # (none when no recording has GNSS)
+        manifest["local_frame"] = frame.to_dict()
     if camera is not None:
         manifest["camera"] = camera
     ds.update_manifest(**manifest)
@@ -271,7 +281,7 @@ def extract(
     )
     result.frames, result.dropped = counts["frames"], counts["frames_dropped"]
     result.fixes, result.recordings = counts["fixes_used"], summaries
-    result.local_frame = frame.to_dict()
+    result.local_frame = frame.to_dict() if frame is not None else {}
     return result
 
 
@@ -285,7 +295,7 @@ def _one_recording(
     make_frame: Callable[..., LocalFrame],
     emit: Callable[[dict[str, Any]], None],
     advance: Callable[[int], None] | None,
-) -> tuple[dict[str, Any], Track, LocalFrame]:
+) -> tuple[dict[str, Any], Track, LocalFrame | None]:
     rec = reader.recording
     topics = reader.topics
     want = {
@@ -301,10 +311,16 @@ def _one_recording(
             f"{listing or 'none'}; pass --track-only to extract the GNSS track alone"
         )
     fix = select_topic(rec, topics, "fix", want["fix"])
-    if fix is None:
-        raise BagError(f"{rec}: no sensor_msgs/NavSatFix topic; give one with --fix-topic")
+    no_gnss = fix is None and not any(t.kind == "fix" for t in topics.values())
+    if fix is None and (image is None or not no_gnss):
+        hint = "" if no_gnss else "; give one with --fix-topic"
+        raise BagError(f"{rec}: no sensor_msgs/NavSatFix topic with messages{hint}")
     heading = None
-    if want["heading"] != NO_HEADING:
+    if no_gnss:
+        want["heading"] = NO_HEADING
+    elif want["heading"] is None:  # the best-ranked source, when it ranks first alone
+        heading = best_heading(rank_headings(reader))
+    if want["heading"] != NO_HEADING and heading is None:
         heading = select_topic(rec, topics, "heading", want["heading"])
     info = None if image is None else info_topic_for(rec, topics, image, rig)
     samples = image_header_samples(reader, image) if image else None
@@ -316,16 +332,34 @@ def _one_recording(
             )
             if enc is not None:
                 check_encoding(enc, f"{rec}: {image}")
-    track, frame = read_track(
-        reader, fix, heading, info, gnss_rig, frame, make_frame,
-        clock=options.clock, image_header_samples=samples, image_topic=image,
-        min_status=options.min_status, max_std=options.max_std, max_gap=options.max_gap,
-        max_heading_gap=options.max_heading_gap, advance=advance,
-    )  # fmt: skip
+    limits = rig.checks if rig else Checks()
+    if fix is None:  # a camera and no GNSS at all: frames without poses
+        assert image is not None
+        assert samples is not None
+        track = camera_only_track(reader, info, image, samples, options.clock)
+        track.notes.append(
+            f"{rec.name}: no GNSS topic: frames are extracted without poses (no masks)"
+        )
+    else:
+        track, frame = read_track(
+            reader, fix, heading, info, gnss_rig, frame, make_frame,
+            clock=options.clock, image_header_samples=samples, image_topic=image,
+            min_status=options.min_status, max_std=options.max_std, max_gap=options.max_gap,
+            max_heading_gap=options.max_heading_gap, mount=rig.mount_for(heading) if rig else None,
+            limits=limits, advance=advance,
+        )  # fmt: skip
+        if heading is not None and track.headings is not None:
+            enforce(
+                track.checks, limits, where=str(rec), topic=heading,
+                baseline=track.headings.kind in BASELINE_KINDS,
+                heading_offset_deg=math.degrees(gnss_rig.heading_offset),
+                accept_heading_offset=options.accept_heading_offset,
+                accept_tilt=options.accept_tilt,
+            )  # fmt: skip
     kept = 0
     dropped: Counter[str] = Counter()
     if image is not None:
-        if track.trajectory is None:
+        if track.trajectory is None and fix is not None:
             raise SyncError(
                 f"{rec}: no heading topic, and the robot never moved faster than "
                 f"{COG_MIN_SPEED} m/s, so there is no course over ground to place frames; "
@@ -346,6 +380,8 @@ def _one_recording(
         "heading_source": track.heading_source,
         "frames": kept,
         "frames_dropped": dict(sorted(dropped.items())),
+        "frames_without_pose": kept if fix is None else 0,
         "gnss": track.counts,
+        "checks": track.checks,
     }
     return summary, track, frame
