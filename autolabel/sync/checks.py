@@ -54,8 +54,13 @@ def heading_check(
     yaw: ArrayLike,
     min_speed: float,
     window_s: float = WINDOW_S,
+    lever_arm: ArrayLike = (0.0, 0.0, 0.0),
 ) -> dict[str, Any]:
     """Compare the base yaw with the course over ground of the fixes (local frame, radians).
+
+    The fixes are moved from the antenna to the base first (`lever_arm`, the antenna in the
+    base frame): an antenna 0.5 m ahead of the base, turning 5 deg over a 2 s stretch, bends
+    the antenna's own course by about 2.5 deg, which would read as a heading error.
 
     Returns samples (straight stretches used), reverse (of them, driven in reverse), and, with
     samples, median_offset_deg (course over ground minus base yaw, forwards), spread_deg (1.4826
@@ -68,6 +73,13 @@ def heading_check(
     out: dict[str, Any] = {"samples": 0, "reverse": 0, "min_speed_m_s": min_speed}
     if t.size < 2 or th.size < 2:
         return out
+    lever = np.asarray(lever_arm, dtype=np.float64).reshape(3)
+    if lever[:2].any():
+        at = np.interp(t, th, y)  # the base yaw at each fix (flat beyond the samples)
+        c, s = np.cos(at), np.sin(at)
+        p = p.copy()
+        p[:, 0] -= c * lever[0] - s * lever[1]
+        p[:, 1] -= s * lever[0] + c * lever[1]
     i = np.arange(t.size)
     j = np.searchsorted(t, t + round(window_s * 1e9))
     ok = j < t.size

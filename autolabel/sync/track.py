@@ -290,13 +290,18 @@ def read_track(
         base = (frame.local_yaw(at_lat, at_lon, yaw), pitch, roll)
         source = reader.topic(heading_topic or "").msgtype
         lim = limits or Checks()
-        plaus["heading"] = heading_check(fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed)
+        lever = gnss.antenna_xyz
+        plaus["heading"] = heading_check(
+            fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed, lever_arm=lever
+        )
         plaus["tilt"] = tilt_check(pitch, roll)
         earth, why_not = earth_referenced(kind, headings.world_frame, mount)
         plaus["earth_referenced"] = earth
         if not earth:
             base, note = align_to_course(str(rec), heading_topic or "", why_not, base, plaus, lim)
-            plaus["heading"] = heading_check(fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed)
+            plaus["heading"] = heading_check(
+                fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed, lever_arm=lever
+            )
             plaus["heading"]["aligned_offset_deg"] = plaus["aligned_offset_deg"]
             notes.append(note)
     else:

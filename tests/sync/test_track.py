@@ -491,3 +491,25 @@ def test_image_header_samples_for_the_clock_vote(tmp_path):
             [T0 + LAG, T0 + 2 * DT + LAG, T0 + 3 * DT + LAG],
             [T0, T0 + 2 * DT, T0 + 3 * DT],
         )
+
+
+def test_heading_check_measures_the_base_course_not_the_antennas():
+    from autolabel.sync.checks import heading_check
+
+    # A gentle left arc (radius 20 m, 0.5 m/s: 2.9 deg of turn per 2 s stretch), antenna
+    # 0.8 m ahead of the base and 0.3 m to the left: the antenna's own course leads the yaw.
+    t = np.arange(0, 60, 0.1)
+    phi = 0.5 * t / 20.0
+    base = np.column_stack([20 * np.sin(phi), 20 * (1 - np.cos(phi)), np.zeros_like(t)])
+    yaw = phi
+    lever = np.array([0.8, 0.3, 1.2])
+    c, s = np.cos(yaw), np.sin(yaw)
+    antenna = base + np.column_stack(
+        [c * lever[0] - s * lever[1], s * lever[0] + c * lever[1], 0 * t]
+    )
+    ns = (t * 1e9).astype(np.int64)
+    raw = heading_check(ns, antenna, ns, yaw, 0.3)
+    fixed = heading_check(ns, antenna, ns, yaw, 0.3, lever_arm=lever)
+    assert raw["median_offset_deg"] > 1.0  # what the check saw before: a false mount error
+    assert abs(fixed["median_offset_deg"]) < 0.05
+    assert fixed["samples"] > 400
