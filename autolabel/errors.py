@@ -75,3 +75,11 @@ class SynthError(AutolabelError):
 
 class EvaluateError(AutolabelError):
     """Labels or predictions cannot be scored (unknown format, wrong size, unknown class)."""
+
+
+class SplitError(AutolabelError):
+    """A dataset cannot be split (bad fractions or mode, no row pose, other parameters)."""
+
+
+class ExportError(AutolabelError):
+    """A dataset cannot be exported (unknown format, output exists, a missing extra)."""

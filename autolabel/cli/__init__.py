@@ -27,6 +27,7 @@ from autolabel.cli.fieldmap import fieldmap  # noqa: E402
 from autolabel.cli.preview import preview  # noqa: E402
 from autolabel.cli.project import project  # noqa: E402
 from autolabel.cli.run import run_command  # noqa: E402
+from autolabel.cli.split import split  # noqa: E402
 from autolabel.cli.views import views  # noqa: E402
 
 main.add_command(camera)
@@ -38,4 +39,5 @@ main.add_command(fieldmap)
 main.add_command(preview)
 main.add_command(project)
 main.add_command(run_command)
+main.add_command(split)
 main.add_command(views)

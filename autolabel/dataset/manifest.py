@@ -20,7 +20,7 @@ from autolabel.dataset.tables import FRAMES
 from autolabel.errors import AutolabelError, DatasetError
 
 MANIFEST = "dataset.json"
-STAGES = ("extract", "fieldmap", "project", "views", "preview")
+STAGES = ("extract", "fieldmap", "project", "views", "preview", "split")
 """The stages in the order data flows: each one's outputs depend on those before it."""
 OUTPUTS = {
     "extract": ("frames", "camera", "frames.parquet", "gnss.parquet"),
@@ -28,6 +28,7 @@ OUTPUTS = {
     "project": ("masks", "overlays"),
     "views": ("views", "views.parquet"),
     "preview": (),
+    "split": (),
 }
 """Files and folders each stage writes at fixed places; a stage whose outputs are named by the
 user (the field map, the contact sheet, a video) records them in its entry's `outputs`."""

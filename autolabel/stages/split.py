@@ -1,0 +1,222 @@
+"""The split stage: train/val/test without leakage, by recording, by row or by stretch of row.
+
+Frames are grouped (a recording; a field row, over every recording that drove it; or a
+`section_length` stretch of a row along `along_row_m`) and whole groups are dealt to the splits,
+so that frames of one group never land in two splits. Between stretches of one row that went to
+different splits, frames within the labelled extent of the boundary are dropped (split null):
+a frame labels ground up to `extent` ahead of its base, in either direction of travel, so the
+kept frames of two splits are at least twice that apart along the row and never label the same
+ground (Paper V's separate stretches). Neighbouring rows, which a frame also labels, are not
+kept apart: `section` separates stretches of one row.
+
+The draw is a numpy Generator seeded by `seed`; the same dataset and parameters give the same
+split. Views inherit the split of their frame.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+from numpy.typing import NDArray
+
+from autolabel.dataset import FRAMES, VIEWS, Dataset, float_column, replace_columns
+from autolabel.errors import SplitError
+
+STAGE = "split"
+SPLITS = ("train", "val", "test")
+MODES = ("recording", "row", "section")
+DEFAULT_FRACTIONS = (0.7, 0.15, 0.15)
+DEFAULT_SECTION = 25.0
+"""Stretch length (m) of `--by section` when none is given."""
+
+
+@dataclass(frozen=True)
+class SplitResult:
+    """What a run of the split stage did."""
+
+    by: str
+    frames: dict[str, int]
+    """Frames per split."""
+    views: dict[str, int]
+    """Views per split (empty without views.parquet)."""
+    groups: dict[str, int]
+    """Groups (recordings, rows or stretches) per split."""
+    guard_frames: int
+    """Frames dropped near a boundary between stretches of different splits."""
+    unassigned_frames: int
+    """Frames without a row pose (`row` and `section` need one); split null."""
+    extra: dict[str, float] = field(default_factory=dict)
+    """`section_length_m` and `guard_m` for `section`."""
+
+
+def deal(
+    sizes: Sequence[int], fractions: Sequence[float], rng: np.random.Generator
+) -> NDArray[np.int64]:
+    """Deal groups of the given sizes to splits so that frame counts follow `fractions`.
+
+    The groups are shuffled by `rng`; each split with a positive fraction first gets one group
+    (while there are groups), then each group goes to the split furthest below its share.
+
+    Returns:
+        (G,) the split index of each group.
+    """
+    order = rng.permutation(len(sizes))
+    target = np.asarray(fractions, dtype=np.float64) * float(sum(sizes))
+    have = np.zeros(len(fractions))
+    out = np.zeros(len(sizes), dtype=np.int64)
+    wanted = [k for k in np.argsort(-np.asarray(fractions), kind="stable") if fractions[k] > 0]
+    for n, g in enumerate(order):
+        k = int(wanted[n]) if n < len(wanted) else int(np.argmax(target - have))
+        out[g] = k
+        have[k] += sizes[g]
+    return out
+
+
+def check_fractions(fractions: Sequence[float]) -> tuple[float, float, float]:
+    """Return train, val, test fractions that sum to 1, or raise SplitError."""
+    if len(fractions) != 3 or any(not math.isfinite(f) or f < 0 for f in fractions):
+        raise SplitError(
+            f"--fractions {','.join(map(str, fractions))}: give three fractions >= 0 "
+            "for train, val and test, e.g. 0.7,0.15,0.15"
+        )
+    total = sum(fractions)
+    if not abs(total - 1.0) < 1e-6:
+        raise SplitError(f"--fractions sum to {total:g}: make train, val and test sum to 1")
+    return (float(fractions[0]), float(fractions[1]), float(fractions[2]))
+
+
+def split_dataset(
+    dataset: str | Path,
+    by: str = "recording",
+    *,
+    section_length: float | None = None,
+    fractions: Sequence[float] = DEFAULT_FRACTIONS,
+    seed: int = 0,
+    guard: float | None = None,
+    overwrite: bool = False,
+) -> SplitResult:
+    """Add a `split` column (train/val/test, null if dropped) to frames.parquet and views.parquet.
+
+    Args:
+        dataset: The dataset folder.
+        by: `recording`, `row` (a field row over every recording) or `section`.
+        section_length: Stretch length along the row, m (`section`; default 25).
+        fractions: Train, val and test shares of the frames (summing to 1).
+        seed: Seed of the draw (recorded).
+        guard: Frames within this distance (m) of a boundary between stretches of different
+            splits are dropped (`section`); default the labelled extent the masks were made
+            with (project's `extent_m`, else 5 m).
+        overwrite: Split again with other parameters than the last run.
+
+    Returns:
+        The counts, also recorded in dataset.json.
+    """
+    if by not in MODES:
+        raise SplitError(f"--by {by!r}: give one of {', '.join(MODES)}")
+    shares = check_fractions(fractions)
+    ds = Dataset(dataset)
+    ds.manifest()
+    params: dict[str, Any] = {"by": by, "fractions": list(shares), "seed": int(seed)}
+    if by == "section":
+        length = DEFAULT_SECTION if section_length is None else float(section_length)
+        extent = ds.stage_params("project").get("extent_m") or 5.0
+        margin = float(extent if guard is None else guard)
+        if not length > 0 or not margin >= 0:
+            raise SplitError(
+                f"--section-length {length:g} m, guard {margin:g} m: give a length > 0 m"
+            )
+        params |= {"section_length_m": length, "guard_m": margin}
+    elif section_length is not None:
+        raise SplitError(f"--section-length is for --by section, not --by {by}")
+    params, _ = ds.check_params(STAGE, params, overwrite, SplitError)
+    frames = ds.read(FRAMES)
+    ds.set_stage(STAGE, {"params": params, "complete": False})
+    keys, usable = _groups(frames, by, params.get("section_length_m"))
+    unique, inverse = np.unique(keys[usable], return_inverse=True)
+    sizes = np.bincount(inverse, minlength=len(unique))
+    dealt = deal(sizes.tolist(), shares, np.random.default_rng(seed))
+    split = np.full(frames.num_rows, -1, dtype=np.int64)
+    split[usable] = dealt[inverse]
+    guard_mask = np.zeros(frames.num_rows, dtype=bool)
+    if by == "section":
+        guard_mask = _guard_frames(frames, split, params["section_length_m"], params["guard_m"])
+        split[guard_mask] = -1
+    names = pa.array([SPLITS[k] if k >= 0 else None for k in split.tolist()], pa.string())
+    ds.write(FRAMES, replace_columns(frames, {"split": names}))
+    view_counts: dict[str, int] = {}
+    if ds.path(VIEWS).is_file():
+        views = ds.read(VIEWS)
+        by_frame = dict(zip(frames.column("frame_id").to_pylist(), names.to_pylist(), strict=True))
+        inherited = [by_frame.get(f) for f in views.column("frame_id").to_pylist()]
+        ds.write(VIEWS, replace_columns(views, {"split": pa.array(inherited, pa.string())}))
+        view_counts = {s: inherited.count(s) for s in SPLITS}
+    result = SplitResult(
+        by=by,
+        frames={s: int((split == k).sum()) for k, s in enumerate(SPLITS)},
+        views=view_counts,
+        groups={s: int((dealt == k).sum()) for k, s in enumerate(SPLITS)},
+        guard_frames=int(guard_mask.sum()),
+        unassigned_frames=int((~usable).sum()),
+        extra={k: params[k] for k in ("section_length_m", "guard_m") if k in params},
+    )
+    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": asdict(result)})
+    return result
+
+
+def _groups(
+    frames: pa.Table, by: str, length: float | None
+) -> tuple[NDArray[np.str_], NDArray[np.bool_]]:
+    """Return each frame's group key and whether it can be grouped at all."""
+    n = frames.num_rows
+    if by == "recording":
+        keys = np.asarray(frames.column("recording").to_pylist(), dtype=str)
+        return keys, np.ones(n, dtype=bool)
+    if "row" not in frames.column_names or "along_row_m" not in frames.column_names:
+        raise SplitError(
+            f"frames.parquet has no row pose (row, along_row_m): --by {by} needs one; "
+            "run 'autolabel fieldmap --dataset' or 'autolabel project' first, or use "
+            "--by recording"
+        )
+    row = float_column(frames, "row")
+    along = float_column(frames, "along_row_m")
+    usable = np.isfinite(row) & (np.isfinite(along) | (by == "row"))
+    if by == "row":
+        keys = np.asarray([f"{r:.0f}" for r in row], dtype=str)
+    else:
+        assert length is not None
+        section = np.floor(np.nan_to_num(along) / length)
+        keys = np.asarray([f"{r:.0f}/{s:.0f}" for r, s in zip(row, section, strict=True)])
+    return keys, usable
+
+
+def _guard_frames(
+    frames: pa.Table, split: NDArray[np.int64], length: float, guard: float
+) -> NDArray[np.bool_]:
+    """Return the frames within `guard` of a change of split along their row.
+
+    Per row, the stretches that hold frames are taken in order; where two consecutive ones
+    went to different splits the change sits between them (midway across empty stretches),
+    and every frame of the row within `guard` of it is dropped. Any two kept frames of
+    different splits then have a change between them and are at least 2 * `guard` apart, so
+    ground labelled up to `guard` ahead or behind is never labelled in both.
+    """
+    row = float_column(frames, "row")
+    along = float_column(frames, "along_row_m")
+    section = np.floor(np.nan_to_num(along) / length)
+    out = np.zeros(len(split), dtype=bool)
+    for r in np.unique(row[split >= 0]):
+        here = (row == r) & (split >= 0)
+        present = np.unique(section[here])
+        split_of = {s: int(split[here & (section == s)][0]) for s in present}
+        for a, b in itertools.pairwise(present):
+            if split_of[a] != split_of[b]:
+                change = ((a + 1) * length + b * length) / 2
+                out |= here & (np.abs(along - change) < guard)
+    return out

@@ -1,0 +1,154 @@
+import json
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from click.testing import CliRunner
+
+from autolabel.cli import main
+from autolabel.dataset import FRAMES, VIEWS, Dataset
+from autolabel.errors import SplitError
+from autolabel.stages.split import deal, split_dataset
+
+
+def make(root, recordings=4, per=50, rows=3, spacing=1.0, with_views=True):
+    """Frames of `recordings` drives over `rows` rows, one frame per `spacing` m along the row."""
+    ds = Dataset(root)
+    ds.update_manifest(stages={"project": {"params": {"extent_m": 5.0}, "complete": True}})
+    cols = {"frame_id": [], "recording": [], "row": [], "along_row_m": []}
+    for r in range(recordings):
+        for i in range(per):
+            cols["frame_id"].append(f"drive{r}-{i:06d}")
+            cols["recording"].append(f"drive{r}")
+            cols["row"].append(None if i == 0 else (r + i) % rows)
+            cols["along_row_m"].append(None if i == 0 else i * spacing)
+    table = pa.table(
+        {
+            "frame_id": pa.array(cols["frame_id"]),
+            "recording": pa.array(cols["recording"]),
+            "row": pa.array(cols["row"], pa.int64()),
+            "along_row_m": pa.array(cols["along_row_m"], pa.float64()),
+        }
+    )
+    ds.write(FRAMES, table)
+    if with_views:
+        ids = [f for f in cols["frame_id"] for _ in range(2)]
+        ds.write(
+            VIEWS,
+            pa.table({"view_id": [f"{f}/{k % 2}" for k, f in enumerate(ids)], "frame_id": ids}),
+        )
+    return root
+
+
+def frames(root):
+    return Dataset(root).read(FRAMES).to_pylist()
+
+
+def test_by_recording_keeps_recordings_whole_and_views_inherit(tmp_path):
+    root = make(tmp_path / "ds")
+    r = split_dataset(root, "recording", seed=3)
+    by_rec = {}
+    for f in frames(root):
+        by_rec.setdefault(f["recording"], set()).add(f["split"])
+    assert all(len(s) == 1 for s in by_rec.values())
+    assert {s for (s,) in by_rec.values()} == {"train", "val", "test"}
+    assert sum(r.frames.values()) == 200
+    assert r.guard_frames == 0
+    assert r.unassigned_frames == 0
+    split_of = {f["frame_id"]: f["split"] for f in frames(root)}
+    views = Dataset(root).read(VIEWS).to_pylist()
+    assert all(v["split"] == split_of[v["frame_id"]] for v in views)
+    assert r.views == {s: 2 * n for s, n in r.frames.items()}
+    entry = Dataset(root).stage("split")
+    assert entry["complete"]
+    assert entry["params"]["seed"] == 3
+    assert entry["counts"]["frames"] == r.frames
+
+
+def test_by_row_keeps_rows_apart_over_recordings(tmp_path):
+    root = make(tmp_path / "ds")
+    r = split_dataset(root, "row", seed=1)
+    by_row = {}
+    for f in frames(root):
+        if f["row"] is None:
+            assert f["split"] is None
+            continue
+        by_row.setdefault(f["row"], set()).add(f["split"])
+    assert all(len(s) == 1 for s in by_row.values())
+    assert len(by_row) == 3
+    assert r.unassigned_frames == 4
+    assert r.groups == {"train": 1, "val": 1, "test": 1}
+
+
+def test_sections_leave_a_guard_gap_of_twice_the_extent(tmp_path):
+    root = make(tmp_path / "ds", recordings=2, per=400, rows=1, spacing=0.5)
+    r = split_dataset(root, "section", section_length=20.0, seed=0)
+    assert r.extra == {"section_length_m": 20.0, "guard_m": 5.0}
+    kept = [f for f in frames(root) if f["split"] is not None]
+    assert {f["split"] for f in kept} == {"train", "val", "test"}
+    assert r.guard_frames > 0
+    assert r.guard_frames + r.unassigned_frames + sum(r.frames.values()) == 800
+    # No two kept frames of different splits label the same ground (5 m either way).
+    for s in ("train", "val", "test"):
+        mine = np.array([f["along_row_m"] for f in kept if f["split"] == s])
+        other = np.array([f["along_row_m"] for f in kept if f["split"] != s])
+        assert np.abs(mine[:, None] - other[None, :]).min() >= 10.0
+    # Frames keep their stretch's split; only frames near a change are dropped.
+    dropped = [f for f in frames(root) if f["split"] is None and f["row"] is not None]
+    assert all(min(f["along_row_m"] % 20.0, 20.0 - f["along_row_m"] % 20.0) < 5.0 for f in dropped)
+
+
+def test_deterministic_by_seed_and_refuses_other_parameters(tmp_path):
+    a, b = make(tmp_path / "a"), make(tmp_path / "b")
+    split_dataset(a, "section", section_length=10.0, seed=5)
+    split_dataset(b, "section", section_length=10.0, seed=5)
+    assert [f["split"] for f in frames(a)] == [f["split"] for f in frames(b)]
+    split_dataset(a, "section", section_length=10.0, seed=5)  # same parameters: fine
+    with pytest.raises(SplitError, match=r"other parameters.*seed: 5 -> 6.*--overwrite"):
+        split_dataset(a, "section", section_length=10.0, seed=6)
+    split_dataset(a, "section", section_length=10.0, seed=6, overwrite=True)
+    assert Dataset(a).stage("split")["params"]["seed"] == 6
+
+
+def test_deal_follows_the_fractions():
+    rng = np.random.default_rng(0)
+    out = deal([10] * 20, (0.7, 0.15, 0.15), rng)
+    assert np.bincount(out, minlength=3).tolist() == [14, 3, 3]
+    assert deal([5, 5], (0.7, 0.15, 0.15), np.random.default_rng(0)).tolist().count(0) == 1
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"fractions": (0.5, 0.5)}, "three fractions"),
+        ({"fractions": (0.5, 0.4, 0.4)}, "sum to 1.3"),
+        ({"by": "field"}, "--by 'field'"),
+        ({"by": "row", "section_length": 3.0}, "--section-length is for --by section"),
+        ({"by": "section", "section_length": 0.0}, "length > 0"),
+    ],
+)
+def test_bad_options(tmp_path, kwargs, match):
+    root = make(tmp_path / "ds", recordings=1, per=3)
+    with pytest.raises(SplitError, match=match):
+        split_dataset(root, **{"by": "recording", **kwargs})
+
+
+def test_row_modes_need_a_row_pose(tmp_path):
+    root = tmp_path / "ds"
+    Dataset(root).update_manifest(stages={})
+    Dataset(root).write(FRAMES, pa.table({"frame_id": ["a"], "recording": ["r"]}))
+    with pytest.raises(SplitError, match="no row pose"):
+        split_dataset(root, "row")
+
+
+def test_cli_prints_counts(tmp_path):
+    root = make(tmp_path / "ds")
+    res = CliRunner().invoke(main, ["split", str(root), "--by", "row", "--seed", "2"])
+    assert res.exit_code == 0, res.output
+    assert "split by row: train" in res.output
+    assert "guard frames dropped" in res.output
+    res = CliRunner().invoke(main, ["split", str(root), "--by", "row", "--fractions", "1,x"])
+    assert res.exit_code == 2
+    assert "train,val,test" in res.output
+    manifest = json.loads((root / "dataset.json").read_text())
+    assert manifest["stages"]["split"]["params"]["by"] == "row"
