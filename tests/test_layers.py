@@ -43,6 +43,7 @@ ALLOWED: dict[str, set[str]] = {
     | {"camera", "dataset", "recording", "sync", "field", "label", "refine", "stages"},
     "synth": CONFIG
     | {"camera", "dataset", "recording", "sync", "field", "label", "bagwriter", "synth"},
+    "export": CONFIG | {"camera", "dataset", "field", "label", "export", "stages.runtime"},
 }
 """What each top-level module or package may import (its first name under autolabel)."""
 
@@ -176,6 +177,8 @@ def test_long_modules_say_why(module, path):
         ("label.project", "def f():\n    from autolabel.dataset import read_png", "label.project"),
         ("", "from autolabel.cli import main", "imports the CLI"),
         ("evaluate.run", "from autolabel.stages.project import frame_mask", "evaluate.run imports"),
+        ("export.hf", "from autolabel.stages.split import split_dataset", "export.hf imports"),
+        ("export.mcap", "from autolabel.cli.common import say", "nothing imports the CLI"),
     ],
 )
 def test_each_rule_fires_when_broken(module, source, broken):
@@ -193,6 +196,7 @@ def test_each_rule_fires_when_broken(module, source, broken):
         ("cli.run", "from autolabel.stages.pipeline import run"),
         ("dataset.manifest", "from autolabel.atomic import remove_temporaries"),
         ("evaluate.geometry", "from autolabel.stages.runtime import dataset_camera"),
+        ("export.mcap", "from autolabel.stages.runtime import dataset_field"),
     ],
 )
 def test_allowed_imports_pass(module, source):

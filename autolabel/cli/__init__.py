@@ -22,6 +22,7 @@ def main() -> None:
 from autolabel.cli.camera import camera  # noqa: E402
 from autolabel.cli.demo import demo  # noqa: E402
 from autolabel.cli.evaluate import evaluate  # noqa: E402
+from autolabel.cli.export import export_command  # noqa: E402
 from autolabel.cli.extract import extract_command, info  # noqa: E402
 from autolabel.cli.fieldmap import fieldmap  # noqa: E402
 from autolabel.cli.preview import preview  # noqa: E402
@@ -33,6 +34,7 @@ from autolabel.cli.views import views  # noqa: E402
 main.add_command(camera)
 main.add_command(demo)
 main.add_command(evaluate)
+main.add_command(export_command)
 main.add_command(extract_command)
 main.add_command(info)
 main.add_command(fieldmap)

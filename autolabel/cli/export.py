@@ -1,0 +1,77 @@
+"""`autolabel export`: a dataset as Hugging Face Parquet, WebDataset tars or an MCAP file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from autolabel.cli.common import progress, say
+from autolabel.cli.options import FOLDER, overwrite_option, quiet_option
+from autolabel.dataset import FRAMES, VIEWS, Dataset
+from autolabel.export import FORMATS, export_dataset
+
+
+@click.command("export")
+@click.argument("dataset", type=FOLDER)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(FORMATS),
+    required=True,
+    help="hf: Parquet shards for Hugging Face datasets; webdataset: tar shards; mcap: one "
+    "file for Foxglove (frames, masks, poses, fixes, field map, views).",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Folder to write (hf, webdataset), or the .mcap file.",
+)
+@click.option(
+    "--table",
+    type=click.Choice(["frames", "views"]),
+    default="frames",
+    show_default=True,
+    help="Export the frames or the virtual views (hf, webdataset; mcap holds both).",
+)
+@click.option(
+    "--shard-mb",
+    type=click.FloatRange(min=0, min_open=True),
+    default=256.0,
+    show_default=True,
+    help="Size of a shard, MB (hf, webdataset).",
+)
+@overwrite_option("Replace an earlier export at --output.")
+@quiet_option
+def export_command(
+    dataset: Path,
+    fmt: str,
+    output: Path,
+    table: str,
+    shard_mb: float,
+    overwrite: bool,
+    quiet: bool,
+) -> None:
+    """Export a dataset's images, masks, split and columns for training or viewing.
+
+    Samples are split by the split column (autolabel split); without one all are train.
+    """
+    total = Dataset(dataset).path(VIEWS if table == "views" and fmt != "mcap" else FRAMES)
+    rows = Dataset(dataset).frame_count() if total.name == FRAMES else None
+    with progress(rows, f"export {fmt}", quiet, unit="sample") as advance:
+        r = export_dataset(
+            dataset,
+            fmt,
+            output,
+            table=table,
+            shard_mb=shard_mb,
+            overwrite=overwrite,
+            advance=advance,
+        )
+    counts = ", ".join(f"{s} {n}" for s, n in r.samples.items())
+    nfiles = sum(len(f) for f in r.files.values())
+    say(
+        quiet, f"export {fmt}: {counts} ({r.skipped} without a split) in {nfiles} files -> {output}"
+    )

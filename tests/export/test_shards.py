@@ -1,0 +1,111 @@
+"""The hf and webdataset exports, read back with their consumers and compared with the dataset."""
+
+import io
+import json
+import tarfile
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from autolabel.cli import main
+from autolabel.dataset import FRAMES, VIEWS, Dataset
+from autolabel.errors import ExportError
+from autolabel.export import export_dataset
+
+datasets = pytest.importorskip("datasets")
+wds = pytest.importorskip("webdataset")
+
+
+def expected(root, table):
+    rows = Dataset(root).read(FRAMES if table == "frames" else VIEWS).to_pylist()
+    return [r for r in rows if r["split"] is not None]
+
+
+def key(r, table):
+    return (r["view_id"] if table == "views" else r["frame_id"]).replace(".", "_")
+
+
+@pytest.mark.parametrize("table", ["frames", "views"])
+def test_hf_loads_with_datasets_from_anywhere(split_ds, tmp_path, monkeypatch, table):
+    out = tmp_path / "hf"
+    r = export_dataset(split_ds, "hf", out, table=table, shard_mb=0.001)
+    want = expected(split_ds, table)
+    assert sum(r.samples.values()) == len(want)
+    assert r.skipped == (1 if table == "frames" else 2)  # the frame without a pose
+    monkeypatch.chdir(tmp_path / "..")
+    loaded = datasets.load_dataset("parquet", data_dir=str(out), cache_dir=str(tmp_path / "c"))
+    hub = {"train": "train", "val": "validation", "test": "test"}
+    assert set(loaded) == {hub[r["split"]] for r in want}
+    for split, part in loaded.items():
+        mine = [w for w in want if hub[w["split"]] == split]
+        assert part.num_rows == len(mine)
+        raw = part.cast_column("image", datasets.Image(decode=False))
+        for got, w, enc in zip(part, mine, raw, strict=True):
+            assert enc["image"]["bytes"] == (split_ds / w["image_path"]).read_bytes()
+            mask = np.asarray(got["mask"])
+            assert np.array_equal(mask, cv2.imread(str(split_ds / w["mask_path"]), -1))
+            assert got["stamp_ns"] == w["stamp_ns"]
+            assert got["lateral_offset_m"] == pytest.approx(w["lateral_offset_m"])
+            if table == "views":
+                names = part.features["class"].names
+                assert names[got["class"]] == w["class"]
+                assert got["row_angle_deg"] == pytest.approx(w["row_angle_deg"])
+            else:
+                assert got["yaw_deg"] == pytest.approx(w["yaw_deg"])
+    assert len(r.files["train"]) >= 1
+    assert "path: data/train-*.parquet" in (out / "README.md").read_text()
+
+
+def test_webdataset_shards_read_back(split_ds, tmp_path):
+    out = tmp_path / "wds"
+    r = export_dataset(split_ds, "webdataset", out, table="views", shard_mb=0.0001)
+    want = {key(w, "views"): w for w in expected(split_ds, "views")}
+    assert all(len(f) == r.samples[s] for s, f in r.files.items())  # tiny shards: one each
+    seen = {}
+    for split, names in r.files.items():
+        urls = [str(out / n) for n in names]
+        for sample in wds.WebDataset(urls, shardshuffle=False, empty_check=False):
+            w = want[sample["__key__"]]
+            meta = json.loads(sample["json"])
+            assert meta["split"] == split == w["split"]
+            assert meta["yaw_deg"] == pytest.approx(w["yaw_deg"])
+            assert sample["image.png"] == (split_ds / w["image_path"]).read_bytes()
+            assert sample["mask.png"] == (split_ds / w["mask_path"]).read_bytes()
+            seen[sample["__key__"]] = split
+    assert seen.keys() == want.keys()
+    with tarfile.open(out / r.files["train"][0]) as tar:
+        names = tar.getnames()
+    assert sorted(n.rsplit(".", 2)[-2:][-1] for n in names) == ["json", "png", "png"]
+    assert json.loads((out / "export.json").read_text())["split"]["by"] == "section"
+
+
+def test_refuses_to_overwrite_without_the_flag(split_ds, tmp_path):
+    out = tmp_path / "wds"
+    export_dataset(split_ds, "webdataset", out)
+    with pytest.raises(ExportError, match="not empty; give --overwrite"):
+        export_dataset(split_ds, "webdataset", out)
+    export_dataset(split_ds, "webdataset", out, overwrite=True)
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "precious.txt").write_text("x")
+    with pytest.raises(ExportError, match="not an export"):
+        export_dataset(split_ds, "webdataset", other, overwrite=True)
+    assert (other / "precious.txt").exists()
+
+
+def test_cli_export(split_ds, tmp_path):
+    out = tmp_path / "cli"
+    res = CliRunner().invoke(
+        main, ["export", str(split_ds), "--format", "webdataset", "-o", str(out), "-q"]
+    )
+    assert res.exit_code == 0, res.output
+    assert res.output == ""
+    with tarfile.open(out / "train-000000.tar") as tar:
+        member = next(m for m in tar.getmembers() if m.name.endswith(".json"))
+        meta = json.load(io.TextIOWrapper(tar.extractfile(member)))
+    assert meta["split"] == "train"
+    res = CliRunner().invoke(main, ["export", str(split_ds), "--format", "hf", "-o", str(out)])
+    assert res.exit_code == 2
+    assert "give --overwrite" in res.output
