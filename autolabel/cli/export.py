@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from autolabel.cli.common import progress, say
 from autolabel.cli.options import FOLDER, overwrite_option, quiet_option
@@ -58,8 +60,11 @@ def export_command(
 
     Samples are split by the split column (autolabel split); without one all are train.
     """
-    total = Dataset(dataset).path(VIEWS if table == "views" and fmt != "mcap" else FRAMES)
-    rows = Dataset(dataset).frame_count() if total.name == FRAMES else None
+    table_path = Dataset(dataset).path(VIEWS if table == "views" and fmt != "mcap" else FRAMES)
+    try:
+        rows: int | None = pq.read_metadata(table_path).num_rows
+    except (OSError, pa.ArrowInvalid):
+        rows = None  # export_dataset says what is missing
     with progress(rows, f"export {fmt}", quiet, unit="sample") as advance:
         r = export_dataset(
             dataset,
@@ -71,7 +76,8 @@ def export_command(
             advance=advance,
         )
     counts = ", ".join(f"{s} {n}" for s, n in r.samples.items())
+    if fmt == "mcap":
+        say(quiet, f"export mcap: {counts} messages -> {output}")
+        return
     nfiles = sum(len(f) for f in r.files.values())
-    say(
-        quiet, f"export {fmt}: {counts} ({r.skipped} without a split) in {nfiles} files -> {output}"
-    )
+    say(quiet, f"export {fmt}: {counts} ({r.skipped} without a split), {nfiles} shards -> {output}")

@@ -10,6 +10,7 @@ from autolabel.dataset.files import (
     write_table,
 )
 from autolabel.dataset.manifest import MANIFEST, Dataset, describe_changes
+from autolabel.dataset.paths import read_resolved, resolve_paths
 from autolabel.dataset.tables import (
     FRAMES,
     GNSS,
@@ -36,9 +37,11 @@ __all__ = [
     "encode_png",
     "float_column",
     "read_png",
+    "read_resolved",
     "read_table",
     "remove_temporaries",
     "replace_columns",
+    "resolve_paths",
     "sha256_of",
     "write_bytes",
     "write_json",
