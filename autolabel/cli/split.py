@@ -25,7 +25,7 @@ def _fractions(ctx: click.Context, param: click.Parameter, value: str) -> tuple[
     type=click.Choice(MODES),
     default="recording",
     show_default=True,
-    help="Keep apart whole recordings, whole field rows, or stretches of a row.",
+    help="Keep apart whole recordings, whole field rows, or stretches along the rows.",
 )
 @click.option(
     "--section-length",

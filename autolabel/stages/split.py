@@ -1,13 +1,14 @@
 """The split stage: train/val/test without leakage, by recording, by row or by stretch of row.
 
 Frames are grouped (a recording; a field row, over every recording that drove it; or a
-`section_length` stretch of a row along `along_row_m`) and whole groups are dealt to the splits,
-so that frames of one group never land in two splits. Between stretches of one row that went to
-different splits, frames within the labelled extent of the boundary are dropped (split null):
-a frame labels ground up to `extent` ahead of its base, in either direction of travel, so the
-kept frames of two splits are at least twice that apart along the row and never label the same
-ground (Paper V's separate stretches). Neighbouring rows, which a frame also labels, are not
-kept apart: `section` separates stretches of one row.
+`section_length` stretch along `along_row_m`) and whole groups are dealt to the splits, so that
+frames of one group never land in two splits. A stretch is the same interval of every row: a
+frame's masks also label the neighbouring rows, so the stretch beside it must share its split
+(the rows' `along_row_m` are taken to start abeam, as for rows offset from one surveyed
+centreline). Between stretches that went to different splits, frames within the labelled
+extent of the boundary are dropped (split null): a frame labels ground up to `extent` ahead of
+its base, in either direction of travel, so the kept frames of two splits are at least twice
+that apart along the rows and never label the same ground (Paper V's separate stretches).
 
 The draw is a numpy Generator seeded by `seed`; the same dataset and parameters give the same
 split. Views inherit the split of their frame.
@@ -192,31 +193,29 @@ def _groups(
     else:
         assert length is not None
         section = np.floor(np.nan_to_num(along) / length)
-        keys = np.asarray([f"{r:.0f}/{s:.0f}" for r, s in zip(row, section, strict=True)])
+        keys = np.asarray([f"{s:.0f}" for s in section])
     return keys, usable
 
 
 def _guard_frames(
     frames: pa.Table, split: NDArray[np.int64], length: float, guard: float
 ) -> NDArray[np.bool_]:
-    """Return the frames within `guard` of a change of split along their row.
+    """Return the frames within `guard` of a change of split along the rows.
 
-    Per row, the stretches that hold frames are taken in order; where two consecutive ones
-    went to different splits the change sits between them (midway across empty stretches),
-    and every frame of the row within `guard` of it is dropped. Any two kept frames of
-    different splits then have a change between them and are at least 2 * `guard` apart, so
-    ground labelled up to `guard` ahead or behind is never labelled in both.
+    The stretches that hold frames are taken in order; where two consecutive ones went to
+    different splits the change sits between them (midway across empty stretches), and every
+    frame within `guard` of it is dropped. Any two kept frames of different splits then have
+    a change between them and are at least 2 * `guard` apart, so ground labelled up to `guard`
+    ahead or behind is never labelled in both.
     """
-    row = float_column(frames, "row")
     along = float_column(frames, "along_row_m")
     section = np.floor(np.nan_to_num(along) / length)
+    here = split >= 0
     out = np.zeros(len(split), dtype=bool)
-    for r in np.unique(row[split >= 0]):
-        here = (row == r) & (split >= 0)
-        present = np.unique(section[here])
-        split_of = {s: int(split[here & (section == s)][0]) for s in present}
-        for a, b in itertools.pairwise(present):
-            if split_of[a] != split_of[b]:
-                change = ((a + 1) * length + b * length) / 2
-                out |= here & (np.abs(along - change) < guard)
+    present = np.unique(section[here])
+    split_of = {s: int(split[here & (section == s)][0]) for s in present}
+    for a, b in itertools.pairwise(present):
+        if split_of[a] != split_of[b]:
+            change = ((a + 1) * length + b * length) / 2
+            out |= here & (np.abs(along - change) < guard)
     return out

@@ -81,13 +81,18 @@ def test_by_row_keeps_rows_apart_over_recordings(tmp_path):
 
 
 def test_sections_leave_a_guard_gap_of_twice_the_extent(tmp_path):
-    root = make(tmp_path / "ds", recordings=2, per=400, rows=1, spacing=0.5)
+    root = make(tmp_path / "ds", recordings=2, per=400, rows=3, spacing=0.5)
     r = split_dataset(root, "section", section_length=20.0, seed=0)
     assert r.extra == {"section_length_m": 20.0, "guard_m": 5.0}
     kept = [f for f in frames(root) if f["split"] is not None]
     assert {f["split"] for f in kept} == {"train", "val", "test"}
     assert r.guard_frames > 0
     assert r.guard_frames + r.unassigned_frames + sum(r.frames.values()) == 800
+    # A stretch is the same interval of every row (a frame's masks cover the neighbours too).
+    of_stretch = {}
+    for f in kept:
+        of_stretch.setdefault(f["along_row_m"] // 20.0, set()).add(f["split"])
+    assert all(len(v) == 1 for v in of_stretch.values())
     # No two kept frames of different splits label the same ground (5 m either way).
     for s in ("train", "val", "test"):
         mine = np.array([f["along_row_m"] for f in kept if f["split"] == s])
