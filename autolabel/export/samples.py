@@ -43,9 +43,17 @@ def read_samples_table(ds: Dataset, table: str) -> pa.Table:
     """Return the frames or views table of a dataset, with a clear error for others."""
     if table not in TABLES:
         raise ExportError(f"--table {table!r}: give one of {', '.join(TABLES)}")
-    if not ds.path(TABLES[table]).is_file():
-        raise ExportError(f"{ds.path(TABLES[table])}: not found; run 'autolabel {table}' first")
-    return ds.read(TABLES[table])
+    path = ds.path(TABLES[table])
+    if not path.is_file():
+        raise ExportError(f"{path}: not found; run 'autolabel {table}' first")
+    data = ds.read(TABLES[table])
+    if "split" not in data.column_names and (ds.stage("split") or {}).get("complete"):
+        # A stage rewrote the table after the split: exporting it all as train would leak.
+        raise ExportError(
+            f"{path}: has no split column although the dataset was split; "
+            "run 'autolabel split' again"
+        )
+    return data
 
 
 def splits_of(table: pa.Table) -> list[str | None]:

@@ -2,6 +2,8 @@
 
 import io
 import json
+import shutil
+import sys
 import tarfile
 
 import cv2
@@ -109,3 +111,18 @@ def test_cli_export(split_ds, tmp_path):
     res = CliRunner().invoke(main, ["export", str(split_ds), "--format", "hf", "-o", str(out)])
     assert res.exit_code == 2
     assert "give --overwrite" in res.output
+
+
+def test_a_table_rewritten_after_the_split_is_refused(split_ds, tmp_path):
+    root = tmp_path / "ds"
+    shutil.copytree(split_ds, root)
+    views = Dataset(root).read(VIEWS)
+    Dataset(root).write(VIEWS, views.drop_columns(["split"]))
+    with pytest.raises(ExportError, match=r"no split column.*run 'autolabel split' again"):
+        export_dataset(root, "webdataset", tmp_path / "out", table="views")
+
+
+def test_hf_without_datasets_names_the_extra(split_ds, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "datasets", None)  # as if not installed
+    with pytest.raises(ExportError, match=r"pip install 'autolabel\[hf\]'"):
+        export_dataset(split_ds, "hf", tmp_path / "out")
