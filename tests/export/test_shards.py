@@ -8,6 +8,7 @@ import tarfile
 
 import cv2
 import numpy as np
+import pyarrow as pa
 import pytest
 from click.testing import CliRunner
 
@@ -26,7 +27,7 @@ def expected(root, table):
 
 
 def key(r, table):
-    return (r["view_id"] if table == "views" else r["frame_id"]).replace(".", "_")
+    return str(r["view_id"] if table == "views" else r["frame_id"]).replace(".", "_")
 
 
 @pytest.mark.parametrize("table", ["frames", "views"])
@@ -126,3 +127,38 @@ def test_hf_without_datasets_names_the_extra(split_ds, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "datasets", None)  # as if not installed
     with pytest.raises(ExportError, match=r"pip install 'autolabel\[hf\]'"):
         export_dataset(split_ds, "hf", tmp_path / "out")
+
+
+@pytest.fixture
+def jpeg_ds(split_ds, tmp_path):
+    """The split dataset with its frames stored as recorded JPEGs, as most robots record them."""
+    root = tmp_path / "jpeg"
+    shutil.copytree(split_ds, root)
+    ds = Dataset(root)
+    table = ds.read(FRAMES)
+    paths = []
+    for rel in table.column("image_path").to_pylist():
+        image = cv2.imread(str(root / rel))
+        jpg = rel.replace(".png", ".jpg")
+        (root / jpg).write_bytes(cv2.imencode(".jpg", image)[1].tobytes())
+        paths.append(jpg)
+    ds.write(FRAMES, table.set_column(table.schema.get_field_index("image_path"), "image_path",
+                                      pa.array(paths)))  # fmt: skip
+    return root
+
+
+def test_recorded_jpegs_pass_through_unchanged(jpeg_ds, tmp_path, monkeypatch):
+    want = {key(w, "frames"): w for w in expected(jpeg_ds, "frames")}
+    r = export_dataset(jpeg_ds, "webdataset", tmp_path / "wds")
+    urls = [str(tmp_path / "wds" / n) for names in r.files.values() for n in names]
+    for sample in wds.WebDataset(urls, shardshuffle=False, empty_check=False):
+        path = jpeg_ds / want[sample["__key__"]]["image_path"]
+        assert sample["image.jpg"] == path.read_bytes()
+    export_dataset(jpeg_ds, "hf", tmp_path / "hf")
+    monkeypatch.chdir(tmp_path)
+    # The Hub's way: the dataset card's configs name the splits' files.
+    loaded = datasets.load_dataset(str(tmp_path / "hf"), cache_dir=str(tmp_path / "c"))
+    train = loaded["train"].cast_column("image", datasets.Image(decode=False))
+    first = want[key(train[0], "frames")]
+    assert train[0]["image"]["bytes"] == (jpeg_ds / first["image_path"]).read_bytes()
+    assert loaded["train"][0]["image"].format == "JPEG"
