@@ -77,6 +77,10 @@ class EvaluateError(AutolabelError):
     """Labels or predictions cannot be scored (unknown format, wrong size, unknown class)."""
 
 
+class ExecutorError(AutolabelError):
+    """The executor cannot run: an unknown name, Dask missing, or a scheduler out of reach."""
+
+
 class SplitError(AutolabelError):
     """A dataset cannot be split (bad fractions or mode, no row pose, other parameters)."""
 
