@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from autolabel.camera import CameraModel, OcamCamera, PinholeCamera, load_camera
     from autolabel.dataset import Dataset
     from autolabel.errors import AutolabelError
+    from autolabel.export import export_dataset
     from autolabel.field.fieldmap import FieldMap
     from autolabel.field.ground import BACKGROUND, CROP, LANE, StraightRows
     from autolabel.geo import LocalFrame
@@ -31,6 +32,7 @@ if TYPE_CHECKING:
     from autolabel.stages.pipeline import run
     from autolabel.stages.project import project_dataset, project_image
     from autolabel.stages.sampling import Sampling, preset
+    from autolabel.stages.split import split_dataset
     from autolabel.stages.views import views_dataset
     from autolabel.sync.trajectory import Trajectory
     from autolabel.transform import Rigid, camera_mount
@@ -70,6 +72,8 @@ _WHERE = {
     "row_angle": "autolabel.label.views",
     "run": "autolabel.stages.pipeline",
     "views_dataset": "autolabel.stages.views",
+    "split_dataset": "autolabel.stages.split",
+    "export_dataset": "autolabel.export",
 }
 """Where each public name lives."""
 
@@ -98,6 +102,7 @@ __all__ = [
     "ViewCutter",
     "__version__",
     "camera_mount",
+    "export_dataset",
     "extract",
     "label_image",
     "load_camera",
@@ -108,6 +113,7 @@ __all__ = [
     "project_image",
     "row_angle",
     "run",
+    "split_dataset",
     "views_dataset",
 ]
 

@@ -24,7 +24,7 @@ class ExportResult:
     format: str
     output: str
     samples: dict[str, int]
-    """Samples per split."""
+    """Samples per split (mcap: messages per kind: frames, masks, poses, fixes, views, field)."""
     skipped: int
     """Rows without a split (guard frames, frames without a row pose)."""
     files: dict[str, list[str]]
