@@ -25,6 +25,10 @@ class SyncError(AutolabelError):
     """Poses cannot be synchronised to frames (no overlap, no heading, bad clocks)."""
 
 
+class PoseCheckError(SyncError):
+    """A pose source fails a plausibility check (heading vs track, tilt, clocks)."""
+
+
 class FieldMapError(AutolabelError):
     """A surveyed field is malformed, or does not fit the recording."""
 
@@ -79,6 +83,10 @@ class EvaluateError(AutolabelError):
 
 class ExecutorError(AutolabelError):
     """The executor cannot run: an unknown name, Dask missing, or a scheduler out of reach."""
+
+
+class RefineError(AutolabelError):
+    """Image evidence cannot refine a pose or calibrate a mount (bad cue, weak evidence)."""
 
 
 class SplitError(AutolabelError):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,11 @@ from autolabel.cli.options import (
     row_options,
 )
 from autolabel.errors import ProjectError
+from autolabel.label.band import Band
+from autolabel.refine.cues import Cue
+from autolabel.refine.drive import DriveRefine
+from autolabel.refine.record import refine_summary
+from autolabel.refine.search import SearchBox
 from autolabel.stages.project import GEOMETRIES, project_dataset, project_image
 
 _SINGLE = ("camera", "camera_xyz", "camera_rpy", "output")
@@ -67,6 +73,41 @@ def _flag(name: str) -> str:
     help="Also write colour overlays (dataset: overlays/...; one image: --overlay OUT.png).",
 )
 @overwrite_option("Redo every mask, even with other parameters.")
+@click.option(
+    "--refine",
+    is_flag=True,
+    help="Fit each pose's lateral offset and heading to the crop seen (docs/refine.md).",
+)
+@click.option(
+    "--cue",
+    default="learned",
+    show_default=True,
+    metavar="learned|exg|exgr|cive|straw|masks:DIR",
+    help="With --refine: the crop evidence (masks:DIR reads plant masks DIR/<name>.png).",
+)
+@click.option(
+    "--refine-range",
+    type=float,
+    nargs=2,
+    default=None,
+    metavar="M DEG",
+    help="With --refine: search +- M metres and +- DEG degrees (default: one image 0.25 6; "
+    "a dataset 3 sigma of each pose).",
+)
+@click.option(
+    "--ignore-band",
+    default=None,
+    metavar="M|PXpx",
+    help="Mark pixels within M metres on the ground (or PX pixels: 3px) of a crop/lane "
+    "boundary 255 (ignore).",
+)
+@click.option(
+    "--refine-window",
+    type=click.FloatRange(min=0),
+    default=3.0,
+    show_default=True,
+    help="Dataset --refine: smooth the refined poses over this many seconds of the drive.",
+)
 @jobs_option
 @executor_options
 @click.option(
@@ -120,6 +161,14 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
             raise ProjectError(f"{given[0]} is for one image; TARGET {target} is a dataset")
         if options["overlay"]:
             raise ProjectError("--overlay takes no file name for a dataset (overlays/...)")
+        cue, box = _refine_options(options)
+        refine = None
+        if cue is not None:
+            refine = DriveRefine(cue=str(cue), window_s=options["refine_window"])
+            if box is not None:
+                refine = replace(
+                    refine, lateral_m=box.lateral, heading_deg=options["refine_range"][1]
+                )
         with progress(frame_total(target), "project", quiet, unit="frame") as advance:
             counts = project_dataset(
                 target,
@@ -131,12 +180,20 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 jobs=default_jobs(jobs),
                 advance=advance,
                 overwrite=options["overwrite"],
+                refine=refine,
+                ignore_band=_band(options),
             )
         say(
             quiet,
             f"project: {counts.projected} masks written, {counts.reused} up to date, "
             f"{counts.skipped_no_pose} frames without a pose skipped -> {target / 'masks'}",
         )
+        if refine is not None:
+            say(
+                quiet,
+                f"refine: {counts.refined} poses refined, {counts.refine_weak} left as "
+                "recorded (weak evidence or an optimum at the edge of the search)",
+            )
         return
     for k in ("field", "attitude", "overwrite"):
         if options[k]:
@@ -147,6 +204,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
     if options["overlay"] == "":
         raise ProjectError("--overlay needs a file name for one image: --overlay OUT.png")
     xyz = options["camera_xyz"]
+    cue, box = _refine_options(options)
     fractions = project_image(
         target,
         options["camera"],
@@ -160,8 +218,35 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         rows_each_side=1 if options["rows_each_side"] is None else options["rows_each_side"],
         extent=5.0 if options["extent"] is None else options["extent"],
         overlay=options["overlay"],
+        refine=cue,
+        refine_box=box,
+        ignore_band=_band(options),
     )
     say(
         quiet,
         f"project: {options['output']} (crop {fractions[1]:.1%}, lane {fractions[2]:.1%})",
     )
+    if cue is not None:
+        say(quiet, f"refine: {refine_summary(options['output'].with_suffix('.json'))}")
+
+
+def _band(options: dict[str, Any]) -> Band | None:
+    """Return the --ignore-band, None when not given."""
+    text = options["ignore_band"]
+    return None if text is None else Band.parse(text)
+
+
+def _refine_options(options: dict[str, Any]) -> tuple[Cue | None, SearchBox | None]:
+    """Return the cue and search box of --refine, --cue and --refine-range (None: no refine)."""
+    if not options["refine"]:
+        for k in ("refine_range",):
+            if options[k] is not None:
+                raise ProjectError(f"{_flag(k)} needs --refine")
+        return None, None
+    cue = Cue.parse(options["cue"])
+    if options["refine_range"] is None:
+        return cue, None
+    m, deg = options["refine_range"]
+    if not (m > 0 and deg > 0):
+        raise ProjectError(f"--refine-range {m:g} {deg:g}: give two values > 0 (m, degrees)")
+    return cue, SearchBox(m, math.radians(deg))
