@@ -87,3 +87,11 @@ class ExecutorError(AutolabelError):
 
 class RefineError(AutolabelError):
     """Image evidence cannot refine a pose or calibrate a mount (bad cue, weak evidence)."""
+
+
+class SplitError(AutolabelError):
+    """A dataset cannot be split (bad fractions or mode, no row pose, other parameters)."""
+
+
+class ExportError(AutolabelError):
+    """A dataset cannot be exported (unknown format, output exists, a missing extra)."""
