@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shlex
 import sys
 from datetime import UTC, datetime
@@ -42,8 +43,9 @@ def _time(ns: int | None) -> str:
 @click.command()
 @_recordings
 @_msg_dir
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 @quiet_option
-def info(recordings: tuple[Path, ...], msg_dir: Path | None, quiet: bool) -> None:
+def info(recordings: tuple[Path, ...], msg_dir: Path | None, as_json: bool, quiet: bool) -> None:
     """List the topics of RECORDINGS with types, counts, rates and time ranges.
 
     The last column marks what `autolabel extract` can use (image, camera_info, fix, heading)
@@ -52,6 +54,9 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, quiet: bool) -> Non
     types = types_from_dir(msg_dir) if msg_dir else None
     with progress(None, "reading", quiet, unit="msg") as advance:
         summaries = describe_recordings(recordings, types, advance)
+    if as_json:
+        click.echo(json.dumps([s.to_dict() for s in summaries], indent=2))
+        return
     for s in summaries:
         span = (
             ""

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from rosbags.interfaces.typing import Typesdict
 
@@ -56,6 +57,41 @@ class RecordingSummary:
     """Per use ('image', 'fix', 'heading'): the topic chosen automatically, or why none is."""
     headings: list[HeadingCandidate] = field(default_factory=list)
     """The heading candidates, best first."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the summary as JSON types (`autolabel info --json`): ns times, Hz rates."""
+        return {
+            "name": self.recording.name,
+            "container": self.recording.container,
+            "paths": [str(p) for p in self.recording.paths],
+            "start_ns": self.start_ns,
+            "end_ns": self.end_ns,
+            "topics": [
+                {
+                    "name": t.name,
+                    "msgtype": t.msgtype,
+                    "count": t.count,
+                    "first_ns": t.first_ns,
+                    "last_ns": t.last_ns,
+                    "rate_hz": t.rate_hz,
+                    "use": t.use,
+                }
+                for t in self.topics
+            ],
+            "heading_candidates": [
+                {
+                    "rank": c.rank,
+                    "topic": c.topic,
+                    "msgtype": c.msgtype,
+                    "source": c.source,
+                    "frame_id": c.frame_id,
+                    "world_frame": c.world_frame,
+                    "earth_referenced": c.earth_referenced,
+                }
+                for c in self.headings
+            ],
+            "choice": dict(self.choice),
+        }
 
 
 def describe_recordings(

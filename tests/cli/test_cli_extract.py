@@ -42,6 +42,14 @@ def test_info_lists_topics_and_choices(tmp_path):
         == "    1. /h/heading2: dual-antenna GNSS attitude, frame 'gnss', earth-referenced"
     )
     assert lines[i + 2] == "    2. /h/imu: earth-referenced IMU, frame 'gnss', earth-referenced"
+    as_json = _run("info", path, "-q", "--json")
+    assert as_json.exit_code == 0, as_json.output
+    (drive,) = json.loads(as_json.stdout)
+    fix = next(t for t in drive["topics"] if t["name"] == FIX)
+    assert (fix["count"], fix["use"]) == (30, "fix")
+    assert fix["rate_hz"] == pytest.approx(10.0)
+    assert [c["topic"] for c in drive["heading_candidates"]] == ["/h/heading2", "/h/imu"]
+    assert drive["choice"]["heading"] == "/h/heading2 (ranks first)"
 
 
 def test_info_on_the_real_bags(shared_data):
