@@ -6,6 +6,7 @@ T_base_camera` reads correctly. Euler angles follow ROS REP 103: R = Rz(yaw) Ry(
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -146,3 +147,16 @@ def wrap_angle(a: ArrayLike) -> F64:
     arr = np.asarray(a, dtype=np.float64)
     wrapped = np.mod(arr + np.pi, 2 * np.pi) - np.pi
     return np.where(wrapped == -np.pi, np.pi, wrapped)
+
+
+def rpy_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Return (x, y, z, w) of R = Rz(yaw) Ry(pitch) Rx(roll) (REP 103, radians), as ROS does."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )

@@ -71,3 +71,19 @@ def test_immutable():
     t = Rigid.from_xyz_rpy([1, 2, 3], [0, 0, 0])
     with pytest.raises(ValueError, match="read-only"):
         t.translation[0] = 5
+
+
+def test_rpy_to_quaternion_matches_the_rotation_matrix():
+    from autolabel.transform import rpy_to_matrix, rpy_to_quaternion
+
+    roll, pitch, yaw = 0.12, -0.21, 0.58  # every axis non-zero: a sign or order error shows
+    x, y, z, w = rpy_to_quaternion(roll, pitch, yaw)
+    want = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    np.testing.assert_allclose(rpy_to_matrix(roll, pitch, yaw), want, atol=1e-12)
+    assert abs(x * x + y * y + z * z + w * w - 1) < 1e-12

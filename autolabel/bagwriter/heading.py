@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from autolabel.transform import rpy_to_quaternion
+
 __all__ = ["HEADING_KINDS", "HEADING_TYPES", "SEPTENTRIO_DO_NOT_USE", "heading_message"]
 
 HEADING_TYPES: dict[str, dict[int, str]] = {
@@ -30,19 +32,6 @@ HEADING_KINDS = tuple(HEADING_TYPES)
 
 SEPTENTRIO_DO_NOT_USE = -2e10
 """Septentrio's do-not-use value for float fields."""
-
-
-def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """Return (x, y, z, w) of R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
 
 
 def _heading_deg(yaw: float) -> float:
@@ -76,7 +65,7 @@ def heading_message(
     heading = _heading_deg(yaw)
     pitch_ned, roll_ned = -math.degrees(pitch), math.degrees(roll)
     if kind in {"imu", "quaternion", "odometry"}:
-        qx, qy, qz, qw = _quaternion(roll, pitch, yaw)
+        qx, qy, qz, qw = rpy_to_quaternion(roll, pitch, yaw)
         q = w.make("geometry_msgs/msg/Quaternion", x=qx, y=qy, z=qz, w=qw)
         if kind == "imu":
             cov = np.zeros(9) if valid else np.array([-1.0, *[0.0] * 8])

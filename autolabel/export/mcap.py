@@ -30,6 +30,7 @@ from autolabel.errors import ExportError
 from autolabel.field.io import to_geojson
 from autolabel.label.draw import PALETTE
 from autolabel.stages.runtime import dataset_field
+from autolabel.transform import rpy_to_quaternion
 
 Message = tuple[int, str, Any]
 """Log time (ns), topic, protobuf message."""
@@ -61,19 +62,6 @@ def colour_mask(mask: np.ndarray) -> bytes:
     if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
         raise ExportError("cannot encode a mask as PNG")
     return bytes(data.tobytes())
-
-
-def quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """Return x, y, z, w of the rotation R = Rz(yaw) Ry(pitch) Rx(roll) (REP 103), radians."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
 
 
 def _finite(v: Any) -> bool:
@@ -125,7 +113,7 @@ def write_mcap(ds: Dataset, out: Path, advance: Callable[[int], None]) -> dict[s
             p.x, p.y, p.z = f["x_m"], f["y_m"], f.get("z_m") or 0.0
             rpy = [math.radians(f.get(k) or 0.0) for k in ("roll_deg", "pitch_deg", "yaw_deg")]
             q = msg.pose.orientation
-            q.x, q.y, q.z, q.w = quaternion(*rpy)
+            q.x, q.y, q.z, q.w = rpy_to_quaternion(*rpy)
             yield ns, "/base/pose", msg
             counts["poses"] += 1
         if _finite(f.get("lat_deg")) and _finite(f.get("lon_deg")):
