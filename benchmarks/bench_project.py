@@ -3,6 +3,9 @@
 Compares the `Projector` (level and tilted poses, the stage's own labeller fast path and a
 generic labeller) with a plain vectorised float64 implementation and with a per-pixel Python
 loop (timed on a random subsample of pixels and extrapolated), all measured in this run.
+Then the curved map (`--geometry map`, what `run` does with a survey): a frame's ground
+(clip and rasterise) plus its mask, against the straight-row frame and against exact shapely
+for every point, and checked label-for-label against the latter.
 
     python benchmarks/bench_project.py
 """
@@ -19,6 +22,7 @@ import time  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+from bench_fieldmap import arc_map  # noqa: E402
 
 from autolabel.camera import OcamCamera, pixel_grid  # noqa: E402
 from autolabel.field.ground import StraightRows, planar_pose  # noqa: E402
@@ -125,6 +129,36 @@ def main():
         f"{ms_naive / ms_tilted:.0f}x tilted"
     )
     print(f"  speed-up vs plain vectorised:     {ms_ref / ms_level:8.1f}x level")
+    curved(projector)
+
+
+def curved(projector):
+    """Time a curved-map frame (ground + mask) against the straight-row frame."""
+    fmap = arc_map()
+    phi = -np.pi / 2 + 0.9
+    base = 15.0 * np.array([np.cos(phi), np.sin(phi)])
+    rng = np.random.default_rng(2)
+    yaws = [phi + np.pi / 2 + rng.uniform(-0.15, 0.15) for _ in range(8)]
+
+    def frame(geometry, yaw, resolution=0.01):
+        ground = fmap.ground(*base, yaw, geometry=geometry, extent=5.0, resolution=resolution)
+        return projector.label(ground.T_ground_base @ MOUNT, ground.labeller)
+
+    it_l, it_m = iter(yaws * 1000), iter(yaws * 1000)
+    ms_local = best_ms(lambda: frame("local", next(it_l)), repeat=5, number=8)
+    ms_map = best_ms(lambda: frame("map", next(it_m)), repeat=5, number=8)
+    ms_shapely = best_ms(lambda: frame("map", yaws[0], None), repeat=2, number=1)
+    same = all(np.array_equal(frame("map", y), frame("map", y, None).copy()) for y in yaws[:3])
+    print("curved surveyed row (r = 15 m), level pose, frame = ground + mask, one core")
+    print(f"  straight rows (--geometry local): {ms_local:8.2f} ms/frame")
+    print(
+        f"  curved map, raster + exact edges: {ms_map:8.2f} ms/frame  "
+        f"({ms_map / ms_local:.2f}x the straight rows)"
+    )
+    print(
+        f"  curved map, shapely every point:  {ms_shapely:8.2f} ms/frame  "
+        f"(raster {ms_shapely / ms_map:.0f}x faster; identical labels: {same})"
+    )
 
 
 if __name__ == "__main__":

@@ -7,9 +7,11 @@ polygons to that box.
 
 - `RasterLabeller` draws the clipped polygons into a uint8 grid aligned with the base, x
   forward (OpenCV `fillPoly`, sub-cell vertex precision), and labels a point by the cell it
-  falls in: about 20 array operations per point. Cells that an edge may cross are marked and
-  the few points falling in them are asked of the exact `PolygonLabeller`, so the labels are
-  exact everywhere (no edge moves by a fraction of a cell) at nearly the raster's speed.
+  falls in (`cv2.remap`'s nearest lookup over float32 offsets from the projector). Cells that an
+  edge may cross are marked; the few points in them get the exact label from a vectorised ray
+  crossing test (`autolabel.field.crossing`, GEOS's own rule) against only the polygons whose
+  edge is near the cell, the others' side being read from per-polygon bit grids. The labels
+  are shapely's everywhere (no edge moves by a fraction of a cell) at nearly the raster's speed.
 - `PolygonLabeller` asks shapely (`contains_xy` on prepared polygons) and is exact, but slower.
 """
 
@@ -25,13 +27,19 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
+from autolabel.field.crossing import Index, SegmentIndex, polygon_segments
+from autolabel.field.edgesides import EdgeSides
 from autolabel.field.ground import Labels
 
+F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
 _SHIFT = 8
 """Fractional bits of the vertex coordinates handed to cv2.fillPoly."""
 EDGE = 255
 """Grid value of a cell that an edge may cross: its points get the exact label."""
+_PAD = 3
+"""Cells of background around the drawn polygons: float rounding never drops a point off the grid
+that an edge cell would have labelled exactly."""
 _EDGE_THICKNESS = 3
 """Width (cells) of the band marked along every edge. A cell can hold points on both sides of
 an edge only when its centre is within half a diagonal (0.71 cell) of it; 3 covers 1.5."""
@@ -74,17 +82,30 @@ def clip_ahead(
 
 @dataclass(frozen=True, eq=False)
 class RasterLabeller:
-    """Label ids of ground points from a grid drawn in the base grid frame."""
+    """Label ids of ground points from a grid drawn in the base grid frame, exact at edges."""
 
     grid: NDArray[np.uint8]
-    """(H, W) label ids; cell (i, j) covers base x in [j, j + 1) * resolution and base y in
-    y0 + [i, i + 1) * resolution."""
+    """(H, W) label ids, or `EDGE`; cell (i, j) covers base x in x0 + [j, j + 1) * resolution
+    and base y in y0 + [i, i + 1) * resolution. A border of `_PAD` cells is always 0."""
+    x0: float
     y0: float
     resolution: float
     yaw: float
     """Yaw (rad) of the base grid frame's x axis in the ground frame."""
-    exact: PolygonLabeller | None = None
-    """Asked for the points in cells marked `EDGE`."""
+    origin: tuple[float, float] = (0.0, 0.0)
+    """Local x, y (m) of the ground frame's origin (the base)."""
+    labels: tuple[int, ...] = ()
+    """Label id of each clipped polygon, in drawing order."""
+    index: SegmentIndex | None = None
+    """The clipped polygons' segments (local frame), for the exact test of edge cells."""
+    near: NDArray[np.uint8] | None = None
+    """(H, W) bit k set where polygon k's edge band covers the cell (at most 8 polygons)."""
+    inside: NDArray[np.uint8] | None = None
+    """(H, W) bit k set where polygon k holds the cell's centre (with `near`)."""
+    sides: EdgeSides | None = None
+    """The one-segment shortcut for most edge cells (with `near`)."""
+    fallback: PolygonLabeller | None = None
+    """Shapely, for the rare points the float64 test cannot certify."""
 
     @classmethod
     def clipped(
@@ -111,52 +132,167 @@ class RasterLabeller:
             return np.stack([c * dx + s * dy, c * dy - s * dx], axis=1)
 
         clipped = clip_ahead(polygons, origin, yaw, extent, half_width)
-        exact = PolygonLabeller.prepared(clipped, origin)
+        at = (float(origin[0]), float(origin[1]))
         parts = [(label, shapely.transform(g, to_base)) for label, g in clipped]
-        width = max(1, math.ceil(extent / resolution - 1e-9))
+        x0 = -_PAD * resolution
+        width = max(1, math.ceil(extent / resolution - 1e-9)) + 2 * _PAD
         if not parts:
-            return cls(np.zeros((1, width), np.uint8), 0.0, resolution, yaw)
+            return cls(np.zeros((1, width), np.uint8), x0, 0.0, resolution, yaw, at)
         ymin = min(g.bounds[1] for _, g in parts)
         ymax = max(g.bounds[3] for _, g in parts)
-        y0 = math.floor(ymin / resolution) * resolution
-        height = max(1, math.ceil((ymax - y0) / resolution))
+        y0 = (math.floor(ymin / resolution) - _PAD) * resolution
+        height = math.ceil((ymax - y0) / resolution) + _PAD
         grid = np.zeros((height, width), np.uint8)
+        bits = len(parts) <= 8
+        near = np.zeros_like(grid) if bits else None
+        inside = np.zeros_like(grid) if bits else None
+        scratch = np.empty_like(grid)
         scale = (1 << _SHIFT) / resolution
         edges = []
-        for label, geom in parts:
+        for k, (label, geom) in enumerate(parts):
+            mine = []
             for poly in shapely.get_parts(geom):
                 if not isinstance(poly, shapely.Polygon):
                     continue
-                rings = [poly.exterior, *poly.interiors]
                 contours = []
-                for ring in rings:
+                for ring in [poly.exterior, *poly.interiors]:
                     xy = shapely.get_coordinates(ring)
                     # OpenCV puts integer coordinates at cell centres.
-                    px = xy[:, 0] * scale - (1 << (_SHIFT - 1))
+                    px = (xy[:, 0] - x0) * scale - (1 << (_SHIFT - 1))
                     py = (xy[:, 1] - y0) * scale - (1 << (_SHIFT - 1))
                     contours.append(np.rint(np.stack([px, py], 1)).astype(np.int32))
                 cv2.fillPoly(grid, contours, int(label), lineType=cv2.LINE_8, shift=_SHIFT)
-                edges += contours
+                if inside is not None:
+                    scratch[...] = 0
+                    cv2.fillPoly(scratch, contours, 1 << k, lineType=cv2.LINE_8, shift=_SHIFT)
+                    cv2.bitwise_or(inside, scratch, dst=inside)
+                mine += contours
+            if near is not None and mine:
+                scratch[...] = 0
+                cv2.polylines(scratch, mine, True, 1 << k, _EDGE_THICKNESS, cv2.LINE_8, _SHIFT)
+                cv2.bitwise_or(near, scratch, dst=near)
+            edges += mine
         cv2.polylines(grid, edges, True, EDGE, _EDGE_THICKNESS, lineType=cv2.LINE_8, shift=_SHIFT)
-        return cls(grid, y0, resolution, yaw, exact)
+        segments = [polygon_segments(g) for _, g in clipped]
+        index = SegmentIndex.of(segments, resolution)
+        labels = tuple(int(label) for label, _ in clipped)
+        sides = None
+        if bits:
+
+            def to_pixels(x: F64, y: F64) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+                dx, dy = x - at[0], y - at[1]
+                u = (c * dx + s * dy - x0) * scale - (1 << (_SHIFT - 1))
+                v = (c * dy - s * dx - y0) * scale - (1 << (_SHIFT - 1))
+                return np.rint(u).astype(np.int32), np.rint(v).astype(np.int32)
+
+            sides = EdgeSides.draw(segments, labels, grid.shape, to_pixels, _EDGE_THICKNESS, _SHIFT)
+        fallback = PolygonLabeller(tuple(clipped), at)
+        return cls(grid, x0, y0, resolution, yaw, at, labels, index, near, inside, sides, fallback)
+
+    def _cells(self, x: F64, y: F64) -> Index:
+        """Return the flat grid cell of ground-frame points; outside and NaN: a border cell."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        inv = 1.0 / self.resolution
+        h, w = self.grid.shape
+        u = (c * inv) * x + (s * inv) * y - self.x0 * inv
+        v = (c * inv) * y - (s * inv) * x - self.y0 * inv
+        # fmax maps NaN to 0: a border cell, which is background.
+        u = np.fmin(np.fmax(u, 0.0), w - 1.0)
+        v = np.fmin(np.fmax(v, 0.0), h - 1.0)
+        cells: Index = v.astype(np.intp) * w + u.astype(np.intp)
+        return cells
 
     def label(self, xy: F64) -> Labels:
         """Return uint8 ids (N,) of ground-frame points (N, 2); NaN points are background."""
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        x, y = xy[:, 0], xy[:, 1]
-        inv = 1.0 / self.resolution
-        u = (c * inv) * x + (s * inv) * y
-        v = (c * inv) * y - (s * inv) * x - self.y0 * inv
-        h, w = self.grid.shape
+        x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
         with np.errstate(invalid="ignore"):
-            ok = (u >= 0.0) & (u < w) & (v >= 0.0) & (v < h)
-        out = np.zeros(x.shape, dtype=np.uint8)
-        idx = v[ok].astype(np.intp) * w + u[ok].astype(np.intp)
-        out[ok] = self.grid.ravel()[idx]
+            out = self.grid.ravel()[self._cells(x, y)]
         near = np.flatnonzero(out == EDGE)
         if len(near):
-            out[near] = self.exact.label(xy[near]) if self.exact is not None else 0
+            out[near] = self._exact(x[near], y[near])
         return out
+
+    def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
+        """Return the ids of ground points `origin + (dx, dy)` given as float32 offsets.
+
+        The same ids as `label` of the float64 points (what the projector would form), at the
+        cost of float32 arithmetic for all but the points in edge cells.
+        """
+        ox, oy = float(origin[0]), float(origin[1])
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        inv = 1.0 / self.resolution
+        # remap's nearest lookup rounds: cell j covers [j, j + 1) once shifted by half a cell.
+        cu = (c * ox + s * oy - self.x0) * inv - 0.5
+        cv = (c * oy - s * ox - self.y0) * inv - 0.5
+        u = np.asarray(cv2.addWeighted(dx, c * inv, dy, s * inv, cu), np.float32).reshape(-1)
+        v = np.asarray(cv2.addWeighted(dy, c * inv, dx, -s * inv, cv), np.float32).reshape(-1)
+        out = _remap(self.grid, u, v)
+        near = np.flatnonzero(out == EDGE)
+        if len(near):
+            x = dx[near].astype(np.float64) + ox
+            y = dy[near].astype(np.float64) + oy
+            out[near] = self._exact(x, y)
+        return out
+
+    def _exact(self, x: F64, y: F64) -> Labels:
+        """Return the exact ids of ground-frame points in (or next to) edge cells."""
+        out = np.zeros(len(x), np.uint8)
+        if self.index is None:
+            return out
+        lx, ly = x + self.origin[0], y + self.origin[1]
+        k = self.index.count
+        rest = np.arange(len(x))
+        if self.near is not None and self.inside is not None:
+            with np.errstate(invalid="ignore"):
+                cell = self._cells(x, y)
+            held = self.inside.ravel()[cell]
+            if self.sides is not None:
+                labels, done = self.sides.label(cell, lx, ly, held)
+                out[done] = labels[done]
+                rest = np.flatnonzero(~done)
+            ask = _bits(self.near.ravel()[cell[rest]], k)
+            status = _bits(held[rest], k)
+        else:
+            ask = np.ones((len(x), k), np.bool_)
+            status = np.zeros((len(x), k), np.bool_)
+        point, polygon = np.nonzero(ask)
+        status[point, polygon], unsure = self.index.contains(lx[rest], ly[rest], point, polygon)
+        part = np.zeros(len(rest), np.uint8)
+        for j, label in enumerate(self.labels):
+            part[status[:, j]] = label
+        out[rest] = part
+        bad = rest[unsure]
+        if len(bad) and self.fallback is not None:
+            out[bad] = self.fallback.label(np.column_stack([x[bad], y[bad]]))
+        return out
+
+
+def _bits(values: NDArray[np.uint8], k: int) -> NDArray[np.bool_]:
+    """Return (N, k) bools: bit j of each value."""
+    bits = np.unpackbits(values[:, None], axis=1, bitorder="little")[:, :k]
+    return bits.astype(np.bool_)
+
+
+_REMAP_COLS = 16384
+"""cv2.remap takes maps narrower than 32767 columns: long point lists go in rows of this."""
+
+
+def _remap(grid: NDArray[np.uint8], u: F32, v: F32) -> NDArray[np.uint8]:
+    """Return grid values at rounded (u, v) (column, row); outside and NaN give 0."""
+    out = np.empty(len(u), np.uint8)
+    rows = len(u) // _REMAP_COLS
+    split = rows * _REMAP_COLS
+    for a, b, shape in ((0, split, (rows, _REMAP_COLS)), (split, len(u), (1, len(u) - split))):
+        if b > a:
+            out[a:b] = cv2.remap(
+                grid,
+                u[a:b].reshape(shape),
+                v[a:b].reshape(shape),
+                cv2.INTER_NEAREST,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=0,
+            ).reshape(-1)
+    return out
 
 
 @dataclass(frozen=True, eq=False)

@@ -24,6 +24,7 @@ from autolabel.camera.base import CameraModel, pixel_grid
 from autolabel.camera.pinhole import PinholeCamera
 from autolabel.errors import ProjectError
 from autolabel.field.ground import CROP, LANE, GroundLabeller, Labels, StraightRows
+from autolabel.field.maplabel import RasterLabeller
 from autolabel.transform import Rigid, rot_z
 
 F32 = NDArray[np.float32]
@@ -239,6 +240,8 @@ class Projector:
             dx += np.float32(ox)
             dy += np.float32(oy)
             return _straight_rows(labeller, dx, dy, self._f[3][: len(dx)], self._b)
+        if isinstance(labeller, RasterLabeller) and not far:
+            return labeller.label_offsets((ox, oy), dx, dy)
         xy = np.empty((len(dx), 2))
         np.add(dx, np.float64(ox), out=xy[:, 0])  # a float64 scalar: the sum is float64
         np.add(dy, np.float64(oy), out=xy[:, 1])

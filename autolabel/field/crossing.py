@@ -1,0 +1,160 @@
+"""Exact point-in-polygon for many points at once: ray crossings over segments bucketed by y.
+
+The test is the one GEOS runs for shapely's `contains_xy` (`RayCrossingCounter`): a point is
+inside when a ray from it towards +x crosses the boundary an odd number of times, counting a
+segment when one end is strictly above the point and the other at or below it; a point on the
+boundary (on a segment or a vertex) is not contained. The orientation of the point against a
+crossed segment is taken in float64 with Shewchuk's error bound for that determinant; a point
+whose sign the bound cannot certify (it lies within ~1e-16 relative of a segment's line) is
+reported as unsure, for the caller to ask shapely. Everything else is exact.
+
+Segments are bucketed per polygon by y, so a point is tested only against the few segments of
+the polygons asked about whose y-range covers it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry.base import BaseGeometry
+
+F64 = NDArray[np.float64]
+Index = NDArray[np.intp]
+_EPS = float(np.finfo(np.float64).eps) / 2.0
+_ERRBOUND = (3.0 + 16.0 * _EPS) * _EPS
+"""Shewchuk's `ccwerrboundA`: |det| above this times the sum of the products is exact in sign."""
+MAX_BUCKETS = 4096
+"""Buckets per polygon at most (the bucket height grows for tall polygons)."""
+
+
+def polygon_segments(geom: BaseGeometry) -> tuple[F64, F64, F64, F64, NDArray[np.bool_]]:
+    """Return (x1, y1, x2, y2) of every ring segment of a geometry's polygonal parts.
+
+    Also returns, per segment, whether the polygon's interior lies to its left.
+    """
+    polys = [p for p in shapely.get_parts(geom) if isinstance(p, shapely.Polygon)]
+    rings = [r for p in polys for r in shapely.get_rings(p)]
+    if not rings:
+        empty = np.empty(0)
+        return empty, empty, empty, empty, np.empty(0, np.bool_)
+    xy, ring = shapely.get_coordinates(rings, return_index=True)
+    holes = np.array([i > 0 for p in polys for i in range(1 + len(p.interiors))])
+    # Interior on the left: a counter-clockwise shell, or a clockwise hole.
+    left = shapely.is_ccw(rings) != holes
+    same = ring[1:] == ring[:-1]
+    a, b = xy[:-1][same], xy[1:][same]
+    return a[:, 0].copy(), a[:, 1].copy(), b[:, 0].copy(), b[:, 1].copy(), left[ring[1:][same]]
+
+
+def orientation(
+    x1: F64, y1: F64, x2: F64, y2: F64, px: F64, py: F64
+) -> tuple[F64, NDArray[np.bool_]]:
+    """Return the orientation determinant of (p1, p2, p), and whether float64 got its sign.
+
+    The determinant is > 0 when p lies left of p1 -> p2.
+    """
+    left = (x1 - px) * (y2 - py)
+    right = (y1 - py) * (x2 - px)
+    det = left - right
+    return det, np.abs(det) > _ERRBOUND * (np.abs(left) + np.abs(right))
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentIndex:
+    """The boundary segments of K polygons, bucketed per polygon by y."""
+
+    x1: F64
+    y1: F64
+    x2: F64
+    y2: F64
+    y0: float
+    step: float
+    """Bucket b covers y in y0 + [b, b + 1) * step."""
+    buckets: int
+    starts: Index
+    """(K * buckets + 1,) CSR offsets into `entries` of key polygon * buckets + bucket."""
+    entries: Index
+    count: int
+    """K, the number of polygons."""
+
+    @classmethod
+    def of(cls, segs: Sequence[tuple[F64, F64, F64, F64, Any]], step: float = 0.01) -> SegmentIndex:
+        """Index K polygons' segments (`polygon_segments` of each) in buckets `step` high."""
+        part = np.concatenate([np.full(len(s[0]), k, np.intp) for k, s in enumerate(segs)])
+        x1, y1, x2, y2 = (np.concatenate([s[i] for s in segs]) for i in range(4))
+        k = len(segs)
+        if not len(x1):
+            zero = np.zeros(k + 1, np.intp)
+            return cls(x1, y1, x2, y2, 0.0, 1.0, 1, zero, np.empty(0, np.intp), k)
+        lo, hi = np.minimum(y1, y2), np.maximum(y1, y2)
+        span = float(hi.max() - lo.min())
+        step = max(step, span / (MAX_BUCKETS - 4))
+        y0 = float(lo.min()) - 2.0 * step
+        buckets = int(span / step) + 5
+        # One bucket of slack on each side: a point's bucket is found in float arithmetic.
+        first = np.maximum(np.floor((lo - y0) / step).astype(np.intp) - 1, 0)
+        last = np.minimum(np.floor((hi - y0) / step).astype(np.intp) + 1, buckets - 1)
+        n = last - first + 1
+        seg = np.repeat(np.arange(len(x1)), n)
+        bucket = np.arange(len(seg)) - np.repeat(np.cumsum(n) - n, n) + first[seg]
+        key = part[seg] * buckets + bucket
+        order = np.argsort(key, kind="stable")
+        starts = np.zeros(k * buckets + 1, np.intp)
+        np.cumsum(np.bincount(key, minlength=k * buckets), out=starts[1:])
+        return cls(x1, y1, x2, y2, y0, step, buckets, starts, seg[order], k)
+
+    def contains(
+        self, x: F64, y: F64, point: Index, polygon: Index
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """Return whether each asked polygon contains its point, and which points are unsure.
+
+        Args:
+            x: (N,) point x, in the polygons' frame.
+            y: (N,) point y.
+            point: (M,) the pairs asked: point index...
+            polygon: (M,) ...and polygon index.
+
+        Returns:
+            (M,) True where the polygon's interior holds the point; (N,) True for points whose
+            answer (to some pair) the float64 test could not certify.
+        """
+        unsure = np.zeros(len(x), np.bool_)
+        inside = np.zeros(len(point), np.bool_)
+        if not len(point) or not len(self.entries):
+            return inside, unsure
+        qx, qy = x[point], y[point]
+        with np.errstate(invalid="ignore"):
+            b = np.clip((qy - self.y0) / self.step, 0, self.buckets - 1)
+        key = polygon * self.buckets + np.nan_to_num(b).astype(np.intp)
+        start, n = self.starts[key], self.starts[key + 1] - self.starts[key]
+        pair = np.repeat(np.arange(len(point)), n)
+        seg = self.entries[np.arange(len(pair)) - np.repeat(np.cumsum(n) - n, n) + start[pair]]
+        px, py = qx[pair], qy[pair]
+        x1, y1, x2, y2 = self.x1[seg], self.y1[seg], self.x2[seg], self.y2[seg]
+        above1, above2 = y1 > py, y2 > py
+        cross = above1 != above2
+        # GEOS skips a segment wholly left of the point; the rest that straddle are tested.
+        cross &= (x1 >= px) | (x2 >= px)
+        c = np.flatnonzero(cross)
+        det, sure = orientation(x1[c], y1[c], x2[c], y2[c], px[c], py[c])
+        # An upward segment (y2 > y1) is crossed when the point is on its left (det > 0).
+        hit = sure & ((det > 0) == above2[c])
+        odd = np.bincount(pair[c[hit]], minlength=len(point)) % 2 == 1
+        bad = pair[c[~sure]]
+        # A point on a vertex, or on a horizontal segment, is on the boundary: never inside
+        # (a straddled segment through the point is caught above as unsure).
+        on_y = np.flatnonzero((y1 == py) | (y2 == py))
+        if len(on_y):
+            ex, ey = px[on_y], py[on_y]
+            sx1, sy1, sx2, sy2 = x1[on_y], y1[on_y], x2[on_y], y2[on_y]
+            vertex = ((sx1 == ex) & (sy1 == ey)) | ((sx2 == ex) & (sy2 == ey))
+            flat = (sy1 == sy2) & (np.minimum(sx1, sx2) <= ex) & (ex <= np.maximum(sx1, sx2))
+            odd[pair[on_y[vertex | flat]]] = False
+        inside[:] = odd
+        unsure[point[bad]] = True
+        return inside, unsure

@@ -1,0 +1,129 @@
+"""Exact labels of points near a single polygon edge: one orientation test per point.
+
+Most points of a raster labeller's edge cells lie near one boundary segment only (a crop's edge,
+which the lane beside it shares). `EdgeSides` draws every distinct segment's edge band into two
+int32 grids of segment ids, once in order and once in reverse: where both agree, exactly one
+segment's band covers the cell. A point in such a cell is inside each polygon that segment
+bounds exactly when it lies on the polygon's side of the segment (an exact orientation sign),
+and inside any other polygon exactly when that polygon holds the cell's centre (no other edge
+comes near). Points in cells of two or more segments, or too close to a segment's line for the
+float64 sign, are left to the general test (`autolabel.field.crossing`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from autolabel.field.crossing import orientation
+
+F64 = NDArray[np.float64]
+U8 = NDArray[np.uint8]
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeSides:
+    """Distinct boundary segments (local frame), the polygons on each side, and their bands."""
+
+    x1: F64
+    y1: F64
+    x2: F64
+    y2: F64
+    left: U8
+    """Bit k set when polygon k's interior lies left of the segment (x1, y1) -> (x2, y2)."""
+    right: U8
+    first: tuple[NDArray[np.int32], ...]
+    """Per group of polygons (one per label id), (H, W) id of the last segment drawn over
+    the cell in order (-1: none)."""
+    last: tuple[NDArray[np.int32], ...]
+    """The same, drawing in reverse order."""
+    labels: U8
+    """(256,) label id of each set of polygons holding a point (the last one drawn wins)."""
+
+    @classmethod
+    def draw(
+        cls,
+        segments: Sequence[tuple[F64, F64, F64, F64, NDArray[np.bool_]]],
+        labels: Sequence[int],
+        shape: tuple[int, int],
+        to_pixels: Callable[[F64, F64], tuple[NDArray[np.int32], NDArray[np.int32]]],
+        thickness: int,
+        shift: int,
+    ) -> EdgeSides:
+        """Collect the segments of up to 8 polygons and draw their bands.
+
+        Args:
+            segments: Per polygon, `polygon_segments` (local frame).
+            labels: Label id of each polygon, in drawing order.
+            shape: The raster's (H, W).
+            to_pixels: Local (x, y) -> fixed-point raster coordinates (`shift` bits).
+            thickness: Band width in cells, as the raster's edge band.
+            shift: Fractional bits of the pixel coordinates.
+        """
+        x1, y1, x2, y2, on_left = (np.concatenate([s[i] for s in segments]) for i in range(5))
+        part = np.concatenate([np.full(len(s[0]), k, np.uint8) for k, s in enumerate(segments)])
+        # One direction per undirected segment, so a shared edge is one segment.
+        flip = (x1 > x2) | ((x1 == x2) & (y1 > y2))
+        a = np.where(flip, x2, x1), np.where(flip, y2, y1)
+        b = np.where(flip, x1, x2), np.where(flip, y1, y2)
+        keep = (a[0] != b[0]) | (a[1] != b[1])
+        rows = np.column_stack([a[0], a[1], b[0], b[1]])[keep]
+        unique, inverse = np.unique(rows, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        bit = (np.uint8(1) << part[keep]).astype(np.uint8)
+        is_left = on_left[keep] != flip[keep]
+        left = np.zeros(len(unique), np.uint8)
+        right = np.zeros(len(unique), np.uint8)
+        np.bitwise_or.at(left, inverse[is_left], bit[is_left])
+        np.bitwise_or.at(right, inverse[~is_left], bit[~is_left])
+        ua, va = to_pixels(unique[:, 0], unique[:, 1])
+        ub, vb = to_pixels(unique[:, 2], unique[:, 3])
+        ends = np.column_stack([ua, va, ub, vb]).tolist()
+        # Polygons of one label rarely come near each other (crops are apart, and so are
+        # lanes), but a crop's edge runs along its lane's: each label draws its own bands.
+        group = np.zeros(len(unique), np.intp)
+        np.maximum.at(group, inverse, np.asarray(labels, np.intp)[part[keep]])
+        first: list[NDArray[np.int32]] = []
+        last: list[NDArray[np.int32]] = []
+        for label in sorted(set(labels)):
+            mine = np.flatnonzero(group == label).tolist()
+            for order in (mine, mine[::-1]):
+                grid = np.full(shape, -1, np.int32)
+                for g in order:
+                    pu, pv, qu, qv = ends[g]
+                    cv2.line(grid, (pu, pv), (qu, qv), g, thickness, cv2.LINE_8, shift)
+                (first if order is mine else last).append(grid)
+        table = np.zeros(256, np.uint8)
+        sets = np.arange(256)
+        for k, label in enumerate(labels):
+            table[(sets >> k) & 1 == 1] = label
+        ax, ay, bx, by = (np.ascontiguousarray(c) for c in unique.T)
+        return cls(ax, ay, bx, by, left, right, tuple(first), tuple(last), table)
+
+    def label(
+        self, cell: NDArray[np.intp], x: F64, y: F64, inside: U8
+    ) -> tuple[U8, NDArray[np.bool_]]:
+        """Return ids of local-frame points (N,) in raster cells, and which ones are settled.
+
+        Args:
+            cell: (N,) flat raster cells of the points.
+            x: (N,) local-frame x.
+            y: (N,) local-frame y.
+            inside: (N,) bit k set where polygon k holds the cell's centre.
+        """
+        held = inside.copy()
+        settled = np.ones(len(cell), np.bool_)
+        for first, last in zip(self.first, self.last, strict=True):
+            g = first.ravel()[cell]
+            settled &= g == last.ravel()[cell]
+            i = np.flatnonzero(settled & (g >= 0))
+            s = g[i]
+            det, sure = orientation(self.x1[s], self.y1[s], self.x2[s], self.y2[s], x[i], y[i])
+            sides = np.where(det > 0, self.left[s], self.right[s])
+            held[i] = (held[i] & ~(self.left[s] | self.right[s])) | sides
+            settled[i[~sure]] = False
+        return self.labels[held], settled
