@@ -1,0 +1,214 @@
+"""End-to-end throughput of `autolabel run` against its own I/O ceiling, measured in one run.
+
+Writes (with the project's bag writer, `write_synthetic`) a recording of N 1920x1200 JPEG
+frames with fixes, a dual-antenna attitude and a curved surveyed row; its rig asks `run` for
+the curved map (`geometry = "map"`), the measured attitude and three 60 deg views per frame.
+Then, in child processes so each has its own peak RSS:
+
+- `run` with `--jobs 1` and `--jobs 2` into fresh datasets: frames/s, each stage's share, CPU
+  seconds per frame (all processes), peak RSS of the main process and of any worker;
+- `run` again on the complete `--jobs 2` dataset (the resume cost);
+- the ceiling, timed in this process on the same frames: JPEG decode + the frame's ground +
+  one mask + three views (image and mask) + the PNG encodes of those seven images, one frame
+  after another on one core (before and after the runs; the faster is kept).
+
+The ratio to the ceiling is run's frames/s over the ceiling's frames/s times the cores used.
+Images are rendered at a quarter of the size and upsampled (the full-size ray cast takes
+seconds a frame; only the recording's content matters here) and the truth masks are blank.
+
+    python benchmarks/bench_e2e.py [--frames 60] [--jobs 1 2] [--workdir DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+W, H = 1920, 1200
+
+
+class QuickRenderer:
+    """The synthetic renderer at a quarter of the size, upsampled; blank truth masks."""
+
+    def __init__(self, scene: Any, camera: Any) -> None:
+        from autolabel.camera import OcamCamera, pixel_grid
+        from autolabel.synth.scene import Renderer
+
+        small = OcamCamera.fit_equidistant(camera.width // 4, camera.height // 4, 190.0)
+        self._small = Renderer(scene, small)
+        self.size = (camera.width, camera.height)
+        self.valid = np.isfinite(camera.pixel_to_ray(pixel_grid(*self.size))[:, 0])
+
+    def render(self, T: Any) -> np.ndarray:
+        return cv2.resize(self._small.render(T), self.size, interpolation=cv2.INTER_LINEAR)
+
+    def truth(self, *args: Any) -> np.ndarray:
+        return np.zeros(self.size[::-1], np.uint8)
+
+
+def recording(workdir: Path, frames: int) -> Any:
+    """Return the benchmark's recording in `workdir`, writing it when missing."""
+    import autolabel.synth.record as record
+
+    config = record.SynthConfig(frames=frames, width=W, height=H)
+    root = workdir / f"recording-{frames}"
+    found = record.existing_synthetic(root, config)
+    if found is not None:
+        return found
+    shutil.rmtree(root, ignore_errors=True)
+    saved = record.Renderer
+    record.Renderer = QuickRenderer  # type: ignore[misc,assignment]
+    try:
+        t = time.perf_counter()
+        rec = record.write_synthetic(root, config)
+        print(f"wrote {frames} frames to {root} in {time.perf_counter() - t:.0f} s", flush=True)
+        return rec
+    finally:
+        record.Renderer = saved
+
+
+def run_chain(rig_path: str, rec: str, out: str, jobs: int) -> dict[str, Any]:
+    """Run `autolabel run` once (in this process) and return its timings and peak RSS."""
+    import dataclasses
+
+    from autolabel.rig import load_rig
+    from autolabel.stages.pipeline import rig_options, run
+
+    rig = load_rig(rig_path)
+    options = dataclasses.replace(rig_options(rig), jobs=jobs)
+    stamps = [("start", time.perf_counter())]
+    cpu0 = os.times()
+    run(rig, [rec], out, options, on_stage=lambda n, s: stamps.append((n, time.perf_counter())))
+    cpu1 = os.times()
+    cpu = sum(getattr(cpu1, k) - getattr(cpu0, k) for k in ("user", "system"))
+    cpu += sum(getattr(cpu1, k) - getattr(cpu0, k) for k in ("children_user", "children_system"))
+    stages = {b[0]: b[1] - a[1] for a, b in itertools.pairwise(stamps)}
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    workers = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return {
+        "wall": stamps[-1][1] - stamps[0][1],
+        "cpu": cpu,
+        "stages": stages,
+        "rss_mb": rss,
+        "worker_rss_mb": workers,
+    }
+
+
+def child(rig: str, rec: str, out: str, jobs: int) -> dict[str, Any]:
+    """Run the chain in a fresh interpreter (own peak RSS) and return its figures."""
+    here = str(Path(__file__).parent)
+    code = (
+        f"import json, sys; sys.path.insert(0, {here!r}); import bench_e2e as b; "
+        f"print(json.dumps(b.run_chain({rig!r}, {rec!r}, {out!r}, {jobs})))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    if done.returncode:
+        sys.exit(f"run failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def ceiling(dataset: Path, n: int, encode: Any) -> float:
+    """Return seconds per frame of the ideal work (one core): decode, mask, views, encodes."""
+    from autolabel.dataset.manifest import FRAMES, Dataset, FramePoses
+    from autolabel.label.project import Projector
+    from autolabel.label.views import StereoTable, ViewCutter
+    from autolabel.stages.fieldmap import dataset_field
+    from autolabel.stages.project import Pose, dataset_camera, frame_mask, ground_for
+    from autolabel.stages.views import preset
+
+    cv2.setNumThreads(1)
+    ds = Dataset(dataset)
+    camera, mount, _ = dataset_camera(ds)
+    params = ds.stage_params("project")
+    fmap = dataset_field(ds.manifest(), ds.stored_path(params["field"]), "bench")
+    table = ds.read(FRAMES)
+    poses = FramePoses.of(table)
+    images = table.column("image_path").to_pylist()
+    sampling = preset("ranges-60")
+    projector = Projector(camera, mount)
+    cutter = ViewCutter(
+        camera,
+        mount,
+        sampling.width,
+        sampling.height,
+        math.radians(sampling.fov_deg),
+        table=StereoTable(camera),
+    )
+    rows = np.flatnonzero(poses.posed)[:n]
+    data = [np.fromfile(ds.path(images[i]), np.uint8) for i in rows]
+    t = time.perf_counter()
+    for i, jpeg in zip(rows, data, strict=True):
+        frame = cv2.imdecode(jpeg, cv2.IMREAD_COLOR)
+        pose = Pose(*(float(a[i]) for a in (poses.x, poses.y, poses.yaw, poses.roll, poses.pitch)))
+        ground = ground_for(fmap, pose, params)
+        encode(frame_mask(projector, mount, fmap, pose, params))
+        for view in sampling.draw(f"bench/{i}"):
+            maps, valid = cutter.map(view)
+            encode(cutter.image(frame, maps))
+            encode(cutter.mask(view, ground.T_ground_base, ground.labeller, valid))
+    return (time.perf_counter() - t) / len(rows)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--ceiling-frames", type=int, default=15)
+    parser.add_argument("--workdir", type=Path, help="keep the recording here (reused)")
+    args = parser.parse_args()
+    sys.path.insert(0, str(Path(__file__).parent))
+    from autolabel.dataset.manifest import encode_png
+
+    tmp = tempfile.TemporaryDirectory()
+    work = args.workdir or Path(tmp.name)
+    work.mkdir(parents=True, exist_ok=True)
+    rec = recording(work, args.frames)
+    n = args.frames
+    print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f} at start", flush=True)
+    results: dict[int, dict[str, Any]] = {}
+    first = work / f"dataset-j{args.jobs[0]}"
+    for jobs in args.jobs:
+        out = work / f"dataset-j{jobs}"
+        shutil.rmtree(out, ignore_errors=True)
+        results[jobs] = child(str(rec.rig), str(rec.recording), str(out), jobs)
+        if jobs == args.jobs[0]:
+            t_ceil = ceiling(first, args.ceiling_frames, encode_png)
+    resume = child(str(rec.rig), str(rec.recording), str(work / f"dataset-j{args.jobs[-1]}"), 2)
+    t_ceil = min(t_ceil, ceiling(first, args.ceiling_frames, encode_png))
+    print(f"ceiling (decode + mask + 3 views + 7 PNG encodes, one core): {1 / t_ceil:.1f} frames/s")
+    print(f"{n} frames of {W}x{H}, curved map, attitude, three 60 deg views each")
+    for jobs, r in results.items():
+        fps = n / r["wall"]
+        cores = min(jobs, os.cpu_count() or 1)
+        shares = ", ".join(f"{k} {100 * v / r['wall']:.0f} %" for k, v in r["stages"].items())
+        print(
+            f"  --jobs {jobs}: {fps:5.2f} frames/s ({r['wall']:.1f} s), "
+            f"{fps * t_ceil / cores:.2f}x the ceiling on {cores} core(s); "
+            f"CPU {r['cpu'] / n * 1e3:.0f} ms/frame = {r['cpu'] / n / t_ceil:.2f}x the ceiling's; "
+            f"peak RSS {r['rss_mb']:.0f} MB main, {r['worker_rss_mb']:.0f} MB worker"
+        )
+        print(f"      stages: {shares}")
+    fresh = results[args.jobs[-1]]["wall"]
+    print(
+        f"  resume of the complete dataset: {resume['wall']:.1f} s = "
+        f"{100 * resume['wall'] / fresh:.1f} % of the fresh run (goal < 2 %)"
+    )
+    print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f} at the end")
+
+
+if __name__ == "__main__":
+    main()
