@@ -22,6 +22,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
+from autolabel.dataset import png
 from autolabel.errors import AutolabelError, DatasetError
 
 MANIFEST = "dataset.json"
@@ -76,11 +77,11 @@ def write_json(path: str | Path, obj: Any) -> None:
 
 
 def encode_png(image: NDArray[Any]) -> bytes:
-    """Return PNG bytes of an 8- or 16-bit image (grey, BGR or BGRA, OpenCV channel order)."""
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:
-        raise ValueError(f"cannot encode an image of shape {image.shape} and {image.dtype} as PNG")
-    return buf.tobytes()
+    """Return PNG bytes of an 8- or 16-bit image (grey, BGR or BGRA, OpenCV channel order).
+
+    The fast lossless writer of `autolabel.dataset.png`, at its `DEFAULT_LEVEL`.
+    """
+    return png.encode_png(image)
 
 
 def write_png(path: str | Path, image: NDArray[Any]) -> None:
