@@ -163,6 +163,57 @@ def ceiling(dataset: Path, n: int, encode: Any) -> float:
     return (time.perf_counter() - t) / len(rows)
 
 
+def best_ms(fn: Any, repeat: int = 5) -> float:
+    fn()
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times) * 1e3
+
+
+def encoders(dataset: Path) -> None:
+    """Compare lossless PNG encoders on one of the dataset's masks and one view image."""
+    from autolabel.dataset.manifest import read_png
+    from autolabel.dataset.png import BACKENDS
+
+    mask = read_png(next(iter(sorted((dataset / "masks").rglob("*.png")))))
+    view = read_png(next(iter(sorted((dataset / "views" / "images").rglob("*.png")))))
+    candidates: list[tuple[str, Any]] = [
+        ("OpenCV imencode (the old writer)", lambda im: cv2.imencode(".png", im)[1]),
+    ]
+    for name in BACKENDS:
+        for level in (1, 4, 9):
+            candidates.append((f"autolabel.dataset.png {name}, level {level}", _ours(name, level)))
+    try:
+        import imagecodecs
+
+        def codecs(im: np.ndarray) -> bytes:
+            rgb = np.ascontiguousarray(im[..., ::-1]) if im.ndim == 3 else im
+            return bytes(imagecodecs.png_encode(rgb, level=1))
+
+        candidates.append(("imagecodecs png_encode, level 1", codecs))
+    except ImportError:
+        print("  (imagecodecs not installed: pip install imagecodecs to compare it)")
+    print(
+        f"PNG encoders, one core: a {mask.shape[1]}x{mask.shape[0]} mask, "
+        f"a {view.shape[1]}x{view.shape[0]} view image"
+    )
+    for label, fn in candidates:
+        cells = []
+        for image in (mask, view):
+            ms = best_ms(lambda im=image, f=fn: f(im))
+            cells.append(f"{ms:7.2f} ms {len(fn(image)) / 1e3:7.1f} kB")
+        print(f"  {label:42s} mask {cells[0]}   view {cells[1]}")
+
+
+def _ours(backend: str, level: int) -> Any:
+    from autolabel.dataset.png import encode_png
+
+    return lambda im: encode_png(im, level, backend)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=60)
@@ -171,7 +222,7 @@ def main() -> None:
     parser.add_argument("--workdir", type=Path, help="keep the recording here (reused)")
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).parent))
-    from autolabel.dataset.manifest import encode_png
+    from autolabel.dataset.png import encode_png
 
     tmp = tempfile.TemporaryDirectory()
     work = args.workdir or Path(tmp.name)
@@ -207,6 +258,7 @@ def main() -> None:
         f"  resume of the complete dataset: {resume['wall']:.1f} s = "
         f"{100 * resume['wall'] / fresh:.1f} % of the fresh run (goal < 2 %)"
     )
+    encoders(first)
     print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f} at the end")
 
 
