@@ -12,7 +12,9 @@ Then, in child processes so each has its own peak RSS:
   one mask + three views (image and mask) + the PNG encodes of those seven images, one frame
   after another on one core (before and after the runs; the faster is kept).
 
-The ratio to the ceiling is run's frames/s over the ceiling's frames/s times the cores used.
+The ratio to the ceiling is run's frames/s over the ceiling's frames/s times the cores used
+(meaningful on a quiet machine), and by CPU: the ceiling's CPU seconds a frame over run's (all
+processes), which a loaded machine disturbs less.
 Images are rendered at a quarter of the size and upsampled (the full-size ray cast takes
 seconds a frame; only the recording's content matters here) and the truth masks are blank.
 
@@ -121,8 +123,11 @@ def child(rig: str, rec: str, out: str, jobs: int) -> dict[str, Any]:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def ceiling(dataset: Path, n: int, encode: Any) -> float:
-    """Return seconds per frame of the ideal work (one core): decode, mask, views, encodes."""
+def ceiling(dataset: Path, n: int, encode: Any) -> tuple[float, float]:
+    """Return wall and CPU seconds per frame of the ideal work (one core).
+
+    The work: decode, the frame's ground, its mask, three views (image and mask), the encodes.
+    """
     from autolabel.dataset.manifest import FRAMES, Dataset, FramePoses
     from autolabel.label.project import Projector
     from autolabel.label.views import StereoTable, ViewCutter
@@ -150,7 +155,7 @@ def ceiling(dataset: Path, n: int, encode: Any) -> float:
     )
     rows = np.flatnonzero(poses.posed)[:n]
     data = [np.fromfile(ds.path(images[i]), np.uint8) for i in rows]
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     for i, jpeg in zip(rows, data, strict=True):
         frame = cv2.imdecode(jpeg, cv2.IMREAD_COLOR)
         pose = Pose(*(float(a[i]) for a in (poses.x, poses.y, poses.yaw, poses.roll, poses.pitch)))
@@ -160,7 +165,7 @@ def ceiling(dataset: Path, n: int, encode: Any) -> float:
             maps, valid = cutter.map(view)
             encode(cutter.image(frame, maps))
             encode(cutter.mask(view, ground.T_ground_base, ground.labeller, valid))
-    return (time.perf_counter() - t) / len(rows)
+    return (time.perf_counter() - t) / len(rows), (time.process_time() - cpu) / len(rows)
 
 
 def best_ms(fn: Any, repeat: int = 5) -> float:
@@ -232,31 +237,35 @@ def main() -> None:
     print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f} at start", flush=True)
     results: dict[int, dict[str, Any]] = {}
     first = work / f"dataset-j{args.jobs[0]}"
+    ceilings = []
     for jobs in args.jobs:
         out = work / f"dataset-j{jobs}"
         shutil.rmtree(out, ignore_errors=True)
         results[jobs] = child(str(rec.rig), str(rec.recording), str(out), jobs)
-        if jobs == args.jobs[0]:
-            t_ceil = ceiling(first, args.ceiling_frames, encode_png)
+        ceilings.append(ceiling(first, args.ceiling_frames, encode_png))
     resume = child(str(rec.rig), str(rec.recording), str(work / f"dataset-j{args.jobs[-1]}"), 2)
-    t_ceil = min(t_ceil, ceiling(first, args.ceiling_frames, encode_png))
-    print(f"ceiling (decode + mask + 3 views + 7 PNG encodes, one core): {1 / t_ceil:.1f} frames/s")
+    wall, cpu = min(c[0] for c in ceilings), min(c[1] for c in ceilings)
+    print(
+        "ceiling (decode + ground + mask + 3 views + 7 PNG encodes, one core): "
+        f"{1 / wall:.1f} frames/s wall, {cpu * 1e3:.0f} ms CPU a frame"
+    )
     print(f"{n} frames of {W}x{H}, curved map, attitude, three 60 deg views each")
     for jobs, r in results.items():
         fps = n / r["wall"]
         cores = min(jobs, os.cpu_count() or 1)
         shares = ", ".join(f"{k} {100 * v / r['wall']:.0f} %" for k, v in r["stages"].items())
         print(
-            f"  --jobs {jobs}: {fps:5.2f} frames/s ({r['wall']:.1f} s), "
-            f"{fps * t_ceil / cores:.2f}x the ceiling on {cores} core(s); "
-            f"CPU {r['cpu'] / n * 1e3:.0f} ms/frame = {r['cpu'] / n / t_ceil:.2f}x the ceiling's; "
-            f"peak RSS {r['rss_mb']:.0f} MB main, {r['worker_rss_mb']:.0f} MB worker"
+            f"  --jobs {jobs}: {fps:5.2f} frames/s ({r['wall']:.1f} s) = "
+            f"{fps * wall / cores:.2f}x the ceiling on {cores} core(s); "
+            f"CPU {r['cpu'] / n * 1e3:.0f} ms a frame = {cpu / (r['cpu'] / n):.2f}x the ceiling "
+            f"by CPU; peak RSS {r['rss_mb']:.0f} MB main, {r['worker_rss_mb']:.0f} MB worker"
         )
-        print(f"      stages: {shares}")
+        print(f"      stages (share of wall time): {shares}")
     fresh = results[args.jobs[-1]]["wall"]
     print(
         f"  resume of the complete dataset: {resume['wall']:.1f} s = "
-        f"{100 * resume['wall'] / fresh:.1f} % of the fresh run (goal < 2 %)"
+        f"{100 * resume['wall'] / fresh:.1f} % of the fresh run (goal < 2 %), "
+        f"CPU {resume['cpu']:.1f} s"
     )
     encoders(first)
     print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f} at the end")
