@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -116,6 +117,32 @@ class Projector:
         down = rays[: self._band_end[0]]
         self._foot = [(down[:, i] / -down[:, 2]).astype(np.float32) for i in (0, 1)]
         self._alloc(len(self._index))
+
+    STATE = ("index", "band_end", "rx", "ry", "rz", "fx", "fy")
+    """Names of the arrays `state` returns (a fisheye projector's prepared rays)."""
+
+    def state(self) -> dict[str, NDArray[Any]] | None:
+        """Return the prepared arrays (to cache and share), None for an ideal pinhole's."""
+        if self._plane is not None:
+            return None
+        arrays: list[NDArray[Any]] = [self._index, np.asarray(self._band_end)]
+        arrays += [*self._rays, *self._foot]
+        return dict(zip(self.STATE, arrays, strict=True))
+
+    @classmethod
+    def from_state(
+        cls, width: int, height: int, R_ref_camera: F64, state: dict[str, NDArray[Any]]
+    ) -> Projector:
+        """Return the projector whose `state` this is (arrays may be read-only memory maps)."""
+        self = cls.__new__(cls)
+        self.R_ref_camera = np.asarray(R_ref_camera, dtype=np.float64)
+        self._plane = None
+        self.width, self.height = int(width), int(height)
+        self._index, self._band_end = state["index"], np.asarray(state["band_end"])
+        self._rays = [state["rx"], state["ry"], state["rz"]]
+        self._foot = [state["fx"], state["fy"]]
+        self._alloc(len(self._index))
+        return self
 
     def _alloc(self, n: int) -> None:
         """Allocate the work buffers for `n` rays: four float32 and five bool."""

@@ -130,6 +130,14 @@ class StereoTable:
         uv[~np.isfinite(uv).all(axis=1)] = _SENTINEL
         self.table: F32 = uv.reshape(n, n, 2).astype(np.float32)
 
+    @classmethod
+    def from_table(cls, table: F32, extent: float) -> StereoTable:
+        """Return the table whose `table` array (N, N, 2) and `extent` these are."""
+        self = cls.__new__(cls)
+        self.table, self.extent, self.size = table, float(extent), int(table.shape[0])
+        self.scale = (self.size - 1) / (2 * self.extent)
+        return self
+
 
 class ViewCutter:
     """Cut views of one size and field of view from the frames of one fisheye on one mount.
