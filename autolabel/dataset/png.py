@@ -17,6 +17,7 @@ import zlib
 from collections.abc import Callable
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -29,13 +30,16 @@ _UP = 2
 """PNG filter type 'Up' (each byte minus the one above): cheap, and good on masks and views."""
 
 
-def _deflate_backends() -> list[tuple[str, Callable[[bytes, int], bytes]]]:
+Deflate = Callable[[memoryview, int], bytes]
+
+
+def _deflate_backends() -> list[tuple[str, Deflate]]:
     """Return the importable deflate implementations, fastest first."""
-    found: list[tuple[str, Callable[[bytes, int], bytes]]] = []
+    found: list[tuple[str, Deflate]] = []
     try:
         from isal import isal_zlib
 
-        def isal(data: bytes, level: int) -> bytes:
+        def isal(data: memoryview, level: int) -> bytes:
             return bytes(isal_zlib.compress(data, min(3, (level + 2) // 3)))
 
         found.append(("isal", isal))
@@ -66,7 +70,7 @@ def _chunk(kind: bytes, data: bytes) -> bytes:
     )
 
 
-def scanlines(image: NDArray[Any]) -> tuple[bytes, int, int]:
+def scanlines(image: NDArray[Any]) -> tuple[NDArray[np.uint8], int, int]:
     """Return the 'Up'-filtered scanlines of an image, its bit depth and PNG colour type.
 
     Args:
@@ -81,18 +85,17 @@ def scanlines(image: NDArray[Any]) -> tuple[bytes, int, int]:
     if channels not in _COLOUR_TYPES or image.shape[0] == 0 or image.shape[1] == 0:
         raise ValueError(f"cannot encode an image of shape {image.shape} and {image.dtype} as PNG")
     h, w = image.shape[:2]
-    pixels = image.reshape(h, w, channels)
-    if channels >= 3:
-        order = [2, 1, 0, 3][:channels]  # OpenCV's BGR(A) -> PNG's RGB(A)
-        pixels = pixels[:, :, order]
+    pixels = np.ascontiguousarray(image)
+    if channels >= 3:  # OpenCV's BGR(A) -> PNG's RGB(A)
+        pixels = cv2.cvtColor(pixels, cv2.COLOR_BGR2RGB if channels == 3 else cv2.COLOR_BGRA2RGBA)
     if image.dtype == np.uint16:
         pixels = pixels.astype(">u2")
-    rows = np.ascontiguousarray(pixels).view(np.uint8).reshape(h, -1)
+    rows = pixels.view(np.uint8).reshape(h, -1)
     out = np.empty((h, rows.shape[1] + 1), np.uint8)
     out[:, 0] = _UP
     out[0, 1:] = rows[0]
     np.subtract(rows[1:], rows[:-1], out=out[1:, 1:])
-    return out.tobytes(), 8 * image.dtype.itemsize, _COLOUR_TYPES[channels]
+    return out.reshape(-1), 8 * image.dtype.itemsize, _COLOUR_TYPES[channels]
 
 
 def encode_png(image: NDArray[Any], level: int | None = None, backend: str | None = None) -> bytes:
@@ -106,7 +109,8 @@ def encode_png(image: NDArray[Any], level: int | None = None, backend: str | Non
     level = DEFAULT_LEVEL if level is None else int(level)
     if not 0 <= level <= 9:
         raise ValueError(f"PNG level {level}: give 0 (fastest, largest) to 9 (smallest)")
-    data, depth, colour = scanlines(image)
+    lines, depth, colour = scanlines(image)
+    data = memoryview(lines)
     h, w = image.shape[:2]
     deflate = BACKENDS[backend or BACKEND]
     stream = zlib.compress(data, 0) if level == 0 else deflate(data, level)
