@@ -84,7 +84,7 @@ def scanlines(image: NDArray[Any]) -> tuple[NDArray[np.uint8], int, int]:
     channels = 1 if image.ndim == 2 else image.shape[2]
     if channels not in _COLOUR_TYPES or image.shape[0] == 0 or image.shape[1] == 0:
         raise ValueError(f"cannot encode an image of shape {image.shape} and {image.dtype} as PNG")
-    h, w = image.shape[:2]
+    h = image.shape[0]
     pixels = np.ascontiguousarray(image)
     if channels >= 3:  # OpenCV's BGR(A) -> PNG's RGB(A)
         pixels = cv2.cvtColor(pixels, cv2.COLOR_BGR2RGB if channels == 3 else cv2.COLOR_BGRA2RGBA)
@@ -110,7 +110,7 @@ def encode_png(image: NDArray[Any], level: int | None = None, backend: str | Non
     if not 0 <= level <= 9:
         raise ValueError(f"PNG level {level}: give 0 (fastest, largest) to 9 (smallest)")
     lines, depth, colour = scanlines(image)
-    data = memoryview(lines)
+    data = lines.data
     h, w = image.shape[:2]
     deflate = BACKENDS[backend or BACKEND]
     stream = zlib.compress(data, 0) if level == 0 else deflate(data, level)
