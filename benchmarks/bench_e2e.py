@@ -18,7 +18,7 @@ processes), which a loaded machine disturbs less.
 Images are rendered at a quarter of the size and upsampled (the full-size ray cast takes
 seconds a frame; only the recording's content matters here) and the truth masks are blank.
 
-    python benchmarks/bench_e2e.py [--frames 60] [--jobs 1 2] [--workdir DIR]
+    python benchmarks/bench_e2e.py [--frames 60] [--jobs 1 2] [--workdir DIR] [--against TREE]
 """
 
 from __future__ import annotations
@@ -110,14 +110,20 @@ def run_chain(rig_path: str, rec: str, out: str, jobs: int) -> dict[str, Any]:
     }
 
 
-def child(rig: str, rec: str, out: str, jobs: int) -> dict[str, Any]:
-    """Run the chain in a fresh interpreter (own peak RSS) and return its figures."""
+def child(rig: str, rec: str, out: str, jobs: int, tree: Path | None = None) -> dict[str, Any]:
+    """Run the chain in a fresh interpreter (own peak RSS) and return its figures.
+
+    With `tree`, the autolabel package of that source tree runs (a baseline checkout).
+    """
     here = str(Path(__file__).parent)
     code = (
         f"import json, sys; sys.path.insert(0, {here!r}); import bench_e2e as b; "
         f"print(json.dumps(b.run_chain({rig!r}, {rec!r}, {out!r}, {jobs})))"
     )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     if done.returncode:
         sys.exit(f"run failed:\n{done.stderr[-3000:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -225,6 +231,12 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--ceiling-frames", type=int, default=15)
     parser.add_argument("--workdir", type=Path, help="keep the recording here (reused)")
+    parser.add_argument(
+        "--against",
+        type=Path,
+        help="a baseline source tree (e.g. `git worktree add /tmp/base main`): each run is "
+        "also done with its autolabel, interleaved with this tree's",
+    )
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).parent))
     from autolabel.dataset.png import encode_png
@@ -233,41 +245,50 @@ def main() -> None:
     work = args.workdir or Path(tmp.name)
     work.mkdir(parents=True, exist_ok=True)
     rec = recording(work, args.frames)
+    rig, recording_ = str(rec.rig), str(rec.recording)
     n = args.frames
     print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f} at start", flush=True)
-    results: dict[int, dict[str, Any]] = {}
-    first = work / f"dataset-j{args.jobs[0]}"
+    results: dict[str, dict[str, Any]] = {}
     ceilings = []
+    trees: list[tuple[str, Path | None]] = [("", None)]
+    if args.against:
+        trees.insert(0, ("baseline ", args.against))
     for jobs in args.jobs:
-        out = work / f"dataset-j{jobs}"
-        shutil.rmtree(out, ignore_errors=True)
-        results[jobs] = child(str(rec.rig), str(rec.recording), str(out), jobs)
-        ceilings.append(ceiling(first, args.ceiling_frames, encode_png))
-    resume = child(str(rec.rig), str(rec.recording), str(work / f"dataset-j{args.jobs[-1]}"), 2)
+        for name, tree in trees:
+            out = work / f"dataset-{name.strip() or 'this'}-j{jobs}"
+            shutil.rmtree(out, ignore_errors=True)
+            results[f"{name}--jobs {jobs}"] = child(rig, recording_, str(out), jobs, tree)
+        ceilings.append(ceiling(work / f"dataset-this-j{jobs}", args.ceiling_frames, encode_png))
+    resumes = {}
+    for name, tree in trees:
+        out = work / f"dataset-{name.strip() or 'this'}-j{args.jobs[-1]}"
+        resumes[name] = child(rig, recording_, str(out), args.jobs[-1], tree)
     wall, cpu = min(c[0] for c in ceilings), min(c[1] for c in ceilings)
     print(
         "ceiling (decode + ground + mask + 3 views + 7 PNG encodes, one core): "
         f"{1 / wall:.1f} frames/s wall, {cpu * 1e3:.0f} ms CPU a frame"
     )
     print(f"{n} frames of {W}x{H}, curved map, attitude, three 60 deg views each")
-    for jobs, r in results.items():
+    for label, r in results.items():
+        jobs = int(label.split()[-1])
         fps = n / r["wall"]
         cores = min(jobs, os.cpu_count() or 1)
         shares = ", ".join(f"{k} {100 * v / r['wall']:.0f} %" for k, v in r["stages"].items())
         print(
-            f"  --jobs {jobs}: {fps:5.2f} frames/s ({r['wall']:.1f} s) = "
+            f"  {label}: {fps:5.2f} frames/s ({r['wall']:.1f} s) = "
             f"{fps * wall / cores:.2f}x the ceiling on {cores} core(s); "
             f"CPU {r['cpu'] / n * 1e3:.0f} ms a frame = {cpu / (r['cpu'] / n):.2f}x the ceiling "
             f"by CPU; peak RSS {r['rss_mb']:.0f} MB main, {r['worker_rss_mb']:.0f} MB worker"
         )
         print(f"      stages (share of wall time): {shares}")
-    fresh = results[args.jobs[-1]]["wall"]
-    print(
-        f"  resume of the complete dataset: {resume['wall']:.1f} s = "
-        f"{100 * resume['wall'] / fresh:.1f} % of the fresh run (goal < 2 %), "
-        f"CPU {resume['cpu']:.1f} s"
-    )
-    encoders(first)
+    for name, resume in resumes.items():
+        fresh = results[f"{name}--jobs {args.jobs[-1]}"]["wall"]
+        print(
+            f"  {name}resume of the complete dataset: {resume['wall']:.1f} s = "
+            f"{100 * resume['wall'] / fresh:.1f} % of the fresh run (goal < 2 %), "
+            f"CPU {resume['cpu']:.1f} s"
+        )
+    encoders(work / f"dataset-this-j{args.jobs[0]}")
     print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f} at the end")
 
 
