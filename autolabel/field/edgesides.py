@@ -1,7 +1,7 @@
 """Exact labels of points near a single polygon edge: one orientation test per point.
 
 Most points of a raster labeller's edge cells lie near one boundary segment only (a crop's edge,
-which the lane beside it shares). `EdgeSides` draws every distinct segment's edge band into two
+which the lane beside it shares). `EdgeSides` draws every segment's edge band into two
 int32 grids of segment ids, once in order and once in reverse: where both agree, exactly one
 segment's band covers the cell. A point in such a cell is inside each polygon that segment
 bounds exactly when it lies on the polygon's side of the segment (an exact orientation sign),
@@ -27,7 +27,7 @@ U8 = NDArray[np.uint8]
 
 @dataclass(frozen=True, eq=False)
 class EdgeSides:
-    """Distinct boundary segments (local frame), the polygons on each side, and their bands."""
+    """Boundary segments (local frame), the polygon on their inner side, and their bands."""
 
     x1: F64
     y1: F64
@@ -66,27 +66,18 @@ class EdgeSides:
         """
         x1, y1, x2, y2, on_left = (np.concatenate([s[i] for s in segments]) for i in range(5))
         part = np.concatenate([np.full(len(s[0]), k, np.uint8) for k, s in enumerate(segments)])
-        # One direction per undirected segment, so a shared edge is one segment.
-        flip = (x1 > x2) | ((x1 == x2) & (y1 > y2))
-        a = np.where(flip, x2, x1), np.where(flip, y2, y1)
-        b = np.where(flip, x1, x2), np.where(flip, y1, y2)
-        keep = (a[0] != b[0]) | (a[1] != b[1])
-        rows = np.column_stack([a[0], a[1], b[0], b[1]])[keep]
-        unique, inverse = np.unique(rows, axis=0, return_inverse=True)
-        inverse = inverse.reshape(-1)
-        bit = (np.uint8(1) << part[keep]).astype(np.uint8)
-        is_left = on_left[keep] != flip[keep]
-        left = np.zeros(len(unique), np.uint8)
-        right = np.zeros(len(unique), np.uint8)
-        np.bitwise_or.at(left, inverse[is_left], bit[is_left])
-        np.bitwise_or.at(right, inverse[~is_left], bit[~is_left])
-        ua, va = to_pixels(unique[:, 0], unique[:, 1])
-        ub, vb = to_pixels(unique[:, 2], unique[:, 3])
+        keep = (x1 != x2) | (y1 != y2)
+        x1, y1, x2, y2, on_left, part = (a[keep] for a in (x1, y1, x2, y2, on_left, part))
+        bit = (np.uint8(1) << part).astype(np.uint8)
+        left = np.where(on_left, bit, np.uint8(0))
+        right = np.where(on_left, np.uint8(0), bit)
+        ua, va = to_pixels(x1, y1)
+        ub, vb = to_pixels(x2, y2)
         ends = np.column_stack([ua, va, ub, vb]).tolist()
         # Polygons of one label rarely come near each other (crops are apart, and so are
         # lanes), but a crop's edge runs along its lane's: each label draws its own bands.
-        group = np.zeros(len(unique), np.intp)
-        np.maximum.at(group, inverse, np.asarray(labels, np.intp)[part[keep]])
+        # (Two polygons of one label sharing a segment make its cells two-segment ones.)
+        group = np.asarray(labels, np.intp)[part]
         first: list[NDArray[np.int32]] = []
         last: list[NDArray[np.int32]] = []
         for label in sorted(set(labels)):
@@ -101,8 +92,7 @@ class EdgeSides:
         sets = np.arange(256)
         for k, label in enumerate(labels):
             table[(sets >> k) & 1 == 1] = label
-        ax, ay, bx, by = (np.ascontiguousarray(c) for c in unique.T)
-        return cls(ax, ay, bx, by, left, right, tuple(first), tuple(last), table)
+        return cls(x1, y1, x2, y2, left, right, tuple(first), tuple(last), table)
 
     def label(
         self, cell: NDArray[np.intp], x: F64, y: F64, inside: U8
