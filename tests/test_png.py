@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from autolabel.dataset.png import BACKENDS, encode_png
+from autolabel.dataset.png import BACKENDS, current_level, encode_png, set_level
 
 
 def decoded(data: bytes) -> tuple[np.ndarray, np.ndarray]:
@@ -68,3 +68,18 @@ def test_bad_images_are_refused(image):
 def test_bad_level_is_refused():
     with pytest.raises(ValueError, match=r"PNG level 10: give 0 \(fastest, largest\) to 9"):
         encode_png(np.zeros((2, 2), np.uint8), 10)
+
+
+def test_set_level_changes_the_default():
+    mask = np.zeros((300, 400), np.uint8)
+    mask[100:, 50:150] = 1
+    before = current_level()
+    try:
+        set_level(0)
+        assert encode_png(mask) == encode_png(mask, 0)
+        set_level(9)
+        assert encode_png(mask) == encode_png(mask, 9)
+        with pytest.raises(ValueError, match="PNG level -1"):
+            set_level(-1)
+    finally:
+        set_level(before)

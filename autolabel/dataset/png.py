@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 DEFAULT_LEVEL = 1
-"""The level `encode_png` uses unless told otherwise (`--png-level`)."""
+"""The level `encode_png` uses unless told otherwise."""
+_level = DEFAULT_LEVEL
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _COLOUR_TYPES = {1: 0, 3: 2, 4: 6}
 """PNG colour type by channel count: grey, RGB (from BGR), RGBA (from BGRA)."""
@@ -98,17 +99,37 @@ def scanlines(image: NDArray[Any]) -> tuple[NDArray[np.uint8], int, int]:
     return out.reshape(-1), 8 * image.dtype.itemsize, _COLOUR_TYPES[channels]
 
 
+def check_level(level: int) -> int:
+    """Return a PNG level (0-9) as an int.
+
+    Raises:
+        ValueError: for a level outside 0-9.
+    """
+    if not 0 <= int(level) <= 9:
+        raise ValueError(f"PNG level {level}: give 0 (fastest, largest) to 9 (smallest)")
+    return int(level)
+
+
+def set_level(level: int) -> None:
+    """Set the level every later `encode_png` of this process uses (`--png-level`)."""
+    global _level
+    _level = check_level(level)
+
+
+def current_level() -> int:
+    """Return the level `encode_png` uses when given none."""
+    return _level
+
+
 def encode_png(image: NDArray[Any], level: int | None = None, backend: str | None = None) -> bytes:
     """Return PNG bytes of an 8- or 16-bit image (grey, BGR or BGRA, OpenCV channel order).
 
     Args:
         image: The pixels, as OpenCV holds them.
-        level: 0 (stored) to 9 (smallest); None: `DEFAULT_LEVEL`.
+        level: 0 (stored) to 9 (smallest); None: `current_level()`.
         backend: A name from `BACKENDS`; None: the fastest (`BACKEND`).
     """
-    level = DEFAULT_LEVEL if level is None else int(level)
-    if not 0 <= level <= 9:
-        raise ValueError(f"PNG level {level}: give 0 (fastest, largest) to 9 (smallest)")
+    level = _level if level is None else check_level(level)
     lines, depth, colour = scanlines(image)
     data = lines.data
     h, w = image.shape[:2]
