@@ -360,5 +360,6 @@ def label_image(camera: CameraModel, T_ground_camera: Rigid, labeller: GroundLab
 
 def label_fractions(mask: Mask) -> tuple[float, float, float]:
     """Return the fractions of background, crop and lane pixels of a mask."""
-    counts = np.bincount(mask.reshape(-1), minlength=3)[:3]
+    # Three byte compares: bincount would first copy the mask to a wide integer array.
+    counts = [np.count_nonzero(mask == k) for k in range(3)]
     return tuple(float(c) / mask.size for c in counts)  # type: ignore[return-value]
