@@ -30,6 +30,9 @@ from shapely.geometry.base import BaseGeometry
 from autolabel.field.crossing import Index, SegmentIndex, polygon_segments
 from autolabel.field.edgesides import EdgeSides
 from autolabel.field.ground import Labels
+from autolabel.field.polylabel import PolygonLabeller, clip_ahead
+
+__all__ = ["EDGE", "PolygonLabeller", "RasterLabeller", "clip_ahead"]
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -43,41 +46,6 @@ that an edge cell would have labelled exactly."""
 _EDGE_THICKNESS = 3
 """Width (cells) of the band marked along every edge. A cell can hold points on both sides of
 an edge only when its centre is within half a diagonal (0.71 cell) of it; 3 covers 1.5."""
-
-
-def clip_ahead(
-    polygons: Sequence[tuple[int, BaseGeometry]],
-    origin: tuple[float, float],
-    yaw: float,
-    extent: float,
-    half_width: float,
-) -> list[tuple[int, BaseGeometry]]:
-    """Return the parts of local-frame (label, polygon)s inside a base's look-ahead box.
-
-    The box is base-frame x in [0, extent], |y| <= half_width, for a base at local `origin`
-    with `yaw` (rad). The parts stay in the local frame.
-    """
-    c, s = math.cos(yaw), math.sin(yaw)
-    corners = np.array(
-        [[0.0, -half_width], [extent, -half_width], [extent, half_width], [0.0, half_width]]
-    )
-    box = shapely.Polygon(
-        np.stack(
-            [
-                origin[0] + c * corners[:, 0] - s * corners[:, 1],
-                origin[1] + s * corners[:, 0] + c * corners[:, 1],
-            ],
-            1,
-        )
-    )
-    out = []
-    for label, geom in polygons:
-        if not shapely.intersects(geom, box):
-            continue
-        part = shapely.intersection(geom, box)
-        if not part.is_empty and part.area > 0:
-            out.append((label, part))
-    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -293,43 +261,3 @@ def _remap(grid: NDArray[np.uint8], u: F32, v: F32) -> NDArray[np.uint8]:
                 borderValue=0,
             ).reshape(-1)
     return out
-
-
-@dataclass(frozen=True, eq=False)
-class PolygonLabeller:
-    """Exact label ids of ground points from prepared shapely polygons (slower)."""
-
-    parts: tuple[tuple[int, BaseGeometry], ...]
-    """(label, polygon) in the local frame, later ones over earlier ones."""
-    origin: tuple[float, float]
-    """Local x, y (m) of the ground frame's origin (the base)."""
-
-    @classmethod
-    def clipped(
-        cls,
-        polygons: Sequence[tuple[int, BaseGeometry]],
-        *,
-        origin: tuple[float, float],
-        yaw: float,
-        extent: float,
-        half_width: float = 20.0,
-    ) -> PolygonLabeller:
-        """Clip local-frame (label, polygon)s like `RasterLabeller.clipped`, and prepare them."""
-        return cls.prepared(clip_ahead(polygons, origin, yaw, extent, half_width), origin)
-
-    @classmethod
-    def prepared(
-        cls, parts: Sequence[tuple[int, BaseGeometry]], origin: tuple[float, float]
-    ) -> PolygonLabeller:
-        """Prepare already clipped local-frame (label, polygon)s for repeated queries."""
-        for _, g in parts:
-            shapely.prepare(g)
-        return cls(tuple(parts), (float(origin[0]), float(origin[1])))
-
-    def label(self, xy: F64) -> Labels:
-        """Return uint8 ids (N,) of ground-frame points (N, 2); NaN points are background."""
-        x, y = xy[:, 0] + self.origin[0], xy[:, 1] + self.origin[1]
-        out = np.zeros(x.shape, dtype=np.uint8)
-        for label, geom in self.parts:
-            out[shapely.contains_xy(geom, x, y)] = label
-        return out
