@@ -187,7 +187,7 @@ def best_ms(fn: Any, repeat: int = 5) -> float:
 def encoders(dataset: Path) -> None:
     """Compare lossless PNG encoders on one of the dataset's masks and one view image."""
     from autolabel.dataset.manifest import read_png
-    from autolabel.dataset.png import BACKENDS
+    from autolabel.png import BACKENDS
 
     mask = read_png(next(iter(sorted((dataset / "masks").rglob("*.png")))))
     view = read_png(next(iter(sorted((dataset / "views" / "images").rglob("*.png")))))
@@ -196,7 +196,7 @@ def encoders(dataset: Path) -> None:
     ]
     for name in BACKENDS:
         for level in (1, 4, 9):
-            candidates.append((f"autolabel.dataset.png {name}, level {level}", _ours(name, level)))
+            candidates.append((f"autolabel.png {name}, level {level}", _ours(name, level)))
     try:
         import imagecodecs
 
@@ -220,7 +220,7 @@ def encoders(dataset: Path) -> None:
 
 
 def _ours(backend: str, level: int) -> Any:
-    from autolabel.dataset.png import encode_png
+    from autolabel.png import encode_png
 
     return lambda im: encode_png(im, level, backend)
 
@@ -239,7 +239,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).parent))
-    from autolabel.dataset.png import encode_png
+    from autolabel.png import encode_png
 
     tmp = tempfile.TemporaryDirectory()
     work = args.workdir or Path(tmp.name)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from autolabel.dataset.png import BACKENDS, current_level, encode_png, set_level
+from autolabel.png import BACKENDS, current_level, encode_png, set_level
 
 
 def decoded(data: bytes) -> tuple[np.ndarray, np.ndarray]:

@@ -14,13 +14,15 @@ The stored `invpol` is only a fit of the inverse (the toolbox fits it to ~0.01 p
 calibrated range), so `ray_to_pixel` does not trust it: it starts from a dense table of the
 exact inverse and refines against `pol` itself with Newton steps over the whole array.
 `invpol` is kept so a calibration round-trips through `write_ocam_calib`.
+
+Long because the model, its exact inverse (table + Newton) and the invpol and equidistant
+fits are one set of facts about the same polynomials.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.polynomial import polynomial as P
@@ -28,10 +30,13 @@ from numpy.typing import NDArray
 
 from autolabel.camera.base import (
     EDGE_SLACK,
+    InverseTable,
     Pixels,
     Rays,
     blockwise,
     check_points,
+    finite_numbers,
+    image_size,
     monotonic_limit,
     outside_image,
 )
@@ -97,21 +102,21 @@ class OcamCamera:
     """Sensor radius (px, ideal coordinates) of `max_incidence`."""
     _a: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
     _ainv: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
-    _table: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
-    _slope: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
-    _scale: float = field(init=False, repr=False, compare=False, default=0.0)
+    _table: InverseTable = field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        a = np.array(self.pol, dtype=np.float64)
         nums = [*self.pol, self.xc, self.yc, self.c, self.d, self.e, *(self.invpol or ())]
-        if len(a) < 2 or not all(math.isfinite(x) for x in nums):
+        finite_numbers(nums, "pol, centre, affine and invpol")
+        a = np.array(self.pol, dtype=np.float64)
+        if len(a) < 2:
             raise CameraError(f"pol needs at least 2 finite numbers, got {self.pol!r}")
+        width, height = image_size(self.width, self.height)
+        for name in ("xc", "yc", "c", "d", "e"):
+            object.__setattr__(self, name, float(getattr(self, name)))
         if a[0] == 0:
             raise CameraError("pol[0] is 0: zero focal length (pol[0] is minus the focal length)")
         if a[0] > 0:
             raise CameraError(f"pol[0] must be negative (it is minus the focal length), got {a[0]}")
-        if self.width <= 0 or self.height <= 0:
-            raise CameraError(f"image size must be positive, got {self.width}x{self.height}")
         det = self.c - self.d * self.e
         if abs(det) < 1e-9:
             raise CameraError(f"affine [[c, d], [e, 1]] is not invertible (c - d*e = {det:g})")
@@ -119,11 +124,12 @@ class OcamCamera:
             raise CameraError(f"max_incidence must be > 0 rad, got {self.max_incidence}")
         ainv = np.array([[1.0, -self.d], [-self.e, self.c]]) / det
         a.flags.writeable = False
+        ainv.flags.writeable = False  # the camera is frozen and used as a cache key
         object.__setattr__(self, "pol", tuple(float(x) for x in self.pol))
         if self.invpol is not None:
             object.__setattr__(self, "invpol", tuple(float(x) for x in self.invpol))
-        object.__setattr__(self, "width", int(self.width))
-        object.__setattr__(self, "height", int(self.height))
+        object.__setattr__(self, "width", width)
+        object.__setattr__(self, "height", height)
         object.__setattr__(self, "_a", a)
         object.__setattr__(self, "_ainv", ainv)
         rho_lim = min(self._rho_image(), self._rho_monotonic(self._rho_image()))
@@ -155,7 +161,8 @@ class OcamCamera:
             height: Image height, px.
             fov_deg: Full field of view of the image circle, degrees, in (0, 360).
             radius: Image-circle radius, px.
-            degree: Degree of `pol`; None picks the smallest in 4..12 within `tol_px`.
+            degree: Degree of `pol`, fitted as well as it can be; None picks the smallest in
+                4..12 within `tol_px` (an error when none is).
             tol_px: Largest deviation from the ideal lens, px, along the image radius.
         """
         if not 0 < fov_deg < 360:
@@ -179,6 +186,11 @@ class OcamCamera:
             if err <= tol_px:
                 break
         assert best is not None
+        if degree is None and best[0] > tol_px:
+            raise CameraError(
+                f"no pol of degree 4..12 fits an equidistant {fov_deg:g} deg lens within "
+                f"{tol_px:g} px (best {best[0]:.3g} px); raise tol_px or give a degree"
+            )
         cam = cls(
             tuple(best[1]),
             (height - 1) / 2,
@@ -218,7 +230,7 @@ class OcamCamera:
         dense = np.linspace(0.0, rho_lim, 65537)
         inc_dense = incidence_of_rho(a, dense)
         hi = min(self.max_incidence * (1 + 1e-9) + 1e-12, float(inc_dense[-1]))
-        nodes = np.linspace(0.0, hi, _TABLE_SIZE)
+        nodes = InverseTable.node_values(hi, _TABLE_SIZE)
         rho = np.interp(nodes, inc_dense, dense)
         s, z = np.sin(nodes), np.cos(nodes)
         for _ in range(6):
@@ -229,9 +241,7 @@ class OcamCamera:
         for _ in range(3):
             rho_max = self._newton(rho_max, s1, z1)
         object.__setattr__(self, "rho_max", min(float(rho_max[0]), rho_lim))
-        object.__setattr__(self, "_table", rho)
-        object.__setattr__(self, "_slope", np.append(np.diff(rho), 0.0))
-        object.__setattr__(self, "_scale", (_TABLE_SIZE - 1) / hi)
+        object.__setattr__(self, "_table", InverseTable.of(rho, hi))
 
     def _newton(self, rho: F64, s: F64, z: F64) -> F64:
         """One Newton step on g(rho) = rho*z + pol(rho)*s, zero where the ray (s, z) is imaged.
@@ -249,6 +259,10 @@ class OcamCamera:
         return np.subtract(rho, p, out=p)
 
     # --- the protocol ---------------------------------------------------------------------
+
+    def linear_intrinsics(self) -> None:
+        """An omnidirectional model's rays are never linear in the pixel: None."""
+        return None
 
     def pixel_to_ray(self, uv: Pixels) -> Rays:
         """Return unit optical-frame rays (N, 3) for pixels (N, 2); NaN outside the valid region."""
@@ -296,13 +310,7 @@ class OcamCamera:
         bad |= zero & ~(z > 0)
         np.copyto(inc, 0.0, where=bad)
         np.minimum(inc, self.max_incidence, out=inc)
-        inc *= self._scale
-        i = inc.astype(np.intp)
-        np.minimum(i, _TABLE_SIZE - 2, out=i)
-        inc -= i
-        rho = self._slope[i]
-        rho *= inc
-        rho += self._table[i]
+        rho = self._table(inc)
         with np.errstate(invalid="ignore", divide="ignore"):  # NaN rays stay NaN
             for _ in range(_NEWTON_STEPS):
                 rho = self._newton(rho, s, z)
@@ -337,11 +345,13 @@ def fit_invpol(camera: OcamCamera, tol_px: float = 0.01, max_terms: int = 20) ->
     a = np.asarray(camera.pol, dtype=np.float64)
     rho = np.linspace(0.0, camera.rho_max, 2001)
     theta = np.arctan2(P.polyval(rho, a), rho)
-    best: Any = None
+    err = math.inf
     for n in range(2, max_terms + 1):
         coef = P.polyfit(theta, rho, n - 1)
-        best = coef
-        if float(np.abs(P.polyval(theta, coef) - rho).max()) <= tol_px:
-            break
-    assert best is not None
-    return tuple(float(x) for x in best)
+        err = float(np.abs(P.polyval(theta, coef) - rho).max())
+        if err <= tol_px:
+            return tuple(float(x) for x in coef)
+    raise CameraError(
+        f"no invpol of up to {max_terms} terms fits this lens within {tol_px:g} px "
+        f"(best {err:.3g} px); raise tol_px or max_terms"
+    )

@@ -12,6 +12,9 @@ Undistortion (pixel to ray) starts from a dense table of the radial inverse and 
 number of Newton steps over the whole array (2-D Newton with the analytic Jacobian where there
 is tangential distortion), then checks the residual: pixels where the model does not invert to
 1e-7 px come back as NaN rather than as a wrong ray.
+
+Long because the four distortion models share one inverse table, one Newton solver and one
+validity rule; split by model they would repeat them.
 """
 
 from __future__ import annotations
@@ -25,10 +28,14 @@ from numpy.typing import NDArray
 
 from autolabel.camera.base import (
     EDGE_SLACK,
+    InverseTable,
+    LinearIntrinsics,
     Pixels,
     Rays,
     blockwise,
     check_points,
+    finite_numbers,
+    image_size,
     monotonic_limit,
     outside_image,
 )
@@ -77,19 +84,22 @@ class PinholeCamera:
     incidence_limit: float = field(init=False, default=0.0)
     """Where the distortion stops being monotonic, radians."""
     _k: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
-    _table: F64 = field(init=False, repr=False, compare=False, default=None)  # type: ignore[arg-type]
-    _scale: float = field(init=False, repr=False, compare=False, default=0.0)
+    _table: InverseTable = field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise CameraError(f"unknown distortion model {self.model!r} (expected {list(MODELS)})")
-        nums = [self.fx, self.fy, self.cx, self.cy, *self.coeffs]
-        if not all(isinstance(x, int | float) and math.isfinite(x) for x in nums):
-            raise CameraError(f"intrinsics must be finite numbers, got {nums}")
+        fx, fy, cx, cy, *coeffs = finite_numbers(
+            [self.fx, self.fy, self.cx, self.cy, *self.coeffs], "intrinsics"
+        )
+        width, height = image_size(self.width, self.height)
+        for name, value in (("fx", fx), ("fy", fy), ("cx", cx), ("cy", cy)):
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "coeffs", tuple(coeffs))
+        object.__setattr__(self, "width", width)
+        object.__setattr__(self, "height", height)
         if not (self.fx > 0 and self.fy > 0):
             raise CameraError(f"focal length must be > 0, got fx={self.fx}, fy={self.fy}")
-        if self.width <= 0 or self.height <= 0:
-            raise CameraError(f"image size must be positive, got {self.width}x{self.height}")
         if len(self.coeffs) not in MODELS[self.model]:
             raise CameraError(
                 f"{self.model} takes {' or '.join(map(str, MODELS[self.model]))} distortion "
@@ -104,9 +114,7 @@ class PinholeCamera:
         else:
             hi = _RIGHT - 1e-6 if self.model != "equidistant" else math.pi - 1e-6
             limit = monotonic_limit(self._slope_of(k), hi, _MIN_SLOPE, 20001)
-        object.__setattr__(self, "coeffs", tuple(float(x) for x in self.coeffs))
-        object.__setattr__(self, "width", int(self.width))
-        object.__setattr__(self, "height", int(self.height))
+        k.flags.writeable = False  # the camera is frozen and used as a cache key
         object.__setattr__(self, "_k", k)
         object.__setattr__(self, "incidence_limit", limit)
         object.__setattr__(self, "max_incidence", min(float(self.max_incidence), limit))
@@ -160,15 +168,24 @@ class PinholeCamera:
         theta = np.linspace(0.0, top, 65537)
         rd = self._radial(theta)
         hi = min(float(rd[-1]), rd_img * 1.01)
-        nodes = np.linspace(0.0, hi, _TABLE_SIZE)
+        nodes = InverseTable.node_values(hi, _TABLE_SIZE)
         table = np.interp(nodes, rd, theta)
         if self.model != "equidistant":  # rectilinear: tabulate r_undistorted / r_distorted
             with np.errstate(invalid="ignore", divide="ignore"):
                 table = np.where(nodes > 0, np.tan(table) / nodes, 1.0)
-        object.__setattr__(self, "_table", table)
-        object.__setattr__(self, "_scale", (_TABLE_SIZE - 1) / hi)
+        object.__setattr__(self, "_table", InverseTable.of(table, hi))
 
     # --- the protocol -----------------------------------------------------------------------
+
+    def linear_intrinsics(self) -> LinearIntrinsics | None:
+        """Return (fx, fy, cx, cy) when distortion-free and valid on the whole image, else None."""
+        if self.model == "equidistant" or (self.model != "none" and any(self.coeffs)):
+            return None
+        w, h = self.width, self.height
+        corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
+        if not np.isfinite(self.pixel_to_ray(corners)).all():
+            return None
+        return LinearIntrinsics(self.fx, self.fy, self.cx, self.cy)
 
     def pixel_to_ray(self, uv: Pixels) -> Rays:
         """Return unit optical-frame rays (N, 3) for pixels (N, 2); NaN outside the valid region."""
@@ -223,12 +240,8 @@ class PinholeCamera:
             bad |= ~(xd * xd + yd * yd <= tan_max2)
         else:
             rd = np.hypot(xd, yd)
-            t = rd * self._scale
-            bad |= ~(t <= _TABLE_SIZE - 1 + EDGE_SLACK)
-            t[bad] = 0.0
-            np.minimum(t, _TABLE_SIZE - 1, out=t)
-            i = np.minimum(t.astype(np.intp), _TABLE_SIZE - 2)
-            start = self._table[i] + (t - i) * (self._table[i + 1] - self._table[i])
+            bad |= ~(rd * self._table.scale <= _TABLE_SIZE - 1 + EDGE_SLACK)
+            start = self._table(np.where(bad, 0.0, rd))
             if self.model == "equidistant":
                 theta = self._newton_equidistant(start, rd)
                 with np.errstate(invalid="ignore", divide="ignore"):

@@ -11,11 +11,13 @@ from typing import Any
 import click
 
 from autolabel.bagwriter import HEADING_KINDS
-from autolabel.cli.common import default_jobs, jobs_option, quiet_option, say
+from autolabel.cli.common import default_jobs, say
+from autolabel.cli.options import NEW_FOLDER, jobs_option, quiet_option
 from autolabel.cli.run import bars, outputs_lines, stage_line
+from autolabel.evaluate.truth import LABELS, write_truth_labelme
 from autolabel.synth.demo import DATASET, run_demo
-from autolabel.synth.score import Score
 from autolabel.synth.record import CONTAINERS, SynthConfig, SynthRecording
+from autolabel.synth.score import Score
 
 
 def _size(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:
@@ -60,7 +62,7 @@ def _synth_line(rec: SynthRecording, reused: bool) -> str:
     "out",
     required=False,
     default="demo",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=NEW_FOLDER,
 )
 @click.option(
     "--frames",
@@ -124,6 +126,11 @@ def _synth_line(rec: SynthRecording, reused: bool) -> str:
     show_default=True,
     help="Render the drive with its overlays to DATASET/drive.mp4.",
 )
+@click.option(
+    "--labelme",
+    is_flag=True,
+    help="Also write the true masks as Labelme JSON to OUT/labels, to try autolabel evaluate.",
+)
 @jobs_option
 @quiet_option
 def demo(
@@ -138,6 +145,7 @@ def demo(
     heading_kind: str,
     seed: int,
     video: bool,
+    labelme: bool,
     jobs: int | None,
     quiet: bool,
 ) -> None:
@@ -181,6 +189,14 @@ def demo(
     for line in outputs_lines(result.pipeline):
         say(quiet, line)
     say(quiet, f"truth: {result.recording.truth}")
+    if labelme:
+        labels = out / LABELS
+        n = write_truth_labelme(out / DATASET, result.recording.truth, labels)
+        say(
+            quiet,
+            f"hand labels (the truth of {n} frames as Labelme JSON): {labels}; score the dataset: "
+            f"autolabel evaluate {out / DATASET} --labels {labels} -o {out / 'evaluation'}",
+        )
     say(
         quiet,
         f"again, or on your own robot: autolabel run {result.recording.rig} "

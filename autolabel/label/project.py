@@ -10,21 +10,25 @@ footprint; a tilted one (measured roll and pitch) rotates the candidate rays in 
 Rays are stored as float32 (a unit ray to ~6e-8 rad, sub-micrometre on the ground at 5 m);
 ground coordinates are formed relative to the camera and shifted in float64 when the frame's
 origin is far away, so a projected CRS keeps millimetres.
+
+Long because RayGrid, Projector and its straight-row fast path share the work buffers and
+the level-frame shortcut; apart they would have to expose those internals.
 """
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.camera.base import CameraModel, pixel_grid
-from autolabel.camera.pinhole import PinholeCamera
+from autolabel.camera.base import CameraModel, LinearIntrinsics, pixel_grid
 from autolabel.errors import ProjectError
-from autolabel.field.ground import CROP, LANE, GroundLabeller, Labels, StraightRows
+from autolabel.field.ground import IGNORE, LANE, GroundLabeller, Labels, StraightRows, label_rows
 from autolabel.field.maplabel import RasterLabeller
 from autolabel.transform import Rigid, rot_z
 
@@ -98,7 +102,9 @@ class Projector:
         rot = R_ref_camera.rotation if isinstance(R_ref_camera, Rigid) else R_ref_camera
         r = np.eye(3) if rot is None else np.asarray(rot, dtype=np.float64)
         self.R_ref_camera: F64 = r
-        self._plane = _ideal_pinhole(camera)
+        self._plane: LinearIntrinsics | None = (
+            None if isinstance(camera, RayGrid) else camera.linear_intrinsics()
+        )
         if self._plane is not None:
             # An ideal pinhole's rays are linear in (u, v): no grid, see `_plane_offsets`.
             self.width, self.height = int(camera.width), int(camera.height)
@@ -158,7 +164,11 @@ class Projector:
             T_ground_camera: Camera optical frame in the ground frame (whose z = 0 plane is
                 the ground), e.g. `Ground.T_ground_base @ T_base_camera`.
             labeller: Labels ground points given in the ground frame.
-            out: Optional (H, W) uint8 array to fill (it is cleared first).
+            out: Optional C-contiguous (H, W) uint8 array to fill (it is cleared first).
+
+        Raises:
+            ProjectError: for a camera below the ground, or an `out` of another shape, type
+                or memory layout (a copy would be filled instead of it).
         """
         h = float(T_ground_camera.translation[2])
         if not h > 0:
@@ -166,8 +176,11 @@ class Projector:
                 f"the camera is {-h:.3f} m below the ground plane (height {h:.3f} m); "
                 "check the camera z in the rig and the pose's height"
             )
-        mask = np.zeros((self.height, self.width), np.uint8) if out is None else out
-        if out is not None:
+        if out is None:
+            mask = np.zeros((self.height, self.width), np.uint8)
+        else:
+            _check_out(out, self.height, self.width)
+            mask = out
             mask[...] = 0
         if self._plane is not None:
             window, (dx, dy) = self._plane_offsets(T_ground_camera.rotation, h)
@@ -227,10 +240,7 @@ class Projector:
         that window is computed (the window's slices are returned with the offsets).
         """
         assert self._plane is not None
-        fx, fy, cx, cy = self._plane
-        u = (np.arange(self.width, dtype=np.float64) - cx) / fx
-        v = (np.arange(self.height, dtype=np.float64) - cy) / fy
-        terms = [(row[0] * u + row[2], row[1] * v) for row in R_ground_camera]
+        terms = self._plane.ray_terms(R_ground_camera, self.width, self.height)
         zu, zv = terms[2]
         rows = np.flatnonzero(zv + zu.min() < 0)
         cols = np.flatnonzero(zu + zv.min() < 0)
@@ -266,7 +276,7 @@ class Projector:
         if isinstance(labeller, StraightRows) and not far:
             dx += np.float32(ox)
             dy += np.float32(oy)
-            return _straight_rows(labeller, dx, dy, self._f[3][: len(dx)], self._b)
+            return label_rows(labeller, dx, dy, self._f[3][: len(dx)], self._b)
         if isinstance(labeller, RasterLabeller) and not far:
             return labeller.label_offsets((ox, oy), dx, dy)
         xy = np.empty((len(dx), 2))
@@ -282,50 +292,13 @@ class Projector:
         return labels
 
 
-def _straight_rows(
-    rows: StraightRows, x: F32, y: F32, tmp: F32, bools: list[NDArray[np.bool_]]
-) -> Labels:
-    """`StraightRows.label` of (x, y), in place over float32 work buffers (same ids).
-
-    Crop: |y| within half the crop width of a multiple k * spacing with |k| <= rows_each_side;
-    lane: |y| < rows_each_side * spacing and not crop; both only for 0 <= x <= extent.
-    """
-    n = len(x)
-    s, half, k = rows.lane_spacing, 0.5 * rows.crop_width, rows.rows_each_side
-    inside, lanes, crop, ahead, far = (b[:n] for b in bools)
-    with np.errstate(invalid="ignore"):
-        np.abs(y, out=y)
-        np.less_equal(y, np.float32(k * s + half), out=inside)
-        np.less(y, np.float32(k * s), out=lanes)
-        y *= np.float32(1.0 / s)
-        np.rint(y, out=tmp)
-        y -= tmp
-        np.abs(y, out=y)
-        np.less_equal(y, np.float32(half / s), out=crop)
-        np.greater_equal(x, np.float32(0.0), out=ahead)
-        np.less_equal(x, np.float32(rows.extent), out=far)
-    ahead &= far
-    inside &= crop
-    inside &= ahead
-    np.logical_not(crop, out=crop)
-    lanes &= crop
-    lanes &= ahead
-    labels = lanes.view(np.uint8) * np.uint8(LANE)
-    labels |= inside.view(np.uint8) * np.uint8(CROP)
-    return labels
-
-
-def _ideal_pinhole(camera: CameraModel | RayGrid) -> tuple[float, float, float, float] | None:
-    """Return (fx, fy, cx, cy) of a distortion-free pinhole imaging every pixel, else None."""
-    if not isinstance(camera, PinholeCamera) or camera.model == "equidistant":
-        return None
-    if camera.model != "none" and any(camera.coeffs):
-        return None
-    w, h = camera.width, camera.height
-    corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [-0.5, h - 0.5], [w - 0.5, h - 0.5]])
-    if not np.isfinite(camera.pixel_to_ray(corners)).all():
-        return None
-    return camera.fx, camera.fy, camera.cx, camera.cy
+def _check_out(out: Mask, height: int, width: int) -> None:
+    """Refuse an output mask the labels cannot be written into in place."""
+    if not isinstance(out, np.ndarray) or out.shape != (height, width) or out.dtype != np.uint8:
+        got = f"{getattr(out, 'shape', '?')} {getattr(out, 'dtype', type(out).__name__)}"
+        raise ProjectError(f"out must be a ({height}, {width}) uint8 array, got {got}")
+    if not out.flags.c_contiguous or not out.flags.writeable:
+        raise ProjectError("out must be a writeable C-contiguous array (np.ascontiguousarray)")
 
 
 _CACHE: OrderedDict[tuple[int, bytes], tuple[CameraModel, Projector]] = OrderedDict()
@@ -334,7 +307,9 @@ _CACHE_SIZE = 4
 
 def projector_for(camera: CameraModel, R_ref_camera: F64) -> Projector:
     """Return a cached `Projector` of `camera` (held, so ids stay unique) and a reference."""
-    key = (id(camera), np.round(np.asarray(R_ref_camera, dtype=np.float64), 9).tobytes())
+    # + 0.0 turns -0.0 into 0.0: rotations equal to 9 places share one key.
+    rounded = np.round(np.asarray(R_ref_camera, dtype=np.float64), 9) + 0.0
+    key = (id(camera), rounded.tobytes())
     hit = _CACHE.get(key)
     if hit is not None and hit[0] is camera:
         _CACHE.move_to_end(key)
@@ -359,7 +334,33 @@ def label_image(camera: CameraModel, T_ground_camera: Rigid, labeller: GroundLab
 
 
 def label_fractions(mask: Mask) -> tuple[float, float, float]:
-    """Return the fractions of background, crop and lane pixels of a mask."""
-    # Three byte compares: bincount would first copy the mask to a wide integer array.
-    counts = [np.count_nonzero(mask == k) for k in range(3)]
-    return tuple(float(c) / mask.size for c in counts)  # type: ignore[return-value]
+    """Return the fractions of background, crop and lane among a mask's labelled pixels.
+
+    Pixels marked `IGNORE` are left out, so the three always sum to 1 (all NaN when every
+    pixel is ignored).
+
+    Raises:
+        ProjectError: when the mask holds an id that is neither a class nor `IGNORE`.
+    """
+    counts = _histogram(mask)
+    stray = np.flatnonzero(counts[LANE + 1 : IGNORE]) + LANE + 1
+    if stray.size:
+        raise ProjectError(f"mask holds label id {int(stray[0])}: ids are 0, 1, 2 and {IGNORE}")
+    labelled = int(counts[: LANE + 1].sum())
+    if labelled == 0:
+        return (math.nan, math.nan, math.nan)
+    return tuple(float(c) / labelled for c in counts[: LANE + 1])  # type: ignore[return-value]
+
+
+def _histogram(mask: Mask) -> NDArray[np.int64]:
+    """Return the count of each byte value (256,) of a uint8 mask.
+
+    OpenCV's histogram reads the bytes as they are; bincount would first widen the whole mask
+    to 64-bit integers (about 6x slower for a 1920x1200 mask). Its float32 counts are exact
+    below 2**24 pixels.
+    """
+    flat = np.ascontiguousarray(mask).reshape(1, -1)
+    if mask.dtype != np.uint8 or flat.size >= 1 << 24:
+        return np.bincount(flat.reshape(-1), minlength=256).astype(np.int64)
+    hist = cv2.calcHist([flat], [0], None, [256], [0, 256]).reshape(-1)
+    return hist.astype(np.int64)

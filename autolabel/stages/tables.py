@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from autolabel.atomic import atomic_path
 from autolabel.camera.base import CameraModel
-from autolabel.dataset.manifest import atomic_path
 from autolabel.label.project import F64, Projector, RayGrid
 from autolabel.label.views import StereoTable
 
