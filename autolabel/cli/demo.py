@@ -12,7 +12,7 @@ import click
 
 from autolabel.bagwriter import HEADING_KINDS
 from autolabel.cli.common import default_jobs, say
-from autolabel.cli.options import NEW_FOLDER, jobs_option, quiet_option
+from autolabel.cli.options import NEW_FOLDER, jobs_option, png_level_option, quiet_option
 from autolabel.cli.run import bars, outputs_lines, stage_line
 from autolabel.evaluate.truth import LABELS, write_truth_labelme
 from autolabel.synth.demo import DATASET, run_demo
@@ -132,6 +132,7 @@ def _synth_line(rec: SynthRecording, reused: bool) -> str:
     help="Also write the true masks as Labelme JSON to OUT/labels, to try autolabel evaluate.",
 )
 @jobs_option
+@png_level_option
 @quiet_option
 def demo(
     out: Path,

@@ -15,6 +15,7 @@ from autolabel.cli.options import (
     field_option,
     output_option,
     overwrite_option,
+    png_level_option,
     quiet_option,
     rig_option,
 )
@@ -133,6 +134,7 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, quiet: bool) -> Non
 @field_option("Surveyed centrelines: the local frame's datum is their first point.")
 @click.option("--crs", default=None, help="Projected CRS for the local frame, e.g. EPSG:25832.")
 @overwrite_option("Replace a dataset made with other parameters.")
+@png_level_option
 @quiet_option
 def extract_command(
     recordings: tuple[Path, ...],

@@ -12,6 +12,8 @@ from typing import Any, Protocol, TypeVar
 
 import click
 
+from autolabel import png
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 
@@ -48,6 +50,24 @@ def jobs_option(f: F) -> F:
         type=click.IntRange(min=1),
         default=None,
         help="Worker processes (default: all cores).",
+    )(f)
+
+
+def png_level_option(f: F) -> F:
+    """Add `--png-level N`: the compression of every PNG the command writes (0-9)."""
+
+    def set_level(ctx: click.Context, param: click.Parameter, value: int | None) -> None:
+        if value is not None:
+            png.set_level(value)
+
+    return click.option(
+        "--png-level",
+        type=click.IntRange(0, 9),
+        default=None,
+        expose_value=False,
+        callback=set_level,
+        help=f"PNG compression, 0 (fastest, largest) to 9 (smallest) (default "
+        f"{png.DEFAULT_LEVEL}); lossless at every level.",
     )(f)
 
 

@@ -17,6 +17,7 @@ from autolabel.cli.options import (
     jobs_option,
     output_option,
     overwrite_option,
+    png_level_option,
     quiet_option,
     row_options,
 )
@@ -67,6 +68,7 @@ def _flag(name: str) -> str:
 )
 @overwrite_option("Redo every mask, even with other parameters.")
 @jobs_option
+@png_level_option
 @click.option(
     "--camera",
     type=FILE,

@@ -19,6 +19,7 @@ from autolabel.cli.options import (
     jobs_option,
     output_option,
     overwrite_option,
+    png_level_option,
     quiet_option,
     video_option,
 )
@@ -114,6 +115,7 @@ def outputs_lines(result: PipelineResult) -> list[str]:
 )
 @overwrite_option("Redo stages that ran with other parameters.")
 @jobs_option
+@png_level_option
 @quiet_option
 def run_command(
     rig: Path,

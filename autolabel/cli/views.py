@@ -15,6 +15,7 @@ from autolabel.cli.options import (
     geometry_option,
     jobs_option,
     overwrite_option,
+    png_level_option,
     quiet_option,
 )
 from autolabel.stages.project import GEOMETRIES
@@ -122,6 +123,7 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
 @click.option("--exact", is_flag=True, help="Exact ray_to_pixel for every view pixel (slower).")
 @overwrite_option("Redo every view, even with other parameters.")
 @jobs_option
+@png_level_option
 @quiet_option
 def views(
     dataset: Path,

@@ -38,10 +38,14 @@ def tint(image: Image, mask: NDArray[np.uint8], alpha: float = 0.45) -> Image:
     """Return `image` (BGR) with labelled pixels of `mask` (same size) tinted by class."""
     if mask.shape[:2] != image.shape[:2]:
         raise PreviewError(f"mask of size {mask.shape[:2]} does not fit image {image.shape[:2]}")
-    lut = np.zeros((256, 3), dtype=np.float32)
-    for label, colour in PALETTE.items():
-        lut[label] = colour
-    tinted = lut[mask]
-    labelled = (mask > 0)[..., None]
-    mixed = image.astype(np.float32) * (1 - alpha) + tinted * alpha
-    return np.where(labelled, mixed, image).astype(np.uint8)
+    out = np.array(image, dtype=np.uint8, copy=True)
+    # Per label present, a table of the float32 blend of each byte value with the label's
+    # colour (truncated, as the per-pixel blend did), applied with cv2.LUT to its pixels.
+    counts = cv2.calcHist([np.ascontiguousarray(mask)], [0], None, [256], [0, 256]).ravel()
+    values = np.arange(256, dtype=np.float32)[:, None]
+    for label in (np.flatnonzero(counts[1:]) + 1).tolist():
+        colour = np.asarray(PALETTE.get(label, (0, 0, 0)), dtype=np.float32)
+        table = (values * (1 - alpha) + colour * alpha).astype(np.uint8).reshape(1, 256, 3)
+        where = np.ascontiguousarray(mask == label).view(np.uint8)
+        cv2.copyTo(cv2.LUT(np.ascontiguousarray(image), table), where, out)
+    return out

@@ -109,9 +109,10 @@ class StereoTable:
         self.table: F32 = uv.reshape(n, n, 2).astype(np.float32)
 
     @classmethod
-    def from_table(cls, table: F32, extent: float) -> StereoTable:
-        """Return the table whose `table` array (N, N, 2) and `extent` these are."""
+    def from_table(cls, camera: CameraModel, table: F32, extent: float) -> StereoTable:
+        """Return the table of `camera` whose `table` array (N, N, 2) and `extent` these are."""
         self = cls.__new__(cls)
+        self.camera = camera
         self.table, self.extent, self.size = table, float(extent), int(table.shape[0])
         self.scale = (self.size - 1) / (2 * self.extent)
         return self

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from autolabel.dataset import FRAMES, GNSS, Dataset, sha256_of, write_png
@@ -84,6 +86,11 @@ def make_fieldmap(
     geometry = geometry or Geometry()
     if (survey is None) == (from_track is None):
         raise FieldMapError("give a centreline file or --from-track DATASET (one of them)")
+    inputs = _inputs(survey, output, dataset, from_track, geometry, rig, window, plot)
+    done = _unchanged(dataset, inputs, output, plot)
+    if done is not None:
+        step(5)
+        return done
     # The plotted track is the dataset's, else that of the dataset the rows come from (whose
     # frame `FieldMap.from_track` uses anyway).
     source = dataset if dataset is not None else from_track
@@ -130,7 +137,7 @@ def make_fieldmap(
         flags = [fmap.row_pose(t[:, 0], t[:, 1], np.nan, window=window).on_row for t in tracks]
         write_png(plot, render_field(fmap, tracks, flags))
     step(1)
-    return FieldMapResult(
+    result = FieldMapResult(
         rows_surveyed=sum(r.surveyed for r in fmap.rows),
         rows_generated=sum(not r.surveyed for r in fmap.rows),
         regions=len(fmap.regions),
@@ -139,6 +146,58 @@ def make_fieldmap(
         rows_each_side=fmap.rows_each_side,
         **counts,
     )
+    if ds is not None:  # what a later run with the same inputs returns at once
+        ds.set_stage(STAGE, {**entry, "inputs": inputs, "result": asdict(result)})
+    return result
+
+
+def _inputs(
+    survey: Path | None,
+    output: Path,
+    dataset: Path | None,
+    from_track: Path | None,
+    geometry: Geometry,
+    rig: FieldDefaults | None,
+    window: float,
+    plot: Path | None,
+) -> dict[str, Any]:
+    """Return everything a map, its plot and the pose columns come from, as JSON values.
+
+    The survey by content; a dataset's track by its extract stage's record (frames.parquet
+    itself is widened by later stages).
+    """
+    tracks = [Dataset(d).stage("extract") if d is not None else None for d in (dataset, from_track)]
+    value = {
+        "survey": sha256_of(survey) if survey else None,
+        "output": str(Path(output).resolve()),
+        "plot": str(Path(plot).resolve()) if plot else None,
+        "tracks": tracks,
+        "geometry": asdict(geometry),
+        "rig": asdict(rig) if rig else None,
+        "window": window,
+    }
+    out: dict[str, Any] = json.loads(json.dumps(value, default=str))
+    return out
+
+
+def _unchanged(
+    dataset: Path | None, inputs: dict[str, Any], output: Path, plot: Path | None
+) -> FieldMapResult | None:
+    """Return the recorded result if the stage completed from these inputs, else None.
+
+    Its outputs (the GeoJSON, the plot, the pose columns) must all still be there.
+    """
+    if dataset is None or not Dataset(dataset).path(FRAMES).is_file():
+        return None
+    entry = Dataset(dataset).stage(STAGE) or {}
+    if not entry.get("complete") or entry.get("inputs") != inputs or "result" not in entry:
+        return None
+    if not output.is_file() or (plot is not None and not plot.is_file()):
+        return None
+    names = set(pq.read_schema(Dataset(dataset).path(FRAMES)).names)
+    if not {"row", "lateral_offset_m", "heading_error_deg", "on_row"} <= names:
+        return None
+    return FieldMapResult(**entry["result"])
 
 
 def _params(fmap: FieldMap) -> dict[str, Any]:

@@ -10,11 +10,12 @@ checked in `autolabel.stages.options`.
 from __future__ import annotations
 
 import contextlib
+import json
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from autolabel.dataset import Dataset
+from autolabel.dataset import FRAMES, VIEWS, Dataset
 from autolabel.errors import PipelineError
 from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.field.geometry import Geometry
@@ -87,6 +88,19 @@ def _no_progress(name: str, total: int | None) -> Iterator[Advance]:
         pass
 
     yield advance
+
+
+def _newer(preview: Path, ds: Dataset) -> bool:
+    """Return whether a preview file is newer than the tables it shows (frames, views).
+
+    Every stage that changes a mask or a view rewrites its table when it ends, so an older
+    table means the preview still shows the dataset as it is.
+    """
+    if not preview.is_file():
+        return False
+    made = preview.stat().st_mtime_ns
+    shown = [ds.path(name) for name in (FRAMES, VIEWS)]
+    return all(not p.exists() or p.stat().st_mtime_ns <= made for p in shown)
 
 
 def run(
@@ -181,13 +195,23 @@ def run(
     if "preview" in options.stages:
         po = options.of("preview")
         video, fps = po.pop("video", None), po.pop("fps", 5.0)
-        sheet = write_contact_sheet(root, root / CONTACT_SHEET, **po)
+        ds = Dataset(root)
+        wanted = json.loads(json.dumps({"sheet": po, "video": video, "fps": fps}, default=str))
+        made = ds.manifest().get("preview") or {}
+        same = made.get("options") == wanted
+        sheet = root / CONTACT_SHEET
+        if not (same and _newer(sheet, ds)):
+            write_contact_sheet(root, sheet, **po)
         result.outputs["contact_sheet"] = sheet
         result.preview = PreviewResult(sheet)
+        frames = made.get("video_frames")
         if video:
-            with bar("video", n_frames) as advance:
-                frames = write_video(root, root / video, fps=fps, advance=advance)
+            if not (same and frames is not None and _newer(root / video, ds)):
+                with bar("video", n_frames) as advance:
+                    frames = write_video(root, root / video, fps=fps, advance=advance)
             result.outputs["video"] = root / video
             result.preview = PreviewResult(sheet, root / video, frames)
+        if not same or made.get("video_frames") != frames:
+            ds.update_manifest(preview={"options": wanted, "video_frames": frames})
         done("preview", result.preview)
     return result

@@ -40,13 +40,16 @@ from autolabel.label.project import Mask, Projector, label_fractions, label_imag
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
+    completed_counts,
     dataset_camera,
     dataset_field,
+    field_inputs,
     ground_for,
     input_hashes,
     row_pose_columns,
     run_tasks,
 )
+from autolabel.stages.tables import cached_projector
 from autolabel.transform import Rigid, camera_mount
 
 STAGE = "project"
@@ -91,12 +94,15 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init(
-    camera: CameraModel, T_base_camera: Rigid, fmap: FieldMap, params: dict[str, Any]
+    root: Path,
+    camera: CameraModel,
+    T_base_camera: Rigid,
+    fmap: FieldMap,
+    params: dict[str, Any],
 ) -> None:
     cv2.setNumThreads(1)
-    _WORKER.update(
-        projector=Projector(camera, T_base_camera), mount=T_base_camera, field=fmap, params=params
-    )
+    projector = cached_projector(root, camera, T_base_camera.rotation)
+    _WORKER.update(projector=projector, mount=T_base_camera, field=fmap, params=params)
 
 
 def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
@@ -176,6 +182,13 @@ def project_dataset(
         **input_hashes(ds, field, cam_entry),
     }
     params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
+    inputs = field_inputs(manifest, field, str(ds.manifest_path))
+    finished = completed_counts(ds, STAGE, params, redo, inputs, lambda: _outputs(ds, overlay))
+    if finished is not None:
+        step(int(finished["frames"]))
+        reused = int(finished["projected"]) + int(finished["reused"])
+        n, skipped = int(finished["frames"]), int(finished["skipped_no_pose"])
+        return ProjectResult(n, 0, reused, skipped)
     fmap = dataset_field(manifest, field, str(ds.manifest_path))
     table = ds.read(FRAMES)
     poses = FramePoses.of(table)
@@ -200,7 +213,10 @@ def project_dataset(
         tasks.append(Task(int(i), pose, ds.path(images[i]), ds.path(rel), over, reuse))
     step(int((~posed).sum()))
     fractions = np.full((table.num_rows, 3), np.nan)
-    for index, fr in run_tasks(tasks, _run, _init, (camera, mount, fmap, params), jobs):
+    if jobs > 1 and sum(not t.reuse for t in tasks) > 1:
+        cached_projector(ds.root, camera, mount.rotation)  # built once, here, for every worker
+    initargs = (ds.root, camera, mount, fmap, params)
+    for index, fr in run_tasks(tasks, _run, _init, initargs, jobs):
         fractions[index] = fr
         step(1)
     columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0]
@@ -214,8 +230,21 @@ def project_dataset(
         reused=sum(t.reuse for t in tasks),
         skipped_no_pose=int((~posed).sum()),
     )
-    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": asdict(result)})
+    entry = {"params": params, "complete": True, "counts": asdict(result), "inputs": inputs}
+    ds.set_stage(STAGE, entry)
     return result
+
+
+def _outputs(ds: Dataset, overlay: bool) -> list[str] | None:
+    """Return the files a complete run wrote (masks, and overlays if asked), None if unknown."""
+    table = ds.read(FRAMES)
+    if not {"mask_path", *FRACTION_COLUMNS} <= set(table.column_names):
+        return None
+    masks = [m for m in table.column("mask_path").to_pylist() if m is not None]
+    if overlay:
+        overlays = [f"overlays/{m.removeprefix('masks/').removesuffix('.png')}.jpg" for m in masks]
+        return masks + overlays
+    return masks
 
 
 def project_image(

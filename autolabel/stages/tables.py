@@ -83,7 +83,7 @@ def cached_stereo_table(root: str | Path | None, camera: CameraModel) -> StereoT
     folder = Path(root) / CACHE / f"stereo-{camera_key(camera)}"
     state = _load(folder, ("table", "extent"))
     if state is not None:
-        return StereoTable.from_table(state["table"], float(state["extent"][0]))
+        return StereoTable.from_table(camera, state["table"], float(state["extent"][0]))
     table = StereoTable(camera, _grid(camera))
     _save(folder, {"table": table.table, "extent": np.array([table.extent])})
     return table

@@ -40,17 +40,20 @@ from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.ground import planar_pose
 from autolabel.label.draw import to_bgr8
 from autolabel.label.project import label_fractions
-from autolabel.label.views import StereoTable, ViewCutter, angle_class, row_angle
+from autolabel.label.views import ViewCutter, angle_class, row_angle
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
+    completed_counts,
     dataset_camera,
     dataset_field,
+    field_inputs,
     ground_for,
     input_hashes,
     run_tasks,
 )
 from autolabel.stages.sampling import Sampling
+from autolabel.stages.tables import cached_stereo_table
 from autolabel.transform import Rigid
 
 STAGE = "views"
@@ -98,14 +101,15 @@ _WORKER: dict[str, _State] = {}
 
 
 def _init(
+    root: Path,
     camera: CameraModel,
     T_base_camera: Rigid,
-    table: StereoTable,
     sampling: Sampling,
     fmap: FieldMap | None,
     params: dict[str, Any],
 ) -> None:
     cv2.setNumThreads(1)
+    table = cached_stereo_table(root, camera)
     cutter = ViewCutter(
         camera,
         T_base_camera,
@@ -234,6 +238,11 @@ def views_dataset(
     params["camera"] = cam_entry
     params |= input_hashes(ds, field, cam_entry)
     params, redo = ds.check_params(STAGE, params, overwrite, ViewError)
+    inputs = field_inputs(manifest, field, str(ds.manifest_path)) if field else {}
+    finished = completed_counts(ds, STAGE, params, redo, inputs, lambda: _outputs(ds))
+    if finished is not None:
+        step(int(finished["frames"]))
+        return ViewsResult(**{**finished, "reused_frames": int(finished["frames"])})
     fmap = dataset_field(manifest, field, str(ds.manifest_path)) if field else None
     table = ds.read(FRAMES)
     n = table.num_rows
@@ -271,8 +280,9 @@ def views_dataset(
     if redo:  # views of other parameters (perhaps more per frame) must not linger beside these
         shutil.rmtree(ds.path("views"), ignore_errors=True)
     remove_temporaries(ds.path("views"))
-    table_ = StereoTable(camera) if not exact else None
-    initargs = (camera, mount, table_, sampling, fmap, params)
+    if jobs > 1 and sum(not t.reuse for t in tasks) > 1:
+        cached_stereo_table(ds.root, camera)  # built once, here, for every worker
+    initargs = (ds.root, camera, mount, sampling, fmap, params)
     rows: list[dict[str, Any]] = []
     for result in run_tasks(tasks, _run, _init, initargs, jobs):
         rows += result
@@ -287,8 +297,18 @@ def views_dataset(
         frames_without_pose=int((~posed).sum()),
         frames_without_labels=sum(t.pose is None or fmap is None for t in tasks),
     )
-    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": asdict(result)})
+    entry = {"params": params, "complete": True, "counts": asdict(result), "inputs": inputs}
+    ds.set_stage(STAGE, entry)
     return result
+
+
+def _outputs(ds: Dataset) -> list[str] | None:
+    """Return the view files a complete run wrote (from views.parquet), None if unknown."""
+    if not ds.path(VIEWS).is_file():
+        return None
+    views = ds.read(VIEWS)
+    paths = views.column("image_path").to_pylist() + views.column("mask_path").to_pylist()
+    return [p for p in paths if p is not None]
 
 
 def _finite(value: float | None) -> float | None:
