@@ -134,12 +134,12 @@ def ceiling(dataset: Path, n: int, encode: Any) -> tuple[float, float]:
 
     The work: decode, the frame's ground, its mask, three views (image and mask), the encodes.
     """
-    from autolabel.dataset.manifest import FRAMES, Dataset, FramePoses
+    from autolabel.dataset import FRAMES, Dataset, FramePoses
     from autolabel.label.project import Projector
     from autolabel.label.views import StereoTable, ViewCutter
-    from autolabel.stages.fieldmap import dataset_field
-    from autolabel.stages.project import Pose, dataset_camera, frame_mask, ground_for
-    from autolabel.stages.views import preset
+    from autolabel.stages.project import frame_mask
+    from autolabel.stages.runtime import Pose, dataset_camera, dataset_field, ground_for
+    from autolabel.stages.sampling import preset
 
     cv2.setNumThreads(1)
     ds = Dataset(dataset)
@@ -186,7 +186,7 @@ def best_ms(fn: Any, repeat: int = 5) -> float:
 
 def encoders(dataset: Path) -> None:
     """Compare lossless PNG encoders on one of the dataset's masks and one view image."""
-    from autolabel.dataset.manifest import read_png
+    from autolabel.dataset import read_png
     from autolabel.png import BACKENDS
 
     mask = read_png(next(iter(sorted((dataset / "masks").rglob("*.png")))))
@@ -257,7 +257,9 @@ def main() -> None:
         for name, tree in trees:
             out = work / f"dataset-{name.strip() or 'this'}-j{jobs}"
             shutil.rmtree(out, ignore_errors=True)
-            results[f"{name}--jobs {jobs}"] = child(rig, recording_, str(out), jobs, tree)
+            results[f"{name}--jobs {jobs}"] = r = child(rig, recording_, str(out), jobs, tree)
+            note = f"{name}--jobs {jobs}: {r['wall']:.1f} s wall, {r['cpu']:.1f} s CPU"
+            print(f"  ({note})", flush=True)
         ceilings.append(ceiling(work / f"dataset-this-j{jobs}", args.ceiling_frames, encode_png))
     resumes = {}
     for name, tree in trees:
