@@ -123,7 +123,10 @@ def child(rig: str, rec: str, out: str, jobs: int, tree: Path | None = None) -> 
     env = dict(os.environ)
     if tree is not None:
         env["PYTHONPATH"] = str(tree)
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    # Run outside any source tree: `python -c` would import the autolabel of its working folder.
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=Path(out).parent
+    )
     if done.returncode:
         sys.exit(f"run failed:\n{done.stderr[-3000:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
