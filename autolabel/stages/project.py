@@ -37,13 +37,12 @@ from autolabel.field.ground import StraightRows, planar_pose
 from autolabel.field.io import check_track
 from autolabel.label.draw import tint, to_bgr8
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
+from autolabel.stages.resume import completed_counts, field_inputs, mask_outputs
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
-    completed_counts,
     dataset_camera,
     dataset_field,
-    field_inputs,
     ground_for,
     input_hashes,
     row_pose_columns,
@@ -183,7 +182,7 @@ def project_dataset(
     }
     params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
     inputs = field_inputs(manifest, field, str(ds.manifest_path))
-    finished = completed_counts(ds, STAGE, params, redo, inputs, lambda: _outputs(ds, overlay))
+    finished = completed_counts(ds, STAGE, params, redo, inputs, lambda: mask_outputs(ds, overlay))
     if finished is not None:
         step(int(finished["frames"]))
         reused = int(finished["projected"]) + int(finished["reused"])
@@ -233,18 +232,6 @@ def project_dataset(
     entry = {"params": params, "complete": True, "counts": asdict(result), "inputs": inputs}
     ds.set_stage(STAGE, entry)
     return result
-
-
-def _outputs(ds: Dataset, overlay: bool) -> list[str] | None:
-    """Return the files a complete run wrote (masks, and overlays if asked), None if unknown."""
-    table = ds.read(FRAMES)
-    if not {"mask_path", *FRACTION_COLUMNS} <= set(table.column_names):
-        return None
-    masks = [m for m in table.column("mask_path").to_pylist() if m is not None]
-    if overlay:
-        overlays = [f"overlays/{m.removeprefix('masks/').removesuffix('.png')}.jpg" for m in masks]
-        return masks + overlays
-    return masks
 
 
 def project_image(

@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
-import json
 import math
 import multiprocessing
 import signal
 import threading
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -154,36 +152,6 @@ def _start_worker(level: int, init: Callable[..., None], initargs: tuple[Any, ..
     init(*initargs)
 
 
-def completed_counts(
-    ds: Dataset,
-    stage: str,
-    params: dict[str, Any],
-    redo: bool,
-    inputs: dict[str, Any],
-    outputs: Callable[[], Iterable[str] | None],
-) -> dict[str, Any] | None:
-    """Return the counts a stage recorded when it completed with `params`, if still so.
-
-    That is: the stage is marked complete with these very parameters and `inputs` (as
-    `field_inputs`), nothing is to be redone and every file `outputs()` lists (paths relative
-    to the dataset; None: cannot tell) exists. Else None: the stage has work to do. A complete
-    dataset then resumes without building a field map or a camera table, starting a worker or
-    decoding a file.
-    """
-    entry = ds.stage(stage) or {}
-    if redo or not entry.get("complete") or entry.get("params") != params:
-        return None
-    if entry.get("inputs") != inputs:
-        return None
-    counts = entry.get("counts")
-    files = outputs()
-    if not isinstance(counts, dict) or files is None:
-        return None
-    if not all(ds.path(f).is_file() for f in files):
-        return None
-    return dict(counts)
-
-
 @contextlib.contextmanager
 def _sigint_deferred() -> Iterator[None]:
     """Hold Ctrl-C back until the block ends; processes started in it never see it.
@@ -223,21 +191,6 @@ def check_sizes(table: pa.Table, camera: CameraModel, error: type[AutolabelError
             f"{camera.width}x{camera.height}: give the calibration of this camera at this "
             f"resolution ({bad.size} frames differ)"
         )
-
-
-def field_inputs(manifest: dict[str, Any], field: str | Path, where: str) -> dict[str, Any]:
-    """Return what `dataset_field` builds its map from, without building it.
-
-    That is the field file's sha256 and, for a raw survey, the geometry from the dataset's copy
-    of the rig (checked as `dataset_field` checks it). A stage records it when it completes, so
-    a later run can tell that its map is unchanged.
-    """
-    out: dict[str, Any] = {"sha256": hashlib.sha256(Path(field).read_bytes()).hexdigest()}
-    if not is_field_geojson(Path(field)):
-        rig = manifest.get("rig")
-        defaults = parse_field(rig, f"{where} (its copy of the rig)") if rig else None
-        out["geometry"] = json.loads(json.dumps(Geometry().resolved(defaults), default=str))
-    return out
 
 
 def dataset_field(manifest: dict[str, Any], field: str | Path, where: str) -> FieldMap:

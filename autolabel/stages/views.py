@@ -41,13 +41,12 @@ from autolabel.field.ground import planar_pose
 from autolabel.label.draw import to_bgr8
 from autolabel.label.project import label_fractions
 from autolabel.label.views import ViewCutter, angle_class, row_angle
+from autolabel.stages.resume import completed_counts, field_inputs
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
-    completed_counts,
     dataset_camera,
     dataset_field,
-    field_inputs,
     ground_for,
     input_hashes,
     run_tasks,
