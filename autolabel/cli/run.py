@@ -15,6 +15,7 @@ import click
 from autolabel.cli.common import Advance, default_jobs, progress, say
 from autolabel.cli.options import (
     FILE,
+    executor_flags,
     field_option,
     jobs_option,
     output_option,
@@ -113,9 +114,22 @@ def outputs_lines(result: PipelineResult) -> list[str]:
     type=str,
     metavar="NAME.mp4",
 )
+@click.option(
+    "--start",
+    type=float,
+    default=None,
+    help="Skip frames before S seconds from the start of each recording (as extract).",
+)
+@click.option(
+    "--end",
+    type=float,
+    default=None,
+    help="Skip frames after S seconds from the start of each recording (as extract).",
+)
 @overwrite_option("Redo stages that ran with other parameters.")
 @jobs_option
 @png_level_option
+@executor_flags
 @quiet_option
 def run_command(
     rig: Path,
@@ -125,8 +139,12 @@ def run_command(
     options_file: Path | None,
     stages: str | None,
     video: str | None,
+    start: float | None,
+    end: float | None,
     overwrite: bool,
     jobs: int | None,
+    executor: str | None,
+    scheduler: str | None,
     quiet: bool,
 ) -> None:
     """Turn RECORDING(s) of the robot in RIG into a finished dataset.
@@ -149,9 +167,16 @@ def run_command(
             )
         changes["stages"] = tuple(s for s in STAGES if s in names)
     changes["jobs"] = default_jobs(jobs or options.jobs)
+    if executor is not None or scheduler is not None:
+        changes["executor"] = executor or "dask"
+        changes["scheduler"] = scheduler
+    stage = dict(options.stage)
     if video is not None:
-        stage = {**options.stage, "preview": {**options.of("preview"), "video": video}}
-        changes["stage"] = stage
+        stage["preview"] = {**options.of("preview"), "video": video}
+    window = {k: v for k, v in (("start", start), ("end", end)) if v is not None}
+    if window:
+        stage["extract"] = {**options.of("extract"), **window}
+    changes["stage"] = stage
     options = dataclasses.replace(options, **changes)
     result = run(
         loaded,

@@ -20,6 +20,7 @@ from autolabel.errors import PipelineError
 from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.field.geometry import Geometry
 from autolabel.rig import Rig
+from autolabel.stages.executors import use_executor
 from autolabel.stages.extract import ExtractOptions, ExtractResult, extract
 from autolabel.stages.fieldmap import FieldMapResult, make_fieldmap
 from autolabel.stages.options import (
@@ -30,9 +31,10 @@ from autolabel.stages.options import (
     parse_options,
     rig_options,
 )
-from autolabel.stages.preview import write_contact_sheet, write_video
+from autolabel.stages.preview import write_contact_sheet
 from autolabel.stages.project import ProjectResult, project_dataset
 from autolabel.stages.sampling import Sampling, preset
+from autolabel.stages.video import write_video
 from autolabel.stages.views import ViewsResult, views_dataset
 
 __all__ = [
@@ -134,6 +136,23 @@ def run(
     done = on_stage or (lambda name, summary: None)
     root = Path(out)
     jobs = options.jobs or 1
+    kind = options.executor or ("dask" if options.scheduler else "process")
+    with use_executor(kind, options.scheduler):
+        return _run(rig, recordings, root, options, jobs, overwrite, command_line, bar, done)
+
+
+def _run(
+    rig: Rig,
+    recordings: Sequence[str | Path],
+    root: Path,
+    options: PipelineOptions,
+    jobs: int,
+    overwrite: bool,
+    command_line: str | None,
+    bar: Progress,
+    done: Callable[[str, StageResult], None],
+) -> PipelineResult:
+    """Run the chosen stages in order (`run` without the executor's set-up)."""
     result = PipelineResult(root)
     survey = options.field
     if "extract" in options.stages:

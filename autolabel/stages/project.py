@@ -35,7 +35,7 @@ from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.geometry import DEFAULT_CROP_FRACTION
 from autolabel.field.ground import StraightRows, planar_pose
 from autolabel.field.io import check_track
-from autolabel.label.draw import tint, to_bgr8
+from autolabel.label.draw import outline, to_bgr8
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
 from autolabel.stages.resume import completed_counts, field_inputs, mask_outputs
 from autolabel.stages.runtime import (
@@ -112,7 +112,7 @@ def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
     write_png(task.mask, mask)
     if task.overlay is not None:
         image = to_bgr8(read_png(task.image))
-        _, jpg = cv2.imencode(".jpg", tint(image, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        _, jpg = cv2.imencode(".jpg", outline(image, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
         write_bytes(task.overlay, jpg.tobytes())
     return task.row, label_fractions(mask)
 
@@ -215,7 +215,7 @@ def project_dataset(
     if jobs > 1 and sum(not t.reuse for t in tasks) > 1:
         cached_projector(ds.root, camera, mount.rotation)  # built once, here, for every worker
     initargs = (ds.root, camera, mount, fmap, params)
-    for index, fr in run_tasks(tasks, _run, _init, initargs, jobs):
+    for index, fr in run_tasks(tasks, _run, _init, initargs, jobs, ds.root):
         fractions[index] = fr
         step(1)
     columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0]
@@ -289,5 +289,5 @@ def project_image(
     mask = label_image(model, T, rows)
     write_png(output, mask)
     if overlay is not None:
-        write_png(overlay, tint(to_bgr8(picture), mask))
+        write_png(overlay, outline(to_bgr8(picture), mask))
     return label_fractions(mask)

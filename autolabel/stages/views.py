@@ -283,7 +283,7 @@ def views_dataset(
         cached_stereo_table(ds.root, camera)  # built once, here, for every worker
     initargs = (ds.root, camera, mount, sampling, fmap, params)
     rows: list[dict[str, Any]] = []
-    for result in run_tasks(tasks, _run, _init, initargs, jobs):
+    for result in run_tasks(tasks, _run, _init, initargs, jobs, ds.root):
         rows += result
         step(1)
     id_type = table.schema.field("frame_id").type
