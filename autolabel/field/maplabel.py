@@ -157,6 +157,11 @@ class RasterLabeller:
         fallback = PolygonLabeller(tuple(clipped), at)
         return cls(grid, x0, y0, resolution, yaw, at, labels, index, near, inside, sides, fallback)
 
+    def grid_only(self, grid: NDArray[np.uint8] | None = None) -> RasterLabeller:
+        """Return this labeller (or one of another grid in its frame) whose edge cells are 0."""
+        g = self.grid if grid is None else grid
+        return RasterLabeller(g, self.x0, self.y0, self.resolution, self.yaw, self.origin)
+
     def _cells(self, x: F64, y: F64) -> Index:
         """Return the flat grid cell of ground-frame points; outside and NaN: a border cell."""
         c, s = math.cos(self.yaw), math.sin(self.yaw)

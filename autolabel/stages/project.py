@@ -5,6 +5,8 @@ each hold the camera's `Projector` and the field map, built once. Masks are writ
 (uint8 ids, the frame's size) to `masks/<recording>/<frame_id>.png` atomically, so a mask
 that exists is complete. frames.parquet gains `mask_path`, the label fractions and the
 row-relative pose columns of the field map; the stage's parameters go into dataset.json.
+With `refine`, poses are first fitted to the images (`autolabel.stages.refine_poses`).
+Long because single-image mode lives here too: it checks the same parameters.
 """
 
 from __future__ import annotations
@@ -35,8 +37,13 @@ from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.geometry import DEFAULT_CROP_FRACTION
 from autolabel.field.ground import StraightRows, planar_pose
 from autolabel.field.io import check_track
+from autolabel.label.band import Band, apply_band
 from autolabel.label.draw import outline, to_bgr8
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
+from autolabel.refine.cues import Cue
+from autolabel.refine.drive import DriveRefine
+from autolabel.refine.search import SearchBox
+from autolabel.stages.refine_poses import refine_counts, refine_drive, refine_one_image
 from autolabel.stages.resume import completed_counts, field_inputs, mask_outputs
 from autolabel.stages.runtime import (
     Pose,
@@ -66,6 +73,9 @@ class ProjectResult:
     reused: int
     """Masks that were up to date (read back only for their label fractions)."""
     skipped_no_pose: int
+    refined: int = 0
+    """Poses refined from their images; `refine_weak`: left as recorded (weak evidence)."""
+    refine_weak: int = 0
 
 
 class Task(NamedTuple):
@@ -86,7 +96,11 @@ def frame_mask(
 ) -> Mask:
     """Return one frame's (H, W) uint8 mask: a pure function of its pose."""
     ground = ground_for(fmap, pose, params)
-    return projector.label(ground.T_ground_base @ T_base_camera, ground.labeller)
+    T = ground.T_ground_base @ T_base_camera
+    mask = projector.label(T, ground.labeller)
+    if params.get("ignore_band"):
+        mask = apply_band(mask, Band(**params["ignore_band"]), projector, T, ground.labeller)
+    return mask
 
 
 _WORKER: dict[str, Any] = {}
@@ -127,6 +141,8 @@ def project_dataset(
     jobs: int = 1,
     advance: Callable[[int], None] | None = None,
     overwrite: bool = False,
+    refine: DriveRefine | None = None,
+    ignore_band: Band | None = None,
 ) -> ProjectResult:
     """Write the mask of every posed frame of a dataset and widen its frames.parquet.
 
@@ -142,6 +158,9 @@ def project_dataset(
         jobs: Worker processes.
         advance: Progress callback, one unit per frame.
         overwrite: Redo every mask even when the stage ran with other parameters.
+        refine: Fit each pose's lateral offset and heading to its image first (docs/refine.md);
+            masks are made from the refined poses, both poses go into frames.parquet.
+        ignore_band: Mark pixels near a crop/lane boundary 255 (docs/refine.md).
 
     Returns:
         The counts, also recorded in dataset.json.
@@ -180,6 +199,10 @@ def project_dataset(
         "camera": cam_entry,
         **input_hashes(ds, field, cam_entry),
     }
+    if refine is not None:
+        params["refine"] = refine.to_dict()
+    if ignore_band is not None:
+        params["ignore_band"] = ignore_band.to_dict()
     params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
     inputs = field_inputs(manifest, field, str(ds.manifest_path))
     finished = completed_counts(ds, STAGE, params, redo, inputs, lambda: mask_outputs(ds, overlay))
@@ -201,6 +224,9 @@ def project_dataset(
     recordings = table.column("recording").to_pylist()
     frame_ids = table.column("frame_id").to_pylist()
     images = table.column("image_path").to_pylist()
+    refined: dict[str, Any] = {}
+    if refine is not None:
+        x, y, yaw, refined = refine_drive(ds, table, fmap, window, (mount, params, refine), jobs)
     tasks: list[Task] = []
     mask_paths: list[str | None] = [None] * table.num_rows
     for i in np.flatnonzero(posed):
@@ -218,7 +244,7 @@ def project_dataset(
     for index, fr in run_tasks(tasks, _run, _init, initargs, jobs, ds.root):
         fractions[index] = fr
         step(1)
-    columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0]
+    columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0] | refined
     columns["mask_path"] = pa.array(mask_paths, pa.string())
     for k, name in enumerate(FRACTION_COLUMNS):
         columns[name] = pa.array(fractions[:, k], pa.float64(), mask=~posed)
@@ -228,6 +254,7 @@ def project_dataset(
         projected=sum(not t.reuse for t in tasks),
         reused=sum(t.reuse for t in tasks),
         skipped_no_pose=int((~posed).sum()),
+        **refine_counts(refined),
     )
     entry = {"params": params, "complete": True, "counts": asdict(result), "inputs": inputs}
     ds.set_stage(STAGE, entry)
@@ -248,6 +275,9 @@ def project_image(
     rows_each_side: int = 1,
     extent: float = 5.0,
     overlay: str | Path | None = None,
+    refine: Cue | None = None,
+    refine_box: SearchBox | None = None,
+    ignore_band: Band | None = None,
 ) -> tuple[float, float, float]:
     """Label one image from a calibrated camera at a known pose over straight rows.
 
@@ -255,6 +285,8 @@ def project_image(
     base stands at y = `lateral_offset` (m) with heading `yaw` (rad, positive left) relative
     to the row. `camera_xyz` (m) and `camera_rpy` (rad, REP 103, positive pitch down) place
     the camera in the base frame. The labelled rows run from the base to `extent` m ahead.
+    With `refine`, the lateral offset and yaw that best fit the image's evidence within
+    `refine_box` label it, and `MASK.json` beside the mask records the given and refined pose.
 
     Returns:
         The background, crop and lane fractions of the mask written to `output`.
@@ -285,8 +317,15 @@ def project_image(
             f"{model.width}x{model.height}; give the calibration of this camera"
         )
     rows = StraightRows(lane_spacing, width, rows_each_side, extent)
-    T = planar_pose(0.0, lateral_offset, yaw) @ camera_mount(camera_xyz, camera_rpy)
+    mount = camera_mount(camera_xyz, camera_rpy)
+    if refine is not None:
+        lateral_offset, yaw = refine_one_image(
+            picture, image, model, mount, rows, refine, refine_box, output, (lateral_offset, yaw)
+        )
+    T = planar_pose(0.0, lateral_offset, yaw) @ mount
     mask = label_image(model, T, rows)
+    if ignore_band is not None:
+        mask = apply_band(mask, ignore_band, Projector(model, T), T, rows)
     write_png(output, mask)
     if overlay is not None:
         write_png(overlay, outline(to_bgr8(picture), mask))

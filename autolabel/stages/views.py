@@ -41,6 +41,7 @@ from autolabel.field.ground import planar_pose
 from autolabel.label.draw import to_bgr8
 from autolabel.label.project import label_fractions
 from autolabel.label.views import ViewCutter, angle_class, row_angle
+from autolabel.stages.refine_poses import refined_poses
 from autolabel.stages.resume import completed_counts, field_inputs
 from autolabel.stages.runtime import (
     Pose,
@@ -236,6 +237,8 @@ def views_dataset(
     camera, mount, cam_entry = dataset_camera(ds)
     params["camera"] = cam_entry
     params |= input_hashes(ds, field, cam_entry)
+    if ds.stage_params("project").get("refine"):  # the masks' refined poses (docs/refine.md)
+        params["refined_poses"] = ds.stage_params("project")["refine"]
     params, redo = ds.check_params(STAGE, params, overwrite, ViewError)
     inputs = field_inputs(manifest, field, str(ds.manifest_path)) if field else {}
     finished = completed_counts(ds, STAGE, params, redo, inputs, lambda: _outputs(ds))
@@ -247,6 +250,8 @@ def views_dataset(
     n = table.num_rows
     poses = FramePoses.of(table)
     x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch
+    if "refined_poses" in params:
+        x, y, yaw = refined_poses(table, x, y, yaw)
     posed = poses.posed
     lateral, heading = np.full(n, np.nan), np.full(n, np.nan)
     if fmap is not None and posed.any():

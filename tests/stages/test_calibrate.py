@@ -1,0 +1,160 @@
+import json
+import math
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from autolabel.cli import main
+from autolabel.dataset import FRAMES, Dataset
+from autolabel.synth.record import SynthConfig, write_synthetic
+from autolabel.synth.scene import FieldScene
+from autolabel.synth.score import score
+
+PERTURB = {"roll": -1.0, "pitch": 1.5, "yaw": 1.0, "z": 0.05}
+
+
+def invoke(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    """A noise-free synthetic drive, extracted, mapped and projected with the true mount."""
+    tmp = tmp_path_factory.mktemp("calibrate")
+    config = SynthConfig(
+        frames=10,
+        fps=1.0,  # frames 0.5 m apart see different plants
+        width=480,
+        height=360,
+        position_noise=0.0,
+        heading_noise=0.0,
+        survey_noise=0.0,
+        camera_xyz=(0.3, 0.04, 1.0),
+        camera_rpy=(math.radians(0.5), math.radians(22.5), math.radians(-1.0)),
+        scene=FieldScene(rows=4),
+    )
+    rec = write_synthetic(tmp / "synthetic", config)
+    (tmp / "options.toml").write_text('[pipeline]\nstages = ["extract", "fieldmap", "project"]\n')
+    ds = tmp / "dataset"
+    options = ["--options", tmp / "options.toml", "-q", "-j", "1"]
+    result = invoke("run", rec.rig, rec.recording, "-o", ds, *options)
+    assert result.exit_code == 0, result.output
+    return rec, ds, config
+
+
+def perturbed(src, dst):
+    shutil.copytree(src, dst)
+    path = dst / "dataset.json"
+    m = json.loads(path.read_text())
+    cam = m["camera"]
+    cam["xyz"][2] += PERTURB["z"]
+    r, p, y = cam["rpy_deg"]
+    cam["rpy_deg"] = [r + PERTURB["roll"], p + PERTURB["pitch"], y + PERTURB["yaw"]]
+    path.write_text(json.dumps(m))
+    return dst
+
+
+def test_calibrate_recovers_a_perturbed_mount_and_apply_relabels(synthetic, tmp_path):
+    rec, src, config = synthetic
+    ds = perturbed(src, tmp_path / "ds")
+    result = invoke("calibrate", ds, "--apply", "--seed", "3")
+    assert result.exit_code == 0, result.output
+    assert "[camera]\nxyz = [" in result.output
+    record = json.loads((ds / "calibration.json").read_text())
+    assert set(record) >= {
+        "camera",
+        "delta",
+        "uncertainty",
+        "score_before",
+        "score_after",
+        "frames",
+    }
+    assert record["seed"] == 3
+    assert record["score_after"] > record["score_before"]
+    xyz, rpy = record["camera"]["xyz"], record["camera"]["rpy_deg"]
+    true_rpy = np.degrees(config.camera_rpy)
+    # Ten small frames leave pitch and height trading off along a ridge; the demo's 100
+    # frames recover them within 0.15 deg and 1 cm (benchmarks/bench_refine.py).
+    assert abs(xyz[2] - config.camera_xyz[2]) < 0.025
+    np.testing.assert_allclose(rpy, true_rpy, atol=0.5)
+    assert xyz[1] == pytest.approx(config.camera_xyz[1])  # the lateral offset stays fixed
+    assert (ds / "calibration.toml").read_text().count("[camera]") == 1
+
+    manifest = Dataset(ds).manifest()
+    assert manifest["camera"]["xyz"] == xyz
+    assert manifest["camera"]["measured"]["xyz"][2] == pytest.approx(1.05)
+    assert manifest["stages"]["project"]["complete"] is False
+    # The masks of the old mount are stale: project refuses to resume, --overwrite redoes them.
+    refused = invoke("project", ds, "-q")
+    assert refused.exit_code == 2
+    assert "camera.rpy_deg" in refused.output
+    assert invoke("project", ds, "-q", "--overwrite", "-j", "1").exit_code == 0
+    assert score(ds, rec.truth).mean_iou > 0.9  # 0.88 with the perturbed mount
+
+
+def test_calibrate_refuses_without_evidence(synthetic, tmp_path):
+    _, src, _ = synthetic
+    ds = tmp_path / "ds"
+    shutil.copytree(src, ds)
+    masks = tmp_path / "plants"
+    masks.mkdir()
+    for fid in Dataset(ds).read(FRAMES).column("frame_id").to_pylist():
+        cv2.imwrite(str(masks / f"{fid}.png"), np.zeros((360, 480), np.uint8))
+    result = invoke("calibrate", ds, "--cue", f"masks:{masks}")
+    assert result.exit_code == 2
+    assert "only 0 of 10 frames show crop and lane apart with cue masks:" in result.output
+    assert not (ds / "calibration.json").exists()
+
+
+def test_project_refine_keeps_both_poses_and_fixes_an_offset_drive(synthetic, tmp_path):
+    rec, src, _ = synthetic
+    ds = tmp_path / "ds"
+    shutil.copytree(src, ds)
+    shutil.rmtree(ds / "masks")
+    # Every fix 6 cm to the right and turned 1 deg: a biased antenna lever arm.
+    table = Dataset(ds).read(FRAMES)
+    d = table.to_pydict()
+    yaw = np.radians(d["yaw_deg"])
+    d["x_m"] = list(np.array(d["x_m"]) + 0.06 * np.sin(yaw))
+    d["y_m"] = list(np.array(d["y_m"]) - 0.06 * np.cos(yaw))
+    d["yaw_deg"] = list(np.array(d["yaw_deg"]) + 1.0)
+    Dataset(ds).write(FRAMES, table.from_pydict(d, schema=table.schema))
+    args = ["project", ds, "-q", "--overwrite", "-j", "1", "--refine-range", "0.12", "2"]
+    assert invoke(*args[:-3]).exit_code == 0
+    offset = score(ds, rec.truth).mean_iou
+    shutil.rmtree(ds / "masks")
+    result = invoke(*args, "--refine")
+    assert result.exit_code == 0, result.output
+    frames = Dataset(ds).read(FRAMES).to_pandas()
+    assert set(frames.refine_status) <= {"refined", "weak_evidence", "at_limit"}
+    assert (frames.refine_status == "refined").sum() >= 8
+    moved = frames.refined_lateral_offset_m - frames.lateral_offset_m
+    assert moved.mean() == pytest.approx(0.06, abs=0.03)
+    turned = frames.refined_heading_error_deg - frames.heading_error_deg
+    assert turned.mean() < 0  # the image turns it back
+    refined = score(ds, rec.truth).mean_iou
+    assert refined > offset + 0.03
+    assert Dataset(ds).manifest()["stages"]["project"]["params"]["refine"]["cue"] == "learned"
+
+
+def test_refined_poses_move_the_base_by_the_refinement():
+    import pyarrow as pa
+
+    from autolabel.stages.refine_poses import refined_poses
+
+    table = pa.table(
+        {
+            "lateral_offset_m": [0.1, 0.2, None],
+            "refined_lateral_offset_m": [0.15, 0.2, None],
+            "heading_error_deg": [1.0, -2.0, None],
+            "refined_heading_error_deg": [0.0, -1.0, None],
+        }
+    )
+    yaw = np.radians([90.0, 0.0, 30.0])
+    x, y, out_yaw = refined_poses(table, np.zeros(3), np.zeros(3), yaw)
+    np.testing.assert_allclose(x, [-0.05, 0.0, 0.0], atol=1e-12)  # left of a north-facing base
+    np.testing.assert_allclose(y, [0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(np.degrees(out_yaw), [89.0, 1.0, 30.0])
