@@ -19,6 +19,7 @@ from autolabel.cli.options import (
     jobs_option,
     output_option,
     overwrite_option,
+    png_level_option,
     quiet_option,
     row_options,
 )
@@ -109,6 +110,7 @@ def _flag(name: str) -> str:
     help="Dataset --refine: smooth the refined poses over this many seconds of the drive.",
 )
 @jobs_option
+@png_level_option
 @executor_options
 @click.option(
     "--camera",

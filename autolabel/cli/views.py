@@ -16,6 +16,7 @@ from autolabel.cli.options import (
     geometry_option,
     jobs_option,
     overwrite_option,
+    png_level_option,
     quiet_option,
 )
 from autolabel.stages.project import GEOMETRIES
@@ -123,6 +124,7 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
 @click.option("--exact", is_flag=True, help="Exact ray_to_pixel for every view pixel (slower).")
 @overwrite_option("Redo every view, even with other parameters.")
 @jobs_option
+@png_level_option
 @executor_options
 @quiet_option
 def views(

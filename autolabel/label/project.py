@@ -20,13 +20,16 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel, LinearIntrinsics, pixel_grid
 from autolabel.errors import ProjectError
 from autolabel.field.ground import IGNORE, LANE, GroundLabeller, Labels, StraightRows, label_rows
+from autolabel.field.maplabel import RasterLabeller
 from autolabel.transform import Rigid, rot_z
 
 F32 = NDArray[np.float32]
@@ -120,6 +123,32 @@ class Projector:
         down = rays[: self._band_end[0]]
         self._foot = [(down[:, i] / -down[:, 2]).astype(np.float32) for i in (0, 1)]
         self._alloc(len(self._index))
+
+    STATE = ("index", "band_end", "rx", "ry", "rz", "fx", "fy")
+    """Names of the arrays `state` returns (a fisheye projector's prepared rays)."""
+
+    def state(self) -> dict[str, NDArray[Any]] | None:
+        """Return the prepared arrays (to cache and share), None for an ideal pinhole's."""
+        if self._plane is not None:
+            return None
+        arrays: list[NDArray[Any]] = [self._index, np.asarray(self._band_end)]
+        arrays += [*self._rays, *self._foot]
+        return dict(zip(self.STATE, arrays, strict=True))
+
+    @classmethod
+    def from_state(
+        cls, width: int, height: int, R_ref_camera: F64, state: dict[str, NDArray[Any]]
+    ) -> Projector:
+        """Return the projector whose `state` this is (arrays may be read-only memory maps)."""
+        self = cls.__new__(cls)
+        self.R_ref_camera = np.asarray(R_ref_camera, dtype=np.float64)
+        self._plane = None
+        self.width, self.height = int(width), int(height)
+        self._index, self._band_end = state["index"], np.asarray(state["band_end"])
+        self._rays = [state["rx"], state["ry"], state["rz"]]
+        self._foot = [state["fx"], state["fy"]]
+        self._alloc(len(self._index))
+        return self
 
     def _alloc(self, n: int) -> None:
         """Allocate the work buffers for `n` rays: four float32 and five bool."""
@@ -248,6 +277,8 @@ class Projector:
             dx += np.float32(ox)
             dy += np.float32(oy)
             return label_rows(labeller, dx, dy, self._f[3][: len(dx)], self._b)
+        if isinstance(labeller, RasterLabeller) and not far:
+            return labeller.label_offsets((ox, oy), dx, dy)
         xy = np.empty((len(dx), 2))
         np.add(dx, np.float64(ox), out=xy[:, 0])  # a float64 scalar: the sum is float64
         np.add(dy, np.float64(oy), out=xy[:, 1])
@@ -311,7 +342,7 @@ def label_fractions(mask: Mask) -> tuple[float, float, float]:
     Raises:
         ProjectError: when the mask holds an id that is neither a class nor `IGNORE`.
     """
-    counts = np.bincount(mask.reshape(-1), minlength=IGNORE + 1)
+    counts = _histogram(mask)
     stray = np.flatnonzero(counts[LANE + 1 : IGNORE]) + LANE + 1
     if stray.size:
         raise ProjectError(f"mask holds label id {int(stray[0])}: ids are 0, 1, 2 and {IGNORE}")
@@ -319,3 +350,17 @@ def label_fractions(mask: Mask) -> tuple[float, float, float]:
     if labelled == 0:
         return (math.nan, math.nan, math.nan)
     return tuple(float(c) / labelled for c in counts[: LANE + 1])  # type: ignore[return-value]
+
+
+def _histogram(mask: Mask) -> NDArray[np.int64]:
+    """Return the count of each byte value (256,) of a uint8 mask.
+
+    OpenCV's histogram reads the bytes as they are; bincount would first widen the whole mask
+    to 64-bit integers (about 6x slower for a 1920x1200 mask). Its float32 counts are exact
+    below 2**24 pixels.
+    """
+    flat = np.ascontiguousarray(mask).reshape(1, -1)
+    if mask.dtype != np.uint8 or flat.size >= 1 << 24:
+        return np.bincount(flat.reshape(-1), minlength=256).astype(np.int64)
+    hist = cv2.calcHist([flat], [0], None, [256], [0, 256]).reshape(-1)
+    return hist.astype(np.int64)

@@ -102,8 +102,8 @@ def level_points(rays: F64, T_level_camera: Rigid) -> F64:
 
 def fast_labeller(labeller: GroundLabeller) -> GroundLabeller:
     """Return a labeller for scoring: a raster's edge cells count as background, no polygons."""
-    if isinstance(labeller, RasterLabeller) and labeller.exact is not None:
-        return RasterLabeller(labeller.grid, labeller.y0, labeller.resolution, labeller.yaw)
+    if isinstance(labeller, RasterLabeller) and labeller.index is not None:
+        return labeller.grid_only()
     return labeller
 
 
@@ -148,7 +148,7 @@ def core_labeller(labeller: GroundLabeller, margin: float) -> GroundLabeller:
         for k in (CROP, LANE):
             core = cv2.erode((labeller.grid == k).astype(np.uint8), kernel, borderValue=0)
             grid[core > 0] = k
-        return RasterLabeller(grid, labeller.y0, labeller.resolution, labeller.yaw)
+        return labeller.grid_only(grid)
     return labeller
 
 

@@ -44,6 +44,7 @@ from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.refine.search import SearchBox
 from autolabel.stages.refine_poses import refine_counts, refine_drive, refine_one_image
+from autolabel.stages.resume import completed_counts, field_inputs, mask_outputs
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
@@ -54,6 +55,7 @@ from autolabel.stages.runtime import (
     row_pose_columns,
     run_tasks,
 )
+from autolabel.stages.tables import cached_projector
 from autolabel.transform import Rigid, camera_mount
 
 STAGE = "project"
@@ -105,12 +107,15 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init(
-    camera: CameraModel, T_base_camera: Rigid, fmap: FieldMap, params: dict[str, Any]
+    root: Path,
+    camera: CameraModel,
+    T_base_camera: Rigid,
+    fmap: FieldMap,
+    params: dict[str, Any],
 ) -> None:
     cv2.setNumThreads(1)
-    _WORKER.update(
-        projector=Projector(camera, T_base_camera), mount=T_base_camera, field=fmap, params=params
-    )
+    projector = cached_projector(root, camera, T_base_camera.rotation)
+    _WORKER.update(projector=projector, mount=T_base_camera, field=fmap, params=params)
 
 
 def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
@@ -199,6 +204,13 @@ def project_dataset(
     if ignore_band is not None:
         params["ignore_band"] = ignore_band.to_dict()
     params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
+    inputs = field_inputs(manifest, field, str(ds.manifest_path))
+    finished = completed_counts(ds, STAGE, params, redo, inputs, lambda: mask_outputs(ds, overlay))
+    if finished is not None:
+        step(int(finished["frames"]))
+        reused = int(finished["projected"]) + int(finished["reused"])
+        n, skipped = int(finished["frames"]), int(finished["skipped_no_pose"])
+        return ProjectResult(n, 0, reused, skipped)
     fmap = dataset_field(manifest, field, str(ds.manifest_path))
     table = ds.read(FRAMES)
     poses = FramePoses.of(table)
@@ -226,7 +238,10 @@ def project_dataset(
         tasks.append(Task(int(i), pose, ds.path(images[i]), ds.path(rel), over, reuse))
     step(int((~posed).sum()))
     fractions = np.full((table.num_rows, 3), np.nan)
-    for index, fr in run_tasks(tasks, _run, _init, (camera, mount, fmap, params), jobs, ds.root):
+    if jobs > 1 and sum(not t.reuse for t in tasks) > 1:
+        cached_projector(ds.root, camera, mount.rotation)  # built once, here, for every worker
+    initargs = (ds.root, camera, mount, fmap, params)
+    for index, fr in run_tasks(tasks, _run, _init, initargs, jobs, ds.root):
         fractions[index] = fr
         step(1)
     columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0] | refined
@@ -241,7 +256,8 @@ def project_dataset(
         skipped_no_pose=int((~posed).sum()),
         **refine_counts(refined),
     )
-    ds.set_stage(STAGE, {"params": params, "complete": True, "counts": asdict(result)})
+    entry = {"params": params, "complete": True, "counts": asdict(result), "inputs": inputs}
+    ds.set_stage(STAGE, entry)
     return result
 
 

@@ -22,6 +22,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import pyarrow as pa
 
+from autolabel import png
 from autolabel.camera.base import CameraModel
 from autolabel.camera.formats import load_camera
 from autolabel.dataset import (
@@ -134,7 +135,9 @@ def run_tasks(
     ctx = multiprocessing.get_context("spawn")
     chunksize = max(1, min(16, len(tasks) // (4 * jobs)))
     before = set(multiprocessing.active_children())
-    pool = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=init, initargs=initargs)
+    # Workers start from scratch (spawn): hand them this process's PNG level too.
+    start = (png.current_level(), init, initargs)
+    pool = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_start_worker, initargs=start)
     try:
         # map() submits every task, and so starts every worker, at once. Workers started with
         # SIGINT blocked leave Ctrl-C to this process, which stops them all below.
@@ -154,6 +157,11 @@ def run_tasks(
             process.join(timeout=10)
         raise
     pool.shutdown()
+
+
+def _start_worker(level: int, init: Callable[..., None], initargs: tuple[Any, ...]) -> None:
+    png.set_level(level)
+    init(*initargs)
 
 
 @contextlib.contextmanager
