@@ -30,7 +30,7 @@ from autolabel.field.geometry import (
     local_line,
 )
 from autolabel.field.ground import CROP, LANE, Ground, GroundLabeller, StraightRows, planar_pose
-from autolabel.field.maplabel import PolygonLabeller, RasterLabeller
+from autolabel.field.maplabel import LookAhead, PolygonLabeller, RasterLabeller
 from autolabel.field.rowpose import Polylines, RowPose
 from autolabel.field.survey import Centreline, check_centreline, read_centrelines
 from autolabel.geo import LocalFrame
@@ -252,14 +252,11 @@ class FieldMap:
             polygons = self._nearby(int(pose.row[0]), float(pose.lateral_offset[0]))
             origin = (float(x), float(y))
             labeller: GroundLabeller
+            ahead = LookAhead(origin, yaw, float(extent))
             if resolution is None:
-                labeller = PolygonLabeller.clipped(
-                    polygons, origin=origin, yaw=yaw, extent=float(extent)
-                )
+                labeller = PolygonLabeller.clipped(polygons, ahead)
             else:
-                labeller = RasterLabeller.clipped(
-                    polygons, origin=origin, yaw=yaw, extent=float(extent), resolution=resolution
-                )
+                labeller = RasterLabeller.clipped(polygons, ahead, resolution)
             return Ground(planar_pose(0.0, 0.0, yaw), labeller)
         raise FieldMapError(f"unknown ground geometry {geometry!r}: give 'local' or 'map'")
 

@@ -30,9 +30,9 @@ from shapely.geometry.base import BaseGeometry
 from autolabel.field.crossing import Index, SegmentIndex, polygon_segments
 from autolabel.field.edgesides import EdgeSides
 from autolabel.field.ground import Labels
-from autolabel.field.polylabel import PolygonLabeller, clip_ahead
+from autolabel.field.polylabel import LookAhead, PolygonLabeller
 
-__all__ = ["EDGE", "PolygonLabeller", "RasterLabeller", "clip_ahead"]
+__all__ = ["EDGE", "LookAhead", "PolygonLabeller", "RasterLabeller"]
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -79,18 +79,14 @@ class RasterLabeller:
     def clipped(
         cls,
         polygons: Sequence[tuple[int, BaseGeometry]],
-        *,
-        origin: tuple[float, float],
-        yaw: float,
-        extent: float,
+        ahead: LookAhead,
         resolution: float = 0.01,
-        half_width: float = 20.0,
     ) -> RasterLabeller:
-        """Rasterise local-frame (label, polygon)s for a base at `origin` with `yaw` (rad).
+        """Rasterise local-frame (label, polygon)s clipped to a base's look-ahead.
 
-        Later polygons are drawn over earlier ones; only base-frame x in [0, extent] and
-        |y| <= half_width are kept.
+        Later polygons are drawn over earlier ones; the grid covers the look-ahead box.
         """
+        origin, yaw, extent = ahead.origin, ahead.yaw, ahead.extent
         if not resolution > 0:
             raise ValueError(f"resolution must be > 0 m, got {resolution}")
         c, s = math.cos(yaw), math.sin(yaw)
@@ -99,7 +95,7 @@ class RasterLabeller:
             dx, dy = xy[:, 0] - origin[0], xy[:, 1] - origin[1]
             return np.stack([c * dx + s * dy, c * dy - s * dx], axis=1)
 
-        clipped = clip_ahead(polygons, origin, yaw, extent, half_width)
+        clipped = ahead.clip(polygons)
         at = (float(origin[0]), float(origin[1]))
         parts = [(label, shapely.transform(g, to_base)) for label, g in clipped]
         x0 = -_PAD * resolution

@@ -1,7 +1,7 @@
 """The map's polygons clipped to one frame's look-ahead, and labelled exactly by shapely.
 
-`clip_ahead` keeps the parts of local-frame polygons inside a base's look-ahead box (base-frame
-x in [0, extent], |y| <= half_width); `PolygonLabeller` labels ground points by shapely's
+`LookAhead.clip` keeps the parts of local-frame polygons inside a base's look-ahead box
+(base-frame x in [0, extent], |y| <= half_width); `PolygonLabeller` labels ground points by shapely's
 `contains_xy` on them, exact but slower than `autolabel.field.maplabel.RasterLabeller`.
 """
 
@@ -21,39 +21,41 @@ from autolabel.field.ground import Labels
 F64 = NDArray[np.float64]
 
 
-def clip_ahead(
-    polygons: Sequence[tuple[int, BaseGeometry]],
-    origin: tuple[float, float],
-    yaw: float,
-    extent: float,
-    half_width: float,
-) -> list[tuple[int, BaseGeometry]]:
-    """Return the parts of local-frame (label, polygon)s inside a base's look-ahead box.
+@dataclass(frozen=True)
+class LookAhead:
+    """A base's look-ahead box: base-frame x in [0, extent], |y| <= half_width (m).
 
-    The box is base-frame x in [0, extent], |y| <= half_width, for a base at local `origin`
-    with `yaw` (rad). The parts stay in the local frame.
+    The base stands at local `origin` with heading `yaw` (rad). Both curved-map labellers
+    clip the field's polygons to it, so they take it as one argument.
     """
-    c, s = math.cos(yaw), math.sin(yaw)
-    corners = np.array(
-        [[0.0, -half_width], [extent, -half_width], [extent, half_width], [0.0, half_width]]
-    )
-    box = shapely.Polygon(
-        np.stack(
-            [
-                origin[0] + c * corners[:, 0] - s * corners[:, 1],
-                origin[1] + s * corners[:, 0] + c * corners[:, 1],
-            ],
-            1,
+
+    origin: tuple[float, float]
+    yaw: float
+    extent: float
+    half_width: float = 20.0
+
+    def clip(self, polygons: Sequence[tuple[int, BaseGeometry]]) -> list[tuple[int, BaseGeometry]]:
+        """Return the parts of local-frame (label, polygon)s inside the box, in the local frame."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        e, h = self.extent, self.half_width
+        corners = np.array([[0.0, -h], [e, -h], [e, h], [0.0, h]])
+        box = shapely.Polygon(
+            np.stack(
+                [
+                    self.origin[0] + c * corners[:, 0] - s * corners[:, 1],
+                    self.origin[1] + s * corners[:, 0] + c * corners[:, 1],
+                ],
+                1,
+            )
         )
-    )
-    out = []
-    for label, geom in polygons:
-        if not shapely.intersects(geom, box):
-            continue
-        part = shapely.intersection(geom, box)
-        if not part.is_empty and part.area > 0:
-            out.append((label, part))
-    return out
+        out = []
+        for label, geom in polygons:
+            if not shapely.intersects(geom, box):
+                continue
+            part = shapely.intersection(geom, box)
+            if not part.is_empty and part.area > 0:
+                out.append((label, part))
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,16 +69,10 @@ class PolygonLabeller:
 
     @classmethod
     def clipped(
-        cls,
-        polygons: Sequence[tuple[int, BaseGeometry]],
-        *,
-        origin: tuple[float, float],
-        yaw: float,
-        extent: float,
-        half_width: float = 20.0,
+        cls, polygons: Sequence[tuple[int, BaseGeometry]], ahead: LookAhead
     ) -> PolygonLabeller:
-        """Clip local-frame (label, polygon)s like `RasterLabeller.clipped`, and prepare them."""
-        return cls.prepared(clip_ahead(polygons, origin, yaw, extent, half_width), origin)
+        """Clip local-frame (label, polygon)s to a base's look-ahead, and prepare them."""
+        return cls.prepared(ahead.clip(polygons), ahead.origin)
 
     @classmethod
     def prepared(

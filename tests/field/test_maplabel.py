@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from autolabel.field.crossing import SegmentIndex, polygon_segments
 from autolabel.field.fieldmap import FieldMap
-from autolabel.field.maplabel import PolygonLabeller, RasterLabeller
+from autolabel.field.maplabel import LookAhead, PolygonLabeller, RasterLabeller
 
 RADIUS, CENTRE = 15.0, np.array([5.0, 40.0])
 ARC = FieldMap.build(
@@ -90,8 +90,9 @@ def test_raster_labeller_with_many_polygons_and_holes():
     parts = [(2, ring), *[(1 + i % 2, sq) for i, sq in enumerate(squares)]]
     origin = (100.0, 50.0)
     moved = [(label, shapely.transform(g, lambda xy: xy + origin)) for label, g in parts]
-    raster = RasterLabeller.clipped(moved, origin=origin, yaw=0.2, extent=6.0, resolution=0.02)
-    exact = PolygonLabeller.clipped(moved, origin=origin, yaw=0.2, extent=6.0)
+    ahead = LookAhead(origin, 0.2, 6.0)
+    raster = RasterLabeller.clipped(moved, ahead, resolution=0.02)
+    exact = PolygonLabeller.clipped(moved, ahead)
     world = edge_points([g for _, g in exact.parts], np.random.default_rng(5))
     got = raster.label(world - origin)
     np.testing.assert_array_equal(got, shapely_labels(exact.parts, world))
