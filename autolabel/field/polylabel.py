@@ -1,8 +1,9 @@
 """The map's polygons clipped to one frame's look-ahead, and labelled exactly by shapely.
 
 `LookAhead.clip` keeps the parts of local-frame polygons inside a base's look-ahead box
-(base-frame x in [0, extent], |y| <= half_width); `PolygonLabeller` labels ground points by shapely's
-`contains_xy` on them, exact but slower than `autolabel.field.maplabel.RasterLabeller`.
+(base-frame x in [0, extent], |y| <= half_width); `PolygonLabeller` labels ground points
+by shapely's `contains_xy` on them, exact but slower than
+`autolabel.field.maplabel.RasterLabeller`.
 """
 
 from __future__ import annotations

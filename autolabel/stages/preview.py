@@ -28,8 +28,15 @@ FIX_STATUS = {-1: "no fix", 0: "GNSS fix", 1: "SBAS fix", 2: "RTK fix"}
 
 
 def put_text(image: Image, text: str, org: tuple[int, int], scale: float = 0.45) -> None:
-    """Draw legible text: white over a dark shadow (an outline would widen the glyphs)."""
+    """Draw legible text: white over a dark shadow (an outline would widen the glyphs).
+
+    Text wider than the image from `org` on is drawn smaller, down to half size, to fit.
+    """
     x, y = org
+    room = image.shape[1] - x - 4
+    width = cv2.getTextSize(text, _FONT, scale, 1)[0][0]
+    if width > room > 0:
+        scale = max(scale / 2, scale * room / width)
     for dx, dy in ((1, 1), (-1, 1), (1, -1), (-1, -1)):
         cv2.putText(image, text, (x + dx, y + dy), _FONT, scale, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(image, text, org, _FONT, scale, (255, 255, 255), 1, cv2.LINE_AA)
