@@ -109,14 +109,15 @@ def _init(
     params: dict[str, Any],
 ) -> None:
     cv2.setNumThreads(1)
-    table = cached_stereo_table(root, camera)
+    exact = bool(params.get("exact"))
     cutter = ViewCutter(
         camera,
         T_base_camera,
         sampling.width,
         sampling.height,
         math.radians(sampling.fov_deg),
-        table=table,
+        exact=exact,  # --exact: ray_to_pixel for every view pixel, no table
+        table=None if exact else cached_stereo_table(root, camera),
     )
     _WORKER["state"] = _State(cutter, fmap, params, sampling, T_base_camera)
 
@@ -284,7 +285,7 @@ def views_dataset(
     if redo:  # views of other parameters (perhaps more per frame) must not linger beside these
         shutil.rmtree(ds.path("views"), ignore_errors=True)
     remove_temporaries(ds.path("views"))
-    if jobs > 1 and sum(not t.reuse for t in tasks) > 1:
+    if not exact and jobs > 1 and sum(not t.reuse for t in tasks) > 1:
         cached_stereo_table(ds.root, camera)  # built once, here, for every worker
     initargs = (ds.root, camera, mount, sampling, fmap, params)
     rows: list[dict[str, Any]] = []

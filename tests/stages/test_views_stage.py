@@ -181,3 +181,19 @@ def test_preset_yaws_are_replaced_by_given_ones():
     s = preset("ranges-60", yaw_deg=(0.0,))
     assert s.yaw_ranges == ()
     assert s.pitch_deg == (10.0,)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_exact_views_use_ray_to_pixel_for_every_pixel(dataset, jobs):
+    from autolabel.label.views import View, ViewCutter
+    from autolabel.stages.runtime import dataset_camera
+
+    s = Sampling(fov_deg=100, yaw_deg=(20.0,), **SMALL)
+    views_dataset(dataset, s, exact=True, jobs=jobs)
+    assert not (dataset / "cache").exists() or not list((dataset / "cache").rglob("*stereo*"))
+    camera, mount, _ = dataset_camera(ds := Dataset(dataset))
+    cutter = ViewCutter(camera, mount, 48, 36, math.radians(100), exact=True)
+    maps, _ = cutter.map(View(math.radians(20.0)))
+    row = ds.read(VIEWS).to_pylist()[0]
+    frame = read_png(dataset / ds.read(FRAMES).to_pylist()[0]["image_path"])
+    np.testing.assert_array_equal(read_png(dataset / row["image_path"]), cutter.image(frame, maps))
