@@ -121,7 +121,7 @@ def make_fieldmap(
         params = {
             "field": ds.store_path(output),
             "survey": str(survey or from_track),
-            "survey_sha256": sha256_of(survey) if survey is not None else None,
+            "survey_sha256": inputs["survey"],  # hashed once, by _inputs
             "window_m": window,
             **fmap.geometry(),
         }
@@ -134,8 +134,6 @@ def make_fieldmap(
             counts = add_row_pose(ds.root, fmap, window)
         outputs = [ds.store_path(p) for p in (output, plot) if p is not None]
         inside = [p for p in outputs if not Path(p).is_absolute()]  # only what is the dataset's
-        entry = {"params": params, "complete": True, "counts": counts, "outputs": inside}
-        ds.set_stage(STAGE, entry)
     step(1)
     if plot is not None:
         flags = [fmap.row_pose(t[:, 0], t[:, 1], np.nan, window=window).on_row for t in tracks]
@@ -150,7 +148,9 @@ def make_fieldmap(
         rows_each_side=fmap.rows_each_side,
         **counts,
     )
-    if ds is not None:  # what a later run with the same inputs returns at once
+    if ds is not None:  # complete once the plot is written too; `result` is what a later run
+        # with the same inputs returns at once
+        entry = {"params": params, "complete": True, "counts": counts, "outputs": inside}
         ds.set_stage(STAGE, {**entry, "inputs": inputs, "result": asdict(result)})
     return result
 

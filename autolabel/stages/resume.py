@@ -8,7 +8,6 @@ field map or a camera table, starting a worker or decoding a file.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -51,13 +50,14 @@ def completed_counts(
 
 
 def field_inputs(manifest: dict[str, Any], field: str | Path, where: str) -> dict[str, Any]:
-    """Return what `dataset_field` builds its map from, without building it.
+    """Return what `dataset_field` builds its map from beyond the file, without building it.
 
-    That is the field file's sha256 and, for a raw survey, the geometry from the dataset's copy
-    of the rig (checked as `dataset_field` checks it). A stage records it when it completes, so
-    a later run can tell that its map is unchanged.
+    For a raw survey, the geometry from the dataset's copy of the rig (checked as
+    `dataset_field` checks it). The file itself is in the stage's parameters already, by its
+    SHA-256 (`runtime.input_hashes`). A stage records this when it completes, so a later run
+    can tell that its map is unchanged.
     """
-    out: dict[str, Any] = {"sha256": hashlib.sha256(Path(field).read_bytes()).hexdigest()}
+    out: dict[str, Any] = {}
     if not is_field_geojson(Path(field)):
         rig = manifest.get("rig")
         defaults = parse_field(rig, f"{where} (its copy of the rig)") if rig else None
