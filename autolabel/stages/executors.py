@@ -13,6 +13,10 @@ The executor is chosen around a stage (or the whole pipeline) with `use_executor
   its table rows, which this process merges, so a rerun after a lost worker finishes only the
   missing work. The dataset folder must be on a filesystem every worker sees: that is checked
   before any work is sent, naming the worker that cannot see it.
+
+A task that fails on a worker (process or Dask) is reported as one line naming its frame (or
+recording) and the error, not as the worker's traceback (`Guarded`); a worker that dies (killed,
+out of memory) stops the stage with one line saying to run it again, which resumes.
 """
 
 from __future__ import annotations
@@ -27,7 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from autolabel.errors import ExecutorError
+from autolabel.atomic import remove_temporaries
+from autolabel.errors import AutolabelError, ExecutorError
 
 EXECUTORS = ("serial", "process", "dask")
 CONNECT_TIMEOUT_S = 20.0
@@ -64,6 +69,12 @@ def use_executor(kind: str = "process", scheduler: str | None = None) -> Iterato
         yield _CURRENT.get()
     finally:
         _CURRENT.reset(token)
+
+
+def spreads(jobs: int, tasks: int) -> bool:
+    """Return whether `tasks` tasks go to workers on the current executor (else run here)."""
+    kind = current().kind
+    return tasks > 1 and (kind == "dask" or (kind == "process" and jobs > 1))
 
 
 def run_on_dask(
@@ -105,9 +116,20 @@ def run_on_dask(
         workers = max(1, len(client.scheduler_info().get("workers", {})) or jobs)
         size = max(1, min(16, len(tasks) // (4 * workers)))
         batches = [list(tasks[i : i + size]) for i in range(0, len(tasks), size)]
-        futures = client.map(_run_batch, batches, start=start, work=work, pure=False)
-        for future in futures:
-            yield from future.result()
+        guarded = Guarded(work)
+        futures = client.map(_run_batch, batches, start=start, work=guarded, pure=False)
+        for future, batch in zip(futures, batches, strict=True):
+            try:
+                results = future.result()
+            except dask_api.KilledWorker as err:
+                raise ExecutorError(
+                    f"{task_name(batch[0])}: the Dask workers running it died "
+                    f"({getattr(err.last_worker, 'address', 'unknown')} last); "
+                    "finished work is kept: run the command again to resume"
+                ) from None
+            yield from results
+        if shared is not None:
+            sweep(shared)  # what the writes of a killed worker left (its task was redone)
     finally:
         for future in futures:
             future.cancel()
@@ -142,3 +164,65 @@ def _run_batch(
         init(*initargs)
         _READY.add(token)
     return [work(task) for task in batch]
+
+
+def task_name(task: Any) -> str:
+    """Return how a task is named in an error: its frame, or its recording."""
+    image = getattr(task, "image", None)
+    if image is not None:
+        image = Path(image)
+        return f"frame {image.parent.name}/{image.stem}"
+    recording = getattr(task, "recording", None)
+    if recording is not None:
+        return f"recording {getattr(recording, 'name', recording)}"
+    return f"task {task!r:.60}"
+
+
+def one_line(err: BaseException) -> str:
+    """Return an exception as one line: its message (and its type, when not a user error)."""
+    lines = str(err).strip().splitlines()
+    text = lines[0] if lines else ""
+    if isinstance(err, AutolabelError):
+        return text
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+@dataclass(frozen=True)
+class Guarded:
+    """A task function whose failure on a worker is one line naming the task.
+
+    User errors keep their class (the message gains the frame); OS errors stay OS errors (they
+    name their file); anything else becomes an `ExecutorError` with the error's type and first
+    line, so the driver shows no remote traceback.
+    """
+
+    work: Callable[[Any], Any]
+
+    def __call__(self, task: Any) -> Any:
+        """Return `work(task)`; raise its failure as one line naming the task."""
+        try:
+            return self.work(task)
+        except (OSError, KeyboardInterrupt):
+            raise
+        except Exception as err:
+            message = f"{task_name(task)}: {one_line(err)}"
+            if isinstance(err, AutolabelError):
+                try:
+                    failed = type(err)(message)
+                except TypeError:  # a subclass with another signature
+                    failed = ExecutorError(message)
+            else:
+                failed = ExecutorError(message)
+            raise failed from None
+
+
+def sweep(root: Path) -> None:
+    """Remove the temporaries of writes cut short in the dataset's folders (not its tables).
+
+    Called when every task has finished, so no worker writes any more; the tables' and the
+    manifest's temporaries at the top level belong to this process and are left alone.
+    """
+    if root.is_dir():
+        for folder in root.iterdir():
+            if folder.is_dir():
+                remove_temporaries(folder)

@@ -16,6 +16,7 @@ import signal
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -33,7 +34,7 @@ from autolabel.dataset import (
     replace_columns,
     sha256_of,
 )
-from autolabel.errors import AutolabelError, ProjectError
+from autolabel.errors import AutolabelError, ExecutorError, ProjectError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.geometry import Geometry
 from autolabel.field.ground import Ground
@@ -41,8 +42,8 @@ from autolabel.field.io import is_field_geojson, load_field
 from autolabel.field.rowpose import RowPose
 from autolabel.geo import LocalFrame
 from autolabel.rig import parse_field
+from autolabel.stages.executors import Guarded, run_on_dask
 from autolabel.stages.executors import current as current_executor
-from autolabel.stages.executors import run_on_dask
 from autolabel.transform import Rigid, camera_mount
 
 
@@ -142,21 +143,32 @@ def run_tasks(
         # map() submits every task, and so starts every worker, at once. Workers started with
         # SIGINT blocked leave Ctrl-C to this process, which stops them all below.
         with _sigint_deferred():
-            results = pool.map(work, tasks, chunksize=chunksize)
+            results = pool.map(Guarded(work), tasks, chunksize=chunksize)
         yield from results
+    except BrokenProcessPool:
+        _stop(pool, before)
+        raise ExecutorError(
+            "a worker process died (killed, or out of memory); finished work is kept: "
+            "run the command again to resume"
+        ) from None
     except BaseException:
         # Ctrl-C, an error or an abandoned generator: drop the queued work and stop every
         # worker this pool started (registered with the pool or not yet), so none outlives
         # this process. Files they finished are complete (written atomically); the stage
         # resumes from those and sweeps away the temporary file of a write cut short.
-        processes = set(multiprocessing.active_children()) - before
-        pool.shutdown(wait=False, cancel_futures=True)
-        for process in processes:
-            process.terminate()
-        for process in processes:
-            process.join(timeout=10)
+        _stop(pool, before)
         raise
     pool.shutdown()
+
+
+def _stop(pool: ProcessPoolExecutor, before: set[Any]) -> None:
+    """Drop a pool's queued work and stop every worker it started."""
+    processes = set(multiprocessing.active_children()) - before
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(timeout=10)
 
 
 def _start_worker(level: int, init: Callable[..., None], initargs: tuple[Any, ...]) -> None:

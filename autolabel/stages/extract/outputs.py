@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,7 @@ __all__ = [
     "gnss_table",
     "info_topic_for",
     "input_files",
+    "plain_camera_info",
     "save_camera_info",
 ]
 
@@ -114,11 +116,17 @@ def frame_table(rows: Sequence[dict[str, Any]]) -> pa.Table:
 
 
 class FrameSink:
-    """Write frames.parquet rows to `path` in batches, so memory stays bounded."""
+    """Write frames.parquet rows to `path` in batches, so memory stays bounded.
+
+    Rows come one at a time (`add`, a drive read here) or as a drive's table (`add_table`, a
+    worker's); either way the file holds row groups of `batch` rows, so it is the same file.
+    """
 
     def __init__(self, path: Path, batch: int = 4096) -> None:
         self.path, self.batch = path, batch
         self.rows: list[dict[str, Any]] = []
+        self.tables: list[pa.Table] = []
+        self.queued = 0
         self.count = 0
         self._writer: pq.ParquetWriter | None = None
 
@@ -129,15 +137,34 @@ class FrameSink:
     def add(self, row: dict[str, Any]) -> None:
         """Queue one row; write a batch when enough are queued."""
         self.rows.append(row)
-        self.count += 1
-        if len(self.rows) >= self.batch:
-            self.flush()
+        self._queued(1)
 
-    def flush(self) -> None:
-        """Write the queued rows."""
-        if self.rows and self._writer is not None:
-            self._writer.write_table(frame_table(self.rows))
+    def add_table(self, table: pa.Table) -> None:
+        """Queue a table of rows (FRAME_SCHEMA); write whole batches when enough are queued."""
+        if self.rows:
+            self.tables.append(frame_table(self.rows))
             self.rows = []
+        self.tables.append(table)
+        self._queued(table.num_rows)
+
+    def _queued(self, n: int) -> None:
+        self.count += n
+        self.queued += n
+        if self.queued >= self.batch:
+            self.flush(whole=True)
+
+    def flush(self, whole: bool = False) -> None:
+        """Write the queued rows (only whole batches when `whole`)."""
+        if self._writer is None or not self.queued:
+            return
+        table = pa.concat_tables([*self.tables, frame_table(self.rows)])
+        self.rows = []
+        keep = table.num_rows % self.batch if whole else 0
+        for start in range(0, table.num_rows - keep, self.batch):
+            end = min(start + self.batch, table.num_rows - keep)
+            self._writer.write_table(table.slice(start, end - start))
+        self.tables = [table.slice(table.num_rows - keep)] if keep else []
+        self.queued = keep
 
     def __exit__(self, *exc: object) -> None:
         if self._writer is not None:
@@ -288,6 +315,17 @@ def info_topic_for(
 
 def _field(msg: Any, upper: str) -> Any:
     return getattr(msg, upper) if hasattr(msg, upper) else getattr(msg, upper.lower())
+
+
+def plain_camera_info(msg: Any) -> SimpleNamespace:
+    """Return the fields of a CameraInfo message `save_camera_info` reads, as plain values.
+
+    A worker returns these: the message's class exists only in the process that read it.
+    """
+    return SimpleNamespace(
+        width=int(msg.width), height=int(msg.height), distortion_model=str(msg.distortion_model),
+        **{k: [float(x) for x in _field(msg, k)] for k in ("D", "K", "R", "P")},
+    )  # fmt: skip
 
 
 def save_camera_info(ds: Dataset, info: tuple[str, Any], notes: list[str]) -> str | None:

@@ -8,14 +8,16 @@ so an interrupted run never looks complete; re-running with the same parameters 
 (frames already written are not decoded again), with other parameters it refuses unless
 `overwrite`. There is no randomness: the same inputs and parameters give the same dataset.
 
-Long because the stage's whole control flow (options, resume, one or many recordings, the
-manifest) reads top to bottom; per-frame work and outputs are in frames.py and outputs.py.
+Several drives run one task per drive on the current executor (`stages.executors`: process
+workers or Dask) when it has more than one worker; each task writes its drive's frame files
+and returns its rows, and this process merges the tables and the manifest in drive order, so
+the dataset is the one a serial run writes. One drive's work is in drive.py, per-frame work
+in frames.py, the tables in outputs.py.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -31,75 +33,29 @@ from autolabel.dataset import (
     describe_changes,
     remove_temporaries,
 )
-from autolabel.errors import BagError, DatasetError, ExtractError, SyncError
+from autolabel.errors import BagError, DatasetError
 from autolabel.geo import LocalFrame
 from autolabel.recording.drive import group_drives
-from autolabel.recording.frames import check_encoding
-from autolabel.recording.gnss import BASELINE_KINDS
 from autolabel.recording.msgdefs import types_from_dir
-from autolabel.recording.ranking import best_heading, rank_headings
-from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
-from autolabel.rig import Checks, GnssRig, Rig
-from autolabel.stages.extract.frames import Selection, write_frames
+from autolabel.recording.reader import RecordingReader, group_recordings
+from autolabel.rig import GnssRig, Rig
+from autolabel.stages.executors import spreads
+from autolabel.stages.extract import drive
+from autolabel.stages.extract.drive import DriveTask, one_recording
+from autolabel.stages.extract.options import NO_HEADING, ExtractOptions
 from autolabel.stages.extract.outputs import (
     FrameSink,
     camera_entry,
     gnss_columns,
     gnss_table,
-    info_topic_for,
     input_files,
     save_camera_info,
 )
-from autolabel.sync.checks import enforce
-from autolabel.sync.track import Track, camera_only_track, image_header_samples, read_track
-from autolabel.sync.trajectory import COG_MIN_SPEED
+from autolabel.stages.runtime import run_tasks
 
 __all__ = ["NO_HEADING", "STAGE", "ExtractOptions", "ExtractResult", "extract"]
 
 STAGE = "extract"
-NO_HEADING = "none"
-"""`heading_topic` value that forces the course-over-ground fallback."""
-
-
-@dataclass(frozen=True)
-class ExtractOptions:
-    """Parameters of the extract stage (SI units; seconds, metres)."""
-
-    image_topic: str | None = None
-    fix_topic: str | None = None
-    heading_topic: str | None = None
-    """A heading/attitude topic, or 'none' for course over ground."""
-    msg_dir: str | None = None
-    every_distance: float | None = None
-    every_time: float | None = None
-    stride: int = 1
-    start: float | None = None
-    """Seconds from the start of each recording."""
-    end: float | None = None
-    min_status: int = 0
-    max_std: float | None = None
-    clock: str = "auto"
-    max_gap: float = 0.3
-    max_heading_gap: float = 1.0
-    track_only: bool = False
-    field: str | None = None
-    crs: str | None = None
-    accept_heading_offset: bool = False
-    """Go on when the heading disagrees with the course over ground (see `sync.checks`)."""
-    accept_tilt: bool = False
-    """Go on when the median roll or pitch is implausibly large."""
-
-    def __post_init__(self) -> None:
-        if self.clock not in {"auto", "header", "receive"}:
-            raise ExtractError(f"clock must be auto, header or receive, got {self.clock!r}")
-        if self.stride < 1:
-            raise ExtractError(f"stride must be >= 1, got {self.stride}")
-        for name in ("every_distance", "every_time", "max_std", "max_gap", "max_heading_gap"):
-            v = getattr(self, name)
-            if v is not None and not (v > 0 and math.isfinite(v)):
-                raise ExtractError(f"{name.replace('_', '-')} must be > 0, got {v}")
-        if self.start is not None and self.end is not None and self.end <= self.start:
-            raise ExtractError(f"end ({self.end} s) must be after start ({self.start} s)")
 
 
 @dataclass
@@ -182,6 +138,7 @@ def extract(
     overwrite: bool = False,
     command_line: str | None = None,
     advance: Callable[[int], None] | None = None,
+    jobs: int = 1,
 ) -> ExtractResult:
     """Extract frames with synchronised poses from `recordings` into the dataset `out`.
 
@@ -195,6 +152,7 @@ def extract(
         overwrite: Replace a dataset extracted with other parameters.
         command_line: Recorded in the manifest.
         advance: Progress callback, called with the number of messages read.
+        jobs: Workers for several drives (process executor; Dask: its local cluster's size).
 
     Raises:
         BagError, SyncError, DatasetError, CameraError, FieldMapError: one line naming the
@@ -237,12 +195,27 @@ def extract(
     summaries: list[dict[str, Any]] = []
     camera_info: tuple[str, Any] | None = None
     dropped: Counter[str] = Counter()
+    spread = spreads(jobs, len(groups))
+    if spread and frame is None:
+        frame = drive.local_frame(groups, ds, rig, gnss_rig, options, make_frame, extra_types)
     # frames.parquet is streamed in batches to a temporary file, renamed when all went well
     with atomic_path(ds.path(FRAMES)) as frames_tmp:
         with FrameSink(frames_tmp) as sink:
-            for rec in groups:
+            if spread:
+                tasks = [DriveTask(rec) for rec in groups]
+                initargs = (str(root), rig, gnss_rig, options, frame, extra_types)
+                for part in run_tasks(tasks, drive.run, drive.init, initargs, jobs, root):
+                    sink.add_table(part.frames)
+                    gnss.append(part.gnss)
+                    summaries.append(part.summary)
+                    dropped.update(part.summary["frames_dropped"])
+                    result.notes.extend(part.notes)
+                    camera_info = camera_info or part.camera_info
+                    if advance:
+                        advance(part.messages)
+            for rec in [] if spread else groups:
                 with RecordingReader(rec, extra_types) as reader:
-                    summary, track, frame = _one_recording(
+                    summary, track, frame = one_recording(
                         reader, ds, rig, gnss_rig, options, frame, make_frame, sink.add, advance
                     )
                 gnss.append(gnss_columns(rec.name, track))
@@ -283,105 +256,3 @@ def extract(
     result.fixes, result.recordings = counts["fixes_used"], summaries
     result.local_frame = frame.to_dict() if frame is not None else {}
     return result
-
-
-def _one_recording(
-    reader: RecordingReader,
-    ds: Dataset,
-    rig: Rig | None,
-    gnss_rig: GnssRig,
-    options: ExtractOptions,
-    frame: LocalFrame | None,
-    make_frame: Callable[..., LocalFrame],
-    emit: Callable[[dict[str, Any]], None],
-    advance: Callable[[int], None] | None,
-) -> tuple[dict[str, Any], Track, LocalFrame | None]:
-    rec = reader.recording
-    topics = reader.topics
-    want = {
-        "image": options.image_topic or (rig.camera.image_topic if rig else None),
-        "fix": options.fix_topic or gnss_rig.fix_topic,
-        "heading": options.heading_topic or gnss_rig.heading_topic,
-    }
-    image = None if options.track_only else select_topic(rec, topics, "image", want["image"])
-    if image is None and not options.track_only:
-        listing = ", ".join(f"{t.name} ({t.msgtype})" for t in topics.values())
-        raise BagError(
-            f"{rec}: no image topic (sensor_msgs/Image or CompressedImage); topics: "
-            f"{listing or 'none'}; pass --track-only to extract the GNSS track alone"
-        )
-    fix = select_topic(rec, topics, "fix", want["fix"])
-    no_gnss = fix is None and not any(t.kind == "fix" for t in topics.values())
-    if fix is None and (image is None or not no_gnss):
-        hint = "" if no_gnss else "; give one with --fix-topic"
-        raise BagError(f"{rec}: no sensor_msgs/NavSatFix topic with messages{hint}")
-    heading = None
-    if no_gnss:
-        want["heading"] = NO_HEADING
-    elif want["heading"] is None:  # the best-ranked source, when it ranks first alone
-        heading = best_heading(rank_headings(reader))
-    if want["heading"] != NO_HEADING and heading is None:
-        heading = select_topic(rec, topics, "heading", want["heading"])
-    info = None if image is None else info_topic_for(rec, topics, image, rig)
-    samples = image_header_samples(reader, image) if image else None
-    if image:
-        first = reader.topic(image)
-        if first.msgtype == "sensor_msgs/msg/Image":
-            enc = next(
-                (m.msg.encoding for m in reader.messages([image]) if m.msg is not None), None
-            )
-            if enc is not None:
-                check_encoding(enc, f"{rec}: {image}")
-    limits = rig.checks if rig else Checks()
-    if fix is None:  # a camera and no GNSS at all: frames without poses
-        assert image is not None
-        assert samples is not None
-        track = camera_only_track(reader, info, image, samples, options.clock)
-        track.notes.append(
-            f"{rec.name}: no GNSS topic: frames are extracted without poses (no masks)"
-        )
-    else:
-        track, frame = read_track(
-            reader, fix, heading, info, gnss_rig, frame, make_frame,
-            clock=options.clock, image_header_samples=samples, image_topic=image,
-            min_status=options.min_status, max_std=options.max_std, max_gap=options.max_gap,
-            max_heading_gap=options.max_heading_gap, mount=rig.mount_for(heading) if rig else None,
-            limits=limits, advance=advance,
-        )  # fmt: skip
-        if heading is not None and track.headings is not None:
-            enforce(
-                track.checks, limits, where=str(rec), topic=heading,
-                baseline=track.headings.kind in BASELINE_KINDS,
-                heading_offset_deg=math.degrees(gnss_rig.heading_offset),
-                accept_heading_offset=options.accept_heading_offset,
-                accept_tilt=options.accept_tilt,
-            )  # fmt: skip
-    kept = 0
-    dropped: Counter[str] = Counter()
-    if image is not None:
-        if track.trajectory is None and fix is not None:
-            raise SyncError(
-                f"{rec}: no heading topic, and the robot never moved faster than "
-                f"{COG_MIN_SPEED} m/s, so there is no course over ground to place frames; "
-                "give --heading-topic"
-            )
-        selection = Selection(
-            options.start, options.end, options.stride, options.every_time,
-            options.every_distance, options.clock,
-        )  # fmt: skip
-        kept = write_frames(reader, ds, image, track, frame, selection, dropped, emit, advance)
-    summary = {
-        "name": rec.name,
-        "container": rec.container,
-        "paths": [str(p) for p in rec.paths],
-        "topics": {"image": image, "fix": fix, "heading": heading, "camera_info": info},
-        "clock": track.clock,
-        "clock_reason": track.clock_reason,
-        "heading_source": track.heading_source,
-        "frames": kept,
-        "frames_dropped": dict(sorted(dropped.items())),
-        "frames_without_pose": kept if fix is None else 0,
-        "gnss": track.counts,
-        "checks": track.checks,
-    }
-    return summary, track, frame
