@@ -11,16 +11,20 @@ from typing import Any
 
 import click
 
-from autolabel.cli.common import progress, say
+from autolabel.cli.common import default_jobs, progress, say
 from autolabel.cli.options import (
     FOLDER,
+    executor_options,
     field_option,
+    jobs_option,
     output_option,
     overwrite_option,
     png_level_option,
     quiet_option,
+    recordings_from_option,
     rig_option,
 )
+from autolabel.recording.containers import expand_recordings
 from autolabel.recording.info import describe_recordings
 from autolabel.recording.msgdefs import types_from_dir
 from autolabel.rig import load_rig
@@ -87,7 +91,8 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, as_json: bool, quie
 
 
 @click.command("extract")
-@_recordings
+@click.argument("recordings", nargs=-1, type=click.Path(path_type=Path))
+@recordings_from_option
 @output_option("Dataset folder to write (or resume).", folder=True, required=True)
 @rig_option("Rig TOML: topics, antenna lever arm, camera calibration and mount.")
 @click.option("--image-topic", default=None, help="Image topic (Image or CompressedImage).")
@@ -156,10 +161,13 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, as_json: bool, quie
 @field_option("Surveyed centrelines: the local frame's datum is their first point.")
 @click.option("--crs", default=None, help="Projected CRS for the local frame, e.g. EPSG:25832.")
 @overwrite_option("Replace a dataset made with other parameters.")
+@jobs_option
 @png_level_option
+@executor_options
 @quiet_option
 def extract_command(
     recordings: tuple[Path, ...],
+    recordings_from: Path | None,
     output: Path,
     rig: Path | None,
     image_topic: str | None,
@@ -182,12 +190,15 @@ def extract_command(
     field: Path | None,
     crs: str | None,
     overwrite: bool,
+    jobs: int | None,
     quiet: bool,
 ) -> None:
     """Extract camera frames with time-synchronised base poses from RECORDINGS.
 
-    Split files of one drive are read as one recording; separate drives stay separate.
-    Re-running on the same OUTPUT resumes; other parameters need --overwrite.
+    Split files of one drive are read as one recording; separate drives stay separate and
+    are extracted in parallel (one drive per worker: --jobs, --executor). RECORDINGS may be
+    quoted glob patterns ('drives/*.bag'). Re-running on the same OUTPUT resumes; other
+    parameters need --overwrite.
     """
     options = ExtractOptions(
         image_topic=image_topic,
@@ -214,8 +225,8 @@ def extract_command(
     command = shlex.join(["autolabel", *sys.argv[1:]])
     with progress(None, "extract", quiet, unit="msg") as advance:
         result = extract(
-            recordings, output, loaded, options, overwrite=overwrite, command_line=command,
-            advance=advance,
+            expand_recordings(recordings, recordings_from), output, loaded, options,
+            overwrite=overwrite, command_line=command, advance=advance, jobs=default_jobs(jobs),
         )  # fmt: skip
     for note in result.notes:
         say(quiet, f"note: {note}")

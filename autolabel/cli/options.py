@@ -55,6 +55,17 @@ def jobs_option(f: F) -> F:
     )(f)
 
 
+def recordings_from_option(f: F) -> F:
+    """Add `--recordings-from FILE`: a list of recordings, one path or glob a line."""
+    return click.option(
+        "--recordings-from",
+        type=FILE,
+        default=None,
+        help="File listing recordings, one path or glob pattern a line (# comments); "
+        "added after the RECORDINGS given.",
+    )(f)
+
+
 def png_level_option(f: F) -> F:
     """Add `--png-level N`: the compression of every PNG the command writes (0-9)."""
 

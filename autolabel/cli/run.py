@@ -22,9 +22,11 @@ from autolabel.cli.options import (
     overwrite_option,
     png_level_option,
     quiet_option,
+    recordings_from_option,
     video_option,
 )
-from autolabel.errors import PipelineError
+from autolabel.errors import BagError, PipelineError
+from autolabel.recording.containers import expand_recordings
 from autolabel.rig import load_rig
 from autolabel.stages.extract import ExtractResult
 from autolabel.stages.fieldmap import FieldMapResult
@@ -90,7 +92,8 @@ def outputs_lines(result: PipelineResult) -> list[str]:
 
 @click.command("run")
 @click.argument("rig", type=FILE)
-@click.argument("recordings", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.argument("recordings", nargs=-1, type=click.Path(path_type=Path))
+@recordings_from_option
 @output_option("Dataset folder to create or resume.", folder=True, required=True)
 @field_option(
     "Surveyed centrelines (CSV/GeoJSON) or a field GeoJSON (default: [pipeline].field of "
@@ -134,6 +137,7 @@ def outputs_lines(result: PipelineResult) -> list[str]:
 def run_command(
     rig: Path,
     recordings: tuple[Path, ...],
+    recordings_from: Path | None,
     output: Path,
     field: Path | None,
     options_file: Path | None,
@@ -151,8 +155,16 @@ def run_command(
 
     Runs extract -> fieldmap -> project -> views -> preview on one dataset folder, each stage
     with the options of the rig's [pipeline] table (or --options FILE). Every stage resumes:
-    running the command again after an interruption finishes only the missing work.
+    running the command again after an interruption finishes only the missing work. Several
+    drives (RECORDINGS, quoted glob patterns such as 'drives/*.bag', or --recordings-from)
+    make one dataset with a recording column, extracted one drive per worker.
     """
+    paths = expand_recordings(recordings, recordings_from)
+    if not paths:
+        raise BagError("no recording given: name recordings, a glob pattern or --recordings-from")
+    missing = [p for p in paths if not p.exists()]
+    if missing:
+        raise BagError(f"{missing[0]}: no such recording")
     loaded = load_rig(rig)
     options = rig_options(loaded, options_file)
     changes: dict[str, Any] = {}
@@ -180,7 +192,7 @@ def run_command(
     options = dataclasses.replace(options, **changes)
     result = run(
         loaded,
-        recordings,
+        paths,
         output,
         options,
         overwrite=overwrite,

@@ -7,6 +7,7 @@ drives stay separate.
 
 from __future__ import annotations
 
+import glob
 import re
 import struct
 from collections.abc import Iterable
@@ -18,7 +19,7 @@ from mcap.reader import make_reader
 
 from autolabel.errors import BagError
 
-__all__ = ["Recording", "container_of", "group_recordings"]
+__all__ = ["Recording", "container_of", "expand_recordings", "group_recordings"]
 
 
 @dataclass(frozen=True)
@@ -115,3 +116,45 @@ def group_recordings(paths: Iterable[str | Path]) -> list[Recording]:
         ordered = tuple(p for _, p in sorted(members, key=lambda m: m[0]))
         recordings.append(Recording(unique, ordered, container))
     return recordings
+
+
+def expand_recordings(
+    arguments: Iterable[str | Path], listing: str | Path | None = None
+) -> list[Path]:
+    """Return the recording paths named by command-line arguments and a listing file.
+
+    An argument that is no existing path but holds a glob pattern (`*`, `?`, `[`) stands for
+    the paths it matches, sorted (quote it so the shell leaves it alone: `'drives/*.bag'`).
+    The listing holds one path or pattern a line (blank lines and `#` comments skipped),
+    relative to the listing's folder. Listed paths come after the arguments; repeats go.
+
+    Raises:
+        BagError: for a pattern that matches nothing, or a listing that cannot be read.
+    """
+    named: list[tuple[str, Path | None]] = [(str(a), None) for a in arguments]
+    if listing is not None:
+        where = Path(listing)
+        try:
+            lines = where.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as err:
+            raise BagError(f"{where}: cannot read the list of recordings: {err}") from err
+        for line in lines:
+            text = line.split("#", 1)[0].strip()
+            if text:
+                named.append((text, where.parent))
+    out: list[Path] = []
+    seen: set[Path] = set()
+    for text, base in named:
+        path = Path(text) if base is None or Path(text).is_absolute() else base / text
+        if path.exists() or not glob.has_magic(str(path)):
+            matches = [path]
+        else:
+            # glob.glob: Path.glob takes no absolute pattern
+            matches = [Path(m) for m in sorted(glob.glob(str(path)))]  # noqa: PTH207
+            if not matches:
+                raise BagError(f"{text}: no recording matches this pattern")
+        for m in matches:
+            if m not in seen:
+                seen.add(m)
+                out.append(m)
+    return out

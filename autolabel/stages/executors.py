@@ -61,14 +61,58 @@ def current() -> Executor:
     return _CURRENT.get()
 
 
+@dataclass
+class _Session:
+    """The Dask client (and local cluster) the stages of one `use_executor` block share."""
+
+    client: Any = None
+    cluster: Any = None
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        self.client = self.cluster = None
+
+
+_SESSION: ContextVar[_Session | None] = ContextVar("autolabel_dask_session", default=None)
+
+
 @contextlib.contextmanager
 def use_executor(kind: str = "process", scheduler: str | None = None) -> Iterator[Executor]:
-    """Run the stages called inside the block on this executor."""
+    """Run the stages called inside the block on this executor.
+
+    With Dask, the stages of the block share one client (and one local cluster, started by
+    the first stage that needs it and closed when the block ends).
+    """
     token = _CURRENT.set(Executor(kind, scheduler))
+    session = _SESSION.set(_Session() if kind == "dask" else None)
     try:
         yield _CURRENT.get()
     finally:
+        shared = _SESSION.get()
+        if shared is not None:
+            shared.close()
+        _SESSION.reset(session)
         _CURRENT.reset(token)
+
+
+def _connect(dask_api: Any, jobs: int, scheduler: str | None) -> tuple[Any, Any]:
+    """Return (client, local cluster or None) for `jobs` local workers or a scheduler."""
+    try:
+        if scheduler is None:
+            cluster = dask_api.LocalCluster(
+                n_workers=max(1, jobs),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
+            return dask_api.Client(cluster), cluster
+        return dask_api.Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s"), None
+    except OSError as err:
+        raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from err
 
 
 def spreads(jobs: int, tasks: int) -> bool:
@@ -92,22 +136,13 @@ def run_on_dask(
     except ImportError as err:
         raise ExecutorError("--executor dask needs Dask: pip install 'autolabel[dask]'") from err
     dask_api: Any = distributed  # partly typed: used through Any
-    cluster: Any = None
-    client: Any
-    try:
-        if scheduler is None:
-            cluster = dask_api.LocalCluster(
-                n_workers=max(1, jobs),
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
-            client = dask_api.Client(cluster)
-        else:
-            client = dask_api.Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
-    except OSError as err:
-        raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from err
+    session = _SESSION.get()
+    if session is not None and session.client is not None:
+        client = session.client
+    else:
+        client, cluster = _connect(dask_api, jobs, scheduler)
+        if session is not None:
+            session.client, session.cluster = client, cluster
     futures: list[Any] = []
     try:
         if shared is not None:
@@ -133,9 +168,10 @@ def run_on_dask(
     finally:
         for future in futures:
             future.cancel()
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        if session is None:  # not in a `use_executor` block: nothing else will use it
+            client.close()
+            if cluster is not None:
+                cluster.close()
 
 
 def _check_shared(client: Any, folder: Path) -> None:

@@ -166,6 +166,7 @@ def _run(
                 overwrite=overwrite,
                 command_line=command_line,
                 advance=advance,
+                jobs=jobs,
             )
         done("extract", result.extract)
     if "fieldmap" in options.stages:
