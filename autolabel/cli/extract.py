@@ -20,6 +20,7 @@ from autolabel.cli.options import (
     png_level_option,
     quiet_option,
     rig_option,
+    time_window_options,
 )
 from autolabel.recording.info import describe_recordings
 from autolabel.recording.msgdefs import types_from_dir
@@ -101,18 +102,7 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, as_json: bool, quie
 @click.option("--every-distance", type=float, default=None, help="Keep a frame every M metres.")
 @click.option("--every-time", type=float, default=None, help="Keep a frame every S seconds.")
 @click.option("--stride", type=click.IntRange(min=1), default=1, help="Keep every Nth frame.")
-@click.option(
-    "--start",
-    type=float,
-    default=None,
-    help="Skip frames before S seconds from the start of each recording.",
-)
-@click.option(
-    "--end",
-    type=float,
-    default=None,
-    help="Skip frames after S seconds from the start of each recording.",
-)
+@time_window_options("each recording")
 @click.option(
     "--min-status",
     type=int,
@@ -169,8 +159,8 @@ def extract_command(
     every_distance: float | None,
     every_time: float | None,
     stride: int,
-    start: float | None,
-    end: float | None,
+    start: float | str | None,
+    end: float | str | None,
     min_status: int,
     max_std: float | None,
     clock: str,

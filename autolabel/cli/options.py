@@ -14,7 +14,9 @@ from typing import Any, Protocol, TypeVar
 import click
 
 from autolabel import png
+from autolabel.errors import ExtractError
 from autolabel.stages.executors import EXECUTORS, use_executor
+from autolabel.stages.extract.frames import parse_time_bound
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -42,6 +44,39 @@ def quiet_option(f: F) -> F:
     return click.option("--quiet", "-q", is_flag=True, help="Silence progress bars and summaries.")(
         f
     )
+
+
+class TimeBoundType(click.ParamType):  # type: ignore[type-arg]
+    """Seconds from a recording's start, or an absolute ISO 8601 time."""
+
+    name = "S|TIME"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        """Return the seconds (float) or the checked ISO 8601 text."""
+        name = param.name if param is not None and param.name else "start"
+        try:
+            return parse_time_bound(value, name)
+        except ExtractError as err:
+            self.fail(str(err).split(": ", 1)[-1], param, ctx)
+
+
+def time_window_options(what: str) -> Decorator:
+    """Add `--start` and `--end`: seconds from the start of `what`, or absolute times."""
+
+    def add(f: F) -> F:
+        for flag, verb in (("--end", "after"), ("--start", "before")):
+            f = click.option(
+                flag,
+                type=TimeBoundType(),
+                default=None,
+                metavar="S|TIME",
+                help=f"Skip frames {verb} S seconds from the start of {what}, or {verb} an "
+                "absolute TIME (2024-06-01T10:15:30Z; UTC unless it names a zone, as "
+                "`autolabel info` prints).",
+            )(f)
+        return f
+
+    return add
 
 
 def jobs_option(f: F) -> F:

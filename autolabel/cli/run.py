@@ -22,6 +22,7 @@ from autolabel.cli.options import (
     overwrite_option,
     png_level_option,
     quiet_option,
+    time_window_options,
     video_option,
 )
 from autolabel.errors import PipelineError
@@ -114,18 +115,7 @@ def outputs_lines(result: PipelineResult) -> list[str]:
     type=str,
     metavar="NAME.mp4",
 )
-@click.option(
-    "--start",
-    type=float,
-    default=None,
-    help="Skip frames before S seconds from the start of each recording (as extract).",
-)
-@click.option(
-    "--end",
-    type=float,
-    default=None,
-    help="Skip frames after S seconds from the start of each recording (as extract).",
-)
+@time_window_options("each recording")
 @overwrite_option("Redo stages that ran with other parameters.")
 @jobs_option
 @png_level_option
@@ -139,8 +129,8 @@ def run_command(
     options_file: Path | None,
     stages: str | None,
     video: str | None,
-    start: float | None,
-    end: float | None,
+    start: float | str | None,
+    end: float | str | None,
     overwrite: bool,
     jobs: int | None,
     executor: str | None,

@@ -4,6 +4,7 @@ import json
 import math
 import os
 import shutil
+from datetime import UTC, datetime, timedelta, timezone
 
 import cv2
 import numpy as np
@@ -221,6 +222,20 @@ def test_subsampling_options(tmp_path):
     assert t.min() >= 1.0
     assert t.max() <= 2.0 + 0.003
     assert window.frames == 5
+    # The same window as absolute times, in UTC and in another zone, and mixed with seconds
+    utc = datetime.fromtimestamp(T0 / 1e9 + 1.0, tz=UTC)
+    plus2 = utc.astimezone(timezone(timedelta(hours=2))).isoformat()
+    for i, (lo, hi) in enumerate(
+        [
+            (utc.strftime("%Y-%m-%dT%H:%M:%S.%fZ"), (utc + timedelta(seconds=1)).isoformat()),
+            (plus2, 2.0),
+            (utc.replace(tzinfo=None).isoformat(sep=" "), 2.0),  # no zone: UTC
+        ]
+    ):
+        again = extract([path], tmp_path / f"abs{i}", r, ExtractOptions(start=lo, end=hi))
+        assert again.frames == 5, (lo, hi)
+        same = Dataset(tmp_path / f"abs{i}").read().column("receive_ns").to_numpy()
+        assert np.array_equal(same, Dataset(tmp_path / "d").read().column("receive_ns"))
 
 
 def test_frames_outside_gnss_or_across_gaps_are_dropped_not_extrapolated(tmp_path):
@@ -495,8 +510,12 @@ def test_option_errors():
 
     with pytest.raises(ExtractError, match="every-distance must be > 0, got -1"):
         ExtractOptions(every_distance=-1)
-    with pytest.raises(ExtractError, match=r"end \(1.0 s\) must be after start \(2.0 s\)"):
+    with pytest.raises(ExtractError, match=r"--end 1.0 must be after --start 2.0"):
         ExtractOptions(start=2.0, end=1.0)
+    with pytest.raises(ExtractError, match="--end 2024-06-01T10:00:00Z must be after"):
+        ExtractOptions(start="2024-06-01T12:00:00+01:00", end="2024-06-01T10:00:00Z")
+    with pytest.raises(ExtractError, match="--start 'noon': give seconds from the recording"):
+        ExtractOptions(start="noon")
     with pytest.raises(ExtractError, match="clock must be auto, header or receive"):
         ExtractOptions(clock="gps")
 

@@ -6,12 +6,13 @@ import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
 
 from autolabel.dataset import Dataset, write_bytes
-from autolabel.errors import CorruptFrame
+from autolabel.errors import CorruptFrame, ExtractError
 from autolabel.geo import LocalFrame
 from autolabel.recording.frames import compressed_frame, raw_frame, raw_stored_as
 from autolabel.recording.gnss import header_stamp_ns
@@ -19,15 +20,66 @@ from autolabel.recording.reader import Recording, RecordingReader
 from autolabel.sync.track import PLAUSIBLE_OFFSET_S, Track
 from autolabel.sync.trajectory import Poses
 
-__all__ = ["Selection", "write_frames"]
+__all__ = ["Selection", "TimeBound", "bound_ns", "parse_time_bound", "write_frames"]
+
+TimeBound = float | str
+"""A time window's end: seconds from a recording's start, or an absolute ISO 8601 time."""
+
+
+def parse_time_bound(value: object, name: str = "start") -> TimeBound:
+    """Return seconds (a number, or text that is one) or a checked ISO 8601 time as given.
+
+    Absolute times are on the recording's own clock, the one `autolabel info` prints: UTC
+    unless the text names a zone (`2024-06-01T10:15:30Z`, `2024-06-01 12:15:30+02:00`).
+
+    >>> parse_time_bound("12.5"), parse_time_bound("2024-06-01 10:15:30")
+    (12.5, '2024-06-01 10:15:30')
+    """
+    if isinstance(value, datetime):
+        return value.isoformat()
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        if not math.isfinite(value):
+            raise ExtractError(f"--{name} {value}: give seconds or a time (2024-06-01T10:15:30Z)")
+        return float(value)
+    text = str(value).strip()
+    try:
+        return float(text)
+    except ValueError:
+        pass
+    _absolute_ns(text, name)
+    return text
+
+
+def _absolute_ns(text: str, name: str) -> int:
+    """Return an ISO 8601 time as nanoseconds since the epoch (UTC when it names no zone)."""
+    try:
+        t = datetime.fromisoformat(text.replace("Z", "+00:00").replace("z", "+00:00"))
+    except ValueError:
+        raise ExtractError(
+            f"--{name} {text!r}: give seconds from the recording's start or an absolute time "
+            "like 2024-06-01T10:15:30Z (as `autolabel info` prints, UTC)"
+        ) from None
+    if t.tzinfo is None:
+        t = t.replace(tzinfo=UTC)
+    delta = t - datetime(1970, 1, 1, tzinfo=UTC)
+    return (delta.days * 86_400 + delta.seconds) * 1_000_000_000 + delta.microseconds * 1000
+
+
+def bound_ns(bound: TimeBound | None, start_ns: int, name: str = "start") -> int | None:
+    """Return a window end in recording time (ns): seconds after `start_ns`, or absolute."""
+    if bound is None:
+        return None
+    if isinstance(bound, str):
+        return _absolute_ns(bound, name)
+    return start_ns + round(bound * 1e9)
 
 
 @dataclass(frozen=True)
 class Selection:
     """Which frames to keep (see `ExtractOptions`)."""
 
-    start: float | None = None
-    end: float | None = None
+    start: TimeBound | None = None
+    end: TimeBound | None = None
     stride: int = 1
     every_time: float | None = None
     every_distance: float | None = None
@@ -57,8 +109,8 @@ def write_frames(
     rec = reader.recording
     traj = track.trajectory  # None for a recording without GNSS: frames without poses
     start0 = reader.start_ns
-    lo = None if options.start is None else start0 + round(options.start * 1e9)
-    hi = None if options.end is None else start0 + round(options.end * 1e9)
+    lo = bound_ns(options.start, start0, "start")
+    hi = bound_ns(options.end, start0, "end")
     kept = 0
     seen: set[int] = set()
     last_t: int | None = None

@@ -40,7 +40,13 @@ from autolabel.recording.msgdefs import types_from_dir
 from autolabel.recording.ranking import best_heading, rank_headings
 from autolabel.recording.reader import RecordingReader, group_recordings, select_topic
 from autolabel.rig import Checks, GnssRig, Rig
-from autolabel.stages.extract.frames import Selection, write_frames
+from autolabel.stages.extract.frames import (
+    Selection,
+    TimeBound,
+    bound_ns,
+    parse_time_bound,
+    write_frames,
+)
 from autolabel.stages.extract.outputs import (
     FrameSink,
     camera_entry,
@@ -73,9 +79,10 @@ class ExtractOptions:
     every_distance: float | None = None
     every_time: float | None = None
     stride: int = 1
-    start: float | None = None
-    """Seconds from the start of each recording."""
-    end: float | None = None
+    start: TimeBound | None = None
+    """Seconds from the start of each recording, or an absolute ISO 8601 time (UTC unless it
+    names a zone; see `frames.parse_time_bound`)."""
+    end: TimeBound | None = None
     min_status: int = 0
     max_std: float | None = None
     clock: str = "auto"
@@ -98,8 +105,15 @@ class ExtractOptions:
             v = getattr(self, name)
             if v is not None and not (v > 0 and math.isfinite(v)):
                 raise ExtractError(f"{name.replace('_', '-')} must be > 0, got {v}")
-        if self.start is not None and self.end is not None and self.end <= self.start:
-            raise ExtractError(f"end ({self.end} s) must be after start ({self.start} s)")
+        for name in ("start", "end"):
+            v = getattr(self, name)
+            if v is not None:
+                object.__setattr__(self, name, parse_time_bound(v, name))
+        lo, hi = self.start, self.end
+        if lo is not None and hi is not None and isinstance(lo, str) == isinstance(hi, str):
+            a, b = (bound_ns(v, 0, n) for v, n in ((lo, "start"), (hi, "end")))
+            if a is not None and b is not None and b <= a:
+                raise ExtractError(f"--end {hi} must be after --start {lo}")
 
 
 @dataclass
