@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import click
 
@@ -57,12 +57,15 @@ def _flag(name: str) -> str:
 )
 @geometry_option(
     GEOMETRIES,
-    "local",
-    "local: straight rows at the nearest row (the paper's); map: the curved polygons.",
+    None,
+    "local: straight rows at the nearest row (the paper's); map: the curved polygons "
+    "(default: as last run, else map for a surveyed field, local for rows from the track).",
 )
 @extent_option("Look-ahead of the labels, m (default: the rig's, else 5).")
 @click.option(
-    "--attitude", is_flag=True, help="Apply the measured roll and pitch (default: level robot)."
+    "--attitude/--no-attitude",
+    default=None,
+    help="Apply the measured roll and pitch (default: as last run, else a level robot).",
 )
 @click.option(
     "--overlay",
@@ -75,16 +78,16 @@ def _flag(name: str) -> str:
 )
 @overwrite_option("Redo every mask, even with other parameters.")
 @click.option(
-    "--refine",
-    is_flag=True,
-    help="Fit each pose's lateral offset and heading to the crop seen (docs/refine.md).",
+    "--refine/--no-refine",
+    default=None,
+    help="Fit each pose's lateral offset and heading to the crop seen (docs/refine.md; "
+    "default: as last run, else not).",
 )
 @click.option(
     "--cue",
-    default="learned",
-    show_default=True,
+    default=None,
     metavar="learned|exg|exgr|cive|straw|masks:DIR",
-    help="With --refine: the crop evidence (masks:DIR reads plant masks DIR/<name>.png).",
+    help="With --refine: the crop evidence (masks:DIR reads plant masks DIR/<name>.png) [learned].",
 )
 @click.option(
     "--refine-range",
@@ -98,16 +101,15 @@ def _flag(name: str) -> str:
 @click.option(
     "--ignore-band",
     default=None,
-    metavar="M|PXpx",
+    metavar="M|PXpx|none",
     help="Mark pixels within M metres on the ground (or PX pixels: 3px) of a crop/lane "
-    "boundary 255 (ignore).",
+    "boundary 255 (ignore); none: no band (default: as last run, else none).",
 )
 @click.option(
     "--refine-window",
     type=click.FloatRange(min=0),
-    default=3.0,
-    show_default=True,
-    help="Dataset --refine: smooth the refined poses over this many seconds of the drive.",
+    default=None,
+    help="Dataset --refine: smooth the refined poses over this many seconds of the drive [3].",
 )
 @jobs_option
 @png_level_option
@@ -164,9 +166,10 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         if options["overlay"]:
             raise ProjectError("--overlay takes no file name for a dataset (overlays/...)")
         cue, box = _refine_options(options)
-        refine = None
+        refine: DriveRefine | Literal[False] | None = None if options["refine"] is None else False
         if cue is not None:
-            refine = DriveRefine(cue=str(cue), window_s=options["refine_window"])
+            window = options["refine_window"]
+            refine = DriveRefine(cue=str(cue), window_s=3.0 if window is None else window)
             if box is not None:
                 refine = replace(
                     refine, lateral_m=box.lateral, heading_deg=options["refine_range"][1]
@@ -190,15 +193,15 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
             f"project: {counts.projected} masks written, {counts.reused} up to date, "
             f"{counts.skipped_no_pose} frames without a pose skipped -> {target / 'masks'}",
         )
-        if refine is not None:
+        if refine:
             say(
                 quiet,
                 f"refine: {counts.refined} poses refined, {counts.refine_weak} left as "
                 "recorded (weak evidence or an optimum at the edge of the search)",
             )
         return
-    for k in ("field", "attitude", "overwrite"):
-        if options[k]:
+    for k in ("field", "attitude", "overwrite", "refine_window"):
+        if options[k] is not None and options[k] is not False:
             raise ProjectError(f"{_flag(k)} is for a dataset; TARGET {target} is one image")
     missing = [_flag(k) for k in _SINGLE if options[k] is None]
     if missing:
@@ -222,7 +225,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         overlay=options["overlay"],
         refine=cue,
         refine_box=box,
-        ignore_band=_band(options),
+        ignore_band=_band(options) or None,
     )
     say(
         quiet,
@@ -232,20 +235,22 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         say(quiet, f"refine: {refine_summary(options['output'].with_suffix('.json'))}")
 
 
-def _band(options: dict[str, Any]) -> Band | None:
-    """Return the --ignore-band, None when not given."""
+def _band(options: dict[str, Any]) -> Band | Literal[False] | None:
+    """Return the --ignore-band: None when not given, False for `none`."""
     text = options["ignore_band"]
-    return None if text is None else Band.parse(text)
+    if text is None:
+        return None
+    return False if text.strip().lower() == "none" else Band.parse(text)
 
 
 def _refine_options(options: dict[str, Any]) -> tuple[Cue | None, SearchBox | None]:
     """Return the cue and search box of --refine, --cue and --refine-range (None: no refine)."""
     if not options["refine"]:
-        for k in ("refine_range",):
+        for k in ("refine_range", "cue", "refine_window"):
             if options[k] is not None:
                 raise ProjectError(f"{_flag(k)} needs --refine")
         return None, None
-    cue = Cue.parse(options["cue"])
+    cue = Cue.parse(options["cue"] or "learned")
     if options["refine_range"] is None:
         return cue, None
     m, deg = options["refine_range"]

@@ -121,7 +121,11 @@ class _Size(click.ParamType):  # type: ignore[type-arg]
     default=None,
     help="Apply measured roll and pitch (default: as the project stage did).",
 )
-@click.option("--exact", is_flag=True, help="Exact ray_to_pixel for every view pixel (slower).")
+@click.option(
+    "--exact/--no-exact",
+    default=None,
+    help="Exact ray_to_pixel for every view pixel (slower; default: as last run, else not).",
+)
 @overwrite_option("Redo every view, even with other parameters.")
 @jobs_option
 @png_level_option
@@ -137,6 +141,8 @@ def views(
     """Cut virtual pinhole views with masks and angle labels from every frame.
 
     Writes views/images/..., views/masks/... and views.parquet (one row per view); resumable.
+    Without any of the view options (--preset to --class-bins) a re-run makes the views the
+    stage last made; with some, the others take their defaults.
     """
     size = options.pop("size")
     bins = options.pop("class_bins")
@@ -157,10 +163,13 @@ def views(
         "seed": options.pop("seed"),
         "class_bins": bins,
     }
+    given = {k: v for k, v in sampling_options.items() if v is not None}
+    sampling: Sampling | None = None  # nothing given: as the stage last ran
     if preset_name is not None:
         sampling = preset(preset_name, **sampling_options)
-    else:
-        sampling = Sampling(**{k: v for k, v in sampling_options.items() if v is not None})
+    elif given:
+        # The sampling is one option: given in part, the rest are the defaults
+        sampling = Sampling(**given)
     with progress(frame_total(dataset), "views", quiet, unit="frame") as advance:
         counts = views_dataset(
             dataset, sampling, jobs=default_jobs(jobs), advance=advance, **options

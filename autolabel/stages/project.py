@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import cv2
 import numpy as np
@@ -50,6 +50,7 @@ from autolabel.stages.runtime import (
     check_sizes,
     dataset_camera,
     dataset_field,
+    default_geometry,
     ground_for,
     input_hashes,
     row_pose_columns,
@@ -134,15 +135,15 @@ def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
 def project_dataset(
     dataset: str | Path,
     field: str | Path | None = None,
-    geometry: str = "local",
+    geometry: str | None = None,
     extent: float | None = None,
-    attitude: bool = False,
+    attitude: bool | None = None,
     overlay: bool = False,
     jobs: int = 1,
     advance: Callable[[int], None] | None = None,
     overwrite: bool = False,
-    refine: DriveRefine | None = None,
-    ignore_band: Band | None = None,
+    refine: DriveRefine | Literal[False] | None = None,
+    ignore_band: Band | Literal[False] | None = None,
 ) -> ProjectResult:
     """Write the mask of every posed frame of a dataset and widen its frames.parquet.
 
@@ -151,16 +152,24 @@ def project_dataset(
         field: Field GeoJSON or centreline survey; None uses the fieldmap stage's field, else
             the one this stage last ran with.
         geometry: `local` (straight rows at the nearest row, the paper's) or `map` (the
-            curved polygons).
-        extent: Look-ahead of the labels, m; None: the rig's, else 5.
-        attitude: Apply the measured roll and pitch (else the robot is level).
+            curved polygons); None: as the stage last ran, else `map` for a field map from
+            a survey and `local` for one from the robot's track (`default_geometry`).
+        extent: Look-ahead of the labels, m; None: as the stage last ran, else the rig's,
+            else 5.
+        attitude: Apply the measured roll and pitch (else the robot is level); None: as the
+            stage last ran, else False.
         overlay: Also write colour overlays to `overlays/<recording>/<frame_id>.jpg`.
         jobs: Worker processes.
         advance: Progress callback, one unit per frame.
         overwrite: Redo every mask even when the stage ran with other parameters.
         refine: Fit each pose's lateral offset and heading to its image first (docs/refine.md);
-            masks are made from the refined poses, both poses go into frames.parquet.
-        ignore_band: Mark pixels near a crop/lane boundary 255 (docs/refine.md).
+            masks are made from the refined poses, both poses go into frames.parquet. None:
+            as the stage last ran (else no refinement); False: none.
+        ignore_band: Mark pixels near a crop/lane boundary 255 (docs/refine.md). None: as
+            the stage last ran (else none); False: none.
+
+    Options left None take the values the stage last ran with, so a plain re-run resumes;
+    a value that differs from the recorded one needs `overwrite`.
 
     Returns:
         The counts, also recorded in dataset.json.
@@ -172,17 +181,30 @@ def project_dataset(
     ds = Dataset(dataset)
     manifest = ds.manifest()
     step = advance or (lambda n: None)
-    if geometry not in GEOMETRIES:
-        raise ProjectError(f"unknown geometry {geometry!r}: give 'local' or 'map'")
     fieldmap_stage = ds.stage_params("fieldmap")
+    last = ds.stage_params(STAGE)
     # Default: the fieldmap stage's map, else the one this stage last used.
-    stored = fieldmap_stage.get("field") or ds.stage_params(STAGE).get("field")
+    stored = fieldmap_stage.get("field") or last.get("field")
+    given_field = field is not None
     field = Path(field).resolve() if field else ds.stored_path(stored)
     if field is None:
         raise ProjectError(
             f"{ds.root}: no field map; give --field FIELD.geojson (or a centreline survey), "
             "or run 'autolabel fieldmap ... --dataset' first"
         )
+    if geometry is None:
+        geometry = last.get("geometry") or default_geometry(ds, given_field)
+    if geometry not in GEOMETRIES:
+        raise ProjectError(f"unknown geometry {geometry!r}: give 'local' or 'map'")
+    if attitude is None:
+        attitude = bool(last.get("attitude", False))
+    if refine is None and last.get("refine"):
+        refine = DriveRefine(**last["refine"])
+    if ignore_band is None and last.get("ignore_band"):
+        ignore_band = Band(**last["ignore_band"])
+    refine, ignore_band = refine or None, ignore_band or None
+    if extent is None and last.get("extent_m") is not None:
+        extent = float(last["extent_m"])
     if extent is None:
         rig_field = (manifest.get("rig") or {}).get("field") or {}
         extent = float(rig_field.get("extent_m", 5.0))

@@ -94,6 +94,24 @@ def input_hashes(ds: Dataset, field: Path | None, camera: dict[str, Any]) -> dic
     }
 
 
+def default_geometry(ds: Dataset, field_given: bool) -> str:
+    """Return the labelling stages' default geometry: `map` for a surveyed field, else `local`.
+
+    A field map from a survey (or a field GeoJSON given to the stage) has the rows' real,
+    possibly curved shape, which `map` labels exactly (IoU 0.957 against 0.908 for `local`
+    on the demo's curved rows); a map made from the robot's own track keeps the paper's
+    straight-row model, `local`.
+    """
+    if field_given:
+        return "map"
+    source = ds.stage_params("fieldmap").get("survey")
+    if source is None:
+        return "map"
+    p = Path(str(source))
+    from_track = p.is_dir() or p.suffix == "" or p.resolve() == ds.root.resolve()
+    return "local" if from_track else "map"
+
+
 def ground_for(fmap: FieldMap, pose: Pose, params: dict[str, Any]) -> Ground:
     """Return the ground a frame's camera sees: the field map's, tilted by the attitude."""
     ground = fmap.ground(

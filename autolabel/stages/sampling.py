@@ -8,7 +8,7 @@ number of workers or an interruption.
 from __future__ import annotations
 
 import zlib
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -80,6 +80,16 @@ class Sampling:
     def to_dict(self) -> dict[str, Any]:
         """Return the sampling as JSON-able values (recorded in the manifest)."""
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> Sampling:
+        """Return the sampling `to_dict` recorded (lists become tuples again)."""
+
+        def tupled(v: Any) -> Any:
+            return tuple(tupled(x) for x in v) if isinstance(v, list) else v
+
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: tupled(v) for k, v in values.items() if k in names})
 
 
 PRESETS: dict[str, dict[str, Any]] = {

@@ -48,6 +48,7 @@ from autolabel.stages.runtime import (
     check_sizes,
     dataset_camera,
     dataset_field,
+    default_geometry,
     ground_for,
     input_hashes,
     run_tasks,
@@ -185,15 +186,22 @@ def _run(task: FrameTask) -> list[dict[str, Any]]:
     return frame_views(_WORKER["state"], task)
 
 
+def recorded_sampling(dataset: str | Path | Dataset) -> Sampling | None:
+    """Return the sampling the views stage last ran with in a dataset, None if it has not."""
+    ds = dataset if isinstance(dataset, Dataset) else Dataset(dataset)
+    recorded = ds.stage_params(STAGE).get("sampling") if ds.exists() else None
+    return Sampling.from_dict(recorded) if recorded else None
+
+
 def views_dataset(
     dataset: str | Path,
-    sampling: Sampling,
+    sampling: Sampling | None = None,
     *,
     field: str | Path | None = None,
     geometry: str | None = None,
     extent: float | None = None,
     attitude: bool | None = None,
-    exact: bool = False,
+    exact: bool | None = None,
     jobs: int = 1,
     advance: Callable[[int], None] | None = None,
     overwrite: bool = False,
@@ -202,13 +210,17 @@ def views_dataset(
 
     Args:
         dataset: The dataset folder.
-        sampling: Which views each frame gets.
+        sampling: Which views each frame gets; None: as the stage last ran, else `Sampling()`.
         field: Field map for the masks and row labels; None: the project stage's, else the
             fieldmap stage's, else none (views without masks or row labels).
-        geometry: `local` or `map`; None: the project stage's, else `local`.
-        extent: Look-ahead of the labels, m; None: the project stage's, else 5.
-        attitude: Apply measured roll and pitch; None: as the project stage did.
-        exact: Evaluate the fisheye's `ray_to_pixel` for every view pixel (slower).
+        geometry: `local` or `map`; None: as the stage last ran, else the project stage's,
+            else `default_geometry`.
+        extent: Look-ahead of the labels, m; None: as the stage last ran, else the project
+            stage's, else 5.
+        attitude: Apply measured roll and pitch; None: as the stage last ran, else as the
+            project stage did.
+        exact: Evaluate the fisheye's `ray_to_pixel` for every view pixel (slower); None: as
+            the stage last ran, else False.
         jobs: Worker processes.
         advance: Progress callback, one unit per frame.
         overwrite: Redo every view even when the stage ran with other parameters.
@@ -219,18 +231,23 @@ def views_dataset(
     ds = Dataset(dataset)
     manifest = ds.manifest()
     step = advance or (lambda n: None)
-    projected = ds.stage_params("project")
+    # Options left None: as this stage last ran, else as the project stage did.
+    projected = {**ds.stage_params("project"), **ds.stage_params(STAGE)}
     stored = projected.get("field") or ds.stage_params("fieldmap").get("field")
+    given_field = field is not None
     field = Path(field).resolve() if field else ds.stored_path(stored)
+    if sampling is None:
+        sampling = recorded_sampling(ds) or Sampling()
     params: dict[str, Any] = {
         "sampling": sampling.to_dict(),
         "field": ds.store_path(field) if field else None,
-        "geometry": geometry or projected.get("geometry", "local"),
+        "geometry": geometry or projected.get("geometry") or default_geometry(ds, given_field),
         "extent_m": float(extent if extent is not None else projected.get("extent_m", 5.0)),
         "attitude": bool(attitude if attitude is not None else projected.get("attitude", False)),
         "window_m": float(projected.get("window_m", DEFAULT_WINDOW)),
-        "exact": bool(exact),
+        "exact": bool(exact if exact is not None else projected.get("exact", False)),
     }
+    exact = params["exact"]
     if params["geometry"] not in ("local", "map"):
         raise ViewError(f"unknown geometry {params['geometry']!r}: give 'local' or 'map'")
     if not params["extent_m"] > 0:

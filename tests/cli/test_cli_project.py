@@ -117,3 +117,20 @@ def test_unreadable_image_is_one_line(shared_data, tmp_path):
     result = run(bad, "--camera", calib, *SINTEF, "-o", tmp_path / "m.png")
     assert result.exit_code == 2
     assert "photo.png: not an image OpenCV can read (give a PNG or JPEG file)" in result.output
+
+
+def test_a_plain_rerun_reuses_the_recorded_options(tmp_path):
+    root = make_dataset(tmp_path / "ds")
+    first = run(root, "--field", survey_path(root), "--geometry", "local", "--attitude", "-j", "1")
+    assert first.exit_code == 0, first.output
+    plain = run(root, "-j", "1")
+    assert plain.exit_code == 0, plain.output
+    assert "0 masks written, 3 up to date" in plain.output
+    assert Dataset(root).stage_params("project")["attitude"] is True
+    changed = run(root, "--no-attitude", "-j", "1")
+    assert changed.exit_code == 2
+    assert "attitude: True -> False" in changed.output
+    assert "give --overwrite" in changed.output
+    lone = run(root, "--cue", "exg")
+    assert lone.exit_code == 2
+    assert "--cue needs --refine" in lone.output

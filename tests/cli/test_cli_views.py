@@ -25,6 +25,15 @@ def test_preset_and_overrides(tmp_path):
     again = run(root, "--preset", "ranges-60", "--size", "48x36", "--seed", "5", "-q", "-j", "1")
     assert again.exit_code == 0
     assert again.output == ""
+    # A plain re-run reuses the recorded options (the views and --exact), it does not refuse
+    plain = run(root, "-j", "1")
+    assert plain.exit_code == 0, plain.output
+    assert "12 views of 4 frames (4 frames up to date" in plain.output
+    assert Dataset(root).read(VIEWS).to_pylist() == table
+    other = run(root, "--fov", "50", "-q", "-j", "1")
+    assert other.exit_code == 2
+    assert "ran here with other parameters" in other.output
+    assert "--overwrite" in other.output
 
 
 def test_lists_ranges_and_bins(tmp_path):

@@ -9,9 +9,10 @@ from autolabel.camera import load_camera
 from autolabel.dataset import FRAMES, Dataset, read_png
 from autolabel.errors import FieldMapError, ProjectError, RigError
 from autolabel.field.ground import CROP, LANE, StraightRows, planar_pose
+from autolabel.label.band import Band
 from autolabel.label.project import label_image
 from autolabel.stages.project import ProjectResult, project_dataset
-from autolabel.stages.runtime import dataset_camera
+from autolabel.stages.runtime import dataset_camera, default_geometry
 from autolabel.transform import Rigid, camera_mount
 
 MOUNT = camera_mount(XYZ, np.radians(RPY_DEG))
@@ -34,7 +35,7 @@ def expected(root, pose, attitude=False, rows=ROWS):
 
 
 def test_masks_columns_and_manifest(dataset):
-    counts = project_dataset(dataset, field=survey_path(dataset))
+    counts = project_dataset(dataset, field=survey_path(dataset), geometry="local")
     assert counts == ProjectResult(frames=4, projected=3, reused=0, skipped_no_pose=1)
     ds = Dataset(dataset)
     table = ds.read(FRAMES).to_pylist()
@@ -90,7 +91,7 @@ def test_other_parameters_refuse_without_overwrite(dataset):
 
 
 def test_attitude_applies_roll_and_pitch(dataset):
-    project_dataset(dataset, field=survey_path(dataset), attitude=True)
+    project_dataset(dataset, field=survey_path(dataset), attitude=True, geometry="local")
     ds = Dataset(dataset)
     tilted = read_png(ds.path("masks/run1/3.png"))
     assert np.count_nonzero(tilted != expected(dataset, POSES[3], attitude=True)) <= 2
@@ -204,7 +205,7 @@ def test_a_raw_survey_takes_the_geometry_of_the_datasets_rig(dataset):
     ds = Dataset(dataset)
     rig = {"field": {"lane_spacing_m": 0.8, "crop_width_m": 0.3, "rows_each_side": 2}}
     ds.update_manifest(rig=rig)
-    project_dataset(dataset, field=survey_path(dataset))
+    project_dataset(dataset, field=survey_path(dataset), geometry="local")
     rows = StraightRows(0.8, 0.3, 2, 5.0)
     for row, pose in zip(ds.read(FRAMES).to_pylist(), POSES, strict=True):
         if pose is not None:
@@ -213,6 +214,42 @@ def test_a_raw_survey_takes_the_geometry_of_the_datasets_rig(dataset):
     ds.update_manifest(rig={"field": {"lane_spacing_m": 0.8, "crop_width_m": 0.9}})
     with pytest.raises(RigError, match=r"copy of the rig\): \[field\]\.crop_width_m: must be less"):
         project_dataset(dataset, field=survey_path(dataset), overwrite=True)
+
+
+def test_defaults_map_for_a_survey_and_a_plain_rerun_reuses_what_was_given(dataset):
+    ds = Dataset(dataset)
+    first = project_dataset(dataset, field=survey_path(dataset))
+    assert ds.stage_params("project")["geometry"] == "map"  # a survey: the curved polygons
+    assert first.projected == 3
+    # Options given once are the stage's until changed: a plain re-run resumes, no refusal
+    project_dataset(dataset, geometry="local", attitude=True, ignore_band=Band(2, "px"),
+                    overwrite=True)  # fmt: skip
+    masks = {p: p.read_bytes() for p in sorted((dataset / "masks").rglob("*.png"))}
+    again = project_dataset(dataset)
+    assert (again.projected, again.reused) == (0, 3)
+    params = ds.stage_params("project")
+    assert (params["geometry"], params["attitude"]) == ("local", True)
+    assert params["ignore_band"] == {"width": 2.0, "unit": "px"}
+    assert {p: p.read_bytes() for p in masks} == masks
+    # Changing one still needs --overwrite; turning the band off is a change too
+    with pytest.raises(ProjectError, match=r"other parameters \(attitude: True -> False\)"):
+        project_dataset(dataset, attitude=False)
+    with pytest.raises(ProjectError, match=r"other parameters \(ignore_band\)"):
+        project_dataset(dataset, ignore_band=False)
+    assert project_dataset(dataset, ignore_band=False, overwrite=True).projected == 3
+    assert "ignore_band" not in ds.stage_params("project")
+
+
+def test_rows_from_the_track_default_to_the_straight_model(dataset):
+    ds = Dataset(dataset)
+    fieldmap = ds.stage("fieldmap") or {}
+    params = {**fieldmap.get("params", {}), "survey": str(dataset)}  # as --from-track records
+    ds.set_stage("fieldmap", {**fieldmap, "params": params})
+    assert default_geometry(ds, field_given=False) == "local"
+    assert default_geometry(ds, field_given=True) == "map"
+    params["survey"] = "rows.csv"
+    ds.set_stage("fieldmap", {**fieldmap, "params": params})
+    assert default_geometry(ds, field_given=False) == "map"
 
 
 def test_a_moved_dataset_keeps_its_own_field_map(tmp_path):

@@ -113,7 +113,7 @@ def test_project_parameters_are_the_default(dataset):
     views_dataset(dataset, Sampling(**SMALL))
     params = Dataset(dataset).stage("views")["params"]
     assert params["field"] == str(survey_path(dataset).resolve())
-    assert params["geometry"] == "local"
+    assert params["geometry"] == Dataset(dataset).stage_params("project")["geometry"] == "map"
 
 
 def test_without_field_map_views_are_images_only(tmp_path):
