@@ -62,6 +62,25 @@ def os_error_line(err: OSError) -> str:
     return f"{where}: {cause.lower()}: {hint}"
 
 
+def as_recorded(
+    ctx: click.Context, given: dict[str, Any], recorded: dict[str, Any] | None
+) -> dict[str, Any]:
+    """Return a stage's options: those given, and for the rest the ones it last ran with.
+
+    An option counts as given when it came from the command line (or the environment), not
+    from its default; `recorded` is what the stage recorded (None: it has not run), keyed as
+    `given`. So a plain re-run resumes with the recorded options instead of refusing.
+    """
+    if not recorded:
+        return given
+    out = dict(given)
+    for name in given:
+        source = ctx.get_parameter_source(name)
+        if name in recorded and source in (None, click.core.ParameterSource.DEFAULT):
+            out[name] = recorded[name]
+    return out
+
+
 def default_jobs(jobs: int | None) -> int:
     """Return `jobs`, or the number of cores this process may use."""
     if jobs:

@@ -11,7 +11,7 @@ from typing import Any
 
 import click
 
-from autolabel.cli.common import progress, say
+from autolabel.cli.common import as_recorded, progress, say
 from autolabel.cli.options import (
     FOLDER,
     field_option,
@@ -22,10 +22,11 @@ from autolabel.cli.options import (
     rig_option,
     time_window_options,
 )
+from autolabel.dataset import Dataset
 from autolabel.recording.info import describe_recordings
 from autolabel.recording.msgdefs import types_from_dir
 from autolabel.rig import load_rig
-from autolabel.stages.extract.stage import NO_HEADING, ExtractOptions, extract
+from autolabel.stages.extract.stage import NO_HEADING, STAGE, ExtractOptions, extract
 
 _recordings = click.argument("recordings", nargs=-1, required=True, type=click.Path(path_type=Path))
 _msg_dir = click.option(
@@ -134,14 +135,20 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, as_json: bool, quie
     show_default=True,
     help="Largest time from a frame to the heading sample on either side, s.",
 )
-@click.option("--track-only", is_flag=True, help="Write the GNSS track alone (no camera).")
 @click.option(
-    "--accept-heading-offset",
-    is_flag=True,
+    "--track-only/--no-track-only",
+    default=False,
+    help="Write the GNSS track alone (no camera).",
+)
+@click.option(
+    "--accept-heading-offset/--no-accept-heading-offset",
+    default=False,
     help="Go on when the heading disagrees with the course over ground (see the summary).",
 )
 @click.option(
-    "--accept-tilt", is_flag=True, help="Go on when the median roll or pitch is over the limit."
+    "--accept-tilt/--no-accept-tilt",
+    default=False,
+    help="Go on when the median roll or pitch is over the limit.",
 )
 @field_option("Surveyed centrelines: the local frame's datum is their first point.")
 @click.option("--crs", default=None, help="Projected CRS for the local frame, e.g. EPSG:25832.")
@@ -177,9 +184,10 @@ def extract_command(
     """Extract camera frames with time-synchronised base poses from RECORDINGS.
 
     Split files of one drive are read as one recording; separate drives stay separate.
-    Re-running on the same OUTPUT resumes; other parameters need --overwrite.
+    Re-running on the same OUTPUT resumes, with the options it last ran with where none are
+    given; other parameters need --overwrite.
     """
-    options = ExtractOptions(
+    given = dict(
         image_topic=image_topic,
         fix_topic=fix_topic,
         heading_topic=heading_topic,
@@ -200,6 +208,10 @@ def extract_command(
         field=str(field) if field else None,
         crs=crs,
     )
+    recorded = (Dataset(output).stage_params(STAGE) if Dataset(output).exists() else {}).get(
+        "options"
+    )
+    options = ExtractOptions(**as_recorded(click.get_current_context(), given, recorded))
     loaded = load_rig(rig) if rig else None
     command = shlex.join(["autolabel", *sys.argv[1:]])
     with progress(None, "extract", quiet, unit="msg") as advance:

@@ -62,9 +62,9 @@ from autolabel.stages.fieldmap import make_fieldmap
 @click.option(
     "--window",
     type=click.FloatRange(min=0, min_open=True),
-    default=DEFAULT_WINDOW,
-    show_default=True,
-    help="Length of centreline (m) fitted for the local row direction.",
+    default=None,
+    help="Length of centreline (m) fitted for the local row direction (default: as the "
+    f"dataset's map was made, else {DEFAULT_WINDOW:g}).",
 )
 @overwrite_option("Replace the map a --dataset was labelled with, and every output made from it.")
 @quiet_option
@@ -79,7 +79,7 @@ def fieldmap(
     rows_each_side: int | None,
     rig: Path | None,
     plot: Path | None,
-    window: float,
+    window: float | None,
     overwrite: bool,
     quiet: bool,
 ) -> None:

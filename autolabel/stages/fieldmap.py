@@ -53,7 +53,7 @@ def make_fieldmap(
     from_track: Path | None = None,
     geometry: Geometry | None = None,
     rig: FieldDefaults | None = None,
-    window: float = DEFAULT_WINDOW,
+    window: float | None = None,
     plot: Path | None = None,
     advance: Callable[[int], None] | None = None,
     overwrite: bool = False,
@@ -87,7 +87,7 @@ def make_fieldmap(
         raise FieldMapError(f"{output}: a field map is GeoJSON; give a name ending in .geojson")
     if plot is not None and Path(plot).suffix.lower() != ".png":
         raise FieldMapError(f"{plot}: the plot is a PNG; give a name ending in .png")
-    geometry = geometry or Geometry()
+    geometry, window = _as_recorded(dataset, survey, geometry, rig, window)
     if (survey is None) == (from_track is None):
         raise FieldMapError("give a centreline file or --from-track DATASET (one of them)")
     inputs = _inputs(survey, output, dataset, from_track, geometry, rig, window, plot)
@@ -202,6 +202,35 @@ def _unchanged(
     if not {"row", "lateral_offset_m", "heading_error_deg", "on_row"} <= names:
         return None
     return FieldMapResult(**entry["result"])
+
+
+def _as_recorded(
+    dataset: Path | None,
+    survey: Path | None,
+    geometry: Geometry | None,
+    rig: FieldDefaults | None,
+    window: float | None,
+) -> tuple[Geometry, float]:
+    """Return the geometry and window to use: as given, else as the dataset's map was made.
+
+    A re-run on a dataset without geometry options or rig (a field GeoJSON brings its own
+    geometry) takes the lane spacing, crop width and rows the stage recorded, so it resumes
+    instead of refusing; without a record, the defaults.
+    """
+    geometry = geometry or Geometry()
+    last: dict[str, Any] = {}
+    if dataset is not None and Dataset(dataset).exists():
+        last = Dataset(dataset).stage_params(STAGE)
+    if window is None:
+        window = float(last.get("window_m", DEFAULT_WINDOW))
+    raw = survey is None or not is_field_geojson(survey)
+    if last and raw and rig is None and not geometry.given():
+        geometry = Geometry(
+            lane_spacing=last.get("lane_spacing_m"),
+            crop_width=last.get("crop_width_m"),
+            rows_each_side=last.get("rows_each_side"),
+        )
+    return geometry, window
 
 
 def _params(fmap: FieldMap) -> dict[str, Any]:

@@ -82,6 +82,13 @@ def test_extract_end_to_end(tmp_path):
     )
     assert again.exit_code == 0
     assert "already complete (5 frames); nothing to do" in again.output
+    # Without the option it ran with, a re-run takes the recorded one instead of refusing
+    plain = _run("extract", path, "-o", out, "--rig", _rig_file(tmp_path))
+    assert plain.exit_code == 0, plain.output
+    assert "already complete (5 frames)" in plain.output
+    other = _run("extract", path, "-o", out, "--rig", _rig_file(tmp_path), "--stride", "2")
+    assert other.exit_code == 2
+    assert "--overwrite" in other.output
     quiet = _run("extract", path, "-o", tmp_path / "q", "--rig", _rig_file(tmp_path), "-q")
     assert quiet.exit_code == 0
     assert quiet.output == ""

@@ -51,6 +51,23 @@ def test_another_field_map_is_refused_then_replaces_the_masks(labelled):
     assert any(not np.array_equal(before[k], after[k]) for k in before)
 
 
+def test_a_plain_fieldmap_rerun_keeps_the_recorded_geometry(labelled):
+    field = labelled / "field.geojson"
+    wide = {"dataset": labelled, "geometry": Geometry(lane_spacing=1.5), "plot": None}
+    make_fieldmap(survey_path(labelled), field, **wide, window=3.0, overwrite=True)
+    assert project_dataset(labelled).projected == 3
+    before, text = _masks(labelled), field.read_bytes()
+    # No geometry and no window: those the map was made with, so nothing is stale or refused
+    again = make_fieldmap(survey_path(labelled), field, dataset=labelled)
+    assert (again.lane_spacing_m, Dataset(labelled).stage_params("fieldmap")["window_m"]) == (
+        1.5,
+        3.0,
+    )
+    assert field.read_bytes() == text
+    assert project_dataset(labelled).reused == 3
+    assert all(np.array_equal(before[k], v) for k, v in _masks(labelled).items())
+
+
 def test_a_field_map_edited_in_place_is_noticed(labelled):
     text = (labelled / "field.geojson").read_text()
     write_bytes(
