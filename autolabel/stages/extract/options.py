@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 from autolabel.errors import ExtractError
+from autolabel.stages.extract.frames import TimeBound, bound_ns, parse_time_bound
 
 __all__ = ["NO_HEADING", "ExtractOptions"]
 
@@ -25,9 +26,10 @@ class ExtractOptions:
     every_distance: float | None = None
     every_time: float | None = None
     stride: int = 1
-    start: float | None = None
-    """Seconds from the start of each recording."""
-    end: float | None = None
+    start: TimeBound | None = None
+    """Seconds from the start of each recording, or an absolute ISO 8601 time (UTC unless it
+    names a zone; see `frames.parse_time_bound`)."""
+    end: TimeBound | None = None
     min_status: int = 0
     max_std: float | None = None
     clock: str = "auto"
@@ -50,5 +52,12 @@ class ExtractOptions:
             v = getattr(self, name)
             if v is not None and not (v > 0 and math.isfinite(v)):
                 raise ExtractError(f"{name.replace('_', '-')} must be > 0, got {v}")
-        if self.start is not None and self.end is not None and self.end <= self.start:
-            raise ExtractError(f"end ({self.end} s) must be after start ({self.start} s)")
+        for name in ("start", "end"):
+            v = getattr(self, name)
+            if v is not None:
+                object.__setattr__(self, name, parse_time_bound(v, name))
+        lo, hi = self.start, self.end
+        if lo is not None and hi is not None and isinstance(lo, str) == isinstance(hi, str):
+            a, b = (bound_ns(v, 0, n) for v, n in ((lo, "start"), (hi, "end")))
+            if a is not None and b is not None and b <= a:
+                raise ExtractError(f"--end {hi} must be after --start {lo}")
