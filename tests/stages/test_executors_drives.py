@@ -218,7 +218,8 @@ def test_without_dask_the_executor_says_how_to_install_it(drives, serial, tmp_pa
     out = tmp_path / "ds"
     shutil.copytree(SERIAL[0], out)
     monkeypatch.setitem(sys.modules, "distributed", None)  # as if the extra were not installed
-    args = ["project", str(out), "--overwrite", "--executor", "dask", "-q"]
+    # other parameters (and --overwrite), so the stage has work to send
+    args = ["project", str(out), "--extent", "4.5", "--overwrite", "--executor", "dask", "-q"]
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 2
     assert result.stderr.strip() == (
