@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from autolabel.cli import main
+from autolabel.stages.options import pipeline_keys
 
 HEADER = """# Command-line reference
 
@@ -37,11 +38,45 @@ def command_help(name: str | None) -> str:
     return cmd.get_help(ctx)
 
 
+PIPELINE = """## The `[pipeline]` table of `autolabel run`
+
+`autolabel run` (and `autolabel demo`) take each stage's options from the rig's `[pipeline]`
+table, or from `--options FILE.toml` holding the same table. Top-level keys: `field` (the
+survey, relative to the file), `stages` (a list), `jobs`, `executor`, `scheduler`. Each stage
+has its own table, `[pipeline.<stage>]`, whose keys are that command's options without `--`
+(`every-distance`, or `every_distance`), with the same units and the same value syntax
+(`size = "640x480"`, `yaw-range = ["-15:-5", "5:15"]`) or the TOML equivalent (`size = [640,
+480]`, `yaw-range = [[-15, -5], [5, 15]]`; a switch is `true`/`false`). A misspelt key is an
+error that lists the valid ones. A key left out takes its default (where the help says "as
+last run", that is the command's re-run; the table is the whole run). The meaning of each key
+is its option's help:
+"""
+
+
+def pipeline_tables() -> str:
+    """Return the `[pipeline]` section: every stage's keys with their option's help."""
+    parts = [PIPELINE]
+    for stage, keys in pipeline_keys().items():
+        helps = {
+            o.removeprefix("--"): (p.help or "")
+            for p in main.commands[stage].params
+            if isinstance(p, click.Option)
+            for o in p.opts
+        }
+        parts += [f"### `[pipeline.{stage}]`\n", "| key | meaning |", "|---|---|"]
+        for key, option in keys.items():
+            text = (option.note or helps[key]).replace("|", "\\|")
+            parts.append(f"| `{key}` | {text} |")
+        parts.append("")
+    return "\n".join(parts)
+
+
 def render() -> str:
     """Return the whole reference page."""
     parts = [HEADER, "## autolabel\n", "```text", command_help(None), "```\n"]
     for name in sorted(main.commands):
         parts += [f"## autolabel {name}\n", "```text", command_help(name), "```\n"]
+    parts.append(pipeline_tables())
     return "\n".join(parts)
 
 

@@ -21,8 +21,7 @@ from autolabel.synth.score import load_scene, score, true_row_angle
 W, H, FRAMES = 160, 120, 4
 OPTIONS = """
 [pipeline.views]
-width = 80
-height = 60
+size = "80x60"
 """
 
 

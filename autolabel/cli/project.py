@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -24,11 +23,11 @@ from autolabel.cli.options import (
     row_options,
 )
 from autolabel.errors import ProjectError
-from autolabel.label.band import Band
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.refine.record import refine_summary
 from autolabel.refine.search import SearchBox
+from autolabel.stages.options import project_refine
 from autolabel.stages.project import GEOMETRIES, project_dataset, project_image
 
 _SINGLE = ("camera", "camera_xyz", "camera_rpy", "output")
@@ -165,15 +164,10 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
             raise ProjectError(f"{given[0]} is for one image; TARGET {target} is a dataset")
         if options["overlay"]:
             raise ProjectError("--overlay takes no file name for a dataset (overlays/...)")
-        cue, box = _refine_options(options)
-        refine: DriveRefine | Literal[False] | None = None if options["refine"] is None else False
-        if cue is not None:
-            window = options["refine_window"]
-            refine = DriveRefine(cue=str(cue), window_s=3.0 if window is None else window)
-            if box is not None:
-                refine = replace(
-                    refine, lateral_m=box.lateral, heading_deg=options["refine_range"][1]
-                )
+        drive, band = project_refine(options)
+        refine: DriveRefine | Literal[False] | None = drive
+        if drive is None and options["refine"] is not None:
+            refine = False  # --no-refine
         with progress(frame_total(target), "project", quiet, unit="frame") as advance:
             counts = project_dataset(
                 target,
@@ -186,7 +180,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 advance=advance,
                 overwrite=options["overwrite"],
                 refine=refine,
-                ignore_band=_band(options),
+                ignore_band=band,
             )
         say(
             quiet,
@@ -225,7 +219,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         overlay=options["overlay"],
         refine=cue,
         refine_box=box,
-        ignore_band=_band(options) or None,
+        ignore_band=project_refine(options)[1] or None,
     )
     say(
         quiet,
@@ -235,25 +229,11 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         say(quiet, f"refine: {refine_summary(options['output'].with_suffix('.json'))}")
 
 
-def _band(options: dict[str, Any]) -> Band | Literal[False] | None:
-    """Return the --ignore-band: None when not given, False for `none`."""
-    text = options["ignore_band"]
-    if text is None:
-        return None
-    return False if text.strip().lower() == "none" else Band.parse(text)
-
-
 def _refine_options(options: dict[str, Any]) -> tuple[Cue | None, SearchBox | None]:
-    """Return the cue and search box of --refine, --cue and --refine-range (None: no refine)."""
-    if not options["refine"]:
-        for k in ("refine_range", "cue", "refine_window"):
-            if options[k] is not None:
-                raise ProjectError(f"{_flag(k)} needs --refine")
+    """Return one image's cue and search box of --refine, --cue and --refine-range."""
+    drive, _ = project_refine(options)
+    if drive is None:
         return None, None
-    cue = Cue.parse(options["cue"] or "learned")
-    if options["refine_range"] is None:
-        return cue, None
-    m, deg = options["refine_range"]
-    if not (m > 0 and deg > 0):
-        raise ProjectError(f"--refine-range {m:g} {deg:g}: give two values > 0 (m, degrees)")
-    return cue, SearchBox(m, math.radians(deg))
+    if drive.lateral_m is None or drive.heading_deg is None:
+        return Cue.parse(drive.cue), None
+    return Cue.parse(drive.cue), SearchBox(drive.lateral_m, math.radians(drive.heading_deg))

@@ -29,10 +29,12 @@ from autolabel.stages.options import (
     load_options,
     option_names,
     parse_options,
+    project_refine,
     rig_options,
 )
 from autolabel.stages.preview import write_contact_sheet
 from autolabel.stages.project import ProjectResult, project_dataset
+from autolabel.stages.runtime import default_geometry
 from autolabel.stages.sampling import Sampling, preset
 from autolabel.stages.video import write_video
 from autolabel.stages.views import ViewsResult, views_dataset
@@ -191,23 +193,39 @@ def _run(
         done("fieldmap", result.fieldmap)
     n_frames = Dataset(root).frame_count()
     if "project" in options.stages:
+        po = options.of("project")
+        refine, band = project_refine(po)
+        for k in ("refine", "cue", "refine_range", "refine_window", "ignore_band"):
+            po.pop(k, None)
+        # The table says it all: what it leaves out is the default, not the last run's
+        po.setdefault("attitude", False)
+        po.setdefault("geometry", default_geometry(Dataset(root), field_given=False))
         with bar("project", n_frames) as advance:
             result.project = project_dataset(
                 root,
                 jobs=jobs,
                 advance=advance,
                 overwrite=overwrite,
-                **options.of("project"),
+                refine=refine or False,
+                ignore_band=band or False,
+                **po,
             )
         result.outputs["masks"] = root / "masks"
         done("project", result.project)
     if "views" in options.stages:
         vo = options.of("views")
         name, exact = vo.pop("preset", None), vo.pop("exact", False)
+        ground = {k: vo.pop(k) for k in ("geometry", "extent", "attitude") if k in vo}
         sampling = preset(name, **vo) if name else Sampling(**vo)
         with bar("views", n_frames) as advance:
             result.views = views_dataset(
-                root, sampling, exact=exact, jobs=jobs, advance=advance, overwrite=overwrite
+                root,
+                sampling,
+                exact=exact,
+                jobs=jobs,
+                advance=advance,
+                overwrite=overwrite,
+                **ground,
             )
         result.outputs["views"] = root / "views"
         done("views", result.views)
