@@ -7,7 +7,6 @@ import shlex
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
 
 import click
 
@@ -27,6 +26,7 @@ from autolabel.recording.info import describe_recordings
 from autolabel.recording.msgdefs import types_from_dir
 from autolabel.rig import load_rig
 from autolabel.stages.extract.stage import NO_HEADING, STAGE, ExtractOptions, extract
+from autolabel.sync.checks import describe_checks
 
 _recordings = click.argument("recordings", nargs=-1, required=True, type=click.Path(path_type=Path))
 _msg_dir = click.option(
@@ -232,32 +232,7 @@ def extract_command(
             f"{r['gnss']['fixes_used']}/{r['gnss']['fixes']} fixes; clock {r['clock']}; "
             f"heading {r['heading_source']}",
         )
-        checked = _checks_line(r.get("checks", {}))
+        checked = describe_checks(r.get("checks", {}))
         if checked:
             say(quiet, f"  checks: {checked}")
     say(quiet, f"{output}: {result.frames} frames, {result.fixes} fixes")
-
-
-def _checks_line(checks: dict[str, Any]) -> str:
-    """Return the plausibility figures of one recording as one line."""
-    parts = []
-    h = checks.get("heading", {})
-    if h.get("samples"):
-        parts.append(
-            f"heading {h['median_offset_deg']:+.1f} deg off the course over ground "
-            f"(spread {h['spread_deg']:.1f} deg, {h['samples']} stretches, {h['reverse']} reverse)"
-        )
-    elif h:
-        parts.append("heading not checked (no straight stretch driven fast enough)")
-    t = checks.get("tilt", {})
-    tilt = [f"|{k}| {t[f'median_abs_{k}_deg']:.1f} deg" for k in ("roll", "pitch")
-            if t.get(f"median_abs_{k}_deg") is not None]  # fmt: skip
-    if tilt:
-        parts.append("median " + ", ".join(tilt))
-    offsets = [
-        f"{topic} {c['offset_s']:+.3f} s" for topic, c in checks.get("clock_offsets", {}).items()
-        if c.get("offset_s") is not None
-    ]  # fmt: skip
-    if offsets:
-        parts.append("header - receive: " + ", ".join(offsets))
-    return "; ".join(parts)

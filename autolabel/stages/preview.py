@@ -21,6 +21,7 @@ from autolabel.dataset import FRAMES, VIEWS, Dataset, encode_png, read_png, writ
 from autolabel.errors import PreviewError
 from autolabel.field.ground import CROP, LANE
 from autolabel.label.draw import PALETTE, Image, outline, to_bgr8
+from autolabel.sync.checks import describe_checks
 
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 FIX_STATUS = {-1: "no fix", 0: "GNSS fix", 1: "SBAS fix", 2: "RTK fix"}
@@ -176,6 +177,7 @@ def contact_sheet(
     tile_w = width // columns
     parts = [
         _banner(f"{ds.root.name}: {len(rows)} frames, {len(masked)} with masks", width),
+        *_checks_banners(ds, width),
         _grid([_frame_tile(ds, r, tile_w) for r in chosen], columns, tile_w),
     ]
     if ds.path(VIEWS).is_file() and views > 0:
@@ -186,6 +188,28 @@ def contact_sheet(
             parts.append(_banner(f"{len(vrows)} views: row angle (arrow) and class", width))
             parts.append(_grid([_view_tile(ds, r, view_w) for r in picked], 2 * columns, view_w))
     return np.vstack([_pad(p, width) for p in parts])
+
+
+def _checks_banners(ds: Dataset, width: int, most: int = 4) -> list[Image]:
+    """Return a line per recording with the figures of its pose checks.
+
+    Heading against the course over ground, tilt, clocks (`sync.checks.describe_checks`):
+    a wrong mount or clock shows beside the labels it spoils.
+    """
+    recordings = [r for r in ds.manifest().get("recordings") or [] if isinstance(r, dict)]
+    lines = []
+    for r in recordings:
+        text = describe_checks(r.get("checks") or {})
+        if text:
+            lines.append(f"{r.get('name', '?')}: {text}")
+    if len(lines) > most:
+        lines = [*lines[: most - 1], f"... and {len(lines) - most + 1} more recordings"]
+    out = []
+    for line in lines:
+        bar = np.full((22, width, 3), 28, dtype=np.uint8)
+        put_text(bar, line, (8, 15), 0.42)
+        out.append(bar)
+    return out
 
 
 def _pad(image: Image, width: int) -> Image:

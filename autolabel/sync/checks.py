@@ -26,6 +26,7 @@ from autolabel.transform import wrap_angle
 __all__ = [
     "align_to_course",
     "clock_offsets",
+    "describe_checks",
     "enforce",
     "gps_time_shift",
     "heading_check",
@@ -264,3 +265,32 @@ def enforce(
                 f"{_cause(off, spread, baseline)}: fix {key}, or set [gnss].heading_offset_deg = "
                 f"{heading_offset_deg + off:.1f}, or pass --accept-heading-offset"
             )
+
+
+def describe_checks(checks: dict[str, Any]) -> str:
+    """Return the figures of one recording's checks (as dataset.json has them) as one line.
+
+    The extract summary prints it and the contact sheet shows it, so a wrong mount or clock
+    can be seen where the labels are looked at.
+    """
+    parts = []
+    h = checks.get("heading", {})
+    if h.get("samples"):
+        parts.append(
+            f"heading {h['median_offset_deg']:+.1f} deg off the course over ground "
+            f"(spread {h['spread_deg']:.1f} deg, {h['samples']} stretches, {h['reverse']} reverse)"
+        )
+    elif h:
+        parts.append("heading not checked (no straight stretch driven fast enough)")
+    t = checks.get("tilt", {})
+    tilt = [f"|{k}| {t[f'median_abs_{k}_deg']:.1f} deg" for k in ("roll", "pitch")
+            if t.get(f"median_abs_{k}_deg") is not None]  # fmt: skip
+    if tilt:
+        parts.append("median " + ", ".join(tilt))
+    offsets = [
+        f"{topic} {c['offset_s']:+.3f} s" for topic, c in checks.get("clock_offsets", {}).items()
+        if c.get("offset_s") is not None
+    ]  # fmt: skip
+    if offsets:
+        parts.append("header - receive: " + ", ".join(offsets))
+    return "; ".join(parts)

@@ -11,6 +11,7 @@ from autolabel.field.ground import CROP, LANE
 from autolabel.label.draw import PALETTE, outline, tint, to_bgr8
 from autolabel.stages.preview import caption, contact_sheet, frame_sheet, write_contact_sheet
 from autolabel.stages.video import write_video
+from autolabel.sync.checks import describe_checks
 
 W, H = 160, 120
 
@@ -135,6 +136,22 @@ def test_contact_sheet_without_masks_or_views(tmp_path):
     assert sheet.shape == (28 + H, 640, 3)
     out = write_contact_sheet(tmp_path / "ds", tmp_path / "sheet.png", width=640)
     assert cv2.imread(str(out)).shape == sheet.shape
+
+
+def test_contact_sheet_shows_each_recordings_pose_checks(tmp_path):
+    ds = _dataset(tmp_path / "ds", n_frames=3, masks=False, view_angles=())
+    plain = contact_sheet(ds.root, frames=8, columns=4, width=640)
+    checks = {
+        "heading": {"samples": 12, "median_offset_deg": 4.2, "spread_deg": 0.8, "reverse": 0},
+        "tilt": {"median_abs_roll_deg": 0.4, "median_abs_pitch_deg": 1.1},
+    }
+    ds.update_manifest(recordings=[{"name": "drive", "checks": checks}])
+    assert describe_checks(checks).startswith("heading +4.2 deg off the course over ground")
+    sheet = contact_sheet(ds.root, frames=8, columns=4, width=640)
+    assert sheet.shape == (plain.shape[0] + 22, 640, 3)  # one line under the title banner
+    line = sheet[28:50]
+    assert (line > 200).all(axis=2).sum() > 200  # white text drawn on it
+    np.testing.assert_array_equal(sheet[50:], plain[28:])  # the tiles are unchanged
 
 
 def test_empty_and_missing_datasets(tmp_path):
