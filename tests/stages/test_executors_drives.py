@@ -29,7 +29,7 @@ from autolabel.synth.scene import FieldScene
 
 DRIVES = 3
 STAGES = ("extract", "fieldmap", "project")
-OPTIONS = "[pipeline.views]\nwidth = 48\nheight = 36\n"
+OPTIONS = '[pipeline.views]\nsize = "48x36"\n'
 
 
 @pytest.fixture(scope="module")
