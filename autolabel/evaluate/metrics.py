@@ -9,6 +9,7 @@ a boundary pixel of one mask matches when the other mask has a boundary within t
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -36,10 +37,19 @@ def confusion(
     Reference pixels labelled `IGNORE`, and pixels where `keep` is False, are not counted.
     Both masks hold ids 0..2 (the reference may hold `IGNORE`).
     """
-    index = reference * np.uint8(_N) + scored  # 0..8, or >= 9 where the reference is ignored
-    if keep is not None:
-        index = np.where(keep, index, np.uint8(IGNORE)).astype(np.uint8)
-    hist = cv2.calcHist([np.ascontiguousarray(index)], [0], None, [256], [0, 256])
+    where = None if keep is None else np.ascontiguousarray(keep).view(np.uint8)
+    return count_pairs(pair_index(reference, scored), where)
+
+
+def pair_index(reference: Mask, scored: Mask) -> Mask:
+    """Return reference * 3 + scored per pixel: 0..8, or >= 9 where the reference is ignored."""
+    index: Mask = np.ascontiguousarray(reference * np.uint8(_N) + scored)
+    return index
+
+
+def count_pairs(index: Mask, where: Mask | None = None) -> NDArray[np.int64]:
+    """Return the (3, 3) confusion matrix of a `pair_index` (only where `where` is nonzero)."""
+    hist = cv2.calcHist([index], [0], where, [256], [0, 256])
     # float32 counts are exact up to 2**24 pixels per frame (4K frames have 8.3 M).
     return np.rint(hist.reshape(-1)[: _N * _N]).astype(np.int64).reshape(_N, _N)
 
@@ -48,80 +58,74 @@ _CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
 
 
 def boundary(mask: Mask) -> NDArray[np.bool_]:
-    """Return the (H, W) pixels of a mask with a 4-neighbour of another class (not `IGNORE`)."""
-    if int(mask.max()) != IGNORE:
-        # A pixel differs from a 4-neighbour where the cross's max and min differ.
-        edges: NDArray[np.bool_] = cv2.dilate(mask, _CROSS) != cv2.erode(mask, _CROSS)
-        return edges
-    valid = mask != IGNORE
-    out = np.zeros(mask.shape, dtype=bool)
-    for axis in (0, 1):
-        a = [slice(None)] * 2
-        b = [slice(None)] * 2
-        a[axis], b[axis] = slice(None, -1), slice(1, None)
-        edge = (mask[tuple(a)] != mask[tuple(b)]) & valid[tuple(a)] & valid[tuple(b)]
-        out[tuple(a)] |= edge
-        out[tuple(b)] |= edge
+    """Return the (H, W) pixels of a mask with a 4-neighbour of another class (not `IGNORE`).
+
+    A scored pixel is on a boundary when the cross around it holds a higher scored id (its
+    max, with ignored pixels read as 0) or a lower one (its min: `IGNORE` is the largest id,
+    so ignored pixels never lower it). Outside the image counts as neither.
+    """
+    ignore = int(mask.max()) == IGNORE
+    low = cv2.threshold(mask, IGNORE - 1, 0, cv2.THRESH_TOZERO_INV)[1] if ignore else mask
+    up = cv2.compare(cv2.dilate(low, _CROSS), mask, cv2.CMP_GT)
+    edges = cv2.bitwise_or(up, cv2.compare(cv2.erode(mask, _CROSS), mask, cv2.CMP_LT))
+    if ignore:
+        valid = cv2.threshold(mask, IGNORE - 1, 255, cv2.THRESH_BINARY_INV)[1]
+        edges = cv2.bitwise_and(edges, valid)
+    out: NDArray[np.bool_] = np.bitwise_and(edges, 1, out=np.asarray(edges)).view(bool)
     return out
 
 
+@functools.cache
 def disc(radius: float) -> NDArray[np.uint8]:
     """Return the structuring element of the pixels within `radius` (Euclidean) of the centre."""
     r = math.floor(radius)
     dy, dx = np.mgrid[-r : r + 1, -r : r + 1]
-    return np.asarray(dx * dx + dy * dy <= radius * radius, dtype=np.uint8)
-
-
-def near_boundary(mask: Mask, radius: float) -> NDArray[np.bool_]:
-    """Return the pixels within `radius` px (Euclidean) of a boundary pixel of a mask."""
-    edges = boundary(mask).view(np.uint8)
-    out: NDArray[np.bool_] = cv2.dilate(edges, disc(radius)).view(bool)
+    out = np.asarray(dx * dx + dy * dy <= radius * radius, dtype=np.uint8)
+    out.flags.writeable = False  # cached: shared by every caller
     return out
 
 
-def _within(
-    points: NDArray[np.intp], edges: NDArray[np.bool_], radii: tuple[int, ...]
-) -> list[NDArray[np.bool_]]:
-    """Return per radius whether each point (a flat index) has an edge pixel that near.
+def near_boundary(
+    mask: Mask, radius: float, edges: NDArray[np.bool_] | None = None
+) -> NDArray[np.bool_]:
+    """Return the pixels within `radius` px (Euclidean) of a boundary pixel of a mask.
 
-    A Euclidean disc is a stack of rows: for each row offset dy, a horizontal run of
-    half-width isqrt(r^2 - dy^2). Each half-width is one fast horizontal dilation of the edges
-    (shared by the radii), so a point costs one lookup per row of a disc, whatever the image.
+    `edges` is `boundary(mask)` when the caller has it.
     """
-    h, w = edges.shape
-    top = max(radii)
-    padded = np.zeros((h + 2 * top, w), np.uint8)
-    padded[top : top + h] = edges
-    base = points + top * w
-    runs: dict[int, NDArray[np.uint8]] = {0: padded.reshape(-1)}
-    out = []
-    for r in radii:
-        hit = np.zeros(points.shape, dtype=bool)
-        for dy in range(-r, r + 1):
-            k = math.isqrt(r * r - dy * dy)
-            if k not in runs:
-                grown = cv2.dilate(padded, np.ones((1, 2 * k + 1), np.uint8))
-                runs[k] = np.asarray(grown, np.uint8).reshape(-1)
-            hit |= runs[k][base + dy * w].view(bool)
-        out.append(hit)
+    edges = boundary(mask) if edges is None else edges
+    out: NDArray[np.bool_] = cv2.dilate(edges.view(np.uint8), disc(radius)).view(bool)
     return out
 
 
-def boundary_counts(reference: Mask, scored: Mask) -> NDArray[np.int64]:
+def _matched(edges: NDArray[np.bool_], other: NDArray[np.bool_]) -> list[int]:
+    """Return per tolerance how many `other` pixels have an `edges` pixel that near.
+
+    One uint8 dilation of the edges by the tolerance's Euclidean disc, ANDed with the other
+    edges and counted: SIMD passes over the image, no distance transform.
+    """
+    grown = [cv2.dilate(edges.view(np.uint8), disc(r)) for r in TOLERANCES]
+    return [cv2.countNonZero(cv2.bitwise_and(g, other.view(np.uint8))) for g in grown]
+
+
+def boundary_counts(
+    reference: Mask, scored: Mask, ref_edges: NDArray[np.bool_] | None = None
+) -> NDArray[np.int64]:
     """Return per tolerance: matched scored, scored, matched reference, reference boundary px.
 
     Scored pixels where the reference is `IGNORE` are not scored, so they draw no boundary.
+    `ref_edges` is `boundary(reference)` when the caller has it.
     """
     if int(reference.max()) == IGNORE:
-        scored = np.where(reference == IGNORE, np.uint8(IGNORE), scored).astype(np.uint8)
-    ref_b, got_b = boundary(reference), boundary(scored)
-    ref_i, got_i = np.flatnonzero(ref_b), np.flatnonzero(got_b)
-    near_ref = _within(got_i, ref_b, TOLERANCES)  # scored boundary near the reference's
-    near_got = _within(ref_i, got_b, TOLERANCES)
+        ignored = cv2.threshold(reference, IGNORE - 1, 255, cv2.THRESH_BINARY)[1]
+        scored = np.asarray(cv2.bitwise_or(scored, ignored), dtype=np.uint8)
+    ref_b = boundary(reference) if ref_edges is None else ref_edges
+    got_b = boundary(scored)
+    n_ref, n_got = cv2.countNonZero(ref_b.view(np.uint8)), cv2.countNonZero(got_b.view(np.uint8))
+    near_ref = _matched(ref_b, got_b)  # scored boundary near the reference's
+    near_got = _matched(got_b, ref_b)
     out = np.zeros((len(TOLERANCES), 4), np.int64)
     for i in range(len(TOLERANCES)):
-        hits = (np.count_nonzero(near_ref[i]), np.count_nonzero(near_got[i]))
-        out[i] = (hits[0], got_i.size, hits[1], ref_i.size)
+        out[i] = (near_ref[i], n_got, near_got[i], n_ref)
     return out
 
 

@@ -13,10 +13,12 @@ from numpy.typing import NDArray
 from autolabel.evaluate.metrics import (
     TOLERANCES,
     Mask,
+    boundary,
     boundary_counts,
     boundary_f1,
-    confusion,
+    count_pairs,
     near_boundary,
+    pair_index,
     scores,
 )
 
@@ -50,13 +52,17 @@ class FrameScore:
         cols = slice(max(0, x - grow), min(reference.shape[1], x + w + grow))
         ref, got = reference[rows, cols], scored[rows, cols]
         outside = reference.size - ref.size
-        cm = confusion(ref, got)
-        cm[0, 0] += outside
+        index = pair_index(ref, got)
+        cm = count_pairs(index)
+        ref_edges = boundary(ref)
         band = None
         if band_px is not None:
-            band = confusion(ref, got, keep=~near_boundary(ref, band_px))
+            # Scored without the band: all pixels less those near a reference boundary.
+            near = near_boundary(ref, band_px, ref_edges).view(np.uint8)
+            band = cm - count_pairs(index, near)
             band[0, 0] += outside
-        return cls(cm, band, boundary_counts(ref, got))
+        cm[0, 0] += outside
+        return cls(cm, band, boundary_counts(ref, got, ref_edges))
 
     def metrics(self) -> dict[str, Any]:
         """Return the frame's metrics (as `scores`, and `boundary_f1`)."""
