@@ -5,11 +5,15 @@ the whole-dataset run prints wall and CPU time.
 
 Times one frame's comparison (summed confusion matrix, boundary F1 at 2 and 5 px, the ignore
 band) on masks in memory, against the per-class boolean counting the demo's score does,
-and against a naive per-pixel Python loop (on a subsample, extrapolated); then a whole
-`evaluate_dataset` run over a dataset of PNG masks on disk (decoding included), extrapolated
-to 1,000 frames; then the pose fit of one mask.
+and against a naive per-pixel Python loop (on a subsample, extrapolated); the decoding of one
+mask by each decoder; then whole `evaluate_dataset` runs over a dataset of PNG masks on disk
+(decoding and report included), extrapolated to 1,000 frames; then the pose fit of one mask.
 
-    python benchmarks/bench_evaluate.py [FRAMES]
+With `--baseline DIR` (another checkout's root, e.g. `git worktree add /tmp/base main`) the
+whole runs alternate between that checkout and this one, each in its own process on the same
+files, so the before/after ratio comes from one run on one machine load.
+
+    python benchmarks/bench_evaluate.py [FRAMES] [--baseline DIR] [--repeat N]
 """
 
 from __future__ import annotations
@@ -19,7 +23,10 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
     os.environ[_var] = "1"
 
+import argparse  # noqa: E402
+import json  # noqa: E402
 import math  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -30,7 +37,12 @@ import numpy as np  # noqa: E402
 import pyarrow as pa  # noqa: E402
 
 from autolabel.camera import OcamCamera  # noqa: E402
-from autolabel.dataset import FRAMES, read_png, write_png, write_table  # noqa: E402
+from autolabel.dataset import FRAMES, write_png, write_table  # noqa: E402
+
+try:
+    from autolabel.evaluate import decode
+except ImportError:  # a baseline checkout from before the fast decoders (--worker runs only)
+    decode = None  # type: ignore[assignment]
 from autolabel.evaluate.metrics import confusion  # noqa: E402
 from autolabel.evaluate.pose import PoseFitter  # noqa: E402
 from autolabel.evaluate.run import evaluate_dataset  # noqa: E402
@@ -75,15 +87,87 @@ def naive_ms(ref, got, n=20_000):
     return (time.process_time() - t) * 1e3 * ref.size / n
 
 
+def worker(dataset: str, out: str, jobs: int, spng: bool) -> None:
+    """Run one `evaluate_dataset` in this process and print its wall and CPU seconds as JSON."""
+    import autolabel
+
+    if not spng and decode is not None:
+        decode.BACKENDS.pop("spng", None)
+    t, c = time.perf_counter(), time.process_time()
+    report = evaluate_dataset(dataset, out, predictions=Path(dataset) / "pred", jobs=jobs)
+    dt, dc = time.perf_counter() - t, time.process_time() - c
+    bf1 = report["boundary_f1"]
+    print(
+        json.dumps(
+            {"wall": dt, "cpu": dc, "miou": report["miou"], "bf1": bf1, "from": autolabel.__file__}
+        )
+    )
+
+
+def run_in(checkout: Path, root: Path, out: Path, jobs: int, spng: bool = True) -> dict:
+    """Run `worker` with `checkout`'s autolabel first on the path; return its figures."""
+    env = {**os.environ, "PYTHONPATH": str(checkout)}
+    cmd = [sys.executable, __file__, "--worker", str(root), str(out), str(jobs)]
+    cmd += [] if spng else ["--no-spng"]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def write_dataset(root: Path, truth: np.ndarray, pred: np.ndarray, frames: int) -> None:
+    """Write a dataset of `frames` frames: its masks, predictions, a few images, the table."""
+    rows = []
+    for i in range(frames):
+        fid = f"drive-{i:06d}"
+        write_png(root / f"masks/drive/{fid}.png", truth)
+        write_png(root / f"pred/{fid}.png", pred)
+        if i < 8:  # the contact sheet's frames
+            write_png(root / f"frames/drive/{fid}.png", np.full((H, W, 3), 80, np.uint8))
+        rows.append(
+            {
+                "frame_id": fid,
+                "recording": "drive",
+                "image_path": f"frames/drive/{fid}.png",
+                "width": W,
+                "height": H,
+                "mask_path": f"masks/drive/{fid}.png",
+            }
+        )
+    write_table(root / FRAMES, pa.Table.from_pylist(rows))
+
+
+def decoders(path: Path) -> dict[str, float]:
+    """Return ms per decode of one mask file by each decoder (the file's bytes in memory)."""
+    data = path.read_bytes()
+    buf = np.frombuffer(data, np.uint8)
+    out = {"opencv": best_ms(lambda: cv2.imdecode(buf, cv2.IMREAD_UNCHANGED))}
+    for name in decode.BACKENDS:
+        out[name] = best_ms(lambda name=name: decode.decode_png(data, (name,)))
+    try:
+        import io
+
+        from PIL import Image
+
+        out["pillow"] = best_ms(lambda: np.asarray(Image.open(io.BytesIO(data))))
+    except ImportError:
+        pass
+    return out
+
+
 def main() -> None:
-    frames = int(sys.argv[1]) if len(sys.argv) > 1 else 40
+    parser = argparse.ArgumentParser()
+    parser.add_argument("frames", nargs="?", type=int, default=40)
+    parser.add_argument("--baseline", type=Path, help="another checkout to compare with")
+    parser.add_argument("--repeat", type=int, default=2, help="whole runs per checkout")
+    args = parser.parse_args()
+    frames = args.frames
+    here = Path(__file__).resolve().parents[1]
     camera = OcamCamera.fit_equidistant(W, H, 190.0)
     truth = label_image(camera, planar_pose(0.0, 0.05, math.radians(2.0)) @ MOUNT, ROWS)
     pred = label_image(camera, planar_pose(0.0, 0.08, math.radians(3.0)) @ MOUNT, ROWS)
     load = os.getloadavg()
     print(
         f"machine load (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} "
-        f"on {os.cpu_count()} cores"
+        f"on {os.cpu_count()} cores; fast decoders: {', '.join(decode.BACKENDS) or 'none'}"
     )
     t_cm = best_ms(lambda: confusion(truth, pred))
     t_pc = best_ms(lambda: per_class(truth, pred))
@@ -99,37 +183,37 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "ds"
-        rows = []
-        for i in range(frames):
-            fid = f"drive-{i:06d}"
-            write_png(root / f"masks/drive/{fid}.png", truth)
-            write_png(root / f"pred/{fid}.png", pred)
-            if i < 8:  # the contact sheet's frames
-                write_png(root / f"frames/drive/{fid}.png", np.full((H, W, 3), 80, np.uint8))
-            rows.append(
-                {
-                    "frame_id": fid,
-                    "recording": "drive",
-                    "image_path": f"frames/drive/{fid}.png",
-                    "width": W,
-                    "height": H,
-                    "mask_path": f"masks/drive/{fid}.png",
-                }
-            )
-        write_table(root / FRAMES, pa.Table.from_pylist(rows))
+        write_dataset(root, truth, pred, frames)
+        t_dec = decoders(root / "pred" / "drive-000000.png")
+        line = ", ".join(f"{k} {v:.2f}" for k, v in t_dec.items())
+        print(f"PNG decode         ms/mask (two per frame): {line}")
+        runs: list[tuple[str, Path, bool]] = [("this", here, True)]
+        decoder = {"this": next(iter(decode.BACKENDS), "opencv"), "baseline": "opencv"}
+        if "spng" in decode.BACKENDS:
+            runs.append(("this, no spng", here, False))
+            decoder["this, no spng"] = "isal"
+        if args.baseline is not None:
+            runs.insert(0, ("baseline", args.baseline.resolve(), True))
         for jobs in (1, 2):
-            t, c = time.perf_counter(), time.process_time()
-            out = Path(tmp) / f"out{jobs}"
-            report = evaluate_dataset(root, out, predictions=root / "pred", jobs=jobs)
-            dt, dc = time.perf_counter() - t, time.process_time() - c
-            print(
-                f"evaluate_dataset   {frames} frames of PNG masks, {jobs} thread(s): {dt:.2f} s "
-                f"wall, {dc:.2f} s CPU (PNG decoding and report included): 1,000 frames in "
-                f"{1000 * dt / frames:.0f} s wall, {1000 * dc / frames:.0f} s CPU; "
-                f"mIoU {report['miou']:.4f}"
-            )
-        t_png = best_ms(lambda: read_png(root / "pred" / "drive-000000.png"))
-        print(f"PNG decode         {t_png:7.2f} ms/mask (two per frame)")
+            got: dict[str, list[dict]] = {name: [] for name, _, _ in runs}
+            for _rep in range(args.repeat):  # interleaved: each checkout sees the same load
+                for k, (name, checkout, spng) in enumerate(runs):
+                    out = Path(tmp) / f"out-{k}-{len(got[name])}-{jobs}"
+                    got[name].append(run_in(checkout, root, out, jobs, spng))
+            base_cpu = min(r["cpu"] for r in got[runs[0][0]])
+            for name, _, _ in runs:
+                wall = min(r["wall"] for r in got[name])
+                cpu = min(r["cpu"] for r in got[name])
+                dec = decoder[name]
+                share = 100 * 2 * t_dec[dec] * frames / 1e3 / cpu
+                print(
+                    f"evaluate_dataset   {name:>14}: {frames} frames, {jobs} thread(s): "
+                    f"{frames / wall:5.1f} frames/s wall, {1000 * cpu / frames:5.1f} CPU-s and "
+                    f"{1000 * wall / frames:5.1f} s wall per 1,000 frames; decoding ({dec}) "
+                    f"{share:.0f}% of the CPU; "
+                    f"{base_cpu / cpu:.2f}x {runs[0][0]}'s CPU; mIoU {got[name][0]['miou']:.6f}, "
+                    f"BF1 {got[name][0]['bf1']}"
+                )
 
     fitter = PoseFitter(camera, MOUNT)
     ground = Ground(planar_pose(0.0, 0.05, math.radians(2.0)), ROWS)
@@ -142,4 +226,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    if len(sys.argv) > 1 and sys.argv[1] == "--worker":
+        worker(sys.argv[2], sys.argv[3], int(sys.argv[4]), "--no-spng" not in sys.argv)
+    else:
+        main()

@@ -21,7 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from autolabel.dataset import FRAMES, Dataset, FramePoses, float_column, read_png
+from autolabel.dataset import FRAMES, Dataset, FramePoses, float_column
+from autolabel.errors import EvaluateError
+from autolabel.evaluate.decode import read_image
 from autolabel.evaluate.formats.png import PngLabels, read_index_mask
 from autolabel.evaluate.geometry import DatasetGeometry
 from autolabel.evaluate.labels import LabelSet, Mask, check_shape
@@ -140,8 +142,12 @@ class Comparison:
         rel = self.frames.masks[i]
         if rel is None or not self.ds.path(rel).is_file():
             return None
-        mask = np.asarray(read_png(self.ds.path(rel)), dtype=np.uint8)
-        check_shape(mask.shape, self.frames.shapes[i], str(self.ds.path(rel)))
+        path = self.ds.path(rel)
+        image = read_image(path)
+        if image is None:
+            raise EvaluateError(f"{path}: cannot decode the mask; re-run 'autolabel project'")
+        mask = np.asarray(image, dtype=np.uint8)
+        check_shape(mask.shape, self.frames.shapes[i], str(path))
         return mask
 
     def _predicted(self, i: int) -> Mask | None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,6 +24,16 @@ from autolabel.evaluate.metrics import (
 )
 
 
+def _union(a: Sequence[int], b: Sequence[int]) -> tuple[int, int, int, int]:
+    """Return the box (x, y, w, h) around two boxes (an empty box adds nothing)."""
+    boxes = [r for r in (a, b) if r[2] > 0 and r[3] > 0]
+    if not boxes:
+        return 0, 0, 0, 0
+    x0, y0 = min(r[0] for r in boxes), min(r[1] for r in boxes)
+    x1, y1 = max(r[0] + r[2] for r in boxes), max(r[1] + r[3] for r in boxes)
+    return x0, y0, x1 - x0, y1 - y0
+
+
 @dataclass(frozen=True, slots=True)
 class FrameScore:
     """One frame's comparison: confusion matrices and boundary match counts."""
@@ -41,7 +52,7 @@ class FrameScore:
         tolerance and the band) is looked at: outside it both masks are background, which
         adds to the matrices' background cell and holds no boundary.
         """
-        x, y, w, h = cv2.boundingRect(cv2.bitwise_or(reference, scored))
+        x, y, w, h = _union(cv2.boundingRect(reference), cv2.boundingRect(scored))
         if w == 0 or h == 0:
             cm = np.zeros((3, 3), np.int64)
             cm[0, 0] = reference.size

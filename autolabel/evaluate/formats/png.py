@@ -5,16 +5,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from autolabel.errors import EvaluateError
+from autolabel.evaluate.decode import read_image
 from autolabel.evaluate.labels import IDS, Classes, Mask, check_shape, unique_keys
 
 
 def read_index_mask(path: Path, allowed: tuple[int, ...] = IDS) -> Mask:
     """Read a grey 8-bit PNG of label ids, refusing colour images and unknown ids."""
-    image = cv2.imdecode(np.fromfile(str(path), dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    image = read_image(path)
     if image is None:
         raise EvaluateError(f"{path}: not a readable PNG")
     if image.ndim != 2 or image.dtype != np.uint8:
