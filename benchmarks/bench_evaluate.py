@@ -54,6 +54,8 @@ from autolabel.transform import camera_mount  # noqa: E402
 cv2.setNumThreads(1)
 W, H = 1920, 1200
 ROWS = StraightRows(1.25, 0.6125, 1, 5.0)
+SMALL = 8
+"""Frames of the short run that measures the fixed cost (the contact sheet's frames)."""
 MOUNT = camera_mount([0.3, 0.0, 1.0], np.radians([0.0, 22.5, 0.0]))
 
 
@@ -182,8 +184,9 @@ def main() -> None:
     )
 
     with tempfile.TemporaryDirectory() as tmp:
-        root = Path(tmp) / "ds"
+        root, small = Path(tmp) / "ds", Path(tmp) / "small"
         write_dataset(root, truth, pred, frames)
+        write_dataset(small, truth, pred, SMALL)
         t_dec = decoders(root / "pred" / "drive-000000.png")
         line = ", ".join(f"{k} {v:.2f}" for k, v in t_dec.items())
         print(f"PNG decode         ms/mask (two per frame): {line}")
@@ -194,25 +197,41 @@ def main() -> None:
             decoder["this, no spng"] = "isal"
         if args.baseline is not None:
             runs.insert(0, ("baseline", args.baseline.resolve(), True))
+        print(
+            f"evaluate_dataset over {frames} and {SMALL} frames (the difference: the per-frame "
+            f"cost; the {SMALL}-frame run less it: the fixed cost, report and contact sheet), "
+            f"best of {args.repeat}, each checkout in its own process, runs interleaved:"
+        )
         for jobs in (1, 2):
-            got: dict[str, list[dict]] = {name: [] for name, _, _ in runs}
+            got: dict[str, list[tuple[dict, dict]]] = {name: [] for name, _, _ in runs}
             for _rep in range(args.repeat):  # interleaved: each checkout sees the same load
                 for k, (name, checkout, spng) in enumerate(runs):
                     out = Path(tmp) / f"out-{k}-{len(got[name])}-{jobs}"
-                    got[name].append(run_in(checkout, root, out, jobs, spng))
-            base_cpu = min(r["cpu"] for r in got[runs[0][0]])
+                    big = run_in(checkout, root, out, jobs, spng)
+                    few = run_in(checkout, small, out.with_name(out.name + "s"), jobs, spng)
+                    got[name].append((big, few))
+            base = None
             for name, _, _ in runs:
-                wall = min(r["wall"] for r in got[name])
-                cpu = min(r["cpu"] for r in got[name])
+                cpu = [min(r[i]["cpu"] for r in got[name]) for i in (0, 1)]
+                wall = [min(r[i]["wall"] for r in got[name]) for i in (0, 1)]
+                per_cpu = (cpu[0] - cpu[1]) / (frames - SMALL)
+                per_wall = (wall[0] - wall[1]) / (frames - SMALL)
+                fixed = cpu[1] - SMALL * per_cpu
+                base = base or per_cpu
+                first = got[name][0][0]
+                same = first["miou"] == got[runs[0][0]][0][0]["miou"] and (
+                    first["bf1"] == got[runs[0][0]][0][0]["bf1"]
+                )
                 dec = decoder[name]
-                share = 100 * 2 * t_dec[dec] * frames / 1e3 / cpu
                 print(
-                    f"evaluate_dataset   {name:>14}: {frames} frames, {jobs} thread(s): "
-                    f"{frames / wall:5.1f} frames/s wall, {1000 * cpu / frames:5.1f} CPU-s and "
-                    f"{1000 * wall / frames:5.1f} s wall per 1,000 frames; decoding ({dec}) "
-                    f"{share:.0f}% of the CPU; "
-                    f"{base_cpu / cpu:.2f}x {runs[0][0]}'s CPU; mIoU {got[name][0]['miou']:.6f}, "
-                    f"BF1 {got[name][0]['bf1']}"
+                    f"  {name:>14}, {jobs} thread(s): {1e3 * per_cpu:5.1f} ms CPU/frame "
+                    f"({base / per_cpu:.2f}x {runs[0][0]}), {1 / per_wall:5.1f} frames/s wall; "
+                    f"1,000 frames: {1000 * per_cpu + fixed:5.1f} CPU-s, "
+                    f"{1000 * per_wall + wall[1] - SMALL * per_wall:5.1f} s wall "
+                    f"(fixed {fixed:.1f} CPU-s); decoding ({dec}) "
+                    f"{100 * 2 * t_dec[dec] / 1e3 / per_cpu:.0f}% of a frame's CPU; "
+                    f"mIoU {first['miou']:.6f}, BF1 2/5 px {first['bf1']['2px']:.6f} "
+                    f"{first['bf1']['5px']:.6f}{'' if same else ' (DIFFERS from the first)'}"
                 )
 
     fitter = PoseFitter(camera, MOUNT)
