@@ -234,18 +234,38 @@ def main() -> None:
                     f"{first['bf1']['5px']:.6f}{'' if same else ' (DIFFERS from the first)'}"
                 )
 
+    print("pose fit of one 1920x1200 mask (CPU, best of 3), each checkout in its own process:")
+    for name, checkout, _ in runs:
+        fit = json.loads(
+            subprocess.run(
+                [sys.executable, __file__, "--pose"],
+                env={**os.environ, "PYTHONPATH": str(checkout)},
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout.strip()
+        )
+        print(
+            f"  {name:>14}: {fit['ms']:5.0f} ms/frame (found {fit['cm']:.4f} cm, "
+            f"{fit['deg']:.5f} deg; the prediction is 3.00 cm, 1.000 deg off)"
+        )
+
+
+def pose_worker() -> None:
+    """Print the best CPU ms of one pose fit and what it found, as JSON."""
+    camera = OcamCamera.fit_equidistant(W, H, 190.0)
+    pred = label_image(camera, planar_pose(0.0, 0.08, math.radians(3.0)) @ MOUNT, ROWS)
     fitter = PoseFitter(camera, MOUNT)
     ground = Ground(planar_pose(0.0, 0.05, math.radians(2.0)), ROWS)
-    t_fit = best_ms(lambda: fitter.fit(pred, ground), repeat=2, number=2)
+    ms = best_ms(lambda: fitter.fit(pred, ground), repeat=3, number=1)
     fit = fitter.fit(pred, ground)
-    print(
-        f"pose fit           {t_fit:7.0f} ms/frame  (found {100 * fit.lateral:.2f} cm, "
-        f"{math.degrees(fit.heading):.3f} deg; the prediction is 3.00 cm, 1.000 deg off)"
-    )
+    print(json.dumps({"ms": ms, "cm": 100 * fit.lateral, "deg": math.degrees(fit.heading)}))
 
 
 if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "--worker":
+    if sys.argv[1:2] == ["--pose"]:
+        pose_worker()
+    elif len(sys.argv) > 1 and sys.argv[1] == "--worker":
         worker(sys.argv[2], sys.argv[3], int(sys.argv[4]), "--no-spng" not in sys.argv)
     else:
         main()

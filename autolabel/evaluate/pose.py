@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel
-from autolabel.field.ground import BACKGROUND, Ground, GroundLabeller
+from autolabel.field.ground import BACKGROUND, Ground, GroundLabeller, StraightRows, label_rows
 from autolabel.transform import Rigid, rot_z
 
 F64 = NDArray[np.float64]
@@ -189,11 +189,29 @@ class PoseFitter:
         if n == 0:
             return out
         per = max(1, _CHUNK // n)
+        # Work buffers reused by every chunk (fresh temporaries this large cost page faults);
+        # straight rows label the coordinates in place (as their `label` does on copies).
+        rows = labeller if isinstance(labeller, StraightRows) else None
+        bx, by, bt = (np.empty(per * n, dtype=np.float64) for _ in range(3))
+        work = [np.empty(per * n, dtype=np.bool_) for _ in range(5)] if rows else []
+        px, py = points[:, 0], points[:, 1]
         for start in range(0, len(shifts), per):
             s, t = shifts[start : start + per], yaw0 + turns[start : start + per]
             c, sn = np.cos(t)[:, None], np.sin(t)[:, None]
-            x = origin[0] + s[:, None] * axis[0] + c * points[:, 0] - sn * points[:, 1]
-            y = origin[1] + s[:, None] * axis[1] + sn * points[:, 0] + c * points[:, 1]
-            labels = labeller.label(np.stack([x.ravel(), y.ravel()], axis=1))
-            out[start : start + len(s)] = (labels.reshape(len(s), n) == want).sum(axis=1)
+            m = len(s) * n
+            x, y, tmp = (b[:m].reshape(len(s), n) for b in (bx, by, bt))
+            # x = origin + s * axis + c * px - sn * py, y = ... + sn * px + c * py, evaluated
+            # in that order (a + b == b + a exactly), into the buffers.
+            np.multiply(c, px, out=x)
+            x += origin[0] + s[:, None] * axis[0]
+            x -= np.multiply(sn, py, out=tmp)
+            np.multiply(sn, px, out=y)
+            y += origin[1] + s[:, None] * axis[1]
+            y += np.multiply(c, py, out=tmp)
+            if rows is not None:
+                labels = label_rows(rows, x.reshape(-1), y.reshape(-1), bt[:m], work)
+            else:
+                labels = labeller.label(np.stack([x.ravel(), y.ravel()], axis=1))
+            same = labels.reshape(len(s), n) == want
+            out[start : start + len(s)] = np.count_nonzero(same, axis=1)
         return out
