@@ -1,5 +1,6 @@
 """The fast paths give the reference values: frame scores and boundary F1 against formulas
-written out pixel by pixel, and the fast PNG decoders against OpenCV, on random masks."""
+written out pixel by pixel, the fast PNG decoders against OpenCV, on random masks; the pose
+fit of straight rows against the generic labeller path."""
 
 import io
 import struct
@@ -10,12 +11,17 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from autolabel.camera import OcamCamera
 from autolabel.errors import EvaluateError
 from autolabel.evaluate import decode
 from autolabel.evaluate.formats.png import read_index_mask
 from autolabel.evaluate.metrics import TOLERANCES, boundary, boundary_counts, boundary_f1
+from autolabel.evaluate.pose import PoseFitter, Search
 from autolabel.evaluate.tally import FrameScore
+from autolabel.field.ground import Ground, StraightRows, planar_pose
+from autolabel.label.project import label_image
 from autolabel.png import encode_png
+from autolabel.transform import camera_mount
 
 IGNORE = 255
 
@@ -168,3 +174,26 @@ def test_a_damaged_mask_is_a_one_line_error(tmp_path):
     path.write_bytes(bytes(data[:50]))
     with pytest.raises(EvaluateError, match=r"bad\.png: not a readable PNG"):
         read_index_mask(path)
+
+
+class _AnyLabeller:
+    """Straight rows behind the generic labeller protocol (no in-place fast path)."""
+
+    def __init__(self, rows):
+        self.rows = rows
+
+    def label(self, xy):
+        return self.rows.label(xy)
+
+
+def test_pose_fit_of_straight_rows_equals_the_generic_labeller():
+    camera = OcamCamera.fit_equidistant(320, 200, 190.0)
+    mount = camera_mount([0.3, 0.0, 1.0], np.radians([0.0, 22.5, 0.0]))
+    rows = StraightRows(1.25, 0.6125, 1, 5.0)
+    fitter = PoseFitter(camera, mount, Search(pixels=(2_000, 4_000, 8_000)))
+    base = planar_pose(0.0, 0.05, np.radians(2.0))
+    mask = label_image(camera, planar_pose(0.0, 0.11, np.radians(3.3)) @ mount, rows)
+    mask[::7, ::5] = IGNORE
+    fast = fitter.fit(mask, Ground(base, rows))
+    assert fast == fitter.fit(mask, Ground(base, _AnyLabeller(rows)))
+    assert abs(fast.lateral - 0.06) < 0.01
