@@ -1,17 +1,19 @@
 """Evaluation speed: scoring 1920x1200 masks, and reading the row pose from them, on one core.
 
 Per-frame figures are CPU time (best of a few runs), so a busy machine inflates them less;
-the whole-dataset run prints wall and CPU time.
+the whole-dataset runs print CPU time and wall-clock frames/s.
 
 Times one frame's comparison (summed confusion matrix, boundary F1 at 2 and 5 px, the ignore
 band) on masks in memory, against the per-class boolean counting the demo's score does,
 and against a naive per-pixel Python loop (on a subsample, extrapolated); the decoding of one
-mask by each decoder; then whole `evaluate_dataset` runs over a dataset of PNG masks on disk
-(decoding and report included), extrapolated to 1,000 frames; then the pose fit of one mask.
+mask by each decoder; then, in each checkout: one frame's score, one mask's read and one pose
+fit, and whole `evaluate_dataset` runs over a dataset of PNG masks on disk (decoding and report
+included; the median frame's step, and the fixed rest), extrapolated to 1,000 frames.
 
-With `--baseline DIR` (another checkout's root, e.g. `git worktree add /tmp/base main`) the
-whole runs alternate between that checkout and this one, each in its own process on the same
-files, so the before/after ratio comes from one run on one machine load.
+With `--baseline DIR` (another checkout's root, e.g. `git worktree add /tmp/base main`) every
+checkout runs in its own process on the same files, runs interleaved, so the before/after
+ratios come from one run on one machine load. Without pyspng installed there is no
+"no spng" row.
 
     python benchmarks/bench_evaluate.py [FRAMES] [--baseline DIR] [--repeat N]
 """
@@ -24,6 +26,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import subprocess  # noqa: E402
@@ -54,8 +57,6 @@ from autolabel.transform import camera_mount  # noqa: E402
 cv2.setNumThreads(1)
 W, H = 1920, 1200
 ROWS = StraightRows(1.25, 0.6125, 1, 5.0)
-SMALL = 8
-"""Frames of the short run that measures the fixed cost (the contact sheet's frames)."""
 MOUNT = camera_mount([0.3, 0.0, 1.0], np.radians([0.0, 22.5, 0.0]))
 
 
@@ -89,21 +90,64 @@ def naive_ms(ref, got, n=20_000):
     return (time.process_time() - t) * 1e3 * ref.size / n
 
 
-def worker(dataset: str, out: str, jobs: int, spng: bool) -> None:
-    """Run one `evaluate_dataset` in this process and print its wall and CPU seconds as JSON."""
+def worker(dataset: str, out: str, jobs: int) -> None:
+    """Run one `evaluate_dataset` in this process; print its times as JSON.
+
+    The progress callback marks the CPU and wall clocks at every frame done, so the per-frame
+    cost is the median step (robust to a busy machine's stalls) and the rest is fixed cost.
+    """
     import autolabel
 
-    if not spng and decode is not None:
-        decode.BACKENDS.pop("spng", None)
-    t, c = time.perf_counter(), time.process_time()
-    report = evaluate_dataset(dataset, out, predictions=Path(dataset) / "pred", jobs=jobs)
-    dt, dc = time.perf_counter() - t, time.process_time() - c
+    marks: list[tuple[float, float]] = []
+
+    @contextlib.contextmanager
+    def progress(name, total):
+        def step(n=1):
+            marks.append((time.process_time(), time.perf_counter()))
+
+        yield step
+
+    c, t = time.process_time(), time.perf_counter()
+    report = evaluate_dataset(
+        dataset, out, predictions=Path(dataset) / "pred", jobs=jobs, progress=progress
+    )
+    dc, dt = time.process_time() - c, time.perf_counter() - t
+    steps = np.diff(np.array([(c, t), *marks]), axis=0)
+    cpu, wall = np.median(steps, axis=0)
     bf1 = report["boundary_f1"]
     print(
         json.dumps(
-            {"wall": dt, "cpu": dc, "miou": report["miou"], "bf1": bf1, "from": autolabel.__file__}
+            {
+                "cpu": float(cpu),
+                "wall": float(wall),
+                "fixed_cpu": dc - len(marks) * float(cpu),
+                "fixed_wall": dt - len(marks) * float(wall),
+                "miou": report["miou"],
+                "bf1": bf1,
+                "from": autolabel.__file__,
+            }
         )
     )
+
+
+def parts_worker() -> None:
+    """Print the best CPU ms of one frame's score, one mask's read and one pose fit, as JSON."""
+    from autolabel.evaluate.formats.png import read_index_mask
+
+    camera = OcamCamera.fit_equidistant(W, H, 190.0)
+    truth = label_image(camera, planar_pose(0.0, 0.05, math.radians(2.0)) @ MOUNT, ROWS)
+    pred = label_image(camera, planar_pose(0.0, 0.08, math.radians(3.0)) @ MOUNT, ROWS)
+    score = best_ms(lambda: Tally(band_px=2.0).score(truth, pred))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "mask.png"
+        write_png(path, pred)
+        read = best_ms(lambda: read_index_mask(path))
+    fitter = PoseFitter(camera, MOUNT)
+    ground = Ground(planar_pose(0.0, 0.05, math.radians(2.0)), ROWS)
+    ms = best_ms(lambda: fitter.fit(pred, ground), repeat=3, number=1)
+    fit = fitter.fit(pred, ground)
+    out = {"score": score, "read": read, "pose": ms}
+    print(json.dumps({**out, "cm": 100 * fit.lateral, "deg": math.degrees(fit.heading)}))
 
 
 def run_in(checkout: Path, root: Path, out: Path, jobs: int, spng: bool = True) -> dict:
@@ -184,88 +228,68 @@ def main() -> None:
     )
 
     with tempfile.TemporaryDirectory() as tmp:
-        root, small = Path(tmp) / "ds", Path(tmp) / "small"
+        root = Path(tmp) / "ds"
         write_dataset(root, truth, pred, frames)
-        write_dataset(small, truth, pred, SMALL)
         t_dec = decoders(root / "pred" / "drive-000000.png")
         line = ", ".join(f"{k} {v:.2f}" for k, v in t_dec.items())
         print(f"PNG decode         ms/mask (two per frame): {line}")
         runs: list[tuple[str, Path, bool]] = [("this", here, True)]
-        decoder = {"this": next(iter(decode.BACKENDS), "opencv"), "baseline": "opencv"}
         if "spng" in decode.BACKENDS:
             runs.append(("this, no spng", here, False))
-            decoder["this, no spng"] = "isal"
         if args.baseline is not None:
             runs.insert(0, ("baseline", args.baseline.resolve(), True))
+        first = runs[0][0]
+        print(f"each checkout in its own process, best of {args.repeat}, runs interleaved:")
+        parts: dict[str, list[dict]] = {name: [] for name, _, _ in runs}
+        for _rep in range(args.repeat):
+            for name, checkout, spng in runs:
+                cmd = [sys.executable, __file__, "--parts"] + ([] if spng else ["--no-spng"])
+                env = {**os.environ, "PYTHONPATH": str(checkout)}
+                done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+                parts[name].append(json.loads(done.stdout.strip().splitlines()[-1]))
+        best = {name: {k: min(r[k] for r in parts[name]) for k in parts[name][0]} for name in parts}
+        for name, _, _ in runs:
+            b = best[name]
+            print(
+                f"  {name:>14}: frame score {b['score']:5.2f} ms "
+                f"({best[first]['score'] / b['score']:.2f}x {first}), mask read "
+                f"{b['read']:5.2f} ms ({best[first]['read'] / b['read']:.2f}x), pose fit "
+                f"{b['pose']:4.0f} ms ({best[first]['pose'] / b['pose']:.2f}x; found "
+                f"{b['cm']:.4f} cm, {b['deg']:.5f} deg of 3 cm, 1 deg)"
+            )
         print(
-            f"evaluate_dataset over {frames} and {SMALL} frames (the difference: the per-frame "
-            f"cost; the {SMALL}-frame run less it: the fixed cost, report and contact sheet), "
-            f"best of {args.repeat}, each checkout in its own process, runs interleaved:"
+            f"evaluate_dataset over {frames} frames of PNG masks (median per-frame step; "
+            "fixed: the rest, report and contact sheet), best of the runs, interleaved:"
         )
         for jobs in (1, 2):
-            got: dict[str, list[tuple[dict, dict]]] = {name: [] for name, _, _ in runs}
+            got: dict[str, list[dict]] = {name: [] for name, _, _ in runs}
             for _rep in range(args.repeat):  # interleaved: each checkout sees the same load
                 for k, (name, checkout, spng) in enumerate(runs):
                     out = Path(tmp) / f"out-{k}-{len(got[name])}-{jobs}"
-                    big = run_in(checkout, root, out, jobs, spng)
-                    few = run_in(checkout, small, out.with_name(out.name + "s"), jobs, spng)
-                    got[name].append((big, few))
-            base = None
+                    got[name].append(run_in(checkout, root, out, jobs, spng))
             for name, _, _ in runs:
-                cpu = [min(r[i]["cpu"] for r in got[name]) for i in (0, 1)]
-                wall = [min(r[i]["wall"] for r in got[name]) for i in (0, 1)]
-                per_cpu = (cpu[0] - cpu[1]) / (frames - SMALL)
-                per_wall = (wall[0] - wall[1]) / (frames - SMALL)
-                fixed = cpu[1] - SMALL * per_cpu
-                base = base or per_cpu
-                first = got[name][0][0]
-                same = first["miou"] == got[runs[0][0]][0][0]["miou"] and (
-                    first["bf1"] == got[runs[0][0]][0][0]["bf1"]
-                )
-                dec = decoder[name]
+                r = {k: min(x[k] for x in got[name]) for k in ("cpu", "wall", "fixed_cpu")}
+                base = min(x["cpu"] for x in got[first])
+                one = got[name][0]
+                same = (one["miou"], one["bf1"]) == (got[first][0]["miou"], got[first][0]["bf1"])
+                read = best[name]["read"]
                 print(
-                    f"  {name:>14}, {jobs} thread(s): {1e3 * per_cpu:5.1f} ms CPU/frame "
-                    f"({base / per_cpu:.2f}x {runs[0][0]}), {1 / per_wall:5.1f} frames/s wall; "
-                    f"1,000 frames: {1000 * per_cpu + fixed:5.1f} CPU-s, "
-                    f"{1000 * per_wall + wall[1] - SMALL * per_wall:5.1f} s wall "
-                    f"(fixed {fixed:.1f} CPU-s); decoding ({dec}) "
-                    f"{100 * 2 * t_dec[dec] / 1e3 / per_cpu:.0f}% of a frame's CPU; "
-                    f"mIoU {first['miou']:.6f}, BF1 2/5 px {first['bf1']['2px']:.6f} "
-                    f"{first['bf1']['5px']:.6f}{'' if same else ' (DIFFERS from the first)'}"
+                    f"  {name:>14}, {jobs} thread(s): {1e3 * r['cpu']:5.1f} ms CPU/frame "
+                    f"({base / r['cpu']:.2f}x {first}), {1 / r['wall']:5.1f} frames/s wall; "
+                    f"1,000 frames: {1000 * r['cpu'] + r['fixed_cpu']:5.1f} CPU-s "
+                    f"(fixed {r['fixed_cpu']:.1f}); reading masks "
+                    f"{100 * 2 * read / 1e3 / r['cpu']:.0f}% of a frame's CPU; "
+                    f"mIoU {one['miou']:.6f}, BF1 2/5 px {one['bf1']['2px']:.6f} "
+                    f"{one['bf1']['5px']:.6f}{'' if same else ' (DIFFERS from the first)'}"
                 )
-
-    print("pose fit of one 1920x1200 mask (CPU, best of 3), each checkout in its own process:")
-    for name, checkout, _ in runs:
-        fit = json.loads(
-            subprocess.run(
-                [sys.executable, __file__, "--pose"],
-                env={**os.environ, "PYTHONPATH": str(checkout)},
-                capture_output=True,
-                text=True,
-                check=True,
-            ).stdout.strip()
-        )
-        print(
-            f"  {name:>14}: {fit['ms']:5.0f} ms/frame (found {fit['cm']:.4f} cm, "
-            f"{fit['deg']:.5f} deg; the prediction is 3.00 cm, 1.000 deg off)"
-        )
-
-
-def pose_worker() -> None:
-    """Print the best CPU ms of one pose fit and what it found, as JSON."""
-    camera = OcamCamera.fit_equidistant(W, H, 190.0)
-    pred = label_image(camera, planar_pose(0.0, 0.08, math.radians(3.0)) @ MOUNT, ROWS)
-    fitter = PoseFitter(camera, MOUNT)
-    ground = Ground(planar_pose(0.0, 0.05, math.radians(2.0)), ROWS)
-    ms = best_ms(lambda: fitter.fit(pred, ground), repeat=3, number=1)
-    fit = fitter.fit(pred, ground)
-    print(json.dumps({"ms": ms, "cm": 100 * fit.lateral, "deg": math.degrees(fit.heading)}))
 
 
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["--pose"]:
-        pose_worker()
+    if "--no-spng" in sys.argv and decode is not None:
+        decode.BACKENDS.pop("spng", None)
+    if sys.argv[1:2] == ["--parts"]:
+        parts_worker()
     elif len(sys.argv) > 1 and sys.argv[1] == "--worker":
-        worker(sys.argv[2], sys.argv[3], int(sys.argv[4]), "--no-spng" not in sys.argv)
+        worker(sys.argv[2], sys.argv[3], int(sys.argv[4]))
     else:
         main()
