@@ -147,10 +147,10 @@ def _encodings(mask, rng):
     yield "16-bit", cv2.imencode(".png", mask.astype(np.uint16) * 200)[1].tobytes()
 
 
-@pytest.mark.parametrize("backend", ["isal", "spng"])
+@pytest.mark.parametrize("backend", ["spng"])
 def test_fast_decoders_read_what_opencv_reads(backend):
     if backend not in decode.BACKENDS:
-        pytest.skip(f"{backend} is not installed")
+        pytest.skip(f"{backend} is not installed (pip install pyspng)")
     rng = np.random.default_rng(7)
     for h, w in ((1, 1), (3, 17), (40, 33)):
         for mask in (rng.integers(0, 256, (h, w)), rng.integers(0, 3, (h, w))):
@@ -166,10 +166,11 @@ def test_fast_decoders_read_what_opencv_reads(backend):
     assert np.array_equal(decode.BACKENDS[backend](_png(mask, [0, 1, 2] * 10), 40, 30), mask)
 
 
-def test_a_damaged_mask_is_a_one_line_error(tmp_path):
+@pytest.mark.parametrize("backends", [None, ()])
+def test_a_damaged_mask_is_a_one_line_error(tmp_path, backends):
     data = bytearray(encode_png(np.ones((30, 40), np.uint8)))
     data[60] ^= 0xFF  # inside the IDAT chunk: its CRC fails
-    assert decode.BACKENDS["isal"](bytes(data), 40, 30) is None
+    assert decode.decode_png(bytes(data), backends) is None
     path = tmp_path / "bad.png"
     path.write_bytes(bytes(data[:50]))
     with pytest.raises(EvaluateError, match=r"bad\.png: not a readable PNG"):
