@@ -94,7 +94,8 @@ def worker(dataset: str, out: str, jobs: int) -> None:
     """Run one `evaluate_dataset` in this process; print its times as JSON.
 
     The progress callback marks the CPU and wall clocks at every frame done, so the per-frame
-    cost is the median step (robust to a busy machine's stalls) and the rest is fixed cost.
+    cost is the median step in one thread (robust to a busy machine's stalls; the mean step
+    in threads, which finish frames in bursts) and the rest is fixed cost.
     """
     import autolabel
 
@@ -113,7 +114,8 @@ def worker(dataset: str, out: str, jobs: int) -> None:
     )
     dc, dt = time.process_time() - c, time.perf_counter() - t
     steps = np.diff(np.array([(c, t), *marks]), axis=0)
-    cpu, wall = np.median(steps, axis=0)
+    # Threads finish frames in bursts: there the mean step, in one thread the median.
+    cpu, wall = np.median(steps, axis=0) if jobs == 1 else np.mean(steps, axis=0)
     bf1 = report["boundary_f1"]
     print(
         json.dumps(
@@ -258,7 +260,8 @@ def main() -> None:
                 f"{b['cm']:.4f} cm, {b['deg']:.5f} deg of 3 cm, 1 deg)"
             )
         print(
-            f"evaluate_dataset over {frames} frames of PNG masks (median per-frame step; "
+            f"evaluate_dataset over {frames} frames of PNG masks (per-frame step: median in 1 "
+            "thread, mean in 2; "
             "fixed: the rest, report and contact sheet), best of the runs, interleaved:"
         )
         for jobs in (1, 2):
