@@ -217,7 +217,7 @@ def project_dataset(
     check_track(fmap, poses.x, poses.y, f"the track of {ds.root}")
     check_sizes(table, camera, ProjectError)
     ds.set_stage(STAGE, {"params": params, "complete": False})
-    for folder in ("masks", "overlays"):
+    for folder in ("masks", "overlays", "cache/refine"):
         remove_temporaries(ds.path(folder))
     x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch
     posed = poses.posed

@@ -4,10 +4,18 @@
 table; `apply_refinement` fuses each correction with the recorded pose, smooths along the
 drive and returns the poses the masks are made from and the columns frames.parquet keeps.
 `refine_one_image` is single-image mode's: it writes MASK.json beside the mask.
+
+Every frame's search result is kept in `cache/refine/<recording>/<frame_id>.json` (written
+atomically as it arrives) under a key of everything it depends on: the image's bytes, the
+recorded pose, the fix's uncertainty, the camera, the field map and the settings. A re-run,
+after an interruption or with other mask settings, reuses the searches whose key is unchanged.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -94,9 +102,58 @@ def refine_poses(
         for i in np.flatnonzero(ok)
     ]
     fits: list[PoseFit | None] = [None] * table.num_rows
-    for row, fit in run_tasks(tasks, run_worker, init_worker, initargs, jobs):
+    recordings = table.column("recording").to_pylist()
+    settings = _settings_key(initargs)
+    todo, keys = [], {}
+    for task in tasks:
+        cache = _cache_path(ds, recordings[task.row], task.frame_id)
+        key = _task_key(settings, task)
+        keys[task.row] = (cache, key)
+        fits[task.row] = _cached(cache, key)
+        if fits[task.row] is None:
+            todo.append(task)
+    for row, fit in run_tasks(todo, run_worker, init_worker, initargs, jobs):
         fits[row] = fit
+        cache, key = keys[row]
+        write_json(cache, {"key": key, "fit": asdict(fit)})
     return fits
+
+
+def _cache_path(ds: Dataset, recording: str, frame_id: str) -> Path:
+    return ds.path(f"cache/refine/{recording}/{frame_id}.json")
+
+
+def _settings_key(initargs: tuple[Any, ...]) -> str:
+    """Return a digest of what every frame's search shares (camera, mount, map, settings)."""
+    _camera, mount, _fmap, params, refine = initargs
+    shared = {
+        "camera": params.get("camera"),
+        "camera_sha256": params.get("camera_sha256"),
+        "field_sha256": params.get("field_sha256"),
+        "mount": np.round(mount.matrix(), 12).tolist(),
+        "ground": {k: params.get(k) for k in ("geometry", "extent_m", "attitude", "window_m")},
+        "refine": refine.to_dict(),
+    }
+    return hashlib.sha256(json.dumps(shared, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _task_key(settings: str, task: RefineTask) -> str:
+    """Return the cache key of one frame's search: the shared settings, its image and pose."""
+    h = hashlib.sha256(settings.encode())
+    h.update(task.image.read_bytes() if task.image.is_file() else b"")
+    h.update(np.asarray([*task.pose, task.horizontal_std], dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def _cached(path: Path, key: str) -> PoseFit | None:
+    """Return the search result cached at `path` under `key`, None if absent or stale."""
+    try:
+        entry = json.loads(path.read_text(encoding="utf-8"))
+        if entry.get("key") != key:
+            return None
+        return PoseFit(**entry["fit"])
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return None
 
 
 def apply_refinement(

@@ -158,3 +158,30 @@ def test_refined_poses_move_the_base_by_the_refinement():
     np.testing.assert_allclose(x, [-0.05, 0.0, 0.0], atol=1e-12)  # left of a north-facing base
     np.testing.assert_allclose(y, [0.0, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(np.degrees(out_yaw), [89.0, 1.0, 30.0])
+
+
+def test_project_refine_reuses_each_frames_cached_search(synthetic, tmp_path):
+    _, src, _ = synthetic
+    ds = tmp_path / "ds"
+    shutil.copytree(src, ds)
+    args = ["project", ds, "-q", "-j", "1", "--overwrite", "--refine", "--refine-window", "0"]
+    assert invoke(*args).exit_code == 0
+    first = Dataset(ds).read(FRAMES).to_pandas()
+    cached = sorted((ds / "cache" / "refine").rglob("*.json"))
+    assert len(cached) == len(first)
+    # A cached search is what a re-run uses: doctor one, change only the masks' settings.
+    entry = json.loads(cached[3].read_text())
+    entry["fit"].update(lateral=0.0123, heading=0.0, status="refined")
+    cached[3].write_text(json.dumps(entry))
+    stale = json.loads(cached[5].read_text())
+    stale["key"] = "0" * 64  # a stale key is searched again
+    stale["fit"].update(lateral=0.05)
+    cached[5].write_text(json.dumps(stale))
+    assert invoke(*args, "--ignore-band", "0.05").exit_code == 0
+    again = Dataset(ds).read(FRAMES).to_pandas()
+    moved = lambda f: (f.refined_lateral_offset_m - f.lateral_offset_m).to_numpy()  # noqa: E731
+    changed = np.flatnonzero(~np.isclose(moved(first), moved(again), atol=1e-9))
+    frame = cached[3].stem
+    assert list(again.frame_id.iloc[changed]) == [frame]
+    assert 0.001 < moved(again)[changed[0]] <= 0.0123 + 1e-9  # fused with the fix, not searched
+    assert json.loads(cached[5].read_text())["key"] != "0" * 64
