@@ -120,8 +120,14 @@ def calibration(clean: Path, tmp: Path) -> None:
     print(f"  calibrate, {len(record['frames'])} frames: {took:.1f} s")
     print(
         f"  mount error after: roll {err[0]:+.3f}, pitch {err[1]:+.3f}, yaw {err[2]:+.3f} deg, "
-        f"height {dz * 100:+.2f} cm (uncertainty {record['uncertainty']})"
+        f"height {dz * 100:+.2f} cm"
     )
+    for key in ("uncertainty", "uncertainty_jackknife"):
+        u = record[key]
+        print(
+            f"  {key}: roll {u['roll_deg']:.3f}, pitch {u['pitch_deg']:.3f}, yaw "
+            f"{u['yaw_deg']:.3f} deg, height {u['z_m'] * 100:.2f} cm"
+        )
     project(ds)
     after = score(ds, clean / "truth").mean_iou
     before_ds = perturbed_copy(clean / "dataset", tmp / "perturbed")

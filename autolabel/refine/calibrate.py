@@ -7,7 +7,7 @@ offset, which a single frame cannot tell from a row offset): seven values per pa
 round, the step halving every round, a parabola through the best and its neighbours. The
 evidence is fitted on each frame's confident interior (pixels labelled alike over the core
 of the search box) and fitted again around the corrected mount before a second descent.
-The uncertainty is a jackknife over four groups of frames.
+The uncertainty is a block jackknife over eight stretches of the drive (docs/refine.md).
 """
 
 from __future__ import annotations
@@ -38,6 +38,11 @@ PROBE = (math.radians(1.0), math.radians(1.0), math.radians(1.0), 0.05, 0.05)
 MIN_DROP = 0.001
 """Agreement a parameter must lose at +-PROBE from the optimum."""
 MIN_FRAMES = 5
+BLOCKS = 8
+"""Stretches of the drive the jackknife leaves out one at a time."""
+SYSTEMATIC = (math.radians(0.05), math.radians(0.12), math.radians(0.06), 0.004, 0.01)
+"""Error per `PARAMS` that no spread over frames shows: about the largest error left on the
+demo (50-200 frames of the noise-free drive, mount perturbed; docs/refine.md)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,7 +66,10 @@ class Calibration:
     delta: tuple[float, ...]
     """Correction per `PARAMS` (rad, rad, rad, m, m); 0 for fixed ones."""
     uncertainty: tuple[float, ...]
-    """Jackknife standard error per `PARAMS` (0 for fixed ones)."""
+    """Standard error per `PARAMS` (0 for fixed ones): the block jackknife's and `SYSTEMATIC`
+    combined in quadrature."""
+    jackknife: tuple[float, ...]
+    """The block jackknife's part alone: the spread over stretches of the drive."""
     score_before: float
     score_after: float
     used: tuple[int, ...]
@@ -96,7 +104,7 @@ class _Problem:
         # plants need not fill, and scoring the edges biases height by centimetres.
         self.labellers = [core_labeller(f.labeller, margin) for f in frames]
         self.pixels: list[NDArray[np.intp]] = []
-        self.rays: list[F64] = []
+        self.rays: list[NDArray[np.float32]] = []
         # A fixed support: the pixels every mount of the box's core labels. Scored over
         # each candidate's own labelled pixels, a mount could gain by moving the look-ahead
         # or the near edge over pixels that happen to agree.
@@ -106,7 +114,7 @@ class _Problem:
             labels = self._labels(k, grid.rays, grid.index, corners, full)
             keep = (labels > 0).all(axis=0)
             self.pixels.append(grid.index[keep])
-            self.rays.append(grid.rays[keep])
+            self.rays.append(grid.rays[keep].astype(np.float32))
         self.evidence: list[F32 | None] = [None] * len(frames)
         self.separation = np.zeros(len(frames))
 
@@ -123,24 +131,30 @@ class _Problem:
     def _labels(
         self,
         k: int,
-        rays: F64,
+        rays: F64 | NDArray[np.float32],
         _pixels: NDArray[np.intp],
         deltas: Sequence[F64],
         labeller: GroundLabeller | None = None,
+        mounts: Sequence[Rigid] | None = None,
     ) -> NDArray[np.uint8]:
-        """Return (M, N) labels of frame k's rays under M mount corrections (core labels)."""
+        """Return (M, N) labels of frame k's rays under M mount corrections (core labels).
+
+        `mounts` are the corrections' mounts when the caller made them once for all frames.
+        """
         f = self.frames[k]
-        xy = np.empty((len(deltas), len(rays), 2), dtype=np.float32)
-        for m, d in enumerate(deltas):
-            T = f.T_ground_level @ f.tilt @ self.mount(d)
-            dirs = rays @ T.rotation.T
-            o = T.translation
-            with np.errstate(divide="ignore", invalid="ignore"):
-                lam = np.where(dirs[:, 2] < -1e-9, -o[2] / dirs[:, 2], np.nan)
-            xy[m] = o[:2] + lam[:, None] * dirs[:, :2]
+        pre = f.T_ground_level @ f.tilt
+        mounts = mounts if mounts is not None else [self.mount(d) for d in deltas]
+        # All candidates at once: (M, 3, 3) rotations and (M, 3) origins in the ground frame.
+        rot = np.stack([pre.rotation @ m.rotation for m in mounts])
+        origin = np.stack([pre.apply(m.translation) for m in mounts])
+        dirs = np.asarray(rays, np.float32)[None] @ rot.astype(np.float32).transpose(0, 2, 1)
+        down = dirs[:, :, 2] < -1e-9
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = np.where(down, -origin[:, None, 2].astype(np.float32) / dirs[:, :, 2], np.nan)
+        xy = origin[:, None, :2].astype(np.float32) + lam[:, :, None] * dirs[:, :, :2]
         labeller = labeller or self.labellers[k]
-        labels = labeller.label(xy.reshape(-1, 2))  # type: ignore[arg-type]
-        return np.asarray(labels, dtype=np.uint8).reshape(len(deltas), len(rays))
+        labels = labeller.label(xy.reshape(-1, 2))
+        return np.asarray(labels, dtype=np.uint8).reshape(len(mounts), len(rays))
 
     def fit_evidence(self, centre: F64) -> None:
         """Fit every frame's evidence on its interior around a mount correction."""
@@ -172,10 +186,12 @@ class _Problem:
     def frame_scores(self, deltas: Sequence[F64], frames: Sequence[int]) -> F64:
         """Return (F, M) agreements of each of `frames` under each mount correction."""
         out = np.zeros((len(frames), len(deltas)))
+        mounts = [self.mount(d) for d in deltas]
         for row, k in enumerate(frames):
             e = self.evidence[k]
             assert e is not None
-            out[row] = agreement(self._labels(k, self.rays[k], self.pixels[k], deltas), e)
+            labels = self._labels(k, self.rays[k], self.pixels[k], deltas, mounts=mounts)
+            out[row] = agreement(labels, e)
         return out
 
     def scores(self, deltas: Sequence[F64], frames: Sequence[int]) -> F64:
@@ -190,8 +206,10 @@ class _Problem:
         Each round scores a central composite design of half-widths `scale * box` around
         the current correction, fits a quadratic to the mean agreement, moves to its
         maximum within the design (or to the best design point), and halves the scale.
-        Also returns the last round's design points' per-frame scores' argmaxes for the
-        jackknife: the quadratic maximum with each group of frames left out.
+        Also returns, for the block jackknife, the last round's quadratic maximum with each
+        of `BLOCKS` consecutive stretches of the frames (drive order) left out: neighbouring
+        frames see the same plants and share pose errors, so only whole stretches are
+        independent. Those maxima may lie up to four design half-widths out.
         """
         x = start.copy()
         free = np.flatnonzero(self.free)
@@ -202,13 +220,15 @@ class _Problem:
             cands = [place(x, free, u * h) for u in unit]
             per_frame = self.frame_scores(cands, frames)
             total = per_frame.mean(axis=0)
-            x = place(x, free, h * quadratic_max(unit, total))
             if r == rounds - 1:
-                for g in range(4):
-                    keep = [i for i in range(len(frames)) if i % 4 != g]
+                n = len(frames)
+                blocks = min(BLOCKS, n)
+                for g in range(blocks):
+                    keep = [i for i in range(n) if i * blocks // n != g]
                     if keep:
-                        best = quadratic_max(unit, per_frame[keep].mean(axis=0))
+                        best = quadratic_max(unit, per_frame[keep].mean(axis=0), limit=4.0)
                         jack.append(place(x, free, h * best))
+            x = place(x, free, h * quadratic_max(unit, total))
             scale *= 0.5
         box = np.asarray(self.box)
         return np.clip(x, -box, box), jack
@@ -268,9 +288,16 @@ def calibrate_mount(
     _check_flat(problem, x, used, free)
     step(2)
     e = np.array(jack)
-    se = np.sqrt(0.75 * ((e - e.mean(axis=0)) ** 2).sum(axis=0))
+    g = len(e)
+    se = np.sqrt((g - 1) / g * ((e - e.mean(axis=0)) ** 2).sum(axis=0)) if g > 1 else 0 * x
+    total = np.where(free, np.hypot(se, np.asarray(SYSTEMATIC)), 0.0)
     return Calibration(
-        tuple(map(float, x)), tuple(map(float, se)), float(before), float(after), tuple(used)
+        tuple(map(float, x)),
+        tuple(map(float, total)),
+        tuple(map(float, se)),
+        float(before),
+        float(after),
+        tuple(used),
     )
 
 

@@ -32,10 +32,11 @@ LATERAL_STD = 0.03
 """Lateral standard deviation (m) of a pose whose fixes carry no covariance."""
 HEADING_STD = math.radians(0.5)
 """Heading standard deviation (rad) of a pose: receivers rarely report one per fix."""
-IMAGE_LATERAL_STD = 0.01
-"""Standard deviation (m) of one frame's lateral offset from its image (synthetic scenes)."""
-IMAGE_HEADING_STD = math.radians(0.45)
-"""Standard deviation (rad) of one frame's heading from its image (synthetic scenes)."""
+IMAGE_LATERAL_STD = 0.017
+"""Standard deviation (m) of one frame's lateral offset from its image: measured on the demo
+(learned cue) against the pose that best fits its true labels (docs/refine.md)."""
+IMAGE_HEADING_STD = math.radians(0.57)
+"""Standard deviation (rad) of one frame's heading from its image (measured likewise)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,20 +55,27 @@ class DriveRefine:
     image_lateral_std_m: float = IMAGE_LATERAL_STD
     image_heading_std_deg: float = math.degrees(IMAGE_HEADING_STD)
 
-    def weights(self, horizontal_std: F64) -> tuple[F64, float]:
-        """Return the inverse-variance weights of the image's lateral and heading estimates.
+    def fuse(
+        self, horizontal_std: F64, lateral_factor: F64, heading_factor: F64
+    ) -> tuple[F64, F64]:
+        """Return the weights of the image's lateral and heading estimates against the drive's.
 
-        The refined pose is the recorded one plus weight x the image's correction: the
-        image wins where the recorded pose is less certain than one frame's image.
+        The fused pose is the smoothed recorded one plus weight x (image - smoothed). The
+        recorded pose's error is the fix's (`horizontal_std`, else `lateral_std_m`; heading
+        `heading_std_deg`), independent from fix to fix, so smoothing divides its variance by
+        the smoothing's factor; a given `--refine-range` is instead taken as `sigmas`
+        standard deviations of an error smoothing cannot remove (a biased lever arm).
         """
         lat = np.where(np.isfinite(horizontal_std), horizontal_std, self.lateral_std_m)
-        if self.lateral_m is not None:  # a given range is `sigmas` standard deviations
-            lat = np.full_like(lat, self.lateral_m / self.sigmas)
-        wl = lat**2 / (lat**2 + self.image_lateral_std_m**2)
-        h, hi = self.heading_std_deg, self.image_heading_std_deg
+        var_y = lat**2 * lateral_factor
+        var_h = math.radians(self.heading_std_deg) ** 2 * heading_factor
+        if self.lateral_m is not None:
+            var_y = var_y + (self.lateral_m / self.sigmas) ** 2
         if self.heading_deg is not None:
-            h = self.heading_deg / self.sigmas
-        return np.asarray(wl, dtype=np.float64), h**2 / (h**2 + hi**2)
+            var_h = var_h + math.radians(self.heading_deg / self.sigmas) ** 2
+        wy = var_y / (var_y + self.image_lateral_std_m**2)
+        wh = var_h / (var_h + math.radians(self.image_heading_std_deg) ** 2)
+        return np.asarray(wy, dtype=np.float64), np.asarray(wh, dtype=np.float64)
 
     def box(self, horizontal_std: float) -> SearchBox:
         """Return the search box of a frame whose fix has `horizontal_std` m (NaN: unknown)."""
@@ -79,6 +87,11 @@ class DriveRefine:
     def to_dict(self) -> dict[str, Any]:
         """Return the settings as the manifest records them."""
         return asdict(self)
+
+    def search_dict(self) -> dict[str, Any]:
+        """Return the settings one frame's search depends on (not the drive's fusion)."""
+        fusion = ("window_s", "image_lateral_std_m", "image_heading_std_deg")
+        return {k: v for k, v in asdict(self).items() if k not in fusion}
 
 
 class RefineTask(NamedTuple):
@@ -148,14 +161,17 @@ def run_worker(task: RefineTask) -> tuple[int, PoseFit]:
 
 def smooth_along(
     t: F64, group: list[str], values: F64, ok: NDArray[np.bool_], window: float
-) -> F64:
+) -> tuple[F64, F64]:
     """Return `values` smoothed by a local parabola over `window` s of ok neighbours per group.
 
-    Frames that are not ok keep their value; an ok frame with no ok neighbour keeps its own.
+    Also returns each value's variance factor: the smoothed value's variance over one
+    value's, for independent errors (1 where not smoothed). Frames that are not ok keep
+    their value; an ok frame with fewer than four ok neighbours keeps its own.
     """
     out = values.copy()
+    factor = np.ones_like(values)
     if window <= 0:
-        return out
+        return out, factor
     groups = np.asarray(group, dtype=object)
     for g in set(group):
         idx = np.flatnonzero((groups == g) & ok)
@@ -169,9 +185,10 @@ def smooth_along(
             dt = (tt[near] - tt[j]) / window
             w = 1.0 - (2.0 * dt) ** 2 + 1e-3  # Epanechnikov weights
             a = np.stack([np.ones_like(dt), dt, dt * dt], axis=1) * w[:, None]
-            coef = np.linalg.lstsq(a, vv[near] * w, rcond=None)[0]
-            out[i] = coef[0]
-    return out
+            row = np.linalg.pinv(a)[0] * w  # the fit's value at dt = 0 is row @ values
+            out[i] = row @ vv[near]
+            factor[i] = row @ row
+    return out, factor
 
 
 def smoothed_corrections(
@@ -180,10 +197,15 @@ def smoothed_corrections(
     lateral: F64,
     heading: F64,
     fits: list[PoseFit | None],
-    window: float,
-    weights: tuple[F64, float] = (np.ones(1), 1.0),
+    settings: DriveRefine,
+    horizontal_std: F64,
 ) -> tuple[F64, F64]:
-    """Return per-frame (lateral m, heading rad) corrections after smoothing the refined poses.
+    """Return per-frame (lateral m, heading rad) corrections: the drive's and the image's.
+
+    The recorded row-relative poses of every frame on the map are smoothed along the drive
+    first (their errors are independent from fix to fix, a robot does not jump sideways);
+    each refined frame's image estimate is then fused with its smoothed pose by inverse
+    variance (`DriveRefine.fuse`). Frames not refined keep their recorded pose.
 
     Args:
         t: Frame times, s.
@@ -191,17 +213,20 @@ def smoothed_corrections(
         lateral: Recorded row-relative lateral offsets, m (NaN off the map).
         heading: Recorded heading errors, rad.
         fits: Each frame's search result (None: not refined).
-        window: Smoothing window, s.
-        weights: Inverse-variance weights of the image's lateral and heading estimates.
+        settings: The refinement's settings (window, standard deviations).
+        horizontal_std: Each fix's horizontal standard deviation, m (NaN: unknown).
     """
-    dy = np.array([f.lateral if f is not None else 0.0 for f in fits]) * weights[0]
-    dh = np.array([f.heading if f is not None else 0.0 for f in fits]) * weights[1]
+    dy = np.array([f.lateral if f is not None else 0.0 for f in fits])
+    dh = np.array([f.heading if f is not None else 0.0 for f in fits])
     ok = np.array([f is not None and f.status == REFINED for f in fits], dtype=bool)
-    ok &= np.isfinite(lateral) & np.isfinite(heading)
-    base_y = np.nan_to_num(lateral)
-    base_h = np.nan_to_num(heading)
-    ry = smooth_along(t, group, base_y + dy, ok, window)
-    rh = smooth_along(t, group, base_h + dh, ok, window)
+    on_map = np.isfinite(lateral) & np.isfinite(heading)
+    ok &= on_map
+    base_y, base_h = np.nan_to_num(lateral), np.nan_to_num(heading)
+    sy, fy = smooth_along(t, group, base_y, on_map, settings.window_s)
+    sh, fh = smooth_along(t, group, base_h, on_map, settings.window_s)
+    wy, wh = settings.fuse(horizontal_std, fy, fh)
+    ry = sy + wy * (base_y + dy - sy)
+    rh = sh + wh * (base_h + dh - sh)
     return np.where(ok, ry - base_y, 0.0), np.where(ok, rh - base_h, 0.0)
 
 

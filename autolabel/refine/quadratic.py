@@ -31,8 +31,8 @@ def place(x: F64, free: NDArray[np.intp], step: F64) -> F64:
     return y
 
 
-def quadratic_max(unit: F64, scores: F64) -> F64:
-    """Return the maximum, within the design's cube, of a quadratic fitted to the scores."""
+def quadratic_max(unit: F64, scores: F64, limit: float = 1.0) -> F64:
+    """Return the maximum, within `limit` times the design's cube, of a fitted quadratic."""
     p = unit.shape[1]
     iu = np.triu_indices(p)
     quad = unit[:, iu[0]] * unit[:, iu[1]]
@@ -45,9 +45,9 @@ def quadratic_max(unit: F64, scores: F64) -> F64:
     best = unit[int(np.argmax(scores))]
     if np.all(np.linalg.eigvalsh(hess) < 0):
         peak = np.asarray(np.linalg.solve(hess, -g), dtype=np.float64)
-        if np.all(np.abs(peak) <= 1.0):
+        if np.all(np.abs(peak) <= limit):
             return np.asarray(peak, dtype=np.float64)
-        edge = np.asarray(np.clip(peak, -1.0, 1.0), dtype=np.float64)
+        edge = np.asarray(np.clip(peak, -limit, limit), dtype=np.float64)
         return edge if fitted(coef, p, edge) > scores.max() else np.asarray(best, np.float64)
     return np.asarray(best, dtype=np.float64)
 

@@ -152,6 +152,7 @@ def calibrate_dataset(
         "measured": {"xyz": _r(xyz, 5), "rpy_deg": _r([math.degrees(a) for a in rpy], 4)},
         "delta": _named(d),
         "uncertainty": _named(result.uncertainty),
+        "uncertainty_jackknife": _named(result.jackknife),
         "score_before": round(result.score_before, 5),
         "score_after": round(result.score_after, 5),
         "frames": [keys[rows[k]] for k in result.used],

@@ -132,7 +132,7 @@ def _settings_key(initargs: tuple[Any, ...]) -> str:
         "field_sha256": params.get("field_sha256"),
         "mount": np.round(mount.matrix(), 12).tolist(),
         "ground": {k: params.get(k) for k in ("geometry", "extent_m", "attitude", "window_m")},
-        "refine": refine.to_dict(),
+        "refine": refine.search_dict(),
     }
     return hashlib.sha256(json.dumps(shared, sort_keys=True, default=str).encode()).hexdigest()
 
@@ -163,10 +163,8 @@ def apply_refinement(
     stamps = np.asarray(table.column("stamp_ns").fill_null(0).to_numpy(), dtype=np.int64)
     t = (stamps - (stamps.min() if len(stamps) else 0)) * 1e-9
     group = [str(r) for r in table.column("recording").to_pylist()]
-    weights = refine.weights(float_column(table, "horizontal_std_m"))
-    dy, dh = smoothed_corrections(
-        t, group, rp.lateral_offset, rp.heading_error, fits, refine.window_s, weights
-    )
+    std = float_column(table, "horizontal_std_m")
+    dy, dh = smoothed_corrections(t, group, rp.lateral_offset, rp.heading_error, fits, refine, std)
     x, y, yaw = poses.x.copy(), poses.y.copy(), poses.yaw.copy()
     for i in np.flatnonzero(poses.posed):
         x[i], y[i], yaw[i] = corrected(x[i], y[i], yaw[i], dy[i], dh[i])

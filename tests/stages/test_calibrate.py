@@ -81,6 +81,14 @@ def test_calibrate_recovers_a_perturbed_mount_and_apply_relabels(synthetic, tmp_
     assert abs(xyz[2] - config.camera_xyz[2]) < 0.025
     np.testing.assert_allclose(rpy, true_rpy, atol=0.5)
     assert xyz[1] == pytest.approx(config.camera_xyz[1])  # the lateral offset stays fixed
+    # The uncertainty covers the error left (the jackknife's spread alone need not).
+    u, spread = record["uncertainty"], record["uncertainty_jackknife"]
+    names = ("roll_deg", "pitch_deg", "yaw_deg")
+    for name, err in zip(names, np.abs(np.asarray(rpy) - true_rpy), strict=True):
+        assert spread[name] <= u[name]
+        assert err <= 3 * u[name], (name, err, u)
+    assert abs(xyz[2] - config.camera_xyz[2]) <= 3 * u["z_m"]
+    assert u["y_m"] == 0.0
     assert (ds / "calibration.toml").read_text().count("[camera]") == 1
 
     manifest = Dataset(ds).manifest()
