@@ -112,12 +112,15 @@ def calibration(clean: Path, tmp: Path) -> None:
     true_z = truth["camera_xyz"][2]
     true_rpy = np.degrees(truth["camera_rpy"])
     ds = perturbed_copy(clean / "dataset", tmp / "calibrated")
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     record = calibrate_dataset(ds, frames=200, apply=True)
-    took = time.perf_counter() - t
+    took, cpu = time.perf_counter() - t, time.process_time() - cpu
     err = np.asarray(record["camera"]["rpy_deg"]) - true_rpy
     dz = record["camera"]["xyz"][2] - true_z
-    print(f"  calibrate, {len(record['frames'])} frames: {took:.1f} s")
+    print(
+        f"  calibrate, {len(record['frames'])} frames: {took:.1f} s wall, {cpu:.1f} s CPU "
+        "(one thread: the CPU time is what an idle core would take)"
+    )
     print(
         f"  mount error after: roll {err[0]:+.3f}, pitch {err[1]:+.3f}, yaw {err[2]:+.3f} deg, "
         f"height {dz * 100:+.2f} cm"

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from autolabel.errors import RefineError
 from autolabel.field.ground import CROP, LANE, GroundLabeller
+from autolabel.field.maplabel import RasterLabeller
 from autolabel.refine.agreement import SampleGrid, agreement, core_labeller, fast_labeller
 from autolabel.refine.cues import F32, Cue, evidence
 from autolabel.refine.quadratic import design, place, quadratic_max
@@ -151,9 +152,16 @@ class _Problem:
         down = dirs[:, :, 2] < -1e-9
         with np.errstate(divide="ignore", invalid="ignore"):
             lam = np.where(down, -origin[:, None, 2].astype(np.float32) / dirs[:, :, 2], np.nan)
-        xy = origin[:, None, :2].astype(np.float32) + lam[:, :, None] * dirs[:, :, :2]
         labeller = labeller or self.labellers[k]
-        labels = labeller.label(xy.reshape(-1, 2))
+        if isinstance(labeller, RasterLabeller):
+            # Offsets from the first candidate's origin: one float32 lookup for all of them.
+            o0 = origin[0, :2]
+            rel = (origin[:, None, :2] - o0).astype(np.float32) + lam[:, :, None] * dirs[:, :, :2]
+            dx, dy = rel[..., 0].ravel(), rel[..., 1].ravel()
+            labels = labeller.label_offsets((float(o0[0]), float(o0[1])), dx, dy)
+        else:
+            xy = origin[:, None, :2].astype(np.float32) + lam[:, :, None] * dirs[:, :, :2]
+            labels = labeller.label(xy.reshape(-1, 2))
         return np.asarray(labels, dtype=np.uint8).reshape(len(mounts), len(rays))
 
     def fit_evidence(self, centre: F64) -> None:

@@ -103,7 +103,7 @@ def refine_poses(
     ]
     fits: list[PoseFit | None] = [None] * table.num_rows
     recordings = table.column("recording").to_pylist()
-    settings = _settings_key(initargs)
+    settings = _settings_key(initargs, (ds.manifest().get("rig") or {}).get("field"))
     todo, keys = [], {}
     for task in tasks:
         cache = _cache_path(ds, recordings[task.row], task.frame_id)
@@ -123,13 +123,17 @@ def _cache_path(ds: Dataset, recording: str, frame_id: str) -> Path:
     return ds.path(f"cache/refine/{recording}/{frame_id}.json")
 
 
-def _settings_key(initargs: tuple[Any, ...]) -> str:
-    """Return a digest of what every frame's search shares (camera, mount, map, settings)."""
+def _settings_key(initargs: tuple[Any, ...], rig_field: Any = None) -> str:
+    """Return a digest of what every frame's search shares (camera, mount, map, settings).
+
+    `rig_field` is the rig's `[field]` table, which a map built from a survey depends on.
+    """
     _camera, mount, _fmap, params, refine = initargs
     shared = {
         "camera": params.get("camera"),
         "camera_sha256": params.get("camera_sha256"),
         "field_sha256": params.get("field_sha256"),
+        "rig_field": rig_field,
         "mount": np.round(mount.matrix(), 12).tolist(),
         "ground": {k: params.get(k) for k in ("geometry", "extent_m", "attitude", "window_m")},
         "refine": refine.search_dict(),
