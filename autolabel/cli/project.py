@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import click
 
@@ -24,11 +23,11 @@ from autolabel.cli.options import (
     row_options,
 )
 from autolabel.errors import ProjectError
-from autolabel.label.band import Band
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.refine.record import refine_summary
 from autolabel.refine.search import SearchBox
+from autolabel.stages.options import project_refine
 from autolabel.stages.project import GEOMETRIES, project_dataset, project_image
 
 _SINGLE = ("camera", "camera_xyz", "camera_rpy", "output")
@@ -57,12 +56,15 @@ def _flag(name: str) -> str:
 )
 @geometry_option(
     GEOMETRIES,
-    "local",
-    "local: straight rows at the nearest row (the paper's); map: the curved polygons.",
+    None,
+    "local: straight rows at the nearest row (the paper's); map: the curved polygons "
+    "(default: as last run, else map for a surveyed field, local for rows from the track).",
 )
 @extent_option("Look-ahead of the labels, m (default: the rig's, else 5).")
 @click.option(
-    "--attitude", is_flag=True, help="Apply the measured roll and pitch (default: level robot)."
+    "--attitude/--no-attitude",
+    default=None,
+    help="Apply the measured roll and pitch (default: as last run, else a level robot).",
 )
 @click.option(
     "--overlay",
@@ -75,16 +77,16 @@ def _flag(name: str) -> str:
 )
 @overwrite_option("Redo every mask, even with other parameters.")
 @click.option(
-    "--refine",
-    is_flag=True,
-    help="Fit each pose's lateral offset and heading to the crop seen (docs/refine.md).",
+    "--refine/--no-refine",
+    default=None,
+    help="Fit each pose's lateral offset and heading to the crop seen (docs/refine.md; "
+    "default: as last run, else not).",
 )
 @click.option(
     "--cue",
-    default="learned",
-    show_default=True,
+    default=None,
     metavar="learned|exg|exgr|cive|straw|masks:DIR",
-    help="With --refine: the crop evidence (masks:DIR reads plant masks DIR/<name>.png).",
+    help="With --refine: the crop evidence (masks:DIR reads plant masks DIR/<name>.png) [learned].",
 )
 @click.option(
     "--refine-range",
@@ -98,16 +100,15 @@ def _flag(name: str) -> str:
 @click.option(
     "--ignore-band",
     default=None,
-    metavar="M|PXpx",
+    metavar="M|PXpx|none",
     help="Mark pixels within M metres on the ground (or PX pixels: 3px) of a crop/lane "
-    "boundary 255 (ignore).",
+    "boundary 255 (ignore); none: no band (default: as last run, else none).",
 )
 @click.option(
     "--refine-window",
     type=click.FloatRange(min=0),
-    default=3.0,
-    show_default=True,
-    help="Dataset --refine: smooth the refined poses over this many seconds of the drive.",
+    default=None,
+    help="Dataset --refine: smooth the refined poses over this many seconds of the drive [3].",
 )
 @jobs_option
 @png_level_option
@@ -163,14 +164,10 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
             raise ProjectError(f"{given[0]} is for one image; TARGET {target} is a dataset")
         if options["overlay"]:
             raise ProjectError("--overlay takes no file name for a dataset (overlays/...)")
-        cue, box = _refine_options(options)
-        refine = None
-        if cue is not None:
-            refine = DriveRefine(cue=str(cue), window_s=options["refine_window"])
-            if box is not None:
-                refine = replace(
-                    refine, lateral_m=box.lateral, heading_deg=options["refine_range"][1]
-                )
+        drive, band = project_refine(options)
+        refine: DriveRefine | Literal[False] | None = drive
+        if drive is None and options["refine"] is not None:
+            refine = False  # --no-refine
         with progress(frame_total(target), "project", quiet, unit="frame") as advance:
             counts = project_dataset(
                 target,
@@ -183,22 +180,22 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 advance=advance,
                 overwrite=options["overwrite"],
                 refine=refine,
-                ignore_band=_band(options),
+                ignore_band=band,
             )
         say(
             quiet,
             f"project: {counts.projected} masks written, {counts.reused} up to date, "
             f"{counts.skipped_no_pose} frames without a pose skipped -> {target / 'masks'}",
         )
-        if refine is not None:
+        if refine:
             say(
                 quiet,
                 f"refine: {counts.refined} poses refined, {counts.refine_weak} left as "
                 "recorded (weak evidence or an optimum at the edge of the search)",
             )
         return
-    for k in ("field", "attitude", "overwrite"):
-        if options[k]:
+    for k in ("field", "attitude", "overwrite", "refine_window"):
+        if options[k] is not None and options[k] is not False:
             raise ProjectError(f"{_flag(k)} is for a dataset; TARGET {target} is one image")
     missing = [_flag(k) for k in _SINGLE if options[k] is None]
     if missing:
@@ -222,7 +219,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         overlay=options["overlay"],
         refine=cue,
         refine_box=box,
-        ignore_band=_band(options),
+        ignore_band=project_refine(options)[1] or None,
     )
     say(
         quiet,
@@ -232,23 +229,11 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         say(quiet, f"refine: {refine_summary(options['output'].with_suffix('.json'))}")
 
 
-def _band(options: dict[str, Any]) -> Band | None:
-    """Return the --ignore-band, None when not given."""
-    text = options["ignore_band"]
-    return None if text is None else Band.parse(text)
-
-
 def _refine_options(options: dict[str, Any]) -> tuple[Cue | None, SearchBox | None]:
-    """Return the cue and search box of --refine, --cue and --refine-range (None: no refine)."""
-    if not options["refine"]:
-        for k in ("refine_range",):
-            if options[k] is not None:
-                raise ProjectError(f"{_flag(k)} needs --refine")
+    """Return one image's cue and search box of --refine, --cue and --refine-range."""
+    drive, _ = project_refine(options)
+    if drive is None:
         return None, None
-    cue = Cue.parse(options["cue"])
-    if options["refine_range"] is None:
-        return cue, None
-    m, deg = options["refine_range"]
-    if not (m > 0 and deg > 0):
-        raise ProjectError(f"--refine-range {m:g} {deg:g}: give two values > 0 (m, degrees)")
-    return cue, SearchBox(m, math.radians(deg))
+    if drive.lateral_m is None or drive.heading_deg is None:
+        return Cue.parse(drive.cue), None
+    return Cue.parse(drive.cue), SearchBox(drive.lateral_m, math.radians(drive.heading_deg))
