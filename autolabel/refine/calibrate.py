@@ -2,12 +2,16 @@
 
 Each frame keeps its recorded pose; only the mount changes, and the same change applies to
 every frame, so zero-mean pose noise averages out while a mount error does not. The search
-is a coordinate descent over roll, pitch, yaw and height (and, when asked, the lateral mount
-offset, which a single frame cannot tell from a row offset): seven values per parameter a
-round, the step halving every round, a parabola through the best and its neighbours. The
-evidence is fitted on each frame's confident interior (pixels labelled alike over the core
-of the search box) and fitted again around the corrected mount before a second descent.
-The uncertainty is a block jackknife over eight stretches of the drive (docs/refine.md).
+is a trust-region climb on a quadratic model over roll, pitch, yaw and height (and, when
+asked, the lateral mount offset, which a single frame cannot tell from a row offset): each
+round scores a central composite design around the current mount and moves to the fitted
+maximum, the step halving every round. The evidence is fitted on each frame's confident
+interior (pixels labelled alike over the core of the search box) and fitted again around
+the corrected mount before the last rounds. The uncertainty is a block jackknife over eight
+stretches of the drive plus a systematic part (docs/refine.md).
+
+Long because the scored problem (`_Problem`: supports, evidence, batched candidate labels)
+and the search over it (`calibrate_mount`, its flatness check) change together.
 """
 
 from __future__ import annotations
