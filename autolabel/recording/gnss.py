@@ -28,6 +28,7 @@ __all__ = [
     "FixTable",
     "HeadingTable",
     "base_attitude",
+    "baseline_attitude",
     "earth_referenced",
     "header_stamp_ns",
     "read_attitude",
@@ -180,10 +181,9 @@ def base_attitude(
     For sensors that report their own frame's attitude (imu, quaternion, odometry, gpsfix),
     `mount` is that frame's rotation in the base frame, `R_base_sensor` (None: the identity),
     applied as `R_world_base = R_world_sensor @ R_base_sensor.T` (see `mounts.apply_mount`).
-    A dual-antenna source measures the baseline's direction: the base yaw is that minus the
-    baseline's yaw in the base frame (`baseline_yaw`), and the baseline's tilt is the base's
-    pitch when the baseline runs mostly along x, or its roll when it runs mostly along y (the
-    other angle is unknown). The rig's `heading_offset` is added to the yaw last.
+    A dual-antenna source measures the baseline's direction in ENU (`yaw`, and `pitch` =
+    minus its elevation); see `baseline_attitude` for how that becomes the base's yaw and the
+    one tilt component a baseline can see. The rig's `heading_offset` is added to the yaw last.
     """
     yaw = np.asarray(yaw, dtype=np.float64)
     pitch = np.asarray(pitch, dtype=np.float64)
@@ -192,14 +192,58 @@ def base_attitude(
         if mount is not None:
             yaw, pitch, roll = apply_mount(yaw, pitch, roll, mount)
         return yaw + heading_offset, pitch, roll
-    yaw = yaw - baseline_yaw + heading_offset
+    yaw, pitch, roll = baseline_attitude(yaw, pitch, baseline_yaw)
+    return yaw + heading_offset, pitch, roll
+
+
+AXIS_ALIGNED = 1e-9
+"""A baseline within this (rad) of the base's x or y axis leaves the other angle unknown (NaN)."""
+
+
+def baseline_attitude(
+    heading: F64, pitch: F64, baseline_yaw: float, baseline_elevation: float = 0.0
+) -> tuple[F64, F64, F64]:
+    """Return the base's (yaw, pitch, roll) from a dual-antenna baseline's ENU direction.
+
+    One baseline measures two angles (its heading and elevation) of the base's three: the yaw
+    and the tilt *along* the baseline. The tilt about the baseline itself is unobservable and
+    taken as zero: the base is rotated by `R_world_base = Rz(psi) @ R_a(alpha)`, where
+    `R_a(alpha)` turns about the horizontal axis `a = z x b` perpendicular to the baseline
+    `b = (cos e0 cos yb, cos e0 sin yb, sin e0)` (base frame; `baseline_yaw` yb,
+    `baseline_elevation` e0), so that `R_world_base @ b` has the measured heading and elevation
+    exactly; REP 103 yaw, pitch and roll are read from that matrix (exact, no small angles).
+    Along x this is the old rule (the elevation is minus the pitch, roll unknown: NaN); along
+    y the elevation is the roll (pitch NaN); a baseline at 45 deg splits the tilt between
+    pitch and roll instead of giving all of it to one, amplified by 1/cos(45 deg). When the
+    base's true tilt has a component about the baseline, that component is missing from the
+    result, never amplified: the error is at most that component. Where `pitch` is NaN (a
+    receiver that does not measure elevation) only the yaw is returned, pitch and roll NaN.
+
+    Args:
+        heading: The baseline's ENU yaw (rad; 0 = east, counter-clockwise).
+        pitch: Minus the baseline's elevation above the horizontal (rad), NaN if unmeasured.
+        baseline_yaw: The baseline's yaw in the base frame (rad).
+        baseline_elevation: The baseline's elevation in the base frame (rad), e.g. antennas at
+            different heights.
+    """
+    heading = np.asarray(heading, dtype=np.float64)
+    pitch = np.asarray(pitch, dtype=np.float64)
     c, s = math.cos(baseline_yaw), math.sin(baseline_yaw)
-    unknown = np.full_like(pitch, np.nan)
-    # `pitch` holds minus the baseline's elevation; a rising baseline along +y lifts the left
-    # side (positive roll), along +x it lifts the nose (negative pitch).
-    if abs(c) >= abs(s):
-        return yaw, pitch / c, unknown
-    return yaw, unknown, -pitch / s
+    measured = np.isfinite(pitch)
+    # R_a(alpha) takes the baseline's elevation from e0 to e0 - alpha = -pitch.
+    alpha = np.where(measured, baseline_elevation + pitch, 0.0)
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    # Rodrigues for a = (-s, c, 0): the entries of R_a(alpha) that REP 103 angles need.
+    r00 = ca + (1 - ca) * s * s
+    r10 = -(1 - ca) * s * c
+    r20, r21, r22 = -c * sa, -s * sa, ca
+    yaw = heading - baseline_yaw + np.arctan2(r10, r00)
+    base_pitch = np.arcsin(np.clip(-r20, -1.0, 1.0))
+    base_roll = np.arctan2(r21, r22)
+    unknown = ~measured
+    base_pitch = np.where(unknown | (abs(c) < AXIS_ALIGNED), np.nan, base_pitch)
+    base_roll = np.where(unknown | (abs(s) < AXIS_ALIGNED), np.nan, base_roll)
+    return yaw, base_pitch, base_roll
 
 
 def earth_referenced(kind: str, world_frame: str, mount: AttitudeMount | None) -> tuple[bool, str]:

@@ -23,6 +23,7 @@ from autolabel.recording.gnss import (
     FixTable,
     HeadingTable,
     base_attitude,
+    baseline_attitude,
     header_stamp_ns,
     read_attitude,
     read_fix,
@@ -492,9 +493,103 @@ def test_oblique_baseline_and_heading_offset():
     pitch = math.radians(2.0)
     baseline_yaw = math.radians(25.0)
     yaw, measured = baseline_measurement(0.0, pitch, 1.0, baseline_yaw)
-    y, p, _ = base_attitude("relposned", *arr(yaw, measured, math.nan), baseline_yaw, 0.05)
+    y, p, r = base_attitude("relposned", *arr(yaw, measured, math.nan), baseline_yaw, 0.05)
     assert same_angle(y[0], 1.05, abs_=1e-3)  # a pitched oblique baseline tilts its bearing
-    assert p[0] == pytest.approx(pitch, abs=1e-5)  # small-angle: elevation / cos(baseline yaw)
+    # Only the tilt along the baseline is seen: cos(25 deg) of the pitch, never more.
+    along = pitch * math.cos(baseline_yaw) ** 2
+    assert p[0] == pytest.approx(along, abs=1e-5)
+    assert abs(p[0]) < pitch  # the old small-angle rule gave elevation / cos(25 deg) = pitch
+    assert r[0] == pytest.approx(-pitch * math.cos(baseline_yaw) * math.sin(baseline_yaw), abs=1e-5)
+
+
+def tilt_along(baseline_yaw, alpha):
+    """R_a(alpha): a turn by alpha about the horizontal axis perpendicular to the baseline."""
+    c, s = math.cos(baseline_yaw), math.sin(baseline_yaw)
+    axis = np.array([-s, c, 0.0])
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(alpha) * k + (1 - math.cos(alpha)) * (k @ k)
+
+
+BASELINES_DEG = (0.0, 30.0, 45.0, 90.0, 135.0, -60.0)
+
+
+@pytest.mark.parametrize("baseline_deg", BASELINES_DEG)
+def test_baseline_tilt_decomposed_against_full_rotation(baseline_deg):
+    """Non-zero yaw, pitch, roll: the result turns the baseline exactly as the true base."""
+    by = math.radians(baseline_deg)
+    b = np.array([math.cos(by), math.sin(by), 0.0])
+    rng = np.random.default_rng(int(baseline_deg) + 100)
+    for _ in range(20):
+        roll, pitch = rng.uniform(-0.35, 0.35, 2)
+        yaw = rng.uniform(-math.pi, math.pi)
+        true = rpy_matrix(roll, pitch, yaw)
+        m_yaw, m_pitch = baseline_measurement(roll, pitch, yaw, by)
+        y, p, r = base_attitude("atteuler", *arr(m_yaw, m_pitch, math.nan), by, 0.0)
+        got = rpy_matrix(np.nan_to_num(r[0]), np.nan_to_num(p[0]), y[0])
+        np.testing.assert_allclose(got @ b, true @ b, atol=1e-12)
+        # What is missing is the tilt about the baseline: the estimate differs from the truth
+        # by a rotation about b (world-frame b), never by more than the true tilt.
+        diff = true @ got.T
+        axis_w = true @ b
+        np.testing.assert_allclose(diff @ axis_w, axis_w, atol=1e-12)
+        err = math.acos(np.clip((np.trace(diff) - 1) / 2, -1, 1))
+        tilt = math.acos(np.clip(true[2, 2], -1, 1))
+        assert err <= tilt + 1e-12
+
+
+@pytest.mark.parametrize("baseline_deg", BASELINES_DEG)
+def test_baseline_tilt_along_the_baseline_is_recovered_exactly(baseline_deg):
+    """A base tilted only along its baseline (large angles too) is recovered in full."""
+    by = math.radians(baseline_deg)
+    b = np.array([math.cos(by), math.sin(by), 0.0])
+    for alpha in (-0.6, -0.05, 0.2, 0.7):
+        true = rz(-2.2) @ tilt_along(by, alpha)
+        d = true @ b
+        heading, elevation = math.atan2(d[1], d[0]), math.asin(d[2])
+        y, p, r = base_attitude("heading2", *arr(heading, -elevation, math.nan), by, 0.0)
+        roll, pitch, yaw = matrix_rpy(true)
+        assert same_angle(y[0], yaw, abs_=1e-12)
+        if abs(math.cos(by)) > 1e-6:
+            assert p[0] == pytest.approx(pitch, abs=1e-12)
+        else:
+            assert math.isnan(p[0])
+            assert abs(pitch) < 1e-12
+        if abs(math.sin(by)) > 1e-6:
+            assert r[0] == pytest.approx(roll, abs=1e-12)
+        else:
+            assert math.isnan(r[0])
+            assert abs(roll) < 1e-12
+
+
+def test_baseline_at_45_deg_no_longer_amplifies_the_tilt():
+    """Issue 16 item 12: a pure roll seen by a 45 deg baseline was all pitch, 1.41 times."""
+    by = math.radians(45.0)
+    roll = math.radians(3.0)
+    m_yaw, m_pitch = baseline_measurement(roll, 0.0, 0.3, by)
+    _, p, r = base_attitude("relposned", *arr(m_yaw, m_pitch, math.nan), by, 0.0)
+    assert math.hypot(p[0], r[0]) <= roll  # never more tilt than there is
+    assert r[0] == pytest.approx(roll / 2, rel=1e-3)  # the half of it along the baseline
+    assert p[0] == pytest.approx(-roll / 2, rel=1e-3)
+
+
+def test_baseline_elevation_in_the_base_frame():
+    """Antennas at different heights: a level base measures the baseline's own elevation."""
+    by, e0 = math.radians(30.0), math.radians(5.0)
+    b = np.array([math.cos(e0) * math.cos(by), math.cos(e0) * math.sin(by), math.sin(e0)])
+    true = rz(0.8) @ tilt_along(by, 0.1)
+    d = true @ b
+    y, p, r = baseline_attitude(
+        np.array([math.atan2(d[1], d[0])]), np.array([-math.asin(d[2])]), by, e0
+    )
+    roll, pitch, yaw = matrix_rpy(true)
+    assert (y[0], p[0], r[0]) == pytest.approx((yaw, pitch, roll), abs=1e-12)
+
+
+def test_baseline_without_elevation_gives_yaw_only():
+    y, p, r = base_attitude("relposned", *arr(1.0, math.nan, math.nan), math.radians(45), 0.0)
+    assert y[0] == pytest.approx(1.0 - math.radians(45))
+    assert math.isnan(p[0])
+    assert math.isnan(r[0])
 
 
 # -- decoding paths: ROS 1 (genpy via MCAP) and ROS 2 recordings ----------------------------
