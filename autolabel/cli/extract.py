@@ -230,10 +230,27 @@ def extract_command(
             f"{r['gnss']['fixes_used']}/{r['gnss']['fixes']} fixes; clock {r['clock']}; "
             f"heading {r['heading_source']}",
         )
+        for d in r.get("damage", []):
+            say(quiet, f"  cut short or damaged: {_damage_line(d)}")
         checked = _checks_line(r.get("checks", {}))
         if checked:
             say(quiet, f"  checks: {checked}")
     say(quiet, f"{output}: {result.frames} frames, {result.fixes} fixes")
+
+
+def _damage_line(d: dict[str, Any]) -> str:
+    """Return what one recording file lost (see `recording.salvage.Damage`) as one clause."""
+    parts = []
+    if d["truncated"]:
+        parts.append(f"truncated at byte {d['read_to']} ({d['bytes_lost']} bytes lost)")
+    elif d["summary_missing"]:
+        parts.append("summary section missing (no message lost)")
+    if d["damaged_chunks"]:
+        parts.append(
+            f"{d['damaged_chunks']} damaged chunk(s) skipped "
+            f"({d['messages_in_damaged_chunks']} messages)"
+        )
+    return f"{Path(d['path']).name}: " + ", ".join(parts)
 
 
 def _checks_line(checks: dict[str, Any]) -> str:

@@ -1,5 +1,8 @@
 """GNSS fixes and heading/attitude messages as arrays, in one convention.
 
+Long because every heading message type, and the dual-antenna baseline's exact decomposition
+into the base's attitude, live together; each function is short.
+
 Every heading source is turned into a true-ENU yaw (radians, 0 = east, counter-clockwise)
 with REP 103 pitch and roll (positive pitch = nose down; NaN where the message does not
 measure it). Receivers that report NED angles clockwise from north are converted with

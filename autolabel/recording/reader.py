@@ -6,7 +6,9 @@ share one reader interface; each method is short.
 rosbags' `AnyReader` reads ROS 1 bags (plain, bz2, lz4), ROS 2 bag folders and single
 `.db3` / `.mcap` files; ROS 1-encoded MCAP, which rosbags refuses, is read with `mcap` and its
 ROS 1 decoder. Several files of one drive (split bags) are one `Recording`. Only the
-connections asked for are read, message by message, so memory stays bounded.
+connections asked for are read, message by message, so memory stays bounded. An MCAP file
+cut short (no summary, a recorder that crashed) is read up to the cut by `salvage.McapSalvage`,
+which notes what was lost in `RecordingReader.damage`.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import heapq
 import sqlite3
 import struct
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from types import TracebackType
 from typing import Any, NamedTuple
 
@@ -26,11 +29,12 @@ from rosbags.interfaces.typing import Typesdict
 from rosbags.rosbag1 import ReaderError as Reader1Error
 from rosbags.rosbag2 import ReaderError as Reader2Error
 from rosbags.serde import SerdeError
-from rosbags.typesys import Stores, TypesysError, get_typestore
+from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 from rosbags.typesys.msg import normalize_msgtype
 
 from autolabel.errors import BagError
 from autolabel.recording.containers import Recording, container_of, group_recordings
+from autolabel.recording.salvage import Damage, McapSalvage, mcap_complete
 from autolabel.recording.topics import (
     CAMERA_INFO_TYPE,
     IMAGE_TYPES,
@@ -90,6 +94,10 @@ class RecordingReader:
         """Receive time of the recording's last message (ns)."""
         self._parts: list[RecordingReader] = []
         self._owner: dict[str, list[RecordingReader]] = {}
+        self._salvage: list[McapSalvage] = []
+        self._typestore: Any = None
+        self.damage: list[Damage] = []
+        """What each file cut short or damaged lost (empty for intact recordings)."""
 
     def _error(self, err: BaseException, doing: str) -> BagError:
         hint = {
@@ -110,8 +118,11 @@ class RecordingReader:
 
     def __enter__(self) -> RecordingReader:
         try:
+            cut = self._cut_mcaps()
             if self.recording.parts:
                 self._open_parts()
+            elif cut:
+                self._open_salvage(cut)
             elif self.recording.container == "ros1-mcap":
                 self._open_mcap()
             else:
@@ -141,6 +152,48 @@ class RecordingReader:
         for f in self._mcap_files:
             f.close()
         self._mcap_files, self._mcap_readers = [], []
+        self._salvage = []
+
+    def _cut_mcaps(self) -> list[Path]:
+        """Return the MCAP files of the recording when one of them is cut short, else []."""
+        files: list[Path] = []
+        for path in self.recording.paths:
+            if path.is_dir():
+                files.extend(sorted(path.glob("*.mcap")))
+            elif path.suffix == ".mcap":
+                files.append(path)
+        return files if any(not mcap_complete(p) for p in files) else []
+
+    def _open_salvage(self, paths: list[Path]) -> None:
+        counts: dict[str, int] = {}
+        types: dict[str, str] = {}
+        for path in paths:
+            salvage = McapSalvage(path).scan()
+            self._salvage.append(salvage)
+            for cid, channel in salvage.channels.items():
+                schema = salvage.schemas.get(channel.schema_id)
+                types[channel.topic] = normalize_msgtype(schema.name) if schema else "(no schema)"
+                counts[channel.topic] = counts.get(channel.topic, 0) + salvage.counts.get(cid, 0)
+            if salvage.damage.describe():
+                self.damage.append(salvage.damage)
+        self.topics = {t: TopicInfo(t, types[t], counts[t]) for t in sorted(types)}
+        spans = [r for s in self._salvage for r in s.ranges.values()]
+        self.start_ns = min((lo for lo, _ in spans), default=0)
+        self.end_ns = max((hi for _, hi in spans), default=0)
+        if self.recording.container != "ros1-mcap":
+            store = get_typestore(Stores.LATEST)
+            if self.extra_types:
+                store.register(self.extra_types)
+            for salvage in self._salvage:
+                for schema in salvage.schemas.values():
+                    if schema.encoding != "ros2msg":
+                        continue
+                    name = normalize_msgtype(schema.name)
+                    try:
+                        store.register(get_types_from_msg(schema.data.decode(), name))
+                    except (TypesysError, UnicodeDecodeError):
+                        continue  # the store's own definition stays
+            self._typestore = store
 
     def _open_rosbags(self) -> None:
         ros1 = self.recording.container == "ros1"
@@ -212,6 +265,7 @@ class RecordingReader:
                 self.topics[name] = info._replace(msgcount=count)
         self.start_ns = min(p.start_ns for p in self._parts)
         self.end_ns = max(p.end_ns for p in self._parts)
+        self.damage = [d for p in self._parts for d in p.damage]
 
     def topic(self, name: str) -> TopicInfo:
         """Return one topic, or raise BagError listing the topics there are."""
@@ -227,7 +281,8 @@ class RecordingReader:
             for part in self._owner[name]:
                 part.check_decodable(name)
             return
-        if self._any is not None and info.msgtype not in self._any.typestore.fielddefs:
+        store = self._any.typestore if self._any is not None else self._typestore
+        if store is not None and info.msgtype not in store.fielddefs:
             raise BagError(
                 f"{self.recording}: topic {name} has type {info.msgtype}, whose definition the "
                 "recording does not carry; give its .msg files with --msg-dir DIR"
@@ -248,6 +303,8 @@ class RecordingReader:
         try:
             if self._any is not None:
                 yield from self._rosbags_messages(topics)
+            elif self._salvage:
+                yield from self._salvage_messages(topics)
             else:
                 yield from self._mcap_messages(topics)
         except _READ_ERRORS as err:
@@ -300,6 +357,40 @@ class RecordingReader:
             streams.append(stream())
         yield from heapq.merge(*streams, key=lambda m: m.receive_ns)
 
+    def _salvage_messages(self, topics: Sequence[str]) -> Iterator[Message]:
+        factory = DecoderFactory()
+        store = self._typestore
+        streams = []
+        for salvage in self._salvage:
+            ids = {cid for cid, c in salvage.channels.items() if c.topic in set(topics)}
+
+            def stream(s: McapSalvage = salvage, wanted: set[int] = ids) -> Iterator[Message]:
+                decoders: dict[int, Callable[[bytes], Any] | None] = {}
+                for schema, channel, record in s.messages(wanted):
+                    msgtype = normalize_msgtype(schema.name) if schema else "(no schema)"
+                    try:
+                        if store is not None:
+                            msg = store.deserialize_cdr(record.data, msgtype)
+                        else:
+                            if channel.id not in decoders:
+                                decoders[channel.id] = factory.decoder_for(
+                                    channel.message_encoding, schema
+                                )
+                            decoder = decoders[channel.id]
+                            if decoder is None:
+                                raise ValueError(
+                                    f"no ROS 1 decoder for encoding {channel.message_encoding!r}"
+                                )
+                            msg = decoder(record.data)
+                    except Exception as err:  # genpy and CDR raise anything on bad bytes
+                        error = str(err) or type(err).__name__
+                        yield Message(channel.topic, msgtype, record.log_time, None, error)
+                        continue
+                    yield Message(channel.topic, msgtype, record.log_time, msg)
+
+            streams.append(stream())
+        yield from heapq.merge(*streams, key=lambda m: m.receive_ns)
+
     def time_ranges(
         self, advance: Callable[[int], None] | None = None
     ) -> dict[str, tuple[int, int]]:
@@ -334,6 +425,13 @@ class RecordingReader:
                     note(conn.topic, t)
                     if advance:
                         advance(1)
+            elif self._salvage:
+                for salvage in self._salvage:
+                    for cid, (lo, hi) in salvage.ranges.items():
+                        note(salvage.channels[cid].topic, lo)
+                        note(salvage.channels[cid].topic, hi)
+                        if advance:
+                            advance(salvage.counts[cid])
             else:
                 for reader in self._mcap_readers:
                     for _, channel, record in reader.iter_messages(log_time_order=False):

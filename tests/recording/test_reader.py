@@ -361,28 +361,19 @@ def test_truncated_ros1_bag(tmp_path):
         RecordingReader(rec).__enter__()
 
 
-def test_truncated_ros1_mcap(tmp_path):
-    path = write_drive(tmp_path / "d.mcap", "ros1-mcap", duration=1.0)
-    _truncate(path)
+@pytest.mark.parametrize(
+    ("container", "options"), [("ros1-mcap", {}), ("mcap", {"single_file": True})]
+)
+def test_truncated_mcap_is_read_up_to_the_cut(tmp_path, container, options):
+    """A recorder that crashed: no summary; read what is whole (see test_salvage.py)."""
+    path = write_drive(tmp_path / "d.mcap", container, duration=1.0, **options)
+    _truncate(path, 0.999)
     (rec,) = group_recordings([path])
-    with pytest.raises(
-        BagError,
-        match=r"d.mcap: cannot open the recording \(.*\); "
-        r"if it was cut short, run 'mcap recover' on it",
-    ):
-        RecordingReader(rec).__enter__()
-
-
-def test_truncated_ros2_mcap(tmp_path):
-    path = write_drive(tmp_path / "d.mcap", "mcap", duration=1.0, single_file=True)
-    _truncate(path)
-    (rec,) = group_recordings([path])
-    with pytest.raises(
-        BagError,
-        match=r"d.mcap: cannot open the recording \(.*\); "
-        r"if it was cut short, repair it with 'mcap recover'$",
-    ):
-        RecordingReader(rec).__enter__()
+    with RecordingReader(rec) as r:
+        (damage,) = r.damage
+        assert damage.summary_missing or damage.truncated
+        assert r.topics[FIX].msgcount > 0
+        assert all(m.msg is not None for m in r.messages([FIX]))
 
 
 def test_corrupt_db3(tmp_path):

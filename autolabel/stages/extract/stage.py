@@ -245,6 +245,10 @@ def extract(
                     summary, track, frame = _one_recording(
                         reader, ds, rig, gnss_rig, options, frame, make_frame, sink.add, advance
                     )
+                for damage in reader.damage:  # a file cut short: read up to the cut
+                    for entry in inputs:
+                        if entry["path"] == str(Path(damage.path).resolve()):
+                            entry["damage"] = damage.to_dict()
                 gnss.append(gnss_columns(rec.name, track))
                 summaries.append(summary)
                 dropped.update(summary["frames_dropped"])
@@ -262,7 +266,7 @@ def extract(
         "fixes": sum(s["gnss"]["fixes"] for s in summaries),
         "fixes_used": sum(s["gnss"]["fixes_used"] for s in summaries),
     }
-    manifest: dict[str, Any] = {"recordings": summaries}
+    manifest: dict[str, Any] = {"recordings": summaries, "inputs": inputs}
     if frame is not None:  # (none when no recording has GNSS)
         manifest["local_frame"] = frame.to_dict()
     if camera is not None:
@@ -381,6 +385,7 @@ def _one_recording(
         "frames": kept,
         "frames_dropped": dict(sorted(dropped.items())),
         "frames_without_pose": kept if fix is None else 0,
+        "damage": [d.to_dict() for d in reader.damage],
         "gnss": track.counts,
         "checks": track.checks,
     }
