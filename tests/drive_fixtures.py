@@ -96,11 +96,13 @@ def write_drive(
     raw=None,
     step=None,
     fixes: bool = True,
+    jpeg_for=None,
     **writer_options,
 ):
     """Write the drive; returns the path. `image` is 'jpeg', 'raw' or None (no camera).
 
     `fixes=False` leaves the fixes out (with `kinds=()`: a camera-only file of the drive).
+    `jpeg_for(i, jpeg)` returns the bytes of JPEG frame i (default: `jpeg` unchanged).
 
     Raw frames are `card_image()` in `encoding`, or `raw` (already laid out) when given.
     """
@@ -141,11 +143,12 @@ def write_drive(
             w.write_camera_info(
                 INFO, ns(0), 32, 24, [[20, 0, 16], [0, 20, 12], [0, 0, 1]], [0.01, 0, 0, 0, 0]
             )
-            for t in np.arange(FRAME_T0, duration, FRAME_DT):
+            for i, t in enumerate(np.arange(FRAME_T0, duration, FRAME_DT)):
                 stamp = ns(t) + header_offset_ns
                 if image == "jpeg":
+                    data = jpeg if jpeg_for is None else jpeg_for(i, jpeg)
                     w.write_compressed(
-                        IMAGE, ns(t) + 20_000_000, jpeg, "jpeg", header_stamp_ns=stamp
+                        IMAGE, ns(t) + 20_000_000, data, "jpeg", header_stamp_ns=stamp
                     )
                 else:
                     w.write_image(

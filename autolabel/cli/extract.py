@@ -230,6 +230,13 @@ def extract_command(
             f"{r['gnss']['fixes_used']}/{r['gnss']['fixes']} fixes; clock {r['clock']}; "
             f"heading {r['heading_source']}",
         )
+        warned = r.get("jpeg_warnings", {}).get("frames", 0)
+        if warned:
+            say(
+                quiet,
+                f"  {warned} frames with libjpeg warnings (kept; listed in the manifest's "
+                "recordings[].jpeg_warnings)",
+            )
         for d in r.get("damage", []):
             say(quiet, f"  cut short or damaged: {_damage_line(d)}")
         checked = _checks_line(r.get("checks", {}))

@@ -3,12 +3,17 @@
 `sensor_msgs/Image` is decoded in every encoding rosbags-image knows, honouring `step` (row
 padding) and `is_bigendian`, into OpenCV order (grey, BGR; 16-bit stays 16-bit) and stored
 losslessly as PNG. `sensor_msgs/CompressedImage` bytes are stored unchanged (no second JPEG
-loss); only their header is read for the image size.
+loss); their header gives the image size, and a JPEG is decoded once (at 1/8 scale, grey) to
+know libjpeg can read it and to count the warnings ("Corrupt JPEG data: ...") it would print.
 """
 
 from __future__ import annotations
 
+import os
 import struct
+import sys
+import tempfile
+import threading
 from typing import Any, NamedTuple
 
 import cv2
@@ -23,6 +28,7 @@ __all__ = [
     "Frame",
     "compressed_frame",
     "decode_raw",
+    "jpeg_warnings",
     "raw_frame",
     "raw_stored_as",
 ]
@@ -41,6 +47,8 @@ class Frame(NamedTuple):
     """Recorded encoding: the Image `encoding` or the CompressedImage `format`."""
     stored_as: str
     """What the file holds: 'jpeg' or 'png' passthrough, or 'png:<mono8|mono16|bgr8|bgr16>'."""
+    warnings: tuple[str, ...] = ()
+    """What libjpeg warned decoding a JPEG ('Corrupt JPEG data: 3 extraneous bytes ...')."""
 
 
 # encoding -> (numpy dtype, channels in memory, OpenCV conversion to BGR or None)
@@ -181,11 +189,52 @@ def _jpeg_size(data: bytes) -> tuple[int, int] | None:
     return None
 
 
+_CAPTURE = threading.Lock()
+
+
+def jpeg_warnings(data: bytes) -> tuple[bool, tuple[str, ...]]:
+    """Decode a JPEG with OpenCV's libjpeg; return (decodable, the warnings it printed).
+
+    libjpeg writes its warnings straight to file descriptor 2; they are captured around the
+    decode (never reaching the terminal) and returned one per line. libjpeg prints only the
+    first warning of an image, so one line means "at least one". The decode runs at 1/8
+    scale in grey: every marker and entropy-coded byte is still read, where the warnings
+    arise, at a fraction of the full decode's time. Output other threads write to fd 2
+    meanwhile is captured too and returned with them (the lock only orders our own decodes).
+    """
+    buf = np.frombuffer(data, dtype=np.uint8)
+    with _CAPTURE, tempfile.TemporaryFile() as sink:
+        try:
+            sys.stderr.flush()
+            saved = os.dup(2)
+        except (OSError, ValueError):  # no fd 2 (a daemon): decode without capturing
+            return _imdecode(buf) is not None, ()
+        try:
+            os.dup2(sink.fileno(), 2)
+            image = _imdecode(buf)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        sink.seek(0)
+        text = sink.read().decode("utf-8", "replace")
+    lines = tuple(line.strip() for line in text.splitlines() if line.strip())
+    return image is not None, lines
+
+
+def _imdecode(buf: NDArray[np.uint8]) -> NDArray[Any] | None:
+    try:
+        image: NDArray[Any] | None = cv2.imdecode(buf, cv2.IMREAD_REDUCED_GRAYSCALE_8)
+    except cv2.error:
+        return None
+    return image
+
+
 def compressed_frame(fmt: str, data: bytes) -> Frame:
     """Return a `Frame` holding the recorded bytes unchanged, with their size read.
 
     JPEG and PNG sizes come from their headers (a JPEG must also end with its end-of-image
-    marker, a PNG with its IEND chunk, which a cut-off message lacks). Any other format
+    marker, a PNG with its IEND chunk, which a cut-off message lacks); a JPEG must decode,
+    and libjpeg's warnings on it are in `Frame.warnings` (see `jpeg_warnings`). Any other format
     OpenCV reads (BMP, TIFF, WebP, ...) is decoded and stored losslessly as PNG.
 
     Raises:
@@ -195,7 +244,11 @@ def compressed_frame(fmt: str, data: bytes) -> Frame:
         size = _jpeg_size(data)
         if size is None or b"\xff\xd9" not in data[-16:]:
             raise CorruptFrame(f"truncated or corrupt JPEG ({len(data)} bytes)")
-        return Frame(data, ".jpg", size[0], size[1], fmt, "jpeg")
+        decodable, warnings = jpeg_warnings(data)
+        if not decodable:
+            detail = f": {warnings[0]}" if warnings else ""
+            raise CorruptFrame(f"JPEG libjpeg cannot decode ({len(data)} bytes){detail}")
+        return Frame(data, ".jpg", size[0], size[1], fmt, "jpeg", warnings)
     if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24 and data[12:16] == b"IHDR":
         width, height = struct.unpack_from(">II", data, 16)
         if not data.endswith(b"IEND\xaeB`\x82"):

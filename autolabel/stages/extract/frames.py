@@ -189,4 +189,5 @@ def _store(ds: Dataset, rec: Recording, frame_id: str, msg: Any) -> dict[str, An
     return {
         "image_path": relative, "width": frame.width, "height": frame.height,
         "encoding": frame.encoding, "stored_as": frame.stored_as,
+        "decode_warnings": frame.warnings,  # counted in the manifest, not a table column
     }  # fmt: skip

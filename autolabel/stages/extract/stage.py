@@ -362,6 +362,7 @@ def _one_recording(
             )  # fmt: skip
     kept = 0
     dropped: Counter[str] = Counter()
+    warned: dict[str, list[str]] = {}  # frame id -> libjpeg's warnings, never printed
     if image is not None:
         if track.trajectory is None and fix is not None:
             raise SyncError(
@@ -373,7 +374,13 @@ def _one_recording(
             options.start, options.end, options.stride, options.every_time,
             options.every_distance, options.clock,
         )  # fmt: skip
-        kept = write_frames(reader, ds, image, track, frame, selection, dropped, emit, advance)
+
+        def emit_row(row: dict[str, Any]) -> None:
+            if row.get("decode_warnings"):
+                warned[row["frame_id"]] = list(row["decode_warnings"])
+            emit(row)
+
+        kept = write_frames(reader, ds, image, track, frame, selection, dropped, emit_row, advance)
     summary = {
         "name": rec.name,
         "container": rec.container,
@@ -386,6 +393,7 @@ def _one_recording(
         "frames_dropped": dict(sorted(dropped.items())),
         "frames_without_pose": kept if fix is None else 0,
         "damage": [d.to_dict() for d in reader.damage],
+        "jpeg_warnings": {"frames": len(warned), "by_frame": warned},
         "gnss": track.counts,
         "checks": track.checks,
     }
