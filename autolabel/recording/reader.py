@@ -1,14 +1,16 @@
 """Read ROS 1, ROS 2 and MCAP recordings as one time-ordered stream of decoded messages.
 
-Long because the three back ends (rosbags, mcap's ROS 1 decoder, a drive's several files)
-share one reader interface; each method is short.
+Long because the back ends (rosbags, mcap's ROS 1 decoder, a drive's several files, and the
+readers of files cut short: `salvage` for MCAP, `bag1` for ROS 1) share one reader interface;
+each method is short.
 
 rosbags' `AnyReader` reads ROS 1 bags (plain, bz2, lz4), ROS 2 bag folders and single
 `.db3` / `.mcap` files; ROS 1-encoded MCAP, which rosbags refuses, is read with `mcap` and its
 ROS 1 decoder. Several files of one drive (split bags) are one `Recording`. Only the
 connections asked for are read, message by message, so memory stays bounded. An MCAP file
 cut short (no summary, a recorder that crashed) is read up to the cut by `salvage.McapSalvage`,
-which notes what was lost in `RecordingReader.damage`.
+a ROS 1 bag without its index by `bag1.Bag1Salvage`; what was lost is in
+`RecordingReader.damage`.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import heapq
 import sqlite3
 import struct
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import suppress
 from pathlib import Path
 from types import TracebackType
 from typing import Any, NamedTuple
@@ -33,6 +36,7 @@ from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typest
 from rosbags.typesys.msg import normalize_msgtype
 
 from autolabel.errors import BagError
+from autolabel.recording.bag1 import Bag1Salvage, bag1_indexed
 from autolabel.recording.containers import Recording, container_of, group_recordings
 from autolabel.recording.salvage import Damage, McapSalvage, mcap_complete
 from autolabel.recording.topics import (
@@ -95,6 +99,7 @@ class RecordingReader:
         self._parts: list[RecordingReader] = []
         self._owner: dict[str, list[RecordingReader]] = {}
         self._salvage: list[McapSalvage] = []
+        self._bag1: list[Bag1Salvage] = []
         self._typestore: Any = None
         self.damage: list[Damage] = []
         """What each file cut short or damaged lost (empty for intact recordings)."""
@@ -123,6 +128,10 @@ class RecordingReader:
                 self._open_parts()
             elif cut:
                 self._open_salvage(cut)
+            elif self.recording.container == "ros1" and not all(
+                bag1_indexed(p) for p in self.recording.paths
+            ):
+                self._open_bag1()
             elif self.recording.container == "ros1-mcap":
                 self._open_mcap()
             else:
@@ -152,7 +161,7 @@ class RecordingReader:
         for f in self._mcap_files:
             f.close()
         self._mcap_files, self._mcap_readers = [], []
-        self._salvage = []
+        self._salvage, self._bag1 = [], []
 
     def _cut_mcaps(self) -> list[Path]:
         """Return the MCAP files of the recording when one of them is cut short, else []."""
@@ -242,6 +251,51 @@ class RecordingReader:
         self.start_ns = min(starts, default=0)
         self.end_ns = max(ends, default=0)
 
+    def _open_bag1(self) -> None:
+        """ROS 1 bags without their index: walk their chunks (see `bag1`)."""
+        store = get_typestore(Stores.ROS1_NOETIC)
+        if self.extra_types:
+            store.register(self.extra_types)
+        counts: dict[str, int] = {}
+        types: dict[str, str] = {}
+        for path in self.recording.paths:
+            bag = Bag1Salvage(path).scan()
+            self._bag1.append(bag)
+            for cid, conn in bag.connections.items():
+                msgtype = normalize_msgtype(conn.msgtype)
+                types[conn.topic] = msgtype
+                counts[conn.topic] = counts.get(conn.topic, 0) + bag.counts.get(cid, 0)
+                if conn.msgdef and msgtype not in store.fielddefs:
+                    with suppress(TypesysError):  # check_decodable names the type
+                        store.register(get_types_from_msg(conn.msgdef, msgtype))
+            if bag.damage.describe():
+                self.damage.append(bag.damage)
+        self.topics = {t: TopicInfo(t, types[t], counts[t]) for t in sorted(types)}
+        spans = [r for b in self._bag1 for r in b.ranges.values()]
+        self.start_ns = min((lo for lo, _ in spans), default=0)
+        self.end_ns = max((hi for _, hi in spans), default=0)
+        self._typestore = store
+
+    def _bag1_messages(self, topics: Sequence[str]) -> Iterator[Message]:
+        store = self._typestore
+        streams = []
+        for bag in self._bag1:
+            ids = {cid for cid, c in bag.connections.items() if c.topic in set(topics)}
+
+            def stream(b: Bag1Salvage = bag, wanted: set[int] = ids) -> Iterator[Message]:
+                for cid, t, raw in b.messages(wanted):
+                    conn = b.connections[cid]
+                    msgtype = normalize_msgtype(conn.msgtype)
+                    try:
+                        msg = store.deserialize_ros1(raw, msgtype)
+                    except Exception as err:  # bad bytes raise anything
+                        yield Message(conn.topic, msgtype, t, None, str(err) or type(err).__name__)
+                        continue
+                    yield Message(conn.topic, msgtype, t, msg)
+
+            streams.append(stream())
+        yield from heapq.merge(*streams, key=lambda m: m.receive_ns)
+
     def _open_parts(self) -> None:
         """Open each file of a drive; a topic autolabel reads may come from one file only."""
         try:
@@ -305,6 +359,8 @@ class RecordingReader:
                 yield from self._rosbags_messages(topics)
             elif self._salvage:
                 yield from self._salvage_messages(topics)
+            elif self._bag1:
+                yield from self._bag1_messages(topics)
             else:
                 yield from self._mcap_messages(topics)
         except _READ_ERRORS as err:
@@ -411,7 +467,14 @@ class RecordingReader:
             ranges[topic] = (min(lo, t), max(hi, t))
 
         try:
-            if self._any is not None and self.recording.container == "ros1":
+            if self._bag1:
+                for bag in self._bag1:
+                    for cid, (lo, hi) in bag.ranges.items():
+                        note(bag.connections[cid].topic, lo)
+                        note(bag.connections[cid].topic, hi)
+                        if advance:
+                            advance(bag.counts[cid])
+            elif self._any is not None and self.recording.container == "ros1":
                 for reader in self._any.readers:
                     for conn in reader.connections:
                         index = reader.indexes.get(conn.id, [])  # type: ignore[union-attr]

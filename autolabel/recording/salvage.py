@@ -57,7 +57,7 @@ class Damage:
     """Bytes read as whole records; the file is cut at this offset when `truncated`."""
     truncated: bool = False
     summary_missing: bool = False
-    """The data section is whole but the summary or footer after it is cut (nothing lost)."""
+    """The messages are whole but the index (summary, footer) after them is missing."""
     damaged_chunks: int = 0
     messages_in_damaged_chunks: int = 0
     """Messages the damaged chunks held, from their message indexes (0 when none follow)."""
@@ -84,7 +84,7 @@ class Damage:
                 "after the cut lost, their messages uncounted)"
             )
         elif self.summary_missing:
-            parts.append(f"summary section cut after byte {self.read_to} (no message lost)")
+            parts.append(f"index or summary missing after byte {self.read_to} (no message lost)")
         if self.damaged_chunks:
             parts.append(
                 f"{self.damaged_chunks} damaged chunk(s) skipped "

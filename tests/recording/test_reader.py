@@ -349,16 +349,15 @@ def _truncate(path, fraction=0.6):
     path.write_bytes(data[: int(len(data) * fraction)])
 
 
-def test_truncated_ros1_bag(tmp_path):
+def test_truncated_ros1_bag_is_read_up_to_the_cut(tmp_path):
+    """Its header points past the end: no index; the chunks before the cut are read (test_bag1)."""
     path = write_drive(tmp_path / "d.bag", duration=1.0)
     _truncate(path)
     (rec,) = group_recordings([path])
-    with pytest.raises(
-        BagError,
-        match=r"d.bag: cannot open the recording \(.*\); "
-        r"if it was cut short, run 'rosbag reindex' on it",
-    ):
-        RecordingReader(rec).__enter__()
+    with RecordingReader(rec) as r:
+        (damage,) = r.damage
+        assert damage.truncated or damage.summary_missing
+        assert all(m.msg is not None for m in r.messages(list(r.topics)))
 
 
 @pytest.mark.parametrize(
