@@ -3,8 +3,9 @@
 `sensor_msgs/Image` is decoded in every encoding rosbags-image knows, honouring `step` (row
 padding) and `is_bigendian`, into OpenCV order (grey, BGR; 16-bit stays 16-bit) and stored
 losslessly as PNG. `sensor_msgs/CompressedImage` bytes are stored unchanged (no second JPEG
-loss); their header gives the image size, and a JPEG is decoded once (at 1/8 scale, grey) to
-know libjpeg can read it and to count the warnings ("Corrupt JPEG data: ...") it would print.
+loss); their header gives the image size, and a JPEG's marker structure is checked for what
+libjpeg would warn about ("Corrupt JPEG data: ..."), without decoding it. `jpeg_warnings`
+decodes one and captures every warning libjpeg prints, for code that decodes frames anyway.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ __all__ = [
     "Frame",
     "compressed_frame",
     "decode_raw",
+    "jpeg_structure_warnings",
     "jpeg_warnings",
     "raw_frame",
     "raw_stored_as",
@@ -48,7 +50,7 @@ class Frame(NamedTuple):
     stored_as: str
     """What the file holds: 'jpeg' or 'png' passthrough, or 'png:<mono8|mono16|bgr8|bgr16>'."""
     warnings: tuple[str, ...] = ()
-    """What libjpeg warned decoding a JPEG ('Corrupt JPEG data: 3 extraneous bytes ...')."""
+    """What libjpeg would warn about a JPEG's markers ('Corrupt JPEG data: 3 extraneous ...')."""
 
 
 # encoding -> (numpy dtype, channels in memory, OpenCV conversion to BGR or None)
@@ -189,6 +191,73 @@ def _jpeg_size(data: bytes) -> tuple[int, int] | None:
     return None
 
 
+def jpeg_structure_warnings(data: bytes) -> tuple[str, ...]:
+    """Return what libjpeg warns about a JPEG's markers, worded as it does, without decoding.
+
+    Found: bytes where a marker should be ("N extraneous bytes before marker 0xXX", as
+    libjpeg's marker reader counts them) and restart markers out of sequence ("found marker
+    0xXX instead of RSTn"); the entropy-coded data is searched for its end with numpy, not
+    decoded. Not found: what only decoding shows (the data ending before the last block,
+    "premature end of data segment", or left over after it, "extraneous bytes before marker
+    0xd9"); `jpeg_warnings` decodes for those.
+    """
+    out: list[str] = []
+    arr = np.frombuffer(data, dtype=np.uint8)
+    pos, n = 2, len(data)
+    while pos + 1 < n:
+        discarded = 0
+        while pos + 1 < n:  # libjpeg's next_marker(): skip to 0xFF, fill bytes, FF00 pairs
+            if data[pos] != 0xFF:
+                nxt = data.find(b"\xff", pos)
+                discarded += (n if nxt < 0 else nxt) - pos
+                pos = n if nxt < 0 else nxt
+                continue
+            while pos + 1 < n and data[pos + 1] == 0xFF:
+                pos += 1
+            if pos + 1 < n and data[pos + 1] == 0x00:
+                discarded, pos = discarded + 2, pos + 2
+                continue
+            break
+        if pos + 1 >= n:
+            break
+        marker = data[pos + 1]
+        if discarded:
+            out.append(
+                f"Corrupt JPEG data: {discarded} extraneous bytes before marker 0x{marker:02x}"
+            )
+        if marker == 0xD9:
+            break
+        if marker in {0xD8, 0x01} or 0xD0 <= marker <= 0xD7 or pos + 4 > n:
+            pos += 2
+            continue
+        (length,) = struct.unpack_from(">H", data, pos + 2)
+        pos += 2 + length
+        if marker == 0xDA:
+            pos = _scan_end(arr, pos, out)
+    return tuple(out)
+
+
+def _scan_end(arr: NDArray[np.uint8], pos: int, out: list[str]) -> int:
+    """Return where a scan's entropy-coded data ends; note restart markers out of order."""
+    seg = arr[pos:]
+    ff = np.flatnonzero(seg[:-1] == 0xFF)
+    after = seg[ff + 1]
+    marker = (after != 0x00) & (after != 0xFF)
+    rst = marker & (after >= 0xD0) & (after <= 0xD7)
+    ends = np.flatnonzero(marker & ~rst)
+    end = int(ff[ends[0]]) if ends.size else seg.size
+    found = after[rst & (ff < end)].astype(np.int64) - 0xD0
+    expected = np.arange(found.size) % 8
+    wrong = np.flatnonzero(found != expected)
+    if wrong.size:
+        i = int(wrong[0])
+        out.append(
+            f"Corrupt JPEG data: found marker 0x{int(found[i]) + 0xD0:02x} instead of "
+            f"RST{int(expected[i])}"
+        )
+    return pos + end
+
+
 _CAPTURE = threading.Lock()
 
 
@@ -233,9 +302,10 @@ def compressed_frame(fmt: str, data: bytes) -> Frame:
     """Return a `Frame` holding the recorded bytes unchanged, with their size read.
 
     JPEG and PNG sizes come from their headers (a JPEG must also end with its end-of-image
-    marker, a PNG with its IEND chunk, which a cut-off message lacks); a JPEG must decode,
-    and libjpeg's warnings on it are in `Frame.warnings` (see `jpeg_warnings`). Any other format
-    OpenCV reads (BMP, TIFF, WebP, ...) is decoded and stored losslessly as PNG.
+    marker, a PNG with its IEND chunk, which a cut-off message lacks); what libjpeg would warn
+    about a JPEG's markers is in `Frame.warnings` (see `jpeg_structure_warnings`; the JPEG is
+    not decoded). Any other format OpenCV reads (BMP, TIFF, WebP, ...) is decoded and stored
+    losslessly as PNG.
 
     Raises:
         CorruptFrame: when the bytes are not a complete image.
@@ -244,10 +314,7 @@ def compressed_frame(fmt: str, data: bytes) -> Frame:
         size = _jpeg_size(data)
         if size is None or b"\xff\xd9" not in data[-16:]:
             raise CorruptFrame(f"truncated or corrupt JPEG ({len(data)} bytes)")
-        decodable, warnings = jpeg_warnings(data)
-        if not decodable:
-            detail = f": {warnings[0]}" if warnings else ""
-            raise CorruptFrame(f"JPEG libjpeg cannot decode ({len(data)} bytes){detail}")
+        warnings = jpeg_structure_warnings(data)
         return Frame(data, ".jpg", size[0], size[1], fmt, "jpeg", warnings)
     if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24 and data[12:16] == b"IHDR":
         width, height = struct.unpack_from(">II", data, 16)

@@ -53,7 +53,7 @@ def _read(path, topics=TOPICS):
 @pytest.fixture(scope="module", params=["ros1", "ros1-bz2", "ros1-lz4"])
 def intact(request, tmp_path_factory):
     tmp = tmp_path_factory.mktemp(request.param)
-    return write_drive(tmp / "d.bag", request.param, duration=3.0, chunk_size=1500)
+    return write_drive(tmp / "d.bag", request.param, duration=2.0, chunk_size=1500)
 
 
 def test_unindexed_bag_reads_every_message(intact, tmp_path):

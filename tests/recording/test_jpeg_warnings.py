@@ -1,4 +1,7 @@
-"""libjpeg's "Corrupt JPEG data" warnings: counted per frame, never printed (issue 16 item 14b)."""
+"""libjpeg's "Corrupt JPEG data" warnings: counted per frame, never printed (issue 16 item 14b).
+
+The truth is libjpeg itself: what OpenCV's decoder prints to file descriptor 2.
+"""
 
 import os
 import sys
@@ -8,8 +11,7 @@ import numpy as np
 import pytest
 from drive_fixtures import rig, write_drive
 
-from autolabel.errors import CorruptFrame
-from autolabel.recording.frames import compressed_frame, jpeg_warnings
+from autolabel.recording.frames import compressed_frame, jpeg_structure_warnings, jpeg_warnings
 from autolabel.recording.reader import RecordingReader, group_recordings
 from autolabel.stages.extract.stage import ExtractOptions, extract
 
@@ -26,34 +28,68 @@ def _extraneous(data, n=3):
     return data[:sos] + bytes(range(1, n + 1)) + data[sos:]
 
 
+def _restart_swapped(data=None):
+    """Restart markers out of order: RST1 where RST0... follows RST0."""
+    rng = np.random.default_rng(5)
+    pixels = (rng.random((64, 64, 3)) * 255).astype(np.uint8)
+    ok = cv2.imencode(".jpg", pixels, [cv2.IMWRITE_JPEG_RST_INTERVAL, 1])[1].tobytes()
+    bad = bytearray(ok)
+    i = ok.find(b"\xff\xd1")
+    bad[i + 1] = 0xD3
+    return bytes(bad)
+
+
+def _stuffed_header(data):
+    """An FF00 pair and fill bytes between header segments (libjpeg counts the pair)."""
+    sos = data.find(b"\xff\xda")
+    return data[:sos] + b"\x07\xff\x00\xff\xff" + data[sos:]
+
+
 def _premature(data):
     """The entropy-coded data cut in half, the end-of-image marker kept: a grey lower half."""
     sos = data.find(b"\xff\xda")
     return data[: (sos + len(data)) // 2] + b"\xff\xd9"
 
 
+def _libjpeg_says(capfd, data):
+    """What a plain OpenCV decode prints to fd 2 (the independent truth)."""
+    capfd.readouterr()
+    cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    return tuple(line.strip() for line in capfd.readouterr().err.splitlines() if line.strip())
+
+
 def test_a_clean_jpeg_has_no_warnings(capfd):
-    frame = compressed_frame("jpeg", _jpeg())
-    assert frame.warnings == ()
-    assert capfd.readouterr().err == ""
+    data = _jpeg()
+    assert compressed_frame("jpeg", data).warnings == ()
+    assert jpeg_warnings(data) == (True, ())
+    assert _libjpeg_says(capfd, data) == ()
 
 
 @pytest.mark.parametrize(
-    ("damage", "expected"),
-    [
-        (_extraneous, "Corrupt JPEG data: 3 extraneous bytes before marker 0xda"),
-        (_premature, "Corrupt JPEG data: premature end of data segment"),
-    ],
+    "damage",
+    [_extraneous, lambda d: _extraneous(d, 11), _stuffed_header, _restart_swapped],
+    ids=["extraneous-3", "extraneous-11", "stuffed-header", "restart-order"],
 )
-def test_corrupt_jpegs_are_counted_not_printed(capfd, damage, expected):
+def test_structure_warnings_are_libjpegs_own(capfd, damage):
+    """Marker-level damage: found without decoding, worded exactly as libjpeg prints it."""
     data = damage(_jpeg())
     frame = compressed_frame("jpeg", data)
-    assert frame.warnings == (expected,)
-    assert frame.data == data  # still stored unchanged: the frame is kept
     assert capfd.readouterr().err == ""  # nothing reached file descriptor 2
-    # the independent check: a plain OpenCV decode does print exactly that to fd 2
-    cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    assert expected in capfd.readouterr().err
+    said = _libjpeg_says(capfd, data)
+    assert said  # libjpeg does complain
+    assert frame.warnings[:1] == said  # libjpeg prints only its first warning
+    assert frame.data == data  # still stored unchanged: the frame is kept
+
+
+def test_decoding_damage_is_found_by_decoding_only(capfd):
+    """The entropy data cut short: only a decode notices; jpeg_warnings captures it."""
+    data = _premature(_jpeg())
+    assert jpeg_structure_warnings(data) == ()
+    decodable, warnings = jpeg_warnings(data)
+    assert capfd.readouterr().err == ""
+    assert decodable
+    assert warnings == ("Corrupt JPEG data: premature end of data segment",)
+    assert warnings == _libjpeg_says(capfd, data)
 
 
 def test_stderr_still_works_after_a_capture(capfd):
@@ -65,32 +101,26 @@ def test_stderr_still_works_after_a_capture(capfd):
     assert "python stderr" in err
 
 
-def test_a_jpeg_libjpeg_cannot_decode_is_a_corrupt_frame(capfd):
-    data = bytearray(_jpeg())
-    sof = data.find(b"\xff\xc0")
-    data[sof + 5 : sof + 9] = b"\x00\x00\x00\x00"  # a frame of size 0x0
-    with pytest.raises(CorruptFrame):
-        compressed_frame("jpeg", bytes(data))
-    assert "Corrupt JPEG" not in capfd.readouterr().err
-
-
 def test_real_jpeg_corrupted_is_counted(shared_data, capfd):
     (rec,) = group_recordings([shared_data / "bags" / "aruco_images.bag"])
     with RecordingReader(rec) as r:
         (m,) = list(r.messages(["/raspicam_node/image/compressed"]))
     data = bytes(memoryview(m.msg.data))
     assert compressed_frame("jpg", data).warnings == ()
-    assert compressed_frame("jpg", _extraneous(data, 7)).warnings == (
+    bad = _extraneous(data, 7)
+    assert compressed_frame("jpg", bad).warnings == (
         "Corrupt JPEG data: 7 extraneous bytes before marker 0xda",
     )
-    assert compressed_frame("jpg", _premature(data)).warnings == (
-        "Corrupt JPEG data: premature end of data segment",
+    assert jpeg_warnings(_premature(data)) == (
+        True,
+        ("Corrupt JPEG data: premature end of data segment",),
     )
     assert capfd.readouterr().err == ""
+    assert _libjpeg_says(capfd, bad) == compressed_frame("jpg", bad).warnings
 
 
 def test_extract_counts_the_warnings_per_frame(tmp_path, capfd):
-    bad = {2: _extraneous, 5: _premature}
+    bad = {2: _extraneous, 5: _stuffed_header}
 
     def jpeg_for(i, jpeg):
         return bad[i](jpeg) if i in bad else jpeg
@@ -100,7 +130,9 @@ def test_extract_counts_the_warnings_per_frame(tmp_path, capfd):
     (summary,) = result.recordings
     warned = summary["jpeg_warnings"]
     assert warned["frames"] == 2
-    assert sorted(warned["by_frame"]) == ["d-000002", "d-000005"]
-    assert warned["by_frame"]["d-000005"] == ["Corrupt JPEG data: premature end of data segment"]
+    assert warned["by_frame"] == {
+        "d-000002": ["Corrupt JPEG data: 3 extraneous bytes before marker 0xda"],
+        "d-000005": ["Corrupt JPEG data: 3 extraneous bytes before marker 0xda"],
+    }
     assert result.frames == summary["frames"]  # the warned frames are kept
     assert "Corrupt JPEG" not in capfd.readouterr().err

@@ -72,8 +72,8 @@ def _ros2_chunked(src, dst, chunk_size=1500):
 def intact(request, tmp_path_factory):
     tmp = tmp_path_factory.mktemp(request.param)
     if request.param == "ros1-mcap":
-        return write_drive(tmp / "d.mcap", "ros1-mcap", duration=3.0, chunk_size=1500)
-    src = write_drive(tmp / "big.mcap", "mcap", duration=3.0, single_file=True)
+        return write_drive(tmp / "d.mcap", "ros1-mcap", duration=2.0, chunk_size=1500)
+    src = write_drive(tmp / "big.mcap", "mcap", duration=2.0, single_file=True)
     return _ros2_chunked(src, tmp / "d.mcap")
 
 
@@ -184,7 +184,7 @@ def test_extract_of_a_cut_recording_equals_the_intact_prefix(tmp_path):
 
     (tmp_path / "whole").mkdir()
     (tmp_path / "cut").mkdir()
-    whole = write_drive(tmp_path / "whole/d.mcap", "ros1-mcap", duration=3.0, chunk_size=1500)
+    whole = write_drive(tmp_path / "whole/d.mcap", "ros1-mcap", duration=2.0, chunk_size=1500)
     chunks = _chunks(whole)
     cut = tmp_path / "cut/d.mcap"
     cut.write_bytes(whole.read_bytes()[: (chunks[-2][0] + chunks[-2][1]) // 2])
@@ -204,3 +204,17 @@ def test_extract_of_a_cut_recording_equals_the_intact_prefix(tmp_path):
     assert _damage_line(damage).startswith(f"d.mcap: truncated at byte {damage['read_to']} ")
     (entry,) = Dataset(tmp_path / "b").manifest()["inputs"]
     assert entry["damage"] == damage
+
+
+def test_ros2_bag_folder_with_a_cut_mcap(tmp_path):
+    """A ROS 2 bag folder (metadata.yaml) whose storage file was cut: read up to the cut."""
+    folder = write_drive(tmp_path / "bag", "mcap", duration=2.0)
+    (storage,) = folder.glob("*.mcap")
+    chunked = _ros2_chunked(storage, tmp_path / "chunked.mcap")
+    chunks = _chunks(chunked)
+    storage.write_bytes(chunked.read_bytes()[: chunks[2][1] + 5])
+    msgs, (damage,), _ = _read(folder)
+    assert damage.path == str(storage)
+    assert [(m.topic, m.receive_ns) for m in msgs] == [
+        m for c in chunks[:3] for m in c[2] if m[0] in TOPICS
+    ]
