@@ -27,6 +27,7 @@ from autolabel.recording.info import describe_recordings
 from autolabel.recording.msgdefs import types_from_dir
 from autolabel.rig import load_rig
 from autolabel.stages.extract.stage import NO_HEADING, STAGE, ExtractOptions, extract
+from autolabel.sync.checks import describe_checks
 
 _recordings = click.argument("recordings", nargs=-1, required=True, type=click.Path(path_type=Path))
 _msg_dir = click.option(
@@ -241,7 +242,7 @@ def extract_command(
             )
         for d in r.get("damage", []):
             say(quiet, f"  cut short or damaged: {_damage_line(d)}")
-        checked = _checks_line(r.get("checks", {}))
+        checked = describe_checks(r.get("checks", {}))
         if checked:
             say(quiet, f"  checks: {checked}")
     say(quiet, f"{output}: {result.frames} frames, {result.fixes} fixes")
@@ -253,35 +254,10 @@ def _damage_line(d: dict[str, Any]) -> str:
     if d["truncated"]:
         parts.append(f"truncated at byte {d['read_to']} ({d['bytes_lost']} bytes lost)")
     elif d["summary_missing"]:
-        parts.append("summary section missing (no message lost)")
+        parts.append("index or summary missing (no message lost)")
     if d["damaged_chunks"]:
         parts.append(
             f"{d['damaged_chunks']} damaged chunk(s) skipped "
             f"({d['messages_in_damaged_chunks']} messages)"
         )
     return f"{Path(d['path']).name}: " + ", ".join(parts)
-
-
-def _checks_line(checks: dict[str, Any]) -> str:
-    """Return the plausibility figures of one recording as one line."""
-    parts = []
-    h = checks.get("heading", {})
-    if h.get("samples"):
-        parts.append(
-            f"heading {h['median_offset_deg']:+.1f} deg off the course over ground "
-            f"(spread {h['spread_deg']:.1f} deg, {h['samples']} stretches, {h['reverse']} reverse)"
-        )
-    elif h:
-        parts.append("heading not checked (no straight stretch driven fast enough)")
-    t = checks.get("tilt", {})
-    tilt = [f"|{k}| {t[f'median_abs_{k}_deg']:.1f} deg" for k in ("roll", "pitch")
-            if t.get(f"median_abs_{k}_deg") is not None]  # fmt: skip
-    if tilt:
-        parts.append("median " + ", ".join(tilt))
-    offsets = [
-        f"{topic} {c['offset_s']:+.3f} s" for topic, c in checks.get("clock_offsets", {}).items()
-        if c.get("offset_s") is not None
-    ]  # fmt: skip
-    if offsets:
-        parts.append("header - receive: " + ", ".join(offsets))
-    return "; ".join(parts)
