@@ -235,8 +235,12 @@ class RecordingReader:
             self._mcap_files.append(f)
             reader = make_reader(f)
             summary = reader.get_summary()
-            if summary is None or summary.statistics is None:
-                raise McapError("no summary section")
+            if summary is None or summary.statistics is None:  # written without one
+                for opened in self._mcap_files:
+                    opened.close()
+                self._mcap_files, self._mcap_readers = [], []
+                self._open_salvage(list(self.recording.paths))
+                return
             self._mcap_readers.append(reader)
             if summary.statistics.message_count:
                 starts.append(summary.statistics.message_start_time)

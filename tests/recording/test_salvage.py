@@ -218,3 +218,25 @@ def test_ros2_bag_folder_with_a_cut_mcap(tmp_path):
     assert [(m.topic, m.receive_ns) for m in msgs] == [
         m for c in chunks[:3] for m in c[2] if m[0] in TOPICS
     ]
+
+
+def test_a_complete_mcap_without_summary_is_read_by_walking_it(tmp_path):
+    """Footer present, summary left out by its writer: no index to seek with; nothing lost."""
+    src = write_drive(tmp_path / "src.mcap", "ros1-mcap", duration=2.0, chunk_size=1500)
+    path = tmp_path / "d.mcap"
+    with src.open("rb") as f, path.open("wb") as out:
+        reader = make_reader(f)
+        w = McapWriter(out, chunk_size=1500, use_statistics=False, use_summary_offsets=False)
+        w.start(profile="ros1", library="test")
+        ids = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.id not in ids:
+                sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding, sid)
+            w.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
+        w.finish()
+    assert mcap_complete(path)
+    msgs, (damage,), _ = _read(path)
+    assert damage.summary_missing
+    assert not damage.truncated
+    assert len(msgs) == len(_file_order(src))
