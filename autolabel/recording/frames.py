@@ -1,5 +1,8 @@
 """Camera frames out of image messages: raw pixels to PNG, compressed bytes passed through.
 
+Long because the raw encodings table, the compressed formats' header readers and the JPEG
+checks (libjpeg's warnings, from the markers or captured from a decode) belong together.
+
 `sensor_msgs/Image` is decoded in every encoding rosbags-image knows, honouring `step` (row
 padding) and `is_bigendian`, into OpenCV order (grey, BGR; 16-bit stays 16-bit) and stored
 losslessly as PNG. `sensor_msgs/CompressedImage` bytes are stored unchanged (no second JPEG
