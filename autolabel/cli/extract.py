@@ -237,7 +237,7 @@ def extract_command(
         if warned:
             say(
                 quiet,
-                f"  {warned} frames with libjpeg warnings (kept; listed in the manifest's "
+                f"  {warned} frame(s) with libjpeg warnings (kept; listed in the manifest's "
                 "recordings[].jpeg_warnings)",
             )
         for d in r.get("damage", []):
