@@ -259,6 +259,10 @@ def extract(
                     summary, track, frame = _one_recording(
                         reader, ds, rig, gnss_rig, options, frame, make_frame, sink.add, advance
                     )
+                for damage in reader.damage:  # a file cut short: read up to the cut
+                    for entry in inputs:
+                        if entry["path"] == str(Path(damage.path).resolve()):
+                            entry["damage"] = damage.to_dict()
                 gnss.append(gnss_columns(rec.name, track))
                 summaries.append(summary)
                 dropped.update(summary["frames_dropped"])
@@ -276,7 +280,7 @@ def extract(
         "fixes": sum(s["gnss"]["fixes"] for s in summaries),
         "fixes_used": sum(s["gnss"]["fixes_used"] for s in summaries),
     }
-    manifest: dict[str, Any] = {"recordings": summaries}
+    manifest: dict[str, Any] = {"recordings": summaries, "inputs": inputs}
     if frame is not None:  # (none when no recording has GNSS)
         manifest["local_frame"] = frame.to_dict()
     if camera is not None:
@@ -372,6 +376,7 @@ def _one_recording(
             )  # fmt: skip
     kept = 0
     dropped: Counter[str] = Counter()
+    warned: dict[str, list[str]] = {}  # frame id -> libjpeg's warnings, never printed
     if image is not None:
         if track.trajectory is None and fix is not None:
             raise SyncError(
@@ -383,7 +388,13 @@ def _one_recording(
             options.start, options.end, options.stride, options.every_time,
             options.every_distance, options.clock,
         )  # fmt: skip
-        kept = write_frames(reader, ds, image, track, frame, selection, dropped, emit, advance)
+
+        def emit_row(row: dict[str, Any]) -> None:
+            if row.get("decode_warnings"):
+                warned[row["frame_id"]] = list(row["decode_warnings"])
+            emit(row)
+
+        kept = write_frames(reader, ds, image, track, frame, selection, dropped, emit_row, advance)
     summary = {
         "name": rec.name,
         "container": rec.container,
@@ -395,6 +406,8 @@ def _one_recording(
         "frames": kept,
         "frames_dropped": dict(sorted(dropped.items())),
         "frames_without_pose": kept if fix is None else 0,
+        "damage": [d.to_dict() for d in reader.damage],
+        "jpeg_warnings": {"frames": len(warned), "by_frame": warned},
         "gnss": track.counts,
         "checks": track.checks,
     }
