@@ -206,6 +206,7 @@ def extract(
                 initargs = (str(root), rig, gnss_rig, options, frame, extra_types)
                 for part in run_tasks(tasks, drive.run, drive.init, initargs, jobs, root):
                     sink.add_table(part.frames)
+                    _note_damage(inputs, part.summary["damage"])
                     gnss.append(part.gnss)
                     summaries.append(part.summary)
                     dropped.update(part.summary["frames_dropped"])
@@ -218,6 +219,7 @@ def extract(
                     summary, track, frame = one_recording(
                         reader, ds, rig, gnss_rig, options, frame, make_frame, sink.add, advance
                     )
+                _note_damage(inputs, summary["damage"])
                 gnss.append(gnss_columns(rec.name, track))
                 summaries.append(summary)
                 dropped.update(summary["frames_dropped"])
@@ -235,7 +237,7 @@ def extract(
         "fixes": sum(s["gnss"]["fixes"] for s in summaries),
         "fixes_used": sum(s["gnss"]["fixes_used"] for s in summaries),
     }
-    manifest: dict[str, Any] = {"recordings": summaries}
+    manifest: dict[str, Any] = {"recordings": summaries, "inputs": inputs}
     if frame is not None:  # (none when no recording has GNSS)
         manifest["local_frame"] = frame.to_dict()
     if camera is not None:
@@ -256,3 +258,11 @@ def extract(
     result.fixes, result.recordings = counts["fixes_used"], summaries
     result.local_frame = frame.to_dict() if frame is not None else {}
     return result
+
+
+def _note_damage(inputs: list[dict[str, Any]], damage: list[dict[str, Any]]) -> None:
+    """Mark the input files a drive found cut short (it was read up to the cut)."""
+    for d in damage:
+        for entry in inputs:
+            if entry["path"] == str(Path(d["path"]).resolve()):
+                entry["damage"] = d
