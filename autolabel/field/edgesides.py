@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -36,10 +37,10 @@ class EdgeSides:
     left: U8
     """Bit k set when polygon k's interior lies left of the segment (x1, y1) -> (x2, y2)."""
     right: U8
-    first: tuple[NDArray[np.int32], ...]
-    """Per group of polygons (one per label id), (H, W) id of the last segment drawn over
-    the cell in order (-1: none)."""
-    last: tuple[NDArray[np.int32], ...]
+    first: tuple[NDArray[np.signedinteger[Any]], ...]
+    """Per group of polygons (one per label id), (H, W) id (int16 when the ids fit) of the last
+    segment drawn over the cell in order (-1: none)."""
+    last: tuple[NDArray[np.signedinteger[Any]], ...]
     """The same, drawing in reverse order."""
     labels: U8
     """(256,) label id of each set of polygons holding a point (the last one drawn wins)."""
@@ -78,12 +79,14 @@ class EdgeSides:
         # lanes), but a crop's edge runs along its lane's: each label draws its own bands.
         # (Two polygons of one label sharing a segment make its cells two-segment ones.)
         group = np.asarray(labels, np.intp)[part]
-        first: list[NDArray[np.int32]] = []
-        last: list[NDArray[np.int32]] = []
+        first: list[NDArray[np.signedinteger[Any]]] = []
+        last: list[NDArray[np.signedinteger[Any]]] = []
+        # int16 ids when they fit: half the memory to clear and draw.
+        ids = np.int16 if len(x1) < np.iinfo(np.int16).max else np.int32
         for label in sorted(set(labels)):
             mine = np.flatnonzero(group == label).tolist()
             for order in (mine, mine[::-1]):
-                grid = np.full(shape, -1, np.int32)
+                grid = np.full(shape, -1, ids)
                 for g in order:
                     pu, pv, qu, qv = ends[g]
                     cv2.line(grid, (pu, pv), (qu, qv), g, thickness, cv2.LINE_8, shift)

@@ -7,7 +7,8 @@ polygons to that box.
 
 - `RasterLabeller` draws the clipped polygons into a uint8 grid aligned with the base, x
   forward (OpenCV `fillPoly`, sub-cell vertex precision), and labels a point by the cell it
-  falls in (`cv2.remap`'s nearest lookup over float32 offsets from the projector). Cells that an
+  falls in (`cv2.remap`'s nearest lookup over float32 offsets from the projector), in a copy
+  drawn `FINE` times finer, whose edge band is as many times thinner. Cells that an
   edge may cross are marked; the few points in them get the exact label from a vectorised ray
   crossing test (`autolabel.field.crossing`, GEOS's own rule) against only the polygons whose
   edge is near the cell, the others' side being read from per-polygon bit grids. The labels
@@ -44,6 +45,8 @@ _PAD = 3
 """Cells of background around the drawn polygons: float rounding never drops a point off the grid
 that an edge cell would have labelled exactly."""
 _EDGE_THICKNESS = 3
+FINE = 4
+"""Cells of the first-lookup grid per cell of the bit grids, along each axis."""
 """Width (cells) of the band marked along every edge. A cell can hold points on both sides of
 an edge only when its centre is within half a diagonal (0.71 cell) of it; 3 covers 1.5."""
 
@@ -74,6 +77,9 @@ class RasterLabeller:
     """The one-segment shortcut for most edge cells (with `near`)."""
     fallback: PolygonLabeller | None = None
     """Shapely, for the rare points the float64 test cannot certify."""
+    fine: NDArray[np.uint8] | None = None
+    """The same drawing `FINE` times finer (cells `resolution / FINE`): the first lookup, whose
+    thinner edge band leaves fewer points to the exact test."""
 
     @classmethod
     def clipped(
@@ -112,20 +118,17 @@ class RasterLabeller:
         inside = np.zeros_like(grid) if bits else None
         scratch = np.empty_like(grid)
         scale = (1 << _SHIFT) / resolution
-        edges = []
+        fine = np.zeros((height * FINE, width * FINE), np.uint8)
+        edges, fine_edges = [], []
         for k, (label, geom) in enumerate(parts):
             mine = []
             for poly in shapely.get_parts(geom):
                 if not isinstance(poly, shapely.Polygon):
                     continue
-                contours = []
-                for ring in [poly.exterior, *poly.interiors]:
-                    xy = shapely.get_coordinates(ring)
-                    # OpenCV puts integer coordinates at cell centres.
-                    px = (xy[:, 0] - x0) * scale - (1 << (_SHIFT - 1))
-                    py = (xy[:, 1] - y0) * scale - (1 << (_SHIFT - 1))
-                    contours.append(np.rint(np.stack([px, py], 1)).astype(np.int32))
+                contours = _contours(poly, x0, y0, scale)
                 cv2.fillPoly(grid, contours, int(label), lineType=cv2.LINE_8, shift=_SHIFT)
+                fine_edges += _contours(poly, x0, y0, scale * FINE)
+                cv2.fillPoly(fine, fine_edges[-len(contours) :], int(label), cv2.LINE_8, _SHIFT)
                 if inside is not None:
                     scratch[...] = 0
                     cv2.fillPoly(scratch, contours, 1 << k, lineType=cv2.LINE_8, shift=_SHIFT)
@@ -137,6 +140,7 @@ class RasterLabeller:
                 cv2.bitwise_or(near, scratch, dst=near)
             edges += mine
         cv2.polylines(grid, edges, True, EDGE, _EDGE_THICKNESS, lineType=cv2.LINE_8, shift=_SHIFT)
+        cv2.polylines(fine, fine_edges, True, EDGE, _EDGE_THICKNESS, cv2.LINE_8, _SHIFT)
         segments = [polygon_segments(g) for _, g in clipped]
         index = SegmentIndex.of(segments, resolution)
         labels = tuple(int(label) for label, _ in clipped)
@@ -151,18 +155,24 @@ class RasterLabeller:
 
             sides = EdgeSides.draw(segments, labels, grid.shape, to_pixels, _EDGE_THICKNESS, _SHIFT)
         fallback = PolygonLabeller(tuple(clipped), at)
-        return cls(grid, x0, y0, resolution, yaw, at, labels, index, near, inside, sides, fallback)
+        return cls(
+            grid, x0, y0, resolution, yaw, at, labels, index, near, inside, sides, fallback, fine
+        )
 
     def grid_only(self, grid: NDArray[np.uint8] | None = None) -> RasterLabeller:
         """Return this labeller (or one of another grid in its frame) whose edge cells are 0."""
         g = self.grid if grid is None else grid
         return RasterLabeller(g, self.x0, self.y0, self.resolution, self.yaw, self.origin)
 
-    def _cells(self, x: F64, y: F64) -> Index:
-        """Return the flat grid cell of ground-frame points; outside and NaN: a border cell."""
+    def _cells(self, x: F64, y: F64, fine: bool = False) -> Index:
+        """Return the flat grid cell of ground-frame points; outside and NaN: a border cell.
+
+        The cell of `grid`, or with `fine` of the `fine` grid (when there is one).
+        """
+        grid = self.fine if fine and self.fine is not None else self.grid
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        inv = 1.0 / self.resolution
-        h, w = self.grid.shape
+        inv = (FINE if grid is self.fine else 1.0) / self.resolution
+        h, w = grid.shape
         u = (c * inv) * x + (s * inv) * y - self.x0 * inv
         v = (c * inv) * y - (s * inv) * x - self.y0 * inv
         # fmax maps NaN to 0: a border cell, which is background.
@@ -174,8 +184,9 @@ class RasterLabeller:
     def label(self, xy: F64) -> Labels:
         """Return uint8 ids (N,) of ground-frame points (N, 2); NaN points are background."""
         x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+        grid = self.grid if self.fine is None else self.fine
         with np.errstate(invalid="ignore"):
-            out = self.grid.ravel()[self._cells(x, y)]
+            out = grid.ravel()[self._cells(x, y, fine=True)]
         near = np.flatnonzero(out == EDGE)
         if len(near):
             out[near] = self._exact(x[near], y[near])
@@ -189,13 +200,14 @@ class RasterLabeller:
         """
         ox, oy = float(origin[0]), float(origin[1])
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        inv = 1.0 / self.resolution
+        grid = self.grid if self.fine is None else self.fine
+        inv = (1.0 if self.fine is None else FINE) / self.resolution
         # remap's nearest lookup rounds: cell j covers [j, j + 1) once shifted by half a cell.
         cu = (c * ox + s * oy - self.x0) * inv - 0.5
         cv = (c * oy - s * ox - self.y0) * inv - 0.5
         u = np.asarray(cv2.addWeighted(dx, c * inv, dy, s * inv, cu), np.float32).reshape(-1)
         v = np.asarray(cv2.addWeighted(dy, c * inv, dx, -s * inv, cv), np.float32).reshape(-1)
-        out = _remap(self.grid, u, v)
+        out = _remap(grid, u, v)
         near = np.flatnonzero(out == EDGE)
         if len(near):
             x = dx[near].astype(np.float64) + ox
@@ -234,6 +246,18 @@ class RasterLabeller:
         if len(bad) and self.fallback is not None:
             out[bad] = self.fallback.label(np.column_stack([x[bad], y[bad]]))
         return out
+
+
+def _contours(poly: shapely.Polygon, x0: float, y0: float, scale: float) -> list[NDArray[np.int32]]:
+    """Return a polygon's rings as cv2 fixed-point contours (`_SHIFT` bits, `scale` per m)."""
+    out = []
+    for ring in [poly.exterior, *poly.interiors]:
+        xy = shapely.get_coordinates(ring)
+        # OpenCV puts integer coordinates at cell centres.
+        px = (xy[:, 0] - x0) * scale - (1 << (_SHIFT - 1))
+        py = (xy[:, 1] - y0) * scale - (1 << (_SHIFT - 1))
+        out.append(np.rint(np.stack([px, py], 1)).astype(np.int32))
+    return out
 
 
 def _bits(values: NDArray[np.uint8], k: int) -> NDArray[np.bool_]:

@@ -49,14 +49,13 @@ class LookAhead:
                 1,
             )
         )
-        out = []
-        for label, geom in polygons:
-            if not shapely.intersects(geom, box):
-                continue
-            part = shapely.intersection(geom, box)
-            if not part.is_empty and part.area > 0:
-                out.append((label, part))
-        return out
+        # One GEOS call per predicate over every polygon (the same geometries as one by one).
+        geoms = np.empty(len(polygons), dtype=object)
+        geoms[:] = [g for _, g in polygons]
+        hit = np.flatnonzero(shapely.intersects(geoms, box))
+        parts = shapely.intersection(geoms[hit], box)
+        keep = ~shapely.is_empty(parts) & (shapely.area(parts) > 0)
+        return [(polygons[i][0], p) for i, p, k in zip(hit.tolist(), parts, keep, strict=True) if k]
 
 
 @dataclass(frozen=True, eq=False)
