@@ -61,6 +61,9 @@ def read_table(path: str | Path) -> pa.Table:
     if not p.is_file():
         raise DatasetError(f"{p}: not found; run the stage that writes it first")
     try:
-        return pq.read_table(p)
+        # One file: ParquetFile reads it as read_table would, without importing
+        # pyarrow.dataset (and with it pandas: over a second of a resume's start-up).
+        with pq.ParquetFile(p) as file:
+            return file.read()
     except (pa.ArrowInvalid, OSError) as err:
         raise DatasetError(f"{p}: not a readable Parquet file ({err}); re-run its stage") from err

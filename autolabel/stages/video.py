@@ -13,7 +13,6 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
-import av
 import cv2
 import numpy as np
 
@@ -84,6 +83,9 @@ class _H264:
     """Frames to an H.264 (yuv420p) stream in an MP4-family container."""
 
     def __init__(self, path: Path, fps: float) -> None:
+        import av  # PyAV takes half a second to import: only when a video is written
+
+        self.av = av
         self.container = av.open(str(path), mode="w")
         self.fps = fps
         self.stream: Any = None
@@ -97,7 +99,7 @@ class _H264:
             stream.pix_fmt = "yuv420p"
             stream.options = {"crf": "20", "preset": "veryfast"}
             self.stream = stream
-        packet = av.VideoFrame.from_ndarray(frame, format="bgr24")
+        packet = self.av.VideoFrame.from_ndarray(frame, format="bgr24")
         self.container.mux(self.stream.encode(packet))
 
     def close(self) -> None:

@@ -135,3 +135,22 @@ def test_frame_count_reads_the_footer(tmp_path):
     assert ds.frame_count() == 3
     (tmp_path / "frames.parquet").write_bytes(b"broken")
     assert ds.frame_count() is None
+
+
+def test_reading_a_table_imports_neither_pandas_nor_pyarrow_dataset(tmp_path):
+    # pq.read_table imports pyarrow.dataset and pandas (over a second): a resume reads tables.
+    import subprocess
+    import sys
+
+    from autolabel.dataset.files import read_table, write_table
+
+    table = pa.table({"a": [1.0, float("nan")], "b": ["x", None]})
+    write_table(tmp_path / "t.parquet", table)
+    assert read_table(tmp_path / "t.parquet").to_pylist()[1]["b"] is None
+    code = (
+        "import sys; from autolabel.dataset.files import read_table; "
+        f"t = read_table({str(tmp_path / 't.parquet')!r}); "
+        "print(t.num_rows, 'pandas' in sys.modules, 'pyarrow.dataset' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["2", "False", "False"]
