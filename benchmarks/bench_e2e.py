@@ -18,7 +18,11 @@ processes), which a loaded machine disturbs less.
 Images are rendered at a quarter of the size and upsampled (the full-size ray cast takes
 seconds a frame; only the recording's content matters here) and the truth masks are blank.
 
+With `--rss-frames N`, `run --jobs 2` also labels a recording of N frames, and the peak RSS
+of both lengths is printed side by side (memory should not grow with the recording).
+
     python benchmarks/bench_e2e.py [--frames 60] [--jobs 1 2] [--workdir DIR] [--against TREE]
+        [--rss-frames 120]
 """
 
 from __future__ import annotations
@@ -228,6 +232,20 @@ def _ours(backend: str, level: int) -> Any:
     return lambda im: encode_png(im, level, backend)
 
 
+def memory(work: Path, frames: int, jobs: int, reference: dict[str, Any], n: int) -> None:
+    """Run `run --jobs J` on a recording of `frames` frames; print both lengths' peak RSS."""
+    rec = recording(work, frames)
+    out = work / f"dataset-rss-{frames}"
+    shutil.rmtree(out, ignore_errors=True)
+    other = child(str(rec.rig), str(rec.recording), str(out), jobs)
+    print(f"peak RSS against recording length (--jobs {jobs}):")
+    for length, r in sorted([(n, reference), (frames, other)]):
+        print(
+            f"  {length:5d} frames: {r['rss_mb']:.0f} MB main, {r['worker_rss_mb']:.0f} MB "
+            f"worker ({length / r['wall']:.2f} frames/s)"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=60)
@@ -239,6 +257,11 @@ def main() -> None:
         type=Path,
         help="a baseline source tree (e.g. `git worktree add /tmp/base main`): each run is "
         "also done with its autolabel, interleaved with this tree's",
+    )
+    parser.add_argument(
+        "--rss-frames",
+        type=int,
+        help="also run --jobs 2 on a recording of this many frames: peak RSS of both lengths",
     )
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).parent))
@@ -293,6 +316,8 @@ def main() -> None:
             f"{100 * resume['wall'] / fresh:.1f} % of the fresh run (goal < 2 %), "
             f"CPU {resume['cpu']:.1f} s"
         )
+    if args.rss_frames:
+        memory(work, args.rss_frames, args.jobs[-1], results[f"--jobs {args.jobs[-1]}"], n)
     encoders(work / f"dataset-this-j{args.jobs[0]}")
     print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f} at the end")
 
