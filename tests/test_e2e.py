@@ -99,6 +99,7 @@ def test_run_on_each_container(tmp_path, container):
     assert f"views: {3 * FRAMES} views of {FRAMES} frames ({FRAMES} reused)" in out
 
 
+@pytest.mark.slow
 def test_demo_command(tmp_path):
     out = tmp_path / "demo"
     args = ["demo", out, "--frames", "3", "--size", "96x72", "--no-noise", "--no-video", "-j", "1"]
@@ -173,6 +174,7 @@ main(sys.argv[1:])
 """
 
 
+@pytest.mark.slow
 def test_demo_needs_only_the_runtime_dependencies(tmp_path):
     # pandas and polars are test extras: the tool itself must run without them.
     args = ["demo", tmp_path / "demo", "--frames", "3", "--size", "96x72", "--no-video", "-j", "1"]

@@ -18,6 +18,7 @@ def _children(pid):
     return [int(p) for p in out.stdout.split()]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(sys.platform != "linux", reason="process groups and ps as on Linux")
 def test_ctrl_c_while_workers_start(tmp_path):
     dataset = make_dataset(tmp_path / "ds")

@@ -2,11 +2,13 @@
 
 import json
 
+import pytest
 from click.testing import CliRunner
 
 from autolabel.cli import main
 
 
+@pytest.mark.slow
 def test_demo_labelme_then_evaluate(tmp_path):
     out = tmp_path / "demo"
     args = ["demo", out, "--frames", "2", "--size", "64x48", "--no-video", "--labelme", "-j", "1"]

@@ -66,6 +66,7 @@ def tiny_disk(tmp_path):
     subprocess.run(["umount", str(mount)], check=False)
 
 
+@pytest.mark.slow
 def test_full_disk_is_one_line_and_the_retry_succeeds(camera_and_image, tiny_disk, tmp_path):
     out = tiny_disk / "drawn.png"
     result = _camera_overlay(*camera_and_image, out)

@@ -30,6 +30,7 @@ def _run(root, **executor):
     return ds.read(FRAMES), ds.read(VIEWS), _digest(root)
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_equals_serial(tmp_path):
     serial = _run(make_dataset(tmp_path / "serial"), kind="serial")
     dask = _run(make_dataset(tmp_path / "dask"), kind="dask")

@@ -24,6 +24,7 @@ def restore_level():
     png.set_level(before)
 
 
+@pytest.mark.slow
 def test_workers_write_at_the_parents_level(restore_level):
     png.set_level(7)
     assert list(run_tasks(range(4), _level, _nothing, (), jobs=2)) == [7, 7, 7, 7]

@@ -98,6 +98,7 @@ def test_attitude_applies_roll_and_pitch(dataset):
     assert np.count_nonzero(tilted != expected(dataset, POSES[3])) > 100
 
 
+@pytest.mark.slow
 def test_worker_processes_give_the_same_masks(tmp_path):
     one, two = make_dataset(tmp_path / "one"), make_dataset(tmp_path / "two")
     project_dataset(one, field=survey_path(one), jobs=1)

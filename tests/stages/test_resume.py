@@ -21,6 +21,7 @@ def _files(root):
     return {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
 
 
+@pytest.mark.slow
 def test_a_complete_dataset_resumes_for_free(recording, tmp_path, monkeypatch):
     rig = load_rig(recording.rig)
     options = dataclasses.replace(rig_options(rig), jobs=2)
