@@ -45,10 +45,10 @@ _PAD = 3
 """Cells of background around the drawn polygons: float rounding never drops a point off the grid
 that an edge cell would have labelled exactly."""
 _EDGE_THICKNESS = 3
-FINE = 4
-"""Cells of the first-lookup grid per cell of the bit grids, along each axis."""
 """Width (cells) of the band marked along every edge. A cell can hold points on both sides of
 an edge only when its centre is within half a diagonal (0.71 cell) of it; 3 covers 1.5."""
+FINE = 4
+"""Cells of the first-lookup grid per cell of the bit grids, along each axis."""
 
 
 @dataclass(frozen=True, eq=False)
