@@ -112,16 +112,25 @@ def calibration(clean: Path, tmp: Path) -> None:
     true_z = truth["camera_xyz"][2]
     true_rpy = np.degrees(truth["camera_rpy"])
     ds = perturbed_copy(clean / "dataset", tmp / "calibrated")
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     record = calibrate_dataset(ds, frames=200, apply=True)
-    took = time.perf_counter() - t
+    took, cpu = time.perf_counter() - t, time.process_time() - cpu
     err = np.asarray(record["camera"]["rpy_deg"]) - true_rpy
     dz = record["camera"]["xyz"][2] - true_z
-    print(f"  calibrate, {len(record['frames'])} frames: {took:.1f} s")
+    print(
+        f"  calibrate, {len(record['frames'])} frames: {took:.1f} s wall, {cpu:.1f} s CPU "
+        "(one thread: the CPU time is what an idle core would take)"
+    )
     print(
         f"  mount error after: roll {err[0]:+.3f}, pitch {err[1]:+.3f}, yaw {err[2]:+.3f} deg, "
-        f"height {dz * 100:+.2f} cm (uncertainty {record['uncertainty']})"
+        f"height {dz * 100:+.2f} cm"
     )
+    for key in ("uncertainty", "uncertainty_jackknife"):
+        u = record[key]
+        print(
+            f"  {key}: roll {u['roll_deg']:.3f}, pitch {u['pitch_deg']:.3f}, yaw "
+            f"{u['yaw_deg']:.3f} deg, height {u['z_m'] * 100:.2f} cm"
+        )
     project(ds)
     after = score(ds, clean / "truth").mean_iou
     before_ds = perturbed_copy(clean / "dataset", tmp / "perturbed")
