@@ -34,7 +34,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     target = Path(path)
     with _naming(target):
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        except OSError as err:  # named after its random temporary: name the file written
+            raise OSError(err.errno, err.strerror or str(err), str(target)) from err
         os.close(fd)
     tmp_path = Path(tmp)
     try:

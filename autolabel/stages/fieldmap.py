@@ -171,10 +171,12 @@ def _inputs(
     itself is widened by later stages).
     """
     tracks = [Dataset(d).stage("extract") if d is not None else None for d in (dataset, from_track)]
+    # relative inside the dataset, as every path the manifest keeps: a moved copy still resumes
+    where = Dataset(dataset).store_path if dataset is not None else lambda p: str(p.resolve())
     value = {
         "survey": sha256_of(survey) if survey else None,
-        "output": str(Path(output).resolve()),
-        "plot": str(Path(plot).resolve()) if plot else None,
+        "output": where(Path(output)),
+        "plot": where(Path(plot)) if plot else None,
         "tracks": tracks,
         "geometry": asdict(geometry),
         "rig": asdict(rig) if rig else None,

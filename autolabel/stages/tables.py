@@ -49,8 +49,12 @@ def _load(folder: Path, names: tuple[str, ...]) -> dict[str, NDArray[Any]] | Non
 
 def _save(folder: Path, arrays: dict[str, NDArray[Any]]) -> None:
     for name, a in arrays.items():
+        c = np.ascontiguousarray(a)
         with atomic_path(folder / f"{name}.npy") as tmp, tmp.open("wb") as f:
-            np.save(f, np.ascontiguousarray(a))
+            # np.save's bytes, written by the file object: ndarray.tofile (which np.save uses)
+            # reports a full disk as "N requested and M written", an OSError without errno
+            np.lib.format.write_array_header_1_0(f, np.lib.format.header_data_from_array_1_0(c))
+            f.write(c.data.cast("B"))
     with atomic_path(folder / _DONE) as tmp:
         tmp.write_text("complete\n")
 

@@ -1,0 +1,151 @@
+"""SIGKILL at random points of every stage and of `run`, then resume: as if never interrupted.
+
+Each stage runs as a real process on a small synthetic recording (6 frames of 320x200). The
+kill points are seeded delays after the stage announces itself ("<stage>: started" on stderr):
+SEED draws them, the same on every run. Three kills land on the same dataset one after the
+other (each resume is killed again), then an uninterrupted resume finishes it; the dataset must
+then equal the one the same commands made uninterrupted (tables row by row, PNGs by pixels,
+the manifest as parsed JSON, every other file by bytes), with no temporary left anywhere.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from fault_fixtures import (
+    CHAIN,
+    autolabel,
+    dataset_differences,
+    killed,
+    snapshot,
+    stage_args,
+    temporaries,
+    write_recording,
+)
+
+from autolabel.cli import main
+from autolabel.dataset import Dataset
+
+pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="process groups as on Linux")
+
+SEED = 16
+KILLS = 3
+_rng = np.random.default_rng(SEED)
+DELAYS = {stage: np.round(_rng.uniform(0.0, 1.2, KILLS), 3).tolist() for stage in (*CHAIN, "run")}
+"""Seconds from a stage's "started" line to its SIGKILL, per kill (seeded by SEED)."""
+RUN_KILLS = ("extract", "project", "views")
+"""The stages of `autolabel run` its kills wait for, one kill each."""
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The recording and the uninterrupted datasets: after each stage of the chain, and of run."""
+    root = tmp_path_factory.mktemp("faults")
+    rec = write_recording(root / "rec")
+    after = {}
+    case = root / "chain"
+    case.mkdir()
+    for stage in CHAIN:
+        done = autolabel(stage_args(rec, stage), case)
+        assert done.returncode == 0, done.stderr
+        after[stage] = snapshot(case / "ds", root / f"after-{stage}" / "ds")
+    case = root / "run"
+    case.mkdir()
+    done = autolabel(stage_args(rec, "run"), case)
+    assert done.returncode == 0, done.stderr
+    after["run"] = case / "ds"
+    return rec, after
+
+
+@pytest.mark.parametrize("stage", [*CHAIN, "run"])
+def test_sigkill_then_resume_equals_an_uninterrupted_run(reference, tmp_path, stage):
+    rec, after = reference
+    args = stage_args(rec, stage)
+    if stage in CHAIN and stage != "extract":
+        snapshot(after[CHAIN[CHAIN.index(stage) - 1]], tmp_path / "ds")
+    waits = RUN_KILLS if stage == "run" else (stage,) * KILLS
+    hits = [
+        killed(args, tmp_path, f"{wait}: started", delay)
+        for wait, delay in zip(waits, DELAYS[stage], strict=True)
+    ]
+    assert any(hits), f"no kill hit a running {stage} (delays {DELAYS[stage]}, seed {SEED})"
+    done = autolabel(args, tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert temporaries(tmp_path / "ds") == []
+    assert dataset_differences(tmp_path / "ds", after[stage]) == [], (
+        f"kills after {DELAYS[stage]} s (seed {SEED}), hit: {hits}"
+    )
+
+
+@pytest.fixture
+def disk(tmp_path):
+    """A small real filesystem (tmpfs) that can be resized and made read-only; root only."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    made = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(mount)], capture_output=True
+    )
+    if made.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    yield mount
+    subprocess.run(["umount", str(mount)], check=False)
+
+
+def _remount(mount, options):
+    subprocess.run(["mount", "-o", f"remount,{options}", str(mount)], check=True)
+
+
+def _in_process(args, cwd):
+    with contextlib.chdir(cwd):
+        return CliRunner().invoke(main, [*args, "-q"])
+
+
+def _one_line(result):
+    lines = result.output.strip().splitlines()
+    assert result.exit_code == 2, result.output
+    assert len(lines) == 1, result.output
+    return lines[0]
+
+
+def _start(reference, stage, folder):
+    """Copy the dataset a stage starts from into `folder`/ds (none for extract and run)."""
+    rec, after = reference
+    if stage in CHAIN and stage != "extract":
+        snapshot(after[CHAIN[CHAIN.index(stage) - 1]], folder / "ds")
+    return stage_args(rec, stage)
+
+
+@pytest.mark.parametrize("stage", [*CHAIN, "run"])
+def test_a_full_disk_is_one_line_and_the_resume_completes(reference, disk, stage):
+    args = _start(reference, stage, disk)
+    used = shutil.disk_usage(disk).used
+    _remount(disk, f"size={used + 12 * 4096}")  # room for a few small files, not for the stage
+    line = _one_line(_in_process(args, disk))
+    assert line.startswith("autolabel: error: ")
+    assert ".tmp" not in line  # the file written is named, not its temporary
+    assert line.endswith(": no space left on device: free space and re-run to resume"), line
+    _remount(disk, "size=16m")
+    again = _in_process(args, disk)
+    assert again.exit_code == 0, again.output
+    assert temporaries(disk / "ds") == []
+    assert Dataset(disk / "ds").stage("views" if stage == "run" else stage)["complete"]
+
+
+@pytest.mark.parametrize("stage", [*CHAIN, "run"])
+def test_a_read_only_folder_is_one_line_and_changes_nothing(reference, disk, stage):
+    args = _start(reference, stage, disk)
+    before = sorted(p.relative_to(disk).as_posix() for p in disk.rglob("*"))
+    _remount(disk, "ro")
+    line = _one_line(_in_process(args, disk))
+    assert line.endswith(
+        ": read-only file system: the filesystem is read-only; give an output folder you can write"
+    ), line
+    assert ".tmp" not in line
+    _remount(disk, "rw")
+    assert sorted(p.relative_to(disk).as_posix() for p in disk.rglob("*")) == before
