@@ -38,7 +38,7 @@ def write_recording(root: Path) -> SynthRecording:
         frames=FRAMES, width=SIZE[0], height=SIZE[1], scene=FieldScene(rows=4), seed=16
     )
     rec = write_synthetic(root, config)
-    (root / "options.toml").write_text("[pipeline.views]\nwidth = 80\nheight = 60\n")
+    (root / "options.toml").write_text('[pipeline.views]\nsize = "80x60"\n')
     return rec
 
 

@@ -32,6 +32,23 @@ OUTPUTS = {
 }
 """Files and folders each stage writes at fixed places; a stage whose outputs are named by the
 user (the field map, the contact sheet, a video) records them in its entry's `outputs`."""
+COLUMNS = {
+    "fieldmap": ("row", "lateral_offset_m", "heading_error_deg", "along_row_m", "on_row"),
+    "project": (
+        "mask_path",
+        "background_fraction",
+        "crop_fraction",
+        "lane_fraction",
+        "refined_lateral_offset_m",
+        "refined_heading_error_deg",
+        "refine_score",
+        "refine_score_before",
+        "refine_separation",
+        "refine_status",
+    ),
+    "split": ("split",),
+}
+"""Columns later stages add to frames.parquet (docs/dataset.md); they go with the stage."""
 
 
 class Dataset:
@@ -123,7 +140,9 @@ class Dataset:
         """Remove what stage `name` and every stage after it wrote, and their manifest entries.
 
         Run when a stage is redone with other parameters (`--overwrite`), so that no later
-        stage is left complete with outputs of the old ones. Returns the removed paths.
+        stage is left complete with outputs of the old ones; the columns those stages added
+        to frames.parquet (`COLUMNS`) go too. Returns the removed paths (a column as
+        `frames.parquet:<name>`).
         """
         later = STAGES[STAGES.index(name) :] if name in STAGES else (name,)
         entries = self.manifest().get("stages", {}) if self.exists() else {}
@@ -139,6 +158,14 @@ class Dataset:
                 else:
                     p.unlink()
                 removed.append(str(rel))
+        columns = {c for stage in later for c in COLUMNS.get(stage, ())}
+        table = self.path(FRAMES)
+        if columns and table.is_file():
+            frames = read_table(table)
+            stale = [c for c in frames.column_names if c in columns]
+            if stale:  # e.g. mask_path would name masks just removed
+                write_table(table, frames.drop_columns(stale))
+                removed += [f"{FRAMES}:{c}" for c in stale]
         if self.exists() and any(s in entries for s in later):
             data = self.manifest()
             data["stages"] = {k: v for k, v in entries.items() if k not in later}
