@@ -2,10 +2,12 @@
 
 Each stage runs as a real process on a small synthetic recording (6 frames of 320x200). The
 kill points are seeded delays after the stage announces itself ("<stage>: started" on stderr):
-SEED draws them, the same on every run. Three kills land on the same dataset one after the
-other (each resume is killed again), then an uninterrupted resume finishes it; the dataset must
-then equal the one the same commands made uninterrupted (tables row by row, PNGs by pixels,
-the manifest as parsed JSON, every other file by bytes), with no temporary left anywhere.
+SEED draws them, the same on every run. Two kills (three in `run`) land on the same dataset
+one after the other (the resume is killed again), then an uninterrupted resume finishes it;
+the dataset must then equal the one the same commands made uninterrupted (tables row by row,
+PNGs by pixels, the manifest as parsed JSON but for its run counts, every other file by
+bytes), with no temporary left anywhere. A full disk (a small tmpfs) and a read-only folder
+give one line and exit 2 in every stage, and the resume after freeing space completes.
 """
 
 from __future__ import annotations
@@ -35,12 +37,21 @@ from autolabel.dataset import Dataset
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="process groups as on Linux")
 
 SEED = 16
-KILLS = 3
-_rng = np.random.default_rng(SEED)
-DELAYS = {stage: np.round(_rng.uniform(0.0, 1.2, KILLS), 3).tolist() for stage in (*CHAIN, "run")}
-"""Seconds from a stage's "started" line to its SIGKILL, per kill (seeded by SEED)."""
+KILLS = 2
+"""Kills per stage (each costs a process start, ~2.5 s of CPU: the suite's budget)."""
 RUN_KILLS = ("extract", "project", "views")
 """The stages of `autolabel run` its kills wait for, one kill each."""
+_rng = np.random.default_rng(SEED)
+
+
+def _delays(kills: int) -> list[float]:
+    highs = [0.1] + [1.2] * (kills - 1)
+    return np.round(_rng.uniform(0.0, highs), 3).tolist()
+
+
+DELAYS = {stage: _delays(len(RUN_KILLS) if stage == "run" else KILLS) for stage in (*CHAIN, "run")}
+"""Seconds from a stage's "started" line to its SIGKILL, per kill (seeded by SEED); the first
+within 0.1 s, so that at least one lands while the stage works however fast the machine is."""
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 from fault_fixtures import dataset_differences, file_difference, manifest, snapshot, table_rows
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from projection_fixtures import make_dataset, survey_path
 
@@ -233,6 +233,13 @@ def _differences(case: Path, refs: dict[str, Chain]) -> list[str]:
     max_examples=10,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
+@example(  # issue 16 item 1: another map, then the masks must follow it
+    change=CHANGES[3], runs=[("fieldmap", True), ("project", False), ("views", False)]
+)
+@example(  # item 2: a re-extract with another stride, then the rest of the chain
+    change=CHANGES[0], runs=[("extract", True), ("fieldmap", False), ("project", False)]
+)
+@example(change=CHANGES[4], runs=[("project", False), ("project", True), ("views", True)])
 @given(
     change=st.sampled_from(CHANGES),
     runs=st.lists(st.tuples(st.sampled_from(CHAIN), st.booleans()), min_size=1, max_size=4),
