@@ -1,15 +1,21 @@
 """Evaluation speed: scoring 1920x1200 masks, and reading the row pose from them, on one core.
 
 Per-frame figures are CPU time (best of a few runs), so a busy machine inflates them less;
-the whole-dataset run prints wall and CPU time.
+the whole-dataset runs print CPU time and wall-clock frames/s.
 
 Times one frame's comparison (summed confusion matrix, boundary F1 at 2 and 5 px, the ignore
 band) on masks in memory, against the per-class boolean counting the demo's score does,
-and against a naive per-pixel Python loop (on a subsample, extrapolated); then a whole
-`evaluate_dataset` run over a dataset of PNG masks on disk (decoding included), extrapolated
-to 1,000 frames; then the pose fit of one mask.
+and against a naive per-pixel Python loop (on a subsample, extrapolated); the decoding of one
+mask by each decoder; then, in each checkout: one frame's score, one mask's read and one pose
+fit, and whole `evaluate_dataset` runs over a dataset of PNG masks on disk (decoding and report
+included; the median frame's step, and the fixed rest), extrapolated to 1,000 frames.
 
-    python benchmarks/bench_evaluate.py [FRAMES]
+With `--baseline DIR` (another checkout's root, e.g. `git worktree add /tmp/base main`) every
+checkout runs in its own process on the same files, runs interleaved, so the before/after
+ratios come from one run on one machine load. Without pyspng installed there is no
+"no spng" row.
+
+    python benchmarks/bench_evaluate.py [FRAMES] [--baseline DIR] [--repeat N]
 """
 
 from __future__ import annotations
@@ -19,7 +25,11 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
     os.environ[_var] = "1"
 
+import argparse  # noqa: E402
+import contextlib  # noqa: E402
+import json  # noqa: E402
 import math  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -30,7 +40,12 @@ import numpy as np  # noqa: E402
 import pyarrow as pa  # noqa: E402
 
 from autolabel.camera import OcamCamera  # noqa: E402
-from autolabel.dataset import FRAMES, read_png, write_png, write_table  # noqa: E402
+from autolabel.dataset import FRAMES, write_png, write_table  # noqa: E402
+
+try:
+    from autolabel.evaluate import decode
+except ImportError:  # a baseline checkout from before the fast decoders (--worker runs only)
+    decode = None  # type: ignore[assignment]
 from autolabel.evaluate.metrics import confusion  # noqa: E402
 from autolabel.evaluate.pose import PoseFitter  # noqa: E402
 from autolabel.evaluate.run import evaluate_dataset  # noqa: E402
@@ -75,15 +90,132 @@ def naive_ms(ref, got, n=20_000):
     return (time.process_time() - t) * 1e3 * ref.size / n
 
 
+def worker(dataset: str, out: str, jobs: int) -> None:
+    """Run one `evaluate_dataset` in this process; print its times as JSON.
+
+    The progress callback marks the CPU and wall clocks at every frame done, so the per-frame
+    cost is the median step in one thread (robust to a busy machine's stalls; the mean step
+    in threads, which finish frames in bursts) and the rest is fixed cost.
+    """
+    import autolabel
+
+    marks: list[tuple[float, float]] = []
+
+    @contextlib.contextmanager
+    def progress(name, total):
+        def step(n=1):
+            marks.append((time.process_time(), time.perf_counter()))
+
+        yield step
+
+    c, t = time.process_time(), time.perf_counter()
+    report = evaluate_dataset(
+        dataset, out, predictions=Path(dataset) / "pred", jobs=jobs, progress=progress
+    )
+    dc, dt = time.process_time() - c, time.perf_counter() - t
+    steps = np.diff(np.array([(c, t), *marks]), axis=0)
+    # Threads finish frames in bursts: there the mean step, in one thread the median.
+    cpu, wall = np.median(steps, axis=0) if jobs == 1 else np.mean(steps, axis=0)
+    bf1 = report["boundary_f1"]
+    print(
+        json.dumps(
+            {
+                "cpu": float(cpu),
+                "wall": float(wall),
+                "fixed_cpu": dc - len(marks) * float(cpu),
+                "fixed_wall": dt - len(marks) * float(wall),
+                "miou": report["miou"],
+                "bf1": bf1,
+                "from": autolabel.__file__,
+            }
+        )
+    )
+
+
+def parts_worker() -> None:
+    """Print the best CPU ms of one frame's score, one mask's read and one pose fit, as JSON."""
+    from autolabel.evaluate.formats.png import read_index_mask
+
+    camera = OcamCamera.fit_equidistant(W, H, 190.0)
+    truth = label_image(camera, planar_pose(0.0, 0.05, math.radians(2.0)) @ MOUNT, ROWS)
+    pred = label_image(camera, planar_pose(0.0, 0.08, math.radians(3.0)) @ MOUNT, ROWS)
+    score = best_ms(lambda: Tally(band_px=2.0).score(truth, pred))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "mask.png"
+        write_png(path, pred)
+        read = best_ms(lambda: read_index_mask(path))
+    fitter = PoseFitter(camera, MOUNT)
+    ground = Ground(planar_pose(0.0, 0.05, math.radians(2.0)), ROWS)
+    ms = best_ms(lambda: fitter.fit(pred, ground), repeat=3, number=1)
+    fit = fitter.fit(pred, ground)
+    out = {"score": score, "read": read, "pose": ms}
+    print(json.dumps({**out, "cm": 100 * fit.lateral, "deg": math.degrees(fit.heading)}))
+
+
+def run_in(checkout: Path, root: Path, out: Path, jobs: int, spng: bool = True) -> dict:
+    """Run `worker` with `checkout`'s autolabel first on the path; return its figures."""
+    env = {**os.environ, "PYTHONPATH": str(checkout)}
+    cmd = [sys.executable, __file__, "--worker", str(root), str(out), str(jobs)]
+    cmd += [] if spng else ["--no-spng"]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def write_dataset(root: Path, truth: np.ndarray, pred: np.ndarray, frames: int) -> None:
+    """Write a dataset of `frames` frames: its masks, predictions, a few images, the table."""
+    rows = []
+    for i in range(frames):
+        fid = f"drive-{i:06d}"
+        write_png(root / f"masks/drive/{fid}.png", truth)
+        write_png(root / f"pred/{fid}.png", pred)
+        if i < 8:  # the contact sheet's frames
+            write_png(root / f"frames/drive/{fid}.png", np.full((H, W, 3), 80, np.uint8))
+        rows.append(
+            {
+                "frame_id": fid,
+                "recording": "drive",
+                "image_path": f"frames/drive/{fid}.png",
+                "width": W,
+                "height": H,
+                "mask_path": f"masks/drive/{fid}.png",
+            }
+        )
+    write_table(root / FRAMES, pa.Table.from_pylist(rows))
+
+
+def decoders(path: Path) -> dict[str, float]:
+    """Return ms per decode of one mask file by each decoder (the file's bytes in memory)."""
+    data = path.read_bytes()
+    buf = np.frombuffer(data, np.uint8)
+    out = {"opencv": best_ms(lambda: cv2.imdecode(buf, cv2.IMREAD_UNCHANGED))}
+    for name in decode.BACKENDS:
+        out[name] = best_ms(lambda name=name: decode.decode_png(data, (name,)))
+    try:
+        import io
+
+        from PIL import Image
+
+        out["pillow"] = best_ms(lambda: np.asarray(Image.open(io.BytesIO(data))))
+    except ImportError:
+        pass
+    return out
+
+
 def main() -> None:
-    frames = int(sys.argv[1]) if len(sys.argv) > 1 else 40
+    parser = argparse.ArgumentParser()
+    parser.add_argument("frames", nargs="?", type=int, default=40)
+    parser.add_argument("--baseline", type=Path, help="another checkout to compare with")
+    parser.add_argument("--repeat", type=int, default=2, help="whole runs per checkout")
+    args = parser.parse_args()
+    frames = args.frames
+    here = Path(__file__).resolve().parents[1]
     camera = OcamCamera.fit_equidistant(W, H, 190.0)
     truth = label_image(camera, planar_pose(0.0, 0.05, math.radians(2.0)) @ MOUNT, ROWS)
     pred = label_image(camera, planar_pose(0.0, 0.08, math.radians(3.0)) @ MOUNT, ROWS)
     load = os.getloadavg()
     print(
         f"machine load (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} "
-        f"on {os.cpu_count()} cores"
+        f"on {os.cpu_count()} cores; fast decoders: {', '.join(decode.BACKENDS) or 'none'}"
     )
     t_cm = best_ms(lambda: confusion(truth, pred))
     t_pc = best_ms(lambda: per_class(truth, pred))
@@ -99,47 +231,68 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "ds"
-        rows = []
-        for i in range(frames):
-            fid = f"drive-{i:06d}"
-            write_png(root / f"masks/drive/{fid}.png", truth)
-            write_png(root / f"pred/{fid}.png", pred)
-            if i < 8:  # the contact sheet's frames
-                write_png(root / f"frames/drive/{fid}.png", np.full((H, W, 3), 80, np.uint8))
-            rows.append(
-                {
-                    "frame_id": fid,
-                    "recording": "drive",
-                    "image_path": f"frames/drive/{fid}.png",
-                    "width": W,
-                    "height": H,
-                    "mask_path": f"masks/drive/{fid}.png",
-                }
-            )
-        write_table(root / FRAMES, pa.Table.from_pylist(rows))
-        for jobs in (1, 2):
-            t, c = time.perf_counter(), time.process_time()
-            out = Path(tmp) / f"out{jobs}"
-            report = evaluate_dataset(root, out, predictions=root / "pred", jobs=jobs)
-            dt, dc = time.perf_counter() - t, time.process_time() - c
+        write_dataset(root, truth, pred, frames)
+        t_dec = decoders(root / "pred" / "drive-000000.png")
+        line = ", ".join(f"{k} {v:.2f}" for k, v in t_dec.items())
+        print(f"PNG decode         ms/mask (two per frame): {line}")
+        runs: list[tuple[str, Path, bool]] = [("this", here, True)]
+        if "spng" in decode.BACKENDS:
+            runs.append(("this, no spng", here, False))
+        if args.baseline is not None:
+            runs.insert(0, ("baseline", args.baseline.resolve(), True))
+        first = runs[0][0]
+        print(f"each checkout in its own process, best of {args.repeat}, runs interleaved:")
+        parts: dict[str, list[dict]] = {name: [] for name, _, _ in runs}
+        for _rep in range(args.repeat):
+            for name, checkout, spng in runs:
+                cmd = [sys.executable, __file__, "--parts"] + ([] if spng else ["--no-spng"])
+                env = {**os.environ, "PYTHONPATH": str(checkout)}
+                done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+                parts[name].append(json.loads(done.stdout.strip().splitlines()[-1]))
+        best = {name: {k: min(r[k] for r in parts[name]) for k in parts[name][0]} for name in parts}
+        for name, _, _ in runs:
+            b = best[name]
             print(
-                f"evaluate_dataset   {frames} frames of PNG masks, {jobs} thread(s): {dt:.2f} s "
-                f"wall, {dc:.2f} s CPU (PNG decoding and report included): 1,000 frames in "
-                f"{1000 * dt / frames:.0f} s wall, {1000 * dc / frames:.0f} s CPU; "
-                f"mIoU {report['miou']:.4f}"
+                f"  {name:>14}: frame score {b['score']:5.2f} ms "
+                f"({best[first]['score'] / b['score']:.2f}x {first}), mask read "
+                f"{b['read']:5.2f} ms ({best[first]['read'] / b['read']:.2f}x), pose fit "
+                f"{b['pose']:4.0f} ms ({best[first]['pose'] / b['pose']:.2f}x; found "
+                f"{b['cm']:.4f} cm, {b['deg']:.5f} deg of 3 cm, 1 deg)"
             )
-        t_png = best_ms(lambda: read_png(root / "pred" / "drive-000000.png"))
-        print(f"PNG decode         {t_png:7.2f} ms/mask (two per frame)")
-
-    fitter = PoseFitter(camera, MOUNT)
-    ground = Ground(planar_pose(0.0, 0.05, math.radians(2.0)), ROWS)
-    t_fit = best_ms(lambda: fitter.fit(pred, ground), repeat=2, number=2)
-    fit = fitter.fit(pred, ground)
-    print(
-        f"pose fit           {t_fit:7.0f} ms/frame  (found {100 * fit.lateral:.2f} cm, "
-        f"{math.degrees(fit.heading):.3f} deg; the prediction is 3.00 cm, 1.000 deg off)"
-    )
+        print(
+            f"evaluate_dataset over {frames} frames of PNG masks (per-frame step: median in 1 "
+            "thread, mean in 2; "
+            "fixed: the rest, report and contact sheet), best of the runs, interleaved:"
+        )
+        for jobs in (1, 2):
+            got: dict[str, list[dict]] = {name: [] for name, _, _ in runs}
+            for _rep in range(args.repeat):  # interleaved: each checkout sees the same load
+                for k, (name, checkout, spng) in enumerate(runs):
+                    out = Path(tmp) / f"out-{k}-{len(got[name])}-{jobs}"
+                    got[name].append(run_in(checkout, root, out, jobs, spng))
+            for name, _, _ in runs:
+                r = {k: min(x[k] for x in got[name]) for k in ("cpu", "wall", "fixed_cpu")}
+                base = min(x["cpu"] for x in got[first])
+                one = got[name][0]
+                same = (one["miou"], one["bf1"]) == (got[first][0]["miou"], got[first][0]["bf1"])
+                read = best[name]["read"]
+                print(
+                    f"  {name:>14}, {jobs} thread(s): {1e3 * r['cpu']:5.1f} ms CPU/frame "
+                    f"({base / r['cpu']:.2f}x {first}), {1 / r['wall']:5.1f} frames/s wall; "
+                    f"1,000 frames: {1000 * r['cpu'] + r['fixed_cpu']:5.1f} CPU-s "
+                    f"(fixed {r['fixed_cpu']:.1f}); reading masks "
+                    f"{100 * 2 * read / 1e3 / r['cpu']:.0f}% of a frame's CPU; "
+                    f"mIoU {one['miou']:.6f}, BF1 2/5 px {one['bf1']['2px']:.6f} "
+                    f"{one['bf1']['5px']:.6f}{'' if same else ' (DIFFERS from the first)'}"
+                )
 
 
 if __name__ == "__main__":
-    main()
+    if "--no-spng" in sys.argv and decode is not None:
+        decode.BACKENDS.pop("spng", None)
+    if sys.argv[1:2] == ["--parts"]:
+        parts_worker()
+    elif len(sys.argv) > 1 and sys.argv[1] == "--worker":
+        worker(sys.argv[2], sys.argv[3], int(sys.argv[4]))
+    else:
+        main()
