@@ -87,10 +87,16 @@ def make_fieldmap(
         raise FieldMapError(f"{output}: a field map is GeoJSON; give a name ending in .geojson")
     if plot is not None and Path(plot).suffix.lower() != ".png":
         raise FieldMapError(f"{plot}: the plot is a PNG; give a name ending in .png")
+    given = (geometry or Geometry(), window)
     geometry, window = _as_recorded(dataset, survey, geometry, rig, window)
     if (survey is None) == (from_track is None):
         raise FieldMapError("give a centreline file or --from-track DATASET (one of them)")
     inputs = _inputs(survey, output, dataset, from_track, geometry, rig, window, plot)
+    if dataset is not None and Dataset(dataset).exists():
+        # What was filled in from the record counts as the recorded input: a free resume
+        last = (Dataset(dataset).stage(STAGE) or {}).get("inputs") or {}
+        filled = {"geometry": geometry != given[0], "window": window != given[1]}
+        inputs |= {k: last[k] for k, f in filled.items() if f and k in last}
     done = _unchanged(dataset, inputs, output, plot)
     if done is not None:
         step(5)

@@ -56,9 +56,11 @@ def test_a_plain_fieldmap_rerun_keeps_the_recorded_geometry(labelled):
     wide = {"dataset": labelled, "geometry": Geometry(lane_spacing=1.5), "plot": None}
     make_fieldmap(survey_path(labelled), field, **wide, window=3.0, overwrite=True)
     assert project_dataset(labelled).projected == 3
-    before, text = _masks(labelled), field.read_bytes()
-    # No geometry and no window: those the map was made with, so nothing is stale or refused
+    before, text, made = _masks(labelled), field.read_bytes(), field.stat().st_mtime_ns
+    # No geometry and no window: those the map was made with, so nothing is stale or refused,
+    # and nothing is redone (the map is not even rewritten)
     again = make_fieldmap(survey_path(labelled), field, dataset=labelled)
+    assert field.stat().st_mtime_ns == made
     assert (again.lane_spacing_m, Dataset(labelled).stage_params("fieldmap")["window_m"]) == (
         1.5,
         3.0,
