@@ -87,10 +87,16 @@ def make_fieldmap(
         raise FieldMapError(f"{output}: a field map is GeoJSON; give a name ending in .geojson")
     if plot is not None and Path(plot).suffix.lower() != ".png":
         raise FieldMapError(f"{plot}: the plot is a PNG; give a name ending in .png")
+    given = (geometry or Geometry(), window)
     geometry, window = _as_recorded(dataset, survey, geometry, rig, window)
     if (survey is None) == (from_track is None):
         raise FieldMapError("give a centreline file or --from-track DATASET (one of them)")
     inputs = _inputs(survey, output, dataset, from_track, geometry, rig, window, plot)
+    if dataset is not None and Dataset(dataset).exists():
+        # What was filled in from the record counts as the recorded input: a free resume
+        last = (Dataset(dataset).stage(STAGE) or {}).get("inputs") or {}
+        filled = {"geometry": geometry != given[0], "window": window != given[1]}
+        inputs |= {k: last[k] for k, f in filled.items() if f and k in last}
     done = _unchanged(dataset, inputs, output, plot)
     if done is not None:
         step(5)
@@ -171,10 +177,12 @@ def _inputs(
     itself is widened by later stages).
     """
     tracks = [Dataset(d).stage("extract") if d is not None else None for d in (dataset, from_track)]
+    # relative inside the dataset, as every path the manifest keeps: a moved copy still resumes
+    where = Dataset(dataset).store_path if dataset is not None else lambda p: str(p.resolve())
     value = {
         "survey": sha256_of(survey) if survey else None,
-        "output": str(Path(output).resolve()),
-        "plot": str(Path(plot).resolve()) if plot else None,
+        "output": where(Path(output)),
+        "plot": where(Path(plot)) if plot else None,
         "tracks": tracks,
         "geometry": asdict(geometry),
         "rig": asdict(rig) if rig else None,
