@@ -74,6 +74,7 @@ def reference(tmp_path_factory):
     return rec, after
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stage", [*CHAIN, "run"])
 def test_sigkill_then_resume_equals_an_uninterrupted_run(reference, tmp_path, stage):
     rec, after = reference

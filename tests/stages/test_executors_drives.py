@@ -116,12 +116,14 @@ def test_the_serial_run_has_every_drive(drives, serial, tmp_path):
     assert not [name for name in files if name.endswith(".tmp")]
 
 
+@pytest.mark.slow
 def test_process_workers_give_the_serial_dataset(drives, serial, tmp_path):
     result = _run(*drives, tmp_path / "ds", "process", jobs=2)
     assert [r["name"] for r in result.extract.recordings] == [f"drive{i}" for i in range(DRIVES)]
     assert _contents(tmp_path / "ds") == serial
 
 
+@pytest.mark.slow
 def test_dask_run_on_a_local_cluster_gives_the_serial_dataset(drives, serial, tmp_path):
     pytest.importorskip("distributed")
     folder, rig, options_file = drives
@@ -146,6 +148,7 @@ def _kill_when(path_glob, root, pids, box):
         time.sleep(0.005)
 
 
+@pytest.mark.slow
 def test_a_killed_dask_worker_still_gives_the_serial_dataset(drives, serial, tmp_path):
     distributed = pytest.importorskip("distributed")
     out = tmp_path / "ds"
@@ -172,6 +175,7 @@ def test_a_killed_dask_worker_still_gives_the_serial_dataset(drives, serial, tmp
     assert _contents(out) == serial
 
 
+@pytest.mark.slow
 def test_a_run_whose_worker_was_killed_resumes_to_the_serial_dataset(drives, serial, tmp_path):
     import multiprocessing
 
