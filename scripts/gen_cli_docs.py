@@ -31,7 +31,7 @@ file, CI, a cluster job); `-q` silences it and the summary lines.
 
 def command_help(name: str | None) -> str:
     """Return the --help text of `autolabel NAME` (or of the group) at a fixed width."""
-    cmd: click.Command = main if name is None else main.commands[name]
+    cmd: click.Command = main if name is None else main.loaded()[name]
     settings = {"terminal_width": 100, "max_content_width": 100, **main.context_settings}
     parent = click.Context(main, info_name="autolabel", **settings) if name is not None else None
     ctx = click.Context(cmd, info_name=name or "autolabel", parent=parent, **settings)
@@ -59,7 +59,7 @@ def pipeline_tables() -> str:
     for stage, keys in pipeline_keys().items():
         helps = {
             o.removeprefix("--"): (p.help or "")
-            for p in main.commands[stage].params
+            for p in main.loaded()[stage].params
             if isinstance(p, click.Option)
             for o in p.opts
         }
@@ -74,7 +74,7 @@ def pipeline_tables() -> str:
 def render() -> str:
     """Return the whole reference page."""
     parts = [HEADER, "## autolabel\n", "```text", command_help(None), "```\n"]
-    for name in sorted(main.commands):
+    for name in sorted(main.loaded()):
         parts += [f"## autolabel {name}\n", "```text", command_help(name), "```\n"]
     parts.append(pipeline_tables())
     return "\n".join(parts)

@@ -16,7 +16,7 @@ def _reference():
 
 
 def test_every_command_has_help():
-    for name, cmd in main.commands.items():
+    for name, cmd in main.loaded().items():
         assert (cmd.help or "").strip(), f"autolabel {name} has no help text"
         for param in cmd.params:
             if param.param_type_name == "option":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import importlib
 import os
 import sys
 import time
@@ -14,7 +15,6 @@ from typing import Any, TypeVar
 import click
 from tqdm import tqdm
 
-from autolabel.dataset import Dataset
 from autolabel.errors import AutolabelError
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -24,7 +24,33 @@ Advance = Callable[[int], None]
 
 
 class Group(click.Group):
-    """A click group that turns `AutolabelError` into one line on stderr and exit code 2."""
+    """A click group that turns `AutolabelError` into one line on stderr and exit code 2.
+
+    Its commands can be registered lazily (`lazy`: name -> "module:attribute"): a command's
+    module, and the libraries it needs, are imported only when that command runs, so
+    `autolabel project` does not pay for the demo's or the exports' imports.
+    """
+
+    def __init__(self, *args: Any, lazy: dict[str, str] | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.lazy: dict[str, str] = dict(lazy or {})
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        """Return every command's name, loaded or not."""
+        return sorted({*self.commands, *self.lazy})
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        """Return a command, importing its module the first time it is asked for."""
+        if cmd_name not in self.commands and cmd_name in self.lazy:
+            module, attr = self.lazy[cmd_name].split(":")
+            command = getattr(importlib.import_module(module), attr)
+            self.add_command(command, cmd_name)
+        return self.commands.get(cmd_name)
+
+    def loaded(self) -> dict[str, click.Command]:
+        """Return every command, all imported (for the docs and the tests)."""
+        ctx = click.Context(self)
+        return {name: c for name in self.list_commands(ctx) if (c := self.get_command(ctx, name))}
 
     def invoke(self, ctx: click.Context) -> Any:
         """Run the command; report user mistakes as one line instead of a traceback."""
@@ -143,6 +169,8 @@ class _Lines:
 
 def frame_total(dataset: Path) -> int | None:
     """Return a dataset's frame count, a progress bar's total (`Dataset.frame_count`)."""
+    from autolabel.dataset import Dataset  # here: `autolabel --help` needs no pyarrow
+
     return Dataset(dataset).frame_count()
 
 

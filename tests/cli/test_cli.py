@@ -24,6 +24,22 @@ def test_python_m():
     assert __version__ in out.stdout
 
 
+def test_a_command_imports_only_what_it_needs():
+    """Commands load lazily: `--version` imports no command, `project` not the demo's or the
+    exports' or the evaluator's modules."""
+    probe = (
+        "import sys; from click.testing import CliRunner; from autolabel.cli import main; "
+        "invoke = CliRunner().invoke; "
+        "assert invoke(main, ['--version']).exit_code == 0; "
+        "assert not [m for m in sys.modules if m.startswith('autolabel.cli.')][1:], 'loaded'; "
+        "assert 'pyarrow' not in sys.modules; "
+        "assert invoke(main, ['project', '--help']).exit_code == 0; "
+        "far = ('autolabel.synth', 'autolabel.export', 'autolabel.evaluate', 'distributed'); "
+        "assert not [m for m in far if m in sys.modules], sys.modules.keys()"
+    )
+    subprocess.run([sys.executable, "-c", probe], check=True)
+
+
 def test_progress_off_a_terminal_is_plain_rare_lines(capsys, monkeypatch):
     from autolabel.cli import common
 

@@ -86,7 +86,7 @@ def test_every_key_is_the_stage_commands_option(stage):
     """The keys are the command line's names: each one is an option of `autolabel STAGE`."""
     from autolabel.cli import main
 
-    flags = {o for p in main.commands[stage].params for o in getattr(p, "opts", [])}
+    flags = {o for p in main.loaded()[stage].params for o in getattr(p, "opts", [])}
     for key in pipeline_keys()[stage]:
         assert f"--{key}" in flags, f"[pipeline.{stage}].{key} is not autolabel {stage} --{key}"
 
