@@ -102,17 +102,40 @@ def _connect(dask_api: Any, jobs: int, scheduler: str | None) -> tuple[Any, Any]
     """Return (client, local cluster or None) for `jobs` local workers or a scheduler."""
     try:
         if scheduler is None:
-            cluster = dask_api.LocalCluster(
-                n_workers=max(1, jobs),
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                silence_logs=logging.ERROR,
-            )
-            return dask_api.Client(cluster), cluster
+            cluster = client = None
+            try:
+                cluster = dask_api.LocalCluster(
+                    n_workers=max(1, jobs),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
+                client = dask_api.Client(cluster)
+                return client, cluster
+            except BaseException:  # Ctrl-C while the workers started: stop them here
+                if client is not None:
+                    with contextlib.suppress(Exception):
+                        client.close()
+                _close_quietly(dask_api, cluster)
+                raise
         return dask_api.Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s"), None
     except OSError as err:
         raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from err
+
+
+def _close_quietly(dask_api: Any, cluster: Any) -> None:
+    """Close a local cluster cut short while starting, and every half-started one.
+
+    Else distributed's exit hook tries to close them and prints a traceback after the
+    one-line "interrupted" message.
+    """
+    instances: set[Any] = getattr(dask_api.SpecCluster, "_instances", set())
+    starting = {c for c in instances if getattr(c.status, "name", "") in ("init", "starting")}
+    for c in {*([cluster] if cluster is not None else []), *starting}:
+        with contextlib.suppress(Exception):
+            c.close(timeout=5)
+        instances.discard(c)
 
 
 def spreads(jobs: int, tasks: int) -> bool:
