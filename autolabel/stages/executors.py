@@ -103,6 +103,7 @@ def _connect(dask_api: Any, jobs: int, scheduler: str | None) -> tuple[Any, Any]
     try:
         if scheduler is None:
             cluster = client = None
+            before = set(getattr(dask_api.SpecCluster, "_instances", ()))
             try:
                 cluster = dask_api.LocalCluster(
                     n_workers=max(1, jobs),
@@ -117,22 +118,21 @@ def _connect(dask_api: Any, jobs: int, scheduler: str | None) -> tuple[Any, Any]
                 if client is not None:
                     with contextlib.suppress(Exception):
                         client.close()
-                _close_quietly(dask_api, cluster)
+                _close_quietly(dask_api, cluster, before)
                 raise
         return dask_api.Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s"), None
     except OSError as err:
         raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from err
 
 
-def _close_quietly(dask_api: Any, cluster: Any) -> None:
-    """Close a local cluster cut short while starting, and every half-started one.
+def _close_quietly(dask_api: Any, cluster: Any, before: set[Any]) -> None:
+    """Close a local cluster cut short while starting (and any other it began meanwhile).
 
-    Else distributed's exit hook tries to close them and prints a traceback after the
+    Else distributed's exit hook tries to close it and prints a traceback after the
     one-line "interrupted" message.
     """
     instances: set[Any] = getattr(dask_api.SpecCluster, "_instances", set())
-    starting = {c for c in instances if getattr(c.status, "name", "") in ("init", "starting")}
-    for c in {*([cluster] if cluster is not None else []), *starting}:
+    for c in {*([cluster] if cluster is not None else []), *(set(instances) - before)}:
         with contextlib.suppress(Exception):
             c.close(timeout=5)
         instances.discard(c)
