@@ -17,6 +17,9 @@ The executor is chosen around a stage (or the whole pipeline) with `use_executor
 A task that fails on a worker (process or Dask) is reported as one line naming its frame (or
 recording) and the error, not as the worker's traceback (`Guarded`); a worker that dies (killed,
 out of memory) stops the stage with one line saying to run it again, which resumes.
+
+Long because the three executors, their failure reporting and the Dask session's start-up and
+shutdown (a Ctrl-C while the cluster starts included) belong together.
 """
 
 from __future__ import annotations
