@@ -165,12 +165,7 @@ class RecordingReader:
 
     def _cut_mcaps(self) -> list[Path]:
         """Return the MCAP files of the recording when one of them is cut short, else []."""
-        files: list[Path] = []
-        for path in self.recording.paths:
-            if path.is_dir():
-                files.extend(sorted(path.glob("*.mcap")))
-            elif path.suffix == ".mcap":
-                files.append(path)
+        files = self._mcap_paths()
         return files if any(not mcap_complete(p) for p in files) else []
 
     def _open_salvage(self, paths: list[Path]) -> None:
@@ -358,17 +353,42 @@ class RecordingReader:
             streams = [p.messages([t for t in topics if p in self._owner[t]]) for p in self._parts]
             yield from heapq.merge(*streams, key=lambda m: m.receive_ns)
             return
+        done: set[tuple[str, int]] = set()  # what was yielded before a damaged chunk
         try:
             if self._any is not None:
-                yield from self._rosbags_messages(topics)
+                stream = self._rosbags_messages(topics)
             elif self._salvage:
-                yield from self._salvage_messages(topics)
+                stream = self._salvage_messages(topics)
             elif self._bag1:
-                yield from self._bag1_messages(topics)
+                stream = self._bag1_messages(topics)
             else:
-                yield from self._mcap_messages(topics)
-        except _READ_ERRORS as err:
-            raise self._error(err, "read messages") from err
+                stream = self._mcap_messages(topics)
+            for m in stream:
+                done.add((m.topic, m.receive_ns))
+                yield m
+        except (*_READ_ERRORS, RuntimeError) as err:  # lz4/zstd raise RuntimeError
+            mcaps = self._mcap_paths()
+            if self._salvage or self._bag1 or not mcaps:
+                if isinstance(err, RuntimeError):  # not a decompressor's: a bug, shown as one
+                    raise
+                raise self._error(err, "read messages") from err
+            # A whole MCAP with a damaged chunk: walk it in file order, skipping and counting
+            # the damage, and yield what the index had not reached yet.
+            self.close()
+            self._open_salvage(mcaps)
+            for m in self._salvage_messages(topics):
+                if (m.topic, m.receive_ns) not in done:
+                    yield m
+
+    def _mcap_paths(self) -> list[Path]:
+        """Return the recording's MCAP files (inside ROS 2 bag folders too)."""
+        files: list[Path] = []
+        for path in self.recording.paths:
+            if path.is_dir():
+                files.extend(sorted(path.glob("*.mcap")))
+            elif path.suffix == ".mcap":
+                files.append(path)
+        return files
 
     def _rosbags_messages(self, topics: Sequence[str]) -> Iterator[Message]:
         reader = self._any

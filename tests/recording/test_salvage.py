@@ -240,3 +240,21 @@ def test_a_complete_mcap_without_summary_is_read_by_walking_it(tmp_path):
     assert damage.summary_missing
     assert not damage.truncated
     assert len(msgs) == len(_file_order(src))
+
+
+def test_a_damaged_chunk_of_a_complete_file_is_skipped_and_counted(intact, tmp_path):
+    """A whole file (summary and footer intact) with one damaged chunk: read around it."""
+    chunks = _chunks(intact)
+    data = bytearray(intact.read_bytes())
+    start, end, lost = chunks[1]
+    middle = (start + 60 + end) // 2
+    data[middle : middle + 8] = bytes(b ^ 0x5A for b in data[middle : middle + 8])
+    path = tmp_path / "damaged.mcap"
+    path.write_bytes(bytes(data))
+    assert mcap_complete(path)
+    msgs, damage, _ = _read(path)
+    (d,) = damage
+    assert (d.damaged_chunks, d.damaged_at, d.truncated) == (1, [start], False)
+    assert d.messages_in_damaged_chunks == len(lost)
+    expected = [m for c in chunks if c is not chunks[1] for m in c[2] if m[0] in TOPICS]
+    assert sorted((m.topic, m.receive_ns) for m in msgs) == sorted(expected)  # none twice
