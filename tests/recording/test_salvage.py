@@ -85,6 +85,15 @@ def _read(path, topics=TOPICS):
         return msgs, r.damage, r
 
 
+def _damaged(intact, chunks):
+    """The file's bytes with 8 bytes in the middle of its second chunk flipped."""
+    data = bytearray(intact.read_bytes())
+    start, end, _ = chunks[1]
+    middle = (start + 60 + end) // 2
+    data[middle : middle + 8] = bytes(b ^ 0x5A for b in data[middle : middle + 8])
+    return data
+
+
 def _cut(intact, tmp_path, at):
     path = tmp_path / "cut.mcap"
     path.write_bytes(intact.read_bytes()[:at])
@@ -146,10 +155,7 @@ def test_decoded_messages_equal_the_intact_ones(intact, tmp_path):
 
 def test_a_damaged_chunk_is_skipped_and_counted(intact, tmp_path):
     chunks = _chunks(intact)
-    data = bytearray(intact.read_bytes())
-    start, end, lost = chunks[1]
-    middle = (start + 60 + end) // 2
-    data[middle : middle + 8] = bytes(b ^ 0x5A for b in data[middle : middle + 8])
+    data, (start, _, lost) = _damaged(intact, chunks), chunks[1]
     cut = (chunks[-1][0] + chunks[-1][1]) // 2  # and cut short too, so it is salvaged
     path = tmp_path / "damaged.mcap"
     path.write_bytes(bytes(data[:cut]))
@@ -245,10 +251,7 @@ def test_a_complete_mcap_without_summary_is_read_by_walking_it(tmp_path):
 def test_a_damaged_chunk_of_a_complete_file_is_skipped_and_counted(intact, tmp_path):
     """A whole file (summary and footer intact) with one damaged chunk: read around it."""
     chunks = _chunks(intact)
-    data = bytearray(intact.read_bytes())
-    start, end, lost = chunks[1]
-    middle = (start + 60 + end) // 2
-    data[middle : middle + 8] = bytes(b ^ 0x5A for b in data[middle : middle + 8])
+    data, (start, _, lost) = _damaged(intact, chunks), chunks[1]
     path = tmp_path / "damaged.mcap"
     path.write_bytes(bytes(data))
     assert mcap_complete(path)
