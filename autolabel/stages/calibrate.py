@@ -26,7 +26,14 @@ from autolabel.label.draw import to_bgr8
 from autolabel.refine.agreement import SampleGrid
 from autolabel.refine.calibrate import PARAMS, CalibrationFrame, calibrate_mount
 from autolabel.refine.cues import Cue
-from autolabel.stages.runtime import Pose, check_sizes, dataset_camera, dataset_field, ground_for
+from autolabel.stages.runtime import (
+    Pose,
+    check_sizes,
+    dataset_camera,
+    dataset_field,
+    default_geometry,
+    ground_for,
+)
 from autolabel.transform import Rigid
 
 STAGE = "calibrate"
@@ -48,7 +55,10 @@ def sample_frames(posed: np.ndarray, n: int | None, seed: int) -> list[int]:
 
 
 def _ground_params(ds: Dataset, field: Path | None) -> tuple[Path, dict[str, Any]]:
-    """Return the field map and the ground parameters the project stage labels with."""
+    """Return the field map and the ground parameters the project stage labels with.
+
+    Before the project stage has run: those it would use by default (`default_geometry`).
+    """
     projected = ds.stage_params("project")
     fieldmap_stage = ds.stage_params("fieldmap")
     stored = fieldmap_stage.get("field") or projected.get("field")
@@ -60,7 +70,7 @@ def _ground_params(ds: Dataset, field: Path | None) -> tuple[Path, dict[str, Any
         )
     rig_field = (ds.manifest().get("rig") or {}).get("field") or {}
     params = {
-        "geometry": projected.get("geometry", "local"),
+        "geometry": projected.get("geometry") or default_geometry(ds, field is not None),
         "extent_m": float(projected.get("extent_m", rig_field.get("extent_m", 5.0))),
         "attitude": bool(projected.get("attitude", False)),
         "window_m": float(
