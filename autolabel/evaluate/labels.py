@@ -18,8 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.errors import EvaluateError
-from autolabel.evaluate.metrics import IGNORE
-from autolabel.field.ground import BACKGROUND, CROP, LANE
+from autolabel.field.ground import BACKGROUND, CROP, IGNORE, LANE
 
 Mask = NDArray[np.uint8]
 FORMATS = ("png", "labelme", "cvat", "coco")

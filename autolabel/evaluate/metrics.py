@@ -17,10 +17,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.field.ground import CROP, LABELS, LANE
+from autolabel.field.ground import CROP, IGNORE, LABELS, LANE
 
 Mask = NDArray[np.uint8]
-IGNORE = 255
 """Reference label id of pixels that are not scored."""
 CLASSES = tuple(LABELS[k] for k in sorted(LABELS))
 """Class names by id: background, crop, lane."""

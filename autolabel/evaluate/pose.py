@@ -23,12 +23,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel
-from autolabel.field.ground import BACKGROUND, Ground, GroundLabeller, StraightRows, label_rows
+from autolabel.field.ground import (
+    BACKGROUND,
+    IGNORE,
+    Ground,
+    GroundLabeller,
+    StraightRows,
+    label_rows,
+)
 from autolabel.transform import Rigid, rot_z
 
 F64 = NDArray[np.float64]
 Mask = NDArray[np.uint8]
-IGNORE = 255
 _CHUNK = 2_000_000
 """Ground points labelled per labeller call (bounds the temporaries)."""
 

@@ -27,6 +27,7 @@ import numpy as np
 from autolabel.atomic import atomic_path
 from autolabel.dataset import FRAMES, GNSS, VIEWS, Dataset, read_png
 from autolabel.errors import ExportError
+from autolabel.export.samples import read_stored
 from autolabel.field.io import to_geojson
 from autolabel.label.draw import PALETTE
 from autolabel.stages.runtime import dataset_field
@@ -100,7 +101,11 @@ def write_mcap(ds: Dataset, out: Path, advance: Callable[[int], None]) -> dict[s
         ns = int(f["stamp_ns"])
         suffix = Path(f["image_path"]).suffix.lower()
         fmt = "jpeg" if suffix in (".jpg", ".jpeg") else "png"
-        yield ns, "/camera/image/compressed", image(ns, "camera", _read(ds, f["image_path"]), fmt)
+        yield (
+            ns,
+            "/camera/image/compressed",
+            image(ns, "camera", read_stored(ds, f["image_path"]), fmt),
+        )
         counts["frames"] += 1
         if f.get("mask_path"):
             mask = colour_mask(read_png(ds.path(f["mask_path"])))
@@ -127,7 +132,7 @@ def write_mcap(ds: Dataset, out: Path, advance: Callable[[int], None]) -> dict[s
             yield (
                 ns,
                 f"/views/{k}/image/compressed",
-                image(ns, f"view_{k}", _read(ds, v["image_path"]), "png"),
+                image(ns, f"view_{k}", read_stored(ds, v["image_path"]), "png"),
             )
             if v.get("mask_path"):
                 mask = colour_mask(read_png(ds.path(v["mask_path"])))
@@ -176,11 +181,3 @@ def _field(ds: Dataset) -> str | None:
         return None
     fmap = dataset_field(ds.manifest(), path, str(ds.manifest_path))
     return json.dumps(to_geojson(fmap))
-
-
-def _read(ds: Dataset, relative: str) -> bytes:
-    path = ds.path(relative)
-    try:
-        return path.read_bytes()
-    except FileNotFoundError as err:
-        raise ExportError(f"{path}: not found; re-run the stage that writes it") from err

@@ -82,14 +82,15 @@ def iter_samples(ds: Dataset, table: str, data: pa.Table) -> Iterator[Sample]:
         yield Sample(
             key=sample_key(table, row),
             split=split,
-            image=_read(ds, image.as_posix()),
+            image=read_stored(ds, image.as_posix()),
             image_ext="jpg" if image.suffix.lower() in (".jpg", ".jpeg") else "png",
-            mask=_read(ds, mask) if mask else None,
+            mask=read_stored(ds, mask) if mask else None,
             columns={k: v for k, v in row.items() if k not in PATHS},
         )
 
 
-def _read(ds: Dataset, relative: str) -> bytes:
+def read_stored(ds: Dataset, relative: str) -> bytes:
+    """Return the bytes of a file the dataset lists; one line naming it when it is gone."""
     path = ds.path(relative)
     try:
         return path.read_bytes()

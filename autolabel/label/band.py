@@ -17,11 +17,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.errors import ProjectError
-from autolabel.field.ground import CROP, LANE, GroundLabeller, Labels
+from autolabel.field.ground import CROP, IGNORE, LANE, GroundLabeller, Labels
 from autolabel.label.project import Mask, Projector
 from autolabel.transform import Rigid
 
-IGNORE = 255
 """Label id of the ignore band (trainers' usual `ignore_index`)."""
 
 

@@ -26,7 +26,8 @@ from autolabel.evaluate.labels import (
     read_json,
     unique_keys,
 )
-from autolabel.evaluate.metrics import CLASSES, IGNORE
+from autolabel.evaluate.metrics import CLASSES
+from autolabel.field.ground import IGNORE
 
 _SHIFT = 4
 """Fractional bits of polygon vertices handed to cv2.fillPoly."""
