@@ -13,28 +13,20 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUME
     os.environ[_var] = "1"
 
 import dataclasses  # noqa: E402
+import functools  # noqa: E402
 import math  # noqa: E402
-import time  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+import timing  # noqa: E402
 
 from autolabel.camera import OcamCamera, PinholeCamera, pixel_grid  # noqa: E402
 
 cv2.setNumThreads(1)
+best_ms = functools.partial(timing.best_ms, repeat=7)
 W, H = 1920, 1200
 N_RAYS = 1_000_000
 SUBSAMPLE = 20_000
-
-
-def best_ms(fn, repeat=7):
-    fn()  # warm up: page faults, caches
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times) * 1e3
 
 
 def naive_pixel_to_ray(cam, uv):

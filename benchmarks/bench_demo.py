@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from timing import best_ms
 
 from autolabel.camera import pixel_grid
 from autolabel.cli.common import default_jobs
@@ -25,16 +26,6 @@ from autolabel.synth.scene import Renderer
 from autolabel.transform import camera_mount
 
 SUBSAMPLE = 3000
-
-
-def best_ms(fn, repeat=5):
-    fn()
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times) * 1e3
 
 
 def naive_truth(scene, camera, T, T_base, n_pixels):

@@ -43,6 +43,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from timing import best_ms
 
 W, H = 1920, 1200
 
@@ -179,16 +180,6 @@ def ceiling(dataset: Path, n: int, encode: Any) -> tuple[float, float]:
             encode(cutter.image(frame, maps))
             encode(cutter.mask(view, ground.T_ground_base, ground.labeller, valid))
     return (time.perf_counter() - t) / len(rows), (time.process_time() - cpu) / len(rows)
-
-
-def best_ms(fn: Any, repeat: int = 5) -> float:
-    fn()
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times) * 1e3
 
 
 def encoders(dataset: Path) -> None:

@@ -38,6 +38,7 @@ from pathlib import Path  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import pyarrow as pa  # noqa: E402
+import timing  # noqa: E402
 
 from autolabel.camera import OcamCamera  # noqa: E402
 from autolabel.dataset import FRAMES, write_png, write_table  # noqa: E402
@@ -62,14 +63,7 @@ MOUNT = camera_mount([0.3, 0.0, 1.0], np.radians([0.0, 22.5, 0.0]))
 
 def best_ms(fn, repeat=3, number=5):
     """Best CPU time per call (single-threaded work: not inflated by waiting on a busy machine)."""
-    fn()
-    best = math.inf
-    for _ in range(repeat):
-        t = time.process_time()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.process_time() - t) / number)
-    return best * 1e3
+    return timing.best_ms(fn, repeat, number, clock=time.process_time)
 
 
 def per_class(ref, got):

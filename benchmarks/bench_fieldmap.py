@@ -11,10 +11,10 @@ The naive baseline is shapely point-in-polygon, one Point at a time, on a subsam
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import shapely
+import timing
 
 from autolabel.field.fieldmap import FieldMap
 from autolabel.field.survey import Centreline
@@ -33,12 +33,7 @@ def arc_map(radius: float = 15.0, angle: float = 2.0) -> FieldMap:
 
 def best(fn, repeat: int = 5) -> float:
     """Return the fastest of `repeat` runs, seconds."""
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+    return timing.best_ms(fn, repeat, warm_up=False) / 1e3
 
 
 def main() -> None:

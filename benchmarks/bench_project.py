@@ -17,11 +17,11 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
     os.environ[_var] = "1"
 
-import math  # noqa: E402
 import time  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+import timing  # noqa: E402
 from bench_fieldmap import arc_map  # noqa: E402
 
 from autolabel.camera import OcamCamera, pixel_grid  # noqa: E402
@@ -43,14 +43,7 @@ class Generic:
 
 
 def best_ms(fn, repeat=5, number=10):
-    fn()
-    best = math.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t) / number)
-    return best * 1e3
+    return timing.best_ms(fn, repeat, number)
 
 
 def poses(n, tilted):

@@ -19,6 +19,7 @@ import time  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+import timing  # noqa: E402
 
 from autolabel.camera import OcamCamera  # noqa: E402
 from autolabel.dataset import encode_png  # noqa: E402
@@ -33,14 +34,7 @@ GROUND = planar_pose(0.0, 0.05, math.radians(3.0))
 
 
 def best_ms(fn, repeat=5, number=20):
-    fn()
-    best = math.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t) / number)
-    return best * 1e3
+    return timing.best_ms(fn, repeat, number)
 
 
 def one_view(cutter, frame, view):
