@@ -40,11 +40,11 @@ from autolabel.refine.cues import Cue  # noqa: E402
 from autolabel.refine.search import SearchBox, grid_of, refine_image  # noqa: E402
 from autolabel.stages.calibrate import calibrate_dataset  # noqa: E402
 from autolabel.stages.runtime import Pose, dataset_camera, dataset_field, ground_for  # noqa: E402
+from autolabel.synth.perturb import perturbed_copy  # noqa: E402
 from autolabel.synth.score import score  # noqa: E402
 from autolabel.transform import Rigid  # noqa: E402
 
 cv2.setNumThreads(1)
-PERTURB = {"roll": -1.0, "pitch": 1.5, "yaw": 1.0, "z": 0.05}
 
 
 def demo(folder: Path, *args: str) -> Path:
@@ -93,18 +93,6 @@ def speed(clean: Path) -> None:
         for _ in range(10):
             fn()
         print(f"  {name:28s} {(time.perf_counter() - t) * 100:7.1f} ms / frame")
-
-
-def perturbed_copy(src: Path, dst: Path) -> Path:
-    shutil.copytree(src, dst)
-    path = dst / "dataset.json"
-    m = json.loads(path.read_text())
-    cam = m["camera"]
-    cam["xyz"][2] += PERTURB["z"]
-    r, p, y = cam["rpy_deg"]
-    cam["rpy_deg"] = [r + PERTURB["roll"], p + PERTURB["pitch"], y + PERTURB["yaw"]]
-    path.write_text(json.dumps(m))
-    return dst
 
 
 def calibration(clean: Path, tmp: Path) -> None:

@@ -9,11 +9,10 @@ from click.testing import CliRunner
 
 from autolabel.cli import main
 from autolabel.dataset import FRAMES, Dataset
+from autolabel.synth.perturb import perturbed_copy
 from autolabel.synth.record import SynthConfig, write_synthetic
 from autolabel.synth.scene import FieldScene
 from autolabel.synth.score import score
-
-PERTURB = {"roll": -1.0, "pitch": 1.5, "yaw": 1.0, "z": 0.05}
 
 
 def invoke(*args):
@@ -45,21 +44,9 @@ def synthetic(tmp_path_factory):
     return rec, ds, config
 
 
-def perturbed(src, dst):
-    shutil.copytree(src, dst)
-    path = dst / "dataset.json"
-    m = json.loads(path.read_text())
-    cam = m["camera"]
-    cam["xyz"][2] += PERTURB["z"]
-    r, p, y = cam["rpy_deg"]
-    cam["rpy_deg"] = [r + PERTURB["roll"], p + PERTURB["pitch"], y + PERTURB["yaw"]]
-    path.write_text(json.dumps(m))
-    return dst
-
-
 def test_calibrate_recovers_a_perturbed_mount_and_apply_relabels(synthetic, tmp_path):
     rec, src, config = synthetic
-    ds = perturbed(src, tmp_path / "ds")
+    ds = perturbed_copy(src, tmp_path / "ds")
     result = invoke("calibrate", ds, "--apply", "--seed", "3")
     assert result.exit_code == 0, result.output
     assert "[camera]\nxyz = [" in result.output
