@@ -186,13 +186,6 @@ def _run(task: FrameTask) -> list[dict[str, Any]]:
     return frame_views(_WORKER["state"], task)
 
 
-def recorded_sampling(dataset: str | Path | Dataset) -> Sampling | None:
-    """Return the sampling the views stage last ran with in a dataset, None if it has not."""
-    ds = dataset if isinstance(dataset, Dataset) else Dataset(dataset)
-    recorded = ds.stage_params(STAGE).get("sampling") if ds.exists() else None
-    return Sampling.from_dict(recorded) if recorded else None
-
-
 def views_dataset(
     dataset: str | Path,
     sampling: Sampling | None = None,
@@ -232,20 +225,21 @@ def views_dataset(
     manifest = ds.manifest()
     step = advance or (lambda n: None)
     # Options left None: as this stage last ran, else as the project stage did.
-    projected = {**ds.stage_params("project"), **ds.stage_params(STAGE)}
-    stored = projected.get("field") or ds.stage_params("fieldmap").get("field")
+    own = ds.stage_params(STAGE)
+    last = {**ds.stage_params("project"), **own}
+    stored = last.get("field") or ds.stage_params("fieldmap").get("field")
     given_field = field is not None
     field = Path(field).resolve() if field else ds.stored_path(stored)
     if sampling is None:
-        sampling = recorded_sampling(ds) or Sampling()
+        sampling = Sampling.from_dict(own["sampling"]) if own.get("sampling") else Sampling()
     params: dict[str, Any] = {
         "sampling": sampling.to_dict(),
         "field": ds.store_path(field) if field else None,
-        "geometry": geometry or projected.get("geometry") or default_geometry(ds, given_field),
-        "extent_m": float(extent if extent is not None else projected.get("extent_m", 5.0)),
-        "attitude": bool(attitude if attitude is not None else projected.get("attitude", False)),
-        "window_m": float(projected.get("window_m", DEFAULT_WINDOW)),
-        "exact": bool(exact if exact is not None else projected.get("exact", False)),
+        "geometry": geometry or last.get("geometry") or default_geometry(ds, given_field),
+        "extent_m": float(extent if extent is not None else last.get("extent_m", 5.0)),
+        "attitude": bool(attitude if attitude is not None else last.get("attitude", False)),
+        "window_m": float(last.get("window_m", DEFAULT_WINDOW)),
+        "exact": bool(exact if exact is not None else last.get("exact", False)),
     }
     exact = params["exact"]
     if params["geometry"] not in ("local", "map"):
