@@ -87,16 +87,10 @@ def make_fieldmap(
         raise FieldMapError(f"{output}: a field map is GeoJSON; give a name ending in .geojson")
     if plot is not None and Path(plot).suffix.lower() != ".png":
         raise FieldMapError(f"{plot}: the plot is a PNG; give a name ending in .png")
-    given = (geometry or Geometry(), window)
-    geometry, window = _as_recorded(dataset, survey, geometry, rig, window)
+    geometry, window, recorded = _as_recorded(dataset, survey, geometry, rig, window)
     if (survey is None) == (from_track is None):
         raise FieldMapError("give a centreline file or --from-track DATASET (one of them)")
-    inputs = _inputs(survey, output, dataset, from_track, geometry, rig, window, plot)
-    if dataset is not None and Dataset(dataset).exists():
-        # What was filled in from the record counts as the recorded input: a free resume
-        last = (Dataset(dataset).stage(STAGE) or {}).get("inputs") or {}
-        filled = {"geometry": geometry != given[0], "window": window != given[1]}
-        inputs |= {k: last[k] for k, f in filled.items() if f and k in last}
+    inputs = _inputs(survey, output, dataset, from_track, geometry, rig, window, plot) | recorded
     done = _unchanged(dataset, inputs, output, plot)
     if done is not None:
         step(5)
@@ -218,19 +212,23 @@ def _as_recorded(
     geometry: Geometry | None,
     rig: FieldDefaults | None,
     window: float | None,
-) -> tuple[Geometry, float]:
+) -> tuple[Geometry, float, dict[str, Any]]:
     """Return the geometry and window to use: as given, else as the dataset's map was made.
 
     A re-run on a dataset without geometry options or rig (a field GeoJSON brings its own
     geometry) takes the lane spacing, crop width and rows the stage recorded, so it resumes
-    instead of refusing; without a record, the defaults.
+    instead of refusing; without a record, the defaults. The third value holds the recorded
+    free-resume inputs of what was filled in, which stand for it (so such a re-run is free).
     """
     geometry = geometry or Geometry()
-    last: dict[str, Any] = {}
+    entry: dict[str, Any] = {}
     if dataset is not None and Dataset(dataset).exists():
-        last = Dataset(dataset).stage_params(STAGE)
+        entry = Dataset(dataset).stage(STAGE) or {}
+    last, inputs = entry.get("params") or {}, entry.get("inputs") or {}
+    filled: list[str] = []
     if window is None:
         window = float(last.get("window_m", DEFAULT_WINDOW))
+        filled.append("window")
     raw = survey is None or not is_field_geojson(survey)
     if last and raw and rig is None and not geometry.given():
         geometry = Geometry(
@@ -238,7 +236,8 @@ def _as_recorded(
             crop_width=last.get("crop_width_m"),
             rows_each_side=last.get("rows_each_side"),
         )
-    return geometry, window
+        filled.append("geometry")
+    return geometry, window, {k: inputs[k] for k in filled if k in inputs}
 
 
 def _params(fmap: FieldMap) -> dict[str, Any]:
