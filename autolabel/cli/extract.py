@@ -219,9 +219,8 @@ def extract_command(
         field=str(field) if field else None,
         crs=crs,
     )
-    recorded = (Dataset(output).stage_params(STAGE) if Dataset(output).exists() else {}).get(
-        "options"
-    )
+    ds = Dataset(output)
+    recorded = ds.stage_params(STAGE).get("options") if ds.exists() else None
     options = ExtractOptions(**as_recorded(click.get_current_context(), given, recorded))
     loaded = load_rig(rig) if rig else None
     command = shlex.join(["autolabel", *sys.argv[1:]])
