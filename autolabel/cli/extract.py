@@ -31,6 +31,7 @@ from autolabel.recording.info import describe_recordings
 from autolabel.recording.msgdefs import types_from_dir
 from autolabel.rig import load_rig
 from autolabel.stages.extract.stage import NO_HEADING, STAGE, ExtractOptions, extract
+from autolabel.stages.extract.windows import DEFAULT_WINDOW_S
 from autolabel.sync.checks import describe_checks
 
 _recordings = click.argument("recordings", nargs=-1, required=True, type=click.Path(path_type=Path))
@@ -159,6 +160,14 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, as_json: bool, quie
 @field_option("Surveyed centrelines: the local frame's datum is their first point.")
 @click.option("--crs", default=None, help="Projected CRS for the local frame, e.g. EPSG:25832.")
 @overwrite_option("Replace a dataset made with other parameters.")
+@click.option(
+    "--window-s",
+    type=click.FloatRange(min=0, min_open=True),
+    default=DEFAULT_WINDOW_S,
+    show_default=True,
+    help="With fewer drives than workers, split a drive longer than this into tasks of this "
+    "many seconds (the dataset is the same).",
+)
 @jobs_option
 @png_level_option
 @executor_options
@@ -188,13 +197,15 @@ def extract_command(
     field: Path | None,
     crs: str | None,
     overwrite: bool,
+    window_s: float,
     jobs: int | None,
     quiet: bool,
 ) -> None:
     """Extract camera frames with time-synchronised base poses from RECORDINGS.
 
     Split files of one drive are read as one recording; separate drives stay separate and
-    are extracted in parallel (one drive per worker: --jobs, --executor). RECORDINGS may be
+    are extracted in parallel (one drive per worker: --jobs, --executor; a long drive with
+    spare workers, one time window per worker: --window-s). RECORDINGS may be
     quoted glob patterns ('drives/*.bag'). Re-running on the same OUTPUT resumes, with the
     options it last ran with where none are given; other parameters need --overwrite.
     """
@@ -228,6 +239,7 @@ def extract_command(
         result = extract(
             expand_recordings(recordings, recordings_from), output, loaded, options,
             overwrite=overwrite, command_line=command, advance=advance, jobs=default_jobs(jobs),
+            window_s=window_s,
         )  # fmt: skip
     for note in result.notes:
         say(quiet, f"note: {note}")

@@ -341,31 +341,41 @@ class RecordingReader:
                 "recording does not carry; give its .msg files with --msg-dir DIR"
             )
 
-    def messages(self, topics: Sequence[str]) -> Iterator[Message]:
+    def messages(
+        self, topics: Sequence[str], start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[Message]:
         """Yield the messages of `topics` in receive-time order, decoded.
 
         A message that does not decode is yielded with `msg=None` and the reason in `error`;
-        a container that cannot be read any further raises BagError.
+        a container that cannot be read any further raises BagError. With `start_ns` and
+        `stop_ns`, only messages received in [start_ns, stop_ns) (ROS 1 bags and MCAP seek to
+        them through their index; other containers are read and filtered).
         """
         for name in topics:
             self.check_decodable(name)
+        lo = -(2**63) if start_ns is None else start_ns
+        hi = 2**63 if stop_ns is None else stop_ns
         if self._parts:
-            streams = [p.messages([t for t in topics if p in self._owner[t]]) for p in self._parts]
+            streams = [
+                p.messages([t for t in topics if p in self._owner[t]], start_ns, stop_ns)
+                for p in self._parts
+            ]
             yield from heapq.merge(*streams, key=lambda m: m.receive_ns)
             return
         done: set[tuple[str, int]] = set()  # what was yielded before a damaged chunk
         try:
             if self._any is not None:
-                stream = self._rosbags_messages(topics)
+                stream = self._rosbags_messages(topics, start_ns, stop_ns)
             elif self._salvage:
                 stream = self._salvage_messages(topics)
             elif self._bag1:
                 stream = self._bag1_messages(topics)
             else:
-                stream = self._mcap_messages(topics)
+                stream = self._mcap_messages(topics, start_ns, stop_ns)
             for m in stream:
                 done.add((m.topic, m.receive_ns))
-                yield m
+                if lo <= m.receive_ns < hi:
+                    yield m
         except (*_READ_ERRORS, RuntimeError) as err:  # lz4/zstd raise RuntimeError
             mcaps = self._mcap_paths()
             if self._salvage or self._bag1 or not mcaps:
@@ -377,7 +387,7 @@ class RecordingReader:
             self.close()
             self._open_salvage(mcaps)
             for m in self._salvage_messages(topics):
-                if (m.topic, m.receive_ns) not in done:
+                if (m.topic, m.receive_ns) not in done and lo <= m.receive_ns < hi:
                     yield m
 
     def _mcap_paths(self) -> list[Path]:
@@ -390,14 +400,16 @@ class RecordingReader:
                 files.append(path)
         return files
 
-    def _rosbags_messages(self, topics: Sequence[str]) -> Iterator[Message]:
+    def _rosbags_messages(
+        self, topics: Sequence[str], start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[Message]:
         reader = self._any
         assert reader is not None
         wanted = set(topics)
         connections = [c for c in reader.connections if c.topic in wanted]
         if not connections:
             return
-        for conn, t, raw in reader.messages(connections=connections):
+        for conn, t, raw in reader.messages(connections=connections, start=start_ns, stop=stop_ns):
             try:
                 msg = reader.deserialize(raw, conn.msgtype)
             except (AnyReaderError, SerdeError, ValueError, IndexError, UnicodeDecodeError) as err:
@@ -405,14 +417,17 @@ class RecordingReader:
                 continue
             yield Message(conn.topic, conn.msgtype, t, msg)
 
-    def _mcap_messages(self, topics: Sequence[str]) -> Iterator[Message]:
+    def _mcap_messages(
+        self, topics: Sequence[str], start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[Message]:
         factory = DecoderFactory()
         streams = []
         for reader in self._mcap_readers:
             decoders: dict[int, Callable[[bytes], Any] | None] = {}
 
             def stream(r: Any = reader, d: dict[int, Any] = decoders) -> Iterator[Message]:
-                for schema, channel, record in r.iter_messages(topics=list(topics)):
+                span = r.iter_messages(topics=list(topics), start_time=start_ns, end_time=stop_ns)
+                for schema, channel, record in span:
                     msgtype = normalize_msgtype(schema.name) if schema else "(no schema)"
                     try:
                         if channel.id not in d:

@@ -23,7 +23,7 @@ from autolabel.recording.gnss import BASELINE_KINDS
 from autolabel.recording.ranking import best_heading, rank_headings
 from autolabel.recording.reader import Recording, RecordingReader, select_topic
 from autolabel.rig import Checks, GnssRig, Rig
-from autolabel.stages.extract.frames import Selection, write_frames
+from autolabel.stages.extract.frames import Selection, Store, write_frames
 from autolabel.stages.extract.options import NO_HEADING, ExtractOptions
 from autolabel.stages.extract.outputs import (
     frame_table,
@@ -35,7 +35,16 @@ from autolabel.sync.checks import enforce
 from autolabel.sync.track import Track, camera_only_track, image_header_samples, read_track
 from autolabel.sync.trajectory import COG_MIN_SPEED
 
-__all__ = ["DriveOutput", "DriveTask", "init", "local_frame", "one_recording", "run"]
+__all__ = [
+    "DriveOutput",
+    "DriveTask",
+    "init",
+    "local_frame",
+    "no_frame",
+    "one_recording",
+    "run",
+    "worker_state",
+]
 
 
 class DriveTask(NamedTuple):
@@ -77,6 +86,16 @@ def init(
     )  # fmt: skip
 
 
+def worker_state() -> dict[str, Any]:
+    """Return what `init` set up in this worker: ds, rig, gnss_rig, options, frame, extra_types."""
+    return _WORKER
+
+
+def no_frame(lat: float, lon: float, alt: float) -> LocalFrame:
+    """Make no local frame: the driver gives the workers (and a redone drive) the dataset's."""
+    raise AssertionError("the driver gives the workers the local frame")
+
+
 def run(task: DriveTask) -> DriveOutput:
     """Extract one drive on a worker; return its outputs (its frame files are written)."""
     w = _WORKER
@@ -85,9 +104,6 @@ def run(task: DriveTask) -> DriveOutput:
 
     def count(n: int = 1) -> None:
         read[0] += n
-
-    def no_frame(lat: float, lon: float, alt: float) -> LocalFrame:
-        raise AssertionError("the driver gives the workers the local frame")
 
     rec = task.recording
     with RecordingReader(rec, w["extra_types"]) as reader:
@@ -140,11 +156,13 @@ def one_recording(
     emit: Callable[[dict[str, Any]], None],
     advance: Callable[[int], None] | None,
     frames: bool = True,
+    store: Store | None = None,
+    receipts: list[int] | None = None,
 ) -> tuple[dict[str, Any], Track, LocalFrame | None]:
     """Read one drive's track, then (unless not `frames`) store its frames; `emit` their rows.
 
     Returns the drive's manifest summary, its track and the dataset's local frame (`frame`, or
-    the one made at this drive's first fix).
+    the one made at this drive's first fix). `store` and `receipts` go to `write_frames`.
     """
     rec = reader.recording
     topics = reader.topics
@@ -228,7 +246,9 @@ def one_recording(
                 warned[row["frame_id"]] = list(row["decode_warnings"])
             emit(row)
 
-        kept = write_frames(reader, ds, image, track, frame, selection, dropped, emit_row, advance)
+        kept = write_frames(
+            reader, ds, image, track, frame, selection, dropped, emit_row, advance, store, receipts
+        )
     summary = {
         "name": rec.name,
         "container": rec.container,

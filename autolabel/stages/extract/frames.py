@@ -20,7 +20,15 @@ from autolabel.recording.reader import Recording, RecordingReader
 from autolabel.sync.track import PLAUSIBLE_OFFSET_S, Track
 from autolabel.sync.trajectory import Poses
 
-__all__ = ["Selection", "TimeBound", "bound_ns", "parse_time_bound", "write_frames"]
+__all__ = [
+    "Selection",
+    "Store",
+    "TimeBound",
+    "bound_ns",
+    "parse_time_bound",
+    "store_frame",
+    "write_frames",
+]
 
 TimeBound = float | str
 """A time window's end: seconds from a recording's start, or an absolute ISO 8601 time."""
@@ -96,10 +104,14 @@ def write_frames(
     dropped: Counter[str],
     emit: Callable[[dict[str, Any]], None],
     advance: Callable[[int], None] | None = None,
+    store: Store | None = None,
+    receipts: list[int] | None = None,
 ) -> int:
     """Stream the frames of `topic`, store each one kept, `emit` its frames.parquet row.
 
-    Returns the number of frames kept.
+    Returns the number of frames kept. `store` writes a kept frame (`store_frame`; the
+    extract's planning pass gives one that writes nothing, see `windows.py`); `receipts`, when
+    given, gets the receive time of every message of `topic`, in stream order.
 
     Frames are dropped (counted in `dropped` by reason) outside the time window, by stride,
     when the message does not decode, for an implausible or repeated stamp, without a pose,
@@ -117,9 +129,12 @@ def write_frames(
     last_xy: tuple[float, float] | None = None
     prev_stamp = -1
     out_of_order = 0
+    store = store or store_frame
     for index, m in enumerate(reader.messages([topic])):
         if advance:
             advance(1)
+        if receipts is not None:
+            receipts.append(m.receive_ns)
         if (lo is not None and m.receive_ns < lo) or (hi is not None and m.receive_ns > hi):
             dropped["outside_time_window"] += 1
             continue
@@ -158,7 +173,7 @@ def write_frames(
             continue
         frame_id = f"{rec.name}-{index:06d}"
         try:
-            stored = _store(ds, rec, frame_id, m.msg)
+            stored = store(ds, rec, frame_id, m.msg)
         except CorruptFrame:
             dropped["corrupt_image"] += 1
             continue
@@ -219,7 +234,11 @@ def no_pose() -> Poses:
     )  # fmt: skip
 
 
-def _store(ds: Dataset, rec: Recording, frame_id: str, msg: Any) -> dict[str, Any]:
+Store = Callable[[Dataset, Recording, str, Any], dict[str, Any]]
+"""Writes one kept frame (dataset, recording, frame id, message); returns its table columns."""
+
+
+def store_frame(ds: Dataset, rec: Recording, frame_id: str, msg: Any) -> dict[str, Any]:
     """Write a frame's file unless it exists (a resumed run); return its table columns."""
     if hasattr(msg, "format"):
         frame = compressed_frame(str(msg.format), bytes(memoryview(msg.data)))

@@ -37,10 +37,10 @@ from autolabel.errors import BagError, DatasetError
 from autolabel.geo import LocalFrame
 from autolabel.recording.drive import group_drives
 from autolabel.recording.msgdefs import types_from_dir
-from autolabel.recording.reader import RecordingReader, group_recordings
+from autolabel.recording.reader import Recording, RecordingReader, group_recordings
 from autolabel.rig import GnssRig, Rig
 from autolabel.stages.executors import spreads
-from autolabel.stages.extract import drive
+from autolabel.stages.extract import drive, windows
 from autolabel.stages.extract.drive import DriveTask, one_recording
 from autolabel.stages.extract.options import NO_HEADING, ExtractOptions
 from autolabel.stages.extract.outputs import (
@@ -139,6 +139,7 @@ def extract(
     command_line: str | None = None,
     advance: Callable[[int], None] | None = None,
     jobs: int = 1,
+    window_s: float | None = windows.DEFAULT_WINDOW_S,
 ) -> ExtractResult:
     """Extract frames with synchronised poses from `recordings` into the dataset `out`.
 
@@ -153,6 +154,9 @@ def extract(
         command_line: Recorded in the manifest.
         advance: Progress callback, called with the number of messages read.
         jobs: Workers for several drives (process executor; Dask: its local cluster's size).
+        window_s: With fewer drives than `jobs`, a drive longer than this many seconds is
+            split into tasks of this length (see `windows.py`); None: one task per drive.
+            The dataset is the same either way.
 
     Raises:
         BagError, SyncError, DatasetError, CameraError, FieldMapError: one line naming the
@@ -195,16 +199,31 @@ def extract(
     summaries: list[dict[str, Any]] = []
     camera_info: tuple[str, Any] | None = None
     dropped: Counter[str] = Counter()
-    spread = spreads(jobs, len(groups))
+    plans, frame = _plans(
+        groups, ds, rig, gnss_rig, options, (frame, make_frame), extra_types, jobs, window_s,
+        advance,
+    )  # fmt: skip
+    tasks = [
+        task
+        for i, rec in enumerate(groups)
+        for task in (plans[i].tasks if i in plans else [DriveTask(rec)])
+    ]
+    spread = spreads(jobs, len(tasks))
     if spread and frame is None:
         frame = drive.local_frame(groups, ds, rig, gnss_rig, options, make_frame, extra_types)
+    windowed = {p.recording.name: p for p in plans.values()}
     # frames.parquet is streamed in batches to a temporary file, renamed when all went well
     with atomic_path(ds.path(FRAMES)) as frames_tmp:
         with FrameSink(frames_tmp) as sink:
             if spread:
-                tasks = [DriveTask(rec) for rec in groups]
                 initargs = (str(root), rig, gnss_rig, options, frame, extra_types)
-                for part in run_tasks(tasks, drive.run, drive.init, initargs, jobs, root):
+                for part in run_tasks(tasks, windows.work, drive.init, initargs, jobs, root):
+                    if isinstance(part, windows.WindowOutput):
+                        p = windowed[part.recording]
+                        p.outputs.append(part)
+                        if len(p.outputs) < len(p.tasks):
+                            continue
+                        part = windows.finish(p, ds, rig, gnss_rig, options, frame, extra_types)
                     sink.add_table(part.frames)
                     _note_damage(inputs, part.summary["damage"])
                     gnss.append(part.gnss)
@@ -258,6 +277,40 @@ def extract(
     result.fixes, result.recordings = counts["fixes_used"], summaries
     result.local_frame = frame.to_dict() if frame is not None else {}
     return result
+
+
+def _plans(
+    groups: Sequence[Recording],
+    ds: Dataset,
+    rig: Rig | None,
+    gnss_rig: GnssRig,
+    options: ExtractOptions,
+    frames: tuple[LocalFrame | None, Callable[..., LocalFrame]],
+    extra_types: Any,
+    jobs: int,
+    window_s: float | None,
+    advance: Callable[[int], None] | None,
+) -> tuple[dict[int, windows.Plan], LocalFrame | None]:
+    """Plan the drives to split into time windows (by index); return them and the local frame.
+
+    Only with fewer drives than workers: else one task per drive keeps every worker busy. A
+    drive planned here makes the local frame when every drive before it was read here too.
+    """
+    frame, make_frame = frames
+    plans: dict[int, windows.Plan] = {}
+    if window_s is None or not spreads(jobs, 2) or len(groups) >= jobs:
+        return plans, frame
+    looked = False
+    for i, rec in enumerate(groups):
+        if frame is None and not looked and any(j not in plans for j in range(i)):
+            frame = drive.local_frame(groups, ds, rig, gnss_rig, options, make_frame, extra_types)
+            looked = True
+        p, frame = windows.plan(
+            rec, ds, rig, gnss_rig, options, frame, make_frame, extra_types, window_s, advance
+        )
+        if p is not None:
+            plans[i] = p
+    return plans, frame
 
 
 def _note_damage(inputs: list[dict[str, Any]], damage: list[dict[str, Any]]) -> None:
