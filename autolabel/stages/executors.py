@@ -24,9 +24,18 @@ shutdown (a Ctrl-C while the cluster starts included) belong together.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import importlib
 import logging
+import multiprocessing
+import multiprocessing.spawn
 import os
+import shlex
+import shutil
+import signal
+import tempfile
+import threading
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from contextvars import ContextVar
@@ -66,17 +75,68 @@ def current() -> Executor:
 
 @dataclass
 class _Session:
-    """The Dask client (and local cluster) the stages of one `use_executor` block share."""
+    """The Dask client (and local cluster) the stages of one `use_executor` block share.
+
+    The cluster starts in a thread of its own (`start`), so the driver's own work (a drive's
+    track and frame plan, say) goes on meanwhile. Its worker processes ignore SIGINT from
+    their first instruction on (`_Launcher`), so a Ctrl-C stops this process alone, which
+    closes the cluster.
+    """
 
     client: Any = None
     cluster: Any = None
+    starting: threading.Thread | None = None
+    error: BaseException | None = None
+    launcher: _Launcher | None = None
+
+    def start(self, jobs: int, scheduler: str | None, modules: Sequence[str] = ()) -> None:
+        """Start connecting (a local cluster of `jobs` workers, or `scheduler`), unless begun.
+
+        The workers then import `modules` (what the tasks will run), while the driver works.
+        """
+        if self.starting is not None or self.client is not None:
+            return
+
+        def connect() -> None:
+            try:  # distributed is imported here too: a second or more this process goes on
+                self.client, self.cluster, self.launcher = _connect(_distributed(), jobs, scheduler)
+                if modules:
+                    self.client.run(_import, tuple(modules))
+            except BaseException as err:  # raised where the client is wanted
+                self.error = err
+
+        self.starting = threading.Thread(target=connect, name="autolabel-dask-start", daemon=True)
+        self.starting.start()
+
+    def connected(self) -> Any:
+        """Return the client, waiting for the start; raise what the start raised."""
+        if self.starting is not None:
+            self.starting.join()
+        if self.error is not None:
+            error, self.error = self.error, None
+            self.starting = None
+            raise error
+        return self.client
 
     def close(self) -> None:
-        if self.client is not None:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
-        self.client = self.cluster = None
+        # Closing ends an interrupted run too: a second Ctrl-C must not cut it short (the
+        # workers would outlive this process, and distributed's exit hook print tracebacks).
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            if self.starting is not None:
+                self.starting.join()
+            if self.client is not None:
+                with contextlib.suppress(Exception):
+                    self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
+        finally:
+            if self.launcher is not None:
+                self.launcher.close()
+            self.client = self.cluster = self.starting = self.error = self.launcher = None
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
 
 
 _SESSION: ContextVar[_Session | None] = ContextVar("autolabel_dask_session", default=None)
@@ -101,29 +161,93 @@ def use_executor(kind: str = "process", scheduler: str | None = None) -> Iterato
         _CURRENT.reset(token)
 
 
-def _connect(dask_api: Any, jobs: int, scheduler: str | None) -> tuple[Any, Any]:
-    """Return (client, local cluster or None) for `jobs` local workers or a scheduler."""
+def prestart(jobs: int, modules: Sequence[str] = ()) -> None:
+    """Start the Dask cluster of the current `use_executor` block now, in the background.
+
+    A stage calls this as soon as it knows it will send work, before its own serial part,
+    naming the modules its tasks run (the workers import them meanwhile); nothing happens on
+    the other executors or outside a block.
+    """
+    session = _SESSION.get()
+    if current().kind == "dask" and session is not None:
+        session.start(jobs, current().scheduler, modules)
+
+
+def _import(modules: tuple[str, ...]) -> None:
+    """Import `modules` (on a worker)."""
+    for name in modules:
+        importlib.import_module(name)
+
+
+def _distributed() -> Any:
+    try:
+        import distributed  # an optional extra: imported only when asked for
+    except ImportError as err:
+        raise ExecutorError("--executor dask needs Dask: pip install 'autolabel[dask]'") from err
+    return distributed  # partly typed: used through Any
+
+
+class _Launcher:
+    """Worker processes that ignore SIGINT: multiprocessing's spawn runs Python through this.
+
+    A terminal's Ctrl-C signals the whole process group, and a Dask worker that gets it prints
+    the KeyboardInterrupt traceback of whatever it was doing (importing, starting, working).
+    The nanny starts each worker (and restarts a lost one) from threads of its own, so a
+    blocked signal mask of this process's thread does not reach them; an ignored signal is
+    kept through exec, and Python then leaves SIGINT ignored. So spawn runs a script (`trap
+    '' INT; exec python ...`) until the cluster is closed (then this process's spawn is as it
+    was). POSIX only; elsewhere a no-op.
+    """
+
+    def __init__(self) -> None:
+        self.previous: str | None = None
+        self.folder: str | None = None
+        if os.name != "posix":
+            return
+        self.previous = os.fsdecode(multiprocessing.spawn.get_executable())
+        self.folder = tempfile.mkdtemp(prefix="autolabel-dask-")
+        script = Path(self.folder) / "python"
+        script.write_text(f"#!/bin/sh\ntrap '' INT\nexec {shlex.quote(self.previous)} \"$@\"\n")
+        script.chmod(0o700)
+        multiprocessing.set_executable(str(script))
+        atexit.register(self.close)  # should this process end without closing the cluster
+
+    def close(self) -> None:
+        """Spawn this process's Python again, and remove the script."""
+        if self.previous is not None:
+            multiprocessing.set_executable(self.previous)
+        if self.folder is not None:
+            shutil.rmtree(self.folder, ignore_errors=True)
+            atexit.unregister(self.close)
+        self.previous = self.folder = None
+
+
+def _connect(dask_api: Any, jobs: int, scheduler: str | None) -> tuple[Any, Any, _Launcher | None]:
+    """Return (client, local cluster or None, its launcher) for `jobs` workers or a scheduler."""
     try:
         if scheduler is None:
             cluster = client = None
             before = set(getattr(dask_api.SpecCluster, "_instances", ()))
+            launcher = _Launcher()
             try:
                 cluster = dask_api.LocalCluster(
                     n_workers=max(1, jobs),
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
-                    silence_logs=logging.ERROR,
+                    # a worker closed while it is busy or starting logs errors with tracebacks
+                    silence_logs=logging.CRITICAL,
                 )
                 client = dask_api.Client(cluster)
-                return client, cluster
+                return client, cluster, launcher
             except BaseException:  # Ctrl-C while the workers started: stop them here
                 if client is not None:
                     with contextlib.suppress(Exception):
                         client.close()
                 _close_quietly(dask_api, cluster, before)
+                launcher.close()
                 raise
-        return dask_api.Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s"), None
+        return dask_api.Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s"), None, None
     except OSError as err:
         raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from err
 
@@ -157,18 +281,14 @@ def run_on_dask(
     shared: Path | None = None,
 ) -> Iterator[Any]:
     """Yield `work(task)` for every task, in task order, computed on Dask workers."""
-    try:
-        import distributed  # an optional extra: imported only when asked for
-    except ImportError as err:
-        raise ExecutorError("--executor dask needs Dask: pip install 'autolabel[dask]'") from err
-    dask_api: Any = distributed  # partly typed: used through Any
+    dask_api = _distributed()
     session = _SESSION.get()
-    if session is not None and session.client is not None:
-        client = session.client
+    cluster = launcher = None
+    if session is not None:
+        session.start(jobs, scheduler)
+        client = session.connected()
     else:
-        client, cluster = _connect(dask_api, jobs, scheduler)
-        if session is not None:
-            session.client, session.cluster = client, cluster
+        client, cluster, launcher = _connect(dask_api, jobs, scheduler)
     futures: list[Any] = []
     try:
         if shared is not None:
@@ -198,6 +318,8 @@ def run_on_dask(
             client.close()
             if cluster is not None:
                 cluster.close()
+            if launcher is not None:
+                launcher.close()
 
 
 def _check_shared(client: Any, folder: Path) -> None:

@@ -39,7 +39,7 @@ from autolabel.recording.drive import group_drives
 from autolabel.recording.msgdefs import types_from_dir
 from autolabel.recording.reader import Recording, RecordingReader, group_recordings
 from autolabel.rig import GnssRig, Rig
-from autolabel.stages.executors import spreads
+from autolabel.stages.executors import prestart, spreads
 from autolabel.stages.extract import drive, windows
 from autolabel.stages.extract.drive import DriveTask, one_recording
 from autolabel.stages.extract.options import NO_HEADING, ExtractOptions
@@ -56,6 +56,8 @@ from autolabel.stages.runtime import run_tasks
 __all__ = ["NO_HEADING", "STAGE", "ExtractOptions", "ExtractResult", "extract"]
 
 STAGE = "extract"
+TASK_MODULES = ("autolabel.stages.extract.windows",)
+"""What the stage's tasks run: Dask workers import it while the driver reads the tracks."""
 
 
 @dataclass
@@ -194,6 +196,8 @@ def extract(
     )
     ds.set_stage(STAGE, {"complete": False, "command_line": command_line, "params": params})
 
+    if spreads(jobs, len(groups)):
+        prestart(jobs, TASK_MODULES)  # the Dask cluster starts while this process works
     frame, make_frame = _local_frame_maker(options)
     gnss: list[dict[str, Any]] = []
     summaries: list[dict[str, Any]] = []
@@ -306,8 +310,9 @@ def _plans(
             frame = drive.local_frame(groups, ds, rig, gnss_rig, options, make_frame, extra_types)
             looked = True
         p, frame = windows.plan(
-            rec, ds, rig, gnss_rig, options, frame, make_frame, extra_types, window_s, advance
-        )
+            rec, ds, rig, gnss_rig, options, frame, make_frame, extra_types, window_s, advance,
+            ready=lambda: prestart(jobs, TASK_MODULES),
+        )  # fmt: skip
         if p is not None:
             plans[i] = p
     return plans, frame

@@ -99,15 +99,19 @@ def plan(
     extra_types: Any,
     window_s: float,
     advance: Callable[[int], None] | None = None,
+    ready: Callable[[], None] | None = None,
 ) -> tuple[Plan | None, LocalFrame | None]:
     """Return a drive's plan (None: it stays one task) and the dataset's local frame.
 
     A drive no longer than `window_s`, one with a damaged file (read in file order) or whose
-    image messages are not in receive-time order is one task.
+    image messages are not in receive-time order is one task. `ready` is called when the
+    drive is long enough to split, before its track is read (to start the workers).
     """
     with RecordingReader(rec, extra_types) as reader:
         if options.track_only or reader.end_ns - reader.start_ns <= window_s * 1e9:
             return None, frame
+        if ready is not None:
+            ready()
         rows: list[dict[str, Any]] = []
         receipts: list[int] = []
         summary, track, frame = one_recording(
