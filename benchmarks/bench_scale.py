@@ -11,10 +11,14 @@ recordings of FRAMES frames each, minutes apart on one field, then in this proce
 3. The driver's merge, on synthetic rows: extract's (FrameSink of per-drive tables into
    frames.parquet, and the row-at-a-time serial path), project's (results into columns,
    frames.parquet rewritten), at the run's frame count and at 100k frames.
+4. One long drive (LONG frames): extract alone, serial against process/dask -j 2 split into
+   time windows (`--window-s WINDOW`), and the driver's serial part (track and frame plan);
+   the Dask session's start (cluster, client, the workers' imports) and close.
 
 The stage's per-task work is its serial wall time less the merge measured at its frame count.
 
     python benchmarks/bench_scale.py [--drives 4] [--frames 15] [--rounds 2] [--workdir DIR]
+        [--long 300] [--window 10]
 """
 
 from __future__ import annotations
@@ -163,12 +167,65 @@ def merges(frames: int, workdir: Path, drives: int) -> dict[str, float]:
     return out
 
 
+def long_extract(
+    bag: Path, rig_path: Path, out: Path, kind: str, jobs: int, window: float
+) -> float:
+    """Return the wall time of extract alone on one drive, split into windows when it can."""
+    from autolabel.rig import load_rig
+    from autolabel.stages.executors import use_executor
+    from autolabel.stages.extract.stage import extract
+
+    shutil.rmtree(out, ignore_errors=True)
+    rig = load_rig(rig_path)
+    t = time.perf_counter()
+    with use_executor(kind):
+        extract([bag], out, rig, jobs=jobs, window_s=window)
+    return time.perf_counter() - t
+
+
+def plan_time(bag: Path, rig_path: Path, workdir: Path, window: float) -> float:
+    """Return the driver's serial part of a windowed extract: the track and the frame plan."""
+    from autolabel.dataset import Dataset
+    from autolabel.recording.reader import group_recordings
+    from autolabel.rig import load_rig
+    from autolabel.stages.extract import windows
+    from autolabel.stages.extract.stage import ExtractOptions, _local_frame_maker
+
+    rig = load_rig(rig_path)
+    (rec,) = group_recordings([bag])
+    frame, make = _local_frame_maker(ExtractOptions())
+    (workdir / "plan").mkdir(exist_ok=True)
+    t = time.perf_counter()
+    plan, _ = windows.plan(
+        rec, Dataset(workdir / "plan"), rig, rig.gnss, ExtractOptions(), frame, make, None, window
+    )
+    assert plan is not None
+    return time.perf_counter() - t
+
+
+def session_times() -> tuple[float, float]:
+    """Return (start, close) of a Dask session of 2 local workers, seconds."""
+    from autolabel.stages.executors import _SESSION, use_executor
+
+    with use_executor("dask"):
+        session = _SESSION.get()
+        assert session is not None
+        t = time.perf_counter()
+        session.start(2, None, ("autolabel.stages.extract.windows",))
+        session.connected()
+        start = time.perf_counter() - t
+        t = time.perf_counter()
+    return start, time.perf_counter() - t
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drives", type=int, default=4)
     parser.add_argument("--frames", type=int, default=15, help="frames per drive")
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--workdir", type=Path, default=None)
+    parser.add_argument("--long", type=int, default=300, help="frames of the long drive")
+    parser.add_argument("--window", type=float, default=10.0, help="window of the long drive, s")
     args = parser.parse_args()
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix="bench_scale-"))
     workdir.mkdir(parents=True, exist_ok=True)
@@ -214,6 +271,27 @@ def main() -> None:
                 work = serial.get(stage, 0.0) - m[key]
                 print(f"         {stage}: per-task work {work:.2f} s "
                       f"({work / frames * 1e3:.1f} ms a frame), merge {m[key]:.3f} s")  # fmt: skip
+
+    print(f"\n4. one long drive of {args.long} frames, extract alone, windows of {args.window} s")
+    (bag,), long_rig = drives(workdir, 1, args.long)
+    times: dict[str, list[float]] = {"serial": [], "process": [], "dask": []}
+    for r in range(args.rounds):
+        for kind in ("serial", "process", "dask") if r % 2 == 0 else ("dask", "process", "serial"):
+            jobs = 1 if kind == "serial" else 2
+            times[kind].append(
+                long_extract(bag, long_rig, workdir / "long-ds", kind, jobs, args.window)
+            )
+    serial_s = min(times["serial"])
+    for kind, ts in times.items():
+        best = min(ts)
+        print(f"{kind:<8} -j{1 if kind == 'serial' else 2}  {best:6.2f} s  "
+              f"{args.long / best:6.1f} frames/s  x{serial_s / best:.2f} of serial")  # fmt: skip
+    plan = min(plan_time(bag, long_rig, workdir, args.window) for _ in range(args.rounds))
+    print(f"driver's serial part (track + frame plan): {plan:.2f} s")
+    starts = [session_times() for _ in range(args.rounds)]
+    start, close = min(s for s, _ in starts), min(c for _, c in starts)
+    print(f"dask session of 2 workers: start {start:.2f} s (cluster, client, the workers' "
+          f"imports), close {close:.2f} s")  # fmt: skip
     print(f"\nload {os.getloadavg()[0]:.2f} at the end; work in {workdir}")
 
 

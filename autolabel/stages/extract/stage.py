@@ -11,8 +11,10 @@ so an interrupted run never looks complete; re-running with the same parameters 
 Several drives run one task per drive on the current executor (`stages.executors`: process
 workers or Dask) when it has more than one worker; each task writes its drive's frame files
 and returns its rows, and this process merges the tables and the manifest in drive order, so
-the dataset is the one a serial run writes. One drive's work is in drive.py, per-frame work
-in frames.py, the tables in outputs.py.
+the dataset is the one a serial run writes. With fewer drives than workers, a long drive is
+one task per time window instead (windows.py: its frames planned here first, so sampling
+across window borders is a serial run's). One drive's work is in drive.py, per-frame work in
+frames.py, the tables in outputs.py.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from autolabel.errors import BagError, DatasetError
 from autolabel.geo import LocalFrame
 from autolabel.recording.drive import group_drives
 from autolabel.recording.msgdefs import types_from_dir
-from autolabel.recording.reader import Recording, RecordingReader, group_recordings
+from autolabel.recording.reader import RecordingReader, group_recordings
 from autolabel.rig import GnssRig, Rig
 from autolabel.stages.executors import prestart, spreads
 from autolabel.stages.extract import drive, windows
@@ -203,9 +205,9 @@ def extract(
     summaries: list[dict[str, Any]] = []
     camera_info: tuple[str, Any] | None = None
     dropped: Counter[str] = Counter()
-    plans, frame = _plans(
+    plans, frame = windows.plan_drives(
         groups, ds, rig, gnss_rig, options, (frame, make_frame), extra_types, jobs, window_s,
-        advance,
+        advance, ready=lambda: prestart(jobs, TASK_MODULES),
     )  # fmt: skip
     tasks = [
         task
@@ -281,41 +283,6 @@ def extract(
     result.fixes, result.recordings = counts["fixes_used"], summaries
     result.local_frame = frame.to_dict() if frame is not None else {}
     return result
-
-
-def _plans(
-    groups: Sequence[Recording],
-    ds: Dataset,
-    rig: Rig | None,
-    gnss_rig: GnssRig,
-    options: ExtractOptions,
-    frames: tuple[LocalFrame | None, Callable[..., LocalFrame]],
-    extra_types: Any,
-    jobs: int,
-    window_s: float | None,
-    advance: Callable[[int], None] | None,
-) -> tuple[dict[int, windows.Plan], LocalFrame | None]:
-    """Plan the drives to split into time windows (by index); return them and the local frame.
-
-    Only with fewer drives than workers: else one task per drive keeps every worker busy. A
-    drive planned here makes the local frame when every drive before it was read here too.
-    """
-    frame, make_frame = frames
-    plans: dict[int, windows.Plan] = {}
-    if window_s is None or not spreads(jobs, 2) or len(groups) >= jobs:
-        return plans, frame
-    looked = False
-    for i, rec in enumerate(groups):
-        if frame is None and not looked and any(j not in plans for j in range(i)):
-            frame = drive.local_frame(groups, ds, rig, gnss_rig, options, make_frame, extra_types)
-            looked = True
-        p, frame = windows.plan(
-            rec, ds, rig, gnss_rig, options, frame, make_frame, extra_types, window_s, advance,
-            ready=lambda: prestart(jobs, TASK_MODULES),
-        )  # fmt: skip
-        if p is not None:
-            plans[i] = p
-    return plans, frame
 
 
 def _note_damage(inputs: list[dict[str, Any]], damage: list[dict[str, Any]]) -> None:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import bisect
 import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -31,13 +31,23 @@ from autolabel.errors import CorruptFrame
 from autolabel.geo import LocalFrame
 from autolabel.recording.reader import Recording, RecordingReader
 from autolabel.rig import GnssRig, Rig
+from autolabel.stages.executors import spreads
 from autolabel.stages.extract import drive
 from autolabel.stages.extract.drive import DriveOutput, DriveTask, one_recording
 from autolabel.stages.extract.frames import store_frame
 from autolabel.stages.extract.options import ExtractOptions
 from autolabel.stages.extract.outputs import frame_table, gnss_columns, plain_camera_info
 
-__all__ = ["DEFAULT_WINDOW_S", "Plan", "WindowOutput", "WindowTask", "finish", "plan", "work"]
+__all__ = [
+    "DEFAULT_WINDOW_S",
+    "Plan",
+    "WindowOutput",
+    "WindowTask",
+    "finish",
+    "plan",
+    "plan_drives",
+    "work",
+]
 
 DEFAULT_WINDOW_S = 300.0
 """Seconds of recording per task: drives up to this long stay one task."""
@@ -136,6 +146,43 @@ def plan(
             stop = starts[k + 1] if k + 1 < count else None
             tasks.append(WindowTask(rec, topic, len(tasks), starts[k], stop, first, kept))
     return Plan(rec, summary, track, rows, tasks), frame
+
+
+def plan_drives(
+    groups: Sequence[Recording],
+    ds: Dataset,
+    rig: Rig | None,
+    gnss_rig: GnssRig,
+    options: ExtractOptions,
+    frames: tuple[LocalFrame | None, Callable[..., LocalFrame]],
+    extra_types: Any,
+    jobs: int,
+    window_s: float | None,
+    advance: Callable[[int], None] | None,
+    ready: Callable[[], None] | None = None,
+) -> tuple[dict[int, Plan], LocalFrame | None]:
+    """Plan the drives to split into time windows (by index); return them and the local frame.
+
+    Only with fewer drives than workers: else one task per drive keeps every worker busy. A
+    drive planned here makes the local frame when every drive before it was read here too.
+    `ready` is called (once per drive) when a drive will be split, before its track is read.
+    """
+    frame, make_frame = frames
+    plans: dict[int, Plan] = {}
+    if window_s is None or not spreads(jobs, 2) or len(groups) >= jobs:
+        return plans, frame
+    looked = False
+    for i, rec in enumerate(groups):
+        if frame is None and not looked and any(j not in plans for j in range(i)):
+            frame = drive.local_frame(groups, ds, rig, gnss_rig, options, make_frame, extra_types)
+            looked = True
+        p, frame = plan(
+            rec, ds, rig, gnss_rig, options, frame, make_frame, extra_types, window_s, advance,
+            ready=ready,
+        )  # fmt: skip
+        if p is not None:
+            plans[i] = p
+    return plans, frame
 
 
 def run_window(task: WindowTask) -> WindowOutput:
