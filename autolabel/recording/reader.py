@@ -348,8 +348,8 @@ class RecordingReader:
 
         A message that does not decode is yielded with `msg=None` and the reason in `error`;
         a container that cannot be read any further raises BagError. With `start_ns` and
-        `stop_ns`, only messages received in [start_ns, stop_ns) (ROS 1 bags and MCAP seek to
-        them through their index; other containers are read and filtered).
+        `stop_ns`, only messages received in [start_ns, stop_ns): intact containers seek to
+        them through their index, salvaged ones (cut short, damaged) are read and filtered.
         """
         for name in topics:
             self.check_decodable(name)

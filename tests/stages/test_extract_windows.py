@@ -149,3 +149,19 @@ def test_windows_on_a_local_dask_cluster_give_the_serial_dataset(drive, serial, 
     shutil.rmtree(tmp_path / "ds", ignore_errors=True)
     _extract(bag, tmp_path / "ds", rig_, SAMPLED, "dask")
     assert _dataset(tmp_path / "ds") == _dataset(serial)
+
+
+@pytest.mark.parametrize(
+    ("container", "name"),
+    [("ros1", "d.bag"), ("ros1-mcap", "d.mcap")],  # rosbags' reader (ROS 2 too), mcap's
+)
+def test_the_reader_reads_a_receive_time_range(container, name, tmp_path):
+    """The range [start, stop) of a real recording: what the whole stream has in it, in order."""
+    path = write_drive(tmp_path / name, container, duration=1.0)
+    (rec,) = group_recordings([path])
+    with RecordingReader(rec) as reader:
+        every = [(m.topic, m.receive_ns) for m in reader.messages(list(reader.topics))]
+        lo, hi = every[len(every) // 3][1], every[2 * len(every) // 3][1]
+        span = [(m.topic, m.receive_ns) for m in reader.messages(list(reader.topics), lo, hi)]
+    assert span == [m for m in every if lo <= m[1] < hi]
+    assert 0 < len(span) < len(every)
