@@ -426,7 +426,9 @@ class RecordingReader:
             decoders: dict[int, Callable[[bytes], Any] | None] = {}
 
             def stream(r: Any = reader, d: dict[int, Any] = decoders) -> Iterator[Message]:
-                span = r.iter_messages(topics=list(topics), start_time=start_ns, end_time=stop_ns)
+                span = r.iter_messages(
+                    topics=list(topics), starting_at=start_ns, ending_before=stop_ns
+                )
                 for schema, channel, record in span:
                     msgtype = normalize_msgtype(schema.name) if schema else "(no schema)"
                     try:

@@ -134,7 +134,9 @@ def plan(
     if topic is None or damaged or not in_order or not rows:
         return None, frame
     t0, t1 = receipts[0], receipts[-1]
-    count = max(1, math.ceil((t1 - t0 + 1) / (window_s * 1e9)))
+    count = math.ceil((t1 - t0 + 1) / (window_s * 1e9))
+    if count < 2:  # the camera's part of the drive is short: one task
+        return None, frame
     starts = [t0 + round(k * (t1 - t0 + 1) / count) for k in range(count)]
     firsts = [bisect.bisect_left(receipts, s) for s in starts]
     tasks: list[WindowTask] = []
