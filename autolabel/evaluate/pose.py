@@ -17,6 +17,7 @@ coarse pixel grid, then finer grids on finer pixel grids around the best (ties: 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,6 +56,9 @@ class Search:
     """Candidates per axis at each level (odd, so the centre is tried)."""
     pixels: tuple[int, ...] = (4_000, 16_000, 64_000)
     """Sampled pixels of each level (a regular grid of about that many)."""
+    prune: bool = True
+    """From the second level on, label at every candidate only the pixels whose label differs
+    somewhere on a 3x3 probe grid of the level's candidates (False: all of them)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,7 +80,31 @@ class _Level:
     index: NDArray[np.intp]
     """Flat image indices of the sampled pixels that have a ray."""
     rays: F64
-    """(N, 3) their rays in the optical frame."""
+    """(3, N) their rays in the base frame's orientation (the mount's rotation applied)."""
+
+
+@dataclass(frozen=True, slots=True)
+class _Hits:
+    """Where a level's rays meet the ground, in the planar base frame."""
+
+    x: F64
+    y: F64
+    """(N,) ground point of each ray, m (NaN where it misses the ground)."""
+    hit: NDArray[np.bool_]
+    """(N,) rays that meet the ground (in the look-ahead, when clipped)."""
+
+
+@dataclass(frozen=True, slots=True)
+class _Move:
+    """How a candidate moves the planar base-frame points into the labeller's ground frame."""
+
+    origin: F64
+    """The reference base's ground-frame position (x, y), m."""
+    axis: F64
+    """The unit ground-frame direction of a positive shift."""
+    yaw0: float
+    """The reference base's ground-frame yaw, rad."""
+    labeller: GroundLabeller
 
 
 class PoseFitter:
@@ -95,6 +123,7 @@ class PoseFitter:
         self.width, self.height = int(camera.width), int(camera.height)
         self.mount = T_base_camera
         self._levels = [self._level(camera, n) for n in self.search.pixels]
+        self._cache: tuple[tuple[bytes, bytes, float | None], list[_Hits]] | None = None
 
     def _level(self, camera: CameraModel, budget: int) -> _Level:
         stride = max(1, math.ceil(math.sqrt(self.width * self.height / budget)))
@@ -105,7 +134,7 @@ class PoseFitter:
         rays = camera.pixel_to_ray(np.stack([u.ravel(), v.ravel()], axis=1))
         ok = np.isfinite(rays).all(axis=1)
         index = (v.ravel()[ok] * self.width + u.ravel()[ok]).astype(np.intp)
-        return _Level(stride, index, rays[ok])
+        return _Level(stride, index, np.ascontiguousarray(self.mount.rotation @ rays[ok].T))
 
     def fit(
         self,
@@ -131,93 +160,131 @@ class PoseFitter:
         T = ground.T_ground_base
         R = T.rotation
         yaw0 = math.atan2(R[1, 0], R[0, 0])
-        # The camera in the planar base frame: the base's roll and pitch, its height.
-        tilt = Rigid(rot_z(-yaw0) @ R, np.array([0.0, 0.0, T.translation[2]])) @ self.mount
+        # The base's roll and pitch (planar base frame: x along its heading, z up), and the
+        # optical centre there, at the base's height.
+        tilt = rot_z(-yaw0) @ R
+        centre = tilt @ self.mount.translation + np.array([0.0, 0.0, T.translation[2]])
         origin = np.asarray(T.translation[:2], dtype=np.float64)
-        axis = np.asarray(lateral_axis, dtype=np.float64)
+        move = _Move(origin, np.asarray(lateral_axis, dtype=np.float64), yaw0, ground.labeller)
         flat = mask.reshape(-1)
         best = (0.0, 0.0)
         lat, head = self.search.lateral, self.search.heading
         agreement = math.nan
+        ground_hits = self._ground(tilt, centre, clip_extent)
         for i, (level, steps) in enumerate(zip(self._levels, self.search.steps, strict=True)):
-            points, inside, const = self._footprint(level, tilt, flat, clip_extent)
-            want = flat[level.index][inside]
-            scored = want != IGNORE
+            points, want, const, total = self._footprint(level, ground_hits[i], flat)
             d = best[0] + np.linspace(-lat, lat, steps)
             psi = best[1] + np.linspace(-head, head, steps)
-            dd, pp = (a.ravel() for a in np.meshgrid(d, psi, indexing="ij"))
-            hits = self._agreement(
-                points[scored], want[scored], origin, axis, yaw0, dd, pp, ground.labeller
-            )
+            if i == 0 or not self.search.prune:
+                hits = self._agreement(points, want, move, d, psi)
+            else:
+                hits = self._pruned(points, want, move, d, psi)
             top = hits == hits.max()
-            if i == 0 and (top.all() or not (want[scored] != BACKGROUND).any()):
+            if i == 0 and (top.all() or not (want != BACKGROUND).any()):
                 return PoseFit(math.nan, math.nan, math.nan)  # no crop or lane to fit
+            dd, pp = np.meshgrid(d, psi, indexing="ij")
             best = (float(dd[top].mean()), float(pp[top].mean()))
-            total = int(np.count_nonzero(flat[level.index] != IGNORE))
             agreement = (int(hits.max()) + const) / total if total else math.nan
             lat, head = 2 * lat / (steps - 1), 2 * head / (steps - 1)
         return PoseFit(best[0], best[1], agreement)
 
-    def _footprint(
-        self, level: _Level, tilt: Rigid, flat: Mask, clip: float | None
-    ) -> tuple[F64, NDArray[np.bool_], int]:
-        """Return planar base-frame ground points of the level's pixels that can be labelled.
+    def _ground(self, tilt: F64, centre: F64, clip: float | None) -> list[_Hits]:
+        """Return every level's rays' ground points for a tilt (the last one's are kept).
 
-        Also the mask of those pixels among the level's, and how many of the others the mask
-        scores as background (they agree with every candidate).
+        They depend on the camera, its mount and the base's roll, pitch and height only, so
+        frames without measured attitude all share them.
         """
-        d = tilt.rotate(level.rays)
-        c = tilt.translation  # the camera's optical centre
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lam = np.where(d[:, 2] < 0, -c[2] / d[:, 2], np.nan)
-        xy = c[:2] + lam[:, None] * d[:, :2]
-        inside = np.isfinite(lam)
-        if clip is not None:
-            with np.errstate(invalid="ignore"):
-                inside &= (xy[:, 0] >= 0.0) & (xy[:, 0] <= clip)
-        const = int(np.count_nonzero(flat[level.index][~inside] == BACKGROUND))
-        return xy[inside], inside, const
+        key = (tilt.tobytes(), centre.tobytes(), clip)
+        cached = self._cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        out = []
+        for level in self._levels:
+            d = tilt @ level.rays
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lam = np.where(d[2] < 0, -centre[2] / d[2], np.nan)  # NaN: misses the ground
+                x = centre[0] + lam * d[0]
+                y = centre[1] + lam * d[1]
+                hit = np.isfinite(lam)
+                if clip is not None:
+                    hit &= (x >= 0.0) & (x <= clip)
+            out.append(_Hits(x, y, hit))
+        self._cache = (key, out)  # one assignment: threads sharing the fitter see either
+        return out
+
+    @staticmethod
+    def _footprint(level: _Level, hits: _Hits, flat: Mask) -> tuple[F64, Mask, int, int]:
+        """Return the scored pixels' ground points that can be labelled, and their mask ids.
+
+        The points are (2, N) planar base-frame x, y. Also how many of the level's other
+        pixels the mask scores as background (they agree with every candidate), and how
+        many it scores at all.
+        """
+        got = flat[level.index]
+        scored = got != IGNORE
+        pick = np.flatnonzero(scored & hits.hit)
+        want = got[pick]
+        const = int(np.count_nonzero(got == BACKGROUND)) - int(np.count_nonzero(want == BACKGROUND))
+        return np.stack([hits.x[pick], hits.y[pick]]), want, const, int(np.count_nonzero(scored))
+
+    def _pruned(
+        self, points: F64, want: Mask, move: _Move, shifts: F64, turns: F64
+    ) -> NDArray[np.int64]:
+        """Return `_agreement`, labelling at every candidate only points whose label can vary.
+
+        The points are labelled at a 3x3 probe grid of the candidates (the corners, edge
+        middles and centre); one labelled alike by all nine keeps that label at every
+        candidate in between (the field's rows and lanes are wider than the grid moves a
+        point), so it adds the same count to each and is counted once.
+        """
+        probe = np.array([0, len(shifts) // 2, len(shifts) - 1])
+        turn = np.array([0, len(turns) // 2, len(turns) - 1])
+        labels = np.concatenate(
+            [lab for _, lab in self._labels(points, move, shifts[probe], turns[turn])]
+        ).reshape(9, -1)
+        varies = (labels != labels[0]).any(axis=0)
+        fixed = int(np.count_nonzero(labels[0][~varies] == want[~varies]))
+        return self._agreement(points[:, varies], want[varies], move, shifts, turns) + fixed
 
     def _agreement(
-        self,
-        points: F64,
-        want: Mask,
-        origin: F64,
-        axis: F64,
-        yaw0: float,
-        shifts: F64,
-        turns: F64,
-        labeller: GroundLabeller,
+        self, points: F64, want: Mask, move: _Move, shifts: F64, turns: F64
     ) -> NDArray[np.int64]:
-        """Return, per candidate, how many points the labeller labels as `want`."""
-        n = len(points)
-        out = np.zeros(len(shifts), dtype=np.int64)
-        if n == 0:
-            return out
-        per = max(1, _CHUNK // n)
+        """Return (shifts, turns): how many points the labeller labels as `want`."""
+        out = np.zeros((len(shifts), len(turns)), dtype=np.int64)
+        for start, labels in self._labels(points, move, shifts, turns):
+            same = np.equal(labels, want).view(np.uint8)
+            out[start : start + len(labels)] = same.sum(axis=2, dtype=np.int64)
+        return out
+
+    def _labels(
+        self, points: F64, move: _Move, shifts: F64, turns: F64
+    ) -> Iterator[tuple[int, NDArray[np.uint8]]]:
+        """Yield (first shift, (shifts, turns, points) labels) in chunks of the shifts.
+
+        The points are turned once per turn; a shift then only adds its offset.
+        """
+        n, k = points.shape[1], len(turns)
+        per = max(1, _CHUNK // max(1, k * n))
+        t = move.yaw0 + turns
+        c, sn = np.cos(t)[:, None], np.sin(t)[:, None]
+        px, py = points
+        xr = c * px - sn * py + move.origin[0]  # (turns, points)
+        yr = sn * px + c * py + move.origin[1]
+        labeller = move.labeller
+        rows = labeller if isinstance(labeller, StraightRows) else None
+        size = min(per, len(shifts)) * k * n
         # Work buffers reused by every chunk (fresh temporaries this large cost page faults);
         # straight rows label the coordinates in place (as their `label` does on copies).
-        rows = labeller if isinstance(labeller, StraightRows) else None
-        bx, by, bt = (np.empty(per * n, dtype=np.float64) for _ in range(3))
-        work = [np.empty(per * n, dtype=np.bool_) for _ in range(5)] if rows else []
-        px, py = points[:, 0], points[:, 1]
+        bx, by, bt = (np.empty(size, dtype=np.float64) for _ in range(3))
+        work = [np.empty(size, dtype=np.bool_) for _ in range(5)] if rows else []
         for start in range(0, len(shifts), per):
-            s, t = shifts[start : start + per], yaw0 + turns[start : start + per]
-            c, sn = np.cos(t)[:, None], np.sin(t)[:, None]
-            m = len(s) * n
-            x, y, tmp = (b[:m].reshape(len(s), n) for b in (bx, by, bt))
-            # x = origin + s * axis + c * px - sn * py, y = ... + sn * px + c * py, evaluated
-            # in that order (a + b == b + a exactly), into the buffers.
-            np.multiply(c, px, out=x)
-            x += origin[0] + s[:, None] * axis[0]
-            x -= np.multiply(sn, py, out=tmp)
-            np.multiply(sn, px, out=y)
-            y += origin[1] + s[:, None] * axis[1]
-            y += np.multiply(c, py, out=tmp)
+            s = shifts[start : start + per]
+            m = len(s) * k * n
+            x, y = (b[:m].reshape(len(s), k, n) for b in (bx, by))
+            np.add(xr, (s * move.axis[0])[:, None, None], out=x)
+            np.add(yr, (s * move.axis[1])[:, None, None], out=y)
             if rows is not None:
                 labels = label_rows(rows, x.reshape(-1), y.reshape(-1), bt[:m], work)
             else:
-                labels = labeller.label(np.stack([x.ravel(), y.ravel()], axis=1))
-            same = labels.reshape(len(s), n) == want
-            out[start : start + len(s)] = np.count_nonzero(same, axis=1)
-        return out
+                labels = labeller.label(np.stack([x.reshape(-1), y.reshape(-1)], axis=1))
+            yield start, labels.reshape(len(s), k, n)
