@@ -19,6 +19,7 @@ from click.testing import CliRunner
 from autolabel.cli import main
 from autolabel.dataset import FRAMES, VIEWS, Dataset, FramePoses, read_png, write_png
 from autolabel.evaluate.geometry import DatasetGeometry
+from autolabel.evaluate.pose import PoseFitter, Search
 from autolabel.evaluate.run import evaluate_dataset
 from autolabel.evaluate.truth import write_truth_labelme
 from autolabel.synth.demo import run_demo
@@ -107,6 +108,22 @@ def test_pose_fit_recovers_a_known_offset(demo):
     assert math.degrees(fit.heading) == pytest.approx(-1.3, abs=0.1)
     empty = geometry.fit(fitter, np.zeros_like(mask), moved)
     assert math.isnan(empty.lateral)
+
+
+def test_pruned_pose_search_equals_the_exhaustive_one_on_the_map(demo):
+    """The curved map's labeller: skipping pixels labelled alike across a grid changes no fit."""
+    _, dataset, _ = demo
+    ds = Dataset(dataset)
+    geometry = DatasetGeometry.of(dataset)
+    full = PoseFitter(geometry.camera, geometry.mount, Search(prune=False))
+    table = ds.read(FRAMES)
+    p = FramePoses.of(table)
+    mask = read_png(ds.path(table.column("mask_path")[1].as_py()))
+    mask[np.random.default_rng(3).random(mask.shape) < 0.1] = 2  # a network's scattered errors
+    pose = (p.x[1], p.y[1] + 0.03, p.yaw[1] - 0.02, p.roll[1], p.pitch[1])
+    fit = geometry.fit(geometry.fitter(), mask, pose)
+    assert fit == geometry.fit(full, mask, pose)
+    assert math.isfinite(fit.lateral)
 
 
 def _documented(section: str) -> set[str]:

@@ -5,6 +5,7 @@ fit of straight rows against the generic labeller path."""
 import io
 import struct
 import zlib
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -191,10 +192,42 @@ def test_pose_fit_of_straight_rows_equals_the_generic_labeller():
     camera = OcamCamera.fit_equidistant(320, 200, 190.0)
     mount = camera_mount([0.3, 0.0, 1.0], np.radians([0.0, 22.5, 0.0]))
     rows = StraightRows(1.25, 0.6125, 1, 5.0)
-    fitter = PoseFitter(camera, mount, Search(pixels=(2_000, 4_000, 8_000)))
+    fitter = PoseFitter(camera, mount, Search(pixels=(1_000, 2_000, 4_000, 8_000)))
     base = planar_pose(0.0, 0.05, np.radians(2.0))
     mask = label_image(camera, planar_pose(0.0, 0.11, np.radians(3.3)) @ mount, rows)
     mask[::7, ::5] = IGNORE
     fast = fitter.fit(mask, Ground(base, rows))
     assert fast == fitter.fit(mask, Ground(base, _AnyLabeller(rows)))
     assert abs(fast.lateral - 0.06) < 0.01
+
+
+def noisy(mask, seed):
+    """A mask with blobs of wrong ids and scattered ignored pixels, like a network's errors."""
+    rng = np.random.default_rng(seed)
+    h, w = mask.shape
+    field = cv2.resize(rng.standard_normal((h // 8, w // 8)).astype(np.float32), (w, h))
+    out = mask.copy()
+    wrong = field > np.quantile(field, 0.85)
+    out[wrong] = rng.integers(0, 3, size=int(wrong.sum()), dtype=np.uint8)
+    out[rng.random((h, w)) < 0.01] = IGNORE
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_pruned_pose_search_equals_the_exhaustive_one(seed):
+    """Skipping the pixels labelled alike across a level's grid changes no count: same fit."""
+    rng = np.random.default_rng(seed)
+    camera = OcamCamera.fit_equidistant(320, 200, 190.0)
+    mount = camera_mount([0.3, 0.0, 1.0], np.radians([0.0, 22.5, 0.0]))
+    rows = StraightRows(1.25, 0.6125, 1, 5.0)
+    base = planar_pose(0.0, 0.05, np.radians(2.0))
+    shift, turn = rng.uniform(-0.3, 0.3), np.radians(rng.uniform(-6.0, 6.0))
+    mask = noisy(
+        label_image(camera, planar_pose(0.0, 0.05 + shift, 0.035 + turn) @ mount, rows), seed
+    )
+    search = Search(pixels=(1_000, 4_000, 16_000, 32_000))
+    pruned = PoseFitter(camera, mount, search).fit(mask, Ground(base, rows))
+    full = PoseFitter(camera, mount, replace(search, prune=False)).fit(mask, Ground(base, rows))
+    assert pruned == full
+    assert abs(pruned.lateral - shift) < 0.01
+    assert abs(np.degrees(pruned.heading - turn)) < 0.1
