@@ -15,7 +15,11 @@ checkout runs in its own process on the same files, runs interleaved, so the bef
 ratios come from one run on one machine load. Without pyspng installed there is no
 "no spng" row.
 
-    python benchmarks/bench_evaluate.py [FRAMES] [--baseline DIR] [--repeat N]
+Then whole runs over a demo of 1920x1200 frames (`--pose-frames`, the demo's GNSS noise)
+with its true masks as predictions: with the project stage's geometry in the dataset these
+read the pose (Table III) too, and print its errors, which must not grow.
+
+    python benchmarks/bench_evaluate.py [FRAMES] [--baseline DIR] [--repeat N] [--pose-frames N]
 """
 
 from __future__ import annotations
@@ -84,7 +88,7 @@ def naive_ms(ref, got, n=20_000):
     return (time.process_time() - t) * 1e3 * ref.size / n
 
 
-def worker(dataset: str, out: str, jobs: int) -> None:
+def worker(dataset: str, out: str, jobs: int, predictions: str) -> None:
     """Run one `evaluate_dataset` in this process; print its times as JSON.
 
     The progress callback marks the CPU and wall clocks at every frame done, so the per-frame
@@ -103,9 +107,7 @@ def worker(dataset: str, out: str, jobs: int) -> None:
         yield step
 
     c, t = time.process_time(), time.perf_counter()
-    report = evaluate_dataset(
-        dataset, out, predictions=Path(dataset) / "pred", jobs=jobs, progress=progress
-    )
+    report = evaluate_dataset(dataset, out, predictions=predictions, jobs=jobs, progress=progress)
     dc, dt = time.process_time() - c, time.perf_counter() - t
     steps = np.diff(np.array([(c, t), *marks]), axis=0)
     # Threads finish frames in bursts: there the mean step, in one thread the median.
@@ -120,6 +122,7 @@ def worker(dataset: str, out: str, jobs: int) -> None:
                 "fixed_wall": dt - len(marks) * float(wall),
                 "miou": report["miou"],
                 "bf1": bf1,
+                "pose": report["pose"],
                 "from": autolabel.__file__,
             }
         )
@@ -146,10 +149,13 @@ def parts_worker() -> None:
     print(json.dumps({**out, "cm": 100 * fit.lateral, "deg": math.degrees(fit.heading)}))
 
 
-def run_in(checkout: Path, root: Path, out: Path, jobs: int, spng: bool = True) -> dict:
+def run_in(
+    checkout: Path, root: Path, out: Path, jobs: int, spng: bool = True, pred: Path | None = None
+) -> dict:
     """Run `worker` with `checkout`'s autolabel first on the path; return its figures."""
     env = {**os.environ, "PYTHONPATH": str(checkout)}
-    cmd = [sys.executable, __file__, "--worker", str(root), str(out), str(jobs)]
+    pred = root / "pred" if pred is None else pred
+    cmd = [sys.executable, __file__, "--worker", str(root), str(out), str(jobs), str(pred)]
     cmd += [] if spng else ["--no-spng"]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -177,6 +183,29 @@ def write_dataset(root: Path, truth: np.ndarray, pred: np.ndarray, frames: int) 
     write_table(root / FRAMES, pa.Table.from_pylist(rows))
 
 
+def write_demo(root: Path, frames: int) -> Path:
+    """Write a demo of `frames` 1920x1200 frames (the demo's noise); return its dataset folder.
+
+    Its true masks, named like the frames, stand in for a network's predictions: with the
+    project stage's geometry in the dataset, evaluating them reads the pose (Table III).
+    """
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    from autolabel.synth.demo import run_demo
+    from autolabel.synth.record import SynthConfig
+
+    run_demo(root, SynthConfig(frames=frames, width=W, height=H), video=None)
+    truth = pq.read_table(root / "truth" / "poses.parquet").to_pylist()
+    by_stamp = {r["stamp_ns"]: r["mask_path"] for r in truth}
+    (root / "pred").mkdir()
+    for row in pq.read_table(root / "dataset" / FRAMES).to_pylist():
+        mask = root / "truth" / by_stamp[row["stamp_ns"]]
+        shutil.copy(mask, root / "pred" / f"{row['frame_id']}.png")
+    return root / "dataset"
+
+
 def decoders(path: Path) -> dict[str, float]:
     """Return ms per decode of one mask file by each decoder (the file's bytes in memory)."""
     data = path.read_bytes()
@@ -200,6 +229,9 @@ def main() -> None:
     parser.add_argument("frames", nargs="?", type=int, default=40)
     parser.add_argument("--baseline", type=Path, help="another checkout to compare with")
     parser.add_argument("--repeat", type=int, default=2, help="whole runs per checkout")
+    parser.add_argument(
+        "--pose-frames", type=int, default=12, help="frames of the demo read for the pose (0: no)"
+    )
     args = parser.parse_args()
     frames = args.frames
     here = Path(__file__).resolve().parents[1]
@@ -279,6 +311,39 @@ def main() -> None:
                     f"mIoU {one['miou']:.6f}, BF1 2/5 px {one['bf1']['2px']:.6f} "
                     f"{one['bf1']['5px']:.6f}{'' if same else ' (DIFFERS from the first)'}"
                 )
+        if args.pose_frames:
+            pose_runs(runs, Path(tmp), args.pose_frames, args.repeat)
+
+
+def pose_runs(runs: list[tuple[str, Path, bool]], tmp: Path, frames: int, repeat: int) -> None:
+    """Time whole runs that read the pose from predictions (Table III), in each checkout."""
+    t = time.perf_counter()
+    dataset = write_demo(tmp / "demo", frames)
+    made = time.perf_counter() - t
+    first = runs[0][0]
+    print(
+        f"evaluate_dataset over a demo of {frames} frames (noisy GNSS, {made:.0f} s to make), "
+        "its true masks as predictions: scores and the pose (Table III), 1 thread, "
+        "best of the runs, interleaved:"
+    )
+    got: dict[str, list[dict]] = {name: [] for name, _, spng in runs if spng}
+    for _rep in range(repeat):
+        for k, (name, checkout, spng) in enumerate(runs):
+            if spng:
+                out = tmp / f"pose-{k}-{len(got[name])}"
+                got[name].append(run_in(checkout, dataset, out, 1, pred=tmp / "demo" / "pred"))
+    base = min(x["cpu"] for x in got[first])
+    for name, runs_of in got.items():
+        cpu, wall = min(x["cpu"] for x in runs_of), min(x["wall"] for x in runs_of)
+        fixed = min(x["fixed_cpu"] for x in runs_of)
+        pose = runs_of[0]["pose"]
+        print(
+            f"  {name:>14}: {1e3 * cpu:6.1f} ms CPU/frame ({base / cpu:.2f}x {first}), "
+            f"{1 / wall:5.1f} frames/s wall; 1,000 frames: {1000 * cpu + fixed:5.1f} CPU-s; "
+            f"pose of {pose['frames']} frames: heading MAE {pose['heading_mae_deg']:.4f} deg, "
+            f"RMS {pose['heading_rms_deg']:.4f}; lateral MAE {100 * pose['lateral_mae_m']:.3f} "
+            f"cm, RMS {100 * pose['lateral_rms_m']:.3f}"
+        )
 
 
 if __name__ == "__main__":
@@ -287,6 +352,6 @@ if __name__ == "__main__":
     if sys.argv[1:2] == ["--parts"]:
         parts_worker()
     elif len(sys.argv) > 1 and sys.argv[1] == "--worker":
-        worker(sys.argv[2], sys.argv[3], int(sys.argv[4]))
+        worker(sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5])
     else:
         main()

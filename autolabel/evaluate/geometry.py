@@ -26,6 +26,10 @@ from autolabel.transform import Rigid, rot_z
 _PAD = 1.0
 """Metres the `map` labeller reaches behind the base and past the look-ahead, so candidate
 poses near the reference still find every polygon they need (the fit clips itself)."""
+_RESOLUTION = 0.02
+"""Cell size (m) of the `map` labeller's raster. Its labels are exact at any cell size (edge
+cells are tested against the polygons), so they equal the project stage's; 2 cm draws the
+raster in under half the time of the stage's 1 cm (which the fit's labelling does not need)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,6 +92,7 @@ class DatasetGeometry:
             geometry="map",
             extent=self.extent + 2 * _PAD,
             window=self.window,
+            resolution=_RESOLUTION,
         )
         T = Rigid(rot_z(yaw), np.array([_PAD * c, _PAD * s, 0.0]))
         T = T @ tilt if self.attitude else T

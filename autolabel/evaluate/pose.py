@@ -54,7 +54,7 @@ class Search:
     """Half-range of the first level's turns, rad."""
     steps: tuple[int, ...] = (11, 11, 11, 11)
     """Candidates per axis at each level (odd, so the centre is tried)."""
-    pixels: tuple[int, ...] = (2_000, 8_000, 16_000, 32_000)
+    pixels: tuple[int, ...] = (2_000, 8_000, 32_000, 64_000)
     """Sampled pixels of each level (a regular grid of about that many)."""
     prune: bool = True
     """From the second level on, label at every candidate only the pixels whose label differs
