@@ -8,10 +8,15 @@ candidate whose labels agree with the most mask pixels wins. The truth's pose th
 its own mask exactly.
 
 The ground point of a pixel in the *planar base frame* (origin under the base, x along its
-heading, z up; roll and pitch applied) does not depend on the candidate, so it is computed once
-per frame; a candidate only moves and turns those points in the ground plane, vectorised over
-all candidates and pixels at once. The search is coarse to fine: a grid of candidates on a
-coarse pixel grid, then finer grids on finer pixel grids around the best (ties: their mean).
+heading, z up; roll and pitch applied) does not depend on the candidate: it is computed once per
+camera, mount and attitude (every frame without measured roll and pitch shares it). A candidate
+only moves and turns those points in the ground plane: each turn is applied once, each shift is
+one addition, vectorised over all candidates and pixels. The search is coarse to fine: a grid of
+candidates on a coarse pixel grid, then finer grids on finer pixel grids around the best (ties:
+their mean). From the second level on a level moves a point less than a crop row or lane is
+wide, so a pixel labelled alike at a 3x3 probe grid of the level's candidates (corners, edge
+middles, centre) has that label at every candidate: it adds the same count to each, and only
+the others (the pixels near a row's edge, a few percent) are labelled at every candidate.
 """
 
 from __future__ import annotations
