@@ -16,6 +16,7 @@ import contextlib
 import shutil
 import subprocess
 import sys
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -63,13 +64,13 @@ def reference(tmp_path_factory):
     case = root / "chain"
     case.mkdir()
     for stage in CHAIN:
-        done = autolabel(stage_args(rec, stage), case)
-        assert done.returncode == 0, done.stderr
+        done = _as_command(stage_args(rec, stage), case)
+        assert done.exit_code == 0, done.output
         after[stage] = snapshot(case / "ds", root / f"after-{stage}" / "ds")
     case = root / "run"
     case.mkdir()
-    done = autolabel(stage_args(rec, "run"), case)
-    assert done.returncode == 0, done.stderr
+    done = _as_command(stage_args(rec, "run"), case)
+    assert done.exit_code == 0, done.output
     after["run"] = case / "ds"
     return rec, after
 
@@ -111,6 +112,16 @@ def disk(tmp_path):
 
 def _remount(mount, options):
     subprocess.run(["mount", "-o", f"remount,{options}", str(mount)], check=True)
+
+
+def _as_command(args, cwd):
+    """Run the command in this process as `python -m autolabel ARGS` would run in `cwd`.
+
+    The same datasets as a real process gives (the stored command line is read from
+    sys.argv), without a process start and its imports per reference stage.
+    """
+    with contextlib.chdir(cwd), mock.patch.object(sys, "argv", ["autolabel", *args]):
+        return CliRunner().invoke(main, args)
 
 
 def _in_process(args, cwd):

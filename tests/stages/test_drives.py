@@ -73,7 +73,9 @@ def test_a_camera_without_gnss_extracts_frames_without_poses(tmp_path):
     assert (frames["attitude"] == "").all()
     assert "local_frame" not in Dataset(tmp_path / "ds").manifest()
     # they get views, without masks
-    views = CliRunner().invoke(main, ["views", str(tmp_path / "ds"), "--size", "16x12", "-q"])
+    views = CliRunner().invoke(
+        main, ["views", str(tmp_path / "ds"), "--size", "16x12", "-j", "1", "-q"]
+    )
     assert views.exit_code == 0, views.output
     table = pq.read_table(tmp_path / "ds" / "views.parquet")
     assert table.num_rows == len(frame_times())

@@ -197,6 +197,7 @@ def test_a_run_whose_worker_was_killed_resumes_to_the_serial_dataset(drives, ser
     assert _contents(out) == serial
 
 
+@pytest.mark.slow  # starts a 2-worker Dask cluster (or a pool)
 def test_a_failing_frame_is_one_line_naming_it(drives, serial, tmp_path):
     out = tmp_path / "ds"
     shutil.copytree(SERIAL[0], out)

@@ -61,13 +61,20 @@ def test_fixed_yaws_angles_and_files(dataset):
     assert [r["class"] for r in table[:3]] == ["left", "straight", "right"]
 
 
-def test_draws_are_seeded_per_frame_and_recorded(tmp_path):
+@pytest.mark.slow  # starts a worker pool
+def test_draws_do_not_depend_on_the_workers(tmp_path):
     a, b = make_dataset(tmp_path / "a"), make_dataset(tmp_path / "b")
     s = preset("ranges-60", seed=7, **SMALL)
     views_dataset(a, s, field=survey_path(a), jobs=1)
     views_dataset(b, s, field=survey_path(b), jobs=2)
-    ya, yb = ([r["yaw_deg"] for r in rows(x)] for x in (a, b))
-    assert ya == yb
+    assert [r["yaw_deg"] for r in rows(a)] == [r["yaw_deg"] for r in rows(b)]
+
+
+def test_draws_are_seeded_per_frame_and_recorded(tmp_path):
+    a = make_dataset(tmp_path / "a")
+    s = preset("ranges-60", seed=7, **SMALL)
+    views_dataset(a, s, field=survey_path(a), jobs=1)
+    ya = [r["yaw_deg"] for r in rows(a)]
     assert all(r["pitch_deg"] == 10.0 for r in rows(a))
     for k, (lo, hi) in enumerate(PRESETS["ranges-60"]["yaw_ranges"]):
         assert all(lo <= y <= hi for y in ya[k::3])
@@ -183,7 +190,7 @@ def test_preset_yaws_are_replaced_by_given_ones():
     assert s.pitch_deg == (10.0,)
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
+@pytest.mark.parametrize("jobs", [1, pytest.param(2, marks=pytest.mark.slow)])  # 2: a pool
 def test_exact_views_use_ray_to_pixel_for_every_pixel(dataset, jobs):
     from autolabel.label.views import View, ViewCutter
     from autolabel.stages.runtime import dataset_camera
