@@ -13,7 +13,7 @@ recordings of FRAMES frames each, minutes apart on one field, then in this proce
    frames.parquet rewritten), at the run's frame count and at 100k frames.
 4. One long drive (LONG frames): extract alone, serial against process/dask -j 2 split into
    time windows (`--window-s WINDOW`), and the driver's serial part (track and frame plan);
-   the Dask session's start (cluster, client, the workers' imports) and close.
+   the Dask session's start (cluster and client) and close.
 
 The stage's per-task work is its serial wall time less the merge measured at its frame count.
 
@@ -211,7 +211,7 @@ def session_times() -> tuple[float, float]:
         session = _SESSION.get()
         assert session is not None
         t = time.perf_counter()
-        session.start(2, None, ("autolabel.stages.extract.windows",))
+        session.start(2, None)
         session.connected()
         start = time.perf_counter() - t
         t = time.perf_counter()
@@ -290,8 +290,8 @@ def main() -> None:
     print(f"driver's serial part (track + frame plan): {plan:.2f} s")
     starts = [session_times() for _ in range(args.rounds)]
     start, close = min(s for s, _ in starts), min(c for _, c in starts)
-    print(f"dask session of 2 workers: start {start:.2f} s (cluster, client, the workers' "
-          f"imports), close {close:.2f} s")  # fmt: skip
+    print(f"dask session of 2 workers: start {start:.2f} s (cluster and client), "
+          f"close {close:.2f} s")  # fmt: skip
     print(f"\nload {os.getloadavg()[0]:.2f} at the end; work in {workdir}")
 
 

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import importlib
 import logging
 import multiprocessing
 import multiprocessing.spawn
@@ -77,10 +76,10 @@ def current() -> Executor:
 class _Session:
     """The Dask client (and local cluster) the stages of one `use_executor` block share.
 
-    The cluster starts in a thread of its own (`start`), so the driver's own work (a drive's
-    track and frame plan, say) goes on meanwhile. Its worker processes ignore SIGINT from
-    their first instruction on (`_Launcher`), so a Ctrl-C stops this process alone, which
-    closes the cluster.
+    The cluster starts in a thread of its own (`start`), which this process waits for
+    (`connected`) in a join a Ctrl-C interrupts at once. Its worker processes ignore SIGINT
+    from their first instruction on (`_Launcher`), so a Ctrl-C stops this process alone,
+    which closes the cluster.
     """
 
     client: Any = None
@@ -89,19 +88,14 @@ class _Session:
     error: BaseException | None = None
     launcher: _Launcher | None = None
 
-    def start(self, jobs: int, scheduler: str | None, modules: Sequence[str] = ()) -> None:
-        """Start connecting (a local cluster of `jobs` workers, or `scheduler`), unless begun.
-
-        The workers then import `modules` (what the tasks will run), while the driver works.
-        """
+    def start(self, jobs: int, scheduler: str | None) -> None:
+        """Start connecting (a local cluster of `jobs` workers, or `scheduler`), unless begun."""
         if self.starting is not None or self.client is not None:
             return
 
         def connect() -> None:
             try:  # distributed is imported here too: a second or more this process goes on
                 self.client, self.cluster, self.launcher = _connect(_distributed(), jobs, scheduler)
-                if modules:
-                    self.client.run(_import, tuple(modules))
             except BaseException as err:  # raised where the client is wanted
                 self.error = err
 
@@ -159,24 +153,6 @@ def use_executor(kind: str = "process", scheduler: str | None = None) -> Iterato
             shared.close()
         _SESSION.reset(session)
         _CURRENT.reset(token)
-
-
-def prestart(jobs: int, modules: Sequence[str] = ()) -> None:
-    """Start the Dask cluster of the current `use_executor` block now, in the background.
-
-    A stage calls this as soon as it knows it will send work, before its own serial part,
-    naming the modules its tasks run (the workers import them meanwhile); nothing happens on
-    the other executors or outside a block.
-    """
-    session = _SESSION.get()
-    if current().kind == "dask" and session is not None:
-        session.start(jobs, current().scheduler, modules)
-
-
-def _import(modules: tuple[str, ...]) -> None:
-    """Import `modules` (on a worker)."""
-    for name in modules:
-        importlib.import_module(name)
 
 
 def _distributed() -> Any:

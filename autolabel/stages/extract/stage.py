@@ -41,7 +41,7 @@ from autolabel.recording.drive import group_drives
 from autolabel.recording.msgdefs import types_from_dir
 from autolabel.recording.reader import RecordingReader, group_recordings
 from autolabel.rig import GnssRig, Rig
-from autolabel.stages.executors import prestart, spreads
+from autolabel.stages.executors import spreads
 from autolabel.stages.extract import drive, windows
 from autolabel.stages.extract.drive import DriveTask, one_recording
 from autolabel.stages.extract.options import NO_HEADING, ExtractOptions
@@ -58,8 +58,6 @@ from autolabel.stages.runtime import run_tasks
 __all__ = ["NO_HEADING", "STAGE", "ExtractOptions", "ExtractResult", "extract"]
 
 STAGE = "extract"
-TASK_MODULES = ("autolabel.stages.extract.windows",)
-"""What the stage's tasks run: Dask workers import it while the driver reads the tracks."""
 
 
 @dataclass
@@ -198,8 +196,6 @@ def extract(
     )
     ds.set_stage(STAGE, {"complete": False, "command_line": command_line, "params": params})
 
-    if spreads(jobs, len(groups)):
-        prestart(jobs, TASK_MODULES)  # the Dask cluster starts while this process works
     frame, make_frame = _local_frame_maker(options)
     gnss: list[dict[str, Any]] = []
     summaries: list[dict[str, Any]] = []
@@ -207,7 +203,7 @@ def extract(
     dropped: Counter[str] = Counter()
     plans, frame = windows.plan_drives(
         groups, ds, rig, gnss_rig, options, (frame, make_frame), extra_types, jobs, window_s,
-        advance, ready=lambda: prestart(jobs, TASK_MODULES),
+        advance,
     )  # fmt: skip
     tasks = [
         task

@@ -109,19 +109,15 @@ def plan(
     extra_types: Any,
     window_s: float,
     advance: Callable[[int], None] | None = None,
-    ready: Callable[[], None] | None = None,
 ) -> tuple[Plan | None, LocalFrame | None]:
     """Return a drive's plan (None: it stays one task) and the dataset's local frame.
 
     A drive no longer than `window_s`, one with a damaged file (read in file order) or whose
-    image messages are not in receive-time order is one task. `ready` is called when the
-    drive is long enough to split, before its track is read (to start the workers).
+    image messages are not in receive-time order is one task.
     """
     with RecordingReader(rec, extra_types) as reader:
         if options.track_only or reader.end_ns - reader.start_ns <= window_s * 1e9:
             return None, frame
-        if ready is not None:
-            ready()
         rows: list[dict[str, Any]] = []
         receipts: list[int] = []
         summary, track, frame = one_recording(
@@ -161,13 +157,11 @@ def plan_drives(
     jobs: int,
     window_s: float | None,
     advance: Callable[[int], None] | None,
-    ready: Callable[[], None] | None = None,
 ) -> tuple[dict[int, Plan], LocalFrame | None]:
     """Plan the drives to split into time windows (by index); return them and the local frame.
 
     Only with fewer drives than workers: else one task per drive keeps every worker busy. A
     drive planned here makes the local frame when every drive before it was read here too.
-    `ready` is called (once per drive) when a drive will be split, before its track is read.
     """
     frame, make_frame = frames
     plans: dict[int, Plan] = {}
@@ -180,7 +174,6 @@ def plan_drives(
             looked = True
         p, frame = plan(
             rec, ds, rig, gnss_rig, options, frame, make_frame, extra_types, window_s, advance,
-            ready=ready,
         )  # fmt: skip
         if p is not None:
             plans[i] = p
