@@ -94,7 +94,7 @@ class _Session:
             return
 
         def connect() -> None:
-            try:  # distributed is imported here too: a second or more this process goes on
+            try:  # imported here: a Ctrl-C cuts the join short, never the import of distributed
                 self.client, self.cluster, self.launcher = _connect(_distributed(), jobs, scheduler)
             except BaseException as err:  # raised where the client is wanted
                 self.error = err
