@@ -112,9 +112,19 @@ class _Session:
             raise error
         return self.client
 
-    def close(self) -> None:
-        # Closing ends an interrupted run too: a second Ctrl-C must not cut it short (the
-        # workers would outlive this process, and distributed's exit hook print tracebacks).
+    def close(self, quiet: bool = False) -> None:
+        """Close the client and the local cluster.
+
+        Closing ends an interrupted run too: a second Ctrl-C must not cut it short (the workers
+        would outlive this process, and distributed's exit hook print tracebacks). `quiet`
+        (the block is ending with an error, or a Ctrl-C) silences distributed's loggers and
+        asyncio's from here on: the scheduler logs its closing after the one line the command
+        prints, and a scatter cut short leaves a task whose KeyError asyncio logs with its
+        traceback.
+        """
+        if quiet and (self.starting is not None or self.client is not None):
+            for name in ("distributed", "asyncio"):
+                logging.getLogger(name).setLevel(logging.CRITICAL)
         main = threading.current_thread() is threading.main_thread()
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
@@ -145,12 +155,16 @@ def use_executor(kind: str = "process", scheduler: str | None = None) -> Iterato
     """
     token = _CURRENT.set(Executor(kind, scheduler))
     session = _SESSION.set(_Session() if kind == "dask" else None)
+    failed = False
     try:
         yield _CURRENT.get()
+    except BaseException:
+        failed = True
+        raise
     finally:
         shared = _SESSION.get()
         if shared is not None:
-            shared.close()
+            shared.close(quiet=failed)
         _SESSION.reset(session)
         _CURRENT.reset(token)
 
