@@ -14,6 +14,7 @@ import json
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from autolabel.dataset import FRAMES, VIEWS, Dataset
 from autolabel.errors import PipelineError
@@ -23,6 +24,7 @@ from autolabel.rig import Rig
 from autolabel.stages.executors import use_executor
 from autolabel.stages.extract import ExtractOptions, ExtractResult, extract
 from autolabel.stages.fieldmap import FieldMapResult, make_fieldmap
+from autolabel.stages.label_pass import label_dataset
 from autolabel.stages.options import (
     STAGES,
     PipelineOptions,
@@ -193,41 +195,35 @@ def _run(
             result.outputs["field_plot"] = plot
         done("fieldmap", result.fieldmap)
     n_frames = Dataset(root).frame_count()
-    if "project" in options.stages:
-        po = options.of("project")
-        refine, band = project_refine(po)
-        for k in ("refine", "cue", "refine_range", "refine_window", "ignore_band"):
-            po.pop(k, None)
-        # The table says it all: what it leaves out is the default, not the last run's
-        po.setdefault("attitude", False)
-        po.setdefault("geometry", default_geometry(Dataset(root), field_given=False))
+    both = "project" in options.stages and "views" in options.stages
+    if both:  # one pass per frame (stages.label_pass), the same outputs
+        with bar("project+views", n_frames) as advance:
+            result.project, result.views = label_dataset(
+                root,
+                _project_options(options, root),
+                _views_options(options),
+                jobs=jobs,
+                advance=advance,
+                overwrite=overwrite,
+            )
+    elif "project" in options.stages:
         with bar("project", n_frames) as advance:
             result.project = project_dataset(
                 root,
                 jobs=jobs,
                 advance=advance,
                 overwrite=overwrite,
-                refine=refine or False,
-                ignore_band=band or False,
-                **po,
+                **_project_options(options, root),
             )
+    if result.project is not None:
         result.outputs["masks"] = root / "masks"
         done("project", result.project)
-    if "views" in options.stages:
-        vo = options.of("views")
-        name, exact = vo.pop("preset", None), vo.pop("exact", False)
-        ground = {k: vo.pop(k) for k in ("geometry", "extent", "attitude") if k in vo}
-        sampling = preset(name, **vo) if name else Sampling(**vo)
+    if "views" in options.stages and not both:
         with bar("views", n_frames) as advance:
             result.views = views_dataset(
-                root,
-                sampling,
-                exact=exact,
-                jobs=jobs,
-                advance=advance,
-                overwrite=overwrite,
-                **ground,
+                root, jobs=jobs, advance=advance, overwrite=overwrite, **_views_options(options)
             )
+    if result.views is not None:
         result.outputs["views"] = root / "views"
         done("views", result.views)
     if "preview" in options.stages:
@@ -253,3 +249,24 @@ def _run(
             ds.update_manifest(preview={"options": wanted, "video_frames": frames})
         done("preview", result.preview)
     return result
+
+
+def _project_options(options: PipelineOptions, root: Path) -> dict[str, Any]:
+    """Return `project_dataset`'s keyword arguments from the pipeline's options."""
+    po = options.of("project")
+    refine, band = project_refine(po)
+    for k in ("refine", "cue", "refine_range", "refine_window", "ignore_band"):
+        po.pop(k, None)
+    # The table says it all: what it leaves out is the default, not the last run's
+    po.setdefault("attitude", False)
+    po.setdefault("geometry", default_geometry(Dataset(root), field_given=False))
+    return {"refine": refine or False, "ignore_band": band or False, **po}
+
+
+def _views_options(options: PipelineOptions) -> dict[str, Any]:
+    """Return `views_dataset`'s keyword arguments from the pipeline's options."""
+    vo = options.of("views")
+    name, exact = vo.pop("preset", None), vo.pop("exact", False)
+    ground: dict[str, Any] = {k: vo.pop(k) for k in ("geometry", "extent", "attitude") if k in vo}
+    sampling = preset(name, **vo) if name else Sampling(**vo)
+    return {"sampling": sampling, "exact": exact, **ground}

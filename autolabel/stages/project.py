@@ -19,6 +19,7 @@ from typing import Any, Literal, NamedTuple
 import cv2
 import numpy as np
 import pyarrow as pa
+from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel
 from autolabel.camera.formats import load_camera
@@ -35,7 +36,7 @@ from autolabel.dataset import (
 from autolabel.errors import ProjectError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.geometry import DEFAULT_CROP_FRACTION
-from autolabel.field.ground import StraightRows, planar_pose
+from autolabel.field.ground import Ground, StraightRows, planar_pose
 from autolabel.field.io import check_track
 from autolabel.label.band import Band, apply_band
 from autolabel.label.draw import outline, to_bgr8
@@ -43,6 +44,7 @@ from autolabel.label.project import Mask, Projector, label_fractions, label_imag
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.refine.search import SearchBox
+from autolabel.stages.executors import spreads
 from autolabel.stages.refine_poses import refine_counts, refine_drive, refine_one_image
 from autolabel.stages.resume import completed_counts, field_inputs, mask_outputs
 from autolabel.stages.runtime import (
@@ -93,10 +95,18 @@ class Task(NamedTuple):
 
 
 def frame_mask(
-    projector: Projector, T_base_camera: Rigid, fmap: FieldMap, pose: Pose, params: dict[str, Any]
+    projector: Projector,
+    T_base_camera: Rigid,
+    fmap: FieldMap,
+    pose: Pose,
+    params: dict[str, Any],
+    ground: Ground | None = None,
 ) -> Mask:
-    """Return one frame's (H, W) uint8 mask: a pure function of its pose."""
-    ground = ground_for(fmap, pose, params)
+    """Return one frame's (H, W) uint8 mask: a pure function of its pose.
+
+    `ground`, when given, is `ground_for(fmap, pose, params)` computed already.
+    """
+    ground = ground or ground_for(fmap, pose, params)
     T = ground.T_ground_base @ T_base_camera
     mask = projector.label(T, ground.labeller)
     if params.get("ignore_band"):
@@ -107,27 +117,40 @@ def frame_mask(
 _WORKER: dict[str, Any] = {}
 
 
-def _init(
+def init_worker(
     root: Path,
     camera: CameraModel,
     T_base_camera: Rigid,
     fmap: FieldMap,
     params: dict[str, Any],
 ) -> None:
+    """Set a worker up for `project_frame`: the cached projector, the field map, the params."""
     cv2.setNumThreads(1)
     projector = cached_projector(root, camera, T_base_camera.rotation)
     _WORKER.update(projector=projector, mount=T_base_camera, field=fmap, params=params)
 
 
-def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
+def project_frame(
+    task: Task, ground: Ground | None = None, image: Callable[[], NDArray[Any]] | None = None
+) -> tuple[int, tuple[float, float, float]]:
+    """Write one frame's mask (and overlay) in a worker set up by `init_worker`.
+
+    Args:
+        task: The frame.
+        ground: Its ground (`ground_for` with the stage's parameters), if already known.
+        image: Returns the frame's decoded image, if another step decodes it too.
+
+    Returns:
+        The frame's row and its mask's label fractions.
+    """
     if task.reuse:
         return task.row, label_fractions(read_png(task.mask))
     w = _WORKER
-    mask = frame_mask(w["projector"], w["mount"], w["field"], task.pose, w["params"])
+    mask = frame_mask(w["projector"], w["mount"], w["field"], task.pose, w["params"], ground)
     write_png(task.mask, mask)
     if task.overlay is not None:
-        image = to_bgr8(read_png(task.image))
-        _, jpg = cv2.imencode(".jpg", outline(image, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        picture = to_bgr8(image() if image is not None else read_png(task.image))
+        _, jpg = cv2.imencode(".jpg", outline(picture, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
         write_bytes(task.overlay, jpg.tobytes())
     return task.row, label_fractions(mask)
 
@@ -177,6 +200,103 @@ def project_dataset(
     Raises:
         ProjectError: for a missing field map, bad parameters, a camera model whose size is
             not the frames', or parameters that differ from the recorded run's.
+    """
+    plan = plan_project(
+        dataset,
+        field,
+        geometry,
+        extent,
+        attitude,
+        overlay,
+        jobs,
+        advance,
+        overwrite,
+        refine,
+        ignore_band,
+    )
+    if isinstance(plan, ProjectResult):
+        return plan
+    step = advance or (lambda n: None)
+    plan.prepare(jobs)
+    fractions = np.full((plan.table.num_rows, 3), np.nan)
+    for index, fr in run_tasks(plan.tasks, _run, init_worker, plan.initargs, jobs, plan.ds.root):
+        fractions[index] = fr
+        step(1)
+    return plan.finish(fractions)
+
+
+def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
+    return project_frame(task)
+
+
+@dataclass
+class ProjectPlan:
+    """The project stage's work, planned: its tasks, and what it writes when they are done."""
+
+    ds: Dataset
+    table: pa.Table
+    """frames.parquet as the stage found it."""
+    params: dict[str, Any]
+    inputs: dict[str, Any]
+    tasks: list[Task]
+    columns: dict[str, Any]
+    """The columns the stage adds to frames.parquet but the label fractions."""
+    posed: NDArray[np.bool_]
+    refined: dict[str, Any]
+    initargs: tuple[Any, ...]
+    """`init_worker`'s arguments."""
+
+    def prepare(self, jobs: int) -> None:
+        """Build the camera tables once, here, for every worker (when there are workers)."""
+        if spreads(jobs, sum(not t.reuse for t in self.tasks)):
+            root, camera, mount = self.initargs[:3]
+            cached_projector(root, camera, mount.rotation)
+
+    def planned_table(self) -> pa.Table:
+        """Return frames.parquet as the stage leaves it, but without the label fractions."""
+        return replace_columns(self.table, self.columns)
+
+    def finish(self, fractions: NDArray[np.float64]) -> ProjectResult:
+        """Write frames.parquet with the (N, 3) label fractions; mark the stage complete."""
+        columns = dict(self.columns)
+        for k, name in enumerate(FRACTION_COLUMNS):
+            columns[name] = pa.array(fractions[:, k], pa.float64(), mask=~self.posed)
+        self.ds.write(FRAMES, replace_columns(self.table, columns))
+        result = ProjectResult(
+            frames=self.table.num_rows,
+            projected=sum(not t.reuse for t in self.tasks),
+            reused=sum(t.reuse for t in self.tasks),
+            skipped_no_pose=int((~self.posed).sum()),
+            **refine_counts(self.refined),
+        )
+        entry = {
+            "params": self.params,
+            "complete": True,
+            "counts": asdict(result),
+            "inputs": self.inputs,
+        }
+        self.ds.set_stage(STAGE, entry)
+        return result
+
+
+def plan_project(
+    dataset: str | Path,
+    field: str | Path | None = None,
+    geometry: str | None = None,
+    extent: float | None = None,
+    attitude: bool | None = None,
+    overlay: bool = False,
+    jobs: int = 1,
+    advance: Callable[[int], None] | None = None,
+    overwrite: bool = False,
+    refine: DriveRefine | Literal[False] | None = None,
+    ignore_band: Band | Literal[False] | None = None,
+) -> ProjectPlan | ProjectResult:
+    """Check `project_dataset`'s parameters and list its tasks (its arguments, its errors).
+
+    Returns the recorded result of a stage complete with these parameters (nothing to do),
+    else the plan: the stage is then marked incomplete, its temporaries swept, the poses
+    refined (with `refine`) and frames without a pose counted on `advance`.
     """
     ds = Dataset(dataset)
     manifest = ds.manifest()
@@ -259,28 +379,10 @@ def project_dataset(
         pose = Pose(float(x[i]), float(y[i]), float(yaw[i]), float(roll[i]), float(pitch[i]))
         tasks.append(Task(int(i), pose, ds.path(images[i]), ds.path(rel), over, reuse))
     step(int((~posed).sum()))
-    fractions = np.full((table.num_rows, 3), np.nan)
-    if jobs > 1 and sum(not t.reuse for t in tasks) > 1:
-        cached_projector(ds.root, camera, mount.rotation)  # built once, here, for every worker
-    initargs = (ds.root, camera, mount, fmap, params)
-    for index, fr in run_tasks(tasks, _run, _init, initargs, jobs, ds.root):
-        fractions[index] = fr
-        step(1)
     columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0] | refined
     columns["mask_path"] = pa.array(mask_paths, pa.string())
-    for k, name in enumerate(FRACTION_COLUMNS):
-        columns[name] = pa.array(fractions[:, k], pa.float64(), mask=~posed)
-    ds.write(FRAMES, replace_columns(table, columns))
-    result = ProjectResult(
-        frames=table.num_rows,
-        projected=sum(not t.reuse for t in tasks),
-        reused=sum(t.reuse for t in tasks),
-        skipped_no_pose=int((~posed).sum()),
-        **refine_counts(refined),
-    )
-    entry = {"params": params, "complete": True, "counts": asdict(result), "inputs": inputs}
-    ds.set_stage(STAGE, entry)
-    return result
+    initargs = (ds.root, camera, mount, fmap, params)
+    return ProjectPlan(ds, table, params, inputs, tasks, columns, posed, refined, initargs)
 
 
 def project_image(

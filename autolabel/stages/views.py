@@ -22,6 +22,7 @@ from typing import Any, NamedTuple
 import cv2
 import numpy as np
 import pyarrow as pa
+from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel
 from autolabel.dataset import (
@@ -37,10 +38,11 @@ from autolabel.dataset import (
 )
 from autolabel.errors import ViewError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
-from autolabel.field.ground import planar_pose
+from autolabel.field.ground import Ground, planar_pose
 from autolabel.label.draw import to_bgr8
 from autolabel.label.project import label_fractions
 from autolabel.label.views import ViewCutter, angle_class, row_angle
+from autolabel.stages.executors import spreads
 from autolabel.stages.refine_poses import refined_poses
 from autolabel.stages.resume import completed_counts, field_inputs
 from autolabel.stages.runtime import (
@@ -101,7 +103,7 @@ class _State:
 _WORKER: dict[str, _State] = {}
 
 
-def _init(
+def init_worker(
     root: Path,
     camera: CameraModel,
     T_base_camera: Rigid,
@@ -109,6 +111,7 @@ def _init(
     fmap: FieldMap | None,
     params: dict[str, Any],
 ) -> None:
+    """Set a worker up for `view_frame`: the view cutter (on the cached table), the map."""
     cv2.setNumThreads(1)
     exact = bool(params.get("exact"))
     cutter = ViewCutter(
@@ -123,20 +126,35 @@ def _init(
     _WORKER["state"] = _State(cutter, fmap, params, sampling, T_base_camera)
 
 
-def frame_views(state: _State, task: FrameTask) -> list[dict[str, Any]]:
-    """Cut, write and describe one frame's views (a pure function of the frame)."""
+def frame_views(
+    state: _State,
+    task: FrameTask,
+    ground: Ground | None = None,
+    image: Callable[[], NDArray[Any]] | None = None,
+) -> list[dict[str, Any]]:
+    """Cut, write and describe one frame's views (a pure function of the frame).
+
+    Args:
+        state: The worker's cutter, field map and parameters.
+        task: The frame.
+        ground: Its ground (`ground_for` with the stage's parameters), if already known.
+        image: Returns the frame's decoded image, if another step decodes it too.
+    """
     cutter, s = state.cutter, state.sampling
     views = s.draw(task.key)
-    frame = None if task.reuse else to_bgr8(read_png(task.image))
-    ground = None
+    frame = None
+    if not task.reuse:
+        frame = to_bgr8(image() if image is not None else read_png(task.image))
     T_row_base = None
     if task.pose is not None:
         tilt = Rigid.from_xyz_rpy([0, 0, 0], [task.pose.roll, task.pose.pitch, 0.0])
         T_row_base = planar_pose(0.0, task.lateral_offset, task.heading_error)
         if state.params["attitude"]:
             T_row_base = T_row_base @ tilt
-        if state.fmap is not None:
-            ground = ground_for(state.fmap, task.pose, state.params)
+    if task.pose is None or state.fmap is None:
+        ground = None
+    elif ground is None:
+        ground = ground_for(state.fmap, task.pose, state.params)
     rows = []
     for k, (view, (image_path, mask_path)) in enumerate(zip(views, task.outputs, strict=True)):
         maps, valid = cutter.map(view)
@@ -182,8 +200,17 @@ def frame_views(state: _State, task: FrameTask) -> list[dict[str, Any]]:
     return rows
 
 
+def view_frame(
+    task: FrameTask,
+    ground: Ground | None = None,
+    image: Callable[[], NDArray[Any]] | None = None,
+) -> list[dict[str, Any]]:
+    """Return `frame_views` in a worker set up by `init_worker`."""
+    return frame_views(_WORKER["state"], task, ground, image)
+
+
 def _run(task: FrameTask) -> list[dict[str, Any]]:
-    return frame_views(_WORKER["state"], task)
+    return view_frame(task)
 
 
 def views_dataset(
@@ -220,6 +247,100 @@ def views_dataset(
 
     Returns:
         The counts, also recorded in dataset.json.
+    """
+    plan = plan_views(
+        dataset,
+        sampling,
+        field=field,
+        geometry=geometry,
+        extent=extent,
+        attitude=attitude,
+        exact=exact,
+        advance=advance,
+        overwrite=overwrite,
+    )
+    if isinstance(plan, ViewsResult):
+        return plan
+    step = advance or (lambda n: None)
+    plan.prepare(jobs)
+    rows: list[dict[str, Any]] = []
+    for result in run_tasks(plan.tasks, _run, init_worker, plan.initargs, jobs, plan.ds.root):
+        rows += result
+        step(1)
+    return plan.finish(rows)
+
+
+@dataclass
+class ViewsPlan:
+    """The views stage's work, planned: its tasks, and what it writes when they are done."""
+
+    ds: Dataset
+    table: pa.Table
+    params: dict[str, Any]
+    inputs: dict[str, Any]
+    tasks: list[FrameTask]
+    sampling: Sampling
+    heading: NDArray[np.float64]
+    posed: NDArray[np.bool_]
+    has_field: bool
+    initargs: tuple[Any, ...]
+    """`init_worker`'s arguments."""
+
+    def prepare(self, jobs: int) -> None:
+        """Build the stereographic table once, here, for every worker (when there are any)."""
+        if not self.params["exact"] and spreads(jobs, sum(not t.reuse for t in self.tasks)):
+            cached_stereo_table(self.ds.root, self.initargs[1])
+
+    def finish(self, rows: list[dict[str, Any]]) -> ViewsResult:
+        """Write views.parquet from the tasks' rows (in task order); mark the stage complete."""
+        table, ds, tasks = self.table, self.ds, self.tasks
+        recordings = table.column("recording").to_pylist()
+        frame_ids = table.column("frame_id").to_pylist()
+        n = table.num_rows
+        stamps = (
+            table.column("stamp_ns").to_pylist() if "stamp_ns" in table.column_names else [None] * n
+        )
+        id_type = table.schema.field("frame_id").type
+        views = _views_table(
+            rows, tasks, self.sampling, recordings, frame_ids, id_type, stamps, self.heading, ds
+        )
+        ds.write(VIEWS, views)
+        result = ViewsResult(
+            frames=n,
+            views=len(rows),
+            reused_frames=sum(t.reuse for t in tasks),
+            frames_without_pose=int((~self.posed).sum()),
+            frames_without_labels=sum(t.pose is None or not self.has_field for t in tasks),
+        )
+        entry = {
+            "params": self.params,
+            "complete": True,
+            "counts": asdict(result),
+            "inputs": self.inputs,
+        }
+        ds.set_stage(STAGE, entry)
+        return result
+
+
+def plan_views(
+    dataset: str | Path,
+    sampling: Sampling | None = None,
+    *,
+    field: str | Path | None = None,
+    geometry: str | None = None,
+    extent: float | None = None,
+    attitude: bool | None = None,
+    exact: bool | None = None,
+    advance: Callable[[int], None] | None = None,
+    overwrite: bool = False,
+    frames: pa.Table | None = None,
+) -> ViewsPlan | ViewsResult:
+    """Check `views_dataset`'s parameters and list its tasks (its arguments, its errors).
+
+    `frames`: the frames table to read poses from instead of frames.parquet (the project
+    stage's, before it is written, in a fused pass). Returns the recorded result of a stage
+    complete with these parameters (nothing to do), else the plan; the stage is then marked
+    incomplete and views of other parameters or cut short are removed.
     """
     ds = Dataset(dataset)
     manifest = ds.manifest()
@@ -258,7 +379,7 @@ def views_dataset(
         step(int(finished["frames"]))
         return ViewsResult(**{**finished, "reused_frames": int(finished["frames"])})
     fmap = dataset_field(manifest, field, str(ds.manifest_path)) if field else None
-    table = ds.read(FRAMES)
+    table = ds.read(FRAMES) if frames is None else frames
     n = table.num_rows
     poses = FramePoses.of(table)
     x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch
@@ -274,9 +395,6 @@ def views_dataset(
     recordings = table.column("recording").to_pylist()
     frame_ids = table.column("frame_id").to_pylist()
     images = table.column("image_path").to_pylist()
-    stamps = (
-        table.column("stamp_ns").to_pylist() if "stamp_ns" in table.column_names else [None] * n
-    )
     tasks = []
     for i in range(n):
         key = f"{recordings[i]}/{frame_ids[i]}"
@@ -296,26 +414,10 @@ def views_dataset(
     if redo:  # views of other parameters (perhaps more per frame) must not linger beside these
         shutil.rmtree(ds.path("views"), ignore_errors=True)
     remove_temporaries(ds.path("views"))
-    if not exact and jobs > 1 and sum(not t.reuse for t in tasks) > 1:
-        cached_stereo_table(ds.root, camera)  # built once, here, for every worker
     initargs = (ds.root, camera, mount, sampling, fmap, params)
-    rows: list[dict[str, Any]] = []
-    for result in run_tasks(tasks, _run, _init, initargs, jobs, ds.root):
-        rows += result
-        step(1)
-    id_type = table.schema.field("frame_id").type
-    views = _views_table(rows, tasks, sampling, recordings, frame_ids, id_type, stamps, heading, ds)
-    ds.write(VIEWS, views)
-    result = ViewsResult(
-        frames=n,
-        views=len(rows),
-        reused_frames=sum(t.reuse for t in tasks),
-        frames_without_pose=int((~posed).sum()),
-        frames_without_labels=sum(t.pose is None or fmap is None for t in tasks),
+    return ViewsPlan(
+        ds, table, params, inputs, tasks, sampling, heading, posed, fmap is not None, initargs
     )
-    entry = {"params": params, "complete": True, "counts": asdict(result), "inputs": inputs}
-    ds.set_stage(STAGE, entry)
-    return result
 
 
 def _outputs(ds: Dataset) -> list[str] | None:
