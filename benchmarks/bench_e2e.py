@@ -6,7 +6,9 @@ the curved map (`geometry = "map"`), the measured attitude and three 60 deg view
 Then, in child processes so each has its own peak RSS:
 
 - `run` with `--jobs 1` and `--jobs 2` into fresh datasets: frames/s, each stage's share, CPU
-  seconds per frame (all processes), peak RSS of the main process and of any worker;
+  seconds per frame (all processes), peak RSS of the main process and of any worker; both
+  with project and views as one pass (`run`'s way, `stages.label_pass`) and as two separate
+  passes, one after the other (unless `--fused-only`);
 - `run` again on the complete `--jobs 2` dataset (the resume cost);
 - the ceiling, timed in this process on the same frames: JPEG decode + the frame's ground +
   one mask + three views (image and mask) + the PNG encodes of those seven images, one frame
@@ -22,7 +24,7 @@ With `--rss-frames N`, `run --jobs 2` also labels a recording of N frames, and t
 of both lengths is printed side by side (memory should not grow with the recording).
 
     python benchmarks/bench_e2e.py [--frames 60] [--jobs 1 2] [--workdir DIR] [--against TREE]
-        [--rss-frames 120]
+        [--rss-frames 120] [--fused-only]
 """
 
 from __future__ import annotations
@@ -88,8 +90,14 @@ def recording(workdir: Path, frames: int) -> Any:
         record.Renderer = saved
 
 
-def run_chain(rig_path: str, rec: str, out: str, jobs: int) -> dict[str, Any]:
-    """Run `autolabel run` once (in this process) and return its timings and peak RSS."""
+def run_chain(
+    rig_path: str, rec: str, out: str, jobs: int, separate: bool = False
+) -> dict[str, Any]:
+    """Run `autolabel run` once (in this process) and return its timings and peak RSS.
+
+    With `separate`, the views stage runs after the project stage as its own pass (`run`
+    up to project, then `run` of views and preview), as `run` did before the fused pass.
+    """
     import dataclasses
 
     from autolabel.rig import load_rig
@@ -97,10 +105,22 @@ def run_chain(rig_path: str, rec: str, out: str, jobs: int) -> dict[str, Any]:
 
     rig = load_rig(rig_path)
     options = dataclasses.replace(rig_options(rig), jobs=jobs)
+    parts = [options]
+    if separate:
+        first = tuple(s for s in options.stages if s not in ("views", "preview"))
+        rest = tuple(s for s in options.stages if s in ("views", "preview"))
+        parts = [
+            dataclasses.replace(options, stages=first),
+            dataclasses.replace(options, stages=rest),
+        ]
     stamps = [("start", time.perf_counter())]
     cpu0 = os.times()
-    run(rig, [rec], out, options, on_stage=lambda n, s: stamps.append((n, time.perf_counter())))
+    for part in parts:
+        run(rig, [rec], out, part, on_stage=lambda n, s: stamps.append((n, time.perf_counter())))
     cpu1 = os.times()
+    if not separate and "views" in options.stages:  # one pass: `run` reports both at its end
+        stamps = [("project+views", t) if n == "project" else (n, t) for n, t in stamps]
+        stamps = [(n, t) for n, t in stamps if n != "views"]
     cpu = sum(getattr(cpu1, k) - getattr(cpu0, k) for k in ("user", "system"))
     cpu += sum(getattr(cpu1, k) - getattr(cpu0, k) for k in ("children_user", "children_system"))
     stages = {b[0]: b[1] - a[1] for a, b in itertools.pairwise(stamps)}
@@ -115,15 +135,18 @@ def run_chain(rig_path: str, rec: str, out: str, jobs: int) -> dict[str, Any]:
     }
 
 
-def child(rig: str, rec: str, out: str, jobs: int, tree: Path | None = None) -> dict[str, Any]:
+def child(
+    rig: str, rec: str, out: str, jobs: int, tree: Path | None = None, separate: bool = False
+) -> dict[str, Any]:
     """Run the chain in a fresh interpreter (own peak RSS) and return its figures.
 
-    With `tree`, the autolabel package of that source tree runs (a baseline checkout).
+    With `tree`, the autolabel package of that source tree runs (a baseline checkout); with
+    `separate`, project and views run as two passes.
     """
     here = str(Path(__file__).parent)
     code = (
         f"import json, sys; sys.path.insert(0, {here!r}); import bench_e2e as b; "
-        f"print(json.dumps(b.run_chain({rig!r}, {rec!r}, {out!r}, {jobs})))"
+        f"print(json.dumps(b.run_chain({rig!r}, {rec!r}, {out!r}, {jobs}, {separate})))"
     )
     env = dict(os.environ)
     if tree is not None:
@@ -250,6 +273,11 @@ def main() -> None:
         "also done with its autolabel, interleaved with this tree's",
     )
     parser.add_argument(
+        "--fused-only",
+        action="store_true",
+        help="skip the runs with project and views as separate passes",
+    )
+    parser.add_argument(
         "--rss-frames",
         type=int,
         help="also run --jobs 2 on a recording of this many frames: peak RSS of both lengths",
@@ -267,21 +295,25 @@ def main() -> None:
     print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f} at start", flush=True)
     results: dict[str, dict[str, Any]] = {}
     ceilings = []
-    trees: list[tuple[str, Path | None]] = [("", None)]
+    trees: list[tuple[str, Path | None, bool]] = [("", None, False)]
+    if not args.fused_only:
+        trees.insert(0, ("separate passes ", None, True))
     if args.against:
-        trees.insert(0, ("baseline ", args.against))
+        trees.insert(0, ("baseline ", args.against, False))
     for jobs in args.jobs:
-        for name, tree in trees:
-            out = work / f"dataset-{name.strip() or 'this'}-j{jobs}"
+        for name, tree, separate in trees:
+            out = work / f"dataset-{name.strip().replace(' ', '-') or 'this'}-j{jobs}"
             shutil.rmtree(out, ignore_errors=True)
-            results[f"{name}--jobs {jobs}"] = r = child(rig, recording_, str(out), jobs, tree)
+            results[f"{name}--jobs {jobs}"] = r = child(
+                rig, recording_, str(out), jobs, tree, separate
+            )
             note = f"{name}--jobs {jobs}: {r['wall']:.1f} s wall, {r['cpu']:.1f} s CPU"
             print(f"  ({note})", flush=True)
         ceilings.append(ceiling(work / f"dataset-this-j{jobs}", args.ceiling_frames, encode_png))
     resumes = {}
-    for name, tree in trees:
-        out = work / f"dataset-{name.strip() or 'this'}-j{args.jobs[-1]}"
-        resumes[name] = child(rig, recording_, str(out), args.jobs[-1], tree)
+    for name, tree, separate in trees:
+        out = work / f"dataset-{name.strip().replace(' ', '-') or 'this'}-j{args.jobs[-1]}"
+        resumes[name] = child(rig, recording_, str(out), args.jobs[-1], tree, separate)
     wall, cpu = min(c[0] for c in ceilings), min(c[1] for c in ceilings)
     print(
         "ceiling (decode + ground + mask + 3 views + 7 PNG encodes, one core): "
@@ -300,6 +332,13 @@ def main() -> None:
             f"by CPU; peak RSS {r['rss_mb']:.0f} MB main, {r['worker_rss_mb']:.0f} MB worker"
         )
         print(f"      stages (share of wall time): {shares}")
+    for jobs in args.jobs:
+        one, two = results.get(f"--jobs {jobs}"), results.get(f"separate passes --jobs {jobs}")
+        if one and two:
+            print(
+                f"  one pass against two, --jobs {jobs}: {two['wall'] / one['wall']:.2f}x the "
+                f"frames/s, {two['cpu'] / one['cpu']:.2f}x less CPU"
+            )
     for name, resume in resumes.items():
         fresh = results[f"{name}--jobs {args.jobs[-1]}"]["wall"]
         print(

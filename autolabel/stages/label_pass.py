@@ -120,9 +120,12 @@ def label_dataset(
         shared = all(todo_p.params.get(k) == todo_v.params.get(k) for k in GROUND_PARAMS)
         if shared and vargs is not None and vargs[4] is not None:  # one map, pickled once
             vargs = (*vargs[:4], todo_p.initargs[3], *vargs[5:])
-    for plan in (todo_p, todo_v):
-        if plan is not None:
-            plan.prepare(jobs)
+
+    def prepare() -> None:  # the camera tables, while the workers start
+        for plan in (todo_p, todo_v):
+            if plan is not None:
+                plan.prepare(jobs)
+
     if todo_p is not None:
         root, n = todo_p.ds.root, todo_p.table.num_rows
     elif todo_v is not None:
@@ -130,7 +133,8 @@ def label_dataset(
     step(n - len(tasks))
     fractions = np.full((n, 3), np.nan)
     rows: list[dict[str, Any]] = []
-    for done_p, done_v in run_tasks(tasks, _run, _init, (pargs, vargs, shared), jobs, root):
+    initargs = (pargs, vargs, shared)
+    for done_p, done_v in run_tasks(tasks, _run, _init, initargs, jobs, root, prepare):
         if done_p is not None:
             fractions[done_p[0]] = done_p[1]
         if done_v is not None:

@@ -11,6 +11,7 @@ Long because single-image mode lives here too: it checks the same parameters.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -217,9 +218,11 @@ def project_dataset(
     if isinstance(plan, ProjectResult):
         return plan
     step = advance or (lambda n: None)
-    plan.prepare(jobs)
     fractions = np.full((plan.table.num_rows, 3), np.nan)
-    for index, fr in run_tasks(plan.tasks, _run, init_worker, plan.initargs, jobs, plan.ds.root):
+    prepare = functools.partial(plan.prepare, jobs)
+    for index, fr in run_tasks(
+        plan.tasks, _run, init_worker, plan.initargs, jobs, plan.ds.root, prepare
+    ):
         fractions[index] = fr
         step(1)
     return plan.finish(fractions)

@@ -136,18 +136,26 @@ def run_tasks(
     initargs: tuple[Any, ...],
     jobs: int,
     shared: Path | None = None,
+    prepare: Callable[[], None] | None = None,
 ) -> Iterator[Any]:
     """Yield `work(task)` for every task, in task order, on the current executor.
 
     `process` (the default) uses `jobs` worker processes (in-process for one job), `serial`
     this process, `dask` Dask workers (see `stages.executors`), which must see `shared`,
-    the dataset folder.
+    the dataset folder. `prepare` runs here before any task (and any `init`) does: with a
+    process pool, while the workers start (spawn, imports), which then set themselves up
+    with `init` on their first task, so what it builds for them (the camera tables) and
+    their start-up overlap.
     """
     chosen = current_executor()
     if chosen.kind == "dask" and tasks:
+        if prepare is not None:
+            prepare()
         yield from run_on_dask(tasks, work, init, initargs, jobs, chosen.scheduler, shared)
         return
     if chosen.kind == "serial" or jobs <= 1 or len(tasks) <= 1:
+        if prepare is not None:
+            prepare()
         init(*initargs)
         yield from map(work, tasks)
         return
@@ -158,10 +166,15 @@ def run_tasks(
     start = (png.current_level(), init, initargs)
     pool = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_start_worker, initargs=start)
     try:
-        # map() submits every task, and so starts every worker, at once. Workers started with
-        # SIGINT blocked leave Ctrl-C to this process, which stops them all below.
+        # Each submit starts a worker while none is idle: these start them all now. Workers
+        # started with SIGINT blocked leave Ctrl-C to this process, which stops them below.
         with _sigint_deferred():
-            results = pool.map(Guarded(work), tasks, chunksize=chunksize)
+            for _ in range(jobs):
+                pool.submit(_started)
+        if prepare is not None:
+            prepare()
+        with _sigint_deferred():
+            results = pool.map(Guarded(_SetUp(work)), tasks, chunksize=chunksize)
         yield from results
     except BrokenProcessPool:
         _stop(pool, before)
@@ -189,9 +202,30 @@ def _stop(pool: ProcessPoolExecutor, before: set[Any]) -> None:
         process.join(timeout=10)
 
 
+_PENDING: list[tuple[Callable[..., None], tuple[Any, ...]]] = []
+"""A pool worker's set-up, done on its first task (`run_tasks`'s `prepare` is done by then)."""
+
+
 def _start_worker(level: int, init: Callable[..., None], initargs: tuple[Any, ...]) -> None:
     png.set_level(level)
-    init(*initargs)
+    _PENDING[:] = [(init, initargs)]
+
+
+def _started() -> None:
+    """Do nothing: a task that makes the pool start a worker."""
+
+
+@dataclasses.dataclass(frozen=True)
+class _SetUp:
+    """A task function that sets its worker up first (`init`, once per worker)."""
+
+    work: Callable[[Any], Any]
+
+    def __call__(self, task: Any) -> Any:
+        while _PENDING:
+            init, initargs = _PENDING.pop()
+            init(*initargs)
+        return self.work(task)
 
 
 @contextlib.contextmanager

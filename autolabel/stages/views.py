@@ -12,6 +12,7 @@ keys and output paths; sampling is in sampling.py and the schema in dataset/tabl
 
 from __future__ import annotations
 
+import functools
 import math
 import shutil
 from collections.abc import Callable, Sequence
@@ -262,9 +263,11 @@ def views_dataset(
     if isinstance(plan, ViewsResult):
         return plan
     step = advance or (lambda n: None)
-    plan.prepare(jobs)
     rows: list[dict[str, Any]] = []
-    for result in run_tasks(plan.tasks, _run, init_worker, plan.initargs, jobs, plan.ds.root):
+    prepare = functools.partial(plan.prepare, jobs)
+    for result in run_tasks(
+        plan.tasks, _run, init_worker, plan.initargs, jobs, plan.ds.root, prepare
+    ):
         rows += result
         step(1)
     return plan.finish(rows)
