@@ -4,6 +4,10 @@
 Ctrl-C held back from the workers so that the parent stops them all; the helpers read a
 dataset's camera, field map and poses the same way for every stage. Stages import this
 module, never each other.
+
+Long because the pool's start-up (workers started while the parent prepares their tables,
+each set up on its first task), its Ctrl-C handling and the per-dataset readers every stage
+shares belong in the one module the stages may all import.
 """
 
 from __future__ import annotations
