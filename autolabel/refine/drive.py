@@ -230,6 +230,40 @@ def smoothed_corrections(
     return np.where(ok, ry - base_y, 0.0), np.where(ok, rh - base_h, 0.0)
 
 
+def smoothed_attitude(
+    t: F64,
+    group: list[str],
+    roll: F64,
+    pitch: F64,
+    fits: list[PoseFit | None],
+    settings: DriveRefine,
+) -> tuple[F64, F64]:
+    """Return per-frame (roll, pitch) corrections (rad): the measured attitude smoothed.
+
+    The receiver's roll and pitch errors are independent from message to message while the
+    robot's attitude changes smoothly, so each is smoothed along the drive like the
+    row-relative pose (`smooth_along`, `settings.window_s`). One frame's image fixes pitch
+    and roll no better than the receiver (docs/refine.md), so the image is not used.
+    Only refined frames change (weak or at-limit frames keep their attitude exactly);
+    NaN (unmeasured) attitudes are neither used nor changed.
+
+    Args:
+        t: Frame times, s.
+        group: Recording of each frame (smoothing never crosses recordings).
+        roll: Measured roll of each frame, rad (NaN: none).
+        pitch: Measured pitch, rad.
+        fits: Each frame's search result (None: not refined).
+        settings: The refinement's settings (window).
+    """
+    ok = np.array([f is not None and f.status == REFINED for f in fits], dtype=bool)
+    out = []
+    for values in (roll, pitch):
+        measured = np.isfinite(values)
+        smooth, _ = smooth_along(t, group, np.nan_to_num(values), measured, settings.window_s)
+        out.append(np.where(ok & measured, smooth - np.nan_to_num(values), 0.0))
+    return out[0], out[1]
+
+
 def corrected(x: float, y: float, yaw: float, dy: float, dh: float) -> tuple[float, float, float]:
     """Return the local-frame pose of a base moved `dy` m to its left and turned `dh` rad."""
     return x - dy * math.sin(yaw), y + dy * math.cos(yaw), yaw + dh

@@ -38,6 +38,9 @@ MIN_PIXELS = 50
 """Labelled coarse pixels (crop and lane interiors each) a frame needs to be refined."""
 INTERIOR = 0.5
 """The confident interior is labelled alike over this fraction of the search box."""
+COARSE_EVERY = 4
+"""The whole-box grid of a search scores every so many of the frame's pixels: it only has to
+find the optimum's neighbourhood, which the finer grids then score on every pixel."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,15 +155,26 @@ def frame_evidence(
     return evidence(image, cue, crop, lane, plant_mask), int(min(crop.sum(), lane.sum()))
 
 
-def grid_search(ground: FrameGround, e: F32, box: SearchBox) -> tuple[float, float, float]:
-    """Return the correction (m, rad) maximising the agreement in the box, and its score."""
+def grid_search(
+    ground: FrameGround, e: F32, box: SearchBox, start: tuple[float, float] | None = None
+) -> tuple[float, float, float]:
+    """Return the correction (m, rad) maximising the agreement in the box, and its score.
+
+    Without `start`: a `box.steps`-square grid over the whole box, scored on every
+    `COARSE_EVERY`-th pixel (it only has to find the optimum's neighbourhood), then two
+    5 x 5 grids at half the step around the best and a parabola on each axis, on every
+    pixel. With `start` (a previous search's optimum), the whole-box grid is skipped and the
+    5 x 5 grids start there at the whole-box grid's step.
+    """
     a, b = box.lateral, box.heading
     n = max(3, box.steps)
-    dy, dh = _mesh(0.0, 0.0, a, b, n)
-    scores = _scores(ground, e, dy, dh)
-    k = int(np.nanargmax(scores))
-    best = (float(dy[k]), float(dh[k]), float(scores[k]))
     step_y, step_h = 2 * a / (n - 1), 2 * b / (n - 1)
+    if start is None:
+        dy, dh = _mesh(0.0, 0.0, a, b, n)
+        k = int(np.nanargmax(_scores(ground, e, dy, dh, COARSE_EVERY)))
+        start = (float(dy[k]), float(dh[k]))
+    # The first 5 x 5 grid holds its centre: `best` is then scored on every pixel.
+    best = (start[0], start[1], -math.inf)
     for _ in range(2):
         dy, dh = _mesh(best[0], best[1], step_y, step_h, 5)
         dy, dh = np.clip(dy, -a, a), np.clip(dh, -b, b)
@@ -209,7 +223,7 @@ def refine_pose(
         if pixels2 >= MIN_PIXELS and ev2.separation >= min_separation:
             ev, e = ev2, ev2.score.reshape(-1)[ground.pixels]
             before = float(_scores(ground, e, np.zeros(1), np.zeros(1))[0])
-            dy, dh, after = grid_search(ground, e, box)
+            dy, dh, after = grid_search(ground, e, box, (dy, dh))
     if abs(dy) >= 0.98 * box.lateral or abs(dh) >= 0.98 * box.heading:
         return PoseFit(0.0, 0.0, before, before, ev.separation, AT_LIMIT)
     return PoseFit(dy, dh, before, after, ev.separation, REFINED)
@@ -228,8 +242,17 @@ def _mesh(cy: float, ch: float, a: float, b: float, n: int) -> tuple[F64, F64]:
     return y.ravel(), h.ravel()
 
 
-def _scores(ground: FrameGround, e: F32, dy: F64, dh: F64) -> F64:
-    """Return the agreement of corrections (m, rad), -inf where undefined."""
+def _scores(ground: FrameGround, e: F32, dy: F64, dh: F64, every: int = 1) -> F64:
+    """Return the agreement of corrections (m, rad), -inf where undefined.
+
+    `every` > 1 scores only every so many of the frame's pixels (a coarser, cheaper grid).
+    """
+    if every > 1:
+        sub = slice(None, None, every)
+        ground = FrameGround(
+            ground.pixels[sub], ground.points[sub], ground.T_ground_level, ground.labeller
+        )
+        e = e[sub]
     s = agreement(ground.labels(dy, dh), e)
     return np.where(np.isfinite(s), s, -np.inf)
 

@@ -43,7 +43,12 @@ from autolabel.label.project import Mask, Projector, label_fractions, label_imag
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.refine.search import SearchBox
-from autolabel.stages.refine_poses import refine_counts, refine_drive, refine_one_image
+from autolabel.stages.refine_poses import (
+    refine_counts,
+    refine_drive,
+    refine_one_image,
+    refined_attitude,
+)
 from autolabel.stages.resume import completed_counts, field_inputs, mask_outputs
 from autolabel.stages.runtime import (
     Pose,
@@ -249,6 +254,7 @@ def project_dataset(
     refined: dict[str, Any] = {}
     if refine is not None:
         x, y, yaw, refined = refine_drive(ds, table, fmap, window, (mount, params, refine), jobs)
+        roll, pitch = refined_attitude(refined, roll, pitch)
     tasks: list[Task] = []
     mask_paths: list[str | None] = [None] * table.num_rows
     for i in np.flatnonzero(posed):

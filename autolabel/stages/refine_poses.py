@@ -35,6 +35,7 @@ from autolabel.refine.drive import (
     corrected,
     init_worker,
     run_worker,
+    smoothed_attitude,
     smoothed_corrections,
 )
 from autolabel.refine.record import refine_record
@@ -169,6 +170,9 @@ def apply_refinement(
     group = [str(r) for r in table.column("recording").to_pylist()]
     std = float_column(table, "horizontal_std_m")
     dy, dh = smoothed_corrections(t, group, rp.lateral_offset, rp.heading_error, fits, refine, std)
+    roll = np.radians(float_column(table, "roll_deg"))
+    pitch = np.radians(float_column(table, "pitch_deg"))
+    dr, dp = smoothed_attitude(t, group, roll, pitch, fits, refine)
     x, y, yaw = poses.x.copy(), poses.y.copy(), poses.yaw.copy()
     for i in np.flatnonzero(poses.posed):
         x[i], y[i], yaw[i] = corrected(x[i], y[i], yaw[i], dy[i], dh[i])
@@ -178,6 +182,8 @@ def apply_refinement(
         "refined_heading_error_deg": pa.array(
             np.degrees(rp.heading_error + dh), pa.float64(), mask=~has
         ),
+        "refined_roll_deg": pa.array(np.degrees(roll + dr), pa.float64(), mask=~has),
+        "refined_pitch_deg": pa.array(np.degrees(pitch + dp), pa.float64(), mask=~has),
         "refine_score": pa.array([f.score_after if f else None for f in fits], pa.float64()),
         "refine_score_before": pa.array(
             [f.score_before if f else None for f in fits], pa.float64()
@@ -216,6 +222,23 @@ def refine_one_image(
     refined = (pose[0] + fit.lateral, pose[1] + fit.heading)
     write_json(Path(output).with_suffix(".json"), refine_record(pose, refined, fit, cue))
     return refined
+
+
+def refined_attitude(
+    columns: dict[str, Any], roll: NDArray[np.float64], pitch: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the roll and pitch (rad) the masks are made from.
+
+    `refine_drive`'s columns `refined_roll_deg` and `refined_pitch_deg` where they have a
+    value, else the recorded `roll` and `pitch`.
+    """
+    if "refined_roll_deg" not in columns:
+        return roll, pitch
+    out = []
+    for name, recorded in (("refined_roll_deg", roll), ("refined_pitch_deg", pitch)):
+        v = np.radians(np.asarray(columns[name].to_numpy(zero_copy_only=False), dtype=np.float64))
+        out.append(np.where(np.isfinite(v), v, recorded))
+    return out[0], out[1]
 
 
 def refined_poses(
