@@ -9,10 +9,13 @@
 3. `project --refine` on the noisy demo: mean IoU against the truth before and after, and the
    row-relative pose errors of the recorded and of the refined poses.
 
-    python benchmarks/bench_refine.py CLEAN_DEMO NOISY_DEMO
+    python benchmarks/bench_refine.py CLEAN_DEMO NOISY_DEMO [--baseline SRC]
 
 CLEAN_DEMO and NOISY_DEMO are folders `autolabel demo OUT --no-noise` and `autolabel demo
-OUT` wrote (made here, with --frames 200 and 100, when missing).
+OUT` wrote (made here, with --frames 200 and 100, when missing). With `--baseline SRC` (a
+source tree of another version, e.g. `git archive main | tar -x -C SRC`), the speed part is
+also run on that version, alternately with this one, in the same run
+(`--speed-only` runs only the speed part).
 """
 
 from __future__ import annotations
@@ -62,7 +65,7 @@ def project(ds: Path, *args: str) -> None:
     subprocess.run(cmd, check=True)
 
 
-def speed(clean: Path) -> None:
+def speed(clean: Path, repeat: int = 10) -> dict[str, float]:
     ds = Dataset(clean / "dataset")
     camera, mount, _ = dataset_camera(ds)
     params = ds.stage_params("project")
@@ -87,12 +90,32 @@ def speed(clean: Path) -> None:
         encode_png(projector.label(ground.T_ground_base @ shifted @ mount, ground.labeller))
 
     grid_of(camera)
+    out = {}
     for name, fn in (("plain mask", plain), ("mask + --refine (learned)", refined)):
         fn()
-        t = time.perf_counter()
-        for _ in range(10):
+        t, cpu = time.perf_counter(), time.process_time()
+        for _ in range(repeat):
             fn()
-        print(f"  {name:28s} {(time.perf_counter() - t) * 100:7.1f} ms / frame")
+        wall, cpu = time.perf_counter() - t, time.process_time() - cpu
+        out[name] = cpu / repeat
+        print(
+            f"  {name:28s} {wall * 1e3 / repeat:7.1f} ms wall, {cpu * 1e3 / repeat:7.1f} ms CPU "
+            "/ frame"
+        )
+    ratio = out["mask + --refine (learned)"] / out["plain mask"]
+    print(f"  --refine / plain mask (CPU): {ratio:.1f}x")
+    return out
+
+
+def baseline_speed(clean: Path, src: Path) -> None:
+    """Run the speed part on the version in `src`, then on this one, twice each."""
+    here = Path(__file__).resolve()
+    for k in range(2):
+        for name, path in (("baseline " + str(src), src), ("this version", here.parents[1])):
+            print(f"speed, {name} (round {k + 1}):", flush=True)
+            env = {**os.environ, "PYTHONPATH": str(path)}
+            cmd = [sys.executable, str(here), "--speed-only", str(clean)]
+            subprocess.run(cmd, check=True, env=env)
 
 
 def calibration(clean: Path, tmp: Path) -> None:
@@ -121,11 +144,24 @@ def calibration(clean: Path, tmp: Path) -> None:
         )
     project(ds)
     after = score(ds, clean / "truth").mean_iou
-    before_ds = perturbed_copy(clean / "dataset", tmp / "perturbed")
-    shutil.rmtree(before_ds / "masks")
-    project(before_ds)
-    before = score(before_ds, clean / "truth").mean_iou
-    print(f"  mean IoU vs truth: perturbed mount {before:.4f}, calibrated {after:.4f}")
+    # The same path with known mounts: the perturbed one, the true one (the comparison is
+    # sound if it gives the noise-free demo's 0.9998), and the calibrated one with each
+    # component's error alone (which component the IoU lost is in).
+    alone = {"roll": err[0], "pitch": err[1], "yaw": err[2], "z": dz}
+    cases = {"perturbed mount": None, "true mount": dict.fromkeys(alone, 0.0)}
+    for key, value in alone.items():
+        cases[f"only the {key} error left"] = {**dict.fromkeys(alone, 0.0), key: value}
+    scores = {}
+    for k, (name, error) in enumerate(cases.items()):
+        copy = perturbed_copy(clean / "dataset", tmp / f"mount{k}", error)
+        shutil.rmtree(copy / "masks")
+        project(copy)
+        scores[name] = score(copy, clean / "truth").mean_iou
+        shutil.rmtree(copy)
+    print(
+        f"  mean IoU vs truth: calibrated {after:.4f}; "
+        + ", ".join(f"{name} {value:.4f}" for name, value in scores.items())
+    )
 
 
 def refine(noisy: Path, tmp: Path) -> None:
@@ -158,11 +194,21 @@ def refine(noisy: Path, tmp: Path) -> None:
 
 
 def main() -> None:
-    clean = demo(Path(sys.argv[1]), "--no-noise", "--frames", "200")
-    noisy = demo(Path(sys.argv[2]), "--frames", "100")
+    args = sys.argv[1:]
+    if args[0] == "--speed-only":
+        import autolabel
+
+        print(f"  ({autolabel.__file__})")
+        speed(Path(args[1]))
+        return
+    clean = demo(Path(args[0]), "--no-noise", "--frames", "200")
+    noisy = demo(Path(args[1]), "--frames", "100")
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared)")
-    print("speed (one 640x480 demo frame, one core):")
-    speed(clean)
+    if "--baseline" in args:
+        baseline_speed(clean, Path(args[args.index("--baseline") + 1]).resolve())
+    else:
+        print("speed (one 640x480 demo frame, one core):")
+        speed(clean)
     with tempfile.TemporaryDirectory() as tmp:
         print("calibration (noise-free demo, perturbed mount):")
         calibration(clean, Path(tmp))

@@ -44,7 +44,6 @@ MIN_DROP = 0.001
 """Agreement a parameter must lose at +-PROBE from the optimum."""
 MIN_FRAMES = 5
 BLOCKS = 8
-FINAL_SUPPORT: float | None = None
 """Stretches of the drive the jackknife leaves out one at a time."""
 SYSTEMATIC = (math.radians(0.05), math.radians(0.12), math.radians(0.06), 0.004, 0.01)
 """Error per `PARAMS` that no spread over frames shows: about the largest error left on the
@@ -111,24 +110,18 @@ class _Problem:
         self.labellers = [core_labeller(f.labeller, margin) for f in frames]
         self.pixels: list[NDArray[np.intp]] = []
         self.rays: list[NDArray[np.float32]] = []
-        self.set_support(np.zeros(5), INTERIOR)
+        # A fixed support: the pixels every mount of the box's core labels. Scored over
+        # each candidate's own labelled pixels, a mount could gain by moving the look-ahead
+        # or the near edge over pixels that happen to agree.
+        corners = self._corners(INTERIOR, np.zeros(5))
+        for k, f in enumerate(frames):
+            full = fast_labeller(f.labeller)
+            labels = self._labels(k, grid.rays, grid.index, corners, full)
+            keep = (labels > 0).all(axis=0)
+            self.pixels.append(grid.index[keep])
+            self.rays.append(grid.rays[keep].astype(np.float32))
         self.evidence: list[F32 | None] = [None] * len(frames)
         self.separation = np.zeros(len(frames))
-
-    def set_support(self, centre: F64, scale: float) -> None:
-        """Fix the scored pixels: those every mount of the box's core around `centre` labels.
-
-        Scored over each candidate's own labelled pixels, a mount could gain by moving the
-        look-ahead or the near edge over pixels that happen to agree.
-        """
-        corners = self._corners(scale, centre)
-        self.pixels, self.rays = [], []
-        for k, f in enumerate(self.frames):
-            full = fast_labeller(f.labeller)
-            labels = self._labels(k, self.grid.rays, self.grid.index, corners, full)
-            keep = (labels > 0).all(axis=0)
-            self.pixels.append(self.grid.index[keep])
-            self.rays.append(self.grid.rays[keep].astype(np.float32))
 
     def _corners(self, scale: float, centre: F64) -> list[F64]:
         out = [centre.copy()]
@@ -299,8 +292,6 @@ def calibrate_mount(
         )
     x, _ = problem.climb(x, used, 0.5, 5)
     step(4)
-    if FINAL_SUPPORT is not None:
-        problem.set_support(x, FINAL_SUPPORT)
     problem.fit_evidence(x)
     used = [k for k in used if k in problem.usable()] or problem.usable()
     x, jack = problem.climb(x, used, 1 / 16, 2)

@@ -130,6 +130,11 @@ def test_project_refine_keeps_both_poses_and_fixes_an_offset_drive(synthetic, tm
     assert moved.mean() == pytest.approx(0.06, abs=0.03)
     turned = frames.refined_heading_error_deg - frames.heading_error_deg
     assert turned.mean() < 0  # the image turns it back
+    kept = frames.refine_status != "refined"
+    for name in ("roll_deg", "pitch_deg"):  # smoothed along the drive, never off by much
+        change = frames[f"refined_{name}"] - frames[name]
+        assert (change[kept] == 0).all()
+        assert change.abs().max() < 0.5
     refined = score(ds, rec.truth).mean_iou
     assert refined > offset + 0.03
     assert Dataset(ds).manifest()["stages"]["project"]["params"]["refine"]["cue"] == "learned"
