@@ -4,7 +4,8 @@ Each frame's search box is `sigmas` standard deviations of its pose: the lateral
 fix covariance (`horizontal_std_m`, else `lateral_std`) and the heading from `heading_std`.
 A refined pose (the recorded one plus its correction) is then smoothed along each recording
 by a weighted local parabola over `window` seconds of refined neighbours (a robot does not jump
-sideways between frames); frames whose evidence is weak keep their recorded pose.
+sideways between frames); frames whose evidence is weak keep their recorded pose. The
+measured roll and pitch of refined frames are smoothed the same way (`smoothed_attitude`).
 The per-frame work is the pure function `refine_frame`, run in worker processes by the stage.
 """
 

@@ -2,7 +2,8 @@
 
 `refine_poses` runs `autolabel.refine.drive.refine_frame` over the posed frames of a frames
 table; `apply_refinement` fuses each correction with the recorded pose, smooths along the
-drive and returns the poses the masks are made from and the columns frames.parquet keeps.
+drive and returns the poses the masks are made from and the columns frames.parquet keeps
+(`refined_attitude` reads the smoothed roll and pitch back from those columns).
 `refine_one_image` is single-image mode's: it writes MASK.json beside the mask.
 
 Every frame's search result is kept in `cache/refine/<recording>/<frame_id>.json` (written
@@ -42,6 +43,10 @@ from autolabel.refine.record import refine_record
 from autolabel.refine.search import REFINED, PoseFit, SearchBox, refine_image
 from autolabel.stages.runtime import dataset_camera, run_tasks
 from autolabel.transform import Rigid
+
+SEARCH_VERSION = 2
+"""Bumped when the search itself changes (2: the coarse first grid), so no cached result of
+another search is reused."""
 
 
 def refine_drive(
@@ -138,6 +143,7 @@ def _settings_key(initargs: tuple[Any, ...], rig_field: Any = None) -> str:
         "mount": np.round(mount.matrix(), 12).tolist(),
         "ground": {k: params.get(k) for k in ("geometry", "extent_m", "attitude", "window_m")},
         "refine": refine.search_dict(),
+        "search_version": SEARCH_VERSION,
     }
     return hashlib.sha256(json.dumps(shared, sort_keys=True, default=str).encode()).hexdigest()
 
