@@ -41,6 +41,8 @@ COLUMNS = {
         "lane_fraction",
         "refined_lateral_offset_m",
         "refined_heading_error_deg",
+        "refined_roll_deg",
+        "refined_pitch_deg",
         "refine_score",
         "refine_score_before",
         "refine_separation",
