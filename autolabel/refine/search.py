@@ -6,6 +6,9 @@ parabola through the best and its neighbours on each axis. The evidence is fitte
 pixels whose label is the same at the centre and every corner of the box (the confident
 interior: whatever the true pose in the box, they are crop, or lane), and, for the learned
 cue, fitted again on the interior around the refined pose before a second search.
+
+Long because the search's grids (whole box on a pixel subsample, finer ones, the parabola)
+and the frame they score (`FrameGround`, its confident interior) change together.
 """
 
 from __future__ import annotations
