@@ -46,7 +46,12 @@ from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.refine.search import SearchBox
 from autolabel.stages.executors import spreads
-from autolabel.stages.refine_poses import refine_counts, refine_drive, refine_one_image
+from autolabel.stages.refine_poses import (
+    refine_counts,
+    refine_drive,
+    refine_one_image,
+    refined_attitude,
+)
 from autolabel.stages.resume import completed_counts, field_inputs, mask_outputs
 from autolabel.stages.runtime import (
     Pose,
@@ -372,6 +377,7 @@ def plan_project(
     refined: dict[str, Any] = {}
     if refine is not None:
         x, y, yaw, refined = refine_drive(ds, table, fmap, window, (mount, params, refine), jobs)
+        roll, pitch = refined_attitude(refined, roll, pitch)
     tasks: list[Task] = []
     mask_paths: list[str | None] = [None] * table.num_rows
     for i in np.flatnonzero(posed):
