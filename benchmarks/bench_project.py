@@ -126,32 +126,81 @@ def main():
 
 
 def curved(projector):
-    """Time a curved-map frame (ground + mask) against the straight-row frame."""
+    """Time a curved-map frame (ground + mask) against the straight-row frame.
+
+    Both by CPU time (`time.process_time`: a busy machine inflates it less than wall time),
+    interleaved: one base with eight headings (the map's window is drawn once and reused),
+    and a drive along the row (a new base 0.1 m on per frame, so a window is drawn whenever
+    the look-ahead leaves the last one; that cost is in the figure).
+    """
+    cpu = time.process_time
     fmap = arc_map()
     phi = -np.pi / 2 + 0.9
     base = 15.0 * np.array([np.cos(phi), np.sin(phi)])
     rng = np.random.default_rng(2)
     yaws = [phi + np.pi / 2 + rng.uniform(-0.15, 0.15) for _ in range(8)]
 
-    def frame(geometry, yaw, resolution=0.01):
-        ground = fmap.ground(*base, yaw, geometry=geometry, extent=5.0, resolution=resolution)
+    def frame(geometry, yaw, resolution=0.01, at=base, field=fmap):
+        ground = field.ground(*at, yaw, geometry=geometry, extent=5.0, resolution=resolution)
         return projector.label(ground.T_ground_base @ MOUNT, ground.labeller)
 
+    # A drive: 40 frames 0.1 m apart along the arc, heading within 0.1 rad of the row's.
+    steps = phi + np.arange(40) * 0.1 / 15.0
+    drive = [
+        (15.0 * np.array([np.cos(a), np.sin(a)]), a + np.pi / 2 + rng.uniform(-0.1, 0.1))
+        for a in steps
+    ]
+
+    def run_drive(geometry):
+        field = arc_map()  # a new map: no window drawn yet
+        for at, yaw in drive:
+            frame(geometry, yaw, at=at, field=field)
+        return field
+
     it_l, it_m = iter(yaws * 1000), iter(yaws * 1000)
-    ms_local = best_ms(lambda: frame("local", next(it_l)), repeat=5, number=8)
-    ms_map = best_ms(lambda: frame("map", next(it_m)), repeat=5, number=8)
+    ms_local, ms_map, ms_dl, ms_dm = [], [], [], []
+    for _ in range(3):
+        ms_local.append(best_ms_cpu(lambda: frame("local", next(it_l)), cpu))
+        ms_map.append(best_ms_cpu(lambda: frame("map", next(it_m)), cpu))
+        ms_dl.append(timing.best_ms(lambda: run_drive("local"), 2, clock=cpu) / len(drive))
+        ms_dm.append(timing.best_ms(lambda: run_drive("map"), 2, clock=cpu) / len(drive))
+    windows = sum(w.built for w in windows_of(run_drive("map")))
     ms_shapely = best_ms(lambda: frame("map", yaws[0], None), repeat=2, number=1)
     same = all(np.array_equal(frame("map", y), frame("map", y, None).copy()) for y in yaws[:3])
-    print("curved surveyed row (r = 15 m), level pose, frame = ground + mask, one core")
-    print(f"  straight rows (--geometry local): {ms_local:8.2f} ms/frame")
+    same &= all(
+        np.array_equal(frame("map", y, at=at), frame("map", y, None, at=at)) for at, y in drive[::8]
+    )
+    ratio = [m / lo for m, lo in zip(ms_map, ms_local, strict=True)]
+    ratio_d = [m / lo for m, lo in zip(ms_dm, ms_dl, strict=True)]
+    print("curved surveyed row (r = 15 m), level pose, frame = ground + mask, one core, CPU ms")
+    print("  one base, 8 headings, 3 interleaved rounds (best of 5 x 8 frames each):")
+    print(f"    straight rows (--geometry local): {_span(ms_local)} ms/frame")
+    print(f"    curved map, window + exact edges: {_span(ms_map)} ms/frame  ({_span(ratio)}x)")
+    print("  a drive, 40 frames 0.1 m apart, 3 rounds (best of 2 drives each):")
+    print(f"    straight rows (--geometry local): {_span(ms_dl)} ms/frame")
     print(
-        f"  curved map, raster + exact edges: {ms_map:8.2f} ms/frame  "
-        f"({ms_map / ms_local:.2f}x the straight rows)"
+        f"    curved map, window + exact edges: {_span(ms_dm)} ms/frame  ({_span(ratio_d)}x; "
+        f"{windows} windows drawn per drive)"
     )
     print(
-        f"  curved map, shapely every point:  {ms_shapely:8.2f} ms/frame  "
-        f"(raster {ms_shapely / ms_map:.0f}x faster; identical labels: {same})"
+        f"  curved map, shapely every point:    {ms_shapely:8.2f} ms/frame (wall)  "
+        f"(identical labels: {same})"
     )
+
+
+def best_ms_cpu(fn, clock):
+    return timing.best_ms(fn, 5, 8, clock=clock)
+
+
+def windows_of(field):
+    from autolabel.field.mapwindow import _CACHE
+
+    return list(_CACHE.get(field, {}).values())
+
+
+def _span(values):
+    lo, hi = min(values), max(values)
+    return f"{lo:5.2f}-{hi:5.2f}" if hi - lo >= 0.005 else f"{lo:5.2f}"
 
 
 if __name__ == "__main__":

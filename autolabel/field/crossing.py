@@ -52,16 +52,21 @@ def polygon_segments(geom: BaseGeometry) -> tuple[F64, F64, F64, F64, NDArray[np
 
 
 def orientation(
-    x1: F64, y1: F64, x2: F64, y2: F64, px: F64, py: F64
+    x1: F64, y1: F64, x2: F64, y2: F64, px: F64, py: F64, slack: float | F64 = 0.0
 ) -> tuple[F64, NDArray[np.bool_]]:
     """Return the orientation determinant of (p1, p2, p), and whether float64 got its sign.
 
-    The determinant is > 0 when p lies left of p1 -> p2.
+    The determinant is > 0 when p lies left of p1 -> p2. With `slack` > 0 the sign also counts
+    as unknown for a point within about `slack` m of the line (|det| / L1 length <= slack);
+    `slack` is one distance or one per segment.
     """
     left = (x1 - px) * (y2 - py)
     right = (y1 - py) * (x2 - px)
     det = left - right
-    return det, np.abs(det) > _ERRBOUND * (np.abs(left) + np.abs(right))
+    bound = _ERRBOUND * (np.abs(left) + np.abs(right))
+    if np.any(slack):
+        bound += slack * (np.abs(x2 - x1) + np.abs(y2 - y1))
+    return det, np.abs(det) > bound
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,7 +114,7 @@ class SegmentIndex:
         return cls(x1, y1, x2, y2, y0, step, buckets, starts, seg[order], k)
 
     def contains(
-        self, x: F64, y: F64, point: Index, polygon: Index
+        self, x: F64, y: F64, point: Index, polygon: Index, slack: float | F64 = 0.0
     ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
         """Return whether each asked polygon contains its point, and which points are unsure.
 
@@ -118,6 +123,8 @@ class SegmentIndex:
             y: (N,) point y.
             point: (M,) the pairs asked: point index...
             polygon: (M,) ...and polygon index.
+            slack: Points within about this distance (m) of a crossed segment's line are
+                unsure too (`orientation`): one distance, or one per segment (as `x1`).
 
         Returns:
             (M,) True where the polygon's interior holds the point; (N,) True for points whose
@@ -141,7 +148,8 @@ class SegmentIndex:
         # GEOS skips a segment wholly left of the point; the rest that straddle are tested.
         cross &= (x1 >= px) | (x2 >= px)
         c = np.flatnonzero(cross)
-        det, sure = orientation(x1[c], y1[c], x2[c], y2[c], px[c], py[c])
+        near = slack[seg[c]] if isinstance(slack, np.ndarray) else slack
+        det, sure = orientation(x1[c], y1[c], x2[c], y2[c], px[c], py[c], near)
         # An upward segment (y2 > y1) is crossed when the point is on its left (det > 0).
         hit = sure & ((det > 0) == above2[c])
         odd = np.bincount(pair[c[hit]], minlength=len(point)) % 2 == 1

@@ -98,7 +98,7 @@ class EdgeSides:
         return cls(x1, y1, x2, y2, left, right, tuple(first), tuple(last), table)
 
     def label(
-        self, cell: NDArray[np.intp], x: F64, y: F64, inside: U8
+        self, cell: NDArray[np.intp], x: F64, y: F64, inside: U8, slack: float | F64 = 0.0
     ) -> tuple[U8, NDArray[np.bool_]]:
         """Return ids of local-frame points (N,) in raster cells, and which ones are settled.
 
@@ -107,6 +107,9 @@ class EdgeSides:
             x: (N,) local-frame x.
             y: (N,) local-frame y.
             inside: (N,) bit k set where polygon k holds the cell's centre.
+            slack: Points within about this distance (m) of their segment's line are left
+                unsettled (`autolabel.field.crossing.orientation`): one distance, or one per
+                segment (as `x1`).
         """
         held = inside.copy()
         settled = np.ones(len(cell), np.bool_)
@@ -115,7 +118,10 @@ class EdgeSides:
             settled &= g == last.ravel()[cell]
             i = np.flatnonzero(settled & (g >= 0))
             s = g[i]
-            det, sure = orientation(self.x1[s], self.y1[s], self.x2[s], self.y2[s], x[i], y[i])
+            near = slack[s] if isinstance(slack, np.ndarray) else slack
+            det, sure = orientation(
+                self.x1[s], self.y1[s], self.x2[s], self.y2[s], x[i], y[i], near
+            )
             sides = np.where(det > 0, self.left[s], self.right[s])
             held[i] = (held[i] & ~(self.left[s] | self.right[s])) | sides
             settled[i[~sure]] = False

@@ -31,6 +31,7 @@ from autolabel.field.geometry import (
 )
 from autolabel.field.ground import CROP, LANE, Ground, GroundLabeller, StraightRows, planar_pose
 from autolabel.field.maplabel import LookAhead, PolygonLabeller, RasterLabeller
+from autolabel.field.mapwindow import WindowedRaster, windows_for
 from autolabel.field.rowpose import Polylines, RowPose
 from autolabel.field.survey import Centreline, check_centreline, read_centrelines
 from autolabel.geo import LocalFrame
@@ -256,7 +257,12 @@ class FieldMap:
             if resolution is None:
                 labeller = PolygonLabeller.clipped(polygons, ahead)
             else:
-                labeller = RasterLabeller.clipped(polygons, ahead, resolution)
+                # The map is static: frames share windows of it drawn once (mapwindow).
+                shared = windows_for(self, polygons, resolution).cover(ahead)
+                if shared is None:
+                    labeller = RasterLabeller.clipped(polygons, ahead, resolution)
+                else:
+                    labeller = WindowedRaster(polygons, ahead, resolution, *shared)
             return Ground(planar_pose(0.0, 0.0, yaw), labeller)
         raise FieldMapError(f"unknown ground geometry {geometry!r}: give 'local' or 'map'")
 

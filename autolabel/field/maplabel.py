@@ -19,7 +19,7 @@ polygons to that box.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -192,11 +192,10 @@ class RasterLabeller:
             out[near] = self._exact(x[near], y[near])
         return out
 
-    def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
-        """Return the ids of ground points `origin + (dx, dy)` given as float32 offsets.
+    def lookup_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
+        """Return the first lookup's values (ids, or `EDGE`) of ground points `origin + (dx, dy)`.
 
-        The same ids as `label` of the float64 points (what the projector would form), at the
-        cost of float32 arithmetic for all but the points in edge cells.
+        Float32 arithmetic; a point off the grid (or NaN) gives 0.
         """
         ox, oy = float(origin[0]), float(origin[1])
         c, s = math.cos(self.yaw), math.sin(self.yaw)
@@ -207,7 +206,16 @@ class RasterLabeller:
         cv = (c * oy - s * ox - self.y0) * inv - 0.5
         u = np.asarray(cv2.addWeighted(dx, c * inv, dy, s * inv, cu), np.float32).reshape(-1)
         v = np.asarray(cv2.addWeighted(dy, c * inv, dx, -s * inv, cv), np.float32).reshape(-1)
-        out = _remap(grid, u, v)
+        return _remap(grid, u, v)
+
+    def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
+        """Return the ids of ground points `origin + (dx, dy)` given as float32 offsets.
+
+        The same ids as `label` of the float64 points (what the projector would form), at the
+        cost of float32 arithmetic for all but the points in edge cells.
+        """
+        ox, oy = float(origin[0]), float(origin[1])
+        out = self.lookup_offsets((ox, oy), dx, dy)
         near = np.flatnonzero(out == EDGE)
         if len(near):
             x = dx[near].astype(np.float64) + ox
@@ -217,10 +225,27 @@ class RasterLabeller:
 
     def _exact(self, x: F64, y: F64) -> Labels:
         """Return the exact ids of ground-frame points in (or next to) edge cells."""
-        out = np.zeros(len(x), np.uint8)
-        if self.index is None:
-            return out
         lx, ly = x + self.origin[0], y + self.origin[1]
+        out, unsure = self.exact_local(lx, ly)
+        bad = np.flatnonzero(unsure)
+        if len(bad) and self.fallback is not None:
+            out[bad] = self.fallback.label(np.column_stack([x[bad], y[bad]]))
+        return out
+
+    def exact_local(
+        self, lx: F64, ly: F64, slack: Callable[[F64, F64, F64, F64], F64] | None = None
+    ) -> tuple[Labels, NDArray[np.bool_]]:
+        """Return the exact ids of local-frame points in (or next to) edge cells, and the unsure.
+
+        A point is unsure when float64 cannot certify its side of an edge's line, or when it
+        lies within `slack(x1, y1, x2, y2)` m (one distance per segment) of that line; its id
+        is then left 0.
+        """
+        out = np.zeros(len(lx), np.uint8)
+        unsure_all = np.zeros(len(lx), np.bool_)
+        if self.index is None:
+            return out, unsure_all
+        x, y = lx - self.origin[0], ly - self.origin[1]
         k = self.index.count
         rest = np.arange(len(x))
         if self.near is not None and self.inside is not None:
@@ -228,7 +253,9 @@ class RasterLabeller:
                 cell = self._cells(x, y)
             held = self.inside.ravel()[cell]
             if self.sides is not None:
-                labels, done = self.sides.label(cell, lx, ly, held)
+                sd = self.sides
+                near = 0.0 if slack is None else slack(sd.x1, sd.y1, sd.x2, sd.y2)
+                labels, done = sd.label(cell, lx, ly, held, near)
                 out[done] = labels[done]
                 rest = np.flatnonzero(~done)
             ask = _bits(self.near.ravel()[cell[rest]], k)
@@ -237,15 +264,15 @@ class RasterLabeller:
             ask = np.ones((len(x), k), np.bool_)
             status = np.zeros((len(x), k), np.bool_)
         point, polygon = np.nonzero(ask)
-        status[point, polygon], unsure = self.index.contains(lx[rest], ly[rest], point, polygon)
+        ix = self.index
+        near = 0.0 if slack is None else slack(ix.x1, ix.y1, ix.x2, ix.y2)
+        status[point, polygon], unsure = ix.contains(lx[rest], ly[rest], point, polygon, near)
         part = np.zeros(len(rest), np.uint8)
         for j, label in enumerate(self.labels):
             part[status[:, j]] = label
         out[rest] = part
-        bad = rest[unsure]
-        if len(bad) and self.fallback is not None:
-            out[bad] = self.fallback.label(np.column_stack([x[bad], y[bad]]))
-        return out
+        unsure_all[rest[unsure]] = True
+        return out, unsure_all
 
 
 def _contours(poly: shapely.Polygon, x0: float, y0: float, scale: float) -> list[NDArray[np.int32]]:
