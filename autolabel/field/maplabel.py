@@ -37,14 +37,14 @@ __all__ = ["EDGE", "LookAhead", "PolygonLabeller", "RasterLabeller"]
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
-_SHIFT = 8
+SHIFT = 8
 """Fractional bits of the vertex coordinates handed to cv2.fillPoly."""
 EDGE = 255
 """Grid value of a cell that an edge may cross: its points get the exact label."""
 _PAD = 3
 """Cells of background around the drawn polygons: float rounding never drops a point off the grid
 that an edge cell would have labelled exactly."""
-_EDGE_THICKNESS = 3
+EDGE_THICKNESS = 3
 """Width (cells) of the band marked along every edge. A cell can hold points on both sides of
 an edge only when its centre is within half a diagonal (0.71 cell) of it; 3 covers 1.5."""
 FINE = 4
@@ -117,7 +117,7 @@ class RasterLabeller:
         near = np.zeros_like(grid) if bits else None
         inside = np.zeros_like(grid) if bits else None
         scratch = np.empty_like(grid)
-        scale = (1 << _SHIFT) / resolution
+        scale = (1 << SHIFT) / resolution
         fine = np.zeros((height * FINE, width * FINE), np.uint8)
         edges, fine_edges = [], []
         for k, (label, geom) in enumerate(parts):
@@ -126,21 +126,21 @@ class RasterLabeller:
                 if not isinstance(poly, shapely.Polygon):
                     continue
                 contours = _contours(poly, x0, y0, scale)
-                cv2.fillPoly(grid, contours, int(label), lineType=cv2.LINE_8, shift=_SHIFT)
+                cv2.fillPoly(grid, contours, int(label), lineType=cv2.LINE_8, shift=SHIFT)
                 fine_edges += _contours(poly, x0, y0, scale * FINE)
-                cv2.fillPoly(fine, fine_edges[-len(contours) :], int(label), cv2.LINE_8, _SHIFT)
+                cv2.fillPoly(fine, fine_edges[-len(contours) :], int(label), cv2.LINE_8, SHIFT)
                 if inside is not None:
                     scratch[...] = 0
-                    cv2.fillPoly(scratch, contours, 1 << k, lineType=cv2.LINE_8, shift=_SHIFT)
+                    cv2.fillPoly(scratch, contours, 1 << k, lineType=cv2.LINE_8, shift=SHIFT)
                     cv2.bitwise_or(inside, scratch, dst=inside)
                 mine += contours
             if near is not None and mine:
                 scratch[...] = 0
-                cv2.polylines(scratch, mine, True, 1 << k, _EDGE_THICKNESS, cv2.LINE_8, _SHIFT)
+                cv2.polylines(scratch, mine, True, 1 << k, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
                 cv2.bitwise_or(near, scratch, dst=near)
             edges += mine
-        cv2.polylines(grid, edges, True, EDGE, _EDGE_THICKNESS, lineType=cv2.LINE_8, shift=_SHIFT)
-        cv2.polylines(fine, fine_edges, True, EDGE, _EDGE_THICKNESS, cv2.LINE_8, _SHIFT)
+        cv2.polylines(grid, edges, True, EDGE, EDGE_THICKNESS, lineType=cv2.LINE_8, shift=SHIFT)
+        cv2.polylines(fine, fine_edges, True, EDGE, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
         segments = [polygon_segments(g) for _, g in clipped]
         index = SegmentIndex.of(segments, resolution)
         labels = tuple(int(label) for label, _ in clipped)
@@ -149,11 +149,11 @@ class RasterLabeller:
 
             def to_pixels(x: F64, y: F64) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
                 dx, dy = x - at[0], y - at[1]
-                u = (c * dx + s * dy - x0) * scale - (1 << (_SHIFT - 1))
-                v = (c * dy - s * dx - y0) * scale - (1 << (_SHIFT - 1))
+                u = (c * dx + s * dy - x0) * scale - (1 << (SHIFT - 1))
+                v = (c * dy - s * dx - y0) * scale - (1 << (SHIFT - 1))
                 return np.rint(u).astype(np.int32), np.rint(v).astype(np.int32)
 
-            sides = EdgeSides.draw(segments, labels, grid.shape, to_pixels, _EDGE_THICKNESS, _SHIFT)
+            sides = EdgeSides.draw(segments, labels, grid.shape, to_pixels, EDGE_THICKNESS, SHIFT)
         fallback = PolygonLabeller(tuple(clipped), at)
         return cls(
             grid, x0, y0, resolution, yaw, at, labels, index, near, inside, sides, fallback, fine
@@ -276,13 +276,13 @@ class RasterLabeller:
 
 
 def _contours(poly: shapely.Polygon, x0: float, y0: float, scale: float) -> list[NDArray[np.int32]]:
-    """Return a polygon's rings as cv2 fixed-point contours (`_SHIFT` bits, `scale` per m)."""
+    """Return a polygon's rings as cv2 fixed-point contours (`SHIFT` bits, `scale` per m)."""
     out = []
     for ring in [poly.exterior, *poly.interiors]:
         xy = shapely.get_coordinates(ring)
         # OpenCV puts integer coordinates at cell centres.
-        px = (xy[:, 0] - x0) * scale - (1 << (_SHIFT - 1))
-        py = (xy[:, 1] - y0) * scale - (1 << (_SHIFT - 1))
+        px = (xy[:, 0] - x0) * scale - (1 << (SHIFT - 1))
+        py = (xy[:, 1] - y0) * scale - (1 << (SHIFT - 1))
         out.append(np.rint(np.stack([px, py], 1)).astype(np.int32))
     return out
 

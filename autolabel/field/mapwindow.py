@@ -36,7 +36,7 @@ from shapely.geometry.base import BaseGeometry
 
 from autolabel.field.crossing import polygon_segments
 from autolabel.field.ground import Labels
-from autolabel.field.maplabel import EDGE, FINE, RasterLabeller
+from autolabel.field.maplabel import EDGE, EDGE_THICKNESS, FINE, SHIFT, RasterLabeller
 from autolabel.field.polylabel import LookAhead, PolygonLabeller
 
 __all__ = ["WINDOW_AHEAD", "WINDOW_TURN", "MapWindow", "WindowedRaster", "Windows", "windows_for"]
@@ -54,6 +54,8 @@ MAX_FINE_CELLS = 24_000_000
 """Larger windows (a huge look-ahead or a fine resolution) fall back to per-frame rasters."""
 KEEP = 4
 """Windows kept per field map and set of polygons."""
+_NEAR = 0.25
+"""Metres around the points the exact fallback asks about, of polygon kept for its clip."""
 _ULPS = 1024.0
 """Rounding (in units of eps times the coordinates' size) the clip may move an edge by."""
 
@@ -259,16 +261,25 @@ class WindowedRaster(RasterLabeller):
     def _shapely(self, xy: F64) -> Labels:
         """Return the reference ids of ground points: shapely on the polygons clipped to the box.
 
-        Only the polygons whose bounds hold a point are clipped (in their drawing order, so
-        the last holding a point still wins): the points are few and near one or two edges.
+        The points are few and close together (within rounding of an edge), so only the
+        polygons' pieces within `_NEAR` m of them are clipped, in drawing order: a piece keeps
+        every vertex and segment there (`clip_by_rect`), and a polygon's precision grid, so
+        the box's clip cuts and snaps the same segments at the same points as in the whole
+        polygon, and the pieces hold the points exactly when the clipped polygons do.
         """
         lx, ly = xy[:, 0] + self._ahead.origin[0], xy[:, 1] + self._ahead.origin[1]
-        lo_x, lo_y, hi_x, hi_y = lx.min(), ly.min(), lx.max(), ly.max()
+        r = _NEAR
+        lo_x, lo_y, hi_x, hi_y = lx.min() - r, ly.min() - r, lx.max() + r, ly.max() + r
         near = []
         for label, g in self._polygons:
             b = g.bounds
             if b[0] <= hi_x and lo_x <= b[2] and b[1] <= hi_y and lo_y <= b[3]:
-                near.append((label, g))
+                piece = shapely.clip_by_rect(g, lo_x, lo_y, hi_x, hi_y)
+                grid = float(shapely.get_precision(g))
+                if grid > 0:
+                    piece = shapely.set_precision(piece, grid)
+                if not piece.is_empty:
+                    near.append((label, piece))
         return PolygonLabeller.clipped(near, self._ahead).label(xy)
 
     # The inherited fields, from the frame's own raster (drawn on first use).
@@ -312,50 +323,67 @@ class WindowedRaster(RasterLabeller):
         """Return uint8 ids (N,) of ground-frame points (N, 2), from the frame's own raster."""
         return self.frame_raster.label(xy)
 
+    def _boxed(self, w: RasterLabeller) -> NDArray[np.uint8]:
+        """Return the window's grid with this frame's look-ahead box drawn into it.
+
+        Outside the box 0, inside the window's ids, and `EDGE` over a band along the box's
+        sides as wide as the polygons' edge band: only points there need the box in float64.
+        """
+        a = self._ahead
+        c, s = math.cos(a.yaw), math.sin(a.yaw)
+        e, h = a.extent, a.half_width
+        bx = np.array([0.0, e, e, 0.0])
+        by = np.array([-h, -h, h, h])
+        corners = np.column_stack([a.origin[0] + c * bx - s * by, a.origin[1] + s * bx + c * by])
+        u, v = _turn(corners, w.origin, w.yaw)
+        scale = (1 << SHIFT) / w.resolution
+        half = 1 << (SHIFT - 1)
+        ring = np.rint(np.column_stack([(u - w.x0) * scale - half, (v - w.y0) * scale - half]))
+        contour = [ring.astype(np.int32)]
+        box = np.zeros_like(w.grid)
+        cv2.fillPoly(box, contour, 255, cv2.LINE_8, SHIFT)
+        grid: NDArray[np.uint8] = np.asarray(cv2.bitwise_and(w.grid, box), np.uint8)
+        cv2.polylines(grid, contour, True, EDGE, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
+        return grid
+
     def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
         """Return the ids of ground points `origin + (dx, dy)` given as float32 offsets.
 
         The ids `label` gives the float64 points `float64(dx) + origin[0]`, ... (shapely's).
+        One float32 lookup in the window's grid with this frame's box drawn into it; the
+        points in edge cells (of a polygon or of the box) are settled in float64.
         """
         ahead, w = self._ahead, self.window.raster
         ox, oy = float(origin[0]), float(origin[1])
         bx, by = ahead.origin
         dx, dy = dx.reshape(-1), dy.reshape(-1)
-        out = w.lookup_offsets((ox + bx - w.origin[0], oy + by - w.origin[1]), dx, dy)
-        # The look-ahead box, in float32 with a band `d` m wide for float64 to settle.
-        c, s, e, h = math.cos(ahead.yaw), math.sin(ahead.yaw), ahead.extent, ahead.half_width
-        d = 1e-5 * (1.0 + e + h + abs(ox) + abs(oy))
-        u = cv2.addWeighted(dx, c, dy, s, c * ox + s * oy)
-        outer = cv2.inRange(u, -d, e + d)
-        # |u - e / 2| within d of e / 2: near the box's near or far side.
-        band = cv2.inRange(cv2.absdiff(u, 0.5 * e), 0.5 * e - d, 0.5 * e + d)
-        if self._sideways:
-            v = cv2.addWeighted(dy, c, dx, -s, c * oy - s * ox)
-            cv2.bitwise_and(outer, cv2.inRange(v, -h - d, h + d), dst=outer)
-            cv2.bitwise_or(band, cv2.inRange(cv2.absdiff(v, 0.0), h - d, h + d), dst=band)
-        cv2.bitwise_and(out, outer.reshape(-1), dst=out)
-        cv2.bitwise_and(band.reshape(-1), out, dst=band.reshape(-1))
+        grid = self._boxed(w)
+        wo = (ox + bx - w.origin[0], oy + by - w.origin[1])
+        out = RasterLabeller(grid, w.x0, w.y0, w.resolution, w.yaw).lookup_offsets(wo, dx, dy)
         edge = np.flatnonzero(out == EDGE)
+        if not len(edge):
+            return out
+        gx = dx[edge].astype(np.float64) + ox
+        gy = dy[edge].astype(np.float64) + oy
+        # The box in float64: inside, outside, or within the clip's rounding of a side.
+        c, s, e, h = math.cos(ahead.yaw), math.sin(ahead.yaw), ahead.extent, ahead.half_width
         tol = tolerance(ahead, self._polygons)
-        unsure: list[NDArray[np.intp]] = []
-        if len(edge):
-            gx = dx[edge].astype(np.float64) + ox
-            gy = dy[edge].astype(np.float64) + oy
-            labels, bad = w.exact_local(gx + bx, gy + by, self._cut_slack(tol))
-            out[edge] = labels
-            unsure.append(edge[bad])
-        sides = np.flatnonzero(band)
-        if len(sides):
-            gx = dx[sides].astype(np.float64) + ox
-            gy = dy[sides].astype(np.float64) + oy
-            px, py = c * gx + s * gy, c * gy - s * gx
-            inside = (px > tol) & (px < e - tol) & (np.abs(py) < h - tol)
-            outside = (px < -tol) | (px > e + tol) | (np.abs(py) > h + tol)
-            out[sides[outside]] = 0
-            unsure.append(sides[~inside & ~outside])
-        ask = np.unique(np.concatenate(unsure)) if unsure else np.empty(0, np.intp)
+        px, py = c * gx + s * gy, c * gy - s * gx
+        inside = (px > tol) & (px < e - tol) & (np.abs(py) < h - tol)
+        outside = (px < -tol) | (px > e + tol) | (np.abs(py) > h + tol)
+        lx, ly = gx + bx, gy + by
+        # The window's own fine grid, then the exact test for its edge cells.
+        fine = w.grid if w.fine is None else w.fine
+        labels = fine.ravel()[w._cells(lx - w.origin[0], ly - w.origin[1], fine=True)]
+        labels[outside] = 0
+        near = np.flatnonzero(labels == EDGE)
+        bad = ~inside & ~outside
+        if len(near):
+            labels[near], unsure = w.exact_local(lx[near], ly[near], self._cut_slack(tol))
+            bad[near[unsure]] = True
+        ask = np.flatnonzero(bad)
         if len(ask):
-            xy = np.column_stack([dx[ask].astype(np.float64) + ox, dy[ask].astype(np.float64) + oy])
-            out[ask] = self._shapely(xy)
+            labels[ask] = self._shapely(np.column_stack([gx[ask], gy[ask]]))
+        out[edge] = labels
         result: Labels = out
         return result
