@@ -17,6 +17,7 @@ import shapely
 import timing
 
 from autolabel.field.fieldmap import FieldMap
+from autolabel.field.mapwindow import WindowedRaster
 from autolabel.field.survey import Centreline
 from autolabel.geo import LocalFrame
 
@@ -53,8 +54,17 @@ def main() -> None:
     local = fmap.ground(*base, yaw, geometry="local", extent=5.0)
     t_local = best(lambda: local.labeller.label(pts))
 
-    t_build = best(lambda: fmap.ground(*base, yaw, geometry="map", extent=5.0, resolution=0.01))
-    raster = fmap.ground(*base, yaw, geometry="map", extent=5.0, resolution=0.01)
+    def build():
+        # A frame's ground, and the raster its float64 `label` draws (on first use: the
+        # projector's float32 path looks points up in the map's shared window instead).
+        ground = fmap.ground(*base, yaw, geometry="map", extent=5.0, resolution=0.01)
+        if isinstance(ground.labeller, WindowedRaster):
+            ground.labeller.frame_raster  # noqa: B018
+        return ground
+
+    t_build = best(build)
+    t_window = best(lambda: fmap.ground(*base, yaw, geometry="map", extent=5.0))
+    raster = build()
     t_raster = best(lambda: raster.labeller.label(pts))
     exact = fmap.ground(*base, yaw, geometry="map", extent=5.0, resolution=None)
     sub = pts[: n // 10]
@@ -88,6 +98,7 @@ def main() -> None:
         verdict = "" if target is None else f">= {target:g}  {'ok' if rate >= target else 'MISSED'}"
         print(f"{name:42s} {rate:11.1f} {t_naive / t:9.0f}  {verdict}")
     print(f"raster build (clip + fillPoly) per frame: {t_build * 1e3:.1f} ms")
+    print(f"ground of a frame through the map's window (drawn once): {t_window * 1e3:.2f} ms")
     share = 100 * agree.mean()
     print(f"raster vs exact: {share:.3f} % of points agree (edge cells are labelled exactly)")
 

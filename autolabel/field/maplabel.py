@@ -233,13 +233,17 @@ class RasterLabeller:
         return out
 
     def exact_local(
-        self, lx: F64, ly: F64, slack: Callable[[F64, F64, F64, F64], F64] | None = None
+        self,
+        lx: F64,
+        ly: F64,
+        slack: Callable[[F64, F64, F64, F64], F64] | None = None,
+        cell: Index | None = None,
     ) -> tuple[Labels, NDArray[np.bool_]]:
         """Return the exact ids of local-frame points in (or next to) edge cells, and the unsure.
 
         A point is unsure when float64 cannot certify its side of an edge's line, or when it
         lies within `slack(x1, y1, x2, y2)` m (one distance per segment) of that line; its id
-        is then left 0.
+        is then left 0. `cell`: the points' flat `grid` cells, when the caller has them.
         """
         out = np.zeros(len(lx), np.uint8)
         unsure_all = np.zeros(len(lx), np.bool_)
@@ -249,8 +253,9 @@ class RasterLabeller:
         k = self.index.count
         rest = np.arange(len(x))
         if self.near is not None and self.inside is not None:
-            with np.errstate(invalid="ignore"):
-                cell = self._cells(x, y)
+            if cell is None:
+                with np.errstate(invalid="ignore"):
+                    cell = self._cells(x, y)
             held = self.inside.ravel()[cell]
             if self.sides is not None:
                 sd = self.sides

@@ -34,7 +34,7 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
-from autolabel.field.crossing import polygon_segments
+from autolabel.field.crossing import Index, polygon_segments
 from autolabel.field.ground import Labels
 from autolabel.field.maplabel import EDGE, EDGE_THICKNESS, FINE, SHIFT, RasterLabeller
 from autolabel.field.polylabel import LookAhead, PolygonLabeller
@@ -205,6 +205,25 @@ def windows_for(owner: Any, polygons: Parts, resolution: float) -> Windows:
     return found
 
 
+def _fine_cells(w: RasterLabeller, lx: F64, ly: F64) -> tuple[NDArray[np.uint8], Index]:
+    """Return a raster's fine grid (or its grid) and the flat cells of local points in it.
+
+    The points are in the grid (a lookup found them there); rounding is clamped to it.
+    """
+    fine = w.grid if w.fine is None else w.fine
+    c, s = math.cos(w.yaw), math.sin(w.yaw)
+    inv = (FINE if fine is w.fine else 1.0) / w.resolution
+    x, y = lx - w.origin[0], ly - w.origin[1]
+    h, wd = fine.shape
+    u = ((c * inv) * x + (s * inv) * y - w.x0 * inv).astype(np.intp)
+    v = ((c * inv) * y - (s * inv) * x - w.y0 * inv).astype(np.intp)
+    np.clip(u, 0, wd - 1, out=u)
+    np.clip(v, 0, h - 1, out=v)
+    v *= wd
+    v += u
+    return fine, v
+
+
 def tolerance(ahead: LookAhead, polygons: Parts) -> float:
     """Return the distance (m) within which the clip may move an edge it cuts, or a box side.
 
@@ -373,13 +392,18 @@ class WindowedRaster(RasterLabeller):
         outside = (px < -tol) | (px > e + tol) | (np.abs(py) > h + tol)
         lx, ly = gx + bx, gy + by
         # The window's own fine grid, then the exact test for its edge cells.
-        fine = w.grid if w.fine is None else w.fine
-        labels = fine.ravel()[w._cells(lx - w.origin[0], ly - w.origin[1], fine=True)]
+        fine, cell = _fine_cells(w, lx, ly)
+        labels = fine.ravel()[cell]
         labels[outside] = 0
         near = np.flatnonzero(labels == EDGE)
         bad = ~inside & ~outside
         if len(near):
-            labels[near], unsure = w.exact_local(lx[near], ly[near], self._cut_slack(tol))
+            # The coarse cell of a fine one: FINE x FINE fine cells each.
+            fw, gw = fine.shape[1], w.grid.shape[1]
+            coarse = (cell[near] // fw // FINE) * gw + (cell[near] % fw) // FINE
+            labels[near], unsure = w.exact_local(
+                lx[near], ly[near], self._cut_slack(tol), coarse if fine is w.fine else None
+            )
             bad[near[unsure]] = True
         ask = np.flatnonzero(bad)
         if len(ask):
