@@ -17,8 +17,8 @@ import shapely
 import timing
 
 from autolabel.field.fieldmap import FieldMap
-from autolabel.field.mapwindow import WindowedRaster
 from autolabel.field.survey import Centreline
+from autolabel.field.windowed import WindowedRaster
 from autolabel.geo import LocalFrame
 
 FRAME = LocalFrame.enu(59.66, 10.77, 95.0)

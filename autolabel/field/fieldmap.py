@@ -31,9 +31,10 @@ from autolabel.field.geometry import (
 )
 from autolabel.field.ground import CROP, LANE, Ground, GroundLabeller, StraightRows, planar_pose
 from autolabel.field.maplabel import LookAhead, PolygonLabeller, RasterLabeller
-from autolabel.field.mapwindow import WindowedRaster, windows_for
+from autolabel.field.mapwindow import windows_for
 from autolabel.field.rowpose import Polylines, RowPose
 from autolabel.field.survey import Centreline, check_centreline, read_centrelines
+from autolabel.field.windowed import WindowedRaster
 from autolabel.geo import LocalFrame
 
 __all__ = [

@@ -14,6 +14,9 @@ polygons to that box.
   edge is near the cell, the others' side being read from per-polygon bit grids. The labels
   are shapely's everywhere (no edge moves by a fraction of a cell) at nearly the raster's speed.
 - `PolygonLabeller` asks shapely (`contains_xy` on prepared polygons) and is exact, but slower.
+
+Long because the raster's drawing, its two lookups and its exact test share one set of grids
+and are read together; `autolabel.field.windowed` reuses all three over a map window.
 """
 
 from __future__ import annotations

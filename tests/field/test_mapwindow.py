@@ -10,7 +10,8 @@ from test_maplabel import ARC, CENTRE, RADIUS, edge_points, shapely_labels
 from autolabel.field import mapwindow
 from autolabel.field.fieldmap import FieldMap
 from autolabel.field.maplabel import FINE, LookAhead, PolygonLabeller, RasterLabeller
-from autolabel.field.mapwindow import WindowedRaster, Windows, windows_for
+from autolabel.field.mapwindow import Windows, windows_for
+from autolabel.field.windowed import WindowedRaster
 
 
 def offsets_labels(labeller, base, world, origin=(0.37, -0.21)):

@@ -1,0 +1,255 @@
+"""A frame's curved-map labeller that looks its points up in a shared map window.
+
+`WindowedRaster` labels the projector's float32 offsets in one lookup in the window's coarse
+grid (`autolabel.field.mapwindow`) with the frame's look-ahead box drawn into it (outside 0,
+a band along its sides marked as an edge); only the points in edge cells (of a polygon or of
+the box) go on, in float64: the box, the window's fine grid, and the exact test against the
+window's (unclipped) segments. The reference is shapely on the polygons *clipped* to the box
+(`PolygonLabeller.clipped`). The clip keeps every input vertex and segment inside the box and
+cuts the others on its sides (snapping the cuts to a polygon's precision grid, the lanes'
+1e-6 m), so the clipped and unclipped polygons hold the same points except within that
+rounding (`tolerance`) of a cut segment's line or of a box side: such points are asked of
+shapely on the clipped pieces near them. The labels are therefore shapely's, as
+`RasterLabeller`'s are.
+
+`WindowedRaster` is a `RasterLabeller`: its per-frame raster in the base frame (`grid`, ...,
+what pose refinement scores against, and its float64 `label`) is drawn on first use only, so
+projection never pays for it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from functools import cached_property
+from typing import Any
+
+import cv2
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry.base import BaseGeometry
+
+from autolabel.field.crossing import Index
+from autolabel.field.ground import Labels
+from autolabel.field.maplabel import EDGE, EDGE_THICKNESS, FINE, SHIFT, RasterLabeller
+from autolabel.field.mapwindow import MapWindow, turn
+from autolabel.field.polylabel import LookAhead, PolygonLabeller
+
+__all__ = ["WindowedRaster", "tolerance"]
+
+F32 = NDArray[np.float32]
+F64 = NDArray[np.float64]
+Parts = Sequence[tuple[int, BaseGeometry]]
+_NEAR = 0.25
+"""Metres around the points the exact fallback asks about, of polygon kept for its clip."""
+_ULPS = 1024.0
+"""Rounding (in units of eps times the coordinates' size) the clip may move an edge by."""
+
+
+def _fine_cells(w: RasterLabeller, lx: F64, ly: F64) -> tuple[NDArray[np.uint8], Index]:
+    """Return a raster's fine grid (or its grid) and the flat cells of local points in it.
+
+    The points are in the grid (a lookup found them there); rounding is clamped to it.
+    """
+    fine = w.grid if w.fine is None else w.fine
+    c, s = math.cos(w.yaw), math.sin(w.yaw)
+    inv = (FINE if fine is w.fine else 1.0) / w.resolution
+    x, y = lx - w.origin[0], ly - w.origin[1]
+    h, wd = fine.shape
+    u = ((c * inv) * x + (s * inv) * y - w.x0 * inv).astype(np.intp)
+    v = ((c * inv) * y - (s * inv) * x - w.y0 * inv).astype(np.intp)
+    np.clip(u, 0, wd - 1, out=u)
+    np.clip(v, 0, h - 1, out=v)
+    v *= wd
+    v += u
+    return fine, v
+
+
+def tolerance(ahead: LookAhead, polygons: Parts) -> float:
+    """Return the distance (m) within which the clip may move an edge it cuts, or a box side.
+
+    Float rounding of the cut points; for a polygon with a precision grid (the lanes'), the
+    clip's result is snapped to that grid, which moves a cut edge by up to 0.71 grid.
+    """
+    size = abs(ahead.origin[0]) + abs(ahead.origin[1]) + ahead.extent + ahead.half_width
+    grid = max((float(shapely.get_precision(g)) for _, g in polygons), default=0.0)
+    return max(_ULPS * float(np.finfo(np.float64).eps) * (1.0 + size), 2.0 * grid)
+
+
+class WindowedRaster(RasterLabeller):
+    """A frame's exact curved-map labeller that looks points up in a shared `MapWindow`.
+
+    The inherited fields (`grid`, `near`, ...: the frame's own raster in the base frame) are
+    drawn on first use, for the callers that score against the raster itself.
+    """
+
+    _polygons: tuple[tuple[int, BaseGeometry], ...]
+    _ahead: LookAhead
+    _resolution: float
+    _sideways: bool
+    window: MapWindow
+
+    def __init__(
+        self,
+        polygons: Parts,
+        ahead: LookAhead,
+        resolution: float,
+        window: MapWindow,
+        sideways: bool = True,
+    ) -> None:
+        """Label `ahead`'s look-ahead of local-frame (label, polygon)s through `window`.
+
+        `sideways`: whether to test the box's long sides (False when `Windows.cover` found
+        that no polygon comes near them).
+        """
+        object.__setattr__(self, "_polygons", tuple(polygons))
+        object.__setattr__(self, "_ahead", ahead)
+        object.__setattr__(self, "_resolution", float(resolution))
+        object.__setattr__(self, "window", window)
+        object.__setattr__(self, "_sideways", bool(sideways))
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as the arguments (the cached rasters are rebuilt where they are used)."""
+        args = (self._polygons, self._ahead, self._resolution, self.window, self._sideways)
+        return (WindowedRaster, args)
+
+    @cached_property
+    def frame_raster(self) -> RasterLabeller:
+        """The frame's own raster in the base frame, drawn on first use."""
+        return RasterLabeller.clipped(self._polygons, self._ahead, self._resolution)
+
+    def _shapely(self, xy: F64) -> Labels:
+        """Return the reference ids of ground points: shapely on the polygons clipped to the box.
+
+        The points are few and close together (within rounding of an edge), so only the
+        polygons' pieces within `_NEAR` m of them are clipped, in drawing order: a piece keeps
+        every vertex and segment there (`clip_by_rect`), and a polygon's precision grid, so
+        the box's clip cuts and snaps the same segments at the same points as in the whole
+        polygon, and the pieces hold the points exactly when the clipped polygons do.
+        """
+        lx, ly = xy[:, 0] + self._ahead.origin[0], xy[:, 1] + self._ahead.origin[1]
+        r = _NEAR
+        lo_x, lo_y, hi_x, hi_y = lx.min() - r, ly.min() - r, lx.max() + r, ly.max() + r
+        near = []
+        for label, g in self._polygons:
+            b = g.bounds
+            if b[0] <= hi_x and lo_x <= b[2] and b[1] <= hi_y and lo_y <= b[3]:
+                piece = shapely.clip_by_rect(g, lo_x, lo_y, hi_x, hi_y)
+                grid = float(shapely.get_precision(g))
+                if grid > 0:
+                    piece = shapely.set_precision(piece, grid)
+                if not piece.is_empty:
+                    near.append((label, piece))
+        return PolygonLabeller.clipped(near, self._ahead).label(xy)
+
+    # The inherited fields, from the frame's own raster (drawn on first use).
+    grid = property(lambda self: self.frame_raster.grid)
+    x0 = property(lambda self: self.frame_raster.x0)
+    y0 = property(lambda self: self.frame_raster.y0)
+    resolution = property(lambda self: self._resolution)
+    yaw = property(lambda self: self._ahead.yaw)
+    origin = property(lambda self: (float(self._ahead.origin[0]), float(self._ahead.origin[1])))
+    labels = property(lambda self: self.frame_raster.labels)
+    index = property(lambda self: self.frame_raster.index)
+    near = property(lambda self: self.frame_raster.near)
+    inside = property(lambda self: self.frame_raster.inside)
+    sides = property(lambda self: self.frame_raster.sides)
+    fallback = property(lambda self: self.frame_raster.fallback)
+    fine = property(lambda self: self.frame_raster.fine)
+
+    def _cut_slack(self, tol: float) -> Callable[[F64, F64, F64, F64], F64]:
+        """Return the slack per local-frame segment: `tol` unless it lies well inside the box.
+
+        The clip keeps a segment wholly inside the box as it is, and rounds those it cuts.
+        """
+        ahead = self._ahead
+        c, s = math.cos(ahead.yaw), math.sin(ahead.yaw)
+        ox, oy = ahead.origin
+        e, h, m = ahead.extent, ahead.half_width, 4.0 * tol
+
+        def inside(x: F64, y: F64) -> NDArray[np.bool_]:
+            px, py = c * (x - ox) + s * (y - oy), c * (y - oy) - s * (x - ox)
+            kept: NDArray[np.bool_] = (px > m) & (px < e - m) & (np.abs(py) < h - m)
+            return kept
+
+        def slack(x1: F64, y1: F64, x2: F64, y2: F64) -> F64:
+            kept = inside(x1, y1) & inside(x2, y2)
+            out: F64 = np.where(kept, 0.0, tol)
+            return out
+
+        return slack
+
+    def label(self, xy: F64) -> Labels:
+        """Return uint8 ids (N,) of ground-frame points (N, 2), from the frame's own raster."""
+        return self.frame_raster.label(xy)
+
+    def _boxed(self, w: RasterLabeller) -> NDArray[np.uint8]:
+        """Return the window's grid with this frame's look-ahead box drawn into it.
+
+        Outside the box 0, inside the window's ids, and `EDGE` over a band along the box's
+        sides as wide as the polygons' edge band: only points there need the box in float64.
+        """
+        a = self._ahead
+        c, s = math.cos(a.yaw), math.sin(a.yaw)
+        e, h = a.extent, a.half_width
+        bx = np.array([0.0, e, e, 0.0])
+        by = np.array([-h, -h, h, h])
+        corners = np.column_stack([a.origin[0] + c * bx - s * by, a.origin[1] + s * bx + c * by])
+        u, v = turn(corners, w.origin, w.yaw)
+        scale = (1 << SHIFT) / w.resolution
+        half = 1 << (SHIFT - 1)
+        ring = np.rint(np.column_stack([(u - w.x0) * scale - half, (v - w.y0) * scale - half]))
+        contour = [ring.astype(np.int32)]
+        box = np.zeros_like(w.grid)
+        cv2.fillPoly(box, contour, 255, cv2.LINE_8, SHIFT)
+        grid: NDArray[np.uint8] = np.asarray(cv2.bitwise_and(w.grid, box), np.uint8)
+        cv2.polylines(grid, contour, True, EDGE, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
+        return grid
+
+    def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
+        """Return the ids of ground points `origin + (dx, dy)` given as float32 offsets.
+
+        The ids `label` gives the float64 points `float64(dx) + origin[0]`, ... (shapely's).
+        One float32 lookup in the window's grid with this frame's box drawn into it; the
+        points in edge cells (of a polygon or of the box) are settled in float64.
+        """
+        ahead, w = self._ahead, self.window.raster
+        ox, oy = float(origin[0]), float(origin[1])
+        bx, by = ahead.origin
+        dx, dy = dx.reshape(-1), dy.reshape(-1)
+        grid = self._boxed(w)
+        wo = (ox + bx - w.origin[0], oy + by - w.origin[1])
+        out = RasterLabeller(grid, w.x0, w.y0, w.resolution, w.yaw).lookup_offsets(wo, dx, dy)
+        edge = np.flatnonzero(out == EDGE)
+        if not len(edge):
+            return out
+        gx = dx[edge].astype(np.float64) + ox
+        gy = dy[edge].astype(np.float64) + oy
+        # The box in float64: inside, outside, or within the clip's rounding of a side.
+        c, s, e, h = math.cos(ahead.yaw), math.sin(ahead.yaw), ahead.extent, ahead.half_width
+        tol = tolerance(ahead, self._polygons)
+        px, py = c * gx + s * gy, c * gy - s * gx
+        inside = (px > tol) & (px < e - tol) & (np.abs(py) < h - tol)
+        outside = (px < -tol) | (px > e + tol) | (np.abs(py) > h + tol)
+        lx, ly = gx + bx, gy + by
+        # The window's own fine grid, then the exact test for its edge cells.
+        fine, cell = _fine_cells(w, lx, ly)
+        labels = fine.ravel()[cell]
+        labels[outside] = 0
+        near = np.flatnonzero(labels == EDGE)
+        bad = ~inside & ~outside
+        if len(near):
+            # The coarse cell of a fine one: FINE x FINE fine cells each.
+            fw, gw = fine.shape[1], w.grid.shape[1]
+            coarse = (cell[near] // fw // FINE) * gw + (cell[near] % fw) // FINE
+            labels[near], unsure = w.exact_local(
+                lx[near], ly[near], self._cut_slack(tol), coarse if fine is w.fine else None
+            )
+            bad[near[unsure]] = True
+        ask = np.flatnonzero(bad)
+        if len(ask):
+            labels[ask] = self._shapely(np.column_stack([gx[ask], gy[ask]]))
+        out[edge] = labels
+        result: Labels = out
+        return result
