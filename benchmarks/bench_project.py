@@ -4,8 +4,10 @@ Compares the `Projector` (level and tilted poses, the stage's own labeller fast 
 generic labeller) with a plain vectorised float64 implementation and with a per-pixel Python
 loop (timed on a random subsample of pixels and extrapolated), all measured in this run.
 Then the curved map (`--geometry map`, what `run` does with a survey): a frame's ground
-(clip and rasterise) plus its mask, against the straight-row frame and against exact shapely
-for every point, and checked label-for-label against the latter.
+plus its mask through the map's shared windows, by CPU time against the straight-row frame
+in the same run (one base, and a drive whose windows are drawn as it goes), against the
+per-frame raster it replaced, and against exact shapely for every point, checked
+label-for-label against the latter.
 
     python benchmarks/bench_project.py
 """
@@ -25,6 +27,7 @@ import timing  # noqa: E402
 from bench_fieldmap import arc_map  # noqa: E402
 
 from autolabel.camera import OcamCamera, pixel_grid  # noqa: E402
+from autolabel.field import mapwindow  # noqa: E402
 from autolabel.field.ground import StraightRows, planar_pose  # noqa: E402
 from autolabel.label.project import Projector, RayGrid  # noqa: E402
 from autolabel.transform import Rigid, camera_mount  # noqa: E402
@@ -129,9 +132,10 @@ def curved(projector):
     """Time a curved-map frame (ground + mask) against the straight-row frame.
 
     Both by CPU time (`time.process_time`: a busy machine inflates it less than wall time),
-    interleaved: one base with eight headings (the map's window is drawn once and reused),
-    and a drive along the row (a new base 0.1 m on per frame, so a window is drawn whenever
-    the look-ahead leaves the last one; that cost is in the figure).
+    interleaved: one base with eight headings (the map's window is drawn once and reused;
+    also with the per-frame raster the labeller drew before map windows), and a drive along
+    the row (a new base 0.1 m on per frame, so a window is drawn whenever the look-ahead
+    leaves the last one; that cost is in the figure).
     """
     cpu = time.process_time
     fmap = arc_map()
@@ -157,11 +161,20 @@ def curved(projector):
             frame(geometry, yaw, at=at, field=field)
         return field
 
-    it_l, it_m = iter(yaws * 1000), iter(yaws * 1000)
-    ms_local, ms_map, ms_dl, ms_dm = [], [], [], []
+    def per_frame_raster(yaw):
+        # The labeller before map windows: each frame draws its own raster (the fallback).
+        cap, mapwindow.MAX_FINE_CELLS = mapwindow.MAX_FINE_CELLS, 0
+        try:
+            return frame("map", yaw)
+        finally:
+            mapwindow.MAX_FINE_CELLS = cap
+
+    it_l, it_m, it_r = iter(yaws * 1000), iter(yaws * 1000), iter(yaws * 1000)
+    ms_local, ms_map, ms_dl, ms_dm, ms_raster = [], [], [], [], []
     for _ in range(3):
         ms_local.append(best_ms_cpu(lambda: frame("local", next(it_l)), cpu))
         ms_map.append(best_ms_cpu(lambda: frame("map", next(it_m)), cpu))
+        ms_raster.append(best_ms_cpu(lambda: per_frame_raster(next(it_r)), cpu))
         ms_dl.append(timing.best_ms(lambda: run_drive("local"), 2, clock=cpu) / len(drive))
         ms_dm.append(timing.best_ms(lambda: run_drive("map"), 2, clock=cpu) / len(drive))
     windows = sum(w.built for w in windows_of(run_drive("map")))
@@ -171,11 +184,13 @@ def curved(projector):
         np.array_equal(frame("map", y, at=at), frame("map", y, None, at=at)) for at, y in drive[::8]
     )
     ratio = [m / lo for m, lo in zip(ms_map, ms_local, strict=True)]
+    ratio_r = [m / lo for m, lo in zip(ms_raster, ms_local, strict=True)]
     ratio_d = [m / lo for m, lo in zip(ms_dm, ms_dl, strict=True)]
     print("curved surveyed row (r = 15 m), level pose, frame = ground + mask, one core, CPU ms")
     print("  one base, 8 headings, 3 interleaved rounds (best of 5 x 8 frames each):")
     print(f"    straight rows (--geometry local): {_span(ms_local)} ms/frame")
     print(f"    curved map, window + exact edges: {_span(ms_map)} ms/frame  ({_span(ratio)}x)")
+    print(f"    curved map, a raster per frame:   {_span(ms_raster)} ms/frame  ({_span(ratio_r)}x)")
     print("  a drive, 40 frames 0.1 m apart, 3 rounds (best of 2 drives each):")
     print(f"    straight rows (--geometry local): {_span(ms_dl)} ms/frame")
     print(
@@ -193,9 +208,7 @@ def best_ms_cpu(fn, clock):
 
 
 def windows_of(field):
-    from autolabel.field.mapwindow import _CACHE
-
-    return list(_CACHE.get(field, {}).values())
+    return list(mapwindow._CACHE.get(field, {}).values())
 
 
 def _span(values):
