@@ -161,11 +161,13 @@ def curved(projector):
             frame(geometry, yaw, at=at, field=field)
         return field
 
+    plain = arc_map()  # never given a window: the cap below is 0 whenever it is used
+
     def per_frame_raster(yaw):
         # The labeller before map windows: each frame draws its own raster (the fallback).
         cap, mapwindow.MAX_FINE_CELLS = mapwindow.MAX_FINE_CELLS, 0
         try:
-            return frame("map", yaw)
+            return frame("map", yaw, field=plain)
         finally:
             mapwindow.MAX_FINE_CELLS = cap
 
