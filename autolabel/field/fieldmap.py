@@ -263,7 +263,7 @@ class FieldMap:
                 if shared is None:
                     labeller = RasterLabeller.clipped(polygons, ahead, resolution)
                 else:
-                    labeller = WindowedRaster(polygons, ahead, resolution, *shared)
+                    labeller = WindowedRaster(polygons, ahead, resolution, shared)
             return Ground(planar_pose(0.0, 0.0, yaw), labeller)
         raise FieldMapError(f"unknown ground geometry {geometry!r}: give 'local' or 'map'")
 

@@ -49,12 +49,10 @@ KEEP = 4
 """Windows kept per field map and set of polygons."""
 
 
-def _reach(ahead: LookAhead, length: float, segs: F64, pad: float) -> tuple[F64, bool] | None:
+def _reach(ahead: LookAhead, length: float, segs: F64, pad: float) -> F64 | None:
     """Return the corners (4, 2) (local) of what polygons may hold in `ahead`'s box made longer.
 
-    The box is made `length` m long and `pad` m wider on every side. Also returns whether the
-    polygons come within a metre of the box's long sides (|y| = half_width): if not, no
-    point beyond them can be held, and the labeller need not test them.
+    The box is made `length` m long and `pad` m wider on every side.
 
     Along the box: [0, length]. Across it: the range of the endpoints of the segments that
     reach into the strip 0 <= x <= length (base frame), within |y| <= half_width. A point
@@ -70,14 +68,13 @@ def _reach(ahead: LookAhead, length: float, segs: F64, pad: float) -> tuple[F64,
         return None
     h = ahead.half_width
     lo, hi = float(py[strip].min()), float(py[strip].max())
-    sideways = max(-lo, hi) > h - 1.0
     lo, hi = max(-h, lo), min(h, hi)
     if lo > hi:
         return None
     bx = np.array([-pad, length + pad, length + pad, -pad])
     by = np.array([lo - pad, lo - pad, hi + pad, hi + pad])
     corners = np.column_stack([ox + c * bx - s * by, oy + s * bx + c * by])
-    return corners, sideways
+    return corners
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,22 +138,20 @@ class Windows:
         cols = [np.concatenate([s[i] for s in segs]) if segs else np.empty(0) for i in range(4)]
         return cls(tuple(polygons), float(resolution), np.column_stack(cols))
 
-    def cover(self, ahead: LookAhead) -> tuple[MapWindow, bool] | None:
+    def cover(self, ahead: LookAhead) -> MapWindow | None:
         """Return a window covering what polygons may hold in `ahead`'s box, or None.
 
-        With it, whether polygons come near the box's long sides (`_reach`). None when no
-        polygon reaches into the box, or when the window would be too large (the caller then
-        draws a raster for the frame alone).
+        None when no polygon reaches into the box, or when the window would be too large (the
+        caller then draws a raster for the frame alone).
         """
-        reach = _reach(ahead, ahead.extent, self.segments, WINDOW_MARGIN)
-        if reach is None:
+        need = _reach(ahead, ahead.extent, self.segments, WINDOW_MARGIN)
+        if need is None:
             return None
-        need, sideways = reach
         for i, w in enumerate(self.kept):
             if w.covers(need):
                 if i:
                     self.kept.insert(0, self.kept.pop(i))
-                return w, sideways
+                return w
         # What look-ahead boxes WINDOW_AHEAD m longer, turned by up to WINDOW_TURN, may hold:
         # the frames further on along the row fit too.
         longer = ahead.extent + WINDOW_AHEAD
@@ -165,7 +160,7 @@ class Windows:
             turned = LookAhead(ahead.origin, ahead.yaw + angle, ahead.extent, ahead.half_width)
             more = _reach(turned, longer, self.segments, WINDOW_MARGIN)
             if more is not None:
-                corners.append(more[0])
+                corners.append(more)
         every = np.concatenate(corners)
         x, y = turn(every, ahead.origin, ahead.yaw)
         cells = (np.ptp(x) * np.ptp(y)) / (self.resolution / FINE) ** 2
@@ -175,7 +170,7 @@ class Windows:
         self.built += 1
         self.kept.insert(0, window)
         del self.kept[KEEP:]
-        return window, sideways
+        return window
 
 
 _CACHE: WeakKeyDictionary[Any, dict[tuple[Any, ...], Windows]] = WeakKeyDictionary()

@@ -87,7 +87,6 @@ class WindowedRaster(RasterLabeller):
     _polygons: tuple[tuple[int, BaseGeometry], ...]
     _ahead: LookAhead
     _resolution: float
-    _sideways: bool
     window: MapWindow
 
     def __init__(
@@ -96,23 +95,16 @@ class WindowedRaster(RasterLabeller):
         ahead: LookAhead,
         resolution: float,
         window: MapWindow,
-        sideways: bool = True,
     ) -> None:
-        """Label `ahead`'s look-ahead of local-frame (label, polygon)s through `window`.
-
-        `sideways`: whether to test the box's long sides (False when `Windows.cover` found
-        that no polygon comes near them).
-        """
+        """Label `ahead`'s look-ahead of local-frame (label, polygon)s through `window`."""
         object.__setattr__(self, "_polygons", tuple(polygons))
         object.__setattr__(self, "_ahead", ahead)
         object.__setattr__(self, "_resolution", float(resolution))
         object.__setattr__(self, "window", window)
-        object.__setattr__(self, "_sideways", bool(sideways))
 
     def __reduce__(self) -> tuple[Any, ...]:
         """Pickle as the arguments (the cached rasters are rebuilt where they are used)."""
-        args = (self._polygons, self._ahead, self._resolution, self.window, self._sideways)
-        return (WindowedRaster, args)
+        return (WindowedRaster, (self._polygons, self._ahead, self._resolution, self.window))
 
     @cached_property
     def frame_raster(self) -> RasterLabeller:

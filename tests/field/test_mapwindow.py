@@ -106,7 +106,7 @@ def test_thin_lanes_holes_and_many_polygons():
         windows = Windows.of(polys, 0.02)
         cover = windows.cover(ahead)
         assert cover is not None
-        raster = WindowedRaster(polys, ahead, 0.02, *cover)
+        raster = WindowedRaster(polys, ahead, 0.02, cover)
         exact = PolygonLabeller.clipped(polys, ahead)
         world = edge_points([g for _, g in exact.parts], np.random.default_rng(5), 4000)
         got, points = offsets_labels(raster, np.asarray(origin), world)
