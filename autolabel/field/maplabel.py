@@ -14,12 +14,15 @@ polygons to that box.
   edge is near the cell, the others' side being read from per-polygon bit grids. The labels
   are shapely's everywhere (no edge moves by a fraction of a cell) at nearly the raster's speed.
 - `PolygonLabeller` asks shapely (`contains_xy` on prepared polygons) and is exact, but slower.
+
+Long because the raster's drawing, its two lookups and its exact test share one set of grids
+and are read together; `autolabel.field.windowed` reuses all three over a map window.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -37,14 +40,14 @@ __all__ = ["EDGE", "LookAhead", "PolygonLabeller", "RasterLabeller"]
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
-_SHIFT = 8
+SHIFT = 8
 """Fractional bits of the vertex coordinates handed to cv2.fillPoly."""
 EDGE = 255
 """Grid value of a cell that an edge may cross: its points get the exact label."""
 _PAD = 3
 """Cells of background around the drawn polygons: float rounding never drops a point off the grid
 that an edge cell would have labelled exactly."""
-_EDGE_THICKNESS = 3
+EDGE_THICKNESS = 3
 """Width (cells) of the band marked along every edge. A cell can hold points on both sides of
 an edge only when its centre is within half a diagonal (0.71 cell) of it; 3 covers 1.5."""
 FINE = 4
@@ -117,7 +120,7 @@ class RasterLabeller:
         near = np.zeros_like(grid) if bits else None
         inside = np.zeros_like(grid) if bits else None
         scratch = np.empty_like(grid)
-        scale = (1 << _SHIFT) / resolution
+        scale = (1 << SHIFT) / resolution
         fine = np.zeros((height * FINE, width * FINE), np.uint8)
         edges, fine_edges = [], []
         for k, (label, geom) in enumerate(parts):
@@ -126,21 +129,21 @@ class RasterLabeller:
                 if not isinstance(poly, shapely.Polygon):
                     continue
                 contours = _contours(poly, x0, y0, scale)
-                cv2.fillPoly(grid, contours, int(label), lineType=cv2.LINE_8, shift=_SHIFT)
+                cv2.fillPoly(grid, contours, int(label), lineType=cv2.LINE_8, shift=SHIFT)
                 fine_edges += _contours(poly, x0, y0, scale * FINE)
-                cv2.fillPoly(fine, fine_edges[-len(contours) :], int(label), cv2.LINE_8, _SHIFT)
+                cv2.fillPoly(fine, fine_edges[-len(contours) :], int(label), cv2.LINE_8, SHIFT)
                 if inside is not None:
                     scratch[...] = 0
-                    cv2.fillPoly(scratch, contours, 1 << k, lineType=cv2.LINE_8, shift=_SHIFT)
+                    cv2.fillPoly(scratch, contours, 1 << k, lineType=cv2.LINE_8, shift=SHIFT)
                     cv2.bitwise_or(inside, scratch, dst=inside)
                 mine += contours
             if near is not None and mine:
                 scratch[...] = 0
-                cv2.polylines(scratch, mine, True, 1 << k, _EDGE_THICKNESS, cv2.LINE_8, _SHIFT)
+                cv2.polylines(scratch, mine, True, 1 << k, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
                 cv2.bitwise_or(near, scratch, dst=near)
             edges += mine
-        cv2.polylines(grid, edges, True, EDGE, _EDGE_THICKNESS, lineType=cv2.LINE_8, shift=_SHIFT)
-        cv2.polylines(fine, fine_edges, True, EDGE, _EDGE_THICKNESS, cv2.LINE_8, _SHIFT)
+        cv2.polylines(grid, edges, True, EDGE, EDGE_THICKNESS, lineType=cv2.LINE_8, shift=SHIFT)
+        cv2.polylines(fine, fine_edges, True, EDGE, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
         segments = [polygon_segments(g) for _, g in clipped]
         index = SegmentIndex.of(segments, resolution)
         labels = tuple(int(label) for label, _ in clipped)
@@ -149,11 +152,11 @@ class RasterLabeller:
 
             def to_pixels(x: F64, y: F64) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
                 dx, dy = x - at[0], y - at[1]
-                u = (c * dx + s * dy - x0) * scale - (1 << (_SHIFT - 1))
-                v = (c * dy - s * dx - y0) * scale - (1 << (_SHIFT - 1))
+                u = (c * dx + s * dy - x0) * scale - (1 << (SHIFT - 1))
+                v = (c * dy - s * dx - y0) * scale - (1 << (SHIFT - 1))
                 return np.rint(u).astype(np.int32), np.rint(v).astype(np.int32)
 
-            sides = EdgeSides.draw(segments, labels, grid.shape, to_pixels, _EDGE_THICKNESS, _SHIFT)
+            sides = EdgeSides.draw(segments, labels, grid.shape, to_pixels, EDGE_THICKNESS, SHIFT)
         fallback = PolygonLabeller(tuple(clipped), at)
         return cls(
             grid, x0, y0, resolution, yaw, at, labels, index, near, inside, sides, fallback, fine
@@ -192,11 +195,10 @@ class RasterLabeller:
             out[near] = self._exact(x[near], y[near])
         return out
 
-    def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
-        """Return the ids of ground points `origin + (dx, dy)` given as float32 offsets.
+    def lookup_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
+        """Return the first lookup's values (ids, or `EDGE`) of ground points `origin + (dx, dy)`.
 
-        The same ids as `label` of the float64 points (what the projector would form), at the
-        cost of float32 arithmetic for all but the points in edge cells.
+        Float32 arithmetic; a point off the grid (or NaN) gives 0.
         """
         ox, oy = float(origin[0]), float(origin[1])
         c, s = math.cos(self.yaw), math.sin(self.yaw)
@@ -207,7 +209,16 @@ class RasterLabeller:
         cv = (c * oy - s * ox - self.y0) * inv - 0.5
         u = np.asarray(cv2.addWeighted(dx, c * inv, dy, s * inv, cu), np.float32).reshape(-1)
         v = np.asarray(cv2.addWeighted(dy, c * inv, dx, -s * inv, cv), np.float32).reshape(-1)
-        out = _remap(grid, u, v)
+        return _remap(grid, u, v)
+
+    def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
+        """Return the ids of ground points `origin + (dx, dy)` given as float32 offsets.
+
+        The same ids as `label` of the float64 points (what the projector would form), at the
+        cost of float32 arithmetic for all but the points in edge cells.
+        """
+        ox, oy = float(origin[0]), float(origin[1])
+        out = self.lookup_offsets((ox, oy), dx, dy)
         near = np.flatnonzero(out == EDGE)
         if len(near):
             x = dx[near].astype(np.float64) + ox
@@ -217,18 +228,42 @@ class RasterLabeller:
 
     def _exact(self, x: F64, y: F64) -> Labels:
         """Return the exact ids of ground-frame points in (or next to) edge cells."""
-        out = np.zeros(len(x), np.uint8)
-        if self.index is None:
-            return out
         lx, ly = x + self.origin[0], y + self.origin[1]
+        out, unsure = self.exact_local(lx, ly)
+        bad = np.flatnonzero(unsure)
+        if len(bad) and self.fallback is not None:
+            out[bad] = self.fallback.label(np.column_stack([x[bad], y[bad]]))
+        return out
+
+    def exact_local(
+        self,
+        lx: F64,
+        ly: F64,
+        slack: Callable[[F64, F64, F64, F64], F64] | None = None,
+        cell: Index | None = None,
+    ) -> tuple[Labels, NDArray[np.bool_]]:
+        """Return the exact ids of local-frame points in (or next to) edge cells, and the unsure.
+
+        A point is unsure when float64 cannot certify its side of an edge's line, or when it
+        lies within `slack(x1, y1, x2, y2)` m (one distance per segment) of that line; its id
+        is then left 0. `cell`: the points' flat `grid` cells, when the caller has them.
+        """
+        out = np.zeros(len(lx), np.uint8)
+        unsure_all = np.zeros(len(lx), np.bool_)
+        if self.index is None:
+            return out, unsure_all
+        x, y = lx - self.origin[0], ly - self.origin[1]
         k = self.index.count
         rest = np.arange(len(x))
         if self.near is not None and self.inside is not None:
-            with np.errstate(invalid="ignore"):
-                cell = self._cells(x, y)
+            if cell is None:
+                with np.errstate(invalid="ignore"):
+                    cell = self._cells(x, y)
             held = self.inside.ravel()[cell]
             if self.sides is not None:
-                labels, done = self.sides.label(cell, lx, ly, held)
+                sd = self.sides
+                near = 0.0 if slack is None else slack(sd.x1, sd.y1, sd.x2, sd.y2)
+                labels, done = sd.label(cell, lx, ly, held, near)
                 out[done] = labels[done]
                 rest = np.flatnonzero(~done)
             ask = _bits(self.near.ravel()[cell[rest]], k)
@@ -237,25 +272,25 @@ class RasterLabeller:
             ask = np.ones((len(x), k), np.bool_)
             status = np.zeros((len(x), k), np.bool_)
         point, polygon = np.nonzero(ask)
-        status[point, polygon], unsure = self.index.contains(lx[rest], ly[rest], point, polygon)
+        ix = self.index
+        near = 0.0 if slack is None else slack(ix.x1, ix.y1, ix.x2, ix.y2)
+        status[point, polygon], unsure = ix.contains(lx[rest], ly[rest], point, polygon, near)
         part = np.zeros(len(rest), np.uint8)
         for j, label in enumerate(self.labels):
             part[status[:, j]] = label
         out[rest] = part
-        bad = rest[unsure]
-        if len(bad) and self.fallback is not None:
-            out[bad] = self.fallback.label(np.column_stack([x[bad], y[bad]]))
-        return out
+        unsure_all[rest[unsure]] = True
+        return out, unsure_all
 
 
 def _contours(poly: shapely.Polygon, x0: float, y0: float, scale: float) -> list[NDArray[np.int32]]:
-    """Return a polygon's rings as cv2 fixed-point contours (`_SHIFT` bits, `scale` per m)."""
+    """Return a polygon's rings as cv2 fixed-point contours (`SHIFT` bits, `scale` per m)."""
     out = []
     for ring in [poly.exterior, *poly.interiors]:
         xy = shapely.get_coordinates(ring)
         # OpenCV puts integer coordinates at cell centres.
-        px = (xy[:, 0] - x0) * scale - (1 << (_SHIFT - 1))
-        py = (xy[:, 1] - y0) * scale - (1 << (_SHIFT - 1))
+        px = (xy[:, 0] - x0) * scale - (1 << (SHIFT - 1))
+        py = (xy[:, 1] - y0) * scale - (1 << (SHIFT - 1))
         out.append(np.rint(np.stack([px, py], 1)).astype(np.int32))
     return out
 
