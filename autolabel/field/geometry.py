@@ -68,6 +68,27 @@ class Region:
         """The (first) row id the region belongs to."""
         return self.rows[0]
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle with the polygon's precision grid, which shapely's pickling drops.
+
+        A lane clipped in a worker process then snaps to the grid as it does here, so the
+        labels do not depend on where a frame is labelled.
+        """
+        grid = float(shapely.get_precision(self.polygon))
+        return (_unpickled_region, (self.label, self.rows, self.polygon, grid))
+
+
+def _unpickled_region(
+    label: int, rows: tuple[int, ...], polygon: BaseGeometry, grid: float
+) -> Region:
+    """Return a pickled `Region` with its polygon's precision grid set again.
+
+    Its vertices are on that grid already, so setting it point by point moves none of them
+    and keeps their order.
+    """
+    kept = shapely.set_precision(polygon, grid, mode="pointwise") if grid > 0 else polygon
+    return Region(label, rows, kept)
+
 
 def local_line(frame: LocalFrame, c: Centreline) -> F64:
     """Return a centreline's (N, 2) local x, y (m).

@@ -151,3 +151,25 @@ def test_tiny_look_aheads_and_windows_too_large_to_draw(extent, monkeypatch):
     world = edge_points([g for _, g in exact.parts], np.random.default_rng(4), 2000)
     got, points = offsets_labels(raster, base, world)
     np.testing.assert_array_equal(got, shapely_labels(exact.parts, points))
+
+
+def test_a_pickled_map_keeps_the_lanes_precision_grid_and_labels_alike():
+    """Workers get the map pickled; shapely's own pickling drops a polygon's precision grid,
+    which the exact clip of a lane relies on (the snap of its cut edges)."""
+    back = pickle.loads(pickle.dumps(ARC))
+    lanes = [(a, b) for a, b in zip(ARC.regions, back.regions, strict=True) if a.label == 2]
+    assert lanes
+    assert all(shapely.get_precision(a.polygon) > 0 for a, _ in lanes)
+    for a, b in zip(ARC.regions, back.regions, strict=True):
+        assert shapely.get_precision(b.polygon) == shapely.get_precision(a.polygon)
+        np.testing.assert_array_equal(
+            shapely.get_coordinates(b.polygon), shapely.get_coordinates(a.polygon)
+        )
+    base, yaw = arc_pose(0.8)
+    here = ARC.ground(*base, yaw, geometry="map", extent=5.0).labeller
+    there = back.ground(*base, yaw, geometry="map", extent=5.0).labeller
+    exact = ARC.ground(*base, yaw, geometry="map", extent=5.0, resolution=None).labeller
+    world = edge_points([g for _, g in exact.parts], np.random.default_rng(5), 2000)
+    np.testing.assert_array_equal(
+        offsets_labels(there, base, world)[0], offsets_labels(here, base, world)[0]
+    )
