@@ -44,7 +44,7 @@ from autolabel.label.draw import to_bgr8
 from autolabel.label.project import label_fractions
 from autolabel.label.views import ViewCutter, angle_class, row_angle
 from autolabel.stages.executors import spreads
-from autolabel.stages.refine_poses import refined_poses
+from autolabel.stages.refine_poses import refined_attitude, refined_poses
 from autolabel.stages.resume import completed_counts, field_inputs
 from autolabel.stages.runtime import (
     Pose,
@@ -386,8 +386,10 @@ def plan_views(
     n = table.num_rows
     poses = FramePoses.of(table)
     x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch
-    if "refined_poses" in params:
+    if "refined_poses" in params:  # the poses and attitude the masks were made from
         x, y, yaw = refined_poses(table, x, y, yaw)
+        columns = {name: table.column(name) for name in table.column_names}
+        roll, pitch = refined_attitude(columns, roll, pitch)
     posed = poses.posed
     lateral, heading = np.full(n, np.nan), np.full(n, np.nan)
     if fmap is not None and posed.any():

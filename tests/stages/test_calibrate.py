@@ -4,11 +4,12 @@ import shutil
 
 import cv2
 import numpy as np
+import pyarrow as pa
 import pytest
 from click.testing import CliRunner
 
 from autolabel.cli import main
-from autolabel.dataset import FRAMES, Dataset
+from autolabel.dataset import FRAMES, Dataset, read_png
 from autolabel.synth.perturb import perturbed_copy
 from autolabel.synth.record import SynthConfig, write_synthetic
 from autolabel.synth.scene import FieldScene
@@ -138,6 +139,28 @@ def test_project_refine_keeps_both_poses_and_fixes_an_offset_drive(synthetic, tm
     refined = score(ds, rec.truth).mean_iou
     assert refined > offset + 0.03
     assert Dataset(ds).manifest()["stages"]["project"]["params"]["refine"]["cue"] == "learned"
+    # Views follow the refined attitude as the masks do: a refined dataset's views equal
+    # those of a twin whose recorded attitude is the refined one.
+    twin = tmp_path / "twin"
+    shutil.copytree(ds, twin)
+    d = frames.to_dict("list")
+    tilt = [0.8 if status == "refined" else 0.0 for status in d["refine_status"]]
+    schema = Dataset(ds).read(FRAMES).schema
+    for folder, recorded, refined in ((ds, 0.0, 1.0), (twin, 1.0, None)):
+        e = dict(d)
+        for name in ("roll_deg", "pitch_deg"):
+            moved = [v + t for v, t in zip(d[f"refined_{name}"], tilt, strict=True)]
+            e[name] = [v + recorded * (m - v) for v, m in zip(d[name], moved, strict=True)]
+            e[f"refined_{name}"] = [None if refined is None else m for m in moved]
+        Dataset(folder).write(FRAMES, pa.Table.from_pydict(e, schema=schema))
+        views = invoke("views", folder, "--size", "64x48", "--yaw", "0", "-j", "1", "-q")
+        assert views.exit_code == 0, views.output
+    masks = sorted((ds / "views" / "masks").rglob("*.png"))
+    assert masks
+    differ = [
+        m.name for m in masks if not np.array_equal(read_png(m), read_png(twin / m.relative_to(ds)))
+    ]
+    assert differ == []
 
 
 def test_refined_poses_move_the_base_by_the_refinement():
