@@ -31,8 +31,10 @@ from autolabel.field.geometry import (
 )
 from autolabel.field.ground import CROP, LANE, Ground, GroundLabeller, StraightRows, planar_pose
 from autolabel.field.maplabel import LookAhead, PolygonLabeller, RasterLabeller
+from autolabel.field.mapwindow import windows_for
 from autolabel.field.rowpose import Polylines, RowPose
 from autolabel.field.survey import Centreline, check_centreline, read_centrelines
+from autolabel.field.windowed import WindowedRaster
 from autolabel.geo import LocalFrame
 
 __all__ = [
@@ -256,7 +258,12 @@ class FieldMap:
             if resolution is None:
                 labeller = PolygonLabeller.clipped(polygons, ahead)
             else:
-                labeller = RasterLabeller.clipped(polygons, ahead, resolution)
+                # The map is static: frames share windows of it drawn once (mapwindow).
+                shared = windows_for(self, polygons, resolution).cover(ahead)
+                if shared is None:
+                    labeller = RasterLabeller.clipped(polygons, ahead, resolution)
+                else:
+                    labeller = WindowedRaster(polygons, ahead, resolution, shared)
             return Ground(planar_pose(0.0, 0.0, yaw), labeller)
         raise FieldMapError(f"unknown ground geometry {geometry!r}: give 'local' or 'map'")
 

@@ -4,7 +4,8 @@ Each frame's search box is `sigmas` standard deviations of its pose: the lateral
 fix covariance (`horizontal_std_m`, else `lateral_std`) and the heading from `heading_std`.
 A refined pose (the recorded one plus its correction) is then smoothed along each recording
 by a weighted local parabola over `window` seconds of refined neighbours (a robot does not jump
-sideways between frames); frames whose evidence is weak keep their recorded pose.
+sideways between frames); frames whose evidence is weak keep their recorded pose. The
+measured roll and pitch of refined frames are smoothed the same way (`smoothed_attitude`).
 The per-frame work is the pure function `refine_frame`, run in worker processes by the stage.
 """
 
@@ -228,6 +229,40 @@ def smoothed_corrections(
     ry = sy + wy * (base_y + dy - sy)
     rh = sh + wh * (base_h + dh - sh)
     return np.where(ok, ry - base_y, 0.0), np.where(ok, rh - base_h, 0.0)
+
+
+def smoothed_attitude(
+    t: F64,
+    group: list[str],
+    roll: F64,
+    pitch: F64,
+    fits: list[PoseFit | None],
+    settings: DriveRefine,
+) -> tuple[F64, F64]:
+    """Return per-frame (roll, pitch) corrections (rad): the measured attitude smoothed.
+
+    The receiver's roll and pitch errors are independent from message to message while the
+    robot's attitude changes smoothly, so each is smoothed along the drive like the
+    row-relative pose (`smooth_along`, `settings.window_s`). One frame's image fixes pitch
+    and roll no better than the receiver (docs/refine.md), so the image is not used.
+    Only refined frames change (weak or at-limit frames keep their attitude exactly);
+    NaN (unmeasured) attitudes are neither used nor changed.
+
+    Args:
+        t: Frame times, s.
+        group: Recording of each frame (smoothing never crosses recordings).
+        roll: Measured roll of each frame, rad (NaN: none).
+        pitch: Measured pitch, rad.
+        fits: Each frame's search result (None: not refined).
+        settings: The refinement's settings (window).
+    """
+    ok = np.array([f is not None and f.status == REFINED for f in fits], dtype=bool)
+    out = []
+    for values in (roll, pitch):
+        measured = np.isfinite(values)
+        smooth, _ = smooth_along(t, group, np.nan_to_num(values), measured, settings.window_s)
+        out.append(np.where(ok & measured, smooth - np.nan_to_num(values), 0.0))
+    return out[0], out[1]
 
 
 def corrected(x: float, y: float, yaw: float, dy: float, dh: float) -> tuple[float, float, float]:
