@@ -224,7 +224,9 @@ def _connect(dask_api: Any, jobs: int, scheduler: str | None) -> tuple[Any, Any,
                     n_workers=max(1, jobs),
                     threads_per_worker=1,
                     processes=True,
-                    dashboard_address=None,
+                    dashboard_address=None,  # no dashboard; its HTTP server (health
+                    # checks) on a free local port, not 8787, which another cluster may hold
+                    scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                     # a worker closed while it is busy or starting logs errors with tracebacks
                     silence_logs=logging.CRITICAL,
                 )

@@ -1,6 +1,8 @@
 """The dask executor on a real LocalCluster gives the same dataset as serial work."""
 
+import contextlib
 import hashlib
+import socket
 
 import pytest
 from projection_fixtures import make_dataset, survey_path
@@ -31,9 +33,16 @@ def _run(root, **executor):
 
 
 @pytest.mark.slow
-def test_dask_local_cluster_equals_serial(tmp_path):
+def test_dask_local_cluster_equals_serial(tmp_path, recwarn):
     serial = _run(make_dataset(tmp_path / "serial"), kind="serial")
-    dask = _run(make_dataset(tmp_path / "dask"), kind="dask")
+    with contextlib.ExitStack() as held:  # another cluster's dashboard port, held
+        with contextlib.suppress(OSError):
+            sock = held.enter_context(socket.socket())
+            sock.bind(("127.0.0.1", 8787))
+            sock.listen()
+        dask = _run(make_dataset(tmp_path / "dask"), kind="dask")
+    # no dashboard, and its HTTP server on a free port: no warning about 8787 being taken
+    assert [str(w.message) for w in recwarn if "HTTP server" in str(w.message)] == []
     for a, b in zip(serial[:2], dask[:2], strict=True):
         assert a.drop_columns([c for c in a.column_names if c.endswith("_path")]).equals(
             b.drop_columns([c for c in b.column_names if c.endswith("_path")])
