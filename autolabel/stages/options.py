@@ -54,6 +54,7 @@ from autolabel.refine.drive import DriveRefine
 from autolabel.rig import Rig
 from autolabel.stages.executors import Executor
 from autolabel.stages.extract.stage import ExtractOptions
+from autolabel.stages.extract.windows import DEFAULT_WINDOW_S
 from autolabel.stages.project import project_dataset
 from autolabel.stages.sampling import Sampling, preset
 
@@ -69,6 +70,10 @@ def _preview_options(
     fps: float = 5.0,
 ) -> None:
     """The preview stage's options (a signature to check them against)."""
+
+
+def _extract_options(window_s: float = DEFAULT_WINDOW_S) -> None:
+    """The extract stage's options beyond `ExtractOptions` (how it splits its work)."""
 
 
 def _fieldmap_options(window: float = DEFAULT_WINDOW, plot: bool = True) -> None:
@@ -166,7 +171,10 @@ def option_names(by: str = "key") -> dict[str, dict[str, Any]]:
         skip=("dataset", "field", "jobs", "advance", "overwrite", "refine", "ignore_band"),
     )
     return {
-        "extract": _hints(ExtractOptions, skip=("field", "track_only")),
+        "extract": {
+            **_hints(ExtractOptions, skip=("field", "track_only")),
+            **_hints(_extract_options),
+        },
         "fieldmap": {**_hints(Geometry), **_hints(_fieldmap_options)},
         "project": {**project, **_hints(_project_options)},
         "views": {**_hints(_views_options), **_hints(Sampling)},

@@ -23,6 +23,7 @@ from autolabel.field.geometry import Geometry
 from autolabel.rig import Rig
 from autolabel.stages.executors import use_executor
 from autolabel.stages.extract import ExtractOptions, ExtractResult, extract
+from autolabel.stages.extract.windows import DEFAULT_WINDOW_S
 from autolabel.stages.fieldmap import FieldMapResult, make_fieldmap
 from autolabel.stages.label_pass import label_dataset
 from autolabel.stages.options import (
@@ -160,7 +161,9 @@ def _run(
     result = PipelineResult(root)
     survey = options.field
     if "extract" in options.stages:
-        opts = ExtractOptions(field=str(survey) if survey else None, **options.of("extract"))
+        eo = options.of("extract")
+        window_s = eo.pop("window_s", DEFAULT_WINDOW_S)
+        opts = ExtractOptions(field=str(survey) if survey else None, **eo)
         with bar("extract", None) as advance:
             result.extract = extract(
                 recordings,
@@ -171,6 +174,7 @@ def _run(
                 command_line=command_line,
                 advance=advance,
                 jobs=jobs,
+                window_s=window_s,
             )
         done("extract", result.extract)
     if "fieldmap" in options.stages:

@@ -4,6 +4,7 @@ Real ROS 1 bags (drive_fixtures: frames at 5 Hz), windows of 0.4-0.6 s, so a 3 s
 several tasks; the process executor with 2 workers, and (slow) a real 2-worker LocalCluster.
 """
 
+import inspect
 import json
 import shutil
 
@@ -20,6 +21,8 @@ from autolabel.stages.executors import use_executor
 from autolabel.stages.extract import drive as drive_module
 from autolabel.stages.extract import windows
 from autolabel.stages.extract.stage import ExtractOptions, _local_frame_maker, extract
+from autolabel.stages.options import parse_options
+from autolabel.stages.pipeline import run
 
 SAMPLED = ExtractOptions(every_distance=0.5, stride=2, start=0.3)
 """Sampling that depends on the frame kept before (every-distance) and on the message index."""
@@ -165,3 +168,21 @@ def test_the_reader_reads_a_receive_time_range(container, name, tmp_path):
         span = [(m.topic, m.receive_ns) for m in reader.messages(list(reader.topics), lo, hi)]
     assert span == [m for m in every if lo <= m[1] < hi]
     assert 0 < len(span) < len(every)
+
+
+def test_run_takes_the_window_from_the_pipeline_table(drive, tmp_path, monkeypatch):
+    """`[pipeline.extract] window-s` (as `autolabel extract --window-s`) reaches `run`'s extract."""
+    bag, rig_ = drive
+    seen = []
+    plan_drives = windows.plan_drives
+
+    def spy(*args, **kwargs):
+        seen.append(inspect.signature(plan_drives).bind(*args, **kwargs).arguments["window_s"])
+        return plan_drives(*args, **kwargs)
+
+    monkeypatch.setattr(windows, "plan_drives", spy)
+    table = {"stages": ["extract"], "executor": "serial", "extract": {"window-s": 1.5}}
+    run(rig_, [bag], tmp_path / "ds", parse_options(table))
+    assert seen == [1.5]
+    run(rig_, [bag], tmp_path / "ds2", parse_options({**table, "extract": {}}))
+    assert seen == [1.5, windows.DEFAULT_WINDOW_S]
