@@ -134,6 +134,7 @@ def test_load_dataset_example(demo_dataset):
     assert "9 views with a row angle" in run.stdout
 
 
+@pytest.mark.slow  # imports torch (~4 s of CPU) in a process of its own
 def test_torch_dataset_example(demo_dataset):
     pytest.importorskip("torch")  # torch is not a dependency: the example is checked where it is
     script = Path(__file__).resolve().parents[1] / "examples" / "torch_dataset.py"

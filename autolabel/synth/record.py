@@ -172,7 +172,19 @@ attitude = true         # the receiver measures roll and pitch: apply them
 
 [pipeline.views]
 preset = "ranges-60"    # 60 deg views, one yaw from each of [-15,-5], [-5,5], [5,15]
-"""
+{_view_size(c)}"""
+
+
+def _view_size(c: SynthConfig) -> str:
+    """The views' size line for a fisheye smaller than the default views (none otherwise).
+
+    Views no larger than the image they are cut from: a small test recording's views would
+    otherwise be rendered and scored at 640x480 from a few thousand pixels.
+    """
+    w, h = 640, 480  # the views stage's default size (stages.sampling.Sampling)
+    if c.width >= w and c.height >= h:
+        return ""
+    return f'size = "{min(w, c.width)}x{min(h, c.height)}"  # no larger than the fisheye\n'
 
 
 def _antenna_track(poses: Poses, xyz: tuple[float, float, float]) -> np.ndarray:
