@@ -200,16 +200,16 @@ class _Launcher:
         script.write_text(f"#!/bin/sh\ntrap '' INT\nexec {shlex.quote(self.previous)} \"$@\"\n")
         script.chmod(0o700)
         multiprocessing.set_executable(str(script))
-        atexit.register(self.close)  # should this process end without closing the cluster
+        # Removed when this process ends, not when the cluster closes: a process the nanny
+        # (or multiprocessing's resource tracker) starts while a Ctrl-C closes the cluster
+        # must still find the script.
+        atexit.register(shutil.rmtree, self.folder, ignore_errors=True)
 
     def close(self) -> None:
-        """Spawn this process's Python again, and remove the script."""
+        """Spawn this process's Python again (the script stays until this process ends)."""
         if self.previous is not None:
             multiprocessing.set_executable(self.previous)
-        if self.folder is not None:
-            shutil.rmtree(self.folder, ignore_errors=True)
-            atexit.unregister(self.close)
-        self.previous = self.folder = None
+        self.previous = None
 
 
 def _connect(dask_api: Any, jobs: int, scheduler: str | None) -> tuple[Any, Any, _Launcher | None]:
