@@ -28,6 +28,7 @@ import atexit
 import contextlib
 import logging
 import multiprocessing
+import multiprocessing.resource_tracker
 import multiprocessing.spawn
 import os
 import shlex
@@ -200,6 +201,10 @@ class _Launcher:
         script.write_text(f"#!/bin/sh\ntrap '' INT\nexec {shlex.quote(self.previous)} \"$@\"\n")
         script.chmod(0o700)
         multiprocessing.set_executable(str(script))
+        # multiprocessing's resource tracker, which the workers share, started here through
+        # the script: started later from a nanny's thread it died on a Ctrl-C during the
+        # cluster's start, and the relaunch warned (seen in 2 of 3 runs on a fresh install)
+        multiprocessing.resource_tracker.ensure_running()
         # Removed when this process ends, not when the cluster closes: a process the nanny
         # (or multiprocessing's resource tracker) starts while a Ctrl-C closes the cluster
         # must still find the script.
