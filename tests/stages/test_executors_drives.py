@@ -19,7 +19,7 @@ import pytest
 from click.testing import CliRunner
 
 from autolabel.cli import main
-from autolabel.dataset import Dataset
+from autolabel.dataset import Dataset, read_png
 from autolabel.errors import ExecutorError
 from autolabel.rig import load_rig
 from autolabel.stages.executors import use_executor
@@ -87,6 +87,9 @@ def _contents(root: Path):
         name = str(p.relative_to(root))
         if p.suffix == ".parquet":
             tables[name] = [_nan_equal(row) for row in pq.read_table(p).to_pylist()]
+        elif p.suffix == ".png" and p.name != "field.png":  # the pixels: the compression may vary
+            image = read_png(p)
+            files[name] = hashlib.sha256(image.tobytes() + str(image.shape).encode()).hexdigest()
         elif "cache" not in p.parts:
             files[name] = hashlib.sha256(p.read_bytes()).hexdigest()
     return tables, files
