@@ -61,16 +61,18 @@ def _naming(target: Path) -> Iterator[None]:
         raise OSError(err.errno, err.strerror or str(err), str(target)) from err
 
 
-def remove_temporaries(folder: str | Path) -> int:
+def remove_temporaries(folder: str | Path, *, recursive: bool = True) -> int:
     """Delete the temporary files that writes cut short (a killed process) left under `folder`.
 
     Returns how many were removed. Only names `atomic_path` makes (`.<name>.<random>.tmp`)
-    are touched; call it before a stage writes into `folder`, never while another run does.
+    are touched, in `folder`'s subfolders too unless not `recursive`; call it before a stage
+    writes into `folder`, never while another run does.
     """
     root = Path(folder)
     if not root.is_dir():
         return 0
-    stale = [p for p in root.rglob(".*.tmp") if p.is_file()]
+    found = root.rglob(".*.tmp") if recursive else root.glob(".*.tmp")
+    stale = [p for p in found if p.is_file()]
     for p in stale:
         p.unlink(missing_ok=True)
     return len(stale)

@@ -172,3 +172,18 @@ def test_a_read_only_folder_is_one_line_and_changes_nothing(reference, disk, sta
     assert ".tmp" not in line
     _remount(disk, "rw")
     assert sorted(p.relative_to(disk).as_posix() for p in disk.rglob("*")) == before
+
+
+@pytest.mark.parametrize("stage", CHAIN[1:])
+def test_a_stage_sweeps_the_temporaries_a_killed_write_left(reference, tmp_path, stage):
+    """A kill inside a table's or the manifest's write leaves its temporary at the top level
+    (the kill suite's resume of fieldmap once found one): every stage's next run removes them."""
+    args = _start(reference, stage, tmp_path)
+    ds = tmp_path / "ds"
+    planted = [ds / f".{name}.k1ll3d.tmp" for name in ("frames.parquet", "manifest.json")]
+    for path in planted:
+        path.write_bytes(b"cut short")
+    done = _in_process(args, tmp_path)
+    assert done.exit_code == 0, done.output
+    assert temporaries(ds) == []
+    assert Dataset(ds).stage(stage)["complete"]

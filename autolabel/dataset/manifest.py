@@ -15,6 +15,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from autolabel.atomic import remove_temporaries
 from autolabel.dataset.files import read_table, write_json, write_table
 from autolabel.dataset.tables import FRAMES
 from autolabel.errors import AutolabelError, DatasetError
@@ -182,7 +183,10 @@ class Dataset:
         Returns the parameters as the manifest will hold them (JSON types) and whether the
         stage must redo its finished work: on its first run, or with new parameters and
         `overwrite`. With new parameters and no `overwrite`, raises `error` naming what changed.
+        A stage begins here, so the temporaries that a killed run's writes of the tables or the
+        manifest left at the top level go (the stage sweeps its own folders).
         """
+        remove_temporaries(self.root, recursive=False)
         params = json.loads(json.dumps(params, default=str))
         previous = self.stage(name)
         old = None if previous is None else previous.get("params")

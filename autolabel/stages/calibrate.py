@@ -19,7 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from autolabel.dataset import FRAMES, Dataset, FramePoses, read_png, write_bytes, write_json
+from autolabel.dataset import (
+    FRAMES,
+    Dataset,
+    FramePoses,
+    read_png,
+    remove_temporaries,
+    write_bytes,
+    write_json,
+)
 from autolabel.errors import RefineError
 from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.label.draw import to_bgr8
@@ -115,6 +123,7 @@ def calibrate_dataset(
     step = advance or (lambda n: None)
     ds = Dataset(dataset)
     manifest = ds.manifest()
+    remove_temporaries(ds.root, recursive=False)  # of a killed run's record or manifest write
     camera, _, entry = dataset_camera(ds)
     xyz = [float(a) for a in entry["xyz"]]
     rpy = [math.radians(float(a)) for a in entry["rpy_deg"]]
