@@ -16,7 +16,10 @@ import contextlib
 import dataclasses
 import math
 import multiprocessing
+import os
+import pickle
 import signal
+import tempfile
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -164,11 +167,22 @@ def run_tasks(
         yield from map(work, tasks)
         return
     ctx = multiprocessing.get_context("spawn")
+    with _start_data(init, initargs) as (initializer, start):
+        yield from _on_pool(tasks, work, jobs, ctx, initializer, start, prepare)
+
+
+def _on_pool(
+    tasks: Sequence[Any],
+    work: Callable[[Any], Any],
+    jobs: int,
+    ctx: Any,
+    initializer: Callable[..., None],
+    start: tuple[Any, ...],
+    prepare: Callable[[], None] | None,
+) -> Iterator[Any]:
     chunksize = max(1, min(16, len(tasks) // (4 * jobs)))
     before = set(multiprocessing.active_children())
-    # Workers start from scratch (spawn): hand them this process's PNG level too.
-    start = (png.current_level(), init, initargs)
-    pool = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_start_worker, initargs=start)
+    pool = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=initializer, initargs=start)
     try:
         # Each submit starts a worker while none is idle: these start them all now. Workers
         # started with SIGINT blocked leave Ctrl-C to this process, which stops them below.
@@ -204,6 +218,41 @@ def _stop(pool: ProcessPoolExecutor, before: set[Any]) -> None:
         process.terminate()
     for process in processes:
         process.join(timeout=10)
+
+
+_PIPE_BYTES = 32 * 1024
+"""Start-up data of a worker that spawn may write into its pipe without waiting (of 64 kB)."""
+
+
+@contextlib.contextmanager
+def _start_data(
+    init: Callable[..., None], initargs: tuple[Any, ...]
+) -> Iterator[tuple[Callable[..., None], tuple[Any, ...]]]:
+    """Yield the pool's initializer and its arguments: the set-up itself, or a file of it.
+
+    Workers start from scratch (spawn), so they get this process's PNG level too. spawn
+    writes each worker's start-up data into a pipe that the worker reads only once it has
+    imported the main module: data larger than the pipe (a camera and a field map, ~200 kB)
+    held this process there worker after worker (0.7 s each on bench_e2e), before it could
+    prepare the tables. Such data goes to a temporary file, written once and read by each
+    worker as it starts; the file is removed when the pool is done.
+    """
+    start = (png.current_level(), init, initargs)
+    payload = pickle.dumps(start, protocol=pickle.HIGHEST_PROTOCOL)
+    if len(payload) <= _PIPE_BYTES:
+        yield _start_worker, start
+        return
+    fd, name = tempfile.mkstemp(prefix="autolabel-workers-", suffix=".pickle")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(payload)
+        yield _start_worker_from, (name,)
+    finally:
+        Path(name).unlink(missing_ok=True)
+
+
+def _start_worker_from(path: str) -> None:
+    _start_worker(*pickle.loads(Path(path).read_bytes()))
 
 
 _PENDING: list[tuple[Callable[..., None], tuple[Any, ...]]] = []
