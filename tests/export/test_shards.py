@@ -17,8 +17,17 @@ from autolabel.dataset import FRAMES, VIEWS, Dataset
 from autolabel.errors import ExportError
 from autolabel.export import export_dataset
 
-datasets = pytest.importorskip("datasets")
-wds = pytest.importorskip("webdataset")
+
+@pytest.fixture(scope="module")
+def datasets():
+    """Hugging Face `datasets` (the hf export's consumer), imported only by the tests using it."""
+    return pytest.importorskip("datasets")
+
+
+@pytest.fixture(scope="module")
+def wds():
+    """webdataset, which imports torch where torch is installed (~4 s of CPU): slow tests only."""
+    return pytest.importorskip("webdataset")
 
 
 def expected(root, table):
@@ -31,7 +40,7 @@ def key(r, table):
 
 
 @pytest.mark.parametrize("table", ["frames", "views"])
-def test_hf_loads_with_datasets_from_anywhere(split_ds, tmp_path, monkeypatch, table):
+def test_hf_loads_with_datasets_from_anywhere(datasets, split_ds, tmp_path, monkeypatch, table):
     out = tmp_path / "hf"
     r = export_dataset(split_ds, "hf", out, table=table, shard_mb=0.001)
     want = expected(split_ds, table)
@@ -61,7 +70,8 @@ def test_hf_loads_with_datasets_from_anywhere(split_ds, tmp_path, monkeypatch, t
     assert "path: data/train-*.parquet" in (out / "README.md").read_text()
 
 
-def test_webdataset_shards_read_back(split_ds, tmp_path):
+@pytest.mark.slow
+def test_webdataset_shards_read_back(wds, split_ds, tmp_path):
     out = tmp_path / "wds"
     r = export_dataset(split_ds, "webdataset", out, table="views", shard_mb=0.0001)
     want = {key(w, "views"): w for w in expected(split_ds, "views")}
@@ -147,7 +157,8 @@ def jpeg_ds(split_ds, tmp_path):
     return root
 
 
-def test_recorded_jpegs_pass_through_unchanged(jpeg_ds, tmp_path, monkeypatch):
+@pytest.mark.slow
+def test_recorded_jpegs_pass_through_unchanged(datasets, wds, jpeg_ds, tmp_path, monkeypatch):
     want = {key(w, "frames"): w for w in expected(jpeg_ds, "frames")}
     r = export_dataset(jpeg_ds, "webdataset", tmp_path / "wds")
     urls = [str(tmp_path / "wds" / n) for names in r.files.values() for n in names]
