@@ -235,18 +235,27 @@ def _start_data(
     imported the main module: data larger than the pipe (a camera and a field map, ~200 kB)
     held this process there worker after worker (0.7 s each on bench_e2e), before it could
     prepare the tables. Such data goes to a temporary file, written once and read by each
-    worker as it starts; the file is removed when the pool is done.
+    worker as it starts, and removed when the pool is done (through the pipe after all when
+    no temporary file can be written).
     """
     start = (png.current_level(), init, initargs)
     payload = pickle.dumps(start, protocol=pickle.HIGHEST_PROTOCOL)
     if len(payload) <= _PIPE_BYTES:
         yield _start_worker, start
         return
-    fd, name = tempfile.mkstemp(prefix="autolabel-workers-", suffix=".pickle")
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(payload)
-        yield _start_worker_from, (name,)
+        fd, name = tempfile.mkstemp(prefix="autolabel-workers-", suffix=".pickle")
+    except OSError:  # no writable temporary folder: the pipe, slower, still works
+        yield _start_worker, start
+        return
+    try:
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(payload)
+            written = True
+        except OSError:  # a full temporary folder
+            written = False
+        yield (_start_worker_from, (name,)) if written else (_start_worker, start)
     finally:
         Path(name).unlink(missing_ok=True)
 

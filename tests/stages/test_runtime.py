@@ -39,3 +39,11 @@ def test_set_up_data_of_any_size_reaches_every_worker(private_tmp, size):
     out = list(run_tasks(range(6), _work, _init, (data, 3), jobs=2))
     assert out == [(k, int(data.sum()) + 3, 7) for k in range(6)]
     assert list(private_tmp.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_without_a_writable_temporary_folder_the_pipe_still_serves(tmp_path, monkeypatch):
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "missing"))
+    data = np.arange(300_000, dtype=np.int64)
+    out = list(run_tasks(range(3), _work, _init, (data, 1), jobs=2))
+    assert [o[:2] for o in out] == [(k, int(data.sum()) + 1) for k in range(3)]
