@@ -229,6 +229,7 @@ def _differences(case: Path, refs: dict[str, Chain]) -> list[str]:
     return out
 
 
+@pytest.mark.slow  # 13 examples of up to four stage runs, and a chain per change: ~11 s of CPU
 @settings(
     max_examples=10,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
