@@ -24,8 +24,34 @@ _COMMANDS = {
 }
 """The commands, one module each, imported when run (`Group.lazy`)."""
 
+_SUMMARIES = {
+    "calibrate": "Estimate the camera mount's roll, pitch, yaw and height from the crop in the "
+    "frames.",
+    "camera": "Print what calibration CALIB describes; with --image, draw it on the image.",
+    "demo": "Show the whole tool on a synthetic field recording written to OUT.",
+    "evaluate": "Score DATASET's labels against hand labels, or a network's predictions against "
+    "labels.",
+    "export": "Export a dataset's images, masks, split and columns for training or viewing.",
+    "extract": "Extract camera frames with time-synchronised base poses from RECORDINGS.",
+    "fieldmap": "Build the field map of CENTRELINES (a survey CSV/GeoJSON, or a field GeoJSON).",
+    "info": "List the topics of RECORDINGS with types, counts, rates and time ranges.",
+    "preview": "Draw a contact sheet of DATASET: frames with their masks, views with their row "
+    "angles.",
+    "project": "Label every pixel by the field-map region its ray hits on the ground.",
+    "run": "Turn RECORDING(s) of the robot in RIG into a finished dataset.",
+    "split": "Add a split column (train/val/test) to frames.parquet and views.parquet.",
+    "views": "Cut virtual pinhole views with masks and angle labels from every frame.",
+}
+"""Each command's first help paragraph, for `autolabel --help` without importing the commands
+(a test keeps them equal to the commands' own)."""
 
-@click.group(cls=Group, lazy=_COMMANDS, context_settings={"help_option_names": ["-h", "--help"]})
+
+@click.group(
+    cls=Group,
+    lazy=_COMMANDS,
+    summaries=_SUMMARIES,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
 @click.version_option(__version__, prog_name="autolabel")
 def main() -> None:
     """Robot-supervised crop-row labels from field-robot recordings.

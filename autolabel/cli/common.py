@@ -31,9 +31,16 @@ class Group(click.Group):
     `autolabel project` does not pay for the demo's or the exports' imports.
     """
 
-    def __init__(self, *args: Any, lazy: dict[str, str] | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        *args: Any,
+        lazy: dict[str, str] | None = None,
+        summaries: dict[str, str] | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(*args, **kwargs)
         self.lazy: dict[str, str] = dict(lazy or {})
+        self.summaries: dict[str, str] = dict(summaries or {})
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         """Return every command's name, loaded or not."""
@@ -46,6 +53,28 @@ class Group(click.Group):
             command = getattr(importlib.import_module(module), attr)
             self.add_command(command, cmd_name)
         return self.commands.get(cmd_name)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        """List the commands as click does, from `summaries` for those not imported yet.
+
+        So `autolabel --help` imports no command's module (a second instead of a quarter).
+        """
+        names = self.list_commands(ctx)
+        if not names:
+            return
+        limit = formatter.width - 6 - max(len(n) for n in names)
+        rows = []
+        for name in names:
+            if name not in self.commands and name in self.summaries:
+                summary = click.Command(name, help=self.summaries[name])
+                rows.append((name, summary.get_short_help_str(limit)))
+                continue
+            command = self.get_command(ctx, name)
+            if command is not None and not command.hidden:
+                rows.append((name, command.get_short_help_str(limit)))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
 
     def loaded(self) -> dict[str, click.Command]:
         """Return every command, all imported (for the docs and the tests)."""

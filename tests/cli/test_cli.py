@@ -40,6 +40,31 @@ def test_a_command_imports_only_what_it_needs():
     subprocess.run([sys.executable, "-c", probe], check=True)
 
 
+def test_help_lists_every_command_as_click_would_without_importing_one():
+    """`autolabel --help` takes the commands' summaries from a table, not their modules."""
+    probe = (
+        "import sys; from click.testing import CliRunner; from autolabel.cli import main; "
+        "lazy = CliRunner().invoke(main, ['--help']).output; "
+        "assert not [m for m in sys.modules if m.startswith('autolabel.cli.')][1:], 'loaded'; "
+        "assert 'pyarrow' not in sys.modules and 'cv2' not in sys.modules; "
+        "main.loaded(); "
+        "assert CliRunner().invoke(main, ['--help']).output == lazy, lazy"
+    )
+    subprocess.run([sys.executable, "-c", probe], check=True)
+
+
+def test_the_summaries_are_the_commands_own_first_paragraphs():
+    import inspect
+
+    from autolabel.cli import _SUMMARIES
+
+    commands = main.loaded()
+    assert set(_SUMMARIES) == set(commands)
+    for name, command in commands.items():
+        first = inspect.cleandoc(command.help or "").split("\n\n")[0]
+        assert _SUMMARIES[name] == " ".join(first.split()), name
+
+
 def test_progress_off_a_terminal_is_plain_rare_lines(capsys, monkeypatch):
     from autolabel.cli import common
 
