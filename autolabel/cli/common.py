@@ -57,7 +57,7 @@ class Group(click.Group):
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         """List the commands as click does, from `summaries` for those not imported yet.
 
-        So `autolabel --help` imports no command's module (a second instead of a quarter).
+        So `autolabel --help` imports no command's module (0.2 s instead of 1.2 s).
         """
         names = self.list_commands(ctx)
         if not names:
