@@ -65,6 +65,23 @@ def test_the_summaries_are_the_commands_own_first_paragraphs():
         assert _SUMMARIES[name] == " ".join(first.split()), name
 
 
+def test_ctrl_c_while_the_command_line_loads_is_one_line():
+    """The `autolabel` script's start: a Ctrl-C during its imports is no traceback."""
+    probe = (
+        "import builtins; real = builtins.__import__\n"
+        "def hit(name, *args, **kwargs):\n"
+        "    if name == 'autolabel.cli':\n"
+        "        raise KeyboardInterrupt\n"
+        "    return real(name, *args, **kwargs)\n"
+        "builtins.__import__ = hit\n"
+        "from autolabel.__main__ import run\n"
+        "run()\n"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert done.returncode == 130, done.stderr
+    assert done.stderr == "autolabel: interrupted\n"
+
+
 def test_progress_off_a_terminal_is_plain_rare_lines(capsys, monkeypatch):
     from autolabel.cli import common
 
