@@ -8,6 +8,8 @@ second antenna at SECONDARY (baseline along base x). Fixes come at 10 Hz, headin
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -15,6 +17,7 @@ import numpy as np
 
 from autolabel.bagwriter import RecordingWriter, encode_raw
 from autolabel.geo import LocalFrame
+from autolabel.recording.reader import RecordingReader, group_recordings
 from autolabel.rig import parse_rig
 
 T0 = 1_700_000_000 * 10**9
@@ -164,3 +167,23 @@ def write_drive(
 
 def frame_times(duration: float = 3.0) -> np.ndarray:
     return np.arange(FRAME_T0, duration, FRAME_DT)
+
+
+def copy_messages(src: Path, w: RecordingWriter) -> None:
+    """Write every message of the recording `src` into `w`, as recorded."""
+    (rec,) = group_recordings([src])
+    with RecordingReader(rec) as reader:
+        for m in reader.messages(list(reader.topics)):
+            w.write(m.topic, m.msgtype, m.receive_ns, m.msg)
+
+
+@contextmanager
+def damaged_copy(src: Path, out: Path) -> Iterator[RecordingWriter]:
+    """Write `out`: `src` plus a corrupt image message (received T0 + 1.01 s) and a JPEG cut off
+    after 100 bytes (T0 + 1.02 s, stamped T0 + 1 s); yields the writer for more."""
+    jpeg = cv2.imencode(".jpg", card_image())[1].tobytes()
+    with RecordingWriter(out) as w:
+        copy_messages(src, w)
+        w.write_raw(IMAGE, "sensor_msgs/msg/CompressedImage", T0 + 1_010_000_000, b"\x00\x01")
+        w.write_compressed(IMAGE, T0 + 1_020_000_000, jpeg[:100], header_stamp_ns=T0 + 10**9)
+        yield w

@@ -19,6 +19,8 @@ from drive_fixtures import (
     antenna_xyz,
     base_pose,
     card_image,
+    copy_messages,
+    damaged_copy,
     frame_times,
     heading_topic,
     rig,
@@ -429,17 +431,8 @@ def test_one_bad_frame_does_not_abort_the_drive(tmp_path):
     path = tmp_path / "drive.bag"
     write_drive(path, duration=2.0)
     bad = tmp_path / "bad.bag"
-    from autolabel.recording.reader import RecordingReader, group_recordings
-
-    (rec,) = group_recordings([path])
     jpeg = cv2.imencode(".jpg", card_image())[1].tobytes()
-    with RecordingReader(rec) as reader, RecordingWriter(bad) as w:
-        for m in reader.messages(list(reader.topics)):
-            w.write(m.topic, m.msgtype, m.receive_ns, m.msg)
-        w.write_raw(IMAGE, "sensor_msgs/msg/CompressedImage", T0 + 1_010_000_000, b"\x00\x01")
-        w.write_compressed(
-            IMAGE, T0 + 1_020_000_000, jpeg[:100], header_stamp_ns=T0 + 1_000_000_000
-        )
+    with damaged_copy(path, bad) as w:
         w.write_compressed(IMAGE, T0 + 1_900_000_000, jpeg, header_stamp_ns=T0 + 500_000_000)
     result = extract([bad], tmp_path / "ds", rig(tmp_path), ExtractOptions())
     assert result.dropped == {"corrupt_image": 1, "corrupt_message": 1}
@@ -452,12 +445,7 @@ def test_unsupported_encoding_and_empty_image_topic(tmp_path):
     path = tmp_path / "depth.bag"
     write_drive(path, image=None, duration=1.0)
     with RecordingWriter(tmp_path / "d.bag") as w:
-        from autolabel.recording.reader import RecordingReader, group_recordings
-
-        (rec,) = group_recordings([path])
-        with RecordingReader(rec) as reader:
-            for m in reader.messages(list(reader.topics)):
-                w.write(m.topic, m.msgtype, m.receive_ns, m.msg)
+        copy_messages(path, w)
         w.write_image("/depth", T0 + 10**8, np.zeros((4, 4), np.float32), "32FC1")
         w.add_topic("/cam/empty", "sensor_msgs/msg/CompressedImage")
     d = tmp_path / "d.bag"

@@ -8,13 +8,11 @@ import inspect
 import json
 import shutil
 
-import cv2
 import pyarrow.parquet as pq
 import pytest
-from drive_fixtures import IMAGE, T0, card_image, rig, write_drive
+from drive_fixtures import damaged_copy, rig, write_drive
 from test_executors_drives import _contents
 
-from autolabel.bagwriter import RecordingWriter
 from autolabel.dataset import Dataset
 from autolabel.recording.reader import RecordingReader, group_recordings
 from autolabel.stages.executors import use_executor
@@ -130,13 +128,8 @@ def test_a_corrupt_image_in_a_window_still_gives_the_serial_dataset(drive, tmp_p
     """A cut-off JPEG (found only when stored) shifts the every-distance choices after it."""
     bag, rig_ = drive
     bad = tmp_path / "bad.bag"
-    (rec,) = group_recordings([bag])
-    jpeg = cv2.imencode(".jpg", card_image())[1].tobytes()
-    with RecordingReader(rec) as reader, RecordingWriter(bad) as w:
-        for m in reader.messages(list(reader.topics)):
-            w.write(m.topic, m.msgtype, m.receive_ns, m.msg)
-        w.write_raw(IMAGE, "sensor_msgs/msg/CompressedImage", T0 + 1_010_000_000, b"\x00\x01")
-        w.write_compressed(IMAGE, T0 + 1_020_000_000, jpeg[:100], header_stamp_ns=T0 + 10**9)
+    with damaged_copy(bag, bad):
+        pass
     options = ExtractOptions(every_distance=0.15)
     _extract(bad, tmp_path / "serial", rig_, options, "serial", jobs=1, window_s=None)
     result = _extract(bad, tmp_path / "ds", rig_, options)
