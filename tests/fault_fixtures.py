@@ -109,6 +109,31 @@ def killed(args: list[str], cwd: Path, after: str, delay: float) -> bool:
     return hit
 
 
+def started(cmd: list[str], until: str) -> subprocess.Popen[str]:
+    """Start `cmd` in a process group of its own, SIGINT at its default action as a terminal
+    gives it (whatever this process ignores); return once a stderr line has shown `until`."""
+    proc = subprocess.Popen(
+        cmd,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    assert proc.stderr is not None
+    seen = ""
+    while until not in seen:
+        line = proc.stderr.readline()
+        assert line, f"the command ended before printing {until!r}: {seen}"
+        seen += line
+    return proc
+
+
+def children(pid: int) -> list[int]:
+    """The pids of a process's children (`ps`)."""
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True)
+    return [int(p) for p in out.stdout.split()]
+
+
 def snapshot(src: Path, dst: Path) -> Path:
     shutil.copytree(src, dst, copy_function=shutil.copy2, symlinks=True)
     return dst

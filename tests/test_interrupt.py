@@ -8,14 +8,10 @@ import time
 from pathlib import Path
 
 import pytest
+from fault_fixtures import children, started
 from projection_fixtures import make_dataset, survey_path
 
 from autolabel.dataset import Dataset
-
-
-def _children(pid):
-    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True)
-    return [int(p) for p in out.stdout.split()]
 
 
 @pytest.mark.slow
@@ -25,20 +21,9 @@ def test_ctrl_c_while_workers_start(tmp_path):
     cmd = [sys.executable, "-m", "autolabel", "project", str(dataset)]
     cmd += ["--field", str(survey_path(dataset)), "--jobs", "2"]
     # A terminal's Ctrl-C signals the whole process group, the workers included.
-    proc = subprocess.Popen(
-        cmd,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
-    seen = ""
-    while "project:" not in seen:  # the stage has begun: its workers are being started
-        line = proc.stderr.readline()
-        assert line, f"the stage ended before it began: {seen}"
-        seen += line
+    proc = started(cmd, "project:")  # the stage has begun: its workers are being started
     deadline = time.monotonic() + 60
-    while not (workers := _children(proc.pid)) and time.monotonic() < deadline:
+    while not (workers := children(proc.pid)) and time.monotonic() < deadline:
         time.sleep(0.02)  # the bar's first line comes before the stage starts its workers
     assert workers, "no worker process started"
     os.killpg(proc.pid, signal.SIGINT)

@@ -4,7 +4,7 @@ A terminal's Ctrl-C signals the whole process group, the Dask workers included. 
 to the group at seeded moments (while the local cluster starts, while its workers work);
 each run resumes the one before, and the last, left alone, gives the serial dataset. (The
 moments count from the first line the command prints: before, Python is still importing the
-command line, and a Ctrl-C there is Python's own traceback, whatever the executor.)
+command line, whatever the executor; tests/cli/test_cli.py covers a Ctrl-C there.)
 """
 
 import os
@@ -16,14 +16,10 @@ import time
 from pathlib import Path
 
 import pytest
+from fault_fixtures import children, started
 from test_executors_drives import STAGES, _contents, drives, serial  # noqa: F401 - fixtures
 
 INTERRUPTED = "autolabel: interrupted; finished work is kept, re-run to resume"
-
-
-def _children(pid):
-    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True)
-    return [int(p) for p in out.stdout.split()]
 
 
 def _is_worker(pid):
@@ -48,20 +44,9 @@ def test_ctrl_c_at_any_moment_is_one_line_and_the_run_resumes(drives, serial, tm
     rng = random.Random(15)
     delays = [0.1 + rng.random(), 3.0 + 4 * rng.random()]  # the cluster starting; working
     for delay in delays:
-        proc = subprocess.Popen(
-            cmd,
-            stderr=subprocess.PIPE,
-            text=True,
-            start_new_session=True,
-            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-        )
-        seen = ""
-        while "extract:" not in seen:  # the CLI is up (before, Python is still importing it)
-            line = proc.stderr.readline()
-            assert line, f"the run ended before it began: {seen}"
-            seen += line
+        proc = started(cmd, "extract:")  # the CLI is up (before, Python is still importing it)
         time.sleep(delay)
-        workers = [p for c in _children(proc.pid) for p in [c, *_children(c)]]
+        workers = [p for c in children(proc.pid) for p in [c, *children(c)]]
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGINT)
         rest = proc.stderr.read()
