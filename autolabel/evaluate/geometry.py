@@ -17,9 +17,11 @@ import numpy as np
 from autolabel.camera.base import CameraModel
 from autolabel.dataset import Dataset
 from autolabel.errors import EvaluateError
+from autolabel.evaluate.edgemap import MAX_PARTS, EdgeMap
 from autolabel.evaluate.pose import PoseFit, PoseFitter
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
-from autolabel.field.ground import Ground
+from autolabel.field.ground import Ground, GroundLabeller
+from autolabel.field.polylabel import PolygonLabeller
 from autolabel.stages.runtime import dataset_camera, dataset_field
 from autolabel.transform import Rigid, rot_z
 
@@ -92,10 +94,13 @@ class DatasetGeometry:
             geometry="map",
             extent=self.extent + 2 * _PAD,
             window=self.window,
-            resolution=_RESOLUTION,
+            resolution=None,
         )
+        labeller: GroundLabeller = g.labeller
+        if isinstance(labeller, PolygonLabeller) and len(labeller.parts) <= MAX_PARTS:
+            labeller = EdgeMap.of(labeller, yaw)
         T = Rigid(rot_z(yaw), np.array([_PAD * c, _PAD * s, 0.0]))
         T = T @ tilt if self.attitude else T
         direction = float(self.field.row_pose([x], [y], [yaw], window=self.window).direction[0])
         axis = (-math.sin(direction), math.cos(direction))
-        return fitter.fit(mask, Ground(T, g.labeller), axis, clip_extent=self.extent)
+        return fitter.fit(mask, Ground(T, labeller), axis, clip_extent=self.extent)
