@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -37,12 +38,12 @@ MAX_PARTS = 64
 BUCKET = 0.05
 """Bucket size (m) of the labels' grid: a bucket holds a few segments where an edge runs, none
 elsewhere."""
-SIZES = (BUCKET, 4 * BUCKET, 16 * BUCKET)
+SIZES = (BUCKET, 8 * BUCKET)
 """Bucket sizes (m) of the grids `near` looks in: each point in the finest one as coarse as
-its reach, so it looks in at most 3 x 3 buckets."""
-BLOCK = 8192
+its reach (or the coarsest), so it mostly looks in at most 3 x 3 buckets."""
+BLOCK = 16384
 """Points labelled at a time: temporaries this small are reused, not page-faulted in."""
-CELL = 0.01
+CELL = 0.02
 """Cell size (m) of the clearance raster that rules most points out of `near`."""
 _SHIFT = 8
 """Fractional bits of the segment ends handed to cv2.polylines."""
@@ -127,10 +128,11 @@ class _Grid:
         Bucket-frame points; a segment in several of a point's buckets comes once per bucket.
         """
         (nv, nu), (u0, v0), size = self.shape, self.corner, self.size
-        lo_u = np.clip(np.floor((u - reach - u0) / size), 0, nu).astype(np.intp)
-        hi_u = np.clip(np.floor((u + reach - u0) / size) + 1, 0, nu).astype(np.intp)
-        lo_v = np.clip(np.floor((v - reach - v0) / size), 0, nv).astype(np.intp)
-        hi_v = np.clip(np.floor((v + reach - v0) / size) + 1, 0, nv).astype(np.intp)
+        inv = 1.0 / size
+        lo_u = np.fmin(np.fmax((u - reach - u0) * inv, 0.0), nu).astype(np.intp)
+        hi_u = np.fmin(np.fmax((u + reach - u0) * inv + 1.0, 0.0), nu).astype(np.intp)
+        lo_v = np.fmin(np.fmax((v - reach - v0) * inv, 0.0), nv).astype(np.intp)
+        hi_v = np.fmin(np.fmax((v + reach - v0) * inv + 1.0, 0.0), nv).astype(np.intp)
         a = self.area
         held = a[hi_v, hi_u] - a[lo_v, hi_u] - a[hi_v, lo_u] + a[lo_v, lo_u]
         ask = np.flatnonzero(held)
@@ -168,11 +170,11 @@ class EdgeMap:
     cx: F64
     cy: F64
     """(rows * columns,) local-frame centre of each bucket of the first grid."""
-    held: Bits
+    held: NDArray[np.unsignedinteger[Any]]
     """(rows * columns,) bits of the polygons that hold each of those centres."""
     clear: NDArray[np.float32]
-    """Raster of `CELL` m cells over the first grid (bucket frame, rows along v): a lower
-    bound of the distance (m) from any point of a cell to every boundary segment."""
+    """(rows, columns) raster of `CELL` m cells over the first grid (bucket frame, rows along
+    v): a lower bound of the distance (m) from any point of a cell to every segment."""
 
     @classmethod
     def of(cls, reference: PolygonLabeller, yaw: float) -> EdgeMap:
@@ -198,11 +200,17 @@ class EdgeMap:
             table = ids[_top(np.arange(1 << len(parts), dtype=np.uint64))]
         c, s = math.cos(yaw), math.sin(yaw)
         ox, oy = reference.origin
-        ends_u = [c * (x - ox) + s * (y - oy) for x, y in ((x1, y1), (x2, y2))]
-        ends_v = [c * (y - oy) - s * (x - ox) for x, y in ((x1, y1), (x2, y2))]
-        u = (np.minimum(*ends_u) - _PAD, np.maximum(*ends_u) + _PAD)
-        v = (np.minimum(*ends_v) - _PAD, np.maximum(*ends_v) + _PAD)
+        u1, u2 = (c * (x - ox) + s * (y - oy) for x, y in ((x1, y1), (x2, y2)))
+        v1, v2 = (c * (y - oy) - s * (x - ox) for x, y in ((x1, y1), (x2, y2)))
+        u = (np.minimum(u1, u2) - _PAD, np.maximum(u1, u2) + _PAD)
+        v = (np.minimum(v1, v2) - _PAD, np.maximum(v1, v2) + _PAD)
         grids = tuple(_Grid.of(u, v, size) for size in SIZES)
+        dtype = next(
+            t
+            for t in (np.uint8, np.uint16, np.uint32, np.uint64)
+            if len(parts) <= 8 * np.dtype(t).itemsize
+        )
+        bit = np.left_shift(1, part.astype(dtype)).astype(dtype)
         g = grids[0]
         nv, nu = g.shape
         bu, bv = np.meshgrid(
@@ -210,28 +218,12 @@ class EdgeMap:
             g.corner[1] + (np.arange(nv) + 0.5) * g.size,
         )
         cx, cy = (ox + c * bu - s * bv).ravel(), (oy + s * bu + c * bv).ravel()
-        bit = np.left_shift(np.uint64(1), part)
-        clear = _clearance(g, (ends_u, ends_v))
+        clear = _clearance(g, ((u1, u2), (v1, v2)))
         out = cls(reference, x1, y1, x2, y2, bit, ids, table, (c, s), grids, cx, cy, bit[:0], clear)
         object.__setattr__(out, "held", out._centres())
         return out
 
-    def far(self, x: F64, y: F64, reach: F64) -> NDArray[np.bool_]:
-        """Return which ground-frame points have no boundary segment within `reach` (m).
-
-        False is only a maybe: `near` tells.
-        """
-        g = self.grids[0]
-        u, v = self._uv(x, y)
-        h, w = self.clear.shape
-        inv = 1.0 / CELL
-        # A point off the raster is no nearer to a segment than its clamp onto it.
-        iu = np.fmin(np.fmax((u - g.corner[0]) * inv, 0.0), w - 1.0).astype(np.intp)
-        iv = np.fmin(np.fmax((v - g.corner[1]) * inv, 0.0), h - 1.0).astype(np.intp)
-        out: NDArray[np.bool_] = self.clear.ravel()[iv * w + iu] > reach
-        return out
-
-    def _centres(self) -> Bits:
+    def _centres(self) -> NDArray[np.unsignedinteger[Any]]:
         """Return the polygons holding every bucket centre, walking each row of the grid.
 
         The first column lies off every polygon; each step to the next centre flips the
@@ -257,13 +249,13 @@ class EdgeMap:
             self.x2[seg],
             self.y2[seg],
         )
-        flips = np.zeros(nv * nu, np.uint64)
+        flips = np.zeros(nv * nu, self.bit.dtype)
         np.bitwise_xor.at(flips, a[cross] + 1, self.bit[seg[cross]])
         held = np.bitwise_xor.accumulate(flips.reshape(nv, nu), axis=1).ravel()
         bad = np.unique(a[unsure] // nu)
         if len(bad):
             rows = (bad[:, None] * nu + np.arange(nu)).ravel()
-            held[rows] = self._shapely_bits(self.cx[rows], self.cy[rows])
+            held[rows] = self._shapely_bits(self.cx[rows], self.cy[rows]).astype(held.dtype)
         return held
 
     def _shapely_bits(self, lx: F64, ly: F64) -> Bits:
@@ -295,6 +287,29 @@ class EdgeMap:
         out: Index = iv.astype(np.intp) * nu + iu.astype(np.intp)
         return out
 
+    def far(self, x: F64, y: F64, reach: F64) -> NDArray[np.bool_]:
+        """Return which ground-frame points have no boundary segment within `reach` (m).
+
+        False is only a maybe: `near` tells.
+        """
+        # A point off the raster is no nearer to a segment than its clamp onto it.
+        cell, _ = self._cells(*self._uv(x, y))
+        out: NDArray[np.bool_] = self.clear.ravel()[cell] > reach
+        return out
+
+    def _cells(self, u: F64, v: F64) -> tuple[Index, NDArray[np.bool_]]:
+        """Return the flat raster cell of bucket-frame points (clamped), and which are on it."""
+        g = self.grids[0]
+        h, w = self.clear.shape
+        inv = 1.0 / CELL
+        with np.errstate(invalid="ignore"):
+            fu, fv = (u - g.corner[0]) * inv, (v - g.corner[1]) * inv
+            on = (fu >= 0) & (fu < w) & (fv >= 0) & (fv < h)
+        # fmax maps NaN to 0.
+        iu = np.fmin(np.fmax(fu, 0.0), w - 1.0).astype(np.intp)
+        iv = np.fmin(np.fmax(fv, 0.0), h - 1.0).astype(np.intp)
+        return iv * w + iu, on
+
     def label(self, xy: F64) -> Labels:
         """Return uint8 ids (N,) of ground-frame points (N, 2); NaN points are background."""
         out = np.empty(len(xy), np.uint8)
@@ -303,29 +318,35 @@ class EdgeMap:
         return out
 
     def _label(self, xy: F64) -> Labels:
-        """Return `label` of up to `BLOCK` points."""
+        """Return `label` of up to `BLOCK` points.
+
+        A point of a bucket without segments has the bucket centre's polygons (a point off
+        the grid: those of the border bucket it is clamped to, none); the others are walked
+        to from their bucket's centre, past its segments.
+        """
         x, y = xy[:, 0], xy[:, 1]
-        lx, ly = x + self.reference.origin[0], y + self.reference.origin[1]
         g = self.grids[0]
         b = self.bucket(x, y)
         held = self.held[b]
-        point, idx = _expand(g.start[b], g.count[b])
-        seg = g.segments[idx]
-        pb = b[point]
-        cross, unsure = _crossing(
-            self.cx[pb],
-            self.cy[pb],
-            lx[point],
-            ly[point],
-            self.x1[seg],
-            self.y1[seg],
-            self.x2[seg],
-            self.y2[seg],
-        )
-        np.bitwise_xor.at(held, point[cross], self.bit[seg[cross]])
-        out = self.table[held] if len(self.table) else self.ids[_top(held)]
-        ask = np.unique(point[unsure])
-        if len(ask):
+        slow = np.flatnonzero(g.count[b])
+        if len(slow):
+            point, idx = _expand(g.start[b[slow]], g.count[b[slow]])
+            seg, pb, sp = g.segments[idx], b[slow][point], slow[point]
+            origin = self.reference.origin
+            cross, unsure = _crossing(
+                self.cx[pb],
+                self.cy[pb],
+                x[sp] + origin[0],
+                y[sp] + origin[1],
+                self.x1[seg],
+                self.y1[seg],
+                self.x2[seg],
+                self.y2[seg],
+            )
+            np.bitwise_xor.at(held, sp[cross], self.bit[seg[cross]])
+            ask = np.unique(sp[unsure])
+        out = self.table[held] if len(self.table) else self.ids[_top(held.astype(np.uint64))]
+        if len(slow) and len(ask):
             out[ask] = self.reference.label(xy[ask])
         return out
 
@@ -334,7 +355,7 @@ class EdgeMap:
 
         The points are ground-frame; pairs come sorted by point, then segment.
         """
-        step = BLOCK // 2
+        step = BLOCK
         found = [
             self._near(x[i : i + step], y[i : i + step], reach[i : i + step])
             for i in range(0, len(x), step)
@@ -361,7 +382,9 @@ class EdgeMap:
         ox, oy = self.reference.origin
         ax, ay = self.x1[seg] - ox, self.y1[seg] - oy
         dx, dy = self.x2[seg] - self.x1[seg], self.y2[seg] - self.y1[seg]
-        t = np.clip(((x[point] - ax) * dx + (y[point] - ay) * dy) / (dx * dx + dy * dy), 0, 1)
+        t = np.fmin(
+            np.fmax(((x[point] - ax) * dx + (y[point] - ay) * dy) / (dx * dx + dy * dy), 0.0), 1.0
+        )
         gap = np.hypot(x[point] - ax - t * dx, y[point] - ay - t * dy)
         keep = gap <= reach[point]
         m = max(1, len(self.x1))
@@ -369,7 +392,7 @@ class EdgeMap:
         return key // m, key % m
 
 
-def _clearance(g: _Grid, ends: tuple[list[F64], list[F64]]) -> NDArray[np.float32]:
+def _clearance(g: _Grid, ends: tuple[tuple[F64, F64], tuple[F64, F64]]) -> NDArray[np.float32]:
     """Return `EdgeMap.clear` of the segments with bucket-frame ends ((u1, u2), (v1, v2)).
 
     The segments are drawn into cells of `CELL` m and every cell's chamfer distance to a
@@ -378,7 +401,7 @@ def _clearance(g: _Grid, ends: tuple[list[F64], list[F64]]) -> NDArray[np.float3
     of its own centre: 2 cells less than the distance are a lower bound.
     """
     (nv, nu), (u0, v0) = g.shape, g.corner
-    h, w = math.ceil(nv * g.size / CELL), math.ceil(nu * g.size / CELL)
+    h, w = (math.ceil(n * g.size / CELL - 1e-9) for n in (nv, nu))
     image = np.full((h, w), 255, np.uint8)
     scale, half = (1 << _SHIFT) / CELL, 1 << (_SHIFT - 1)
     (ua, ub), (va, vb) = ends

@@ -393,4 +393,5 @@ def _near_edges(
     by_slot[used] = edges.label(xy)
     labels = by_slot[slot]
     same = labels.reshape(ns, nt, nn) == want[near][None, None, :]
-    return same.sum(axis=2, dtype=np.int64) + fixed
+    hits: NDArray[np.int64] = same.sum(axis=2, dtype=np.int64) + fixed
+    return hits
