@@ -94,11 +94,9 @@ class Frames:
 
 @dataclass(frozen=True, slots=True)
 class FrameResult:
-    """One frame's outcome: its table row, the masks compared, Table I's score."""
+    """One frame's outcome: its table row and Table I's score (small: it crosses processes)."""
 
     row: FrameRow
-    reference: Mask | None
-    scored: Mask | None
     table_one: FrameScore | None
     no_auto: bool
     """The frame needed a project-stage mask and has none."""
@@ -132,9 +130,13 @@ class Comparison:
         return sorted(set(self.hand_rows) | set(self.pred_rows))
 
     def fit_poses(self, geometry: DatasetGeometry) -> None:
-        """Fit the row pose of every prediction with the project stage's geometry."""
+        """Fit the row pose of every prediction with the project stage's geometry.
+
+        The fitter (the sampled rays) is made where the first frame is fitted: in each
+        worker process, rather than shipped to it.
+        """
         p = FramePoses.of(self.ds.read(FRAMES))
-        self.geometry, self.fitter = geometry, geometry.fitter()
+        self.geometry, self.fitter = geometry, None
         columns = zip(p.x, p.y, p.yaw, p.roll, p.pitch, strict=True)
         self.poses = [tuple(float(v) for v in q) for q in columns]
 
@@ -158,10 +160,12 @@ class Comparison:
         check_shape(mask.shape, self.frames.shapes[i], str(path))
         return mask
 
-    def frame(self, i: int) -> FrameResult:
-        """Read, score and fit frame `i` (a row of frames.parquet)."""
+    def _masks(self, i: int, row: FrameRow) -> tuple[Mask | None, Mask | None, Mask | None, bool]:
+        """Return frame `i`'s (reference, scored, hand-label or None) masks, naming them in `row`.
+
+        Also whether the frame needed a project-stage mask and has none.
+        """
         f = self.frames
-        row = FrameRow(f.ids[i], f.recordings[i], f.images[i])
         hand = None
         if self.hand is not None and i in self.hand_rows:
             hand = self.hand.read(self.hand_rows[i], f.shapes[i])
@@ -174,23 +178,35 @@ class Comparison:
             self.hand is None and pred is not None
         )
         auto = self._auto(i) if need_auto else None
-        table_one = None
         if self.pred is None:
             ref, got, row.scored = hand, auto, f.masks[i]
         elif self.hand is None:
             ref, got, row.reference = auto, pred, f.masks[i]
         else:
             ref, got = hand, pred
-            if hand is not None and auto is not None:
-                table_one = FrameScore.of(hand, auto)
+        return ref, got, auto if both else None, need_auto and auto is None
+
+    def masks(self, i: int) -> tuple[Mask, Mask] | None:
+        """Return frame `i`'s (reference, scored) masks, or None where one is missing."""
+        f = self.frames
+        ref, got, _, _ = self._masks(i, FrameRow(f.ids[i], f.recordings[i], f.images[i]))
+        return None if ref is None or got is None else (ref, got)
+
+    def frame(self, i: int) -> FrameResult:
+        """Read, score and fit frame `i` (a row of frames.parquet)."""
+        f = self.frames
+        row = FrameRow(f.ids[i], f.recordings[i], f.images[i])
+        ref, got, auto, no_auto = self._masks(i, row)
+        table_one = None
+        if auto is not None and ref is not None:
+            table_one = FrameScore.of(ref, auto)  # hand labels against the auto labels
         if ref is not None and got is not None:
             row.score = FrameScore.of(ref, got, self.band_px)
+        pred = got if self.pred is not None else None
         if pred is not None and self.geometry is not None and self.poses is not None:
             p = self.poses[i]
             if all(math.isfinite(v) for v in p):
-                assert self.fitter is not None
+                if self.fitter is None:
+                    self.fitter = self.geometry.fitter()
                 row.pose = self.geometry.fit(self.fitter, pred, p)
-        keep = row.score is not None
-        return FrameResult(
-            row, ref if keep else None, got if keep else None, table_one, need_auto and auto is None
-        )
+        return FrameResult(row, table_one, no_auto)

@@ -12,7 +12,11 @@ decided by exact orientation signs (`autolabel.field.crossing.orientation`); a p
 a vertex or runs within float64's reach of a segment's line is asked of shapely instead. The
 labels are therefore shapely's on the clipped polygons, as the raster labeller's are.
 
-`near` finds the segments within a distance of points, for the fit's candidates around them.
+`near` finds the segments within a distance of points, for the fit's candidates around them
+(`far` first rules most points out, from a raster of distance lower bounds).
+
+Long because the buckets, the polygons at their centres, the clearance raster and the two
+queries on them (labels, near segments) are built and read together.
 """
 
 from __future__ import annotations

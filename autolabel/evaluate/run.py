@@ -1,16 +1,16 @@
 """`evaluate_dataset`: score a dataset's labels or a network's predictions, write the report.
 
 What is compared with what is `autolabel.evaluate.compare`; this module runs it over the
-frames (in threads: decoding PNG and the array work release the GIL), sums the scores and
-writes the report folder.
+frames, sums the scores and writes the report folder. With `jobs` > 1 the frames run in the
+stages' worker processes (`stages.runtime.run_tasks`): a frame's work is many short array
+operations that hold the GIL (threads ran 2 at 0.5x the speed of 1), and a frame's result is
+small (its scores and pose; the contact sheet's few masks are read again at the end).
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 from typing import Any
@@ -22,10 +22,11 @@ from autolabel.errors import AutolabelError, EvaluateError
 from autolabel.evaluate.compare import Comparison, FrameResult, Frames
 from autolabel.evaluate.formats.png import PngLabels
 from autolabel.evaluate.geometry import DatasetGeometry
-from autolabel.evaluate.labels import Classes, LabelSet, Mask, open_labels
+from autolabel.evaluate.labels import Classes, LabelSet, open_labels
 from autolabel.evaluate.report import FrameRow, write_report
 from autolabel.evaluate.tally import Tally
 from autolabel.evaluate.views import score_views
+from autolabel.stages.runtime import run_tasks
 
 Advance = Callable[[int], None]
 Progress = Callable[[str, int | None], AbstractContextManager[Advance]]
@@ -62,7 +63,7 @@ def evaluate_dataset(
         classes: `NAME=ID,...` class names of the labels beyond the default ones.
         ignore_band: Also score without pixels within this many px of a reference boundary.
         worst: Frames on the contact sheet of the lowest IoUs.
-        jobs: Threads reading and scoring frames.
+        jobs: Worker processes reading, scoring and fitting frames (1: this process).
         progress: Progress bar factory: (name, total) -> a context yielding `advance(n)`;
             one unit per frame.
 
@@ -111,22 +112,24 @@ def evaluate_dataset(
     table_one = Tally() if (pred is not None and hand is not None) else None
     per_rec: dict[str, Tally] = {}
     rows: list[FrameRow] = []
-    sheet: list[tuple[float, FrameRow, Mask, Mask]] = []
+    sheet: list[tuple[float, int, FrameRow]] = []
     no_auto = 0
     candidates = job.candidates
     bar = progress("evaluate", len(candidates)) if progress else nullcontext(_no_step)
     with bar as step:
-        for r in _in_threads(job.frame, candidates, jobs):
+        results = run_tasks(candidates, _frame, _set_job, (job,), jobs, shared=ds.root)
+        for i, r in zip(candidates, _done(results), strict=True):
             no_auto += r.no_auto
             if table_one is not None and r.table_one is not None:
                 table_one.add(r.table_one)
-            if r.row.score is not None and r.reference is not None and r.scored is not None:
+            if r.row.score is not None:
                 main.add(r.row.score)
                 per_rec.setdefault(r.row.recording, Tally()).add(r.row.score)
-                _keep_worst(sheet, (r.row, r.reference, r.scored), worst)
+                _keep_worst(sheet, (i, r.row), worst)
             if r.row.score is not None or r.row.pose is not None:
                 rows.append(r.row)
             step(1)
+    shown = [(row, *m) for _, i, row in sheet if (m := job.masks(i)) is not None]
     if no_auto:
         notes.append(f"{no_auto} frames have no mask of the project stage to compare with")
     if report["scored"] is not None:
@@ -146,37 +149,42 @@ def evaluate_dataset(
     report["views"] = score_views(ds, views_predictions) if views_predictions else None
     report["notes"] = notes
     try:
-        write_report(Path(out), ds, report, rows, [t[1:] for t in sheet])
+        write_report(Path(out), ds, report, rows, shown)
     except OSError as err:
         raise EvaluateError(f"{out}: cannot write the report ({err.strerror or err})") from err
     return report
 
 
-def _in_threads(
-    work: Callable[[int], FrameResult], items: list[int], jobs: int
-) -> Iterator[FrameResult]:
-    """Yield `work(item)` in order, `jobs` at a time, at most 2 * jobs ahead (bounded memory)."""
-    if jobs <= 1:
-        yield from map(work, items)
-        return
-    with ThreadPoolExecutor(jobs) as pool:
-        ahead: deque[Future[FrameResult]] = deque()
-        for item in items:
-            ahead.append(pool.submit(work, item))
-            if len(ahead) >= 2 * jobs:
-                yield ahead.popleft().result()
-        while ahead:
-            yield ahead.popleft().result()
+_JOB: list[Comparison] = []
+"""The comparison a worker process runs frames of (set by `_set_job`)."""
+
+
+def _set_job(job: Comparison) -> None:
+    """Keep the comparison this process scores frames of."""
+    _JOB[:] = [job]
+
+
+def _done(results: Iterator[FrameResult]) -> Iterator[FrameResult]:
+    """Yield the results, then forget the comparison of this process (the serial run's)."""
+    try:
+        yield from results
+    finally:
+        _JOB.clear()
+
+
+def _frame(i: int) -> FrameResult:
+    """Score and fit frame `i` of the comparison set by `_set_job`."""
+    return _JOB[0].frame(i)
 
 
 def _keep_worst(
-    sheet: list[tuple[float, FrameRow, Mask, Mask]], item: tuple[FrameRow, Mask, Mask], k: int
+    sheet: list[tuple[float, int, FrameRow]], item: tuple[int, FrameRow], k: int
 ) -> None:
-    """Keep the k frames of lowest mIoU (in order) with their masks, for the contact sheet."""
-    score = item[0].score
+    """Keep the k frames of lowest mIoU (in order), for the contact sheet."""
+    score = item[1].score
     miou = score.metrics()["miou"] if score is not None else math.nan
     sheet.append((miou if math.isfinite(miou) else math.inf, *item))
-    sheet.sort(key=lambda t: t[0])
+    sheet.sort(key=lambda t: (t[0], t[1]))
     del sheet[k:]
 
 
