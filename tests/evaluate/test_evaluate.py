@@ -257,3 +257,95 @@ def test_coco_without_pycocotools_is_a_one_line_error(demo, tmp_path):
     assert run.returncode == 2, run.stderr
     assert "pip install 'autolabel[coco]'" in run.stderr
     assert "Traceback" not in run.stderr
+
+
+def _map_ground(geometry, pose, resolution):
+    """Return what `DatasetGeometry.fit` fits a map mask against, at a raster resolution.
+
+    (T_ground_base, labeller, lateral axis); resolution None: shapely's polygon labeller.
+    """
+    from autolabel.evaluate.geometry import _PAD
+    from autolabel.transform import Rigid, rot_z
+
+    x, y, yaw, roll, pitch = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    extent = geometry.extent + 2 * _PAD
+    ground = geometry.field.ground(
+        x - _PAD * c, y - _PAD * s, yaw, geometry="map", extent=extent, resolution=resolution
+    )
+    T = Rigid(rot_z(yaw), np.array([_PAD * c, _PAD * s, 0.0]))
+    if geometry.attitude:
+        T = T @ Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [roll, pitch, 0.0])
+    direction = float(geometry.field.row_pose([x], [y], [yaw]).direction[0])
+    return T, ground.labeller, (-math.sin(direction), math.cos(direction))
+
+
+def _poses(dataset):
+    p = FramePoses.of(Dataset(dataset).read(FRAMES))
+    return [(p.x[i], p.y[i], p.yaw[i], p.roll[i], p.pitch[i]) for i in range(len(p.x))]
+
+
+def test_edge_map_labels_are_shapelys_on_the_clipped_map(demo):
+    """Points anywhere, within a millimetre of an edge, and on vertices: shapely's labels."""
+    from autolabel.evaluate.edgemap import EdgeMap
+
+    _, dataset, _ = demo
+    geometry = DatasetGeometry.of(dataset)
+    pose = _poses(dataset)[1]
+    _, labeller, _ = _map_ground(geometry, pose, None)
+    yaw = pose[2]
+    edges = EdgeMap.of(labeller, yaw)
+    ox, oy = labeller.origin
+    rng = np.random.default_rng(5)
+    k = rng.integers(0, len(edges.x1), 20_000)
+    t = rng.uniform(0.0, 1.0, len(k))
+    on_edge = np.stack(
+        [
+            edges.x1[k] + t * (edges.x2[k] - edges.x1[k]) - ox + rng.normal(0, 1e-3, len(k)),
+            edges.y1[k] + t * (edges.y2[k] - edges.y1[k]) - oy + rng.normal(0, 1e-3, len(k)),
+        ],
+        1,
+    )
+    c, s = math.cos(yaw), math.sin(yaw)
+    bx, by = rng.uniform(-2.0, 8.0, 20_000), rng.uniform(-6.0, 6.0, 20_000)
+    anywhere = np.stack([c * bx - s * by, s * bx + c * by], 1)
+    vertices = np.stack([edges.x1[:200] - ox, edges.y1[:200] - oy], 1)
+    xy = np.concatenate([anywhere, on_edge, vertices, [[np.nan, np.nan]]])
+    got = edges.label(xy)
+    assert (got == labeller.label(xy)).all()
+    assert set(np.unique(got)) == {0, 1, 2}
+    # The clearance raster never rules out a point that has a segment within reach.
+    reach = np.full(len(xy) - 1, 0.004)
+    far = edges.far(xy[:-1, 0], xy[:-1, 1], reach)
+    point, _ = edges.near(xy[:-1, 0], xy[:-1, 1], reach)
+    assert len(point) > 1000
+    assert not far[point].any()
+
+
+def test_pose_fit_on_the_edge_map_equals_the_raster_labellers(demo):
+    """The project stage's raster labeller in place of the edge map: the same fits."""
+    from autolabel.field.ground import Ground
+
+    _, dataset, truth = demo
+    geometry = DatasetGeometry.of(dataset)
+    fitter = geometry.fitter()
+    ids = Dataset(dataset).read(FRAMES).column("frame_id").to_pylist()
+    for fid, (x, y, yaw, roll, pitch) in zip(ids, _poses(dataset), strict=True):
+        mask = read_png(truth / f"{fid}.png")
+        pose = (x, y + 0.02, yaw + 0.01, roll, pitch)
+        T, raster, axis = _map_ground(geometry, pose, 0.02)
+        slow = fitter.fit(mask, Ground(T, raster), axis, clip_extent=geometry.extent)
+        fast = geometry.fit(fitter, mask, pose)
+        assert fast == slow
+        assert math.isfinite(fast.lateral)
+
+
+@pytest.mark.slow  # starts a pool of worker processes
+def test_worker_processes_give_the_report_of_one_process(demo, tmp_path):
+    _, dataset, truth = demo
+    one = evaluate_dataset(dataset, tmp_path / "one", predictions=truth, ignore_band=2, jobs=1)
+    two = evaluate_dataset(dataset, tmp_path / "two", predictions=truth, ignore_band=2, jobs=2)
+    assert two == one
+    assert one["pose"]["frames"] == 4
+    for name in ("evaluation.parquet", "worst.png"):
+        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes()
