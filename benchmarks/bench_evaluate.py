@@ -106,12 +106,24 @@ def worker(dataset: str, out: str, jobs: int, predictions: str) -> None:
 
         yield step
 
-    c, t = time.process_time(), time.perf_counter()
+    import resource
+
+    def children() -> float:
+        r = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return r.ru_utime + r.ru_stime
+
+    c, t, k = time.process_time(), time.perf_counter(), children()
     report = evaluate_dataset(dataset, out, predictions=predictions, jobs=jobs, progress=progress)
     dc, dt = time.process_time() - c, time.perf_counter() - t
+    # Worker processes have been joined by now: their CPU is the children's.
+    total_cpu = dc + children() - k
     steps = np.diff(np.array([(c, t), *marks]), axis=0)
-    # Threads finish frames in bursts: there the mean step, in one thread the median.
-    cpu, wall = np.median(steps, axis=0) if jobs == 1 else np.mean(steps, axis=0)
+    # Threads and workers finish frames in bursts: there the mean step after the first
+    # result (the pool's start is fixed cost), in one thread the median.
+    if jobs == 1:
+        cpu, wall = np.median(steps, axis=0)
+    else:
+        cpu, wall = np.mean(steps[1:], axis=0) if len(steps) > 1 else steps[0]
     bf1 = report["boundary_f1"]
     print(
         json.dumps(
@@ -120,6 +132,9 @@ def worker(dataset: str, out: str, jobs: int, predictions: str) -> None:
                 "wall": float(wall),
                 "fixed_cpu": dc - len(marks) * float(cpu),
                 "fixed_wall": dt - len(marks) * float(wall),
+                "total_cpu": total_cpu,
+                "total_wall": dt,
+                "frames": len(marks),
                 "miou": report["miou"],
                 "bf1": bf1,
                 "pose": report["pose"],
@@ -147,6 +162,33 @@ def parts_worker() -> None:
     fit = fitter.fit(pred, ground)
     out = {"score": score, "read": read, "pose": ms}
     print(json.dumps({**out, "cm": 100 * fit.lateral, "deg": math.degrees(fit.heading)}))
+
+
+def fits_worker(dataset: str, pred: str) -> None:
+    """Print the best CPU ms of fitting every demo frame's mask, and the fits, as JSON.
+
+    The fits alone (Table III's search on the dataset's curved map), without the scoring
+    or the reading of the masks.
+    """
+    from autolabel.dataset import Dataset, FramePoses
+    from autolabel.evaluate.formats.png import read_index_mask
+    from autolabel.evaluate.geometry import DatasetGeometry
+
+    ds = Dataset(dataset)
+    geometry = DatasetGeometry.of(ds.root)
+    fitter = geometry.fitter()
+    table = ds.read(FRAMES)
+    p = FramePoses.of(table)
+    ids = table.column("frame_id").to_pylist()
+    masks = [read_index_mask(Path(pred) / f"{i}.png") for i in ids]
+    poses = list(zip(p.x, p.y, p.yaw, p.roll, p.pitch, strict=True))
+
+    def fit_all():
+        return [geometry.fit(fitter, m, q) for m, q in zip(masks, poses, strict=True)]
+
+    ms = best_ms(fit_all, repeat=3, number=1) / len(masks)
+    fits = [(f.lateral, f.heading, f.agreement) for f in fit_all()]
+    print(json.dumps({"ms": ms, "fits": fits, "geometry": geometry.geometry}))
 
 
 def run_in(
@@ -286,33 +328,97 @@ def main() -> None:
                 f"{b['cm']:.4f} cm, {b['deg']:.5f} deg of 3 cm, 1 deg)"
             )
         print(
-            f"evaluate_dataset over {frames} frames of PNG masks (per-frame step: median in 1 "
-            "thread, mean in 2; "
-            "fixed: the rest, report and contact sheet), best of the runs, interleaved:"
+            f"evaluate_dataset over {frames} frames of PNG masks, scores only (no pose table), "
+            "best of the runs, interleaved:"
         )
-        for jobs in (1, 2):
-            got: dict[str, list[dict]] = {name: [] for name, _, _ in runs}
-            for _rep in range(args.repeat):  # interleaved: each checkout sees the same load
-                for k, (name, checkout, spng) in enumerate(runs):
-                    out = Path(tmp) / f"out-{k}-{len(got[name])}-{jobs}"
-                    got[name].append(run_in(checkout, root, out, jobs, spng))
-            for name, _, _ in runs:
-                r = {k: min(x[k] for x in got[name]) for k in ("cpu", "wall", "fixed_cpu")}
-                base = min(x["cpu"] for x in got[first])
-                one = got[name][0]
-                same = (one["miou"], one["bf1"]) == (got[first][0]["miou"], got[first][0]["bf1"])
-                read = best[name]["read"]
-                print(
-                    f"  {name:>14}, {jobs} thread(s): {1e3 * r['cpu']:5.1f} ms CPU/frame "
-                    f"({base / r['cpu']:.2f}x {first}), {1 / r['wall']:5.1f} frames/s wall; "
-                    f"1,000 frames: {1000 * r['cpu'] + r['fixed_cpu']:5.1f} CPU-s "
-                    f"(fixed {r['fixed_cpu']:.1f}); reading masks "
-                    f"{100 * 2 * read / 1e3 / r['cpu']:.0f}% of a frame's CPU; "
-                    f"mIoU {one['miou']:.6f}, BF1 2/5 px {one['bf1']['2px']:.6f} "
-                    f"{one['bf1']['5px']:.6f}{'' if same else ' (DIFFERS from the first)'}"
-                )
+        # Without pyspng only in this process: workers import it afresh, so no 2-job runs.
+        with_spng = [r for r in runs if r[2]]
+        whole_runs(with_spng, root, root / "pred", Path(tmp) / "out", args.repeat, best)
         if args.pose_frames:
             pose_runs(runs, Path(tmp), args.pose_frames, args.repeat)
+
+
+def thousand(one: dict, two: dict) -> tuple[float, float, float, float]:
+    """Return 1,000 frames' (CPU-s, wall-s) in 1 job and in 2, from runs of a few frames.
+
+    1 job: the median frame's step times 1,000, plus the rest of the run (fixed). 2 jobs: wall
+    is the mean step after the first result times 1,000, plus the rest (the workers' start
+    included); CPU is that of threads' mean step when the run had no worker processes, else
+    the 1-job CPU plus the CPU the worker run spent beyond the 1-job run (the workers' start,
+    the same for any number of frames: a frame costs the same in a worker).
+    """
+    cpu1 = 1000 * one["cpu"] + one["fixed_cpu"]
+    wall1 = 1000 * one["wall"] + one["total_wall"] - one["frames"] * one["wall"]
+    wall2 = 1000 * two["wall"] + two["total_wall"] - two["frames"] * two["wall"]
+    if two["total_cpu"] - two["fixed_cpu"] - two["frames"] * two["cpu"] > 0.1:  # workers
+        cpu2 = cpu1 + two["total_cpu"] - one["total_cpu"]
+    else:
+        cpu2 = 1000 * two["cpu"] + two["fixed_cpu"]
+    return cpu1, wall1, cpu2, wall2
+
+
+def whole_runs(
+    runs: list[tuple[str, Path, bool]],
+    dataset: Path,
+    pred: Path,
+    out: Path,
+    repeat: int,
+    parts: dict[str, dict] | None = None,
+) -> None:
+    """Run `evaluate_dataset` in 1 and 2 jobs in each checkout, interleaved; print 1,000 frames."""
+    got: dict[tuple[str, int], list[dict]] = {}
+    for rep in range(repeat):  # interleaved: each checkout sees the same load
+        for jobs in (1, 2):
+            for k, (name, checkout, spng) in enumerate(runs):
+                where = out / f"{k}-{jobs}-{rep}"
+                got.setdefault((name, jobs), []).append(
+                    run_in(checkout, dataset, where, jobs, spng, pred)
+                )
+    first = runs[0][0]
+    for name, _, _ in runs:
+        one, two = (
+            {
+                key: min(x[key] for x in got[name, jobs])
+                for key in got[name, jobs][0]
+                if key in ("cpu", "wall", "fixed_cpu", "total_cpu", "total_wall", "frames")
+            }
+            for jobs in (1, 2)
+        )
+        cpu1, wall1, cpu2, wall2 = thousand(one, two)
+        base = min(x["cpu"] for x in got[first, 1])
+        r = got[name, 1][0]
+        same = all(
+            (x["miou"], x["bf1"], x["pose"]) == (r["miou"], r["bf1"], r["pose"])
+            for x in got[name, 1] + got[name, 2] + got[first, 1]
+        )
+        read = (
+            f"; reading masks {100 * 2 * parts[name]['read'] / 1e3 / one['cpu']:.0f}% of a "
+            "frame's CPU"
+            if parts
+            else ""
+        )
+        print(
+            f"  {name:>14}: 1 job {1e3 * one['cpu']:5.1f} ms CPU/frame "
+            f"({base / one['cpu']:.2f}x {first}), {1 / one['wall']:5.1f} frames/s; 2 jobs "
+            f"{1 / two['wall']:5.1f} frames/s ({one['wall'] / two['wall']:.2f}x 1 job){read}"
+        )
+        print(
+            f"  {'':>14}  1,000 frames: 1 job {cpu1:6.1f} CPU-s, {wall1:6.1f} wall-s; "
+            f"2 jobs {cpu2:6.1f} CPU-s, {wall2:6.1f} wall-s"
+        )
+        pose = r["pose"]
+        scores = (
+            f"mIoU {r['miou']:.6f}, BF1 2/5 px {r['bf1']['2px']:.6f} {r['bf1']['5px']:.6f}"
+            if r["miou"] is not None
+            else ""
+        )
+        if pose is not None:
+            scores += (
+                f"; pose of {pose['frames']} frames: heading MAE {pose['heading_mae_deg']:.4f} "
+                f"deg, RMS {pose['heading_rms_deg']:.4f}; lateral MAE "
+                f"{100 * pose['lateral_mae_m']:.3f} cm, RMS {100 * pose['lateral_rms_m']:.3f}"
+            )
+        print(f"  {'':>14}  {scores}{'' if same else ' (DIFFERS between runs or checkouts)'}")
 
 
 def pose_runs(runs: list[tuple[str, Path, bool]], tmp: Path, frames: int, repeat: int) -> None:
@@ -320,30 +426,30 @@ def pose_runs(runs: list[tuple[str, Path, bool]], tmp: Path, frames: int, repeat
     t = time.perf_counter()
     dataset = write_demo(tmp / "demo", frames)
     made = time.perf_counter() - t
-    first = runs[0][0]
     print(
         f"evaluate_dataset over a demo of {frames} frames (noisy GNSS, {made:.0f} s to make), "
-        "its true masks as predictions: scores and the pose (Table III), 1 thread, "
-        "best of the runs, interleaved:"
+        "its true masks as predictions: scores and the pose (Table III), best of the runs, "
+        "interleaved:"
     )
-    got: dict[str, list[dict]] = {name: [] for name, _, spng in runs if spng}
+    fits: dict[str, list[dict]] = {name: [] for name, _, spng in runs if spng}
     for _rep in range(repeat):
-        for k, (name, checkout, spng) in enumerate(runs):
+        for name, checkout, spng in runs:
             if spng:
-                out = tmp / f"pose-{k}-{len(got[name])}"
-                got[name].append(run_in(checkout, dataset, out, 1, pred=tmp / "demo" / "pred"))
-    base = min(x["cpu"] for x in got[first])
-    for name, runs_of in got.items():
-        cpu, wall = min(x["cpu"] for x in runs_of), min(x["wall"] for x in runs_of)
-        fixed = min(x["fixed_cpu"] for x in runs_of)
-        pose = runs_of[0]["pose"]
+                env = {**os.environ, "PYTHONPATH": str(checkout)}
+                cmd = [sys.executable, __file__, "--fits", str(dataset), str(tmp / "demo" / "pred")]
+                done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+                fits[name].append(json.loads(done.stdout.strip().splitlines()[-1]))
+    first = runs[0][0]
+    base = min(x["ms"] for x in fits[first])
+    for name, got in fits.items():
+        ms = min(x["ms"] for x in got)
+        same = all(x["fits"] == fits[first][0]["fits"] for x in got)
         print(
-            f"  {name:>14}: {1e3 * cpu:6.1f} ms CPU/frame ({base / cpu:.2f}x {first}), "
-            f"{1 / wall:5.1f} frames/s wall; 1,000 frames: {1000 * cpu + fixed:5.1f} CPU-s; "
-            f"pose of {pose['frames']} frames: heading MAE {pose['heading_mae_deg']:.4f} deg, "
-            f"RMS {pose['heading_rms_deg']:.4f}; lateral MAE {100 * pose['lateral_mae_m']:.3f} "
-            f"cm, RMS {100 * pose['lateral_rms_m']:.3f}"
+            f"  {name:>14}: one pose fit on the curved map ({got[0]['geometry']}), CPU "
+            f"{ms:6.1f} ms ({base / ms:.2f}x {first}), best of {repeat} x {frames} frames; "
+            f"fits {'identical to' if same else 'DIFFER from'} the {first}'s"
         )
+    whole_runs([r for r in runs if r[2]], dataset, tmp / "demo" / "pred", tmp / "pose", repeat)
 
 
 if __name__ == "__main__":
@@ -351,6 +457,8 @@ if __name__ == "__main__":
         decode.BACKENDS.pop("spng", None)
     if sys.argv[1:2] == ["--parts"]:
         parts_worker()
+    elif sys.argv[1:2] == ["--fits"]:
+        fits_worker(sys.argv[2], sys.argv[3])
     elif len(sys.argv) > 1 and sys.argv[1] == "--worker":
         worker(sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5])
     else:

@@ -108,7 +108,7 @@ def summary_lines(report: dict[str, Any], out: Path) -> list[str]:
     "-j",
     type=click.IntRange(min=1),
     default=None,
-    help="Threads reading and scoring frames (default: all cores).",
+    help="Worker processes reading, scoring and fitting frames (default: all cores).",
 )
 @quiet_option
 def evaluate(
