@@ -20,6 +20,7 @@ with its true masks as predictions: with the project stage's geometry in the dat
 read the pose (Table III) too, and print its errors, which must not grow.
 
     python benchmarks/bench_evaluate.py [FRAMES] [--baseline DIR] [--repeat N] [--pose-frames N]
+        [--pose-demo DIR] [--pose-only]
 """
 
 from __future__ import annotations
@@ -274,6 +275,12 @@ def main() -> None:
     parser.add_argument(
         "--pose-frames", type=int, default=12, help="frames of the demo read for the pose (0: no)"
     )
+    parser.add_argument(
+        "--pose-demo",
+        type=Path,
+        help="a demo folder an earlier run made (dataset/, pred/) to read the pose of instead",
+    )
+    parser.add_argument("--pose-only", action="store_true", help="only the pose runs")
     args = parser.parse_args()
     frames = args.frames
     here = Path(__file__).resolve().parents[1]
@@ -333,9 +340,10 @@ def main() -> None:
         )
         # Without pyspng only in this process: workers import it afresh, so no 2-job runs.
         with_spng = [r for r in runs if r[2]]
-        whole_runs(with_spng, root, root / "pred", Path(tmp) / "out", args.repeat, best)
-        if args.pose_frames:
-            pose_runs(runs, Path(tmp), args.pose_frames, args.repeat)
+        if not args.pose_only:
+            whole_runs(with_spng, root, root / "pred", Path(tmp) / "out", args.repeat, best)
+        if args.pose_frames or args.pose_demo:
+            pose_runs(runs, Path(tmp), args.pose_frames, args.repeat, args.pose_demo)
 
 
 def thousand(one: dict, two: dict) -> tuple[float, float, float, float]:
@@ -421,10 +429,20 @@ def whole_runs(
         print(f"  {'':>14}  {scores}{'' if same else ' (DIFFERS between runs or checkouts)'}")
 
 
-def pose_runs(runs: list[tuple[str, Path, bool]], tmp: Path, frames: int, repeat: int) -> None:
+def pose_runs(
+    runs: list[tuple[str, Path, bool]],
+    tmp: Path,
+    frames: int,
+    repeat: int,
+    demo: Path | None = None,
+) -> None:
     """Time whole runs that read the pose from predictions (Table III), in each checkout."""
     t = time.perf_counter()
-    dataset = write_demo(tmp / "demo", frames)
+    if demo is None:
+        demo = tmp / "demo"
+        write_demo(demo, frames)
+    dataset, pred = demo / "dataset", demo / "pred"
+    frames = len(list(pred.glob("*.png")))
     made = time.perf_counter() - t
     print(
         f"evaluate_dataset over a demo of {frames} frames (noisy GNSS, {made:.0f} s to make), "
@@ -436,7 +454,7 @@ def pose_runs(runs: list[tuple[str, Path, bool]], tmp: Path, frames: int, repeat
         for name, checkout, spng in runs:
             if spng:
                 env = {**os.environ, "PYTHONPATH": str(checkout)}
-                cmd = [sys.executable, __file__, "--fits", str(dataset), str(tmp / "demo" / "pred")]
+                cmd = [sys.executable, __file__, "--fits", str(dataset), str(pred)]
                 done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
                 fits[name].append(json.loads(done.stdout.strip().splitlines()[-1]))
     first = runs[0][0]
@@ -449,7 +467,7 @@ def pose_runs(runs: list[tuple[str, Path, bool]], tmp: Path, frames: int, repeat
             f"{ms:6.1f} ms ({base / ms:.2f}x {first}), best of {repeat} x {frames} frames; "
             f"fits {'identical to' if same else 'DIFFER from'} the {first}'s"
         )
-    whole_runs([r for r in runs if r[2]], dataset, tmp / "demo" / "pred", tmp / "pose", repeat)
+    whole_runs([r for r in runs if r[2]], dataset, pred, tmp / "pose", repeat)
 
 
 if __name__ == "__main__":
