@@ -18,6 +18,7 @@ from click.testing import CliRunner
 
 from autolabel.cli import main
 from autolabel.dataset import FRAMES, VIEWS, Dataset, FramePoses, read_png, write_png
+from autolabel.errors import EvaluateError
 from autolabel.evaluate.geometry import DatasetGeometry
 from autolabel.evaluate.pose import PoseFitter, Search
 from autolabel.evaluate.run import evaluate_dataset
@@ -178,6 +179,7 @@ def test_cli_writes_every_documented_key(demo, tmp_path):
     out = tmp_path / "report"
     args = ["evaluate", dataset, "--labels", result.labels, "--predictions", truth]
     args += ["--views-predictions", tmp_path / "views.csv", "--ignore-band", "2", "-o", out, "-q"]
+    args += ["-j", "1"]  # worker processes: test_worker_processes_give_the_report_of_one_process
     run = CliRunner().invoke(main, [str(a) for a in args])
     assert run.exit_code == 0, run.output
     assert run.output == ""
@@ -199,15 +201,16 @@ def test_cli_writes_every_documented_key(demo, tmp_path):
 
 def test_cli_summary_and_errors(demo, tmp_path):
     _, dataset, truth = demo
+    one = ["-j", "1"]  # no worker processes in the fast suite
     run = CliRunner().invoke(
-        main, ["evaluate", str(dataset), "--labels", str(truth), "-o", str(tmp_path / "r")]
+        main, ["evaluate", str(dataset), "--labels", str(truth), "-o", str(tmp_path / "r"), *one]
     )
     assert run.exit_code == 0, run.output
     assert "evaluate: 4 frames, auto labels against hand labels: IoU crop 0.99" in run.output
     small = tmp_path / "small"
     write_png(small / "recording-000000.png", np.zeros((10, 12), np.uint8))
     run = CliRunner().invoke(
-        main, ["evaluate", str(dataset), "--labels", str(small), "-o", str(tmp_path / "r2")]
+        main, ["evaluate", str(dataset), "--labels", str(small), "-o", str(tmp_path / "r2"), *one]
     )
     assert run.exit_code == 2
     assert re.search(r"error: .*recording-000000\.png: the labels are 12x10 px", run.output)
@@ -217,7 +220,7 @@ def test_cli_summary_and_errors(demo, tmp_path):
     (tmp_path / "a-file").write_text("")
     out = tmp_path / "a-file" / "report"
     run = CliRunner().invoke(
-        main, ["evaluate", str(dataset), "--labels", str(truth), "-o", str(out)]
+        main, ["evaluate", str(dataset), "--labels", str(truth), "-o", str(out), *one]
     )
     assert run.exit_code == 2
     assert f"error: {out}: cannot write the report" in run.output
@@ -349,3 +352,9 @@ def test_worker_processes_give_the_report_of_one_process(demo, tmp_path):
     assert one["pose"]["frames"] == 4
     for name in ("evaluation.parquet", "worst.png"):
         assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes()
+    # A user's mistake found in a worker is the same one-line error.
+    small = tmp_path / "small"
+    for i in range(4):
+        write_png(small / f"recording-{i:06d}.png", np.zeros((10, 12), np.uint8))
+    with pytest.raises(EvaluateError, match=r"recording-00000\d\.png: the labels are 12x10 px"):
+        evaluate_dataset(dataset, tmp_path / "three", labels=small, jobs=2)
