@@ -29,9 +29,9 @@ _PAD = 1.0
 """Metres the `map` labeller reaches behind the base and past the look-ahead, so candidate
 poses near the reference still find every polygon they need (the fit clips itself)."""
 _RESOLUTION = 0.02
-"""Cell size (m) of the `map` labeller's raster. Its labels are exact at any cell size (edge
-cells are tested against the polygons), so they equal the project stage's; 2 cm draws the
-raster in under half the time of the stage's 1 cm (which the fit's labelling does not need)."""
+"""Cell size (m) of the `map` labeller's raster when the look-ahead holds more polygons than an
+`EdgeMap` does. Its labels are exact at any cell size (edge cells are tested against the
+polygons), so they equal the project stage's and the edge map's."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,18 +87,19 @@ class DatasetGeometry:
             T = g.T_ground_base @ tilt if self.attitude else g.T_ground_base
             return fitter.fit(mask, Ground(T, g.labeller))
         c, s = math.cos(yaw), math.sin(yaw)
+        at = (x - _PAD * c, y - _PAD * s, yaw)
+        extent = self.extent + 2 * _PAD
+        # The clipped polygons (shapely's labeller), labelled in numpy by an edge map.
         g = self.field.ground(
-            x - _PAD * c,
-            y - _PAD * s,
-            yaw,
-            geometry="map",
-            extent=self.extent + 2 * _PAD,
-            window=self.window,
-            resolution=None,
+            *at, geometry="map", extent=extent, window=self.window, resolution=None
         )
         labeller: GroundLabeller = g.labeller
         if isinstance(labeller, PolygonLabeller) and len(labeller.parts) <= MAX_PARTS:
             labeller = EdgeMap.of(labeller, yaw)
+        else:
+            labeller = self.field.ground(
+                *at, geometry="map", extent=extent, window=self.window, resolution=_RESOLUTION
+            ).labeller
         T = Rigid(rot_z(yaw), np.array([_PAD * c, _PAD * s, 0.0]))
         T = T @ tilt if self.attitude else T
         direction = float(self.field.row_pose([x], [y], [yaw], window=self.window).direction[0])

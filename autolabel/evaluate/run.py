@@ -3,8 +3,8 @@
 What is compared with what is `autolabel.evaluate.compare`; this module runs it over the
 frames, sums the scores and writes the report folder. With `jobs` > 1 the frames run in the
 stages' worker processes (`stages.runtime.run_tasks`): a frame's work is many short array
-operations that hold the GIL (threads ran 2 at 0.5x the speed of 1), and a frame's result is
-small (its scores and pose; the contact sheet's few masks are read again at the end).
+operations that hold the GIL (2 threads ran at 0.4-1.2x the speed of 1), and a frame's result
+is small (its scores and pose; the contact sheet's few masks are read again at the end).
 """
 
 from __future__ import annotations
