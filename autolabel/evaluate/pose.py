@@ -29,6 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel
+from autolabel.evaluate.edgemap import EdgeMap
+from autolabel.evaluate.nearedge import Turned, near_edge_hits, turned
 from autolabel.field.ground import (
     BACKGROUND,
     IGNORE,
@@ -111,6 +113,11 @@ class _Move:
     """The reference base's ground-frame yaw, rad."""
     labeller: GroundLabeller
 
+    @property
+    def turned(self) -> Turned:
+        """Return the move without its labeller, for `near_edge_hits`."""
+        return Turned(self.origin, self.axis, self.yaw0)
+
 
 class PoseFitter:
     """Fit row poses to masks of one camera on one mount; sampled rays are computed once.
@@ -182,6 +189,8 @@ class PoseFitter:
             psi = best[1] + np.linspace(-head, head, steps)
             if i == 0 or not self.search.prune:
                 hits = self._agreement(points, want, move, d, psi)
+            elif isinstance(move.labeller, EdgeMap):
+                hits = near_edge_hits(points, want, move.turned, d, psi, move.labeller)
             else:
                 hits = self._pruned(points, want, move, d, psi)
             top = hits == hits.max()
@@ -270,11 +279,7 @@ class PoseFitter:
         """
         n, k = points.shape[1], len(turns)
         per = max(1, _CHUNK // max(1, k * n))
-        t = move.yaw0 + turns
-        c, sn = np.cos(t)[:, None], np.sin(t)[:, None]
-        px, py = points
-        xr = c * px - sn * py + move.origin[0]  # (turns, points)
-        yr = sn * px + c * py + move.origin[1]
+        xr, yr = turned(points, move.turned, turns)  # (turns, points)
         labeller = move.labeller
         rows = labeller if isinstance(labeller, StraightRows) else None
         size = min(per, len(shifts)) * k * n
