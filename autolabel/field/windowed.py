@@ -30,9 +30,8 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
-from autolabel.field.crossing import Index
 from autolabel.field.ground import Labels
-from autolabel.field.maplabel import EDGE, EDGE_THICKNESS, FINE, SHIFT, RasterLabeller
+from autolabel.field.maplabel import EDGE, EDGE_THICKNESS, SHIFT, RasterLabeller
 from autolabel.field.mapwindow import MapWindow, turn
 from autolabel.field.polylabel import LookAhead, PolygonLabeller
 
@@ -43,27 +42,11 @@ F64 = NDArray[np.float64]
 Parts = Sequence[tuple[int, BaseGeometry]]
 _NEAR = 0.25
 """Metres around the points the exact fallback asks about, of polygon kept for its clip."""
+BOX = 254
+"""Value of the window grid's cells along the frame's look-ahead box sides: the box is tested
+in float64 there (`EDGE` marks the polygons' edges)."""
 _ULPS = 1024.0
 """Rounding (in units of eps times the coordinates' size) the clip may move an edge by."""
-
-
-def _fine_cells(w: RasterLabeller, lx: F64, ly: F64) -> tuple[NDArray[np.uint8], Index]:
-    """Return a raster's fine grid (or its grid) and the flat cells of local points in it.
-
-    The points are in the grid (a lookup found them there); rounding is clamped to it.
-    """
-    fine = w.grid if w.fine is None else w.fine
-    c, s = math.cos(w.yaw), math.sin(w.yaw)
-    inv = (FINE if fine is w.fine else 1.0) / w.resolution
-    x, y = lx - w.origin[0], ly - w.origin[1]
-    h, wd = fine.shape
-    u = ((c * inv) * x + (s * inv) * y - w.x0 * inv).astype(np.intp)
-    v = ((c * inv) * y - (s * inv) * x - w.y0 * inv).astype(np.intp)
-    np.clip(u, 0, wd - 1, out=u)
-    np.clip(v, 0, h - 1, out=v)
-    v *= wd
-    v += u
-    return fine, v
 
 
 def tolerance(ahead: LookAhead, polygons: Parts) -> float:
@@ -179,8 +162,8 @@ class WindowedRaster(RasterLabeller):
     def _boxed(self, w: RasterLabeller) -> NDArray[np.uint8]:
         """Return the window's grid with this frame's look-ahead box drawn into it.
 
-        Outside the box 0, inside the window's ids, and `EDGE` over a band along the box's
-        sides as wide as the polygons' edge band: only points there need the box in float64.
+        Outside the box 0, inside the window's ids (or `EDGE`), and `BOX` over a band along the
+        box's sides as wide as the polygons' edge band: only points there need the box tested.
         """
         a = self._ahead
         c, s = math.cos(a.yaw), math.sin(a.yaw)
@@ -196,15 +179,16 @@ class WindowedRaster(RasterLabeller):
         box = np.zeros_like(w.grid)
         cv2.fillPoly(box, contour, 255, cv2.LINE_8, SHIFT)
         grid: NDArray[np.uint8] = np.asarray(cv2.bitwise_and(w.grid, box), np.uint8)
-        cv2.polylines(grid, contour, True, EDGE, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
+        cv2.polylines(grid, contour, True, BOX, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
         return grid
 
     def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
         """Return the ids of ground points `origin + (dx, dy)` given as float32 offsets.
 
         The ids `label` gives the float64 points `float64(dx) + origin[0]`, ... (shapely's).
-        One float32 lookup in the window's grid with this frame's box drawn into it; the
-        points in edge cells (of a polygon or of the box) are settled in float64.
+        One float32 lookup in the window's grid with this frame's box drawn into it, a second
+        in its fine grid for the points in edge cells; only the points in fine edge cells, or
+        in the band along the box's sides, are settled in float64.
         """
         ahead, w = self._ahead, self.window.raster
         ox, oy = float(origin[0]), float(origin[1])
@@ -213,35 +197,50 @@ class WindowedRaster(RasterLabeller):
         grid = self._boxed(w)
         wo = (ox + bx - w.origin[0], oy + by - w.origin[1])
         out = RasterLabeller(grid, w.x0, w.y0, w.resolution, w.yaw).lookup_offsets(wo, dx, dy)
-        edge = np.flatnonzero(out == EDGE)
+        edge = np.flatnonzero(out >= BOX)
         if not len(edge):
             return out
-        gx = dx[edge].astype(np.float64) + ox
-        gy = dy[edge].astype(np.float64) + oy
-        # The box in float64: inside, outside, or within the clip's rounding of a side.
-        c, s, e, h = math.cos(ahead.yaw), math.sin(ahead.yaw), ahead.extent, ahead.half_width
-        tol = tolerance(ahead, self._polygons)
-        px, py = c * gx + s * gy, c * gy - s * gx
-        inside = (px > tol) & (px < e - tol) & (np.abs(py) < h - tol)
-        outside = (px < -tol) | (px > e + tol) | (np.abs(py) > h + tol)
-        lx, ly = gx + bx, gy + by
-        # The window's own fine grid, then the exact test for its edge cells.
-        fine, cell = _fine_cells(w, lx, ly)
-        labels = fine.ravel()[cell]
-        labels[outside] = 0
-        near = np.flatnonzero(labels == EDGE)
-        bad = ~inside & ~outside
-        if len(near):
-            # The coarse cell of a fine one: FINE x FINE fine cells each.
-            fw, gw = fine.shape[1], w.grid.shape[1]
-            coarse = (cell[near] // fw // FINE) * gw + (cell[near] % fw) // FINE
-            labels[near], unsure = w.exact_local(
-                lx[near], ly[near], self._cut_slack(tol), coarse if fine is w.fine else None
+        # The fine lookup is float32 too: a cell outside the edge band is over 0.79 cells from
+        # every edge, far more than float32's rounding of offsets of a few metres.
+        labels = w.lookup_offsets(wo, dx[edge], dy[edge])
+        boxed = out[edge] == BOX
+        settle = np.flatnonzero(boxed | (labels == EDGE))
+        if len(settle):
+            labels[settle] = self._settle(
+                dx[edge[settle]], dy[edge[settle]], (ox, oy), labels[settle], boxed[settle]
             )
+        out[edge] = labels
+        return out
+
+    def _settle(
+        self, dx: F32, dy: F32, origin: tuple[float, float], fine: Labels, boxed: NDArray[np.bool_]
+    ) -> Labels:
+        """Return the ids of the points in fine edge cells or near the box's sides, in float64.
+
+        `fine`: their fine-grid values (ids, or `EDGE`); `boxed`: near a box side.
+        """
+        ahead, w = self._ahead, self.window.raster
+        bx, by = ahead.origin
+        gx = dx.astype(np.float64) + origin[0]
+        gy = dy.astype(np.float64) + origin[1]
+        labels = fine.copy()
+        bad = np.zeros(len(gx), np.bool_)
+        tol = tolerance(ahead, self._polygons)
+        box = np.flatnonzero(boxed)
+        if len(box):
+            # The box in float64: inside, outside, or within the clip's rounding of a side.
+            c, s, e, h = math.cos(ahead.yaw), math.sin(ahead.yaw), ahead.extent, ahead.half_width
+            px, py = c * gx[box] + s * gy[box], c * gy[box] - s * gx[box]
+            inside = (px > tol) & (px < e - tol) & (np.abs(py) < h - tol)
+            outside = (px < -tol) | (px > e + tol) | (np.abs(py) > h + tol)
+            labels[box[outside]] = 0
+            bad[box[~inside & ~outside]] = True
+        near = np.flatnonzero(labels == EDGE)
+        if len(near):
+            exact, unsure = w.exact_local(gx[near] + bx, gy[near] + by, self._cut_slack(tol))
+            labels[near] = exact
             bad[near[unsure]] = True
         ask = np.flatnonzero(bad)
         if len(ask):
             labels[ask] = self._shapely(np.column_stack([gx[ask], gy[ask]]))
-        out[edge] = labels
-        result: Labels = out
-        return result
+        return labels
