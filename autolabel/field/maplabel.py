@@ -34,6 +34,7 @@ from shapely.geometry.base import BaseGeometry
 from autolabel.field.crossing import Index, SegmentIndex, polygon_segments
 from autolabel.field.edgesides import EdgeSides
 from autolabel.field.ground import Labels
+from autolabel.field.offsets import LevelOffsets, Offsets
 from autolabel.field.polylabel import LookAhead, PolygonLabeller
 
 __all__ = ["EDGE", "LookAhead", "PolygonLabeller", "RasterLabeller"]
@@ -200,6 +201,13 @@ class RasterLabeller:
 
         Float32 arithmetic; a point off the grid (or NaN) gives 0.
         """
+        return self.lookup(origin, Offsets(dx.reshape(-1), dy.reshape(-1)))
+
+    def lookup(self, origin: tuple[float, float], offsets: Offsets | LevelOffsets) -> Labels:
+        """Return the first lookup's values (ids, or `EDGE`) of ground points `origin + offsets`.
+
+        Float32 arithmetic; a point off the grid (or NaN) gives 0.
+        """
         ox, oy = float(origin[0]), float(origin[1])
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         grid = self.grid if self.fine is None else self.fine
@@ -207,8 +215,8 @@ class RasterLabeller:
         # remap's nearest lookup rounds: cell j covers [j, j + 1) once shifted by half a cell.
         cu = (c * ox + s * oy - self.x0) * inv - 0.5
         cv = (c * oy - s * ox - self.y0) * inv - 0.5
-        u = np.asarray(cv2.addWeighted(dx, c * inv, dy, s * inv, cu), np.float32).reshape(-1)
-        v = np.asarray(cv2.addWeighted(dy, c * inv, dx, -s * inv, cv), np.float32).reshape(-1)
+        u = offsets.affine(c * inv, s * inv, cu)
+        v = offsets.affine(-s * inv, c * inv, cv)
         return _remap(grid, u, v)
 
     def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
@@ -217,13 +225,16 @@ class RasterLabeller:
         The same ids as `label` of the float64 points (what the projector would form), at the
         cost of float32 arithmetic for all but the points in edge cells.
         """
+        return self.label_from(origin, Offsets(dx.reshape(-1), dy.reshape(-1)))
+
+    def label_from(self, origin: tuple[float, float], offsets: Offsets | LevelOffsets) -> Labels:
+        """Return the ids of ground points `origin + offsets`, as `label_offsets` does."""
         ox, oy = float(origin[0]), float(origin[1])
-        out = self.lookup_offsets((ox, oy), dx, dy)
+        out = self.lookup((ox, oy), offsets)
         near = np.flatnonzero(out == EDGE)
         if len(near):
-            x = dx[near].astype(np.float64) + ox
-            y = dy[near].astype(np.float64) + oy
-            out[near] = self._exact(x, y)
+            dx, dy = offsets.take(near)
+            out[near] = self._exact(dx.astype(np.float64) + ox, dy.astype(np.float64) + oy)
         return out
 
     def _exact(self, x: F64, y: F64) -> Labels:

@@ -33,6 +33,7 @@ from shapely.geometry.base import BaseGeometry
 from autolabel.field.ground import Labels
 from autolabel.field.maplabel import EDGE, EDGE_THICKNESS, SHIFT, RasterLabeller
 from autolabel.field.mapwindow import MapWindow, turn
+from autolabel.field.offsets import LevelOffsets, Offsets
 from autolabel.field.polylabel import LookAhead, PolygonLabeller
 
 __all__ = ["WindowedRaster", "tolerance"]
@@ -190,24 +191,28 @@ class WindowedRaster(RasterLabeller):
         in its fine grid for the points in edge cells; only the points in fine edge cells, or
         in the band along the box's sides, are settled in float64.
         """
+        return self.label_from(origin, Offsets(dx.reshape(-1), dy.reshape(-1)))
+
+    def label_from(self, origin: tuple[float, float], offsets: Offsets | LevelOffsets) -> Labels:
+        """Return the ids of ground points `origin + offsets`, as `label_offsets` does."""
         ahead, w = self._ahead, self.window.raster
         ox, oy = float(origin[0]), float(origin[1])
         bx, by = ahead.origin
-        dx, dy = dx.reshape(-1), dy.reshape(-1)
         grid = self._boxed(w)
         wo = (ox + bx - w.origin[0], oy + by - w.origin[1])
-        out = RasterLabeller(grid, w.x0, w.y0, w.resolution, w.yaw).lookup_offsets(wo, dx, dy)
+        out = RasterLabeller(grid, w.x0, w.y0, w.resolution, w.yaw).lookup(wo, offsets)
         edge = np.flatnonzero(out >= BOX)
         if not len(edge):
             return out
         # The fine lookup is float32 too: a cell outside the edge band is over 0.79 cells from
         # every edge, far more than float32's rounding of offsets of a few metres.
-        labels = w.lookup_offsets(wo, dx[edge], dy[edge])
+        dx, dy = offsets.take(edge)
+        labels = w.lookup(wo, Offsets(dx, dy))
         boxed = out[edge] == BOX
         settle = np.flatnonzero(boxed | (labels == EDGE))
         if len(settle):
             labels[settle] = self._settle(
-                dx[edge[settle]], dy[edge[settle]], (ox, oy), labels[settle], boxed[settle]
+                dx[settle], dy[settle], (ox, oy), labels[settle], boxed[settle]
             )
         out[edge] = labels
         return out

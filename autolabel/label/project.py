@@ -30,6 +30,7 @@ from autolabel.camera.base import CameraModel, LinearIntrinsics, pixel_grid
 from autolabel.errors import ProjectError
 from autolabel.field.ground import IGNORE, LANE, GroundLabeller, Labels, StraightRows, label_rows
 from autolabel.field.maplabel import RasterLabeller
+from autolabel.field.offsets import LevelOffsets
 from autolabel.transform import Rigid, rot_z
 
 F32 = NDArray[np.float32]
@@ -192,6 +193,13 @@ class Projector:
         up = R_ground_ref[2]
         tilt = float(np.sqrt(max(0.0, 2.0 - 2.0 * up[2])))  # |up - e_z| = 2 sin(tilt / 2)
         if tilt <= _LEVEL_TOL:
+            o = T_ground_camera.translation
+            if isinstance(labeller, RasterLabeller) and max(abs(o[0]), abs(o[1])) <= _FAR:
+                # The raster looks the footprint up as it is: the offsets are never formed.
+                n, offsets = self._level_offsets(R_ground_ref, h)
+                labels = labeller.label_from((float(o[0]), float(o[1])), offsets)
+                mask.reshape(-1)[self._index[:n]] = labels
+                return mask
             n, (dx, dy) = self._level(R_ground_ref, h)
         else:
             n, (dx, dy) = self._tilted(R_ground_ref, h, tilt)
@@ -199,11 +207,16 @@ class Projector:
         mask.reshape(-1)[self._index[:n]] = labels
         return mask
 
-    def _level(self, R_ground_ref: F64, h: float) -> tuple[int, tuple[F32, F32]]:
-        """Return the ground offsets (from the camera) of the stored footprint, rotated."""
+    def _level_offsets(self, R_ground_ref: F64, h: float) -> tuple[int, LevelOffsets]:
+        """Return the stored footprint and the rotation `_level` would turn it by."""
         n = int(self._band_end[0])
         c, s = np.float32(R_ground_ref[0, 0] * h), np.float32(R_ground_ref[1, 0] * h)
-        a, b = self._foot
+        return n, LevelOffsets(self._foot[0], self._foot[1], c, s)
+
+    def _level(self, R_ground_ref: F64, h: float) -> tuple[int, tuple[F32, F32]]:
+        """Return the ground offsets (from the camera) of the stored footprint, rotated."""
+        n, level = self._level_offsets(R_ground_ref, h)
+        a, b, c, s = level.a, level.b, level.c, level.s
         dx, dy, tmp = self._f[0][:n], self._f[1][:n], self._f[2][:n]
         np.multiply(a, c, out=dx)
         np.multiply(b, s, out=tmp)
