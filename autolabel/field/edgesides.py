@@ -2,12 +2,14 @@
 
 Most points of a raster labeller's edge cells lie near one boundary segment only (a crop's edge,
 which the lane beside it shares). `EdgeSides` draws every segment's edge band into two
-int32 grids of segment ids, once in order and once in reverse: where both agree, exactly one
-segment's band covers the cell. A point in such a cell is inside each polygon that segment
-bounds exactly when it lies on the polygon's side of the segment (an exact orientation sign),
-and inside any other polygon exactly when that polygon holds the cell's centre (no other edge
-comes near). Points in cells of two or more segments, or too close to a segment's line for the
-float64 sign, are left to the general test (`autolabel.field.crossing`).
+grids of segment ids, once in order and once in reverse: where both agree, exactly one
+segment's band covers the cell (kept as one grid per label: the segment, or `MANY`). A point in
+such a cell is inside each polygon that segment bounds exactly when it lies on the polygon's
+side of the segment (an orientation sign: the segment's line equation in float64, with an
+error bound per segment), and inside any other polygon exactly when that polygon holds the
+cell's centre (no other edge comes near). Points in cells of two or more segments, or too
+close to a segment's line for the bound, are left to the general test
+(`autolabel.field.crossing`).
 """
 
 from __future__ import annotations
@@ -20,10 +22,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.field.crossing import orientation
-
 F64 = NDArray[np.float64]
 U8 = NDArray[np.uint8]
+
+
+MANY = -2
+"""Segment id of a cell that two or more segments' bands cover (-1: none)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,13 +41,17 @@ class EdgeSides:
     left: U8
     """Bit k set when polygon k's interior lies left of the segment (x1, y1) -> (x2, y2)."""
     right: U8
-    first: tuple[NDArray[np.signedinteger[Any]], ...]
-    """Per group of polygons (one per label id), (H, W) id (int16 when the ids fit) of the last
-    segment drawn over the cell in order (-1: none)."""
-    last: tuple[NDArray[np.signedinteger[Any]], ...]
-    """The same, drawing in reverse order."""
+    one: tuple[NDArray[np.signedinteger[Any]], ...]
+    """Per group of polygons (one per label id), (H, W) id (int16 when the ids fit) of the one
+    segment whose band covers the cell, -1 for none, `MANY` for more."""
     labels: U8
     """(256,) label id of each set of polygons holding a point (the last one drawn wins)."""
+    line: F64
+    """(S, 3) the segments' lines: `a x + b y + c` is > 0 left of them (the orientation)."""
+    scale: F64
+    """(S, 2) `|a| + |b|` and `|x1 y2| + |x2 y1|`, for the float64 error bound of the line."""
+    length: F64
+    """(S,) L1 length `|x2 - x1| + |y2 - y1|` (m), for the slack."""
 
     @classmethod
     def draw(
@@ -79,23 +87,31 @@ class EdgeSides:
         # lanes), but a crop's edge runs along its lane's: each label draws its own bands.
         # (Two polygons of one label sharing a segment make its cells two-segment ones.)
         group = np.asarray(labels, np.intp)[part]
-        first: list[NDArray[np.signedinteger[Any]]] = []
-        last: list[NDArray[np.signedinteger[Any]]] = []
+        one: list[NDArray[np.signedinteger[Any]]] = []
         # int16 ids when they fit: half the memory to clear and draw.
         ids = np.int16 if len(x1) < np.iinfo(np.int16).max else np.int32
         for label in sorted(set(labels)):
             mine = np.flatnonzero(group == label).tolist()
+            drawn = []
             for order in (mine, mine[::-1]):
                 grid = np.full(shape, -1, ids)
                 for g in order:
                     pu, pv, qu, qv = ends[g]
                     cv2.line(grid, (pu, pv), (qu, qv), g, thickness, cv2.LINE_8, shift)
-                (first if order is mine else last).append(grid)
+                drawn.append(grid)
+            first, last = drawn
+            first[first != last] = MANY
+            one.append(first)
         table = np.zeros(256, np.uint8)
         sets = np.arange(256)
         for k, label in enumerate(labels):
             table[(sets >> k) & 1 == 1] = label
-        return cls(x1, y1, x2, y2, left, right, tuple(first), tuple(last), table)
+        p, q = x1 * y2, x2 * y1
+        a, b = y1 - y2, x2 - x1
+        line = np.column_stack([a, b, p - q])
+        scale = np.column_stack([np.abs(a) + np.abs(b), np.abs(p) + np.abs(q)])
+        length = np.abs(b) + np.abs(a)
+        return cls(x1, y1, x2, y2, left, right, tuple(one), table, line, scale, length)
 
     def label(
         self, cell: NDArray[np.intp], x: F64, y: F64, inside: U8, slack: float | F64 = 0.0
@@ -108,21 +124,29 @@ class EdgeSides:
             y: (N,) local-frame y.
             inside: (N,) bit k set where polygon k holds the cell's centre.
             slack: Points within about this distance (m) of their segment's line are left
-                unsettled (`autolabel.field.crossing.orientation`): one distance, or one per
+                unsettled (as `autolabel.field.crossing.orientation`): one distance, or one per
                 segment (as `x1`).
         """
         held = inside.copy()
         settled = np.ones(len(cell), np.bool_)
-        for first, last in zip(self.first, self.last, strict=True):
-            g = first.ravel()[cell]
-            settled &= g == last.ravel()[cell]
+        if not len(cell):
+            return self.labels[held], settled
+        # The line equation's float64 rounding: below 4.02 u (|a| |x| + |b| |y|) + 3.03 u
+        # (|x1 y2| + |x2 y1|) with u = eps / 2 (the two products, two sums, and a, b, c
+        # rounded), so eps times twice that is a safe bound for any point within size m.
+        size = max(float(np.abs(x).max()), float(np.abs(y).max()))
+        eps = float(np.finfo(np.float64).eps)
+        bound = 4.0 * eps * (self.scale[:, 0] * size + self.scale[:, 1]) + slack * self.length
+        a, b, c = self.line[:, 0], self.line[:, 1], self.line[:, 2]
+        for one in self.one:
+            g = one.ravel()[cell]
+            settled &= g != MANY
             i = np.flatnonzero(settled & (g >= 0))
             s = g[i]
-            near = slack[s] if isinstance(slack, np.ndarray) else slack
-            det, sure = orientation(
-                self.x1[s], self.y1[s], self.x2[s], self.y2[s], x[i], y[i], near
-            )
+            det = a[s] * x[i]
+            det += b[s] * y[i]
+            det += c[s]
             sides = np.where(det > 0, self.left[s], self.right[s])
             held[i] = (held[i] & ~(self.left[s] | self.right[s])) | sides
-            settled[i[~sure]] = False
+            settled[i[np.abs(det) <= bound[s]]] = False
         return self.labels[held], settled

@@ -63,7 +63,9 @@ def _reach(ahead: LookAhead, length: float, segs: F64, pad: float) -> F64 | None
     ox, oy = ahead.origin
     dx, dy = segs[:, 0::2] - ox, segs[:, 1::2] - oy
     px, py = c * dx + s * dy, c * dy - s * dx
-    strip = (px.min(1) <= length) & (px.max(1) >= 0.0)
+    # Two columns: elementwise minimum and maximum (an axis reduction is far slower).
+    a, b = px[:, 0], px[:, 1]
+    strip = (np.minimum(a, b) <= length) & (np.maximum(a, b) >= 0.0)
     if not strip.any():
         return None
     h = ahead.half_width
