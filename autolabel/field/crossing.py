@@ -4,9 +4,10 @@ The test is the one GEOS runs for shapely's `contains_xy` (`RayCrossingCounter`)
 inside when a ray from it towards +x crosses the boundary an odd number of times, counting a
 segment when one end is strictly above the point and the other at or below it; a point on the
 boundary (on a segment or a vertex) is not contained. The orientation of the point against a
-crossed segment is taken in float64 with Shewchuk's error bound for that determinant; a point
-whose sign the bound cannot certify (it lies within ~1e-16 relative of a segment's line) is
-reported as unsure, for the caller to ask shapely. Everything else is exact.
+crossed segment is taken in float64 with Shewchuk's error bound for that determinant; the few
+points whose sign the bound cannot certify (within ~1e-16 relative of a segment's line) are
+tested again in exact rational arithmetic (`fractions`), as GEOS's own exact orientation
+would. Only the points a caller's `slack` names stay unsure.
 
 Segments are bucketed per polygon by y, so a point is tested only against the few segments of
 the polygons asked about whose y-range covers it.
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -124,11 +126,11 @@ class SegmentIndex:
             point: (M,) the pairs asked: point index...
             polygon: (M,) ...and polygon index.
             slack: Points within about this distance (m) of a crossed segment's line are
-                unsure too (`orientation`): one distance, or one per segment (as `x1`).
+                unsure (`orientation`): one distance, or one per segment (as `x1`).
 
         Returns:
-            (M,) True where the polygon's interior holds the point; (N,) True for points whose
-            answer (to some pair) the float64 test could not certify.
+            (M,) True where the polygon's interior holds the point (exact); (N,) True for the
+            points within `slack` of a segment (to some pair), whose answer is left open.
         """
         unsure = np.zeros(len(x), np.bool_)
         inside = np.zeros(len(point), np.bool_)
@@ -155,7 +157,8 @@ class SegmentIndex:
         odd = np.bincount(pair[c[hit]], minlength=len(point)) % 2 == 1
         bad = pair[c[~sure]]
         # A point on a vertex, or on a horizontal segment, is on the boundary: never inside
-        # (a straddled segment through the point is caught above as unsure).
+        # (a straddled segment through the point is caught above as unsure). On a horizontal
+        # segment with slack (one the caller's clip may move), it is unsure.
         on_y = np.flatnonzero((y1 == py) | (y2 == py))
         if len(on_y):
             ex, ey = px[on_y], py[on_y]
@@ -163,6 +166,54 @@ class SegmentIndex:
             vertex = ((sx1 == ex) & (sy1 == ey)) | ((sx2 == ex) & (sy2 == ey))
             flat = (sy1 == sy2) & (np.minimum(sx1, sx2) <= ex) & (ex <= np.maximum(sx1, sx2))
             odd[pair[on_y[vertex | flat]]] = False
+            if isinstance(slack, np.ndarray) or slack:
+                moved = np.broadcast_to(slack, self.x1.shape)[seg[on_y]] > 0
+                bad = np.concatenate([bad, pair[on_y[flat & moved]]])
         inside[:] = odd
-        unsure[point[bad]] = True
+        if len(bad):
+            # The few pairs float64 could not settle, again in exact arithmetic.
+            again = np.unique(bad)
+            inside[again], doubt = self._exact_pairs(qx[again], qy[again], key[again], slack)
+            unsure[point[again[doubt]]] = True
         return inside, unsure
+
+    def _exact_pairs(
+        self, x: F64, y: F64, key: Index, slack: float | F64
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """Return whether each point is inside its bucket's polygon, in exact arithmetic.
+
+        GEOS's ray-crossing rule with exact orientation signs (Python `Fraction`s of the
+        float64 coordinates), one point at a time: for the few points float64 left unsure.
+        Also returns which points lie within `slack` of a crossed segment's line (or on a
+        horizontal segment with slack): those the caller's clip may move, still unsure.
+        """
+        inside = np.zeros(len(x), np.bool_)
+        doubt = np.zeros(len(x), np.bool_)
+        near = np.broadcast_to(np.asarray(slack, np.float64), self.x1.shape)
+        for m in range(len(x)):
+            px, py = float(x[m]), float(y[m])
+            fx, fy = Fraction(px), Fraction(py)
+            crossings, on = 0, False
+            for g in self.entries[self.starts[key[m]] : self.starts[key[m] + 1]].tolist():
+                x1, y1 = float(self.x1[g]), float(self.y1[g])
+                x2, y2 = float(self.x2[g]), float(self.y2[g])
+                if x1 < px and x2 < px:
+                    continue
+                if (y1 > py) == (y2 > py):
+                    if (x1, y1) == (px, py) or (x2, y2) == (px, py):
+                        on = True
+                    elif y1 == py == y2 and min(x1, x2) <= px <= max(x1, x2):
+                        on = True
+                        doubt[m] |= near[g] > 0
+                    continue
+                det = (Fraction(x1) - fx) * (Fraction(y2) - fy) - (Fraction(y1) - fy) * (
+                    Fraction(x2) - fx
+                )
+                if near[g] > 0 and abs(det) <= Fraction(near[g] * (abs(x2 - x1) + abs(y2 - y1))):
+                    doubt[m] = True
+                if det == 0:
+                    on = True
+                elif (det > 0) == (y2 > py):
+                    crossings += 1
+            inside[m] = crossings % 2 == 1 and not on
+        return inside, doubt

@@ -36,7 +36,7 @@ from autolabel.field.mapwindow import MapWindow, turn
 from autolabel.field.offsets import LevelOffsets, Offsets
 from autolabel.field.polylabel import LookAhead, PolygonLabeller
 
-__all__ = ["WindowedRaster", "tolerance"]
+__all__ = ["WindowedRaster", "label_tolerances", "tolerance"]
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -56,9 +56,19 @@ def tolerance(ahead: LookAhead, polygons: Parts) -> float:
     Float rounding of the cut points; for a polygon with a precision grid (the lanes'), the
     clip's result is snapped to that grid, which moves a cut edge by up to 0.71 grid.
     """
+    return float(label_tolerances(ahead, polygons).max())
+
+
+def label_tolerances(ahead: LookAhead, polygons: Parts) -> F64:
+    """Return per label id (256,) `tolerance` of only the polygons of that label."""
     size = abs(ahead.origin[0]) + abs(ahead.origin[1]) + ahead.extent + ahead.half_width
-    grid = max((float(shapely.get_precision(g)) for _, g in polygons), default=0.0)
-    return max(_ULPS * float(np.finfo(np.float64).eps) * (1.0 + size), 2.0 * grid)
+    out = np.full(256, _ULPS * float(np.finfo(np.float64).eps) * (1.0 + size))
+    if polygons:
+        geoms = np.empty(len(polygons), dtype=object)
+        geoms[:] = [g for _, g in polygons]
+        labels = np.array([label for label, _ in polygons], np.intp)
+        np.maximum.at(out, labels, 2.0 * shapely.get_precision(geoms))
+    return out
 
 
 class WindowedRaster(RasterLabeller):
@@ -230,21 +240,29 @@ class WindowedRaster(RasterLabeller):
         gy = dy.astype(np.float64) + origin[1]
         labels = fine.copy()
         bad = np.zeros(len(gx), np.bool_)
-        tol = tolerance(ahead, self._polygons)
+        tols = label_tolerances(ahead, self._polygons)
+        tol = float(tols.max())
         box = np.flatnonzero(boxed)
+        c, s, e, h = math.cos(ahead.yaw), math.sin(ahead.yaw), ahead.extent, ahead.half_width
+        depth = np.empty(0)
         if len(box):
             # The box in float64: inside, outside, or within the clip's rounding of a side.
-            c, s, e, h = math.cos(ahead.yaw), math.sin(ahead.yaw), ahead.extent, ahead.half_width
             px, py = c * gx[box] + s * gy[box], c * gy[box] - s * gx[box]
-            inside = (px > tol) & (px < e - tol) & (np.abs(py) < h - tol)
-            outside = (px < -tol) | (px > e + tol) | (np.abs(py) > h + tol)
-            labels[box[outside]] = 0
-            bad[box[~inside & ~outside]] = True
+            # Signed distance inside the box (> 0 inside), from its nearest side.
+            depth = np.minimum(np.minimum(px, e - px), h - np.abs(py))
+            labels[box[depth < -tol]] = 0
         near = np.flatnonzero(labels == EDGE)
         if len(near):
             exact, unsure = w.exact_local(gx[near] + bx, gy[near] + by, self._cut_slack(tol))
             labels[near] = exact
             bad[near[unsure]] = True
+        if len(box):
+            # Within the clip's rounding of a side: background stays background, and the
+            # label of a point deeper inside than its own polygons' rounding (the crops':
+            # float64 cuts, 1e-11 m) is kept; the rest (a lane's snapped cut) asks shapely.
+            edge = np.abs(depth) <= tol
+            held = labels[box] > 0
+            bad[box[edge & held & (depth <= tols[labels[box]])]] = True
         ask = np.flatnonzero(bad)
         if len(ask):
             labels[ask] = self._shapely(np.column_stack([gx[ask], gy[ask]]))

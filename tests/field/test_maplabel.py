@@ -117,6 +117,43 @@ def test_segment_index_is_shapely_contains(seed):
     polygon = np.tile(np.arange(len(polys)), len(xy))
     inside, unsure = index.contains(xy[:, 0], xy[:, 1], point, polygon)
     want = np.stack([shapely.contains_xy(g, xy[:, 0], xy[:, 1]) for g in polys], 1).reshape(-1)
+    # Exact everywhere: the points float64 cannot settle (on an edge's line, within 1e-12 m
+    # of it) are settled in exact arithmetic; without a slack none is left unsure.
+    np.testing.assert_array_equal(inside, want)
+    assert not unsure.any()
+
+
+def test_the_exact_fallback_on_edges_vertices_and_within_rounding():
+    # Points exactly on segments (by construction, on their line in exact arithmetic), on
+    # vertices, and a few ulps off a segment's line: float64's orientation cannot certify
+    # their sign; the exact fallback gives shapely's answer (on the boundary: not contained).
+    rng = np.random.default_rng(11)
+    poly = shapely.Polygon([(0.0, 0.0), (3.0, 1.0), (2.0, 4.0), (-1.0, 2.0)])
+    hole = shapely.Polygon([(0.5, 1.0), (1.5, 1.5), (1.0, 2.5)])
+    polys = [poly.difference(hole), shapely.box(-2.0, -1.0, 0.5, 0.5)]
+    segs = [polygon_segments(g) for g in polys]
+    index = SegmentIndex.of(segs, 0.01)
+    x1, y1, x2, y2 = (np.concatenate([sg[i] for sg in segs]) for i in range(4))
+    t = rng.random(3000)
+    k = rng.integers(0, len(x1), 3000)
+    on = np.column_stack([x1[k] + t * (x2[k] - x1[k]), y1[k] + t * (y2[k] - y1[k])])
+    ulps = on + rng.integers(-4, 5, (3000, 2)) * np.spacing(np.abs(on))
+    dyadic = np.column_stack([np.full(9, 0.5), np.linspace(0.0, 0.5, 9)])  # on the box side
+    xy = np.concatenate([np.column_stack([x1, y1]), on, ulps, dyadic])
+    point = np.repeat(np.arange(len(xy)), len(polys))
+    polygon = np.tile(np.arange(len(polys)), len(xy))
+    x1s, y1s, x2s, y2s = (np.asarray(a)[k] for a in (x1, y1, x2, y2))
+    left = (x1s - on[:, 0]) * (y2s - on[:, 1])
+    right = (y1s - on[:, 1]) * (x2s - on[:, 0])
+    assert (np.abs(left - right) <= 1e-15 * (np.abs(left) + np.abs(right) + 1)).mean() > 0.5
+    inside, unsure = index.contains(xy[:, 0], xy[:, 1], point, polygon)
+    want = np.stack([shapely.contains_xy(g, xy[:, 0], xy[:, 1]) for g in polys], 1).reshape(-1)
+    np.testing.assert_array_equal(inside, want)
+    assert not unsure.any()
+    assert want.any()
+    assert not want.all()
+    # With a slack, the points within it of a segment's line stay open (and only those).
+    inside, unsure = index.contains(xy[:, 0], xy[:, 1], point, polygon, 1e-9)
+    assert unsure[len(x1) :][: len(on)].mean() > 0.9
     sure = ~unsure[point]
     np.testing.assert_array_equal(inside[sure], want[sure])
-    assert unsure.mean() < 0.1  # only points within rounding of an edge's line are unsure

@@ -173,3 +173,46 @@ def test_a_pickled_map_keeps_the_lanes_precision_grid_and_labels_alike():
     np.testing.assert_array_equal(
         offsets_labels(there, base, world)[0], offsets_labels(here, base, world)[0]
     )
+
+
+def test_near_a_box_side_only_lane_points_within_its_snap_ask_shapely(monkeypatch):
+    """The crops' clip cuts in float64 (rounding 1e-11 m), the lanes' snap to their 1e-6 m
+    grid: points within 2e-6 m of a box side are settled without shapely unless a lane holds
+    them that close or they lie just outside the box (background stays background), and all
+    agree with shapely."""
+    base, yaw = arc_pose(0.9, 0.05)
+    raster = ARC.ground(*base, yaw, geometry="map", extent=5.0).labeller
+    exact = ARC.ground(*base, yaw, geometry="map", extent=5.0, resolution=None).labeller
+    assert isinstance(raster, WindowedRaster)
+    asked = []
+    real = WindowedRaster._shapely
+
+    def spy(self, xy):
+        asked.append(xy.copy())
+        return real(self, xy)
+
+    monkeypatch.setattr(WindowedRaster, "_shapely", spy)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    across = np.linspace(-2.0, 2.0, 4001)
+    world = []
+    for depth in (1e-9, -1e-9, 5e-7, -5e-7, 1.9e-6, 3e-6):
+        for bx in (depth, 5.0 - depth):
+            world.append(
+                np.column_stack([base[0] + cy * bx - sy * across, base[1] + sy * bx + cy * across])
+            )
+    got, points = offsets_labels(raster, base, np.concatenate(world))
+    want = shapely_labels(exact.parts, points)
+    np.testing.assert_array_equal(got, want)
+    assert {0, 1, 2} <= set(np.unique(want).tolist())
+    ground = np.concatenate(asked)
+    world = ground + base
+    lanes = [g for label, g in raster._polygons if label == 2]
+    in_lane = np.any([shapely.contains_xy(g, world[:, 0], world[:, 1]) for g in lanes], 0)
+    bx = cy * ground[:, 0] + sy * ground[:, 1]
+    outside = (bx < 1e-10) | (bx > 5.0 - 1e-10)
+    assert in_lane.any()
+    assert (in_lane | outside).all()
+    crops = [g for label, g in raster._polygons if label == 1]
+    px = cy * (points[:, 0] - base[0]) + sy * (points[:, 1] - base[1])
+    in_crop = np.any([shapely.contains_xy(g, points[:, 0], points[:, 1]) for g in crops], 0)
+    assert (in_crop & (px > 0) & (px < 5.0)).sum() > 1000  # crop points inside, not asked
