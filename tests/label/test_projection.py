@@ -161,3 +161,37 @@ def test_labeller_returning_bad_shape(fisheye):
 
     with pytest.raises(ProjectError, match="labeller Bad returned shape"):
         label_image(fisheye, MOUNT, Bad())
+
+
+def test_a_level_frame_hands_raster_labellers_its_footprint_with_the_same_offsets(fisheye):
+    # The level path gives a raster labeller the stored footprint and the rotation
+    # (LevelOffsets) instead of the offsets: the offsets it forms for its exact test are
+    # `_level`'s bit for bit, and the masks are shapely's (the generic path's float64 points).
+    from field_synth import FRAME, arc_xy, centreline
+
+    from autolabel.field.fieldmap import FieldMap
+    from autolabel.field.maplabel import RasterLabeller
+
+    fmap = FieldMap.build(
+        [centreline(1, arc_xy(15.0, 1.6, (5.0, 40.0)))], FRAME, lane_spacing=1.25, crop_width=0.6
+    )
+    projector = Projector(RayGrid.of(fisheye), MOUNT)
+    phi = -np.pi / 2 + 0.8
+    base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
+    for turn in (0.0, 0.1, -0.13):
+        yaw = phi + np.pi / 2 + turn
+        T = planar_pose(0.0, 0.0, yaw) @ MOUNT
+        R = T.rotation @ projector.R_ref_camera.T
+        h = float(T.translation[2])
+        n, level = projector._level_offsets(R, h)
+        index = np.arange(0, n, 7)
+        dx, dy = level.take(index)
+        want_dx, want_dy = projector._level(R, h)[1]
+        np.testing.assert_array_equal(dx, want_dx[index])
+        np.testing.assert_array_equal(dy, want_dy[index])
+        raster = fmap.ground(*base, yaw, geometry="map", extent=5.0).labeller
+        exact = fmap.ground(*base, yaw, geometry="map", extent=5.0, resolution=None).labeller
+        assert isinstance(raster, RasterLabeller)
+        mask = projector.label(T, raster)
+        np.testing.assert_array_equal(mask, projector.label(T, exact))
+        assert {BACKGROUND, CROP, LANE} <= set(np.unique(mask).tolist())
