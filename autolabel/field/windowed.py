@@ -105,22 +105,28 @@ class WindowedRaster(RasterLabeller):
         """The frame's own raster in the base frame, drawn on first use."""
         return RasterLabeller.clipped(self._polygons, self._ahead, self._resolution)
 
-    def _shapely(self, xy: F64) -> Labels:
+    def _shapely(self, xy: F64, tol: float | None = None) -> Labels:
         """Return the reference ids of ground points: shapely on the polygons clipped to the box.
 
         The points are few and close together (within rounding of an edge), so only the
         polygons' pieces within `_NEAR` m of them are clipped, in drawing order: a piece keeps
         every vertex and segment there (`clip_by_rect`), and a polygon's precision grid, so
         the box's clip cuts and snaps the same segments at the same points as in the whole
-        polygon, and the pieces hold the points exactly when the clipped polygons do.
+        polygon, and the pieces hold the points exactly when the clipped polygons do. A
+        polygon farther than twice the clip's rounding (`tol`, by default `tolerance`) from
+        every point holds none of them, clipped or not: it is left out.
         """
         lx, ly = xy[:, 0] + self._ahead.origin[0], xy[:, 1] + self._ahead.origin[1]
         r = _NEAR
         lo_x, lo_y, hi_x, hi_y = lx.min() - r, ly.min() - r, lx.max() + r, ly.max() + r
+        geoms = np.empty(len(self._polygons), dtype=object)
+        geoms[:] = [g for _, g in self._polygons]
+        reach = 2.0 * (tolerance(self._ahead, self._polygons) if tol is None else tol)
+        close = shapely.dwithin(geoms[:, None], shapely.points(lx, ly)[None, :], reach).any(1)
         near = []
-        for label, g in self._polygons:
+        for (label, g), keep in zip(self._polygons, close.tolist(), strict=True):
             b = g.bounds
-            if b[0] <= hi_x and lo_x <= b[2] and b[1] <= hi_y and lo_y <= b[3]:
+            if keep and b[0] <= hi_x and lo_x <= b[2] and b[1] <= hi_y and lo_y <= b[3]:
                 piece = shapely.clip_by_rect(g, lo_x, lo_y, hi_x, hi_y)
                 grid = float(shapely.get_precision(g))
                 if grid > 0:
@@ -265,5 +271,5 @@ class WindowedRaster(RasterLabeller):
             bad[box[edge & held & (depth <= tols[labels[box]])]] = True
         ask = np.flatnonzero(bad)
         if len(ask):
-            labels[ask] = self._shapely(np.column_stack([gx[ask], gy[ask]]))
+            labels[ask] = self._shapely(np.column_stack([gx[ask], gy[ask]]), tol)
         return labels

@@ -187,9 +187,9 @@ def test_near_a_box_side_only_lane_points_within_its_snap_ask_shapely(monkeypatc
     asked = []
     real = WindowedRaster._shapely
 
-    def spy(self, xy):
+    def spy(self, xy, *args):
         asked.append(xy.copy())
-        return real(self, xy)
+        return real(self, xy, *args)
 
     monkeypatch.setattr(WindowedRaster, "_shapely", spy)
     cy, sy = np.cos(yaw), np.sin(yaw)
