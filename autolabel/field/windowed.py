@@ -193,9 +193,10 @@ class WindowedRaster(RasterLabeller):
         half = 1 << (SHIFT - 1)
         ring = np.rint(np.column_stack([(u - w.x0) * scale - half, (v - w.y0) * scale - half]))
         contour = [ring.astype(np.int32)]
-        box = np.zeros_like(w.grid)
-        cv2.fillPoly(box, contour, 255, cv2.LINE_8, SHIFT)
-        grid: NDArray[np.uint8] = np.asarray(cv2.bitwise_and(w.grid, box), np.uint8)
+        grid = np.zeros_like(w.grid)
+        # The box is convex; cells near its sides are BOX, whatever the fill gives there.
+        cv2.fillConvexPoly(grid, contour[0], 255, cv2.LINE_8, SHIFT)
+        cv2.bitwise_and(w.grid, grid, dst=grid)
         cv2.polylines(grid, contour, True, BOX, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
         return grid
 
