@@ -155,7 +155,12 @@ class SegmentIndex:
         # An upward segment (y2 > y1) is crossed when the point is on its left (det > 0).
         hit = sure & ((det > 0) == above2[c])
         odd = np.bincount(pair[c[hit]], minlength=len(point)) % 2 == 1
-        bad = pair[c[~sure]]
+        # An uncertain sign against a segment with slack is unsure either way (within rounding
+        # of its line is within the slack); against one without, exact arithmetic settles it.
+        c_bad = c[~sure]
+        moved_c = np.broadcast_to(slack, self.x1.shape)[seg[c_bad]] > 0
+        doubt = pair[c_bad[moved_c]]
+        bad = pair[c_bad[~moved_c]]
         # A point on a vertex, or on a horizontal segment, is on the boundary: never inside
         # (a straddled segment through the point is caught above as unsure). On a horizontal
         # segment with slack (one the caller's clip may move), it is unsure.
@@ -168,8 +173,9 @@ class SegmentIndex:
             odd[pair[on_y[vertex | flat]]] = False
             if isinstance(slack, np.ndarray) or slack:
                 moved = np.broadcast_to(slack, self.x1.shape)[seg[on_y]] > 0
-                bad = np.concatenate([bad, pair[on_y[flat & moved]]])
+                doubt = np.concatenate([doubt, pair[on_y[flat & moved]]])
         inside[:] = odd
+        unsure[point[doubt]] = True
         if len(bad):
             # The few pairs float64 could not settle, again in exact arithmetic.
             again = np.unique(bad)
