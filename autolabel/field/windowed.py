@@ -2,15 +2,17 @@
 
 `WindowedRaster` labels the projector's float32 offsets in one lookup in the window's coarse
 grid (`autolabel.field.mapwindow`) with the frame's look-ahead box drawn into it (outside 0,
-a band along its sides marked as an edge); only the points in edge cells (of a polygon or of
-the box) go on, in float64: the box, the window's fine grid, and the exact test against the
-window's (unclipped) segments. The reference is shapely on the polygons *clipped* to the box
+a band along its sides marked `BOX`); the points in edge cells (of a polygon or of the box)
+are looked up again in the window's fine grid, also in float32, and only those in fine edge
+cells or in the box's band go on in float64: the box, and the exact test against the window's
+(unclipped) segments. The reference is shapely on the polygons *clipped* to the box
 (`PolygonLabeller.clipped`). The clip keeps every input vertex and segment inside the box and
 cuts the others on its sides (snapping the cuts to a polygon's precision grid, the lanes'
 1e-6 m), so the clipped and unclipped polygons hold the same points except within that
-rounding (`tolerance`) of a cut segment's line or of a box side: such points are asked of
-shapely on the clipped pieces near them. The labels are therefore shapely's, as
-`RasterLabeller`'s are.
+rounding (`tolerance`, per label `label_tolerances`) of a cut segment's line or of a box
+side: background there stays background, a point deeper inside than its label's rounding
+keeps its label, and the rest are asked of shapely on the clipped pieces near them. The labels
+are therefore shapely's, as `RasterLabeller`'s are.
 
 `WindowedRaster` is a `RasterLabeller`: its per-frame raster in the base frame (`grid`, ...,
 what pose refinement scores against, and its float64 `label`) is drawn on first use only, so
