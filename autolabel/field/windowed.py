@@ -2,15 +2,17 @@
 
 `WindowedRaster` labels the projector's float32 offsets in one lookup in the window's coarse
 grid (`autolabel.field.mapwindow`) with the frame's look-ahead box drawn into it (outside 0,
-a band along its sides marked as an edge); only the points in edge cells (of a polygon or of
-the box) go on, in float64: the box, the window's fine grid, and the exact test against the
-window's (unclipped) segments. The reference is shapely on the polygons *clipped* to the box
+a band along its sides marked `BOX`); the points in edge cells (of a polygon or of the box)
+are looked up again in the window's fine grid, also in float32, and only those in fine edge
+cells or in the box's band go on in float64: the box, and the exact test against the window's
+(unclipped) segments. The reference is shapely on the polygons *clipped* to the box
 (`PolygonLabeller.clipped`). The clip keeps every input vertex and segment inside the box and
 cuts the others on its sides (snapping the cuts to a polygon's precision grid, the lanes'
 1e-6 m), so the clipped and unclipped polygons hold the same points except within that
-rounding (`tolerance`) of a cut segment's line or of a box side: such points are asked of
-shapely on the clipped pieces near them. The labels are therefore shapely's, as
-`RasterLabeller`'s are.
+rounding (`tolerance`, per label `label_tolerances`) of a cut segment's line or of a box
+side: background there stays background, a point deeper inside than its label's rounding
+keeps its label, and the rest are asked of shapely on the clipped pieces near them. The labels
+are therefore shapely's, as `RasterLabeller`'s are.
 
 `WindowedRaster` is a `RasterLabeller`: its per-frame raster in the base frame (`grid`, ...,
 what pose refinement scores against, and its float64 `label`) is drawn on first use only, so
@@ -30,40 +32,24 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
-from autolabel.field.crossing import Index
 from autolabel.field.ground import Labels
-from autolabel.field.maplabel import EDGE, EDGE_THICKNESS, FINE, SHIFT, RasterLabeller
+from autolabel.field.maplabel import EDGE, EDGE_THICKNESS, SHIFT, RasterLabeller
 from autolabel.field.mapwindow import MapWindow, turn
+from autolabel.field.offsets import LevelOffsets, Offsets
 from autolabel.field.polylabel import LookAhead, PolygonLabeller
 
-__all__ = ["WindowedRaster", "tolerance"]
+__all__ = ["WindowedRaster", "label_tolerances", "tolerance"]
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
 Parts = Sequence[tuple[int, BaseGeometry]]
 _NEAR = 0.25
 """Metres around the points the exact fallback asks about, of polygon kept for its clip."""
+BOX = 254
+"""Value of the window grid's cells along the frame's look-ahead box sides: the box is tested
+in float64 there (`EDGE` marks the polygons' edges)."""
 _ULPS = 1024.0
 """Rounding (in units of eps times the coordinates' size) the clip may move an edge by."""
-
-
-def _fine_cells(w: RasterLabeller, lx: F64, ly: F64) -> tuple[NDArray[np.uint8], Index]:
-    """Return a raster's fine grid (or its grid) and the flat cells of local points in it.
-
-    The points are in the grid (a lookup found them there); rounding is clamped to it.
-    """
-    fine = w.grid if w.fine is None else w.fine
-    c, s = math.cos(w.yaw), math.sin(w.yaw)
-    inv = (FINE if fine is w.fine else 1.0) / w.resolution
-    x, y = lx - w.origin[0], ly - w.origin[1]
-    h, wd = fine.shape
-    u = ((c * inv) * x + (s * inv) * y - w.x0 * inv).astype(np.intp)
-    v = ((c * inv) * y - (s * inv) * x - w.y0 * inv).astype(np.intp)
-    np.clip(u, 0, wd - 1, out=u)
-    np.clip(v, 0, h - 1, out=v)
-    v *= wd
-    v += u
-    return fine, v
 
 
 def tolerance(ahead: LookAhead, polygons: Parts) -> float:
@@ -72,9 +58,19 @@ def tolerance(ahead: LookAhead, polygons: Parts) -> float:
     Float rounding of the cut points; for a polygon with a precision grid (the lanes'), the
     clip's result is snapped to that grid, which moves a cut edge by up to 0.71 grid.
     """
+    return float(label_tolerances(ahead, polygons).max())
+
+
+def label_tolerances(ahead: LookAhead, polygons: Parts) -> F64:
+    """Return per label id (256,) `tolerance` of only the polygons of that label."""
     size = abs(ahead.origin[0]) + abs(ahead.origin[1]) + ahead.extent + ahead.half_width
-    grid = max((float(shapely.get_precision(g)) for _, g in polygons), default=0.0)
-    return max(_ULPS * float(np.finfo(np.float64).eps) * (1.0 + size), 2.0 * grid)
+    out = np.full(256, _ULPS * float(np.finfo(np.float64).eps) * (1.0 + size))
+    if polygons:
+        geoms = np.empty(len(polygons), dtype=object)
+        geoms[:] = [g for _, g in polygons]
+        labels = np.array([label for label, _ in polygons], np.intp)
+        np.maximum.at(out, labels, 2.0 * shapely.get_precision(geoms))
+    return out
 
 
 class WindowedRaster(RasterLabeller):
@@ -111,22 +107,28 @@ class WindowedRaster(RasterLabeller):
         """The frame's own raster in the base frame, drawn on first use."""
         return RasterLabeller.clipped(self._polygons, self._ahead, self._resolution)
 
-    def _shapely(self, xy: F64) -> Labels:
+    def _shapely(self, xy: F64, tol: float | None = None) -> Labels:
         """Return the reference ids of ground points: shapely on the polygons clipped to the box.
 
         The points are few and close together (within rounding of an edge), so only the
         polygons' pieces within `_NEAR` m of them are clipped, in drawing order: a piece keeps
         every vertex and segment there (`clip_by_rect`), and a polygon's precision grid, so
         the box's clip cuts and snaps the same segments at the same points as in the whole
-        polygon, and the pieces hold the points exactly when the clipped polygons do.
+        polygon, and the pieces hold the points exactly when the clipped polygons do. A
+        polygon farther than twice the clip's rounding (`tol`, by default `tolerance`) from
+        every point holds none of them, clipped or not: it is left out.
         """
         lx, ly = xy[:, 0] + self._ahead.origin[0], xy[:, 1] + self._ahead.origin[1]
         r = _NEAR
         lo_x, lo_y, hi_x, hi_y = lx.min() - r, ly.min() - r, lx.max() + r, ly.max() + r
+        geoms = np.empty(len(self._polygons), dtype=object)
+        geoms[:] = [g for _, g in self._polygons]
+        reach = 2.0 * (tolerance(self._ahead, self._polygons) if tol is None else tol)
+        close = shapely.dwithin(geoms[:, None], shapely.points(lx, ly)[None, :], reach).any(1)
         near = []
-        for label, g in self._polygons:
+        for (label, g), keep in zip(self._polygons, close.tolist(), strict=True):
             b = g.bounds
-            if b[0] <= hi_x and lo_x <= b[2] and b[1] <= hi_y and lo_y <= b[3]:
+            if keep and b[0] <= hi_x and lo_x <= b[2] and b[1] <= hi_y and lo_y <= b[3]:
                 piece = shapely.clip_by_rect(g, lo_x, lo_y, hi_x, hi_y)
                 grid = float(shapely.get_precision(g))
                 if grid > 0:
@@ -179,8 +181,8 @@ class WindowedRaster(RasterLabeller):
     def _boxed(self, w: RasterLabeller) -> NDArray[np.uint8]:
         """Return the window's grid with this frame's look-ahead box drawn into it.
 
-        Outside the box 0, inside the window's ids, and `EDGE` over a band along the box's
-        sides as wide as the polygons' edge band: only points there need the box in float64.
+        Outside the box 0, inside the window's ids (or `EDGE`), and `BOX` over a band along the
+        box's sides as wide as the polygons' edge band: only points there need the box tested.
         """
         a = self._ahead
         c, s = math.cos(a.yaw), math.sin(a.yaw)
@@ -193,55 +195,84 @@ class WindowedRaster(RasterLabeller):
         half = 1 << (SHIFT - 1)
         ring = np.rint(np.column_stack([(u - w.x0) * scale - half, (v - w.y0) * scale - half]))
         contour = [ring.astype(np.int32)]
-        box = np.zeros_like(w.grid)
-        cv2.fillPoly(box, contour, 255, cv2.LINE_8, SHIFT)
-        grid: NDArray[np.uint8] = np.asarray(cv2.bitwise_and(w.grid, box), np.uint8)
-        cv2.polylines(grid, contour, True, EDGE, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
+        grid = np.zeros_like(w.grid)
+        # The box is convex; cells near its sides are BOX, whatever the fill gives there.
+        cv2.fillConvexPoly(grid, contour[0], 255, cv2.LINE_8, SHIFT)
+        cv2.bitwise_and(w.grid, grid, dst=grid)
+        cv2.polylines(grid, contour, True, BOX, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
         return grid
 
     def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
         """Return the ids of ground points `origin + (dx, dy)` given as float32 offsets.
 
         The ids `label` gives the float64 points `float64(dx) + origin[0]`, ... (shapely's).
-        One float32 lookup in the window's grid with this frame's box drawn into it; the
-        points in edge cells (of a polygon or of the box) are settled in float64.
+        One float32 lookup in the window's grid with this frame's box drawn into it, a second
+        in its fine grid for the points in edge cells; only the points in fine edge cells, or
+        in the band along the box's sides, are settled in float64.
         """
+        return self.label_from(origin, Offsets(dx.reshape(-1), dy.reshape(-1)))
+
+    def label_from(self, origin: tuple[float, float], offsets: Offsets | LevelOffsets) -> Labels:
+        """Return the ids of ground points `origin + offsets`, as `label_offsets` does."""
         ahead, w = self._ahead, self.window.raster
         ox, oy = float(origin[0]), float(origin[1])
         bx, by = ahead.origin
-        dx, dy = dx.reshape(-1), dy.reshape(-1)
         grid = self._boxed(w)
         wo = (ox + bx - w.origin[0], oy + by - w.origin[1])
-        out = RasterLabeller(grid, w.x0, w.y0, w.resolution, w.yaw).lookup_offsets(wo, dx, dy)
-        edge = np.flatnonzero(out == EDGE)
+        out = RasterLabeller(grid, w.x0, w.y0, w.resolution, w.yaw).lookup(wo, offsets)
+        edge = np.flatnonzero(out >= BOX)
         if not len(edge):
             return out
-        gx = dx[edge].astype(np.float64) + ox
-        gy = dy[edge].astype(np.float64) + oy
-        # The box in float64: inside, outside, or within the clip's rounding of a side.
-        c, s, e, h = math.cos(ahead.yaw), math.sin(ahead.yaw), ahead.extent, ahead.half_width
-        tol = tolerance(ahead, self._polygons)
-        px, py = c * gx + s * gy, c * gy - s * gx
-        inside = (px > tol) & (px < e - tol) & (np.abs(py) < h - tol)
-        outside = (px < -tol) | (px > e + tol) | (np.abs(py) > h + tol)
-        lx, ly = gx + bx, gy + by
-        # The window's own fine grid, then the exact test for its edge cells.
-        fine, cell = _fine_cells(w, lx, ly)
-        labels = fine.ravel()[cell]
-        labels[outside] = 0
-        near = np.flatnonzero(labels == EDGE)
-        bad = ~inside & ~outside
-        if len(near):
-            # The coarse cell of a fine one: FINE x FINE fine cells each.
-            fw, gw = fine.shape[1], w.grid.shape[1]
-            coarse = (cell[near] // fw // FINE) * gw + (cell[near] % fw) // FINE
-            labels[near], unsure = w.exact_local(
-                lx[near], ly[near], self._cut_slack(tol), coarse if fine is w.fine else None
+        # The fine lookup is float32 too: a cell outside the edge band is over 0.79 cells from
+        # every edge, far more than float32's rounding of offsets of a few metres.
+        dx, dy = offsets.take(edge)
+        labels = w.lookup(wo, Offsets(dx, dy))
+        boxed = out[edge] == BOX
+        settle = np.flatnonzero(boxed | (labels == EDGE))
+        if len(settle):
+            labels[settle] = self._settle(
+                dx[settle], dy[settle], (ox, oy), labels[settle], boxed[settle]
             )
+        out[edge] = labels
+        return out
+
+    def _settle(
+        self, dx: F32, dy: F32, origin: tuple[float, float], fine: Labels, boxed: NDArray[np.bool_]
+    ) -> Labels:
+        """Return the ids of the points in fine edge cells or near the box's sides, in float64.
+
+        `fine`: their fine-grid values (ids, or `EDGE`); `boxed`: near a box side.
+        """
+        ahead, w = self._ahead, self.window.raster
+        bx, by = ahead.origin
+        gx = dx.astype(np.float64) + origin[0]
+        gy = dy.astype(np.float64) + origin[1]
+        labels = fine.copy()
+        bad = np.zeros(len(gx), np.bool_)
+        tols = label_tolerances(ahead, self._polygons)
+        tol = float(tols.max())
+        box = np.flatnonzero(boxed)
+        c, s, e, h = math.cos(ahead.yaw), math.sin(ahead.yaw), ahead.extent, ahead.half_width
+        depth = np.empty(0)
+        if len(box):
+            # The box in float64: inside, outside, or within the clip's rounding of a side.
+            px, py = c * gx[box] + s * gy[box], c * gy[box] - s * gx[box]
+            # Signed distance inside the box (> 0 inside), from its nearest side.
+            depth = np.minimum(np.minimum(px, e - px), h - np.abs(py))
+            labels[box[depth < -tol]] = 0
+        near = np.flatnonzero(labels == EDGE)
+        if len(near):
+            exact, unsure = w.exact_local(gx[near] + bx, gy[near] + by, self._cut_slack(tol))
+            labels[near] = exact
             bad[near[unsure]] = True
+        if len(box):
+            # Within the clip's rounding of a side: background stays background, and the
+            # label of a point deeper inside than its own polygons' rounding (the crops':
+            # float64 cuts, 1e-11 m) is kept; the rest (a lane's snapped cut) asks shapely.
+            edge = np.abs(depth) <= tol
+            held = labels[box] > 0
+            bad[box[edge & held & (depth <= tols[labels[box]])]] = True
         ask = np.flatnonzero(bad)
         if len(ask):
-            labels[ask] = self._shapely(np.column_stack([gx[ask], gy[ask]]))
-        out[edge] = labels
-        result: Labels = out
-        return result
+            labels[ask] = self._shapely(np.column_stack([gx[ask], gy[ask]]), tol)
+        return labels
