@@ -18,7 +18,9 @@ recordings of FRAMES frames each, minutes apart on one field, then in this proce
 The stage's per-task work is its serial wall time less the merge measured at its frame count.
 
     python benchmarks/bench_scale.py [--drives 4] [--frames 15] [--rounds 2] [--workdir DIR]
-        [--long 300] [--window 10]
+        [--long 300] [--window 10] [--only long]
+
+`--only long` runs part 4 alone (the long drive is written once into the workdir and reused).
 """
 
 from __future__ import annotations
@@ -226,10 +228,19 @@ def main() -> None:
     parser.add_argument("--workdir", type=Path, default=None)
     parser.add_argument("--long", type=int, default=300, help="frames of the long drive")
     parser.add_argument("--window", type=float, default=10.0, help="window of the long drive, s")
+    parser.add_argument("--only", choices=["long"], default=None, help="run part 4 alone")
     args = parser.parse_args()
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix="bench_scale-"))
     workdir.mkdir(parents=True, exist_ok=True)
     print(f"machine: {os.cpu_count()} cores; load {os.getloadavg()[0]:.2f} at start", flush=True)
+    if args.only != "long":
+        executors(args, workdir)
+    long_drive(args, workdir)
+    print(f"\nload {os.getloadavg()[0]:.2f} at the end; work in {workdir}")
+
+
+def executors(args: argparse.Namespace, workdir: Path) -> None:
+    """Print parts 1-3: the chain on every executor, the overhead per task, the merge."""
     t = time.perf_counter()
     bags, rig = drives(workdir, args.drives, args.frames)
     print(f"{len(bags)} drives x {args.frames} frames {W}x{H} ({time.perf_counter() - t:.0f} s)")
@@ -272,6 +283,9 @@ def main() -> None:
                 print(f"         {stage}: per-task work {work:.2f} s "
                       f"({work / frames * 1e3:.1f} ms a frame), merge {m[key]:.3f} s")  # fmt: skip
 
+
+def long_drive(args: argparse.Namespace, workdir: Path) -> None:
+    """Print part 4: one long drive, extract alone, serial against windows on 2 workers."""
     print(f"\n4. one long drive of {args.long} frames, extract alone, windows of {args.window} s")
     (bag,), long_rig = drives(workdir, 1, args.long)
     times: dict[str, list[float]] = {"serial": [], "process": [], "dask": []}
@@ -292,7 +306,6 @@ def main() -> None:
     start, close = min(s for s, _ in starts), min(c for _, c in starts)
     print(f"dask session of 2 workers: start {start:.2f} s (cluster and client), "
           f"close {close:.2f} s")  # fmt: skip
-    print(f"\nload {os.getloadavg()[0]:.2f} at the end; work in {workdir}")
 
 
 if __name__ == "__main__":

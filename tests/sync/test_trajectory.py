@@ -171,3 +171,33 @@ def test_unmeasured_pitch_and_roll_stay_allowed():
     assert np.allclose(poses.xyz, [[0.5, 0.25, 0.05]])
     assert np.isnan(poses.pitch).all()
     assert poses.reason.tolist() == [""]
+
+
+def test_a_batch_of_stamps_gives_each_stamp_s_own_pose_bit_for_bit():
+    """The extract places a block of frames in one call; each row must be the one-stamp call's.
+
+    Non-zero roll, pitch and yaw (a lever arm that all three move), stamps between samples, on
+    fixes and headings, at both ends, outside, in a fix gap and a heading gap, and repeated.
+    """
+    rng = np.random.default_rng(15)
+    fix_t = 10**18 + np.cumsum(rng.integers(S // 20, S // 5, 300))
+    fix_t[150:] += 2 * S  # a fix gap
+    head_t = fix_t[0] + S // 7 + np.cumsum(rng.integers(S // 20, S // 4, 250))
+    head_t[100:] += 3 * S  # a heading gap
+    traj = Trajectory(
+        fix_t, np.cumsum(rng.normal(0, 0.3, (300, 3)), axis=0) + np.array([4e5, 5e6, 80]), head_t,
+        rng.uniform(-math.pi, math.pi, 250), rng.uniform(-0.2, 0.2, 250),
+        rng.uniform(-0.2, 0.2, 250), lever_arm=(0.4, -0.3, 1.6),
+        fix_status=rng.integers(0, 3, 300), horizontal_std=rng.uniform(0.01, 0.5, 300),
+        max_gap=0.5, max_heading_gap=0.6,
+    )  # fmt: skip
+    between = rng.integers(fix_t[0] - S, fix_t[-1] + S, 2000)
+    stamps = np.concatenate([between, fix_t[::7], head_t[::5], [fix_t[0], fix_t[-1]], between[:9]])
+    batch = traj.pose_at(stamps)
+    assert set(batch.reason.tolist()) == {"", "outside_gnss", "fix_gap", "outside_heading",
+                                          "heading_gap"}  # fmt: skip
+    assert (np.abs(batch.roll[batch.valid]) > 1e-3).mean() > 0.9
+    for i, t in enumerate(stamps.tolist()):
+        one = traj.pose_at([t])
+        for name, column in zip(batch._fields, batch, strict=True):
+            assert column[i].tobytes() == getattr(one, name)[0].tobytes(), (name, i)
