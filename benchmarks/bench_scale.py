@@ -205,6 +205,25 @@ def plan_time(bag: Path, rig_path: Path, workdir: Path, window: float) -> float:
     return time.perf_counter() - t
 
 
+def track_time(bag: Path, rig_path: Path, workdir: Path) -> float:
+    """Return the track part of the driver's serial part: the drive's GNSS read alone."""
+    from autolabel.dataset import Dataset
+    from autolabel.recording.reader import group_recordings
+    from autolabel.rig import load_rig
+    from autolabel.stages.extract import drive
+    from autolabel.stages.extract.stage import ExtractOptions, _local_frame_maker
+
+    rig = load_rig(rig_path)
+    recs = group_recordings([bag])
+    _, make = _local_frame_maker(ExtractOptions())
+    t = time.perf_counter()
+    frame = drive.local_frame(
+        recs, Dataset(workdir / "plan"), rig, rig.gnss, ExtractOptions(), make, None
+    )
+    assert frame is not None
+    return time.perf_counter() - t
+
+
 def session_times() -> tuple[float, float]:
     """Return (start, close) of a Dask session of 2 local workers, seconds."""
     from autolabel.stages.executors import _SESSION, use_executor
@@ -299,9 +318,13 @@ def long_drive(args: argparse.Namespace, workdir: Path) -> None:
     for kind, ts in times.items():
         best = min(ts)
         print(f"{kind:<8} -j{1 if kind == 'serial' else 2}  {best:6.2f} s  "
-              f"{args.long / best:6.1f} frames/s  x{serial_s / best:.2f} of serial")  # fmt: skip
+              f"{args.long / best:6.1f} frames/s  x{serial_s / best:.2f} of serial  "
+              f"(mean {sum(ts) / len(ts):.2f} s)")  # fmt: skip
     plan = min(plan_time(bag, long_rig, workdir, args.window) for _ in range(args.rounds))
-    print(f"driver's serial part (track + frame plan): {plan:.2f} s")
+    track = min(track_time(bag, long_rig, workdir) for _ in range(args.rounds))
+    print(
+        f"driver's serial part (track + frame plan): {plan:.2f} s, of which the track {track:.2f} s"
+    )
     starts = [session_times() for _ in range(args.rounds)]
     start, close = min(s for s, _ in starts), min(c for _, c in starts)
     print(f"dask session of 2 workers: start {start:.2f} s (cluster and client), "
