@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 
 from autolabel.errors import ExtractError
-from autolabel.stages.extract.frames import TimeBound, bound_ns, parse_time_bound
+from autolabel.stages.extract.bounds import TimeBound, bound_ns, parse_time_bound
 
 __all__ = ["NO_HEADING", "ExtractOptions"]
 
@@ -28,7 +28,7 @@ class ExtractOptions:
     stride: int = 1
     start: TimeBound | None = None
     """Seconds from the start of each recording, or an absolute ISO 8601 time (UTC unless it
-    names a zone; see `frames.parse_time_bound`)."""
+    names a zone; see `bounds.parse_time_bound`)."""
     end: TimeBound | None = None
     min_status: int = 0
     max_std: float | None = None
