@@ -3,9 +3,10 @@
 `WindowedRaster` labels the projector's float32 offsets in one lookup in the window's coarse
 grid (`autolabel.field.mapwindow`) with the frame's look-ahead box drawn into it (outside 0,
 a band along its sides marked `BOX`); the points in edge cells (of a polygon or of the box)
-are looked up again in the window's fine grid, also in float32, and only those in fine edge
-cells or in the box's band go on in float64: the box, and the exact test against the window's
-(unclipped) segments. The reference is shapely on the polygons *clipped* to the box
+are looked up again in the window's fine grid, also in float32; the band's points clearly
+inside or outside the box are settled by a float32 box test, and only those in fine edge cells
+or within `_SIDE_MARGIN` of a box side go on in float64: the box, and the exact test against
+the window's (unclipped) segments. The reference is shapely on the polygons *clipped* to the box
 (`PolygonLabeller.clipped`). The clip keeps every input vertex and segment inside the box and
 cuts the others on its sides (snapping the cuts to a polygon's precision grid, the lanes'
 1e-6 m), so the clipped and unclipped polygons hold the same points except within that
@@ -50,6 +51,9 @@ BOX = 254
 in float64 there (`EDGE` marks the polygons' edges)."""
 _ULPS = 1024.0
 """Rounding (in units of eps times the coordinates' size) the clip may move an edge by."""
+_SIDE_MARGIN = np.float32(1e-4)
+"""Metres from a box side beyond which float32's box test is trusted (its rounding on
+offsets of ten metres is under 1e-5 m), and `_settle`'s float64 one is not needed."""
 
 
 def tolerance(ahead: LookAhead, polygons: Parts) -> float:
@@ -228,6 +232,7 @@ class WindowedRaster(RasterLabeller):
         dx, dy = offsets.take(edge)
         labels = w.lookup(wo, Offsets(dx, dy))
         boxed = out[edge] == BOX
+        self._clear_of_sides(dx, dy, (ox, oy), labels, boxed)
         settle = np.flatnonzero(boxed | (labels == EDGE))
         if len(settle):
             labels[settle] = self._settle(
@@ -235,6 +240,36 @@ class WindowedRaster(RasterLabeller):
             )
         out[edge] = labels
         return out
+
+    def _clear_of_sides(
+        self,
+        dx: F32,
+        dy: F32,
+        origin: tuple[float, float],
+        labels: Labels,
+        boxed: NDArray[np.bool_],
+    ) -> None:
+        """Settle in float32 the points of the box's band clearly inside or outside the box.
+
+        The band is cells wide; most of its points are millimetres from every side, where
+        float32's rounding (a few micrometres on offsets of metres) cannot change the side:
+        outside ones become 0, inside ones keep their fine label (`EDGE` ones still get the
+        exact test). Only points within `_SIDE_MARGIN` of a side stay `boxed`, for `_settle`.
+        """
+        band = np.flatnonzero(boxed)
+        if not len(band):
+            return
+        a = self._ahead
+        c, s = math.cos(a.yaw), math.sin(a.yaw)
+        x, y = dx[band], dy[band]
+        # The box frame's coordinates of origin + (x, y), as `_settle` has them in float64.
+        px = np.float32(c) * x + np.float32(s) * y + np.float32(c * origin[0] + s * origin[1])
+        py = np.float32(c) * y - np.float32(s) * x + np.float32(c * origin[1] - s * origin[0])
+        e, h = np.float32(a.extent), np.float32(a.half_width)
+        depth = np.minimum(np.minimum(px, e - px), h - np.abs(py))
+        outside = depth < -_SIDE_MARGIN
+        labels[band[outside]] = 0
+        boxed[band[outside | (depth > _SIDE_MARGIN)]] = False
 
     def _settle(
         self, dx: F32, dy: F32, origin: tuple[float, float], fine: Labels, boxed: NDArray[np.bool_]

@@ -216,3 +216,50 @@ def test_near_a_box_side_only_lane_points_within_its_snap_ask_shapely(monkeypatc
     px = cy * (points[:, 0] - base[0]) + sy * (points[:, 1] - base[1])
     in_crop = np.any([shapely.contains_xy(g, points[:, 0], points[:, 1]) for g in crops], 0)
     assert (in_crop & (px > 0) & (px < 5.0)).sum() > 1000  # crop points inside, not asked
+
+
+def test_the_box_band_is_settled_in_float32_only_clear_of_the_sides(monkeypatch):
+    """Points of the box's band farther than `_SIDE_MARGIN` from every side skip the float64
+    box test (float32 decides their side), those nearer keep it; either way the labels are
+    shapely's, on all four sides and at depths either side of the margin."""
+    from autolabel.field import windowed
+
+    base, yaw = arc_pose(0.8, -0.04)
+    raster = ARC.ground(*base, yaw, geometry="map", extent=5.0).labeller
+    exact = ARC.ground(*base, yaw, geometry="map", extent=5.0, resolution=None).labeller
+    assert isinstance(raster, WindowedRaster)
+    boxed_points = []
+    real = WindowedRaster._settle
+
+    def spy(self, dx, dy, origin, fine, boxed):
+        gx = dx.astype(np.float64) + origin[0]
+        gy = dy.astype(np.float64) + origin[1]
+        boxed_points.append(np.column_stack([gx, gy])[boxed])
+        return real(self, dx, dy, origin, fine, boxed)
+
+    monkeypatch.setattr(WindowedRaster, "_settle", spy)
+    margin = float(windowed._SIDE_MARGIN)
+    h, e = raster._ahead.half_width, raster._ahead.extent
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    along, across = np.linspace(0.0, e, 2001), np.linspace(-h, h, 2001)
+    world = []
+    for depth in (0.0, 5e-5, margin * 0.9, margin * 1.1, 2e-4, 1e-3, 5e-3):
+        for d in (depth, -depth):
+            sides = [
+                (np.full_like(across, d), across),
+                (np.full_like(across, e - d), across),
+                (along, np.full_like(along, h - d)),
+                (along, np.full_like(along, d - h)),
+            ]
+            for bx, by in sides:
+                world.append(
+                    np.column_stack([base[0] + cy * bx - sy * by, base[1] + sy * bx + cy * by])
+                )
+    got, points = offsets_labels(raster, base, np.concatenate(world))
+    np.testing.assert_array_equal(got, shapely_labels(exact.parts, points))
+    boxed = np.concatenate(boxed_points)
+    px = cy * boxed[:, 0] + sy * boxed[:, 1]
+    py = cy * boxed[:, 1] - sy * boxed[:, 0]
+    depth = np.minimum(np.minimum(px, e - px), h - np.abs(py))
+    assert len(boxed) > 100  # points on and near the sides are still tested in float64
+    assert np.abs(depth).max() < 1.5 * margin  # and none clear of them
