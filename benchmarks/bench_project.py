@@ -180,6 +180,7 @@ def curved(projector):
         ms_dl.append(timing.best_ms(lambda: run_drive("local"), 2, clock=cpu) / len(drive))
         ms_dm.append(timing.best_ms(lambda: run_drive("map"), 2, clock=cpu) / len(drive))
     windows = sum(w.built for w in windows_of(run_drive("map")))
+    paired = [paired_drive(frame, drive, cpu) for _ in range(7)]
     ms_shapely = best_ms(lambda: frame("map", yaws[0], None), repeat=2, number=1)
     same = all(np.array_equal(frame("map", y), frame("map", y, None).copy()) for y in yaws[:3])
     same &= all(
@@ -200,9 +201,31 @@ def curved(projector):
         f"{windows} windows drawn per drive)"
     )
     print(
+        "  the drive again, frames paired (each pose straight then curved, CPU), 7 drives: "
+        f"{_span(paired)}x, median {np.median(paired):.2f}x"
+    )
+    print(
         f"  curved map, shapely every point:    {ms_shapely:8.2f} ms/frame (wall)  "
         f"(identical labels: {same})"
     )
+
+
+def paired_drive(frame, drive, clock):
+    """Return one drive's curved-map CPU time over its straight-row time, pose by pose.
+
+    Each pose is labelled with straight rows and then with the curved map (a new map: its
+    windows are drawn as the drive goes, in the figure), so a change of the machine's speed
+    during the drive weighs on both alike.
+    """
+    field = arc_map()
+    straight = curved = 0.0
+    for at, yaw in drive:
+        t = clock()
+        frame("local", yaw, at=at, field=field)
+        t1 = clock()
+        frame("map", yaw, at=at, field=field)
+        straight, curved = straight + t1 - t, curved + clock() - t1
+    return curved / straight
 
 
 def best_ms_cpu(fn, clock):
