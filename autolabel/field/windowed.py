@@ -18,6 +18,9 @@ are therefore shapely's, as `RasterLabeller`'s are.
 `WindowedRaster` is a `RasterLabeller`: its per-frame raster in the base frame (`grid`, ...,
 what pose refinement scores against, and its float64 `label`) is drawn on first use only, so
 projection never pays for it.
+
+Long because the lookups, the float32 box-band test, the float64 settling and the shapely
+fallback are one labeller's steps, each relying on what the step before leaves it.
 """
 
 from __future__ import annotations
