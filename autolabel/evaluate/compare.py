@@ -161,9 +161,10 @@ class Comparison:
         return mask
 
     def _masks(self, i: int, row: FrameRow) -> tuple[Mask | None, Mask | None, Mask | None, bool]:
-        """Return frame `i`'s (reference, scored, hand-label or None) masks, naming them in `row`.
+        """Return frame `i`'s reference and scored masks, naming them in `row`.
 
-        Also whether the frame needed a project-stage mask and has none.
+        Also the project stage's mask when Table I needs it (hand labels and predictions both
+        given; else None), and whether the frame needed a project-stage mask and has none.
         """
         f = self.frames
         hand = None
