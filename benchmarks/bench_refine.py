@@ -10,12 +10,16 @@
    row-relative pose errors of the recorded and of the refined poses.
 
     python benchmarks/bench_refine.py CLEAN_DEMO NOISY_DEMO [--baseline SRC]
+    python benchmarks/bench_refine.py --calibration-only CLEAN_DEMO [--size WxH] [--block PX]
 
 CLEAN_DEMO and NOISY_DEMO are folders `autolabel demo OUT --no-noise` and `autolabel demo
 OUT` wrote (made here, with --frames 200 and 100, when missing). With `--baseline SRC` (a
 source tree of another version, e.g. `git archive main | tar -x -C SRC`), the speed part is
 also run on that version, alternately with this one, in the same run
-(`--speed-only` runs only the speed part).
+(`--speed-only` runs only the speed part). `--calibration-only` runs only the calibration
+part; `--size` renders a missing CLEAN_DEMO at that image size (the same scene), `--block`
+sets the calibration's block size in pixels (default: about 20 000 blocks a frame, 4 px at
+640x480).
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ from autolabel.dataset import FRAMES, Dataset, encode_png, read_table  # noqa: E
 from autolabel.label.project import Projector  # noqa: E402
 from autolabel.refine.cues import Cue  # noqa: E402
 from autolabel.refine.search import SearchBox, grid_of, refine_image  # noqa: E402
-from autolabel.stages.calibrate import calibrate_dataset  # noqa: E402
+from autolabel.stages.calibrate import CALIBRATION_SAMPLES, calibrate_dataset  # noqa: E402
 from autolabel.stages.runtime import Pose, dataset_camera, dataset_field, ground_for  # noqa: E402
 from autolabel.synth.perturb import perturbed_copy  # noqa: E402
 from autolabel.synth.score import score  # noqa: E402
@@ -50,9 +54,14 @@ from autolabel.transform import Rigid  # noqa: E402
 cv2.setNumThreads(1)
 
 
+def autolabel_cmd() -> list[str]:
+    """The command line of the autolabel this script imports (not just the one on PATH)."""
+    return [sys.executable, "-m", "autolabel"]
+
+
 def demo(folder: Path, *args: str) -> Path:
     if not (folder / "dataset" / "dataset.json").is_file():
-        cmd = ["autolabel", "demo", str(folder), "--no-video", "-j", "1", "-q", *args]
+        cmd = [*autolabel_cmd(), "demo", str(folder), "--no-video", "-j", "1", "-q", *args]
         subprocess.run(cmd, check=True)
     return folder
 
@@ -61,7 +70,7 @@ def project(ds: Path, *args: str) -> None:
     """Run the project stage with the geometry and attitude the demo's run used."""
     params = Dataset(ds).stage_params("project")
     same = ["--geometry", params["geometry"]] + (["--attitude"] if params["attitude"] else [])
-    cmd = ["autolabel", "project", str(ds), *same, *args, "--overwrite", "-q", "-j", "1"]
+    cmd = [*autolabel_cmd(), "project", str(ds), *same, *args, "--overwrite", "-q", "-j", "1"]
     subprocess.run(cmd, check=True)
 
 
@@ -118,18 +127,21 @@ def baseline_speed(clean: Path, src: Path) -> None:
             subprocess.run(cmd, check=True, env=env)
 
 
-def calibration(clean: Path, tmp: Path) -> None:
+def calibration(clean: Path, tmp: Path, block: int | None = None) -> None:
     truth = json.loads((clean / "truth" / "truth.json").read_text())
     true_z = truth["camera_xyz"][2]
     true_rpy = np.degrees(truth["camera_rpy"])
     ds = perturbed_copy(clean / "dataset", tmp / "calibrated")
+    size = int(truth["width"]) * int(truth["height"])
+    samples = round(size / block**2) if block else CALIBRATION_SAMPLES
     t, cpu = time.perf_counter(), time.process_time()
-    record = calibrate_dataset(ds, frames=200, apply=True)
+    record = calibrate_dataset(ds, frames=200, apply=True, samples=samples)
     took, cpu = time.perf_counter() - t, time.process_time() - cpu
     err = np.asarray(record["camera"]["rpy_deg"]) - true_rpy
     dz = record["camera"]["xyz"][2] - true_z
     print(
-        f"  calibrate, {len(record['frames'])} frames: {took:.1f} s wall, {cpu:.1f} s CPU "
+        f"  calibrate, {len(record['frames'])} frames of {truth['width']}x{truth['height']} "
+        f"px in {record['block_px']} px blocks: {took:.1f} s wall, {cpu:.1f} s CPU "
         "(one thread: the CPU time is what an idle core would take)"
     )
     print(
@@ -200,6 +212,15 @@ def main() -> None:
 
         print(f"  ({autolabel.__file__})")
         speed(Path(args[1]))
+        return
+    if args[0] == "--calibration-only":
+        size = args[args.index("--size") + 1] if "--size" in args else "640x480"
+        block = int(args[args.index("--block") + 1]) if "--block" in args else None
+        clean = demo(Path(args[1]), "--no-noise", "--frames", "200", "--size", size)
+        print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared)")
+        with tempfile.TemporaryDirectory() as tmp:
+            print("calibration (noise-free demo, perturbed mount):")
+            calibration(clean, Path(tmp), block)
         return
     clean = demo(Path(args[0]), "--no-noise", "--frames", "200")
     noisy = demo(Path(args[1]), "--frames", "100")

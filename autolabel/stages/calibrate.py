@@ -98,6 +98,7 @@ def calibrate_dataset(
     field: str | Path | None = None,
     apply: bool = False,
     output: str | Path | None = None,
+    samples: int = CALIBRATION_SAMPLES,
     advance: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
     """Estimate the camera-mount correction of a dataset from its frames' crop evidence.
@@ -111,6 +112,8 @@ def calibrate_dataset(
         field: Field map (default: the fieldmap stage's, else the project stage's).
         apply: Record the corrected mount in dataset.json and mark mount-dependent stages stale.
         output: Where to write calibration.json (default: in the dataset).
+        samples: Coarse pixels per frame the sample grid aims for; its block size is recorded
+            (`block_px`).
         advance: Progress callback: one unit per frame read, then ten for the search.
 
     Returns:
@@ -133,7 +136,7 @@ def calibrate_dataset(
     check_sizes(table, camera, RefineError)
     poses = FramePoses.of(table)
     rows = sample_frames(poses.posed, frames, seed)
-    grid = SampleGrid.of(camera, CALIBRATION_SAMPLES)
+    grid = SampleGrid.of(camera, samples)
     images = table.column("image_path").to_pylist()
     keys = [
         f"{r}/{f}"
@@ -178,6 +181,7 @@ def calibrate_dataset(
         "frames_sampled": len(rows),
         "seed": seed,
         "cue": str(cue),
+        "block_px": grid.stride,
         "lateral_fitted": lateral,
         "geometry": params["geometry"],
         "attitude": params["attitude"],

@@ -10,6 +10,7 @@ from click.testing import CliRunner
 
 from autolabel.cli import main
 from autolabel.dataset import FRAMES, Dataset, read_png
+from autolabel.stages.calibrate import calibrate_dataset
 from autolabel.synth.perturb import perturbed_copy
 from autolabel.synth.record import SynthConfig, write_synthetic
 from autolabel.synth.scene import FieldScene
@@ -61,6 +62,7 @@ def test_calibrate_recovers_a_perturbed_mount_and_apply_relabels(synthetic, tmp_
         "frames",
     }
     assert record["seed"] == 3
+    assert record["block_px"] == 3  # 480x360 over about 20 000 blocks
     assert record["score_after"] > record["score_before"]
     xyz, rpy = record["camera"]["xyz"], record["camera"]["rpy_deg"]
     true_rpy = np.degrees(config.camera_rpy)
@@ -89,6 +91,16 @@ def test_calibrate_recovers_a_perturbed_mount_and_apply_relabels(synthetic, tmp_
     assert "camera.rpy_deg" in refused.output
     assert invoke("project", ds, "-q", "--overwrite", "-j", "1").exit_code == 0
     assert score(ds, rec.truth).mean_iou > 0.9  # 0.88 with the perturbed mount
+
+
+def test_calibrate_samples_sets_the_block_size_it_records(synthetic, tmp_path):
+    _, src, _ = synthetic
+    ds = tmp_path / "ds"
+    shutil.copytree(src, ds)
+    # 480x360 over 4 800 blocks: 6 px blocks, 80 x 60 of them.
+    record = calibrate_dataset(ds, samples=4800)
+    assert record["block_px"] == 6
+    assert json.loads((ds / "calibration.json").read_text())["block_px"] == 6
 
 
 def test_calibrate_refuses_without_evidence(synthetic, tmp_path):
