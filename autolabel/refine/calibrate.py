@@ -2,16 +2,20 @@
 
 Each frame keeps its recorded pose; only the mount changes, and the same change applies to
 every frame, so zero-mean pose noise averages out while a mount error does not. The search
-is a trust-region climb on a quadratic model over roll, pitch, yaw and height (and, when
-asked, the lateral mount offset, which a single frame cannot tell from a row offset): each
-round scores a central composite design around the current mount and moves to the fitted
-maximum, the step halving every round. The evidence is fitted on each frame's confident
-interior (pixels labelled alike over the core of the search box) and fitted again around
-the corrected mount before the last rounds. The uncertainty is a block jackknife over eight
-stretches of the drive plus a systematic part (docs/refine.md).
+is over roll, pitch, yaw and height (and, when asked, the lateral mount offset, which a
+single frame cannot tell from a row offset). On raster grounds with the lane spacing known,
+each round sums the rows' balances (`refine.balance`: a score the rows' apparent width
+cannot move) at a central composite design around the current mount and steps to the zero
+of their linear model (Gauss-Newton); otherwise it climbs the agreement: a quadratic model
+of it over the same design, moving to the fitted maximum. The step halves every round. The
+evidence is fitted on each frame's confident interior (pixels labelled alike over the core
+of the search box) and fitted again around the corrected mount before the last rounds. The
+uncertainty is a block jackknife over eight stretches of the drive plus a systematic part
+(docs/refine.md).
 
-Long because the scored problem (`_Problem`: supports, evidence, batched candidate labels)
-and the search over it (`calibrate_mount`, its flatness check) change together.
+Long because the scored problem (`_Problem`: supports, evidence, batched candidate labels,
+the balances) and the searches over it (`calibrate_mount`, its flatness check) change
+together.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from autolabel.errors import RefineError
 from autolabel.field.ground import CROP, LANE, GroundLabeller
 from autolabel.field.maplabel import RasterLabeller
 from autolabel.refine.agreement import SampleGrid, agreement, core_labeller, fast_labeller
+from autolabel.refine.balance import BalanceFrame, balance_frame, balance_sums, gauss_newton_step
 from autolabel.refine.cues import F32, Cue, evidence
 from autolabel.refine.quadratic import design, place, quadratic_max
 from autolabel.refine.search import INTERIOR, MIN_PIXELS, MIN_SEPARATION
@@ -79,6 +84,9 @@ class Calibration:
     score_after: float
     used: tuple[int, ...]
     """Indices of the frames whose evidence separated the classes."""
+    method: str = "agreement"
+    """What the last rounds fitted: `balance` (the rows' balances, `refine.balance`) or
+    `agreement` (labellers other than a raster, or no lane spacing given)."""
 
 
 def corrected_mount(
@@ -101,6 +109,7 @@ class _Problem:
         free: Sequence[bool],
         cue: Cue,
         margin: float = 0.0,
+        spacing: float | None = None,
     ) -> None:
         self.grid, self.frames, self.mount, self.box, self.free = grid, frames, mount, box, free
         self.cue = cue
@@ -121,7 +130,25 @@ class _Problem:
             self.pixels.append(grid.index[keep])
             self.rays.append(grid.rays[keep].astype(np.float32))
         self.evidence: list[F32 | None] = [None] * len(frames)
+        self.full: list[F32 | None] = [None] * len(frames)
         self.separation = np.zeros(len(frames))
+        self.balance: list[BalanceFrame] | None = None
+        fulls = [fast_labeller(f.labeller) for f in frames]
+        if spacing and all(isinstance(lab, RasterLabeller) for lab in fulls):
+            ref = mount(np.zeros(5))
+            self.balance = [
+                balance_frame(
+                    lab,
+                    spacing,
+                    grid.rays,
+                    grid.index,
+                    grid.shape,
+                    f.T_ground_level @ f.tilt @ ref,
+                    f.T_ground_level,
+                )
+                for f, lab in zip(frames, fulls, strict=True)
+                if isinstance(lab, RasterLabeller)
+            ]
 
     def _corners(self, scale: float, centre: F64) -> list[F64]:
         out = [centre.copy()]
@@ -185,6 +212,7 @@ class _Problem:
             # already smooth the agreement that one frame's search needs smoothed.
             crop_, lane_ = crop.reshape(shape), lane.reshape(shape)
             ev = evidence(f.image, self.cue, crop_, lane_, f.plant_mask, smooth=0.0)
+            self.full[k] = ev.score.reshape(-1).astype(np.float32)
             self.evidence[k] = ev.score.reshape(-1)[self.pixels[k]]
             self.separation[k] = ev.separation
 
@@ -209,6 +237,50 @@ class _Problem:
     def scores(self, deltas: Sequence[F64], frames: Sequence[int]) -> F64:
         """Return the mean agreement over `frames` of each mount correction."""
         return np.asarray(self.frame_scores(deltas, frames).mean(axis=0), dtype=np.float64)
+
+    def balance_sums(self, deltas: Sequence[F64], frames: Sequence[int]) -> tuple[F64, F64]:
+        """Return (F, M, G) signed and total evidence per frame, correction and group."""
+        assert self.balance is not None
+        mounts = [self.mount(d) for d in deltas]
+        signed, total = [], []
+        for k in frames:
+            bf, e = self.balance[k], self.full[k]
+            assert e is not None
+            codes = self._labels(k, bf.rays, bf.pixels, deltas, bf.halves, mounts)
+            ev = np.clip(e[bf.pixels], np.float32(0.02), np.float32(0.98))
+            s, t = balance_sums(codes, ev, bf)
+            signed.append(s)
+            total.append(t)
+        return np.stack(signed), np.stack(total)
+
+    def settle(
+        self, start: F64, frames: Sequence[int], scale: float, rounds: int
+    ) -> tuple[F64, list[F64]]:
+        """Return the correction Gauss-Newton on the rows' balances reaches from `start`.
+
+        Each round sums the balances over `frames` at a central composite design of
+        half-widths `scale * box` and steps to the zero of their linear model (at most two
+        half-widths), halving the scale; the jackknife, as in `climb`, is of the last round.
+        """
+        x = start.copy()
+        free = np.flatnonzero(self.free)
+        unit = design(len(free))
+        jack: list[F64] = []
+        for r in range(rounds):
+            h = scale * np.asarray(self.box)[free]
+            signed, total = self.balance_sums([place(x, free, u * h) for u in unit], frames)
+            if r == rounds - 1:
+                n = len(frames)
+                blocks = min(BLOCKS, n)
+                for g in range(blocks):
+                    keep = [i for i in range(n) if i * blocks // n != g]
+                    if keep:
+                        step = gauss_newton_step(unit, signed[keep].sum(0), total[keep].sum(0))
+                        jack.append(place(x, free, h * step))
+            x = place(x, free, h * gauss_newton_step(unit, signed.sum(0), total.sum(0)))
+            scale *= 0.5
+        box = np.asarray(self.box)
+        return np.clip(x, -box, box), jack
 
     def climb(
         self, start: F64, frames: Sequence[int], scale: float, rounds: int
@@ -257,6 +329,7 @@ def calibrate_mount(
     margin: float = 0.15,
     box: Sequence[float] = BOX,
     min_frames: int = MIN_FRAMES,
+    spacing: float | None = None,
     advance: Callable[[int], None] | None = None,
 ) -> Calibration:
     """Return the mount correction that best fits the frames' evidence.
@@ -271,6 +344,8 @@ def calibrate_mount(
         margin: Score only crop and lane this far (m) from their edges.
         box: Half-widths of the search per `PARAMS`.
         min_frames: Frames whose evidence separates the classes that a calibration needs.
+        spacing: The lane spacing (m): with it, and raster grounds, the last rounds zero the
+            rows' balances (`refine.balance`) instead of climbing the agreement.
         advance: Progress callback: one unit per step of ten.
 
     Raises:
@@ -279,7 +354,7 @@ def calibrate_mount(
     step = advance or (lambda n: None)
     free = (True, True, True, True, lateral)
     mount = lambda d: corrected_mount(xyz, rpy, d)  # noqa: E731
-    problem = _Problem(grid, frames, mount, box, free, cue, margin)
+    problem = _Problem(grid, frames, mount, box, free, cue, margin, spacing)
     x = np.zeros(5)
     problem.fit_evidence(x)
     step(1)
@@ -290,11 +365,18 @@ def calibrate_mount(
             f"{cue} (need {min_frames}); give more frames, frames with vegetation, or another "
             "--cue"
         )
-    x, _ = problem.climb(x, used, 0.5, 5)
+    if problem.balance is None:
+        x, _ = problem.climb(x, used, 0.5, 5)
+    else:
+        x, _ = problem.settle(x, used, 0.5, 5)
     step(4)
     problem.fit_evidence(x)
     used = [k for k in used if k in problem.usable()] or problem.usable()
-    x, jack = problem.climb(x, used, 1 / 16, 2)
+    method = "agreement" if problem.balance is None else "balance"
+    if problem.balance is None:
+        x, jack = problem.climb(x, used, 1 / 16, 2)
+    else:
+        x, jack = problem.settle(x, used, 1 / 16, 3)
     step(4)
     before, after = problem.scores([np.zeros(5), x], used)
     _check_flat(problem, x, used, free)
@@ -310,6 +392,7 @@ def calibrate_mount(
         float(before),
         float(after),
         tuple(used),
+        method,
     )
 
 

@@ -165,7 +165,9 @@ def calibrate_dataset(
             )
         )
         step(1)
-    result = calibrate_mount(grid, items, xyz, rpy, cue, lateral=lateral, advance=step)
+    result = calibrate_mount(
+        grid, items, xyz, rpy, cue, lateral=lateral, spacing=fmap.lane_spacing, advance=step
+    )
     d = result.delta
     new_xyz = [xyz[0], xyz[1] + d[4], xyz[2] + d[3]]
     new_rpy = [math.degrees(a + b) for a, b in zip(rpy, d[:3], strict=True)]
@@ -182,6 +184,7 @@ def calibrate_dataset(
         "seed": seed,
         "cue": str(cue),
         "block_px": grid.stride,
+        "method": result.method,
         "lateral_fitted": lateral,
         "geometry": params["geometry"],
         "attitude": params["attitude"],

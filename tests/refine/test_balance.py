@@ -1,0 +1,109 @@
+import numpy as np
+import pytest
+
+from autolabel.field.ground import CROP, LANE
+from autolabel.field.maplabel import RasterLabeller
+from autolabel.refine.agreement import agreement, core_labeller
+from autolabel.refine.balance import (
+    MAX_ROW,
+    RANGES,
+    balance_frame,
+    balance_sums,
+    gauss_newton_step,
+    half_rows,
+    row_numbers,
+)
+from autolabel.refine.quadratic import design
+from autolabel.transform import Rigid
+
+SPACING, WIDTH, RES = 1.25, 0.6, 0.01
+
+
+def rows_raster() -> RasterLabeller:
+    """Crop bands 0.6 m wide at y = 0 and +-1.25 m, lanes between, x in [0, 6] m (1 cm cells)."""
+    y0, x0 = -2.0, 0.0
+    ys = y0 + (np.arange(400) + 0.5) * RES
+    d = np.abs(ys - np.rint(ys / SPACING) * SPACING)
+    column = np.where(d <= WIDTH / 2, CROP, LANE).astype(np.uint8)
+    column[np.abs(ys) > SPACING + WIDTH / 2] = 0
+    return RasterLabeller(np.repeat(column[:, None], 600, axis=1), x0, y0, RES, 0.0)
+
+
+def test_row_numbers_follow_the_rows_as_the_base_weaves():
+    on_row = row_numbers(np.array([0.0, 1.25, -1.25, 2.5]), SPACING)
+    assert on_row.tolist() == [0, 1, -1, 2]
+    in_lane = row_numbers(np.array([0.625, -0.625, 1.875]), SPACING)
+    assert in_lane.tolist() == [1, -1, 2]
+    assert row_numbers(np.array([0.2, -0.2, 1.05]), SPACING).tolist() == [0, 0, 1]
+    assert row_numbers(np.array([1e3]), SPACING).tolist() == [MAX_ROW]
+
+
+def test_half_rows_splits_each_band_at_its_centreline():
+    halves = half_rows(rows_raster(), SPACING).grid[:, 0].astype(int)
+    ys = -2.0 + (np.arange(400) + 0.5) * RES
+    for row in (-1, 0, 1):
+        left, right = 1 + 2 * (row + MAX_ROW) + 1, 1 + 2 * (row + MAX_ROW)
+        assert np.all(ys[halves == left] > row * SPACING)
+        assert np.all(ys[halves == right] < row * SPACING)
+        assert (halves == left).sum() == (halves == right).sum() == 30
+    assert np.all(halves[np.abs(ys - np.rint(ys / SPACING) * SPACING) > WIDTH / 2] == 0)
+
+
+def _ground_rays(height: float) -> tuple[np.ndarray, tuple[int, int], Rigid]:
+    """Rays of a camera `height` m up to ground points 2 mm apart across the rows (25 cm along),
+    symmetric about every row's centreline."""
+    xs, ys = np.arange(0.3, 5.0, 0.25), (np.arange(-950, 950) + 0.5) * 0.002
+    gx, gy = np.meshgrid(xs, ys)
+    d = np.stack([gx.ravel(), gy.ravel(), -height * np.ones(gx.size)], axis=1)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return d, gx.shape, Rigid.from_xyz_rpy([0.0, 0.0, height], [0.0, 0.0, 0.0])
+
+
+def _codes(labeller: RasterLabeller, rays: np.ndarray, height: float) -> np.ndarray:
+    xy = -height / rays[:, 2:3] * rays[:, :2]
+    return labeller.label(xy)
+
+
+def test_the_true_mount_balances_the_rows_where_the_agreement_prefers_a_lower_one():
+    # Evidence 1 on the crop bands, 0 elsewhere, seen from 1 m: flat inside the cores.
+    rows = rows_raster()
+    rays, shape, camera = _ground_rays(1.0)
+    frame = balance_frame(
+        rows, SPACING, rays, np.arange(rays.shape[0]), shape, camera, Rigid.identity()
+    )
+    evidence = (_codes(rows, frame.rays.astype(np.float64), 1.0) == CROP).astype(np.float32)
+    nb = len(RANGES) - 1
+
+    def balances(height: float) -> np.ndarray:
+        codes = _codes(frame.halves, frame.rays.astype(np.float64), height)
+        signed, total = balance_sums(codes[None], evidence, frame)
+        row = lambda r: slice((r + MAX_ROW) * nb, (r + MAX_ROW + 1) * nb)  # noqa: E731
+        s = np.array([signed[0, row(r)].sum() for r in (-1, 0, 1)])
+        t = np.array([total[0, row(r)].sum() for r in (-1, 0, 1)])
+        return s / t
+
+    assert np.abs(balances(1.0)).max() < 0.01
+    # From a mount taken 2 cm higher the map's outer rows land 2.5 cm inward of the plants:
+    # their outer halves (left of the left row, right of the right one) hold more of the
+    # crop, by (0.294 - 0.2755) / 0.5695 = 0.032 of it.
+    higher = balances(1.02)
+    assert higher[2] == pytest.approx(0.032, abs=0.006)
+    assert higher[0] == pytest.approx(-0.032, abs=0.006)
+    assert abs(higher[1]) < 0.005
+    # The agreement over a fixed set of these pixels (the cores 0.15 m clear of the edges)
+    # scores the lower mount better though the evidence is exactly right at 1 m.
+    cores = core_labeller(rows, 0.15)
+    kept = frame.rays.astype(np.float64)
+    score = lambda h: agreement(_codes(cores, kept, h)[None], evidence)[0]  # noqa: E731
+    assert score(0.98) > score(1.0)
+
+
+def test_gauss_newton_step_finds_the_zero_of_linear_balances():
+    unit = design(2)
+    b0, jac = np.array([0.1, -0.2, 0.05]), np.array([[1.0, 0.5], [0.0, 2.0], [1.0, -1.0]])
+    true_step = np.linalg.lstsq(jac, -b0, rcond=None)[0]
+    total = np.ones((len(unit), 3))
+    signed = (b0 + unit @ jac.T) * total
+    step = gauss_newton_step(unit, signed, total)
+    np.testing.assert_allclose(step, np.clip(true_step, -2, 2))
+    assert np.abs(gauss_newton_step(unit, 0 * signed, total)).max() == pytest.approx(0.0)
