@@ -22,6 +22,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from autolabel.field.band import THIN, WIDE, mark_vertices
+
 F64 = NDArray[np.float64]
 U8 = NDArray[np.uint8]
 
@@ -60,7 +62,7 @@ class EdgeSides:
         labels: Sequence[int],
         shape: tuple[int, int],
         to_pixels: Callable[[F64, F64], tuple[NDArray[np.int32], NDArray[np.int32]]],
-        thickness: int,
+        thin: bool,
         shift: int,
     ) -> EdgeSides:
         """Collect the segments of up to 8 polygons and draw their bands.
@@ -70,7 +72,7 @@ class EdgeSides:
             labels: Label id of each polygon, in drawing order.
             shape: The raster's (H, W).
             to_pixels: Local (x, y) -> fixed-point raster coordinates (`shift` bits).
-            thickness: Band width in cells, as the raster's edge band.
+            thin: The thin band or the wide one (`autolabel.field.band`), as the raster's.
             shift: Fractional bits of the pixel coordinates.
         """
         x1, y1, x2, y2, on_left = (np.concatenate([s[i] for s in segments]) for i in range(5))
@@ -82,7 +84,9 @@ class EdgeSides:
         right = np.where(on_left, np.uint8(0), bit)
         ua, va = to_pixels(x1, y1)
         ub, vb = to_pixels(x2, y2)
-        ends = np.column_stack([ua, va, ub, vb]).tolist()
+        pixels = np.column_stack([ua, va, ub, vb])
+        ends = pixels.tolist()
+        width = THIN if thin else WIDE
         # Polygons of one label rarely come near each other (crops are apart, and so are
         # lanes), but a crop's edge runs along its lane's: each label draws its own bands.
         # (Two polygons of one label sharing a segment make its cells two-segment ones.)
@@ -97,10 +101,14 @@ class EdgeSides:
                 grid = np.full(shape, -1, ids)
                 for g in order:
                     pu, pv, qu, qv = ends[g]
-                    cv2.line(grid, (pu, pv), (qu, qv), g, thickness, cv2.LINE_8, shift)
+                    cv2.line(grid, (pu, pv), (qu, qv), g, width, cv2.LINE_8, shift)
                 drawn.append(grid)
             first, last = drawn
             first[first != last] = MANY
+            if thin:
+                # A thin line's caps can miss a cell centre 0.72 cells from its end: the
+                # cells around every segment end go to the general test instead.
+                mark_vertices(first, pixels[mine].reshape(-1, 2), MANY, shift)
             one.append(first)
         table = np.zeros(256, np.uint8)
         sets = np.arange(256)

@@ -31,26 +31,22 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
+from autolabel.field.band import SHIFT, draw_band
 from autolabel.field.crossing import Index, SegmentIndex, polygon_segments
 from autolabel.field.edgesides import EdgeSides
 from autolabel.field.ground import Labels
 from autolabel.field.offsets import LevelOffsets, Offsets
 from autolabel.field.polylabel import LookAhead, PolygonLabeller
 
-__all__ = ["EDGE", "LookAhead", "PolygonLabeller", "RasterLabeller"]
+__all__ = ["EDGE", "SHIFT", "LookAhead", "PolygonLabeller", "RasterLabeller"]
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
-SHIFT = 8
-"""Fractional bits of the vertex coordinates handed to cv2.fillPoly."""
 EDGE = 255
 """Grid value of a cell that an edge may cross: its points get the exact label."""
 _PAD = 3
 """Cells of background around the drawn polygons: float rounding never drops a point off the grid
 that an edge cell would have labelled exactly."""
-EDGE_THICKNESS = 3
-"""Width (cells) of the band marked along every edge. A cell can hold points on both sides of
-an edge only when its centre is within half a diagonal (0.71 cell) of it; 3 covers 1.5."""
 FINE = 4
 """Cells of the first-lookup grid per cell of the bit grids, along each axis."""
 
@@ -91,10 +87,12 @@ class RasterLabeller:
         polygons: Sequence[tuple[int, BaseGeometry]],
         ahead: LookAhead,
         resolution: float = 0.01,
+        thin: bool = False,
     ) -> RasterLabeller:
         """Rasterise local-frame (label, polygon)s clipped to a base's look-ahead.
 
-        Later polygons are drawn over earlier ones; the grid covers the look-ahead box.
+        Later polygons are drawn over earlier ones; the grid covers the look-ahead box. Edge
+        cells are a wide band, or with `thin` a thin one (`autolabel.field.band`).
         """
         origin, yaw, extent = ahead.origin, ahead.yaw, ahead.extent
         if not resolution > 0:
@@ -140,11 +138,11 @@ class RasterLabeller:
                 mine += contours
             if near is not None and mine:
                 scratch[...] = 0
-                cv2.polylines(scratch, mine, True, 1 << k, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
+                draw_band(scratch, mine, 1 << k, thin)
                 cv2.bitwise_or(near, scratch, dst=near)
             edges += mine
-        cv2.polylines(grid, edges, True, EDGE, EDGE_THICKNESS, lineType=cv2.LINE_8, shift=SHIFT)
-        cv2.polylines(fine, fine_edges, True, EDGE, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
+        draw_band(grid, edges, EDGE, thin)
+        draw_band(fine, fine_edges, EDGE, thin)
         segments = [polygon_segments(g) for _, g in clipped]
         index = SegmentIndex.of(segments, resolution)
         labels = tuple(int(label) for label, _ in clipped)
@@ -157,7 +155,7 @@ class RasterLabeller:
                 v = (c * dy - s * dx - y0) * scale - (1 << (SHIFT - 1))
                 return np.rint(u).astype(np.int32), np.rint(v).astype(np.int32)
 
-            sides = EdgeSides.draw(segments, labels, grid.shape, to_pixels, EDGE_THICKNESS, SHIFT)
+            sides = EdgeSides.draw(segments, labels, grid.shape, to_pixels, thin, SHIFT)
         fallback = PolygonLabeller(tuple(clipped), at)
         return cls(
             grid, x0, y0, resolution, yaw, at, labels, index, near, inside, sides, fallback, fine

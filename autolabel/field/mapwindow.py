@@ -104,7 +104,7 @@ class MapWindow:
         ym = 0.5 * (y0 + y1)
         at = (ahead.origin[0] + c * x0 - s * ym, ahead.origin[1] + s * x0 + c * ym)
         box = LookAhead(at, ahead.yaw, x1 - x0, 0.5 * (y1 - y0))
-        raster = RasterLabeller.clipped(polygons, box, resolution)
+        raster = RasterLabeller.clipped(polygons, box, resolution, thin=True)
         return cls(raster, (0.0, y0 - ym, x1 - x0, y1 - ym))
 
     def covers(self, corners: F64) -> bool:

@@ -36,8 +36,9 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
+from autolabel.field.band import SHIFT, draw_band
 from autolabel.field.ground import Labels
-from autolabel.field.maplabel import EDGE, EDGE_THICKNESS, SHIFT, RasterLabeller
+from autolabel.field.maplabel import EDGE, RasterLabeller
 from autolabel.field.mapwindow import MapWindow, turn
 from autolabel.field.offsets import LevelOffsets, Offsets
 from autolabel.field.polylabel import LookAhead, PolygonLabeller
@@ -189,7 +190,8 @@ class WindowedRaster(RasterLabeller):
         """Return the window's grid with this frame's look-ahead box drawn into it.
 
         Outside the box 0, inside the window's ids (or `EDGE`), and `BOX` over a band along the
-        box's sides as wide as the polygons' edge band: only points there need the box tested.
+        box's sides, the window's thin edge band (`autolabel.field.band`): only points there
+        need the box tested.
         """
         a = self._ahead
         c, s = math.cos(a.yaw), math.sin(a.yaw)
@@ -206,7 +208,7 @@ class WindowedRaster(RasterLabeller):
         # The box is convex; cells near its sides are BOX, whatever the fill gives there.
         cv2.fillConvexPoly(grid, contour[0], 255, cv2.LINE_8, SHIFT)
         cv2.bitwise_and(w.grid, grid, dst=grid)
-        cv2.polylines(grid, contour, True, BOX, EDGE_THICKNESS, cv2.LINE_8, SHIFT)
+        draw_band(grid, contour, BOX, thin=True)
         return grid
 
     def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
@@ -230,8 +232,9 @@ class WindowedRaster(RasterLabeller):
         edge = np.flatnonzero(out >= BOX)
         if not len(edge):
             return out
-        # The fine lookup is float32 too: a cell outside the edge band is over 0.79 cells from
-        # every edge, far more than float32's rounding of offsets of a few metres.
+        # The fine lookup is float32 too: a cell outside the (thin) edge band is over 0.28
+        # cells (0.7 mm) from every edge, far more than float32's rounding of offsets of a
+        # few metres.
         dx, dy = offsets.take(edge)
         labels = w.lookup(wo, Offsets(dx, dy))
         boxed = out[edge] == BOX

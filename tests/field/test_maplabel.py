@@ -25,7 +25,8 @@ GRID = FieldMap.build(
 
 
 def edge_points(polygons, rng, n_random=20_000):
-    """Uniform points, plus vertices, points on segments and points 1e-12..1e-6 m off them."""
+    """Uniform points, plus vertices and points 3-6 mm around them, points on segments and
+    points 1e-12..1e-6 m off them."""
     segs = [polygon_segments(g)[:4] for g in polygons]
     x1, y1, x2, y2 = (np.concatenate([s[i] for s in segs]) for i in range(4))
     t = rng.random(len(x1))
@@ -33,10 +34,15 @@ def edge_points(polygons, rng, n_random=20_000):
     normal = np.column_stack([y1 - y2, x2 - x1])
     normal /= np.maximum(np.hypot(normal[:, 0], normal[:, 1]), 1e-300)[:, None]
     off = [on + d * normal for d in (1e-12, -1e-12, 1e-9, -1e-9, 1e-6, -1e-6, 4e-3, -4e-3)]
+    angle = rng.uniform(0.0, 2.0 * np.pi, (2, len(x1)))
+    around = [
+        np.column_stack([x1 + r * np.cos(a), y1 + r * np.sin(a)])
+        for r, a in zip((3e-3, 6e-3), angle, strict=True)
+    ]
     lo = np.min([g.bounds[:2] for g in polygons], 0)
     hi = np.max([g.bounds[2:] for g in polygons], 0)
     uniform = rng.uniform(lo - 0.5, hi + 0.5, (n_random, 2))
-    return np.concatenate([np.column_stack([x1, y1]), on, *off, uniform])
+    return np.concatenate([np.column_stack([x1, y1]), *around, on, *off, uniform])
 
 
 def shapely_labels(parts, xy):
