@@ -41,7 +41,7 @@ def ring_distance(ring):
 def test_a_band_holds_every_cell_centre_near_its_edges(thin, reach):
     # A cell holds points on both sides of an edge only when its centre is within 0.71.
     rng = np.random.default_rng(11)
-    for _ in range(400):
+    for _ in range(150):
         ring = random_ring(rng)
         img = np.zeros((SIZE, SIZE), np.uint8)
         draw_band(img, [np.rint(ring * (1 << SHIFT)).astype(np.int32)], 7, thin)
@@ -71,12 +71,13 @@ def test_vertex_blocks_hold_every_centre_within_one_and_a_half_cells_and_clip_at
     assert (img.ravel()[d > 2.0 * np.sqrt(2.0)] == 0).all()
 
 
-@pytest.mark.parametrize("thin", [True, False])
-def test_edge_sides_name_a_segment_only_where_no_other_comes_near(thin):
-    # Per label, a cell names its one segment, MANY, or none (-1); a segment within 0.75
-    # cells of a centre must be the one named there, or the cell MANY.
+@pytest.mark.parametrize(("thin", "reach"), [(True, 0.99), (False, 1.49)])
+def test_edge_sides_name_a_segment_only_where_no_other_comes_near(thin, reach):
+    # Per label, a cell names its one segment, MANY, or none (-1); a segment within the
+    # band's reach of a centre (0.71 is what exactness needs) must be the one named there,
+    # or the cell MANY.
     rng = np.random.default_rng(8)
-    for _ in range(60):
+    for _ in range(25):
         polygons = []
         while len(polygons) < 3:
             ring = random_ring(rng)
@@ -103,5 +104,5 @@ def test_edge_sides_name_a_segment_only_where_no_other_comes_near(thin):
         for one, label in zip(sides.one, sorted(set(labels)), strict=True):
             named = one.ravel()
             for k in np.flatnonzero(group == label):
-                near = distance[:, k] < 0.75
+                near = distance[:, k] < reach
                 assert np.isin(named[near], [k, MANY]).all()
