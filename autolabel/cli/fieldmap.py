@@ -51,6 +51,16 @@ from autolabel.stages.fieldmap import make_fieldmap
     default=None,
     help="Crop row width as a fraction of the lane spacing.",
 )
+@click.option(
+    "--smooth-survey",
+    "smooth_survey",
+    type=click.FloatRange(min=0),
+    default=None,
+    metavar="M",
+    help="Fit each surveyed centreline locally over M metres either side of every point "
+    "(a quadratic in arc length) before building the map: averages out the survey's point "
+    "noise (default: as the dataset's map was made, else 0, the points as surveyed).",
+)
 @rig_option("Rig file whose [field] table gives the defaults.")
 @click.option(
     "--plot",
@@ -77,6 +87,7 @@ def fieldmap(
     crop_width: float | None,
     crop_fraction: float | None,
     rows_each_side: int | None,
+    smooth_survey: float | None,
     rig: Path | None,
     plot: Path | None,
     window: float | None,
@@ -94,7 +105,7 @@ def fieldmap(
         raise click.UsageError("give --crop-width or --crop-fraction, not both")
     if (centrelines is None) == (from_track is None):
         raise click.UsageError("give CENTRELINES or --from-track DATASET (one of them)")
-    geometry = Geometry(lane_spacing, crop_width, crop_fraction, rows_each_side)
+    geometry = Geometry(lane_spacing, crop_width, crop_fraction, rows_each_side, smooth_survey)
     if plot is None and (dataset is not None or from_track is not None):
         plot = output.with_suffix(".png")
     defaults = load_rig(rig).field if rig is not None else None

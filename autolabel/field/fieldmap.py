@@ -33,6 +33,7 @@ from autolabel.field.ground import CROP, LANE, Ground, GroundLabeller, StraightR
 from autolabel.field.maplabel import LookAhead, PolygonLabeller, RasterLabeller
 from autolabel.field.mapwindow import windows_for
 from autolabel.field.rowpose import Polylines, RowPose
+from autolabel.field.smooth import smooth_line
 from autolabel.field.survey import Centreline, check_centreline, read_centrelines
 from autolabel.field.windowed import WindowedRaster
 from autolabel.geo import LocalFrame
@@ -71,6 +72,8 @@ class FieldMap:
     neighbours: dict[int, frozenset[int]]
     """Row id -> ids of the rows one lane away."""
     _index: Polylines = field(repr=False)
+    smooth_survey: float = 0.0
+    """Half-width (m) of the local fit the surveyed centrelines were smoothed with (0: none)."""
 
     @classmethod
     def build(
@@ -82,6 +85,7 @@ class FieldMap:
         crop_width: float | None = None,
         crop_fraction: float | None = None,
         rows_each_side: int = 1,
+        smooth_survey: float = 0.0,
     ) -> FieldMap:
         """Build the map of surveyed centrelines.
 
@@ -93,6 +97,9 @@ class FieldMap:
             crop_fraction: crop width as a fraction of the lane spacing (default
                 `DEFAULT_CROP_FRACTION` when neither is given).
             rows_each_side: unsurveyed neighbour rows generated on each side of a surveyed row.
+            smooth_survey: fit each surveyed centreline locally over this many metres of row either
+                side of every point (`autolabel.field.smooth`) before building the polygons; 0
+                keeps the points as surveyed. The centrelines themselves are kept as given.
 
         Raises:
             FieldMapError: for impossible geometry, duplicate row ids, or rows that cross or
@@ -104,6 +111,8 @@ class FieldMap:
         width = crop_width_of(src, lane_spacing, crop_width, crop_fraction)
         if rows_each_side < 0:
             raise FieldMapError(f"{src}: rows each side must be >= 0, got {rows_each_side}")
+        if not 0 <= smooth_survey < np.inf:
+            raise FieldMapError(f"{src}: survey smoothing must be >= 0 m, got {smooth_survey}")
         ids = [c.row for c in centrelines]
         dup = sorted({i for i in ids if ids.count(i) > 1})
         if dup:
@@ -113,7 +122,10 @@ class FieldMap:
         if frame is None:
             c0 = centrelines[0]
             frame = LocalFrame.enu(c0.lat[0], c0.lon[0], c0.alt[0])
-        surveyed = [Row(c.row, local_line(frame, c), True, c.row, 0) for c in centrelines]
+        surveyed = [
+            Row(c.row, smooth_line(local_line(frame, c), smooth_survey), True, c.row, 0)
+            for c in centrelines
+        ]
         check_crossing(centrelines, surveyed, width)
         rows = surveyed + generate_rows(surveyed, lane_spacing, rows_each_side)
         crops = {r.id: crop_polygon(r.line, width) for r in rows}
@@ -131,6 +143,7 @@ class FieldMap:
             tuple(regions),
             neighbours,
             index,
+            float(smooth_survey),
         )
 
     @classmethod
@@ -196,12 +209,19 @@ class FieldMap:
         raise KeyError(row_id)
 
     def geometry(self) -> dict[str, Any]:
-        """Return the geometry parameters (lane spacing, crop width, rows each side)."""
-        return {
+        """Return the geometry parameters (lane spacing, crop width, rows each side).
+
+        And the survey smoothing, only when there is one: a map without it keeps the record
+        it had before smoothing existed.
+        """
+        out: dict[str, Any] = {
             "lane_spacing_m": self.lane_spacing,
             "crop_width_m": self.crop_width,
             "rows_each_side": self.rows_each_side,
         }
+        if self.smooth_survey > 0:
+            out["smooth_survey_m"] = self.smooth_survey
+        return out
 
     def row_pose(
         self, x: ArrayLike, y: ArrayLike, yaw: ArrayLike, window: float = DEFAULT_WINDOW

@@ -239,6 +239,8 @@ class Geometry:
     crop_width: float | None = None
     crop_fraction: float | None = None
     rows_each_side: int | None = None
+    smooth_survey: float | None = None
+    """Survey smoothing (m either side, `FieldMap.build`); None: none."""
 
     def given(self) -> dict[str, Any]:
         """Return the values that were given."""
@@ -258,6 +260,8 @@ class Geometry:
                 else (rig.rows_each_side if rig else 1)
             ),
         }
+        if self.smooth_survey is not None:
+            out["smooth_survey"] = self.smooth_survey
         if self.crop_width is not None:
             out["crop_width"] = self.crop_width
         elif self.crop_fraction is not None:

@@ -100,8 +100,8 @@ def read_geojson(
     Args:
         path: the field GeoJSON.
         frame: build in this local frame instead of the file's (e.g. a dataset's).
-        **geometry: `lane_spacing`, `crop_width`, `crop_fraction`, `rows_each_side`
-            overriding the file's; None values are ignored.
+        **geometry: `lane_spacing`, `crop_width`, `crop_fraction`, `rows_each_side`,
+            `smooth_survey` overriding the file's; None values are ignored.
 
     Raises:
         FieldMapError: for a file that is not a field map, or a bad geometry.
@@ -117,6 +117,7 @@ def read_geojson(
             "lane_spacing": float(meta["lane_spacing_m"]),
             "crop_width": float(meta["crop_width_m"]),
             "rows_each_side": int(meta["rows_each_side"]),
+            "smooth_survey": float(meta.get("smooth_survey_m", 0.0)),
         }
         own_frame = LocalFrame.from_dict(meta["local_frame"])
     except (KeyError, TypeError, ValueError, GeoError) as err:
@@ -135,12 +136,14 @@ def load_field(
     crop_width: float | None = None,
     crop_fraction: float | None = None,
     rows_each_side: int | None = None,
+    smooth_survey: float | None = None,
 ) -> FieldMap:
     """Load a field from a field GeoJSON or a centreline survey (CSV or GeoJSON).
 
     A field GeoJSON brings its own geometry, which the arguments override; a survey takes
     them from the arguments (None: lane spacing 1.25 m, crop fraction 0.49, one row each
-    side). `frame` None uses the field file's frame, or ENU at the survey's first point.
+    side, no survey smoothing). `frame` None uses the field file's frame, or ENU at the
+    survey's first point.
     """
     p = Path(path)
     geometry: dict[str, Any] = {
@@ -148,6 +151,7 @@ def load_field(
         "crop_width": crop_width,
         "crop_fraction": crop_fraction,
         "rows_each_side": rows_each_side,
+        "smooth_survey": smooth_survey,
     }
     if _meta(p) is not None:
         return read_geojson(p, frame, **geometry)

@@ -178,7 +178,8 @@ def _inputs(
         "output": where(Path(output)),
         "plot": where(Path(plot)) if plot else None,
         "tracks": tracks,
-        "geometry": asdict(geometry),
+        # Survey smoothing only when given: a map made before it existed keeps its inputs.
+        "geometry": {k: v for k, v in asdict(geometry).items() if k != "smooth_survey" or v},
         "rig": asdict(rig) if rig else None,
         "window": window,
     }
@@ -235,6 +236,7 @@ def _as_recorded(
             lane_spacing=last.get("lane_spacing_m"),
             crop_width=last.get("crop_width_m"),
             rows_each_side=last.get("rows_each_side"),
+            smooth_survey=last.get("smooth_survey_m"),
         )
         filled.append("geometry")
     return geometry, window, {k: inputs[k] for k in filled if k in inputs}
@@ -245,6 +247,7 @@ def _params(fmap: FieldMap) -> dict[str, Any]:
         "lane_spacing": fmap.lane_spacing,
         "crop_width": fmap.crop_width,
         "rows_each_side": fmap.rows_each_side,
+        "smooth_survey": fmap.smooth_survey,
     }
 
 
