@@ -15,7 +15,8 @@ CLEAN_DEMO and NOISY_DEMO are folders `autolabel demo OUT --no-noise` and `autol
 OUT` wrote (made here, with --frames 200 and 100, when missing). With `--baseline SRC` (a
 source tree of another version, e.g. `git archive main | tar -x -C SRC`), the speed part is
 also run on that version, alternately with this one, in the same run
-(`--speed-only` runs only the speed part).
+(`--speed-only` runs only the speed part, `--refine-only NOISY_DEMO` only the third, which
+also runs it with the map made from the survey smoothed over 2 m, `fieldmap --smooth-survey`).
 """
 
 from __future__ import annotations
@@ -57,9 +58,9 @@ def demo(folder: Path, *args: str) -> Path:
     return folder
 
 
-def project(ds: Path, *args: str) -> None:
-    """Run the project stage with the geometry and attitude the demo's run used."""
-    params = Dataset(ds).stage_params("project")
+def project(ds: Path, *args: str, like: Path | None = None) -> None:
+    """Run the project stage with the geometry and attitude the demo's run used (`like`'s)."""
+    params = Dataset(like or ds).stage_params("project")
     same = ["--geometry", params["geometry"]] + (["--attitude"] if params["attitude"] else [])
     cmd = ["autolabel", "project", str(ds), *same, *args, "--overwrite", "-q", "-j", "1"]
     subprocess.run(cmd, check=True)
@@ -193,6 +194,24 @@ def refine(noisy: Path, tmp: Path) -> None:
     )
 
 
+def refine_smoothed(noisy: Path, tmp: Path, half: float = 2.0) -> None:
+    """`refine` with the map made from the survey smoothed (`fieldmap --smooth-survey`)."""
+    ds = tmp / "smoothed"
+    shutil.copytree(noisy / "dataset", ds)
+    field = ds / "field.geojson"
+    cmd = ["autolabel", "fieldmap", str(noisy / "centreline.csv"), "-o", str(field)]
+    cmd += ["--dataset", str(ds), "--smooth-survey", str(half), "--overwrite", "-q"]
+    subprocess.run(cmd, check=True)
+    project(ds, like=noisy / "dataset")
+    plain = score(ds, noisy / "truth").mean_iou
+    t = time.perf_counter()
+    project(ds, "--refine", like=noisy / "dataset")
+    took = time.perf_counter() - t
+    after = score(ds, noisy / "truth").mean_iou
+    print(f"  survey smoothed over {half:g} m: project --refine {took:.1f} s")
+    print(f"  mean IoU vs truth: recorded poses {plain:.4f}, refined {after:.4f}")
+
+
 def main() -> None:
     args = sys.argv[1:]
     if args[0] == "--speed-only":
@@ -200,6 +219,14 @@ def main() -> None:
 
         print(f"  ({autolabel.__file__})")
         speed(Path(args[1]))
+        return
+    if args[0] == "--refine-only":
+        noisy = demo(Path(args[1]), "--frames", "100")
+        print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (shared)")
+        with tempfile.TemporaryDirectory() as tmp:
+            print("per-frame refinement (noisy demo):")
+            refine(noisy, Path(tmp))
+            refine_smoothed(noisy, Path(tmp))
         return
     clean = demo(Path(args[0]), "--no-noise", "--frames", "200")
     noisy = demo(Path(args[1]), "--frames", "100")
@@ -214,6 +241,7 @@ def main() -> None:
         calibration(clean, Path(tmp))
         print("per-frame refinement (noisy demo):")
         refine(noisy, Path(tmp))
+        refine_smoothed(noisy, Path(tmp))
 
 
 if __name__ == "__main__":
