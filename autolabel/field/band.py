@@ -34,7 +34,7 @@ SHIFT = 8
 WIDE = 3
 """Line thickness (cells) of the wide band."""
 THIN = 2
-"""Line thickness (cells) of the thin band (with a square around every vertex)."""
+"""Line thickness (cells) of the thin band (with the 3 x 3 cells around every vertex)."""
 _BLOCK = np.array([(du, dv) for dv in (-1, 0, 1) for du in (-1, 0, 1)], np.int64)
 """The 3 x 3 cells around the cell nearest a vertex."""
 

@@ -122,10 +122,8 @@ class FieldMap:
         if frame is None:
             c0 = centrelines[0]
             frame = LocalFrame.enu(c0.lat[0], c0.lon[0], c0.alt[0])
-        surveyed = [
-            Row(c.row, smooth_line(local_line(frame, c), smooth_survey), True, c.row, 0)
-            for c in centrelines
-        ]
+        xy = [smooth_line(local_line(frame, c), smooth_survey) for c in centrelines]
+        surveyed = [Row(c.row, p, True, c.row, 0) for c, p in zip(centrelines, xy, strict=True)]
         check_crossing(centrelines, surveyed, width)
         rows = surveyed + generate_rows(surveyed, lane_spacing, rows_each_side)
         crops = {r.id: crop_polygon(r.line, width) for r in rows}
@@ -209,11 +207,7 @@ class FieldMap:
         raise KeyError(row_id)
 
     def geometry(self) -> dict[str, Any]:
-        """Return the geometry parameters (lane spacing, crop width, rows each side).
-
-        And the survey smoothing, only when there is one: a map without it keeps the record
-        it had before smoothing existed.
-        """
+        """Return the geometry parameters; the survey smoothing only when there is one."""
         out: dict[str, Any] = {
             "lane_spacing_m": self.lane_spacing,
             "crop_width_m": self.crop_width,
