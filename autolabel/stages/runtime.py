@@ -218,6 +218,12 @@ def _stop(pool: ProcessPoolExecutor, before: set[Any]) -> None:
         process.terminate()
     for process in processes:
         process.join(timeout=10)
+    # The pool's manager thread sees its workers gone and ends: wait for it here. Left to
+    # interpreter exit, Python 3.11's concurrent.futures may wake it through the pipe it is
+    # closing and print "Exception ignored ... Bad file descriptor" after our last line.
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if manager is not None:
+        manager.join(timeout=10)
 
 
 _PIPE_BYTES = 32 * 1024
