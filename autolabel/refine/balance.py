@@ -8,7 +8,7 @@ for each crop band under a candidate mount, the crop evidence e on the half of t
 the left of its centreline minus that on the half to the right, over both, each block
 weighted by its ground area,
 
-    balance = sum_left(a e) - sum_right(a e)) / (sum_left(a e) + sum_right(a e))
+    balance = (sum_left(a e) - sum_right(a e)) / (sum_left(a e) + sum_right(a e))
 
 grouped by row (numbered outward from the base) and range band, summed over all frames. It
 is zero at the true mount for any plant cover symmetric about the row, whatever its width;
