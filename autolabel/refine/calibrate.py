@@ -270,13 +270,9 @@ class _Problem:
             h = scale * np.asarray(self.box)[free]
             signed, total = self.balance_sums([place(x, free, u * h) for u in unit], frames)
             if r == rounds - 1:
-                n = len(frames)
-                blocks = min(BLOCKS, n)
-                for g in range(blocks):
-                    keep = [i for i in range(n) if i * blocks // n != g]
-                    if keep:
-                        step = gauss_newton_step(unit, signed[keep].sum(0), total[keep].sum(0))
-                        jack.append(place(x, free, h * step))
+                for keep in _left_out(len(frames)):
+                    step = gauss_newton_step(unit, signed[keep].sum(0), total[keep].sum(0))
+                    jack.append(place(x, free, h * step))
             x = place(x, free, h * gauss_newton_step(unit, signed.sum(0), total.sum(0)))
             scale *= 0.5
         box = np.asarray(self.box)
@@ -305,17 +301,20 @@ class _Problem:
             per_frame = self.frame_scores(cands, frames)
             total = per_frame.mean(axis=0)
             if r == rounds - 1:
-                n = len(frames)
-                blocks = min(BLOCKS, n)
-                for g in range(blocks):
-                    keep = [i for i in range(n) if i * blocks // n != g]
-                    if keep:
-                        best = quadratic_max(unit, per_frame[keep].mean(axis=0), limit=4.0)
-                        jack.append(place(x, free, h * best))
+                for keep in _left_out(len(frames)):
+                    best = quadratic_max(unit, per_frame[keep].mean(axis=0), limit=4.0)
+                    jack.append(place(x, free, h * best))
             x = place(x, free, h * quadratic_max(unit, total))
             scale *= 0.5
         box = np.asarray(self.box)
         return np.clip(x, -box, box), jack
+
+
+def _left_out(n: int) -> list[list[int]]:
+    """Return the frames (of `n`, drive order) kept as each of `BLOCKS` stretches is left out."""
+    blocks = min(BLOCKS, n)
+    kept = [[i for i in range(n) if i * blocks // n != g] for g in range(blocks)]
+    return [k for k in kept if k]
 
 
 def calibrate_mount(
