@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from autolabel.field.ground import CROP
 from autolabel.field.maplabel import RasterLabeller
+from autolabel.refine.agreement import level_points
 from autolabel.transform import Rigid
 
 F32 = NDArray[np.float32]
@@ -113,11 +114,7 @@ def balance_frame(
     T_ground_level: Rigid,
 ) -> BalanceFrame:
     """Return a frame's balance blocks, placed by the reference camera pose in the ground."""
-    d = rays @ T_ground_camera.rotation.T
-    o = T_ground_camera.translation
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam = np.where(d[:, 2] < -1e-9, -o[2] / d[:, 2], np.nan)
-    xy = o[:2] + lam[:, None] * d[:, :2]
+    xy = level_points(rays, T_ground_camera)
     area = ground_areas(xy, shape, index)
     h, w = labeller.grid.shape
     c, s = np.cos(labeller.yaw), np.sin(labeller.yaw)
