@@ -76,7 +76,6 @@ def parse_size(text: str) -> tuple[int, int]:
 def seed_everything(seed: int, threads: int | None) -> None:
     """Seed every generator and make torch's CPU kernels deterministic."""
     random.seed(seed)
-    np.random.seed(seed)
     torch.manual_seed(seed)
     torch.use_deterministic_algorithms(True)
     if threads:
@@ -95,7 +94,9 @@ def _resize(image: np.ndarray, size: tuple[int, int], nearest: bool) -> np.ndarr
     return cv2.resize(image, size, interpolation=mode)
 
 
-def _rows_of_folder(root: Path, table: str) -> list[tuple[str, dict[str, Any], bytes, bytes | None]]:
+def _rows_of_folder(
+    root: Path, table: str
+) -> list[tuple[str, dict[str, Any], bytes, bytes | None]]:
     path = root / f"{table}.parquet"
     if not path.is_file():
         hint = "autolabel views" if table == "views" else "autolabel extract"
@@ -207,7 +208,12 @@ def train_loop(
         step: The loss of a batch of train indices (with augmentation, in train mode).
         evaluate: (val loss, val score) in eval mode; a higher score is better.
         n_train: Train samples.
-        epochs: The most epochs; training stops after `patience` epochs without a better score.
+        epochs: The most epochs.
+        batch: Samples per step.
+        patience: Stop after this many epochs without a better val score.
+        lr: The one-cycle schedule's peak learning rate.
+        seed: Seed of the order of the train samples.
+        log: Called with a line per epoch.
     """
     optimiser = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     steps = epochs * max(1, -(-n_train // batch))

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import itertools
 import json
 import platform
 from pathlib import Path
@@ -51,7 +52,7 @@ class HeadingNet(nn.Module):
     def __init__(self, size: tuple[int, int], width: int = 16) -> None:
         super().__init__()
         chans, layers = [3, width, 2 * width, 2 * width, 4 * width], []
-        for cin, cout in zip(chans, chans[1:], strict=False):
+        for cin, cout in itertools.pairwise(chans):
             layers += [nn.Conv2d(cin, cout, 3, 2, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU()]
         self.features = nn.Sequential(*layers)
         w, h = size
@@ -59,6 +60,7 @@ class HeadingNet(nn.Module):
         self.head = nn.Sequential(nn.Flatten(), nn.Dropout(0.3), nn.Linear(chans[-1] * cells, 1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Return the row angles (N,) in units of SCALE_DEG of images (N, 3, h, w) in [0, 1]."""
         return self.head(self.features(x - 0.5))[:, 0]
 
 
@@ -147,23 +149,33 @@ def main(argv: list[str] | None) -> None:
     record = {
         "dataset": str(a.dataset.resolve()),
         "settings": {
-            "model": "HeadingNet", "size": list(size), "epochs": a.epochs, "batch": a.batch,
-            "lr": a.lr, "patience": a.patience, "seed": a.seed,
-            "threads": torch.get_num_threads(), "class_bins": list(bins),
-            "loss": f"L1 on row_angle_deg / {SCALE_DEG}", "augment": "mirror (angle negated)",
+            "model": "HeadingNet",
+            "size": list(size),
+            "epochs": a.epochs,
+            "batch": a.batch,
+            "lr": a.lr,
+            "patience": a.patience,
+            "seed": a.seed,
+            "threads": torch.get_num_threads(),
+            "class_bins": list(bins),
+            "loss": f"L1 on row_angle_deg / {SCALE_DEG}",
+            "augment": "mirror (angle negated)",
             "optimiser": "AdamW, one-cycle",
         },
         "samples": {name: len(s) for name, s in splits.items()},
         "parameters": sum(p.numel() for p in model.parameters()),
-        "epochs_run": len(history.train_loss), "best_epoch": history.best_epoch,
+        "epochs_run": len(history.train_loss),
+        "best_epoch": history.best_epoch,
         "stopped_early": history.stopped_early,
-        "train_loss": history.train_loss, "val_loss": history.val_loss,
+        "train_loss": history.train_loss,
+        "val_loss": history.val_loss,
         "val_mae_deg": [-s for s in history.val_score],
         "predictions": {"split": held_name, "file": "views_predictions.csv", "views": len(held)},
         "held_out_mae_deg": mae,
         "time_s": {"read": wall1 - wall0, "train": wall2 - wall1},
         "cpu_s": {"read": cpu1 - cpu0, "train": cpu2 - cpu1},
-        "torch": torch.__version__, "machine": platform.platform(),
+        "torch": torch.__version__,
+        "machine": platform.platform(),
     }
     write_json(a.output / "training.json", record)
     print(

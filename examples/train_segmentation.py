@@ -70,6 +70,7 @@ class SmallSegNet(nn.Module):
         self.head = nn.Conv2d(width // 2, classes, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Return the logits (N, 3, h, w) of images (N, 3, h, w), centred on 0."""
         n, _, h, w = x.shape
         ys = torch.linspace(-1, 1, h, dtype=x.dtype).view(1, 1, h, 1).expand(n, 1, h, w)
         xs = torch.linspace(-1, 1, w, dtype=x.dtype).view(1, 1, 1, w).expand(n, 1, h, w)
@@ -87,9 +88,12 @@ class LRASPP(nn.Module):
         super().__init__()
         from torchvision.models.segmentation import lraspp_mobilenet_v3_large
 
-        self.net = lraspp_mobilenet_v3_large(weights=None, weights_backbone=None, num_classes=classes)
+        self.net = lraspp_mobilenet_v3_large(
+            weights=None, weights_backbone=None, num_classes=classes
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Return the logits (N, 3, h, w)."""
         return self.net(x)["out"]  # type: ignore[no-any-return]
 
 
@@ -116,10 +120,15 @@ def iou(matrix: torch.Tensor) -> list[float]:
     m = matrix.double()
     tp = m.diag()
     union = m.sum(0) + m.sum(1) - tp
-    return [float(v) if u > 0 else float("nan") for v, u in zip(tp / union.clamp(min=1), union, strict=True)]
+    return [
+        float(v) if u > 0 else float("nan")
+        for v, u in zip(tp / union.clamp(min=1), union, strict=True)
+    ]
 
 
-def augment(images: torch.Tensor, masks: torch.Tensor, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+def augment(
+    images: torch.Tensor, masks: torch.Tensor, g: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Mirror half the batch left-right and jitter brightness and contrast (seeded)."""
     flip = torch.rand(len(images), generator=g) < 0.5
     images = torch.where(flip.view(-1, 1, 1, 1), images.flip(3), images)
@@ -201,24 +210,44 @@ def main(argv: list[str] | None) -> None:
     record = {
         "dataset": str(a.dataset.resolve()),
         "settings": {
-            "model": a.model, "width": a.width, "size": list(size), "epochs": a.epochs,
-            "batch": a.batch, "lr": a.lr, "patience": a.patience, "seed": a.seed,
-            "threads": torch.get_num_threads(), "class_weights": weights.tolist(),
-            "ignore_index": IGNORE, "augment": "mirror, brightness/contrast",
-            "loss": "cross entropy", "optimiser": "AdamW, one-cycle",
+            "model": a.model,
+            "width": a.width,
+            "size": list(size),
+            "epochs": a.epochs,
+            "batch": a.batch,
+            "lr": a.lr,
+            "patience": a.patience,
+            "seed": a.seed,
+            "threads": torch.get_num_threads(),
+            "class_weights": weights.tolist(),
+            "ignore_index": IGNORE,
+            "augment": "mirror, brightness/contrast",
+            "loss": "cross entropy",
+            "optimiser": "AdamW, one-cycle",
         },
         "samples": {name: len(s) for name, s in splits.items()},
         "parameters": sum(p.numel() for p in model.parameters()),
-        "epochs_run": len(history.train_loss), "best_epoch": history.best_epoch,
+        "epochs_run": len(history.train_loss),
+        "best_epoch": history.best_epoch,
         "stopped_early": history.stopped_early,
-        "train_loss": history.train_loss, "val_loss": history.val_loss,
+        "train_loss": history.train_loss,
+        "val_loss": history.val_loss,
         "val_miou": history.val_score,
-        "predictions": {"split": held_name, "folder": "predictions", "frames": len(splits[held_name])},
-        "held_out_iou_vs_labels": {"split": held_name, "size": list(size), **scores,
-                                   "miou": float(np.nanmean(held[1:]))},
+        "predictions": {
+            "split": held_name,
+            "folder": "predictions",
+            "frames": len(splits[held_name]),
+        },
+        "held_out_iou_vs_labels": {
+            "split": held_name,
+            "size": list(size),
+            **scores,
+            "miou": float(np.nanmean(held[1:])),
+        },
         "time_s": {"read": wall1 - wall0, "train": wall2 - wall1, "predict": wall3 - wall2},
         "cpu_s": {"read": cpu1 - cpu0, "train": cpu2 - cpu1, "predict": cpu3 - cpu2},
-        "torch": torch.__version__, "machine": platform.platform(),
+        "torch": torch.__version__,
+        "machine": platform.platform(),
     }
     write_json(a.output / "training.json", record)
     print(
