@@ -12,7 +12,7 @@ square root of its share of the train pixels, and stops when the val split's mea
 has not improved for `--patience` epochs (the best epoch's weights are kept). It then writes a
 class-id PNG per frame of the test split (val where there is none) at the frame's own size,
 `RUN/predictions/<recording>/<frame_id>.png`, which `autolabel evaluate --predictions` reads,
-and `RUN/training.json`: the settings, seed, class weights, every epoch's losses and scores,
+`RUN/model.pt` (the weights, for `load_model`) and `RUN/training.json`: the settings, seed, class weights, every epoch's losses and scores,
 the held-out scores against the labels and the wall and CPU time.
 
 The default network (`--model small`) is a small encoder-decoder of dilated convolutions with
@@ -44,6 +44,7 @@ from train_common import (
     write_json,
 )
 
+from autolabel.atomic import atomic_path
 from autolabel.dataset import write_png
 
 IGNORE = 255
@@ -157,6 +158,14 @@ def write_predictions(model: nn.Module, split: Split, out: Path) -> list[float]:
     return iou(matrix)
 
 
+def load_model(path: Path) -> nn.Module:
+    """Return the network a run saved in `path` (RUN/model.pt), in eval mode."""
+    saved = torch.load(path, weights_only=True)
+    model = SmallSegNet(saved["width"]) if saved["model"] == "small" else LRASPP()
+    model.load_state_dict(saved["state"])
+    return model.eval()
+
+
 def main(argv: list[str] | None) -> None:
     """Parse the command line, train, write the predictions and training.json."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -249,6 +258,8 @@ def main(argv: list[str] | None) -> None:
         "torch": torch.__version__,
         "machine": platform.platform(),
     }
+    with atomic_path(a.output / "model.pt") as tmp:
+        torch.save({"model": a.model, "width": a.width, "state": model.state_dict()}, tmp)
     write_json(a.output / "training.json", record)
     print(
         f"trained {len(history.train_loss)} epochs (best {history.best_epoch}) in "
