@@ -22,7 +22,7 @@ from autolabel.camera import pixel_grid
 from autolabel.cli.common import default_jobs
 from autolabel.synth.demo import run_demo
 from autolabel.synth.record import SynthConfig
-from autolabel.synth.scene import Renderer
+from autolabel.synth.render import Renderer
 from autolabel.transform import camera_mount
 
 SUBSAMPLE = 3000

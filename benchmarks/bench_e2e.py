@@ -55,7 +55,7 @@ class QuickRenderer:
 
     def __init__(self, scene: Any, camera: Any) -> None:
         from autolabel.camera import OcamCamera, pixel_grid
-        from autolabel.synth.scene import Renderer
+        from autolabel.synth.render import Renderer
 
         small = OcamCamera.fit_equidistant(camera.width // 4, camera.height // 4, 190.0)
         self._small = Renderer(scene, small)

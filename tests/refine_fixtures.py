@@ -11,7 +11,8 @@ import numpy as np
 
 from autolabel.camera.ocam import OcamCamera
 from autolabel.field.ground import StraightRows
-from autolabel.synth.scene import FieldScene, Renderer
+from autolabel.synth.render import Renderer
+from autolabel.synth.scene import FieldScene
 from autolabel.transform import Rigid, camera_mount
 
 XYZ = (0.3, 0.05, 1.0)

@@ -103,6 +103,7 @@ def test_run_on_each_container(tmp_path, container):
 def test_demo_command(tmp_path):
     out = tmp_path / "demo"
     args = ["demo", out, "--frames", "3", "--size", "96x72", "--no-noise", "--no-video", "-j", "1"]
+    args += ["--scene", "ideal"]  # the labeller's own world: exact labels
     result = _invoke(*args)
     line = result.output.strip().splitlines()[-1]
     m = re.match(r"quality: mean IoU (\d\.\d+) of the projected masks", line)

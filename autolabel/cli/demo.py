@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shlex
 import sys
@@ -17,7 +18,9 @@ from autolabel.cli.run import bars, outputs_lines, stage_line
 from autolabel.evaluate.truth import LABELS, write_truth_labelme
 from autolabel.synth.demo import DATASET, run_demo
 from autolabel.synth.record import CONTAINERS, SynthConfig, SynthRecording
-from autolabel.synth.score import Score
+from autolabel.synth.scene import FieldScene
+from autolabel.synth.score import NEAR_EDGE_M, Score
+from autolabel.synth.world import SCENES
 
 
 def _size(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:
@@ -36,6 +39,12 @@ def quality_line(s: Score) -> str:
         f"quality: mean IoU {s.mean_iou:.4f} of the projected masks against the true masks "
         f"(crop {s.iou_crop:.4f}, lane {s.iou_lane:.4f}; {s.frames} frames)"
     )
+    if s.error_pixels:
+        line += (
+            f"; {100 * s.near_edge_share:.0f} % of the wrong pixels lie within "
+            f"{100 * NEAR_EDGE_M:.0f} cm of a true row edge, {100 * (1 - s.near_edge_share):.0f} % "
+            "elsewhere"
+        )
     if math.isfinite(s.lateral_rms_m):
         line += (
             f"; row-relative pose error rms {100 * s.lateral_rms_m:.1f} cm, "
@@ -119,6 +128,29 @@ def _synth_line(rec: SynthRecording, reused: bool) -> str:
     show_default=True,
     help="Message type of the attitude stream.",
 )
+@click.option(
+    "--scene",
+    "scene_name",
+    type=click.Choice(list(SCENES)),
+    default="realistic",
+    show_default=True,
+    help="The field: ideal (the labeller's own model: straight-edged strips on flat ground), "
+    "realistic (strawberry rows with ragged outlines and a 0.15 m canopy on gently rolling "
+    "ground) or hilly (grades to 6 %, cross-slope, a 0.25 m canopy).",
+)
+@click.option(
+    "--canopy-height",
+    type=click.FloatRange(min=0, max=1.0),
+    default=None,
+    help="Height of the plants, m (default: the scene's; 0 lays them flat).",
+)
+@click.option(
+    "--terrain-grade",
+    type=click.FloatRange(min=0, max=20.0),
+    default=None,
+    help="Steepest grade along the rows, % (default: the scene's); the cross-slope scales "
+    "with it, 0 makes the ground flat.",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of all noise.")
 @click.option(
     "--video/--no-video",
@@ -144,6 +176,9 @@ def demo(
     heading_noise: float,
     survey_noise: float,
     heading_kind: str,
+    scene_name: str,
+    canopy_height: float | None,
+    terrain_grade: float | None,
     seed: int,
     video: bool,
     labelme: bool,
@@ -156,9 +191,20 @@ def demo(
     dual-antenna GNSS/INS attitude), writes it as a real ROS recording with its rig file,
     calibration and surveyed centreline, then runs extract -> fieldmap -> project -> views
     -> preview on it into OUT/dataset and scores the masks against the true ones.
+
+    The true masks are those of the scene itself, not of the labeller's model: in the
+    realistic and hilly scenes the rows' traced outlines, what the camera sees of the
+    canopy, and the ground under it. The score says how much of the error lies within
+    10 cm of a row's edge.
     """
     scale = 1.0 if noise else 0.0
+    world = SCENES[scene_name]
+    if canopy_height is not None:
+        world = dataclasses.replace(world, canopy_height_m=canopy_height)
+    if terrain_grade is not None:
+        world = world.with_terrain_grade(terrain_grade)
     config = SynthConfig(
+        scene=FieldScene(world=world),
         frames=frames,
         width=size[0],
         height=size[1],
@@ -189,7 +235,12 @@ def demo(
     )
     for line in outputs_lines(result.pipeline):
         say(quiet, line)
-    say(quiet, f"truth: {result.recording.truth}")
+    say(quiet, f"truth: {result.recording.truth} ({scene_name} scene)")
+    say(
+        quiet,
+        f"score any labels against it: autolabel evaluate {out / DATASET} --labels "
+        f"{result.recording.truth / 'masks'} -o {out / 'evaluation'}",
+    )
     if labelme:
         labels = out / LABELS
         n = write_truth_labelme(out / DATASET, result.recording.truth, labels)

@@ -10,8 +10,13 @@ OUT/
   calib_results.txt     the fisheye's OcamCalib calibration
   centreline.csv        the surveyed row: lat, lon, alt, row, a point every 0.25 m
   truth/poses.parquet   the exact base pose of every frame (and its row-relative pose)
-  truth/masks/*.png     the exact label mask of every frame
-  truth/truth.json      the scene, the drive and the noise that made the recording
+  truth/masks/          the true label mask of every frame, named as extract names the
+                        frame: masks/<recording>/<frame_id>.png (`autolabel evaluate
+                        DATASET --labels truth/masks` scores against them)
+  truth/edges/          beside each mask, every pixel's distance on the ground to the nearest
+                        row edge in whole cm (255: none), to tell where label errors lie
+  truth/truth.json      the scene (its `world`: outlines, canopy, terrain), the drive and the
+                        noise that made the recording
 ```
 
 The recording holds `CompressedImage` JPEG frames, `NavSatFix` fixes of the primary antenna
@@ -41,6 +46,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pyarrow as pa
+from numpy.typing import NDArray
 
 from autolabel.bagwriter import HEADING_KINDS, RecordingWriter
 from autolabel.camera.formats import write_ocam_calib
@@ -48,7 +54,9 @@ from autolabel.camera.ocam import OcamCamera
 from autolabel.dataset import write_bytes, write_json, write_png, write_table
 from autolabel.errors import SynthError
 from autolabel.geo import LocalFrame
-from autolabel.synth.scene import FieldScene, Poses, Renderer, Slalom
+from autolabel.synth.raycast import terrain_of
+from autolabel.synth.render import Renderer
+from autolabel.synth.scene import FieldScene, Poses, Slalom
 from autolabel.transform import camera_mount
 
 CONTAINERS = {"mcap": "recording", "db3": "recording", "ros1": "recording.bag"}
@@ -58,6 +66,8 @@ IMAGE_TOPIC = "/camera/image_raw/compressed"
 FIX_TOPIC = "/gnss/fix"
 HEADING_TOPIC = "/gnss/attitude"
 _NS = 1_000_000_000
+EDGES = "edges"
+"""The truth's folder of per-pixel distances to the nearest row edge (`edge_png`)."""
 
 
 @dataclass(frozen=True)
@@ -215,6 +225,18 @@ def _table(poses: Poses, frame: LocalFrame, stamps: np.ndarray, masks: list[str]
     )
 
 
+def truth_name(config: SynthConfig, i: int) -> str:
+    """Return `<recording>/<frame_id>` of frame `i`, as extract names the frame in a dataset."""
+    recording = CONTAINERS[config.container].removesuffix(".bag")
+    return f"{recording}/{recording}-{i:06d}"
+
+
+def edge_png(distance: NDArray[np.float64]) -> NDArray[np.uint8]:
+    """Return edge distances (m) as whole centimetres, 0-254, and 255 where there is none."""
+    cm = np.rint(np.nan_to_num(distance, nan=np.inf, posinf=np.inf) * 100.0)
+    return np.where(np.isfinite(cm), np.minimum(cm, 254), 255).astype(np.uint8)
+
+
 def write_synthetic(
     out: str | Path,
     config: SynthConfig | None = None,
@@ -262,8 +284,10 @@ def write_synthetic(
 
     s = np.arange(0.0, scene.row_length + 1e-9, c.survey_step)
     sx, sy = scene.to_field(s, np.zeros_like(s))
-    survey = np.stack([sx, sy, np.zeros_like(s)], axis=1)
+    survey = np.stack([sx, sy, terrain_of(scene).height(s, np.zeros_like(s))], axis=1)
     survey[:, :2] += rng.normal(0.0, c.survey_noise, (len(s), 2))
+    if not scene.world.flat:  # a surveyed height is as good as a fix's: twice the horizontal
+        survey[:, 2] += rng.normal(0.0, 2 * c.survey_noise, len(s))
     survey_llh = frame.to_wgs84(survey)
     lines = ["lat,lon,alt,row"] + [f"{a:.10f},{b:.10f},{h:.4f},1" for a, b, h in survey_llh]
     write_bytes(root / "centreline.csv", ("\n".join(lines) + "\n").encode())
@@ -305,7 +329,7 @@ def write_synthetic(
         for i, t in enumerate(t_frames):
             T_field_base = poses.rigid(i)
             T = T_field_base @ mount
-            image = renderer.render(T)
+            image, mask, edge = renderer.frame(T, T_field_base, c.rows_each_side, c.extent)
             if c.pixel_noise > 0:
                 noise = rng.normal(0.0, c.pixel_noise, image.shape)
                 image = np.clip(image + noise, 0, 255).astype(np.uint8)
@@ -315,11 +339,10 @@ def write_synthetic(
             w.write_compressed(
                 IMAGE_TOPIC, ns(t) + 21_000_000, jpeg.tobytes(), "jpeg", header_stamp_ns=ns(t)
             )
-            mask_path = f"masks/{i:06d}.png"
-            write_png(
-                truth / mask_path, renderer.truth(T, T_field_base, c.rows_each_side, c.extent)
-            )
-            masks.append(mask_path)
+            name = truth_name(c, i)
+            write_png(truth / f"masks/{name}.png", mask)
+            write_png(truth / f"{EDGES}/{name}.png", edge_png(edge))
+            masks.append(f"masks/{name}.png")
             if advance:
                 advance(1)
     (partial / recording.name).replace(recording)

@@ -15,15 +15,14 @@ a scene into a real ROS recording.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.camera.base import CameraModel, pixel_grid
 from autolabel.field.ground import CROP, LANE
-from autolabel.synth.texture import ground_colour, sky_colour
+from autolabel.synth.world import World
 from autolabel.transform import Rigid
 
 F64 = NDArray[np.float64]
@@ -51,6 +50,8 @@ class FieldScene:
     """Seed of the procedural texture."""
     plant_bgr: tuple[float, float, float] = (40.0, 150.0, 70.0)
     """Mean colour of the plants, BGR (a red-leaved crop: e.g. (60, 40, 150))."""
+    world: World = field(default_factory=World)
+    """How the field departs from flat strips (`World()`: not at all, the `ideal` scene)."""
 
     def __post_init__(self) -> None:
         if not 0 < self.crop_width < self.lane_spacing:
@@ -174,60 +175,35 @@ class Slalom:
         roll = self.roll_amplitude * np.sin(2 * np.pi * t / 7.0)
         pitch = self.pitch_amplitude * np.sin(2 * np.pi * t / 5.3 + 1.0)
         z = np.zeros_like(t)
+        if not (scene.world.flat and scene.world.rut_depth_m == 0):
+            z, on_roll, on_pitch = rest_on(scene, x, y, yaw)
+            roll, pitch = roll + on_roll, pitch + on_pitch
         return Poses(t, x, y, z, roll, pitch, yaw, s, lat, heading_error)
 
 
-class Renderer:
-    """Ray-cast a scene through one camera; the rays of every pixel are computed once."""
+def rest_on(scene: FieldScene, x: F64, y: F64, yaw: F64) -> tuple[F64, F64, F64]:
+    """Return the height, roll and pitch of a base at (x, y, yaw) resting on its four wheels.
 
-    def __init__(self, scene: FieldScene, camera: CameraModel) -> None:
-        self.scene, self.camera = scene, camera
-        self.rays = camera.pixel_to_ray(pixel_grid(camera.width, camera.height))
-        self.valid = np.isfinite(self.rays).all(axis=1)
+    The wheels stand `track_m` apart across and `wheelbase_m` along the base, each on the
+    ground less its wheel track's depth; the base's origin is on the plane of its wheels,
+    under its centre (REP 103: positive roll lifts the left side, positive pitch the tail).
+    """
+    from autolabel.synth.raycast import terrain_of  # raycast imports this module's types
 
-    def _ground(self, T_field_camera: Rigid) -> tuple[F64, F64, F64, NDArray[np.bool_]]:
-        """Return field rays, ground hits (N, 2) and distances of every valid pixel.
-
-        Rays that do not point down get NaN hits and distances.
-        """
-        d = T_field_camera.rotate(self.rays[self.valid])
-        origin = T_field_camera.translation
-        if origin[2] <= 0:
-            raise ValueError(f"camera below the ground: z = {origin[2]:.3f} m")
-        hit = d[:, 2] < -1e-9
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lam = np.where(hit, -origin[2] / d[:, 2], np.nan)
-        xy = origin[:2] + lam[:, None] * d[:, :2]
-        return d, xy, lam, hit
-
-    def render(self, T_field_camera: Rigid) -> NDArray[np.uint8]:
-        """Return the BGR image (height, width, 3) seen by a camera at `T_field_camera`."""
-        d, xy, lam, hit = self._ground(T_field_camera)
-        s, lat = self.scene.to_row(xy[hit, 0], xy[hit, 1])
-        colour = np.empty((d.shape[0], 3))
-        colour[hit] = ground_colour(self.scene, s, lat, lam[hit])
-        colour[~hit] = sky_colour(d[~hit], self.scene.seed)
-        out = np.zeros((self.valid.size, 3))
-        out[self.valid] = colour
-        image = np.clip(out, 0, 255).astype(np.uint8)
-        return image.reshape(self.camera.height, self.camera.width, 3)
-
-    def truth(
-        self, T_field_camera: Rigid, T_field_base: Rigid, rows_each_side: int, extent: float
-    ) -> NDArray[np.uint8]:
-        """Return the true label mask (height, width) of uint8 ids.
-
-        The labels are `FieldScene.labels` clipped, like the field map's `map` geometry, to
-        ground points whose x in the planar base frame (origin under the base, x along its
-        heading) lies in [0, extent].
-        """
-        _, xy, _, _ = self._ground(T_field_camera)
-        s, lat = self.scene.to_row(xy[:, 0], xy[:, 1])
-        yaw = T_field_base.rpy()[2]
-        base = T_field_base.translation
-        with np.errstate(invalid="ignore"):
-            ahead = (xy[:, 0] - base[0]) * math.cos(yaw) + (xy[:, 1] - base[1]) * math.sin(yaw)
-            keep = (ahead >= 0.0) & (ahead <= extent)
-        out = np.zeros(self.valid.size, dtype=np.uint8)
-        out[self.valid] = self.scene.labels(s, lat, rows_each_side, keep)
-        return out.reshape(self.camera.height, self.camera.width)
+    terrain = terrain_of(scene)
+    w = scene.world
+    c, s_ = np.cos(yaw), np.sin(yaw)
+    heights = {}
+    for fx in (0.5, -0.5):
+        for fy in (0.5, -0.5):
+            ax, ay = fx * w.wheelbase_m, fy * w.track_m
+            s, lat = scene.to_row(x + c * ax - s_ * ay, y + s_ * ax + c * ay)
+            left, right = terrain.rut_depths(s)
+            heights[fx, fy] = terrain.height(s, lat) - (left if fy > 0 else right)
+    front = 0.5 * (heights[0.5, 0.5] + heights[0.5, -0.5])
+    rear = 0.5 * (heights[-0.5, 0.5] + heights[-0.5, -0.5])
+    left_side = 0.5 * (heights[0.5, 0.5] + heights[-0.5, 0.5])
+    right_side = 0.5 * (heights[0.5, -0.5] + heights[-0.5, -0.5])
+    pitch = -np.arctan2(front - rear, w.wheelbase_m)
+    roll = np.arctan2(left_side - right_side, w.track_m)
+    return 0.5 * (front + rear), roll, pitch

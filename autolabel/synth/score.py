@@ -20,7 +20,10 @@ from numpy.typing import NDArray
 from autolabel.dataset import FRAMES, VIEWS, Dataset, read_png, read_table
 from autolabel.errors import EvalError
 from autolabel.field.ground import CROP, LANE
-from autolabel.synth.scene import FieldScene, Renderer
+from autolabel.synth.record import EDGES
+from autolabel.synth.render import Renderer
+from autolabel.synth.scene import FieldScene
+from autolabel.synth.world import World
 from autolabel.transform import BODY_TO_OPTICAL, Rigid, rpy_to_matrix, wrap_angle
 
 
@@ -39,11 +42,24 @@ class Score:
     row_angle_max_deg: float = math.nan
     view_iou: float = math.nan
     """Mean over crop and lane of the views' mask IoU (when views were scored)."""
+    error_pixels: int = 0
+    """Pixels where the masks and the truth disagree about crop or lane."""
+    error_near_edge: int = 0
+    """Of those, the pixels within `NEAR_EDGE_M` on the ground of a true row edge."""
+
+    @property
+    def near_edge_share(self) -> float:
+        """Share of the label errors within `NEAR_EDGE_M` of a true row edge (NaN: none)."""
+        return self.error_near_edge / self.error_pixels if self.error_pixels else math.nan
 
     @property
     def mean_iou(self) -> float:
         """Mean of the crop and lane IoU of the frames' masks."""
         return 0.5 * (self.iou_crop + self.iou_lane)
+
+
+NEAR_EDGE_M = 0.10
+"""Label errors this close to a true row edge on the ground count as the outline's."""
 
 
 class _IoU:
@@ -77,6 +93,7 @@ def load_scene(truth: Path) -> tuple[FieldScene, dict[str, Any]]:
     s = dict(info["scene"])
     s["radius"] = math.inf if s["radius"] is None else s["radius"]
     s["origin"] = tuple(s["origin"])
+    s["world"] = World(**s.get("world", {}))
     if "plant_bgr" in s:
         s["plant_bgr"] = tuple(s["plant_bgr"])
     return FieldScene(**s), info
@@ -115,9 +132,18 @@ def score(dataset: str | Path, truth: str | Path, *, view_masks: bool = False) -
     ious = _IoU()
     for row in frames:
         if row.get("mask_path") is not None:
-            want = read_png(truth / poses[row["stamp_ns"]]["mask_path"])
-            ious.add(read_png(ds.path(row["mask_path"])), want)
+            true_path = poses[row["stamp_ns"]]["mask_path"]
+            want = read_png(truth / true_path)
+            got = read_png(ds.path(row["mask_path"]))
+            ious.add(got, want)
             out.frames += 1
+            edges = truth / EDGES / Path(true_path).relative_to("masks")
+            if edges.is_file():
+                rows = (got == CROP) | (got == LANE) | (want == CROP) | (want == LANE)
+                wrong = (got != want) & rows
+                out.error_pixels += int(np.count_nonzero(wrong))
+                near = read_png(edges) <= round(100 * NEAR_EDGE_M)
+                out.error_near_edge += int(np.count_nonzero(wrong & near))
     out.iou_crop, out.iou_lane = ious.iou(CROP), ious.iou(LANE)
     if "lateral_offset_m" in frames[0]:
         got, want_pose = _pairs(frames, poses, "lateral_offset_m")

@@ -29,7 +29,8 @@ from autolabel.synth.record import (
     existing_synthetic,
     write_synthetic,
 )
-from autolabel.synth.scene import FieldScene, Renderer, Slalom
+from autolabel.synth.render import Renderer
+from autolabel.synth.scene import FieldScene, Slalom
 from autolabel.synth.score import load_scene, score, true_row_angle
 from autolabel.synth.texture import value_noise
 from autolabel.transform import camera_mount
