@@ -37,7 +37,7 @@ def quality_line(s: Score) -> str:
     """Return the demo's quality line."""
     line = (
         f"quality: mean IoU {s.mean_iou:.4f} of the projected masks against the true masks "
-        f"(crop {s.iou_crop:.4f}, lane {s.iou_lane:.4f}; {s.frames} frames)"
+        f"(crop {s.iou_crop:.4f}, lane {s.iou_lane:.4f}, fwIoU {s.fwiou:.4f}; {s.frames} frames)"
     )
     if s.error_pixels:
         line += (

@@ -47,7 +47,8 @@ def run_demo(
     Args:
         out: The demo folder.
         config: The synthetic recording; the defaults are the demo's.
-        jobs: Worker processes of the project and views stages.
+        jobs: Worker processes rendering the recording and running the project and views
+            stages.
         video: Video of the drive to write in the dataset (None: none).
         command_line: Recorded in the dataset's manifest.
         progress: Progress bar factory (`autolabel.stages.pipeline.Progress`); the synthesis is its
@@ -61,10 +62,10 @@ def run_demo(
     reused = rec is not None
     if rec is None:
         if progress is None:
-            rec = write_synthetic(root, config)
+            rec = write_synthetic(root, config, jobs=jobs)
         else:
             with progress("synthesise", config.frames) as advance:
-                rec = write_synthetic(root, config, advance)
+                rec = write_synthetic(root, config, advance, jobs=jobs)
     done("synthesise", rec)
     rig = load_rig(rec.rig)
     options = rig_options(rig)

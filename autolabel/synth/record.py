@@ -43,10 +43,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import pyarrow as pa
-from numpy.typing import NDArray
 
 from autolabel.bagwriter import HEADING_KINDS, RecordingWriter
 from autolabel.camera.formats import write_ocam_calib
@@ -54,10 +52,9 @@ from autolabel.camera.ocam import OcamCamera
 from autolabel.dataset import write_bytes, write_json, write_png, write_table
 from autolabel.errors import SynthError
 from autolabel.geo import LocalFrame
+from autolabel.synth.frames import render_frames
 from autolabel.synth.raycast import terrain_of
-from autolabel.synth.render import Renderer
 from autolabel.synth.scene import FieldScene, Poses, Slalom
-from autolabel.transform import camera_mount
 
 CONTAINERS = {"mcap": "recording", "db3": "recording", "ros1": "recording.bag"}
 """Recording containers `write_synthetic` writes, and the name of the recording in OUT."""
@@ -231,16 +228,11 @@ def truth_name(config: SynthConfig, i: int) -> str:
     return f"{recording}/{recording}-{i:06d}"
 
 
-def edge_png(distance: NDArray[np.float64]) -> NDArray[np.uint8]:
-    """Return edge distances (m) as whole centimetres, 0-254, and 255 where there is none."""
-    cm = np.rint(np.nan_to_num(distance, nan=np.inf, posinf=np.inf) * 100.0)
-    return np.where(np.isfinite(cm), np.minimum(cm, 254), 255).astype(np.uint8)
-
-
 def write_synthetic(
     out: str | Path,
     config: SynthConfig | None = None,
     advance: Callable[[int], None] | None = None,
+    jobs: int = 1,
 ) -> SynthRecording:
     """Render and write a synthetic recording, its rig, calibration, survey and truth.
 
@@ -252,6 +244,7 @@ def write_synthetic(
         out: Folder to create (it may exist, but must not hold a recording already).
         config: What to write; the defaults are the demo's.
         advance: Progress callback, called once per frame written.
+        jobs: Processes rendering the frames.
 
     Raises:
         SynthError: for bad options, or when OUT already holds a recording.
@@ -269,8 +262,6 @@ def write_synthetic(
     scene = c.field_scene()
     camera = c.camera()
     frame = LocalFrame.enu(*c.datum)
-    mount = camera_mount(c.camera_xyz, c.camera_rpy)
-    renderer = Renderer(scene, camera)
 
     # GNSS covers the drive with half a second to spare; frames fall between fixes.
     t_frames = 0.037 + np.arange(c.frames) / c.fps
@@ -326,22 +317,13 @@ def write_synthetic(
                 roll + dr,
                 header_stamp_ns=ns(t),
             )
-        for i, t in enumerate(t_frames):
-            T_field_base = poses.rigid(i)
-            T = T_field_base @ mount
-            image, mask, edge = renderer.frame(T, T_field_base, c.rows_each_side, c.extent)
-            if c.pixel_noise > 0:
-                noise = rng.normal(0.0, c.pixel_noise, image.shape)
-                image = np.clip(image + noise, 0, 255).astype(np.uint8)
-                image[~renderer.valid.reshape(image.shape[:2])] = 0
-            ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, c.jpeg_quality])
-            assert ok
+        for i, (t, shot) in enumerate(zip(t_frames, render_frames(c, poses, jobs), strict=True)):
             w.write_compressed(
-                IMAGE_TOPIC, ns(t) + 21_000_000, jpeg.tobytes(), "jpeg", header_stamp_ns=ns(t)
+                IMAGE_TOPIC, ns(t) + 21_000_000, shot.jpeg, "jpeg", header_stamp_ns=ns(t)
             )
             name = truth_name(c, i)
-            write_png(truth / f"masks/{name}.png", mask)
-            write_png(truth / f"{EDGES}/{name}.png", edge_png(edge))
+            write_png(truth / f"masks/{name}.png", shot.truth)
+            write_png(truth / f"{EDGES}/{name}.png", shot.edges)
             masks.append(f"masks/{name}.png")
             if advance:
                 advance(1)

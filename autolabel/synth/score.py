@@ -35,6 +35,8 @@ class Score:
     """Frames with a mask matched to the truth."""
     iou_crop: float = math.nan
     iou_lane: float = math.nan
+    fwiou: float = math.nan
+    """Crop and lane IoU weighted by their true pixels (as `autolabel evaluate` reports)."""
     lateral_rms_m: float = math.nan
     heading_rms_deg: float = math.nan
     views: int = 0
@@ -58,6 +60,8 @@ class Score:
         return 0.5 * (self.iou_crop + self.iou_lane)
 
 
+VIEW_MASK_SAMPLE = 30
+"""Views whose masks are scored (evenly spread) when the scene is not the ideal one."""
 NEAR_EDGE_M = 0.10
 """Label errors this close to a true row edge on the ground count as the outline's."""
 
@@ -66,6 +70,7 @@ class _IoU:
     def __init__(self) -> None:
         self.inter = np.zeros(3, dtype=np.int64)
         self.union = np.zeros(3, dtype=np.int64)
+        self.truth = np.zeros(3, dtype=np.int64)
 
     def add(self, got: NDArray[np.uint8], want: NDArray[np.uint8]) -> None:
         if got.shape != want.shape:
@@ -74,9 +79,15 @@ class _IoU:
             a, b = got == k, want == k
             self.inter[k] += int(np.count_nonzero(a & b))
             self.union[k] += int(np.count_nonzero(a | b))
+            self.truth[k] += int(np.count_nonzero(b))
 
     def iou(self, k: int) -> float:
         return float(self.inter[k] / self.union[k]) if self.union[k] else math.nan
+
+    def fwiou(self) -> float:
+        w = self.truth[[CROP, LANE]]
+        ious = np.nan_to_num([self.iou(CROP), self.iou(LANE)])
+        return float(np.dot(w, ious) / w.sum()) if w.sum() else math.nan
 
 
 def _rms(x: NDArray[np.float64]) -> float:
@@ -116,7 +127,8 @@ def score(dataset: str | Path, truth: str | Path, *, view_masks: bool = False) -
     Args:
         dataset: The dataset folder (after extract, and optionally fieldmap, project, views).
         truth: The `truth/` folder written by `write_synthetic`.
-        view_masks: Also render each view's true mask and score the views' masks (slower).
+        view_masks: Also render each view's true mask and score the views' masks (slower;
+            outside the ideal scene on `VIEW_MASK_SAMPLE` views spread over the drive).
 
     Raises:
         EvalError: when no frame of the dataset matches the truth.
@@ -145,6 +157,7 @@ def score(dataset: str | Path, truth: str | Path, *, view_masks: bool = False) -
                 near = read_png(edges) <= round(100 * NEAR_EDGE_M)
                 out.error_near_edge += int(np.count_nonzero(wrong & near))
     out.iou_crop, out.iou_lane = ious.iou(CROP), ious.iou(LANE)
+    out.fwiou = ious.fwiou()
     if "lateral_offset_m" in frames[0]:
         got, want_pose = _pairs(frames, poses, "lateral_offset_m")
         out.lateral_rms_m = _rms(got - want_pose)
@@ -184,14 +197,16 @@ def _score_views(
     ious = _IoU()
     mount = Rigid.from_xyz_rpy(info["camera_xyz"], [0.0, 0.0, 0.0])
     renderers: dict[tuple[int, int, float], Renderer] = {}
-    for v in views:
+    # A realistic scene's view costs a full ray cast: its masks are scored on a sample.
+    every = 1 if scene.world.ideal else max(1, math.ceil(len(views) / VIEW_MASK_SAMPLE))
+    for j, v in enumerate(views):
         pose = dict(poses[stamp_of[v["frame_id"]]])
         if v.get("relative_to", "base") != "base":
             continue
         if v.get("row_angle_deg") is not None and math.isfinite(v["row_angle_deg"]):
             want = math.degrees(true_row_angle(scene, pose, v))
             errors.append(float(wrap_angle(math.radians(v["row_angle_deg"] - want))))
-        if view_masks and v.get("mask_path"):
+        if view_masks and v.get("mask_path") and j % every == 0:
             key = (int(v["width"]), int(v["height"]), math.radians(v["fov_deg"]))
             if key not in renderers:
                 renderers[key] = Renderer(scene, view_camera(*key))

@@ -242,3 +242,57 @@ def test_world_presets_and_grade_override():
         World(canopy_shape="cone")
     with pytest.raises(ValueError, match="ragged_m must be >= 0"):
         World(ragged_m=-0.1)
+
+
+@pytest.fixture(scope="module")
+def realistic_demo(tmp_path_factory):
+    from autolabel.synth.demo import run_demo
+    from autolabel.synth.record import SynthConfig
+
+    config = SynthConfig(
+        frames=4, width=96, height=72, scene=FieldScene(rows=4, world=SCENES["realistic"])
+    )
+    out = tmp_path_factory.mktemp("world") / "demo"
+    return out, run_demo(out, config, video=None)
+
+
+def test_realistic_demo_scores_in_the_range_of_real_frames(realistic_demo):
+    _, result = realistic_demo
+    s = result.score
+    assert s.frames == 4
+    assert 0.6 < s.iou_crop < 0.95
+    assert 0.6 < s.iou_lane < 0.95
+    assert s.error_pixels > 0
+    assert 0.3 < s.near_edge_share < 1.0
+
+
+def test_evaluate_reads_the_truth_masks_and_agrees_with_the_demo(realistic_demo, tmp_path):
+    from autolabel.evaluate.run import evaluate_dataset
+
+    out, result = realistic_demo
+    masks = out / "truth" / "masks"
+    ds = out / "dataset"
+    # Named like the frames: masks/<recording>/<frame_id>.png.
+    frames = sorted(p.relative_to(ds / "masks") for p in (ds / "masks").rglob("*.png"))
+    assert frames == sorted(p.relative_to(masks) for p in masks.rglob("*.png"))
+    report = evaluate_dataset(ds, tmp_path / "report", labels=masks)
+    assert report["labels"]["matched"] == 4
+    s = result.score
+    assert report["classes"]["crop"]["iou"] == pytest.approx(s.iou_crop, abs=1e-12)
+    assert report["classes"]["lane"]["iou"] == pytest.approx(s.iou_lane, abs=1e-12)
+    assert report["fwiou"] == pytest.approx(s.fwiou, abs=1e-12)
+
+
+@pytest.mark.slow  # starts two worker processes
+def test_frames_are_the_same_on_any_number_of_processes():
+    from autolabel.synth.frames import render_frames
+    from autolabel.synth.record import SynthConfig
+
+    c = SynthConfig(frames=4, width=48, height=36, scene=FieldScene(rows=4, world=SCENES["hilly"]))
+    poses = c.drive.poses(c.field_scene(), np.arange(4) / c.fps)
+    one = list(render_frames(c, poses, jobs=1))
+    two = list(render_frames(c, poses, jobs=2))
+    for a, b in zip(one, two, strict=True):
+        assert a.jpeg == b.jpeg
+        np.testing.assert_array_equal(a.truth, b.truth)
+        np.testing.assert_array_equal(a.edges, b.edges)
