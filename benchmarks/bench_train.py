@@ -3,7 +3,8 @@
 On a demo drive long enough to split by section, with the truth of its scene, this makes the
 label variants that exist (strips, the default; `--boundary image` where `autolabel project`
 has it; the strips with a 3 px ignore band), splits each the same way (`--by section`, the
-guard the labelled extent, so no test ground was labelled in a train frame), trains
+guard 2.5 m: frames of different splits are at least the labelled extent, 5 m, apart, and the
+demo drives its row one way, so no test ground was labelled in a train frame), trains
 `examples/train_segmentation.py` on each, and scores on the held-out (test) section:
 
 - the labels' own IoU against the truth (Table I on those frames),
@@ -15,8 +16,11 @@ Then the strip-trained network is run on the real strawberry frame with its hand
 (`../shared/data/sintef/straight.png`, rectilinear, where the demo's camera is a fisheye):
 does anything carry over?
 
-    python benchmarks/bench_train.py [--frames 600] [--size 160x120] [--epochs 80]
-        [--threads 1] [--out DIR] [--variants strips,boundary,band]
+    python benchmarks/bench_train.py [--frames 400] [--demo-size 320x240] [--scene realistic]
+        [--size 160x120] [--epochs 80] [--threads 1] [--section-length 10] [--guard 2.5]
+        [--out DIR] [--variants strips,boundary,band]
+
+The realistic scene costs about 1 CPU-s a frame to render at 320x240 (4 at 640x480).
 
 Every step runs in its own process, one thread, and its CPU time is reported with the load.
 """
@@ -175,13 +179,15 @@ def real_frame(run_dir, size):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--frames", type=int, default=600)
+    p.add_argument("--frames", type=int, default=400)
+    p.add_argument("--demo-size", default="320x240", help="the demo's fisheye size")
+    p.add_argument("--scene", default="realistic", help="the demo's scene, where it has --scene")
     p.add_argument("--size", default="160x120")
     p.add_argument("--epochs", type=int, default=80)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--section-length", type=float, default=20.0)
-    p.add_argument("--guard", type=float, default=None, help="split guard, m [the extent]")
+    p.add_argument("--section-length", type=float, default=10.0)
+    p.add_argument("--guard", type=float, default=2.5, help="split guard, m [2.5: half the extent]")
     p.add_argument("--variants", default="strips,boundary,band")
     p.add_argument("--out", type=Path, default=None, help="keep everything here")
     a = p.parse_args()
@@ -195,8 +201,8 @@ def main():
     if not realistic:
         missing.append("autolabel demo --scene realistic (the demo's own scene is the labeller's model)")
     demo = out / "demo"
-    args = ["autolabel", "demo", demo, "--frames", a.frames, "--no-video", "-j", "1", "-q"]
-    args += ["--scene", "realistic"] if realistic else ["--labelme"]
+    args = ["autolabel", "demo", demo, "--frames", a.frames, "--size", a.demo_size, "--no-video"]
+    args += ["-j", "1", "-q"] + (["--scene", a.scene] if realistic else ["--labelme"])
     run("demo", *args)
     dataset = demo / "dataset"
     fractions = "0.6,0.2,0.2"
@@ -275,7 +281,7 @@ def main():
         "load_end": load(),
         "wall_min": round((time.perf_counter() - wall0) / 60, 1),
         "cpu_min": round(child_cpu() / 60, 1),
-        "scene": "realistic" if realistic else "the demo's own (the labeller's model)",
+        "scene": a.scene if realistic else "the demo's own (the labeller's model)",
         "missing": missing,
         "results": results,
         "steps": STEPS,
