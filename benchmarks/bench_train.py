@@ -199,7 +199,7 @@ def main():
     boundary = has_option("project", "--boundary")
     missing = []
     if not realistic:
-        missing.append("autolabel demo --scene realistic (the demo's own scene is the labeller's model)")
+        missing.append("autolabel demo --scene realistic (the demo's scene is the labeller's)")
     demo = out / "demo"
     args = ["autolabel", "demo", demo, "--frames", a.frames, "--size", a.demo_size, "--no-video"]
     args += ["-j", "1", "-q"] + (["--scene", a.scene] if realistic else ["--labelme"])
@@ -235,7 +235,8 @@ def main():
         for row in frames:
             (floor / row["recording"]).mkdir(parents=True, exist_ok=True)
             shutil.copy(truth_masks / f"{row['frame_id']}.png", floor / row["recording"])
-        results["truth masks"] = {"pose": pose(evaluate("pose of truth", dataset, out / "eval_truth", predictions=floor))}
+        report = evaluate("pose of truth", dataset, out / "eval_truth", predictions=floor)
+        results["truth masks"] = {"pose": pose(report)}
     for name, d in variants.items():
         run_dir = out / f"run_{name}"
         run(f"train {name}", sys.executable, ROOT / "examples" / "train_segmentation.py", d,

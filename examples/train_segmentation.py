@@ -12,8 +12,9 @@ square root of its share of the train pixels, and stops when the val split's mea
 has not improved for `--patience` epochs (the best epoch's weights are kept). It then writes a
 class-id PNG per frame of the test split (val where there is none) at the frame's own size,
 `RUN/predictions/<recording>/<frame_id>.png`, which `autolabel evaluate --predictions` reads,
-`RUN/model.pt` (the weights, for `load_model`) and `RUN/training.json`: the settings, seed, class weights, every epoch's losses and scores,
-the held-out scores against the labels and the wall and CPU time.
+`RUN/model.pt` (the weights, for `load_model`) and `RUN/training.json`: the settings, seed,
+class weights, every epoch's losses and scores, the held-out scores against the labels and the
+wall and CPU time.
 
 The default network (`--model small`) is a small encoder-decoder of dilated convolutions with
 the pixel's position as two more input channels (the labels' far edge and the lens circle sit

@@ -46,11 +46,12 @@ def _script(name, *args):
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """A 10-frame 96x72 demo, an unsplit copy, and the split dataset (5/3/2 frames)."""
+    """A 10-frame 96x72 demo (ideal scene: quick), an unsplit copy, the split one (5/3/2)."""
     out = tmp_path_factory.mktemp("train")
     _invoke(
-        "demo", out / "demo", "--frames", "10", "--size", "96x72", "--no-video", "-j", "1", "-q"
-    )
+        "demo", out / "demo", "--frames", "10", "--size", "96x72", "--scene", "ideal",
+        "--no-video", "-j", "1", "-q",
+    )  # fmt: skip
     dataset = out / "demo" / "dataset"
     shutil.copytree(dataset, out / "unsplit")
     _invoke("split", dataset, "--by", "section", "--section-length", "0.25", "--guard", "0", "-q")
