@@ -2,7 +2,8 @@
 
 On a demo drive long enough to split by section, with the truth of its scene, this makes the
 label variants that exist (strips, the default; `--boundary image` where `autolabel project`
-has it; the strips with a 3 px ignore band), splits each the same way (`--by section`, the
+has it; the strips with a 3 px ignore band; and the strips learnt by the network without its
+position channels, `--no-coords`), splits each the same way (`--by section`, the
 guard 2.5 m: frames of different splits are at least the labelled extent, 5 m, apart, and the
 demo drives its row one way, so no test ground was labelled in a train frame), trains
 `examples/train_segmentation.py` on each, and scores on the held-out (test) section:
@@ -18,9 +19,9 @@ does anything carry over?
 
     python benchmarks/bench_train.py [--frames 400] [--demo-size 320x240] [--scene realistic]
         [--size 160x120] [--epochs 80] [--threads 1] [--section-length 10] [--guard 2.5]
-        [--out DIR] [--variants strips,boundary,band]
+        [--out DIR] [--variants strips,boundary,band,nocoords]
 
-The realistic scene costs about 1 CPU-s a frame to render at 320x240 (4 at 640x480).
+The realistic demo took 0.36 CPU-s a frame at 320x240 (4.2 at 640x480), every stage included.
 
 Every step runs in its own process, one thread, and its CPU time is reported with the load.
 """
@@ -188,7 +189,7 @@ def main():
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--section-length", type=float, default=10.0)
     p.add_argument("--guard", type=float, default=2.5, help="split guard, m [2.5: half the extent]")
-    p.add_argument("--variants", default="strips,boundary,band")
+    p.add_argument("--variants", default="strips,boundary,band,nocoords")
     p.add_argument("--out", type=Path, default=None, help="keep everything here")
     a = p.parse_args()
     out = a.out or Path(tempfile.mkdtemp(prefix="bench_train-"))
@@ -210,6 +211,9 @@ def main():
     for name in a.variants.split(","):
         if name == "boundary" and not boundary:
             missing.append("autolabel project --boundary image: the image-boundary variant")
+            continue
+        if name == "nocoords":  # the strips again, the network without its position channels
+            variants[name] = dataset
             continue
         target = dataset if name == "strips" else out / name
         if name != "strips":
@@ -239,13 +243,14 @@ def main():
         results["truth masks"] = {"pose": pose(report)}
     for name, d in variants.items():
         run_dir = out / f"run_{name}"
+        extra = ["--no-coords"] if name == "nocoords" else []
         run(f"train {name}", sys.executable, ROOT / "examples" / "train_segmentation.py", d,
             "-o", run_dir, "--size", a.size, "--epochs", a.epochs, "--seed", a.seed,
-            "--threads", a.threads, "-q")  # fmt: skip
+            "--threads", a.threads, "-q", *extra)  # fmt: skip
         training = json.loads((run_dir / "training.json").read_text())
         net = evaluate(f"evaluate {name}", d, run_dir / "eval", truth, fmt, run_dir / "predictions")
         labels_pose = None  # the band's 255 is no predicted class: its labels' pose is the strips'
-        if name != "band":
+        if name not in ("band", "nocoords"):
             labels_pose = evaluate(
                 f"pose of labels {name}", d, run_dir / "eval_labels",
                 predictions=copy_masks(d, frames, run_dir / "label_masks"),

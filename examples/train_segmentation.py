@@ -63,9 +63,10 @@ def _block(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> nn.Sequen
 class SmallSegNet(nn.Module):
     """Encoder to 1/4 size, dilated context (1, 2, 4, 8), decoder with a 1/2-size skip."""
 
-    def __init__(self, width: int = 32, classes: int = 3) -> None:
+    def __init__(self, width: int = 32, classes: int = 3, coords: bool = True) -> None:
         super().__init__()
-        self.enc1 = _block(5, width // 2, stride=2)
+        self.coords = coords
+        self.enc1 = _block(5 if coords else 3, width // 2, stride=2)
         self.enc2 = _block(width // 2, width, stride=2)
         self.context = nn.Sequential(*(_block(width, width, dilation=d) for d in (1, 2, 4, 8)))
         self.dec = _block(width + width // 2, width // 2)
@@ -76,7 +77,7 @@ class SmallSegNet(nn.Module):
         n, _, h, w = x.shape
         ys = torch.linspace(-1, 1, h, dtype=x.dtype).view(1, 1, h, 1).expand(n, 1, h, w)
         xs = torch.linspace(-1, 1, w, dtype=x.dtype).view(1, 1, 1, w).expand(n, 1, h, w)
-        e1 = self.enc1(torch.cat([x, xs, ys], 1))
+        e1 = self.enc1(torch.cat([x, xs, ys], 1) if self.coords else x)
         c = self.context(self.enc2(e1))
         up = F.interpolate(c, size=e1.shape[2:], mode="bilinear", align_corners=False)
         d = self.dec(torch.cat([up, e1], 1))
@@ -162,7 +163,8 @@ def write_predictions(model: nn.Module, split: Split, out: Path) -> list[float]:
 def load_model(path: Path) -> nn.Module:
     """Return the network a run saved in `path` (RUN/model.pt), in eval mode."""
     saved = torch.load(path, weights_only=True)
-    model = SmallSegNet(saved["width"]) if saved["model"] == "small" else LRASPP()
+    small = saved["model"] == "small"
+    model = SmallSegNet(saved["width"], coords=saved.get("coords", True)) if small else LRASPP()
     model.load_state_dict(saved["state"])
     return model.eval()
 
@@ -177,6 +179,7 @@ def main(argv: list[str] | None) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of every draw [0]")
     p.add_argument("--model", choices=("small", "lraspp"), default="small")
     p.add_argument("--width", type=int, default=32, help="channels of --model small [32]")
+    p.add_argument("--no-coords", action="store_true", help="no position channels (small)")
     p.add_argument("--batch", type=int, default=8, help="batch size [8]")
     p.add_argument("--lr", type=float, default=3e-3, help="peak learning rate [0.003]")
     p.add_argument("--patience", type=int, default=20, help="epochs without a better val [20]")
@@ -196,7 +199,7 @@ def main(argv: list[str] | None) -> None:
     x_train, y_train = train.image_tensor(), train.mask_tensor()
     x_val, y_val = val.image_tensor(), val.mask_tensor()
     weights = torch.ones(3) if a.no_class_weights else class_weights(y_train)
-    model = SmallSegNet(a.width) if a.model == "small" else LRASPP()
+    model = SmallSegNet(a.width, coords=not a.no_coords) if a.model == "small" else LRASPP()
     g = torch.Generator().manual_seed(a.seed)
 
     def step(idx: torch.Tensor) -> torch.Tensor:
@@ -222,6 +225,7 @@ def main(argv: list[str] | None) -> None:
         "settings": {
             "model": a.model,
             "width": a.width,
+            "coords": not a.no_coords,
             "size": list(size),
             "epochs": a.epochs,
             "batch": a.batch,
@@ -260,7 +264,8 @@ def main(argv: list[str] | None) -> None:
         "machine": platform.platform(),
     }
     with atomic_path(a.output / "model.pt") as tmp:
-        torch.save({"model": a.model, "width": a.width, "state": model.state_dict()}, tmp)
+        saved = {"model": a.model, "width": a.width, "coords": not a.no_coords}
+        torch.save({**saved, "state": model.state_dict()}, tmp)
     write_json(a.output / "training.json", record)
     print(
         f"trained {len(history.train_loss)} epochs (best {history.best_epoch}) in "
