@@ -3,7 +3,8 @@
 On a demo drive long enough to split by section, with the truth of its scene, this makes the
 label variants that exist (strips, the default; `--boundary image` where `autolabel project`
 has it; the strips with a 3 px ignore band; and the strips learnt by the network without its
-position channels, `--no-coords`), splits each the same way (`--by section`, the
+position channels, `--no-coords`; and the scene's true masks, as a network trained on hand
+labels would be), splits each the same way (`--by section`, the
 guard 2.5 m: frames of different splits are at least the labelled extent, 5 m, apart, and the
 demo drives its row one way, so no test ground was labelled in a train frame), trains
 `examples/train_segmentation.py` on each, and scores on the held-out (test) section:
@@ -19,7 +20,7 @@ does anything carry over?
 
     python benchmarks/bench_train.py [--frames 400] [--demo-size 320x240] [--scene realistic]
         [--size 160x120] [--epochs 80] [--threads 1] [--section-length 10] [--guard 2.5]
-        [--out DIR] [--variants strips,boundary,band,nocoords]
+        [--out DIR] [--variants strips,boundary,band,nocoords,truth]
 
 The realistic demo took 0.36 CPU-s a frame at 320x240 (4.2 at 640x480), every stage included.
 
@@ -114,6 +115,33 @@ def copy_masks(dataset, frames, out):
     return out
 
 
+def claimed_iou(dataset, frames, truth_dir):
+    """Return the labels' crop, lane IoU and fwIoU against the truth where they claim a class.
+
+    `autolabel evaluate` reads a scored mask's 255 (the ignore band) as a class id, so the
+    band's labels are scored here: pixels the labels mark 255 are left out.
+    """
+    matrix = np.zeros((3, 3), np.int64)
+    for row in frames:
+        label = cv2.imread(str(dataset / row["mask_path"]), cv2.IMREAD_UNCHANGED)
+        truth = cv2.imread(
+            str(truth_dir / row["recording"] / f"{row['frame_id']}.png"), cv2.IMREAD_UNCHANGED
+        )
+        keep = (label != 255) & (truth != 255)
+        pairs = truth[keep].astype(np.int64) * 3 + label[keep]
+        matrix += np.bincount(pairs, minlength=9).reshape(3, 3)
+    tp = np.diag(matrix).astype(float)
+    union = matrix.sum(0) + matrix.sum(1) - tp
+    iou = tp / np.maximum(union, 1)
+    truth_pixels = matrix.sum(1)
+    fw = (truth_pixels[1] * iou[1] + truth_pixels[2] * iou[2]) / (truth_pixels[1] + truth_pixels[2])
+    share = 1 - matrix.sum() / sum(
+        int((cv2.imread(str(dataset / r["mask_path"]), cv2.IMREAD_UNCHANGED) >= 0).sum())
+        for r in frames
+    )
+    return {"crop": iou[1], "lane": iou[2], "fwiou": fw, "pixels_left_out": share}
+
+
 def evaluate(name, dataset, out, labels=None, fmt="auto", predictions=None):
     args = ["autolabel", "evaluate", dataset, "-o", out, "-j", "1", "-q", "--format", fmt]
     if labels is not None:
@@ -189,7 +217,7 @@ def main():
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--section-length", type=float, default=10.0)
     p.add_argument("--guard", type=float, default=2.5, help="split guard, m [2.5: half the extent]")
-    p.add_argument("--variants", default="strips,boundary,band,nocoords")
+    p.add_argument("--variants", default="strips,boundary,band,nocoords,truth")
     p.add_argument("--out", type=Path, default=None, help="keep everything here")
     a = p.parse_args()
     out = a.out or Path(tempfile.mkdtemp(prefix="bench_train-"))
@@ -216,7 +244,12 @@ def main():
             variants[name] = dataset
             continue
         target = dataset if name == "strips" else out / name
-        if name != "strips":
+        if name == "truth":  # the scene's true masks as labels: the hand-labelled network
+            shutil.rmtree(target, ignore_errors=True)
+            shutil.copytree(dataset, target)
+            for mask in (target / "masks").rglob("*.png"):
+                shutil.copy(demo / "truth" / "masks" / mask.parent.name / mask.name, mask)
+        elif name != "strips":
             shutil.rmtree(target, ignore_errors=True)
             shutil.copytree(dataset, target)
             extra = ["--boundary", "image"] if name == "boundary" else ["--ignore-band", "3px"]
@@ -250,12 +283,15 @@ def main():
         training = json.loads((run_dir / "training.json").read_text())
         net = evaluate(f"evaluate {name}", d, run_dir / "eval", truth, fmt, run_dir / "predictions")
         labels_pose = None  # the band's 255 is no predicted class: its labels' pose is the strips'
-        if name not in ("band", "nocoords"):
+        if name not in ("band", "nocoords", "truth"):
             labels_pose = evaluate(
                 f"pose of labels {name}", d, run_dir / "eval_labels",
                 predictions=copy_masks(d, frames, run_dir / "label_masks"),
             )  # fmt: skip
         auto = net["auto_labels"]
+        claimed = None
+        if truth_masks.is_dir():
+            claimed = claimed_iou(d, frames, truth_masks.parent)
         results[name] = {
             "frames": {k: v for k, v in training["samples"].items()},
             "held_out_frames": net["frames"],
@@ -264,6 +300,7 @@ def main():
                 "lane": auto["classes"]["lane"]["iou"],
                 "fwiou": auto["fwiou"],
             },
+            "labels_vs_truth_where_they_claim_a_class": claimed,
             "network_vs_truth": classes(net),
             "network_vs_labels_at_training_size": training["held_out_iou_vs_labels"],
             "pose_from_network": pose(net),
