@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import random
 import sys
 import time
@@ -251,6 +252,34 @@ def train_loop(
         model.load_state_dict(best_state)
     model.eval()
     return history
+
+
+def run_record(
+    a: Any, size: tuple[int, int], splits: dict[str, Split], model: torch.nn.Module, h: History
+) -> dict[str, Any]:
+    """Return what every training.json holds: the input, the shared settings, the epochs."""
+    return {
+        "dataset": str(Path(a.dataset).resolve()),
+        "settings": {
+            "size": list(size),
+            "epochs": a.epochs,
+            "batch": a.batch,
+            "lr": a.lr,
+            "patience": a.patience,
+            "seed": a.seed,
+            "threads": torch.get_num_threads(),
+            "optimiser": "AdamW, one-cycle",
+        },
+        "samples": {name: len(s) for name, s in splits.items()},
+        "parameters": sum(p.numel() for p in model.parameters()),
+        "epochs_run": len(h.train_loss),
+        "best_epoch": h.best_epoch,
+        "stopped_early": h.stopped_early,
+        "train_loss": h.train_loss,
+        "val_loss": h.val_loss,
+        "torch": torch.__version__,
+        "machine": platform.platform(),
+    }
 
 
 def cpu_seconds() -> float:

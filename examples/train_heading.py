@@ -21,7 +21,6 @@ import csv
 import io
 import itertools
 import json
-import platform
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +34,7 @@ from train_common import (
     load_splits,
     parse_size,
     run_main,
+    run_record,
     seed_everything,
     train_loop,
     write_json,
@@ -146,36 +146,19 @@ def main(argv: list[str] | None) -> None:
         out.writerow([view_id, f"{angle:.4f}", angle_class(angle, bins)])
     write_bytes(a.output / "views_predictions.csv", text.getvalue().encode())
     mae = float(np.mean(np.abs(np.array(predicted) - angles(held).numpy())))
-    record = {
-        "dataset": str(a.dataset.resolve()),
-        "settings": {
-            "model": "HeadingNet",
-            "size": list(size),
-            "epochs": a.epochs,
-            "batch": a.batch,
-            "lr": a.lr,
-            "patience": a.patience,
-            "seed": a.seed,
-            "threads": torch.get_num_threads(),
-            "class_bins": list(bins),
-            "loss": f"L1 on row_angle_deg / {SCALE_DEG}",
-            "augment": "mirror (angle negated)",
-            "optimiser": "AdamW, one-cycle",
-        },
-        "samples": {name: len(s) for name, s in splits.items()},
-        "parameters": sum(p.numel() for p in model.parameters()),
-        "epochs_run": len(history.train_loss),
-        "best_epoch": history.best_epoch,
-        "stopped_early": history.stopped_early,
-        "train_loss": history.train_loss,
-        "val_loss": history.val_loss,
+    record = run_record(a, size, splits, model, history)
+    record["settings"] |= {
+        "model": "HeadingNet",
+        "class_bins": list(bins),
+        "loss": f"L1 on row_angle_deg / {SCALE_DEG}",
+        "augment": "mirror (angle negated)",
+    }
+    record |= {
         "val_mae_deg": [-s for s in history.val_score],
         "predictions": {"split": held_name, "file": "views_predictions.csv", "views": len(held)},
         "held_out_mae_deg": mae,
         "time_s": {"read": wall1 - wall0, "train": wall2 - wall1},
         "cpu_s": {"read": cpu1 - cpu0, "train": cpu2 - cpu1},
-        "torch": torch.__version__,
-        "machine": platform.platform(),
     }
     write_json(a.output / "training.json", record)
     print(

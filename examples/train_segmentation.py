@@ -26,7 +26,6 @@ thread count (`--threads`).
 from __future__ import annotations
 
 import argparse
-import platform
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +39,7 @@ from train_common import (
     load_splits,
     parse_size,
     run_main,
+    run_record,
     seed_everything,
     train_loop,
     write_json,
@@ -220,32 +220,17 @@ def main(argv: list[str] | None) -> None:
     held = write_predictions(model, splits[held_name], a.output / "predictions")
     wall3, cpu3 = clock()
     scores = dict(zip(CLASSES, held, strict=True))
-    record = {
-        "dataset": str(a.dataset.resolve()),
-        "settings": {
-            "model": a.model,
-            "width": a.width,
-            "coords": not a.no_coords,
-            "size": list(size),
-            "epochs": a.epochs,
-            "batch": a.batch,
-            "lr": a.lr,
-            "patience": a.patience,
-            "seed": a.seed,
-            "threads": torch.get_num_threads(),
-            "class_weights": weights.tolist(),
-            "ignore_index": IGNORE,
-            "augment": "mirror, brightness/contrast",
-            "loss": "cross entropy",
-            "optimiser": "AdamW, one-cycle",
-        },
-        "samples": {name: len(s) for name, s in splits.items()},
-        "parameters": sum(p.numel() for p in model.parameters()),
-        "epochs_run": len(history.train_loss),
-        "best_epoch": history.best_epoch,
-        "stopped_early": history.stopped_early,
-        "train_loss": history.train_loss,
-        "val_loss": history.val_loss,
+    record = run_record(a, size, splits, model, history)
+    record["settings"] |= {
+        "model": a.model,
+        "width": a.width,
+        "coords": not a.no_coords,
+        "class_weights": weights.tolist(),
+        "ignore_index": IGNORE,
+        "augment": "mirror, brightness/contrast",
+        "loss": "cross entropy",
+    }
+    record |= {
         "val_miou": history.val_score,
         "predictions": {
             "split": held_name,
@@ -260,8 +245,6 @@ def main(argv: list[str] | None) -> None:
         },
         "time_s": {"read": wall1 - wall0, "train": wall2 - wall1, "predict": wall3 - wall2},
         "cpu_s": {"read": cpu1 - cpu0, "train": cpu2 - cpu1, "predict": cpu3 - cpu2},
-        "torch": torch.__version__,
-        "machine": platform.platform(),
     }
     with atomic_path(a.output / "model.pt") as tmp:
         saved = {"model": a.model, "width": a.width, "coords": not a.no_coords}
