@@ -7,12 +7,14 @@ prints for each the labels' IoU against the scene's truth, where the wrong pixel
 25): the realistic scene's strip labels in the range real frames score against hand labels
 (crop IoU ~0.80-0.90); the hilly one shows the terrain's cost against its flat twin; the ideal
 one stays >= 0.999 without noise (see `--no-noise`). `--figure PNG` writes a frame of the
-realistic and the hilly scene beside its truth and its strip labels.
+realistic and the hilly scene beside its truth and its strip labels; `--ablate` prints what
+each departure from the strip model costs alone, at the true poses.
 
-    python benchmarks/bench_scenes.py [--frames N] [--jobs J] [--out DIR] [--figure PNG]
+    python benchmarks/bench_scenes.py [--frames N] [--jobs J] [--out DIR] [--figure PNG] [--ablate]
 """
 
 import argparse
+import dataclasses
 import os
 import tempfile
 import time
@@ -27,8 +29,8 @@ from autolabel.synth.demo import run_demo
 from autolabel.synth.record import SynthConfig
 from autolabel.synth.render import Renderer
 from autolabel.synth.scene import FieldScene
-from autolabel.synth.world import SCENES
-from autolabel.transform import camera_mount
+from autolabel.synth.world import SCENES, World
+from autolabel.transform import Rigid, camera_mount
 
 TINT = np.array([[0, 0, 0], [60, 220, 60], [220, 60, 220]], np.uint8)  # BGR: crop, lane
 
@@ -57,6 +59,48 @@ def _render_cpu(config):
     return time.process_time() - t
 
 
+def ablation(world, frames=10, size=(320, 240)):
+    """Return crop and lane IoU of strip labels at the true poses, each departure alone.
+
+    The strips are the ideal scene's truth rendered from the true pose moved onto a level
+    plane through the base (what the labeller assumes, with the attitude applied), so the
+    figures are each departure's own cost, without pose noise.
+    """
+    base = SynthConfig(width=size[0], height=size[1])
+    mount = camera_mount(base.camera_xyz, base.camera_rpy)
+    flat = {"grade_pct": 0.0, "cross_slope_pct": 0.0, "bumps_m": 0.0}
+    parts = {
+        "all": world,
+        "outlines alone": dataclasses.replace(world, canopy_height_m=0.0, rut_depth_m=0.0, **flat),
+        "canopy alone": World(canopy_height_m=world.canopy_height_m),
+        "terrain alone": dataclasses.replace(
+            World(),
+            **{k: getattr(world, k) for k in ("grade_pct", "grade_length_m", "cross_slope_pct")},
+            bumps_m=world.bumps_m,
+        ),
+        "wheel tracks alone": World(rut_depth_m=world.rut_depth_m),
+        "all but terrain": world.with_terrain_grade(0.0),
+    }
+    out = {}
+    for name, w in parts.items():
+        config = dataclasses.replace(base, scene=FieldScene(world=w))
+        scene = config.field_scene()
+        real = Renderer(scene, config.camera())
+        strips = Renderer(dataclasses.replace(scene, world=World()), config.camera())
+        poses = config.drive.poses(scene, np.linspace(1.0, 19.0, frames))
+        inter, union = np.zeros(3), np.zeros(3)
+        for i in range(frames):
+            T_base = poses.rigid(i)
+            level = Rigid(T_base.rotation, T_base.translation * np.array([1.0, 1.0, 0.0]))
+            want = real.truth(T_base @ mount, T_base, 1, 5.0)
+            got = strips.truth(level @ mount, level, 1, 5.0)
+            for k in (1, 2):
+                inter[k] += np.count_nonzero((got == k) & (want == k))
+                union[k] += np.count_nonzero((got == k) | (want == k))
+        out[name] = (inter[1] / union[1], inter[2] / union[2])
+    return out
+
+
 def _panel(root, index):
     """Return the frame `index` of a demo folder: image | truth | the dataset's strip labels."""
     ds = Dataset(root / "dataset")
@@ -81,6 +125,7 @@ def main():
     parser.add_argument("--no-noise", action="store_true", help="no GNSS, attitude, survey noise")
     parser.add_argument("--out", type=Path, default=None, help="keep (and reuse) the demos here")
     parser.add_argument("--figure", type=Path, default=None)
+    parser.add_argument("--ablate", action="store_true", help="each departure's cost alone")
     args = parser.parse_args()
     jobs = default_jobs(args.jobs)
     runs = {
@@ -113,6 +158,12 @@ def main():
                 f"{s.heading_rms_deg:.2f} deg | {_render_cpu(config):.2f} s | "
                 f"{wall:.0f} s{' (reused)' if result.reused_recording else ''} |"
             )
+        if args.ablate:
+            for name in ("realistic", "hilly"):
+                print(f"\n{name}: strip labels at the true poses, each departure alone (320x240)")
+                print("| departure | crop IoU | lane IoU |\n|---|---|---|")
+                for part, (crop, lane) in ablation(SCENES[name]).items():
+                    print(f"| {part} | {crop:.3f} | {lane:.3f} |")
         if args.figure:
             middle = args.frames // 2
             rows = [_panel(out / n, middle) for n in ("realistic", "hilly")]
