@@ -1,6 +1,7 @@
 """Errors for user mistakes: each names the file, key or topic and what to do.
 
-The CLI turns any `AutolabelError` into one line on stderr and exit code 2. Any other
+The CLI turns any `AutolabelError` into one line on stderr and exit code 1 (3 when an OS
+error of the machine, such as a full disk, is its cause; docs/cli.md). Any other
 exception is a bug and keeps its traceback.
 """
 

@@ -18,11 +18,16 @@ line; see [conventions](conventions.md).
 
 Exit codes, the same for every command:
 
-- 0: done.
-- 1: a bug in autolabel; the traceback is printed (please report it).
-- 2: a mistake in the input or a problem of the machine (a bad option or file, a missing
-  topic, a full disk); one line on stderr says what, where, and what to do.
-- 130: interrupted (Ctrl-C); finished work is kept, re-run the same command to resume.
+| code | meaning | what to do |
+|---|---|---|
+| 0 | done | |
+| 1 | a problem of the input or the data the user can fix: a file that is not a recording, a missing topic, a malformed rig or survey, a dataset that lacks a stage, a split or export that would be empty | one line on stderr names the file, topic or option and says what to do |
+| 2 | a usage error: an unknown option, a missing argument, a value of the wrong type (click's own message and usage line) | see `autolabel COMMAND --help` |
+| 3 | the environment: a full disk or quota, a permission, a read-only filesystem, too many open files | free space or fix the permission and re-run; finished work is kept |
+| 130 | interrupted (Ctrl-C) | re-run the same command to resume; finished work is kept |
+
+A bug in autolabel is none of these: Python prints its traceback (and exits with 1); please
+report it. `autolabel -q COMMAND ...` is `COMMAND ... -q` for every command.
 
 Progress goes to stderr: a live bar on a terminal, a plain line every 30 s elsewhere (a log
 file, CI, a cluster job); `-q` silences it and the summary lines.

@@ -131,7 +131,7 @@ def _in_process(args, cwd):
 
 def _one_line(result):
     lines = result.output.strip().splitlines()
-    assert result.exit_code == 2, result.output
+    assert result.exit_code == 3, result.output  # the environment: disk full, read-only
     assert len(lines) == 1, result.output
     return lines[0]
 

@@ -53,9 +53,15 @@ _SUMMARIES = {
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 @click.version_option(__version__, prog_name="autolabel")
-def main() -> None:
+@click.option(
+    "--quiet", "-q", is_flag=True, help="Silence every command's progress bars and summaries."
+)
+def main(quiet: bool) -> None:
     """Robot-supervised crop-row labels from field-robot recordings.
 
     Turns ROS bags from a robot with a fisheye camera and RTK-GNSS into a dataset of frames,
     ground-projected label masks (0 background, 1 crop, 2 lane) and virtual pinhole views.
+
+    Exit codes: 0 ok, 1 an input or data problem to fix, 2 a usage error, 3 the environment
+    (disk full, permission, the OS), 130 interrupted.
     """

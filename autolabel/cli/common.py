@@ -24,7 +24,7 @@ Advance = Callable[[int], None]
 
 
 class Group(click.Group):
-    """A click group that turns `AutolabelError` into one line on stderr and exit code 2.
+    """A click group that turns `AutolabelError` into one line on stderr and exit code 1.
 
     Its commands can be registered lazily (`lazy`: name -> "module:attribute"): a command's
     module, and the libraries it needs, are imported only when that command runs, so
@@ -82,18 +82,43 @@ class Group(click.Group):
         return {name: c for name in self.list_commands(ctx) if (c := self.get_command(ctx, name))}
 
     def invoke(self, ctx: click.Context) -> Any:
-        """Run the command; report user mistakes as one line instead of a traceback."""
+        """Run the command; report user mistakes as one line instead of a traceback.
+
+        Exit codes (docs/cli.md): 0 ok, 1 an input or data problem the user can fix, 2 a usage
+        error (click's own), 3 the environment (disk full, permission, the OS), 130 interrupted.
+        """
         try:
             return super().invoke(ctx)
         except AutolabelError as err:
             click.echo(f"autolabel: error: {err}", err=True)
-            ctx.exit(2)
+            ctx.exit(exit_code(err))
         except OSError as err:
             click.echo(f"autolabel: error: {os_error_line(err)}", err=True)
-            ctx.exit(2)
+            ctx.exit(exit_code(err))
         except KeyboardInterrupt:
             click.echo("autolabel: interrupted; finished work is kept, re-run to resume", err=True)
-            ctx.exit(130)
+            ctx.exit(INTERRUPTED)
+
+
+OK, DATA, USAGE, ENVIRONMENT, INTERRUPTED = 0, 1, 2, 3, 130
+"""The exit codes every command uses (docs/cli.md)."""
+_INPUT_ERRNOS = {errno.ENOENT, errno.ENOTDIR, errno.EISDIR}
+"""OS errors that name a missing or mistaken input path: the user's to fix (exit 1)."""
+
+
+def exit_code(err: BaseException) -> int:
+    """Return the exit code of an error (docs/cli.md).
+
+    3 when an OS error of the machine is behind it (a full disk, a permission, a read-only
+    filesystem), else 1: an autolabel error (input or data the user can fix), or an OS error
+    naming a missing path.
+    """
+    seen: BaseException | None = err
+    while seen is not None:
+        if isinstance(seen, OSError):
+            return DATA if seen.errno in _INPUT_ERRNOS else ENVIRONMENT
+        seen = seen.__cause__
+    return DATA
 
 
 _OS_HINTS = {

@@ -12,6 +12,7 @@ from autolabel.cli.common import progress, say
 from autolabel.cli.options import FOLDER, overwrite_option, quiet_option
 from autolabel.dataset import FRAMES, VIEWS, Dataset
 from autolabel.export import FORMATS, export_dataset
+from autolabel.export.annotate import ANNOTATION_FORMATS
 
 
 @click.command("export")
@@ -22,7 +23,9 @@ from autolabel.export import FORMATS, export_dataset
     type=click.Choice(FORMATS),
     required=True,
     help="hf: Parquet shards for Hugging Face datasets; webdataset: tar shards; mcap: one "
-    "file for Foxglove (frames, masks, poses, fixes, field map, views).",
+    "file for Foxglove (frames, masks, poses, fixes, field map, views); labelme, cvat (CVAT for "
+    "images 1.1 XML), coco (RLE): the masks as pre-annotations with their images, to correct "
+    "in an annotation tool and read back with 'autolabel evaluate --labels'.",
 )
 @click.option(
     "-o",
@@ -36,7 +39,7 @@ from autolabel.export import FORMATS, export_dataset
     type=click.Choice(["frames", "views"]),
     default="frames",
     show_default=True,
-    help="Export the frames or the virtual views (hf, webdataset; mcap holds both).",
+    help="Export the frames or the virtual views (mcap holds both).",
 )
 @click.option(
     "--shard-mb",
@@ -59,6 +62,7 @@ def export_command(
     """Export a dataset's images, masks, split and columns for training or viewing.
 
     Samples are split by the split column (autolabel split); without one all are train.
+    The annotation formats (labelme, cvat, coco) hold every frame or view with a mask.
     """
     table_path = Dataset(dataset).path(VIEWS if table == "views" and fmt != "mcap" else FRAMES)
     try:
@@ -78,6 +82,9 @@ def export_command(
     counts = ", ".join(f"{s} {n}" for s, n in r.samples.items())
     if fmt == "mcap":
         say(quiet, f"export mcap: {counts} messages -> {output}")
+        return
+    if fmt in ANNOTATION_FORMATS:
+        say(quiet, f"export {fmt}: {counts} {table} with masks ({r.skipped} without) -> {output}")
         return
     nfiles = sum(len(f) for f in r.files.values())
     say(quiet, f"export {fmt}: {counts} ({r.skipped} without a split), {nfiles} shards -> {output}")

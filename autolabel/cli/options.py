@@ -39,11 +39,16 @@ NEW_FOLDER = click.Path(file_okay=False, path_type=Path)
 """A folder to write (or resume)."""
 
 
+def _quiet(ctx: click.Context, param: click.Parameter, value: bool) -> bool:
+    """Return the command's --quiet, or the group's (`autolabel -q COMMAND`)."""
+    return bool(value or ctx.find_root().params.get("quiet"))
+
+
 def quiet_option(f: F) -> F:
-    """Add `--quiet`: no progress bars, no summary."""
-    return click.option("--quiet", "-q", is_flag=True, help="Silence progress bars and summaries.")(
-        f
-    )
+    """Add `--quiet`: no progress bars, no summary (also `autolabel -q COMMAND`)."""
+    return click.option(
+        "--quiet", "-q", is_flag=True, callback=_quiet, help="Silence progress bars and summaries."
+    )(f)
 
 
 class TimeBoundType(click.ParamType):  # type: ignore[type-arg]

@@ -62,7 +62,7 @@ class Frames:
         )
         for i, (fid, image) in enumerate(zip(ids, images, strict=True)):
             out.key_to_row.setdefault(Path(image).stem, i)
-            out.key_to_row.setdefault(fid, i)
+            out.key_to_row.setdefault(str(fid).replace("/", "_"), i)
         return out
 
     def match(self, keys: list[str]) -> tuple[dict[int, str], list[str]]:

@@ -115,19 +115,28 @@ def unique_keys(files: Iterable[tuple[str, Path]], what: str) -> dict[str, Path]
     return out
 
 
+EXPORT_RECORD = "export.json"
+"""What `autolabel export` writes beside the annotations it exports: not an annotation file."""
+
+
+def label_jsons(root: Path) -> list[Path]:
+    """Return the JSON files under a folder, without the export record `autolabel export` adds."""
+    return [p for p in sorted(root.rglob("*.json")) if p.name != EXPORT_RECORD]
+
+
 def detect(path: Path) -> str:
     """Return the format of a labels file or folder (see `FORMATS`)."""
     if path.is_file():
-        if path.name == "labelmap.txt":
+        if path.name == "labelmap.txt" or path.suffix.lower() == ".xml":
             return "cvat"
         if path.suffix.lower() == ".png":
             return "png"
         if path.suffix.lower() == ".json":
             return _json_kind(path)
     elif path.is_dir():
-        if (path / "labelmap.txt").is_file():
+        if (path / "labelmap.txt").is_file() or (path / "annotations.xml").is_file():
             return "cvat"
-        jsons = sorted(path.rglob("*.json"))
+        jsons = label_jsons(path)
         if len(jsons) == 1 and _json_kind(jsons[0]) == "coco":
             return "coco"
         if jsons:
@@ -135,8 +144,8 @@ def detect(path: Path) -> str:
         if any(path.rglob("*.png")):
             return "png"
     raise EvaluateError(
-        f"{path}: cannot tell the labels' format (PNG masks, Labelme JSON, a CVAT export with "
-        "labelmap.txt, or COCO JSON); give --format"
+        f"{path}: cannot tell the labels' format (PNG masks, Labelme JSON, a CVAT export: "
+        "annotations.xml or a mask export with labelmap.txt, or COCO JSON); give --format"
     )
 
 
@@ -163,7 +172,7 @@ def open_labels(path: str | Path, format: str = "auto", classes: Classes | None 
     Raises:
         EvaluateError: for a missing path, an unknown format, or a file that does not parse.
     """
-    from autolabel.evaluate.formats import coco, cvat, labelme, png
+    from autolabel.evaluate.formats import coco, cvat, cvat_xml, labelme, png
 
     root = Path(path)
     if not root.exists():
@@ -173,9 +182,14 @@ def open_labels(path: str | Path, format: str = "auto", classes: Classes | None 
     readers: dict[str, Callable[[Path, Classes], LabelSet]] = {
         "png": png.PngLabels.open,
         "labelme": labelme.LabelmeLabels.open,
-        "cvat": cvat.CvatLabels.open,
+        "cvat": cvat_xml.CvatXmlLabels.open if _is_cvat_xml(root) else cvat.CvatLabels.open,
         "coco": coco.CocoLabels.open,
     }
     if kind not in readers:
         raise EvaluateError(f"--format {kind!r}: give auto, {', '.join(FORMATS)}")
     return readers[kind](root, names)
+
+
+def _is_cvat_xml(root: Path) -> bool:
+    """Tell a CVAT for images XML export from a Segmentation mask export."""
+    return root.suffix.lower() == ".xml" or (root.is_dir() and (root / "annotations.xml").is_file())

@@ -61,7 +61,7 @@ def frame_table(rows: list[FrameRow]) -> pa.Table:
         return pa.array([nan if m is None else f(m) for m in metrics], pa.float64())
 
     out: dict[str, Any] = {
-        "frame_id": pa.array([r.frame_id for r in rows], pa.string()),
+        "frame_id": pa.array([str(r.frame_id) for r in rows], pa.string()),
         "recording": pa.array([r.recording for r in rows], pa.string()),
         "image_path": pa.array([r.image_path for r in rows], pa.string()),
         "reference": pa.array([r.reference for r in rows], pa.string()),

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import os
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, suppress
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 from autolabel.dataset import Dataset, write_json
 from autolabel.errors import ExportError
-from autolabel.export.samples import iter_samples, read_samples_table, splits_of
+from autolabel.export.annotate import ANNOTATION_FORMATS, annotated_rows, write_annotations
+from autolabel.export.samples import TABLES, iter_samples, read_samples_table, splits_of
 
-FORMATS = ("hf", "webdataset", "mcap")
+FORMATS = ("hf", "webdataset", "mcap", *ANNOTATION_FORMATS)
 RECORD = "export.json"
 """What an export folder records about itself (and what --overwrite looks for)."""
 
@@ -32,6 +35,7 @@ class ExportResult:
 
 
 def _prepare(out: Path, fmt: str, overwrite: bool) -> None:
+    """Refuse an output that is not ours to replace; remove an earlier export with --overwrite."""
     if fmt == "mcap":
         if out.exists() and (out.is_dir() or not overwrite):
             raise ExportError(f"{out}: exists already; give --overwrite to replace it")
@@ -43,8 +47,31 @@ def _prepare(out: Path, fmt: str, overwrite: bool) -> None:
             raise ExportError(f"{out}: exists and is not empty; give --overwrite to replace it")
         if not (out / RECORD).is_file():
             raise ExportError(f"{out}: holds no {RECORD}, so it is not an export; not removing it")
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
+
+
+@contextmanager
+def _output(out: Path) -> Iterator[Path]:
+    """Yield a temporary folder beside `out` to write in; on success it replaces `out`.
+
+    On any failure the temporary folder (and parent folders this export made) are removed, and
+    an earlier export at `out` is kept: a failed export leaves nothing behind.
+    """
+    made = [p for p in out.parents if not p.exists()]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.{os.getpid()}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        yield tmp
+        if out.is_dir():
+            shutil.rmtree(out)  # an earlier export, checked by _prepare
+        tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        for p in made:
+            with suppress(OSError):
+                p.rmdir()
+        raise
 
 
 def export_dataset(
@@ -77,7 +104,6 @@ def export_dataset(
     if not shard_mb > 0:
         raise ExportError(f"--shard-mb {shard_mb:g}: give a size > 0 MB")
     ds = Dataset(dataset)
-    manifest = ds.manifest()
     step = advance or (lambda n: None)
     out = Path(output)
     if fmt == "mcap":
@@ -87,8 +113,15 @@ def export_dataset(
         samples = write_mcap(ds, out, step)
         return ExportResult(fmt, str(out), samples, 0, {"all": [out.name]})
     data = read_samples_table(ds, table)
+    if fmt in ANNOTATION_FORMATS:
+        return _export_annotations(ds, data, table, fmt, out, overwrite, step)
     splits = splits_of(data)
     names = [s for s in dict.fromkeys(splits) if s is not None]
+    if not names:
+        raise ExportError(
+            f"{ds.path(TABLES[table])}: no {table} have a split ({splits.count(None)} guard or "
+            "unposed rows); nothing to export: run 'autolabel split' with a shorter --guard"
+        )
     _prepare(out, fmt, overwrite)
     limit = int(shard_mb * 1e6)
     files: dict[str, list[str]] = {}
@@ -97,33 +130,67 @@ def export_dataset(
         from autolabel.export.hf import hf_schema, write_card, write_hf
 
         schema = hf_schema(data, table)
-    for split in sorted(names, key=lambda s: ("train", "val", "test", s).index(s)):
-        rows = data.filter([s == split for s in splits])
-        samples_ = iter_samples(ds, table, rows)
-        if fmt == "hf":
-            files[split] = write_hf(split, samples_, out, schema, limit, step)
-        else:
-            from autolabel.export.webdataset import write_webdataset
+    with _output(out) as tmp:
+        for split in sorted(names, key=lambda s: ("train", "val", "test", s).index(s)):
+            rows = data.filter([s == split for s in splits])
+            samples_ = iter_samples(ds, table, rows)
+            if fmt == "hf":
+                files[split] = write_hf(split, samples_, tmp, schema, limit, step)
+            else:
+                from autolabel.export.webdataset import write_webdataset
 
-            files[split] = write_webdataset(split, samples_, out, limit, step)
-    if fmt == "hf":
-        write_card(out, table, files, table == "views")
-    result = ExportResult(
-        format=fmt,
-        output=str(out),
-        samples={s: splits.count(s) for s in files},
-        skipped=splits.count(None),
-        files=files,
-    )
+                files[split] = write_webdataset(split, samples_, tmp, limit, step)
+        if fmt == "hf":
+            write_card(tmp, table, files, table == "views")
+        result = ExportResult(
+            format=fmt,
+            output=str(out),
+            samples={s: splits.count(s) for s in files},
+            skipped=splits.count(None),
+            files=files,
+        )
+        _record(ds, tmp, out, table, result)
+    return result
+
+
+def _export_annotations(
+    ds: Dataset,
+    data: Any,
+    table: str,
+    fmt: str,
+    out: Path,
+    overwrite: bool,
+    step: Callable[[int], None],
+) -> ExportResult:
+    """Write every row with a mask as pre-annotations for an annotation tool."""
+    rows = annotated_rows(data)
+    if not rows:
+        raise ExportError(
+            f"{ds.path(TABLES[table])}: no {table} have a mask; nothing to export: run "
+            f"'autolabel {'project' if table == 'frames' else 'views'}' first"
+        )
+    _prepare(out, fmt, overwrite)
+    with _output(out) as tmp:
+        files = write_annotations(ds, table, rows, fmt, tmp, step)
+        result = ExportResult(
+            fmt, str(out), {"all": len(rows)}, data.num_rows - len(rows), {"all": files}
+        )
+        _record(ds, tmp, out, table, result)
+    return result
+
+
+def _record(ds: Dataset, tmp: Path, out: Path, table: str, result: ExportResult) -> None:
+    """Write export.json: what was exported, the dataset named relative to the export."""
     split_params = (ds.stage("split") or {}).get("params")
+    where = Path(os.path.relpath(ds.root.resolve(), out.resolve())).as_posix()
     write_json(
-        out / RECORD,
+        tmp / RECORD,
         {
-            "dataset": str(ds.root.resolve()),
+            "dataset": where,
+            "dataset_name": ds.root.resolve().name,
             "table": table,
             "split": split_params,
-            "tool": manifest.get("tool"),
-            **asdict(result),
+            "tool": ds.manifest().get("tool"),
+            **{**asdict(result), "output": out.name},
         },
     )
-    return result

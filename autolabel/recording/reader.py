@@ -67,6 +67,25 @@ _READ_ERRORS = (
 )  # fmt: skip
 
 
+MAGIC = {".bag": b"#ROSBAG V2.0", ".mcap": b"\x89MCAP0\r\n", ".db3": b"SQLite format 3\x00"}
+"""The first bytes of each container's files."""
+
+
+def check_magic(path: Path) -> None:
+    """Raise a one-line BagError when a file is no recording at all (wrong first bytes)."""
+    want = MAGIC.get(path.suffix.lower())
+    if want is None or not path.is_file():
+        return
+    with path.open("rb") as f:
+        head = f.read(len(want))
+    if head != want:
+        kind = {".bag": "ROS 1 bag", ".mcap": "MCAP file", ".db3": "ROS 2 SQLite bag"}
+        raise BagError(
+            f"{path}: not a {kind[path.suffix.lower()]} (it does not start with {want!r}); "
+            "give a .bag, .mcap or ROS 2 bag folder"
+        )
+
+
 class Message(NamedTuple):
     """One message, decoded; `msg` is None and `error` says why when it cannot be decoded."""
 
@@ -122,6 +141,8 @@ class RecordingReader:
         return BagError(f"{self.recording}: cannot {doing} ({detail}); {hint}")
 
     def __enter__(self) -> RecordingReader:
+        for path in self.recording.paths:
+            check_magic(path)
         try:
             cut = self._cut_mcaps()
             if self.recording.parts:
@@ -136,7 +157,7 @@ class RecordingReader:
                 self._open_mcap()
             else:
                 self._open_rosbags()
-        except (*_READ_ERRORS, TypesysError, KeyError) as err:
+        except (*_READ_ERRORS, TypesysError, KeyError, UnicodeDecodeError) as err:
             self.close()
             raise self._error(err, "open the recording") from err
         return self

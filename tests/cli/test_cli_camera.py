@@ -76,22 +76,22 @@ def test_draws_rings_and_outline(fisheye, tmp_path):
     assert (colour_at(drawn, [5, 5]) == GREY).all()  # a corner outside the circle
 
 
-def test_user_mistakes_exit_2(fisheye, tmp_path):
+def test_user_mistakes_exit_1(fisheye, tmp_path):
     _, path = fisheye
     cv2.imwrite(str(tmp_path / "small.png"), np.zeros((240, 320), np.uint8))
     result = run(path, "--image", tmp_path / "small.png", "-o", tmp_path / "x.png")
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "small.png: the image is 320x240 px but the calibration is for 640x480" in result.stderr
     assert not (tmp_path / "x.png").exists()
     result = run(tmp_path / "nope.txt")
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "nope.txt: calibration file not found" in result.stderr
     (tmp_path / "broken.png").write_bytes(b"not a png")
     result = run(path, "--image", tmp_path / "broken.png", "-o", tmp_path / "x.png")
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "broken.png: cannot decode the image" in result.stderr
     result = run(path, "--image", tmp_path / "grey.png")
-    assert result.exit_code == 2
+    assert result.exit_code == 2  # click: --image without -o
     assert "--image and --output go together" in result.output
 
 

@@ -87,29 +87,29 @@ def test_extract_end_to_end(tmp_path):
     assert plain.exit_code == 0, plain.output
     assert "already complete (5 frames)" in plain.output
     other = _run("extract", path, "-o", out, "--rig", _rig_file(tmp_path), "--stride", "2")
-    assert other.exit_code == 2
+    assert other.exit_code == 1
     assert "--overwrite" in other.output
     quiet = _run("extract", path, "-o", tmp_path / "q", "--rig", _rig_file(tmp_path), "-q")
     assert quiet.exit_code == 0
     assert quiet.output == ""
 
 
-def test_errors_are_one_line_with_exit_code_2(tmp_path):
+def test_errors_are_one_line_with_exit_code_1(tmp_path):
     path = write_drive(tmp_path / "drive.bag", image=None)
     result = _run("extract", path, "-o", tmp_path / "ds", "-q", "--heading-topic", "/h/heading2")
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     lines = result.output.strip().splitlines()
     assert len(lines) == 1
     assert lines[0].startswith("autolabel: error: ")
     assert "no image topic (sensor_msgs/Image or CompressedImage); topics: " in lines[0]
     assert "pass --track-only to extract the GNSS track alone" in lines[0]
     missing = _run("info", tmp_path / "nope.bag")
-    assert missing.exit_code == 2
+    assert missing.exit_code == 1
     assert "nope.bag: recording not found" in missing.output
     refused = _run("extract", path, "-o", tmp_path / "t", "-q", "--track-only")
     assert refused.exit_code == 0
     other = _run("extract", path, "-o", tmp_path / "t", "-q", "--track-only", "--max-gap", "1")
-    assert other.exit_code == 2
+    assert other.exit_code == 1
     assert "pass --overwrite to replace the dataset" in other.output
     assert (
         _run(
@@ -142,7 +142,7 @@ def test_husky_drive_track_only(shared_data, tmp_path):
     assert "  heading: /imu/data (ranks first)" in info.output
     # extract picks the IMU, and its unmounted attitude is refused before it labels anything
     picked = _run("extract", bag, "-o", out, "--track-only", "-q")
-    assert picked.exit_code == 2
+    assert picked.exit_code == 1
     assert "median |roll| from /imu/data is 89.5 deg; likely the IMU mount" in picked.output
     result = _run("extract", bag, "-o", out, "--track-only", "--heading-topic", "none")
     assert result.exit_code == 0, result.output

@@ -109,7 +109,7 @@ def test_fieldmap_from_track(tmp_path):
 )
 def test_fieldmap_bad_geometry(tmp_path, survey, extra, message):
     result = run(survey, "-o", tmp_path / "f.geojson", *extra)
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert result.stderr.strip().splitlines()[-1].startswith(f"autolabel: error: {survey}: ")
     assert message in result.stderr
     assert not (tmp_path / "f.geojson").exists()
@@ -118,22 +118,22 @@ def test_fieldmap_bad_geometry(tmp_path, survey, extra, message):
 def test_fieldmap_survey_far_from_the_dataset(tmp_path, survey):
     root = make_dataset(tmp_path / "far", [5000.0, 5001.0], [0.0, 0.0], [0.0, 0.0])
     result = run(survey, "-o", tmp_path / "f.geojson", "--dataset", root)
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "the rows are 5.0 km from the track of" in result.stderr
     assert "is this the survey of that field?" in result.stderr
 
 
 def test_fieldmap_usage_errors(tmp_path, survey, dataset):
     result = run(survey, "-o", tmp_path / "f.geojson", "--crop-width", 0.5, "--crop-fraction", 0.4)
-    assert result.exit_code == 2
+    assert result.exit_code == 2  # click.UsageError
     assert "give --crop-width or --crop-fraction, not both" in result.output
     result = run("-o", tmp_path / "f.geojson")
-    assert result.exit_code == 2
+    assert result.exit_code == 2  # click.UsageError
     assert "give CENTRELINES or --from-track DATASET" in result.output
     result = run(survey, "-o", tmp_path / "f.geojson", "--from-track", dataset)
-    assert result.exit_code == 2
+    assert result.exit_code == 2  # click.UsageError
     result = run(survey, "-o", tmp_path / "f.geojson", "--dataset", tmp_path)
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "not a dataset" in result.stderr
 
 

@@ -44,7 +44,7 @@ def test_file_size_limit_is_one_line(camera_and_image, tmp_path):
 
     out = tmp_path / "drawn.png"
     result = _camera_overlay(*camera_and_image, out, preexec_fn=limit)
-    assert result.returncode == 2
+    assert result.returncode == 3
     line = _one_error_line(result)
     assert line.startswith(f"autolabel: error: {out}: file too large")
     assert not out.exists()
@@ -70,7 +70,7 @@ def tiny_disk(tmp_path):
 def test_full_disk_is_one_line_and_the_retry_succeeds(camera_and_image, tiny_disk, tmp_path):
     out = tiny_disk / "drawn.png"
     result = _camera_overlay(*camera_and_image, out)
-    assert result.returncode == 2
+    assert result.returncode == 3
     line = _one_error_line(result)
     assert line == (
         f"autolabel: error: {out}: no space left on device: free space and re-run to resume"

@@ -61,7 +61,7 @@ def test_single_image_errors(shared_data, tmp_path):
     folder = shared_data / "sintef"
     image, calib = folder / "straight.png", folder / "realsense_model.xml"
     result = run(image, "--camera", calib, "-o", tmp_path / "m.png")
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "one image needs --camera-xyz, --camera-rpy" in result.output
     result = run(image, "--camera", calib, *SINTEF, "--extent", "0", "-o", tmp_path / "m.png")
     assert "extent 0.0 m: the look-ahead must be > 0 m" in result.output
@@ -81,7 +81,7 @@ def test_image_size_must_match_camera(shared_data, tmp_path):
     result = run(
         small, "--camera", folder / "realsense_model.xml", *SINTEF, "-o", tmp_path / "m.png"
     )
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "small.png is 320x240 px but the camera model" in result.output
     assert "is 640x480" in result.output
 
@@ -97,10 +97,10 @@ def test_dataset_mode(tmp_path):
     assert again.exit_code == 0
     assert again.output == ""
     other = run(root, "--field", survey_path(root), "--extent", "4", "-j", "1")
-    assert other.exit_code == 2
+    assert other.exit_code == 1
     assert "give --overwrite to redo it" in other.output
     wrong = run(root, "--camera-xyz", "0", "0", "1")
-    assert wrong.exit_code == 2
+    assert wrong.exit_code == 1
     assert "--camera-xyz is for one image" in wrong.output
 
 
@@ -115,7 +115,7 @@ def test_unreadable_image_is_one_line(shared_data, tmp_path):
     bad.write_bytes(b"not an image")
     calib = shared_data / "sintef" / "realsense_model.xml"
     result = run(bad, "--camera", calib, *SINTEF, "-o", tmp_path / "m.png")
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "photo.png: not an image OpenCV can read (give a PNG or JPEG file)" in result.output
 
 
@@ -128,9 +128,9 @@ def test_a_plain_rerun_reuses_the_recorded_options(tmp_path):
     assert "0 masks written, 3 up to date" in plain.output
     assert Dataset(root).stage_params("project")["attitude"] is True
     changed = run(root, "--no-attitude", "-j", "1")
-    assert changed.exit_code == 2
+    assert changed.exit_code == 1
     assert "attitude: True -> False" in changed.output
     assert "give --overwrite" in changed.output
     lone = run(root, "--cue", "exg")
-    assert lone.exit_code == 2
+    assert lone.exit_code == 1
     assert "--cue needs --refine" in lone.output

@@ -41,10 +41,10 @@ def test_refine_option_errors(shared_data, tmp_path):
     image, calib = folder / "straight.png", folder / "realsense_model.xml"
     base = [image, "--camera", calib, *SINTEF, "-o", tmp_path / "m.png"]
     result = run(*base, "--refine-range", "0.1", "2")
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "--refine-range needs --refine" in result.output
     result = run(*base, "--refine", "--cue", "ndvi")
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "unknown cue 'ndvi'" in result.output
     result = run(*base, "--refine", "--refine-range", "0", "2")
     assert "--refine-range 0 2: give two values > 0 (m, degrees)" in result.output

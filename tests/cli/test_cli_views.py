@@ -31,7 +31,7 @@ def test_preset_and_overrides(tmp_path):
     assert "12 views of 4 frames (4 frames up to date" in plain.output
     assert Dataset(root).read(VIEWS).to_pylist() == table
     other = run(root, "--fov", "50", "-q", "-j", "1")
-    assert other.exit_code == 2
+    assert other.exit_code == 1
     assert "ran here with other parameters" in other.output
     assert "--overwrite" in other.output
 
@@ -63,5 +63,6 @@ def test_bad_options(tmp_path):
     ]
     for args, message in cases:
         result = run(root, *args)
-        assert result.exit_code == 2, args
+        # a value click cannot parse is a usage error (2); one it parses but autolabel refuses, 1
+        assert result.exit_code == (2 if "is not" in message or "edges" in message else 1), args
         assert message in result.output, result.output

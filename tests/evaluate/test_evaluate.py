@@ -212,17 +212,17 @@ def test_cli_summary_and_errors(demo, tmp_path):
     run = CliRunner().invoke(
         main, ["evaluate", str(dataset), "--labels", str(small), "-o", str(tmp_path / "r2"), *one]
     )
-    assert run.exit_code == 2
+    assert run.exit_code == 1
     assert re.search(r"error: .*recording-000000\.png: the labels are 12x10 px", run.output)
     run = CliRunner().invoke(main, ["evaluate", str(dataset), "-o", str(tmp_path / "r3")])
-    assert run.exit_code == 2
+    assert run.exit_code == 1
     assert "nothing to score" in run.output
     (tmp_path / "a-file").write_text("")
     out = tmp_path / "a-file" / "report"
     run = CliRunner().invoke(
         main, ["evaluate", str(dataset), "--labels", str(truth), "-o", str(out), *one]
     )
-    assert run.exit_code == 2
+    assert run.exit_code == 1
     assert f"error: {out}: cannot write the report" in run.output
 
 
@@ -257,7 +257,7 @@ def test_coco_without_pycocotools_is_a_one_line_error(demo, tmp_path):
         str(tmp_path / "r"),
     ]
     run = subprocess.run([sys.executable, "-c", BLOCK_COCO, *args], capture_output=True, text=True)
-    assert run.returncode == 2, run.stderr
+    assert run.returncode == 1, run.stderr
     assert "pip install 'autolabel[coco]'" in run.stderr
     assert "Traceback" not in run.stderr
 

@@ -120,7 +120,7 @@ def test_cli_export(split_ds, tmp_path):
         meta = json.load(io.TextIOWrapper(tar.extractfile(member)))
     assert meta["split"] == "train"
     res = CliRunner().invoke(main, ["export", str(split_ds), "--format", "hf", "-o", str(out)])
-    assert res.exit_code == 2
+    assert res.exit_code == 1
     assert "give --overwrite" in res.output
 
 

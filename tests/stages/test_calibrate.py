@@ -88,7 +88,7 @@ def test_calibrate_recovers_a_perturbed_mount_and_apply_relabels(synthetic, tmp_
     assert manifest["stages"]["project"]["complete"] is False
     # The masks of the old mount are stale: project refuses to resume, --overwrite redoes them.
     refused = invoke("project", ds, "-q")
-    assert refused.exit_code == 2
+    assert refused.exit_code == 1
     assert "camera.rpy_deg" in refused.output
     assert invoke("project", ds, "-q", "--overwrite", "-j", "1").exit_code == 0
     assert score(ds, rec.truth).mean_iou > 0.9  # 0.88 with the perturbed mount
@@ -113,7 +113,7 @@ def test_calibrate_refuses_without_evidence(synthetic, tmp_path):
     for fid in Dataset(ds).read(FRAMES).column("frame_id").to_pylist():
         cv2.imwrite(str(masks / f"{fid}.png"), np.zeros((360, 480), np.uint8))
     result = invoke("calibrate", ds, "--cue", f"masks:{masks}")
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "only 0 of 10 frames show crop and lane apart with cue masks:" in result.output
     assert not (ds / "calibration.json").exists()
 

@@ -215,7 +215,7 @@ def test_a_failing_frame_is_one_line_naming_it(drives, serial, tmp_path):
     for _ in [executor]:
         args = ["views", str(out), "--executor", executor, "-j", "2", "-q"]
         result = CliRunner().invoke(main, args)
-        assert result.exit_code == 2, result.output
+        assert result.exit_code == 1, result.output
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1, result.stderr
         assert lines[0].startswith(f"autolabel: error: frame drive1/{bad.stem}: ")
@@ -229,7 +229,7 @@ def test_without_dask_the_executor_says_how_to_install_it(drives, serial, tmp_pa
     # other parameters (and --overwrite), so the stage has work to send
     args = ["project", str(out), "--extent", "4.5", "--overwrite", "--executor", "dask", "-q"]
     result = CliRunner().invoke(main, args)
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert result.stderr.strip() == (
         "autolabel: error: --executor dask needs Dask: pip install 'autolabel[dask]'"
     )

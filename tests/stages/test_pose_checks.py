@@ -228,7 +228,7 @@ def test_the_cli_refuses_in_one_line_and_accepts_knowingly(tmp_path, drive):
     args = ["extract", str(drive), "-o", str(tmp_path / "ds"), "--rig", str(rig),
             "--heading-topic", HEADING, "--track-only", "-q"]  # fmt: skip
     result = CliRunner().invoke(main, args)
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "+5.0 deg off the course over ground" in result.output
     assert "Traceback" not in result.output
     result = CliRunner().invoke(main, [*args[:-1], "--accept-heading-offset"])

@@ -207,7 +207,7 @@ def test_cli_preview(tmp_path):
     assert cv2.imread(str(tmp_path / "ds" / "contact_sheet.png")).shape[1] == 640
     assert cv2.VideoCapture(str(tmp_path / "d.avi")).get(cv2.CAP_PROP_FRAME_COUNT) == 3
     result = runner.invoke(main, ["preview", str(tmp_path / "nothing")])
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "not a dataset" in result.output
 
 
@@ -240,5 +240,5 @@ def test_a_preview_is_a_png(tmp_path):
     result = CliRunner().invoke(
         main, ["preview", str(tmp_path / "ds"), "-o", str(tmp_path / "x.jpg")]
     )
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "x.jpg: a preview is a PNG; give a file name ending in .png" in result.output

@@ -261,7 +261,7 @@ def test_a_change_is_refused_or_reaches_every_later_stage(graph, change, runs):
         before = snapshot(case / "ds", case / "before")
         result = _invoke(case, args)
         if result.exit_code != 0:
-            assert result.exit_code == 2, result.output
+            assert result.exit_code == 1, result.output
             assert len(result.output.strip().splitlines()) == 1, result.output
             assert dataset_differences(case / "ds", before) == [], f"refused {args} changed files"
         shutil.rmtree(before)

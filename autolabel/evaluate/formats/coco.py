@@ -15,7 +15,14 @@ from typing import Any
 import numpy as np
 
 from autolabel.errors import EvaluateError
-from autolabel.evaluate.labels import Classes, Mask, check_shape, read_json, unique_keys
+from autolabel.evaluate.labels import (
+    Classes,
+    Mask,
+    check_shape,
+    label_jsons,
+    read_json,
+    unique_keys,
+)
 
 
 def _mask_api() -> Any:
@@ -66,7 +73,7 @@ class CocoLabels:
         """Read a COCO file's images, categories and annotations (decoded when read)."""
         path = root
         if root.is_dir():
-            found = sorted(root.rglob("*.json"))
+            found = label_jsons(root)
             if len(found) != 1:
                 raise EvaluateError(f"{root}: {len(found)} JSON files; give the COCO file itself")
             path = found[0]

@@ -23,6 +23,7 @@ from autolabel.evaluate.labels import (
     Classes,
     Mask,
     check_shape,
+    label_jsons,
     read_json,
     unique_keys,
 )
@@ -114,7 +115,7 @@ class LabelmeLabels:
     @classmethod
     def open(cls, root: Path, classes: Classes) -> LabelmeLabels:
         """Index the JSON files under `root`."""
-        found = [root] if root.is_file() else sorted(root.rglob("*.json"))
+        found = [root] if root.is_file() else label_jsons(root)
         return cls(unique_keys(((p.stem, p) for p in found), "frame"), classes)
 
     def keys(self) -> list[str]:

@@ -15,11 +15,15 @@ the dataset is the one a serial run writes. With fewer drives than workers, a lo
 one task per time window instead (windows.py: its frames planned here first, so sampling
 across window borders is a serial run's). One drive's work is in drive.py, per-frame work in
 frames.py, the tables in outputs.py.
+
+Long because the control flow, the merge of the drives and the clean-up of a failed first run
+(nothing left behind before the first frame) belong together.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -181,7 +185,47 @@ def extract(
         "rig": rig.raw if rig else None,
     }
     params = json.loads(json.dumps(params, default=str))
+    fresh = not root.exists()
     ds, resumed, complete = _prepare(root, params, overwrite)
+    try:
+        return _extract(ds, groups, inputs, params, rig, gnss_rig, options, extra_types,
+                        resumed, complete, command_line, advance, jobs, window_s)  # fmt: skip
+    except BaseException:
+        if fresh:
+            _discard_if_empty(root)
+        raise
+
+
+def _discard_if_empty(root: Path) -> None:
+    """Remove a dataset folder this run made when it failed before writing any frame.
+
+    So a failed command leaves nothing behind (no folder holding only dataset.json); once a
+    frame exists the folder stays, and a re-run resumes it.
+    """
+    frames = root / "frames"
+    if frames.is_dir() and any(p.is_file() for p in frames.rglob("*")):
+        return
+    shutil.rmtree(root, ignore_errors=True)
+
+
+def _extract(
+    ds: Dataset,
+    groups: list[Any],
+    inputs: list[dict[str, Any]],
+    params: dict[str, Any],
+    rig: Rig | None,
+    gnss_rig: GnssRig,
+    options: ExtractOptions,
+    extra_types: Any,
+    resumed: bool,
+    complete: bool,
+    command_line: str | None,
+    advance: Callable[[int], None] | None,
+    jobs: int,
+    window_s: float | None,
+) -> ExtractResult:
+    """Extract into a prepared dataset (see `extract`)."""
+    root = ds.root
     result = ExtractResult(root, resumed=resumed, already_complete=complete)
     if complete:
         stage = ds.stage(STAGE) or {}
