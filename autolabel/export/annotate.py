@@ -113,7 +113,7 @@ def _labelme(items: Iterator[Item], out: Path, step: Callable[[int], None]) -> l
             }
             for o in mask_polygons(it.mask)
         ]
-        doc = {
+        doc: dict[str, Any] = {
             "version": "5.5.0",
             "flags": {},
             "shapes": shapes,

@@ -28,7 +28,9 @@ def test_a_file_that_is_no_recording_is_a_data_error(tmp_path, suffix):
         assert result.exit_code == 1, result.output
         assert result.exception is None or isinstance(result.exception, SystemExit)
         line = result.output.strip().splitlines()[-1]
-        assert line.startswith("autolabel: error: ") and str(junk) in line and "not a" in line
+        assert line.startswith("autolabel: error: ")
+        assert str(junk) in line
+        assert "not a" in line
     assert not (tmp_path / "ds").exists()
 
 
@@ -37,7 +39,8 @@ def test_usage_errors_are_2_and_data_errors_1(tmp_path):
     assert invoke("info").exit_code == 2
     assert invoke("nosuchcommand").exit_code == 2
     result = invoke("export", tmp_path, "--format", "hf", "-o", tmp_path / "o")
-    assert result.exit_code == 1 and "frames.parquet" in result.output
+    assert result.exit_code == 1
+    assert "frames.parquet" in result.output
 
 
 def test_the_environment_is_3():
@@ -55,9 +58,11 @@ def test_global_quiet_silences_every_command(tmp_path):
     root = make_dataset(tmp_path / "ds")
     project_dataset(root, field=survey_path(root))
     loud = invoke("export", root, "--format", "labelme", "-o", tmp_path / "a")
-    assert loud.exit_code == 0 and "export labelme" in loud.output
+    assert loud.exit_code == 0
+    assert "export labelme" in loud.output
     quiet = invoke("-q", "export", root, "--format", "labelme", "-o", tmp_path / "b")
-    assert quiet.exit_code == 0 and quiet.output == ""
+    assert quiet.exit_code == 0
+    assert quiet.output == ""
     assert sorted(p.name for p in (tmp_path / "b").iterdir()) == sorted(
         p.name for p in (tmp_path / "a").iterdir()
     )

@@ -64,7 +64,8 @@ def test_uncorrected_frames_round_trip_through_evaluate(split_ds, tmp_path, fmt)
     r = export_dataset(split_ds, fmt, out)
     frames = Dataset(split_ds).read(FRAMES).to_pylist()
     with_mask = [f for f in frames if f.get("mask_path")]
-    assert r.samples == {"all": len(with_mask)} and r.skipped == len(frames) - len(with_mask)
+    assert r.samples == {"all": len(with_mask)}
+    assert r.skipped == len(frames) - len(with_mask)
     record = json.loads((out / "export.json").read_text())
     assert not record["dataset"].startswith("/")  # relative: the pair moves together
     assert (out / record["dataset"]).resolve() == split_ds.resolve()
@@ -105,7 +106,8 @@ def test_cvat_xml_reader_paints_boxes_masks_in_z_order(tmp_path):
         "</image></annotations>"
     )
     labels = open_labels(tmp_path, "auto", Classes.parse(None))
-    assert labels.format == "cvat" and labels.keys() == ["f1"]
+    assert labels.format == "cvat"
+    assert labels.keys() == ["f1"]
     got = labels.read("f1", (6, 8))
     want = np.full((6, 8), 2, np.uint8)
     want[1:4, 1:5] = 1  # the pixels whose centres (u + 0.5, v + 0.5) the polygon holds
@@ -120,7 +122,8 @@ def test_export_refuses_a_dataset_without_masks_and_leaves_nothing(tmp_path):
         export_dataset(root, "labelme", out)
     assert not (tmp_path / "deep").exists()
     res = CliRunner().invoke(main, ["export", str(root), "--format", "cvat", "-o", str(out)])
-    assert res.exit_code == 1 and "nothing to export" in res.output
+    assert res.exit_code == 1
+    assert "nothing to export" in res.output
     assert not (tmp_path / "deep").exists()
 
 
