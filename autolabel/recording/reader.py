@@ -67,7 +67,7 @@ _READ_ERRORS = (
 )  # fmt: skip
 
 
-MAGIC = {".bag": b"#ROSBAG V2.0", ".mcap": b"\x89MCAP0\r\n", ".db3": b"SQLite format 3\x00"}
+MAGIC = {".bag": b"#ROSBAG V", ".mcap": b"\x89MCAP0\r\n", ".db3": b"SQLite format 3\x00"}
 """The first bytes of each container's files."""
 
 

@@ -381,9 +381,7 @@ def test_corrupt_db3(tmp_path):
     data[:16] = b"definitely nope!"
     path.write_bytes(bytes(data))
     (rec,) = group_recordings([path])
-    with pytest.raises(
-        BagError, match=r"d.db3: cannot open the recording .*repair it with sqlite3's .recover$"
-    ):
+    with pytest.raises(BagError, match=r"d.db3: not a ROS 2 SQLite bag \(it does not start wi"):
         RecordingReader(rec).__enter__()
 
 
