@@ -138,17 +138,9 @@ def split_dataset(
         raise SplitError(f"--section-length is for --by section, not --by {by}")
     params, _ = ds.check_params(STAGE, params, overwrite, SplitError)
     frames = ds.read(FRAMES)
+    split, guard_mask, dealt, usable = _assign(frames, params, shares)
+    _refuse_empty(frames, params, shares, split)
     ds.set_stage(STAGE, {"params": params, "complete": False})
-    keys, usable = _groups(frames, by, params.get("section_length_m"))
-    unique, inverse = np.unique(keys[usable], return_inverse=True)
-    sizes = np.bincount(inverse, minlength=len(unique))
-    dealt = deal(sizes.tolist(), shares, np.random.default_rng(seed))
-    split = np.full(frames.num_rows, -1, dtype=np.int64)
-    split[usable] = dealt[inverse]
-    guard_mask = np.zeros(frames.num_rows, dtype=bool)
-    if by == "section":
-        guard_mask = _guard_frames(frames, split, params["section_length_m"], params["guard_m"])
-        split[guard_mask] = -1
     names = pa.array([SPLITS[k] if k >= 0 else None for k in split.tolist()], pa.string())
     ds.write(FRAMES, replace_columns(frames, {"split": names}))
     view_counts: dict[str, int] = {}
@@ -169,6 +161,76 @@ def split_dataset(
     )
     ds.set_stage(STAGE, {"params": params, "complete": True, "counts": asdict(result)})
     return result
+
+
+def _assign(
+    frames: pa.Table, params: dict[str, Any], shares: Sequence[float]
+) -> tuple[NDArray[np.int64], NDArray[np.bool_], NDArray[np.int64], NDArray[np.bool_]]:
+    """Return one run's split of the frames.
+
+    That is each frame's split index (-1: none), the guard frames, each group's split and which
+    frames could be grouped.
+    """
+    by = params["by"]
+    keys, usable = _groups(frames, by, params.get("section_length_m"))
+    unique, inverse = np.unique(keys[usable], return_inverse=True)
+    sizes = np.bincount(inverse, minlength=len(unique))
+    dealt = deal(sizes.tolist(), shares, np.random.default_rng(params["seed"]))
+    split = np.full(frames.num_rows, -1, dtype=np.int64)
+    split[usable] = dealt[inverse]
+    guard_mask = np.zeros(frames.num_rows, dtype=bool)
+    if by == "section":
+        guard_mask = _guard_frames(frames, split, params["section_length_m"], params["guard_m"])
+        split[guard_mask] = -1
+    return split, guard_mask, dealt, usable
+
+
+def _refuse_empty(
+    frames: pa.Table, params: dict[str, Any], shares: Sequence[float], split: NDArray[np.int64]
+) -> None:
+    """Raise one line when a split with a share would get no frame, naming what would work."""
+    empty = [SPLITS[k] for k in range(3) if shares[k] > 0 and not (split == k).any()]
+    if not empty:
+        return
+    what = f"{' and '.join(empty)} would be empty"
+    if (split < 0).all() and params["by"] == "section":
+        what = "every frame would be a guard frame"
+    if params["by"] != "section":
+        groups = len(set(_groups(frames, params["by"], None)[0].tolist()))
+        raise SplitError(
+            f"split by {params['by']}: {what} ({groups} {params['by']}s for "
+            f"{sum(f > 0 for f in shares)} splits); give --fractions with a 0 share for "
+            f"{', '.join(empty)}, or --by section"
+        )
+    along = float_column(frames, "along_row_m")
+    span = float(np.nanmax(along) - np.nanmin(along)) if np.isfinite(along).any() else 0.0
+    length, margin = params["section_length_m"], params["guard_m"]
+    advice = []
+    for n in range(3, 41):  # the longest stretch that works with this guard
+        trial = {**params, "section_length_m": round(span / n, 1)}
+        if trial["section_length_m"] > 0 and _fills(frames, trial, shares):
+            advice.append(f"--section-length {trial['section_length_m']:g} works with this guard")
+            break
+    for g in np.linspace(margin, 0, 11)[1:]:  # the largest guard that works with this length
+        if _fills(frames, {**params, "guard_m": float(g)}, shares):
+            advice.append(f"--guard {g:.2g} with this length")
+            break
+    raise SplitError(
+        f"split by section: {what} (rows {span:.0f} m long, stretches of {length:g} m, "
+        f"guard {margin:g} m); "
+        + (
+            " or ".join(advice)
+            if advice
+            else "the drive is too short for three splits: "
+            "give --fractions with a 0 share, or --by recording"
+        )
+    )
+
+
+def _fills(frames: pa.Table, params: dict[str, Any], shares: Sequence[float]) -> bool:
+    """Whether every split with a share gets a frame with these parameters."""
+    split = _assign(frames, params, shares)[0]
+    return all((split == k).any() for k in range(3) if shares[k] > 0)
 
 
 def _groups(

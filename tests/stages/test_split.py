@@ -157,3 +157,25 @@ def test_cli_prints_counts(tmp_path):
     assert "train,val,test" in res.output
     manifest = json.loads((root / "dataset.json").read_text())
     assert manifest["stages"]["split"]["params"]["by"] == "row"
+
+
+def test_a_split_that_would_be_empty_is_refused_with_what_works(tmp_path):
+    # one 49 m drive: three recordings' worth of splits cannot come from one recording
+    root = make(tmp_path / "one", recordings=1, per=50)
+    before = (root / FRAMES).read_bytes()
+    with pytest.raises(SplitError, match=r"split by recording: val and test would be empty \(1 "):
+        split_dataset(root, "recording")
+    # stretches of 25 m with a 5 m guard: two stretches, so one split stays empty
+    with pytest.raises(SplitError, match=r"would be empty .*--section-length \S+ works") as err:
+        split_dataset(root, "section", section_length=25.0)
+    advised = float(str(err.value).split("--section-length ")[1].split()[0])
+    assert (root / FRAMES).read_bytes() == before  # nothing written, no stage recorded
+    assert Dataset(root).stage("split") is None
+    r = split_dataset(root, "section", section_length=advised)
+    assert all(n > 0 for n in r.frames.values())
+    # a guard as long as the stretches: every frame is a guard frame
+    with pytest.raises(SplitError, match=r"every frame would be a guard frame.*--guard \S+"):
+        split_dataset(root, "section", section_length=10.0, guard=100.0, overwrite=True)
+    res = CliRunner().invoke(main, ["split", str(root), "--by", "recording", "--overwrite"])
+    assert res.exit_code == 1
+    assert len(res.output.strip().splitlines()) == 1
