@@ -9,7 +9,7 @@ import click
 from autolabel.cli.common import frame_total, progress, say
 from autolabel.cli.options import field_option, output_option, quiet_option
 from autolabel.refine.cues import Cue
-from autolabel.stages.calibrate import calibrate_dataset, rig_snippet
+from autolabel.stages.calibrate import SIGNIFICANT_SIGMA, calibrate_dataset, rig_snippet
 
 
 @click.command()
@@ -56,7 +56,8 @@ def calibrate(
     """Estimate the camera mount's roll, pitch, yaw and height from the crop in the frames.
 
     Writes calibration.json (the corrected mount, the change, its uncertainty, the
-    agreement before and after) and a [camera] rig snippet beside it.
+    agreement before and after) and, when a correction exceeds 2 sigma of its uncertainty, a
+    [camera] rig snippet beside it (else it says to keep the mount).
     """
     n = None if all_frames else frames
     total = frame_total(dataset)
@@ -85,7 +86,14 @@ def calibrate(
         f"yaw {d['yaw_deg']:+.3f} (+-{u['yaw_deg']:.3f}) deg, z {d['z_m'] * 100:+.2f} "
         f"(+-{u['z_m'] * 100:.2f}) cm",
     )
-    if not quiet:
+    if not record["significant"]:
+        say(
+            quiet,
+            f"calibrate: no significant change: keep your mount (every correction is within "
+            f"{SIGNIFICANT_SIGMA:g} sigma of its uncertainty)",
+        )
+    elif not quiet:
+        click.echo(f"calibrate: a real change of {', '.join(record['significant'])}:")
         click.echo(rig_snippet(record), nl=False)
     if apply:
         say(

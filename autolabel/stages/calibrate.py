@@ -189,9 +189,13 @@ def calibrate_dataset(
         "geometry": params["geometry"],
         "attitude": params["attitude"],
     }
+    record["significant"] = significant(record)
     out = Path(output) if output else ds.path(OUTPUT)
     write_json(out, record)
-    write_bytes(out.with_suffix(".toml"), rig_snippet(record).encode())
+    if record["significant"]:
+        write_bytes(out.with_suffix(".toml"), rig_snippet(record).encode())
+    else:
+        out.with_suffix(".toml").unlink(missing_ok=True)  # an earlier run's snippet
     if apply:
         apply_calibration(ds, record, out)
     return record
@@ -206,6 +210,22 @@ def _named(v: tuple[float, ...]) -> dict[str, float]:
     out = {f"{p}_deg": round(math.degrees(a), 4) for p, a in zip(PARAMS[:3], v[:3], strict=True)}
     out["z_m"], out["y_m"] = round(v[3], 5), round(v[4], 5)
     return out
+
+
+SIGNIFICANT_SIGMA = 2.0
+"""A correction counts as a change of the mount when it exceeds this many of its sigmas."""
+
+
+def significant(record: dict[str, Any]) -> list[str]:
+    """Return the fitted corrections larger than `SIGNIFICANT_SIGMA` times their uncertainty.
+
+    Empty: every correction is within its uncertainty, and the measured mount should be kept.
+    """
+    names = ["roll_deg", "pitch_deg", "yaw_deg", "z_m"] + (
+        ["y_m"] if record.get("lateral_fitted") else []
+    )
+    d, u = record["delta"], record["uncertainty"]
+    return [n for n in names if abs(d[n]) > SIGNIFICANT_SIGMA * u[n]]
 
 
 def rig_snippet(record: dict[str, Any]) -> str:

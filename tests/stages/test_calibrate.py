@@ -221,3 +221,29 @@ def test_project_refine_reuses_each_frames_cached_search(synthetic, tmp_path):
     assert list(again.frame_id.iloc[changed]) == [frame]
     assert 0.001 < moved(again)[changed[0]] <= 0.0123 + 1e-9  # fused with the fix, not searched
     assert json.loads(cached[5].read_text())["key"] != "0" * 64
+
+
+def test_the_true_mount_is_no_significant_change(synthetic, tmp_path):
+    import shutil
+
+    _, src, _ = synthetic
+    ds = tmp_path / "ds"
+    shutil.copytree(src, ds)
+    result = invoke("calibrate", ds, "--seed", "3")
+    assert result.exit_code == 0, result.output
+    record = json.loads((ds / "calibration.json").read_text())
+    assert record["significant"] == []
+    assert "no significant change: keep your mount" in result.output
+    assert "[camera]" not in result.output
+    assert not (ds / "calibration.toml").exists()
+
+
+def test_significant_is_a_correction_beyond_two_sigma():
+    from autolabel.stages.calibrate import significant
+
+    u = {"roll_deg": 0.1, "pitch_deg": 0.1, "yaw_deg": 0.1, "z_m": 0.005, "y_m": 0.002}
+    small = {"roll_deg": -0.19, "pitch_deg": 0.05, "yaw_deg": 0.0, "z_m": 0.009, "y_m": 0.05}
+    record = {"delta": small, "uncertainty": u, "lateral_fitted": False}
+    assert significant(record) == []  # y is not fitted: its value does not count
+    assert significant({**record, "lateral_fitted": True}) == ["y_m"]
+    assert significant({**record, "delta": {**small, "pitch_deg": -0.21}}) == ["pitch_deg"]
