@@ -91,6 +91,13 @@ def outputs_lines(result: PipelineResult) -> list[str]:
     return lines
 
 
+def extracted(output: Path) -> bool:
+    """Whether `output` is a dataset whose extract stage is complete."""
+    from autolabel.dataset import Dataset
+
+    return bool((Dataset(output).stage("extract") or {}).get("complete"))
+
+
 @click.command("run")
 @click.argument("rig", type=FILE)
 @click.argument("recordings", nargs=-1, type=click.Path(path_type=Path))
@@ -147,10 +154,11 @@ def run_command(
     with the options of the rig's [pipeline] table (or --options FILE). Every stage resumes:
     running the command again after an interruption finishes only the missing work. Several
     drives (RECORDINGS, quoted glob patterns such as 'drives/*.bag', or --recordings-from)
-    make one dataset with a recording column, extracted one drive per worker.
+    make one dataset with a recording column, extracted one drive per worker. A dataset whose
+    extract is complete resumes without RECORDINGS (moved, or on another machine).
     """
     paths = expand_recordings(recordings, recordings_from)
-    if not paths:
+    if not paths and not extracted(output):
         raise BagError("no recording given: name recordings, a glob pattern or --recordings-from")
     missing = [p for p in paths if not p.exists()]
     if missing:

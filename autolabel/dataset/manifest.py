@@ -81,6 +81,19 @@ class Dataset:
         except ValueError:
             return str(p)
 
+    def portable_path(self, path: str | Path) -> str:
+        """Return how a portable record names a file: relative inside the dataset, else its name.
+
+        dataset.json never holds an absolute path of the machine that made it, so a dataset can
+        be moved, copied or unpacked elsewhere; a file outside it is known by its name here and
+        by its SHA-256 beside it (a moved recording with the same bytes is the same input).
+        """
+        p = Path(path).resolve()
+        try:
+            return p.relative_to(self.root.resolve()).as_posix()
+        except ValueError:
+            return p.name
+
     def stored_path(self, value: str | None) -> Path | None:
         """Return the path a manifest value names (inverse of `store_path`), None for None."""
         if value is None:

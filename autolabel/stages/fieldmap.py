@@ -120,7 +120,7 @@ def make_fieldmap(
     if ds is not None:
         params = {
             "field": ds.store_path(output),
-            "survey": str(survey or from_track),
+            "survey": ds.portable_path(survey or from_track or "."),  # ".": the dataset's track
             "survey_sha256": inputs["survey"],  # hashed once, by _inputs
             "window_m": window,
             **fmap.geometry(),

@@ -115,7 +115,7 @@ def default_geometry(ds: Dataset, field_given: bool) -> str:
     source = ds.stage_params("fieldmap").get("survey")
     if source is None:
         return "map"
-    p = Path(str(source))
+    p = ds.stored_path(str(source)) or ds.root
     from_track = p.is_dir() or p.suffix == "" or p.resolve() == ds.root.resolve()
     return "local" if from_track else "map"
 

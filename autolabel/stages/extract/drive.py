@@ -252,7 +252,7 @@ def one_recording(
     summary = {
         "name": rec.name,
         "container": rec.container,
-        "paths": [str(p) for p in rec.paths],
+        "paths": [ds.portable_path(p) for p in rec.paths],
         "topics": {"image": image, "fix": fix, "heading": heading, "camera_info": info},
         "clock": track.clock,
         "clock_reason": track.clock_reason,

@@ -38,6 +38,7 @@ from autolabel.dataset import (
     atomic_path,
     describe_changes,
     remove_temporaries,
+    sha256_of,
 )
 from autolabel.errors import BagError, DatasetError
 from autolabel.geo import LocalFrame
@@ -150,7 +151,8 @@ def extract(
     """Extract frames with synchronised poses from `recordings` into the dataset `out`.
 
     Args:
-        recordings: Recording paths; split files of one drive are grouped (see
+        recordings: Recording paths (none: a dataset whose extract is complete resumes without
+            them); split files of one drive are grouped (see
             `group_recordings`), files whose time ranges overlap are one drive (see
             `group_drives`), different drives stay separate recordings.
         out: The dataset folder (created).
@@ -170,20 +172,31 @@ def extract(
     """
     options = options or ExtractOptions()
     root = Path(out)
+    if not recordings and (Dataset(root).stage(STAGE) or {}).get("complete"):
+        # a finished dataset resumes without its recordings (moved, or on another machine)
+        result = ExtractResult(root, resumed=True, already_complete=True)
+        result.frames = int(Dataset(root).stage(STAGE)["counts"]["frames"])  # type: ignore[index]
+        result.notes.append(f"{root}: extract is complete; its recordings are not needed")
+        return result
     extra_types = types_from_dir(options.msg_dir) if options.msg_dir else None
     groups = group_drives(group_recordings(recordings), extra_types)
     if not groups:
         raise BagError("no recording given: name a .bag, .mcap or .db3 file or a ROS 2 bag folder")
     gnss_rig = rig.gnss if rig else GnssRig(None, None, (0.0, 0.0, 0.0), None, 0.0)
     inputs = input_files(groups)
-    params = {
-        "recordings": [
-            {"name": g.name, "paths": [str(p.resolve()) for p in g.paths]} for g in groups
+    named = Dataset(root).portable_path
+    params: dict[str, Any] = {
+        "recordings": [{"name": g.name, "paths": [named(p) for p in g.paths]} for g in groups],
+        "inputs": [
+            {k: named(v) if k == "path" else v for k, v in i.items() if k != "recording"}
+            for i in inputs
         ],
-        "inputs": [{k: v for k, v in i.items() if k != "recording"} for i in inputs],
         "options": asdict(options),
         "rig": rig.raw if rig else None,
     }
+    if options.field:  # the survey places the local frame: known by its name and bytes
+        params["options"] = {**params["options"], "field": named(options.field)}
+        params["field_sha256"] = sha256_of(options.field)
     params = json.loads(json.dumps(params, default=str))
     fresh = not root.exists()
     ds, resumed, complete = _prepare(root, params, overwrite)
@@ -235,7 +248,7 @@ def _extract(
     ds.update_manifest(
         tool={"name": "autolabel", "version": __version__},
         rig=rig.raw if rig else None,
-        rig_path=str(rig.path) if rig and rig.path else None,
+        rig_path=Path(rig.path).name if rig and rig.path else None,
         inputs=inputs,
     )
     ds.set_stage(STAGE, {"complete": False, "command_line": command_line, "params": params})
@@ -302,7 +315,7 @@ def _extract(
         "fixes": sum(s["gnss"]["fixes"] for s in summaries),
         "fixes_used": sum(s["gnss"]["fixes_used"] for s in summaries),
     }
-    manifest: dict[str, Any] = {"recordings": summaries, "inputs": inputs}
+    manifest: dict[str, Any] = {"recordings": summaries, "inputs": _portable(ds, inputs)}
     if frame is not None:  # (none when no recording has GNSS)
         manifest["local_frame"] = frame.to_dict()
     if camera is not None:
@@ -323,6 +336,17 @@ def _extract(
     result.fixes, result.recordings = counts["fixes_used"], summaries
     result.local_frame = frame.to_dict() if frame is not None else {}
     return result
+
+
+def _portable(ds: Dataset, inputs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Return the input entries with their files (and damage reports) named portably."""
+    out = []
+    for i in inputs:
+        entry = {**i, "path": ds.portable_path(i["path"])}
+        if isinstance(i.get("damage"), dict) and "path" in i["damage"]:
+            entry["damage"] = {**i["damage"], "path": ds.portable_path(i["damage"]["path"])}
+        out.append(entry)
+    return out
 
 
 def _note_damage(inputs: list[dict[str, Any]], damage: list[dict[str, Any]]) -> None:
