@@ -1,4 +1,4 @@
-"""A dataset moved to another folder (its recording and survey gone) still works: make, move, use."""
+"""A dataset moved elsewhere (its recording and survey gone) still works: make, move, use."""
 
 import json
 import shutil
@@ -61,7 +61,8 @@ def test_no_record_holds_an_absolute_path(made, tmp_path):
         for name in data.column_names:
             if name.endswith("_path"):
                 values = [v for v in data.column(name).to_pylist() if v]
-                assert values and not any(Path(v).is_absolute() for v in values), (table, name)
+                assert values, (table, name)
+                assert not any(Path(v).is_absolute() for v in values), (table, name)
     # the inputs outside the dataset are known by name and bytes
     files = {i["path"]: i["sha256"] for i in manifest["inputs"]}
     assert set(files) == {p.name for p in rec.recording.iterdir() if p.is_file()}
