@@ -1,6 +1,8 @@
 """The rig file: one TOML file that describes a robot. The one place that reads configuration.
 
-See `examples/rig.toml` for an annotated example. Relative paths resolve against the rig file.
+`examples/rig.toml` in the source tree is an annotated example (errors never point there: a
+pip install has no examples). Relative paths resolve against the rig file. Errors name the
+file, the key, the form the value takes and, for a misspelt key, the key meant.
 
 Long because every table of the rig (camera, gnss, attitude mounts, checks, field) is
 validated here, with errors naming the file and key.
@@ -8,6 +10,7 @@ validated here, with errors naming the file and key.
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, replace
@@ -142,6 +145,50 @@ class Rig:
         return found[0] if found else None
 
 
+_METRES = "[x, y, z] in metres in the base frame (x forward, y left, z up)"
+FORMS = {
+    "intrinsics": f"a calibration file (relative to the rig) or {CAMERA_INFO!r}",
+    "topic": 'a topic name such as "/camera/image_raw/compressed"',
+    "info_topic": 'a topic name such as "/camera/camera_info"',
+    "fix_topic": 'a topic name such as "/gnss/fix"',
+    "heading_topic": 'a topic name such as "/gnss/heading"',
+    "xyz": _METRES,
+    "antenna_xyz": _METRES,
+    "secondary_antenna_xyz": _METRES,
+    "rpy_deg": "[roll, pitch, yaw] in degrees (REP 103; positive pitch tilts down)",
+    "max_incidence_deg": "degrees from the optical axis, between 0 and 180",
+    "heading_offset_deg": "a number of degrees",
+    "lane_spacing_m": "metres from one row's centre to the next, e.g. 1.25",
+    "crop_width_m": "metres, less than lane_spacing_m, e.g. 0.6",
+    "extent_m": "metres ahead, e.g. 5",
+    "rows_each_side": "a whole number >= 0, e.g. 1",
+    "min_speed_m_s": "metres per second, e.g. 0.3",
+    "max_heading_offset_deg": "degrees, e.g. 3",
+    "max_tilt_deg": "degrees, e.g. 15",
+    "base_frame": 'a frame id such as "base_link"',
+}
+"""The form each rig value takes, named in the error when a value is wrong."""
+
+
+ALIASES = {
+    **dict.fromkeys(("roll", "pitch", "yaw", "rpy", "rpy_rad", "orientation"), "rpy_deg"),
+    **dict.fromkeys(("x", "y", "z", "position", "pos", "translation", "offset"), "xyz"),
+    **dict.fromkeys(("antenna", "antenna_position", "lever_arm"), "antenna_xyz"),
+    **dict.fromkeys(("calibration", "calib", "intrinsic"), "intrinsics"),
+    **dict.fromkeys(("image_topic", "camera_topic"), "topic"),
+}
+"""Keys people write for a rig key: suggested when the key itself is not near any."""
+
+
+def near_key(key: str, known: set[str] | list[str]) -> str:
+    """Return 'did you mean X?' for the known key a misspelt one means, else the known keys."""
+    close = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.7)
+    meant = close[0] if close else ALIASES.get(key.lower())
+    if meant in known:
+        return f"did you mean {meant}?"
+    return f"known keys: {', '.join(sorted(known))}"
+
+
 class _Table:
     """Typed access to one TOML table, with errors that name the file and key."""
 
@@ -152,6 +199,9 @@ class _Table:
     def error(self, key: str, msg: str) -> RigError:
         return RigError(f"{self.where}: [{self.name}].{key}: {msg}")
 
+    def form(self, key: str, fallback: str) -> str:
+        return FORMS.get(key, fallback)
+
     def get(self, key: str, default: Any = None) -> Any:
         self.used.add(key)
         return self.data.get(key, default)
@@ -159,15 +209,15 @@ class _Table:
     def str_(self, key: str, default: str | None = None) -> str | None:
         v = self.get(key, default)
         if v is not None and not isinstance(v, str):
-            raise self.error(key, f"expected a string, got {v!r}")
+            raise self.error(key, f"expected {self.form(key, 'a string')}, got {v!r}")
         return v
 
     def num(self, key: str, default: float, *, positive: bool = False) -> float:
         v = self.get(key, default)
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise self.error(key, f"expected a number, got {v!r}")
+            raise self.error(key, f"expected {self.form(key, 'a number')}, got {v!r}")
         if positive and v <= 0:
-            raise self.error(key, f"must be > 0, got {v!r}")
+            raise self.error(key, f"must be > 0 ({self.form(key, 'a number')}), got {v!r}")
         return float(v)
 
     def vec3(self, key: str, default: tuple[float, float, float] | None) -> Any:
@@ -178,7 +228,9 @@ class _Table:
         if not ok or not all(
             isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v
         ):
-            raise self.error(key, f"expected three numbers [x, y, z], got {v!r}")
+            raise self.error(
+                key, f"expected {self.form(key, 'three numbers [x, y, z]')}, got {v!r}"
+            )
         return tuple(float(x) for x in v)
 
     def path(self, key: str) -> Path | None:
@@ -194,7 +246,7 @@ class _Table:
     def check_unknown(self) -> None:
         unknown = sorted(set(self.data) - self.used)
         if unknown:
-            raise self.error(unknown[0], "unknown key (check the spelling; see examples/rig.toml)")
+            raise self.error(unknown[0], f"unknown key; {near_key(unknown[0], self.used)}")
 
 
 def _table(data: dict[str, Any], name: str, where: str, base: Path) -> _Table:
@@ -204,18 +256,26 @@ def _table(data: dict[str, Any], name: str, where: str, base: Path) -> _Table:
     return _Table(sub, name, where, base)
 
 
-def parse_rig(data: dict[str, Any], where: str = "rig", base: Path | None = None) -> Rig:
-    """Validate a parsed rig table; `where` names it in errors, `base` resolves paths."""
+def parse_rig(
+    data: dict[str, Any], where: str = "rig", base: Path | None = None, *, camera: bool = True
+) -> Rig:
+    """Validate a parsed rig table; `where` names it in errors, `base` resolves paths.
+
+    With `camera` False (a GNSS track alone, `extract --track-only`) the rig needs no
+    `[camera]` table, nor `[camera].intrinsics`.
+    """
     base = base or Path.cwd()
     known = {"camera", "gnss", "field", "pipeline", "attitude", "checks"}
     for key in data:
         if key not in known:
-            raise RigError(f"{where}: [{key}]: unknown table (expected one of {sorted(known)})")
+            close = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.6)
+            hint = f"did you mean [{close[0]}]?" if close else f"expected one of {sorted(known)}"
+            raise RigError(f"{where}: [{key}]: unknown table; {hint}")
 
     cam = _table(data, "camera", where, base)
     intrinsics_value = cam.str_("intrinsics")
-    if intrinsics_value is None:
-        raise cam.error("intrinsics", f"missing: give a calibration file or {CAMERA_INFO!r}")
+    if intrinsics_value is None and camera:
+        raise cam.error("intrinsics", f"missing: give {FORMS['intrinsics']}")
     max_incidence = None
     if cam.get("max_incidence_deg") is not None:
         value = cam.num("max_incidence_deg", 0.0)
@@ -331,8 +391,8 @@ def parse_field(data: dict[str, Any], where: str = "rig") -> FieldDefaults:
     return field_defaults
 
 
-def load_rig(path: str | Path) -> Rig:
-    """Read and validate a rig TOML file.
+def load_rig(path: str | Path, *, camera: bool = True) -> Rig:
+    """Read and validate a rig TOML file (`camera` False: no `[camera]` needed, see parse_rig).
 
     Raises:
         RigError: naming the file and key, for a missing file, bad TOML or a bad value.
@@ -344,5 +404,5 @@ def load_rig(path: str | Path) -> Rig:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise RigError(f"{p}: not valid TOML: {err}") from err
-    rig = parse_rig(data, where=p.name, base=p.resolve().parent)
+    rig = parse_rig(data, where=p.name, base=p.resolve().parent, camera=camera)
     return replace(rig, path=p.resolve())

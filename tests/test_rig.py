@@ -1,6 +1,7 @@
 import math
 import re
 import shutil
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -80,43 +81,78 @@ def test_pipeline_table_is_kept(tmp_path):
 CAM = '[camera]\nintrinsics = "camera_info"\n'
 BAD_RIGS = [
     ('[camera]\nxyz = [0, 0, 1]\n',
-     "[camera].intrinsics: missing: give a calibration file or 'camera_info'"),
+     "[camera].intrinsics: missing: give a calibration file (relative to the rig) or "
+     "'camera_info'"),
     ('[camera]\nintrinsics = "nope.txt"\n', "[camera].intrinsics: file not found: "),
-    ("[camera]\nintrinsics = 3\n", "[camera].intrinsics: expected a string, got 3"),
-    (CAM + "topic = 5\n", "[camera].topic: expected a string, got 5"),
-    (CAM + "xyz = [0, 1]\n", "[camera].xyz: expected three numbers [x, y, z], got [0, 1]"),
-    (CAM + 'rpy_deg = [0, "a", 0]\n', "[camera].rpy_deg: expected three numbers"),
+    ("[camera]\nintrinsics = 3\n",
+     "[camera].intrinsics: expected a calibration file (relative to the rig) or "
+     "'camera_info', got 3"),
+    (CAM + "topic = 5\n",
+     '[camera].topic: expected a topic name such as "/camera/image_raw/compressed", got 5'),
+    (CAM + "xyz = [0, 1]\n", "[camera].xyz: expected [x, y, z] in metres in the base frame "
+     "(x forward, y left, z up), got [0, 1]"),
+    (CAM + 'rpy_deg = [0, "a", 0]\n', "[camera].rpy_deg: expected [roll, pitch, yaw] in degrees"),
     (CAM + "xyz = [0, 0, nan]\n",
-     "[camera].xyz: expected three numbers [x, y, z], got [0, 0, nan]"),
-    (CAM + "rpy_deg = [0, inf, 0]\n", "[camera].rpy_deg: expected three numbers"),
+     "[camera].xyz: expected [x, y, z] in metres"),
+    (CAM + "rpy_deg = [0, inf, 0]\n", "[camera].rpy_deg: expected [roll, pitch, yaw] in degrees"),
     (CAM + "xyz = [0, 0, -0.5]\n",
      "[camera].xyz: the camera must be above the ground (z > 0), got -0.5"),
     (CAM + "pitch = 3\n",
-     "[camera].pitch: unknown key (check the spelling; see examples/rig.toml)"),
+     "[camera].pitch: unknown key; did you mean rpy_deg?"),
     ("camera = 3\n", "[camera] must be a table"),
     (CAM + "[gnss]\nantenna_xyz = [0, 0, 1]\nsecondary_antenna_xyz = [0, 0, 1.5]\n",
      "[gnss].secondary_antenna_xyz: must differ from antenna_xyz in x or y"),
     (CAM + '[gnss]\nheading_offset_deg = "x"\n',
-     "[gnss].heading_offset_deg: expected a number, got 'x'"),
+     "[gnss].heading_offset_deg: expected a number of degrees, got 'x'"),
     (CAM + "[gnss]\nheading_offset_deg = nan\n",
-     "[gnss].heading_offset_deg: expected a number, got nan"),
+     "[gnss].heading_offset_deg: expected a number of degrees, got nan"),
     (CAM + "[gnss]\nfix = 1\n", "[gnss].fix: unknown key"),
-    (CAM + "[field]\nlane_spacing_m = 0\n", "[field].lane_spacing_m: must be > 0, got 0"),
+    (CAM + "[field]\nlane_spacing_m = 0\n",
+     "[field].lane_spacing_m: must be > 0 (metres from one row's centre to the next, "
+     "e.g. 1.25), got 0"),
     (CAM + "[field]\nrows_each_side = -1\n",
      "[field].rows_each_side: expected a whole number >= 0, got -1"),
     (CAM + "[field]\nrows_each_side = true\n",
      "[field].rows_each_side: expected a whole number >= 0, got True"),
     (CAM + "[field]\ncrop_width_m = 2.0\n",
      "[field].crop_width_m: must be less than lane_spacing_m (1.25), got 2.0"),
-    (CAM + "[field]\nextent_m = -5\n", "[field].extent_m: must be > 0, got -5"),
+    (CAM + "[field]\nextent_m = -5\n",
+     "[field].extent_m: must be > 0 (metres ahead, e.g. 5), got -5"),
     (CAM + "max_incidence_deg = 180\n",
      "[camera].max_incidence_deg: must be between 0 and 180 degrees, got 180.0"),
     (CAM + "pipeline = 1\n", "[camera].pipeline: unknown key"),
     ('pipeline = 1\n[camera]\nintrinsics = "camera_info"\n', "[pipeline] must be a table"),
-    (CAM + "[cameras]\n",
-     "[cameras]: unknown table (expected one of ['attitude', 'camera', 'checks', 'field', "
-     "'gnss', 'pipeline'])"),
+    (CAM + "[cameras]\n", "[cameras]: unknown table; did you mean [camera]?"),
+    (CAM + "[robot]\n",
+     "[robot]: unknown table; expected one of ['attitude', 'camera', 'checks', 'field', "
+     "'gnss', 'pipeline']"),
+    (CAM + "[gnss]\nantena_xyz = [0, 0, 1]\n",
+     "[gnss].antena_xyz: unknown key; did you mean antenna_xyz?"),
+    (CAM + "[gnss]\nantenna = [0, 0, 1]\n",
+     "[gnss].antenna: unknown key; did you mean antenna_xyz?"),
+    (CAM + "[field]\nspacing = 1\n",
+     "[field].spacing: unknown key; known keys: crop_width_m, extent_m, lane_spacing_m, "
+     "rows_each_side"),
 ]  # fmt: skip
+
+
+def test_no_error_points_at_examples():
+    """A pip install has no examples/ folder: errors say what to write instead."""
+    source = (Path(__file__).resolve().parents[1] / "autolabel" / "rig.py").read_text()
+    assert "see examples/rig.toml" not in source
+    for text, _ in BAD_RIGS:
+        with pytest.raises(RigError) as err:
+            parse_rig(tomllib.loads(text), "robot.toml", Path.cwd())
+        assert "examples/" not in str(err.value)
+
+
+def test_track_only_needs_no_camera(tmp_path):
+    path = write_rig(tmp_path, '[gnss]\nfix_topic = "/fix"\n', "track.toml")
+    with pytest.raises(RigError, match=r"\[camera\].intrinsics: missing"):
+        load_rig(path)
+    rig = load_rig(path, camera=False)
+    assert rig.gnss.fix_topic == "/fix"
+    assert rig.camera.intrinsics is None
 
 
 @pytest.mark.parametrize(("text", "message"), BAD_RIGS)

@@ -233,7 +233,7 @@ def extract_command(
     ds = Dataset(output)
     recorded = ds.stage_params(STAGE).get("options") if ds.exists() else None
     options = ExtractOptions(**as_recorded(click.get_current_context(), given, recorded))
-    loaded = load_rig(rig) if rig else None
+    loaded = load_rig(rig, camera=not track_only) if rig else None
     command = shlex.join(["autolabel", *sys.argv[1:]])
     with progress(None, "extract", quiet, unit="msg") as advance:
         result = extract(

@@ -142,7 +142,7 @@ def _rig_toml(c: SynthConfig, scene: FieldScene) -> str:
         return "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
 
     rpy = tuple(math.degrees(a) for a in c.camera_rpy)
-    return f"""# The synthetic robot of `autolabel demo` (see examples/rig.toml for every key).
+    return f"""# The synthetic robot of `autolabel demo`: its camera, GNSS receiver and field.
 
 [camera]
 intrinsics = "calib_results.txt"

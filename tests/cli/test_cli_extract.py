@@ -164,3 +164,17 @@ def test_husky_drive_track_only(shared_data, tmp_path):
     manifest = json.loads((out / "dataset.json").read_text())
     assert manifest["recordings"][0]["clock"] == "header"
     assert "camera" not in manifest
+
+
+def test_track_only_takes_a_rig_without_camera(tmp_path):
+    path = write_drive(tmp_path / "drive.bag", image=None)
+    rig = tmp_path / "gnss_only.toml"
+    rig.write_text(
+        f'[gnss]\nfix_topic = "{FIX}"\nheading_topic = "/h/heading2"\n'
+        f"antenna_xyz = {LEVER.tolist()}\nsecondary_antenna_xyz = {SECONDARY.tolist()}\n"
+    )
+    done = _run("extract", path, "-o", tmp_path / "t", "--rig", rig, "--track-only", "-q")
+    assert done.exit_code == 0, done.output
+    refused = _run("extract", path, "-o", tmp_path / "f", "--rig", rig, "-q")
+    assert refused.exit_code == 1
+    assert "[camera].intrinsics: missing" in refused.output
