@@ -29,6 +29,7 @@ from autolabel.dataset import Dataset
 from autolabel.recording.containers import expand_recordings
 from autolabel.recording.info import describe_recordings
 from autolabel.recording.msgdefs import types_from_dir
+from autolabel.recording.topics import spelled
 from autolabel.rig import load_rig
 from autolabel.stages.extract.stage import NO_HEADING, STAGE, ExtractOptions, extract
 from autolabel.stages.extract.windows import DEFAULT_WINDOW_S
@@ -47,6 +48,11 @@ def _time(ns: int | None) -> str:
     if ns is None:
         return "-"
     return datetime.fromtimestamp(ns / 1e9, tz=UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
+
+
+def _clock(ns: int | None) -> str:
+    """Return a time of day, UTC, to the millisecond (a topic's first or last message)."""
+    return _time(ns)[11:] if ns is not None else "-"
 
 
 @click.command()
@@ -74,13 +80,21 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, as_json: bool, quie
         )
         click.echo(f"{s.recording.name}  [{s.recording.container}]  {s.recording}")
         click.echo(f"  {_time(s.start_ns)} .. {_time(s.end_ns)} UTC{span}")
+        for line in s.damage:
+            click.echo(f"  cut short or damaged: {line}")
+        types = [spelled(t.msgtype, s.recording.container) for t in s.topics]
         width = max([len(t.name) for t in s.topics] + [5])
-        twidth = max([len(t.msgtype) for t in s.topics] + [4])
-        click.echo(f"  {'topic':<{width}}  {'type':<{twidth}}  {'count':>7}  {'rate':>9}  use")
-        for t in s.topics:
+        twidth = max([len(t) for t in types] + [4])
+        click.echo(
+            f"  {'topic':<{width}}  {'type':<{twidth}}  {'count':>7}  {'rate':>9}  "
+            f"{'first .. last (UTC)':<28}  use"
+        )
+        for t, kind in zip(s.topics, types, strict=True):
             rate = "" if t.rate_hz is None else f"{t.rate_hz:.2f} Hz"
+            span = f"{_clock(t.first_ns)} .. {_clock(t.last_ns)}" if t.count else ""
             click.echo(
-                f"  {t.name:<{width}}  {t.msgtype:<{twidth}}  {t.count:>7}  {rate:>9}  {t.use}"
+                f"  {t.name:<{width}}  {kind:<{twidth}}  {t.count:>7}  {rate:>9}  "
+                f"{span:<28}  {t.use}"
             )
         if len(s.headings) > 1:
             click.echo("  heading candidates, best first:")
@@ -92,6 +106,15 @@ def info(recordings: tuple[Path, ...], msg_dir: Path | None, as_json: bool, quie
             click.echo(f"    {i}. {c.topic}: {c.source}, {frames}, {earth}")
         for kind, chosen in s.choice.items():
             click.echo(f"  {kind}: {chosen}")
+    timed = [s for s in summaries if s.start_ns is not None]
+    if len(timed) > 1:
+        spans = ", ".join(
+            f"{s.recording.name} {_time(s.start_ns)} .. {_time(s.end_ns)}" for s in timed
+        )
+        click.echo(
+            f"{len(timed)} separate drives (their times do not overlap; extract keeps each "
+            f"as its own recording): {spans} UTC"
+        )
 
 
 @click.command("extract")

@@ -20,8 +20,9 @@ from autolabel.recording.reader import (
     group_recordings,
     select_topic,
 )
+from autolabel.recording.topics import spelled
 
-__all__ = ["RecordingSummary", "TopicSummary", "describe_recordings"]
+__all__ = ["RecordingSummary", "TopicSummary", "describe_recordings", "spelled"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,8 @@ class RecordingSummary:
     """Per use ('image', 'fix', 'heading'): the topic chosen automatically, or why none is."""
     headings: list[HeadingCandidate] = field(default_factory=list)
     """The heading candidates, best first."""
+    damage: list[str] = field(default_factory=list)
+    """One line per file cut short or damaged (what was lost); empty for intact files."""
 
     def to_dict(self) -> dict[str, Any]:
         """Return the summary as JSON types (`autolabel info --json`): ns times, Hz rates."""
@@ -69,7 +72,7 @@ class RecordingSummary:
             "topics": [
                 {
                     "name": t.name,
-                    "msgtype": t.msgtype,
+                    "msgtype": spelled(t.msgtype, self.recording.container),
                     "count": t.count,
                     "first_ns": t.first_ns,
                     "last_ns": t.last_ns,
@@ -91,6 +94,7 @@ class RecordingSummary:
                 for c in self.headings
             ],
             "choice": dict(self.choice),
+            "damage": list(self.damage),
         }
 
 
@@ -131,11 +135,18 @@ def describe_recordings(
                     chosen = f"choose one with {KIND_OPTIONS[kind]}: {', '.join(names)}"
                 default = "none (course over ground)" if kind == "heading" else "none"
                 choice[kind] = chosen or default
+            damage = [d.describe() for d in reader.damage]
         starts = [t.first_ns for t in topics if t.first_ns is not None]
         ends = [t.last_ns for t in topics if t.last_ns is not None]
         out.append(
             RecordingSummary(
-                rec, topics, min(starts, default=None), max(ends, default=None), choice, ranked
+                rec,
+                topics,
+                min(starts, default=None),
+                max(ends, default=None),
+                choice,
+                ranked,
+                damage,
             )
         )
     return out

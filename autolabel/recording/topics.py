@@ -101,3 +101,11 @@ def select_topic(
     raise BagError(
         f"{recording}: {len(usable)} {kind} topics, choose one with {option}: {_listing(usable)}"
     )
+
+
+def spelled(msgtype: str, container: str) -> str:
+    """Return a message type as its recording's ROS spells it.
+
+    `sensor_msgs/NavSatFix` in a ROS 1 bag (or ROS 1 MCAP), `sensor_msgs/msg/NavSatFix` in ROS 2.
+    """
+    return msgtype.replace("/msg/", "/") if container.startswith("ros1") else msgtype

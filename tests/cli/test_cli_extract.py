@@ -32,7 +32,8 @@ def test_info_lists_topics_and_choices(tmp_path):
     lines = result.output.splitlines()
     assert lines[0].startswith("drive  [ros2]")
     row = next(line for line in lines if line.strip().startswith(FIX))
-    assert row.split()[1:] == ["sensor_msgs/msg/NavSatFix", "30", "10.00", "Hz", "fix"]
+    assert row.split()[1:5] == ["sensor_msgs/msg/NavSatFix", "30", "10.00", "Hz"]
+    assert row.split()[-1] == "fix"
     assert any("heading (heading2)" in line for line in lines)
     assert f"  image: {IMAGE}" in lines
     assert "  heading: /h/heading2 (ranks first)" in lines
@@ -178,3 +179,37 @@ def test_track_only_takes_a_rig_without_camera(tmp_path):
     refused = _run("extract", path, "-o", tmp_path / "f", "--rig", rig, "-q")
     assert refused.exit_code == 1
     assert "[camera].intrinsics: missing" in refused.output
+
+
+def test_info_and_extract_say_a_ros1_bag_is_cut_short(tmp_path, monkeypatch):
+    import re
+
+    import drive_fixtures
+
+    whole = write_drive(tmp_path / "drive.bag", "ros1", duration=3.0)
+    data = whole.read_bytes()
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    info = _run("info", whole, cut, "-q")
+    assert info.exit_code == 0, info.output
+    assert "cut short or damaged: " in info.output
+    assert re.search(r"cut\.bag: truncated at byte \d+ of \d+", info.output)
+    # ROS 1 spelling, and each topic's own time range
+    row = next(line for line in info.output.splitlines() if line.strip().startswith(FIX))
+    assert "sensor_msgs/NavSatFix " in row
+    assert "/msg/" not in info.output
+    assert re.search(r"22:13:20\.\d{3} \.\. 22:13:22\.\d{3}", row)
+    extracted = _run("extract", cut, "-o", tmp_path / "ds", "-q")
+    assert extracted.exit_code == 1
+    assert "cut short or damaged" in extracted.output
+    assert "--track-only" not in extracted.output
+    assert not (tmp_path / "ds").exists()
+    # two drives an hour apart are separate drives, each with its time range
+    monkeypatch.setattr(drive_fixtures, "T0", drive_fixtures.T0 + 3600 * 10**9)
+    later = write_drive(tmp_path / "later.bag", "ros1", duration=2.0)
+    both = _run("info", whole, later, "-q")
+    assert both.exit_code == 0, both.output
+    last = both.output.strip().splitlines()[-1]
+    assert last.startswith("2 separate drives (their times do not overlap")
+    assert "drive 2023-11-14 22:13:20" in last
+    assert "later 2023-11-14 23:13:20" in last

@@ -191,7 +191,7 @@ def test_from_tf_without_tf_static_is_a_clear_error(tmp_path):
 @pytest.mark.parametrize(
     ("table", "match"),
     [
-        ({"rpy_deg": [1, 2]}, r"\[attitude\]\.rpy_deg: expected three numbers"),
+        ({"rpy_deg": [1, 2]}, r"\[attitude\]\.rpy_deg: expected \[roll, pitch, yaw\] in degrees"),
         ({"earth_referenced": 1}, r"\[attitude\]\.earth_referenced: expected true or false"),
         ({"rpy_deg": [0, 0, 0], "from_tf": True}, r"give either rpy_deg"),
         ({"from_tf": "yes"}, r"\[attitude\]\.from_tf: expected true or false"),

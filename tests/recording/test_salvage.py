@@ -209,7 +209,7 @@ def test_extract_of_a_cut_recording_equals_the_intact_prefix(tmp_path):
     assert damage["bytes_lost"] == cut.stat().st_size - damage["read_to"] > 0
     assert _damage_line(damage).startswith(f"d.mcap: truncated at byte {damage['read_to']} ")
     (entry,) = Dataset(tmp_path / "b").manifest()["inputs"]
-    assert entry["damage"] == damage
+    assert entry["damage"] == {**damage, "path": "d.mcap"}  # named portably, as the input
 
 
 def test_ros2_bag_folder_with_a_cut_mcap(tmp_path):

@@ -22,6 +22,7 @@ from autolabel.recording.frames import check_encoding
 from autolabel.recording.gnss import BASELINE_KINDS
 from autolabel.recording.ranking import best_heading, rank_headings
 from autolabel.recording.reader import Recording, RecordingReader, select_topic
+from autolabel.recording.topics import spelled
 from autolabel.rig import Checks, GnssRig, Rig
 from autolabel.stages.extract.frames import Selection, Store, write_frames
 from autolabel.stages.extract.options import NO_HEADING, ExtractOptions
@@ -173,7 +174,16 @@ def one_recording(
     }
     image = None if options.track_only else select_topic(rec, topics, "image", want["image"])
     if image is None and not options.track_only:
-        listing = ", ".join(f"{t.name} ({t.msgtype})" for t in topics.values())
+        listing = ", ".join(
+            f"{t.name} ({spelled(t.msgtype, rec.container)})" for t in topics.values()
+        )
+        damage = "; ".join(d.describe() for d in reader.damage)
+        if damage:  # the camera's messages may be what the damage took: not a GNSS-only bag
+            raise BagError(
+                f"{rec}: no image messages could be read: cut short or damaged ({damage}); "
+                f"topics read: {listing or 'none'}; repair it ('rosbag reindex' for a ROS 1 "
+                "bag, 'mcap recover' for MCAP) or re-copy it"
+            )
         raise BagError(
             f"{rec}: no image topic (sensor_msgs/Image or CompressedImage); topics: "
             f"{listing or 'none'}; pass --track-only to extract the GNSS track alone"

@@ -315,7 +315,11 @@ def _extract(
         "fixes": sum(s["gnss"]["fixes"] for s in summaries),
         "fixes_used": sum(s["gnss"]["fixes_used"] for s in summaries),
     }
-    manifest: dict[str, Any] = {"recordings": summaries, "inputs": _portable(ds, inputs)}
+    recorded = [
+        {**r, "damage": [{**d, "path": ds.portable_path(d["path"])} for d in r["damage"]]}
+        for r in summaries
+    ]
+    manifest: dict[str, Any] = {"recordings": recorded, "inputs": _portable(ds, inputs)}
     if frame is not None:  # (none when no recording has GNSS)
         manifest["local_frame"] = frame.to_dict()
     if camera is not None:
