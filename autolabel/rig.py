@@ -282,7 +282,7 @@ def parse_rig(
         if not 0 < value < 180:
             raise cam.error("max_incidence_deg", f"must be between 0 and 180 degrees, got {value}")
         max_incidence = math.radians(value)
-    camera = CameraRig(
+    camera_rig = CameraRig(
         intrinsics=cam.path("intrinsics"),
         image_topic=cam.str_("topic"),
         info_topic=cam.str_("info_topic"),
@@ -290,8 +290,10 @@ def parse_rig(
         rpy=tuple(math.radians(a) for a in cam.vec3("rpy_deg", (0.0, 0.0, 0.0))),  # type: ignore[arg-type]
         max_incidence=max_incidence,
     )
-    if camera.xyz[2] <= 0:
-        raise cam.error("xyz", f"the camera must be above the ground (z > 0), got {camera.xyz[2]}")
+    if camera_rig.xyz[2] <= 0:
+        raise cam.error(
+            "xyz", f"the camera must be above the ground (z > 0), got {camera_rig.xyz[2]}"
+        )
     cam.check_unknown()
 
     gn = _table(data, "gnss", where, base)
@@ -314,7 +316,7 @@ def parse_rig(
     if not isinstance(pipeline, dict):
         raise RigError(f"{where}: [pipeline] must be a table")
     return Rig(
-        None, camera, gnss, field_defaults, pipeline, data,
+        None, camera_rig, gnss, field_defaults, pipeline, data,
         attitude=parse_attitude(data, where, base), checks=parse_checks(data, where, base),
     )  # fmt: skip
 

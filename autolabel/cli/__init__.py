@@ -15,7 +15,7 @@ _COMMANDS = {
     "export": "autolabel.cli.export:export_command",
     "extract": "autolabel.cli.extract:extract_command",
     "fieldmap": "autolabel.cli.fieldmap:fieldmap",
-    "info": "autolabel.cli.extract:info",
+    "info": "autolabel.cli.info:info",
     "preview": "autolabel.cli.preview:preview",
     "project": "autolabel.cli.project:project",
     "run": "autolabel.cli.run:run_command",

@@ -39,6 +39,15 @@ NEW_FOLDER = click.Path(file_okay=False, path_type=Path)
 """A folder to write (or resume)."""
 
 
+msg_dir_option = click.option(
+    "--msg-dir",
+    type=FOLDER,
+    default=None,
+    help="Folder of .msg files (<package>/msg/<Name>.msg) for ROS 2 bags without definitions.",
+)
+"""Add `--msg-dir`: message definitions for bags that carry none (info, extract)."""
+
+
 def _quiet(ctx: click.Context, param: click.Parameter, value: bool) -> bool:
     """Return the command's --quiet, or the group's (`autolabel -q COMMAND`)."""
     return bool(value or ctx.find_root().params.get("quiet"))
