@@ -48,6 +48,14 @@ from autolabel.export.annotate import ANNOTATION_FORMATS
     show_default=True,
     help="Size of a shard, MB (hf, webdataset).",
 )
+@click.option(
+    "--view-format",
+    type=click.Choice(["jpeg", "png"]),
+    default="jpeg",
+    show_default=True,
+    help="How mcap stores the views' images: JPEG (quality 90, a tenth of the size) or the "
+    "stored PNG.",
+)
 @overwrite_option("Replace an earlier export at --output.")
 @quiet_option
 def export_command(
@@ -56,6 +64,7 @@ def export_command(
     output: Path,
     table: str,
     shard_mb: float,
+    view_format: str,
     overwrite: bool,
     quiet: bool,
 ) -> None:
@@ -78,10 +87,12 @@ def export_command(
             shard_mb=shard_mb,
             overwrite=overwrite,
             advance=advance,
+            view_format=view_format,
         )
     counts = ", ".join(f"{s} {n}" for s, n in r.samples.items())
     if fmt == "mcap":
-        say(quiet, f"export mcap: {counts} messages -> {output}")
+        size = output.stat().st_size / 1e6
+        say(quiet, f"export mcap: {counts} messages -> {output} ({size:.1f} MB)")
         return
     if fmt in ANNOTATION_FORMATS:
         say(quiet, f"export {fmt}: {counts} {table} with masks ({r.skipped} without) -> {output}")

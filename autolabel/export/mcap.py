@@ -8,7 +8,12 @@ Topics (protobuf, the `foxglove.*` schemas of `foxglove-schemas-protobuf`):
 - `/base/pose`: `PoseInFrame` of the base in the dataset's local frame (`frame_id` `local`);
 - `/base/fix`: `LocationFix` of the base, and `/gnss/fix`: every used GNSS fix (Map panel);
 - `/field`: `GeoJSON`, the field map's crop and lane polygons and centrelines, once;
-- `/views/<k>/image/compressed`, `/views/<k>/mask/compressed`: the k-th view of each frame.
+- `/views/<k>/image/compressed`, `/views/<k>/mask/compressed`: the k-th view of each frame
+  (the image as JPEG by default, `view_format`; the stored PNG with `png`);
+- `/tf`: `FrameTransform`s `local` -> `base` (each frame's pose) and `base` -> `camera` (the
+  rig's mount, once); `/camera/calibration`: `CameraCalibration` (pinhole, or the fisheye as
+  a fitted `kannala_brandt`); `/camera/annotations`: `ImageAnnotations`, the crop and lane
+  outlines on the camera image (`export/foxglove.py`).
 
 Messages are logged at the frame's (or fix's) stamp.
 """
@@ -27,22 +32,37 @@ import numpy as np
 from autolabel.atomic import atomic_path
 from autolabel.dataset import FRAMES, GNSS, VIEWS, Dataset, read_png
 from autolabel.errors import ExportError
+from autolabel.export.foxglove import (
+    annotations_message,
+    calibration_message,
+    calibration_of,
+    transform_message,
+)
 from autolabel.export.samples import read_stored
 from autolabel.field.io import to_geojson
 from autolabel.label.draw import PALETTE
-from autolabel.stages.runtime import dataset_field
-from autolabel.transform import rpy_to_quaternion
+from autolabel.stages.runtime import dataset_camera, dataset_field
+from autolabel.transform import Rigid, rpy_to_quaternion
 
 Message = tuple[int, str, Any]
 """Log time (ns), topic, protobuf message."""
 
 
+VIEW_FORMATS = ("jpeg", "png")
+JPEG_QUALITY = 90
+"""Quality of the views re-encoded as JPEG (the stored PNGs are lossless, and 10-20x larger)."""
+
+
 def _schemas() -> Any:
     try:
         from foxglove_schemas_protobuf import (
+            CameraCalibration_pb2,
             CompressedImage_pb2,
+            FrameTransform_pb2,
             GeoJSON_pb2,
+            ImageAnnotations_pb2,
             LocationFix_pb2,
+            PointsAnnotation_pb2,
             PoseInFrame_pb2,
         )
         from mcap_protobuf.writer import Writer
@@ -51,7 +71,8 @@ def _schemas() -> Any:
             "--format mcap needs mcap-protobuf-support and foxglove-schemas-protobuf: "
             "pip install 'autolabel[mcap]'"
         ) from err
-    return CompressedImage_pb2, GeoJSON_pb2, LocationFix_pb2, PoseInFrame_pb2, Writer
+    extra = (CameraCalibration_pb2, FrameTransform_pb2, ImageAnnotations_pb2, PointsAnnotation_pb2)
+    return (CompressedImage_pb2, GeoJSON_pb2, LocationFix_pb2, PoseInFrame_pb2, Writer, *extra)
 
 
 def colour_mask(mask: np.ndarray) -> bytes:
@@ -69,9 +90,24 @@ def _finite(v: Any) -> bool:
     return v is not None and math.isfinite(float(v))
 
 
-def write_mcap(ds: Dataset, out: Path, advance: Callable[[int], None]) -> dict[str, int]:
+def _jpeg(data: bytes) -> bytes:
+    """Return a stored image re-encoded as JPEG (views: their PNGs are lossless and large)."""
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if image is None:
+        raise ExportError("a view image the dataset holds cannot be decoded; re-run 'views'")
+    ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    if not ok:  # pragma: no cover - OpenCV encodes any 8-bit BGR image
+        raise ExportError("cannot encode a view as JPEG")
+    return bytes(encoded.tobytes())
+
+
+def write_mcap(
+    ds: Dataset, out: Path, advance: Callable[[int], None], view_format: str = "jpeg"
+) -> dict[str, int]:
     """Write the dataset as one MCAP file (atomically); return the messages per kind."""
-    image_pb, geojson_pb, fix_pb, pose_pb, writer_cls = _schemas()
+    if view_format not in VIEW_FORMATS:
+        raise ExportError(f"--view-format {view_format!r}: give jpeg or png")
+    image_pb, geojson_pb, fix_pb, pose_pb, writer_cls, cal_pb, tf_pb, ann_pb, pts_pb = _schemas()
     frames = ds.read(FRAMES).to_pylist()
     views: dict[str, list[dict[str, Any]]] = {}
     if ds.path(VIEWS).is_file():
@@ -83,6 +119,7 @@ def write_mcap(ds: Dataset, out: Path, advance: Callable[[int], None]) -> dict[s
     fixes.sort(key=lambda g: int(g["stamp_ns"]))
     frames.sort(key=lambda f: int(f["stamp_ns"]))
     counts = {"frames": 0, "masks": 0, "poses": 0, "fixes": 0, "views": 0, "field": 0}
+    counts |= {"transforms": 0, "calibrations": 0, "annotations": 0}
 
     def image(ns: int, frame_id: str, data: bytes, fmt: str) -> Any:
         msg = image_pb.CompressedImage(frame_id=frame_id, data=data, format=fmt)
@@ -108,9 +145,11 @@ def write_mcap(ds: Dataset, out: Path, advance: Callable[[int], None]) -> dict[s
         )
         counts["frames"] += 1
         if f.get("mask_path"):
-            mask = colour_mask(read_png(ds.path(f["mask_path"])))
-            yield ns, "/camera/mask/compressed", image(ns, "camera", mask, "png")
+            ids = read_png(ds.path(f["mask_path"]))
+            yield ns, "/camera/mask/compressed", image(ns, "camera", colour_mask(ids), "png")
+            yield ns, "/camera/annotations", annotations_message(ann_pb, pts_pb, ids, ns)
             counts["masks"] += 1
+            counts["annotations"] += 1
         if all(_finite(f.get(k)) for k in ("x_m", "y_m", "yaw_deg")):
             msg = pose_pb.PoseInFrame(frame_id="local")
             msg.timestamp.FromNanoseconds(ns)
@@ -121,6 +160,9 @@ def write_mcap(ds: Dataset, out: Path, advance: Callable[[int], None]) -> dict[s
             q.x, q.y, q.z, q.w = rpy_to_quaternion(*rpy)
             yield ns, "/base/pose", msg
             counts["poses"] += 1
+            T = Rigid.from_xyz_rpy([p.x, p.y, p.z], rpy)
+            yield ns, "/tf", transform_message(tf_pb, "local", "base", T, ns)
+            counts["transforms"] += 1
         if _finite(f.get("lat_deg")) and _finite(f.get("lon_deg")):
             std = f.get("horizontal_std_m")
             var = float(std) ** 2 / 2 if std is not None and _finite(std) else 0.0
@@ -129,11 +171,10 @@ def write_mcap(ds: Dataset, out: Path, advance: Callable[[int], None]) -> dict[s
             yield ns, "/base/fix", location(ns, *lla, cov, kind)
         for v in views.get(str(f["frame_id"]), []):
             k = str(v["view_id"]).rsplit("/", 1)[-1]
-            yield (
-                ns,
-                f"/views/{k}/image/compressed",
-                image(ns, f"view_{k}", read_stored(ds, v["image_path"]), "png"),
-            )
+            data = read_stored(ds, v["image_path"])
+            if view_format == "jpeg":
+                data = _jpeg(data)
+            yield ns, f"/views/{k}/image/compressed", image(ns, f"view_{k}", data, view_format)
             if v.get("mask_path"):
                 mask = colour_mask(read_png(ds.path(v["mask_path"])))
                 yield ns, f"/views/{k}/mask/compressed", image(ns, f"view_{k}", mask, "png")
@@ -154,6 +195,9 @@ def write_mcap(ds: Dataset, out: Path, advance: Callable[[int], None]) -> dict[s
         if field is not None:
             writer.write_message("/field", geojson_pb.GeoJSON(geojson=field), start, start)
             counts["field"] = 1
+        for topic, msg in _camera_messages(ds, cal_pb, tf_pb, start):
+            writer.write_message(topic, msg, start, start)
+            counts["transforms" if topic == "/tf" else "calibrations"] += 1
         g = 0
         for f in frames:
             while g < len(fixes) and int(fixes[g]["stamp_ns"]) <= int(f["stamp_ns"]):
@@ -166,6 +210,18 @@ def write_mcap(ds: Dataset, out: Path, advance: Callable[[int], None]) -> dict[s
             writer.write_message(*_at(fix_message(fix)))
         writer.finish()
     return counts
+
+
+def _camera_messages(ds: Dataset, cal_pb: Any, tf_pb: Any, ns: int) -> list[tuple[str, Any]]:
+    """Return the camera's mount (`base` -> `camera`) and calibration; none without a camera."""
+    if not (ds.manifest().get("camera") or {}).get("intrinsics"):
+        return []
+    camera, mount, _ = dataset_camera(ds)
+    cal = calibration_of(camera)
+    return [
+        ("/tf", transform_message(tf_pb, "base", "camera", mount, ns)),
+        ("/camera/calibration", calibration_message(cal_pb, cal, ns)),
+    ]
 
 
 def _at(message: Message) -> tuple[str, Any, int, int]:

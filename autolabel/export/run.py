@@ -83,6 +83,7 @@ def export_dataset(
     shard_mb: float = 256.0,
     overwrite: bool = False,
     advance: Callable[[int], None] | None = None,
+    view_format: str = "jpeg",
 ) -> ExportResult:
     """Export a dataset's frames or views (with masks, split and columns).
 
@@ -95,6 +96,7 @@ def export_dataset(
         shard_mb: Size of a shard, MB (`hf`, `webdataset`).
         overwrite: Replace an earlier export at `output`.
         advance: Progress callback, one unit per sample.
+        view_format: `jpeg` (the default) or `png`: how mcap stores the views' images.
 
     Returns:
         What was written; also recorded in the folder's export.json.
@@ -110,7 +112,7 @@ def export_dataset(
         from autolabel.export.mcap import write_mcap
 
         _prepare(out, fmt, overwrite)
-        samples = write_mcap(ds, out, step)
+        samples = write_mcap(ds, out, step, view_format)
         return ExportResult(fmt, str(out), samples, 0, {"all": [out.name]})
     data = read_samples_table(ds, table)
     if fmt in ANNOTATION_FORMATS:

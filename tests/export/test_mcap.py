@@ -99,6 +99,13 @@ def test_mcap_holds_frames_masks_poses_fixes_field_and_views(gnss_ds, tmp_path):
     assert len(view_images) == len(views) == r.samples["views"]
     v0 = [v for v in views if v["view_id"].endswith("/0")]
     for (_, _, msg), v in zip(got["/views/0/image/compressed"], v0, strict=True):
+        assert msg.format == "jpeg"  # the default: the stored PNG re-encoded
+        stored = cv2.imread(str(split_ds / v["image_path"]), cv2.IMREAD_COLOR).astype(float)
+        decoded = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
+        assert np.abs(decoded - stored).mean() < 4.0
+    png = tmp_path / "png.mcap"
+    export_dataset(split_ds, "mcap", png, view_format="png")
+    for (_, _, msg), v in zip(messages(png)["/views/0/image/compressed"], v0, strict=True):
         assert msg.data == (split_ds / v["image_path"]).read_bytes()
     gnss = got["/gnss/fix"]
     assert [m.latitude for _, _, m in gnss] == [59.66, 59.661]
