@@ -3,7 +3,7 @@
 The schema carries the `datasets` features (`Image` for `image` and `mask`, a `ClassLabel` for
 the views' `class`, plain values for the angle and pose columns) in the Parquet metadata, as
 `datasets` itself writes them, so `load_dataset("parquet", data_dir=OUT)` and the Hub read the
-shards with their features; a README.md dataset card names the splits' files. `val` is
+shards with their features; `card.py` writes the README.md dataset card. `val` is
 written as the Hub's `validation`.
 """
 
@@ -16,7 +16,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from autolabel.atomic import atomic_path, write_bytes
+from autolabel.atomic import atomic_path
 from autolabel.errors import ExportError
 from autolabel.export.samples import CLASSES, PATHS, Sample, shards
 
@@ -82,22 +82,3 @@ def write_hf(
         advance(len(shard))
         names.append(name)
     return names
-
-
-def write_card(out: Path, table: str, files: dict[str, list[str]], classes: bool) -> None:
-    """Write README.md: the Hub's dataset card, naming each split's shards."""
-    lines = ["---", "configs:", "- config_name: default", "  data_files:"]
-    for split in files:
-        name = HF_SPLITS.get(split, split)
-        lines += [f"  - split: {name}", f"    path: data/{name}-*.parquet"]
-    lines += ["task_categories:", "- image-segmentation", "---", ""]
-    body = [
-        f"# autolabel export ({table})",
-        "",
-        "Robot-supervised crop-row labels made with autolabel. `image` is the "
-        + ("frame" if table == "frames" else "virtual view")
-        + "; `mask` holds uint8 label ids: 0 background (ignored in training), 1 crop, 2 lane.",
-    ]
-    if classes:
-        body.append("`class` is the row direction seen from the view: " + ", ".join(CLASSES) + ".")
-    write_bytes(out / "README.md", ("\n".join(lines + body) + "\n").encode())

@@ -129,7 +129,8 @@ def export_dataset(
     files: dict[str, list[str]] = {}
     schema: Any = None
     if fmt == "hf":
-        from autolabel.export.hf import hf_schema, write_card, write_hf
+        from autolabel.export.card import write_card
+        from autolabel.export.hf import hf_schema, write_hf
 
         schema = hf_schema(data, table)
     with _output(out) as tmp:
@@ -143,7 +144,7 @@ def export_dataset(
 
                 files[split] = write_webdataset(split, samples_, tmp, limit, step)
         if fmt == "hf":
-            write_card(tmp, table, files, table == "views")
+            write_card(tmp, table, files, schema, (ds.stage("split") or {}).get("params"))
         result = ExportResult(
             format=fmt,
             output=str(out),

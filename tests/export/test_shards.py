@@ -173,3 +173,31 @@ def test_recorded_jpegs_pass_through_unchanged(datasets, wds, jpeg_ds, tmp_path,
     first = want[key(train[0], "frames")]
     assert train[0]["image"]["bytes"] == (jpeg_ds / first["image_path"]).read_bytes()
     assert loaded["train"][0]["image"].format == "JPEG"
+
+
+@pytest.mark.parametrize("table", ["frames", "views"])
+def test_hf_card_names_classes_columns_units_split_licence(split_ds, tmp_path, table):
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "hf"
+    r = export_dataset(split_ds, "hf", out, table=table)
+    card = (out / "README.md").read_text()
+    front, body = card.split("\n---\n", 1)
+    assert "license: unknown  # fill in" in front
+    for line in ("| 0 | background |", "| 1 | crop |", "| 2 | lane |", "| 255 | ignore"):
+        assert line in body
+    shard = next(f for fs in r.files.values() for f in fs)
+    schema = pq.read_schema(out / shard)
+    rows = {line.split("`")[1]: line for line in body.splitlines() if line.startswith("| `")}
+    assert set(rows) == set(schema.names)  # every column, and only those
+    assert "| metres |" in rows["lateral_offset_m"]
+    assert "| degrees |" in rows["heading_error_deg"]
+    assert "| ns since the Unix epoch |" in rows["stamp_ns"]
+    assert "| px |" in rows["width"]
+    if table == "views":
+        assert "`class` is a class label: 0 left, 1 straight, 2 right." in body
+    params = Dataset(split_ds).stage("split")["params"]
+    assert f"`autolabel split --by {params['by']}`" in body
+    assert f"section_length_m {params['section_length_m']}" in body
+    assert f"seed {params['seed']}" in body
+    assert "## Citation" in body
