@@ -10,8 +10,13 @@ OUT/
   calib_results.txt     the fisheye's OcamCalib calibration
   centreline.csv        the surveyed row: lat, lon, alt, row, a point every 0.25 m
   truth/poses.parquet   the exact base pose of every frame (and its row-relative pose)
-  truth/masks/*.png     the exact label mask of every frame
-  truth/truth.json      the scene, the drive and the noise that made the recording
+  truth/masks/          the true label mask of every frame, named as extract names the
+                        frame: masks/<recording>/<frame_id>.png (`autolabel evaluate
+                        DATASET --labels truth/masks` scores against them)
+  truth/edges/          beside each mask, every pixel's distance on the ground to the nearest
+                        row edge in whole cm (255: none), to tell where label errors lie
+  truth/truth.json      the scene (its `world`: outlines, canopy, terrain), the drive and the
+                        noise that made the recording
 ```
 
 The recording holds `CompressedImage` JPEG frames, `NavSatFix` fixes of the primary antenna
@@ -38,7 +43,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import pyarrow as pa
 
@@ -48,8 +52,9 @@ from autolabel.camera.ocam import OcamCamera
 from autolabel.dataset import write_bytes, write_json, write_png, write_table
 from autolabel.errors import SynthError
 from autolabel.geo import LocalFrame
-from autolabel.synth.scene import FieldScene, Poses, Renderer, Slalom
-from autolabel.transform import camera_mount
+from autolabel.synth.frames import render_frames
+from autolabel.synth.raycast import terrain_of
+from autolabel.synth.scene import FieldScene, Poses, Slalom
 
 CONTAINERS = {"mcap": "recording", "db3": "recording", "ros1": "recording.bag"}
 """Recording containers `write_synthetic` writes, and the name of the recording in OUT."""
@@ -58,6 +63,8 @@ IMAGE_TOPIC = "/camera/image_raw/compressed"
 FIX_TOPIC = "/gnss/fix"
 HEADING_TOPIC = "/gnss/attitude"
 _NS = 1_000_000_000
+EDGES = "edges"
+"""The truth's folder of per-pixel distances to the nearest row edge (`edge_png`)."""
 
 
 @dataclass(frozen=True)
@@ -215,10 +222,17 @@ def _table(poses: Poses, frame: LocalFrame, stamps: np.ndarray, masks: list[str]
     )
 
 
+def truth_name(config: SynthConfig, i: int) -> str:
+    """Return `<recording>/<frame_id>` of frame `i`, as extract names the frame in a dataset."""
+    recording = CONTAINERS[config.container].removesuffix(".bag")
+    return f"{recording}/{recording}-{i:06d}"
+
+
 def write_synthetic(
     out: str | Path,
     config: SynthConfig | None = None,
     advance: Callable[[int], None] | None = None,
+    jobs: int = 1,
 ) -> SynthRecording:
     """Render and write a synthetic recording, its rig, calibration, survey and truth.
 
@@ -230,6 +244,7 @@ def write_synthetic(
         out: Folder to create (it may exist, but must not hold a recording already).
         config: What to write; the defaults are the demo's.
         advance: Progress callback, called once per frame written.
+        jobs: Processes rendering the frames.
 
     Raises:
         SynthError: for bad options, or when OUT already holds a recording.
@@ -247,8 +262,6 @@ def write_synthetic(
     scene = c.field_scene()
     camera = c.camera()
     frame = LocalFrame.enu(*c.datum)
-    mount = camera_mount(c.camera_xyz, c.camera_rpy)
-    renderer = Renderer(scene, camera)
 
     # GNSS covers the drive with half a second to spare; frames fall between fixes.
     t_frames = 0.037 + np.arange(c.frames) / c.fps
@@ -262,8 +275,10 @@ def write_synthetic(
 
     s = np.arange(0.0, scene.row_length + 1e-9, c.survey_step)
     sx, sy = scene.to_field(s, np.zeros_like(s))
-    survey = np.stack([sx, sy, np.zeros_like(s)], axis=1)
+    survey = np.stack([sx, sy, terrain_of(scene).height(s, np.zeros_like(s))], axis=1)
     survey[:, :2] += rng.normal(0.0, c.survey_noise, (len(s), 2))
+    if not scene.world.flat:  # a surveyed height is as good as a fix's: twice the horizontal
+        survey[:, 2] += rng.normal(0.0, 2 * c.survey_noise, len(s))
     survey_llh = frame.to_wgs84(survey)
     lines = ["lat,lon,alt,row"] + [f"{a:.10f},{b:.10f},{h:.4f},1" for a, b, h in survey_llh]
     write_bytes(root / "centreline.csv", ("\n".join(lines) + "\n").encode())
@@ -302,24 +317,14 @@ def write_synthetic(
                 roll + dr,
                 header_stamp_ns=ns(t),
             )
-        for i, t in enumerate(t_frames):
-            T_field_base = poses.rigid(i)
-            T = T_field_base @ mount
-            image = renderer.render(T)
-            if c.pixel_noise > 0:
-                noise = rng.normal(0.0, c.pixel_noise, image.shape)
-                image = np.clip(image + noise, 0, 255).astype(np.uint8)
-                image[~renderer.valid.reshape(image.shape[:2])] = 0
-            ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, c.jpeg_quality])
-            assert ok
+        for i, (t, shot) in enumerate(zip(t_frames, render_frames(c, poses, jobs), strict=True)):
             w.write_compressed(
-                IMAGE_TOPIC, ns(t) + 21_000_000, jpeg.tobytes(), "jpeg", header_stamp_ns=ns(t)
+                IMAGE_TOPIC, ns(t) + 21_000_000, shot.jpeg, "jpeg", header_stamp_ns=ns(t)
             )
-            mask_path = f"masks/{i:06d}.png"
-            write_png(
-                truth / mask_path, renderer.truth(T, T_field_base, c.rows_each_side, c.extent)
-            )
-            masks.append(mask_path)
+            name = truth_name(c, i)
+            write_png(truth / f"masks/{name}.png", shot.truth)
+            write_png(truth / f"{EDGES}/{name}.png", shot.edges)
+            masks.append(f"masks/{name}.png")
             if advance:
                 advance(1)
     (partial / recording.name).replace(recording)

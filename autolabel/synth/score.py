@@ -20,7 +20,10 @@ from numpy.typing import NDArray
 from autolabel.dataset import FRAMES, VIEWS, Dataset, read_png, read_table
 from autolabel.errors import EvalError
 from autolabel.field.ground import CROP, LANE
-from autolabel.synth.scene import FieldScene, Renderer
+from autolabel.synth.record import EDGES
+from autolabel.synth.render import Renderer
+from autolabel.synth.scene import FieldScene
+from autolabel.synth.world import World
 from autolabel.transform import BODY_TO_OPTICAL, Rigid, rpy_to_matrix, wrap_angle
 
 
@@ -32,6 +35,8 @@ class Score:
     """Frames with a mask matched to the truth."""
     iou_crop: float = math.nan
     iou_lane: float = math.nan
+    fwiou: float = math.nan
+    """Crop and lane IoU weighted by their true pixels (as `autolabel evaluate` reports)."""
     lateral_rms_m: float = math.nan
     heading_rms_deg: float = math.nan
     views: int = 0
@@ -39,6 +44,15 @@ class Score:
     row_angle_max_deg: float = math.nan
     view_iou: float = math.nan
     """Mean over crop and lane of the views' mask IoU (when views were scored)."""
+    error_pixels: int = 0
+    """Pixels where the masks and the truth disagree about crop or lane."""
+    error_near_edge: int = 0
+    """Of those, the pixels within `NEAR_EDGE_M` on the ground of a true row edge."""
+
+    @property
+    def near_edge_share(self) -> float:
+        """Share of the label errors within `NEAR_EDGE_M` of a true row edge (NaN: none)."""
+        return self.error_near_edge / self.error_pixels if self.error_pixels else math.nan
 
     @property
     def mean_iou(self) -> float:
@@ -46,10 +60,17 @@ class Score:
         return 0.5 * (self.iou_crop + self.iou_lane)
 
 
+VIEW_MASK_SAMPLE = 30
+"""Views whose masks are scored (evenly spread) when the scene is not the ideal one."""
+NEAR_EDGE_M = 0.10
+"""Label errors this close to a true row edge on the ground count as the outline's."""
+
+
 class _IoU:
     def __init__(self) -> None:
         self.inter = np.zeros(3, dtype=np.int64)
         self.union = np.zeros(3, dtype=np.int64)
+        self.truth = np.zeros(3, dtype=np.int64)
 
     def add(self, got: NDArray[np.uint8], want: NDArray[np.uint8]) -> None:
         if got.shape != want.shape:
@@ -58,9 +79,15 @@ class _IoU:
             a, b = got == k, want == k
             self.inter[k] += int(np.count_nonzero(a & b))
             self.union[k] += int(np.count_nonzero(a | b))
+            self.truth[k] += int(np.count_nonzero(b))
 
     def iou(self, k: int) -> float:
         return float(self.inter[k] / self.union[k]) if self.union[k] else math.nan
+
+    def fwiou(self) -> float:
+        w = self.truth[[CROP, LANE]]
+        ious = np.nan_to_num([self.iou(CROP), self.iou(LANE)])
+        return float(np.dot(w, ious) / w.sum()) if w.sum() else math.nan
 
 
 def _rms(x: NDArray[np.float64]) -> float:
@@ -77,6 +104,7 @@ def load_scene(truth: Path) -> tuple[FieldScene, dict[str, Any]]:
     s = dict(info["scene"])
     s["radius"] = math.inf if s["radius"] is None else s["radius"]
     s["origin"] = tuple(s["origin"])
+    s["world"] = World(**s.get("world", {}))
     if "plant_bgr" in s:
         s["plant_bgr"] = tuple(s["plant_bgr"])
     return FieldScene(**s), info
@@ -99,7 +127,8 @@ def score(dataset: str | Path, truth: str | Path, *, view_masks: bool = False) -
     Args:
         dataset: The dataset folder (after extract, and optionally fieldmap, project, views).
         truth: The `truth/` folder written by `write_synthetic`.
-        view_masks: Also render each view's true mask and score the views' masks (slower).
+        view_masks: Also render each view's true mask and score the views' masks (slower;
+            outside the ideal scene on `VIEW_MASK_SAMPLE` views spread over the drive).
 
     Raises:
         EvalError: when no frame of the dataset matches the truth.
@@ -115,10 +144,20 @@ def score(dataset: str | Path, truth: str | Path, *, view_masks: bool = False) -
     ious = _IoU()
     for row in frames:
         if row.get("mask_path") is not None:
-            want = read_png(truth / poses[row["stamp_ns"]]["mask_path"])
-            ious.add(read_png(ds.path(row["mask_path"])), want)
+            true_path = poses[row["stamp_ns"]]["mask_path"]
+            want = read_png(truth / true_path)
+            got = read_png(ds.path(row["mask_path"]))
+            ious.add(got, want)
             out.frames += 1
+            edges = truth / EDGES / Path(true_path).relative_to("masks")
+            if edges.is_file():
+                rows = (got == CROP) | (got == LANE) | (want == CROP) | (want == LANE)
+                wrong = (got != want) & rows
+                out.error_pixels += int(np.count_nonzero(wrong))
+                near = read_png(edges) <= round(100 * NEAR_EDGE_M)
+                out.error_near_edge += int(np.count_nonzero(wrong & near))
     out.iou_crop, out.iou_lane = ious.iou(CROP), ious.iou(LANE)
+    out.fwiou = ious.fwiou()
     if "lateral_offset_m" in frames[0]:
         got, want_pose = _pairs(frames, poses, "lateral_offset_m")
         out.lateral_rms_m = _rms(got - want_pose)
@@ -158,14 +197,16 @@ def _score_views(
     ious = _IoU()
     mount = Rigid.from_xyz_rpy(info["camera_xyz"], [0.0, 0.0, 0.0])
     renderers: dict[tuple[int, int, float], Renderer] = {}
-    for v in views:
+    # A realistic scene's view costs a full ray cast: its masks are scored on a sample.
+    every = 1 if scene.world.ideal else max(1, math.ceil(len(views) / VIEW_MASK_SAMPLE))
+    for j, v in enumerate(views):
         pose = dict(poses[stamp_of[v["frame_id"]]])
         if v.get("relative_to", "base") != "base":
             continue
         if v.get("row_angle_deg") is not None and math.isfinite(v["row_angle_deg"]):
             want = math.degrees(true_row_angle(scene, pose, v))
             errors.append(float(wrap_angle(math.radians(v["row_angle_deg"] - want))))
-        if view_masks and v.get("mask_path"):
+        if view_masks and v.get("mask_path") and j % every == 0:
             key = (int(v["width"]), int(v["height"]), math.radians(v["fov_deg"]))
             if key not in renderers:
                 renderers[key] = Renderer(scene, view_camera(*key))
