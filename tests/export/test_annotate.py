@@ -1,6 +1,7 @@
 """Pre-annotations for Labelme, CVAT and COCO: written from the masks, read back by evaluate."""
 
 import json
+import warnings
 
 import cv2
 import numpy as np
@@ -49,7 +50,9 @@ def test_coco_rle_decodes_with_pycocotools():
     bits = blobs(1) == 1
     rle = coco_rle(bits)
     assert sum(rle["counts"]) == bits.size
-    decoded = api.decode(api.frPyObjects(rle, *bits.shape))
+    with warnings.catch_warnings():  # pycocotools 2.0.x under numpy 2, about itself
+        warnings.simplefilter("ignore", DeprecationWarning)
+        decoded = api.decode(api.frPyObjects(rle, *bits.shape))
     assert np.array_equal(decoded.astype(bool), bits)
     starts_on = np.zeros((3, 4), dtype=bool)
     starts_on[0, 0] = True
