@@ -25,8 +25,7 @@ def absolute_strings(obj, machine, where=""):
     """Yield (where, value) of every string in a JSON value that names a path on `machine`."""
     if isinstance(obj, dict):
         for k, v in obj.items():
-            if k != "command_line":  # the command as the user typed it
-                yield from absolute_strings(v, machine, f"{where}.{k}")
+            yield from absolute_strings(v, machine, f"{where}.{k}")
     elif isinstance(obj, list):
         for i, v in enumerate(obj):
             yield from absolute_strings(v, machine, f"{where}[{i}]")

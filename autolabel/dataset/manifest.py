@@ -8,6 +8,7 @@ and state in the manifest; a stage is complete only when its entry says so.
 from __future__ import annotations
 
 import json
+import shlex
 import shutil
 from pathlib import Path
 from typing import Any
@@ -146,8 +147,27 @@ class Dataset:
         params: dict[str, Any] = (self.stage(name) or {}).get("params") or {}
         return params
 
+    def portable_command(self, line: str) -> str:
+        """Return a command line with its absolute paths named portably (`portable_path`)."""
+        try:
+            tokens = shlex.split(line)
+        except ValueError:
+            return line
+        out = []
+        for token in tokens:
+            key, eq, value = token.partition("=") if token.startswith("--") else ("", "", token)
+            if Path(value).is_absolute():
+                value = self.portable_path(value)
+            out.append(f"{key}={value}" if eq else value)
+        return shlex.join(out)
+
     def set_stage(self, name: str, entry: dict[str, Any]) -> None:
-        """Record the state of stage `name` (its parameters, `complete` flag and counts)."""
+        """Record the state of stage `name` (its parameters, `complete` flag and counts).
+
+        Its `command_line` is kept with absolute paths named portably, as every path here is.
+        """
+        if isinstance(entry.get("command_line"), str):
+            entry = {**entry, "command_line": self.portable_command(entry["command_line"])}
         data = self.manifest() if self.exists() else {}
         data.setdefault("stages", {})[name] = entry
         write_json(self.manifest_path, data)
