@@ -155,7 +155,9 @@ class Dataset:
             return line
         out = []
         for token in tokens:
-            key, eq, value = token.partition("=") if token.startswith("--") else ("", "", token)
+            key, eq, value = (
+                token.partition("=") if token[:2] == "--" and "=" in token else ("", "", token)
+            )
             if Path(value).is_absolute():
                 value = self.portable_path(value)
             out.append(f"{key}={value}" if eq else value)
