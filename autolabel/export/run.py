@@ -111,6 +111,8 @@ def export_dataset(
     if fmt == "mcap":
         from autolabel.export.mcap import write_mcap
 
+        if not read_samples_table(ds, "frames").num_rows:
+            raise ExportError(f"{ds.path(TABLES['frames'])}: no frames; nothing to export")
         _prepare(out, fmt, overwrite)
         samples = write_mcap(ds, out, step, view_format)
         return ExportResult(fmt, str(out), samples, 0, {"all": [out.name]})

@@ -144,3 +144,16 @@ def test_a_failed_export_keeps_the_earlier_one(split_ds, tmp_path):
         export_dataset(ds, "labelme", out, overwrite=True)
     assert sorted(p.name for p in out.iterdir()) == before
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_no_format_writes_zero_samples(tmp_path):
+    root = make_dataset(tmp_path / "ds")
+    ds = Dataset(root)
+    ds.write(FRAMES, ds.read(FRAMES).slice(0, 0))
+    for fmt in ("hf", "webdataset", "labelme"):
+        with pytest.raises(ExportError, match="nothing to export"):
+            export_dataset(root, fmt, tmp_path / fmt)
+        assert not (tmp_path / fmt).exists()
+    with pytest.raises(ExportError, match="no frames; nothing to export"):
+        export_dataset(root, "mcap", tmp_path / "x.mcap")
+    assert not (tmp_path / "x.mcap").exists()
