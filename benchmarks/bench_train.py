@@ -206,6 +206,31 @@ def real_frame(run_dir, size):
     }
 
 
+def picture(out, frames, variants, path):
+    """Draw one held-out frame: the truth, each variant's labels and its network's masks."""
+    row = frames[len(frames) // 2]
+    demo = out / "demo"
+    image = cv2.imread(str(demo / "dataset" / row["image_path"]), cv2.IMREAD_COLOR)
+    palette = np.array([[0, 0, 0], [0, 200, 0], [200, 0, 200], [128, 128, 128]], np.uint8)
+
+    def tile(mask_path, name):
+        mask = cv2.imread(str(mask_path), cv2.IMREAD_UNCHANGED)
+        tinted = cv2.addWeighted(image, 0.55, palette[np.minimum(mask, 3)], 0.45, 0)
+        cv2.putText(tinted, name, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1)
+        return tinted
+
+    name = f"{row['frame_id']}.png"
+    tiles = [tile(demo / "truth" / "masks" / row["recording"] / name, "truth")]
+    for variant, d in variants.items():
+        if variant != "nocoords":
+            tiles.append(tile(d / row["mask_path"], f"labels: {variant}"))
+            prediction = out / f"run_{variant}" / "predictions" / row["recording"] / name
+            tiles.append(tile(prediction, f"network: {variant}"))
+    tiles += [np.zeros_like(image)] * (-len(tiles) % 4)
+    rows = [np.hstack(tiles[i : i + 4]) for i in range(0, len(tiles), 4)]
+    cv2.imwrite(str(path), np.vstack(rows))
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--frames", type=int, default=400)
@@ -316,6 +341,8 @@ def main():
         results["real strawberry frame (strip-trained network)"] = real_frame(
             out / "run_strips", size
         )
+    if (demo / "truth" / "masks").is_dir():
+        picture(out, frames, variants, out / "training.png")
     summary = {
         "command": " ".join(sys.argv),
         "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
