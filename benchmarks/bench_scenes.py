@@ -80,6 +80,10 @@ def ablation(world, frames=10, size=(320, 240)):
         ),
         "wheel tracks alone": World(rut_depth_m=world.rut_depth_m),
         "all but terrain": world.with_terrain_grade(0.0),
+        "all but canopy": dataclasses.replace(world, canopy_height_m=0.0),
+        "all but canopy and terrain": dataclasses.replace(
+            world.with_terrain_grade(0.0), canopy_height_m=0.0
+        ),
     }
     out = {}
     for name, w in parts.items():
@@ -126,6 +130,7 @@ def main():
     parser.add_argument("--out", type=Path, default=None, help="keep (and reuse) the demos here")
     parser.add_argument("--figure", type=Path, default=None)
     parser.add_argument("--ablate", action="store_true", help="each departure's cost alone")
+    parser.add_argument("--ablate-only", action="store_true", help="only that (no demos)")
     args = parser.parse_args()
     jobs = default_jobs(args.jobs)
     runs = {
@@ -145,7 +150,7 @@ def main():
             "pose error (rms) | render CPU a frame | demo wall time |"
         )
         print("|---|---|---|---|---|---|---|---|")
-        for name, world in runs.items():
+        for name, world in runs.items() if not args.ablate_only else ():
             config = _config(world, args.frames, not args.no_noise)
             folder = out / name.replace(", made ", "_")
             t = time.perf_counter()
@@ -158,7 +163,7 @@ def main():
                 f"{s.heading_rms_deg:.2f} deg | {_render_cpu(config):.2f} s | "
                 f"{wall:.0f} s{' (reused)' if result.reused_recording else ''} |"
             )
-        if args.ablate:
+        if args.ablate or args.ablate_only:
             for name in ("realistic", "hilly"):
                 print(f"\n{name}: strip labels at the true poses, each departure alone (320x240)")
                 print("| departure | crop IoU | lane IoU |\n|---|---|---|")
