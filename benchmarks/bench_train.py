@@ -2,7 +2,8 @@
 
 On a demo drive long enough to split by section, with the truth of its scene, this makes the
 label variants that exist (strips, the default; `--boundary image` where `autolabel project`
-has it; the strips with a 3 px ignore band; and the strips learnt by the network without its
+has it; the strips with a 3 px ignore band; the far field ignored (`--far-field ignore`, where
+`autolabel project` has it); the strips learnt by the network without its
 position channels, `--no-coords`; and the scene's true masks, as a network trained on hand
 labels would be), splits each the same way (`--by section`, the
 guard 2.5 m: frames of different splits are at least the labelled extent, 5 m, apart, and the
@@ -20,7 +21,7 @@ does anything carry over?
 
     python benchmarks/bench_train.py [--frames 400] [--demo-size 320x240] [--scene realistic]
         [--size 160x120] [--epochs 80] [--threads 1] [--section-length 10] [--guard 2.5]
-        [--out DIR] [--variants strips,boundary,band,nocoords,truth]
+        [--out DIR] [--variants strips,boundary,band,farfield,nocoords,truth]
 
 The realistic demo took 0.36 CPU-s a frame at 320x240 (4.2 at 640x480), every stage included.
 
@@ -242,7 +243,7 @@ def main():
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--section-length", type=float, default=10.0)
     p.add_argument("--guard", type=float, default=2.5, help="split guard, m [2.5: half the extent]")
-    p.add_argument("--variants", default="strips,boundary,band,nocoords,truth")
+    p.add_argument("--variants", default="strips,boundary,band,farfield,nocoords,truth")
     p.add_argument("--out", type=Path, default=None, help="keep everything here")
     a = p.parse_args()
     out = a.out or Path(tempfile.mkdtemp(prefix="bench_train-"))
@@ -265,6 +266,9 @@ def main():
         if name == "boundary" and not boundary:
             missing.append("autolabel project --boundary image: the image-boundary variant")
             continue
+        if name == "farfield" and not has_option("project", "--far-field"):
+            missing.append("autolabel project --far-field ignore: the far-field variant")
+            continue
         if name == "nocoords":  # the strips again, the network without its position channels
             variants[name] = dataset
             continue
@@ -277,7 +281,10 @@ def main():
         elif name != "strips":
             shutil.rmtree(target, ignore_errors=True)
             shutil.copytree(dataset, target)
-            extra = ["--boundary", "image"] if name == "boundary" else ["--ignore-band", "3px"]
+            extra = {
+                "boundary": ["--boundary", "image"],
+                "farfield": ["--far-field", "ignore"],
+            }.get(name, ["--ignore-band", "3px"])
             run(f"project {name}", "autolabel", "project", target, *extra, "--overwrite",
                 "-j", "1", "-q")  # fmt: skip
         run(f"split {name}", "autolabel", "split", target, "--by", "section", "--section-length",
@@ -308,7 +315,7 @@ def main():
         training = json.loads((run_dir / "training.json").read_text())
         net = evaluate(f"evaluate {name}", d, run_dir / "eval", truth, fmt, run_dir / "predictions")
         labels_pose = None  # the band's 255 is no predicted class: its labels' pose is the strips'
-        if name not in ("band", "nocoords", "truth"):
+        if name not in ("band", "farfield", "nocoords", "truth"):
             labels_pose = evaluate(
                 f"pose of labels {name}", d, run_dir / "eval_labels",
                 predictions=copy_masks(d, frames, run_dir / "label_masks"),
