@@ -26,7 +26,7 @@ STAGES = ("extract", "fieldmap", "project", "views", "preview", "split")
 OUTPUTS = {
     "extract": ("frames", "camera", "frames.parquet", "gnss.parquet"),
     "fieldmap": (),
-    "project": ("masks", "overlays"),
+    "project": ("masks", "overlays", "cache/boundary"),
     "views": ("views", "views.parquet"),
     "preview": (),
     "split": (),
@@ -48,6 +48,10 @@ COLUMNS = {
         "refine_score_before",
         "refine_separation",
         "refine_status",
+        "boundary_separation",
+        "boundary_fallback",
+        "boundary_moved_fraction",
+        "crop_width_fit_m",
     ),
     "split": ("split",),
 }

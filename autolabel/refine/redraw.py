@@ -124,10 +124,10 @@ def _whole_cores(band: FrameBand) -> FrameBand:
     for k, conn in ((CROP, 8), (LANE, 4)):
         whole = band.labels == k
         core = whole & ~band.band
-        n, parts = cv2.connectedComponents(core.view(np.uint8), connectivity=4)
+        n, parts = _components(core, 4)
         if n <= 2:
             continue
-        _, owner = cv2.connectedComponents(whole.view(np.uint8), connectivity=conn)
+        _, owner = _components(whole, conn)
         size = np.bincount(parts[core], minlength=n)
         of = np.zeros(n, dtype=np.intp)
         of[parts[core]] = owner[core]
@@ -201,7 +201,7 @@ def _topology(m: F32, band: FrameBand) -> F32:
 
 def _joined(region: NDArray[np.bool_], core: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """Return the pixels of `region` 4-connected within it to a pixel of `core`."""
-    n, comp = cv2.connectedComponents(region.view(np.uint8), connectivity=4)
+    n, comp = _components(region, 4)
     keep = np.zeros(n, dtype=np.bool_)
     keep[comp[core]] = True
     keep[0] = False
@@ -250,6 +250,12 @@ def _draw(
     return out, moved / total if total else 0.0
 
 
+def _components(region: NDArray[np.bool_], connectivity: int) -> tuple[int, NDArray[np.intp]]:
+    """Return the number of labels (background 0 included) and the label of every pixel."""
+    n, labels = cv2.connectedComponents(region.view(np.uint8), connectivity=connectivity)
+    return int(n), np.asarray(labels, dtype=np.intp)
+
+
 def _fit(a: NDArray[Any], height: int, width: int) -> NDArray[Any]:
     """Return `a` cut or edge-padded to (height, width): the grid leaves a remainder."""
     a = a[:height, :width]
@@ -265,12 +271,11 @@ def _widths(m: F32, band: FrameBand, crop_width: float) -> list[list[float]]:
     """
     h, w = band.labels.shape
     strip_crop = band.labels == CROP
-    n, found = cv2.connectedComponents(strip_crop.view(np.uint8), connectivity=8)
-    rows = np.asarray(found, dtype=np.intp)
+    n, rows = _components(strip_crop, 8)
     if n <= 1:
         return []
     redrawn = np.where(band.band, m > 0, strip_crop)
-    ncomp, comp = cv2.connectedComponents(redrawn.view(np.uint8), connectivity=8)
+    ncomp, comp = _components(redrawn, 8)
     owner = np.zeros(ncomp, dtype=np.intp)
     owner[comp[strip_crop]] = rows[strip_crop]
     got = owner[comp] * redrawn

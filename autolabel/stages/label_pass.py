@@ -39,8 +39,8 @@ class LabelTask(NamedTuple):
     views: views.FrameTask | None
 
 
-Done = tuple[tuple[int, tuple[float, float, float]] | None, list[dict[str, Any]] | None]
-"""A frame's project result (row, fractions) and its views' rows."""
+Done = tuple[project.Done | None, list[dict[str, Any]] | None]
+"""A frame's project result (row, fractions, boundary record) and its views' rows."""
 
 _WORKER: dict[str, Any] = {}
 
@@ -132,14 +132,16 @@ def label_dataset(
         root, n = todo_v.ds.root, todo_v.table.num_rows
     step(n - len(tasks))
     fractions = np.full((n, 3), np.nan)
+    records: list[dict[str, Any] | None] = [None] * n
     rows: list[dict[str, Any]] = []
     initargs = (pargs, vargs, shared)
     for done_p, done_v in run_tasks(tasks, _run, _init, initargs, jobs, root, prepare):
         if done_p is not None:
             fractions[done_p[0]] = done_p[1]
+            records[done_p[0]] = done_p[2]
         if done_v is not None:
             rows += done_v
         step(1)
-    presult = pplan.finish(fractions) if isinstance(pplan, ProjectPlan) else pplan
+    presult = pplan.finish(fractions, records) if isinstance(pplan, ProjectPlan) else pplan
     vresult = vplan.finish(rows) if isinstance(vplan, ViewsPlan) else vplan
     return presult, vresult

@@ -42,9 +42,20 @@ from autolabel.field.io import check_track
 from autolabel.label.band import Band, apply_band
 from autolabel.label.draw import outline, to_bgr8
 from autolabel.label.project import Mask, Projector, label_fractions, label_image
+from autolabel.refine.boundary import Boundary
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.refine.search import SearchBox
+from autolabel.stages.boundary import (
+    Redrawer,
+    check_far_field,
+    corridor,
+    decode_once,
+    mark_far_field,
+    read_record,
+    record_columns,
+    write_record,
+)
 from autolabel.stages.executors import spreads
 from autolabel.stages.refine_poses import (
     refine_counts,
@@ -98,6 +109,8 @@ class Task(NamedTuple):
     overlay: Path | None
     reuse: bool
     """The mask exists and is up to date: only read it back for its fractions."""
+    record: Path | None = None
+    """`--boundary image`: the frame's record (`autolabel.stages.boundary`)."""
 
 
 def frame_mask(
@@ -117,6 +130,12 @@ def frame_mask(
     mask = projector.label(T, ground.labeller)
     if params.get("ignore_band"):
         mask = apply_band(mask, Band(**params["ignore_band"]), projector, T, ground.labeller)
+    if params.get("far_field") == "ignore":
+        local = ground if params["geometry"] == "local" else None
+        local = local or ground_for(fmap, pose, {**params, "geometry": "local"})
+        assert isinstance(local.labeller, StraightRows)
+        far = corridor(local.labeller)
+        mask = mark_far_field(mask, projector, local.T_ground_base @ T_base_camera, far)
     return mask
 
 
@@ -134,11 +153,17 @@ def init_worker(
     cv2.setNumThreads(1)
     projector = cached_projector(root, camera, T_base_camera.rotation)
     _WORKER.update(projector=projector, mount=T_base_camera, field=fmap, params=params)
+    if params.get("boundary"):
+        _WORKER["redrawer"] = Redrawer.of(camera, Boundary(**params["boundary"]))
+
+
+Done = tuple[int, tuple[float, float, float], dict[str, Any] | None]
+"""A frame's row, its mask's label fractions and its boundary record (`--boundary image`)."""
 
 
 def project_frame(
     task: Task, ground: Ground | None = None, image: Callable[[], NDArray[Any]] | None = None
-) -> tuple[int, tuple[float, float, float]]:
+) -> Done:
     """Write one frame's mask (and overlay) in a worker set up by `init_worker`.
 
     Args:
@@ -147,18 +172,31 @@ def project_frame(
         image: Returns the frame's decoded image, if another step decodes it too.
 
     Returns:
-        The frame's row and its mask's label fractions.
+        The frame's row, its mask's label fractions and its boundary record.
     """
     if task.reuse:
-        return task.row, label_fractions(read_png(task.mask))
+        record = read_record(task.record) if task.record is not None else None
+        return task.row, label_fractions(read_png(task.mask)), record
     w = _WORKER
-    mask = frame_mask(w["projector"], w["mount"], w["field"], task.pose, w["params"], ground)
+    fmap, params = w["field"], w["params"]
+    ground = ground or ground_for(fmap, task.pose, params)
+    mask = frame_mask(w["projector"], w["mount"], fmap, task.pose, params, ground)
+    picture = decode_once(image or (lambda: read_png(task.image)))
+    record = None
+    if task.record is not None:
+        T = ground.T_ground_base @ w["mount"]
+        widths = (fmap.crop_width, fmap.lane_spacing - fmap.crop_width)
+        key = task.mask.stem
+        mask, record = w["redrawer"].redraw(
+            mask, picture(), T, ground.T_ground_base, ground.labeller, widths, key
+        )
+        write_record(task.record, record)
     write_png(task.mask, mask)
     if task.overlay is not None:
-        picture = to_bgr8(image() if image is not None else read_png(task.image))
-        _, jpg = cv2.imencode(".jpg", outline(picture, mask), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        over = outline(to_bgr8(picture()), mask)
+        _, jpg = cv2.imencode(".jpg", over, [cv2.IMWRITE_JPEG_QUALITY, 90])
         write_bytes(task.overlay, jpg.tobytes())
-    return task.row, label_fractions(mask)
+    return task.row, label_fractions(mask), record
 
 
 def project_dataset(
@@ -173,6 +211,8 @@ def project_dataset(
     overwrite: bool = False,
     refine: DriveRefine | Literal[False] | None = None,
     ignore_band: Band | Literal[False] | None = None,
+    boundary: Boundary | None = None,
+    far_field: str | None = None,
 ) -> ProjectResult:
     """Write the mask of every posed frame of a dataset and widen its frames.parquet.
 
@@ -196,6 +236,11 @@ def project_dataset(
             as the stage last ran (else no refinement); False: none.
         ignore_band: Mark pixels near a crop/lane boundary 255 (docs/refine.md). None: as
             the stage last ran (else none); False: none.
+        boundary: How crop/lane boundaries are drawn: the projected strips or, with mode
+            `image`, redrawn from each frame's image (docs/project.md). None: as the stage
+            last ran, else strips.
+        far_field: `ignore` marks the rows' corridor beyond the extent 255; `background`
+            (the paper's) leaves it 0. None: as the stage last ran, else background.
 
     Options left None take the values the stage last ran with, so a plain re-run resumes;
     a value that differs from the recorded one needs `overwrite`.
@@ -219,21 +264,25 @@ def project_dataset(
         overwrite,
         refine,
         ignore_band,
+        boundary,
+        far_field,
     )
     if isinstance(plan, ProjectResult):
         return plan
     step = advance or (lambda n: None)
     fractions = np.full((plan.table.num_rows, 3), np.nan)
+    records: list[dict[str, Any] | None] = [None] * plan.table.num_rows
     prepare = functools.partial(plan.prepare, jobs)
-    for index, fr in run_tasks(
+    for index, fr, record in run_tasks(
         plan.tasks, _run, init_worker, plan.initargs, jobs, plan.ds.root, prepare
     ):
         fractions[index] = fr
+        records[index] = record
         step(1)
-    return plan.finish(fractions)
+    return plan.finish(fractions, records)
 
 
-def _run(task: Task) -> tuple[int, tuple[float, float, float]]:
+def _run(task: Task) -> Done:
     return project_frame(task)
 
 
@@ -264,11 +313,18 @@ class ProjectPlan:
         """Return frames.parquet as the stage leaves it, but without the label fractions."""
         return replace_columns(self.table, self.columns)
 
-    def finish(self, fractions: NDArray[np.float64]) -> ProjectResult:
-        """Write frames.parquet with the (N, 3) label fractions; mark the stage complete."""
+    def finish(
+        self, fractions: NDArray[np.float64], records: list[dict[str, Any] | None] | None = None
+    ) -> ProjectResult:
+        """Write frames.parquet with the (N, 3) label fractions; mark the stage complete.
+
+        `records`: the frames' boundary records (`--boundary image`), by row.
+        """
         columns = dict(self.columns)
         for k, name in enumerate(FRACTION_COLUMNS):
             columns[name] = pa.array(fractions[:, k], pa.float64(), mask=~self.posed)
+        if self.params.get("boundary"):
+            columns |= record_columns(records or [None] * self.table.num_rows)
         self.ds.write(FRAMES, replace_columns(self.table, columns))
         result = ProjectResult(
             frames=self.table.num_rows,
@@ -299,6 +355,8 @@ def plan_project(
     overwrite: bool = False,
     refine: DriveRefine | Literal[False] | None = None,
     ignore_band: Band | Literal[False] | None = None,
+    boundary: Boundary | None = None,
+    far_field: str | None = None,
 ) -> ProjectPlan | ProjectResult:
     """Check `project_dataset`'s parameters and list its tasks (its arguments, its errors).
 
@@ -331,6 +389,14 @@ def plan_project(
     if ignore_band is None and last.get("ignore_band"):
         ignore_band = Band(**last["ignore_band"])
     refine, ignore_band = refine or None, ignore_band or None
+    if boundary is None:
+        boundary = Boundary(**last["boundary"]) if last.get("boundary") else Boundary()
+    far_field = check_far_field(far_field) or last.get("far_field") or "background"
+    if boundary.image and ignore_band is not None:
+        raise ProjectError(
+            "--ignore-band marks the strips' boundaries; with --boundary image give "
+            "--boundary-uncertain ignore instead (or --ignore-band none)"
+        )
     if extent is None and last.get("extent_m") is not None:
         extent = float(last["extent_m"])
     if extent is None:
@@ -353,6 +419,10 @@ def plan_project(
         params["refine"] = refine.to_dict()
     if ignore_band is not None:
         params["ignore_band"] = ignore_band.to_dict()
+    if boundary.image:
+        params["boundary"] = boundary.to_dict()
+    if far_field != "background":
+        params["far_field"] = far_field
     params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
     inputs = field_inputs(manifest, field, str(ds.manifest_path))
     finished = completed_counts(ds, STAGE, params, redo, inputs, lambda: mask_outputs(ds, overlay))
@@ -367,7 +437,7 @@ def plan_project(
     check_track(fmap, poses.x, poses.y, f"the track of {ds.root}")
     check_sizes(table, camera, ProjectError)
     ds.set_stage(STAGE, {"params": params, "complete": False})
-    for folder in ("masks", "overlays", "cache/refine"):
+    for folder in ("masks", "overlays", "cache/refine", "cache/boundary"):
         remove_temporaries(ds.path(folder))
     x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch
     posed = poses.posed
@@ -384,9 +454,13 @@ def plan_project(
         rel = f"masks/{recordings[i]}/{frame_ids[i]}.png"
         mask_paths[i] = rel
         over = ds.path(f"overlays/{recordings[i]}/{frame_ids[i]}.jpg") if overlay else None
+        record = None
+        if boundary.image:
+            record = ds.path(f"cache/boundary/{recordings[i]}/{frame_ids[i]}.json")
         reuse = not redo and ds.path(rel).is_file() and (over is None or over.is_file())
+        reuse = reuse and (record is None or read_record(record) is not None)
         pose = Pose(float(x[i]), float(y[i]), float(yaw[i]), float(roll[i]), float(pitch[i]))
-        tasks.append(Task(int(i), pose, ds.path(images[i]), ds.path(rel), over, reuse))
+        tasks.append(Task(int(i), pose, ds.path(images[i]), ds.path(rel), over, reuse, record))
     step(int((~posed).sum()))
     columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0] | refined
     columns["mask_path"] = pa.array(mask_paths, pa.string())
