@@ -23,11 +23,13 @@ from autolabel.cli.options import (
     row_options,
 )
 from autolabel.errors import ProjectError
+from autolabel.refine.boundary import DEFAULT_BAND, FAR_FIELD, MODES, UNCERTAIN
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.refine.record import refine_summary
 from autolabel.refine.search import SearchBox
-from autolabel.stages.options import project_refine
+from autolabel.stages.boundary import boundary_summary
+from autolabel.stages.options import project_boundary, project_refine
 from autolabel.stages.project import GEOMETRIES, project_dataset, project_image
 
 _SINGLE = ("camera", "camera_xyz", "camera_rpy", "output")
@@ -86,7 +88,8 @@ def _flag(name: str) -> str:
     "--cue",
     default=None,
     metavar="learned|exg|exgr|cive|straw|masks:DIR",
-    help="With --refine: the crop evidence (masks:DIR reads plant masks DIR/<name>.png) [learned].",
+    help="With --refine or --boundary image: the crop evidence (masks:DIR reads plant masks "
+    "DIR/<name>.png) [learned].",
 )
 @click.option(
     "--refine-range",
@@ -103,6 +106,36 @@ def _flag(name: str) -> str:
     metavar="M|PXpx|none",
     help="Mark pixels within M metres on the ground (or PX pixels: 3px) of a crop/lane "
     "boundary 255 (ignore); none: no band (default: as last run, else none).",
+)
+@click.option(
+    "--boundary",
+    type=click.Choice(MODES),
+    default=None,
+    help="strips: the projected strips; image: their crop/lane edges redrawn from each "
+    "frame's image within a band on the ground (docs/project.md; default: as last run, "
+    "else strips).",
+)
+@click.option(
+    "--boundary-band",
+    type=float,
+    default=None,
+    metavar="M",
+    help=f"With --boundary image: half-width of the band the image may relabel, m on the "
+    f"ground [{DEFAULT_BAND}].",
+)
+@click.option(
+    "--boundary-uncertain",
+    type=click.Choice(UNCERTAIN),
+    default=None,
+    help="With --boundary image: band pixels the image is unsure of keep its decision, or "
+    "are marked 255 (ignore) [keep].",
+)
+@click.option(
+    "--far-field",
+    type=click.Choice(FAR_FIELD),
+    default=None,
+    help="The labelled rows' corridor beyond the extent: background (the paper's) or 255 "
+    "(ignore) (default: as last run, else background).",
 )
 @click.option(
     "--refine-window",
@@ -181,6 +214,8 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 overwrite=options["overwrite"],
                 refine=refine,
                 ignore_band=band,
+                boundary=project_boundary(options),
+                far_field=options["far_field"],
             )
         say(
             quiet,
@@ -192,6 +227,12 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 quiet,
                 f"refine: {counts.refined} poses refined, {counts.refine_weak} left as "
                 "recorded (weak evidence or an optimum at the edge of the search)",
+            )
+        if counts.redrawn or counts.boundary_fallback:
+            say(
+                quiet,
+                f"boundary: {counts.redrawn} masks redrawn by the image, "
+                f"{counts.boundary_fallback} kept the strips (classes did not separate)",
             )
         return
     for k in ("field", "attitude", "overwrite", "refine_window"):
@@ -220,13 +261,18 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         refine=cue,
         refine_box=box,
         ignore_band=project_refine(options)[1] or None,
+        boundary=project_boundary(options),
+        far_field=options["far_field"],
     )
     say(
         quiet,
         f"project: {options['output']} (crop {fractions[1]:.1%}, lane {fractions[2]:.1%})",
     )
+    record = options["output"].with_suffix(".json")
     if cue is not None:
-        say(quiet, f"refine: {refine_summary(options['output'].with_suffix('.json'))}")
+        say(quiet, f"refine: {refine_summary(record)}")
+    if options["boundary"] == "image":
+        say(quiet, f"boundary: {boundary_summary(record)}")
 
 
 def _refine_options(options: dict[str, Any]) -> tuple[Cue | None, SearchBox | None]:

@@ -136,9 +136,46 @@ class Redrawer:
 
 
 def write_record(path: Path, record: dict[str, Any]) -> None:
-    """Write a frame's boundary record (NaN widths as null)."""
+    """Write a frame's boundary record."""
+    write_json(path, _jsonable(record))
+
+
+def _jsonable(record: dict[str, Any]) -> dict[str, Any]:
+    """Return a boundary record with its NaN widths as None (JSON null)."""
     widths = [[None if math.isnan(v) else v for v in row] for row in record["crop_width_fit_m"]]
-    write_json(path, {**record, "crop_width_fit_m": widths})
+    return {**record, "crop_width_fit_m": widths}
+
+
+def add_record(path: Path, record: dict[str, Any], fresh: bool) -> None:
+    """Write one image's boundary record into its `MASK.json`, under "boundary".
+
+    A refinement's record there is kept unless `fresh`.
+    """
+    data: dict[str, Any] = {}
+    if not fresh and path.is_file():
+        data = json.loads(path.read_text(encoding="utf-8"))
+    write_json(path, {**data, "boundary": _jsonable(record)})
+
+
+def boundary_summary(path: str | Path) -> str:
+    """Return a one-line summary of the boundary record in a `MASK.json`."""
+    r = json.loads(Path(path).read_text(encoding="utf-8"))["boundary"]
+    what = "kept the strips" if r["boundary_fallback"] else "redrawn by the image"
+    rows = ", ".join(
+        "/".join("-" if v is None else f"{v:.2f}" for v in row) for row in r["crop_width_fit_m"]
+    )
+    return (
+        f"{what} (separation {r['boundary_separation']:.2f}), "
+        f"{r['boundary_moved_fraction']:.1%} of crop and lane moved; crop width per row and "
+        f"metre ahead: {rows or '-'} m -> {path}"
+    )
+
+
+def boundary_counts(records: list[dict[str, Any] | None]) -> dict[str, int]:
+    """Return the stage's counts of redrawn masks and masks that kept the strips."""
+    done = [r for r in records if r is not None]
+    fallback = sum(bool(r["boundary_fallback"]) for r in done)
+    return {"redrawn": len(done) - fallback, "boundary_fallback": fallback}
 
 
 def read_record(path: Path) -> dict[str, Any] | None:

@@ -49,6 +49,7 @@ from autolabel.errors import AutolabelError, PipelineError, ProjectError
 from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.field.geometry import Geometry
 from autolabel.label.band import Band
+from autolabel.refine.boundary import DEFAULT_BAND, Boundary
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.rig import Rig
@@ -96,8 +97,24 @@ def _project_options(
     refine_range: tuple[float, float] | None = None,
     refine_window: float = 3.0,
     ignore_band: str | None = None,
+    boundary: str = "strips",
+    boundary_band: float = DEFAULT_BAND,
+    boundary_uncertain: str = "keep",
 ) -> None:
-    """The project stage's refinement and ignore band, as the command line gives them."""
+    """The project stage's refinement, ignore band and boundaries, as on the command line."""
+
+
+PROJECT_CLI_ONLY = (
+    "refine",
+    "cue",
+    "refine_range",
+    "refine_window",
+    "ignore_band",
+    "boundary",
+    "boundary_band",
+    "boundary_uncertain",
+)
+"""The project table's keys that `project_refine` and `project_boundary` turn into objects."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,7 +185,16 @@ def option_names(by: str = "key") -> dict[str, dict[str, Any]]:
         return {st: {k: v.hint for k, v in keys.items()} for st, keys in pipeline_keys().items()}
     project = _hints(
         project_dataset,
-        skip=("dataset", "field", "jobs", "advance", "overwrite", "refine", "ignore_band"),
+        skip=(
+            "dataset",
+            "field",
+            "jobs",
+            "advance",
+            "overwrite",
+            "refine",
+            "ignore_band",
+            "boundary",
+        ),
     )
     return {
         "extract": {
@@ -348,6 +374,7 @@ def _check_project(opts: dict[str, Any], where: str) -> None:
     """Check the project table's refinement and band now, not after extract has run."""
     try:
         project_refine(opts)
+        project_boundary(opts)
     except AutolabelError as err:
         raise PipelineError(f"{where}: {err}") from err
 
@@ -362,9 +389,12 @@ def project_refine(
     their defaults. The band is None when not given and False for "none".
     """
     refine = bool(opts.get("refine", False))
-    extra = [k for k in ("cue", "refine_range", "refine_window") if opts.get(k) is not None]
+    extra = [k for k in ("refine_range", "refine_window") if opts.get(k) is not None]
+    if opts.get("cue") is not None and opts.get("boundary") != "image":
+        extra.insert(0, "cue")
     if not refine and extra:
-        raise ProjectError(f"--{extra[0].replace('_', '-')} needs --refine")
+        need = "--refine or --boundary image" if extra[0] == "cue" else "--refine"
+        raise ProjectError(f"--{extra[0].replace('_', '-')} needs {need}")
     drive = None
     if refine:
         cue = Cue.parse(str(opts.get("cue") or "learned"))
@@ -383,6 +413,27 @@ def project_refine(
     if text is not None:
         band = False if str(text).strip().lower() == "none" else Band.parse(str(text))
     return drive, band
+
+
+def project_boundary(opts: dict[str, Any]) -> Boundary | None:
+    """Return the boundaries that a project table's options give; None when none is given.
+
+    `opts` holds `boundary` (strips, image), `boundary_band` (m), `boundary_uncertain`
+    (keep, ignore) and `cue` as the command line gives them.
+    """
+    mode = opts.get("boundary")
+    extra = [k for k in ("boundary_band", "boundary_uncertain") if opts.get(k) is not None]
+    if extra and mode != "image":
+        raise ProjectError(f"--{extra[0].replace('_', '-')} needs --boundary image")
+    if mode is None:
+        return None
+    band = opts.get("boundary_band")
+    return Boundary(
+        str(mode),
+        DEFAULT_BAND if band is None else float(band),
+        str(opts.get("cue") or "learned"),
+        str(opts.get("boundary_uncertain") or "keep"),
+    )
 
 
 def _read_toml(p: Path) -> dict[str, Any]:

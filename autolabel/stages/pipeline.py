@@ -20,6 +20,7 @@ from autolabel.dataset import FRAMES, VIEWS, Dataset
 from autolabel.errors import PipelineError
 from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.field.geometry import Geometry
+from autolabel.refine.boundary import Boundary
 from autolabel.rig import Rig
 from autolabel.stages.executors import use_executor
 from autolabel.stages.extract import ExtractOptions, ExtractResult, extract
@@ -27,11 +28,13 @@ from autolabel.stages.extract.windows import DEFAULT_WINDOW_S
 from autolabel.stages.fieldmap import FieldMapResult, make_fieldmap
 from autolabel.stages.label_pass import label_dataset
 from autolabel.stages.options import (
+    PROJECT_CLI_ONLY,
     STAGES,
     PipelineOptions,
     load_options,
     option_names,
     parse_options,
+    project_boundary,
     project_refine,
     rig_options,
 )
@@ -259,12 +262,14 @@ def _project_options(options: PipelineOptions, root: Path) -> dict[str, Any]:
     """Return `project_dataset`'s keyword arguments from the pipeline's options."""
     po = options.of("project")
     refine, band = project_refine(po)
-    for k in ("refine", "cue", "refine_range", "refine_window", "ignore_band"):
+    boundary = project_boundary(po) or Boundary()
+    for k in PROJECT_CLI_ONLY:
         po.pop(k, None)
     # The table says it all: what it leaves out is the default, not the last run's
     po.setdefault("attitude", False)
     po.setdefault("geometry", default_geometry(Dataset(root), field_given=False))
-    return {"refine": refine or False, "ignore_band": band or False, **po}
+    po.setdefault("far_field", "background")
+    return {"refine": refine or False, "ignore_band": band or False, "boundary": boundary, **po}
 
 
 def _views_options(options: PipelineOptions) -> dict[str, Any]:

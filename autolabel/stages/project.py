@@ -48,6 +48,8 @@ from autolabel.refine.drive import DriveRefine
 from autolabel.refine.search import SearchBox
 from autolabel.stages.boundary import (
     Redrawer,
+    add_record,
+    boundary_counts,
     check_far_field,
     corridor,
     decode_once,
@@ -96,6 +98,10 @@ class ProjectResult:
     refined: int = 0
     """Poses refined from their images; `refine_weak`: left as recorded (weak evidence)."""
     refine_weak: int = 0
+    redrawn: int = 0
+    """`--boundary image`: masks whose boundaries the image drew; `boundary_fallback`: masks
+    that kept the strips (the frame's classes did not separate)."""
+    boundary_fallback: int = 0
 
 
 class Task(NamedTuple):
@@ -332,6 +338,7 @@ class ProjectPlan:
             reused=sum(t.reuse for t in self.tasks),
             skipped_no_pose=int((~self.posed).sum()),
             **refine_counts(self.refined),
+            **boundary_counts(records or []),
         )
         entry = {
             "params": self.params,
@@ -485,6 +492,8 @@ def project_image(
     refine: Cue | None = None,
     refine_box: SearchBox | None = None,
     ignore_band: Band | None = None,
+    boundary: Boundary | None = None,
+    far_field: str | None = None,
 ) -> tuple[float, float, float]:
     """Label one image from a calibrated camera at a known pose over straight rows.
 
@@ -494,6 +503,8 @@ def project_image(
     the camera in the base frame. The labelled rows run from the base to `extent` m ahead.
     With `refine`, the lateral offset and yaw that best fit the image's evidence within
     `refine_box` label it, and `MASK.json` beside the mask records the given and refined pose.
+    With `boundary` mode `image` the crop/lane edges are redrawn from the image, recorded in
+    `MASK.json` under "boundary"; `far_field` `ignore` marks the corridor beyond the extent.
 
     Returns:
         The background, crop and lane fractions of the mask written to `output`.
@@ -531,8 +542,24 @@ def project_image(
         )
     T = planar_pose(0.0, lateral_offset, yaw) @ mount
     mask = label_image(model, T, rows)
+    boundary = boundary or Boundary()
+    if boundary.image and ignore_band is not None:
+        raise ProjectError(
+            "--ignore-band marks the strips' boundaries; with --boundary image give "
+            "--boundary-uncertain ignore instead"
+        )
     if ignore_band is not None:
         mask = apply_band(mask, ignore_band, Projector(model, T), T, rows)
+    if check_far_field(far_field) == "ignore":
+        mask = mark_far_field(mask, Projector(model, T), T, corridor(rows))
+    if boundary.image:
+        redrawer = Redrawer.of(model, boundary)
+        ground_base = planar_pose(0.0, lateral_offset, yaw)
+        widths = (rows.crop_width, rows.lane_spacing - rows.crop_width)
+        mask, record = redrawer.redraw(
+            mask, picture, T, ground_base, rows, widths, Path(image).stem
+        )
+        add_record(Path(output).with_suffix(".json"), record, fresh=refine is None)
     write_png(output, mask)
     if overlay is not None:
         write_png(overlay, outline(to_bgr8(picture), mask))
