@@ -6,16 +6,19 @@ Per frame, on the working grid (`autolabel.refine.boundary`):
    lane pixels outside the band, i.e. the projected labels' interiors; never on hand labels.
    Its separation (Bhattacharyya distance over those interiors) decides whether the image is
    read at all: below `MIN_SEPARATION`, or with too few interior pixels, the frame keeps the
-   strips (`fallback`). A frame with few interior pixels of its own borrows a drive's model.
-2. Decision, in the band only: the cue's log-likelihood ratio (clipped, so no pixel vetoes)
-   plus the map's prior, zero at the projected boundary and `PRIOR` logits for the projected
-   label at the band's edge, with spatial smoothness by mean-field on a Potts model (a
-   Gaussian neighbourhood of `SIGMA_M` on the ground at the band's scale, coupling
-   `COUPLING`): m <- tanh((h + J G*m) / 2), m in [-1, 1] (+1 crop).
-3. The field's topology: the decision is drawn at full resolution (the mean field bilinearly
-   upsampled), then crop pieces not joined to a row's core become lane and lane pieces not
-   joined to a lane's core become crop. The cores are outside the band, so each row stays
-   one connected band and a lane a lane; background is never touched.
+   strips (`fallback`).
+2. Decision, in the band only: the cue's log-likelihood ratio (clipped, so no pixel vetoes;
+   shrunk by `DEAD` nats, so colours both interiors show are no evidence) plus the map's
+   prior, zero at the projected boundary and `PRIOR` logits for the projected label at the
+   band's edge, with spatial smoothness by mean field on a Potts model (a Gaussian
+   neighbourhood of `SIGMA` grid nodes, coupling `COUPLING`): m <- tanh((h + J G*m) / 2),
+   m in [-1, 1] (+1 crop), `ITERATIONS` rounds.
+3. The field's topology, on the grid: crop pieces not 4-connected to a row's core become
+   lane, lane pieces not joined to a lane's core become crop; the cores are outside the band
+   (a core piece cut off from its row's main core is decided too), so each row stays one
+   connected band and a lane a lane. The mean field is then drawn at full resolution
+   (bilinearly, nodes kept `MARGIN` from 0 so the pieces stay joined); background and the
+   pixels outside the band keep the strips' labels.
 
 Band pixels whose |m| is below `UNSURE` are the uncertain ones (`--boundary-uncertain ignore`
 marks them 255).
@@ -41,6 +44,9 @@ Mask = NDArray[np.uint8]
 PRIOR = 2.0
 """Logits for the projected label at the band's edge (0 at the projected boundary)."""
 COUPLING = 3.0
+DEAD = 1.0
+"""The cue's log-likelihood ratio loses this much (nats) of its size: colours both interiors
+show (soil in the gaps of a row and in its lane) are not evidence of where the edge is."""
 """Mean-field coupling J of the Potts smoothness."""
 SIGMA = 1.5
 """Gaussian neighbourhood of the smoothness, working-grid pixels."""
@@ -106,11 +112,47 @@ def redraw(
     if few or not ev.separation >= MIN_SEPARATION or not band.band.any():
         return Redrawn(mask, ev.separation, True, 0.0, [])
     field = _mean_field(ev.score, band, crop_core, lane_core)
-    m = _topology(field, band)
+    m = _subnode(_topology(field, band), coarse, band, crop_core, lane_core)
     unsure = np.abs(field) < UNSURE if options.uncertain == "ignore" else None
     out, moved = _draw(mask, m, band, unsure)
     widths = _widths(m, band, crop_width)
     return Redrawn(out, ev.separation, False, moved, widths)
+
+
+def _subnode(
+    m: F32,
+    coarse: NDArray[np.uint8],
+    band: FrameBand,
+    crop_core: NDArray[np.bool_],
+    lane_core: NDArray[np.bool_],
+) -> F32:
+    """Return m with its edge nodes set to their block's crop share, 2 f - 1 (sign kept).
+
+    A block across an edge averages the two sides' colours: unmixed against the interiors'
+    mean colours, its share f places the bilinear field's zero crossing inside the block,
+    not halfway between nodes. Only nodes with an opposite neighbour on one side of an axis
+    (an edge, not a one-node corridor, which keeps `MARGIN`).
+    """
+    colour = coarse.astype(np.float32)
+    mc, ml = colour[crop_core].mean(axis=0), colour[lane_core].mean(axis=0)
+    d = mc - ml
+    if not float(d @ d) > 1.0:
+        return m
+    f = np.clip(((colour - ml) @ d) / float(d @ d), 0.0, 1.0)
+    pos = m > 0
+    edge = np.zeros(m.shape, dtype=np.bool_)
+    corridor = np.zeros(m.shape, dtype=np.bool_)
+    for axis in (0, 1):
+        lo = np.roll(pos, 1, axis) != pos
+        hi = np.roll(pos, -1, axis) != pos
+        edge |= lo ^ hi
+        corridor |= lo & hi
+    edge &= band.band & ~corridor
+    share = np.where(pos, 2 * f - 1, 1 - 2 * f)  # agreement with the node's own sign
+    size = np.clip(share, 0.05, 1.0).astype(np.float32)
+    out = m.copy()
+    out[edge] = np.where(pos[edge], size[edge], -size[edge])
+    return out
 
 
 def _whole_cores(band: FrameBand) -> FrameBand:
@@ -147,6 +189,7 @@ def _mean_field(
     """Return m in [-1, 1] on the working grid: +1 crop, -1 lane, 0 background."""
     e = np.clip(score, 1e-6, 1 - 1e-6)
     llr = np.clip(np.log(e / (1 - e)), -LLR_CLIP, LLR_CLIP).astype(np.float32)
+    llr = np.sign(llr) * np.maximum(np.abs(llr) - np.float32(DEAD), np.float32(0.0))
     # The map's prior: where in the band a pixel lies, 0 at the projected boundary, 1 at
     # the band's edge (distances in grid pixels, so the band's own width is the scale).
     crop = band.labels == CROP

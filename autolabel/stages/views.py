@@ -43,6 +43,7 @@ from autolabel.field.ground import Ground, planar_pose
 from autolabel.label.draw import to_bgr8
 from autolabel.label.project import label_fractions
 from autolabel.label.views import ViewCutter, angle_class, row_angle
+from autolabel.stages.boundary import cut_mask
 from autolabel.stages.executors import spreads
 from autolabel.stages.refine_poses import refined_attitude, refined_poses
 from autolabel.stages.resume import completed_counts, field_inputs
@@ -61,6 +62,8 @@ from autolabel.stages.tables import cached_stereo_table
 from autolabel.transform import Rigid
 
 STAGE = "views"
+CUT_FROM_PROJECT = ("boundary", "far_field")
+"""Project parameters under which the view masks are cut from the project's masks."""
 
 
 @dataclass(frozen=True)
@@ -90,6 +93,9 @@ class FrameTask(NamedTuple):
     """Base y in the row frame (m); NaN without a pose."""
     outputs: list[tuple[Path, Path | None]]
     reuse: bool
+    source: Path | None = None
+    """The project mask the view masks are cut from (`--boundary image`, `--far-field
+    ignore`: masks that are not the ground's projection); None: projected for each view."""
 
 
 @dataclass
@@ -171,6 +177,9 @@ def frame_views(
         if ground is not None and mask_path is not None:
             if task.reuse:
                 mask = read_png(mask_path)
+            elif task.source is not None:
+                mask = cut_mask(_project_mask(task.source), maps, valid)
+                write_png(mask_path, mask)
             else:
                 mask = cutter.mask(view, ground.T_ground_base, ground.labeller, valid)
                 write_png(mask_path, mask)
@@ -199,6 +208,15 @@ def frame_views(
             }
         )
     return rows
+
+
+def _project_mask(path: Path) -> NDArray[np.uint8]:
+    """Return the project stage's mask of a frame, which the views' masks are cut from."""
+    if not path.is_file():
+        raise ViewError(
+            f"{path}: no mask to cut the view masks from; run 'autolabel project' first"
+        )
+    return read_png(path)
 
 
 def view_frame(
@@ -375,6 +393,9 @@ def plan_views(
     params |= input_hashes(ds, field, cam_entry)
     if ds.stage_params("project").get("refine"):  # the masks' refined poses (docs/refine.md)
         params["refined_poses"] = ds.stage_params("project")["refine"]
+    cut = {k: v for k, v in ds.stage_params("project").items() if k in CUT_FROM_PROJECT}
+    if cut:  # masks the ground does not give: cut from the project stage's (docs/project.md)
+        params["masks_from_project"] = cut
     params, redo = ds.check_params(STAGE, params, overwrite, ViewError)
     inputs = field_inputs(manifest, field, str(ds.manifest_path)) if field else {}
     finished = completed_counts(ds, STAGE, params, redo, inputs, lambda: _outputs(ds))
@@ -410,9 +431,18 @@ def plan_views(
             outputs.append((image, mask))
         done = all(a.is_file() and (b is None or b.is_file()) for a, b in outputs)
         pose = Pose(x[i], y[i], yaw[i], roll[i], pitch[i]) if posed[i] else None
+        source = ds.path(f"masks/{key}.png") if cut and fmap and posed[i] else None
         tasks.append(
             FrameTask(
-                i, key, ds.path(images[i]), pose, heading[i], lateral[i], outputs, done and not redo
+                i,
+                key,
+                ds.path(images[i]),
+                pose,
+                heading[i],
+                lateral[i],
+                outputs,
+                done and not redo,
+                source,
             )
         )
     ds.set_stage(STAGE, {"params": params, "complete": False})
