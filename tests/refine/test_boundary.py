@@ -6,12 +6,12 @@ nothing where the image does not separate the classes, and stay in its band on t
 """
 
 import math
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import pytest
 import refine_fixtures as rf
+from boundary_fixtures import MAP, WavyRows, paint
 
 from autolabel.field.ground import CROP, IGNORE, LANE, StraightRows, planar_pose
 from autolabel.label.project import Projector, RayGrid, label_image
@@ -20,52 +20,17 @@ from autolabel.refine.boundary import Boundary, frame_band, work_grid
 from autolabel.refine.redraw import redraw
 from autolabel.stages.boundary import corridor, mark_far_field
 
-MAP = rf.ROWS  # the map's rows: crop 0.6125 m of 1.25 m
 WIDE = 0.80
 T_BASE = planar_pose(0.0, rf.LATERAL, rf.HEADING)
 T_CAM = T_BASE @ rf.MOUNT
 
 
-@dataclass(frozen=True)
-class WavyRows:
-    """Straight rows whose crop width varies along them: `width` + `swing` sin(2 pi x / 3)."""
-
-    width: float
-    swing: float = 0.0
-
-    def label(self, xy):
-        x, y = xy[:, 0], xy[:, 1]
-        s, n = MAP.lane_spacing, MAP.rows_each_side
-        w = self.width + self.swing * np.sin(2 * np.pi * x / 3.0)
-        ahead = (x >= 0) & (x <= MAP.extent)
-        k = np.rint(y / s)
-        crop = ahead & (np.abs(k) <= n) & (np.abs(y - k * s) <= 0.5 * w)
-        lane = ahead & (np.abs(y) < n * s) & ~crop
-        return (crop * CROP + lane * LANE).astype(np.uint8)
-
-
 def render(truth_rows=None, seed=3):
-    """Return a frame painted from its true labels, the truth, and the map's strips.
-
-    Leaves (green, dark speckles) and straw (pale, streaked) with per-pixel noise; what is
-    not crop or lane is grass. The strips come from the map's 0.6125 m rows.
-    """
+    """Return a painted frame, its truth, the strips, T_row_camera and T_row_base."""
     cam = rf.camera(480)
     truth = label_image(cam, T_CAM, truth_rows or WavyRows(MAP.crop_width))
-    rng = np.random.default_rng(seed)
-    h, w = truth.shape
-    noise = rng.normal(0.0, 1.0, (h, w, 3))
-    speckle = rng.random((h, w)) < 0.15
-    leaf = np.array([45.0, 140.0, 60.0]) + 18 * noise
-    leaf[speckle] *= 0.5  # shadows between leaves
-    straw = np.array([120.0, 175.0, 200.0]) + 22 * noise
-    grass = np.array([60.0, 120.0, 90.0]) + 25 * noise
-    image = np.where(
-        (truth == CROP)[..., None], leaf, np.where((truth == LANE)[..., None], straw, grass)
-    )
-    image = cv2.GaussianBlur(np.clip(image, 0, 255).astype(np.uint8), (3, 3), 0)
-    strips = label_image(cam, T_CAM, MAP)
-    return image, truth, strips, T_CAM, T_BASE
+    image = paint(truth, seed)
+    return image, truth, label_image(cam, T_CAM, MAP), T_CAM, T_BASE
 
 
 def run(image, strips, T, T_base, options=None, rows=MAP):
@@ -184,7 +149,8 @@ def test_band_narrows_with_distance_in_the_image():
     grid = work_grid(rf.camera(480))
     fb = frame_band(grid, T_CAM, T_BASE, MAP, 0.15)
     width = fb.band.sum(axis=1).astype(float)  # band nodes per image row
-    ahead = np.nanmedian(np.where(fb.band, fb.ahead, np.nan), axis=1)
+    rows = fb.band.any(axis=1)
+    width, ahead = width[rows], np.nanmedian(np.where(fb.band, fb.ahead, np.nan)[rows], axis=1)
     near = width[(ahead > 1.2) & (ahead < 1.8)].mean()
     far = width[(ahead > 3.7) & (ahead < 4.3)].mean()
     assert near > 1.8 * far > 0
