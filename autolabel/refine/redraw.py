@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.field.ground import CROP, IGNORE, LANE
+from autolabel.refine import edges
 from autolabel.refine.boundary import Boundary, FrameBand
 from autolabel.refine.cues import Cue, evidence
 from autolabel.refine.search import MIN_PIXELS, MIN_SEPARATION
@@ -55,8 +56,6 @@ LLR_CLIP = 4.0
 """The cue's log-likelihood ratio is clipped to +- this: no pixel vetoes the geometry."""
 UNSURE = 0.5
 """|m| below this marks a band pixel uncertain."""
-MARGIN = 0.5
-"""After the topology, band nodes are kept at least this far from 0 (see `_topology`)."""
 SECTION_M = 1.0
 """Length of a row section for `crop_width_fit_m`, m along the look-ahead."""
 MIN_SECTION_PIXELS = 12
@@ -104,7 +103,7 @@ def redraw(
         crop_width: The map's crop width, m (the widths are reported against it).
         plant_mask: (h, w) the user's plant mask on the grid, for cue `masks:DIR`.
     """
-    band = _whole_cores(band)
+    band = edges.whole_cores(band)
     crop_core, lane_core = interiors(band)
     cue = Cue.parse(options.cue)
     ev = evidence(coarse, cue, crop_core, lane_core, plant_mask, smooth=0.0)
@@ -112,75 +111,11 @@ def redraw(
     if few or not ev.separation >= MIN_SEPARATION or not band.band.any():
         return Redrawn(mask, ev.separation, True, 0.0, [])
     field = _mean_field(ev.score, band, crop_core, lane_core)
-    m = _subnode(_topology(field, band), coarse, band, crop_core, lane_core)
+    m = edges.subnode(edges.topology(field, band), coarse, band, crop_core, lane_core)
     unsure = np.abs(field) < UNSURE if options.uncertain == "ignore" else None
     out, moved = _draw(mask, m, band, unsure)
     widths = _widths(m, band, crop_width)
     return Redrawn(out, ev.separation, False, moved, widths)
-
-
-def _subnode(
-    m: F32,
-    coarse: NDArray[np.uint8],
-    band: FrameBand,
-    crop_core: NDArray[np.bool_],
-    lane_core: NDArray[np.bool_],
-) -> F32:
-    """Return m with its edge nodes set to their block's crop share, 2 f - 1 (sign kept).
-
-    A block across an edge averages the two sides' colours: unmixed against the interiors'
-    mean colours, its share f places the bilinear field's zero crossing inside the block,
-    not halfway between nodes. Only nodes with an opposite neighbour on one side of an axis
-    (an edge, not a one-node corridor, which keeps `MARGIN`).
-    """
-    colour = coarse.astype(np.float32)
-    mc, ml = colour[crop_core].mean(axis=0), colour[lane_core].mean(axis=0)
-    d = mc - ml
-    if not float(d @ d) > 1.0:
-        return m
-    f = np.clip(((colour - ml) @ d) / float(d @ d), 0.0, 1.0)
-    pos = m > 0
-    edge = np.zeros(m.shape, dtype=np.bool_)
-    corridor = np.zeros(m.shape, dtype=np.bool_)
-    for axis in (0, 1):
-        lo = np.roll(pos, 1, axis) != pos
-        hi = np.roll(pos, -1, axis) != pos
-        edge |= lo ^ hi
-        corridor |= lo & hi
-    edge &= band.band & ~corridor
-    share = np.where(pos, 2 * f - 1, 1 - 2 * f)  # agreement with the node's own sign
-    size = np.clip(share, 0.05, 1.0).astype(np.float32)
-    out = m.copy()
-    out[edge] = np.where(pos[edge], size[edge], -size[edge])
-    return out
-
-
-def _whole_cores(band: FrameBand) -> FrameBand:
-    """Return the band grown by the core pieces cut off from their row's or lane's main core.
-
-    Each projected row (and lane) keeps its largest core piece fixed; smaller pieces (at the
-    ends of the look-ahead, where the grid is coarse against the band) are decided by the
-    image too, so no fixed piece can end up an island inside the other class.
-    """
-    grown = band.band.copy()
-    for k, conn in ((CROP, 8), (LANE, 4)):
-        whole = band.labels == k
-        core = whole & ~band.band
-        n, parts = _components(core, 4)
-        if n <= 2:
-            continue
-        _, owner = _components(whole, conn)
-        size = np.bincount(parts[core], minlength=n)
-        of = np.zeros(n, dtype=np.intp)
-        of[parts[core]] = owner[core]
-        # The largest piece of each projected component stays its core.
-        best = np.zeros(int(of.max()) + 1, dtype=np.intp)
-        order = np.argsort(size)
-        best[of[order]] = order
-        keep = np.zeros(n, dtype=np.bool_)
-        keep[best[of[1:]]] = True
-        grown |= core & ~keep[parts]
-    return FrameBand(band.labels, grown, band.ahead, band.stride)
 
 
 def _mean_field(
@@ -216,39 +151,6 @@ def _distance(outside: NDArray[np.bool_]) -> F32:
     """Return each pixel's distance (grid pixels) to the nearest pixel not in `outside`."""
     d = cv2.distanceTransform(outside.astype(np.uint8), cv2.DIST_L2, 3)
     return np.asarray(d, dtype=np.float32)
-
-
-def _topology(m: F32, band: FrameBand) -> F32:
-    """Return m with crop islands set to lane and lane holes set to crop, on the grid.
-
-    A piece is kept when it is 4-connected (through nodes of its sign) to its class's core:
-    then the bilinear field's zero set keeps it joined at full resolution too. Two rounds,
-    as setting a hole to crop can leave a crop node that only touches the core diagonally.
-    """
-    crop_core = (band.labels == CROP) & ~band.band
-    lane_core = (band.labels == LANE) & ~band.band
-    m = m.copy()
-    for _ in range(2):
-        crop = (m > 0) & band.band | crop_core
-        m[band.band & (m > 0) & ~_joined(crop, crop_core)] = -1.0
-        lane = (m <= 0) & band.band | lane_core
-        m[band.band & (m <= 0) & ~_joined(lane, lane_core)] = 1.0
-    # Nodes kept at least MARGIN from zero: the full-resolution pixels either side of the
-    # segment between two 4-neighbours of one sign then take that sign (the grid's pieces
-    # stay joined), while the zero crossing between nodes of either sign still falls
-    # between them at sub-node precision.
-    inside = band.band & (np.abs(m) < MARGIN)
-    m[inside] = np.where(m[inside] > 0, MARGIN, -MARGIN)
-    return m
-
-
-def _joined(region: NDArray[np.bool_], core: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """Return the pixels of `region` 4-connected within it to a pixel of `core`."""
-    n, comp = _components(region, 4)
-    keep = np.zeros(n, dtype=np.bool_)
-    keep[comp[core]] = True
-    keep[0] = False
-    return np.asarray(keep[comp], dtype=np.bool_)
 
 
 def _draw(
@@ -293,12 +195,6 @@ def _draw(
     return out, moved / total if total else 0.0
 
 
-def _components(region: NDArray[np.bool_], connectivity: int) -> tuple[int, NDArray[np.intp]]:
-    """Return the number of labels (background 0 included) and the label of every pixel."""
-    n, labels = cv2.connectedComponents(region.view(np.uint8), connectivity=connectivity)
-    return int(n), np.asarray(labels, dtype=np.intp)
-
-
 def _fit(a: NDArray[Any], height: int, width: int) -> NDArray[Any]:
     """Return `a` cut or edge-padded to (height, width): the grid leaves a remainder."""
     a = a[:height, :width]
@@ -314,11 +210,11 @@ def _widths(m: F32, band: FrameBand, crop_width: float) -> list[list[float]]:
     """
     h, w = band.labels.shape
     strip_crop = band.labels == CROP
-    n, rows = _components(strip_crop, 8)
+    n, rows = edges.components(strip_crop, 8)
     if n <= 1:
         return []
     redrawn = np.where(band.band, m > 0, strip_crop)
-    ncomp, comp = _components(redrawn, 8)
+    ncomp, comp = edges.components(redrawn, 8)
     owner = np.zeros(ncomp, dtype=np.intp)
     owner[comp[strip_crop]] = rows[strip_crop]
     got = owner[comp] * redrawn

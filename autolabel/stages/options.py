@@ -53,6 +53,7 @@ from autolabel.refine.boundary import DEFAULT_BAND, Boundary
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.rig import Rig
+from autolabel.stages.boundary import check_far_field
 from autolabel.stages.executors import Executor
 from autolabel.stages.extract.stage import ExtractOptions
 from autolabel.stages.extract.windows import DEFAULT_WINDOW_S
@@ -375,6 +376,7 @@ def _check_project(opts: dict[str, Any], where: str) -> None:
     try:
         project_refine(opts)
         project_boundary(opts)
+        check_far_field(opts.get("far_field"))
     except AutolabelError as err:
         raise PipelineError(f"{where}: {err}") from err
 
