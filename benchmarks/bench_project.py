@@ -7,7 +7,7 @@ Then the curved map (`--geometry map`, what `run` does with a survey): a frame's
 plus its mask through the map's shared windows, by CPU time against the straight-row frame
 in the same run (one base, and a drive whose windows are drawn as it goes), against the
 per-frame raster it replaced, and against exact shapely for every point, checked
-label-for-label against the latter.
+label-for-label against the latter. Last, what `--boundary image` adds to a frame.
 
     python benchmarks/bench_project.py
 """
@@ -30,6 +30,8 @@ from autolabel.camera import OcamCamera, pixel_grid  # noqa: E402
 from autolabel.field import mapwindow  # noqa: E402
 from autolabel.field.ground import StraightRows, planar_pose  # noqa: E402
 from autolabel.label.project import Projector, RayGrid  # noqa: E402
+from autolabel.refine.boundary import Boundary, frame_band, work_grid  # noqa: E402
+from autolabel.refine.redraw import redraw  # noqa: E402
 from autolabel.transform import Rigid, camera_mount  # noqa: E402
 
 cv2.setNumThreads(1)
@@ -126,6 +128,51 @@ def main():
     )
     print(f"  speed-up vs plain vectorised:     {ms_ref / ms_level:8.1f}x level")
     curved(projector)
+    boundary(projector, camera, level)
+
+
+def painted(mask, seed=0):
+    """A frame whose rows are 0.80 m wide where the map says 0.6125 m: leaves and straw."""
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(0.0, 1.0, (*mask.shape, 3)).astype(np.float32)
+    colours = np.array([[70, 120, 90], [45, 140, 60], [120, 175, 200]], np.float32)
+    image = colours[mask] + 20 * noise
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+def boundary(projector, camera, level):
+    """Time what `--boundary image` adds to a frame: band, block means, redraw (CPU ms).
+
+    The frame is decoded anyway when views or overlays are made; a project stage that makes
+    neither decodes it for the image mode (a JPEG decode, timed alone below).
+    """
+    cpu = time.process_time
+    grid = work_grid(camera)
+    opts = Boundary("image")
+    wide = StraightRows(1.25, 0.80, 1, 5.0)
+    frames = []
+    for T in level:
+        T_base = T @ MOUNT.inverse()
+        image = painted(projector.label(T, wide))
+        frames.append((T, T_base, image, projector.label(T, ROWS)))
+    it = iter(frames * 1000)
+
+    def one():
+        T, T_base, image, strips = next(it)
+        band = frame_band(grid, T, T_base, ROWS, opts.fitted(0.6125, 0.6375))
+        return redraw(image, strips, grid.coarse(image), band, opts, 0.6125)
+
+    rounds = [timing.best_ms(one, 5, 8, clock=cpu) for _ in range(3)]
+    ms_strips = timing.best_ms(lambda: projector.label(level[0], ROWS), 5, 8, clock=cpu)
+    jpeg = cv2.imencode(".jpg", frames[0][2], [cv2.IMWRITE_JPEG_QUALITY, 90])[1]
+    ms_jpeg = timing.best_ms(lambda: cv2.imdecode(jpeg, cv2.IMREAD_COLOR), 5, 4, clock=cpu)
+    out = one()
+    print(f"--boundary image, {W}x{H}, level poses, one core, CPU ms (target: <= 20 added)")
+    print(f"  grid {grid.shape[1]}x{grid.shape[0]} nodes ({grid.stride} px blocks)")
+    print(f"  strips mask (for scale):          {ms_strips:8.2f} ms/frame")
+    print(f"  added by the image mode:          {_span(rounds)} ms/frame, 3 rounds")
+    print(f"  JPEG decode (q90), if not shared: {ms_jpeg:8.2f} ms/frame")
+    print(f"  moved {out.moved:.1%} of crop and lane, separation {out.separation:.2f}")
 
 
 def curved(projector):

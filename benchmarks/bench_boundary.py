@@ -1,0 +1,182 @@
+"""How well `--boundary image` draws crop/lane edges: against hand labels and known truths.
+
+1. The real strawberry frame `../shared/data/sintef/straight.png` at its documented pose
+   (camera 0.9 m up, 0.033 m left, 22.15 deg down; rows 1.25 m apart, crop 0.49 of that,
+   one row each side, 5 m), scored against its hand label `straight_hand.png` inside the
+   region whose rays meet the ground 0-5 m ahead (255 elsewhere): crop, lane and fwIoU (crop
+   and lane IoU weighted by their hand-label pixels), for `strips` and `image`, and for the
+   image mode over a few bands and working grids (the defaults are not chosen on this frame).
+2. Painted fisheye frames of known labels (rows 0.6125 m as the map says, 0.80 m, 0.45 m,
+   and 0.6125 +- 0.2 m along the row): crop IoU against the truth.
+3. With `--demo OUT` (a folder `autolabel demo OUT --scene S` wrote, truth masks in
+   OUT/truth/masks): the demo dataset re-projected with `--boundary strips` and `image`,
+   each scored against the truth by `autolabel evaluate`. Give it once per scene.
+
+    python benchmarks/bench_boundary.py [--demo OUT ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from autolabel.camera import OcamCamera
+from autolabel.camera.formats import load_camera
+from autolabel.field.ground import CROP, LANE, StraightRows, planar_pose
+from autolabel.label.project import label_image
+from autolabel.refine import boundary as bnd
+from autolabel.refine.boundary import Boundary, frame_band, work_grid
+from autolabel.refine.redraw import redraw
+from autolabel.transform import camera_mount
+
+SINTEF = Path(__file__).resolve().parents[2] / "shared" / "data" / "sintef"
+MAP = StraightRows(1.25, 0.6125, 1, 5.0)
+
+
+def scores(mask, hand):
+    """Return crop IoU, lane IoU and fwIoU of `mask` against `hand` where hand != 255."""
+    ok = hand != 255
+    iou, n = {}, {}
+    for k in (CROP, LANE):
+        a, b = (mask == k) & ok, (hand == k) & ok
+        iou[k], n[k] = (a & b).sum() / max((a | b).sum(), 1), b.sum()
+    fw = (iou[CROP] * n[CROP] + iou[LANE] * n[LANE]) / (n[CROP] + n[LANE])
+    return iou[CROP], iou[LANE], fw
+
+
+def image_mode(image, strips, camera, T, T_base, rows, options, pixels=bnd.WORK_PIXELS):
+    grid = work_grid(camera, pixels)
+    lane = rows.lane_spacing - rows.crop_width
+    band = frame_band(grid, T, T_base, rows, options.fitted(rows.crop_width, lane))
+    return redraw(image, strips, grid.coarse(image), band, options, rows.crop_width)
+
+
+def straight():
+    camera = load_camera(SINTEF / "realsense_model.xml")
+    image = cv2.imread(str(SINTEF / "straight.png"))
+    hand = cv2.imread(str(SINTEF / "straight_hand.png"), cv2.IMREAD_GRAYSCALE)
+    rows = StraightRows(1.25, 0.49 * 1.25, 1, 5.0)
+    T_base = planar_pose(0.0, 0.0, 0.0)
+    T = T_base @ camera_mount([0.0, 0.033, 0.9], [0.0, math.radians(22.15), 0.0])
+    strips = label_image(camera, T, rows)
+    out = image_mode(image, strips, camera, T, T_base, rows, Boundary("image"))
+    print("straight.png against straight_hand.png, inside 5 m (crop, lane, fwIoU)")
+    for name, mask in (("strips:          ", strips), ("image (defaults):", out.mask)):
+        c, lane, fw = scores(mask, hand)
+        print(f"  {name} crop {c:.3f}  lane {lane:.3f}  fwIoU {fw:.3f}")
+    print(f"    separation {out.separation:.2f}, moved {out.moved:.1%} of crop and lane")
+    print("    crop_width_fit_m, rows left to right, 1 m sections:", out.widths)
+    print("  sensitivity (image mode, fwIoU):")
+    for band in (0.10, 0.15, 0.20):
+        line = []
+        for pixels in (20_000, 40_000, 80_000, 320_000):
+            o = image_mode(image, strips, camera, T, T_base, rows, Boundary("image", band), pixels)
+            line.append(f"{pixels // 1000}k {scores(o.mask, hand)[2]:.3f}")
+        print(f"    band {band:.2f} m: grid " + ", ".join(line))
+    return out
+
+
+def painted_truth(truth, seed=0):
+    rng = np.random.default_rng(seed)
+    h, w = truth.shape
+    noise = rng.normal(0.0, 1.0, (h, w, 3))
+    leaf = np.array([45.0, 140.0, 60.0]) + 18 * noise
+    leaf[rng.random((h, w)) < 0.15] *= 0.5
+    straw = np.array([120.0, 175.0, 200.0]) + 22 * noise
+    grass = np.array([60.0, 120.0, 90.0]) + 25 * noise
+    crop, lane = (truth == CROP)[..., None], (truth == LANE)[..., None]
+    image = np.where(crop, leaf, np.where(lane, straw, grass))
+    return cv2.GaussianBlur(np.clip(image, 0, 255).astype(np.uint8), (3, 3), 0)
+
+
+class Wavy:
+    """Rows `width` + `swing` sin(2 pi x / 3) wide, the map's spacing and extent."""
+
+    def __init__(self, width, swing=0.0):
+        self.width, self.swing = width, swing
+
+    def label(self, xy):
+        x, y = xy[:, 0], xy[:, 1]
+        s, n = MAP.lane_spacing, MAP.rows_each_side
+        w = self.width + self.swing * np.sin(2 * np.pi * x / 3.0)
+        ahead = (x >= 0) & (x <= MAP.extent)
+        k = np.rint(y / s)
+        crop = ahead & (np.abs(k) <= n) & (np.abs(y - k * s) <= 0.5 * w)
+        lane = ahead & (np.abs(y) < n * s) & ~crop
+        return (crop * CROP + lane * LANE).astype(np.uint8)
+
+
+def painted():
+    print("painted 190-deg fisheye frames of known labels, map rows 0.6125 m (crop IoU)")
+    mount = camera_mount([0.3, 0.05, 1.0], np.radians([1.0, 22.5, -2.0]))
+    T_base = planar_pose(0.0, 0.07, math.radians(2.0))
+    T = T_base @ mount
+    for size in ((640, 480), (1920, 1200)):
+        camera = OcamCamera.fit_equidistant(*size, 190.0)
+        strips = label_image(camera, T, MAP)
+        line = []
+        for name, rows in (
+            ("as the map", Wavy(0.6125)),
+            ("0.80 m", Wavy(0.80)),
+            ("0.45 m", Wavy(0.45)),
+            ("0.6125 +- 0.2 m", Wavy(0.6125, 0.2)),
+        ):
+            truth = label_image(camera, T, rows)
+            frame = painted_truth(truth)
+            out = image_mode(frame, strips, camera, T, T_base, MAP, Boundary("image"))
+            a, b = scores(strips, truth)[0], scores(out.mask, truth)[0]
+            line.append(f"{name}: {a:.3f} -> {b:.3f}")
+        print(f"  {size[0]}x{size[1]}: " + "; ".join(line))
+
+
+def demo(folder: Path):
+    """Re-project a demo dataset with strips and image, each scored against the truth."""
+    print(f"demo {folder}: the dataset re-projected, scored against {folder}/truth/masks")
+    with tempfile.TemporaryDirectory() as tmp:
+        for mode in ("strips", "image"):
+            ds = Path(tmp) / f"ds_{mode}"
+            shutil.copytree(folder / "dataset", ds, ignore=shutil.ignore_patterns("views"))
+            run = [sys.executable, "-m", "autolabel", "project", str(ds), "-q", "--overwrite"]
+            subprocess.run([*run, "--boundary", mode], check=True)
+            report = Path(tmp) / f"report_{mode}"
+            subprocess.run(
+                [sys.executable, "-m", "autolabel", "evaluate", str(ds), "--labels",
+                 str(folder / "truth" / "masks"), "-o", str(report), "-q"],
+                check=True,
+            )  # fmt: skip
+            r = json.loads((report / "report.json").read_text())
+            print(f"  {mode:6s}: {_summary(r)}")
+
+
+def _summary(report):
+    overall = report.get("overall") or report.get("labels") or report
+    keys = ("crop_iou", "lane_iou", "fw_iou", "miou")
+    found = {k: overall[k] for k in keys if isinstance(overall, dict) and k in overall}
+    return ", ".join(f"{k} {v:.4f}" for k, v in found.items()) or json.dumps(overall)[:300]
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--demo", type=Path, action="append", default=[])
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    if SINTEF.is_dir():
+        straight()
+    else:
+        print(f"{SINTEF} is absent: the real frame is skipped")
+    painted()
+    for folder in args.demo:
+        demo(folder)
+
+
+if __name__ == "__main__":
+    main()
