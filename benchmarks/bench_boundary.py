@@ -12,7 +12,9 @@
    OUT/truth/masks): the demo dataset re-projected with `--boundary strips` and `image`,
    each scored against the truth by `autolabel evaluate`. Give it once per scene.
 
-    python benchmarks/bench_boundary.py [--demo OUT ...]
+    python benchmarks/bench_boundary.py [--demo OUT ...] [--figure docs/images/boundary.png]
+
+`--figure` draws straight.png's strips and image boundaries side by side, with the hand label.
 """
 
 from __future__ import annotations
@@ -60,7 +62,7 @@ def image_mode(image, strips, camera, T, T_base, rows, options, pixels=bnd.WORK_
     return redraw(image, strips, grid.coarse(image), band, options, rows.crop_width)
 
 
-def straight():
+def straight(figure=None):
     camera = load_camera(SINTEF / "realsense_model.xml")
     image = cv2.imread(str(SINTEF / "straight.png"))
     hand = cv2.imread(str(SINTEF / "straight_hand.png"), cv2.IMREAD_GRAYSCALE)
@@ -75,6 +77,8 @@ def straight():
         print(f"  {name} crop {c:.3f}  lane {lane:.3f}  fwIoU {fw:.3f}")
     print(f"    separation {out.separation:.2f}, moved {out.moved:.1%} of crop and lane")
     print("    crop_width_fit_m, rows left to right, 1 m sections:", out.widths)
+    if figure is not None:
+        draw(figure, image, strips, out.mask, hand)
     print("  sensitivity (image mode, fwIoU):")
     for band in (0.10, 0.15, 0.20):
         line = []
@@ -83,6 +87,24 @@ def straight():
             line.append(f"{pixels // 1000}k {scores(o.mask, hand)[2]:.3f}")
         print(f"    band {band:.2f} m: grid " + ", ".join(line))
     return out
+
+
+def draw(path, image, strips, redrawn, hand):
+    """Write the figure: strips | image mode, crop/lane outlines over the frame; the hand
+    label's outline (white, thin) on both."""
+    from autolabel.label.draw import outline
+
+    panels = []
+    for mask, title in ((strips, "--boundary strips"), (redrawn, "--boundary image")):
+        pic = outline(image, mask)
+        edge = cv2.morphologyEx(
+            np.where(hand == 255, 0, hand).astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((2, 2))
+        )
+        pic[(edge > 0) & (hand != 255)] = (255, 255, 255)
+        cv2.putText(pic, title, (10, 26), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2)
+        panels.append(pic)
+    cv2.imwrite(str(path), np.hstack(panels))
+    print(f"  figure -> {path}")
 
 
 def painted_truth(truth, seed=0):
@@ -158,19 +180,22 @@ def demo(folder: Path):
 
 
 def _summary(report):
-    overall = report.get("overall") or report.get("labels") or report
-    keys = ("crop_iou", "lane_iou", "fw_iou", "miou")
-    found = {k: overall[k] for k in keys if isinstance(overall, dict) and k in overall}
-    return ", ".join(f"{k} {v:.4f}" for k, v in found.items()) or json.dumps(overall)[:300]
+    r = report.get("auto_labels") or report
+    c = r["classes"]
+    return (
+        f"crop IoU {c['crop']['iou']:.4f}, lane IoU {c['lane']['iou']:.4f}, "
+        f"fwIoU {r['fwiou']:.4f} ({r['frames']} frames)"
+    )
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--demo", type=Path, action="append", default=[])
+    parser.add_argument("--figure", type=Path, default=None)
     args = parser.parse_args()
     cv2.setNumThreads(1)
     if SINTEF.is_dir():
-        straight()
+        straight(args.figure)
     else:
         print(f"{SINTEF} is absent: the real frame is skipped")
     painted()
