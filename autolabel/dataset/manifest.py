@@ -52,6 +52,7 @@ COLUMNS = {
         "boundary_fallback",
         "boundary_moved_fraction",
         "crop_width_fit_m",
+        "boundary_drive_model",
     ),
     "split": ("split",),
 }

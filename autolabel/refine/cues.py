@@ -205,15 +205,41 @@ def _learned(image: Image, crop: Bools, lane: Bools) -> tuple[F32, float]:
     if crop.sum() < 8 or lane.sum() < 8:
         return np.full(bins.shape, 0.5, np.float32), 0.0
     hc, hl = _histogram(bins[crop]), _histogram(bins[lane])
+    return _posterior(bins, hc, hl), bhattacharyya(hc, hl)
+
+
+def _posterior(bins: NDArray[np.intp], hc: NDArray[np.float64], hl: NDArray[np.float64]) -> F32:
     pc, pl = hc / hc.sum(), hl / hl.sum()
-    posterior = (pc / (pc + pl)).astype(np.float32)[bins]
-    return posterior, bhattacharyya(hc, hl)
+    return np.asarray((pc / (pc + pl)).astype(np.float32)[bins], dtype=np.float32)
+
+
+def lab_counts(image: Image, crop: Bools, lane: Bools) -> NDArray[np.float64]:
+    """Return the raw Lab bin counts (2, bins) of the crop and lane pixels of a BGR image.
+
+    Summed over frames they are a drive's appearance model (`learned_evidence`).
+    """
+    bins = _lab_bins(image)
+    size = int(np.prod(_LAB_BINS))
+    return np.stack([np.bincount(bins[m], minlength=size).astype(np.float64) for m in (crop, lane)])
+
+
+def learned_evidence(image: Image, counts: NDArray[np.float64]) -> Evidence:
+    """Return the unsmoothed `learned` cue of an image under a drive's Lab bin counts.
+
+    `counts`: (2, bins) of crop and lane (`lab_counts` summed over frames).
+    """
+    hc, hl = (_smoothed(c) for c in counts)
+    return Evidence(_posterior(_lab_bins(image), hc, hl), bhattacharyya(hc, hl))
 
 
 def _histogram(bins: NDArray[np.intp]) -> NDArray[np.float64]:
     """Return the Lab histogram of flat bins, smoothed by [1, 2, 1] / 4 along each axis."""
-    h = np.bincount(bins, minlength=int(np.prod(_LAB_BINS))).astype(np.float64)
-    h = h.reshape(_LAB_BINS)
+    return _smoothed(np.bincount(bins, minlength=int(np.prod(_LAB_BINS))).astype(np.float64))
+
+
+def _smoothed(counts: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Return Lab bin counts smoothed by [1, 2, 1] / 4 along each axis, plus the prior."""
+    h = counts.reshape(_LAB_BINS)
     for axis in range(3):
         pad = np.pad(h, [(1, 1) if a == axis else (0, 0) for a in range(3)], mode="edge")
         lo = np.take(pad, range(h.shape[axis]), axis=axis)

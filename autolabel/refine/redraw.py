@@ -6,7 +6,8 @@ Per frame, on the working grid (`autolabel.refine.boundary`):
    lane pixels outside the band, i.e. the projected labels' interiors; never on hand labels.
    Its separation (Bhattacharyya distance over those interiors) decides whether the image is
    read at all: below `MIN_SEPARATION`, or with too few interior pixels, the frame keeps the
-   strips (`fallback`).
+   strips (`fallback`); a frame with too few interior pixels of its own uses the drive's
+   model (the interiors of a few frames spread over the drive, cue `learned`).
 2. Decision, in the band only: the cue's log-likelihood ratio (clipped, so no pixel vetoes;
    shrunk by `DEAD` nats, so colours both interiors show are no evidence) plus the map's
    prior, zero at the projected boundary and `PRIOR` logits for the projected label at the
@@ -36,7 +37,7 @@ from numpy.typing import NDArray
 from autolabel.field.ground import CROP, IGNORE, LANE
 from autolabel.refine import edges
 from autolabel.refine.boundary import Boundary, FrameBand
-from autolabel.refine.cues import Cue, evidence
+from autolabel.refine.cues import Cue, evidence, learned_evidence
 from autolabel.refine.search import MIN_PIXELS, MIN_SEPARATION
 
 F32 = NDArray[np.float32]
@@ -76,6 +77,8 @@ class Redrawn:
     widths: list[list[float]]
     """Fitted crop width (m) per row (left to right) and section (`SECTION_M` from the base);
     NaN where a section has too few pixels."""
+    drive_model: bool = False
+    """True when the frame had too few interior pixels and used the drive's model."""
 
 
 def interiors(band: FrameBand) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
@@ -91,6 +94,7 @@ def redraw(
     options: Boundary,
     crop_width: float,
     plant_mask: F32 | None = None,
+    drive: NDArray[np.float64] | None = None,
 ) -> Redrawn:
     """Return the frame's mask with its crop/lane boundaries drawn by the image.
 
@@ -102,20 +106,28 @@ def redraw(
         options: The boundary options (cue, uncertain).
         crop_width: The map's crop width, m (the widths are reported against it).
         plant_mask: (h, w) the user's plant mask on the grid, for cue `masks:DIR`.
+        drive: The drive's Lab bin counts (`lab_counts`, summed): the appearance model of a
+            frame with too few interior pixels of its own (cue `learned`).
     """
     band = edges.whole_cores(band)
     crop_core, lane_core = interiors(band)
     cue = Cue.parse(options.cue)
-    ev = evidence(coarse, cue, crop_core, lane_core, plant_mask, smooth=0.0)
     few = min(int(crop_core.sum()), int(lane_core.sum())) < MIN_PIXELS
-    if few or not ev.separation >= MIN_SEPARATION or not band.band.any():
-        return Redrawn(mask, ev.separation, True, 0.0, [])
+    borrowed = few and drive is not None and cue.name == "learned"
+    if borrowed:
+        assert drive is not None
+        ev = learned_evidence(coarse, drive)
+    else:
+        ev = evidence(coarse, cue, crop_core, lane_core, plant_mask, smooth=0.0)
+    weak = (few and not borrowed) or not ev.separation >= MIN_SEPARATION
+    if weak or not band.band.any() or not (crop_core.any() and lane_core.any()):
+        return Redrawn(mask, ev.separation, True, 0.0, [], borrowed)
     field = _mean_field(ev.score, band, crop_core, lane_core)
     m = edges.subnode(edges.topology(field, band), coarse, band, crop_core, lane_core)
     unsure = np.abs(field) < UNSURE if options.uncertain == "ignore" else None
     out, moved = _draw(mask, m, band, unsure)
     widths = _widths(m, band, crop_width)
-    return Redrawn(out, ev.separation, False, moved, widths)
+    return Redrawn(out, ev.separation, False, moved, widths, borrowed)
 
 
 def _mean_field(

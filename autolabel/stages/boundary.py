@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,15 +23,16 @@ import pyarrow as pa
 from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel
-from autolabel.dataset import write_json
+from autolabel.dataset import read_png, write_json
 from autolabel.errors import ProjectError
-from autolabel.field.ground import IGNORE, GroundLabeller, Labels, StraightRows
+from autolabel.field.ground import IGNORE, Ground, GroundLabeller, Labels, StraightRows
 from autolabel.label.draw import to_bgr8
 from autolabel.label.project import Mask, Projector
+from autolabel.refine import edges
 from autolabel.refine.agreement import SampleGrid
 from autolabel.refine.boundary import FAR_FIELD, Boundary, frame_band, work_grid
-from autolabel.refine.cues import Cue
-from autolabel.refine.redraw import redraw
+from autolabel.refine.cues import Cue, lab_counts
+from autolabel.refine.redraw import interiors, redraw
 from autolabel.transform import Rigid
 
 FAR_M = 1000.0
@@ -41,6 +42,7 @@ COLUMNS = (
     "boundary_fallback",
     "boundary_moved_fraction",
     "crop_width_fit_m",
+    "boundary_drive_model",
 )
 """frames.parquet columns of `--boundary image`."""
 
@@ -90,11 +92,15 @@ class Redrawer:
 
     options: Boundary
     grid: SampleGrid
+    drive: NDArray[np.float64] | None = None
+    """The drive's Lab bin counts (`drive_counts`), for frames with too little evidence."""
 
     @classmethod
-    def of(cls, camera: CameraModel, options: Boundary) -> Redrawer:
+    def of(
+        cls, camera: CameraModel, options: Boundary, drive: NDArray[np.float64] | None = None
+    ) -> Redrawer:
         """Return the redrawer of a camera (its grid is built here, once per worker)."""
-        return cls(options, work_grid(camera))
+        return cls(options, work_grid(camera), drive)
 
     def redraw(
         self,
@@ -125,14 +131,55 @@ class Redrawer:
         if cue.masks is not None and plant_key is not None:
             full = cue.mask_image(plant_key, (image.shape[1], image.shape[0]))
             plant = self.grid.coarse_float(full)
-        result = redraw(image, mask, self.grid.coarse(image), band, opts, widths[0], plant)
+        coarse = self.grid.coarse(image)
+        result = redraw(image, mask, coarse, band, opts, widths[0], plant, self.drive)
         record = {
             "boundary_separation": round(float(result.separation), 4),
             "boundary_fallback": bool(result.fallback),
             "boundary_moved_fraction": round(float(result.moved), 5),
             "crop_width_fit_m": result.widths,
+            "boundary_drive_model": bool(result.drive_model),
         }
         return result.mask, record
+
+
+DRIVE_FRAMES = 8
+"""Frames, spread evenly over the drive, whose interiors make the drive's appearance model."""
+
+
+def drive_counts(
+    frames: Sequence[tuple[Path, Any]],
+    ground_of: Callable[[Any], Ground],
+    camera: CameraModel,
+    mount: Rigid,
+    options: Boundary,
+    widths: tuple[float, float],
+) -> NDArray[np.float64] | None:
+    """Return the drive's Lab bin counts: the projected interiors of `DRIVE_FRAMES` frames.
+
+    Args:
+        frames: Every posed frame's image file and pose, in drive order.
+        ground_of: The ground of a pose (only the chosen frames' are computed).
+        camera: The camera (its working grid).
+        mount: T_base_camera.
+        options: The boundary options (band).
+        widths: The map's (crop width, lane width), m.
+    """
+    if Cue.parse(options.cue).name != "learned" or not frames:
+        return None
+    grid = work_grid(camera)
+    pick = np.unique(np.linspace(0, len(frames) - 1, min(DRIVE_FRAMES, len(frames))).round())
+    total = None
+    for k in pick.astype(int):
+        path, pose = frames[k]
+        ground = ground_of(pose)
+        T = ground.T_ground_base @ mount
+        band = edges.whole_cores(
+            frame_band(grid, T, ground.T_ground_base, ground.labeller, options.fitted(*widths))
+        )
+        counts = lab_counts(grid.coarse(to_bgr8(read_png(path))), *interiors(band))
+        total = counts if total is None else total + counts
+    return total
 
 
 def write_record(path: Path, record: dict[str, Any]) -> None:
@@ -194,8 +241,11 @@ def record_columns(records: list[dict[str, Any] | None]) -> dict[str, pa.Array]:
         return [[None if v is None or v != v else float(v) for v in row] for row in r[name]]
 
     out: dict[str, pa.Array] = {}
-    for name, kind in zip(COLUMNS, (pa.float64(), pa.bool_(), pa.float64()), strict=False):
-        out[name] = pa.array([None if r is None else r[name] for r in records], kind)
+    kinds = {"boundary_fallback": pa.bool_(), "boundary_drive_model": pa.bool_()}
+    for name in COLUMNS:
+        if name != "crop_width_fit_m":
+            values = [None if r is None else r[name] for r in records]
+            out[name] = pa.array(values, kinds.get(name, pa.float64()))
     name = "crop_width_fit_m"
     out[name] = pa.array(
         [None if r is None else widths(r) for r in records], pa.list_(pa.list_(pa.float64()))

@@ -53,6 +53,7 @@ from autolabel.stages.boundary import (
     check_far_field,
     corridor,
     decode_once,
+    drive_counts,
     mark_far_field,
     read_record,
     record_columns,
@@ -154,13 +155,17 @@ def init_worker(
     T_base_camera: Rigid,
     fmap: FieldMap,
     params: dict[str, Any],
+    drive: NDArray[np.float64] | None = None,
 ) -> None:
-    """Set a worker up for `project_frame`: the cached projector, the field map, the params."""
+    """Set a worker up for `project_frame`: the cached projector, the field map, the params.
+
+    `drive`: the drive's appearance model for `--boundary image` (`drive_counts`).
+    """
     cv2.setNumThreads(1)
     projector = cached_projector(root, camera, T_base_camera.rotation)
     _WORKER.update(projector=projector, mount=T_base_camera, field=fmap, params=params)
     if params.get("boundary"):
-        _WORKER["redrawer"] = Redrawer.of(camera, Boundary(**params["boundary"]))
+        _WORKER["redrawer"] = Redrawer.of(camera, Boundary(**params["boundary"]), drive)
 
 
 Done = tuple[int, tuple[float, float, float], dict[str, Any] | None]
@@ -471,7 +476,18 @@ def plan_project(
     step(int((~posed).sum()))
     columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0] | refined
     columns["mask_path"] = pa.array(mask_paths, pa.string())
-    initargs = (ds.root, camera, mount, fmap, params)
+    drive = None
+    if boundary.image and any(not t.reuse for t in tasks):
+        widths = (fmap.crop_width, fmap.lane_spacing - fmap.crop_width)
+        drive = drive_counts(
+            [(t.image, t.pose) for t in tasks],
+            functools.partial(ground_for, fmap, params=params),
+            camera,
+            mount,
+            boundary,
+            widths,
+        )
+    initargs = (ds.root, camera, mount, fmap, params, drive)
     return ProjectPlan(ds, table, params, inputs, tasks, columns, posed, refined, initargs)
 
 

@@ -17,7 +17,9 @@ from autolabel.field.ground import CROP, IGNORE, LANE, StraightRows, planar_pose
 from autolabel.label.project import Projector, RayGrid, label_image
 from autolabel.refine.agreement import level_points
 from autolabel.refine.boundary import Boundary, frame_band, work_grid
-from autolabel.refine.redraw import redraw
+from autolabel.refine.cues import lab_counts
+from autolabel.refine.edges import whole_cores
+from autolabel.refine.redraw import interiors, redraw
 from autolabel.stages.boundary import corridor, mark_far_field
 
 WIDE = 0.80
@@ -182,3 +184,25 @@ def test_boundary_options_are_checked():
     with pytest.raises(Exception, match="--boundary-uncertain"):
         Boundary("image", uncertain="drop")
     assert Boundary("image", 0.3).fitted(0.6, 0.65) == pytest.approx(0.24)
+
+
+def test_a_frame_with_too_little_evidence_borrows_the_drives_model(wide):
+    image, _, _, T, T_base = wide
+    grid = work_grid(rf.camera(480))
+    band = whole_cores(frame_band(grid, T, T_base, MAP, 0.15))
+    drive = lab_counts(grid.coarse(image), *interiors(band))  # another frame of the drive
+    small = rf.camera(36)
+    truth = label_image(small, T, WavyRows(WIDE))
+    frame, few = paint(truth, seed=5), label_image(small, T, MAP)
+    grid = work_grid(small)
+    fb = frame_band(grid, T, T_base, MAP, 0.15)
+    assert min(c.sum() for c in interiors(whole_cores(fb))) < 50
+    alone = redraw(frame, few, grid.coarse(frame), fb, Boundary("image"), MAP.crop_width)
+    assert alone.fallback
+    assert not alone.drive_model
+    assert np.array_equal(alone.mask, few)
+    helped = redraw(frame, few, grid.coarse(frame), fb, Boundary("image"), MAP.crop_width,
+                    drive=drive)  # fmt: skip
+    assert helped.drive_model
+    assert not helped.fallback
+    assert iou(helped.mask, truth, CROP) > iou(few, truth, CROP) + 0.03
