@@ -232,3 +232,20 @@ def test_pipeline_table_gives_the_boundary():
     o = parse_options({"project": {"boundary": "image", "boundary-band": 0.2, "cue": "exg"}})
     assert project_boundary(o.of("project")) == Boundary("image", 0.2, "exg", "keep")
     assert project_boundary(parse_options({}).of("project")) is None
+
+
+def test_fused_pass_makes_the_separate_stages_dataset(tmp_path):
+    from test_label_pass import SAMPLING, assert_same_dataset
+
+    from autolabel.stages.label_pass import label_dataset
+
+    a, b = (make_dataset(tmp_path / name, size=SIZE) for name in ("a", "b"))
+    for root in (a, b):
+        repaint(root)
+    project = {"geometry": "local", "overlay": True, "boundary": IMAGE, "far_field": "ignore"}
+    project_dataset(a, field=survey_path(a), **project)
+    views_dataset(a, SAMPLING)
+    label_dataset(b, {"field": survey_path(b), **project}, {"sampling": SAMPLING})
+    text_a = (a / "dataset.json").read_text().replace(str(a), "ROOT")
+    assert "masks_from_project" in text_a
+    assert_same_dataset(a, b)
