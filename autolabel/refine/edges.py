@@ -83,32 +83,43 @@ def subnode(
     crop_core: NDArray[np.bool_],
     lane_core: NDArray[np.bool_],
 ) -> F32:
-    """Return m with its edge nodes set to their block's crop share, 2 f - 1 (sign kept).
+    """Return m with its edge nodes set to their block's share of their own side, 2 f - 1.
 
-    A block across an edge averages the two sides' colours: unmixed against the interiors'
-    mean colours, its share f places the bilinear field's zero crossing inside the block,
-    not halfway between nodes. Only nodes with an opposite neighbour on one side of an axis
-    (an edge, not a one-node corridor, which keeps `MARGIN`).
+    A block across an edge averages the two sides' colours. Unmixed between the node one
+    further in on its own side and the opposite neighbour (along each axis where exactly
+    one neighbour is of the other sign), its share f places the bilinear field's zero
+    crossing inside the block, not halfway between nodes. Only where those two neighbours
+    differ in colour by at least half the interiors' contrast (an edge the image shows, not
+    one the geometry holds across uniform ground), and never on a one-node corridor (which
+    keeps `MARGIN`). The sign, hence the topology, is kept.
     """
     colour = coarse.astype(np.float32)
-    mc, ml = colour[crop_core].mean(axis=0), colour[lane_core].mean(axis=0)
-    d = mc - ml
-    if not float(d @ d) > 1.0:
+    contrast = colour[crop_core].mean(axis=0) - colour[lane_core].mean(axis=0)
+    floor = 0.25 * float(contrast @ contrast)
+    if not floor > 0.25:
         return m
-    f = np.clip(((colour - ml) @ d) / float(d @ d), 0.0, 1.0)
     pos = m > 0
-    edge = np.zeros(m.shape, dtype=np.bool_)
+    total = np.zeros(m.shape, np.float32)
+    count = np.zeros(m.shape, np.float32)
     corridor = np.zeros(m.shape, dtype=np.bool_)
     for axis in (0, 1):
-        lo = np.roll(pos, 1, axis) != pos
-        hi = np.roll(pos, -1, axis) != pos
-        edge |= lo ^ hi
-        corridor |= lo & hi
-    edge &= band.band & ~corridor
-    share = np.where(pos, 2 * f - 1, 1 - 2 * f)  # agreement with the node's own sign
-    size = np.clip(share, 0.05, 1.0).astype(np.float32)
+        before, after = np.roll(pos, 1, axis) != pos, np.roll(pos, -1, axis) != pos
+        corridor |= before & after
+        for step, opposite in ((1, before), (-1, after)):
+            # `opposite`: the neighbour at -step is of the other sign; own side at +step.
+            one = opposite & ~(before & after)
+            other = np.roll(colour, step, axis)
+            own = np.roll(colour, -step, axis)
+            d = own - other
+            dd = np.einsum("...k,...k->...", d, d)
+            ok = one & band.band & (dd >= floor)
+            f = np.einsum("...k,...k->...", colour - other, d) / np.maximum(dd, 1e-6)
+            total += np.where(ok, np.clip(f, 0.0, 1.0), 0.0)
+            count += ok
+    edge = (count > 0) & ~corridor
+    share = np.clip(2 * total / np.maximum(count, 1) - 1, 0.05, 1.0).astype(np.float32)
     out = m.copy()
-    out[edge] = np.where(pos[edge], size[edge], -size[edge])
+    out[edge] = np.where(pos[edge], share[edge], -share[edge])
     return out
 
 

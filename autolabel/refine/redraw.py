@@ -8,17 +8,20 @@ Per frame, on the working grid (`autolabel.refine.boundary`):
    read at all: below `MIN_SEPARATION`, or with too few interior pixels, the frame keeps the
    strips (`fallback`); a frame with too few interior pixels of its own uses the drive's
    model (the interiors of a few frames spread over the drive, cue `learned`).
-2. Decision, in the band only: the cue's log-likelihood ratio (clipped, so no pixel vetoes;
-   shrunk by `DEAD` nats, so colours both interiors show are no evidence) plus the map's
-   prior, zero at the projected boundary and `PRIOR` logits for the projected label at the
-   band's edge, with spatial smoothness by mean field on a Potts model (a Gaussian
-   neighbourhood of `SIGMA` grid nodes, coupling `COUPLING`): m <- tanh((h + J G*m) / 2),
-   m in [-1, 1] (+1 crop), `ITERATIONS` rounds.
+2. Decision, in the band only: the cue's log-likelihood ratio, counted only beyond what
+   each class's own interior shows (lane-like past the crop interior's `ALPHA` quantile,
+   crop-like past the lane interior's 1 - `ALPHA` one: soil in a row's gaps and in its
+   lane is then no evidence; clipped to +-`LLR_CLIP`, so no pixel vetoes), plus the map's
+   prior, logit(Phi(2 t)) for the projected label t of the band inside it (the band is two
+   standard deviations of the map's edge error), smoothed by mean field on a Potts model
+   (a Gaussian neighbourhood of `SIGMA` grid nodes, coupling `COUPLING`):
+   m <- tanh((h + J G*m) / 2), m in [-1, 1] (+1 crop), `ITERATIONS` rounds.
 3. The field's topology, on the grid: crop pieces not 4-connected to a row's core become
    lane, lane pieces not joined to a lane's core become crop; the cores are outside the band
    (a core piece cut off from its row's main core is decided too), so each row stays one
    connected band and a lane a lane. The mean field is then drawn at full resolution
-   (bilinearly, nodes kept `MARGIN` from 0 so the pieces stay joined); background and the
+   (bilinearly, nodes kept `MARGIN` from 0 so the pieces stay joined, edge nodes at their
+   block's share of their own side so an edge falls inside its block); background and the
    pixels outside the band keep the strips' labels.
 
 Band pixels whose |m| is below `UNSURE` are the uncertain ones (`--boundary-uncertain ignore`
@@ -27,6 +30,7 @@ marks them 255).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -43,18 +47,19 @@ from autolabel.refine.search import MIN_PIXELS, MIN_SEPARATION
 F32 = NDArray[np.float32]
 Mask = NDArray[np.uint8]
 
-PRIOR = 2.0
-"""Logits for the projected label at the band's edge (0 at the projected boundary)."""
+EDGE_SIGMAS = 2.0
+"""The band is this many standard deviations of the map's edge error: the prior's log-odds of
+the projected label a fraction t of the band inside it is logit(Phi(EDGE_SIGMAS t))."""
+ALPHA = 0.05
+"""A colour is evidence against a class only when it is more unlike that class than all but
+this share of the class's own interior (the one-sided 5 % level)."""
 COUPLING = 3.0
-DEAD = 1.0
-"""The cue's log-likelihood ratio loses this much (nats) of its size: colours both interiors
-show (soil in the gaps of a row and in its lane) are not evidence of where the edge is."""
 """Mean-field coupling J of the Potts smoothness."""
 SIGMA = 1.5
-"""Gaussian neighbourhood of the smoothness, working-grid pixels."""
+"""Gaussian neighbourhood of the smoothness, working-grid nodes."""
 ITERATIONS = 5
 LLR_CLIP = 4.0
-"""The cue's log-likelihood ratio is clipped to +- this: no pixel vetoes the geometry."""
+"""Log-likelihood ratios are clipped to +- this: no pixel vetoes the geometry."""
 UNSURE = 0.5
 """|m| below this marks a band pixel uncertain."""
 SECTION_M = 1.0
@@ -135,19 +140,21 @@ def _mean_field(
 ) -> F32:
     """Return m in [-1, 1] on the working grid: +1 crop, -1 lane, 0 background."""
     e = np.clip(score, 1e-6, 1 - 1e-6)
-    llr = np.clip(np.log(e / (1 - e)), -LLR_CLIP, LLR_CLIP).astype(np.float32)
-    llr = np.sign(llr) * np.maximum(np.abs(llr) - np.float32(DEAD), np.float32(0.0))
-    # The map's prior: where in the band a pixel lies, 0 at the projected boundary, 1 at
-    # the band's edge (distances in grid pixels, so the band's own width is the scale).
+    llr = np.clip(np.log(e / (1 - e)), -LLR_CLIP, LLR_CLIP)
+    # Evidence only beyond what each class's own interior shows: soil in the gaps of a row
+    # and in its lane, or straw seen between leaves, move no edge.
+    lo = float(np.quantile(llr[crop_core], ALPHA))
+    hi = float(np.quantile(llr[lane_core], 1 - ALPHA))
+    llr = np.clip(np.minimum(llr - lo, 0) + np.maximum(llr - hi, 0), -LLR_CLIP, LLR_CLIP)
+    # The map's prior: where in the band a node lies, t = 0 at the projected boundary, 1 at
+    # the band's edge (distances in grid nodes, so the band's own width is the scale).
     crop = band.labels == CROP
     lane = band.labels == LANE
-    to_lane = _distance(~lane)
-    to_crop = _distance(~crop)
-    to_crop_core = _distance(~crop_core)
-    to_lane_core = _distance(~lane_core)
-    t_crop = to_lane / np.maximum(to_lane + to_crop_core, 1e-3)
-    t_lane = to_crop / np.maximum(to_crop + to_lane_core, 1e-3)
-    prior = np.where(crop, PRIOR * t_crop, -PRIOR * t_lane).astype(np.float32)
+    to_lane, to_crop = _distance(~lane), _distance(~crop)
+    t_crop = to_lane / np.maximum(to_lane + _distance(~crop_core), 1e-3)
+    t_lane = to_crop / np.maximum(to_crop + _distance(~lane_core), 1e-3)
+    size = np.interp(np.where(crop, t_crop, t_lane), _T, _PRIOR_LOGIT)
+    prior = np.where(crop, size, -size)
     h = np.where(band.band, llr + prior, 0).astype(np.float32)
     fixed = np.zeros(h.shape, np.float32)
     fixed[crop_core] = 1.0
@@ -157,6 +164,12 @@ def _mean_field(
         field = cv2.GaussianBlur(m, (0, 0), SIGMA)
         m = np.where(band.band, np.tanh(0.5 * (h + COUPLING * field)), fixed).astype(np.float32)
     return m
+
+
+_T = np.linspace(0.0, 1.0, 257)
+_PHI = 0.5 * (1.0 + np.array([math.erf(EDGE_SIGMAS * t / math.sqrt(2.0)) for t in _T]))
+_PRIOR_LOGIT = np.log(_PHI / (1.0 - _PHI))
+"""logit(Phi(EDGE_SIGMAS t)) on a table of t in [0, 1]."""
 
 
 def _distance(outside: NDArray[np.bool_]) -> F32:
