@@ -68,6 +68,10 @@ class QuickRenderer:
     def truth(self, *args: Any) -> np.ndarray:
         return np.zeros(self.size[::-1], np.uint8)
 
+    def frame(self, T: Any, *args: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The image, a blank truth and no edge distances (`Renderer.frame`'s shape)."""
+        return self.render(T), self.truth(), np.full(self.size[::-1], np.inf)
+
 
 def recording(workdir: Path, frames: int) -> Any:
     """Return the benchmark's recording in `workdir`, writing it when missing."""
