@@ -38,10 +38,10 @@ from autolabel.label.project import label_image
 from autolabel.refine import boundary as bnd
 from autolabel.refine.boundary import Boundary, frame_band, work_grid
 from autolabel.refine.redraw import redraw
+from autolabel.synth.painted import MAP, WavyRows, paint
 from autolabel.transform import camera_mount
 
 SINTEF = Path(__file__).resolve().parents[2] / "shared" / "data" / "sintef"
-MAP = StraightRows(1.25, 0.6125, 1, 5.0)
 
 
 def scores(mask, hand):
@@ -107,36 +107,6 @@ def draw(path, image, strips, redrawn, hand):
     print(f"  figure -> {path}")
 
 
-def painted_truth(truth, seed=0):
-    rng = np.random.default_rng(seed)
-    h, w = truth.shape
-    noise = rng.normal(0.0, 1.0, (h, w, 3))
-    leaf = np.array([45.0, 140.0, 60.0]) + 18 * noise
-    leaf[rng.random((h, w)) < 0.15] *= 0.5
-    straw = np.array([120.0, 175.0, 200.0]) + 22 * noise
-    grass = np.array([60.0, 120.0, 90.0]) + 25 * noise
-    crop, lane = (truth == CROP)[..., None], (truth == LANE)[..., None]
-    image = np.where(crop, leaf, np.where(lane, straw, grass))
-    return cv2.GaussianBlur(np.clip(image, 0, 255).astype(np.uint8), (3, 3), 0)
-
-
-class Wavy:
-    """Rows `width` + `swing` sin(2 pi x / 3) wide, the map's spacing and extent."""
-
-    def __init__(self, width, swing=0.0):
-        self.width, self.swing = width, swing
-
-    def label(self, xy):
-        x, y = xy[:, 0], xy[:, 1]
-        s, n = MAP.lane_spacing, MAP.rows_each_side
-        w = self.width + self.swing * np.sin(2 * np.pi * x / 3.0)
-        ahead = (x >= 0) & (x <= MAP.extent)
-        k = np.rint(y / s)
-        crop = ahead & (np.abs(k) <= n) & (np.abs(y - k * s) <= 0.5 * w)
-        lane = ahead & (np.abs(y) < n * s) & ~crop
-        return (crop * CROP + lane * LANE).astype(np.uint8)
-
-
 def painted():
     print("painted 190-deg fisheye frames of known labels, map rows 0.6125 m (crop IoU)")
     mount = camera_mount([0.3, 0.05, 1.0], np.radians([1.0, 22.5, -2.0]))
@@ -147,13 +117,13 @@ def painted():
         strips = label_image(camera, T, MAP)
         line = []
         for name, rows in (
-            ("as the map", Wavy(0.6125)),
-            ("0.80 m", Wavy(0.80)),
-            ("0.45 m", Wavy(0.45)),
-            ("0.6125 +- 0.2 m", Wavy(0.6125, 0.2)),
+            ("as the map", WavyRows(0.6125)),
+            ("0.80 m", WavyRows(0.80)),
+            ("0.45 m", WavyRows(0.45)),
+            ("0.6125 +- 0.2 m", WavyRows(0.6125, 0.2)),
         ):
             truth = label_image(camera, T, rows)
-            frame = painted_truth(truth)
+            frame = paint(truth, seed=0)
             out = image_mode(frame, strips, camera, T, T_base, MAP, Boundary("image"))
             a, b = scores(strips, truth)[0], scores(out.mask, truth)[0]
             line.append(f"{name}: {a:.3f} -> {b:.3f}")
