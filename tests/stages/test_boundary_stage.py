@@ -249,3 +249,17 @@ def test_fused_pass_makes_the_separate_stages_dataset(tmp_path):
     text_a = (a / "dataset.json").read_text().replace(str(a), "ROOT")
     assert "masks_from_project" in text_a
     assert_same_dataset(a, b)
+
+
+def test_refine_then_boundary_image(painted):
+    from autolabel.refine.drive import DriveRefine
+
+    root, truths = painted
+    counts = project_dataset(
+        root, field=survey_path(root), geometry="local", refine=DriveRefine(), boundary=IMAGE
+    )
+    assert counts.redrawn + counts.boundary_fallback == 3
+    params = Dataset(root).stage("project")["params"]
+    assert {"refine", "boundary"} <= params.keys()
+    names = pq.read_table(root / "frames.parquet").column_names
+    assert {"refine_status", *COLUMNS} <= set(names)
