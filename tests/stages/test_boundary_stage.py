@@ -254,7 +254,7 @@ def test_fused_pass_makes_the_separate_stages_dataset(tmp_path):
 def test_refine_then_boundary_image(painted):
     from autolabel.refine.drive import DriveRefine
 
-    root, truths = painted
+    root, _ = painted
     counts = project_dataset(
         root, field=survey_path(root), geometry="local", refine=DriveRefine(), boundary=IMAGE
     )
