@@ -59,7 +59,7 @@ def image_mode(image, strips, camera, T, T_base, rows, options, pixels=bnd.WORK_
     grid = work_grid(camera, pixels)
     lane = rows.lane_spacing - rows.crop_width
     band = frame_band(grid, T, T_base, rows, options.fitted(rows.crop_width, lane))
-    return redraw(image, strips, grid.coarse(image), band, options, rows.crop_width)
+    return redraw(strips, grid.coarse(image), band, options, rows.crop_width)
 
 
 def straight(figure=None):

@@ -160,7 +160,7 @@ def boundary(projector, camera, level):
     def one():
         T, T_base, image, strips = next(it)
         band = frame_band(grid, T, T_base, ROWS, opts.fitted(0.6125, 0.6375))
-        return redraw(image, strips, grid.coarse(image), band, opts, 0.6125)
+        return redraw(strips, grid.coarse(image), band, opts, 0.6125)
 
     rounds = [timing.best_ms(one, 5, 8, clock=cpu) for _ in range(3)]
     ms_strips = timing.best_ms(lambda: projector.label(level[0], ROWS), 5, 8, clock=cpu)

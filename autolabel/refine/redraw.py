@@ -92,7 +92,6 @@ def interiors(band: FrameBand) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
 
 
 def redraw(
-    image: NDArray[np.uint8],
     mask: Mask,
     coarse: NDArray[np.uint8],
     band: FrameBand,
@@ -104,9 +103,8 @@ def redraw(
     """Return the frame's mask with its crop/lane boundaries drawn by the image.
 
     Args:
-        image: (H, W, 3) BGR uint8 frame (only its size is used; `coarse` holds its colours).
         mask: (H, W) the strips' label ids.
-        coarse: (h, w, 3) the frame's block means on the working grid.
+        coarse: (h, w, 3) the frame's BGR block means on the working grid (`grid.coarse`).
         band: The frame's labels and band on the working grid.
         options: The boundary options (cue, uncertain).
         crop_width: The map's crop width, m (the widths are reported against it).

@@ -132,7 +132,7 @@ class Redrawer:
             full = cue.mask_image(plant_key, (image.shape[1], image.shape[0]))
             plant = self.grid.coarse_float(full)
         coarse = self.grid.coarse(image)
-        result = redraw(image, mask, coarse, band, opts, widths[0], plant, self.drive)
+        result = redraw(mask, coarse, band, opts, widths[0], plant, self.drive)
         record = {
             "boundary_separation": round(float(result.separation), 4),
             "boundary_fallback": bool(result.fallback),

@@ -39,7 +39,7 @@ def run(image, strips, T, T_base, options=None, rows=MAP):
     options = options or Boundary("image")
     grid = work_grid(rf.camera(480))
     band = frame_band(grid, T, T_base, rows, options.fitted(rows.crop_width, 0.6375))
-    return redraw(image, strips, grid.coarse(image), band, options, rows.crop_width)
+    return redraw(strips, grid.coarse(image), band, options, rows.crop_width)
 
 
 def iou(a, b, k):
@@ -197,11 +197,11 @@ def test_a_frame_with_too_little_evidence_borrows_the_drives_model(wide):
     grid = work_grid(small)
     fb = frame_band(grid, T, T_base, MAP, 0.15)
     assert min(c.sum() for c in interiors(whole_cores(fb))) < 50
-    alone = redraw(frame, few, grid.coarse(frame), fb, Boundary("image"), MAP.crop_width)
+    alone = redraw(few, grid.coarse(frame), fb, Boundary("image"), MAP.crop_width)
     assert alone.fallback
     assert not alone.drive_model
     assert np.array_equal(alone.mask, few)
-    helped = redraw(frame, few, grid.coarse(frame), fb, Boundary("image"), MAP.crop_width,
+    helped = redraw(few, grid.coarse(frame), fb, Boundary("image"), MAP.crop_width,
                     drive=drive)  # fmt: skip
     assert helped.drive_model
     assert not helped.fallback
