@@ -83,15 +83,17 @@ def recording(workdir: Path, frames: int) -> Any:
     if found is not None:
         return found
     shutil.rmtree(root, ignore_errors=True)
-    saved = record.Renderer
-    record.Renderer = QuickRenderer  # type: ignore[misc,assignment]
+    import autolabel.synth.frames as rendering  # where write_synthetic's frames are rendered
+
+    saved = rendering.Renderer
+    rendering.Renderer = QuickRenderer  # type: ignore[misc,assignment]
     try:
         t = time.perf_counter()
-        rec = record.write_synthetic(root, config)
+        rec = record.write_synthetic(root, config)  # one process: the patched renderer
         print(f"wrote {frames} frames to {root} in {time.perf_counter() - t:.0f} s", flush=True)
         return rec
     finally:
-        record.Renderer = saved
+        rendering.Renderer = saved
 
 
 def run_chain(
