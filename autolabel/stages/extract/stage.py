@@ -15,11 +15,15 @@ the dataset is the one a serial run writes. With fewer drives than workers, a lo
 one task per time window instead (windows.py: its frames planned here first, so sampling
 across window borders is a serial run's). One drive's work is in drive.py, per-frame work in
 frames.py, the tables in outputs.py.
+
+Long because the control flow, the merge of the drives and the clean-up of a failed first run
+(nothing left behind before the first frame) belong together.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -34,6 +38,7 @@ from autolabel.dataset import (
     atomic_path,
     describe_changes,
     remove_temporaries,
+    sha256_of,
 )
 from autolabel.errors import BagError, DatasetError
 from autolabel.geo import LocalFrame
@@ -146,7 +151,8 @@ def extract(
     """Extract frames with synchronised poses from `recordings` into the dataset `out`.
 
     Args:
-        recordings: Recording paths; split files of one drive are grouped (see
+        recordings: Recording paths (none: a dataset whose extract is complete resumes without
+            them); split files of one drive are grouped (see
             `group_recordings`), files whose time ranges overlap are one drive (see
             `group_drives`), different drives stay separate recordings.
         out: The dataset folder (created).
@@ -166,22 +172,73 @@ def extract(
     """
     options = options or ExtractOptions()
     root = Path(out)
+    if not recordings and (Dataset(root).stage(STAGE) or {}).get("complete"):
+        # a finished dataset resumes without its recordings (moved, or on another machine)
+        result = ExtractResult(root, resumed=True, already_complete=True)
+        result.frames = int(Dataset(root).stage(STAGE)["counts"]["frames"])  # type: ignore[index]
+        result.notes.append(f"{root}: extract is complete; its recordings are not needed")
+        return result
     extra_types = types_from_dir(options.msg_dir) if options.msg_dir else None
     groups = group_drives(group_recordings(recordings), extra_types)
     if not groups:
         raise BagError("no recording given: name a .bag, .mcap or .db3 file or a ROS 2 bag folder")
     gnss_rig = rig.gnss if rig else GnssRig(None, None, (0.0, 0.0, 0.0), None, 0.0)
     inputs = input_files(groups)
-    params = {
-        "recordings": [
-            {"name": g.name, "paths": [str(p.resolve()) for p in g.paths]} for g in groups
+    named = Dataset(root).portable_path
+    params: dict[str, Any] = {
+        "recordings": [{"name": g.name, "paths": [named(p) for p in g.paths]} for g in groups],
+        "inputs": [
+            {k: named(v) if k == "path" else v for k, v in i.items() if k != "recording"}
+            for i in inputs
         ],
-        "inputs": [{k: v for k, v in i.items() if k != "recording"} for i in inputs],
         "options": asdict(options),
         "rig": rig.raw if rig else None,
     }
+    if options.field:  # the survey places the local frame: known by its name and bytes
+        params["options"] = {**params["options"], "field": named(options.field)}
+        params["field_sha256"] = sha256_of(options.field)
     params = json.loads(json.dumps(params, default=str))
+    fresh = not root.exists()
     ds, resumed, complete = _prepare(root, params, overwrite)
+    try:
+        return _extract(ds, groups, inputs, params, rig, gnss_rig, options, extra_types,
+                        resumed, complete, command_line, advance, jobs, window_s)  # fmt: skip
+    except BaseException:
+        if fresh:
+            _discard_if_empty(root)
+        raise
+
+
+def _discard_if_empty(root: Path) -> None:
+    """Remove a dataset folder this run made when it failed before writing any frame.
+
+    So a failed command leaves nothing behind (no folder holding only dataset.json); once a
+    frame exists the folder stays, and a re-run resumes it.
+    """
+    frames = root / "frames"
+    if frames.is_dir() and any(p.is_file() for p in frames.rglob("*")):
+        return
+    shutil.rmtree(root, ignore_errors=True)
+
+
+def _extract(
+    ds: Dataset,
+    groups: list[Any],
+    inputs: list[dict[str, Any]],
+    params: dict[str, Any],
+    rig: Rig | None,
+    gnss_rig: GnssRig,
+    options: ExtractOptions,
+    extra_types: Any,
+    resumed: bool,
+    complete: bool,
+    command_line: str | None,
+    advance: Callable[[int], None] | None,
+    jobs: int,
+    window_s: float | None,
+) -> ExtractResult:
+    """Extract into a prepared dataset (see `extract`)."""
+    root = ds.root
     result = ExtractResult(root, resumed=resumed, already_complete=complete)
     if complete:
         stage = ds.stage(STAGE) or {}
@@ -191,7 +248,7 @@ def extract(
     ds.update_manifest(
         tool={"name": "autolabel", "version": __version__},
         rig=rig.raw if rig else None,
-        rig_path=str(rig.path) if rig and rig.path else None,
+        rig_path=Path(rig.path).name if rig and rig.path else None,
         inputs=inputs,
     )
     ds.set_stage(STAGE, {"complete": False, "command_line": command_line, "params": params})
@@ -252,13 +309,17 @@ def extract(
             saved = save_camera_info(ds, camera_info, result.notes) if camera_info else None
             camera = camera_entry(ds, rig, saved, groups)
         ds.write(GNSS, gnss_table(gnss))
-    counts = {
+    counts: dict[str, Any] = {
         "frames": sink.count,
         "frames_dropped": dict(sorted(dropped.items())),
         "fixes": sum(s["gnss"]["fixes"] for s in summaries),
         "fixes_used": sum(s["gnss"]["fixes_used"] for s in summaries),
     }
-    manifest: dict[str, Any] = {"recordings": summaries, "inputs": inputs}
+    recorded = [
+        {**r, "damage": [{**d, "path": ds.portable_path(d["path"])} for d in r["damage"]]}
+        for r in summaries
+    ]
+    manifest: dict[str, Any] = {"recordings": recorded, "inputs": _portable(ds, inputs)}
     if frame is not None:  # (none when no recording has GNSS)
         manifest["local_frame"] = frame.to_dict()
     if camera is not None:
@@ -279,6 +340,17 @@ def extract(
     result.fixes, result.recordings = counts["fixes_used"], summaries
     result.local_frame = frame.to_dict() if frame is not None else {}
     return result
+
+
+def _portable(ds: Dataset, inputs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Return the input entries with their files (and damage reports) named portably."""
+    out = []
+    for i in inputs:
+        entry = {**i, "path": ds.portable_path(i["path"])}
+        if isinstance(i.get("damage"), dict) and "path" in i["damage"]:
+            entry["damage"] = {**i["damage"], "path": ds.portable_path(i["damage"]["path"])}
+        out.append(entry)
+    return out
 
 
 def _note_damage(inputs: list[dict[str, Any]], damage: list[dict[str, Any]]) -> None:
