@@ -52,5 +52,5 @@ def test_one_image_image_mode_follows_the_hand_traced_rows(shared_data, tmp_path
     u = cv2.imread(str(tmp_path / "u.png"), cv2.IMREAD_GRAYSCALE)
     assert np.any(u == 255)
     bad = runner.invoke(main, [*args, "-o", str(tmp_path / "x.png"), "--boundary-band", "0.1"])
-    assert bad.exit_code == 2
+    assert bad.exit_code == 1
     assert "--boundary-band needs --boundary image" in bad.output

@@ -203,13 +203,13 @@ def test_cli_boundary_options(painted):
     runner = CliRunner()
     base = ["project", str(root), "-q", "-j", "1", "--field", str(survey_path(root))]
     bad = runner.invoke(main, [*base, "--boundary-band", "0.1"])
-    assert bad.exit_code == 2
+    assert bad.exit_code == 1
     assert "--boundary-band needs --boundary image" in bad.output
     ok = runner.invoke(main, [*base, "--geometry", "local", "--boundary", "image", "--cue", "exg"])
     assert ok.exit_code == 0, ok.output
     assert Dataset(root).stage("project")["params"]["boundary"]["cue"] == "exg"
     cue_alone = runner.invoke(main, [*base, "--cue", "exg", "--overwrite"])
-    assert cue_alone.exit_code == 2
+    assert cue_alone.exit_code == 1
     assert "--cue needs --refine or --boundary image" in cue_alone.output
 
 
