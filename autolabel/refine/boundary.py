@@ -34,7 +34,7 @@ FAR_FIELD = ("background", "ignore")
 DEFAULT_BAND = 0.15
 """Half-width (m, on the ground) of the band the image may relabel."""
 WORK_PIXELS = 40_000
-"""Nodes of the working grid the image is read on: 8 px blocks of a 1920x1200 frame, 4 px of
+"""Nodes of the working grid the image is read on: 8 px blocks of a 1920x1200 frame, 3 px of
 a 640x480 one; finer grids cost more and scored no better (docs/project.md)."""
 BAND_SHARE = 0.4
 """The band may take at most this share of the narrower of crop width and lane width on each
