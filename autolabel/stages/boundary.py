@@ -4,8 +4,11 @@
 (`autolabel.refine.redraw`); what it did is recorded per frame in
 `cache/boundary/<recording>/<frame_id>.json`, written before the mask (a mask that exists
 has its record, so a resumed run reads the record back; a frame whose record is gone is
-redone). `--far-field ignore` marks 255 the pixels beyond the extent inside the labelled
-rows' corridor (the rows continued straight ahead from the row under the robot).
+redone). Before the frames, the drive's appearance model is learned from the projected
+interiors of `DRIVE_FRAMES` frames spread over the drive (`drive_counts`), for frames with
+too little evidence of their own. `--far-field ignore` marks 255 the pixels beyond the
+extent inside the labelled rows' corridor (the rows continued straight ahead from the row
+under the robot). View masks are cut from these masks (`cut_mask`).
 """
 
 from __future__ import annotations
