@@ -127,14 +127,14 @@ def _cast_chunk(
 
     n = d.shape[0]
     everyone = np.arange(n)
-    if above(everyone[:1], np.zeros(1))[0] <= 0:
+    f0 = above(everyone[:1], np.zeros(1))[0]
+    if f0 <= 0:
         raise ValueError(f"camera below the ground at {origin.round(3).tolist()}")
     top = float(np.nanmax(outlines.height)) if scene.world.canopy_height_m else 0.0
     lo, f_lo = np.zeros(n), np.full(n, np.inf)
     hi, f_hi = np.full(n, np.nan), np.full(n, np.nan)
     t_lo, t_flo = np.zeros(n), np.full(n, np.inf)  # the bracket of the plants' top height
     t_hi, t_fhi = np.full(n, np.nan), np.full(n, np.nan)
-    f0 = above(everyone[:1], np.zeros(1))[0]
     f_lo[:], t_flo[:] = f0, f0 - top
     # Rays that climb faster than the ground can rise never meet it: not followed.
     h, c = terrain.bounds()
