@@ -68,6 +68,10 @@ class QuickRenderer:
     def truth(self, *args: Any) -> np.ndarray:
         return np.zeros(self.size[::-1], np.uint8)
 
+    def frame(self, T: Any, *args: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The image, a blank truth and no edge distances (`Renderer.frame`'s shape)."""
+        return self.render(T), self.truth(), np.full(self.size[::-1], np.inf)
+
 
 def recording(workdir: Path, frames: int) -> Any:
     """Return the benchmark's recording in `workdir`, writing it when missing."""
@@ -79,15 +83,17 @@ def recording(workdir: Path, frames: int) -> Any:
     if found is not None:
         return found
     shutil.rmtree(root, ignore_errors=True)
-    saved = record.Renderer
-    record.Renderer = QuickRenderer  # type: ignore[misc,assignment]
+    import autolabel.synth.frames as rendering  # where write_synthetic's frames are rendered
+
+    saved = rendering.Renderer
+    rendering.Renderer = QuickRenderer  # type: ignore[misc,assignment]
     try:
         t = time.perf_counter()
-        rec = record.write_synthetic(root, config)
+        rec = record.write_synthetic(root, config)  # one process: the patched renderer
         print(f"wrote {frames} frames to {root} in {time.perf_counter() - t:.0f} s", flush=True)
         return rec
     finally:
-        record.Renderer = saved
+        rendering.Renderer = saved
 
 
 def run_chain(
