@@ -31,6 +31,7 @@ from autolabel.errors import ProjectError
 from autolabel.field.ground import IGNORE, LANE, GroundLabeller, Labels, StraightRows, label_rows
 from autolabel.field.maplabel import RasterLabeller
 from autolabel.field.offsets import LevelOffsets
+from autolabel.field.terrain import Terrain
 from autolabel.transform import Rigid, rot_z
 
 F32 = NDArray[np.float32]
@@ -157,7 +158,11 @@ class Projector:
         self._b = [np.empty(n, dtype=np.bool_) for _ in range(5)]
 
     def label(
-        self, T_ground_camera: Rigid, labeller: GroundLabeller, out: Mask | None = None
+        self,
+        T_ground_camera: Rigid,
+        labeller: GroundLabeller,
+        out: Mask | None = None,
+        terrain: Terrain | None = None,
     ) -> Mask:
         """Return the (H, W) uint8 mask of a camera pose over a labeller's ground.
 
@@ -166,6 +171,8 @@ class Projector:
                 the ground), e.g. `Ground.T_ground_base @ T_base_camera`.
             labeller: Labels ground points given in the ground frame.
             out: Optional C-contiguous (H, W) uint8 array to fill (it is cleared first).
+            terrain: The ground surface, when it is not the plane z = 0: each ray meets it
+                exactly (`Terrain.intersect`) and the labeller labels the hit's (x, y).
 
         Raises:
             ProjectError: for a camera below the ground, or an `out` of another shape, type
@@ -183,16 +190,21 @@ class Projector:
             _check_out(out, self.height, self.width)
             mask = out
             mask[...] = 0
+        if terrain is not None and _is_flat(terrain):
+            terrain = None
+        o = T_ground_camera.translation
         if self._plane is not None:
-            window, (dx, dy) = self._plane_offsets(T_ground_camera.rotation, h)
+            window, (dx, dy) = self._plane_offsets(T_ground_camera.rotation, h, o, terrain)
             if dx.size:
-                labels = self._label_offsets(labeller, T_ground_camera.translation, dx, dy)
+                labels = self._label_offsets(labeller, o, dx, dy)
                 mask[window] = labels.reshape(mask[window].shape)
             return mask
         R_ground_ref = T_ground_camera.rotation @ self.R_ref_camera.T
         up = R_ground_ref[2]
         tilt = float(np.sqrt(max(0.0, 2.0 - 2.0 * up[2])))  # |up - e_z| = 2 sin(tilt / 2)
-        if tilt <= _LEVEL_TOL:
+        if terrain is not None:
+            n, (dx, dy) = self._tilted(R_ground_ref, h, tilt, o, terrain)
+        elif tilt <= _LEVEL_TOL:
             o = T_ground_camera.translation
             if isinstance(labeller, RasterLabeller) and max(abs(o[0]), abs(o[1])) <= _FAR:
                 # The raster looks the footprint up as it is: the offsets are never formed.
@@ -202,7 +214,7 @@ class Projector:
                 return mask
             n, (dx, dy) = self._level(R_ground_ref, h)
         else:
-            n, (dx, dy) = self._tilted(R_ground_ref, h, tilt)
+            n, (dx, dy) = self._tilted(R_ground_ref, h, tilt, o)
         labels = self._label_offsets(labeller, T_ground_camera.translation, dx, dy)
         mask.reshape(-1)[self._index[:n]] = labels
         return mask
@@ -226,11 +238,19 @@ class Projector:
         dy += tmp
         return n, (dx, dy)
 
-    def _tilted(self, R_ground_ref: F64, h: float, tilt: float) -> tuple[int, tuple[F32, F32]]:
+    def _tilted(
+        self,
+        R_ground_ref: F64,
+        h: float,
+        tilt: float,
+        origin: F64,
+        terrain: Terrain | None = None,
+    ) -> tuple[int, tuple[F32, F32]]:
         """Return ground offsets of every candidate ray rotated in full (NaN: no hit)."""
-        # A ray reaches the ground only if its ground z < 0; ground z differs from the
-        # reference z by at most |up - e_z|, so rays with reference z above that never can.
-        n = int(self._band_end[np.searchsorted(_BAND_EDGES, tilt + 1e-6, side="left")])
+        # A ray reaches the ground only if its ground z < 0 (< the terrain's rise); ground z
+        # differs from the reference z by at most |up - e_z|, so rays above that never can.
+        bound = tilt + (0.0 if terrain is None else terrain.rise())
+        n = int(self._band_end[np.searchsorted(_BAND_EDGES, bound + 1e-6, side="left")])
         x, y, z = (r[:n] for r in self._rays)
         dz, dx, dy, tmp = (f[:n] for f in self._f)
         for out, row in ((dz, R_ground_ref[2]), (dx, R_ground_ref[0]), (dy, R_ground_ref[1])):
@@ -239,11 +259,11 @@ class Projector:
             out += tmp
             np.multiply(z, np.float32(row[2]), out=tmp)
             out += tmp
-        self._to_ground(dx, dy, dz, h)
+        self._to_ground(dx, dy, dz, h, origin, terrain)
         return n, (dx, dy)
 
     def _plane_offsets(
-        self, R_ground_camera: F64, h: float
+        self, R_ground_camera: F64, h: float, origin: F64, terrain: Terrain | None = None
     ) -> tuple[tuple[slice, slice], tuple[F32, F32]]:
         """Return the ground offsets of an ideal pinhole's pixels (NaN: no hit).
 
@@ -255,8 +275,13 @@ class Projector:
         assert self._plane is not None
         terms = self._plane.ray_terms(R_ground_camera, self.width, self.height)
         zu, zv = terms[2]
-        rows = np.flatnonzero(zv + zu.min() < 0)
-        cols = np.flatnonzero(zu + zv.min() < 0)
+        # A ray can meet the ground if its z < |r| sin(rise) (rays here are not unit).
+        rise = 0.0
+        if terrain is not None:
+            longest = sum((np.abs(tu).max() + np.abs(tv).max()) ** 2 for tu, tv in terms)
+            rise = terrain.rise() * float(np.sqrt(longest))
+        rows = np.flatnonzero(zv + zu.min() < rise)
+        cols = np.flatnonzero(zu + zv.min() < rise)
         if rows.size == 0 or cols.size == 0:
             empty = np.empty(0, np.float32)
             return (slice(0, 0), slice(0, 0)), (empty, empty)
@@ -268,14 +293,28 @@ class Projector:
             col = tu[window[1]].astype(np.float32)
             np.add(tv[window[0]].astype(np.float32)[:, None], col[None, :], out=out)
         dx, dy, dz = (a.reshape(-1) for a in (dx, dy, dz))
-        self._to_ground(dx, dy, dz, h)
+        self._to_ground(dx, dy, dz, h, origin, terrain)
         return window, (dx, dy)
 
-    def _to_ground(self, dx: F32, dy: F32, dz: F32, h: float) -> None:
+    def _to_ground(
+        self,
+        dx: F32,
+        dy: F32,
+        dz: F32,
+        h: float,
+        origin: F64,
+        terrain: Terrain | None = None,
+    ) -> None:
         """Scale ground-frame ray components in place to offsets on the ground `h` m below.
 
         Rays at or above the horizon become NaN points, which every labeller calls background.
+        With a terrain, each ray is scaled to its hit on it (NaN: none).
         """
+        if terrain is not None:
+            t = terrain.intersect(origin, dx, dy, dz)
+            dx *= t
+            dy *= t
+            return
         miss = np.greater_equal(dz, np.float32(0.0), out=self._b[0][: len(dz)])
         np.copyto(dz, np.float32(np.nan), where=miss)
         np.divide(np.float32(-h), dz, out=dz)
@@ -303,6 +342,11 @@ class Projector:
                 f"{len(dx)} points; it must return one uint8 id per point"
             )
         return labels
+
+
+def _is_flat(terrain: Terrain) -> bool:
+    """True for the plane z = 0 itself (the plane's fast paths label it)."""
+    return not any(terrain.height) and not any(terrain.cross)
 
 
 def _check_out(out: Mask, height: int, width: int) -> None:
