@@ -50,8 +50,10 @@ def coordinate_image(width: int, height: int) -> np.ndarray:
     return np.stack([u % 256, v % 256, np.full_like(u, 128)], axis=-1).astype(np.uint8)
 
 
-def make_dataset(root: Path, size=SIZE, poses=POSES, camera: OcamCamera | None = None) -> Path:
-    """Write the dataset; returns its root."""
+def make_dataset(
+    root: Path, size=SIZE, poses=POSES, camera: OcamCamera | None = None, base_z=None
+) -> Path:
+    """Write the dataset; returns its root. `base_z(along, lateral)`: the base z (else 0)."""
     width, height = size
     camera = camera or OcamCamera.fit_equidistant(width, height, 190.0)
     ds = Dataset(root)
@@ -87,7 +89,7 @@ def make_dataset(root: Path, size=SIZE, poses=POSES, camera: OcamCamera | None =
         x, y = row_point(along, lateral)
         cols["x_m"].append(float(x))
         cols["y_m"].append(float(y))
-        cols["z_m"].append(0.0)
+        cols["z_m"].append(0.0 if base_z is None else float(base_z(along, lateral)))
         cols["roll_deg"].append(roll)
         cols["pitch_deg"].append(pitch)
         cols["yaw_deg"].append(math.degrees(ROW_YAW) + heading)

@@ -23,6 +23,7 @@ from autolabel.cli.options import (
     row_options,
 )
 from autolabel.errors import ProjectError
+from autolabel.field.terrain_fit import GROUNDS
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.refine.record import refine_summary
@@ -65,6 +66,14 @@ def _flag(name: str) -> str:
     "--attitude/--no-attitude",
     default=None,
     help="Apply the measured roll and pitch (default: as last run, else a level robot).",
+)
+@click.option(
+    "--ground",
+    type=click.Choice(GROUNDS),
+    default=None,
+    help="What the rays meet: plane (under the robot), track (the drive's own later heights "
+    "and roll ahead; a frame near a drive's end or a turn falls back to the plane) or survey "
+    "(the surveyed heights) (default: as last run, else plane).",
 )
 @click.option(
     "--overlay",
@@ -181,12 +190,19 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 overwrite=options["overwrite"],
                 refine=refine,
                 ignore_band=band,
+                ground=options["ground"],
             )
         say(
             quiet,
             f"project: {counts.projected} masks written, {counts.reused} up to date, "
             f"{counts.skipped_no_pose} frames without a pose skipped -> {target / 'masks'}",
         )
+        if counts.ground_fallback:
+            say(
+                quiet,
+                f"ground: {counts.ground_fallback} frames fell back to the plane "
+                "(frames.parquet ground_note says why)",
+            )
         if refine:
             say(
                 quiet,
@@ -194,7 +210,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 "recorded (weak evidence or an optimum at the edge of the search)",
             )
         return
-    for k in ("field", "attitude", "overwrite", "refine_window"):
+    for k in ("field", "attitude", "overwrite", "refine_window", "ground"):
         if options[k] is not None and options[k] is not False:
             raise ProjectError(f"{_flag(k)} is for a dataset; TARGET {target} is one image")
     missing = [_flag(k) for k in _SINGLE if options[k] is None]

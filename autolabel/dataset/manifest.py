@@ -48,6 +48,8 @@ COLUMNS = {
         "refine_score_before",
         "refine_separation",
         "refine_status",
+        "ground",
+        "ground_note",
     ),
     "split": ("split",),
 }

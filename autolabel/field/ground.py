@@ -12,6 +12,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from autolabel.field.terrain import Terrain
 from autolabel.transform import Rigid
 
 BACKGROUND, CROP, LANE = 0, 1, 2
@@ -108,10 +109,13 @@ class Ground:
 
     `T_ground_base` places the robot base in the ground frame, whose z = 0 plane is the
     ground; it is planar (x, y, yaw) unless the measured roll and pitch are applied.
+    `terrain`, when set, is the ground surface in that frame instead of the plane (z = 0 at
+    the base); the labeller labels the (x, y) of each ray's hit on it.
     """
 
     T_ground_base: Rigid
     labeller: GroundLabeller
+    terrain: Terrain | None = None
 
 
 def planar_pose(x: float, y: float, yaw: float) -> Rigid:

@@ -2,16 +2,17 @@
 
 A `Terrain` is the ground of one frame in that frame's ground frame (z up, z = 0 at the
 robot base's ground point): along the row direction `s` and across it `l` (left, from the
-base), its height is ``f(s, l) = h(s) + c(s) l`` with `h` (the profile, h(0) = 0) and `c`
-(the cross-slope) polynomials over the span of evidence and continued by their tangent
-line beyond it, so the surface is smooth (C1) everywhere and bounded in slope.
+base), its height is ``f(s, l) = h(s) + c(s) l``, `h` (the profile) and `c` (the
+cross-slope) polynomials, over the span of s the surface was built for (the look-ahead).
 
-A ray ``p(t) = o + t r`` meets it where ``F(t) = o_z + t r_z - f(s(t), l(t)) = 0``; `s` and
-`l` are linear in `t`, so Newton's step costs a few multiply-adds per ray over the whole
-array (`Terrain.intersect`): it starts from the hit on the surface's tangent plane at the
-base and stops when no ray moves more than `TOLERANCE` metres (two to four steps on field
-terrain). A plane is a `Terrain` whose polynomials are constant (and then the first step is
-exact), so every ground the labeller knows is one kind of surface.
+A ray ``p(t) = o + t r`` meets it where ``F(t) = o_z + t r_z - f(s(t), l(t)) = 0``. `s` and
+`l` are linear in `t`, so F is a polynomial in t for each ray, whose coefficients are a few
+multiply-adds per ray from the Taylor coefficients of h and c at the camera's foot
+(`Terrain.intersect`). Newton's method on it starts at the hit of the tangent plane there;
+a few steps over the whole array settle every ray but grazing ones (past a crest), which
+finish by a bracketed Newton (bisection where a step leaves the bracket) on that subset.
+Hits outside the span are misses (background: the span covers the look-ahead). A plane is
+a `Terrain` with a linear profile and a constant cross-slope (its first step is exact).
 """
 
 from __future__ import annotations
@@ -22,29 +23,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
 Floats = NDArray[np.floating]
 
 TOLERANCE = 1e-5
-"""Newton stops when no ray's hit moves more than this (m)."""
-MAX_STEPS = 12
-"""Newton steps at most; a ray still moving after them is a miss (background)."""
-RESIDUAL = 1e-3
-"""A hit whose height misses the surface by more than this (m) is a miss."""
-
-
-def _poly(coef: tuple[float, ...], s: Floats) -> tuple[Floats, Floats]:
-    """Return p(s) and p'(s) of an ascending-coefficient polynomial (Horner, s's dtype)."""
-    f = s.dtype.type
-    value = np.full_like(s, f(coef[-1]))
-    slope = np.zeros_like(s)
-    for c in coef[-2::-1]:
-        slope *= s
-        slope += value
-        value *= s
-        value += f(c)
-    return value, slope
+"""Newton stops when no ray's hit moves more than this (ray-length units: m for unit rays)."""
+FAST_STEPS = 6
+"""Plain Newton steps over every ray before the bracketed finish of the rays still moving."""
+PROBES = 8
+"""Samples along a ray's stretch over the span that look for a dip under a crest."""
+SAFE_STEPS = 40
+"""Bracketed steps at most; a ray still moving after them is a miss (background)."""
 
 
 @dataclass(frozen=True)
@@ -52,12 +41,12 @@ class Terrain:
     """A smooth ground ``z = h(s) + c(s) l`` in a frame's ground frame (see the module).
 
     Args:
-        origin: Ground-frame (x, y) of s = l = 0: the base's ground point (z = 0 there).
+        origin: Ground-frame (x, y) of s = l = 0: the base's ground point.
         heading: Direction of s in the ground frame, rad (the row direction).
         height: Ascending polynomial coefficients of h(s), m; ``height[0]`` is h(0) (0 for
-            a ground fitted under the base).
+            a ground fitted under the base, whose frame has z = 0 there).
         cross: Ascending polynomial coefficients of the cross-slope c(s) = dz/dl.
-        span: (s_lo, s_hi), m: where the polynomials hold; beyond, their tangent lines.
+        span: (s_lo, s_hi), m: where the surface holds; rays meeting it elsewhere miss.
         kind: What the surface was built from ("plane", "track", "survey").
     """
 
@@ -71,65 +60,52 @@ class Terrain:
     def __post_init__(self) -> None:
         if not self.height or not self.cross:
             raise ValueError("a terrain needs at least one height and one cross coefficient")
-        if not self.span[0] <= self.span[1]:
-            raise ValueError(f"terrain span {self.span}: the start must not pass the end")
+        if not self.span[0] < self.span[1]:
+            raise ValueError(f"terrain span {self.span}: the start must be before the end")
 
     @classmethod
-    def plane(cls, slope: float = 0.0, cross: float = 0.0) -> Terrain:
-        """Return the plane through the ground origin with these slopes along x and along y.
+    def plane(cls, slope: float = 0.0, cross: float = 0.0, reach: float = 100.0) -> Terrain:
+        """Return the plane through the ground origin with slopes dz/dx and dz/dy.
 
-        Its span (which bounds how far hits are looked for) is 100 m each way.
+        It holds for x within `reach` metres of the origin either way.
         """
-        span = (-100.0, 100.0)
-        return cls((0.0, 0.0), 0.0, (0.0, float(slope)), (float(cross),), span, "plane")
-
-    def _along(self, s: Floats) -> tuple[Floats, Floats, Floats, Floats]:
-        """Return h, h', c, c' at s: the polynomials inside the span, tangent lines outside."""
-        f = s.dtype.type
-        sc = np.clip(s, f(self.span[0]), f(self.span[1]))
-        h, dh = _poly(self.height, sc)
-        c, dc = _poly(self.cross, sc)
-        out = s - sc
-        h += dh * out
-        c += dc * out
-        return h, dh, c, dc
+        return cls((0.0, 0.0), 0.0, (0.0, float(slope)), (float(cross),), (-reach, reach), "plane")
 
     def _axes(self) -> tuple[float, float]:
         return math.cos(self.heading), math.sin(self.heading)
 
-    def height_at(self, x: Floats, y: Floats) -> F64:
-        """Return the ground height (m) at ground-frame points (x, y), float64."""
+    def to_axes(self, x: Floats, y: Floats) -> tuple[F64, F64]:
+        """Return (s, l) of ground-frame points (x, y), float64."""
         cs, sn = self._axes()
         dx = np.asarray(x, np.float64) - self.origin[0]
         dy = np.asarray(y, np.float64) - self.origin[1]
-        s, lat = cs * dx + sn * dy, -sn * dx + cs * dy
-        h, _, c, _ = self._along(s)
+        return cs * dx + sn * dy, -sn * dx + cs * dy
+
+    def height_at(self, x: Floats, y: Floats) -> F64:
+        """Return the ground height (m) at ground-frame points (x, y), float64."""
+        s, lat = self.to_axes(x, y)
+        h = np.polynomial.polynomial.polyval(s, self.height)
+        c = np.polynomial.polynomial.polyval(s, self.cross)
         return np.asarray(h + c * lat, np.float64)
 
-    def gradient_at_origin(self) -> tuple[float, float]:
+    def slopes_at_origin(self) -> tuple[float, float]:
         """Return (dz/dx, dz/dy) of the ground at the origin, in the ground frame's axes."""
-        _, dh, c, _ = self._along(np.zeros(1))
-        a, b = float(dh[0]), float(c[0])
+        a = self.height[1] if len(self.height) > 1 else 0.0
+        b = self.cross[0]
         cs, sn = self._axes()
         return a * cs - b * sn, a * sn + b * cs
 
-    def rise(self) -> float:
-        """Return a bound on sin(slope angle) of the ground anywhere (for choosing rays)."""
-        probe = np.linspace(self.span[0], self.span[1], 33)
-        _, dh, c, dc = self._along(probe)
-        # |grad f| <= |h'| + |c' l| + |c|; c' l is bounded by the look-ahead's width (10 m).
-        grade = float(np.max(np.abs(dh) + np.abs(c) + 10.0 * np.abs(dc)))
+    def rise(self, width: float = 10.0) -> float:
+        """Return a bound on sin(slope angle) of the ground over the span, `width` m across."""
+        probe = np.linspace(self.span[0], self.span[1], 65)
+        dh = np.polynomial.polynomial.polyval(probe, _deriv(self.height))
+        c = np.polynomial.polynomial.polyval(probe, self.cross)
+        dc = np.polynomial.polynomial.polyval(probe, _deriv(self.cross))
+        grade = float(np.max(np.abs(dh) + np.abs(c) + width * np.abs(dc)))
         return grade / math.hypot(1.0, grade)
 
     def intersect(self, origin: F64, rx: Floats, ry: Floats, rz: Floats) -> Floats:
-        """Return the ray parameter t of each ray's hit (NaN: no hit ahead), rays' dtype.
-
-        Hits are looked for within twice the span's reach of the origin (beyond it, ground
-        labels are background anyway). Safeguarded Newton: each ray keeps a bracket (t_lo
-        above the ground, t_hi below it); a step that leaves it, or a ray not descending
-        against the ground, bisects instead (or, with no t_hi yet, moves on by half the
-        distance so far), so grazing rays past a crest converge too. Rays that have
-        converged leave the arrays, so the last steps cost only the few slow rays.
+        """Return the ray parameter t of each ray's first hit (NaN: none in the span).
 
         Args:
             origin: (3,) ray origin in the ground frame (the camera), above the ground, m.
@@ -143,87 +119,143 @@ class Terrain:
         ox, oy, oz = (float(v) for v in origin)
         s0 = cs * (ox - self.origin[0]) + sn * (oy - self.origin[1])
         l0 = -sn * (ox - self.origin[0]) + cs * (oy - self.origin[1])
-        ray = _Rays(s0, l0, oz, rx * f(cs) + ry * f(sn), ry * f(cs) - rx * f(sn), rz)
-        # Start on the tangent plane at the base: f ~ h(0) + h'(0) s + c(0) l.
-        h0, a_s, b_l, _ = (float(v[0]) for v in self._along(np.zeros(1)))
-        reach = 2.0 * max(abs(self.span[0]), abs(self.span[1]), 1.0) + abs(s0) + abs(l0)
+        rs = rx * f(cs)
+        rs += ry * f(sn)
+        rl = ry * f(cs)
+        rl -= rx * f(sn)
+        coef = self._ray_polynomial(s0, l0, oz, rs, rl, rz)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            denom = rz - ray.rs * f(a_s) - ray.rl * f(b_l)
-            t = f(-(oz - h0 - a_s * s0 - b_l * l0)) / denom
-            flat = np.hypot(ray.rs, ray.rl)
-            t_max = f(reach) / np.maximum(flat, f(1e-6))
-            # A ray that misses that plane (or meets it far) may still meet ground rising
-            # ahead: start it at the far end of the reach, if it is below the ground there.
-            far = ~(denom < 0) | (t > t_max)
-            t[far] = t_max[far]
-            t[far & ~(self._height_over(t, ray) < 0)] = np.nan
-            self._newton(t, ray)
-            miss = np.abs(self._height_over(t, ray)) > f(RESIDUAL)
-            t[miss | ~(t > 0)] = np.nan
+            t = np.divide(-coef[0], coef[1])  # the tangent plane at the camera's foot
+            np.copyto(t, f(np.nan), where=~(coef[1] < 0))
+            value, slope, step = np.empty_like(t), np.empty_like(t), np.zeros_like(t)
+            for _ in range(FAST_STEPS):
+                _eval(coef, t, value, slope)
+                np.divide(value, slope, out=step)
+                t -= step
+                if not np.fmax.reduce(np.abs(step, out=value)) > TOLERANCE:
+                    break
+            lo, hi = (f(v) for v in self.span)
+            s_hit = rs * t
+            s_hit += f(s0)
+            inside = (s_hit >= lo) & (s_hit <= hi)
+            settled = (np.abs(step) <= f(TOLERANCE)) & (t > 0)
+            # Settled outside the span: a miss. Not settled (grazing rays, rays the tangent
+            # plane misses but rising ground may not): bracketed, if the ray runs from above
+            # the ground into it within the span.
+            rest = np.flatnonzero(~settled & np.isfinite(rz))
+            t[~(settled & inside)] = np.nan
+            if rest.size:
+                t[rest] = self._bracketed(
+                    [c if np.ndim(c) == 0 else c[rest] for c in coef], rs[rest], s0
+                )
         return t
 
-    def _newton(self, t: Floats, ray: _Rays) -> None:
-        """Refine every finite t in place to its ray's hit (see `intersect`)."""
-        f = t.dtype.type
-        idx = np.flatnonzero(np.isfinite(t))
-        sub = ray.take(idx)
-        tt = t[idx]
-        lo = np.zeros_like(tt)
-        hi = np.full_like(tt, np.inf)
-        for _ in range(MAX_STEPS):
-            value, slope = self._height_and_slope(tt, sub)
-            above = value > 0
-            np.copyto(lo, tt, where=above)
-            np.copyto(hi, tt, where=~above)
-            new = tt - value / slope
-            bad = ~(slope < 0) | ~(new >= lo) | ~(new <= hi)
-            if bad.any():
-                fallback = np.where(np.isfinite(hi), f(0.5) * (lo + hi), f(1.5) * lo + f(0.1))
-                np.copyto(new, fallback, where=bad)
-            moved = np.abs(new - tt) > f(TOLERANCE)
-            tt = new
-            if not moved.any():
-                break
-            if moved.mean() < 0.5:
-                t[idx] = tt
-                idx, tt, lo, hi = idx[moved], tt[moved], lo[moved], hi[moved]
-                sub = sub.take(np.flatnonzero(moved))
-        t[idx] = tt
+    def _ray_polynomial(
+        self, s0: float, l0: float, oz: float, rs: Floats, rl: Floats, rz: Floats
+    ) -> list[Floats]:
+        """Return F(t)'s ascending coefficients per ray: a scalar first, then (N,) arrays."""
+        f = rs.dtype.type
+        hk = _taylor(self.height, s0)
+        ck = _taylor(self.cross, s0)
+        degree = max(len(hk) - 1, len(ck), 1)
+        # h(s0 + rs t) = sum_k hk[k] rs^k t^k; c(s) l = sum_k ck[k] rs^k t^k (l0 + rl t).
+        # So the t^k coefficient is -rs^(k-1) (rs (hk[k] + ck[k] l0) + ck[k-1] rl), k >= 2.
+        coef: list[Floats] = [np.asarray(f(oz - hk[0] - ck[0] * l0))]
+        first = rs * f(-(_at(hk, 1) + _at(ck, 1) * l0))
+        first += rz
+        first -= rl * f(ck[0])
+        coef.append(first)
+        power = rs.copy()  # rs^(k-1)
+        for k in range(2, degree + 1):
+            term = rs * f(-(_at(hk, k) + _at(ck, k) * l0))
+            term -= rl * f(_at(ck, k - 1))
+            term *= power
+            coef.append(term)
+            if k < degree:
+                power *= rs
+        return coef
 
-    def _height_over(self, t: Floats, ray: _Rays) -> Floats:
-        """Return F(t), the height of the ray over the ground."""
-        return self._height_and_slope(t, ray, derivative=False)[0]
+    def _bracketed(self, coef: list[Floats], rs: Floats, s0: float) -> Floats:
+        """Return a root in the span of each ray's F by bracketed Newton (see the module).
 
-    def _height_and_slope(
-        self, t: Floats, ray: _Rays, derivative: bool = True
-    ) -> tuple[Floats, Floats]:
-        """Return F(t) and F'(t) (F' only with `derivative`, else F again)."""
-        f = t.dtype.type
-        s = ray.rs * t
-        s += f(ray.s0)
-        lat = ray.rl * t
-        lat += f(ray.l0)
-        h, dh, c, dc = self._along(s)
-        value = ray.rz * t
-        value += f(ray.oz)
-        value -= h
-        value -= c * lat
-        if not derivative:
-            return value, value
-        slope = ray.rz - ray.rs * (dh + dc * lat) - ray.rl * c
-        return value, slope
+        A ray has one when it is above the ground where it enters the span ahead and below
+        it where it leaves; a ray that only dips under a crest and out again is a miss.
+        """
+        f = rs.dtype.type
+        lo_s, hi_s = self.span
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            # Search t where s(t) is in the span and t > 0.
+            t_a = (f(lo_s - s0)) / rs
+            t_b = (f(hi_s - s0)) / rs
+            t_end = np.where(rs > 0, t_b, t_a)
+            t_end[~np.isfinite(t_end)] = f(1e6)
+            t_start = np.maximum(np.where(rs > 0, t_a, t_b), f(0.0))
+            t_start[~np.isfinite(t_start)] = f(0.0)
+            t_end[~(t_end > t_start)] = np.nan  # the ray never runs over the span ahead
+            ok = _eval(coef, t_start)[0] > 0
+            hi = np.where(_eval(coef, t_end)[0] < 0, t_end, np.nan)
+            # A ray above the ground at the end of its stretch may have dipped under a crest
+            # on the way: the first of a few samples below the ground brackets that dip.
+            for frac in np.linspace(0.0, 1.0, PROBES + 2)[-2:0:-1]:
+                probe = t_start + f(frac) * (t_end - t_start)
+                np.copyto(hi, probe, where=_eval(coef, probe)[0] < 0)
+            ok &= np.isfinite(hi)
+            out = np.full_like(rs, np.nan)
+            idx = np.flatnonzero(ok)
+            if not idx.size:
+                return out
+            coef = [c if np.ndim(c) == 0 else c[idx] for c in coef]
+            lo, hi = t_start[idx], hi[idx]
+            t = f(0.5) * (lo + hi)
+            for _ in range(SAFE_STEPS):
+                value, slope = _eval(coef, t)
+                above = value > 0
+                np.copyto(lo, t, where=above)
+                np.copyto(hi, t, where=~above)
+                new = t - value / slope
+                bad = ~(new >= lo) | ~(new <= hi)
+                np.copyto(new, f(0.5) * (lo + hi), where=bad)
+                moved = np.abs(new - t) > f(TOLERANCE)
+                t = new
+                if not moved.any():
+                    break
+            t[~(np.abs(_eval(coef, t)[0]) <= f(1e-4))] = np.nan
+            out[idx] = t
+        return out
 
 
-@dataclass(frozen=True)
-class _Rays:
-    """Rays in the terrain's axes: origin (s0, l0, oz), directions (rs, rl, rz)."""
+def _eval(
+    coef: list[Floats], t: Floats, value: Floats | None = None, slope: Floats | None = None
+) -> tuple[Floats, Floats]:
+    """Return F(t) and F'(t) of per-ray ascending coefficients (Horner; into the buffers)."""
+    value = np.empty_like(t) if value is None else value
+    slope = np.empty_like(t) if slope is None else slope
+    value[...] = coef[-1]
+    slope[...] = 0
+    for c in coef[-2::-1]:
+        slope *= t
+        slope += value
+        value *= t
+        value += c
+    return value, slope
 
-    s0: float
-    l0: float
-    oz: float
-    rs: Floats
-    rl: Floats
-    rz: Floats
 
-    def take(self, idx: NDArray[np.intp]) -> _Rays:
-        return _Rays(self.s0, self.l0, self.oz, self.rs[idx], self.rl[idx], self.rz[idx])
+def _at(coef: list[float], k: int) -> float:
+    """Return coef[k], 0 past the end."""
+    return coef[k] if k < len(coef) else 0.0
+
+
+def _taylor(coef: tuple[float, ...], at: float) -> list[float]:
+    """Return the ascending coefficients of p(at + u) in u."""
+    p = np.polynomial.Polynomial(coef)
+    out, k_fact = [], 1.0
+    for k in range(len(coef)):
+        out.append(float(p(at)) / k_fact)
+        p = p.deriv()
+        k_fact *= k + 1
+    return out
+
+
+def _deriv(coef: tuple[float, ...]) -> tuple[float, ...]:
+    """Return the ascending coefficients of a polynomial's derivative."""
+    return tuple(k * c for k, c in enumerate(coef))[1:] or (0.0,)

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from autolabel.errors import ProjectError
 from autolabel.field.ground import CROP, IGNORE, LANE, GroundLabeller, Labels
+from autolabel.field.terrain import Terrain
 from autolabel.label.project import Mask, Projector
 from autolabel.transform import Rigid
 
@@ -67,9 +68,14 @@ def _boundary(mask: Mask, other: Mask) -> NDArray[np.bool_]:
 
 
 def apply_band(
-    mask: Mask, band: Band, projector: Projector, T_ground_camera: Rigid, labeller: GroundLabeller
+    mask: Mask,
+    band: Band,
+    projector: Projector,
+    T_ground_camera: Rigid,
+    labeller: GroundLabeller,
+    terrain: Terrain | None = None,
 ) -> Mask:
-    """Return `mask` with its ignore band set to `IGNORE` (a new array)."""
+    """Return `mask` with its ignore band set to `IGNORE` (a new array; on `terrain`)."""
     out = mask.copy()
     if band.unit == "px":
         r = max(1, round(band.width))
@@ -81,6 +87,7 @@ def apply_band(
         near = np.zeros(mask.shape, dtype=np.bool_)
         w = band.width
         for dx, dy in ((w, 0.0), (-w, 0.0), (0.0, w), (0.0, -w)):
-            near |= _boundary(mask, projector.label(T_ground_camera, _Shifted(labeller, dx, dy)))
+            shifted = _Shifted(labeller, dx, dy)
+            near |= _boundary(mask, projector.label(T_ground_camera, shifted, terrain=terrain))
     out[near] = IGNORE
     return out

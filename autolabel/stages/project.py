@@ -46,6 +46,7 @@ from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
 from autolabel.refine.search import SearchBox
 from autolabel.stages.executors import spreads
+from autolabel.stages.grounds import check_ground, frame_grounds
 from autolabel.stages.refine_poses import (
     refine_counts,
     refine_drive,
@@ -85,6 +86,8 @@ class ProjectResult:
     refined: int = 0
     """Poses refined from their images; `refine_weak`: left as recorded (weak evidence)."""
     refine_weak: int = 0
+    ground_fallback: int = 0
+    """Frames whose `--ground` surface could not be built (the plane instead: `ground_note`)."""
 
 
 class Task(NamedTuple):
@@ -114,9 +117,10 @@ def frame_mask(
     """
     ground = ground or ground_for(fmap, pose, params)
     T = ground.T_ground_base @ T_base_camera
-    mask = projector.label(T, ground.labeller)
+    mask = projector.label(T, ground.labeller, terrain=ground.terrain)
     if params.get("ignore_band"):
-        mask = apply_band(mask, Band(**params["ignore_band"]), projector, T, ground.labeller)
+        band = Band(**params["ignore_band"])
+        mask = apply_band(mask, band, projector, T, ground.labeller, ground.terrain)
     return mask
 
 
@@ -173,6 +177,7 @@ def project_dataset(
     overwrite: bool = False,
     refine: DriveRefine | Literal[False] | None = None,
     ignore_band: Band | Literal[False] | None = None,
+    ground: str | None = None,
 ) -> ProjectResult:
     """Write the mask of every posed frame of a dataset and widen its frames.parquet.
 
@@ -196,6 +201,10 @@ def project_dataset(
             as the stage last ran (else no refinement); False: none.
         ignore_band: Mark pixels near a crop/lane boundary 255 (docs/refine.md). None: as
             the stage last ran (else none); False: none.
+        ground: The ground the rays meet (docs/project.md): `plane` (under the robot), `track`
+            (the drive's own later base heights and roll ahead, `stages.grounds`) or `survey`
+            (the surveyed heights); None: as the stage last ran, else `plane`. Each frame's
+            ground goes into frames.parquet (`ground`, `ground_note`: why it fell back).
 
     Options left None take the values the stage last ran with, so a plain re-run resumes;
     a value that differs from the recorded one needs `overwrite`.
@@ -219,6 +228,7 @@ def project_dataset(
         overwrite,
         refine,
         ignore_band,
+        ground,
     )
     if isinstance(plan, ProjectResult):
         return plan
@@ -253,6 +263,8 @@ class ProjectPlan:
     refined: dict[str, Any]
     initargs: tuple[Any, ...]
     """`init_worker`'s arguments."""
+    fallbacks: int = 0
+    """Frames whose ground fell back to the plane."""
 
     def prepare(self, jobs: int) -> None:
         """Build the camera tables once, here, for every worker (when there are workers)."""
@@ -276,6 +288,7 @@ class ProjectPlan:
             reused=sum(t.reuse for t in self.tasks),
             skipped_no_pose=int((~self.posed).sum()),
             **refine_counts(self.refined),
+            ground_fallback=self.fallbacks,
         )
         entry = {
             "params": self.params,
@@ -299,6 +312,7 @@ def plan_project(
     overwrite: bool = False,
     refine: DriveRefine | Literal[False] | None = None,
     ignore_band: Band | Literal[False] | None = None,
+    ground: str | None = None,
 ) -> ProjectPlan | ProjectResult:
     """Check `project_dataset`'s parameters and list its tasks (its arguments, its errors).
 
@@ -326,6 +340,7 @@ def plan_project(
         raise ProjectError(f"unknown geometry {geometry!r}: give 'local' or 'map'")
     if attitude is None:
         attitude = bool(last.get("attitude", False))
+    ground = check_ground(ground or str(last.get("ground", "plane")))
     if refine is None and last.get("refine"):
         refine = DriveRefine(**last["refine"])
     if ignore_band is None and last.get("ignore_band"):
@@ -353,6 +368,8 @@ def plan_project(
         params["refine"] = refine.to_dict()
     if ignore_band is not None:
         params["ignore_band"] = ignore_band.to_dict()
+    if ground != "plane":  # recorded only when not the plane: older records stay equal
+        params["ground"] = ground
     params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
     inputs = field_inputs(manifest, field, str(ds.manifest_path))
     finished = completed_counts(ds, STAGE, params, redo, inputs, lambda: mask_outputs(ds, overlay))
@@ -360,12 +377,14 @@ def plan_project(
         step(int(finished["frames"]))
         reused = int(finished["projected"]) + int(finished["reused"])
         n, skipped = int(finished["frames"]), int(finished["skipped_no_pose"])
-        return ProjectResult(n, 0, reused, skipped)
+        fell = int(finished.get("ground_fallback", 0))
+        return ProjectResult(n, 0, reused, skipped, ground_fallback=fell)
     fmap = dataset_field(manifest, field, str(ds.manifest_path))
     table = ds.read(FRAMES)
     poses = FramePoses.of(table)
     check_track(fmap, poses.x, poses.y, f"the track of {ds.root}")
     check_sizes(table, camera, ProjectError)
+    grounds = frame_grounds(table, fmap, poses, ground, extent, window, str(field))
     ds.set_stage(STAGE, {"params": params, "complete": False})
     for folder in ("masks", "overlays", "cache/refine"):
         remove_temporaries(ds.path(folder))
@@ -385,13 +404,24 @@ def plan_project(
         mask_paths[i] = rel
         over = ds.path(f"overlays/{recordings[i]}/{frame_ids[i]}.jpg") if overlay else None
         reuse = not redo and ds.path(rel).is_file() and (over is None or over.is_file())
-        pose = Pose(float(x[i]), float(y[i]), float(yaw[i]), float(roll[i]), float(pitch[i]))
+        pose = Pose(
+            float(x[i]),
+            float(y[i]),
+            float(yaw[i]),
+            float(roll[i]),
+            float(pitch[i]),
+            grounds.terrains[i],
+        )
         tasks.append(Task(int(i), pose, ds.path(images[i]), ds.path(rel), over, reuse))
     step(int((~posed).sum()))
     columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0] | refined
     columns["mask_path"] = pa.array(mask_paths, pa.string())
+    if ground != "plane":
+        columns |= grounds.columns()
     initargs = (ds.root, camera, mount, fmap, params)
-    return ProjectPlan(ds, table, params, inputs, tasks, columns, posed, refined, initargs)
+    return ProjectPlan(
+        ds, table, params, inputs, tasks, columns, posed, refined, initargs, grounds.fallbacks
+    )
 
 
 def project_image(

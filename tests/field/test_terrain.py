@@ -28,17 +28,21 @@ HILLY = Terrain(
 
 
 def height(terrain, x, y):
-    """The terrain's height written out again: polynomials in the span, tangents beyond."""
+    """The terrain's height written out again: two polynomials, rotated axes."""
     c, s_ = math.cos(terrain.heading), math.sin(terrain.heading)
     dx, dy = x - terrain.origin[0], y - terrain.origin[1]
     s, lat = c * dx + s_ * dy, -s_ * dx + c * dy
-    lo, hi = terrain.span
-    sc = np.clip(s, lo, hi)
-    ph = np.polynomial.Polynomial(terrain.height)
-    pc = np.polynomial.Polynomial(terrain.cross)
-    h = ph(sc) + ph.deriv()(sc) * (s - sc)
-    cross = pc(sc) + pc.deriv()(sc) * (s - sc)
+    h = sum(k * s**i for i, k in enumerate(terrain.height))
+    cross = sum(k * s**i for i, k in enumerate(terrain.cross))
     return h + cross * lat
+
+
+def in_span(terrain, origin, rays, t):
+    """True where the hit at t lies within the terrain's span of s."""
+    p = origin + t[:, None] * rays
+    c, s_ = math.cos(terrain.heading), math.sin(terrain.heading)
+    s = c * (p[:, 0] - terrain.origin[0]) + s_ * (p[:, 1] - terrain.origin[1])
+    return (s >= terrain.span[0]) & (s <= terrain.span[1])
 
 
 def march(terrain, origin, rays, t_max=40.0, step=0.01):
@@ -89,20 +93,21 @@ def test_rays_meet_the_terrain_where_a_ray_march_does(dtype):
     want = march(HILLY, origin, rays)
     got = HILLY.intersect(origin, *(rays[:, i].astype(dtype) for i in range(3)))
     assert got.dtype == dtype
-    # Hits are looked for within twice the span (12 m) of the origin: beyond, labels are
-    # background anyway.
-    near = np.isfinite(want) & (want * np.hypot(rays[:, 0], rays[:, 1]) < 11.0)
-    assert near.sum() > 2000
-    assert np.isfinite(got[near]).all()
+    # Hits are looked for within the span (the look-ahead); beyond it they are misses.
+    near = np.isfinite(want) & in_span(HILLY, origin, rays, np.nan_to_num(want))
+    assert near.sum() > 1500
+    # A ray tangent to a crest (dipping < 1 mm under it) may be missed: at most 1 in 1000.
+    assert np.isfinite(got[near]).mean() >= 0.999
+    near &= np.isfinite(got)
     err = np.abs(got[near].astype(np.float64) - want[near])
     # 1 mm at 10 m: float32 rays carry ~1e-7 relative error, far below it.
     assert err.max() < 1e-4
-    assert not (got[np.isnan(want)] < 40.0).any()  # no hit the march (to 40 m) misses
+    assert np.isnan(got[~near]).all()
 
 
 def test_rays_up_a_valley_meet_ground_the_tangent_plane_misses():
     # The ground rises ahead (concave up): rays above the tangent plane still meet it.
-    valley = Terrain((0.0, 0.0), 0.0, (0.0, 0.0, 0.02), (0.0,), (-1.0, 8.0))
+    valley = Terrain((0.0, 0.0), 0.0, (0.0, 0.0, 0.02), (0.0,), (-1.0, 30.0))
     dep = np.radians(np.linspace(-3.0, 2.0, 40))  # some rays look above the horizon
     rays = np.column_stack([np.cos(dep), np.zeros_like(dep), -np.sin(dep)])
     origin = np.array([0.0, 0.0, 0.9])
@@ -168,6 +173,6 @@ def test_a_flat_terrain_labels_as_the_plane():
     T = Rigid.from_xyz_rpy([0, 0.05, 0], [0.03, -0.02, 0.05]) @ MOUNT
     projector = Projector(camera, MOUNT)
     plane = projector.label(T, ROWS)
-    level = Terrain((0.0, 0.0), 0.3, (0.0, 1e-12), (0.0,), (0.0, 5.0))
+    level = Terrain((0.0, 0.0), 0.3, (0.0, 1e-12), (0.0,), (-3.0, 8.0))
     assert np.mean(projector.label(T, ROWS, terrain=level) == plane) >= 0.9999
     np.testing.assert_array_equal(projector.label(T, ROWS, terrain=Terrain.plane()), plane)
