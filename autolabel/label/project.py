@@ -32,6 +32,7 @@ from autolabel.field.ground import IGNORE, LANE, GroundLabeller, Labels, Straigh
 from autolabel.field.maplabel import RasterLabeller
 from autolabel.field.offsets import LevelOffsets
 from autolabel.field.terrain import Terrain
+from autolabel.label.canopy import canopy_labels
 from autolabel.transform import Rigid, rot_z
 
 F32 = NDArray[np.float32]
@@ -163,6 +164,7 @@ class Projector:
         labeller: GroundLabeller,
         out: Mask | None = None,
         terrain: Terrain | None = None,
+        canopy: float = 0.0,
     ) -> Mask:
         """Return the (H, W) uint8 mask of a camera pose over a labeller's ground.
 
@@ -173,6 +175,8 @@ class Projector:
             out: Optional C-contiguous (H, W) uint8 array to fill (it is cleared first).
             terrain: The ground surface, when it is not the plane z = 0: each ray meets it
                 exactly (`Terrain.intersect`) and the labeller labels the hit's (x, y).
+            canopy: Height (m) of the crop rows' canopy above the ground: a ray meeting a
+                crop row's volume first is crop of it (`autolabel.label.canopy`).
 
         Raises:
             ProjectError: for a camera below the ground, or an `out` of another shape, type
@@ -193,6 +197,14 @@ class Projector:
         if terrain is not None and _is_flat(terrain):
             terrain = None
         o = T_ground_camera.translation
+        if canopy > 0:
+            if not h > canopy:
+                raise ProjectError(
+                    f"the camera is {h:.3f} m above the ground, not above the canopy "
+                    f"({canopy:.3f} m high); check the canopy height"
+                )
+            self._label_canopy(T_ground_camera, labeller, mask, terrain, canopy)
+            return mask
         if self._plane is not None:
             window, (dx, dy) = self._plane_offsets(T_ground_camera.rotation, h, o, terrain)
             if dx.size:
@@ -218,6 +230,27 @@ class Projector:
         labels = self._label_offsets(labeller, T_ground_camera.translation, dx, dy)
         mask.reshape(-1)[self._index[:n]] = labels
         return mask
+
+    def _label_canopy(
+        self,
+        T_ground_camera: Rigid,
+        labeller: GroundLabeller,
+        mask: Mask,
+        terrain: Terrain | None,
+        canopy: float,
+    ) -> None:
+        """Fill `mask` with the labels of rays over standing crop rows."""
+        o = T_ground_camera.translation
+        if self._plane is not None:
+            window, rays = self._plane_rays(T_ground_camera.rotation, terrain)
+            if rays[0].size:
+                labels = canopy_labels(labeller, o, *rays, terrain, canopy)
+                mask[window] = labels.reshape(mask[window].shape)
+            return
+        R_ground_ref = T_ground_camera.rotation @ self.R_ref_camera.T
+        tilt = float(np.sqrt(max(0.0, 2.0 - 2.0 * R_ground_ref[2, 2])))
+        n, rays = self._tilted_rays(R_ground_ref, tilt, terrain)
+        mask.reshape(-1)[self._index[:n]] = canopy_labels(labeller, o, *rays, terrain, canopy)
 
     def _level_offsets(self, R_ground_ref: F64, h: float) -> tuple[int, LevelOffsets]:
         """Return the stored footprint and the rotation `_level` would turn it by."""
@@ -247,6 +280,14 @@ class Projector:
         terrain: Terrain | None = None,
     ) -> tuple[int, tuple[F32, F32]]:
         """Return ground offsets of every candidate ray rotated in full (NaN: no hit)."""
+        n, (dx, dy, dz) = self._tilted_rays(R_ground_ref, tilt, terrain)
+        self._to_ground(dx, dy, dz, h, origin, terrain)
+        return n, (dx, dy)
+
+    def _tilted_rays(
+        self, R_ground_ref: F64, tilt: float, terrain: Terrain | None
+    ) -> tuple[int, tuple[F32, F32, F32]]:
+        """Return the ground-frame rays (x, y, z) of every ray that can meet the ground."""
         # A ray reaches the ground only if its ground z < 0 (< the terrain's rise); ground z
         # differs from the reference z by at most |up - e_z|, so rays above that never can.
         bound = tilt + (0.0 if terrain is None else terrain.rise())
@@ -259,18 +300,25 @@ class Projector:
             out += tmp
             np.multiply(z, np.float32(row[2]), out=tmp)
             out += tmp
-        self._to_ground(dx, dy, dz, h, origin, terrain)
-        return n, (dx, dy)
+        return n, (dx, dy, dz)
 
     def _plane_offsets(
         self, R_ground_camera: F64, h: float, origin: F64, terrain: Terrain | None = None
     ) -> tuple[tuple[slice, slice], tuple[F32, F32]]:
-        """Return the ground offsets of an ideal pinhole's pixels (NaN: no hit).
+        """Return the ground offsets of an ideal pinhole's pixels (NaN: no hit)."""
+        window, (dx, dy, dz) = self._plane_rays(R_ground_camera, terrain)
+        self._to_ground(dx, dy, dz, h, origin, terrain)
+        return window, (dx, dy)
+
+    def _plane_rays(
+        self, R_ground_camera: F64, terrain: Terrain | None
+    ) -> tuple[tuple[slice, slice], tuple[F32, F32, F32]]:
+        """Return the ground-frame rays of the ideal pinhole's pixels that can look down.
 
         The ray of pixel (u, v) is K^-1 (u, v, 1), so each ground-frame component is a column
         term plus a row term: one broadcast add each instead of a rotation. Both terms are
         linear, so the pixels that can look down form one window of rows and columns: only
-        that window is computed (the window's slices are returned with the offsets).
+        that window is computed (the window's slices are returned with the rays).
         """
         assert self._plane is not None
         terms = self._plane.ray_terms(R_ground_camera, self.width, self.height)
@@ -284,7 +332,7 @@ class Projector:
         cols = np.flatnonzero(zu + zv.min() < rise)
         if rows.size == 0 or cols.size == 0:
             empty = np.empty(0, np.float32)
-            return (slice(0, 0), slice(0, 0)), (empty, empty)
+            return (slice(0, 0), slice(0, 0)), (empty, empty, empty)
         window = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
         shape = (rows[-1] + 1 - rows[0], cols[-1] + 1 - cols[0])
         n = shape[0] * shape[1]
@@ -293,8 +341,7 @@ class Projector:
             col = tu[window[1]].astype(np.float32)
             np.add(tv[window[0]].astype(np.float32)[:, None], col[None, :], out=out)
         dx, dy, dz = (a.reshape(-1) for a in (dx, dy, dz))
-        self._to_ground(dx, dy, dz, h, origin, terrain)
-        return window, (dx, dy)
+        return window, (dx, dy, dz)
 
     def _to_ground(
         self,
