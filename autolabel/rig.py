@@ -116,6 +116,8 @@ class FieldDefaults:
     crop_fraction: float | None = None
     """The fraction of the lane spacing `crop_width` was derived from; None when the rig gave
     the width itself (a spacing given elsewhere then scales the default width, not this one)."""
+    canopy_height: float = 0.0
+    """Height of the crop rows' canopy above the ground, metres (0: flat strips)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -326,7 +328,11 @@ def parse_field(data: dict[str, Any], where: str = "rig") -> FieldDefaults:
     if width >= spacing:
         raise fd.error("crop_width_m", f"must be less than lane_spacing_m ({spacing}), got {width}")
     extent = fd.num("extent_m", defaults.extent, positive=True)
-    field_defaults = FieldDefaults(spacing, width, rows, extent, None if given else 0.49)
+    canopy = fd.num("canopy_height_m", defaults.canopy_height)
+    if canopy < 0:
+        raise fd.error("canopy_height_m", f"must be >= 0, got {canopy!r}")
+    crop_fraction = None if given else 0.49
+    field_defaults = FieldDefaults(spacing, width, rows, extent, crop_fraction, canopy)
     fd.check_unknown()
     return field_defaults
 

@@ -76,6 +76,14 @@ def _flag(name: str) -> str:
     "(the surveyed heights) (default: as last run, else plane).",
 )
 @click.option(
+    "--canopy-height",
+    type=click.FloatRange(min=0),
+    default=None,
+    metavar="M",
+    help="Crop rows stand M metres high: a ray meeting a row's canopy (top or side) before "
+    "the ground is crop (default: as last run, else the rig's [field] canopy_height_m, else 0).",
+)
+@click.option(
     "--overlay",
     "overlay",
     is_flag=False,
@@ -191,6 +199,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 refine=refine,
                 ignore_band=band,
                 ground=options["ground"],
+                canopy_height=options["canopy_height"],
             )
         say(
             quiet,
@@ -210,7 +219,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 "recorded (weak evidence or an optimum at the edge of the search)",
             )
         return
-    for k in ("field", "attitude", "overwrite", "refine_window", "ground"):
+    for k in ("field", "attitude", "overwrite", "refine_window", "ground", "canopy_height"):
         if options[k] is not None and options[k] is not False:
             raise ProjectError(f"{_flag(k)} is for a dataset; TARGET {target} is one image")
     missing = [_flag(k) for k in _SINGLE if options[k] is None]

@@ -74,6 +74,7 @@ def apply_band(
     T_ground_camera: Rigid,
     labeller: GroundLabeller,
     terrain: Terrain | None = None,
+    canopy: float = 0.0,
 ) -> Mask:
     """Return `mask` with its ignore band set to `IGNORE` (a new array; on `terrain`)."""
     out = mask.copy()
@@ -88,6 +89,8 @@ def apply_band(
         w = band.width
         for dx, dy in ((w, 0.0), (-w, 0.0), (0.0, w), (0.0, -w)):
             shifted = _Shifted(labeller, dx, dy)
-            near |= _boundary(mask, projector.label(T_ground_camera, shifted, terrain=terrain))
+            near |= _boundary(
+                mask, projector.label(T_ground_camera, shifted, None, terrain, canopy)
+            )
     out[near] = IGNORE
     return out

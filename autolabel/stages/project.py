@@ -117,10 +117,11 @@ def frame_mask(
     """
     ground = ground or ground_for(fmap, pose, params)
     T = ground.T_ground_base @ T_base_camera
-    mask = projector.label(T, ground.labeller, terrain=ground.terrain)
+    canopy = float(params.get("canopy_height_m", 0.0))
+    mask = projector.label(T, ground.labeller, terrain=ground.terrain, canopy=canopy)
     if params.get("ignore_band"):
         band = Band(**params["ignore_band"])
-        mask = apply_band(mask, band, projector, T, ground.labeller, ground.terrain)
+        mask = apply_band(mask, band, projector, T, ground.labeller, ground.terrain, canopy)
     return mask
 
 
@@ -178,6 +179,7 @@ def project_dataset(
     refine: DriveRefine | Literal[False] | None = None,
     ignore_band: Band | Literal[False] | None = None,
     ground: str | None = None,
+    canopy_height: float | None = None,
 ) -> ProjectResult:
     """Write the mask of every posed frame of a dataset and widen its frames.parquet.
 
@@ -205,6 +207,10 @@ def project_dataset(
             (the drive's own later base heights and roll ahead, `stages.grounds`) or `survey`
             (the surveyed heights); None: as the stage last ran, else `plane`. Each frame's
             ground goes into frames.parquet (`ground`, `ground_note`: why it fell back).
+        canopy_height: Height of the crop rows' canopy, m: a pixel whose ray meets a crop
+            row's volume (top or side) before the ground is crop of that row (background for
+            rows not labelled). None: as the stage last ran, else the rig's [field]
+            canopy_height_m, else 0 (flat strips).
 
     Options left None take the values the stage last ran with, so a plain re-run resumes;
     a value that differs from the recorded one needs `overwrite`.
@@ -229,6 +235,7 @@ def project_dataset(
         refine,
         ignore_band,
         ground,
+        canopy_height,
     )
     if isinstance(plan, ProjectResult):
         return plan
@@ -313,6 +320,7 @@ def plan_project(
     refine: DriveRefine | Literal[False] | None = None,
     ignore_band: Band | Literal[False] | None = None,
     ground: str | None = None,
+    canopy_height: float | None = None,
 ) -> ProjectPlan | ProjectResult:
     """Check `project_dataset`'s parameters and list its tasks (its arguments, its errors).
 
@@ -353,6 +361,11 @@ def plan_project(
         extent = float(rig_field.get("extent_m", 5.0))
     if not extent > 0:
         raise ProjectError(f"extent {extent} m: the look-ahead must be > 0 m (give --extent)")
+    if canopy_height is None:
+        rig_field = (manifest.get("rig") or {}).get("field") or {}
+        canopy_height = float(last.get("canopy_height_m", rig_field.get("canopy_height_m", 0)))
+    if not 0 <= canopy_height < np.inf:
+        raise ProjectError(f"canopy height {canopy_height} m: give 0 or more (--canopy-height)")
     camera, mount, cam_entry = dataset_camera(ds)
     window = float(fieldmap_stage.get("window_m", DEFAULT_WINDOW))
     params = {
@@ -370,6 +383,8 @@ def plan_project(
         params["ignore_band"] = ignore_band.to_dict()
     if ground != "plane":  # recorded only when not the plane: older records stay equal
         params["ground"] = ground
+    if canopy_height > 0:
+        params["canopy_height_m"] = float(canopy_height)
     params, redo = ds.check_params(STAGE, params, overwrite, ProjectError)
     inputs = field_inputs(manifest, field, str(ds.manifest_path))
     finished = completed_counts(ds, STAGE, params, redo, inputs, lambda: mask_outputs(ds, overlay))

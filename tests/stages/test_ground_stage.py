@@ -214,3 +214,19 @@ def test_a_changed_ground_is_refused_without_overwrite(tmp_path):
     again = project_dataset(root)
     assert again.projected == 0
     assert Dataset(root).stage("project")["params"]["ground"] == "track"
+
+
+def test_canopy_height_labels_standing_crop_and_is_recorded(tmp_path):
+    root = make_dataset(tmp_path / "ds", poses=drive(length=8.0))
+    flat = make_dataset(tmp_path / "flat", poses=drive(length=8.0))
+    project_dataset(root, field=survey_path(root), geometry="local", canopy_height=0.3)
+    project_dataset(flat, field=survey_path(flat), geometry="local")
+    crop = [r["crop_fraction"] for r in _frames(root)]
+    crop_flat = [r["crop_fraction"] for r in _frames(flat)]
+    assert all(a > 1.1 * b for a, b in zip(crop, crop_flat, strict=True))
+    assert Dataset(root).stage("project")["params"]["canopy_height_m"] == 0.3
+    assert "canopy_height_m" not in Dataset(flat).stage("project")["params"]
+    with pytest.raises(ProjectError, match="canopy"):
+        project_dataset(root, canopy_height=0.2)
+    with pytest.raises(ProjectError, match="canopy height -1"):
+        project_dataset(root, canopy_height=-1.0, overwrite=True)
