@@ -28,6 +28,7 @@ from autolabel.camera.base import CameraModel
 from autolabel.camera.pinhole import PinholeCamera
 from autolabel.errors import CameraError, ViewError
 from autolabel.field.ground import GroundLabeller
+from autolabel.field.terrain import Terrain
 from autolabel.label.project import Mask, Projector, RayGrid
 from autolabel.transform import BODY_TO_OPTICAL, Rigid, rpy_to_matrix, wrap_angle
 
@@ -236,10 +237,15 @@ class ViewCutter:
         T_ground_base: Rigid,
         labeller: GroundLabeller,
         valid: NDArray[np.bool_] | None = None,
+        terrain: Terrain | None = None,
+        canopy: float = 0.0,
     ) -> Mask:
-        """Return the view's own (H, W) label mask; 0 where `valid` (the fisheye sees) is False."""
+        """Return the view's own (H, W) label mask; 0 where `valid` (the fisheye sees) is False.
+
+        `terrain` and `canopy`: the ground surface and the crop's height (`Projector.label`).
+        """
         T = T_ground_base @ self.T_base_view(view)
-        mask = self.projector.label(T, labeller)
+        mask = self.projector.label(T, labeller, terrain=terrain, canopy=canopy)
         if valid is not None:
             mask *= valid
         return mask

@@ -27,7 +27,7 @@ from autolabel.stages.project import ProjectPlan, ProjectResult, plan_project, p
 from autolabel.stages.runtime import ground_for, run_tasks
 from autolabel.stages.views import ViewsPlan, ViewsResult, plan_views, view_frame
 
-GROUND_PARAMS = ("field", "field_sha256", "geometry", "extent_m", "attitude", "window_m")
+GROUND_PARAMS = ("field", "field_sha256", "geometry", "extent_m", "attitude", "window_m", "ground")
 """The parameters `ground_for` and the field map depend on: equal, the stages share a ground."""
 
 

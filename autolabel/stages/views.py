@@ -40,10 +40,12 @@ from autolabel.dataset import (
 from autolabel.errors import ViewError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.ground import Ground, planar_pose
+from autolabel.field.terrain import Terrain
 from autolabel.label.draw import to_bgr8
 from autolabel.label.project import label_fractions
 from autolabel.label.views import ViewCutter, angle_class, row_angle
 from autolabel.stages.executors import spreads
+from autolabel.stages.grounds import check_ground, frame_grounds
 from autolabel.stages.refine_poses import refined_attitude, refined_poses
 from autolabel.stages.resume import completed_counts, field_inputs
 from autolabel.stages.runtime import (
@@ -172,7 +174,10 @@ def frame_views(
             if task.reuse:
                 mask = read_png(mask_path)
             else:
-                mask = cutter.mask(view, ground.T_ground_base, ground.labeller, valid)
+                canopy = float(state.params.get("canopy_height_m", 0.0))
+                mask = cutter.mask(
+                    view, ground.T_ground_base, ground.labeller, valid, ground.terrain, canopy
+                )
                 write_png(mask_path, mask)
             fractions = label_fractions(mask)
         angle = math.nan
@@ -337,6 +342,8 @@ def plan_views(
     advance: Callable[[int], None] | None = None,
     overwrite: bool = False,
     frames: pa.Table | None = None,
+    ground: str | None = None,
+    canopy_height: float | None = None,
 ) -> ViewsPlan | ViewsResult:
     """Check `views_dataset`'s parameters and list its tasks (its arguments, its errors).
 
@@ -365,6 +372,14 @@ def plan_views(
         "window_m": float(last.get("window_m", DEFAULT_WINDOW)),
         "exact": bool(exact if exact is not None else last.get("exact", False)),
     }
+    ground = check_ground(ground or str(last.get("ground", "plane")))
+    canopy = float(canopy_height if canopy_height is not None else last.get("canopy_height_m", 0))
+    if ground != "plane":  # as the project stage records them: only when not the default
+        params["ground"] = ground
+    if canopy > 0:
+        params["canopy_height_m"] = canopy
+    elif canopy < 0:
+        raise ViewError(f"canopy height {canopy} m: give 0 or more")
     exact = params["exact"]
     if params["geometry"] not in ("local", "map"):
         raise ViewError(f"unknown geometry {params['geometry']!r}: give 'local' or 'map'")
@@ -397,6 +412,12 @@ def plan_views(
         lateral[posed], heading[posed] = rp.lateral_offset, rp.heading_error
     posed &= np.isfinite(lateral) | (fmap is None)
     check_sizes(table, camera, ViewError)
+    terrains: list[Terrain | None] = [None] * n
+    if fmap is not None:
+        where = str(field)
+        terrains = frame_grounds(
+            table, fmap, poses, ground, params["extent_m"], params["window_m"], where
+        ).terrains
     recordings = table.column("recording").to_pylist()
     frame_ids = table.column("frame_id").to_pylist()
     images = table.column("image_path").to_pylist()
@@ -409,7 +430,7 @@ def plan_views(
             mask = ds.path(f"views/masks/{key}_{k}.png") if fmap and posed[i] else None
             outputs.append((image, mask))
         done = all(a.is_file() and (b is None or b.is_file()) for a, b in outputs)
-        pose = Pose(x[i], y[i], yaw[i], roll[i], pitch[i]) if posed[i] else None
+        pose = Pose(x[i], y[i], yaw[i], roll[i], pitch[i], terrains[i]) if posed[i] else None
         tasks.append(
             FrameTask(
                 i, key, ds.path(images[i]), pose, heading[i], lateral[i], outputs, done and not redo

@@ -230,3 +230,26 @@ def test_canopy_height_labels_standing_crop_and_is_recorded(tmp_path):
         project_dataset(root, canopy_height=0.2)
     with pytest.raises(ProjectError, match="canopy height -1"):
         project_dataset(root, canopy_height=-1.0, overwrite=True)
+
+
+def test_views_label_on_the_project_stages_ground(tmp_path):
+    from autolabel.stages.sampling import Sampling
+    from autolabel.stages.views import views_dataset
+
+    sampling = Sampling(yaw_deg=(0.0,), pitch_deg=(30.0,), fov_deg=70, width=64, height=48)
+    masks = {}
+    for name, extra in (("plane", {}), ("track", {"ground": "track", "canopy_height": 0.25})):
+        root = make_dataset(tmp_path / name, poses=drive(length=12.0), base_z=true_height)
+        project_dataset(root, field=survey_path(root), geometry="local", **extra)
+        views_dataset(root, sampling=sampling)
+        params = Dataset(root).stage("views")["params"]
+        assert params.get("ground") == extra.get("ground")
+        assert params.get("canopy_height_m") == extra.get("canopy_height")
+        masks[name] = [read_png(p) for p in sorted((root / "views" / "masks").rglob("*.png"))]
+    assert len(masks["plane"]) == len(masks["track"]) > 20
+    differ = [np.mean(a != b) for a, b in zip(masks["plane"], masks["track"], strict=True)]
+    assert np.mean(differ) > 0.02
+    # The views' crop grows with the standing canopy, as the project stage's masks do.
+    crop = [np.mean(m == CROP) for m in masks["track"]]
+    crop_plane = [np.mean(m == CROP) for m in masks["plane"]]
+    assert np.mean(crop) > 1.05 * np.mean(crop_plane)

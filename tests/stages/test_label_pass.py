@@ -72,6 +72,7 @@ def _mtimes(root):
     [
         (1, {}),
         (1, {"ignore_band": Band(2, "px"), "geometry": "local"}),
+        (1, {"ground": "track", "canopy_height": 0.2}),
         pytest.param(2, {}, marks=pytest.mark.slow),  # a pool of two: spawning costs seconds
     ],
 )
