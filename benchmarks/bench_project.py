@@ -29,6 +29,7 @@ from bench_fieldmap import arc_map  # noqa: E402
 from autolabel.camera import OcamCamera, pixel_grid  # noqa: E402
 from autolabel.field import mapwindow  # noqa: E402
 from autolabel.field.ground import StraightRows, planar_pose  # noqa: E402
+from autolabel.field.terrain import Terrain  # noqa: E402
 from autolabel.label.project import Projector, RayGrid  # noqa: E402
 from autolabel.transform import Rigid, camera_mount  # noqa: E402
 
@@ -100,6 +101,10 @@ def main():
     it_l, it_t = iter(level * 1000), iter(tilted * 1000)
     ms_level = best_ms(lambda: projector.label(next(it_l), ROWS))
     ms_tilted = best_ms(lambda: projector.label(next(it_t), ROWS))
+    # --ground track: a 6 % grade easing over the look-ahead, a 2 % cross-slope growing ahead
+    hill = Terrain((0.0, 0.0), 0.0, (0.0, 0.06, -0.008, 0.0004), (0.02, 0.002), (-1.0, 6.0))
+    ms_terrain = best_ms(lambda: projector.label(next(it_t), ROWS, terrain=hill))
+    ms_canopy = best_ms(lambda: projector.label(next(it_t), ROWS, terrain=hill, canopy=0.3))
     generic = Generic()
     ms_generic = best_ms(lambda: projector.label(level[0], generic), repeat=3, number=3)
     rays = camera.pixel_to_ray(pixel_grid(W, H))
@@ -117,6 +122,14 @@ def main():
     print(f"  projector (once per mount):       {t_prep * 1e3:8.1f} ms")
     print(f"  mask, level pose:                 {ms_level:8.2f} ms/frame")
     print(f"  mask, tilted pose (--attitude):   {ms_tilted:8.2f} ms/frame")
+    print(
+        f"  mask, tilted on terrain (track):  {ms_terrain:8.2f} ms/frame "
+        f"({ms_terrain / ms_tilted:.2f}x tilted)"
+    )
+    print(
+        f"  ... and a 0.3 m canopy:           {ms_canopy:8.2f} ms/frame "
+        f"({ms_canopy / ms_tilted:.2f}x tilted)"
+    )
     print(f"  mask, generic labeller:           {ms_generic:8.2f} ms/frame")
     print(f"  plain vectorised float64:         {ms_ref:8.2f} ms/frame  (agree {agree:.5%})")
     print(f"  per-pixel Python loop (extrap.):  {ms_naive:8.0f} ms/frame")

@@ -4,7 +4,8 @@
 positions (the base origin is on the ground, REP 103; RTK: ~3 cm vertical) trace the profile
 along the row, and its roll on the row traces the cross-slope. For a frame, the stretch of
 the same drive from 1 m behind the base to the look-ahead's end is taken, as long as it stays
-within `corridor` of the row line through the base (a turn ends it). The profile is the
+within `corridor` of the row line through the base and heading within 45 degrees of it (a
+turn ends it). The profile is the
 least-squares cubic of those heights in the along-row distance s (a frame with the usual
 0.1-0.25 m spacing has 20-60 samples over 5 m, so 3 cm of RTK noise leaves ~1 cm in the
 curve: the smoothing is the cubic's four parameters against that many samples), the
@@ -79,7 +80,8 @@ def track_terrain(
     heading: float,
     extent: float,
     *,
-    corridor: float = 0.3,
+    corridor: float = 0.6,
+    turn: float = math.radians(45.0),
     coverage: float = 0.9,
 ) -> Terrain | Fallback:
     """Return the ground ahead of the drive's base sample `index` along `heading` (rad).
@@ -90,7 +92,8 @@ def track_terrain(
         heading: The row direction at the base (local frame), rad.
         extent: The look-ahead, m.
         corridor: Samples further than this from the row line through the base end the
-            stretch (a turn), m.
+            stretch (a turn, or a curved row bending away), m.
+        turn: So do samples where the drive heads further than this from the row, rad.
         coverage: The stretch must reach this fraction of the look-ahead.
     """
     n = len(track.x)
@@ -107,7 +110,10 @@ def track_terrain(
     s = cs * dx[lo:hi] + sn * dy[lo:hi]
     lat = -sn * dx[lo:hi] + cs * dy[lo:hi]
     k = near - lo
-    off = (np.abs(lat) > corridor) | (np.r_[0.0, np.diff(s)] < -0.05)
+    ds, dl = np.r_[0.0, np.diff(s)], np.r_[0.0, np.diff(lat)]
+    moving = np.hypot(ds, dl) > 0.01
+    heading_off = moving & (ds < math.cos(turn) * np.hypot(ds, dl))
+    off = (np.abs(lat) > corridor) | heading_off
     after = np.flatnonzero(off[k:])
     end = k + (int(after[0]) if after.size else len(s) - k)
     before = np.flatnonzero(off[: k + 1][::-1])
@@ -124,12 +130,15 @@ def track_terrain(
     sl = slice(lo + start, lo + end)
     z = track.z[sl][use]
     roll, pitch = track.roll[sl][use], track.pitch[sl][use]
-    height = _profile(s[use], z)
     measured = np.isfinite(roll)
     cross: tuple[float, ...] = (0.0,)
     if measured.sum() >= 3:
         b = np.tan(roll[measured]) / np.cos(np.nan_to_num(pitch[measured]))
         cross = _line(s[use][measured], b)
+    # The samples lie off the line by up to `corridor`: their height less the cross-slope's
+    # share is the profile's.
+    z = z - np.polynomial.polynomial.polyval(s[use], cross) * lat[use]
+    height = _profile(s[use], z)
     return Terrain((0.0, 0.0), heading, height, cross, (-BEHIND, extent + BEYOND), "track")
 
 
