@@ -26,11 +26,12 @@ from numpy.typing import NDArray
 F64 = NDArray[np.float64]
 Floats = NDArray[np.floating]
 
-TOLERANCE = 1e-5
-"""Newton stops when no ray's hit moves more than this (ray-length units: m for unit rays)."""
+TOLERANCE = 1e-6
+"""Newton stops when no ray's hit moves by more than this fraction of its distance (or of
+1 ray length, nearer): 10 um at 10 m, a few float32 steps."""
 FAST_STEPS = 6
 """Plain Newton steps over every ray before the bracketed finish of the rays still moving."""
-PROBES = 8
+PROBES = 4
 """Samples along a ray's stretch over the span that look for a dip under a crest."""
 SAFE_STEPS = 40
 """Bracketed steps at most; a ray still moving after them is a miss (background)."""
@@ -95,7 +96,7 @@ class Terrain:
         cs, sn = self._axes()
         return a * cs - b * sn, a * sn + b * cs
 
-    def rise(self, width: float = 10.0) -> float:
+    def rise(self, width: float = 4.0) -> float:
         """Return a bound on sin(slope angle) of the ground over the span, `width` m across."""
         probe = np.linspace(self.span[0], self.span[1], 65)
         dh = np.polynomial.polynomial.polyval(probe, _deriv(self.height))
@@ -127,28 +128,57 @@ class Terrain:
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             t = np.divide(-coef[0], coef[1])  # the tangent plane at the camera's foot
             np.copyto(t, f(np.nan), where=~(coef[1] < 0))
-            value, slope, step = np.empty_like(t), np.empty_like(t), np.zeros_like(t)
-            for _ in range(FAST_STEPS):
-                _eval(coef, t, value, slope)
-                np.divide(value, slope, out=step)
-                t -= step
-                if not np.fmax.reduce(np.abs(step, out=value)) > TOLERANCE:
-                    break
+            rel = self._fast_newton(coef, t)
             lo, hi = (f(v) for v in self.span)
             s_hit = rs * t
             s_hit += f(s0)
             inside = (s_hit >= lo) & (s_hit <= hi)
-            settled = (np.abs(step) <= f(TOLERANCE)) & (t > 0)
+            settled = (rel <= f(TOLERANCE)) & (t > 0)
             # Settled outside the span: a miss. Not settled (grazing rays, rays the tangent
             # plane misses but rising ground may not): bracketed, if the ray runs from above
             # the ground into it within the span.
-            rest = np.flatnonzero(~settled & np.isfinite(rz))
+            maybe = ~settled & np.isfinite(rz)
+            # F(0) > 0; a ray whose other coefficients are all >= 0 stays above the ground.
+            rising = coef[1] >= 0
+            for c in coef[2:]:
+                rising &= c >= 0
+            rest = np.flatnonzero(maybe & ~rising)
             t[~(settled & inside)] = np.nan
             if rest.size:
                 t[rest] = self._bracketed(
                     [c if np.ndim(c) == 0 else c[rest] for c in coef], rs[rest], s0
                 )
         return t
+
+    @staticmethod
+    def _fast_newton(coef: list[Floats], t: Floats) -> Floats:
+        """Run plain Newton steps on every ray in place; return each one's last relative step.
+
+        After two steps most rays have settled, so the later steps run on the others only.
+        """
+        f = t.dtype.type
+        rel = np.full_like(t, np.inf)
+        active: NDArray[np.intp] | None = None
+        sub, tt = coef, t
+        for k in range(FAST_STEPS):
+            value, slope = _eval(sub, tt)
+            step = value / slope
+            tt -= step
+            np.abs(step, out=step)
+            step /= np.maximum(tt, f(1.0))
+            if active is None:
+                rel[...] = step
+            else:
+                t[active], rel[active] = tt, step
+            moving = step > f(TOLERANCE)
+            if not moving.any():
+                break
+            if k >= 1:
+                keep = np.flatnonzero(moving)
+                active = keep if active is None else active[keep]
+                sub = [c if np.ndim(c) == 0 else c[keep] for c in sub]
+                tt = tt[keep]
+        return rel
 
     def _ray_polynomial(
         self, s0: float, l0: float, oz: float, rs: Floats, rl: Floats, rz: Floats
@@ -204,7 +234,8 @@ class Terrain:
             idx = np.flatnonzero(ok)
             if not idx.size:
                 return out
-            coef = [c if np.ndim(c) == 0 else c[idx] for c in coef]
+            ok_idx = idx
+            coef = coef_all = [c if np.ndim(c) == 0 else c[idx] for c in coef]
             lo, hi = t_start[idx], hi[idx]
             t = f(0.5) * (lo + hi)
             for _ in range(SAFE_STEPS):
@@ -215,12 +246,16 @@ class Terrain:
                 new = t - value / slope
                 bad = ~(new >= lo) | ~(new <= hi)
                 np.copyto(new, f(0.5) * (lo + hi), where=bad)
-                moved = np.abs(new - t) > f(TOLERANCE)
+                moved = np.abs(new - t) > f(TOLERANCE) * np.maximum(new, f(1.0))
                 t = new
+                out[idx] = t
                 if not moved.any():
                     break
-            t[~(np.abs(_eval(coef, t)[0]) <= f(1e-4))] = np.nan
-            out[idx] = t
+                keep = np.flatnonzero(moved)  # the rays still moving go on alone
+                idx, t, lo, hi = idx[keep], t[keep], lo[keep], hi[keep]
+                coef = [c if np.ndim(c) == 0 else c[keep] for c in coef]
+            good = np.abs(_eval(coef_all, out[ok_idx])[0]) <= f(1e-4)
+            out[ok_idx[~good]] = np.nan
         return out
 
 
