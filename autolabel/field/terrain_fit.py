@@ -6,11 +6,13 @@ along the row, and its roll on the row traces the cross-slope. For a frame, the 
 the same drive from 1 m behind the base to the look-ahead's end is taken, as long as it stays
 within `corridor` of the row line through the base and heading within 45 degrees of it (a
 turn ends it). The profile is the
-least-squares cubic of those heights in the along-row distance s (a frame with the usual
-0.1-0.25 m spacing has 20-60 samples over 5 m, so 3 cm of RTK noise leaves ~1 cm in the
-curve: the smoothing is the cubic's four parameters against that many samples), the
-cross-slope the least-squares line of tan(roll) / cos(pitch) over the same stretch (0 where
-no roll was measured). A frame whose stretch does not reach `coverage` of the look-ahead
+least-squares polynomial of those heights in the along-row distance s, of the lowest degree
+up to a cubic that the data need (a backwards F test against the noise the cubic leaves:
+flat ground with RTK noise gets a flat profile, a real curve keeps its terms). A frame with
+the usual 0.1-0.25 m spacing has 20-60 samples over 5 m, so 3 cm of RTK noise leaves ~1 cm
+in a cubic, less in a line. The cross-slope is the least-squares line (or constant, or 0,
+by the same test) of tan(roll) / cos(pitch) over the stretch (0 where no roll was
+measured). A frame whose stretch does not reach `coverage` of the look-ahead
 (the drive ends, or turns off the row) falls back to the plane, and says why.
 
 `survey`: the surveyed centreline points' heights within the look-ahead (and the rows either
@@ -39,6 +41,9 @@ BEHIND = 1.0
 """Metres of ground behind the base the surface is fitted over (and holds for)."""
 BEYOND = 1.0
 """Metres past the look-ahead the surface holds for."""
+F_CRIT = 10.0
+"""A polynomial term stays only if it explains this many times the noise variance (F test:
+white noise passes it 0.2-0.3 % of the time)."""
 MIN_SAMPLES = 8
 """Fewer heights than this over the stretch: the plane."""
 
@@ -180,19 +185,46 @@ def survey_terrain(
     return Terrain((0.0, 0.0), heading, height, cross, (-BEHIND, extent + BEYOND), "survey")
 
 
+def _significant(s: F64, v: F64, top: int, lowest: int) -> F64:
+    """Return the least-squares polynomial of v in s of the lowest degree the data need.
+
+    From `top` down: a degree's highest term is dropped while it does not reduce the squared
+    residuals by more than `F_CRIT` times the noise variance left by the `top` fit (an F
+    test, backwards), so flat ground with RTK noise gets a flat surface and a real curve
+    keeps its terms. `lowest` -1 allows the zero polynomial.
+    """
+    n = len(s)
+    top = min(top, n - 2)
+
+    def fit(d: int) -> tuple[F64, float]:
+        if d < 0:
+            return np.zeros(1), float(np.sum(v**2))
+        c = np.polynomial.polynomial.polyfit(s, v, d)
+        r = v - np.polynomial.polynomial.polyval(s, c)
+        return c, float(np.sum(r**2))
+
+    best, rss_top = fit(top)
+    noise = max(rss_top / max(n - top - 1, 1), 1e-12)
+    d, coef, rss = top, best, rss_top
+    while d > lowest:
+        lower, rss_lower = fit(d - 1)
+        if (rss_lower - rss) > F_CRIT * noise:
+            break
+        d, coef, rss = d - 1, lower, rss_lower
+    return coef
+
+
 def _profile(s: F64, z: F64) -> tuple[float, ...]:
-    """Return the least-squares cubic of z in s (lower degree for a short stretch), h(0) = 0."""
-    degree = 3 if np.ptp(s) >= 2.0 else 1
-    coef = np.polynomial.polynomial.polyfit(s, z, degree)
+    """Return the profile h(s) of heights z (h(0) = 0): up to a cubic, as the data need."""
+    top = 3 if np.ptp(s) >= 2.0 else 1
+    coef = _significant(s, z, top, 0)
     return (0.0, *(float(c) for c in coef[1:]))
 
 
 def _line(s: F64, b: F64) -> tuple[float, ...]:
-    """Return the least-squares line of b in s (a constant for a short stretch)."""
-    if np.ptp(s) < 1.0:
-        return (float(np.mean(b)),)
-    c0, c1 = np.polynomial.polynomial.polyfit(s, b, 1)
-    return (float(c0), float(c1))
+    """Return the cross-slope c(s) of values b: a line, a constant or 0, as the data need."""
+    top = 1 if np.ptp(s) >= 1.0 else 0
+    return tuple(float(c) for c in _significant(s, b, top, -1))
 
 
 def base_tilt(terrain: Terrain, yaw: float) -> tuple[float, float]:
