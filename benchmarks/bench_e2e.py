@@ -24,7 +24,7 @@ With `--rss-frames N`, `run --jobs 2` also labels a recording of N frames, and t
 of both lengths is printed side by side (memory should not grow with the recording).
 
     python benchmarks/bench_e2e.py [--frames 60] [--jobs 1 2] [--workdir DIR] [--against TREE]
-        [--rss-frames 120] [--fused-only]
+        [--rss-frames 120] [--fused-only] [--ground track]
 """
 
 from __future__ import annotations
@@ -105,6 +105,10 @@ def run_chain(
 
     rig = load_rig(rig_path)
     options = dataclasses.replace(rig_options(rig), jobs=jobs)
+    ground = os.environ.get("BENCH_E2E_GROUND")
+    if ground:  # --ground: the project stage's (and so the views') ground surface
+        stage = {**options.stage, "project": {**options.of("project"), "ground": ground}}
+        options = dataclasses.replace(options, stage=stage)
     parts = [options]
     if separate:
         first = tuple(s for s in options.stages if s not in ("views", "preview"))
@@ -278,11 +282,18 @@ def main() -> None:
         help="skip the runs with project and views as separate passes",
     )
     parser.add_argument(
+        "--ground",
+        choices=("plane", "track"),
+        help="run's ground surface (the ceiling stays the plane's)",
+    )
+    parser.add_argument(
         "--rss-frames",
         type=int,
         help="also run --jobs 2 on a recording of this many frames: peak RSS of both lengths",
     )
     args = parser.parse_args()
+    if args.ground:
+        os.environ["BENCH_E2E_GROUND"] = args.ground  # for the child processes' runs
     sys.path.insert(0, str(Path(__file__).parent))
     from autolabel.png import encode_png
 
