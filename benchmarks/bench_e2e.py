@@ -68,9 +68,14 @@ class QuickRenderer:
     def truth(self, *args: Any) -> np.ndarray:
         return np.zeros(self.size[::-1], np.uint8)
 
+    def frame(self, T: Any, *args: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The image, blank truth and no row edges (`synth.frames` asks for all three)."""
+        return self.render(T), self.truth(), np.full(self.size[::-1], np.inf)
+
 
 def recording(workdir: Path, frames: int) -> Any:
     """Return the benchmark's recording in `workdir`, writing it when missing."""
+    import autolabel.synth.frames as synth_frames
     import autolabel.synth.record as record
 
     config = record.SynthConfig(frames=frames, width=W, height=H)
@@ -79,15 +84,15 @@ def recording(workdir: Path, frames: int) -> Any:
     if found is not None:
         return found
     shutil.rmtree(root, ignore_errors=True)
-    saved = record.Renderer
-    record.Renderer = QuickRenderer  # type: ignore[misc,assignment]
+    saved = synth_frames.Renderer
+    synth_frames.Renderer = QuickRenderer  # type: ignore[misc,assignment]
     try:
         t = time.perf_counter()
         rec = record.write_synthetic(root, config)
         print(f"wrote {frames} frames to {root} in {time.perf_counter() - t:.0f} s", flush=True)
         return rec
     finally:
-        record.Renderer = saved
+        synth_frames.Renderer = saved
 
 
 def run_chain(
