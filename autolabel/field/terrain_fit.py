@@ -199,7 +199,7 @@ def _significant(s: F64, v: F64, top: int, lowest: int) -> F64:
     def fit(d: int) -> tuple[F64, float]:
         if d < 0:
             return np.zeros(1), float(np.sum(v**2))
-        c = np.polynomial.polynomial.polyfit(s, v, d)
+        c = np.asarray(np.polynomial.polynomial.polyfit(s, v, d), np.float64)
         r = v - np.polynomial.polynomial.polyval(s, c)
         return c, float(np.sum(r**2))
 
