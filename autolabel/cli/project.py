@@ -1,4 +1,9 @@
-"""`autolabel project`: ground-projected label masks, for a dataset or for one image."""
+"""`autolabel project`: ground-projected label masks, for a dataset or for one image.
+
+Long because the command has two modes (a dataset, one image) whose options it checks against
+each other, and every way of labelling (ground, canopy, refinement, band, boundaries) is an
+option of it.
+"""
 
 from __future__ import annotations
 
