@@ -1,4 +1,9 @@
-"""`autolabel project`: ground-projected label masks, for a dataset or for one image."""
+"""`autolabel project`: ground-projected label masks, for a dataset or for one image.
+
+Long because the command has two modes (a dataset, one image) whose options it checks against
+each other, and every way of labelling (ground, canopy, refinement, band, boundaries) is an
+option of it.
+"""
 
 from __future__ import annotations
 
@@ -23,6 +28,7 @@ from autolabel.cli.options import (
     row_options,
 )
 from autolabel.errors import ProjectError
+from autolabel.field.terrain_fit import GROUNDS
 from autolabel.refine.boundary import DEFAULT_BAND, FAR_FIELD, MODES, UNCERTAIN
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
@@ -67,6 +73,22 @@ def _flag(name: str) -> str:
     "--attitude/--no-attitude",
     default=None,
     help="Apply the measured roll and pitch (default: as last run, else a level robot).",
+)
+@click.option(
+    "--ground",
+    type=click.Choice(GROUNDS),
+    default=None,
+    help="What the rays meet: plane (under the robot), track (the drive's own later heights "
+    "and roll ahead; a frame near a drive's end or a turn falls back to the plane) or survey "
+    "(the surveyed heights) (default: as last run, else plane).",
+)
+@click.option(
+    "--canopy-height",
+    type=click.FloatRange(min=0),
+    default=None,
+    metavar="M",
+    help="Crop rows stand M metres high: a ray meeting a row's canopy (top or side) before "
+    "the ground is crop (default: as last run, else the rig's [field] canopy_height_m, else 0).",
 )
 @click.option(
     "--overlay",
@@ -214,6 +236,8 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 overwrite=options["overwrite"],
                 refine=refine,
                 ignore_band=band,
+                ground=options["ground"],
+                canopy_height=options["canopy_height"],
                 boundary=project_boundary(options),
                 far_field=options["far_field"],
             )
@@ -222,6 +246,12 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
             f"project: {counts.projected} masks written, {counts.reused} up to date, "
             f"{counts.skipped_no_pose} frames without a pose skipped -> {target / 'masks'}",
         )
+        if counts.ground_fallback:
+            say(
+                quiet,
+                f"ground: {counts.ground_fallback} frames fell back to the plane "
+                "(frames.parquet ground_note says why)",
+            )
         if refine:
             say(
                 quiet,
@@ -235,7 +265,7 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 f"{counts.boundary_fallback} kept the strips (classes did not separate)",
             )
         return
-    for k in ("field", "attitude", "overwrite", "refine_window"):
+    for k in ("field", "attitude", "overwrite", "refine_window", "ground", "canopy_height"):
         if options[k] is not None and options[k] is not False:
             raise ProjectError(f"{_flag(k)} is for a dataset; TARGET {target} is one image")
     missing = [_flag(k) for k in _SINGLE if options[k] is None]

@@ -49,6 +49,8 @@ COLUMNS = {
         "refine_score_before",
         "refine_separation",
         "refine_status",
+        "ground",
+        "ground_note",
         "boundary_separation",
         "boundary_fallback",
         "boundary_moved_fraction",

@@ -60,6 +60,7 @@ from autolabel.stages.boundary import (
     write_record,
 )
 from autolabel.stages.executors import spreads
+from autolabel.stages.grounds import check_ground, frame_grounds
 from autolabel.stages.refine_poses import (
     refine_counts,
     refine_drive,
@@ -99,6 +100,8 @@ class ProjectResult:
     refined: int = 0
     """Poses refined from their images; `refine_weak`: left as recorded (weak evidence)."""
     refine_weak: int = 0
+    ground_fallback: int = 0
+    """Frames whose `--ground` surface could not be built (the plane instead: `ground_note`)."""
     redrawn: int = 0
     """`--boundary image`: masks whose boundaries the image drew; `boundary_fallback`: masks
     that kept the strips (the frame's classes did not separate)."""
@@ -134,9 +137,11 @@ def frame_mask(
     """
     ground = ground or ground_for(fmap, pose, params)
     T = ground.T_ground_base @ T_base_camera
-    mask = projector.label(T, ground.labeller)
+    canopy = float(params.get("canopy_height_m", 0.0))
+    mask = projector.label(T, ground.labeller, terrain=ground.terrain, canopy=canopy)
     if params.get("ignore_band"):
-        mask = apply_band(mask, Band(**params["ignore_band"]), projector, T, ground.labeller)
+        band = Band(**params["ignore_band"])
+        mask = apply_band(mask, band, projector, T, ground.labeller, ground.terrain, canopy)
     if params.get("far_field") == "ignore":
         local = ground if params["geometry"] == "local" else None
         local = local or ground_for(fmap, pose, {**params, "geometry": "local"})
@@ -224,6 +229,8 @@ def project_dataset(
     ignore_band: Band | Literal[False] | None = None,
     boundary: Boundary | None = None,
     far_field: str | None = None,
+    ground: str | None = None,
+    canopy_height: float | None = None,
 ) -> ProjectResult:
     """Write the mask of every posed frame of a dataset and widen its frames.parquet.
 
@@ -252,6 +259,14 @@ def project_dataset(
             last ran, else strips.
         far_field: `ignore` marks the rows' corridor beyond the extent 255; `background`
             (the paper's) leaves it 0. None: as the stage last ran, else background.
+        ground: The ground the rays meet (docs/project.md): `plane` (under the robot), `track`
+            (the drive's own later base heights and roll ahead, `stages.grounds`) or `survey`
+            (the surveyed heights); None: as the stage last ran, else `plane`. Each frame's
+            ground goes into frames.parquet (`ground`, `ground_note`: why it fell back).
+        canopy_height: Height of the crop rows' canopy, m: a pixel whose ray meets a crop
+            row's volume (top or side) before the ground is crop of that row (background for
+            rows not labelled). None: as the stage last ran, else the rig's [field]
+            canopy_height_m, else 0 (flat strips).
 
     Options left None take the values the stage last ran with, so a plain re-run resumes;
     a value that differs from the recorded one needs `overwrite`.
@@ -277,6 +292,8 @@ def project_dataset(
         ignore_band,
         boundary,
         far_field,
+        ground,
+        canopy_height,
     )
     if isinstance(plan, ProjectResult):
         return plan
@@ -313,6 +330,8 @@ class ProjectPlan:
     refined: dict[str, Any]
     initargs: tuple[Any, ...]
     """`init_worker`'s arguments."""
+    fallbacks: int = 0
+    """Frames whose ground fell back to the plane."""
 
     def prepare(self, jobs: int) -> None:
         """Build the camera tables once, here, for every worker (when there are workers)."""
@@ -343,6 +362,7 @@ class ProjectPlan:
             reused=sum(t.reuse for t in self.tasks),
             skipped_no_pose=int((~self.posed).sum()),
             **refine_counts(self.refined),
+            ground_fallback=self.fallbacks,
             **boundary_counts(records or []),
         )
         entry = {
@@ -369,6 +389,8 @@ def plan_project(
     ignore_band: Band | Literal[False] | None = None,
     boundary: Boundary | None = None,
     far_field: str | None = None,
+    ground: str | None = None,
+    canopy_height: float | None = None,
 ) -> ProjectPlan | ProjectResult:
     """Check `project_dataset`'s parameters and list its tasks (its arguments, its errors).
 
@@ -396,6 +418,7 @@ def plan_project(
         raise ProjectError(f"unknown geometry {geometry!r}: give 'local' or 'map'")
     if attitude is None:
         attitude = bool(last.get("attitude", False))
+    ground = check_ground(ground or str(last.get("ground", "plane")))
     if refine is None and last.get("refine"):
         refine = DriveRefine(**last["refine"])
     if ignore_band is None and last.get("ignore_band"):
@@ -416,6 +439,11 @@ def plan_project(
         extent = float(rig_field.get("extent_m", 5.0))
     if not extent > 0:
         raise ProjectError(f"extent {extent} m: the look-ahead must be > 0 m (give --extent)")
+    if canopy_height is None:
+        rig_field = (manifest.get("rig") or {}).get("field") or {}
+        canopy_height = float(last.get("canopy_height_m", rig_field.get("canopy_height_m", 0)))
+    if not 0 <= canopy_height < np.inf:
+        raise ProjectError(f"canopy height {canopy_height} m: give 0 or more (--canopy-height)")
     camera, mount, cam_entry = dataset_camera(ds)
     window = float(fieldmap_stage.get("window_m", DEFAULT_WINDOW))
     params = {
@@ -431,6 +459,10 @@ def plan_project(
         params["refine"] = refine.to_dict()
     if ignore_band is not None:
         params["ignore_band"] = ignore_band.to_dict()
+    if ground != "plane":  # recorded only when not the plane: older records stay equal
+        params["ground"] = ground
+    if canopy_height > 0:
+        params["canopy_height_m"] = float(canopy_height)
     if boundary.image:
         params["boundary"] = boundary.to_dict()
     if far_field != "background":
@@ -442,12 +474,14 @@ def plan_project(
         step(int(finished["frames"]))
         reused = int(finished["projected"]) + int(finished["reused"])
         n, skipped = int(finished["frames"]), int(finished["skipped_no_pose"])
-        return ProjectResult(n, 0, reused, skipped)
+        fell = int(finished.get("ground_fallback", 0))
+        return ProjectResult(n, 0, reused, skipped, ground_fallback=fell)
     fmap = dataset_field(manifest, field, str(ds.manifest_path))
     table = ds.read(FRAMES)
     poses = FramePoses.of(table)
     check_track(fmap, poses.x, poses.y, f"the track of {ds.root}")
     check_sizes(table, camera, ProjectError)
+    grounds = frame_grounds(table, fmap, poses, ground, extent, window, str(field))
     ds.set_stage(STAGE, {"params": params, "complete": False})
     for folder in ("masks", "overlays", "cache/refine", "cache/boundary"):
         remove_temporaries(ds.path(folder))
@@ -471,11 +505,20 @@ def plan_project(
             record = ds.path(f"cache/boundary/{recordings[i]}/{frame_ids[i]}.json")
         reuse = not redo and ds.path(rel).is_file() and (over is None or over.is_file())
         reuse = reuse and (record is None or read_record(record) is not None)
-        pose = Pose(float(x[i]), float(y[i]), float(yaw[i]), float(roll[i]), float(pitch[i]))
+        pose = Pose(
+            float(x[i]),
+            float(y[i]),
+            float(yaw[i]),
+            float(roll[i]),
+            float(pitch[i]),
+            grounds.terrains[i],
+        )
         tasks.append(Task(int(i), pose, ds.path(images[i]), ds.path(rel), over, reuse, record))
     step(int((~posed).sum()))
     columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0] | refined
     columns["mask_path"] = pa.array(mask_paths, pa.string())
+    if ground != "plane":
+        columns |= grounds.columns()
     drive = None
     if boundary.image and any(not t.reuse for t in tasks):
         widths = (fmap.crop_width, fmap.lane_spacing - fmap.crop_width)
@@ -488,7 +531,9 @@ def plan_project(
             widths,
         )
     initargs = (ds.root, camera, mount, fmap, params, drive)
-    return ProjectPlan(ds, table, params, inputs, tasks, columns, posed, refined, initargs)
+    return ProjectPlan(
+        ds, table, params, inputs, tasks, columns, posed, refined, initargs, grounds.fallbacks
+    )
 
 
 def project_image(
