@@ -18,6 +18,7 @@ from __future__ import annotations
 import heapq
 import sqlite3
 import struct
+from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import suppress
 from pathlib import Path
@@ -26,6 +27,7 @@ from typing import Any, NamedTuple
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.stream_reader import CRCValidationError
 from mcap_ros1.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces.typing import Typesdict
@@ -63,7 +65,8 @@ __all__ = [
 ]
 
 _READ_ERRORS = (
-    AnyReaderError, Reader1Error, Reader2Error, McapError, sqlite3.Error, EOFError, struct.error,
+    AnyReaderError, Reader1Error, Reader2Error, McapError, CRCValidationError, sqlite3.Error,
+    EOFError, struct.error,
 )  # fmt: skip
 
 
@@ -228,7 +231,7 @@ class RecordingReader:
         for path in self.recording.paths:
             f = path.open("rb")
             self._mcap_files.append(f)
-            reader = make_reader(f)
+            reader = make_reader(f, validate_crcs=True)  # a damaged chunk raises, never decodes
             summary = reader.get_summary()
             if summary is None or summary.statistics is None:  # written without one
                 for opened in self._mcap_files:
@@ -362,7 +365,9 @@ class RecordingReader:
             ]
             yield from heapq.merge(*streams, key=lambda m: m.receive_ns)
             return
-        done: set[tuple[str, int]] = set()  # what was yielded before a damaged chunk
+        # What was yielded before a damaged chunk, as a count: one topic may hold two messages
+        # of one stamp, and the walk after the damage must skip only as many as were yielded.
+        done: Counter[tuple[str, int]] = Counter()
         try:
             if self._any is not None:
                 stream = self._rosbags_messages(topics, start_ns, stop_ns)
@@ -373,7 +378,7 @@ class RecordingReader:
             else:
                 stream = self._mcap_messages(topics, start_ns, stop_ns)
             for m in stream:
-                done.add((m.topic, m.receive_ns))
+                done[m.topic, m.receive_ns] += 1
                 if lo <= m.receive_ns < hi:
                     yield m
         except (*_READ_ERRORS, RuntimeError) as err:  # lz4/zstd raise RuntimeError
@@ -387,7 +392,9 @@ class RecordingReader:
             self.close()
             self._open_salvage(mcaps)
             for m in self._salvage_messages(topics):
-                if (m.topic, m.receive_ns) not in done and lo <= m.receive_ns < hi:
+                if done[m.topic, m.receive_ns] > 0:
+                    done[m.topic, m.receive_ns] -= 1
+                elif lo <= m.receive_ns < hi:
                     yield m
 
     def _mcap_paths(self) -> list[Path]:

@@ -261,3 +261,57 @@ def test_a_damaged_chunk_of_a_complete_file_is_skipped_and_counted(intact, tmp_p
     assert d.messages_in_damaged_chunks == len(lost)
     expected = [m for c in chunks if c is not chunks[1] for m in c[2] if m[0] in TOPICS]
     assert sorted((m.topic, m.receive_ns) for m in msgs) == sorted(expected)  # none twice
+
+
+def test_a_chunk_whose_bytes_decompress_but_fail_its_crc_is_skipped_and_counted(tmp_path):
+    """64 bytes flipped inside an LZ4 chunk that still decompresses: its CRC gives it away.
+
+    Without the check the chunk's messages came out with other bytes than were recorded and
+    nothing was counted as lost.
+    """
+    intact = write_drive(tmp_path / "d.mcap", "ros1-mcap", duration=2.0, chunk_size=1500)
+    with RecordingReader(group_recordings([intact])[0]) as r:
+        truth = {(m.topic, m.receive_ns): str(m.msg) for m in r.messages(TOPICS)}
+    chunks = _chunks(intact)
+    for k in (7, 9, 11):
+        start, end, lost = chunks[k]
+        data = bytearray(intact.read_bytes())
+        at = start + 60 + (end - start - 60) * 3 // 10
+        data[at : at + 64] = bytes(b ^ 0x5A for b in data[at : at + 64])
+        path = tmp_path / f"damaged{k}.mcap"
+        path.write_bytes(bytes(data))
+        msgs, damage, _ = _read(path)
+        (d,) = damage
+        assert (d.damaged_chunks, d.damaged_at) == (1, [start])
+        assert d.messages_in_damaged_chunks == len(lost) > 0
+        got = {(m.topic, m.receive_ns): str(m.msg) for m in msgs}
+        assert len(got) == len(truth) - len([m for m in lost if m[0] in TOPICS])
+        assert all(truth[key] == value for key, value in got.items())  # none altered
+
+
+def test_the_walk_after_a_damaged_chunk_keeps_two_messages_of_one_stamp(tmp_path):
+    """A topic with two messages at one stamp: both come out once, before or after the damage."""
+    src = write_drive(tmp_path / "src.mcap", "ros1-mcap", duration=2.0, chunk_size=1500)
+    path = tmp_path / "d.mcap"
+    with src.open("rb") as f, path.open("wb") as out:
+        w = McapWriter(out, chunk_size=1500)
+        w.start(profile="ros1", library="test")
+        ids = {}
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            if channel.id not in ids:
+                sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding, sid)
+            copies = 2 if channel.topic == FIX else 1  # every fix twice, at the same stamp
+            for _ in range(copies):
+                w.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
+        w.finish()
+    chunks = _chunks(path)
+    data = bytearray(path.read_bytes())
+    start, end, lost = chunks[-1]
+    data[(start + end) // 2 : (start + end) // 2 + 8] = bytes(8)  # the last chunk's bytes
+    path.write_bytes(bytes(data))
+    msgs, (d,), _ = _read(path)
+    assert d.damaged_chunks == 1
+    expected = [m for c in chunks[:-1] for m in c[2] if m[0] in TOPICS]
+    assert sorted((m.topic, m.receive_ns) for m in msgs) == sorted(expected)
+    assert sum(m.topic == FIX for m in msgs) == sum(m[0] == FIX for m in expected) > 2
