@@ -307,7 +307,7 @@ def test_the_walk_after_a_damaged_chunk_keeps_two_messages_of_one_stamp(tmp_path
         w.finish()
     chunks = _chunks(path)
     data = bytearray(path.read_bytes())
-    start, end, lost = chunks[-1]
+    start, end, _ = chunks[-1]
     data[(start + end) // 2 : (start + end) // 2 + 8] = bytes(8)  # the last chunk's bytes
     path.write_bytes(bytes(data))
     msgs, (d,), _ = _read(path)
