@@ -17,7 +17,7 @@ import pyarrow.parquet as pq
 
 from autolabel.atomic import remove_temporaries
 from autolabel.dataset.files import read_table, write_json, write_table
-from autolabel.dataset.tables import FRAMES
+from autolabel.dataset.tables import FRAMES, VIEWS
 from autolabel.errors import AutolabelError, DatasetError
 
 MANIFEST = "dataset.json"
@@ -52,6 +52,8 @@ COLUMNS = {
     "split": ("split",),
 }
 """Columns later stages add to frames.parquet (docs/dataset.md); they go with the stage."""
+VIEW_COLUMNS_OF = {"split": ("split",)}
+"""Columns later stages add to views.parquet; they go with the stage too."""
 
 
 class Dataset:
@@ -133,6 +135,18 @@ class Dataset:
         params: dict[str, Any] = (self.stage(name) or {}).get("params") or {}
         return params
 
+    def last_params(self, name: str) -> dict[str, Any]:
+        """Return the parameters stage `name` last ran with, even if `clear_from` removed it.
+
+        A stage re-run after an upstream change (whose `--overwrite` cleared it) takes the
+        options it is not given from here, as it would from its own entry.
+        """
+        params = self.stage_params(name)
+        if params:
+            return params
+        cleared: dict[str, Any] = (self.manifest().get("cleared") or {}) if self.exists() else {}
+        return dict(cleared.get(name) or {})
+
     def set_stage(self, name: str, entry: dict[str, Any]) -> None:
         """Record the state of stage `name` (its parameters, `complete` flag and counts)."""
         data = self.manifest() if self.exists() else {}
@@ -161,18 +175,24 @@ class Dataset:
                 else:
                     p.unlink()
                 removed.append(str(rel))
-        columns = {c for stage in later for c in COLUMNS.get(stage, ())}
-        table = self.path(FRAMES)
-        if columns and table.is_file():
-            frames = read_table(table)
-            stale = [c for c in frames.column_names if c in columns]
-            if stale:  # e.g. mask_path would name masks just removed
-                write_table(table, frames.drop_columns(stale))
-                removed += [f"{FRAMES}:{c}" for c in stale]
+        for name, added in ((FRAMES, COLUMNS), (VIEWS, VIEW_COLUMNS_OF)):
+            columns = {c for stage in later for c in added.get(stage, ())}
+            table = self.path(name)
+            if columns and table.is_file():
+                data = read_table(table)
+                stale = [c for c in data.column_names if c in columns]
+                if stale:  # e.g. mask_path would name masks just removed
+                    write_table(table, data.drop_columns(stale))
+                    removed += [f"{name}:{c}" for c in stale]
         if self.exists() and any(s in entries for s in later):
-            data = self.manifest()
-            data["stages"] = {k: v for k, v in entries.items() if k not in later}
-            write_json(self.manifest_path, data)
+            manifest = self.manifest()
+            manifest["stages"] = {k: v for k, v in entries.items() if k not in later}
+            cleared = manifest.get("cleared") or {}
+            for stage in later:  # a re-run keeps its options unless told otherwise
+                if (entries.get(stage) or {}).get("params") is not None:
+                    cleared[stage] = entries[stage]["params"]
+            manifest["cleared"] = cleared
+            write_json(self.manifest_path, manifest)
         return removed
 
     def check_params(

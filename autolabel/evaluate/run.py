@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from autolabel.dataset import FRAMES, Dataset
+from autolabel.dataset.freshness import require_current
 from autolabel.errors import AutolabelError, EvaluateError
 from autolabel.evaluate.compare import Comparison, FrameResult, Frames
 from autolabel.evaluate.formats.png import PngLabels
@@ -80,6 +81,11 @@ def evaluate_dataset(
         raise EvaluateError("nothing to score: give --labels, --predictions or --views-predictions")
     if ignore_band is not None and not ignore_band >= 0:
         raise EvaluateError(f"--ignore-band {ignore_band}: give a distance >= 0 px")
+    # Masks and poses of the project stage (scored, and the geometry the poses are fit with).
+    reads = ("project",) if labels is not None or predictions is not None else ()
+    require_current(
+        ds, (*reads, *(("views",) if views_predictions else ())), EvaluateError, "evaluate"
+    )
     frames = Frames.of(ds)
     report: dict[str, Any] = {"dataset": str(ds.root)}
     hand: LabelSet | None = None

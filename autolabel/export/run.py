@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from autolabel.dataset import Dataset, write_json
+from autolabel.dataset.freshness import require_current, require_split_guard
 from autolabel.errors import ExportError
 from autolabel.export.samples import iter_samples, read_samples_table, splits_of
 
@@ -78,6 +79,9 @@ def export_dataset(
         raise ExportError(f"--shard-mb {shard_mb:g}: give a size > 0 MB")
     ds = Dataset(dataset)
     manifest = ds.manifest()
+    reads = ("project", "views") if fmt == "mcap" or table == "views" else ("project",)
+    require_current(ds, (*reads, "split"), ExportError, "export")
+    require_split_guard(ds, ExportError)
     step = advance or (lambda n: None)
     out = Path(output)
     if fmt == "mcap":

@@ -18,6 +18,7 @@ import numpy as np
 import pyarrow as pa
 
 from autolabel.dataset import FRAMES, VIEWS, Dataset, encode_png, read_png, write_bytes
+from autolabel.dataset.freshness import require_current
 from autolabel.errors import PreviewError
 from autolabel.field.ground import CROP, LANE
 from autolabel.label.draw import PALETTE, Image, outline, to_bgr8
@@ -169,6 +170,7 @@ def contact_sheet(
     """
     ds = Dataset(dataset)
     ds.manifest()
+    require_current(ds, ("project", "views"), PreviewError, "the contact sheet")
     rows = frame_rows(ds)
     masked = [r for r in rows if r.get("mask_path")]
     chosen = [(masked or rows)[i] for i in _pick(len(masked or rows), frames)]
@@ -250,6 +252,7 @@ def frame_sheet(dataset: str | Path, frame_id: str, *, width: int = 1280) -> Ima
     """
     ds = Dataset(dataset)
     ds.manifest()
+    require_current(ds, ("project", "views"), PreviewError, "the frame sheet")
     rows = [r for r in frame_rows(ds) if str(r.get("frame_id")) == frame_id]
     if not rows:
         raise PreviewError(

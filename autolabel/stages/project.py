@@ -310,7 +310,7 @@ def plan_project(
     manifest = ds.manifest()
     step = advance or (lambda n: None)
     fieldmap_stage = ds.stage_params("fieldmap")
-    last = ds.stage_params(STAGE)
+    last = ds.last_params(STAGE)  # also after an upstream --overwrite cleared the stage
     # Default: the fieldmap stage's map, else the one this stage last used.
     stored = fieldmap_stage.get("field") or last.get("field")
     given_field = field is not None

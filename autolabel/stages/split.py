@@ -28,6 +28,7 @@ import pyarrow as pa
 from numpy.typing import NDArray
 
 from autolabel.dataset import FRAMES, VIEWS, Dataset, float_column, replace_columns
+from autolabel.dataset.freshness import labelled_extent
 from autolabel.errors import SplitError
 
 STAGE = "split"
@@ -113,7 +114,7 @@ def split_dataset(
         seed: Seed of the draw (recorded).
         guard: Frames within this distance (m) of a boundary between stretches of different
             splits are dropped (`section`); default the labelled extent the masks were made
-            with (project's `extent_m`, else 5 m).
+            with (the longest `extent_m` of project and views, else the rig's, else 5 m).
         overwrite: Split again with other parameters than the last run.
 
     Returns:
@@ -127,13 +128,15 @@ def split_dataset(
     params: dict[str, Any] = {"by": by, "fractions": list(shares), "seed": int(seed)}
     if by == "section":
         length = DEFAULT_SECTION if section_length is None else float(section_length)
-        extent = ds.stage_params("project").get("extent_m") or 5.0
+        extent = labelled_extent(ds)
         margin = float(extent if guard is None else guard)
         if not length > 0 or not margin >= 0:
             raise SplitError(
                 f"--section-length {length:g} m, guard {margin:g} m: give a length > 0 m"
             )
-        params |= {"section_length_m": length, "guard_m": margin}
+        # The extent guarded is recorded: masks made later with a longer one make the split
+        # refuse here (other parameters) and in export (require_split_guard).
+        params |= {"section_length_m": length, "guard_m": margin, "extent_m": extent}
     elif section_length is not None:
         raise SplitError(f"--section-length is for --by section, not --by {by}")
     params, _ = ds.check_params(STAGE, params, overwrite, SplitError)

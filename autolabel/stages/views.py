@@ -325,6 +325,11 @@ class ViewsPlan:
         return result
 
 
+OPTIONS = ("sampling", "geometry", "extent_m", "attitude", "exact")
+"""The parameters a re-run takes from the stage's last run when not given (its inputs follow
+the stages before it)."""
+
+
 def plan_views(
     dataset: str | Path,
     sampling: Sampling | None = None,
@@ -349,7 +354,9 @@ def plan_views(
     manifest = ds.manifest()
     step = advance or (lambda n: None)
     # Options left None: as this stage last ran, else as the project stage did.
-    own = ds.stage_params(STAGE)
+    own = ds.stage_params(STAGE) or {  # cleared by an upstream --overwrite: its options stay
+        k: v for k, v in ds.last_params(STAGE).items() if k in OPTIONS
+    }
     last = {**ds.stage_params("project"), **own}
     stored = last.get("field") or ds.stage_params("fieldmap").get("field")
     given_field = field is not None
