@@ -21,6 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from autolabel.errors import PoseCheckError
 from autolabel.rig import Checks
+from autolabel.sync.trajectory import rotate_rpy
 from autolabel.transform import wrap_angle
 
 __all__ = [
@@ -56,12 +57,17 @@ def heading_check(
     min_speed: float,
     window_s: float = WINDOW_S,
     lever_arm: ArrayLike = (0.0, 0.0, 0.0),
+    pitch: ArrayLike | None = None,
+    roll: ArrayLike | None = None,
 ) -> dict[str, Any]:
     """Compare the base yaw with the course over ground of the fixes (local frame, radians).
 
     The fixes are moved from the antenna to the base first (`lever_arm`, the antenna in the
-    base frame): an antenna 0.5 m ahead of the base, turning 5 deg over a 2 s stretch, bends
-    the antenna's own course by about 2.5 deg, which would read as a heading error.
+    base frame) with the whole attitude, as the trajectory moves them: an antenna 0.5 m ahead
+    of the base, turning 5 deg over a 2 s stretch, bends the antenna's own course by about
+    2.5 deg, and one 1.25 m up, rolling 2.7 deg over a 1 m stretch, moves it 6 cm sideways
+    (3.4 deg). A long drive's median averages the roll out; a short one's does not. `pitch`
+    and `roll` (radians, at `heading_ns`; NaN where not measured: level) are the base's.
 
     Returns samples (straight stretches used), reverse (of them, driven in reverse), and, with
     samples, median_offset_deg (course over ground minus base yaw, forwards), spread_deg (1.4826
@@ -75,12 +81,13 @@ def heading_check(
     if t.size < 2 or th.size < 2:
         return out
     lever = np.asarray(lever_arm, dtype=np.float64).reshape(3)
-    if lever[:2].any():
-        at = np.interp(t, th, y)  # the base yaw at each fix (flat beyond the samples)
-        c, s = np.cos(at), np.sin(at)
-        p = p.copy()
-        p[:, 0] -= c * lever[0] - s * lever[1]
-        p[:, 1] -= s * lever[0] + c * lever[1]
+    if lever.any():
+        # the base attitude at each fix (flat beyond the samples)
+        tilt = [
+            np.zeros(t.size) if a is None else np.interp(t, th, np.nan_to_num(np.asarray(a, float)))
+            for a in (roll, pitch)
+        ]
+        p = p - rotate_rpy(tilt[0], tilt[1], np.interp(t, th, y), lever)
     i = np.arange(t.size)
     j = np.searchsorted(t, t + round(window_s * 1e9))
     ok = j < t.size

@@ -292,16 +292,18 @@ def read_track(
         lim = limits or Checks()
         lever = gnss.antenna_xyz
         plaus["heading"] = heading_check(
-            fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed, lever_arm=lever
-        )
+            fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed, lever_arm=lever,
+            pitch=base[1], roll=base[2],
+        )  # fmt: skip
         plaus["tilt"] = tilt_check(pitch, roll)
         earth, why_not = earth_referenced(kind, headings.world_frame, mount)
         plaus["earth_referenced"] = earth
         if not earth:
             base, note = align_to_course(str(rec), heading_topic or "", why_not, base, plaus, lim)
             plaus["heading"] = heading_check(
-                fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed, lever_arm=lever
-            )
+                fix_ns, fix_xyz, heading_ns, base[0], lim.min_speed, lever_arm=lever,
+                pitch=base[1], roll=base[2],
+            )  # fmt: skip
             plaus["heading"]["aligned_offset_deg"] = plaus["aligned_offset_deg"]
             notes.append(note)
     else:

@@ -513,3 +513,35 @@ def test_heading_check_measures_the_base_course_not_the_antennas():
     assert raw["median_offset_deg"] > 1.0  # what the check saw before: a false mount error
     assert abs(fixed["median_offset_deg"]) < 0.05
     assert fixed["samples"] > 400
+
+
+def test_heading_check_moves_the_fixes_with_roll_and_pitch_too():
+    """A tall antenna on a rolling robot swings sideways: only the whole attitude undoes it.
+
+    Straight north-east at 0.5 m/s, the antenna 1.25 m up (and 0.4 m behind), roll 1.5 deg
+    and pitch 1 deg swinging with periods of 7 and 5.3 s (the demo's drive): over a 2 s
+    stretch the roll moves the antenna up to 6 cm across a 1 m chord. On a drive of 3.5 s
+    while the robot rolls one way (as the 20-frame demo's straight stretches did), the median
+    of the stretches reads -2.7 deg, close to the 3 deg at which the check refuses a drive.
+    """
+    from autolabel.sync.checks import heading_check
+    from autolabel.sync.trajectory import rotate_rpy
+
+    t = np.arange(-1.5, 2.0, 0.1)
+    yaw = np.full(t.size, math.radians(35.0))
+    roll = math.radians(1.5) * np.sin(2 * np.pi * t / 7.0)
+    pitch = math.radians(1.0) * np.sin(2 * np.pi * t / 5.3 + 1.0)
+    base = np.column_stack([0.5 * t * np.cos(yaw), 0.5 * t * np.sin(yaw), np.zeros_like(t)])
+    lever = np.array([-0.4, 0.0, 1.25])
+    antenna = base + rotate_rpy(roll, pitch, yaw, lever)
+    ns = ((t + 5.0) * 1e9).astype(np.int64)
+    level = heading_check(ns, antenna, ns, yaw, 0.3, lever_arm=lever)
+    whole = heading_check(ns, antenna, ns, yaw, 0.3, lever_arm=lever, pitch=pitch, roll=roll)
+    assert level["median_offset_deg"] == pytest.approx(-2.73, abs=0.01)  # a false mount error
+    assert whole["samples"] == level["samples"] == 15
+    assert abs(whole["median_offset_deg"]) < 1e-6  # exact on a straight line
+    assert whole["spread_deg"] < 1e-6
+    # NaN attitude (a heading-only source) is level, as the trajectory takes it.
+    nan = np.full(t.size, np.nan)
+    flat = heading_check(ns, antenna, ns, yaw, 0.3, lever_arm=lever, pitch=nan, roll=nan)
+    assert flat["median_offset_deg"] == level["median_offset_deg"]

@@ -391,3 +391,28 @@ def test_existing_synthetic(tmp_path):
     (rec.truth / "truth.json").unlink()
     with pytest.raises(SynthError, match="give a new folder or delete this one"):
         existing_synthetic(tmp_path / "demo", c)
+
+
+@pytest.mark.parametrize("frames", [2, 14, 20, 40])
+def test_a_short_demo_drive_passes_its_own_pose_checks(tmp_path, frames):
+    """The demo's drive at any length: extract accepts it, the heading check well inside.
+
+    At 20 frames the roll of the tall antenna read +3.1 deg of heading offset and extract
+    refused the demo's own drive (the check moved the fixes to the base with the yaw alone).
+    """
+    from click.testing import CliRunner
+
+    from autolabel.cli import main
+
+    rec = write_synthetic(tmp_path / "demo", SynthConfig(frames=frames, width=64, height=48))
+    (tmp_path / "options.toml").write_text('[pipeline]\nstages = ["extract"]\n')
+    args = ["run", rec.rig, rec.recording, "-o", tmp_path / "ds", "-q", "-j", "1"]
+    result = CliRunner().invoke(
+        main, [str(a) for a in [*args, "--options", tmp_path / "options.toml"]]
+    )
+    assert result.exit_code == 0, result.output
+    (recording,) = Dataset(tmp_path / "ds").manifest()["recordings"]
+    heading = recording["checks"]["heading"]
+    if frames >= 14:  # a drive of 2.6 s or more has straight stretches of 2 s to measure
+        assert heading["samples"] > 0
+        assert abs(heading["median_offset_deg"]) < 2.0
