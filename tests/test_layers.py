@@ -18,9 +18,28 @@ BASE = {"errors", "_version", "atomic", "png", "transform"}
 """Rule 1: the modules everything may use; they import nothing of autolabel but errors."""
 CONFIG = BASE | {"geo", "rig"}
 """The WGS84 <-> local frame and the rig file: they import only BASE."""
-STAGE_MODULES = {"extract", "fieldmap", "project", "views", "preview", "calibrate"}
-"""Modules (or packages) of stages/ that are stages; the rest (runtime, sampling, pipeline,
-options) are shared by them or drive them."""
+
+
+def _stage_modules() -> set[str]:
+    """Return the modules (or packages) of stages/ that are stages, read from the tree.
+
+    A stage names itself with a top-level `STAGE = "..."` (in its module, or in a module of its
+    package), or is one of the stages the manifest records; the rest (runtime, sampling,
+    pipeline, options, video ...) are shared by them or drive them.
+    """
+    from autolabel.dataset.manifest import STAGES
+
+    root = PACKAGE / "stages"
+    found = set()
+    for path in root.rglob("*.py"):
+        for node in ast.parse(path.read_text(encoding="utf-8")).body:
+            targets = node.targets if isinstance(node, ast.Assign) else []
+            if any(isinstance(t, ast.Name) and t.id == "STAGE" for t in targets):
+                found.add(path.relative_to(root).parts[0].removesuffix(".py"))
+    return found | {s for s in STAGES if (root / f"{s}.py").is_file() or (root / s).is_dir()}
+
+
+STAGE_MODULES = _stage_modules()
 
 ALLOWED: dict[str, set[str]] = {
     "errors": set(),
@@ -149,6 +168,13 @@ def test_long_modules_say_why(module, path):
     assert "Long because" in doc, f"{module}: {len(text.splitlines())} lines; split it or say why"
 
 
+def test_the_stages_are_read_from_the_tree():
+    # Every stage of the manifest and calibrate; none of the modules they share.
+    assert {"extract", "fieldmap", "project", "views", "preview", "split"} <= STAGE_MODULES
+    assert "calibrate" in STAGE_MODULES
+    assert STAGE_MODULES.isdisjoint({"runtime", "sampling", "pipeline", "options", "video"})
+
+
 @pytest.mark.parametrize(
     ("module", "source", "broken"),
     [
@@ -167,6 +193,8 @@ def test_long_modules_say_why(module, path):
         ("dataset.files", "from autolabel.geo import LocalFrame", "dataset.files imports geo"),
         ("stages.views", "from autolabel.stages.project import frame_mask", "a stage uses"),
         ("stages.project", "from autolabel.stages.preview import contact_sheet", "a stage uses"),
+        ("stages.split", "from autolabel.stages.project import plan_project", "a stage uses"),
+        ("stages.views", "from autolabel.stages.split import split_dataset", "a stage uses"),
         ("synth.scene", "from autolabel.stages.pipeline import run", "synth.scene imports stages"),
         (
             "synth.demo",

@@ -95,7 +95,9 @@ class LinearIntrinsics(NamedTuple):
         """Return |K^-1 (u, v, 1)| of every pixel (H, W): the length of the unnormalised ray."""
         u = (np.arange(width) - self.cx) / self.fx
         v = (np.arange(height) - self.cy) / self.fy
-        norm = np.sqrt(v[:, None] ** 2 + u[None, :] ** 2 + 1.0).astype(np.float32)
+        norm: NDArray[np.float32] = np.sqrt(v[:, None] ** 2 + u[None, :] ** 2 + 1.0).astype(
+            np.float32
+        )
         norm.flags.writeable = False
         return norm
 

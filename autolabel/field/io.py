@@ -113,7 +113,7 @@ def read_geojson(
     if meta.get("version") != VERSION:
         raise FieldMapError(f"{p}: field map version {meta.get('version')!r}, expected {VERSION}")
     try:
-        stored = {
+        stored: dict[str, Any] = {
             "lane_spacing": float(meta["lane_spacing_m"]),
             "crop_width": float(meta["crop_width_m"]),
             "rows_each_side": int(meta["rows_each_side"]),

@@ -62,12 +62,11 @@ def heading_check(
 ) -> dict[str, Any]:
     """Compare the base yaw with the course over ground of the fixes (local frame, radians).
 
-    The fixes are moved from the antenna to the base first (`lever_arm`, the antenna in the
-    base frame) with the whole attitude, as the trajectory moves them: an antenna 0.5 m ahead
-    of the base, turning 5 deg over a 2 s stretch, bends the antenna's own course by about
-    2.5 deg, and one 1.25 m up, rolling 2.7 deg over a 1 m stretch, moves it 6 cm sideways
-    (3.4 deg). A long drive's median averages the roll out; a short one's does not. `pitch`
-    and `roll` (radians, at `heading_ns`; NaN where not measured: level) are the base's.
+    The fixes are moved to the base first (`lever_arm`, the antenna in the base frame) with
+    the whole attitude (`pitch`, `roll` at `heading_ns`; NaN: level), as the trajectory does: an
+    antenna 0.5 m ahead, turning 5 deg over a 2 s stretch, bends its course by 2.5 deg; one
+    1.25 m up rolling 2.7 deg moves 6 cm across a 1 m stretch (3.4 deg), which only a long
+    drive's median averages out.
 
     Returns samples (straight stretches used), reverse (of them, driven in reverse), and, with
     samples, median_offset_deg (course over ground minus base yaw, forwards), spread_deg (1.4826
@@ -83,11 +82,9 @@ def heading_check(
     lever = np.asarray(lever_arm, dtype=np.float64).reshape(3)
     if lever.any():
         # the base attitude at each fix (flat beyond the samples)
-        tilt = [
-            np.zeros(t.size) if a is None else np.interp(t, th, np.nan_to_num(np.asarray(a, float)))
-            for a in (roll, pitch)
-        ]
-        p = p - rotate_rpy(tilt[0], tilt[1], np.interp(t, th, y), lever)
+        r, q = (np.interp(t, th, np.nan_to_num(np.asarray(a, float) if a is not None else 0 * y))
+                for a in (roll, pitch))  # fmt: skip
+        p = p - rotate_rpy(r, q, np.interp(t, th, y), lever)
     i = np.arange(t.size)
     j = np.searchsorted(t, t + round(window_s * 1e9))
     ok = j < t.size

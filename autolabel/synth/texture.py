@@ -107,7 +107,8 @@ def ground_colour(scene: FieldScene, s: F64, lat: F64, distance: F64) -> F64:
     mean = np.where(in_field[:, None], 0.6 * _SOIL + 0.4 * np.asarray(scene.plant_bgr), _GRASS)
     colour = colour * (1 - far) + mean * far
     haze = (1.0 - np.exp(-distance / 120.0))[:, None]
-    return colour * (1 - haze) + _HAZE * haze
+    out: F64 = colour * (1 - haze) + _HAZE * haze
+    return out
 
 
 def sky_colour(rays: F64, seed: int) -> F64:
@@ -119,4 +120,5 @@ def sky_colour(rays: F64, seed: int) -> F64:
         scale = 1000.0 / np.maximum(rays[:, 2], 1e-3)
     cloud = _fbm(rays[:, 0] * scale / 400.0, rays[:, 1] * scale / 400.0, seed + 20)
     cloud = np.clip((cloud - 0.5) * 2.5, 0.0, 1.0)[:, None] * np.clip((up - 0.08) * 5, 0, 1)
-    return colour * (1 - cloud) + 245.0 * cloud
+    out: F64 = colour * (1 - cloud) + 245.0 * cloud
+    return out

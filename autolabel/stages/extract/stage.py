@@ -252,7 +252,7 @@ def extract(
             saved = save_camera_info(ds, camera_info, result.notes) if camera_info else None
             camera = camera_entry(ds, rig, saved, groups)
         ds.write(GNSS, gnss_table(gnss))
-    counts = {
+    counts: dict[str, Any] = {
         "frames": sink.count,
         "frames_dropped": dict(sorted(dropped.items())),
         "fixes": sum(s["gnss"]["fixes"] for s in summaries),
