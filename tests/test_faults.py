@@ -13,9 +13,13 @@ give one line and exit 2 in every stage, and the resume after freeing space comp
 from __future__ import annotations
 
 import contextlib
+import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from unittest import mock
 
 import numpy as np
@@ -187,3 +191,84 @@ def test_a_stage_sweeps_the_temporaries_a_killed_write_left(reference, tmp_path,
     assert done.exit_code == 0, done.output
     assert temporaries(ds) == []
     assert Dataset(ds).stage(stage)["complete"]
+
+
+def _kill_once_incomplete(args, cwd, stage):
+    """Run the command; SIGKILL it as soon as dataset.json marks `stage` incomplete.
+
+    Returns True when the kill landed there (the stage had begun its work, not finished it).
+    """
+    manifest = cwd / "ds" / "dataset.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "autolabel", *args],
+        cwd=cwd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    hit = False
+    while proc.poll() is None and not hit:
+        with contextlib.suppress(OSError, ValueError):  # written atomically: whole or old
+            entry = json.loads(manifest.read_text()).get("stages", {}).get(stage)
+            hit = entry is not None and entry["complete"] is False
+        if hit:
+            os.killpg(proc.pid, signal.SIGKILL)
+        time.sleep(0.002)
+    proc.wait()
+    return hit
+
+
+@pytest.mark.slow
+def test_a_killed_project_is_refused_by_export_until_it_resumes(reference, tmp_path):
+    """Masks of a run cut short are not shipped: export names the command that finishes them."""
+    rec, after = reference
+    args = stage_args(rec, "project")
+    snapshot(after["fieldmap"], tmp_path / "ds")
+    assert _kill_once_incomplete(args, tmp_path, "project")
+    assert Dataset(tmp_path / "ds").stage("project")["complete"] is False
+    export = ["export", "ds", "--format", "webdataset", "-o", "out"]
+    line = _one_line(_in_process(export, tmp_path))
+    assert "the project stage is incomplete" in line
+    assert line.endswith("run 'autolabel project ds' (it resumes) first"), line
+    assert not (tmp_path / "out").exists()
+    assert autolabel(args, tmp_path).returncode == 0
+    assert _in_process(export, tmp_path).exit_code == 0
+    assert (tmp_path / "out" / "export.json").is_file()
+
+
+def test_extract_skips_and_counts_a_chunk_that_fails_its_crc(tmp_path):
+    """An MCAP chunk whose bytes still decompress but fail its CRC: skipped, counted, reported.
+
+    Before, extract exited 0 with frames whose JPEG bytes were not the recording's and lost the
+    frames of the chunk without counting them.
+    """
+    from drive_fixtures import rig, write_drive
+    from recording.test_salvage import _chunks
+
+    from autolabel.stages.extract import ExtractOptions, extract
+
+    (tmp_path / "whole").mkdir()
+    (tmp_path / "bad").mkdir()
+    whole = write_drive(tmp_path / "whole/d.mcap", "ros1-mcap", duration=2.0, chunk_size=1500)
+    chunks = _chunks(whole)
+    with_images = [c for c in chunks[:-1] if any("/cam" in t for t, _ in c[2])]
+    start, end, lost = with_images[1]  # not the first: that one defines the camera's channel
+    data = bytearray(whole.read_bytes())
+    at = start + 60 + (end - start - 60) * 3 // 10
+    data[at : at + 64] = bytes(b ^ 0x5A for b in data[at : at + 64])
+    (tmp_path / "bad/d.mcap").write_bytes(bytes(data))
+    for name in ("whole", "bad"):
+        extract(
+            [tmp_path / name / "d.mcap"], tmp_path / f"{name}-ds", rig(tmp_path), ExtractOptions()
+        )
+    a, b = (Dataset(tmp_path / f"{n}-ds") for n in ("whole", "bad"))
+    fa, fb = a.read().to_pylist(), b.read().to_pylist()
+    images = sum("/cam" in t for t, _ in lost)
+    assert images > 0
+    assert len(fb) == len(fa) - images  # the frames of the damaged chunk, and no more
+    stored = {r["stamp_ns"]: (tmp_path / "whole-ds" / r["image_path"]).read_bytes() for r in fa}
+    for r in fb:  # every frame kept is the recording's, byte for byte
+        assert (tmp_path / "bad-ds" / r["image_path"]).read_bytes() == stored[r["stamp_ns"]]
+    (entry,) = b.manifest()["inputs"]
+    assert entry["damage"]["damaged_chunks"] == 1
+    assert entry["damage"]["messages_in_damaged_chunks"] == len(lost)
