@@ -149,6 +149,11 @@ class Comparison:
         if image is None:
             raise EvaluateError(f"{path}: cannot decode the mask; re-run 'autolabel project'")
         mask = np.asarray(image, dtype=np.uint8)
+        if mask.size and int(mask.max()) > 2:
+            raise EvaluateError(
+                f"{path}: label id {int(mask.max())} in a project mask (0, 1, 2 expected); "
+                "re-run 'autolabel project --overwrite'"
+            )
         check_shape(mask.shape, self.frames.shapes[i], str(path))
         return mask
 

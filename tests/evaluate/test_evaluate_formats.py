@@ -87,6 +87,30 @@ def test_confusion_and_scores_match_independent_counts():
     assert s["pixel_accuracy"] == pytest.approx(np.count_nonzero((ref == got) & keep) / keep.sum())
 
 
+def test_ids_that_would_wrap_into_real_cells_are_refused(tmp_path):
+    """uint8 reference * 3 + scored: a scored 3 read as (crop, background), a reference 85 as
+    (background, ...) after wrapping; neither may land in the matrix."""
+    ref, got = reference_mask(), auto_mask()
+    assert confusion(ref, got).sum() == ref.size
+    for bad_ref, bad_got, match in (
+        (ref, np.where(got == LANE, 3, got).astype(np.uint8), r"scored label ids up to 3"),
+        (np.where(ref == CROP, 85, ref).astype(np.uint8), got, r"reference label id 85"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            confusion(bad_ref, bad_got)
+    ignored = ref.copy()
+    ignored[:4] = IGNORE  # 255 is the one id above 2 a reference may hold
+    assert confusion(ignored, got).sum() == ref.size - 4 * W
+    # A project mask with such ids (a foreign or damaged file) is named, not scored.
+    root = tmp_path / "ds"
+    ids = write_dataset(root, [got, got])
+    write_png(root / "masks" / "drive" / f"{ids[1]}.png", np.where(got == LANE, 7, got))
+    write_png(tmp_path / "labels" / f"{ids[0]}.png", ref)
+    write_png(tmp_path / "labels" / f"{ids[1]}.png", ref)
+    with pytest.raises(EvaluateError, match=rf"{ids[1]}\.png: label id 7 in a project mask"):
+        evaluate_dataset(root, tmp_path / "report", labels=tmp_path / "labels")
+
+
 def test_boundary_f1_of_a_shifted_edge():
     ref = np.zeros((20, 20), np.uint8)
     ref[:, 10:] = CROP
