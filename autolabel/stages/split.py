@@ -176,8 +176,12 @@ def split_dataset(
 
 def _groups(
     frames: pa.Table, by: str, length: float | None
-) -> tuple[NDArray[np.str_], NDArray[np.bool_]]:
-    """Return each frame's group key and whether it can be grouped at all."""
+) -> tuple[NDArray[np.str_] | NDArray[np.int64], NDArray[np.bool_]]:
+    """Return each frame's group key and whether it can be grouped at all.
+
+    Rows and stretches are keyed by integers: as formatted floats, -0 and 0 were two groups
+    (one stretch in two splits, and no guard between them).
+    """
     n = frames.num_rows
     if by == "recording":
         keys = np.asarray(frames.column("recording").to_pylist(), dtype=str)
@@ -192,12 +196,14 @@ def _groups(
     along = float_column(frames, "along_row_m")
     usable = np.isfinite(row) & (np.isfinite(along) | (by == "row"))
     if by == "row":
-        keys = np.asarray([f"{r:.0f}" for r in row], dtype=str)
-    else:
-        assert length is not None
-        section = np.floor(np.nan_to_num(along) / length)
-        keys = np.asarray([f"{s:.0f}" for s in section])
-    return keys, usable
+        return np.rint(np.nan_to_num(row)).astype(np.int64), usable
+    assert length is not None
+    return _sections(along, length), usable
+
+
+def _sections(along: NDArray[np.float64], length: float) -> NDArray[np.int64]:
+    """Return the index of each frame's stretch along the rows (0 where `along` is NaN)."""
+    return np.floor(np.nan_to_num(along) / length).astype(np.int64)
 
 
 def _guard_frames(
@@ -212,7 +218,7 @@ def _guard_frames(
     ahead or behind is never labelled in both.
     """
     along = float_column(frames, "along_row_m")
-    section = np.floor(np.nan_to_num(along) / length)
+    section = _sections(along, length)
     here = split >= 0
     out = np.zeros(len(split), dtype=bool)
     present = np.unique(section[here])

@@ -1,3 +1,4 @@
+import itertools
 import json
 
 import numpy as np
@@ -157,3 +158,65 @@ def test_cli_prints_counts(tmp_path):
     assert "train,val,test" in res.output
     manifest = json.loads((root / "dataset.json").read_text())
     assert manifest["stages"]["split"]["params"]["by"] == "row"
+
+
+def test_minus_zero_and_zero_are_one_stretch_and_one_row(tmp_path):
+    """As formatted floats "-0" and "0" were two groups: one stretch dealt to two splits."""
+    root = tmp_path / "ds"
+    ds = Dataset(root)
+    ds.update_manifest(stages={"project": {"params": {"extent_m": 1.0}, "complete": True}})
+    along = [-0.0, 0.0, 0.5, 1.0, 1.5, 6.0, 6.5, 7.0]
+    ds.write(
+        FRAMES,
+        pa.table(
+            {
+                "frame_id": [f"d-{i}" for i in range(len(along))],
+                "recording": ["d"] * len(along),
+                "row": pa.array([-0.0, 0.0, -0.0, 0.0, 0.0, 1.0, 1.0, 1.0], pa.float64()),
+                "along_row_m": pa.array(along, pa.float64()),
+            }
+        ),
+    )
+    r = split_dataset(root, "section", section_length=4.0, guard=0.0, seed=0)
+    assert sum(r.groups.values()) == 2  # [0, 4) and [4, 8)
+    first = {f["split"] for f in frames(root) if f["along_row_m"] < 4.0}
+    assert len(first) == 1
+    r = split_dataset(root, "row", seed=0, overwrite=True)
+    assert sum(r.groups.values()) == 2  # rows 0 and 1
+    assert len({f["split"] for f in frames(root) if f["row"] == 0.0}) == 1
+
+
+@pytest.mark.parametrize("extent", [2.5, 7.5])
+def test_the_guard_follows_a_non_default_extent_exactly(tmp_path, extent):
+    """Dropped: exactly the frames within `extent` of a change of split (computed here from the
+    stretches' splits); kept frames of two splits at least 2 * `extent` apart."""
+    root = make(tmp_path / "ds", recordings=2, per=300, rows=3, spacing=0.5)
+    ds = Dataset(root)
+    ds.set_stage("project", {"params": {"extent_m": extent}, "complete": True})
+    r = split_dataset(root, "section", section_length=15.0, seed=2)
+    assert r.extra == {"section_length_m": 15.0, "guard_m": extent}
+    assert ds.stage_params("split")["extent_m"] == extent
+    rows = [f for f in frames(root) if f["row"] is not None]
+    stretch = {}
+    for f in rows:
+        if f["split"] is not None:
+            stretch.setdefault(int(f["along_row_m"] // 15.0), set()).add(f["split"])
+    assert all(len(v) == 1 for v in stretch.values())
+    order = sorted(stretch)
+    changes = [
+        ((a + 1) * 15.0 + b * 15.0) / 2
+        for a, b in itertools.pairwise(order)
+        if stretch[a] != stretch[b]
+    ]
+    assert changes
+    near = [f for f in rows if any(abs(f["along_row_m"] - c) < extent for c in changes)]
+    assert r.guard_frames == len(near)
+    assert all(f["split"] is None for f in near)
+    kept = [f for f in rows if f["split"] is not None]
+    assert len(kept) + len(near) == len(rows)
+    for s in ("train", "val", "test"):
+        mine = np.array([f["along_row_m"] for f in kept if f["split"] == s])
+        other = np.array([f["along_row_m"] for f in kept if f["split"] != s])
+        if mine.size and other.size:
+            gap = np.abs(mine[:, None] - other[None, :]).min()
+            assert 2 * extent <= gap < 2 * extent + 1.0  # the frames are 0.5 m apart
