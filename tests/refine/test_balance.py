@@ -10,6 +10,7 @@ from autolabel.refine.balance import (
     balance_frame,
     balance_sums,
     gauss_newton_step,
+    ground_areas,
     half_rows,
     row_numbers,
 )
@@ -107,3 +108,108 @@ def test_gauss_newton_step_finds_the_zero_of_linear_balances():
     step = gauss_newton_step(unit, signed, total)
     np.testing.assert_allclose(step, np.clip(true_step, -2, 2))
     assert np.abs(gauss_newton_step(unit, 0 * signed, total)).max() == pytest.approx(0.0)
+
+
+def test_row_numbers_switch_a_quarter_spacing_out():
+    # 0.3125 m (a quarter of 1.25) from the base the next row's number begins.
+    got = row_numbers(np.array([0.31, 0.32, -0.32, 1.55, 1.57, -1.57, 2.8]), SPACING)
+    assert got.tolist() == [0, 1, -1, 1, 2, -2, 2]
+
+
+def test_half_rows_leave_a_band_s_middle_cell_out():
+    """A band of an odd number of cells: its middle cell is on neither half."""
+    ys = -0.505 + (np.arange(101) + 0.5) * RES  # a cell centred on y = 0
+    column = np.where(np.abs(ys) < 0.305, CROP, LANE).astype(np.uint8)  # 61 cells of crop
+    assert (column == CROP).sum() == 61
+    raster = RasterLabeller(np.repeat(column[:, None], 5, axis=1), 0.0, -0.505, RES, 0.0)
+    halves = half_rows(raster, SPACING).grid[:, 0].astype(int)
+    left, right = 1 + 2 * MAX_ROW + 1, 1 + 2 * MAX_ROW
+    assert (halves == left).sum() == (halves == right).sum() == 30
+    crop = np.flatnonzero(column == CROP)
+    assert halves[crop[30]] == 0  # the middle one
+    assert np.all(ys[halves == left] > 0)
+    assert np.all(ys[halves == right] < 0)
+
+
+def test_ground_areas_are_the_blocks_parallelograms():
+    """Hits on an affine (sheared) grid: every inner block's area is |det| of its two steps."""
+    ch, cw = 5, 6
+    a, b = np.array([0.3, 0.1]), np.array([-0.05, 0.2])  # the steps of u and of v
+    iy, ix = np.divmod(np.arange(ch * cw), cw)
+    points = np.outer(ix, a) + np.outer(iy, b) + np.array([1.0, -2.0])
+    index = np.arange(ch * cw)
+    area = ground_areas(points, (ch, cw), index).reshape(ch, cw)
+    det = abs(a[0] * b[1] - a[1] * b[0])
+    np.testing.assert_allclose(area[1:-1, 1:-1], det, rtol=1e-12)
+    assert np.all(area[[0, -1], :] == 0)
+    assert np.all(area[:, [0, -1]] == 0)
+    # A block whose neighbour has no ground hit has none either.
+    points[index == 2 * cw + 3] = np.nan
+    area = ground_areas(points, (ch, cw), index).reshape(ch, cw)
+    assert area[1, 3] == area[3, 3] == area[2, 2] == area[2, 4] == 0.0
+    assert area[1, 1] == pytest.approx(det)
+
+
+def test_balance_frame_keeps_blocks_with_area_in_the_raster_and_bands_by_range():
+    rows = rows_raster()
+    xs, ys = np.arange(0.3, 6.0, 0.25), (np.arange(-950, 950) + 0.5) * 0.002
+    gx, gy = np.meshgrid(xs, ys)
+    rays = np.stack([gx.ravel(), gy.ravel(), -np.ones(gx.size)], axis=1)
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    camera = Rigid.from_xyz_rpy([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    frame = balance_frame(
+        rows, SPACING, rays, np.arange(rays.shape[0]), gx.shape, camera, Rigid.identity()
+    )
+    assert np.all(frame.weights > 0)
+    assert len(frame.weights) < rays.shape[0]  # the border blocks (no neighbour) are left out
+    xs = (-1.0 / frame.rays[:, 2] * frame.rays[:, 0]).astype(np.float64)
+    want = np.digitize(xs, RANGES) - 1
+    want[want >= len(RANGES) - 1] = -1
+    assert frame.bands.tolist() == want.tolist()
+    assert set(frame.bands.tolist()) == {-1, 0, 1, 2, 3}  # the rays reach 5.8 m
+    assert np.all(frame.bands[xs >= RANGES[-1]] == -1)
+
+
+def test_balance_sums_equal_a_loop_over_the_blocks():
+    rng = np.random.default_rng(4)
+    n, m = 300, 3
+    nb = len(RANGES) - 1
+    codes = rng.integers(0, 2 * (2 * MAX_ROW + 1) + 1, (m, n)).astype(np.uint8)
+    evidence = rng.uniform(0.0, 1.0, n).astype(np.float32)
+    weights = rng.uniform(0.001, 0.01, n).astype(np.float32)
+    bands = rng.integers(-1, nb, n)
+    frame = type("F", (), {"weights": weights, "bands": bands})()
+    signed, total = balance_sums(codes, evidence, frame)
+    want_s, want_t = np.zeros_like(signed), np.zeros_like(total)
+    for k in range(m):
+        for i in range(n):
+            c = int(codes[k, i])
+            if c == 0 or bands[i] < 0:
+                continue
+            row, left = divmod(c - 1, 2)  # code 1 + 2 (row + MAX_ROW) + (1 on the left half)
+            g = row * nb + bands[i]
+            mass = float(weights[i]) * float(evidence[i])
+            want_t[k, g] += mass
+            want_s[k, g] += mass if left else -mass
+    np.testing.assert_allclose(total, want_t, rtol=1e-5, atol=1e-12)  # float32 masses
+    np.testing.assert_allclose(signed, want_s, rtol=1e-5, atol=1e-9)
+
+
+def test_gauss_newton_step_weighs_groups_by_mass_and_clips():
+    """Three groups, two parameters, no exact zero: the mass-weighted least squares, and a step
+    beyond two half-widths clipped to them."""
+    unit = design(2)
+    b0, jac = np.array([0.1, -0.2, 0.3]), np.array([[1.0, 0.5], [0.0, 2.0], [1.0, -1.0]])
+    mass = np.array([1.0, 4.0, 0.25])
+    total = np.tile(mass, (len(unit), 1))
+    signed = (b0 + unit @ jac.T) * total
+    w = np.sqrt(mass / mass.sum())
+    want = np.linalg.lstsq(jac * w[:, None], -b0 * w, rcond=None)[0]
+    assert np.abs(want).max() < 2  # inside the clip
+    unweighted = np.linalg.lstsq(jac, -b0, rcond=None)[0]
+    assert np.abs(want - unweighted).max() > 0.01  # the weights matter here
+    np.testing.assert_allclose(gauss_newton_step(unit, signed, total), want, rtol=1e-9)
+    far = (30 * b0 + unit @ jac.T) * total
+    step = gauss_newton_step(unit, far, total)
+    assert np.abs(step).max() == pytest.approx(2.0)
+    np.testing.assert_allclose(step, np.clip(30 * want, -2, 2), rtol=1e-9)
