@@ -10,11 +10,13 @@ from click.testing import CliRunner
 
 from autolabel.cli import main
 from autolabel.dataset import FRAMES, Dataset, read_png
+from autolabel.refine.calibrate import SYSTEMATIC, _left_out, corrected_mount
 from autolabel.stages.calibrate import calibrate_dataset
 from autolabel.synth.perturb import perturbed_copy
 from autolabel.synth.record import SynthConfig, write_synthetic
 from autolabel.synth.scene import FieldScene
 from autolabel.synth.score import score
+from autolabel.transform import Rigid, camera_mount
 
 
 def invoke(*args):
@@ -67,10 +69,11 @@ def test_calibrate_recovers_a_perturbed_mount_and_apply_relabels(synthetic, tmp_
     assert record["score_after"] > record["score_before"]
     xyz, rpy = record["camera"]["xyz"], record["camera"]["rpy_deg"]
     true_rpy = np.degrees(config.camera_rpy)
-    # Ten small frames leave pitch and height trading off along a ridge; the demo's 100
-    # frames recover them within 0.15 deg and 1 cm (benchmarks/bench_refine.py).
-    assert abs(xyz[2] - config.camera_xyz[2]) < 0.025
-    np.testing.assert_allclose(rpy, true_rpy, atol=0.5)
+    # Ten small frames leave pitch and height trading off along a ridge: this noise-free
+    # fixture comes back within 1.3 cm and 0.22 deg (seed 3; the demo's 200 frames within
+    # 0.15 deg and 1 cm, benchmarks/bench_refine.py): the bounds are those with a margin.
+    assert abs(xyz[2] - config.camera_xyz[2]) < 0.016
+    np.testing.assert_allclose(rpy, true_rpy, atol=0.3)
     assert xyz[1] == pytest.approx(config.camera_xyz[1])  # the lateral offset stays fixed
     # The uncertainty covers the error left (the jackknife's spread alone need not).
     u, spread = record["uncertainty"], record["uncertainty_jackknife"]
@@ -80,6 +83,11 @@ def test_calibrate_recovers_a_perturbed_mount_and_apply_relabels(synthetic, tmp_
         assert err <= 3 * u[name], (name, err, u)
     assert abs(xyz[2] - config.camera_xyz[2]) <= 3 * u["z_m"]
     assert u["y_m"] == 0.0
+    # The total is the jackknife's and the systematic part in quadrature (rounded as stored).
+    for name, sys_part in zip((*names, "z_m"), SYSTEMATIC, strict=False):
+        scale = 1.0 if name == "z_m" else math.degrees(1.0)
+        want = math.hypot(spread[name], sys_part * scale)
+        assert u[name] == pytest.approx(want, abs=1e-4 if name != "z_m" else 1e-5)
     assert (ds / "calibration.toml").read_text().count("[camera]") == 1
 
     manifest = Dataset(ds).manifest()
@@ -221,3 +229,23 @@ def test_project_refine_reuses_each_frames_cached_search(synthetic, tmp_path):
     assert list(again.frame_id.iloc[changed]) == [frame]
     assert 0.001 < moved(again)[changed[0]] <= 0.0123 + 1e-9  # fused with the fix, not searched
     assert json.loads(cached[5].read_text())["key"] != "0" * 64
+
+
+def test_the_jackknife_leaves_out_consecutive_stretches():
+    assert _left_out(16) == [[i for i in range(16) if i // 2 != g] for g in range(8)]
+    kept = _left_out(10)  # 8 stretches of 10 frames in drive order
+    left = [sorted(set(range(10)) - set(k)) for k in kept]
+    assert left == [[0, 1], [2], [3], [4], [5, 6], [7], [8], [9]]
+    assert all(b == list(range(b[0], b[-1] + 1)) for b in left)  # each a stretch
+    assert sorted(i for b in left for i in b) == list(range(10))
+    assert _left_out(3) == [[1, 2], [0, 2], [0, 1]]  # fewer frames than stretches: one each
+
+
+def test_a_correction_adds_to_each_mount_parameter():
+    xyz, rpy = [0.3, 0.04, 1.0], [0.01, 0.4, -0.02]
+    delta = [0.002, -0.003, 0.004, 0.05, -0.01]
+    got = corrected_mount(xyz, rpy, delta)
+    want = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [0.0, 0.0, 0.0]) @ camera_mount(
+        [0.3, 0.03, 1.05], [0.012, 0.397, -0.016]
+    )
+    np.testing.assert_allclose(got.matrix(), want.matrix(), atol=1e-15)
