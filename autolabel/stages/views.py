@@ -325,9 +325,10 @@ class ViewsPlan:
         return result
 
 
-OPTIONS = ("sampling", "geometry", "extent_m", "attitude", "exact")
-"""The parameters a re-run takes from the stage's last run when not given (its inputs follow
-the stages before it)."""
+OPTIONS = ("sampling",)
+"""The parameters a re-run after an upstream --overwrite takes from the stage's last run when
+not given; the ones it shares with the project stage (geometry, extent, attitude) follow that
+stage's new run, as they do on a first run."""
 
 
 def plan_views(
