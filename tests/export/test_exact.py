@@ -151,3 +151,28 @@ def test_webdataset_members_carry_their_split_and_dotted_ids_are_keyed_safely(sp
         assert key == vid.replace(".", "_")
         assert split == meta_split == want[vid]["split"]
     assert r.samples == {s: sum(v["split"] == s for v in want.values()) for s in r.samples}
+
+
+def test_shards_hold_as_many_samples_as_fit_their_size():
+    from autolabel.export.samples import Sample, shards
+
+    def sample(i, mask):
+        return Sample(f"k{i}", "train", bytes(1000), "png", bytes(500) if mask else None, {})
+
+    # 1000 image bytes + 1024 for the tar headers and metadata: two fit in 5000, not three.
+    got = [[s.key for s in shard] for shard in shards((sample(i, False) for i in range(5)), 5000)]
+    assert got == [["k0", "k1"], ["k2", "k3"], ["k4"]]
+    # A mask counts too: 2524 bytes each, one a shard.
+    got = [len(shard) for shard in shards((sample(i, True) for i in range(3)), 5000)]
+    assert got == [1, 1, 1]
+    assert [len(s) for s in shards((sample(0, True),), 10)] == [1]  # one sample at least
+
+
+def test_hf_names_val_validation_as_the_hub_does(split_ds, tmp_path):
+    pytest.importorskip("datasets")
+    r = export_dataset(split_ds, "hf", tmp_path / "hf")
+    assert set(r.files) == {"train", "val", "test"}
+    assert all(n.startswith("data/validation-") for n in r.files["val"])
+    assert all(n.startswith("data/train-") for n in r.files["train"])
+    card = (tmp_path / "hf" / "README.md").read_text()
+    assert "split: validation" in card

@@ -9,7 +9,7 @@ from click.testing import CliRunner
 from autolabel.cli import main
 from autolabel.dataset import FRAMES, VIEWS, Dataset
 from autolabel.errors import SplitError
-from autolabel.stages.split import deal, split_dataset
+from autolabel.stages.split import check_fractions, deal, split_dataset
 
 
 def make(root, recordings=4, per=50, rows=3, spacing=1.0, with_views=True):
@@ -220,3 +220,28 @@ def test_the_guard_follows_a_non_default_extent_exactly(tmp_path, extent):
         if mine.size and other.size:
             gap = np.abs(mine[:, None] - other[None, :]).min()
             assert 2 * extent <= gap < 2 * extent + 1.0  # the frames are 0.5 m apart
+
+
+def test_a_frame_on_a_row_without_a_position_along_it_is_left_out_of_sections(tmp_path):
+    root = make(tmp_path / "ds", recordings=1, per=40, rows=2, spacing=1.0)
+    ds = Dataset(root)
+    table = ds.read(FRAMES)
+    along = table.column("along_row_m").to_pylist()
+    along[5] = along[17] = None  # on a row (row set), but no along-row position
+    ds.write(FRAMES, table.set_column(3, "along_row_m", pa.array(along, pa.float64())))
+    r = split_dataset(root, "section", section_length=10.0, guard=0.0)
+    rows = frames(root)
+    assert rows[5]["split"] is None
+    assert rows[17]["split"] is None
+    assert r.unassigned_frames == 3  # and frame 0, which has no row pose at all
+    r = split_dataset(root, "row", overwrite=True)  # a row needs no along-row position
+    assert frames(root)[5]["split"] is not None
+    assert r.unassigned_frames == 1
+
+
+def test_fractions_must_sum_to_one_closely():
+    with pytest.raises(SplitError, match=r"sum to 1\.005"):
+        check_fractions((0.7, 0.15, 0.155))
+    assert check_fractions((0.7, 0.15, 0.15)) == (0.7, 0.15, 0.15)
+    with pytest.raises(SplitError, match="three fractions >= 0"):
+        check_fractions((1.1, -0.1, 0.0))
