@@ -7,6 +7,7 @@ so every stored command line and relative path is the same in every copy of a da
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -106,6 +107,31 @@ def killed(args: list[str], cwd: Path, after: str, delay: float) -> bool:
         os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     proc.stderr.close()
+    return hit
+
+
+def killed_once_incomplete(args: list[str], cwd: Path, stage: str) -> bool:
+    """Run the command; SIGKILL it as soon as dataset.json marks `stage` incomplete.
+
+    Returns True when the kill landed there (the stage had begun its work, not finished it).
+    """
+    manifest = cwd / "ds" / "dataset.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "autolabel", *args],
+        cwd=cwd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    hit = False
+    while proc.poll() is None and not hit:
+        with contextlib.suppress(OSError, ValueError):  # written atomically: whole or old
+            entry = json.loads(manifest.read_text()).get("stages", {}).get(stage)
+            hit = entry is not None and entry["complete"] is False
+        if hit:
+            os.killpg(proc.pid, signal.SIGKILL)
+        time.sleep(0.002)
+    proc.wait()
     return hit
 
 

@@ -13,13 +13,9 @@ give one line and exit 2 in every stage, and the resume after freeing space comp
 from __future__ import annotations
 
 import contextlib
-import json
-import os
 import shutil
-import signal
 import subprocess
 import sys
-import time
 from unittest import mock
 
 import numpy as np
@@ -30,6 +26,7 @@ from fault_fixtures import (
     autolabel,
     dataset_differences,
     killed,
+    killed_once_incomplete,
     snapshot,
     stage_args,
     temporaries,
@@ -193,38 +190,13 @@ def test_a_stage_sweeps_the_temporaries_a_killed_write_left(reference, tmp_path,
     assert Dataset(ds).stage(stage)["complete"]
 
 
-def _kill_once_incomplete(args, cwd, stage):
-    """Run the command; SIGKILL it as soon as dataset.json marks `stage` incomplete.
-
-    Returns True when the kill landed there (the stage had begun its work, not finished it).
-    """
-    manifest = cwd / "ds" / "dataset.json"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "autolabel", *args],
-        cwd=cwd,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    hit = False
-    while proc.poll() is None and not hit:
-        with contextlib.suppress(OSError, ValueError):  # written atomically: whole or old
-            entry = json.loads(manifest.read_text()).get("stages", {}).get(stage)
-            hit = entry is not None and entry["complete"] is False
-        if hit:
-            os.killpg(proc.pid, signal.SIGKILL)
-        time.sleep(0.002)
-    proc.wait()
-    return hit
-
-
 @pytest.mark.slow
 def test_a_killed_project_is_refused_by_export_until_it_resumes(reference, tmp_path):
     """Masks of a run cut short are not shipped: export names the command that finishes them."""
     rec, after = reference
     args = stage_args(rec, "project")
     snapshot(after["fieldmap"], tmp_path / "ds")
-    assert _kill_once_incomplete(args, tmp_path, "project")
+    assert killed_once_incomplete(args, tmp_path, "project")
     assert Dataset(tmp_path / "ds").stage("project")["complete"] is False
     export = ["export", "ds", "--format", "webdataset", "-o", "out"]
     line = _one_line(_in_process(export, tmp_path))
