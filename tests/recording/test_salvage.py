@@ -290,28 +290,42 @@ def test_a_chunk_whose_bytes_decompress_but_fail_its_crc_is_skipped_and_counted(
 
 
 def test_the_walk_after_a_damaged_chunk_keeps_two_messages_of_one_stamp(tmp_path):
-    """A topic with two messages at one stamp: both come out once, before or after the damage."""
+    """One message a chunk: a fix, an image and the fix again, all at one stamp.
+
+    The indexed read yields the first fix, then fails on the damaged image chunk (same stamp,
+    later in the file); the walk that takes over must skip that one fix, not every message of
+    its topic and stamp: the second fix was dropped.
+    """
     src = write_drive(tmp_path / "src.mcap", "ros1-mcap", duration=2.0, chunk_size=1500)
     path = tmp_path / "d.mcap"
     with src.open("rb") as f, path.open("wb") as out:
-        w = McapWriter(out, chunk_size=1500)
+        w = McapWriter(out, chunk_size=1)  # every message its own chunk
         w.start(profile="ros1", library="test")
-        ids = {}
-        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+        ids, image = {}, None
+        records = list(make_reader(f).iter_messages(log_time_order=False))
+        for schema, channel, _ in records:
             if channel.id not in ids:
                 sid = w.register_schema(schema.name, schema.encoding, schema.data)
                 ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding, sid)
-            copies = 2 if channel.topic == FIX else 1  # every fix twice, at the same stamp
-            for _ in range(copies):
-                w.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
+        image = next(m for _, c, m in records if c.topic == IMAGE)
+        image_id = next(ids[c.id] for _, c, _ in records if c.topic == IMAGE)
+        for _, channel, message in records:
+            if channel.topic != FIX:
+                continue
+            t = message.log_time
+            w.add_message(ids[channel.id], t, message.data, t)
+            w.add_message(image_id, t, image.data, t)  # the image between, at the same stamp
+            w.add_message(ids[channel.id], t, message.data, t)
         w.finish()
     chunks = _chunks(path)
+    images = [c for c in chunks if c[2] and c[2][0][0] == IMAGE]
+    start, end, _ = images[len(images) // 2]
     data = bytearray(path.read_bytes())
-    start, end, _ = chunks[-1]
-    data[(start + end) // 2 : (start + end) // 2 + 8] = bytes(8)  # the last chunk's bytes
+    data[(start + end) // 2 : (start + end) // 2 + 8] = bytes(8)
     path.write_bytes(bytes(data))
-    msgs, (d,), _ = _read(path)
+    msgs, (d,), _ = _read(path, [FIX, IMAGE])
     assert d.damaged_chunks == 1
-    expected = [m for c in chunks[:-1] for m in c[2] if m[0] in TOPICS]
-    assert sorted((m.topic, m.receive_ns) for m in msgs) == sorted(expected)
-    assert sum(m.topic == FIX for m in msgs) == sum(m[0] == FIX for m in expected) > 2
+    fixes = [m.receive_ns for m in msgs if m.topic == FIX]
+    assert len(fixes) == 2 * len(images)  # both fixes of every stamp, the damaged one's too
+    assert sorted(set(fixes)) == sorted({c[2][0][1] for c in images})
+    assert sum(m.topic == IMAGE for m in msgs) == len(images) - 1
