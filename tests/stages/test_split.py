@@ -245,3 +245,11 @@ def test_fractions_must_sum_to_one_closely():
     assert check_fractions((0.7, 0.15, 0.15)) == (0.7, 0.15, 0.15)
     with pytest.raises(SplitError, match="three fractions >= 0"):
         check_fractions((1.1, -0.1, 0.0))
+
+
+def test_the_seed_draws_which_groups_go_where():
+    sizes = [10] * 20
+    deals = {tuple(deal(sizes, (0.7, 0.15, 0.15), np.random.default_rng(s))) for s in range(5)}
+    assert len(deals) == 5  # five seeds, five different deals of 20 groups
+    for d in deals:
+        assert np.bincount(d, minlength=3).tolist() == [14, 3, 3]
