@@ -8,6 +8,7 @@ and state in the manifest; a stage is complete only when its entry says so.
 from __future__ import annotations
 
 import json
+import shlex
 import shutil
 from pathlib import Path
 from typing import Any
@@ -83,6 +84,19 @@ class Dataset:
         except ValueError:
             return str(p)
 
+    def portable_path(self, path: str | Path) -> str:
+        """Return how a portable record names a file: relative inside the dataset, else its name.
+
+        dataset.json never holds an absolute path of the machine that made it, so a dataset can
+        be moved, copied or unpacked elsewhere; a file outside it is known by its name here and
+        by its SHA-256 beside it (a moved recording with the same bytes is the same input).
+        """
+        p = Path(path).resolve()
+        try:
+            return p.relative_to(self.root.resolve()).as_posix()
+        except ValueError:
+            return p.name
+
     def stored_path(self, value: str | None) -> Path | None:
         """Return the path a manifest value names (inverse of `store_path`), None for None."""
         if value is None:
@@ -147,8 +161,29 @@ class Dataset:
         cleared: dict[str, Any] = (self.manifest().get("cleared") or {}) if self.exists() else {}
         return dict(cleared.get(name) or {})
 
+    def portable_command(self, line: str) -> str:
+        """Return a command line with its absolute paths named portably (`portable_path`)."""
+        try:
+            tokens = shlex.split(line)
+        except ValueError:
+            return line
+        out = []
+        for token in tokens:
+            key, eq, value = (
+                token.partition("=") if token[:2] == "--" and "=" in token else ("", "", token)
+            )
+            if Path(value).is_absolute():
+                value = self.portable_path(value)
+            out.append(f"{key}={value}" if eq else value)
+        return shlex.join(out)
+
     def set_stage(self, name: str, entry: dict[str, Any]) -> None:
-        """Record the state of stage `name` (its parameters, `complete` flag and counts)."""
+        """Record the state of stage `name` (its parameters, `complete` flag and counts).
+
+        Its `command_line` is kept with absolute paths named portably, as every path here is.
+        """
+        if isinstance(entry.get("command_line"), str):
+            entry = {**entry, "command_line": self.portable_command(entry["command_line"])}
         data = self.manifest() if self.exists() else {}
         data.setdefault("stages", {})[name] = entry
         write_json(self.manifest_path, data)

@@ -96,7 +96,7 @@ def test_calibrate_recovers_a_perturbed_mount_and_apply_relabels(synthetic, tmp_
     assert manifest["stages"]["project"]["complete"] is False
     # The masks of the old mount are stale: project refuses to resume, --overwrite redoes them.
     refused = invoke("project", ds, "-q")
-    assert refused.exit_code == 2
+    assert refused.exit_code == 1
     assert "camera.rpy_deg" in refused.output
     assert invoke("project", ds, "-q", "--overwrite", "-j", "1").exit_code == 0
     assert score(ds, rec.truth).mean_iou > 0.9  # 0.88 with the perturbed mount
@@ -121,7 +121,7 @@ def test_calibrate_refuses_without_evidence(synthetic, tmp_path):
     for fid in Dataset(ds).read(FRAMES).column("frame_id").to_pylist():
         cv2.imwrite(str(masks / f"{fid}.png"), np.zeros((360, 480), np.uint8))
     result = invoke("calibrate", ds, "--cue", f"masks:{masks}")
-    assert result.exit_code == 2
+    assert result.exit_code == 1
     assert "only 0 of 10 frames show crop and lane apart with cue masks:" in result.output
     assert not (ds / "calibration.json").exists()
 
@@ -249,3 +249,29 @@ def test_a_correction_adds_to_each_mount_parameter():
         [0.3, 0.03, 1.05], [0.012, 0.397, -0.016]
     )
     np.testing.assert_allclose(got.matrix(), want.matrix(), atol=1e-15)
+
+
+def test_the_true_mount_is_no_significant_change(synthetic, tmp_path):
+    import shutil
+
+    _, src, _ = synthetic
+    ds = tmp_path / "ds"
+    shutil.copytree(src, ds)
+    result = invoke("calibrate", ds, "--seed", "3")
+    assert result.exit_code == 0, result.output
+    record = json.loads((ds / "calibration.json").read_text())
+    assert record["significant"] == []
+    assert "no significant change: keep your mount" in result.output
+    assert "[camera]" not in result.output
+    assert not (ds / "calibration.toml").exists()
+
+
+def test_significant_is_a_correction_beyond_two_sigma():
+    from autolabel.stages.calibrate import significant
+
+    u = {"roll_deg": 0.1, "pitch_deg": 0.1, "yaw_deg": 0.1, "z_m": 0.005, "y_m": 0.002}
+    small = {"roll_deg": -0.19, "pitch_deg": 0.05, "yaw_deg": 0.0, "z_m": 0.009, "y_m": 0.05}
+    record = {"delta": small, "uncertainty": u, "lateral_fitted": False}
+    assert significant(record) == []  # y is not fitted: its value does not count
+    assert significant({**record, "lateral_fitted": True}) == ["y_m"]
+    assert significant({**record, "delta": {**small, "pitch_deg": -0.21}}) == ["pitch_deg"]

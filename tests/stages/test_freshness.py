@@ -22,13 +22,19 @@ from autolabel.stages.sampling import Sampling
 from autolabel.stages.split import split_dataset
 from autolabel.stages.views import views_dataset
 
+HALVES = (0.5, 0.5, 0.0)
+"""Train and val: stretches of 14 m on a 30 m row leave both some frames past a 10 m guard."""
 SAMPLING = Sampling(fov_deg=80, yaw_ranges=((-30.0, 30.0),), per_range=3, width=48, height=36)
+
+
+POSES = [(0.5 + i, 0.02 * (i % 3 - 1), 1.0 * (i % 2), 0.5, -0.5) for i in range(29)] + [None]
+"""29 frames a metre apart along the 30 m row, one without a pose."""
 
 
 @pytest.fixture
 def mapped(tmp_path):
-    """Four frames along one row with their row poses (fieldmap), not yet projected."""
-    root = make_dataset(tmp_path / "ds")
+    """Frames along one row with their row poses (fieldmap), not yet projected."""
+    root = make_dataset(tmp_path / "ds", poses=POSES)
     make_fieldmap(survey_path(root), root / "field.geojson", dataset=root)
     return root
 
@@ -41,7 +47,7 @@ def labelled(mapped):
 
 
 def test_a_section_split_made_before_the_masks_refuses_once_they_label_further(mapped, tmp_path):
-    split_dataset(mapped, "section", section_length=2.0, seed=1)
+    split_dataset(mapped, "section", section_length=14.0, fractions=HALVES, seed=2)
     params = Dataset(mapped).stage_params("split")
     assert (params["guard_m"], params["extent_m"]) == (5.0, 5.0)  # no masks yet: the default
     project_dataset(mapped, extent=10.0)  # a first run: nothing of the split was cleared
@@ -50,12 +56,14 @@ def test_a_section_split_made_before_the_masks_refuses_once_they_label_further(m
         export_dataset(mapped, "webdataset", tmp_path / "out")
     assert not (tmp_path / "out").exists()
     with pytest.raises(SplitError, match=r"extent_m: 5\.0 -> 10\.0"):
-        split_dataset(mapped, "section", section_length=2.0, seed=1)
-    split_dataset(mapped, "section", section_length=2.0, seed=1, overwrite=True)
+        split_dataset(mapped, "section", section_length=14.0, fractions=HALVES, seed=2)
+    split_dataset(mapped, "section", section_length=14.0, fractions=HALVES, seed=2, overwrite=True)
     assert Dataset(mapped).stage_params("split")["guard_m"] == 10.0
     export_dataset(mapped, "webdataset", tmp_path / "out")
     # A guard chosen smaller than the extent is the user's choice, kept while the extent holds.
-    split_dataset(mapped, "section", section_length=2.0, seed=1, guard=1.5, overwrite=True)
+    split_dataset(
+        mapped, "section", section_length=14.0, fractions=HALVES, seed=2, guard=1.5, overwrite=True
+    )
     export_dataset(mapped, "webdataset", tmp_path / "out", overwrite=True)
     views_dataset(mapped, SAMPLING, extent=12.0)  # views label further than the masks
     with pytest.raises(ExportError, match=r"guarded 10 m .* label 12 m ahead"):
@@ -63,9 +71,9 @@ def test_a_section_split_made_before_the_masks_refuses_once_they_label_further(m
 
 
 def test_a_split_by_recording_does_not_depend_on_the_extent(mapped, tmp_path):
-    split_dataset(mapped, "recording")
+    split_dataset(mapped, "recording", fractions=(1.0, 0.0, 0.0))
     project_dataset(mapped, extent=10.0)
-    assert export_dataset(mapped, "webdataset", tmp_path / "out").samples == {"train": 4}
+    assert export_dataset(mapped, "webdataset", tmp_path / "out").samples == {"train": 30}
 
 
 def _calibrate(root):
@@ -94,7 +102,7 @@ def test_stale_masks_are_refused_by_every_command_that_reads_them(labelled, tmp_
     result = CliRunner().invoke(
         main, ["export", str(labelled), "-q", "--format", "webdataset", "-o", str(tmp_path / "wds")]
     )
-    assert result.exit_code == 2
+    assert result.exit_code == 1  # data the user can fix (docs/cli.md)
     assert result.output.count("\n") == 1
     assert "autolabel project" in result.output
     assert not (tmp_path / "hf").exists()
@@ -102,7 +110,7 @@ def test_stale_masks_are_refused_by_every_command_that_reads_them(labelled, tmp_
     assert not (tmp_path / "report").exists()
     project_dataset(labelled, overwrite=True)  # clears views too, which keep their sampling
     views_dataset(labelled)
-    assert export_dataset(labelled, "webdataset", tmp_path / "wds2").samples == {"train": 4}
+    assert export_dataset(labelled, "webdataset", tmp_path / "wds2").samples == {"train": 30}
 
 
 def test_a_stage_cut_short_is_refused_and_named(labelled, tmp_path):
@@ -111,13 +119,13 @@ def test_a_stage_cut_short_is_refused_and_named(labelled, tmp_path):
     with pytest.raises(ExportError, match=r"views stage is incomplete .* 'autolabel views "):
         export_dataset(labelled, "webdataset", tmp_path / "out", table="views")
     # The frames' export reads no view: it goes on.
-    assert export_dataset(labelled, "webdataset", tmp_path / "out").samples == {"train": 4}
+    assert export_dataset(labelled, "webdataset", tmp_path / "out").samples == {"train": 30}
 
 
 def test_views_rerun_after_an_upstream_overwrite_keep_their_sampling(labelled):
     before = Dataset(labelled).read(VIEWS)
     sampling = Dataset(labelled).stage_params("views")["sampling"]
-    assert before.num_rows == 4 * 3  # three draws a frame (the one without a pose: no mask)
+    assert before.num_rows == 30 * 3  # three draws a frame (the one without a pose: no mask)
     project_dataset(labelled, extent=6.0, overwrite=True)
     assert Dataset(labelled).stage("views") is None  # cleared with the masks
     result = views_dataset(labelled)  # no sampling given: the one it ran with
@@ -134,11 +142,11 @@ def test_views_rerun_after_an_upstream_overwrite_keep_their_sampling(labelled):
 
 
 def test_clearing_the_split_drops_its_column_from_both_tables(labelled):
-    split_dataset(labelled, "recording")
+    split_dataset(labelled, "recording", fractions=(1.0, 0.0, 0.0))
     ds = Dataset(labelled)
     assert "split" in ds.read(VIEWS).column_names
     removed = ds.clear_from("split")
     assert {f"{FRAMES}:split", f"{VIEWS}:split"} <= set(removed)
     assert "split" not in ds.read(FRAMES).column_names
     assert "split" not in ds.read(VIEWS).column_names
-    assert ds.read(VIEWS).num_rows == 12
+    assert ds.read(VIEWS).num_rows == 90

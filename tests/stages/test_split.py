@@ -177,11 +177,12 @@ def test_minus_zero_and_zero_are_one_stretch_and_one_row(tmp_path):
             }
         ),
     )
-    r = split_dataset(root, "section", section_length=4.0, guard=0.0, seed=0)
+    halves = (0.5, 0.5, 0.0)
+    r = split_dataset(root, "section", section_length=4.0, guard=0.0, seed=0, fractions=halves)
     assert sum(r.groups.values()) == 2  # [0, 4) and [4, 8)
     first = {f["split"] for f in frames(root) if f["along_row_m"] < 4.0}
     assert len(first) == 1
-    r = split_dataset(root, "row", seed=0, overwrite=True)
+    r = split_dataset(root, "row", seed=0, overwrite=True, fractions=halves)
     assert sum(r.groups.values()) == 2  # rows 0 and 1
     assert len({f["split"] for f in frames(root) if f["row"] == 0.0}) == 1
 
@@ -234,7 +235,7 @@ def test_a_frame_on_a_row_without_a_position_along_it_is_left_out_of_sections(tm
     assert rows[5]["split"] is None
     assert rows[17]["split"] is None
     assert r.unassigned_frames == 3  # and frame 0, which has no row pose at all
-    r = split_dataset(root, "row", overwrite=True)  # a row needs no along-row position
+    r = split_dataset(root, "row", overwrite=True, fractions=(0.5, 0.5, 0.0))  # no along needed
     assert frames(root)[5]["split"] is not None
     assert r.unassigned_frames == 1
 
@@ -253,3 +254,25 @@ def test_the_seed_draws_which_groups_go_where():
     assert len(deals) == 5  # five seeds, five different deals of 20 groups
     for d in deals:
         assert np.bincount(d, minlength=3).tolist() == [14, 3, 3]
+
+
+def test_a_split_that_would_be_empty_is_refused_with_what_works(tmp_path):
+    # one 49 m drive: three recordings' worth of splits cannot come from one recording
+    root = make(tmp_path / "one", recordings=1, per=50)
+    before = (root / FRAMES).read_bytes()
+    with pytest.raises(SplitError, match=r"split by recording: val and test would be empty \(1 "):
+        split_dataset(root, "recording")
+    # stretches of 25 m with a 5 m guard: two stretches, so one split stays empty
+    with pytest.raises(SplitError, match=r"would be empty .*--section-length \S+ works") as err:
+        split_dataset(root, "section", section_length=25.0)
+    advised = float(str(err.value).split("--section-length ")[1].split()[0])
+    assert (root / FRAMES).read_bytes() == before  # nothing written, no stage recorded
+    assert Dataset(root).stage("split") is None
+    r = split_dataset(root, "section", section_length=advised)
+    assert all(n > 0 for n in r.frames.values())
+    # a guard as long as the stretches: every frame is a guard frame
+    with pytest.raises(SplitError, match=r"every frame would be a guard frame.*--guard \S+"):
+        split_dataset(root, "section", section_length=10.0, guard=100.0, overwrite=True)
+    res = CliRunner().invoke(main, ["split", str(root), "--by", "recording", "--overwrite"])
+    assert res.exit_code == 1
+    assert len(res.output.strip().splitlines()) == 1
