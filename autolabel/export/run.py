@@ -107,7 +107,6 @@ def export_dataset(
     if not shard_mb > 0:
         raise ExportError(f"--shard-mb {shard_mb:g}: give a size > 0 MB")
     ds = Dataset(dataset)
-    ds.manifest()
     reads = ("project", "views") if fmt == "mcap" or table == "views" else ("project",)
     require_current(ds, (*reads, "split"), ExportError, "export")
     require_split_guard(ds, ExportError)
