@@ -199,7 +199,9 @@ def test_a_killed_project_is_refused_by_export_until_it_resumes(reference, tmp_p
     assert killed_once_incomplete(args, tmp_path, "project")
     assert Dataset(tmp_path / "ds").stage("project")["complete"] is False
     export = ["export", "ds", "--format", "webdataset", "-o", "out"]
-    line = _one_line(_in_process(export, tmp_path))
+    refused = _in_process(export, tmp_path)
+    assert refused.exit_code == 1  # data the user can fix (docs/cli.md)
+    (line,) = refused.output.strip().splitlines()
     assert "the project stage is incomplete" in line
     assert line.endswith("run 'autolabel project ds' (it resumes) first"), line
     assert not (tmp_path / "out").exists()
