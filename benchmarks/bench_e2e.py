@@ -24,7 +24,7 @@ With `--rss-frames N`, `run --jobs 2` also labels a recording of N frames, and t
 of both lengths is printed side by side (memory should not grow with the recording).
 
     python benchmarks/bench_e2e.py [--frames 60] [--jobs 1 2] [--workdir DIR] [--against TREE]
-        [--rss-frames 120] [--fused-only]
+        [--rss-frames 120] [--fused-only] [--ground track]
 """
 
 from __future__ import annotations
@@ -68,6 +68,10 @@ class QuickRenderer:
     def truth(self, *args: Any) -> np.ndarray:
         return np.zeros(self.size[::-1], np.uint8)
 
+    def frame(self, T: Any, *args: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The image, a blank truth and no edge distances (`Renderer.frame`'s shape)."""
+        return self.render(T), self.truth(), np.full(self.size[::-1], np.inf)
+
 
 def recording(workdir: Path, frames: int) -> Any:
     """Return the benchmark's recording in `workdir`, writing it when missing."""
@@ -79,15 +83,17 @@ def recording(workdir: Path, frames: int) -> Any:
     if found is not None:
         return found
     shutil.rmtree(root, ignore_errors=True)
-    saved = record.Renderer
-    record.Renderer = QuickRenderer  # type: ignore[misc,assignment]
+    import autolabel.synth.frames as rendering  # where write_synthetic's frames are rendered
+
+    saved = rendering.Renderer
+    rendering.Renderer = QuickRenderer  # type: ignore[misc,assignment]
     try:
         t = time.perf_counter()
-        rec = record.write_synthetic(root, config)
+        rec = record.write_synthetic(root, config)  # one process: the patched renderer
         print(f"wrote {frames} frames to {root} in {time.perf_counter() - t:.0f} s", flush=True)
         return rec
     finally:
-        record.Renderer = saved
+        rendering.Renderer = saved
 
 
 def run_chain(
@@ -105,6 +111,10 @@ def run_chain(
 
     rig = load_rig(rig_path)
     options = dataclasses.replace(rig_options(rig), jobs=jobs)
+    ground = os.environ.get("BENCH_E2E_GROUND")
+    if ground:  # --ground: the project stage's (and so the views') ground surface
+        stage = {**options.stage, "project": {**options.of("project"), "ground": ground}}
+        options = dataclasses.replace(options, stage=stage)
     parts = [options]
     if separate:
         first = tuple(s for s in options.stages if s not in ("views", "preview"))
@@ -278,11 +288,18 @@ def main() -> None:
         help="skip the runs with project and views as separate passes",
     )
     parser.add_argument(
+        "--ground",
+        choices=("plane", "track"),
+        help="run's ground surface (the ceiling stays the plane's)",
+    )
+    parser.add_argument(
         "--rss-frames",
         type=int,
         help="also run --jobs 2 on a recording of this many frames: peak RSS of both lengths",
     )
     args = parser.parse_args()
+    if args.ground:
+        os.environ["BENCH_E2E_GROUND"] = args.ground  # for the child processes' runs
     sys.path.insert(0, str(Path(__file__).parent))
     from autolabel.png import encode_png
 

@@ -27,7 +27,7 @@ STAGES = ("extract", "fieldmap", "project", "views", "preview", "split")
 OUTPUTS = {
     "extract": ("frames", "camera", "frames.parquet", "gnss.parquet"),
     "fieldmap": (),
-    "project": ("masks", "overlays"),
+    "project": ("masks", "overlays", "cache/boundary"),
     "views": ("views", "views.parquet"),
     "preview": (),
     "split": (),
@@ -49,6 +49,13 @@ COLUMNS = {
         "refine_score_before",
         "refine_separation",
         "refine_status",
+        "ground",
+        "ground_note",
+        "boundary_separation",
+        "boundary_fallback",
+        "boundary_moved_fraction",
+        "crop_width_fit_m",
+        "boundary_drive_model",
     ),
     "split": ("split",),
 }
