@@ -387,6 +387,11 @@ def plan_views(
     stored = last.get("field") or ds.stage_params("fieldmap").get("field")
     given_field = field is not None
     field = Path(field).resolve() if field else ds.stored_path(stored)
+    if not ds.stage_params("project") and ds.last_params("project"):
+        raise ViewError(
+            f"{ds.root}: re-running an earlier stage cleared the project stage, whose field "
+            "map, geometry and attitude the views follow; run 'autolabel project' first"
+        )
     if sampling is None:
         sampling = Sampling.from_dict(own["sampling"]) if own.get("sampling") else Sampling()
     params: dict[str, Any] = {

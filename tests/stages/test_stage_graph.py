@@ -229,7 +229,7 @@ def _differences(case: Path, refs: dict[str, Chain]) -> list[str]:
     return out
 
 
-@pytest.mark.slow  # 13 examples of up to four stage runs, and a chain per change: ~11 s of CPU
+@pytest.mark.slow  # 15 examples of up to four stage runs, and a chain per change: ~11 s of CPU
 @settings(
     max_examples=10,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
@@ -241,6 +241,12 @@ def _differences(case: Path, refs: dict[str, Chain]) -> list[str]:
     change=CHANGES[0], runs=[("extract", True), ("fieldmap", False), ("project", False)]
 )
 @example(change=CHANGES[4], runs=[("project", False), ("project", True), ("views", True)])
+@example(  # found by the search: views after a re-extract, before the field map and masks
+    change=CHANGES[0], runs=[("extract", True), ("views", False)]
+)
+@example(  # and after a new map, before the masks (views lost the project's attitude)
+    change=CHANGES[2], runs=[("fieldmap", True), ("views", False)]
+)
 @given(
     change=st.sampled_from(CHANGES),
     runs=st.lists(st.tuples(st.sampled_from(CHAIN), st.booleans()), min_size=1, max_size=4),

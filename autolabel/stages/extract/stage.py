@@ -121,8 +121,14 @@ def _prepare(root: Path, params: dict[str, Any], overwrite: bool) -> tuple[Datas
         # replacing a dataset, or one whose run stopped before writing any frame: what every
         # stage wrote goes (later stages' outputs would no longer match these frames)
         ds.clear_from(STAGE)
+        cleared = (ds.manifest().get("cleared") or {}) if ds.exists() else {}
+        cleared = {k: v for k, v in cleared.items() if k != STAGE}
         ds.manifest_path.unlink(missing_ok=True)
         remove_temporaries(root)
+        if (
+            cleared
+        ):  # what the later stages ran with: a re-run of them keeps it (Dataset.last_params)
+            ds.update_manifest(cleared=cleared)
         entry = None
     if entry is None:
         return ds, False, False
