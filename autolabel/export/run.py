@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from autolabel.dataset import Dataset, write_json
+from autolabel.dataset.freshness import require_current, require_split_guard
 from autolabel.errors import ExportError
 from autolabel.export.annotate import ANNOTATION_FORMATS, annotated_rows, write_annotations
 from autolabel.export.samples import TABLES, iter_samples, read_samples_table, splits_of
@@ -106,6 +107,9 @@ def export_dataset(
     if not shard_mb > 0:
         raise ExportError(f"--shard-mb {shard_mb:g}: give a size > 0 MB")
     ds = Dataset(dataset)
+    reads = ("project", "views") if fmt == "mcap" or table == "views" else ("project",)
+    require_current(ds, (*reads, "split"), ExportError, "export")
+    require_split_guard(ds, ExportError)
     step = advance or (lambda n: None)
     out = Path(output)
     if fmt == "mcap":

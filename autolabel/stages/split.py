@@ -28,6 +28,7 @@ import pyarrow as pa
 from numpy.typing import NDArray
 
 from autolabel.dataset import FRAMES, VIEWS, Dataset, float_column, replace_columns
+from autolabel.dataset.freshness import labelled_extent
 from autolabel.errors import SplitError
 
 STAGE = "split"
@@ -113,7 +114,7 @@ def split_dataset(
         seed: Seed of the draw (recorded).
         guard: Frames within this distance (m) of a boundary between stretches of different
             splits are dropped (`section`); default the labelled extent the masks were made
-            with (project's `extent_m`, else 5 m).
+            with (the longest `extent_m` of project and views, else the rig's, else 5 m).
         overwrite: Split again with other parameters than the last run.
 
     Returns:
@@ -127,13 +128,15 @@ def split_dataset(
     params: dict[str, Any] = {"by": by, "fractions": list(shares), "seed": int(seed)}
     if by == "section":
         length = DEFAULT_SECTION if section_length is None else float(section_length)
-        extent = ds.stage_params("project").get("extent_m") or 5.0
+        extent = labelled_extent(ds)
         margin = float(extent if guard is None else guard)
         if not length > 0 or not margin >= 0:
             raise SplitError(
                 f"--section-length {length:g} m, guard {margin:g} m: give a length > 0 m"
             )
-        params |= {"section_length_m": length, "guard_m": margin}
+        # The extent guarded is recorded: masks made later with a longer one make the split
+        # refuse here (other parameters) and in export (require_split_guard).
+        params |= {"section_length_m": length, "guard_m": margin, "extent_m": extent}
     elif section_length is not None:
         raise SplitError(f"--section-length is for --by section, not --by {by}")
     params, _ = ds.check_params(STAGE, params, overwrite, SplitError)
@@ -235,8 +238,12 @@ def _fills(frames: pa.Table, params: dict[str, Any], shares: Sequence[float]) ->
 
 def _groups(
     frames: pa.Table, by: str, length: float | None
-) -> tuple[NDArray[np.str_], NDArray[np.bool_]]:
-    """Return each frame's group key and whether it can be grouped at all."""
+) -> tuple[NDArray[np.str_] | NDArray[np.int64], NDArray[np.bool_]]:
+    """Return each frame's group key and whether it can be grouped at all.
+
+    Rows and stretches are keyed by integers: as formatted floats, -0 and 0 were two groups
+    (one stretch in two splits, and no guard between them).
+    """
     n = frames.num_rows
     if by == "recording":
         keys = np.asarray(frames.column("recording").to_pylist(), dtype=str)
@@ -251,12 +258,14 @@ def _groups(
     along = float_column(frames, "along_row_m")
     usable = np.isfinite(row) & (np.isfinite(along) | (by == "row"))
     if by == "row":
-        keys = np.asarray([f"{r:.0f}" for r in row], dtype=str)
-    else:
-        assert length is not None
-        section = np.floor(np.nan_to_num(along) / length)
-        keys = np.asarray([f"{s:.0f}" for s in section])
-    return keys, usable
+        return np.rint(np.nan_to_num(row)).astype(np.int64), usable
+    assert length is not None
+    return _sections(along, length), usable
+
+
+def _sections(along: NDArray[np.float64], length: float) -> NDArray[np.int64]:
+    """Return the index of each frame's stretch along the rows (0 where `along` is NaN)."""
+    return np.floor(np.nan_to_num(along) / length).astype(np.int64)
 
 
 def _guard_frames(
@@ -271,7 +280,7 @@ def _guard_frames(
     ahead or behind is never labelled in both.
     """
     along = float_column(frames, "along_row_m")
-    section = np.floor(np.nan_to_num(along) / length)
+    section = _sections(along, length)
     here = split >= 0
     out = np.zeros(len(split), dtype=bool)
     present = np.unique(section[here])

@@ -348,6 +348,12 @@ class ViewsPlan:
         return result
 
 
+OPTIONS = ("sampling",)
+"""The parameters a re-run after an upstream --overwrite takes from the stage's last run when
+not given; the ones it shares with the project stage (geometry, extent, attitude) follow that
+stage's new run, as they do on a first run."""
+
+
 def plan_views(
     dataset: str | Path,
     sampling: Sampling | None = None,
@@ -374,11 +380,18 @@ def plan_views(
     manifest = ds.manifest()
     step = advance or (lambda n: None)
     # Options left None: as this stage last ran, else as the project stage did.
-    own = ds.stage_params(STAGE)
+    own = ds.stage_params(STAGE) or {  # cleared by an upstream --overwrite: its options stay
+        k: v for k, v in ds.last_params(STAGE).items() if k in OPTIONS
+    }
     last = {**ds.stage_params("project"), **own}
     stored = last.get("field") or ds.stage_params("fieldmap").get("field")
     given_field = field is not None
     field = Path(field).resolve() if field else ds.stored_path(stored)
+    if not ds.stage_params("project") and ds.last_params("project"):
+        raise ViewError(
+            f"{ds.root}: re-running an earlier stage cleared the project stage, whose field "
+            "map, geometry and attitude the views follow; run 'autolabel project' first"
+        )
     if sampling is None:
         sampling = Sampling.from_dict(own["sampling"]) if own.get("sampling") else Sampling()
     params: dict[str, Any] = {
