@@ -41,19 +41,23 @@ def confusion(
 
 
 def pair_index(reference: Mask, scored: Mask) -> Mask:
-    """Return reference * 3 + scored per pixel: 0..8, or >= 9 where the reference is ignored.
+    """Return reference * 3 + scored per pixel: 0..8, or >= 9 where either mask is `IGNORE`.
+
+    A scored `IGNORE` (auto labels made with `--ignore-band`, `--far-field ignore` or
+    `--boundary-uncertain ignore`) marks a pixel the labels say nothing of: it is not scored.
 
     Raises:
-        ValueError: for scored ids above 2 or reference ids other than 0..2 and `IGNORE`, which
-            would wrap (uint8) into the cells of real classes.
+        ValueError: for ids other than 0..2 and `IGNORE`, which would wrap (uint8) into the
+            cells of real classes.
     """
-    if scored.size and int(scored.max()) >= _N:
-        raise ValueError(f"scored label ids up to {int(scored.max())}: give ids 0..{_N - 1}")
-    if reference.size and int(reference.max()) >= _N:
-        bad = reference[(reference >= _N) & (reference != IGNORE)]
-        if bad.size:
-            raise ValueError(f"reference label id {int(bad[0])}: give 0..{_N - 1} or {IGNORE}")
+    for name, mask in (("scored", scored), ("reference", reference)):
+        if mask.size and int(mask.max()) >= _N:
+            bad = mask[(mask >= _N) & (mask != IGNORE)]
+            if bad.size:
+                raise ValueError(f"{name} label id {int(bad[0])}: give 0..{_N - 1} or {IGNORE}")
     index: Mask = np.ascontiguousarray(reference * np.uint8(_N) + scored)
+    if scored.size and int(scored.max()) == IGNORE:
+        index[scored == IGNORE] = IGNORE
     return index
 
 

@@ -93,7 +93,7 @@ def test_ids_that_would_wrap_into_real_cells_are_refused(tmp_path):
     ref, got = reference_mask(), auto_mask()
     assert confusion(ref, got).sum() == ref.size
     for bad_ref, bad_got, match in (
-        (ref, np.where(got == LANE, 3, got).astype(np.uint8), r"scored label ids up to 3"),
+        (ref, np.where(got == LANE, 3, got).astype(np.uint8), r"scored label id 3"),
         (np.where(ref == CROP, 85, ref).astype(np.uint8), got, r"reference label id 85"),
     ):
         with pytest.raises(ValueError, match=match):
@@ -101,6 +101,15 @@ def test_ids_that_would_wrap_into_real_cells_are_refused(tmp_path):
     ignored = ref.copy()
     ignored[:4] = IGNORE  # 255 is the one id above 2 a reference may hold
     assert confusion(ignored, got).sum() == ref.size - 4 * W
+    # Auto labels may say "not scored" too (--ignore-band): those pixels leave the matrix, and
+    # the rest count as they would without them (a wrapped 255 would add 3 * 85 + ...).
+    unsure = got.copy()
+    unsure[-3:] = IGNORE
+    want = confusion(ref[:-3], got[:-3])
+    np.testing.assert_array_equal(confusion(ref, unsure), want)
+    both = ignored.copy()
+    both[-3:] = ref[-3:]
+    np.testing.assert_array_equal(confusion(both, unsure), confusion(ref[4:-3], got[4:-3]))
     # A project mask with such ids (a foreign or damaged file) is named, not scored.
     root = tmp_path / "ds"
     ids = write_dataset(root, [got, got])
