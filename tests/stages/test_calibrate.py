@@ -275,3 +275,39 @@ def test_significant_is_a_correction_beyond_two_sigma():
     assert significant(record) == []  # y is not fitted: its value does not count
     assert significant({**record, "lateral_fitted": True}) == ["y_m"]
     assert significant({**record, "delta": {**small, "pitch_deg": -0.21}}) == ["pitch_deg"]
+
+
+class _Bowl:
+    """An agreement falling off quadratically from 0, by `drop` at +-PROBE, but in `flat`."""
+
+    def __init__(self, flat=None, drop=0.01):
+        self.flat, self.drop = flat, drop
+
+    def scores(self, xs, used):
+        import numpy as np
+
+        from autolabel.refine.calibrate import PROBE
+
+        w = self.drop / np.asarray(PROBE) ** 2
+        if self.flat is not None:
+            w[self.flat] = 0.0
+        return [0.9 - float(np.sum(w * np.asarray(x) ** 2)) for x in xs]
+
+
+def test_a_flat_optimum_is_refused_naming_the_parameter():
+    import numpy as np
+
+    from autolabel.errors import RefineError
+    from autolabel.refine.calibrate import MIN_DROP, PARAMS, _check_flat
+
+    free = [True] * 5
+    _check_flat(_Bowl(), np.zeros(5), [0], free)  # a clear optimum in every parameter passes
+    with pytest.raises(RefineError, match=rf"flat optimum: .* with {PARAMS[1]} \+-1 deg"):
+        _check_flat(_Bowl(flat=1), np.zeros(5), [0], free)
+    with pytest.raises(RefineError, match=rf"with {PARAMS[4]} \+-5 cm"):
+        _check_flat(_Bowl(flat=4), np.zeros(5), [0], free)
+    # A parameter held fixed is not probed; the drop must reach MIN_DROP at +-PROBE.
+    _check_flat(_Bowl(flat=4), np.zeros(5), [0], [True, True, True, True, False])
+    _check_flat(_Bowl(drop=1.1 * MIN_DROP), np.zeros(5), [0], free)
+    with pytest.raises(RefineError, match="flat optimum"):
+        _check_flat(_Bowl(drop=0.9 * MIN_DROP), np.zeros(5), [0], free)
