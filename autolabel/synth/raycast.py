@@ -97,6 +97,13 @@ def _illinois(
     return lo if above else hi
 
 
+def _probe(scene: FieldScene, origin: F64, d: F64, lam: F64) -> tuple[F64, F64, F64]:
+    """Return (s, lat) and the height (m) above the ground of points `lam` along rays `d`."""
+    p = origin + lam[:, None] * d
+    s, lat = scene.to_row(p[:, 0], p[:, 1])
+    return s, lat, p[:, 2] - terrain_of(scene).height(s, lat)
+
+
 def cast(scene: FieldScene, origin: F64, rays: F64) -> Hits:
     """Return the first ground or plant surface met by rays (N, 3) from `origin` (3,)."""
     n = rays.shape[0]
@@ -120,10 +127,7 @@ def _cast_chunk(
 
     def above(idx: NDArray[np.intp], lam: F64) -> F64:
         """Height (m) above the ground of the points at `lam` along rays `idx`."""
-        p = origin + lam[:, None] * d[idx]
-        s, lat = scene.to_row(p[:, 0], p[:, 1])
-        out: F64 = p[:, 2] - terrain.height(s, lat)
-        return out
+        return _probe(scene, origin, d[idx], lam)[2]
 
     n = d.shape[0]
     everyone = np.arange(n)
@@ -187,7 +191,7 @@ def _canopy(
     top: float,
 ) -> None:
     """Move the hits of rays `met` to the first plant they meet before the ground."""
-    outlines, terrain, shape = outlines_of(scene), terrain_of(scene), scene.world.canopy_shape
+    outlines, shape = outlines_of(scene), scene.world.canopy_shape
     t_lo, t_hi, t_flo, t_fhi = (a[met] for a in top_bracket)
     ok = np.isfinite(t_hi)
     idx = met[ok]
@@ -195,10 +199,7 @@ def _canopy(
         return
 
     def f_top(x: F64) -> F64:
-        p = origin + x[:, None] * d[idx]
-        s, lat = scene.to_row(p[:, 0], p[:, 1])
-        out: F64 = p[:, 2] - terrain.height(s, lat) - top
-        return out
+        return _probe(scene, origin, d[idx], x)[2] - top
 
     start = _illinois(f_top, t_lo[ok], t_hi[ok], t_flo[ok], t_fhi[ok], 4, above=True)
     end = dist[idx]
@@ -206,11 +207,9 @@ def _canopy(
 
     def inside(j: NDArray[np.intp], lam: F64) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
         """Whether the points at `lam` along rays `j` are in a plant, and the nearest row."""
-        p = origin + lam[:, None] * d[j]
-        s, lat = scene.to_row(p[:, 0], p[:, 1])
+        s, lat, a = _probe(scene, origin, d[j], lam)
         k = outlines.row_of(lat)
         h = outlines.canopy(k, s, lat, shape)
-        a = p[:, 2] - terrain.height(s, lat)
         return (h > 0) & (a <= h), k
 
     t = np.linspace(0.0, 1.0, CANOPY_STEPS + 1)[1:]

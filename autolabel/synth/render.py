@@ -59,9 +59,8 @@ class Renderer:
         self.rays = camera.pixel_to_ray(pixel_grid(camera.width, camera.height))
         self.valid = np.isfinite(self.rays).all(axis=1)
 
-    def _plane(self, T_field_camera: Rigid) -> Hits:
-        """Return every valid pixel's ray met with the plane z = 0 (the ideal scene)."""
-        d = T_field_camera.rotate(self.rays[self.valid])
+    def _plane(self, T_field_camera: Rigid, d: F64) -> Hits:
+        """Return every valid pixel's ray (`d`, field frame) met with the plane z = 0."""
         origin = T_field_camera.translation
         if origin[2] <= 0:
             raise ValueError(f"camera below the ground: z = {origin[2]:.3f} m")
@@ -75,25 +74,30 @@ class Renderer:
 
     def cast(self, T_field_camera: Rigid) -> Hits:
         """Return what every valid pixel's ray meets first."""
+        return self._cast(T_field_camera, T_field_camera.rotate(self.rays[self.valid]))
+
+    def _cast(self, T_field_camera: Rigid, d: F64) -> Hits:
+        """Return what the valid pixels' rays `d` (in the field frame) meet first."""
         if self.scene.world.ideal:
-            return self._plane(T_field_camera)
-        d = T_field_camera.rotate(self.rays[self.valid])
+            return self._plane(T_field_camera, d)
         return cast(self.scene, np.asarray(T_field_camera.translation, dtype=np.float64), d)
 
     def frame(
         self, T_field_camera: Rigid, T_field_base: Rigid, rows_each_side: int, extent: float
     ) -> Frame:
         """Return the image, the true mask and the edge distances of one pose, cast once."""
-        hits = self.cast(T_field_camera)
+        d = T_field_camera.rotate(self.rays[self.valid])
+        hits = self._cast(T_field_camera, d)
         return Frame(
-            self._image(T_field_camera, hits),
+            self._image(d, hits),
             self._labels(hits, T_field_base, rows_each_side, extent),
             self._grid(outlines_of(self.scene).edge_distance(hits.s, hits.lat), np.inf),
         )
 
     def render(self, T_field_camera: Rigid) -> NDArray[np.uint8]:
         """Return the BGR image (height, width, 3) seen by a camera at `T_field_camera`."""
-        return self._image(T_field_camera, self.cast(T_field_camera))
+        d = T_field_camera.rotate(self.rays[self.valid])
+        return self._image(d, self._cast(T_field_camera, d))
 
     def truth(
         self, T_field_camera: Rigid, T_field_base: Rigid, rows_each_side: int, extent: float
@@ -106,9 +110,9 @@ class Renderer:
         out[self.valid] = values
         return out.reshape(self.camera.height, self.camera.width)
 
-    def _image(self, T_field_camera: Rigid, hits: Hits) -> NDArray[np.uint8]:
+    def _image(self, d: F64, hits: Hits) -> NDArray[np.uint8]:
+        """Return the image of the hits of the valid pixels' rays `d` (field frame)."""
         met = hits.kind != 0
-        d = T_field_camera.rotate(self.rays[self.valid])
         colour = np.empty((d.shape[0], 3))
         if self.scene.world.ideal:
             colour[met] = ground_colour(self.scene, hits.s[met], hits.lat[met], hits.distance[met])

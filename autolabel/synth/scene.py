@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.field.ground import CROP, LANE
+from autolabel.synth.raycast import terrain_of
 from autolabel.synth.world import World
 from autolabel.transform import Rigid
 
@@ -188,8 +189,6 @@ def rest_on(scene: FieldScene, x: F64, y: F64, yaw: F64) -> tuple[F64, F64, F64]
     ground less its wheel track's depth; the base's origin is on the plane of its wheels,
     under its centre (REP 103: positive roll lifts the left side, positive pitch the tail).
     """
-    from autolabel.synth.raycast import terrain_of  # raycast imports this module's types
-
     terrain = terrain_of(scene)
     w = scene.world
     c, s_ = np.cos(yaw), np.sin(yaw)

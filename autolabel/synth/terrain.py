@@ -28,6 +28,12 @@ _LAT = 40.0
 """The tables span lateral offsets within this many metres of the surveyed row."""
 
 
+def _wavenumbers(world: World) -> tuple[float, float, float]:
+    """Return the wavenumbers (rad/m) of the two grade sines and of the cross-slope's swing."""
+    length = world.grade_length_m
+    return 2 * math.pi / length, 2 * math.pi / (0.43 * length), 2 * math.pi / (2.3 * length)
+
+
 @dataclass(frozen=True)
 class Terrain:
     """The ground height of a scene and the depth of its wheel tracks.
@@ -59,8 +65,7 @@ class Terrain:
         s = np.arange(-10.0, row_length + 10.0 + cls.RUT_STEP, cls.RUT_STEP)
         ruts = 0.5 + 0.5 * np.clip(smooth_noise(rng, 2, s, 3.0) / 2.0, -1, 1)
         g = world.grade_pct / 100.0
-        k1, k2 = 2 * math.pi / world.grade_length_m, 2 * math.pi / (0.43 * world.grade_length_m)
-        k3 = 2 * math.pi / (2.3 * world.grade_length_m)
+        k1, k2, k3 = _wavenumbers(world)
 
         def profile(x: F64) -> F64:
             out: F64 = -g * (0.7 / k1 * np.cos(k1 * x + p[0]) + 0.3 / k2 * np.cos(k2 * x + p[1]))
@@ -102,7 +107,7 @@ class Terrain:
         """Return the grade along the rows (dh/ds) at arc lengths `s`."""
         w, p = self.world, self.phases
         g = w.grade_pct / 100.0
-        k1, k2 = 2 * math.pi / w.grade_length_m, 2 * math.pi / (0.43 * w.grade_length_m)
+        k1, k2, _ = _wavenumbers(w)
         out: F64 = g * (0.7 * np.sin(k1 * s + p[0]) + 0.3 * np.sin(k2 * s + p[1]))
         return out
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
 
 CANOPY_SHAPES = ("mound", "box")
 """Cross-sections of a canopy: a rounded mound (strawberries) or a flat-topped hedge."""
@@ -128,10 +127,6 @@ class World:
             cross_slope_pct=f * self.cross_slope_pct,
             bumps_m=f * self.bumps_m,
         )
-
-    def to_dict(self) -> dict[str, Any]:
-        """Return the fields as a JSON-ready dict."""
-        return dataclasses.asdict(self)
 
 
 _OUTLINES = World(
