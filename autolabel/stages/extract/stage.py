@@ -125,9 +125,7 @@ def _prepare(root: Path, params: dict[str, Any], overwrite: bool) -> tuple[Datas
         cleared = {k: v for k, v in cleared.items() if k != STAGE}
         ds.manifest_path.unlink(missing_ok=True)
         remove_temporaries(root)
-        if (
-            cleared
-        ):  # what the later stages ran with: a re-run of them keeps it (Dataset.last_params)
+        if cleared:  # what later stages ran with: their re-runs keep it (Dataset.last_params)
             ds.update_manifest(cleared=cleared)
         entry = None
     if entry is None:
