@@ -29,6 +29,8 @@ Floats = NDArray[np.floating]
 TOLERANCE = 1e-6
 """Newton stops when no ray's hit moves by more than this fraction of its distance (or of
 1 ray length, nearer): 10 um at 10 m, a few float32 steps."""
+ASYMPTOTIC = 1e-3
+"""A relative step at most this is taken to be in Newton's quadratic convergence."""
 FAST_STEPS = 6
 """Plain Newton steps over every ray before the bracketed finish of the rays still moving."""
 PROBES = 4
@@ -115,95 +117,102 @@ class Terrain:
             ry: (N,) their y.
             rz: (N,) their z.
         """
-        f = rx.dtype.type
+        return self.intersect_lifted(origin, rx, ry, rz, (0.0,))[0]
+
+    def intersect_lifted(
+        self, origin: F64, rx: Floats, ry: Floats, rz: Floats, lifts: tuple[float, ...]
+    ) -> list[Floats]:
+        """Return `intersect` for the surface raised by each of `lifts` (m, below the origin).
+
+        The surfaces differ only in F's constant term, so the rays' polynomial is formed once
+        (a canopy's top and the ground under it: one formation, two solutions).
+        """
         cs, sn = self._axes()
         ox, oy, oz = (float(v) for v in origin)
         s0 = cs * (ox - self.origin[0]) + sn * (oy - self.origin[1])
         l0 = -sn * (ox - self.origin[0]) + cs * (oy - self.origin[1])
-        rs = rx * f(cs)
-        rs += ry * f(sn)
-        rl = ry * f(cs)
-        rl -= rx * f(sn)
-        coef = self._ray_polynomial(s0, l0, oz, rs, rl, rz)
+        rs, coef = self._ray_polynomial(s0, l0, oz, rx, ry, rz)
+        out = []
+        for lift in lifts:
+            lifted = [np.asarray(coef[0] - coef[0].dtype.type(lift)), *coef[1:]]
+            out.append(self._solve(lifted, rs, s0, rz))
+        return out
+
+    def _solve(self, coef: list[Floats], rs: Floats, s0: float, rz: Floats) -> Floats:
+        """Return each ray's first root of F in the span (NaN: none); see the module."""
+        f = rs.dtype.type
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             t = np.divide(-coef[0], coef[1])  # the tangent plane at the camera's foot
             np.copyto(t, f(np.nan), where=~(coef[1] < 0))
-            rel = self._fast_newton(coef, t)
+            settled = _fast_newton(coef, t)
             lo, hi = (f(v) for v in self.span)
             s_hit = rs * t
             s_hit += f(s0)
-            inside = (s_hit >= lo) & (s_hit <= hi)
-            settled = (rel <= f(TOLERANCE)) & (t > 0)
+            good = (s_hit >= lo) & (s_hit <= hi)
+            settled &= t > 0
+            good &= settled
             # Settled outside the span: a miss. Not settled (grazing rays, rays the tangent
-            # plane misses but rising ground may not): bracketed, if the ray runs from above
-            # the ground into it within the span.
-            maybe = ~settled & np.isfinite(rz)
-            # F(0) > 0; a ray whose other coefficients are all >= 0 stays above the ground.
-            rising = coef[1] >= 0
-            for c in coef[2:]:
-                rising &= c >= 0
-            rest = np.flatnonzero(maybe & ~rising)
-            t[~(settled & inside)] = np.nan
+            # plane misses but rising ground may not): bracketed, if the ray can run from
+            # above the ground into it within the span.
+            rest = np.flatnonzero(~settled & np.isfinite(rz))
+            t[~good] = np.nan
             if rest.size:
-                t[rest] = self._bracketed(
-                    [c if np.ndim(c) == 0 else c[rest] for c in coef], rs[rest], s0
-                )
+                sub = [c if np.ndim(c) == 0 else c[rest] for c in coef]
+                rest_rs = rs[rest]
+                near = ~self._stays_above(sub, rest_rs, s0)
+                rest, rest_rs = rest[near], rest_rs[near]
+                if rest.size:
+                    sub = [c if np.ndim(c) == 0 else c[near] for c in sub]
+                    t[rest] = self._bracketed(sub, rest_rs, s0)
         return t
 
-    @staticmethod
-    def _fast_newton(coef: list[Floats], t: Floats) -> Floats:
-        """Run plain Newton steps on every ray in place; return each one's last relative step.
+    def _stays_above(self, coef: list[Floats], rs: Floats, s0: float) -> NDArray[np.bool_]:
+        """True for rays F cannot bring below the ground before they leave the span ahead.
 
-        After two steps most rays have settled, so the later steps run on the others only.
+        For 0 <= t <= T, F(t) >= c0 + sum over k of min(c_k, 0) T^k: above 0, no root.
         """
-        f = t.dtype.type
-        rel = np.full_like(t, np.inf)
-        active: NDArray[np.intp] | None = None
-        sub, tt = coef, t
-        for k in range(FAST_STEPS):
-            value, slope = _eval(sub, tt)
-            step = value / slope
-            tt -= step
-            np.abs(step, out=step)
-            step /= np.maximum(tt, f(1.0))
-            if active is None:
-                rel[...] = step
-            else:
-                t[active], rel[active] = tt, step
-            moving = step > f(TOLERANCE)
-            if not moving.any():
-                break
-            if k >= 1:
-                keep = np.flatnonzero(moving)
-                active = keep if active is None else active[keep]
-                sub = [c if np.ndim(c) == 0 else c[keep] for c in sub]
-                tt = tt[keep]
-        return rel
+        f = rs.dtype.type
+        ahead = np.where(rs > 0, f(self.span[1] - s0), f(self.span[0] - s0))
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            reach = np.abs(ahead / rs)
+            reach[~np.isfinite(reach)] = f(1e6)
+            bound = np.zeros_like(rs)
+            power = np.ones_like(rs)
+            for c in coef[1:]:
+                power *= reach
+                bound += np.minimum(c, f(0.0)) * power
+            bound += coef[0]
+        return bound > 0
 
     def _ray_polynomial(
-        self, s0: float, l0: float, oz: float, rs: Floats, rl: Floats, rz: Floats
-    ) -> list[Floats]:
-        """Return F(t)'s ascending coefficients per ray: a scalar first, then (N,) arrays."""
-        f = rs.dtype.type
+        self, s0: float, l0: float, oz: float, rx: Floats, ry: Floats, rz: Floats
+    ) -> tuple[Floats, list[Floats]]:
+        """Return each ray's s rate and F(t)'s ascending coefficients (a scalar, then (N,)).
+
+        Each coefficient is one combination of the ray's ground-frame components (and a
+        power of its s rate), never its s and l rates first.
+        """
+        f = rx.dtype.type
+        cs, sn = self._axes()
         hk = _taylor(self.height, s0)
         ck = _taylor(self.cross, s0)
         degree = max(len(hk) - 1, len(ck), 1)
+        rs = _combine(rx, ry, cs, sn)
         # h(s0 + rs t) = sum_k hk[k] rs^k t^k; c(s) l = sum_k ck[k] rs^k t^k (l0 + rl t).
-        # So the t^k coefficient is -rs^(k-1) (rs (hk[k] + ck[k] l0) + ck[k-1] rl), k >= 2.
+        # So the t^k coefficient is -rs^(k-1) (rs (hk[k] + ck[k] l0) + ck[k-1] rl), k >= 1
+        # (plus rz for k = 1), with rs = cs rx + sn ry and rl = cs ry - sn rx.
         coef: list[Floats] = [np.asarray(f(oz - hk[0] - ck[0] * l0))]
-        first = rs * f(-(_at(hk, 1) + _at(ck, 1) * l0))
-        first += rz
-        first -= rl * f(ck[0])
-        coef.append(first)
-        power = rs.copy()  # rs^(k-1)
-        for k in range(2, degree + 1):
-            term = rs * f(-(_at(hk, k) + _at(ck, k) * l0))
-            term -= rl * f(_at(ck, k - 1))
-            term *= power
+        power: Floats | None = None  # rs^(k-1)
+        for k in range(1, degree + 1):
+            a, b = -(_at(hk, k) + _at(ck, k) * l0), -_at(ck, k - 1)
+            term = _combine(rx, ry, a * cs - b * sn, a * sn + b * cs)
+            if k == 1:
+                term += rz
+            else:
+                power = rs if power is None else power * rs
+                term *= power
             coef.append(term)
-            if k < degree:
-                power *= rs
-        return coef
+        return rs, coef
 
     def _bracketed(self, coef: list[Floats], rs: Floats, s0: float) -> Floats:
         """Return a root in the span of each ray's F by bracketed Newton (see the module).
@@ -259,20 +268,78 @@ class Terrain:
         return out
 
 
-def _eval(
-    coef: list[Floats], t: Floats, value: Floats | None = None, slope: Floats | None = None
-) -> tuple[Floats, Floats]:
-    """Return F(t) and F'(t) of per-ray ascending coefficients (Horner; into the buffers)."""
-    value = np.empty_like(t) if value is None else value
-    slope = np.empty_like(t) if slope is None else slope
-    value[...] = coef[-1]
-    slope[...] = 0
-    for c in coef[-2::-1]:
-        slope *= t
+def _fast_newton(coef: list[Floats], t: Floats) -> NDArray[np.bool_]:
+    """Run plain Newton steps on every ray in place; return where each one has settled.
+
+    A ray has settled when its last step moved it by at most `TOLERANCE` of its distance, or
+    when the next step would, by the quadratic convergence of its last two steps (so most
+    rays stop after two steps; the later ones run on the others only). A linear F (a plane)
+    is solved by its start: no step.
+    """
+    f = t.dtype.type
+    if len(coef) == 2:
+        return np.isfinite(t)
+    settled = np.zeros(t.shape, np.bool_)
+    active: NDArray[np.intp] | None = None  # the rays of `sub` and `tt`; None: all
+    sub, tt, prev = coef, t, t
+    for k in range(FAST_STEPS):
+        step, slope = _eval(sub, tt)
+        step /= slope
+        tt -= step
+        np.abs(step, out=step)
+        np.maximum(tt, f(1.0), out=slope)
+        step /= slope  # this step, relative to the distance
+        if active is not None:
+            t[active] = tt
+        if k == 0:
+            prev = step
+            continue
+        done = step <= f(TOLERANCE)
+        moving = np.flatnonzero(step > f(TOLERANCE))  # NaN: neither (no root ahead)
+        # Quadratic convergence: the next step is about step^3 / prev^2.
+        d, p = step[moving], prev[moving]
+        close = (d <= f(ASYMPTOTIC)) & (d * d * d <= f(TOLERANCE) * p * p)
+        done[moving[close]] = True
+        if active is None:
+            settled[...] = done
+        else:
+            settled[active] = done
+        keep = moving[~close]
+        if not keep.size:
+            break
+        active = keep if active is None else active[keep]
+        sub = [c if np.ndim(c) == 0 else c[keep] for c in sub]
+        tt, prev = tt[keep], d[~close]
+    return settled
+
+
+def _eval(coef: list[Floats], t: Floats) -> tuple[Floats, Floats]:
+    """Return new arrays F(t) and F'(t) of per-ray ascending coefficients (Horner).
+
+    `coef` has at least two terms; only the first may be a scalar.
+    """
+    value = coef[-1] * t
+    value += coef[-2]
+    slope = coef[-1]
+    for c in coef[-3::-1]:
+        slope = slope * t
         slope += value
         value *= t
         value += c
+    if slope is coef[-1]:
+        slope = np.array(np.broadcast_to(slope, t.shape))
     return value, slope
+
+
+def _combine(x: Floats, y: Floats, a: float, b: float) -> Floats:
+    """Return a new array a x + b y (a zero factor costs nothing)."""
+    f = x.dtype.type
+    if b == 0.0:
+        return x * f(a)
+    out = y * f(b)
+    if a != 0.0:
+        out += x * f(a)
+    return out
 
 
 def _at(coef: list[float], k: int) -> float:
