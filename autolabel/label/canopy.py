@@ -20,12 +20,22 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.field.ground import BACKGROUND, CROP, GroundLabeller, Labels, StraightRows
+from autolabel.field.ground import (
+    BACKGROUND,
+    CROP,
+    GroundLabeller,
+    Labels,
+    StraightRows,
+    label_rows,
+)
 from autolabel.field.terrain import Terrain
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
+Floats = NDArray[np.floating]
 
+FAR = 1000.0
+"""Beyond this distance (m) of the camera from the rows' origin, straight rows go float64."""
 SAMPLES = 12
 """Points of a ray's stretch in the canopy layer a generic labeller is asked about."""
 
@@ -42,9 +52,7 @@ def layer_hits(
             t_g = np.where(down, f(-h) / rz, f(np.nan))
             t_top = np.where(down, f(-(h - canopy)) / rz, f(np.nan))
         return t_top.astype(rx.dtype), t_g.astype(rx.dtype)
-    t_g = terrain.intersect(origin, rx, ry, rz)
-    raised = origin - np.array([0.0, 0.0, canopy])
-    t_top = terrain.intersect(raised, rx, ry, rz)
+    t_g, t_top = terrain.intersect_lifted(origin, rx, ry, rz, (0.0, canopy))
     # A ray that meets the ground went through the top first (the camera is above it); one
     # that meets the top but not the ground within the span stays in the layer past it.
     t_top = np.where(np.isfinite(t_top) & ~(t_top > t_g), t_top, t_g)
@@ -65,13 +73,16 @@ def canopy_labels(
     t_top, t_g = layer_hits(origin, rx, ry, rz, terrain, canopy)
     ox, oy = float(origin[0]), float(origin[1])
     f = rx.dtype.type
-    xy = np.empty((len(rx), 2))
     with np.errstate(invalid="ignore"):
+        if isinstance(labeller, StraightRows):
+            arrays: list[Floats] = [rx, ry, t_top, t_g]
+            if max(abs(ox), abs(oy)) > FAR:  # far from the rows' origin: float64
+                arrays = [a.astype(np.float64) for a in arrays]
+            return _straight(labeller, ox, oy, *arrays)
+        xy = np.empty((len(rx), 2))
         xy[:, 0] = ox + np.where(np.isfinite(t_g), t_g, np.nan) * rx
         xy[:, 1] = oy + np.where(np.isfinite(t_g), t_g, np.nan) * ry
         ground = np.asarray(labeller.label(xy), dtype=np.uint8)
-        if isinstance(labeller, StraightRows):
-            return _straight(labeller, ox, oy, rx, ry, t_top, t_g, ground)
         out = ground.copy()
         hit = np.zeros(len(rx), dtype=np.bool_)
         end = np.minimum(t_g, t_top + f(20.0))  # beyond the span: 20 m of the layer at most
@@ -86,33 +97,49 @@ def canopy_labels(
 
 
 def _straight(
-    rows: StraightRows,
-    ox: float,
-    oy: float,
-    rx: F32,
-    ry: F32,
-    t_top: F32,
-    t_g: F32,
-    ground: Labels,
+    rows: StraightRows, ox: float, oy: float, rx: Floats, ry: Floats, t_top: Floats, t_g: Floats
 ) -> Labels:
-    """The exact first canopy met over straight rows (every row of the field stands)."""
+    """The exact first canopy met over straight rows (every row of the field stands).
+
+    In the rays' precision (float32): the row frame's lateral offsets are metres, so a
+    float32 lateral position is within a micrometre; x is compared relative to the camera.
+    """
+    f = rx.dtype.type
     s = rows.lane_spacing
     half = 0.5 * rows.crop_width / s  # in units of the spacing
-    ya = (oy + t_top.astype(np.float64) * ry) / s
-    nearest = np.rint(ya)
-    on_top = np.abs(ya - nearest) <= half
-    # Off the top: the gap between rows m and m + 1; moving left meets m + 1's near edge.
-    m = np.floor(ya)
-    left = ry > 0
-    strip = np.where(on_top, nearest, np.where(left, m + 1, m))
-    edge = np.where(left, strip - half, strip + half)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t_side = t_top + (edge * s - ya * s) / ry
-    t_hit = np.where(on_top, t_top, t_side)
+    n = len(rx)
+    ground = np.empty(n, np.uint8)
+    with np.errstate(invalid="ignore"):
+        # The ground point's label (no canopy met): the labeller's, in place on copies.
+        gx, gy = rx * t_g, ry * t_g
+        gx += f(ox)
+        gy += f(oy)
+        gx[~np.isfinite(t_g)] = np.nan
+        ground[:] = label_rows(rows, gx, gy, np.empty_like(gx), _bools(n))
+        ya = t_top * ry
+        ya *= f(1.0 / s)
+        ya += f(oy / s)
+        strip = np.rint(ya)
+        on_top = np.abs(ya - strip) <= f(half)
+        # Off the top: the gap between rows m and m + 1; moving left meets m + 1's near
+        # edge at (m + 1) - half, moving right m's at m + half.
+        left = ry > 0
+        off = ~on_top
+        gap = np.floor(ya[off]) + left[off]
+        strip[off] = gap
+        edge = np.where(left[off], gap - f(half), gap + f(half))
+        t_hit = t_top.copy()
+        t_hit[off] += (edge - ya[off]) * f(s) / ry[off]
     meets = np.isfinite(t_hit) & (t_hit <= t_g)
-    x = ox + t_hit * rx
-    labelled = (np.abs(strip) <= rows.rows_each_side) & (x >= 0.0) & (x <= rows.extent) & meets
-    out = ground.copy()
+    x = t_hit * rx
+    labelled = (np.abs(strip) <= rows.rows_each_side) & (x >= f(-ox)) & (x <= f(rows.extent - ox))
+    labelled &= meets
+    out = ground
     out[meets] = BACKGROUND
     out[labelled] = CROP
     return out
+
+
+def _bools(n: int) -> list[NDArray[np.bool_]]:
+    """Return the five work buffers `label_rows` takes."""
+    return [np.empty(n, dtype=np.bool_) for _ in range(5)]
