@@ -3,11 +3,13 @@
 Compares the `Projector` (level and tilted poses, the stage's own labeller fast path and a
 generic labeller) with a plain vectorised float64 implementation and with a per-pixel Python
 loop (timed on a random subsample of pixels and extrapolated), all measured in this run.
-Then the curved map (`--geometry map`, what `run` does with a survey): a frame's ground
-plus its mask through the map's shared windows, by CPU time against the straight-row frame
-in the same run (one base, and a drive whose windows are drawn as it goes), against the
-per-frame raster it replaced, and against exact shapely for every point, checked
-label-for-label against the latter. Last, what `--boundary image` adds to a frame.
+Then `--ground track`: tilted frames on a steep and a gentle terrain (and a canopy) against
+the plane, by CPU time, interleaved. Then the curved map (`--geometry map`, what `run` does
+with a survey): a frame's ground plus its mask through the map's shared windows, by CPU
+time against the straight-row frame in the same run (one base, and a drive whose windows
+are drawn as it goes), against the per-frame raster it replaced, and against exact shapely
+for every point, checked label-for-label against the latter. Last, what `--boundary image`
+adds to a frame.
 
     python benchmarks/bench_project.py
 """
@@ -103,10 +105,7 @@ def main():
     it_l, it_t = iter(level * 1000), iter(tilted * 1000)
     ms_level = best_ms(lambda: projector.label(next(it_l), ROWS))
     ms_tilted = best_ms(lambda: projector.label(next(it_t), ROWS))
-    # --ground track: a 6 % grade easing over the look-ahead, a 2 % cross-slope growing ahead
-    hill = Terrain((0.0, 0.0), 0.0, (0.0, 0.06, -0.008, 0.0004), (0.02, 0.002), (-1.0, 6.0))
-    ms_terrain = best_ms(lambda: projector.label(next(it_t), ROWS, terrain=hill))
-    ms_canopy = best_ms(lambda: projector.label(next(it_t), ROWS, terrain=hill, canopy=0.3))
+    ms_terrain, ms_canopy = terrains(projector, tilted)
     generic = Generic()
     ms_generic = best_ms(lambda: projector.label(level[0], generic), repeat=3, number=3)
     rays = camera.pixel_to_ray(pixel_grid(W, H))
@@ -124,14 +123,8 @@ def main():
     print(f"  projector (once per mount):       {t_prep * 1e3:8.1f} ms")
     print(f"  mask, level pose:                 {ms_level:8.2f} ms/frame")
     print(f"  mask, tilted pose (--attitude):   {ms_tilted:8.2f} ms/frame")
-    print(
-        f"  mask, tilted on terrain (track):  {ms_terrain:8.2f} ms/frame "
-        f"({ms_terrain / ms_tilted:.2f}x tilted)"
-    )
-    print(
-        f"  ... and a 0.3 m canopy:           {ms_canopy:8.2f} ms/frame "
-        f"({ms_canopy / ms_tilted:.2f}x tilted)"
-    )
+    print(f"  mask, tilted on terrain (track):  {ms_terrain:8.2f} ms/frame (CPU, see below)")
+    print(f"  ... and a 0.3 m canopy:           {ms_canopy:8.2f} ms/frame (CPU)")
     print(f"  mask, generic labeller:           {ms_generic:8.2f} ms/frame")
     print(f"  plain vectorised float64:         {ms_ref:8.2f} ms/frame  (agree {agree:.5%})")
     print(f"  per-pixel Python loop (extrap.):  {ms_naive:8.0f} ms/frame")
@@ -142,6 +135,43 @@ def main():
     print(f"  speed-up vs plain vectorised:     {ms_ref / ms_level:8.1f}x level")
     curved(projector)
     boundary(projector, camera, level)
+
+
+HILL = Terrain((0.0, 0.0), 0.0, (0.0, 0.06, -0.008, 0.0004), (0.02, 0.002), (-1.0, 6.0))
+"""--ground track on a steep hill: a 6 % grade easing over the look-ahead, a 2 % cross-slope
+growing ahead."""
+GENTLE = Terrain((0.1, -0.05), 0.1, (0.0, 0.01, -0.0008, 0.00005), (0.005, 0.0005), (-1.0, 6.0))
+"""A gentle field's track: a 1 % grade, a 0.5 % cross-slope, the row turned 0.1 rad in the
+ground frame (as after a heading error)."""
+
+
+def terrains(projector, tilted):
+    """Time tilted masks on the plane, on terrains and with a canopy: CPU ms, interleaved.
+
+    Three rounds of best of 5 x 8 frames each, the plane first in each round, so the
+    track/plane ratio of a round is measured at one machine load. Returns the best track
+    and canopy times on the steep hill.
+    """
+    cpu = time.process_time
+    it = iter(tilted * 10000)
+    cases = {
+        "plane": {},
+        "hill": {"terrain": HILL},
+        "gentle": {"terrain": GENTLE},
+        "hill, 0.3 m canopy": {"terrain": HILL, "canopy": 0.3},
+    }
+    ms = {name: [] for name in cases}
+    for _ in range(3):
+        for name, kw in cases.items():
+            ms[name].append(
+                timing.best_ms(lambda kw=kw: projector.label(next(it), ROWS, **kw), 5, 8, clock=cpu)
+            )
+    print("--ground track, tilted poses, one core, CPU ms, 3 interleaved rounds (target: <= 1.5x)")
+    print(f"  plane (--attitude):               {_span(ms['plane'])} ms/frame")
+    for name in list(cases)[1:]:
+        ratio = [m / p for m, p in zip(ms[name], ms["plane"], strict=True)]
+        print(f"  {name + ':':33s} {_span(ms[name])} ms/frame  ({_span(ratio)}x the plane)")
+    return min(ms["hill"]), min(ms["hill, 0.3 m canopy"])
 
 
 def painted(mask, seed=0):

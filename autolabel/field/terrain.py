@@ -142,13 +142,13 @@ class Terrain:
         """Return each ray's first root of F in the span (NaN: none); see the module."""
         f = rs.dtype.type
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            t = np.divide(-coef[0], coef[1])  # the tangent plane at the camera's foot
-            np.copyto(t, f(np.nan), where=~(coef[1] < 0))
+            t = np.full_like(rs, np.nan)  # the tangent plane at the camera's foot:
+            np.divide(-coef[0], coef[1], out=t, where=coef[1] < 0)
             settled = _fast_newton(coef, t)
-            lo, hi = (f(v) for v in self.span)
+            mid, half = 0.5 * (self.span[0] + self.span[1]), 0.5 * (self.span[1] - self.span[0])
             s_hit = rs * t
-            s_hit += f(s0)
-            good = (s_hit >= lo) & (s_hit <= hi)
+            s_hit += f(s0 - mid)
+            good = np.abs(s_hit, out=s_hit) <= f(half)
             settled &= t > 0
             good &= settled
             # Settled outside the span: a miss. Not settled (grazing rays, rays the tangent
@@ -286,24 +286,25 @@ def _fast_newton(coef: list[Floats], t: Floats) -> NDArray[np.bool_]:
         step, slope = _eval(sub, tt)
         step /= slope
         tt -= step
-        np.abs(step, out=step)
-        np.maximum(tt, f(1.0), out=slope)
-        step /= slope  # this step, relative to the distance
         if active is not None:
             t[active] = tt
         if k == 0:
-            prev = step
+            prev = step  # (relative to the distance when it is needed, below)
             continue
-        done = step <= f(TOLERANCE)
+        np.abs(step, out=step)
+        np.maximum(tt, f(1.0), out=slope)
+        step /= slope  # this step, relative to the distance
+        if active is None:
+            np.less_equal(step, f(TOLERANCE), out=settled)
+        else:
+            settled[active] = step <= f(TOLERANCE)
         moving = np.flatnonzero(step > f(TOLERANCE))  # NaN: neither (no root ahead)
         # Quadratic convergence: the next step is about step^3 / prev^2.
         d, p = step[moving], prev[moving]
+        if k == 1:
+            p = np.abs(p) / slope[moving]
         close = (d <= f(ASYMPTOTIC)) & (d * d * d <= f(TOLERANCE) * p * p)
-        done[moving[close]] = True
-        if active is None:
-            settled[...] = done
-        else:
-            settled[active] = done
+        settled[moving[close] if active is None else active[moving[close]]] = True
         keep = moving[~close]
         if not keep.size:
             break
