@@ -105,6 +105,30 @@ def test_rays_meet_the_terrain_where_a_ray_march_does(dtype):
     assert np.isnan(got[~near]).all()
 
 
+def test_a_lifted_surface_is_met_where_a_lowered_camera_meets_the_ground():
+    # The surface raised by c seen from o is the ground seen from o - c e_z: one ray
+    # polynomial, two constant terms, against two independent marches.
+    rng = np.random.default_rng(11)
+    n = 2000
+    az = rng.uniform(-1.2, 1.2, n) + HILLY.heading
+    dep = np.radians(rng.uniform(0.5, 40.0, n))
+    rays = np.column_stack([np.cos(dep) * np.cos(az), np.cos(dep) * np.sin(az), -np.sin(dep)])
+    origin = np.array([0.5, -0.1, 0.9])
+    parts = [rays[:, i].astype(np.float32) for i in range(3)]
+    ground, top = HILLY.intersect_lifted(origin, *parts, (0.0, 0.3))
+    np.testing.assert_array_equal(ground, HILLY.intersect(origin, *parts))
+    lowered = origin - np.array([0.0, 0.0, 0.3])
+    for got, o in ((ground, origin), (top, lowered)):
+        want = march(HILLY, o, rays)
+        near = np.isfinite(want) & in_span(HILLY, o, rays, np.nan_to_num(want))
+        assert near.sum() > 1000
+        assert np.isfinite(got[near]).mean() >= 0.999
+        near &= np.isfinite(got)
+        assert np.abs(got[near].astype(np.float64) - want[near]).max() < 1e-4
+    both = np.isfinite(ground) & np.isfinite(top)
+    assert (top[both] < ground[both]).all()  # the top is met first
+
+
 def test_rays_up_a_valley_meet_ground_the_tangent_plane_misses():
     # The ground rises ahead (concave up): rays above the tangent plane still meet it.
     valley = Terrain((0.0, 0.0), 0.0, (0.0, 0.0, 0.02), (0.0,), (-1.0, 30.0))
