@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -107,7 +108,9 @@ class Terrain:
         grade = float(np.max(np.abs(dh) + np.abs(c) + width * np.abs(dc)))
         return grade / math.hypot(1.0, grade)
 
-    def intersect(self, origin: F64, rx: Floats, ry: Floats, rz: Floats) -> Floats:
+    def intersect(
+        self, origin: F64, rx: Floats, ry: Floats, rz: Floats, scratch: Scratch | None = None
+    ) -> Floats:
         """Return the ray parameter t of each ray's first hit (NaN: none in the span).
 
         Args:
@@ -116,46 +119,61 @@ class Terrain:
                 them); float32 keeps the hit to about a micrometre at 10 m.
             ry: (N,) their y.
             rz: (N,) their z.
+            scratch: Work arrays to reuse (frame after frame); the result is one of them,
+                valid until the scratch's next use.
         """
-        return self.intersect_lifted(origin, rx, ry, rz, (0.0,))[0]
+        return self.intersect_lifted(origin, rx, ry, rz, (0.0,), scratch)[0]
 
     def intersect_lifted(
-        self, origin: F64, rx: Floats, ry: Floats, rz: Floats, lifts: tuple[float, ...]
+        self,
+        origin: F64,
+        rx: Floats,
+        ry: Floats,
+        rz: Floats,
+        lifts: tuple[float, ...],
+        scratch: Scratch | None = None,
     ) -> list[Floats]:
         """Return `intersect` for the surface raised by each of `lifts` (m, below the origin).
 
         The surfaces differ only in F's constant term, so the rays' polynomial is formed once
         (a canopy's top and the ground under it: one formation, two solutions).
         """
+        work = scratch or Scratch()
         cs, sn = self._axes()
         ox, oy, oz = (float(v) for v in origin)
         s0 = cs * (ox - self.origin[0]) + sn * (oy - self.origin[1])
         l0 = -sn * (ox - self.origin[0]) + cs * (oy - self.origin[1])
-        rs, coef = self._ray_polynomial(s0, l0, oz, rx, ry, rz)
+        rs, coef = self._ray_polynomial(s0, l0, oz, rx, ry, rz, work)
         out = []
-        for lift in lifts:
+        for i, lift in enumerate(lifts):
             lifted = [np.asarray(coef[0] - coef[0].dtype.type(lift)), *coef[1:]]
-            out.append(self._solve(lifted, rs, s0, rz))
+            out.append(self._solve(lifted, rs, s0, rz, work.take(f"t{i}", rs), work))
         return out
 
-    def _solve(self, coef: list[Floats], rs: Floats, s0: float, rz: Floats) -> Floats:
-        """Return each ray's first root of F in the span (NaN: none); see the module."""
+    def _solve(
+        self, coef: list[Floats], rs: Floats, s0: float, rz: Floats, t: Floats, work: Scratch
+    ) -> Floats:
+        """Return each ray's first root of F in the span into `t` (NaN: none); see the module."""
         f = rs.dtype.type
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            t = np.full_like(rs, np.nan)  # the tangent plane at the camera's foot:
-            np.divide(-coef[0], coef[1], out=t, where=coef[1] < 0)
-            settled = _fast_newton(coef, t)
+            t[...] = np.nan  # the tangent plane at the camera's foot:
+            below = np.less(coef[1], f(0.0), out=work.take("below", rs, np.bool_))
+            np.divide(-coef[0], coef[1], out=t, where=below)
+            settled = _fast_newton(coef, t, work)
             mid, half = 0.5 * (self.span[0] + self.span[1]), 0.5 * (self.span[1] - self.span[0])
-            s_hit = rs * t
+            s_hit = np.multiply(rs, t, out=work.take("s_hit", rs))
             s_hit += f(s0 - mid)
-            good = np.abs(s_hit, out=s_hit) <= f(half)
-            settled &= t > 0
+            good = np.less_equal(np.abs(s_hit, out=s_hit), f(half), out=below)
+            settled &= np.greater(t, f(0.0), out=work.take("ahead", rs, np.bool_))
             good &= settled
             # Settled outside the span: a miss. Not settled (grazing rays, rays the tangent
             # plane misses but rising ground may not): bracketed, if the ray can run from
             # above the ground into it within the span.
-            rest = np.flatnonzero(~settled & np.isfinite(rz))
-            t[~good] = np.nan
+            loose = np.isfinite(rz, out=work.take("ahead", rs, np.bool_))
+            loose &= np.logical_not(settled, out=settled)
+            rest = np.flatnonzero(loose)
+            np.logical_not(good, out=good)
+            t[good] = np.nan
             if rest.size:
                 sub = [c if np.ndim(c) == 0 else c[rest] for c in coef]
                 rest_rs = rs[rest]
@@ -185,7 +203,14 @@ class Terrain:
         return bound > 0
 
     def _ray_polynomial(
-        self, s0: float, l0: float, oz: float, rx: Floats, ry: Floats, rz: Floats
+        self,
+        s0: float,
+        l0: float,
+        oz: float,
+        rx: Floats,
+        ry: Floats,
+        rz: Floats,
+        work: Scratch,
     ) -> tuple[Floats, list[Floats]]:
         """Return each ray's s rate and F(t)'s ascending coefficients (a scalar, then (N,)).
 
@@ -197,7 +222,8 @@ class Terrain:
         hk = _taylor(self.height, s0)
         ck = _taylor(self.cross, s0)
         degree = max(len(hk) - 1, len(ck), 1)
-        rs = _combine(rx, ry, cs, sn)
+        tmp = work.take("tmp", rx)
+        rs = rx if (cs, sn) == (1.0, 0.0) else _combine(rx, ry, cs, sn, work.take("rs", rx), tmp)
         # h(s0 + rs t) = sum_k hk[k] rs^k t^k; c(s) l = sum_k ck[k] rs^k t^k (l0 + rl t).
         # So the t^k coefficient is -rs^(k-1) (rs (hk[k] + ck[k] l0) + ck[k-1] rl), k >= 1
         # (plus rz for k = 1), with rs = cs rx + sn ry and rl = cs ry - sn rx.
@@ -205,11 +231,16 @@ class Terrain:
         power: Floats | None = None  # rs^(k-1)
         for k in range(1, degree + 1):
             a, b = -(_at(hk, k) + _at(ck, k) * l0), -_at(ck, k - 1)
-            term = _combine(rx, ry, a * cs - b * sn, a * sn + b * cs)
+            term = _combine(rx, ry, a * cs - b * sn, a * sn + b * cs, work.take(f"c{k}", rx), tmp)
             if k == 1:
                 term += rz
             else:
-                power = rs if power is None else power * rs
+                if power is None:
+                    power = rs
+                elif power is rs:
+                    power = np.multiply(rs, rs, out=work.take("power", rx))
+                else:
+                    power *= rs
                 term *= power
             coef.append(term)
         return rs, coef
@@ -268,7 +299,7 @@ class Terrain:
         return out
 
 
-def _fast_newton(coef: list[Floats], t: Floats) -> NDArray[np.bool_]:
+def _fast_newton(coef: list[Floats], t: Floats, work: Scratch) -> NDArray[np.bool_]:
     """Run plain Newton steps on every ray in place; return where each one has settled.
 
     A ray has settled when its last step moved it by at most `TOLERANCE` of its distance, or
@@ -277,13 +308,18 @@ def _fast_newton(coef: list[Floats], t: Floats) -> NDArray[np.bool_]:
     is solved by its start: no step.
     """
     f = t.dtype.type
+    settled = work.take("settled", t, np.bool_)
     if len(coef) == 2:
-        return np.isfinite(t)
-    settled = np.zeros(t.shape, np.bool_)
+        return np.isfinite(t, out=settled)
+    settled[...] = False
     active: NDArray[np.intp] | None = None  # the rays of `sub` and `tt`; None: all
     sub, tt, prev = coef, t, t
     for k in range(FAST_STEPS):
-        step, slope = _eval(sub, tt)
+        if active is None:  # the whole array: into the scratch's buffers
+            step, slope = work.take(f"step{k}", t), work.take("slope", t)
+            _eval(sub, tt, step, slope)
+        else:
+            step, slope = _eval(sub, tt)
         step /= slope
         tt -= step
         if active is not None:
@@ -314,33 +350,61 @@ def _fast_newton(coef: list[Floats], t: Floats) -> NDArray[np.bool_]:
     return settled
 
 
-def _eval(coef: list[Floats], t: Floats) -> tuple[Floats, Floats]:
-    """Return new arrays F(t) and F'(t) of per-ray ascending coefficients (Horner).
+def _eval(
+    coef: list[Floats], t: Floats, value: Floats | None = None, slope: Floats | None = None
+) -> tuple[Floats, Floats]:
+    """Return F(t) and F'(t) of per-ray ascending coefficients (Horner; into the buffers).
 
     `coef` has at least two terms; only the first may be a scalar.
     """
-    value = coef[-1] * t
+    value = np.multiply(coef[-1], t, out=value)
     value += coef[-2]
-    slope = coef[-1]
-    for c in coef[-3::-1]:
-        slope = slope * t
-        slope += value
+    if len(coef) == 2:
+        if slope is None:
+            return value, np.array(np.broadcast_to(coef[-1], t.shape))
+        slope[...] = coef[-1]
+        return value, slope
+    slope = np.multiply(coef[-1], t, out=slope)
+    slope += value
+    for i, c in enumerate(coef[-3::-1]):
+        if i:
+            slope *= t
+            slope += value
         value *= t
         value += c
-    if slope is coef[-1]:
-        slope = np.array(np.broadcast_to(slope, t.shape))
     return value, slope
 
 
-def _combine(x: Floats, y: Floats, a: float, b: float) -> Floats:
-    """Return a new array a x + b y (a zero factor costs nothing)."""
+def _combine(x: Floats, y: Floats, a: float, b: float, out: Floats, tmp: Floats) -> Floats:
+    """Return a x + b y in `out` (a zero factor costs nothing; `tmp` is overwritten)."""
     f = x.dtype.type
     if b == 0.0:
-        return x * f(a)
-    out = y * f(b)
+        return np.multiply(x, f(a), out=out)
+    np.multiply(y, f(b), out=out)
     if a != 0.0:
-        out += x * f(a)
+        out += np.multiply(x, f(a), out=tmp)
     return out
+
+
+class Scratch:
+    """Work arrays reused by name, so repeated frames do not allocate their temporaries anew.
+
+    A frame's temporaries are tens of megabytes; allocated each frame, the allocator may give
+    them back to the system between frames and every page faults in again (in the project
+    stage, ~6,700 minor faults a terrain frame). Not thread-safe: one per projector.
+    """
+
+    def __init__(self) -> None:
+        self._arrays: dict[str, NDArray[Any]] = {}
+
+    def take(self, name: str, like: NDArray[Any], dtype: Any = None) -> NDArray[Any]:
+        """Return the (uninitialised) array `name` of `like`'s length and dtype (or `dtype`)."""
+        kind = np.dtype(like.dtype if dtype is None else dtype)
+        n = len(like)
+        held = self._arrays.get(name)
+        if held is None or held.dtype != kind or len(held) < n:
+            held = self._arrays[name] = np.empty(n, kind)
+        return held[:n]
 
 
 def _at(coef: list[float], k: int) -> float:

@@ -28,7 +28,7 @@ from autolabel.field.ground import (
     StraightRows,
     label_rows,
 )
-from autolabel.field.terrain import Terrain
+from autolabel.field.terrain import Scratch, Terrain
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -41,7 +41,13 @@ SAMPLES = 12
 
 
 def layer_hits(
-    origin: F64, rx: F32, ry: F32, rz: F32, terrain: Terrain | None, canopy: float
+    origin: F64,
+    rx: F32,
+    ry: F32,
+    rz: F32,
+    terrain: Terrain | None,
+    canopy: float,
+    scratch: Scratch | None = None,
 ) -> tuple[F32, F32]:
     """Return (t_top, t_g): where each ray meets the canopy's top surface and the ground."""
     f = rx.dtype.type
@@ -52,7 +58,7 @@ def layer_hits(
             t_g = np.where(down, f(-h) / rz, f(np.nan))
             t_top = np.where(down, f(-(h - canopy)) / rz, f(np.nan))
         return t_top.astype(rx.dtype), t_g.astype(rx.dtype)
-    t_g, t_top = terrain.intersect_lifted(origin, rx, ry, rz, (0.0, canopy))
+    t_g, t_top = terrain.intersect_lifted(origin, rx, ry, rz, (0.0, canopy), scratch)
     # A ray that meets the ground went through the top first (the camera is above it); one
     # that meets the top but not the ground within the span stays in the layer past it.
     t_top = np.where(np.isfinite(t_top) & ~(t_top > t_g), t_top, t_g)
@@ -68,9 +74,13 @@ def canopy_labels(
     rz: F32,
     terrain: Terrain | None,
     canopy: float,
+    scratch: Scratch | None = None,
 ) -> Labels:
-    """Return the label of each ray over crop rows standing `canopy` m high (see module)."""
-    t_top, t_g = layer_hits(origin, rx, ry, rz, terrain, canopy)
+    """Return the label of each ray over crop rows standing `canopy` m high (see module).
+
+    `scratch`: the terrain's work arrays to reuse (`Terrain.intersect`).
+    """
+    t_top, t_g = layer_hits(origin, rx, ry, rz, terrain, canopy, scratch)
     ox, oy = float(origin[0]), float(origin[1])
     f = rx.dtype.type
     with np.errstate(invalid="ignore"):

@@ -31,7 +31,7 @@ from autolabel.errors import ProjectError
 from autolabel.field.ground import IGNORE, LANE, GroundLabeller, Labels, StraightRows, label_rows
 from autolabel.field.maplabel import RasterLabeller
 from autolabel.field.offsets import LevelOffsets
-from autolabel.field.terrain import Terrain
+from autolabel.field.terrain import Scratch, Terrain
 from autolabel.label.canopy import canopy_labels
 from autolabel.transform import Rigid, rot_z
 
@@ -154,9 +154,10 @@ class Projector:
         return self
 
     def _alloc(self, n: int) -> None:
-        """Allocate the work buffers for `n` rays: four float32 and five bool."""
+        """Allocate the work buffers for `n` rays: four float32, five bool, a terrain's."""
         self._f = [np.empty(n, dtype=np.float32) for _ in range(4)]
         self._b = [np.empty(n, dtype=np.bool_) for _ in range(5)]
+        self._scratch = Scratch()  # a terrain's work arrays, reused frame after frame
 
     def label(
         self,
@@ -244,13 +245,14 @@ class Projector:
         if self._plane is not None:
             window, rays = self._plane_rays(T_ground_camera.rotation, terrain)
             if rays[0].size:
-                labels = canopy_labels(labeller, o, *rays, terrain, canopy)
+                labels = canopy_labels(labeller, o, *rays, terrain, canopy, self._scratch)
                 mask[window] = labels.reshape(mask[window].shape)
             return
         R_ground_ref = T_ground_camera.rotation @ self.R_ref_camera.T
         tilt = float(np.sqrt(max(0.0, 2.0 - 2.0 * R_ground_ref[2, 2])))
         n, rays = self._tilted_rays(R_ground_ref, tilt, terrain)
-        mask.reshape(-1)[self._index[:n]] = canopy_labels(labeller, o, *rays, terrain, canopy)
+        labels = canopy_labels(labeller, o, *rays, terrain, canopy, self._scratch)
+        mask.reshape(-1)[self._index[:n]] = labels
 
     def _level_offsets(self, R_ground_ref: F64, h: float) -> tuple[int, LevelOffsets]:
         """Return the stored footprint and the rotation `_level` would turn it by."""
@@ -358,7 +360,7 @@ class Projector:
         With a terrain, each ray is scaled to its hit on it (NaN: none).
         """
         if terrain is not None:
-            t = terrain.intersect(origin, dx, dy, dz)
+            t = terrain.intersect(origin, dx, dy, dz, self._scratch)
             dx *= t
             dy *= t
             return
