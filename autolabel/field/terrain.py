@@ -9,31 +9,27 @@ A ray ``p(t) = o + t r`` meets it where ``F(t) = o_z + t r_z - f(s(t), l(t)) = 0
 `l` are linear in `t`, so F is a polynomial in t for each ray, whose coefficients are a few
 multiply-adds per ray from the Taylor coefficients of h and c at the camera's foot
 (`Terrain.intersect`). Newton's method on it starts at the hit of the tangent plane there;
-a few steps over the whole array settle every ray but grazing ones (past a crest), which
-finish by a bracketed Newton (bisection where a step leaves the bracket) on that subset.
-Hits outside the span are misses (background: the span covers the look-ahead). A plane is
-a `Terrain` with a linear profile and a constant cross-slope (its first step is exact).
+two steps over the whole array settle almost every ray (a ray stops once its last two steps
+show the next below the tolerance: `autolabel.field.newton`), the few left take more steps,
+and grazing ones (past a crest) finish by a bracketed Newton (bisection where a step leaves
+the bracket) on that subset, unless a bound on F shows they stay above the ground over the
+span. Hits outside the span are misses (background: the span covers the look-ahead). A
+plane is a `Terrain` with a linear profile and a constant cross-slope (no step at all).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from autolabel.field.newton import TOLERANCE, Scratch, combine, eval_poly, newton, stays_above
+
 F64 = NDArray[np.float64]
 Floats = NDArray[np.floating]
 
-TOLERANCE = 1e-6
-"""Newton stops when no ray's hit moves by more than this fraction of its distance (or of
-1 ray length, nearer): 10 um at 10 m, a few float32 steps."""
-ASYMPTOTIC = 1e-3
-"""A relative step at most this is taken to be in Newton's quadratic convergence."""
-FAST_STEPS = 6
-"""Plain Newton steps over every ray before the bracketed finish of the rays still moving."""
 PROBES = 4
 """Samples along a ray's stretch over the span that look for a dip under a crest."""
 SAFE_STEPS = 40
@@ -159,7 +155,7 @@ class Terrain:
             t[...] = np.nan  # the tangent plane at the camera's foot:
             below = np.less(coef[1], f(0.0), out=work.take("below", rs, np.bool_))
             np.divide(-coef[0], coef[1], out=t, where=below)
-            settled = _fast_newton(coef, t, work)
+            settled = newton(coef, t, work)
             mid, half = 0.5 * (self.span[0] + self.span[1]), 0.5 * (self.span[1] - self.span[0])
             s_hit = np.multiply(rs, t, out=work.take("s_hit", rs))
             s_hit += f(s0 - mid)
@@ -177,30 +173,12 @@ class Terrain:
             if rest.size:
                 sub = [c if np.ndim(c) == 0 else c[rest] for c in coef]
                 rest_rs = rs[rest]
-                near = ~self._stays_above(sub, rest_rs, s0)
+                near = ~stays_above(sub, rest_rs, self.span[0] - s0, self.span[1] - s0)
                 rest, rest_rs = rest[near], rest_rs[near]
                 if rest.size:
                     sub = [c if np.ndim(c) == 0 else c[near] for c in sub]
                     t[rest] = self._bracketed(sub, rest_rs, s0)
         return t
-
-    def _stays_above(self, coef: list[Floats], rs: Floats, s0: float) -> NDArray[np.bool_]:
-        """True for rays F cannot bring below the ground before they leave the span ahead.
-
-        For 0 <= t <= T, F(t) >= c0 + sum over k of min(c_k, 0) T^k: above 0, no root.
-        """
-        f = rs.dtype.type
-        ahead = np.where(rs > 0, f(self.span[1] - s0), f(self.span[0] - s0))
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            reach = np.abs(ahead / rs)
-            reach[~np.isfinite(reach)] = f(1e6)
-            bound = np.zeros_like(rs)
-            power = np.ones_like(rs)
-            for c in coef[1:]:
-                power *= reach
-                bound += np.minimum(c, f(0.0)) * power
-            bound += coef[0]
-        return bound > 0
 
     def _ray_polynomial(
         self,
@@ -223,7 +201,7 @@ class Terrain:
         ck = _taylor(self.cross, s0)
         degree = max(len(hk) - 1, len(ck), 1)
         tmp = work.take("tmp", rx)
-        rs = rx if (cs, sn) == (1.0, 0.0) else _combine(rx, ry, cs, sn, work.take("rs", rx), tmp)
+        rs = rx if (cs, sn) == (1.0, 0.0) else combine(rx, ry, cs, sn, work.take("rs", rx), tmp)
         # h(s0 + rs t) = sum_k hk[k] rs^k t^k; c(s) l = sum_k ck[k] rs^k t^k (l0 + rl t).
         # So the t^k coefficient is -rs^(k-1) (rs (hk[k] + ck[k] l0) + ck[k-1] rl), k >= 1
         # (plus rz for k = 1), with rs = cs rx + sn ry and rl = cs ry - sn rx.
@@ -231,7 +209,7 @@ class Terrain:
         power: Floats | None = None  # rs^(k-1)
         for k in range(1, degree + 1):
             a, b = -(_at(hk, k) + _at(ck, k) * l0), -_at(ck, k - 1)
-            term = _combine(rx, ry, a * cs - b * sn, a * sn + b * cs, work.take(f"c{k}", rx), tmp)
+            term = combine(rx, ry, a * cs - b * sn, a * sn + b * cs, work.take(f"c{k}", rx), tmp)
             if k == 1:
                 term += rz
             else:
@@ -262,13 +240,13 @@ class Terrain:
             t_start = np.maximum(np.where(rs > 0, t_a, t_b), f(0.0))
             t_start[~np.isfinite(t_start)] = f(0.0)
             t_end[~(t_end > t_start)] = np.nan  # the ray never runs over the span ahead
-            ok = _eval(coef, t_start)[0] > 0
-            hi = np.where(_eval(coef, t_end)[0] < 0, t_end, np.nan)
+            ok = eval_poly(coef, t_start)[0] > 0
+            hi = np.where(eval_poly(coef, t_end)[0] < 0, t_end, np.nan)
             # A ray above the ground at the end of its stretch may have dipped under a crest
             # on the way: the first of a few samples below the ground brackets that dip.
             for frac in np.linspace(0.0, 1.0, PROBES + 2)[-2:0:-1]:
                 probe = t_start + f(frac) * (t_end - t_start)
-                np.copyto(hi, probe, where=_eval(coef, probe)[0] < 0)
+                np.copyto(hi, probe, where=eval_poly(coef, probe)[0] < 0)
             ok &= np.isfinite(hi)
             out = np.full_like(rs, np.nan)
             idx = np.flatnonzero(ok)
@@ -279,7 +257,7 @@ class Terrain:
             lo, hi = t_start[idx], hi[idx]
             t = f(0.5) * (lo + hi)
             for _ in range(SAFE_STEPS):
-                value, slope = _eval(coef, t)
+                value, slope = eval_poly(coef, t)
                 above = value > 0
                 np.copyto(lo, t, where=above)
                 np.copyto(hi, t, where=~above)
@@ -294,117 +272,9 @@ class Terrain:
                 keep = np.flatnonzero(moved)  # the rays still moving go on alone
                 idx, t, lo, hi = idx[keep], t[keep], lo[keep], hi[keep]
                 coef = [c if np.ndim(c) == 0 else c[keep] for c in coef]
-            good = np.abs(_eval(coef_all, out[ok_idx])[0]) <= f(1e-4)
+            good = np.abs(eval_poly(coef_all, out[ok_idx])[0]) <= f(1e-4)
             out[ok_idx[~good]] = np.nan
         return out
-
-
-def _fast_newton(coef: list[Floats], t: Floats, work: Scratch) -> NDArray[np.bool_]:
-    """Run plain Newton steps on every ray in place; return where each one has settled.
-
-    A ray has settled when its last step moved it by at most `TOLERANCE` of its distance, or
-    when the next step would, by the quadratic convergence of its last two steps (so most
-    rays stop after two steps; the later ones run on the others only). A linear F (a plane)
-    is solved by its start: no step.
-    """
-    f = t.dtype.type
-    settled = work.take("settled", t, np.bool_)
-    if len(coef) == 2:
-        return np.isfinite(t, out=settled)
-    settled[...] = False
-    active: NDArray[np.intp] | None = None  # the rays of `sub` and `tt`; None: all
-    sub, tt, prev = coef, t, t
-    for k in range(FAST_STEPS):
-        if active is None:  # the whole array: into the scratch's buffers
-            step, slope = work.take(f"step{k}", t), work.take("slope", t)
-            _eval(sub, tt, step, slope)
-        else:
-            step, slope = _eval(sub, tt)
-        step /= slope
-        tt -= step
-        if active is not None:
-            t[active] = tt
-        if k == 0:
-            prev = step  # (relative to the distance when it is needed, below)
-            continue
-        np.abs(step, out=step)
-        np.maximum(tt, f(1.0), out=slope)
-        step /= slope  # this step, relative to the distance
-        if active is None:
-            np.less_equal(step, f(TOLERANCE), out=settled)
-        else:
-            settled[active] = step <= f(TOLERANCE)
-        moving = np.flatnonzero(step > f(TOLERANCE))  # NaN: neither (no root ahead)
-        # Quadratic convergence: the next step is about step^3 / prev^2.
-        d, p = step[moving], prev[moving]
-        if k == 1:
-            p = np.abs(p) / slope[moving]
-        close = (d <= f(ASYMPTOTIC)) & (d * d * d <= f(TOLERANCE) * p * p)
-        settled[moving[close] if active is None else active[moving[close]]] = True
-        keep = moving[~close]
-        if not keep.size:
-            break
-        active = keep if active is None else active[keep]
-        sub = [c if np.ndim(c) == 0 else c[keep] for c in sub]
-        tt, prev = tt[keep], d[~close]
-    return settled
-
-
-def _eval(
-    coef: list[Floats], t: Floats, value: Floats | None = None, slope: Floats | None = None
-) -> tuple[Floats, Floats]:
-    """Return F(t) and F'(t) of per-ray ascending coefficients (Horner; into the buffers).
-
-    `coef` has at least two terms; only the first may be a scalar.
-    """
-    value = np.multiply(coef[-1], t, out=value)
-    value += coef[-2]
-    if len(coef) == 2:
-        if slope is None:
-            return value, np.array(np.broadcast_to(coef[-1], t.shape))
-        slope[...] = coef[-1]
-        return value, slope
-    slope = np.multiply(coef[-1], t, out=slope)
-    slope += value
-    for i, c in enumerate(coef[-3::-1]):
-        if i:
-            slope *= t
-            slope += value
-        value *= t
-        value += c
-    return value, slope
-
-
-def _combine(x: Floats, y: Floats, a: float, b: float, out: Floats, tmp: Floats) -> Floats:
-    """Return a x + b y in `out` (a zero factor costs nothing; `tmp` is overwritten)."""
-    f = x.dtype.type
-    if b == 0.0:
-        return np.multiply(x, f(a), out=out)
-    np.multiply(y, f(b), out=out)
-    if a != 0.0:
-        out += np.multiply(x, f(a), out=tmp)
-    return out
-
-
-class Scratch:
-    """Work arrays reused by name, so repeated frames do not allocate their temporaries anew.
-
-    A frame's temporaries are tens of megabytes; allocated each frame, the allocator may give
-    them back to the system between frames and every page faults in again (in the project
-    stage, ~6,700 minor faults a terrain frame). Not thread-safe: one per projector.
-    """
-
-    def __init__(self) -> None:
-        self._arrays: dict[str, NDArray[Any]] = {}
-
-    def take(self, name: str, like: NDArray[Any], dtype: Any = None) -> NDArray[Any]:
-        """Return the (uninitialised) array `name` of `like`'s length and dtype (or `dtype`)."""
-        kind = np.dtype(like.dtype if dtype is None else dtype)
-        n = len(like)
-        held = self._arrays.get(name)
-        if held is None or held.dtype != kind or len(held) < n:
-            held = self._arrays[name] = np.empty(n, kind)
-        return held[:n]
 
 
 def _at(coef: list[float], k: int) -> float:

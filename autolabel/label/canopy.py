@@ -28,7 +28,8 @@ from autolabel.field.ground import (
     StraightRows,
     label_rows,
 )
-from autolabel.field.terrain import Scratch, Terrain
+from autolabel.field.newton import Scratch
+from autolabel.field.terrain import Terrain
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
