@@ -137,7 +137,7 @@ class Scratch:
 
     A frame's temporaries are tens of megabytes; allocated each frame, the allocator may give
     them back to the system between frames and every page faults in again (in the project
-    stage, ~6,700 minor faults a terrain frame). Not thread-safe: one per projector.
+    stage, 6,700-9,500 minor faults a terrain frame). Not thread-safe: one per projector.
     """
 
     def __init__(self) -> None:
