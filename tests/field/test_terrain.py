@@ -73,6 +73,14 @@ def march(terrain, origin, rays, t_max=40.0, step=0.01):
     return t
 
 
+def ahead_rays(seed, n):
+    """Unit rays within 1.2 rad of the row ahead, 0.5 to 40 deg below the horizon."""
+    rng = np.random.default_rng(seed)
+    az = rng.uniform(-1.2, 1.2, n) + HILLY.heading
+    dep = np.radians(rng.uniform(0.5, 40.0, n))
+    return np.column_stack([np.cos(dep) * np.cos(az), np.cos(dep) * np.sin(az), -np.sin(dep)])
+
+
 def test_height_matches_the_independent_formula():
     x, y = np.meshgrid(np.linspace(-3, 12, 31), np.linspace(-4, 4, 17))
     np.testing.assert_allclose(
@@ -83,12 +91,8 @@ def test_height_matches_the_independent_formula():
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_rays_meet_the_terrain_where_a_ray_march_does(dtype):
-    rng = np.random.default_rng(7)
     # Rays from a camera 0.9 m up looking ahead and down, 0.5 to 40 deg below the horizon.
-    n = 3000
-    az = rng.uniform(-1.2, 1.2, n) + HILLY.heading
-    dep = np.radians(rng.uniform(0.5, 40.0, n))
-    rays = np.column_stack([np.cos(dep) * np.cos(az), np.cos(dep) * np.sin(az), -np.sin(dep)])
+    rays = ahead_rays(7, 3000)
     origin = np.array([0.5, -0.1, 0.9])
     want = march(HILLY, origin, rays)
     got = HILLY.intersect(origin, *(rays[:, i].astype(dtype) for i in range(3)))
@@ -108,11 +112,7 @@ def test_rays_meet_the_terrain_where_a_ray_march_does(dtype):
 def test_a_lifted_surface_is_met_where_a_lowered_camera_meets_the_ground():
     # The surface raised by c seen from o is the ground seen from o - c e_z: one ray
     # polynomial, two constant terms, against two independent marches.
-    rng = np.random.default_rng(11)
-    n = 2000
-    az = rng.uniform(-1.2, 1.2, n) + HILLY.heading
-    dep = np.radians(rng.uniform(0.5, 40.0, n))
-    rays = np.column_stack([np.cos(dep) * np.cos(az), np.cos(dep) * np.sin(az), -np.sin(dep)])
+    rays = ahead_rays(11, 2000)
     origin = np.array([0.5, -0.1, 0.9])
     parts = [rays[:, i].astype(np.float32) for i in range(3)]
     ground, top = HILLY.intersect_lifted(origin, *parts, (0.0, 0.3))
