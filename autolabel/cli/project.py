@@ -36,7 +36,8 @@ from autolabel.refine.record import refine_summary
 from autolabel.refine.search import SearchBox
 from autolabel.stages.boundary import boundary_summary
 from autolabel.stages.options import project_boundary, project_refine
-from autolabel.stages.project import GEOMETRIES, project_dataset, project_image
+from autolabel.stages.project import project_dataset, project_image
+from autolabel.stages.scene import GEOMETRIES, SCENE_OPTIONS, SceneOptions
 
 _SINGLE = ("camera", "camera_xyz", "camera_rpy", "output")
 """Options single-image mode needs."""
@@ -226,18 +227,13 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
         with progress(frame_total(target), "project", quiet, unit="frame") as advance:
             counts = project_dataset(
                 target,
-                field=options["field"],
-                geometry=options["geometry"],
-                extent=options["extent"],
-                attitude=options["attitude"],
+                SceneOptions(**{k: options[k] for k in SCENE_OPTIONS}),
                 overlay=options["overlay"] is not None,
                 jobs=default_jobs(jobs),
                 advance=advance,
                 overwrite=options["overwrite"],
                 refine=refine,
                 ignore_band=band,
-                ground=options["ground"],
-                canopy_height=options["canopy_height"],
                 boundary=project_boundary(options),
                 far_field=options["far_field"],
             )

@@ -19,8 +19,8 @@ from autolabel.cli.options import (
     png_level_option,
     quiet_option,
 )
-from autolabel.stages.project import GEOMETRIES
 from autolabel.stages.sampling import PRESETS, Sampling, preset
+from autolabel.stages.scene import GEOMETRIES, SCENE_OPTIONS, SceneOptions
 from autolabel.stages.views import views_dataset
 
 
@@ -171,8 +171,9 @@ def views(
         # The sampling is one option: given in part, the rest are the defaults
         sampling = Sampling(**given)
     with progress(frame_total(dataset), "views", quiet, unit="frame") as advance:
+        scene = SceneOptions(**{k: options.pop(k) for k in SCENE_OPTIONS if k in options})
         counts = views_dataset(
-            dataset, sampling, jobs=default_jobs(jobs), advance=advance, **options
+            dataset, sampling, scene, jobs=default_jobs(jobs), advance=advance, **options
         )
     say(
         quiet,

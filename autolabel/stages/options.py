@@ -59,6 +59,7 @@ from autolabel.stages.extract.stage import ExtractOptions
 from autolabel.stages.extract.windows import DEFAULT_WINDOW_S
 from autolabel.stages.project import project_dataset
 from autolabel.stages.sampling import Sampling, preset
+from autolabel.stages.scene import SceneOptions
 
 STAGES = ("extract", "fieldmap", "project", "views", "preview")
 
@@ -184,11 +185,11 @@ def option_names(by: str = "key") -> dict[str, dict[str, Any]]:
     """
     if by == "key":
         return {st: {k: v.hint for k, v in keys.items()} for st, keys in pipeline_keys().items()}
-    project = _hints(
+    project = _hints(SceneOptions, skip=("field",)) | _hints(
         project_dataset,
         skip=(
             "dataset",
-            "field",
+            "scene",
             "jobs",
             "advance",
             "overwrite",

@@ -42,6 +42,7 @@ from autolabel.stages.preview import write_contact_sheet
 from autolabel.stages.project import ProjectResult, project_dataset
 from autolabel.stages.runtime import default_geometry
 from autolabel.stages.sampling import Sampling, preset
+from autolabel.stages.scene import SCENE_OPTIONS, SceneOptions
 from autolabel.stages.video import write_video
 from autolabel.stages.views import ViewsResult, views_dataset
 
@@ -269,13 +270,20 @@ def _project_options(options: PipelineOptions, root: Path) -> dict[str, Any]:
     po.setdefault("attitude", False)
     po.setdefault("geometry", default_geometry(Dataset(root), field_given=False))
     po.setdefault("far_field", "background")
-    return {"refine": refine or False, "ignore_band": band or False, "boundary": boundary, **po}
+    scene = SceneOptions(**{k: po.pop(k) for k in SCENE_OPTIONS if k in po})
+    return {
+        "scene": scene,
+        "refine": refine or False,
+        "ignore_band": band or False,
+        "boundary": boundary,
+        **po,
+    }
 
 
 def _views_options(options: PipelineOptions) -> dict[str, Any]:
     """Return `views_dataset`'s keyword arguments from the pipeline's options."""
     vo = options.of("views")
     name, exact = vo.pop("preset", None), vo.pop("exact", False)
-    ground: dict[str, Any] = {k: vo.pop(k) for k in ("geometry", "extent", "attitude") if k in vo}
+    scene = SceneOptions(**{k: vo.pop(k) for k in SCENE_OPTIONS if k in vo})
     sampling = preset(name, **vo) if name else Sampling(**vo)
-    return {"sampling": sampling, "exact": exact, **ground}
+    return {"sampling": sampling, "scene": scene, "exact": exact}

@@ -35,7 +35,7 @@ from autolabel.dataset import (
     write_png,
 )
 from autolabel.errors import ProjectError
-from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
+from autolabel.field.fieldmap import FieldMap
 from autolabel.field.geometry import DEFAULT_CROP_FRACTION
 from autolabel.field.ground import Ground, StraightRows, planar_pose
 from autolabel.field.io import check_track
@@ -60,7 +60,6 @@ from autolabel.stages.boundary import (
     write_record,
 )
 from autolabel.stages.executors import spreads
-from autolabel.stages.grounds import check_ground, frame_grounds
 from autolabel.stages.refine_poses import (
     refine_counts,
     refine_drive,
@@ -71,19 +70,15 @@ from autolabel.stages.resume import completed_counts, field_inputs, mask_outputs
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
-    dataset_camera,
-    dataset_field,
-    default_geometry,
     ground_for,
-    input_hashes,
     row_pose_columns,
     run_tasks,
 )
+from autolabel.stages.scene import Scene, SceneOptions
 from autolabel.stages.tables import cached_projector
 from autolabel.transform import Rigid, camera_mount
 
 STAGE = "project"
-GEOMETRIES = ("local", "map")
 FRACTION_COLUMNS = ("background_fraction", "crop_fraction", "lane_fraction")
 
 
@@ -217,10 +212,8 @@ def project_frame(
 
 def project_dataset(
     dataset: str | Path,
-    field: str | Path | None = None,
-    geometry: str | None = None,
-    extent: float | None = None,
-    attitude: bool | None = None,
+    scene: SceneOptions | None = None,
+    *,
     overlay: bool = False,
     jobs: int = 1,
     advance: Callable[[int], None] | None = None,
@@ -229,22 +222,17 @@ def project_dataset(
     ignore_band: Band | Literal[False] | None = None,
     boundary: Boundary | None = None,
     far_field: str | None = None,
-    ground: str | None = None,
-    canopy_height: float | None = None,
 ) -> ProjectResult:
     """Write the mask of every posed frame of a dataset and widen its frames.parquet.
 
     Args:
         dataset: The dataset folder (from `autolabel extract`).
-        field: Field GeoJSON or centreline survey; None uses the fieldmap stage's field, else
-            the one this stage last ran with.
-        geometry: `local` (straight rows at the nearest row, the paper's) or `map` (the
-            curved polygons); None: as the stage last ran, else `map` for a field map from
-            a survey and `local` for one from the robot's track (`default_geometry`).
-        extent: Look-ahead of the labels, m; None: as the stage last ran, else the rig's,
-            else 5.
-        attitude: Apply the measured roll and pitch (else the robot is level); None: as the
-            stage last ran, else False.
+        scene: The field map, geometry, look-ahead, attitude, ground and canopy height
+            (`stages.scene`; docs/project.md); what it leaves None: as the stage last ran,
+            else the field map of the fieldmap stage, `map` geometry for a surveyed map and
+            `local` for one from the robot's track, the rig's extent (else 5 m) and canopy
+            height (else 0), no attitude, the `plane` ground. Each frame's ground goes into
+            frames.parquet (`ground`, `ground_note`: why it fell back).
         overlay: Also write colour overlays to `overlays/<recording>/<frame_id>.jpg`.
         jobs: Worker processes.
         advance: Progress callback, one unit per frame.
@@ -259,14 +247,6 @@ def project_dataset(
             last ran, else strips.
         far_field: `ignore` marks the rows' corridor beyond the extent 255; `background`
             (the paper's) leaves it 0. None: as the stage last ran, else background.
-        ground: The ground the rays meet (docs/project.md): `plane` (under the robot), `track`
-            (the drive's own later base heights and roll ahead, `stages.grounds`) or `survey`
-            (the surveyed heights); None: as the stage last ran, else `plane`. Each frame's
-            ground goes into frames.parquet (`ground`, `ground_note`: why it fell back).
-        canopy_height: Height of the crop rows' canopy, m: a pixel whose ray meets a crop
-            row's volume (top or side) before the ground is crop of that row (background for
-            rows not labelled). None: as the stage last ran, else the rig's [field]
-            canopy_height_m, else 0 (flat strips).
 
     Options left None take the values the stage last ran with, so a plain re-run resumes;
     a value that differs from the recorded one needs `overwrite`.
@@ -280,20 +260,15 @@ def project_dataset(
     """
     plan = plan_project(
         dataset,
-        field,
-        geometry,
-        extent,
-        attitude,
-        overlay,
-        jobs,
-        advance,
-        overwrite,
-        refine,
-        ignore_band,
-        boundary,
-        far_field,
-        ground,
-        canopy_height,
+        scene,
+        overlay=overlay,
+        jobs=jobs,
+        advance=advance,
+        overwrite=overwrite,
+        refine=refine,
+        ignore_band=ignore_band,
+        boundary=boundary,
+        far_field=far_field,
     )
     if isinstance(plan, ProjectResult):
         return plan
@@ -377,10 +352,8 @@ class ProjectPlan:
 
 def plan_project(
     dataset: str | Path,
-    field: str | Path | None = None,
-    geometry: str | None = None,
-    extent: float | None = None,
-    attitude: bool | None = None,
+    scene: SceneOptions | None = None,
+    *,
     overlay: bool = False,
     jobs: int = 1,
     advance: Callable[[int], None] | None = None,
@@ -389,8 +362,6 @@ def plan_project(
     ignore_band: Band | Literal[False] | None = None,
     boundary: Boundary | None = None,
     far_field: str | None = None,
-    ground: str | None = None,
-    canopy_height: float | None = None,
 ) -> ProjectPlan | ProjectResult:
     """Check `project_dataset`'s parameters and list its tasks (its arguments, its errors).
 
@@ -403,22 +374,9 @@ def plan_project(
     step = advance or (lambda n: None)
     fieldmap_stage = ds.stage_params("fieldmap")
     last = ds.last_params(STAGE)  # also after an upstream --overwrite cleared the stage
-    # Default: the fieldmap stage's map, else the one this stage last used.
-    stored = fieldmap_stage.get("field") or last.get("field")
-    given_field = field is not None
-    field = Path(field).resolve() if field else ds.stored_path(stored)
-    if field is None:
-        raise ProjectError(
-            f"{ds.root}: no field map; give --field FIELD.geojson (or a centreline survey), "
-            "or run 'autolabel fieldmap ... --dataset' first"
-        )
-    if geometry is None:
-        geometry = last.get("geometry") or default_geometry(ds, given_field)
-    if geometry not in GEOMETRIES:
-        raise ProjectError(f"unknown geometry {geometry!r}: give 'local' or 'map'")
-    if attitude is None:
-        attitude = bool(last.get("attitude", False))
-    ground = check_ground(ground or str(last.get("ground", "plane")))
+    # The field map: the fieldmap stage's, else the one this stage last used.
+    follows = {k: fieldmap_stage.get(k) for k in ("field", "window_m")}
+    world = Scene.resolve(ds, scene, follows=follows, own=last, error=ProjectError)
     if refine is None and last.get("refine"):
         refine = DriveRefine(**last["refine"])
     if ignore_band is None and last.get("ignore_band"):
@@ -432,37 +390,14 @@ def plan_project(
             "--ignore-band marks the strips' boundaries; with --boundary image give "
             "--boundary-uncertain ignore instead (or --ignore-band none)"
         )
-    if extent is None and last.get("extent_m") is not None:
-        extent = float(last["extent_m"])
-    if extent is None:
-        rig_field = (manifest.get("rig") or {}).get("field") or {}
-        extent = float(rig_field.get("extent_m", 5.0))
-    if not extent > 0:
-        raise ProjectError(f"extent {extent} m: the look-ahead must be > 0 m (give --extent)")
-    if canopy_height is None:
-        rig_field = (manifest.get("rig") or {}).get("field") or {}
-        canopy_height = float(last.get("canopy_height_m", rig_field.get("canopy_height_m", 0)))
-    if not 0 <= canopy_height < np.inf:
-        raise ProjectError(f"canopy height {canopy_height} m: give 0 or more (--canopy-height)")
-    camera, mount, cam_entry = dataset_camera(ds)
-    window = float(fieldmap_stage.get("window_m", DEFAULT_WINDOW))
-    params = {
-        "field": ds.store_path(field),
-        "geometry": geometry,
-        "extent_m": float(extent),
-        "attitude": bool(attitude),
-        "window_m": window,
-        "camera": cam_entry,
-        **input_hashes(ds, field, cam_entry),
-    }
+    camera, mount = world.camera, world.mount
+    field, window = world.field, world.window
+    assert field is not None  # resolved with need_field
+    params = world.params()
     if refine is not None:
         params["refine"] = refine.to_dict()
     if ignore_band is not None:
         params["ignore_band"] = ignore_band.to_dict()
-    if ground != "plane":  # recorded only when not the plane: older records stay equal
-        params["ground"] = ground
-    if canopy_height > 0:
-        params["canopy_height_m"] = float(canopy_height)
     if boundary.image:
         params["boundary"] = boundary.to_dict()
     if far_field != "background":
@@ -476,12 +411,12 @@ def plan_project(
         n, skipped = int(finished["frames"]), int(finished["skipped_no_pose"])
         fell = int(finished.get("ground_fallback", 0))
         return ProjectResult(n, 0, reused, skipped, ground_fallback=fell)
-    fmap = dataset_field(manifest, field, str(ds.manifest_path))
+    fmap = world.fmap
     table = ds.read(FRAMES)
     poses = FramePoses.of(table)
     check_track(fmap, poses.x, poses.y, f"the track of {ds.root}")
     check_sizes(table, camera, ProjectError)
-    grounds = frame_grounds(table, fmap, poses, ground, extent, window, str(field))
+    grounds = world.grounds(table, poses)
     ds.set_stage(STAGE, {"params": params, "complete": False})
     for folder in ("masks", "overlays", "cache/refine", "cache/boundary"):
         remove_temporaries(ds.path(folder))
@@ -517,14 +452,14 @@ def plan_project(
     step(int((~posed).sum()))
     columns: dict[str, Any] = row_pose_columns(table, fmap, window)[0] | refined
     columns["mask_path"] = pa.array(mask_paths, pa.string())
-    if ground != "plane":
+    if world.ground != "plane":
         columns |= grounds.columns()
     drive = None
     if boundary.image and any(not t.reuse for t in tasks):
         widths = (fmap.crop_width, fmap.lane_spacing - fmap.crop_width)
         drive = drive_counts(
             [(t.image, t.pose) for t in tasks],
-            functools.partial(ground_for, fmap, params=params),
+            world.ground_for,
             camera,
             mount,
             boundary,

@@ -38,7 +38,7 @@ from autolabel.dataset import (
     write_png,
 )
 from autolabel.errors import ViewError
-from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
+from autolabel.field.fieldmap import FieldMap
 from autolabel.field.ground import Ground, planar_pose
 from autolabel.field.terrain import Terrain
 from autolabel.label.draw import to_bgr8
@@ -46,20 +46,16 @@ from autolabel.label.project import label_fractions
 from autolabel.label.views import ViewCutter, angle_class, row_angle
 from autolabel.stages.boundary import cut_mask
 from autolabel.stages.executors import spreads
-from autolabel.stages.grounds import check_ground, frame_grounds
 from autolabel.stages.refine_poses import refined_attitude, refined_poses
 from autolabel.stages.resume import completed_counts, field_inputs
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
-    dataset_camera,
-    dataset_field,
-    default_geometry,
     ground_for,
-    input_hashes,
     run_tasks,
 )
 from autolabel.stages.sampling import Sampling
+from autolabel.stages.scene import Scene, SceneOptions
 from autolabel.stages.tables import cached_stereo_table
 from autolabel.transform import Rigid
 
@@ -240,11 +236,8 @@ def _run(task: FrameTask) -> list[dict[str, Any]]:
 def views_dataset(
     dataset: str | Path,
     sampling: Sampling | None = None,
+    scene: SceneOptions | None = None,
     *,
-    field: str | Path | None = None,
-    geometry: str | None = None,
-    extent: float | None = None,
-    attitude: bool | None = None,
     exact: bool | None = None,
     jobs: int = 1,
     advance: Callable[[int], None] | None = None,
@@ -255,14 +248,10 @@ def views_dataset(
     Args:
         dataset: The dataset folder.
         sampling: Which views each frame gets; None: as the stage last ran, else `Sampling()`.
-        field: Field map for the masks and row labels; None: the project stage's, else the
-            fieldmap stage's, else none (views without masks or row labels).
-        geometry: `local` or `map`; None: as the stage last ran, else the project stage's,
-            else `default_geometry`.
-        extent: Look-ahead of the labels, m; None: as the stage last ran, else the project
-            stage's, else 5.
-        attitude: Apply measured roll and pitch; None: as the stage last ran, else as the
-            project stage did.
+        scene: The field map (for the masks and row labels), geometry, look-ahead,
+            attitude, ground and canopy height (`stages.scene`); what it leaves None: as the
+            stage last ran, else as the project stage did, else the project stage's defaults;
+            no field map at all: views without masks or row labels.
         exact: Evaluate the fisheye's `ray_to_pixel` for every view pixel (slower); None: as
             the stage last ran, else False.
         jobs: Worker processes.
@@ -275,10 +264,7 @@ def views_dataset(
     plan = plan_views(
         dataset,
         sampling,
-        field=field,
-        geometry=geometry,
-        extent=extent,
-        attitude=attitude,
+        scene,
         exact=exact,
         advance=advance,
         overwrite=overwrite,
@@ -357,17 +343,12 @@ stage's new run, as they do on a first run."""
 def plan_views(
     dataset: str | Path,
     sampling: Sampling | None = None,
+    scene: SceneOptions | None = None,
     *,
-    field: str | Path | None = None,
-    geometry: str | None = None,
-    extent: float | None = None,
-    attitude: bool | None = None,
     exact: bool | None = None,
     advance: Callable[[int], None] | None = None,
     overwrite: bool = False,
     frames: pa.Table | None = None,
-    ground: str | None = None,
-    canopy_height: float | None = None,
 ) -> ViewsPlan | ViewsResult:
     """Check `views_dataset`'s parameters and list its tasks (its arguments, its errors).
 
@@ -383,42 +364,21 @@ def plan_views(
     own = ds.stage_params(STAGE) or {  # cleared by an upstream --overwrite: its options stay
         k: v for k, v in ds.last_params(STAGE).items() if k in OPTIONS
     }
-    last = {**ds.stage_params("project"), **own}
-    stored = last.get("field") or ds.stage_params("fieldmap").get("field")
-    given_field = field is not None
-    field = Path(field).resolve() if field else ds.stored_path(stored)
     if not ds.stage_params("project") and ds.last_params("project"):
         raise ViewError(
             f"{ds.root}: re-running an earlier stage cleared the project stage, whose field "
             "map, geometry and attitude the views follow; run 'autolabel project' first"
         )
+    fieldmap_stage = ds.stage_params("fieldmap")
+    follows = {k: fieldmap_stage.get(k) for k in ("field", "window_m")}
+    follows |= {k: v for k, v in ds.stage_params("project").items() if v is not None}
+    world = Scene.resolve(ds, scene, follows=follows, own=own, error=ViewError, need_field=False)
+    field = world.field
     if sampling is None:
         sampling = Sampling.from_dict(own["sampling"]) if own.get("sampling") else Sampling()
-    params: dict[str, Any] = {
-        "sampling": sampling.to_dict(),
-        "field": ds.store_path(field) if field else None,
-        "geometry": geometry or last.get("geometry") or default_geometry(ds, given_field),
-        "extent_m": float(extent if extent is not None else last.get("extent_m", 5.0)),
-        "attitude": bool(attitude if attitude is not None else last.get("attitude", False)),
-        "window_m": float(last.get("window_m", DEFAULT_WINDOW)),
-        "exact": bool(exact if exact is not None else last.get("exact", False)),
-    }
-    ground = check_ground(ground or str(last.get("ground", "plane")))
-    canopy = float(canopy_height if canopy_height is not None else last.get("canopy_height_m", 0))
-    if ground != "plane":  # as the project stage records them: only when not the default
-        params["ground"] = ground
-    if canopy > 0:
-        params["canopy_height_m"] = canopy
-    elif canopy < 0:
-        raise ViewError(f"canopy height {canopy} m: give 0 or more")
-    exact = params["exact"]
-    if params["geometry"] not in ("local", "map"):
-        raise ViewError(f"unknown geometry {params['geometry']!r}: give 'local' or 'map'")
-    if not params["extent_m"] > 0:
-        raise ViewError(f"extent {params['extent_m']} m: the look-ahead must be > 0 m")
-    camera, mount, cam_entry = dataset_camera(ds)
-    params["camera"] = cam_entry
-    params |= input_hashes(ds, field, cam_entry)
+    exact = bool(exact if exact is not None else own.get("exact", False))
+    params: dict[str, Any] = {"sampling": sampling.to_dict(), **world.params(), "exact": exact}
+    camera, mount = world.camera, world.mount
     if ds.stage_params("project").get("refine"):  # the masks' refined poses (docs/refine.md)
         params["refined_poses"] = ds.stage_params("project")["refine"]
     cut = {k: v for k, v in ds.stage_params("project").items() if k in CUT_FROM_PROJECT}
@@ -430,7 +390,7 @@ def plan_views(
     if finished is not None:
         step(int(finished["frames"]))
         return ViewsResult(**{**finished, "reused_frames": int(finished["frames"])})
-    fmap = dataset_field(manifest, field, str(ds.manifest_path)) if field else None
+    fmap = world.fmap if field else None
     table = ds.read(FRAMES) if frames is None else frames
     n = table.num_rows
     poses = FramePoses.of(table)
@@ -448,10 +408,7 @@ def plan_views(
     check_sizes(table, camera, ViewError)
     terrains: list[Terrain | None] = [None] * n
     if fmap is not None:
-        where = str(field)
-        terrains = frame_grounds(
-            table, fmap, poses, ground, params["extent_m"], params["window_m"], where
-        ).terrains
+        terrains = world.grounds(table, poses).terrains
     recordings = table.column("recording").to_pylist()
     frame_ids = table.column("frame_id").to_pylist()
     images = table.column("image_path").to_pylist()

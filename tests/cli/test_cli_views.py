@@ -4,6 +4,7 @@ from projection_fixtures import make_dataset, survey_path
 from autolabel.cli import main
 from autolabel.dataset import VIEWS, Dataset
 from autolabel.stages.project import project_dataset
+from autolabel.stages.scene import SceneOptions
 
 
 def run(*args):
@@ -12,7 +13,7 @@ def run(*args):
 
 def test_preset_and_overrides(tmp_path):
     root = make_dataset(tmp_path / "ds")
-    project_dataset(root, field=survey_path(root))
+    project_dataset(root, scene=SceneOptions(field=survey_path(root)))
     result = run(root, "--preset", "ranges-60", "--size", "48x36", "--seed", "5", "-j", "1")
     assert result.exit_code == 0, result.output
     assert (

@@ -11,6 +11,7 @@ from autolabel.cli import main
 from autolabel.cli.common import exit_code
 from autolabel.errors import BagError, DatasetError
 from autolabel.stages.project import project_dataset
+from autolabel.stages.scene import SceneOptions
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "cli.md"
 
@@ -56,7 +57,7 @@ def test_the_environment_is_3():
 
 def test_global_quiet_silences_every_command(tmp_path):
     root = make_dataset(tmp_path / "ds")
-    project_dataset(root, field=survey_path(root))
+    project_dataset(root, scene=SceneOptions(field=survey_path(root)))
     loud = invoke("export", root, "--format", "labelme", "-o", tmp_path / "a")
     assert loud.exit_code == 0
     assert "export labelme" in loud.output

@@ -25,6 +25,7 @@ from autolabel.refine.boundary import Boundary
 from autolabel.stages.boundary import COLUMNS
 from autolabel.stages.options import parse_options, project_boundary
 from autolabel.stages.project import project_dataset
+from autolabel.stages.scene import SceneOptions
 from autolabel.stages.views import views_dataset
 from autolabel.transform import camera_mount
 
@@ -69,8 +70,12 @@ def test_image_mode_redraws_records_and_keeps_background(painted, tmp_path):
     field = survey_path(root)
     strips_root = make_dataset(tmp_path / "strips", size=SIZE)
     repaint(strips_root)
-    project_dataset(strips_root, field=survey_path(strips_root), geometry="local")
-    counts = project_dataset(root, field=field, geometry="local", boundary=IMAGE)
+    project_dataset(
+        strips_root, scene=SceneOptions(field=survey_path(strips_root), geometry="local")
+    )
+    counts = project_dataset(
+        root, scene=SceneOptions(field=field, geometry="local"), boundary=IMAGE
+    )
     assert (counts.projected, counts.redrawn, counts.boundary_fallback) == (3, 3, 0)
     strips, image = masks(strips_root), masks(root)
     for i, truth in truths.items():
@@ -99,15 +104,15 @@ def test_image_mode_redraws_records_and_keeps_background(painted, tmp_path):
 def test_resume_reads_records_back_and_redoes_a_frame_without_one(painted):
     root, _ = painted
     field = survey_path(root)
-    project_dataset(root, field=field, geometry="local", boundary=IMAGE)
+    project_dataset(root, scene=SceneOptions(field=field, geometry="local"), boundary=IMAGE)
     before = pq.read_table(root / "frames.parquet").select(list(COLUMNS)).to_pylist()
-    again = project_dataset(root, field=field)  # as last run: image mode
+    again = project_dataset(root, scene=SceneOptions(field=field))  # as last run: image mode
     assert (again.projected, again.reused) == (0, 3)
     (root / "cache/boundary/run1/1.json").unlink()
     (root / "dataset.json").write_text(
         (root / "dataset.json").read_text().replace('"complete": true', '"complete": false')
     )
-    resumed = project_dataset(root, field=field)
+    resumed = project_dataset(root, scene=SceneOptions(field=field))
     assert (resumed.projected, resumed.reused) == (1, 2)
     after = pq.read_table(root / "frames.parquet").select(list(COLUMNS)).to_pylist()
     assert after == before
@@ -116,12 +121,14 @@ def test_resume_reads_records_back_and_redoes_a_frame_without_one(painted):
 def test_changing_the_boundary_invalidates_masks_and_columns(painted):
     root, _ = painted
     field = survey_path(root)
-    project_dataset(root, field=field, geometry="local", boundary=IMAGE)
+    project_dataset(root, scene=SceneOptions(field=field, geometry="local"), boundary=IMAGE)
     with pytest.raises(ProjectError, match="overwrite"):
-        project_dataset(root, field=field, boundary=Boundary("image", band_m=0.1))
+        project_dataset(
+            root, scene=SceneOptions(field=field), boundary=Boundary("image", band_m=0.1)
+        )
     with pytest.raises(ProjectError, match="overwrite"):
-        project_dataset(root, field=field, boundary=Boundary())
-    project_dataset(root, field=field, boundary=Boundary(), overwrite=True)
+        project_dataset(root, scene=SceneOptions(field=field), boundary=Boundary())
+    project_dataset(root, scene=SceneOptions(field=field), boundary=Boundary(), overwrite=True)
     names = pq.read_table(root / "frames.parquet").column_names
     assert not set(COLUMNS) & set(names)
     assert not (root / "cache/boundary").exists()
@@ -137,8 +144,12 @@ def test_changing_the_boundary_invalidates_masks_and_columns(painted):
 def test_frames_without_separation_keep_the_strips(tmp_path):
     root = make_dataset(tmp_path / "ds", size=SIZE)  # coordinate images: no crop, no lane
     strips_root = make_dataset(tmp_path / "strips", size=SIZE)
-    project_dataset(strips_root, field=survey_path(strips_root), geometry="local")
-    counts = project_dataset(root, field=survey_path(root), geometry="local", boundary=IMAGE)
+    project_dataset(
+        strips_root, scene=SceneOptions(field=survey_path(strips_root), geometry="local")
+    )
+    counts = project_dataset(
+        root, scene=SceneOptions(field=survey_path(root), geometry="local"), boundary=IMAGE
+    )
     assert (counts.redrawn, counts.boundary_fallback) == (0, 3)
     for i, mask in masks(root).items():
         assert np.array_equal(mask, masks(strips_root)[i])
@@ -155,8 +166,7 @@ def test_uncertain_ignore_and_far_field_ignore_mark_255(painted):
     field = survey_path(root)
     project_dataset(
         root,
-        field=field,
-        geometry="local",
+        scene=SceneOptions(field=field, geometry="local"),
         boundary=Boundary("image", uncertain="ignore"),
         far_field="ignore",
     )
@@ -170,15 +180,24 @@ def test_uncertain_ignore_and_far_field_ignore_mark_255(painted):
 def test_image_mode_refuses_the_strips_ignore_band(painted):
     root, _ = painted
     with pytest.raises(ProjectError, match="--boundary-uncertain ignore"):
-        project_dataset(root, field=survey_path(root), boundary=IMAGE, ignore_band=Band(0.05, "m"))
+        project_dataset(
+            root,
+            scene=SceneOptions(field=survey_path(root)),
+            boundary=IMAGE,
+            ignore_band=Band(0.05, "m"),
+        )
 
 
 def test_views_cut_their_masks_from_the_redrawn_masks(painted, tmp_path):
     root, _ = painted
     strips_root = make_dataset(tmp_path / "strips", size=SIZE)
     repaint(strips_root)
-    project_dataset(strips_root, field=survey_path(strips_root), geometry="local")
-    project_dataset(root, field=survey_path(root), geometry="local", boundary=IMAGE)
+    project_dataset(
+        strips_root, scene=SceneOptions(field=survey_path(strips_root), geometry="local")
+    )
+    project_dataset(
+        root, scene=SceneOptions(field=survey_path(root), geometry="local"), boundary=IMAGE
+    )
     views_dataset(root)
     views_dataset(strips_root)
     assert "masks_from_project" in Dataset(root).stage("views")["params"]
@@ -242,10 +261,11 @@ def test_fused_pass_makes_the_separate_stages_dataset(tmp_path):
     a, b = (make_dataset(tmp_path / name, size=SIZE) for name in ("a", "b"))
     for root in (a, b):
         repaint(root)
-    project = {"geometry": "local", "overlay": True, "boundary": IMAGE, "far_field": "ignore"}
-    project_dataset(a, field=survey_path(a), **project)
+    project = {"overlay": True, "boundary": IMAGE, "far_field": "ignore"}
+    project_dataset(a, scene=SceneOptions(field=survey_path(a), geometry="local"), **project)
     views_dataset(a, SAMPLING)
-    label_dataset(b, {"field": survey_path(b), **project}, {"sampling": SAMPLING})
+    scene = SceneOptions(field=survey_path(b), geometry="local")
+    label_dataset(b, {"scene": scene, **project}, {"sampling": SAMPLING})
     text_a = (a / "dataset.json").read_text().replace(str(a), "ROOT")
     assert "masks_from_project" in text_a
     assert_same_dataset(a, b)
@@ -256,7 +276,10 @@ def test_refine_then_boundary_image(painted):
 
     root, _ = painted
     counts = project_dataset(
-        root, field=survey_path(root), geometry="local", refine=DriveRefine(), boundary=IMAGE
+        root,
+        scene=SceneOptions(field=survey_path(root), geometry="local"),
+        refine=DriveRefine(),
+        boundary=IMAGE,
     )
     assert counts.redrawn + counts.boundary_fallback == 3
     params = Dataset(root).stage("project")["params"]

@@ -12,6 +12,7 @@ from autolabel.errors import ExecutorError
 from autolabel.stages.executors import Executor, current, use_executor
 from autolabel.stages.project import project_dataset
 from autolabel.stages.sampling import Sampling
+from autolabel.stages.scene import SceneOptions
 from autolabel.stages.views import views_dataset
 
 pytest.importorskip("distributed")
@@ -26,7 +27,7 @@ def _digest(root):
 
 def _run(root, **executor):
     with use_executor(**executor):
-        project_dataset(root, field=survey_path(root), jobs=2)
+        project_dataset(root, scene=SceneOptions(field=survey_path(root)), jobs=2)
         views_dataset(root, Sampling(**SMALL), jobs=2)
     ds = Dataset(root)
     return ds.read(FRAMES), ds.read(VIEWS), _digest(root)
@@ -69,7 +70,7 @@ def test_an_unreachable_scheduler_is_one_error(tmp_path, monkeypatch):
             ExecutorError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:9"
         ),
     ):
-        project_dataset(root, field=survey_path(root), jobs=2)
+        project_dataset(root, scene=SceneOptions(field=survey_path(root)), jobs=2)
 
 
 def test_the_command_line_and_the_rig_choose_the_executor(tmp_path):

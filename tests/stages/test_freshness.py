@@ -19,6 +19,7 @@ from autolabel.stages.fieldmap import make_fieldmap
 from autolabel.stages.preview import contact_sheet
 from autolabel.stages.project import project_dataset
 from autolabel.stages.sampling import Sampling
+from autolabel.stages.scene import SceneOptions
 from autolabel.stages.split import split_dataset
 from autolabel.stages.views import views_dataset
 
@@ -50,7 +51,9 @@ def test_a_section_split_made_before_the_masks_refuses_once_they_label_further(m
     split_dataset(mapped, "section", section_length=14.0, fractions=HALVES, seed=2)
     params = Dataset(mapped).stage_params("split")
     assert (params["guard_m"], params["extent_m"]) == (5.0, 5.0)  # no masks yet: the default
-    project_dataset(mapped, extent=10.0)  # a first run: nothing of the split was cleared
+    project_dataset(
+        mapped, scene=SceneOptions(extent=10.0)
+    )  # a first run: nothing of the split was cleared
     assert Dataset(mapped).stage("split")["complete"] is True
     with pytest.raises(ExportError, match=r"the split guarded 5 m .* label 10 m ahead"):
         export_dataset(mapped, "webdataset", tmp_path / "out")
@@ -65,14 +68,16 @@ def test_a_section_split_made_before_the_masks_refuses_once_they_label_further(m
         mapped, "section", section_length=14.0, fractions=HALVES, seed=2, guard=1.5, overwrite=True
     )
     export_dataset(mapped, "webdataset", tmp_path / "out", overwrite=True)
-    views_dataset(mapped, SAMPLING, extent=12.0)  # views label further than the masks
+    views_dataset(
+        mapped, SAMPLING, scene=SceneOptions(extent=12.0)
+    )  # views label further than the masks
     with pytest.raises(ExportError, match=r"guarded 10 m .* label 12 m ahead"):
         export_dataset(mapped, "webdataset", tmp_path / "out", overwrite=True)
 
 
 def test_a_split_by_recording_does_not_depend_on_the_extent(mapped, tmp_path):
     split_dataset(mapped, "recording", fractions=(1.0, 0.0, 0.0))
-    project_dataset(mapped, extent=10.0)
+    project_dataset(mapped, scene=SceneOptions(extent=10.0))
     assert export_dataset(mapped, "webdataset", tmp_path / "out").samples == {"train": 30}
 
 
@@ -126,7 +131,7 @@ def test_views_rerun_after_an_upstream_overwrite_keep_their_sampling(labelled):
     before = Dataset(labelled).read(VIEWS)
     sampling = Dataset(labelled).stage_params("views")["sampling"]
     assert before.num_rows == 30 * 3  # three draws a frame (the one without a pose: no mask)
-    project_dataset(labelled, extent=6.0, overwrite=True)
+    project_dataset(labelled, scene=SceneOptions(extent=6.0), overwrite=True)
     assert Dataset(labelled).stage("views") is None  # cleared with the masks
     result = views_dataset(labelled)  # no sampling given: the one it ran with
     assert result.views == before.num_rows

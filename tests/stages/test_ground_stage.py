@@ -12,6 +12,7 @@ from autolabel.dataset import FRAMES, Dataset, read_png
 from autolabel.errors import ProjectError
 from autolabel.field.ground import CROP, LANE, StraightRows
 from autolabel.stages.project import project_dataset
+from autolabel.stages.scene import SceneOptions
 from autolabel.transform import Rigid, camera_mount
 
 MOUNT = camera_mount(XYZ, np.radians(RPY_DEG))
@@ -104,7 +105,9 @@ def _disagreement(root, camera):
 
 
 def test_track_ground_labels_the_terrain_a_ray_march_sees(hilly):
-    counts = project_dataset(hilly, field=survey_path(hilly), geometry="local", ground="track")
+    counts = project_dataset(
+        hilly, scene=SceneOptions(field=survey_path(hilly), geometry="local", ground="track")
+    )
     camera = load_camera(hilly / "camera" / "calib_results.txt")
     rows = _frames(hilly)
     assert all(
@@ -118,14 +121,16 @@ def test_track_ground_labels_the_terrain_a_ray_march_sees(hilly):
     assert np.count_nonzero(want == LANE) > 200
     # The plane (the base's own plane: the robot stands on the slope) is several times worse.
     plane = make_dataset(hilly.parent / "plane", poses=drive(), base_z=true_height)
-    project_dataset(plane, field=survey_path(hilly), geometry="local")
+    project_dataset(plane, scene=SceneOptions(field=survey_path(hilly), geometry="local"))
     assert _disagreement(plane, camera).mean() > 3 * track.mean()
     assert counts.ground_fallback > 0  # the frames near the drive's end
 
 
 def test_frames_near_the_end_or_a_turn_fall_back_to_the_plane(hilly):
     project_dataset(
-        hilly, field=survey_path(hilly), geometry="local", ground="track", overwrite=True
+        hilly,
+        scene=SceneOptions(field=survey_path(hilly), geometry="local", ground="track"),
+        overwrite=True,
     )
     rows = _frames(hilly)
     ends = [r for r, p in zip(rows, drive(), strict=True) if p[0] > 20.0 - 0.9 * 5.0]
@@ -144,7 +149,9 @@ def test_a_drive_that_turns_off_the_row_falls_back(tmp_path):
     poses = [(a, 0.0, 0.0, 0.0, 0.0) for a in np.arange(0.0, 6.01, 0.2)]
     poses += [(6.0 + 0.2 * k * 0.3, 0.2 * k, 0.0, 0.0, 0.0) for k in range(1, 25)]
     root = make_dataset(tmp_path / "ds", poses=poses)
-    project_dataset(root, field=survey_path(root), geometry="local", ground="track")
+    project_dataset(
+        root, scene=SceneOptions(field=survey_path(root), geometry="local", ground="track")
+    )
     rows = _frames(root)
     assert rows[0]["ground"] == "track"  # 0 m: the turn comes after 6 m > 4.5 m
     assert rows[15]["ground"] == "plane"  # 3 m: the row ends 3 m ahead
@@ -157,8 +164,10 @@ def test_a_flat_track_labels_as_the_plane(tmp_path):
     noise = {round(p[0], 2): rng.normal(0.0, 0.005) for p in poses}  # sub-RTK noise
     root = make_dataset(tmp_path / "t", poses=poses, base_z=lambda a, lat: noise[round(a, 2)])
     plane = make_dataset(tmp_path / "p", poses=poses)
-    project_dataset(root, field=survey_path(root), geometry="local", ground="track")
-    project_dataset(plane, field=survey_path(plane), geometry="local")
+    project_dataset(
+        root, scene=SceneOptions(field=survey_path(root), geometry="local", ground="track")
+    )
+    project_dataset(plane, scene=SceneOptions(field=survey_path(plane), geometry="local"))
     same = []
     for a, b in zip(_frames(root), _frames(plane), strict=True):
         if a["ground"] == "track":
@@ -180,7 +189,7 @@ def test_survey_ground_needs_heights_and_uses_them(tmp_path, hilly):
         + "\n"
     )
     with pytest.raises(ProjectError, match="--ground survey needs surveyed heights"):
-        project_dataset(root, field=no_alt, geometry="local", ground="survey")
+        project_dataset(root, scene=SceneOptions(field=no_alt, geometry="local", ground="survey"))
     # A survey with the true heights along the row and on the rows either side.
     pts = []
     for k in (-1, 0, 1):
@@ -190,7 +199,7 @@ def test_survey_ground_needs_heights_and_uses_them(tmp_path, hilly):
             pts.append(f"{lla[0]!r},{lla[1]!r},{lla[2]!r},{k + 1}")
     surveyed = tmp_path / "heights.csv"
     surveyed.write_text("lat,lon,alt,row\n" + "\n".join(pts) + "\n")
-    project_dataset(root, field=surveyed, geometry="local", ground="survey")
+    project_dataset(root, scene=SceneOptions(field=surveyed, geometry="local", ground="survey"))
     camera = load_camera(root / "camera" / "calib_results.txt")
     rows = _frames(root)
     for row, pose in zip(rows, drive(), strict=True):
@@ -204,12 +213,20 @@ def test_survey_ground_needs_heights_and_uses_them(tmp_path, hilly):
 
 def test_a_changed_ground_is_refused_without_overwrite(tmp_path):
     root = make_dataset(tmp_path / "ds", poses=drive(length=10.0), base_z=true_height)
-    project_dataset(root, field=survey_path(root), geometry="local")
+    project_dataset(root, scene=SceneOptions(field=survey_path(root), geometry="local"))
     with pytest.raises(ProjectError, match="ground"):
-        project_dataset(root, field=survey_path(root), geometry="local", ground="track")
+        project_dataset(
+            root, scene=SceneOptions(field=survey_path(root), geometry="local", ground="track")
+        )
     with pytest.raises(ProjectError, match="unknown ground 'hill'"):
-        project_dataset(root, field=survey_path(root), ground="hill", overwrite=True)
-    project_dataset(root, field=survey_path(root), geometry="local", ground="track", overwrite=True)
+        project_dataset(
+            root, scene=SceneOptions(field=survey_path(root), ground="hill"), overwrite=True
+        )
+    project_dataset(
+        root,
+        scene=SceneOptions(field=survey_path(root), geometry="local", ground="track"),
+        overwrite=True,
+    )
     # A plain re-run keeps the recorded ground.
     again = project_dataset(root)
     assert again.projected == 0
@@ -219,17 +236,19 @@ def test_a_changed_ground_is_refused_without_overwrite(tmp_path):
 def test_canopy_height_labels_standing_crop_and_is_recorded(tmp_path):
     root = make_dataset(tmp_path / "ds", poses=drive(length=8.0))
     flat = make_dataset(tmp_path / "flat", poses=drive(length=8.0))
-    project_dataset(root, field=survey_path(root), geometry="local", canopy_height=0.3)
-    project_dataset(flat, field=survey_path(flat), geometry="local")
+    project_dataset(
+        root, scene=SceneOptions(field=survey_path(root), geometry="local", canopy_height=0.3)
+    )
+    project_dataset(flat, scene=SceneOptions(field=survey_path(flat), geometry="local"))
     crop = [r["crop_fraction"] for r in _frames(root)]
     crop_flat = [r["crop_fraction"] for r in _frames(flat)]
     assert all(a > 1.1 * b for a, b in zip(crop, crop_flat, strict=True))
     assert Dataset(root).stage("project")["params"]["canopy_height_m"] == 0.3
     assert "canopy_height_m" not in Dataset(flat).stage("project")["params"]
     with pytest.raises(ProjectError, match="canopy"):
-        project_dataset(root, canopy_height=0.2)
+        project_dataset(root, scene=SceneOptions(canopy_height=0.2))
     with pytest.raises(ProjectError, match="canopy height -1"):
-        project_dataset(root, canopy_height=-1.0, overwrite=True)
+        project_dataset(root, scene=SceneOptions(canopy_height=-1.0), overwrite=True)
 
 
 def test_views_label_on_the_project_stages_ground(tmp_path):
@@ -240,7 +259,9 @@ def test_views_label_on_the_project_stages_ground(tmp_path):
     masks = {}
     for name, extra in (("plane", {}), ("track", {"ground": "track", "canopy_height": 0.25})):
         root = make_dataset(tmp_path / name, poses=drive(length=12.0), base_z=true_height)
-        project_dataset(root, field=survey_path(root), geometry="local", **extra)
+        project_dataset(
+            root, scene=SceneOptions(field=survey_path(root), geometry="local", **extra)
+        )
         views_dataset(root, sampling=sampling)
         params = Dataset(root).stage("views")["params"]
         assert params.get("ground") == extra.get("ground")

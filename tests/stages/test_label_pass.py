@@ -12,13 +12,16 @@ from autolabel.label.band import Band
 from autolabel.refine.drive import DriveRefine
 from autolabel.stages.project import project_dataset
 from autolabel.stages.sampling import Sampling
+from autolabel.stages.scene import SCENE_OPTIONS, SceneOptions
 from autolabel.stages.views import views_dataset
 
 SAMPLING = Sampling(yaw_deg=(-20.0, 0.0, 20.0), fov_deg=60, width=48, height=36)
 
 
 def _options(root, **extra):
-    project = {"field": survey_path(root), "attitude": True, "overlay": True} | extra
+    scene = {"field": survey_path(root), "attitude": True}
+    scene |= {k: extra.pop(k) for k in SCENE_OPTIONS if k in extra}
+    project = {"scene": SceneOptions(**scene), "overlay": True} | extra
     return project, {"sampling": SAMPLING}
 
 

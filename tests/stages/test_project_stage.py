@@ -13,6 +13,7 @@ from autolabel.label.band import Band
 from autolabel.label.project import label_image
 from autolabel.stages.project import ProjectResult, project_dataset
 from autolabel.stages.runtime import dataset_camera, default_geometry
+from autolabel.stages.scene import SceneOptions
 from autolabel.transform import Rigid, camera_mount
 
 MOUNT = camera_mount(XYZ, np.radians(RPY_DEG))
@@ -35,7 +36,9 @@ def expected(root, pose, attitude=False, rows=ROWS):
 
 
 def test_masks_columns_and_manifest(dataset):
-    counts = project_dataset(dataset, field=survey_path(dataset), geometry="local")
+    counts = project_dataset(
+        dataset, scene=SceneOptions(field=survey_path(dataset), geometry="local")
+    )
     assert counts == ProjectResult(frames=4, projected=3, reused=0, skipped_no_pose=1)
     ds = Dataset(dataset)
     table = ds.read(FRAMES).to_pylist()
@@ -65,11 +68,11 @@ def test_masks_columns_and_manifest(dataset):
 
 def test_resume_redoes_only_missing_masks(dataset):
     field = survey_path(dataset)
-    project_dataset(dataset, field=field)
+    project_dataset(dataset, scene=SceneOptions(field=field))
     ds = Dataset(dataset)
     kept = ds.path("masks/run1/1.png").stat().st_mtime_ns
     ds.path("masks/run1/3.png").unlink()
-    counts = project_dataset(dataset, field=field)
+    counts = project_dataset(dataset, scene=SceneOptions(field=field))
     assert counts.projected == 1
     assert counts.reused == 2
     assert ds.path("masks/run1/3.png").is_file()
@@ -79,19 +82,21 @@ def test_resume_redoes_only_missing_masks(dataset):
 
 def test_other_parameters_refuse_without_overwrite(dataset):
     field = survey_path(dataset)
-    project_dataset(dataset, field=field)
+    project_dataset(dataset, scene=SceneOptions(field=field))
     with pytest.raises(
         ProjectError,
         match=r"project stage ran here with other parameters \(extent_m: 5\.0 -> 3\.0\); "
         r"give --overwrite",
     ):
-        project_dataset(dataset, field=field, extent=3.0)
-    counts = project_dataset(dataset, field=field, extent=3.0, overwrite=True)
+        project_dataset(dataset, scene=SceneOptions(field=field, extent=3.0))
+    counts = project_dataset(dataset, scene=SceneOptions(field=field, extent=3.0), overwrite=True)
     assert counts.projected == 3
 
 
 def test_attitude_applies_roll_and_pitch(dataset):
-    project_dataset(dataset, field=survey_path(dataset), attitude=True, geometry="local")
+    project_dataset(
+        dataset, scene=SceneOptions(field=survey_path(dataset), attitude=True, geometry="local")
+    )
     ds = Dataset(dataset)
     tilted = read_png(ds.path("masks/run1/3.png"))
     assert np.count_nonzero(tilted != expected(dataset, POSES[3], attitude=True)) <= 2
@@ -101,8 +106,8 @@ def test_attitude_applies_roll_and_pitch(dataset):
 @pytest.mark.slow
 def test_worker_processes_give_the_same_masks(tmp_path):
     one, two = make_dataset(tmp_path / "one"), make_dataset(tmp_path / "two")
-    project_dataset(one, field=survey_path(one), jobs=1)
-    project_dataset(two, field=survey_path(two), jobs=2, overlay=True)
+    project_dataset(one, scene=SceneOptions(field=survey_path(one)), jobs=1)
+    project_dataset(two, scene=SceneOptions(field=survey_path(two)), jobs=2, overlay=True)
     for i in (0, 1, 3):
         a = read_png(one / f"masks/run1/{i}.png")
         b = read_png(two / f"masks/run1/{i}.png")
@@ -112,7 +117,7 @@ def test_worker_processes_give_the_same_masks(tmp_path):
 
 def test_map_geometry_agrees_with_local_on_a_straight_row(dataset):
     field = survey_path(dataset)
-    project_dataset(dataset, field=field, geometry="map")
+    project_dataset(dataset, scene=SceneOptions(field=field, geometry="map"))
     mask = read_png(dataset / "masks/run1/0.png")
     want = expected(dataset, POSES[0])
     for k in (CROP, LANE):
@@ -122,7 +127,7 @@ def test_map_geometry_agrees_with_local_on_a_straight_row(dataset):
 
 def test_progress_counts_every_frame(dataset):
     steps = []
-    project_dataset(dataset, field=survey_path(dataset), advance=steps.append)
+    project_dataset(dataset, scene=SceneOptions(field=survey_path(dataset)), advance=steps.append)
     assert sum(steps) == 4
 
 
@@ -135,7 +140,7 @@ def test_camera_size_must_match_frames(tmp_path):
     with pytest.raises(
         ProjectError, match=r"frame run1/0 is 160x120 px but the camera model is 320x240"
     ):
-        project_dataset(root, field=survey_path(root))
+        project_dataset(root, scene=SceneOptions(field=survey_path(root)))
 
 
 def test_no_field_map(dataset):
@@ -154,7 +159,7 @@ def test_field_far_from_the_track(tmp_path):
     far = tmp_path / "far.csv"
     far.write_text("lat,lon,row\n59.70,10.77,0\n59.7001,10.77,0\n59.7002,10.77,0\n")
     with pytest.raises(FieldMapError, match="from the track of"):
-        project_dataset(root, field=far)
+        project_dataset(root, scene=SceneOptions(field=far))
 
 
 @pytest.mark.parametrize(
@@ -166,7 +171,7 @@ def test_field_far_from_the_track(tmp_path):
 )
 def test_bad_parameters(dataset, kwargs, message):
     with pytest.raises(ProjectError, match=message):
-        project_dataset(dataset, field=survey_path(dataset), **kwargs)
+        project_dataset(dataset, scene=SceneOptions(field=survey_path(dataset), **kwargs))
 
 
 def test_camera_below_ground_in_manifest(dataset):
@@ -176,13 +181,13 @@ def test_camera_below_ground_in_manifest(dataset):
     with pytest.raises(
         ProjectError, match=r"camera z -0\.1 m: the camera must be above the ground"
     ):
-        project_dataset(dataset, field=survey_path(dataset))
+        project_dataset(dataset, scene=SceneOptions(field=survey_path(dataset)))
 
 
 def test_rig_image_circle_narrows_the_labelled_region(dataset):
     ds = Dataset(dataset)
     camera, _, _ = dataset_camera(ds)
-    wide = project_dataset(dataset, field=survey_path(dataset))
+    wide = project_dataset(dataset, scene=SceneOptions(field=survey_path(dataset)))
     assert wide.projected == 3
     full = read_png(ds.path(ds.read(FRAMES).to_pylist()[0]["mask_path"]))
     entry = ds.manifest()["camera"]
@@ -190,7 +195,7 @@ def test_rig_image_circle_narrows_the_labelled_region(dataset):
     narrow_camera, _, _ = dataset_camera(ds)
     assert narrow_camera.max_incidence == pytest.approx(np.radians(60.0))
     assert camera.max_incidence > narrow_camera.max_incidence
-    project_dataset(dataset, field=survey_path(dataset), overwrite=True)
+    project_dataset(dataset, scene=SceneOptions(field=survey_path(dataset)), overwrite=True)
     narrow = read_png(ds.path(ds.read(FRAMES).to_pylist()[0]["mask_path"]))
     grid = narrow_camera.pixel_to_ray(
         np.stack(np.meshgrid(np.arange(160.0), np.arange(120.0)), -1).reshape(-1, 2)
@@ -206,7 +211,7 @@ def test_a_raw_survey_takes_the_geometry_of_the_datasets_rig(dataset):
     ds = Dataset(dataset)
     rig = {"field": {"lane_spacing_m": 0.8, "crop_width_m": 0.3, "rows_each_side": 2}}
     ds.update_manifest(rig=rig)
-    project_dataset(dataset, field=survey_path(dataset), geometry="local")
+    project_dataset(dataset, scene=SceneOptions(field=survey_path(dataset), geometry="local"))
     rows = StraightRows(0.8, 0.3, 2, 5.0)
     for row, pose in zip(ds.read(FRAMES).to_pylist(), POSES, strict=True):
         if pose is not None:
@@ -214,17 +219,17 @@ def test_a_raw_survey_takes_the_geometry_of_the_datasets_rig(dataset):
             assert np.count_nonzero(mask != expected(dataset, pose, rows=rows)) <= 2
     ds.update_manifest(rig={"field": {"lane_spacing_m": 0.8, "crop_width_m": 0.9}})
     with pytest.raises(RigError, match=r"copy of the rig\): \[field\]\.crop_width_m: must be less"):
-        project_dataset(dataset, field=survey_path(dataset), overwrite=True)
+        project_dataset(dataset, scene=SceneOptions(field=survey_path(dataset)), overwrite=True)
 
 
 def test_defaults_map_for_a_survey_and_a_plain_rerun_reuses_what_was_given(dataset):
     ds = Dataset(dataset)
-    first = project_dataset(dataset, field=survey_path(dataset))
+    first = project_dataset(dataset, scene=SceneOptions(field=survey_path(dataset)))
     assert ds.stage_params("project")["geometry"] == "map"  # a survey: the curved polygons
     assert first.projected == 3
     # Options given once are the stage's until changed: a plain re-run resumes, no refusal
-    project_dataset(dataset, geometry="local", attitude=True, ignore_band=Band(2, "px"),
-                    overwrite=True)  # fmt: skip
+    scene = SceneOptions(geometry="local", attitude=True)
+    project_dataset(dataset, scene=scene, ignore_band=Band(2, "px"), overwrite=True)
     masks = {p: p.read_bytes() for p in sorted((dataset / "masks").rglob("*.png"))}
     again = project_dataset(dataset)
     assert (again.projected, again.reused) == (0, 3)
@@ -234,7 +239,7 @@ def test_defaults_map_for_a_survey_and_a_plain_rerun_reuses_what_was_given(datas
     assert {p: p.read_bytes() for p in masks} == masks
     # Changing one still needs --overwrite; turning the band off is a change too
     with pytest.raises(ProjectError, match=r"other parameters \(attitude: True -> False\)"):
-        project_dataset(dataset, attitude=False)
+        project_dataset(dataset, scene=SceneOptions(attitude=False))
     with pytest.raises(ProjectError, match=r"other parameters \(ignore_band\)"):
         project_dataset(dataset, ignore_band=False)
     assert project_dataset(dataset, ignore_band=False, overwrite=True).projected == 3
@@ -258,7 +263,7 @@ def test_a_moved_dataset_keeps_its_own_field_map(tmp_path):
 
     root = make_dataset(tmp_path / "ds")
     shutil.copy(survey_path(root), root / "rows.csv")
-    project_dataset(root, field=root / "rows.csv")
+    project_dataset(root, scene=SceneOptions(field=root / "rows.csv"))
     assert Dataset(root).stage_params("project")["field"] == "rows.csv"
     moved = tmp_path / "elsewhere" / "ds"
     shutil.move(root, moved)

@@ -31,6 +31,7 @@ from autolabel.cli import main
 from autolabel.field.geometry import Geometry
 from autolabel.stages.fieldmap import make_fieldmap
 from autolabel.stages.project import project_dataset
+from autolabel.stages.scene import SceneOptions
 from autolabel.synth.record import SynthConfig, write_synthetic
 from autolabel.synth.scene import FieldScene
 
@@ -304,5 +305,5 @@ def test_columns_of_a_cleared_stage_leave_frames_parquet(tmp_path):
     names = pq.read_schema(root / "frames.parquet").names
     assert "lateral_offset_m" in names  # the new map's
     assert not {"mask_path", "crop_fraction", "lane_fraction", "background_fraction"} & set(names)
-    project_dataset(root, extent=3.0, overwrite=True)
+    project_dataset(root, scene=SceneOptions(extent=3.0), overwrite=True)
     assert "mask_path" in pq.read_schema(root / "frames.parquet").names

@@ -17,6 +17,7 @@ from autolabel.field.geometry import Geometry
 from autolabel.stages.extract import ExtractOptions, extract
 from autolabel.stages.fieldmap import make_fieldmap
 from autolabel.stages.project import project_dataset
+from autolabel.stages.scene import SceneOptions
 
 
 @pytest.fixture
@@ -90,7 +91,9 @@ def test_an_edited_calibration_is_noticed(labelled):
 
 def test_overwrite_removes_the_overlays_of_the_old_masks(labelled):
     assert list((labelled / "overlays").rglob("*.jpg"))
-    project_dataset(labelled, extent=3.0, overwrite=True)  # no overlays asked for now
+    project_dataset(
+        labelled, scene=SceneOptions(extent=3.0), overwrite=True
+    )  # no overlays asked for now
     assert not (labelled / "overlays").exists()
     assert Dataset(labelled).stage("project")["params"]["extent_m"] == 3.0
 

@@ -9,6 +9,7 @@ from autolabel.dataset import FRAMES, VIEWS, Dataset, read_png
 from autolabel.errors import ViewError
 from autolabel.stages.project import project_dataset
 from autolabel.stages.sampling import PRESETS, Sampling, preset
+from autolabel.stages.scene import SceneOptions
 from autolabel.stages.views import views_dataset
 
 SMALL = {"width": 48, "height": 36}
@@ -17,7 +18,7 @@ SMALL = {"width": 48, "height": 36}
 @pytest.fixture
 def dataset(tmp_path):
     root = make_dataset(tmp_path / "ds")
-    project_dataset(root, field=survey_path(root))
+    project_dataset(root, scene=SceneOptions(field=survey_path(root)))
     return root
 
 
@@ -65,15 +66,15 @@ def test_fixed_yaws_angles_and_files(dataset):
 def test_draws_do_not_depend_on_the_workers(tmp_path):
     a, b = make_dataset(tmp_path / "a"), make_dataset(tmp_path / "b")
     s = preset("ranges-60", seed=7, **SMALL)
-    views_dataset(a, s, field=survey_path(a), jobs=1)
-    views_dataset(b, s, field=survey_path(b), jobs=2)
+    views_dataset(a, s, scene=SceneOptions(field=survey_path(a)), jobs=1)
+    views_dataset(b, s, scene=SceneOptions(field=survey_path(b)), jobs=2)
     assert [r["yaw_deg"] for r in rows(a)] == [r["yaw_deg"] for r in rows(b)]
 
 
 def test_draws_are_seeded_per_frame_and_recorded(tmp_path):
     a = make_dataset(tmp_path / "a")
     s = preset("ranges-60", seed=7, **SMALL)
-    views_dataset(a, s, field=survey_path(a), jobs=1)
+    views_dataset(a, s, scene=SceneOptions(field=survey_path(a)), jobs=1)
     ya = [r["yaw_deg"] for r in rows(a)]
     assert all(r["pitch_deg"] == 10.0 for r in rows(a))
     for k, (lo, hi) in enumerate(PRESETS["ranges-60"]["yaw_ranges"]):
