@@ -56,13 +56,15 @@ ALLOWED: dict[str, set[str]] = {
     "field": CONFIG | {"camera", "field"},
     "label": CONFIG | {"camera", "field", "label"},
     "bagwriter": CONFIG | {"bagwriter", "recording"},
-    "evaluate": CONFIG | {"camera", "field", "label", "dataset", "evaluate", "stages.runtime"},
+    "evaluate": CONFIG
+    | {"camera", "field", "label", "dataset", "evaluate", "stages.runtime", "stages.scene"},
     "refine": CONFIG | {"camera", "field", "label", "refine"},
     "stages": CONFIG
     | {"camera", "dataset", "recording", "sync", "field", "label", "refine", "stages"},
     "synth": CONFIG
     | {"camera", "dataset", "recording", "sync", "field", "label", "bagwriter", "synth"},
-    "export": CONFIG | {"camera", "dataset", "field", "label", "export", "stages.runtime"},
+    "export": CONFIG
+    | {"camera", "dataset", "field", "label", "export", "stages.runtime", "stages.scene"},
 }
 """What each top-level module or package may import (its first name under autolabel)."""
 

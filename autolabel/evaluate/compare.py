@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from autolabel.dataset import FRAMES, Dataset, FramePoses, float_column
+from autolabel.dataset import FRAMES, Dataset, float_column
 from autolabel.errors import EvaluateError
 from autolabel.evaluate.decode import read_image
 from autolabel.evaluate.formats.png import PngLabels, read_index_mask
@@ -30,6 +30,7 @@ from autolabel.evaluate.labels import LabelSet, Mask, check_shape
 from autolabel.evaluate.pose import PoseFitter
 from autolabel.evaluate.report import FrameRow
 from autolabel.evaluate.tally import FrameScore
+from autolabel.stages.runtime import Pose
 
 AUTO, HAND, PREDICTIONS = "auto labels", "hand labels", "predictions"
 
@@ -115,7 +116,7 @@ class Comparison:
     band_px: float | None
     geometry: DatasetGeometry | None = None
     fitter: PoseFitter | None = None
-    poses: list[tuple[float, ...]] | None = None
+    poses: list[Pose] | None = None
 
     @property
     def kind(self) -> tuple[str | None, str | None]:
@@ -135,10 +136,8 @@ class Comparison:
         The fitter (the sampled rays) is made where the first frame is fitted: in each
         worker process, rather than shipped to it.
         """
-        p = FramePoses.of(self.ds.read(FRAMES))
         self.geometry, self.fitter = geometry, None
-        columns = zip(p.x, p.y, p.yaw, p.roll, p.pitch, strict=True)
-        self.poses = [tuple(float(v) for v in q) for q in columns]
+        self.poses = geometry.poses(self.ds.read(FRAMES))
 
     def _auto(self, i: int) -> Mask | None:
         rel = self.frames.masks[i]
@@ -211,7 +210,7 @@ class Comparison:
         pred = got if self.pred is not None else None
         if pred is not None and self.geometry is not None and self.poses is not None:
             p = self.poses[i]
-            if all(math.isfinite(v) for v in p):
+            if all(math.isfinite(v) for v in p[:5]):
                 if self.fitter is None:
                     self.fitter = self.geometry.fitter()
                 row.pose = self.geometry.fit(self.fitter, pred, p)

@@ -17,6 +17,10 @@ their mean). From the second level on a level moves a point less than a crop row
 wide, so a pixel labelled alike at a 3x3 probe grid of the level's candidates (corners, edge
 middles, centre) has that label at every candidate: it adds the same count to each, and only
 the others (the pixels near a row's edge, a few percent) are labelled at every candidate.
+On a terrain (`--ground track|survey`) the rays meet it once per frame, at the reference pose.
+
+Long because the fitter's levels, its ground points, the pruning and the batched labelling
+share one set of buffers and caches.
 """
 
 from __future__ import annotations
@@ -38,7 +42,9 @@ from autolabel.field.ground import (
     GroundLabeller,
     StraightRows,
     label_rows,
+    level_terrain,
 )
+from autolabel.field.terrain import Terrain
 from autolabel.transform import Rigid, rot_z
 
 F64 = NDArray[np.float64]
@@ -159,8 +165,10 @@ class PoseFitter:
 
         Args:
             mask: (H, W) uint8 ids of the camera's image (255: not scored).
-            ground: The reference pose's ground (`T_ground_base` and labeller), as the
-                project stage builds it.
+            ground: The reference pose's ground (`T_ground_base`, labeller and terrain), as
+                the project stage builds it. On a terrain the rays meet it at the reference
+                pose and the candidates move those points (a shift of centimetres moves the
+                terrain under them by far less than a pixel); a canopy is not modelled.
             lateral_axis: Unit ground-frame direction a positive lateral shift moves the base
                 (the row frame's y: (0, 1) for the `local` geometry).
             clip_extent: Label only ground points whose planar base-frame x is in
@@ -182,7 +190,7 @@ class PoseFitter:
         best = (0.0, 0.0)
         lat, head = self.search.lateral, self.search.heading
         agreement = math.nan
-        ground_hits = self._ground(tilt, centre, clip_extent)
+        ground_hits = self._ground(tilt, centre, clip_extent, level_terrain(ground))
         for i, (level, steps) in enumerate(zip(self._levels, self.search.steps, strict=True)):
             points, want, const, total = self._footprint(level, ground_hits[i], flat)
             d = best[0] + np.linspace(-lat, lat, steps)
@@ -202,28 +210,35 @@ class PoseFitter:
             lat, head = 2 * lat / (steps - 1), 2 * head / (steps - 1)
         return PoseFit(best[0], best[1], agreement)
 
-    def _ground(self, tilt: F64, centre: F64, clip: float | None) -> list[_Hits]:
+    def _ground(
+        self, tilt: F64, centre: F64, clip: float | None, terrain: Terrain | None = None
+    ) -> list[_Hits]:
         """Return every level's rays' ground points for a tilt (the last one's are kept).
 
-        They depend on the camera, its mount and the base's roll, pitch and height only, so
-        frames without measured attitude all share them.
+        On the plane they depend on the camera, its mount and the base's roll, pitch and
+        height only, so frames without measured attitude all share them; a terrain is the
+        frame's own.
         """
         key = (tilt.tobytes(), centre.tobytes(), clip)
         cached = self._cache
-        if cached is not None and cached[0] == key:
+        if terrain is None and cached is not None and cached[0] == key:
             return cached[1]
         out = []
         for level in self._levels:
             d = tilt @ level.rays
             with np.errstate(divide="ignore", invalid="ignore"):
-                lam = np.where(d[2] < 0, -centre[2] / d[2], np.nan)  # NaN: misses the ground
+                if terrain is None:
+                    lam = np.where(d[2] < 0, -centre[2] / d[2], np.nan)  # NaN: misses it
+                else:
+                    lam = np.asarray(terrain.intersect(centre, d[0], d[1], d[2]), np.float64)
                 x = centre[0] + lam * d[0]
                 y = centre[1] + lam * d[1]
                 hit = np.isfinite(lam)
                 if clip is not None:
                     hit &= (x >= 0.0) & (x <= clip)
             out.append(_Hits(x, y, hit))
-        self._cache = (key, out)  # one assignment: threads sharing the fitter see either
+        if terrain is None:
+            self._cache = (key, out)  # one assignment: threads sharing the fitter see either
         return out
 
     @staticmethod

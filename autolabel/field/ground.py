@@ -6,6 +6,8 @@ stage intersects camera rays with that plane and asks the labeller for the ids o
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -13,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.field.terrain import Terrain
+from autolabel.field.terrain_fit import base_tilt
 from autolabel.transform import Rigid
 
 BACKGROUND, CROP, LANE = 0, 1, 2
@@ -121,3 +124,54 @@ class Ground:
 def planar_pose(x: float, y: float, yaw: float) -> Rigid:
     """Return the ground-frame pose of a base at (x, y) with heading `yaw` (rad), z = 0."""
     return Rigid.from_xyz_rpy([x, y, 0.0], [0.0, 0.0, yaw])
+
+
+def placed(
+    ground: Ground, terrain: Terrain | None, yaw: float, attitude: tuple[float, float] | None
+) -> Ground:
+    """Return a level ground with a frame's terrain in its frame, the base tilted on it.
+
+    `ground.T_ground_base` places the level base (heading `yaw` in the frame the terrain was
+    built in, the dataset's local frame) in a ground frame: the local frame, or the row frame,
+    turned and moved to the base's ground point, so the terrain turns and moves with it. The
+    tilt is `attitude` (the measured roll, pitch) when given, else the terrain's own slope at
+    the base; on the plane without an attitude the base stays level.
+    """
+    terrain, tilt = tilted(ground.T_ground_base, terrain, yaw, attitude)
+    if tilt is None:
+        return ground
+    return Ground(ground.T_ground_base @ tilt, ground.labeller, terrain)
+
+
+def tilted(
+    T_ground_level: Rigid, terrain: Terrain | None, yaw: float, attitude: tuple[float, float] | None
+) -> tuple[Terrain | None, Rigid | None]:
+    """Return `placed`'s parts: the terrain in the ground frame and the base's tilt (or None)."""
+    heading = math.atan2(T_ground_level.rotation[1, 0], T_ground_level.rotation[0, 0])
+    if terrain is not None:
+        terrain = dataclasses.replace(
+            terrain,
+            origin=(float(T_ground_level.translation[0]), float(T_ground_level.translation[1])),
+            heading=terrain.heading + heading - yaw,
+        )
+    if attitude is not None:
+        roll, pitch = attitude
+    elif terrain is not None:
+        roll, pitch = base_tilt(terrain, heading)
+    else:
+        return None, None
+    return terrain, Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [roll, pitch, 0.0])
+
+
+def level_terrain(ground: Ground) -> Terrain | None:
+    """Return a ground's terrain in the planar base frame (origin at the base's foot, x ahead).
+
+    The frame the refinement and the pose fit cast rays in; candidate poses move the hits.
+    """
+    if ground.terrain is None:
+        return None
+    R = ground.T_ground_base.rotation
+    heading = math.atan2(R[1, 0], R[0, 0])
+    return dataclasses.replace(
+        ground.terrain, origin=(0.0, 0.0), heading=ground.terrain.heading - heading
+    )

@@ -25,6 +25,7 @@ from autolabel.camera.base import CameraModel
 from autolabel.errors import RefineError
 from autolabel.field.ground import CROP, LANE, GroundLabeller, StraightRows
 from autolabel.field.maplabel import RasterLabeller
+from autolabel.field.terrain import Terrain
 from autolabel.transform import Rigid
 
 F32 = NDArray[np.float32]
@@ -87,16 +88,20 @@ class SampleGrid:
         return out.reshape(self.shape)
 
 
-def level_points(rays: F64, T_level_camera: Rigid) -> F64:
+def level_points(rays: F64, T_level_camera: Rigid, terrain: Terrain | None = None) -> F64:
     """Return ground hits (N, 2) of optical-frame rays in a level frame, NaN where none.
 
     The level frame has z up with the ground at z = 0 (the planar base frame: x forward);
-    `T_level_camera` places the camera in it (attitude @ mount).
+    `T_level_camera` places the camera in it (attitude @ mount). `terrain`: the ground
+    surface in that frame instead of the plane (`field.ground.level_terrain`).
     """
     d = rays @ T_level_camera.rotation.T
     o = T_level_camera.translation
     with np.errstate(divide="ignore", invalid="ignore"):
-        lam = np.where(d[:, 2] < -1e-9, -o[2] / d[:, 2], np.nan)
+        if terrain is None:
+            lam = np.where(d[:, 2] < -1e-9, -o[2] / d[:, 2], np.nan)
+        else:
+            lam = np.asarray(terrain.intersect(o, d[:, 0], d[:, 1], d[:, 2]), np.float64)
     return o[:2] + lam[:, None] * d[:, :2]
 
 

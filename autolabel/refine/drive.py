@@ -23,6 +23,8 @@ from numpy.typing import NDArray
 from autolabel.camera.base import CameraModel
 from autolabel.errors import RefineError
 from autolabel.field.fieldmap import FieldMap
+from autolabel.field.ground import Ground, level_terrain, tilted
+from autolabel.field.terrain import Terrain
 from autolabel.refine.cues import Cue
 from autolabel.refine.search import REFINED, PoseFit, SearchBox, refine_image
 from autolabel.transform import Rigid
@@ -104,6 +106,8 @@ class RefineTask(NamedTuple):
     pose: tuple[float, float, float, float, float]
     """x, y, yaw, roll, pitch in the dataset's local frame."""
     horizontal_std: float
+    terrain: Terrain | None = None
+    """The ground ahead (`stages.grounds`: local axes); None: the plane."""
 
 
 def refine_frame(
@@ -124,8 +128,10 @@ def refine_frame(
         extent=params["extent_m"],
         window=params["window_m"],
     )
-    tilt = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [roll, pitch, 0.0])
-    level = tilt @ mount if params["attitude"] else mount
+    T_ground_level = ground.T_ground_base
+    attitude = (roll, pitch) if params["attitude"] else None
+    terrain, tilt = tilted(T_ground_level, task.terrain, yaw, attitude)
+    level = tilt @ mount if tilt is not None else mount
     image = cv2.imread(str(task.image), cv2.IMREAD_COLOR)
     if image is None:
         raise RefineError(f"{task.image}: cannot decode the frame; re-run 'autolabel extract'")
@@ -135,7 +141,10 @@ def refine_frame(
         plant = cue.mask_image(task.frame_id, (camera.width, camera.height))
     box = settings.box(task.horizontal_std)
     bgr = np.asarray(image, dtype=np.uint8)
-    return refine_image(bgr, camera, level, ground.T_ground_base, ground.labeller, cue, box, plant)
+    if terrain is not None:
+        terrain = level_terrain(Ground(T_ground_level, ground.labeller, terrain))
+    labeller = ground.labeller
+    return refine_image(bgr, camera, level, T_ground_level, labeller, cue, box, plant, terrain)
 
 
 _WORKER: dict[str, Any] = {}

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from autolabel.camera.base import CameraModel
 from autolabel.field.ground import CROP, LANE, GroundLabeller
+from autolabel.field.terrain import Terrain
 from autolabel.refine.agreement import (
     SampleGrid,
     agreement,
@@ -83,6 +84,7 @@ class FrameGround:
         T_ground_level: Rigid,
         labeller: GroundLabeller,
         box: SearchBox,
+        terrain: Terrain | None = None,
     ) -> FrameGround:
         """Return a frame's ground, keeping the pixels labelled at the box's centre or corners.
 
@@ -92,8 +94,10 @@ class FrameGround:
             T_ground_level: The planar base pose in the labeller's ground frame.
             labeller: The frame's ground labeller.
             box: The search box (pixels no pose of it can label are dropped).
+            terrain: The ground surface in the level base frame (None: the plane). The rays
+                meet it at the given pose; the candidates move the hits.
         """
-        points = level_points(grid.rays, T_level_camera)
+        points = level_points(grid.rays, T_level_camera, terrain)
         hit = np.isfinite(points[:, 0])
         fast = fast_labeller(labeller)
         whole = cls(grid.index[hit], points[hit], T_ground_level, fast)
@@ -290,6 +294,7 @@ def refine_image(
     cue: Cue,
     box: SearchBox,
     plant_mask: F32 | None = None,
+    terrain: Terrain | None = None,
 ) -> PoseFit:
     """Return the pose correction of one full-size BGR image (grid, ground and search).
 
@@ -302,9 +307,10 @@ def refine_image(
         cue: Which evidence.
         box: How far the pose may be wrong.
         plant_mask: (H, W) plant mask in [0, 1], for the `masks` cue.
+        terrain: The ground surface in the level base frame (None: the plane).
     """
     grid = grid_of(camera)
-    ground = FrameGround.of(grid, T_level_camera, T_ground_level, labeller, box)
+    ground = FrameGround.of(grid, T_level_camera, T_ground_level, labeller, box, terrain)
     mask = None if plant_mask is None else grid.coarse_float(plant_mask)
     return refine_pose(grid.coarse(image), grid, ground, cue, box, mask)
 

@@ -427,7 +427,8 @@ def plan_project(
     images = table.column("image_path").to_pylist()
     refined: dict[str, Any] = {}
     if refine is not None:
-        x, y, yaw, refined = refine_drive(ds, table, fmap, window, (mount, params, refine), jobs)
+        shared = (mount, params, refine)
+        x, y, yaw, refined = refine_drive(ds, table, fmap, window, shared, jobs, grounds.terrains)
         roll, pitch = refined_attitude(refined, roll, pitch)
     tasks: list[Task] = []
     mask_paths: list[str | None] = [None] * table.num_rows

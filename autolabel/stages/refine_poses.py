@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,7 @@ from autolabel.camera.base import CameraModel
 from autolabel.dataset import Dataset, FramePoses, float_column, write_json
 from autolabel.field.fieldmap import FieldMap
 from autolabel.field.ground import StraightRows, planar_pose
+from autolabel.field.terrain import Terrain
 from autolabel.label.draw import to_bgr8
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import (
@@ -56,6 +58,7 @@ def refine_drive(
     window: float,
     shared: tuple[Rigid, dict[str, Any], DriveRefine],
     jobs: int,
+    terrains: Sequence[Terrain | None] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], dict[str, Any]]:
     """Return the refined x, y, yaw of every frame and the refine columns of frames.parquet.
 
@@ -66,12 +69,14 @@ def refine_drive(
         window: The field map's row-pose window, m.
         shared: The camera mount, the project stage's parameters and the refine settings.
         jobs: Worker processes.
+        terrains: Each frame's ground surface (`stages.grounds`; None: the plane).
     """
     camera = dataset_camera(ds)[0]
     mount, params, refine = shared
     poses = FramePoses.of(table)
     rp = fmap.row_pose(poses.x, poses.y, poses.yaw, window=window)
-    fits = refine_poses(ds, table, poses, rp, (camera, mount, fmap, params, refine), jobs)
+    initargs = (camera, mount, fmap, params, refine)
+    fits = refine_poses(ds, table, poses, rp, initargs, jobs, terrains)
     return apply_refinement(table, poses, rp, fits, refine)
 
 
@@ -91,12 +96,14 @@ def refine_poses(
     rp: Any,
     initargs: tuple[Any, ...],
     jobs: int,
+    terrains: Sequence[Terrain | None] | None = None,
 ) -> list[PoseFit | None]:
     """Search every posed frame on the field map for its pose correction (in workers)."""
     images = table.column("image_path").to_pylist()
     frame_ids = table.column("frame_id").to_pylist()
     std = float_column(table, "horizontal_std_m")
     ok = poses.posed & np.isfinite(rp.lateral_offset)
+    ground: Sequence[Terrain | None] = terrains or [None] * table.num_rows
     tasks = [
         RefineTask(
             int(i),
@@ -104,6 +111,7 @@ def refine_poses(
             str(frame_ids[i]),
             (poses.x[i], poses.y[i], poses.yaw[i], poses.roll[i], poses.pitch[i]),
             float(std[i]),
+            ground[int(i)],
         )
         for i in np.flatnonzero(ok)
     ]
@@ -141,7 +149,11 @@ def _settings_key(initargs: tuple[Any, ...], rig_field: Any = None) -> str:
         "field_sha256": params.get("field_sha256"),
         "rig_field": rig_field,
         "mount": np.round(mount.matrix(), 12).tolist(),
-        "ground": {k: params.get(k) for k in ("geometry", "extent_m", "attitude", "window_m")},
+        "ground": {
+            k: params.get(k)
+            for k in ("geometry", "extent_m", "attitude", "window_m", "ground")
+            if k != "ground" or params.get(k) is not None  # records of the plane stay equal
+        },
         "refine": refine.search_dict(),
         "search_version": SEARCH_VERSION,
     }
@@ -153,6 +165,8 @@ def _task_key(settings: str, task: RefineTask) -> str:
     h = hashlib.sha256(settings.encode())
     h.update(task.image.read_bytes() if task.image.is_file() else b"")
     h.update(np.asarray([*task.pose, task.horizontal_std], dtype=np.float64).tobytes())
+    if task.terrain is not None:
+        h.update(repr(task.terrain).encode())
     return h.hexdigest()
 
 

@@ -44,11 +44,10 @@ from autolabel.dataset import (
 from autolabel.errors import AutolabelError, ExecutorError, ProjectError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.geometry import Geometry
-from autolabel.field.ground import Ground
+from autolabel.field.ground import Ground, placed
 from autolabel.field.io import is_field_geojson, load_field
 from autolabel.field.rowpose import RowPose
 from autolabel.field.terrain import Terrain
-from autolabel.field.terrain_fit import base_tilt
 from autolabel.geo import LocalFrame
 from autolabel.rig import parse_field
 from autolabel.stages.executors import Guarded, run_on_dask
@@ -134,25 +133,8 @@ def ground_for(fmap: FieldMap, pose: Pose, params: dict[str, Any]) -> Ground:
         extent=params["extent_m"],
         window=params["window_m"],
     )
-    terrain = None
-    T = ground.T_ground_base
-    if pose.terrain is not None:
-        # The ground frame is the local frame turned (local: the row frame) and moved to
-        # the base's ground point, so the terrain turns with it.
-        yaw = math.atan2(T.rotation[1, 0], T.rotation[0, 0])
-        terrain = dataclasses.replace(
-            pose.terrain,
-            origin=(float(T.translation[0]), float(T.translation[1])),
-            heading=pose.terrain.heading + yaw - pose.yaw,
-        )
-    if params["attitude"]:
-        roll, pitch = pose.roll, pose.pitch
-    elif terrain is not None:
-        roll, pitch = base_tilt(terrain, math.atan2(T.rotation[1, 0], T.rotation[0, 0]))
-    else:
-        return ground
-    tilt = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [roll, pitch, 0.0])
-    return Ground(T @ tilt, ground.labeller, terrain)
+    attitude = (pose.roll, pose.pitch) if params["attitude"] else None
+    return placed(ground, pose.terrain, pose.yaw, attitude)
 
 
 def run_tasks(

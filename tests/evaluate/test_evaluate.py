@@ -23,6 +23,7 @@ from autolabel.evaluate.geometry import DatasetGeometry
 from autolabel.evaluate.pose import PoseFitter, Search
 from autolabel.evaluate.run import evaluate_dataset
 from autolabel.evaluate.truth import write_truth_labelme
+from autolabel.stages.runtime import Pose
 from autolabel.synth.demo import run_demo
 from autolabel.synth.record import SynthConfig
 from autolabel.synth.score import Score
@@ -95,7 +96,7 @@ def test_pose_fit_recovers_a_known_offset(demo):
     p = FramePoses.of(table)
     mask = read_png(ds.path(table.column("mask_path")[0].as_py()))
     x, y, yaw = p.x[0], p.y[0], p.yaw[0]
-    direction = float(geometry.field.row_pose([x], [y], [yaw]).direction[0])
+    direction = float(geometry.scene.fmap.row_pose([x], [y], [yaw]).direction[0])
     shift, turn = 0.037, math.radians(1.3)
     moved = (
         x - math.sin(direction) * shift,
@@ -104,10 +105,10 @@ def test_pose_fit_recovers_a_known_offset(demo):
         p.roll[0],
         p.pitch[0],
     )
-    fit = geometry.fit(fitter, mask, moved)
+    fit = geometry.fit(fitter, mask, Pose(*moved))
     assert fit.lateral == pytest.approx(-shift, abs=0.005)
     assert math.degrees(fit.heading) == pytest.approx(-1.3, abs=0.1)
-    empty = geometry.fit(fitter, np.zeros_like(mask), moved)
+    empty = geometry.fit(fitter, np.zeros_like(mask), Pose(*moved))
     assert math.isnan(empty.lateral)
 
 
@@ -116,12 +117,12 @@ def test_pruned_pose_search_equals_the_exhaustive_one_on_the_map(demo):
     _, dataset, _ = demo
     ds = Dataset(dataset)
     geometry = DatasetGeometry.of(dataset)
-    full = PoseFitter(geometry.camera, geometry.mount, Search(prune=False))
+    full = PoseFitter(geometry.scene.camera, geometry.scene.mount, Search(prune=False))
     table = ds.read(FRAMES)
     p = FramePoses.of(table)
     mask = read_png(ds.path(table.column("mask_path")[1].as_py()))
     mask[np.random.default_rng(3).random(mask.shape) < 0.1] = 2  # a network's scattered errors
-    pose = (p.x[1], p.y[1] + 0.03, p.yaw[1] - 0.02, p.roll[1], p.pitch[1])
+    pose = Pose(p.x[1], p.y[1] + 0.03, p.yaw[1] - 0.02, p.roll[1], p.pitch[1])
     fit = geometry.fit(geometry.fitter(), mask, pose)
     assert fit == geometry.fit(full, mask, pose)
     assert math.isfinite(fit.lateral)
@@ -272,14 +273,14 @@ def _map_ground(geometry, pose, resolution):
 
     x, y, yaw, roll, pitch = pose
     c, s = math.cos(yaw), math.sin(yaw)
-    extent = geometry.extent + 2 * _PAD
-    ground = geometry.field.ground(
+    extent = geometry.scene.extent + 2 * _PAD
+    ground = geometry.scene.fmap.ground(
         x - _PAD * c, y - _PAD * s, yaw, geometry="map", extent=extent, resolution=resolution
     )
     T = Rigid(rot_z(yaw), np.array([_PAD * c, _PAD * s, 0.0]))
-    if geometry.attitude:
+    if geometry.scene.attitude:
         T = T @ Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [roll, pitch, 0.0])
-    direction = float(geometry.field.row_pose([x], [y], [yaw]).direction[0])
+    direction = float(geometry.scene.fmap.row_pose([x], [y], [yaw]).direction[0])
     return T, ground.labeller, (-math.sin(direction), math.cos(direction))
 
 
@@ -337,8 +338,8 @@ def test_pose_fit_on_the_edge_map_equals_the_raster_labellers(demo):
         mask = read_png(truth / f"{fid}.png")
         pose = (x, y + 0.02, yaw + 0.01, roll, pitch)
         T, raster, axis = _map_ground(geometry, pose, 0.02)
-        slow = fitter.fit(mask, Ground(T, raster), axis, clip_extent=geometry.extent)
-        fast = geometry.fit(fitter, mask, pose)
+        slow = fitter.fit(mask, Ground(T, raster), axis, clip_extent=geometry.scene.extent)
+        fast = geometry.fit(fitter, mask, Pose(*pose))
         assert fast == slow
         assert math.isfinite(fast.lateral)
 

@@ -151,3 +151,37 @@ def test_straight_png_comes_back_near_its_documented_pose(shared_data):
     assert abs(start[0] + fit.lateral) < 0.03
     assert abs(math.degrees(start[1] + fit.heading)) < 1.5
     assert fit.score_after > fit.score_before + 0.1
+
+
+def test_a_frame_on_a_hill_is_refined_on_its_terrain():
+    """Painted from its mask on a crest and a cross-slope: the terrain gives the pose back,
+    the plane under the base explains the image worse (the strips it draws are off the rows)."""
+    from autolabel.field.ground import Ground, level_terrain, placed
+    from autolabel.field.terrain import Terrain
+    from autolabel.label.project import Projector
+
+    cam = camera()
+    # Rising 6 % ahead, levelling off at 3 m, 4 % up to the left; along +x of the ground frame.
+    terrain = Terrain((0.0, 0.0), 0.0, (0.0, 0.06, -0.01), (0.04,), (-1.0, 8.0))
+    true = placed(Ground(planar_pose(0.0, LATERAL, HEADING), ROWS), terrain, HEADING, None)
+    T = true.T_ground_base @ MOUNT
+    mask = Projector(cam, T).label(T, ROWS, terrain=true.terrain)
+    colours = np.array([(120, 120, 120), GREEN, (60, 90, 130)], dtype=np.float64)
+    noise = np.random.default_rng(5).normal(0.0, 8.0, (*mask.shape, 3))
+    image = np.clip(colours[np.minimum(mask, 2)] + noise, 0, 255).astype(np.uint8)
+    grid = SampleGrid.of(cam)
+    box = SearchBox(0.15, math.radians(4.0))
+    start = (LATERAL + 0.06, HEADING - math.radians(2.0))
+    fits = {}
+    for name, surface in (("terrain", terrain), ("plane", None)):
+        placed_ground = placed(Ground(planar_pose(0.0, *start), ROWS), surface, start[1], None)
+        tilt = planar_pose(0.0, *start).inverse() @ placed_ground.T_ground_base
+        ground = FrameGround.of(
+            grid, tilt @ MOUNT, planar_pose(0.0, *start), ROWS, box, level_terrain(placed_ground)
+        )
+        fits[name] = refine_pose(grid.coarse(image), grid, ground, Cue("learned"), box)
+    fit = fits["terrain"]
+    assert fit.status == REFINED
+    assert abs(start[0] + fit.lateral - LATERAL) < 0.02
+    assert abs(math.degrees(start[1] + fit.heading - HEADING)) < 0.6
+    assert fit.score_after > fits["plane"].score_after

@@ -1,5 +1,6 @@
 """`project --ground track|survey`: masks on the drive's own terrain, fallbacks, records."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,6 +11,7 @@ from autolabel.camera import load_camera
 from autolabel.camera.base import pixel_grid
 from autolabel.dataset import FRAMES, Dataset, read_png
 from autolabel.errors import ProjectError
+from autolabel.evaluate.geometry import DatasetGeometry
 from autolabel.field.ground import CROP, LANE, StraightRows
 from autolabel.stages.project import project_dataset
 from autolabel.stages.scene import SceneOptions
@@ -274,3 +276,34 @@ def test_views_label_on_the_project_stages_ground(tmp_path):
     crop = [np.mean(m == CROP) for m in masks["track"]]
     crop_plane = [np.mean(m == CROP) for m in masks["plane"]]
     assert np.mean(crop) > 1.05 * np.mean(crop_plane)
+
+
+def test_evaluate_fits_the_poses_on_the_project_stages_ground(hilly):
+    """A track-ground mask fitted on its own ground is its pose; on the plane it is not."""
+    project_dataset(
+        hilly,
+        scene=SceneOptions(field=survey_path(hilly), geometry="local", ground="track"),
+        overwrite=True,
+    )
+    geometry = DatasetGeometry.of(hilly)
+    assert geometry.scene.ground == "track"
+    flat = DatasetGeometry(dataclasses.replace(geometry.scene, ground="plane"))
+    table = Dataset(hilly).read(FRAMES)
+    poses, level = geometry.poses(table), flat.poses(table)
+    rows = table.to_pylist()
+    fitter = geometry.fitter()
+    agree, agree_flat = [], []
+    for i, (row, pose) in enumerate(zip(rows, drive(), strict=True)):
+        if pose[0] not in CHECKED or row["ground"] != "track":
+            continue
+        assert poses[i].terrain is not None
+        assert level[i].terrain is None
+        mask = read_png(Dataset(hilly).path(row["mask_path"]))
+        fit = geometry.fit(fitter, mask, poses[i])
+        assert abs(fit.lateral) < 0.01
+        assert abs(math.degrees(fit.heading)) < 0.2
+        agree.append(fit.agreement)
+        agree_flat.append(flat.fit(fitter, mask, level[i]).agreement)
+    assert len(agree) >= 4
+    assert min(agree) > 0.995
+    assert np.mean(agree_flat) < np.mean(agree) - 0.005  # the plane cannot explain the hills
