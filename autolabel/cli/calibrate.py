@@ -8,8 +8,10 @@ import click
 
 from autolabel.cli.common import frame_total, progress, say
 from autolabel.cli.options import field_option, output_option, quiet_option
+from autolabel.field.terrain_fit import GROUNDS
 from autolabel.refine.cues import Cue
 from autolabel.stages.calibrate import SIGNIFICANT_SIGMA, calibrate_dataset, rig_snippet
+from autolabel.stages.scene import SceneOptions
 
 
 @click.command()
@@ -33,7 +35,13 @@ from autolabel.stages.calibrate import SIGNIFICANT_SIGMA, calibrate_dataset, rig
 @click.option(
     "--lateral", is_flag=True, help="Also fit the lateral mount offset (else it stays fixed)."
 )
-@field_option("Field map GeoJSON or centreline survey (default: the fieldmap stage's).")
+@field_option("Field map GeoJSON or centreline survey (default: the project stage's).")
+@click.option(
+    "--ground",
+    type=click.Choice(GROUNDS),
+    default=None,
+    help="What the rays meet: plane, track or survey (default: the project stage's, else plane).",
+)
 @click.option(
     "--apply",
     is_flag=True,
@@ -49,6 +57,7 @@ def calibrate(
     seed: int,
     lateral: bool,
     field: Path | None,
+    ground: str | None,
     apply: bool,
     output: Path | None,
     quiet: bool,
@@ -72,7 +81,7 @@ def calibrate(
             frames=n,
             seed=seed,
             lateral=lateral,
-            field=field,
+            scene=SceneOptions(field=field, ground=ground),
             apply=apply,
             output=output,
             advance=advance,

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from autolabel.field.ground import CROP
 from autolabel.field.maplabel import RasterLabeller
+from autolabel.field.terrain import Terrain
 from autolabel.refine.agreement import level_points
 from autolabel.transform import Rigid
 
@@ -112,9 +113,13 @@ def balance_frame(
     shape: tuple[int, int],
     T_ground_camera: Rigid,
     T_ground_level: Rigid,
+    terrain: Terrain | None = None,
 ) -> BalanceFrame:
-    """Return a frame's balance blocks, placed by the reference camera pose in the ground."""
-    xy = level_points(rays, T_ground_camera)
+    """Return a frame's balance blocks, placed by the reference camera pose in the ground.
+
+    `terrain`: the ground surface in the ground frame (None: the plane z = 0).
+    """
+    xy = level_points(rays, T_ground_camera, terrain)
     area = ground_areas(xy, shape, index)
     h, w = labeller.grid.shape
     c, s = np.cos(labeller.yaw), np.sin(labeller.yaw)

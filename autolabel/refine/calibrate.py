@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from autolabel.errors import RefineError
 from autolabel.field.ground import CROP, LANE, GroundLabeller
 from autolabel.field.maplabel import RasterLabeller
+from autolabel.field.terrain import Terrain
 from autolabel.refine.agreement import SampleGrid, agreement, core_labeller, fast_labeller
 from autolabel.refine.balance import BalanceFrame, balance_frame, balance_sums, gauss_newton_step
 from autolabel.refine.cues import F32, Cue, evidence
@@ -67,6 +68,8 @@ class CalibrationFrame:
     """The planar base pose in the labeller's ground frame."""
     labeller: GroundLabeller
     plant_mask: F32 | None = None
+    terrain: Terrain | None = None
+    """The ground surface in the labeller's ground frame (None: the plane z = 0)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,6 +148,7 @@ class _Problem:
                     grid.shape,
                     f.T_ground_level @ f.tilt @ ref,
                     f.T_ground_level,
+                    f.terrain,
                 )
                 for f, lab in zip(frames, fulls, strict=True)
                 if isinstance(lab, RasterLabeller)
@@ -182,7 +186,13 @@ class _Problem:
         dirs = np.asarray(rays, np.float32)[None] @ rot.astype(np.float32).transpose(0, 2, 1)
         down = dirs[:, :, 2] < -1e-9
         with np.errstate(divide="ignore", invalid="ignore"):
-            lam = np.where(down, -origin[:, None, 2].astype(np.float32) / dirs[:, :, 2], np.nan)
+            if f.terrain is None:
+                z = origin[:, None, 2].astype(np.float32)
+                lam = np.where(down, -z / dirs[:, :, 2], np.nan)
+            else:  # one vectorised intersection per candidate mount (a few dozen)
+                lam = np.stack(
+                    [f.terrain.intersect(o, *d.T) for o, d in zip(origin, dirs, strict=True)]
+                )
         labeller = labeller or self.labellers[k]
         if isinstance(labeller, RasterLabeller):
             # Offsets from the first candidate's origin: one float32 lookup for all of them.

@@ -29,19 +29,13 @@ from autolabel.dataset import (
     write_json,
 )
 from autolabel.errors import RefineError
-from autolabel.field.fieldmap import DEFAULT_WINDOW
+from autolabel.field.ground import tilted
 from autolabel.label.draw import to_bgr8
 from autolabel.refine.agreement import SampleGrid
 from autolabel.refine.calibrate import PARAMS, CalibrationFrame, calibrate_mount
 from autolabel.refine.cues import Cue
-from autolabel.stages.runtime import (
-    Pose,
-    check_sizes,
-    dataset_camera,
-    dataset_field,
-    default_geometry,
-    ground_for,
-)
+from autolabel.stages.runtime import check_sizes
+from autolabel.stages.scene import Scene, SceneOptions
 from autolabel.transform import Rigid
 
 STAGE = "calibrate"
@@ -62,30 +56,15 @@ def sample_frames(posed: np.ndarray, n: int | None, seed: int) -> list[int]:
     return [int(rows[rng.integers(a, b)]) for a, b in itertools.pairwise(edges)]
 
 
-def _ground_params(ds: Dataset, field: Path | None) -> tuple[Path, dict[str, Any]]:
-    """Return the field map and the ground parameters the project stage labels with.
+def _scene(ds: Dataset, options: SceneOptions | None) -> Scene:
+    """Return the scene the project stage labels with (its map, geometry, attitude, ground).
 
-    Before the project stage has run: those it would use by default (`default_geometry`).
+    Before the project stage has run: what it would use by default, else what is given.
     """
-    projected = ds.stage_params("project")
     fieldmap_stage = ds.stage_params("fieldmap")
-    stored = fieldmap_stage.get("field") or projected.get("field")
-    path = field.resolve() if field else ds.stored_path(stored)
-    if path is None:
-        raise RefineError(
-            f"{ds.root}: no field map; give --field FIELD.geojson (or a centreline survey), "
-            "or run 'autolabel fieldmap ... --dataset' first"
-        )
-    rig_field = (ds.manifest().get("rig") or {}).get("field") or {}
-    params = {
-        "geometry": projected.get("geometry") or default_geometry(ds, field is not None),
-        "extent_m": float(projected.get("extent_m", rig_field.get("extent_m", 5.0))),
-        "attitude": bool(projected.get("attitude", False)),
-        "window_m": float(
-            projected.get("window_m", fieldmap_stage.get("window_m", DEFAULT_WINDOW))
-        ),
-    }
-    return path, params
+    follows = {k: fieldmap_stage.get(k) for k in ("field", "window_m")}
+    follows |= {k: v for k, v in ds.stage_params("project").items() if v is not None}
+    return Scene.resolve(ds, options, follows=follows, error=RefineError)
 
 
 def calibrate_dataset(
@@ -95,7 +74,7 @@ def calibrate_dataset(
     frames: int | None = 200,
     seed: int = 0,
     lateral: bool = False,
-    field: str | Path | None = None,
+    scene: SceneOptions | None = None,
     apply: bool = False,
     output: str | Path | None = None,
     samples: int = CALIBRATION_SAMPLES,
@@ -109,7 +88,9 @@ def calibrate_dataset(
         frames: Frames to use, spread over the drive (None: all posed frames).
         seed: Seed of the frame sampling (recorded).
         lateral: Also fit the lateral mount offset.
-        field: Field map (default: the fieldmap stage's, else the project stage's).
+        scene: The field map, geometry, attitude and ground (`stages.scene`); what it leaves
+            None: as the project stage labelled, else its defaults. On a `track` or `survey`
+            ground every candidate mount's rays meet the frame's terrain.
         apply: Record the corrected mount in dataset.json and mark mount-dependent stages stale.
         output: Where to write calibration.json (default: in the dataset).
         samples: Coarse pixels per frame the sample grid aims for; its block size is recorded
@@ -125,13 +106,11 @@ def calibrate_dataset(
     cue = cue or Cue()
     step = advance or (lambda n: None)
     ds = Dataset(dataset)
-    manifest = ds.manifest()
     remove_temporaries(ds.root, recursive=False)  # of a killed run's record or manifest write
-    camera, _, entry = dataset_camera(ds)
+    world = _scene(ds, scene)
+    camera, entry, fmap = world.camera, world.camera_entry, world.fmap
     xyz = [float(a) for a in entry["xyz"]]
     rpy = [math.radians(float(a)) for a in entry["rpy_deg"]]
-    path, params = _ground_params(ds, Path(field) if field else None)
-    fmap = dataset_field(manifest, path, str(ds.manifest_path))
     table = ds.read(FRAMES)
     check_sizes(table, camera, RefineError)
     poses = FramePoses.of(table)
@@ -144,12 +123,15 @@ def calibrate_dataset(
             table.column("recording").to_pylist(), table.column("frame_id").to_pylist(), strict=True
         )
     ]
-    level = {**params, "attitude": False}
+    terrains = world.grounds(table, poses).terrains
     items = []
     for i in rows:
-        pose = Pose(poses.x[i], poses.y[i], poses.yaw[i], poses.roll[i], poses.pitch[i])
-        ground = ground_for(fmap, pose, level)
-        tilt = Rigid.from_xyz_rpy([0, 0, 0], [pose.roll, pose.pitch, 0.0])
+        x, y, yaw = poses.x[i], poses.y[i], poses.yaw[i]
+        ground = fmap.ground(
+            x, y, yaw, geometry=world.geometry, extent=world.extent, window=world.window
+        )
+        attitude = (poses.roll[i], poses.pitch[i]) if world.attitude else None
+        terrain, tilt = tilted(ground.T_ground_base, terrains[i], yaw, attitude)
         plant = None
         if cue.masks is not None:
             full = cue.mask_image(keys[i].split("/")[-1], (camera.width, camera.height))
@@ -157,11 +139,7 @@ def calibrate_dataset(
         image = grid.coarse(to_bgr8(read_png(ds.path(images[i]))))
         items.append(
             CalibrationFrame(
-                image,
-                tilt if params["attitude"] else Rigid(),
-                ground.T_ground_base,
-                ground.labeller,
-                plant,
+                image, tilt or Rigid(), ground.T_ground_base, ground.labeller, plant, terrain
             )
         )
         step(1)
@@ -186,8 +164,9 @@ def calibrate_dataset(
         "block_px": grid.stride,
         "method": result.method,
         "lateral_fitted": lateral,
-        "geometry": params["geometry"],
-        "attitude": params["attitude"],
+        "geometry": world.geometry,
+        "attitude": world.attitude,
+        "ground": world.ground,
     }
     record["significant"] = significant(record)
     out = Path(output) if output else ds.path(OUTPUT)
