@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from autolabel.stages.pipeline import run
     from autolabel.stages.project import project_dataset, project_image
     from autolabel.stages.sampling import Sampling, preset
+    from autolabel.stages.scene import Scene, SceneOptions
     from autolabel.stages.split import split_dataset
     from autolabel.stages.views import views_dataset
     from autolabel.sync.trajectory import Trajectory
@@ -69,6 +70,8 @@ _WHERE = {
     "preset": "autolabel.stages.sampling",
     "project_dataset": "autolabel.stages.project",
     "project_image": "autolabel.stages.project",
+    "Scene": "autolabel.stages.scene",
+    "SceneOptions": "autolabel.stages.scene",
     "row_angle": "autolabel.label.views",
     "run": "autolabel.stages.pipeline",
     "views_dataset": "autolabel.stages.views",
@@ -95,6 +98,8 @@ __all__ = [
     "Rig",
     "Rigid",
     "Sampling",
+    "Scene",
+    "SceneOptions",
     "StereoTable",
     "StraightRows",
     "Trajectory",
