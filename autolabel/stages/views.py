@@ -39,7 +39,7 @@ from autolabel.dataset import (
 )
 from autolabel.errors import ViewError
 from autolabel.field.fieldmap import FieldMap
-from autolabel.field.ground import Ground, planar_pose
+from autolabel.field.ground import Ground, planar_pose, tilted
 from autolabel.field.terrain import Terrain
 from autolabel.label.draw import to_bgr8
 from autolabel.label.project import label_fractions
@@ -152,9 +152,12 @@ def frame_views(
         frame = to_bgr8(image() if image is not None else read_png(task.image))
     T_row_base = None
     if task.pose is not None:
-        tilt = Rigid.from_xyz_rpy([0, 0, 0], [task.pose.roll, task.pose.pitch, 0.0])
+        # The base as its masks stand it: the measured attitude, else its terrain's slope.
         T_row_base = planar_pose(0.0, task.lateral_offset, task.heading_error)
-        if state.params["attitude"]:
+        p = task.pose
+        attitude = (p.roll, p.pitch) if state.params["attitude"] else None
+        tilt = tilted(T_row_base, p.terrain, p.yaw, attitude)[1]
+        if tilt is not None:
             T_row_base = T_row_base @ tilt
     if task.pose is None or state.fmap is None:
         ground = None

@@ -9,7 +9,7 @@ from projection_fixtures import FRAME, RPY_DEG, XYZ, make_dataset, row_point, su
 
 from autolabel.camera import load_camera
 from autolabel.camera.base import pixel_grid
-from autolabel.dataset import FRAMES, Dataset, read_png
+from autolabel.dataset import FRAMES, VIEWS, Dataset, read_png
 from autolabel.errors import ProjectError
 from autolabel.evaluate.geometry import DatasetGeometry
 from autolabel.field.ground import CROP, LANE, StraightRows
@@ -307,3 +307,30 @@ def test_evaluate_fits_the_poses_on_the_project_stages_ground(hilly):
     assert len(agree) >= 4
     assert min(agree) > 0.995
     assert np.mean(agree_flat) < np.mean(agree) - 0.005  # the plane cannot explain the hills
+
+
+def test_views_row_angles_stand_the_base_on_its_terrain(tmp_path):
+    """Without --attitude the track ground tilts the base to its fitted slope: the views' row
+    angles are then those of the base's measured attitude, not of a level base."""
+    from autolabel.stages.sampling import Sampling
+    from autolabel.stages.views import views_dataset
+
+    sampling = Sampling(yaw_deg=(-30.0, 30.0), pitch_deg=(30.0,), fov_deg=70, width=32, height=24)
+    angles = {}
+    for name, extra in (("level", {}), ("track", {"ground": "track"}), ("imu", {"attitude": True})):
+        root = make_dataset(tmp_path / name, poses=drive(length=10.0), base_z=true_height)
+        project_dataset(
+            root, scene=SceneOptions(field=survey_path(root), geometry="local", **extra)
+        )
+        views_dataset(root, sampling=sampling)
+        table = Dataset(root).read(VIEWS).to_pylist()
+        ground = {r["frame_id"]: r.get("ground") for r in _frames(root)}
+        on_track = [ground[r["frame_id"]] != "plane" for r in table]
+        angles[name] = np.array([r["row_angle_deg"] for r in table])
+        angles[name + "_kept"] = np.array(on_track)
+    kept = angles["track_kept"]
+    level = np.abs(angles["level"] - angles["imu"])[kept]
+    track = np.abs(angles["track"] - angles["imu"])[kept]
+    assert kept.sum() > 20
+    assert level.mean() > 0.5  # the slopes turn the rows in the views by about a degree
+    assert track.mean() < 0.25 * level.mean()
