@@ -136,7 +136,9 @@ def png_level_option(f: F) -> F:
 def output_option(help: str, *, folder: bool = False, required: bool = False) -> Decorator:
     """Add `-o/--output`: the file (or folder) the command writes."""
     kind = NEW_FOLDER if folder else NEW_FILE
-    return click.option("-o", "--output", type=kind, required=required, default=None, help=help)
+    if required:  # no default at all: click 8.3+ takes an explicit None as a given value
+        return click.option("-o", "--output", type=kind, required=True, help=help)
+    return click.option("-o", "--output", type=kind, default=None, help=help)
 
 
 def rig_option(help: str) -> Decorator:

@@ -44,6 +44,24 @@ def test_usage_errors_are_2_and_data_errors_1(tmp_path):
     assert "frames.parquet" in result.output
 
 
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["evaluate", "DIR", "--predictions", "DIR"],
+        ["extract", "FILE", "--track-only"],
+        ["fieldmap", "FILE"],
+        ["export", "DIR", "--format", "hf"],
+    ],
+)
+def test_a_missing_output_is_a_usage_error(tmp_path, args):
+    """Every command whose -o is required says so (click 8.3+ took a None default as given)."""
+    (tmp_path / "f.csv").write_text("lat,lon\n")
+    given = [tmp_path if a == "DIR" else tmp_path / "f.csv" if a == "FILE" else a for a in args]
+    result = invoke(*given)
+    assert result.exit_code == 2, result.output
+    assert "Missing option '-o' / '--output'" in result.output
+
+
 def test_the_environment_is_3():
     full = OSError(errno.ENOSPC, "No space left on device", "/d/x.png")
     assert exit_code(full) == 3
