@@ -11,6 +11,7 @@ from autolabel.cli import main
 from autolabel.cli.common import exit_code
 from autolabel.errors import BagError, DatasetError
 from autolabel.stages.project import project_dataset
+from autolabel.stages.scene import SceneOptions
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "cli.md"
 
@@ -43,6 +44,24 @@ def test_usage_errors_are_2_and_data_errors_1(tmp_path):
     assert "frames.parquet" in result.output
 
 
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["evaluate", "DIR", "--predictions", "DIR"],
+        ["extract", "FILE", "--track-only"],
+        ["fieldmap", "FILE"],
+        ["export", "DIR", "--format", "hf"],
+    ],
+)
+def test_a_missing_output_is_a_usage_error(tmp_path, args):
+    """Every command whose -o is required says so (click 8.3+ took a None default as given)."""
+    (tmp_path / "f.csv").write_text("lat,lon\n")
+    given = [tmp_path if a == "DIR" else tmp_path / "f.csv" if a == "FILE" else a for a in args]
+    result = invoke(*given)
+    assert result.exit_code == 2, result.output
+    assert "Missing option '-o' / '--output'" in result.output
+
+
 def test_the_environment_is_3():
     full = OSError(errno.ENOSPC, "No space left on device", "/d/x.png")
     assert exit_code(full) == 3
@@ -56,7 +75,7 @@ def test_the_environment_is_3():
 
 def test_global_quiet_silences_every_command(tmp_path):
     root = make_dataset(tmp_path / "ds")
-    project_dataset(root, field=survey_path(root))
+    project_dataset(root, scene=SceneOptions(field=survey_path(root)))
     loud = invoke("export", root, "--format", "labelme", "-o", tmp_path / "a")
     assert loud.exit_code == 0
     assert "export labelme" in loud.output
