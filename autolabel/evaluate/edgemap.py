@@ -8,9 +8,10 @@ segments, bucketed on a grid aligned with the base, and which polygons hold each
 centre. A point's polygons are its bucket centre's, each flipped by every boundary segment the
 straight path from that centre to the point crosses (only segments of the point's bucket can),
 so a label is a few array operations on the point and its bucket's segments. Crossings are
-decided by exact orientation signs (`autolabel.field.crossing.orientation`); a path that meets
-a vertex or runs within float64's reach of a segment's line is asked of shapely instead. The
-labels are therefore shapely's on the clipped polygons, as the raster labeller's are.
+decided by the exact test's path crossing (`autolabel.field.crossing.crossing`); a path that
+meets a vertex or runs within float64's reach of a segment's line is settled by the exact
+test's ray crossing (`SegmentIndex`, GEOS's rule) instead. The labels are therefore shapely's
+on the clipped polygons, as the raster labeller's are.
 
 `near` finds the segments within a distance of points, for the fit's candidates around them
 (`far` first rules most points out, from a raster of distance lower bounds).
@@ -23,14 +24,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import cv2
 import numpy as np
-import shapely
 from numpy.typing import NDArray
 
-from autolabel.field.crossing import orientation, polygon_segments
+from autolabel.field.crossing import SegmentIndex, Segments, crossing
 from autolabel.field.ground import Labels
 from autolabel.field.polylabel import PolygonLabeller
 
@@ -62,26 +63,6 @@ def _expand(start: Index, count: Index) -> tuple[Index, Index]:
     owner = np.repeat(np.arange(len(count)), count)
     first = np.cumsum(count) - count
     return owner, np.repeat(start - first, count) + np.arange(int(count.sum()))
-
-
-def _crossing(
-    px: F64, py: F64, qx: F64, qy: F64, x1: F64, y1: F64, x2: F64, y2: F64
-) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """Return whether paths p -> q cross segments (x1, y1) -> (x2, y2) properly, and the unsure.
-
-    A crossing is certain when both pairs of orientation signs are certain and opposite; no
-    crossing when either pair is certain and alike. Anything else (a path through a vertex,
-    an end on a segment's line) is unsure.
-    """
-    o1, s1 = orientation(x1, y1, x2, y2, px, py)
-    o2, s2 = orientation(x1, y1, x2, y2, qx, qy)
-    o3, s3 = orientation(px, py, qx, qy, x1, y1)
-    o4, s4 = orientation(px, py, qx, qy, x2, y2)
-    known12, known34 = s1 & s2, s3 & s4
-    apart12, apart34 = (o1 > 0) != (o2 > 0), (o3 > 0) != (o4 > 0)
-    cross = known12 & known34 & apart12 & apart34
-    sure = cross | (known12 & ~apart12) | (known34 & ~apart34)
-    return cross, ~sure
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,7 +136,9 @@ class EdgeMap:
     """
 
     reference: PolygonLabeller
-    """The clipped polygons (later over earlier) and shapely's labels, for the unsure points."""
+    """The clipped polygons (later over earlier), and the ground frame's origin."""
+    segments: Segments
+    """Their boundary segments, for the exact test of the unsure points."""
     x1: F64
     y1: F64
     x2: F64
@@ -190,14 +173,9 @@ class EdgeMap:
         parts = reference.parts
         if len(parts) > MAX_PARTS:
             raise ValueError(f"{len(parts)} polygons: an EdgeMap holds {MAX_PARTS} at most")
-        segs = [polygon_segments(g) for _, g in parts]
-        x1, y1, x2, y2 = (np.concatenate([s[i] for s in segs] + [np.empty(0)]) for i in range(4))
-        part = np.concatenate(
-            [np.full(len(s[0]), k, np.uint64) for k, s in enumerate(segs)]
-            + [np.empty(0, np.uint64)]
-        )
-        keep = (x1 != x2) | (y1 != y2)
-        x1, y1, x2, y2, part = (a[keep] for a in (x1, y1, x2, y2, part))
+        segs = Segments.of_polygons([g for _, g in parts])
+        x1, y1, x2, y2 = segs.x1, segs.y1, segs.x2, segs.y2
+        part = segs.part.astype(np.uint64)
         ids = np.array([0, *(label for label, _ in parts)], np.uint8)
         table = np.empty(0, np.uint8)
         if len(parts) <= _TABLE:
@@ -223,7 +201,9 @@ class EdgeMap:
         )
         cx, cy = (ox + c * bu - s * bv).ravel(), (oy + s * bu + c * bv).ravel()
         clear = _clearance(g, ((u1, u2), (v1, v2)))
-        out = cls(reference, x1, y1, x2, y2, bit, ids, table, (c, s), grids, cx, cy, bit[:0], clear)
+        out = cls(
+            reference, segs, x1, y1, x2, y2, bit, ids, table, (c, s), grids, cx, cy, bit[:0], clear
+        )
         object.__setattr__(out, "held", out._centres())
         return out
 
@@ -232,7 +212,7 @@ class EdgeMap:
 
         The first column lies off every polygon; each step to the next centre flips the
         polygons whose boundary it crosses, which are among those whose box meets one of the
-        two buckets the step runs through. A row with an unsure step is asked of shapely.
+        two buckets the step runs through. A row with an unsure step is asked of the exact test.
         """
         g = self.grids[0]
         nv, nu = g.shape
@@ -243,7 +223,7 @@ class EdgeMap:
         width = j1 - j0 + 1
         seg, k = _expand(np.zeros(len(width), np.intp), width * (iv1 - iv0 + 1))
         a = (iv0[seg] + k // width[seg]) * nu + j0[seg] + k % width[seg]
-        cross, unsure = _crossing(
+        cross, unsure = crossing(
             self.cx[a],
             self.cy[a],
             self.cx[a + 1],
@@ -259,15 +239,22 @@ class EdgeMap:
         bad = np.unique(a[unsure] // nu)
         if len(bad):
             rows = (bad[:, None] * nu + np.arange(nu)).ravel()
-            held[rows] = self._shapely_bits(self.cx[rows], self.cy[rows]).astype(held.dtype)
+            held[rows] = self._exact_bits(self.cx[rows], self.cy[rows]).astype(held.dtype)
         return held
 
-    def _shapely_bits(self, lx: F64, ly: F64) -> Bits:
-        """Return the bits of the polygons holding local-frame points, by shapely."""
-        out = np.zeros(len(lx), np.uint64)
-        for k, (_, geom) in enumerate(self.reference.parts):
-            out[shapely.contains_xy(geom, lx, ly)] |= np.uint64(1 << k)
-        return out
+    @cached_property
+    def _index(self) -> SegmentIndex:
+        """The exact ray-crossing test's index of the segments (built when first needed)."""
+        return SegmentIndex.of(self.segments, BUCKET)
+
+    def _exact_bits(self, lx: F64, ly: F64) -> Bits:
+        """Return the bits of the polygons holding local-frame points, by the exact test."""
+        k = self.segments.count
+        point = np.repeat(np.arange(len(lx)), k)
+        polygon = np.tile(np.arange(k), len(lx))
+        inside, _ = self._index.contains(lx, ly, point, polygon)
+        weights = np.left_shift(np.uint64(1), np.arange(k, dtype=np.uint64))
+        return (inside.reshape(len(lx), k) * weights).sum(1, dtype=np.uint64)
 
     def _uv(self, x: F64, y: F64) -> tuple[F64, F64]:
         """Return the bucket-frame coordinates of ground-frame points."""
@@ -326,7 +313,8 @@ class EdgeMap:
 
         A point of a bucket without segments has the bucket centre's polygons (a point off
         the grid: those of the border bucket it is clamped to, none); the others are walked
-        to from their bucket's centre, past its segments.
+        to from their bucket's centre, past its segments; a walk float64 cannot settle goes
+        to the exact test.
         """
         x, y = xy[:, 0], xy[:, 1]
         g = self.grids[0]
@@ -337,7 +325,7 @@ class EdgeMap:
             point, idx = _expand(g.start[b[slow]], g.count[b[slow]])
             seg, pb, sp = g.segments[idx], b[slow][point], slow[point]
             origin = self.reference.origin
-            cross, unsure = _crossing(
+            cross, unsure = crossing(
                 self.cx[pb],
                 self.cy[pb],
                 x[sp] + origin[0],
@@ -351,7 +339,9 @@ class EdgeMap:
             ask = np.unique(sp[unsure])
         out = self.table[held] if len(self.table) else self.ids[_top(held.astype(np.uint64))]
         if len(slow) and len(ask):
-            out[ask] = self.reference.label(xy[ask])
+            origin = self.reference.origin
+            bits = self._exact_bits(xy[ask, 0] + origin[0], xy[ask, 1] + origin[1])
+            out[ask] = self.table[bits] if len(self.table) else self.ids[_top(bits)]
         return out
 
     def near(self, x: F64, y: F64, reach: F64) -> tuple[Index, Index]:

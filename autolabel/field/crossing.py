@@ -1,16 +1,24 @@
-"""Exact point-in-polygon for many points at once: ray crossings over segments bucketed by y.
+"""Exact point-in-polygon, the one home: every exact label of a point against polygon edges.
 
-The test is the one GEOS runs for shapely's `contains_xy` (`RayCrossingCounter`): a point is
-inside when a ray from it towards +x crosses the boundary an odd number of times, counting a
-segment when one end is strictly above the point and the other at or below it; a point on the
-boundary (on a segment or a vertex) is not contained. The orientation of the point against a
-crossed segment is taken in float64 with Shewchuk's error bound for that determinant; the few
-points whose sign the bound cannot certify (within ~1e-16 relative of a segment's line) are
-tested again in exact rational arithmetic (`fractions`), as GEOS's own exact orientation
-would. Only the points a caller's `slack` names stay unsure.
+Every labeller that must give shapely's labels near an edge (the raster's edge cells, the map
+windows, the pose fit's edge map) decides them here, on one set of segments (`Segments`) and
+one float64 sign test (`orientation`):
 
-Segments are bucketed per polygon by y, so a point is tested only against the few segments of
-the polygons asked about whose y-range covers it.
+- `SegmentIndex.contains`: the test GEOS runs for shapely's `contains_xy`
+  (`RayCrossingCounter`): a point is inside when a ray from it towards +x crosses the boundary
+  an odd number of times, counting a segment when one end is strictly above the point and the
+  other at or below it. A point on the boundary (on a segment or a vertex) is not contained
+  (shapely's `contains`; `covers` adds the boundary). Segments are bucketed per polygon by y,
+  so a point is tested only against the few segments of the polygons asked about whose
+  y-range covers it.
+- `sides`: the same answer from one segment's side, for a point no other edge comes near.
+- `crossing`: whether the straight path between two points crosses a segment, to carry a
+  known point's polygons to a point nearby (the pose fit's bucket centres).
+
+The orientation of a point against a segment is taken in float64 with Shewchuk's error bound
+for that determinant; the few points whose sign the bound cannot certify (within ~1e-16
+relative of a segment's line) are tested again in exact rational arithmetic (`fractions`),
+as GEOS's own exact orientation would. Only the points a caller's `slack` names stay unsure.
 """
 
 from __future__ import annotations
@@ -71,6 +79,75 @@ def orientation(
     return det, np.abs(det) > bound
 
 
+def sides(
+    segs: Segments, s: Index, x: F64, y: F64, slack: float | F64 = 0.0
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Return whether points (N,) lie left of their segments `s` (N,), and which signs are sure.
+
+    A point no other edge comes near is inside a polygon that `s` bounds exactly when it lies
+    on the polygon's side. `slack` as `orientation` (one distance, or one per segment of
+    `segs`).
+    """
+    near = slack[s] if isinstance(slack, np.ndarray) else slack
+    det, sure = orientation(segs.x1[s], segs.y1[s], segs.x2[s], segs.y2[s], x, y, near)
+    return det > 0, sure
+
+
+def crossing(
+    px: F64, py: F64, qx: F64, qy: F64, x1: F64, y1: F64, x2: F64, y2: F64
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Return whether paths p -> q cross segments (x1, y1) -> (x2, y2) properly, and the unsure.
+
+    A crossing is certain when both pairs of orientation signs are certain and opposite; no
+    crossing when either pair is certain and alike. Anything else (a path through a vertex,
+    an end on a segment's line) is unsure.
+    """
+    o1, s1 = orientation(x1, y1, x2, y2, px, py)
+    o2, s2 = orientation(x1, y1, x2, y2, qx, qy)
+    o3, s3 = orientation(px, py, qx, qy, x1, y1)
+    o4, s4 = orientation(px, py, qx, qy, x2, y2)
+    known12, known34 = s1 & s2, s3 & s4
+    apart12, apart34 = (o1 > 0) != (o2 > 0), (o3 > 0) != (o4 > 0)
+    cross = known12 & known34 & apart12 & apart34
+    sure = cross | (known12 & ~apart12) | (known34 & ~apart34)
+    return cross, ~sure
+
+
+@dataclass(frozen=True, eq=False)
+class Segments:
+    """The boundary segments of K polygons (local frame), zero-length ones left out."""
+
+    x1: F64
+    y1: F64
+    x2: F64
+    y2: F64
+    part: Index
+    """(S,) the polygon (0 .. K - 1) each segment bounds."""
+    left: NDArray[np.bool_]
+    """(S,) whether that polygon's interior lies left of (x1, y1) -> (x2, y2)."""
+    count: int
+    """K, the number of polygons."""
+
+    @classmethod
+    def of(cls, segs: Sequence[tuple[F64, F64, F64, F64, NDArray[np.bool_]]]) -> Segments:
+        """Join K polygons' `polygon_segments`, in order.
+
+        A zero-length segment changes no answer (its point is its neighbours' vertex).
+        """
+        empty = (*(np.empty(0),) * 4, np.empty(0, np.bool_))
+        x1, y1, x2, y2, left = (
+            np.concatenate([np.asarray(s[i]) for s in segs] + [empty[i]]) for i in range(5)
+        )
+        part = np.repeat(np.arange(len(segs)), [len(s[0]) for s in segs])
+        keep = (x1 != x2) | (y1 != y2)
+        return cls(x1[keep], y1[keep], x2[keep], y2[keep], part[keep], left[keep], len(segs))
+
+    @classmethod
+    def of_polygons(cls, geoms: Sequence[BaseGeometry]) -> Segments:
+        """Return the segments of K geometries' polygonal parts."""
+        return cls.of([polygon_segments(g) for g in geoms])
+
+
 @dataclass(frozen=True, eq=False)
 class SegmentIndex:
     """The boundary segments of K polygons, bucketed per polygon by y."""
@@ -90,11 +167,14 @@ class SegmentIndex:
     """K, the number of polygons."""
 
     @classmethod
-    def of(cls, segs: Sequence[tuple[F64, F64, F64, F64, Any]], step: float = 0.01) -> SegmentIndex:
-        """Index K polygons' segments (`polygon_segments` of each) in buckets `step` high."""
-        part = np.concatenate([np.full(len(s[0]), k, np.intp) for k, s in enumerate(segs)])
-        x1, y1, x2, y2 = (np.concatenate([s[i] for s in segs]) for i in range(4))
-        k = len(segs)
+    def of(
+        cls, segs: Segments | Sequence[tuple[F64, F64, F64, F64, Any]], step: float = 0.01
+    ) -> SegmentIndex:
+        """Index K polygons' segments (`Segments`, or `polygon_segments` of each) in buckets
+        `step` high."""
+        joined = segs if isinstance(segs, Segments) else Segments.of(segs)
+        x1, y1, x2, y2, part = joined.x1, joined.y1, joined.x2, joined.y2, joined.part
+        k = joined.count
         if not len(x1):
             zero = np.zeros(k + 1, np.intp)
             return cls(x1, y1, x2, y2, 0.0, 1.0, 1, zero, np.empty(0, np.intp), k)

@@ -1,15 +1,14 @@
-"""Exact labels of points near a single polygon edge: one orientation test per point.
+"""The raster's one-segment cells: where only one polygon edge comes near, and which one.
 
 Most points of a raster labeller's edge cells lie near one boundary segment only (a crop's edge,
 which the lane beside it shares). `EdgeSides` draws every segment's edge band into two
 grids of segment ids, once in order and once in reverse: where both agree, exactly one
 segment's band covers the cell (kept as one grid per label: the segment, or `MANY`). A point in
 such a cell is inside each polygon that segment bounds exactly when it lies on the polygon's
-side of the segment (an orientation sign: the segment's line equation in float64, with an
-error bound per segment), and inside any other polygon exactly when that polygon holds the
-cell's centre (no other edge comes near). Points in cells of two or more segments, or too
-close to a segment's line for the bound, are left to the general test
-(`autolabel.field.crossing`).
+side of the segment (`autolabel.field.crossing.sides`, the exact test's one-segment case), and
+inside any other polygon exactly when that polygon holds the cell's centre (no other edge
+comes near). Points in cells of two or more segments, or too close to a segment's line for
+float64, are left to the general test (`autolabel.field.crossing.SegmentIndex`).
 """
 
 from __future__ import annotations
@@ -23,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.field.band import THIN, WIDE, mark_vertices
+from autolabel.field.crossing import Segments, sides
 
 F64 = NDArray[np.float64]
 U8 = NDArray[np.uint8]
@@ -36,10 +36,7 @@ MANY = -2
 class EdgeSides:
     """Boundary segments (local frame), the polygon on their inner side, and their bands."""
 
-    x1: F64
-    y1: F64
-    x2: F64
-    y2: F64
+    segments: Segments
     left: U8
     """Bit k set when polygon k's interior lies left of the segment (x1, y1) -> (x2, y2)."""
     right: U8
@@ -48,17 +45,16 @@ class EdgeSides:
     segment whose band covers the cell, -1 for none, `MANY` for more."""
     labels: U8
     """(256,) label id of each set of polygons holding a point (the last one drawn wins)."""
-    line: F64
-    """(S, 3) the segments' lines: `a x + b y + c` is > 0 left of them (the orientation)."""
-    scale: F64
-    """(S, 2) `|a| + |b|` and `|x1 y2| + |x2 y1|`, for the float64 error bound of the line."""
-    length: F64
-    """(S,) L1 length `|x2 - x1| + |y2 - y1|` (m), for the slack."""
+
+    x1 = property(lambda self: self.segments.x1)
+    y1 = property(lambda self: self.segments.y1)
+    x2 = property(lambda self: self.segments.x2)
+    y2 = property(lambda self: self.segments.y2)
 
     @classmethod
     def draw(
         cls,
-        segments: Sequence[tuple[F64, F64, F64, F64, NDArray[np.bool_]]],
+        segments: Segments | Sequence[tuple[F64, F64, F64, F64, NDArray[np.bool_]]],
         labels: Sequence[int],
         shape: tuple[int, int],
         to_pixels: Callable[[F64, F64], tuple[NDArray[np.int32], NDArray[np.int32]]],
@@ -68,20 +64,19 @@ class EdgeSides:
         """Collect the segments of up to 8 polygons and draw their bands.
 
         Args:
-            segments: Per polygon, `polygon_segments` (local frame).
+            segments: The polygons' `Segments`, or per polygon `polygon_segments` (local
+                frame).
             labels: Label id of each polygon, in drawing order.
             shape: The raster's (H, W).
             to_pixels: Local (x, y) -> fixed-point raster coordinates (`shift` bits).
             thin: The thin band or the wide one (`autolabel.field.band`), as the raster's.
             shift: Fractional bits of the pixel coordinates.
         """
-        x1, y1, x2, y2, on_left = (np.concatenate([s[i] for s in segments]) for i in range(5))
-        part = np.concatenate([np.full(len(s[0]), k, np.uint8) for k, s in enumerate(segments)])
-        keep = (x1 != x2) | (y1 != y2)
-        x1, y1, x2, y2, on_left, part = (a[keep] for a in (x1, y1, x2, y2, on_left, part))
-        bit = (np.uint8(1) << part).astype(np.uint8)
-        left = np.where(on_left, bit, np.uint8(0))
-        right = np.where(on_left, np.uint8(0), bit)
+        segs = segments if isinstance(segments, Segments) else Segments.of(segments)
+        x1, y1, x2, y2 = segs.x1, segs.y1, segs.x2, segs.y2
+        bit = (np.uint8(1) << segs.part.astype(np.uint8)).astype(np.uint8)
+        left = np.where(segs.left, bit, np.uint8(0))
+        right = np.where(segs.left, np.uint8(0), bit)
         ua, va = to_pixels(x1, y1)
         ub, vb = to_pixels(x2, y2)
         pixels = np.column_stack([ua, va, ub, vb])
@@ -90,7 +85,7 @@ class EdgeSides:
         # Polygons of one label rarely come near each other (crops are apart, and so are
         # lanes), but a crop's edge runs along its lane's: each label draws its own bands.
         # (Two polygons of one label sharing a segment make its cells two-segment ones.)
-        group = np.asarray(labels, np.intp)[part]
+        group = np.asarray(labels, np.intp)[segs.part]
         one: list[NDArray[np.signedinteger[Any]]] = []
         # int16 ids when they fit: half the memory to clear and draw.
         ids = np.int16 if len(x1) < np.iinfo(np.int16).max else np.int32
@@ -114,12 +109,7 @@ class EdgeSides:
         sets = np.arange(256)
         for k, label in enumerate(labels):
             table[(sets >> k) & 1 == 1] = label
-        p, q = x1 * y2, x2 * y1
-        a, b = y1 - y2, x2 - x1
-        line = np.column_stack([a, b, p - q])
-        scale = np.column_stack([np.abs(a) + np.abs(b), np.abs(p) + np.abs(q)])
-        length = np.abs(b) + np.abs(a)
-        return cls(x1, y1, x2, y2, left, right, tuple(one), table, line, scale, length)
+        return cls(segs, left, right, tuple(one), table)
 
     def label(
         self, cell: NDArray[np.intp], x: F64, y: F64, inside: U8, slack: float | F64 = 0.0
@@ -139,22 +129,13 @@ class EdgeSides:
         settled = np.ones(len(cell), np.bool_)
         if not len(cell):
             return self.labels[held], settled
-        # The line equation's float64 rounding: below 4.02 u (|a| |x| + |b| |y|) + 3.03 u
-        # (|x1 y2| + |x2 y1|) with u = eps / 2 (the two products, two sums, and a, b, c
-        # rounded), so eps times twice that is a safe bound for any point within size m.
-        size = max(float(np.abs(x).max()), float(np.abs(y).max()))
-        eps = float(np.finfo(np.float64).eps)
-        bound = 4.0 * eps * (self.scale[:, 0] * size + self.scale[:, 1]) + slack * self.length
-        a, b, c = self.line[:, 0], self.line[:, 1], self.line[:, 2]
         for one in self.one:
             g = one.ravel()[cell]
             settled &= g != MANY
             i = np.flatnonzero(settled & (g >= 0))
             s = g[i]
-            det = a[s] * x[i]
-            det += b[s] * y[i]
-            det += c[s]
-            sides = np.where(det > 0, self.left[s], self.right[s])
-            held[i] = (held[i] & ~(self.left[s] | self.right[s])) | sides
-            settled[i[np.abs(det) <= bound[s]]] = False
+            on_left, sure = sides(self.segments, s, x[i], y[i], slack)
+            side = np.where(on_left, self.left[s], self.right[s])
+            held[i] = (held[i] & ~(self.left[s] | self.right[s])) | side
+            settled[i[~sure]] = False
         return self.labels[held], settled

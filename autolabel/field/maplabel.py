@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
 from autolabel.field.band import SHIFT, draw_band
-from autolabel.field.crossing import Index, SegmentIndex, polygon_segments
+from autolabel.field.crossing import Index, SegmentIndex, Segments
 from autolabel.field.edgesides import EdgeSides
 from autolabel.field.ground import Labels
 from autolabel.field.offsets import LevelOffsets, Offsets
@@ -75,8 +75,6 @@ class RasterLabeller:
     """(H, W) bit k set where polygon k holds the cell's centre (with `near`)."""
     sides: EdgeSides | None = None
     """The one-segment shortcut for most edge cells (with `near`)."""
-    fallback: PolygonLabeller | None = None
-    """Shapely, for the rare points the float64 test cannot certify."""
     fine: NDArray[np.uint8] | None = None
     """The same drawing `FINE` times finer (cells `resolution / FINE`): the first lookup, whose
     thinner edge band leaves fewer points to the exact test."""
@@ -143,7 +141,7 @@ class RasterLabeller:
             edges += mine
         draw_band(grid, edges, EDGE, thin)
         draw_band(fine, fine_edges, EDGE, thin)
-        segments = [polygon_segments(g) for _, g in clipped]
+        segments = Segments.of_polygons([g for _, g in clipped])
         index = SegmentIndex.of(segments, resolution)
         labels = tuple(int(label) for label, _ in clipped)
         sides = None
@@ -156,10 +154,7 @@ class RasterLabeller:
                 return np.rint(u).astype(np.int32), np.rint(v).astype(np.int32)
 
             sides = EdgeSides.draw(segments, labels, grid.shape, to_pixels, thin, SHIFT)
-        fallback = PolygonLabeller(tuple(clipped), at)
-        return cls(
-            grid, x0, y0, resolution, yaw, at, labels, index, near, inside, sides, fallback, fine
-        )
+        return cls(grid, x0, y0, resolution, yaw, at, labels, index, near, inside, sides, fine)
 
     def grid_only(self, grid: NDArray[np.uint8] | None = None) -> RasterLabeller:
         """Return this labeller (or one of another grid in its frame) whose edge cells are 0."""
@@ -236,12 +231,11 @@ class RasterLabeller:
         return out
 
     def _exact(self, x: F64, y: F64) -> Labels:
-        """Return the exact ids of ground-frame points in (or next to) edge cells."""
-        lx, ly = x + self.origin[0], y + self.origin[1]
-        out, unsure = self.exact_local(lx, ly)
-        bad = np.flatnonzero(unsure)
-        if len(bad) and self.fallback is not None:
-            out[bad] = self.fallback.label(np.column_stack([x[bad], y[bad]]))
+        """Return the exact ids of ground-frame points in (or next to) edge cells.
+
+        Without a slack the exact test leaves no point unsure.
+        """
+        out, _ = self.exact_local(x + self.origin[0], y + self.origin[1])
         return out
 
     def exact_local(

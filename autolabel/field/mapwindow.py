@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
-from autolabel.field.crossing import polygon_segments
+from autolabel.field.crossing import Segments
 from autolabel.field.maplabel import FINE, RasterLabeller
 from autolabel.field.polylabel import LookAhead
 
@@ -136,9 +136,8 @@ class Windows:
     @classmethod
     def of(cls, polygons: Parts, resolution: float) -> Windows:
         """Prepare to draw windows of local-frame (label, polygon)s at `resolution` m."""
-        segs = [polygon_segments(g)[:4] for _, g in polygons]
-        cols = [np.concatenate([s[i] for s in segs]) if segs else np.empty(0) for i in range(4)]
-        return cls(tuple(polygons), float(resolution), np.column_stack(cols))
+        s = Segments.of_polygons([g for _, g in polygons])
+        return cls(tuple(polygons), float(resolution), np.column_stack([s.x1, s.y1, s.x2, s.y2]))
 
     def cover(self, ahead: LookAhead) -> MapWindow | None:
         """Return a window covering what polygons may hold in `ahead`'s box, or None.

@@ -157,7 +157,6 @@ class WindowedRaster(RasterLabeller):
     near = property(lambda self: self.frame_raster.near)
     inside = property(lambda self: self.frame_raster.inside)
     sides = property(lambda self: self.frame_raster.sides)
-    fallback = property(lambda self: self.frame_raster.fallback)
     fine = property(lambda self: self.frame_raster.fine)
 
     def _cut_slack(self, tol: float) -> Callable[[F64, F64, F64, F64], F64]:
