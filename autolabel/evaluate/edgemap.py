@@ -254,7 +254,8 @@ class EdgeMap:
         polygon = np.tile(np.arange(k), len(lx))
         inside, _ = self._index.contains(lx, ly, point, polygon)
         weights = np.left_shift(np.uint64(1), np.arange(k, dtype=np.uint64))
-        return (inside.reshape(len(lx), k) * weights).sum(1, dtype=np.uint64)
+        out: Bits = (inside.reshape(len(lx), k) * weights).sum(1, dtype=np.uint64)
+        return out
 
     def _uv(self, x: F64, y: F64) -> tuple[F64, F64]:
         """Return the bucket-frame coordinates of ground-frame points."""

@@ -170,8 +170,10 @@ class SegmentIndex:
     def of(
         cls, segs: Segments | Sequence[tuple[F64, F64, F64, F64, Any]], step: float = 0.01
     ) -> SegmentIndex:
-        """Index K polygons' segments (`Segments`, or `polygon_segments` of each) in buckets
-        `step` high."""
+        """Index K polygons' segments in buckets `step` high.
+
+        `segs`: their `Segments`, or per polygon `polygon_segments`.
+        """
         joined = segs if isinstance(segs, Segments) else Segments.of(segs)
         x1, y1, x2, y2, part = joined.x1, joined.y1, joined.x2, joined.y2, joined.part
         k = joined.count
