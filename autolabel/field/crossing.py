@@ -70,13 +70,18 @@ def orientation(
     as unknown for a point within about `slack` m of the line (|det| / L1 length <= slack);
     `slack` is one distance or one per segment.
     """
-    left = (x1 - px) * (y2 - py)
-    right = (y1 - py) * (x2 - px)
-    det = left - right
-    bound = _ERRBOUND * (np.abs(left) + np.abs(right))
+    det, bound = _determinant(x1, y1, x2, y2, px, py)
     if np.any(slack):
         bound += slack * (np.abs(x2 - x1) + np.abs(y2 - y1))
     return det, np.abs(det) > bound
+
+
+def _determinant(x1: F64, y1: F64, x2: F64, y2: F64, px: F64, py: F64) -> tuple[F64, F64]:
+    """Return the orientation determinant and the bound on its float64 error (Shewchuk's)."""
+    left = (x1 - px) * (y2 - py)
+    right = (y1 - py) * (x2 - px)
+    det = left - right
+    return det, _ERRBOUND * (np.abs(left) + np.abs(right))
 
 
 def sides(
@@ -88,9 +93,11 @@ def sides(
     on the polygon's side. `slack` as `orientation` (one distance, or one per segment of
     `segs`).
     """
-    near = slack[s] if isinstance(slack, np.ndarray) else slack
-    det, sure = orientation(segs.x1[s], segs.y1[s], segs.x2[s], segs.y2[s], x, y, near)
-    return det > 0, sure
+    det, bound = _determinant(segs.x1[s], segs.y1[s], segs.x2[s], segs.y2[s], x, y)
+    if np.any(slack):
+        # `orientation`'s slack, formed per segment and then gathered (the points are many).
+        bound += (slack * (np.abs(segs.x2 - segs.x1) + np.abs(segs.y2 - segs.y1)))[s]
+    return det > 0, np.abs(det) > bound
 
 
 def crossing(
