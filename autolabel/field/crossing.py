@@ -19,6 +19,9 @@ The orientation of a point against a segment is taken in float64 with Shewchuk's
 for that determinant; the few points whose sign the bound cannot certify (within ~1e-16
 relative of a segment's line) are tested again in exact rational arithmetic (`fractions`),
 as GEOS's own exact orientation would. Only the points a caller's `slack` names stay unsure.
+
+Long because it is the one home of the exact test: the segments, the sign test, the index and
+its exact fallback are what every exact labeller shares, so they stay together.
 """
 
 from __future__ import annotations
