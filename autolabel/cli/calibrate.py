@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -10,6 +11,7 @@ from autolabel.cli.common import frame_total, progress, say
 from autolabel.cli.options import field_option, output_option, quiet_option
 from autolabel.refine.cues import Cue
 from autolabel.stages.calibrate import SIGNIFICANT_SIGMA, calibrate_dataset, rig_snippet
+from autolabel.stages.calibrate_canopy import canopy_summary
 
 
 @click.command()
@@ -39,6 +41,12 @@ from autolabel.stages.calibrate import SIGNIFICANT_SIGMA, calibrate_dataset, rig
     is_flag=True,
     help="Record the corrected mount in dataset.json; project and views must then re-run.",
 )
+@click.option(
+    "--canopy/--no-canopy",
+    default=True,
+    show_default=True,
+    help="Also fit the crop rows' canopy height and crop width at the corrected mount.",
+)
 @output_option("calibration.json to write (default: DATASET/calibration.json; .toml beside it).")
 @quiet_option
 def calibrate(
@@ -50,6 +58,7 @@ def calibrate(
     lateral: bool,
     field: Path | None,
     apply: bool,
+    canopy: bool,
     output: Path | None,
     quiet: bool,
 ) -> None:
@@ -57,14 +66,16 @@ def calibrate(
 
     Writes calibration.json (the corrected mount, the change, its uncertainty, the
     agreement before and after) and, when a correction exceeds 2 sigma of its uncertainty, a
-    [camera] rig snippet beside it (else it says to keep the mount).
+    [camera] rig snippet beside it (else it says to keep the mount). With --canopy (the
+    default) it also fits the canopy height and crop width (overall and per row, each with
+    its uncertainty); --apply records a significant one in dataset.json's rig field.
     """
     n = None if all_frames else frames
     total = frame_total(dataset)
     if total is not None and n is not None:
         total = min(total, n)
     with progress(
-        None if total is None else total + 10, "calibrate", quiet, unit="step"
+        None if total is None else total + 10 + 10 * canopy, "calibrate", quiet, unit="step"
     ) as advance:
         record = calibrate_dataset(
             dataset,
@@ -76,6 +87,7 @@ def calibrate(
             apply=apply,
             output=output,
             advance=advance,
+            canopy=canopy,
         )
     d, u = record["delta"], record["uncertainty"]
     say(
@@ -95,9 +107,17 @@ def calibrate(
     elif not quiet:
         click.echo(f"calibrate: a real change of {', '.join(record['significant'])}:")
         click.echo(rig_snippet(record), nl=False)
+    if canopy:
+        say_canopy(quiet, record)
     if apply:
         say(
             quiet,
             "calibrate: applied; re-run 'autolabel project' and 'autolabel views' with "
             "--overwrite to label with the corrected mount",
         )
+
+
+def say_canopy(quiet: bool, record: dict[str, Any]) -> None:
+    """Print the canopy fit's summary lines."""
+    for line in canopy_summary(record):
+        say(quiet, line)

@@ -32,8 +32,10 @@ from autolabel.errors import RefineError
 from autolabel.field.fieldmap import DEFAULT_WINDOW
 from autolabel.label.draw import to_bgr8
 from autolabel.refine.agreement import SampleGrid
-from autolabel.refine.calibrate import PARAMS, CalibrationFrame, calibrate_mount
+from autolabel.refine.calibrate import PARAMS, CalibrationFrame, calibrate_mount, corrected_mount
+from autolabel.refine.canopy_rows import drive_canopy
 from autolabel.refine.cues import Cue
+from autolabel.stages.calibrate_canopy import apply_canopy, canopy_record
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
@@ -100,6 +102,7 @@ def calibrate_dataset(
     output: str | Path | None = None,
     samples: int = CALIBRATION_SAMPLES,
     advance: Callable[[int], None] | None = None,
+    canopy: bool = True,
 ) -> dict[str, Any]:
     """Estimate the camera-mount correction of a dataset from its frames' crop evidence.
 
@@ -114,7 +117,10 @@ def calibrate_dataset(
         output: Where to write calibration.json (default: in the dataset).
         samples: Coarse pixels per frame the sample grid aims for; its block size is recorded
             (`block_px`).
-        advance: Progress callback: one unit per frame read, then ten for the search.
+        advance: Progress callback: one unit per frame read, then ten for the search (and
+            ten for the canopy fit).
+        canopy: Also fit the canopy height and crop width at the corrected mount
+            (`refine.canopy_rows`; `stages.calibrate_canopy`).
 
     Returns:
         The calibration record (what calibration.json holds).
@@ -190,6 +196,20 @@ def calibrate_dataset(
         "attitude": params["attitude"],
     }
     record["significant"] = significant(record)
+    # The canopy height and crop width, at the corrected mount (stages/calibrate_canopy.py).
+    if canopy:
+        fits = drive_canopy(
+            grid,
+            fmap,
+            [items[k] for k in result.used],
+            [(poses.x[rows[k]], poses.y[rows[k]], poses.yaw[rows[k]]) for k in result.used],
+            corrected_mount(xyz, rpy, d),
+            cue,
+            extent=params["extent_m"],
+            window=params["window_m"],
+            advance=step,
+        )
+        record.update(canopy_record(fits, fmap.crop_width))
     out = Path(output) if output else ds.path(OUTPUT)
     write_json(out, record)
     if record["significant"]:
@@ -198,6 +218,7 @@ def calibrate_dataset(
         out.with_suffix(".toml").unlink(missing_ok=True)  # an earlier run's snippet
     if apply:
         apply_calibration(ds, record, out)
+        record["canopy_applied"] = apply_canopy(ds, record) if canopy else []
     return record
 
 

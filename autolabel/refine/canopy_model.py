@@ -1,0 +1,134 @@
+"""Crop rows as standing volumes in a frame's row frame, labelled for many canopies at once.
+
+The canopy fit (`refine.canopy_fit`) scores candidate canopy heights H and crop widths W
+against the image; every candidate relabels the same rays, so they are labelled together as
+(M, N) arrays. The rows are those of the paper's local model (`StraightRows`: centred at
+y = k * spacing in the row frame, x along the row from 0 to `extent`) bent by the row's
+curvature c (rows curving left: c > 0), y_k(x) = k * spacing + c x^2 / 2, so a frame of a
+curved row is not read as rows that drift sideways ahead.
+
+Each row is a volume over the ground: a box (|y - y_k| <= W / 2, 0 <= z <= H: the labeller's
+`label.canopy`) or a mound, the half-ellipse ((y - y_k) / (W / 2))^2 + (z / H)^2 <= 1, z >= 0
+(a rounded cross-section, as strawberry plants are). A ray meets each row's volume where an
+interval (box) or a quadratic (mound) says, computed in closed form in the row's bent
+coordinates with the bend taken at the ray's ground point and then at the first hit (one
+fixed-point step; the bend changes little over a ray's path through a 0.5 m layer). The first
+volume met decides: crop of that row when it is labelled (|k| <= rows_each_side) and the hit
+lies in the look-ahead, else background; a ray meeting none labels as its ground point does
+(`StraightRows`). Besides the labels, the index k of the row a crop pixel belongs to is
+returned, so the agreement can be split by row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autolabel.field.ground import BACKGROUND, CROP, LANE
+
+F32 = NDArray[np.float32]
+F64 = NDArray[np.float64]
+
+SHAPES = ("mound", "box")
+"""Canopy cross-sections the model labels."""
+FLAT = 1e-4
+"""Canopy heights (m) below this are labelled as flat strips."""
+NO_ROW = np.int8(-128)
+"""Row index of pixels that are not crop."""
+
+
+@dataclass(frozen=True, slots=True)
+class RowRays:
+    """One frame's rays in its row frame: where the camera is and where each pixel looks."""
+
+    origin: F64
+    """(3,) camera centre in the row frame, m (z: height above the ground)."""
+    dirs: F32
+    """(N, 3) unit ray directions in the row frame."""
+    spacing: float
+    rows_each_side: int
+    extent: float
+    curvature: float = 0.0
+    """Of the rows, 1/m, positive when they curve left."""
+
+    def labels(
+        self, heights: F64, widths: F64, shape: str = "mound"
+    ) -> tuple[NDArray[np.uint8], NDArray[np.int8]]:
+        """Return (M, N) labels and crop-row indices for M (height, width) candidates."""
+        if shape not in SHAPES:
+            raise ValueError(f"unknown canopy shape {shape!r}: give 'mound' or 'box'")
+        h = np.asarray(heights, np.float32)[:, None]
+        a = 0.5 * np.asarray(widths, np.float32)[:, None]
+        ox, oy, oz = (np.float32(v) for v in self.origin)
+        dx, dy, dz = (self.dirs[None, :, i] for i in range(3))
+        c = np.float32(self.curvature)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_g = np.where(dz < -1e-6, -oz / dz, np.float32(np.inf))  # (1, N)
+            x_ref = np.broadcast_to(ox + t_g * dx, (len(h), self.dirs.shape[0]))
+            t_hit, k_hit = self._first_hit(x_ref, t_g, h, a, shape, c)
+            x_ref = np.where(np.isfinite(t_hit), ox + t_hit * dx, x_ref)
+            t_hit, k_hit = self._first_hit(x_ref, t_g, h, a, shape, c)
+            hit = np.isfinite(t_hit)
+            x_hit = ox + t_hit * dx
+            inside = hit & (np.abs(k_hit) <= self.rows_each_side) & (x_hit >= 0)
+            inside &= x_hit <= self.extent
+            ground = self._ground(ox + t_g * dx, oy + t_g * dy, a, c)
+        out = np.where(hit, np.uint8(BACKGROUND), ground)
+        out[inside] = CROP
+        # Crop not met in a volume: flat strips (or a ray grazing a volume's foot).
+        nearest = self._nearest(oy + t_g * dy, ox + t_g * dx, c)
+        rows = np.where(inside, k_hit, np.where(out == CROP, nearest, NO_ROW))
+        return out.astype(np.uint8), rows.astype(np.int8)
+
+    def _bent(self, y: F32, x: F32, c: np.float32) -> F32:
+        return np.asarray(y - 0.5 * c * x * x, np.float32)
+
+    def _nearest(self, y: F32, x: F32, c: np.float32) -> NDArray[np.int8]:
+        k = np.rint(np.nan_to_num(self._bent(y, x, c) / np.float32(self.spacing)))
+        return np.asarray(np.clip(k, -100, 100), np.int8)
+
+    def _ground(self, x: F32, y: F32, a: F32, c: np.float32) -> NDArray[np.uint8]:
+        """(M, N) `StraightRows` labels of the rays' ground points, for half-widths a (M, 1)."""
+        s, n = np.float32(self.spacing), self.rows_each_side
+        yb = self._bent(y, x, c)
+        k = np.rint(np.nan_to_num(yb / s))
+        d = np.abs(yb - k * s)
+        ahead = (x >= 0) & (x <= self.extent)
+        crop = ahead & (d <= a) & (np.abs(k) <= n)
+        lane = ahead & ~crop & (np.abs(yb) < n * s)
+        return np.where(crop, np.uint8(CROP), np.where(lane, np.uint8(LANE), np.uint8(0)))
+
+    def _first_hit(
+        self, x_ref: F32, t_g: F32, h: F32, a: F32, shape: str, c: np.float32
+    ) -> tuple[F32, NDArray[np.int8]]:
+        """(M, N) first entry into a row volume (inf: none before the ground) and its row."""
+        oy, oz = np.float32(self.origin[1]), np.float32(self.origin[2])
+        dy, dz = self.dirs[None, :, 1], self.dirs[None, :, 2]
+        y0 = oy - 0.5 * c * x_ref * x_ref  # the bent lateral origin of each ray
+        s, n = np.float32(self.spacing), self.rows_each_side + 1
+        best = np.full(x_ref.shape, np.inf, np.float32)
+        row = np.full(x_ref.shape, NO_ROW, np.int8)
+        tall = h >= FLAT
+        for k in range(-n, n + 1):
+            rel = y0 - np.float32(k) * s
+            if shape == "box":
+                t_top = np.where(dz < -1e-6, (h - oz) / dz, np.float32(np.inf))
+                lo = np.where(dy != 0, (-a - rel) / dy, np.where(np.abs(rel) <= a, -np.inf, np.inf))
+                hi = np.where(dy != 0, (a - rel) / dy, np.where(np.abs(rel) <= a, np.inf, -np.inf))
+                enter = np.maximum(t_top, np.minimum(lo, hi))
+                ok = enter <= np.minimum(t_g, np.maximum(lo, hi))
+            else:
+                hh = np.where(tall, h, np.float32(1.0))
+                qa = (dy / a) ** 2 + (dz / hh) ** 2
+                qb = 2 * (rel * dy / (a * a) + oz * dz / (hh * hh))
+                qc = (rel / a) ** 2 + (oz / hh) ** 2 - 1
+                disc = qb * qb - 4 * qa * qc
+                enter = (-qb - np.sqrt(np.maximum(disc, 0))) / (2 * qa)
+                ok = (disc >= 0) & (enter > 0) & (enter <= t_g)
+            ok &= tall
+            closer = ok & (enter < best)
+            best = np.where(closer, enter, best)
+            row = np.where(closer, np.int8(k), row)
+        return best, row

@@ -1,0 +1,85 @@
+"""A drive's frames in their row frames, for the canopy fit: rays, row ids and the rows' bend.
+
+`drive_canopy` places every calibration frame's camera (the calibrated mount, the measured
+attitude when the labels use it) in the row frame at the frame's recorded pose (the field
+map's `local` ground: origin on the nearest centreline abeam of the base, x along travel),
+names the field rows beside it (the map's row nearest each row position) and measures the
+rows' curvature over the look-ahead from the map's row direction, then fits the canopy
+(`refine.canopy_fit`) as a mound (the physical height) and as a box (what the labeller's
+`canopy_height_m` draws, `label.canopy`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from autolabel.field.fieldmap import FieldMap
+from autolabel.refine.agreement import SampleGrid
+from autolabel.refine.calibrate import CalibrationFrame
+from autolabel.refine.canopy_fit import CanopyFit, CanopyFrame, fit_canopy, row_rays
+from autolabel.refine.cues import Cue
+from autolabel.transform import Rigid, wrap_angle
+
+BEND_M = 3.0
+"""Distance along the row over which its curvature is measured, m."""
+
+
+def frame_rows(
+    fmap: FieldMap, x: float, y: float, yaw: float, extent: float, window: float
+) -> tuple[Rigid, tuple[int, ...], float]:
+    """Return a base's pose in its row frame, the row ids of rows -n .. n and their curvature.
+
+    A relative row whose position is more than a quarter spacing from a map row gets -1.
+    """
+    ground = fmap.ground(x, y, yaw, geometry="local", extent=extent, window=window)
+    pose = fmap.row_pose([x], [y], [yaw], window=window)
+    lat = float(pose.lateral_offset[0])
+    d = float(pose.direction[0])
+    # The centreline point abeam of the base, then the rows' positions beside and ahead of it.
+    cx, cy = x + lat * math.sin(d), y - lat * math.cos(d)
+    n, s = fmap.rows_each_side, fmap.lane_spacing
+    ks = np.arange(-n, n + 1)
+    px, py = cx - ks * s * math.sin(d), cy + ks * s * math.cos(d)
+    beside = fmap.row_pose(px, py, np.full(len(ks), d), window=window)
+    ok = (beside.row >= 0) & (np.abs(beside.lateral_offset) < 0.25 * s)
+    ids = tuple(int(r) if g else -1 for r, g in zip(beside.row, ok, strict=True))
+    ahead = fmap.row_pose([cx + BEND_M * math.cos(d)], [cy + BEND_M * math.sin(d)], [d], window)
+    bend = float(wrap_angle(float(ahead.direction[0]) - d)) / BEND_M
+    if not math.isfinite(bend) or int(ahead.row[0]) != int(pose.row[0]):
+        bend = 0.0
+    return ground.T_ground_base, ids, bend
+
+
+def drive_canopy(
+    grid: SampleGrid,
+    fmap: FieldMap,
+    frames: Sequence[CalibrationFrame],
+    bases: Sequence[tuple[float, float, float]],
+    mount: Rigid,
+    cue: Cue,
+    *,
+    extent: float,
+    window: float,
+    advance: Callable[[int], None] | None = None,
+) -> dict[str, CanopyFit]:
+    """Return the canopy fits (`mound`, `box`) of calibration frames at bases (x, y, yaw).
+
+    Raises:
+        RefineError: when too few frames show the crop and lane apart.
+    """
+    items = []
+    for f, (x, y, yaw) in zip(frames, bases, strict=True):
+        T_row_base, ids, bend = frame_rows(fmap, x, y, yaw, extent, window)
+        rays, pixels = row_rays(
+            grid, T_row_base @ f.tilt @ mount, fmap.lane_spacing, fmap.rows_each_side, extent, bend
+        )
+        items.append(CanopyFrame(f.image, rays, pixels, ids, f.plant_mask))
+    step = advance or (lambda n: None)
+    half = lambda n: step(n // 2)  # noqa: E731
+    return {
+        shape: fit_canopy(grid, items, cue, fmap.crop_width, shape=shape, advance=half)
+        for shape in ("mound", "box")
+    }

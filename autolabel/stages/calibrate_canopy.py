@@ -1,0 +1,122 @@
+"""calibrate's canopy part: the canopy height and crop width in calibration.json, and applying them.
+
+The record holds the mound fit (the plants' physical height and width: `canopy_height_m`,
+`crop_width_m`, each with its `_uncertainty_m`, and per row in `canopy_rows`) and the box fit
+(`labeller`: the `canopy_height_m` and crop width for which the labeller's box canopy,
+`label.canopy`, best matches the image). `--apply` records the box fit in dataset.json's
+`rig.field` (what the project stage reads) when it is significant: the canopy height when
+it exceeds `SIGNIFICANT_SIGMA` of its uncertainty, the crop width when it differs from the
+map's by that much; the stages that label with them are then marked stale.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from autolabel.dataset import Dataset
+from autolabel.refine.canopy_fit import CanopyEstimate, CanopyFit
+
+SIGNIFICANT_SIGMA = 2.0
+"""As the mount's: an estimate counts as a change beyond this many of its sigmas."""
+CANOPY_STALE = ("project", "views", "preview")
+"""Stages whose labels depend on the canopy height."""
+WIDTH_STALE = ("fieldmap", *CANOPY_STALE)
+"""And on the crop width: the dataset's field map holds it."""
+
+
+def _estimate(e: CanopyEstimate) -> dict[str, Any]:
+    return {
+        "canopy_height_m": round(e.height, 4),
+        "canopy_height_uncertainty_m": round(e.height_se, 4),
+        "crop_width_m": round(e.width, 4),
+        "crop_width_uncertainty_m": round(e.width_se, 4),
+    }
+
+
+def significant(est: dict[str, Any], map_width: float) -> list[str]:
+    """Return which of canopy height (against 0) and crop width (against the map's) changed."""
+    out = []
+    if est["canopy_height_m"] > SIGNIFICANT_SIGMA * est["canopy_height_uncertainty_m"]:
+        out.append("canopy_height_m")
+    if abs(est["crop_width_m"] - map_width) > SIGNIFICANT_SIGMA * est["crop_width_uncertainty_m"]:
+        out.append("crop_width_m")
+    return out
+
+
+def canopy_record(fits: dict[str, CanopyFit], map_width: float) -> dict[str, Any]:
+    """Return calibration.json's canopy fields of the mound and box fits."""
+    mound, box = fits["mound"], fits["box"]
+    rows = sorted(mound.rows)
+    per_row = [_estimate(mound.rows[r]) for r in rows]
+    labeller = {
+        "shape": "box",
+        **_estimate(box.drive),
+        "score_after": round(box.score_after, 5),
+    }
+    labeller["significant"] = significant(labeller, map_width)
+    record: dict[str, Any] = {
+        "canopy_shape": mound.shape,
+        **_estimate(mound.drive),
+        "crop_width_map_m": round(map_width, 4),
+        "canopy_rows": {
+            "row": rows,
+            **{k: [e[k] for e in per_row] for k in _estimate(mound.drive)},
+            "frames": [mound.rows[r].frames for r in rows],
+        },
+        "canopy_score_flat": round(mound.score_flat, 5),
+        "canopy_score_after": round(mound.score_after, 5),
+        "canopy_frames": mound.drive.frames,
+        "labeller": labeller,
+    }
+    record["canopy_significant"] = significant(record, map_width)
+    return record
+
+
+def apply_canopy(ds: Dataset, record: dict[str, Any]) -> list[str]:
+    """Record the box fit's significant canopy height and crop width in `rig.field`.
+
+    Returns what was recorded; the stages that label with it are marked stale.
+    """
+    fit = record.get("labeller")
+    if not fit or not fit["significant"]:
+        return []
+    manifest = ds.manifest()
+    rig = dict(manifest.get("rig") or {})
+    field = dict(rig.get("field") or {})
+    stale: tuple[str, ...] = ()
+    if "canopy_height_m" in fit["significant"]:
+        field["canopy_height_m"] = fit["canopy_height_m"]
+        stale = CANOPY_STALE
+    if "crop_width_m" in fit["significant"]:
+        field["crop_width_m"] = fit["crop_width_m"]
+        stale = WIDTH_STALE
+    field["calibration"] = {k: fit[k] for k in fit if k != "significant"}
+    rig["field"] = field
+    stages = dict(manifest.get("stages") or {})
+    for name in stale:
+        if name in stages:
+            why = "canopy calibrated" if name != "fieldmap" else "crop width calibrated"
+            stages[name] = {**stages[name], "complete": False, "stale": why}
+    ds.update_manifest(rig=rig, stages=stages)
+    return list(fit["significant"])
+
+
+def canopy_summary(record: dict[str, Any]) -> list[str]:
+    """Return the lines `calibrate` prints about the canopy fit."""
+    box, r = record["labeller"], record
+    lines = [
+        f"calibrate: canopy ({r['canopy_shape']}, {r['canopy_frames']} frames) "
+        f"{r['canopy_height_m'] * 100:.1f} (+-{r['canopy_height_uncertainty_m'] * 100:.1f})"
+        f" cm high, crop {record['crop_width_m'] * 100:.1f} "
+        f"(+-{record['crop_width_uncertainty_m'] * 100:.1f}) cm wide (map "
+        f"{record['crop_width_map_m'] * 100:.1f} cm); agreement {record['canopy_score_flat']:.4f}"
+        f" -> {record['canopy_score_after']:.4f}; as the labeller's box: "
+        f"{box['canopy_height_m'] * 100:.1f} (+-{box['canopy_height_uncertainty_m'] * 100:.1f}) cm,"
+        f" {box['crop_width_m'] * 100:.1f} (+-{box['crop_width_uncertainty_m'] * 100:.1f}) cm"
+    ]
+    if not box["significant"]:
+        lines.append(
+            "calibrate: no significant canopy or crop-width change: keep the flat strips "
+            f"(both within {SIGNIFICANT_SIGMA:g} sigma of 0 and of the map's width)"
+        )
+    return lines
