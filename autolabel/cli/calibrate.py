@@ -43,9 +43,17 @@ from autolabel.stages.calibrate_canopy import canopy_summary
 )
 @click.option(
     "--canopy/--no-canopy",
-    default=True,
+    default=False,
     show_default=True,
-    help="Also fit the crop rows' canopy height and crop width at the corrected mount.",
+    help="Also fit the crop rows' canopy height and crop width, overall and per row "
+    "(about doubles the time).",
+)
+@click.option(
+    "--canopy-mount",
+    type=click.Choice(["calibrated", "measured"]),
+    default="calibrated",
+    show_default=True,
+    help="The mount the canopy is fitted at: the corrected one, or the dataset's own.",
 )
 @output_option("calibration.json to write (default: DATASET/calibration.json; .toml beside it).")
 @quiet_option
@@ -59,6 +67,7 @@ def calibrate(
     field: Path | None,
     apply: bool,
     canopy: bool,
+    canopy_mount: str,
     output: Path | None,
     quiet: bool,
 ) -> None:
@@ -66,8 +75,7 @@ def calibrate(
 
     Writes calibration.json (the corrected mount, the change, its uncertainty, the
     agreement before and after) and, when a correction exceeds 2 sigma of its uncertainty, a
-    [camera] rig snippet beside it (else it says to keep the mount). With --canopy (the
-    default) it also fits the canopy height and crop width (overall and per row, each with
+    [camera] rig snippet beside it (else it says to keep the mount). With --canopy it also fits the canopy height and crop width (overall and per row, each with
     its uncertainty); --apply records a significant one in dataset.json's rig field.
     """
     n = None if all_frames else frames
@@ -88,6 +96,7 @@ def calibrate(
             output=output,
             advance=advance,
             canopy=canopy,
+            canopy_mount=canopy_mount,
         )
     d, u = record["delta"], record["uncertainty"]
     say(

@@ -12,9 +12,11 @@ clear), then again around the first estimate.
 
 The search: a grid over H in [0, `H_MAX`] and W in `WIDTHS` times the map's width, then a
 trust-region climb on a quadratic model (`refine.quadratic`, halving steps) of the mean
-agreement over the frames. Per row of the field the agreement splits exactly into what each
-row's crop pixels gain over lane (`row_gains`), so each row seen in `min_frames` frames is
-climbed on its own part. The uncertainty is the block jackknife of the mount's
+agreement over the frames. Each row of the field seen in `min_frames` frames is climbed
+alone: its H and W move while the other rows stand at the drive's estimate (a taller row
+hides its neighbours, so the rows' parts of the agreement are not independent). The
+camera's height can be fitted with them (`camera_height`); by default the mount stays at
+the value given (see docs/refine.md for why). The uncertainty is the block jackknife of the mount's
 (`refine.calibrate`): the last round's quadratic maximum with each of 8 stretches of the drive
 left out, free to extrapolate 4 half-widths (so a flat field's estimate, clipped at 0, still
 has a spread).
@@ -23,7 +25,7 @@ has a spread).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,7 +36,7 @@ from autolabel.refine.agreement import SampleGrid, agreement
 from autolabel.refine.calibrate import MIN_FRAMES, _left_out
 from autolabel.refine.canopy_model import RowRays
 from autolabel.refine.cues import F32, Cue, evidence
-from autolabel.refine.quadratic import design, quadratic_max
+from autolabel.refine.quadratic import design, place, quadratic_max
 from autolabel.refine.search import MIN_PIXELS, MIN_SEPARATION
 from autolabel.transform import Rigid
 
@@ -46,8 +48,13 @@ WIDTHS = (0.5, 1.5)
 """Crop widths searched, as fractions of the map's crop width (at most 95 % of the spacing)."""
 GRID = (13, 11)
 """Heights and widths of the first grid over the search box."""
-STEP = (0.02, 0.02)
-"""First half-widths (m) of the climb's design in H and W."""
+STEP = (0.02, 0.02, 0.01)
+"""Half-widths (m) of the last climb's first design in H, W and the camera height (the
+first climb's are twice them)."""
+ROW_ROUNDS = 5
+"""Rounds of each row's climb from the drive's estimate (it may move 7.5 cm)."""
+DZ_MAX = 0.1
+"""Largest change of the camera's height searched, m."""
 MARGIN = 0.15
 """Distance (m) of the evidence's crop and lane interiors from the strips' edges."""
 
@@ -75,6 +82,9 @@ class CanopyEstimate:
     width_se: float
     frames: int
     """Frames whose evidence went into it."""
+    dz: float = 0.0
+    """Change of the camera's height fitted with them, m (0: held)."""
+    dz_se: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,22 +125,6 @@ def row_rays(
     return RowRays(o.copy(), kept, spacing, rows_each_side, extent, curvature), grid.index[keep]
 
 
-def row_gains(labels: NDArray[np.uint8], rows: NDArray[np.int8], evidence: F32, n: int) -> F64:
-    """Return (M, 2n + 1) what each relative row's crop pixels gain over lane, bits/pixel.
-
-    The agreement of labels whose crop and lane together cover a fixed set of pixels is the
-    lane agreement of that set plus these gains summed over the rows, so each row's part can
-    be maximised alone.
-    """
-    e = np.clip(evidence.astype(np.float32), np.float32(0.02), np.float32(0.98))
-    gain = np.log2(e / (1 - e))
-    out = np.zeros((labels.shape[0], 2 * n + 1))
-    for j, k in enumerate(range(-n, n + 1)):
-        mask = ((labels == CROP) & (rows == k)).astype(np.float32)
-        out[:, j] = mask @ gain
-    return out / max(1, labels.shape[1])
-
-
 class _Scores:
     """The frames' evidence and their agreement under candidate canopies."""
 
@@ -138,72 +132,94 @@ class _Scores:
         self.frames, self.cue, self.shape, self.kind = frames, cue, shape, kind
         self.evidence: list[F32 | None] = [None] * len(frames)
 
-    def fit_evidence(self, height: float, width: float, margin: float) -> list[int]:
-        """Fit each frame's evidence on the interiors around (height, width); return the usable."""
+    def fit_evidence(self, x: F64, margin: float) -> list[int]:
+        """Fit each frame's evidence on the interiors around canopy x; return the usable frames."""
         used = []
         size = self.shape[0] * self.shape[1]
+        h, w = np.full(2, x[0]), np.array([x[1] - 2 * margin, x[1] + 2 * margin])
         for k, f in enumerate(self.frames):
-            lab, _ = f.rays.labels(
-                np.array([height, height]),
-                np.array([width - 2 * margin, width + 2 * margin]),
-                self.kind,
-            )
+            lab, _ = _raised(f.rays, float(x[2])).labels(h, w, self.kind)
             crop, lane = np.zeros(size, bool), np.zeros(size, bool)
             crop[f.pixels] = lab[0] == CROP
             lane[f.pixels] = lab[1] == LANE
             self.evidence[k] = None
             if min(crop.sum(), lane.sum()) < MIN_PIXELS:
                 continue
-            ev = evidence(
-                f.image,
-                self.cue,
-                crop.reshape(self.shape),
-                lane.reshape(self.shape),
-                f.plant_mask,
-                smooth=0.0,
-            )
+            crop_, lane_ = crop.reshape(self.shape), lane.reshape(self.shape)
+            ev = evidence(f.image, self.cue, crop_, lane_, f.plant_mask, smooth=0.0)
             if ev.separation >= MIN_SEPARATION:
                 self.evidence[k] = ev.score.reshape(-1)[f.pixels]
                 used.append(k)
         return used
 
-    def frame_scores(self, cands: F64, frames: Sequence[int]) -> tuple[F64, list[F64]]:
-        """Return (F, M) agreements and each frame's (M, 2n + 1) row gains of (H, W) candidates."""
+    def frame_scores(
+        self,
+        cands: F64,
+        frames: Sequence[int],
+        cols: Sequence[int] | None = None,
+        base: F64 | None = None,
+    ) -> F64:
+        """Return (F, M) agreements of candidates (H, W, dz).
+
+        A candidate is a canopy height, a crop width and a change of the camera height, m.
+        With `cols` (one relative row index 0 .. 2n per frame), only that row of each frame
+        takes the candidates' H and W; the others stand at `base`'s.
+        """
         out = np.zeros((len(frames), len(cands)))
-        gains = []
+        lifts, which = np.unique(cands[:, 2], return_inverse=True)
         for row, k in enumerate(frames):
             f, e = self.frames[k], self.evidence[k]
             assert e is not None
-            labels, rows = f.rays.labels(cands[:, 0], cands[:, 1], self.kind)
+            heights, widths = cands[:, 0], cands[:, 1]
+            if cols is not None and base is not None:
+                r = 2 * f.rays.rows_each_side + 3
+                heights = np.repeat(np.full((1, r), base[0]), len(cands), axis=0)
+                widths = np.repeat(np.full((1, r), base[1]), len(cands), axis=0)
+                heights[:, cols[row] + 1], widths[:, cols[row] + 1] = cands[:, 0], cands[:, 1]
+            labels = np.empty((len(cands), len(f.pixels)), np.uint8)
+            for j, dz in enumerate(lifts):
+                sel = which == j
+                rays = _raised(f.rays, float(dz))
+                labels[sel] = rays.labels(heights[sel], widths[sel], self.kind)[0]
             out[row] = agreement(labels, e)
-            gains.append(row_gains(labels, rows, e, f.rays.rows_each_side))
-        return out, gains
+        return out
+
+
+def _raised(rays: RowRays, dz: float) -> RowRays:
+    """Return the rays of a camera `dz` m higher."""
+    if dz == 0.0:
+        return rays
+    return replace(rays, origin=rays.origin + np.array([0.0, 0.0, dz]))
 
 
 def _climb(
     score: Callable[[F64], F64],
     start: F64,
-    lower: F64,
-    upper: F64,
+    free: NDArray[np.intp],
+    bounds: tuple[F64, F64],
     rounds: int,
     step: F64,
 ) -> tuple[F64, list[F64]]:
-    """Climb a quadratic model of `score` (candidates (M, 2) -> (F, M)) from `start`.
+    """Climb a quadratic model of `score` (candidates (M, 3) -> (F, M)) from `start`.
 
-    Returns the estimate and the jackknife's estimates of the last round.
+    Only the `free` parameters move, by a central composite design of half-widths `step`
+    (halved each round) kept inside `bounds`. Returns the estimate and, for the jackknife,
+    the last round's maxima with each stretch of the frames left out.
     """
-    unit = design(2)
-    x, h = start.copy(), step.copy()
+    unit = design(len(free))
+    x, h = start.copy(), step[free].copy()
+    lower, upper = bounds[0][free], bounds[1][free]
     jack: list[F64] = []
     for r in range(rounds):
-        centre = np.clip(x, lower + h, upper - h)  # every design point a valid canopy
-        per_frame = score(centre + unit * h)
+        centre = x.copy()
+        centre[free] = np.clip(x[free], lower + h, upper - h)  # every design point valid
+        per_frame = score(np.stack([place(centre, free, u * h) for u in unit]))
         if r == rounds - 1:
             jack = [
-                centre + h * quadratic_max(unit, per_frame[keep].mean(axis=0), limit=4.0)
+                place(centre, free, h * quadratic_max(unit, per_frame[keep].mean(0), limit=4.0))
                 for keep in _left_out(len(per_frame))
             ]
-        x = centre + h * quadratic_max(unit, per_frame.mean(axis=0))
+        x = place(centre, free, h * quadratic_max(unit, per_frame.mean(axis=0)))
         h = 0.5 * h
     return x, jack
 
@@ -211,8 +227,9 @@ def _climb(
 def _estimate(x: F64, jack: list[F64], frames: int) -> CanopyEstimate:
     e = np.array(jack)
     g = len(e)
-    se = np.sqrt((g - 1) / g * ((e - e.mean(axis=0)) ** 2).sum(axis=0)) if g > 1 else np.zeros(2)
-    return CanopyEstimate(max(0.0, float(x[0])), float(se[0]), float(x[1]), float(se[1]), frames)
+    se = np.sqrt((g - 1) / g * ((e - e.mean(axis=0)) ** 2).sum(axis=0)) if g > 1 else 0 * x
+    h, w, dz = (float(v) for v in x)
+    return CanopyEstimate(max(0.0, h), float(se[0]), w, float(se[1]), frames, dz, float(se[2]))
 
 
 def fit_canopy(
@@ -222,6 +239,7 @@ def fit_canopy(
     width: float,
     *,
     shape: str = "mound",
+    camera_height: bool = True,
     margin: float = MARGIN,
     min_frames: int = MIN_FRAMES,
     advance: Callable[[int], None] | None = None,
@@ -234,6 +252,8 @@ def fit_canopy(
         cue: Which evidence.
         width: The field map's crop width, m: the flat strips the evidence starts from.
         shape: The canopy's cross-section, `mound` or `box` (`refine.canopy_model`).
+        camera_height: Fit the camera's height with them (a mount fitted to flat strips
+            takes up part of a tall canopy in its height); else hold it.
         margin: Distance of the evidence's interiors from the strips' edges, m.
         min_frames: Frames showing crop and lane apart that the drive, and each row, needs.
         advance: Progress callback: one unit per step of ten.
@@ -245,7 +265,8 @@ def fit_canopy(
     if not frames:
         raise RefineError("canopy fit: no frames")
     scores = _Scores(frames, cue, grid.shape, shape)
-    used = scores.fit_evidence(0.0, width, margin)
+    x = np.array([0.0, width, 0.0])
+    used = scores.fit_evidence(x, margin)
     step(1)
     if len(used) < min_frames:
         raise RefineError(
@@ -253,24 +274,27 @@ def fit_canopy(
             f"with cue {cue} (need {min_frames}); give more frames or another --cue"
         )
     spacing = frames[0].rays.spacing
-    top = min(H_MAX, min(float(f.rays.origin[2]) for f in frames) - 0.1)
-    lower = np.array([0.0, WIDTHS[0] * width])
-    upper = np.array([top, min(WIDTHS[1] * width, 0.95 * spacing)])
-    hs, ws = (np.linspace(lo, hi, n) for lo, hi, n in zip(lower, upper, GRID, strict=True))
-    cands = np.stack(np.meshgrid(hs, ws, indexing="ij"), axis=-1).reshape(-1, 2)
-    coarse = scores.frame_scores(cands, used)[0].mean(axis=0)
-    x = cands[int(np.argmax(coarse))]
+    top = min(H_MAX, min(float(f.rays.origin[2]) for f in frames) - 0.1 - DZ_MAX)
+    bounds = (
+        np.array([0.0, WIDTHS[0] * width, -DZ_MAX]),
+        np.array([top, min(WIDTHS[1] * width, 0.95 * spacing), DZ_MAX]),
+    )
+    hs, ws = (np.linspace(bounds[0][i], bounds[1][i], GRID[i]) for i in range(2))
+    hw = np.stack(np.meshgrid(hs, ws, indexing="ij"), axis=-1).reshape(-1, 2)
+    cands = np.hstack([hw, np.zeros((len(hw), 1))])
+    x = cands[int(np.argmax(scores.frame_scores(cands, used).mean(axis=0)))]
     step(3)
-    first = np.asarray(STEP) * 2
-    x, _ = _climb(lambda c: scores.frame_scores(c, used)[0], x, lower, upper, 4, first)
-    again = scores.fit_evidence(float(x[0]), float(x[1]), margin)
+    free = np.arange(3 if camera_height else 2)
+    first = np.asarray(STEP)
+    x, _ = _climb(lambda c: scores.frame_scores(c, used), x, free, bounds, 4, 2 * first)
+    again = scores.fit_evidence(x, margin)
     used = [k for k in used if k in again] or again
     step(2)
-    x, jack = _climb(lambda c: scores.frame_scores(c, used)[0], x, lower, upper, 3, first / 2)
-    flat, after = scores.frame_scores(np.array([[0.0, width], x]), used)[0].mean(axis=0)
+    x, jack = _climb(lambda c: scores.frame_scores(c, used), x, free, bounds, 3, first)
+    flat, after = scores.frame_scores(np.array([[0.0, width, 0.0], x]), used).mean(axis=0)
     drive = _estimate(x, jack, len(used))
     step(2)
-    rows = _row_fits(scores, used, x, lower, upper, first / 2, min_frames)
+    rows = _row_fits(scores, used, x, bounds, first, min_frames)
     step(2)
     return CanopyFit(shape, drive, rows, float(flat), float(after), tuple(used))
 
@@ -279,12 +303,11 @@ def _row_fits(
     scores: _Scores,
     used: Sequence[int],
     start: F64,
-    lower: F64,
-    upper: F64,
+    bounds: tuple[F64, F64],
     step: F64,
     min_frames: int,
 ) -> dict[int, CanopyEstimate]:
-    """Return each field row's estimate, climbed on its own part of the agreement."""
+    """Return each field row's (H, W), climbed on its own part of the agreement (dz held)."""
     seen: dict[int, list[tuple[int, int]]] = {}
     for k in used:
         f = scores.frames[k]
@@ -299,9 +322,8 @@ def _row_fits(
         cols = [j for _, j in where]
 
         def score(c: F64, frames: list[int] = frames, cols: list[int] = cols) -> F64:
-            gains = scores.frame_scores(c, frames)[1]
-            return np.stack([g[:, j] for g, j in zip(gains, cols, strict=True)])
+            return scores.frame_scores(c, frames, cols, start)
 
-        x, jack = _climb(score, start, lower, upper, 3, step)
+        x, jack = _climb(score, start, np.arange(2), bounds, ROW_ROUNDS, 2 * step)
         out[rid] = _estimate(x, jack, len(frames))
     return out

@@ -56,11 +56,18 @@ class RowRays:
     def labels(
         self, heights: F64, widths: F64, shape: str = "mound"
     ) -> tuple[NDArray[np.uint8], NDArray[np.int8]]:
-        """Return (M, N) labels and crop-row indices for M (height, width) candidates."""
+        """Return (M, N) labels and crop-row indices for M (height, width) candidates.
+
+        `heights` and `widths` are (M,), every row alike, or (M, 2n + 3): one per relative
+        row -(n + 1) .. n + 1 (n = `rows_each_side`; the outer two stand unlabelled).
+        """
         if shape not in SHAPES:
             raise ValueError(f"unknown canopy shape {shape!r}: give 'mound' or 'box'")
-        h = np.asarray(heights, np.float32)[:, None]
-        a = 0.5 * np.asarray(widths, np.float32)[:, None]
+        r = 2 * self.rows_each_side + 3
+        h, a = (
+            np.broadcast_to(np.asarray(v, np.float32).reshape(len(v), -1), (len(v), r))
+            for v in (heights, 0.5 * np.asarray(widths))
+        )
         ox, oy, oz = (np.float32(v) for v in self.origin)
         dx, dy, dz = (self.dirs[None, :, i] for i in range(3))
         c = np.float32(self.curvature)
@@ -90,28 +97,34 @@ class RowRays:
         return np.asarray(np.clip(k, -100, 100), np.int8)
 
     def _ground(self, x: F32, y: F32, a: F32, c: np.float32) -> NDArray[np.uint8]:
-        """(M, N) `StraightRows` labels of the rays' ground points, for half-widths a (M, 1)."""
+        """(M, N) `StraightRows` labels of the rays' ground points, for half-widths a (M, R)."""
         s, n = np.float32(self.spacing), self.rows_each_side
         yb = self._bent(y, x, c)
         k = np.rint(np.nan_to_num(yb / s))
         d = np.abs(yb - k * s)
         ahead = (x >= 0) & (x <= self.extent)
-        crop = ahead & (d <= a) & (np.abs(k) <= n)
+        col = np.clip(k + n + 1, 0, 2 * n + 2).astype(np.intp)
+        half = np.take_along_axis(a, np.broadcast_to(col, (len(a), col.shape[1])), axis=1)
+        crop = ahead & (d <= half) & (np.abs(k) <= n)
         lane = ahead & ~crop & (np.abs(yb) < n * s)
         return np.where(crop, np.uint8(CROP), np.where(lane, np.uint8(LANE), np.uint8(0)))
 
     def _first_hit(
-        self, x_ref: F32, t_g: F32, h: F32, a: F32, shape: str, c: np.float32
+        self, x_ref: F32, t_g: F32, heights: F32, halves: F32, shape: str, c: np.float32
     ) -> tuple[F32, NDArray[np.int8]]:
-        """(M, N) first entry into a row volume (inf: none before the ground) and its row."""
+        """(M, N) first entry into a row volume (inf: none before the ground) and its row.
+
+        `heights`, `halves`: (M, 2n + 3) each relative row's height and half-width.
+        """
         oy, oz = np.float32(self.origin[1]), np.float32(self.origin[2])
         dy, dz = self.dirs[None, :, 1], self.dirs[None, :, 2]
         y0 = oy - 0.5 * c * x_ref * x_ref  # the bent lateral origin of each ray
         s, n = np.float32(self.spacing), self.rows_each_side + 1
         best = np.full(x_ref.shape, np.inf, np.float32)
         row = np.full(x_ref.shape, NO_ROW, np.int8)
-        tall = h >= FLAT
         for k in range(-n, n + 1):
+            h, a = heights[:, k + n : k + n + 1], halves[:, k + n : k + n + 1]
+            tall = h >= FLAT
             rel = y0 - np.float32(k) * s
             if shape == "box":
                 t_top = np.where(dz < -1e-6, (h - oz) / dz, np.float32(np.inf))

@@ -35,7 +35,7 @@ from autolabel.refine.agreement import SampleGrid
 from autolabel.refine.calibrate import PARAMS, CalibrationFrame, calibrate_mount, corrected_mount
 from autolabel.refine.canopy_rows import drive_canopy
 from autolabel.refine.cues import Cue
-from autolabel.stages.calibrate_canopy import apply_canopy, canopy_record
+from autolabel.stages.calibrate_canopy import apply_canopy, canopy_record, check_canopy_mount
 from autolabel.stages.runtime import (
     Pose,
     check_sizes,
@@ -102,7 +102,8 @@ def calibrate_dataset(
     output: str | Path | None = None,
     samples: int = CALIBRATION_SAMPLES,
     advance: Callable[[int], None] | None = None,
-    canopy: bool = True,
+    canopy: bool = False,
+    canopy_mount: str = "calibrated",
 ) -> dict[str, Any]:
     """Estimate the camera-mount correction of a dataset from its frames' crop evidence.
 
@@ -119,8 +120,11 @@ def calibrate_dataset(
             (`block_px`).
         advance: Progress callback: one unit per frame read, then ten for the search (and
             ten for the canopy fit).
-        canopy: Also fit the canopy height and crop width at the corrected mount
-            (`refine.canopy_rows`; `stages.calibrate_canopy`).
+        canopy: Also fit the canopy height and crop width (`refine.canopy_rows`;
+            `stages.calibrate_canopy`).
+        canopy_mount: The mount the canopy is fitted at: `calibrated` (the corrected one)
+            or `measured` (the dataset's, for a mount known better than a flat-strip fit
+            over a tall crop gives it).
 
     Returns:
         The calibration record (what calibration.json holds).
@@ -129,6 +133,7 @@ def calibrate_dataset(
         RefineError: too few frames with separable crop and lane, or a flat optimum.
     """
     cue = cue or Cue()
+    check_canopy_mount(canopy_mount)
     step = advance or (lambda n: None)
     ds = Dataset(dataset)
     manifest = ds.manifest()
@@ -203,13 +208,13 @@ def calibrate_dataset(
             fmap,
             [items[k] for k in result.used],
             [(poses.x[rows[k]], poses.y[rows[k]], poses.yaw[rows[k]]) for k in result.used],
-            corrected_mount(xyz, rpy, d),
+            corrected_mount(xyz, rpy, d if canopy_mount == "calibrated" else np.zeros(5)),
             cue,
             extent=params["extent_m"],
             window=params["window_m"],
             advance=step,
         )
-        record.update(canopy_record(fits, fmap.crop_width))
+        record.update(canopy_record(fits, fmap.crop_width, canopy_mount))
     out = Path(output) if output else ds.path(OUTPUT)
     write_json(out, record)
     if record["significant"]:

@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import Any
 
 from autolabel.dataset import Dataset
+from autolabel.errors import RefineError
 from autolabel.refine.canopy_fit import CanopyEstimate, CanopyFit
 
 SIGNIFICANT_SIGMA = 2.0
@@ -43,7 +44,20 @@ def significant(est: dict[str, Any], map_width: float) -> list[str]:
     return out
 
 
-def canopy_record(fits: dict[str, CanopyFit], map_width: float) -> dict[str, Any]:
+MOUNTS = ("calibrated", "measured")
+"""What the canopy fit holds the mount at."""
+
+
+def check_canopy_mount(mount: str) -> str:
+    """Return a valid `canopy_mount` or raise a one-line error."""
+    if mount not in MOUNTS:
+        raise RefineError(f"unknown canopy mount {mount!r}: give 'calibrated' or 'measured'")
+    return mount
+
+
+def canopy_record(
+    fits: dict[str, CanopyFit], map_width: float, mount: str = "calibrated"
+) -> dict[str, Any]:
     """Return calibration.json's canopy fields of the mound and box fits."""
     mound, box = fits["mound"], fits["box"]
     rows = sorted(mound.rows)
@@ -66,6 +80,7 @@ def canopy_record(fits: dict[str, CanopyFit], map_width: float) -> dict[str, Any
         "canopy_score_flat": round(mound.score_flat, 5),
         "canopy_score_after": round(mound.score_after, 5),
         "canopy_frames": mound.drive.frames,
+        "canopy_mount": mount,
         "labeller": labeller,
     }
     record["canopy_significant"] = significant(record, map_width)
