@@ -75,8 +75,9 @@ def calibrate(
 
     Writes calibration.json (the corrected mount, the change, its uncertainty, the
     agreement before and after) and, when a correction exceeds 2 sigma of its uncertainty, a
-    [camera] rig snippet beside it (else it says to keep the mount). With --canopy it also fits the canopy height and crop width (overall and per row, each with
-    its uncertainty); --apply records a significant one in dataset.json's rig field.
+    [camera] rig snippet beside it (else it says to keep the mount). With --canopy it also
+    fits the canopy height and crop width (overall and per row, each with its
+    uncertainty); --apply records a significant one in dataset.json's rig field.
     """
     n = None if all_frames else frames
     total = frame_total(dataset)
