@@ -1,0 +1,150 @@
+"""`calibrate --canopy` on realistic demo scenes of known canopy height: estimates against truth.
+
+For each demo folder (`autolabel demo OUT --scene realistic --canopy-height H --frames N
+--no-video` writes one; made here when missing), a copy of its dataset is calibrated with the
+canopy fit twice: holding the canopy fit at the calibrated mount (the default) and at the
+measured mount (`--canopy-mount measured`; the demo's measured mount is the true one). It
+prints the time, the mount's height change, and the canopy's estimates (mound: the plants'
+height and width; box: the labeller's) against the truth: the scene's canopy height (the
+plants' height in a row's middle before the +-12 % bushiness and the gaps) and each row's
+mean traced width (left minus right outline, plants' leaves included, gaps left out) over
+the arc lengths the frames see (first base to 5 m past the last).
+
+    python benchmarks/bench_canopy.py DEMO [DEMO ...] [--frames 80] [--make H ...]
+
+`--make H ...` renders the missing DEMO folders with those canopy heights (one per DEMO).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pyarrow.parquet as pq  # noqa: E402
+
+from autolabel.dataset import Dataset  # noqa: E402
+from autolabel.stages.calibrate import calibrate_dataset  # noqa: E402
+from autolabel.stages.runtime import dataset_field  # noqa: E402
+from autolabel.synth.raycast import outlines_of  # noqa: E402
+from autolabel.synth.scene import FieldScene  # noqa: E402
+from autolabel.synth.world import World  # noqa: E402
+
+
+def scene_of(truth: dict) -> FieldScene:  # type: ignore[type-arg]
+    """Rebuild the demo's scene from truth.json."""
+    s = dict(truth["scene"])
+    world = World(**s.pop("world"))
+    s["origin"], s["plant_bgr"] = tuple(s["origin"]), tuple(s["plant_bgr"])
+    return FieldScene(**s, world=world)
+
+
+def true_widths(demo: Path) -> dict[int, float]:
+    """Return each row k's mean traced width over the stretch the frames see."""
+    truth = json.loads((demo / "truth" / "truth.json").read_text())
+    scene = scene_of(truth)
+    poses = pq.read_table(demo / "truth" / "poses.parquet")
+    s, _ = scene.to_row(np.asarray(poses["x_m"]), np.asarray(poses["y_m"]))
+    arc = np.arange(float(s.min()), float(s.max()) + float(truth["extent"]), 0.004)
+    out = {}
+    for k in range(-int(truth["rows_each_side"]), int(truth["rows_each_side"]) + 1):
+        right, left, _ = outlines_of(scene).at(np.full(len(arc), k), arc)
+        w = left - right
+        out[k] = float(np.mean(w[w > 0.05]))
+    return out
+
+
+def map_rows(demo: Path) -> dict[int, int]:
+    """Return the dataset field map's row ids and their lane offsets from the surveyed row."""
+    ds = Dataset(demo / "dataset")
+    path = ds.stored_path(ds.stage_params("fieldmap")["field"])
+    assert path is not None
+    fmap = dataset_field(ds.manifest(), path, str(ds.manifest_path))
+    return {r.id: r.offset for r in fmap.rows}
+
+
+def run(demo: Path, frames: int, mount: str, tmp: Path) -> tuple[dict, float]:  # type: ignore[type-arg]
+    ds = tmp / f"{demo.name}-{mount}"
+    shutil.rmtree(ds, ignore_errors=True)
+    shutil.copytree(demo / "dataset", ds)
+    t = time.process_time()
+    record = calibrate_dataset(ds, frames=frames, canopy=True, canopy_mount=mount)
+    return record, time.process_time() - t
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("demos", nargs="+", type=Path)
+    ap.add_argument("--frames", type=int, default=80)
+    ap.add_argument("--make", nargs="*", type=float, default=[])
+    ap.add_argument("--mounts", default="calibrated,measured")
+    args = ap.parse_args()
+    for demo, height in zip(args.demos, args.make, strict=False):
+        if not (demo / "dataset").is_dir():
+            subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "autolabel",
+                    "demo",
+                    str(demo),
+                    "--scene",
+                    "realistic",
+                    "--canopy-height",
+                    str(height),
+                    "--frames",
+                    str(args.frames),
+                    "--no-video",
+                    "-j",
+                    "1",
+                    "-q",
+                ],
+                check=True,
+            )
+    print(
+        f"load {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}; {time.strftime('%Y-%m-%d %H:%M')}"
+    )
+    with tempfile.TemporaryDirectory() as t:
+        for demo in args.demos:
+            truth = json.loads((demo / "truth" / "truth.json").read_text())
+            h_true = float(truth["scene"]["world"]["canopy_height_m"])
+            widths = true_widths(demo)
+            w_true = float(np.mean(list(widths.values())))
+            rows = ", ".join(f"k={k}: {w:.3f}" for k, w in widths.items())
+            print(f"{demo}: canopy {h_true:.3f} m; true mean widths {rows} (mean {w_true:.3f})")
+            print(f"  map rows (id: k): {map_rows(demo)}")
+            for mount in args.mounts.split(","):
+                r, cpu = run(demo, args.frames, mount, Path(t))
+                box, dz = r["labeller"], r["delta"]["z_m"] * 100
+                print(
+                    f"  mount {mount:10s} cpu {cpu:5.0f} s  mount dz {dz:+.1f} cm; mound H "
+                    f"{r['canopy_height_m']:.3f} +- {r['canopy_height_uncertainty_m']:.3f} "
+                    f"(err {r['canopy_height_m'] - h_true:+.3f})"
+                    f", W {r['crop_width_m']:.3f} +- {r['crop_width_uncertainty_m']:.3f} "
+                    f"(err {r['crop_width_m'] - w_true:+.3f}); box H {box['canopy_height_m']:.3f} "
+                    f"+- {box['canopy_height_uncertainty_m']:.3f}, W {box['crop_width_m']:.3f}; "
+                    f"agreement flat {r['canopy_score_flat']:.4f} mound "
+                    f"{r['canopy_score_after']:.4f} box {box['score_after']:.4f}"
+                )
+                cr = r["canopy_rows"]
+                for i, rid in enumerate(cr["row"]):
+                    print(
+                        f"    row {rid}: H {cr['canopy_height_m'][i]:.3f} +- "
+                        f"{cr['canopy_height_uncertainty_m'][i]:.3f}, W {cr['crop_width_m'][i]:.3f}"
+                        f" +- {cr['crop_width_uncertainty_m'][i]:.3f}"
+                    )
+
+
+if __name__ == "__main__":
+    main()
