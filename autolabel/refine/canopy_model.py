@@ -11,8 +11,9 @@ Each row is a volume over the ground: a box (|y - y_k| <= W / 2, 0 <= z <= H: th
 `label.canopy`) or a mound, the half-ellipse ((y - y_k) / (W / 2))^2 + (z / H)^2 <= 1, z >= 0
 (a rounded cross-section, as strawberry plants are). A ray meets each row's volume where an
 interval (box) or a quadratic (mound) says, computed in closed form in the row's bent
-coordinates with the bend taken at the ray's ground point and then at the first hit (one
-fixed-point step; the bend changes little over a ray's path through a 0.5 m layer). The first
+coordinates, the bend linearised along the ray at its ground point and then again at its
+first hit (one fixed-point step: the bend's error is then second order in the distance from
+the hit, c dx^2 / 2). The first
 volume met decides: crop of that row when it is labelled (|k| <= rows_each_side) and the hit
 lies in the look-ahead, else background; a ray meeting none labels as its ground point does
 (`StraightRows`). Besides the labels, the index k of the row a crop pixel belongs to is
@@ -116,9 +117,11 @@ class RowRays:
 
         `heights`, `halves`: (M, 2n + 3) each relative row's height and half-width.
         """
-        oy, oz = np.float32(self.origin[1]), np.float32(self.origin[2])
-        dy, dz = self.dirs[None, :, 1], self.dirs[None, :, 2]
-        y0 = oy - 0.5 * c * x_ref * x_ref  # the bent lateral origin of each ray
+        ox, oy, oz = (np.float32(v) for v in self.origin)
+        dx, dz = self.dirs[None, :, 0], self.dirs[None, :, 2]
+        # The bent lateral y - c x^2 / 2 along each ray, linearised at x_ref: y0 + t dy.
+        dy = self.dirs[None, :, 1] - c * x_ref * dx
+        y0 = oy - c * x_ref * ox + 0.5 * c * x_ref * x_ref
         s, n = np.float32(self.spacing), self.rows_each_side + 1
         best = np.full(x_ref.shape, np.inf, np.float32)
         row = np.full(x_ref.shape, NO_ROW, np.int8)

@@ -1,0 +1,98 @@
+import numpy as np
+import pytest
+
+from autolabel.field.ground import BACKGROUND, CROP, LANE, StraightRows
+from autolabel.label.canopy import canopy_labels
+from autolabel.refine.canopy_model import NO_ROW, RowRays
+
+SPACING, ROWS, EXTENT = 1.25, 1, 5.0
+
+
+def rays(n=6000, seed=1):
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    d[:, 0] = np.abs(d[:, 0]) * 2.0
+    d[:, 2] = -np.abs(d[:, 2]) - 0.05
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def march(origin, d, height, width, shape, curvature=0.0, step=0.002):
+    """Labels by walking each ray in 2 mm steps: the first point inside a row volume decides."""
+    out = np.zeros(len(d), np.uint8)
+    rows = np.full(len(d), NO_ROW, np.int8)
+    for i, di in enumerate(d):
+        t_g = -origin[2] / di[2]
+        t = np.arange(max(0.0, (origin[2] - height - 0.01) / -di[2]), t_g, step)
+        p = origin + t[:, None] * di
+        lat = p[:, 1] - 0.5 * curvature * p[:, 0] ** 2
+        k = np.rint(lat / SPACING)
+        u = (lat - k * SPACING) / (0.5 * width)
+        top = height * np.sqrt(np.clip(1 - u * u, 0, 1)) if shape == "mound" else height
+        inside = (np.abs(u) <= 1) & (p[:, 2] <= top) & (np.abs(k) <= ROWS + 1)
+        if height > 0 and inside.any():
+            j = int(np.argmax(inside))
+            if abs(k[j]) <= ROWS and 0 <= p[j, 0] <= EXTENT:
+                out[i], rows[i] = CROP, int(k[j])
+            else:
+                out[i] = BACKGROUND
+            continue
+        g = origin + t_g * di
+        lat_g = g[1] - 0.5 * curvature * g[0] ** 2
+        kg = np.rint(lat_g / SPACING)
+        ahead = 0 <= g[0] <= EXTENT
+        if ahead and abs(lat_g - kg * SPACING) <= 0.5 * width and abs(kg) <= ROWS:
+            out[i], rows[i] = CROP, int(kg)
+        elif ahead and abs(lat_g) < ROWS * SPACING:
+            out[i] = LANE
+    return out, rows
+
+
+def test_box_rows_label_as_the_labellers_canopy():
+    """The fit's box canopy is `label.canopy`'s exactly, on straight rows."""
+    d = rays(20000)
+    origin = np.array([0.1, 0.03, 0.9])
+    rr = RowRays(origin, d.astype(np.float32), SPACING, ROWS, EXTENT)
+    for height, width in [(0.3, 0.6), (0.12, 0.5), (0.0, 0.7)]:
+        labels, _ = rr.labels(np.array([height]), np.array([width]), "box")
+        rows = StraightRows(SPACING, width, ROWS, EXTENT)
+        f32 = [d[:, i].astype(np.float32) for i in range(3)]
+        if height > 0:
+            ref = canopy_labels(rows, origin, *f32, None, height)
+        else:
+            ref = rows.label(origin[:2] + (-origin[2] / d[:, 2])[:, None] * d[:, :2])
+        assert (labels[0] == ref).all()
+        assert (labels[0] == CROP).sum() > 1000
+
+
+@pytest.mark.parametrize("shape", ["mound", "box"])
+@pytest.mark.parametrize("curvature", [0.0, 1 / 30.0])
+def test_row_volumes_match_a_ray_march(shape, curvature):
+    d = rays(1500, seed=2)
+    origin = np.array([0.2, -0.07, 1.0])
+    rr = RowRays(origin, d.astype(np.float32), SPACING, ROWS, EXTENT, curvature)
+    labels, rows = rr.labels(np.array([0.3]), np.array([0.6]), shape)
+    ref, ref_rows = march(origin, d, 0.3, 0.6, shape, curvature)
+    # The march steps 2 mm; the bend is taken at the ray's hit: a few rays graze an edge.
+    assert (labels[0] == ref).mean() > 0.995
+    assert (rows[0] == ref_rows).mean() > 0.995
+    assert {-1, 0, 1} <= set(rows[0][labels[0] == CROP].tolist())
+
+
+def test_per_row_parameters_move_only_that_row():
+    d = rays(20000, seed=3)
+    rr = RowRays(np.array([0.0, 0.0, 1.0]), d.astype(np.float32), SPACING, ROWS, EXTENT)
+    same, _ = rr.labels(np.array([0.2]), np.array([0.6]), "mound")
+    heights = np.full((1, 2 * ROWS + 3), 0.2)
+    widths = np.full((1, 2 * ROWS + 3), 0.6)
+    widths[0, ROWS + 2] = 0.8  # relative row +1 (left)
+    wider, rows = rr.labels(heights, widths, "mound")
+    changed = wider[0] != same[0]
+    assert changed.any()
+    assert set(rows[0][changed & (wider[0] == CROP)].tolist()) == {1}
+    assert ((wider[0] == CROP) & (rows[0] == 1)).sum() > ((same[0] == CROP) & (rows[0] == 1)).sum()
+
+
+def test_an_unknown_shape_is_refused():
+    rr = RowRays(np.array([0.0, 0.0, 1.0]), rays(10).astype(np.float32), SPACING, ROWS, EXTENT)
+    with pytest.raises(ValueError, match="canopy shape 'cone'"):
+        rr.labels(np.array([0.2]), np.array([0.6]), "cone")
