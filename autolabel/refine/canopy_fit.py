@@ -49,10 +49,10 @@ WIDTHS = (0.5, 1.5)
 GRID = (13, 11)
 """Heights and widths of the first grid over the search box."""
 STEP = (0.02, 0.02, 0.01)
-"""Half-widths (m) of the last climb's first design in H, W and the camera height (the
-first climb's are twice them)."""
+"""Half-widths (m) in H, W and the camera height of the design that gives the estimate and
+its jackknife (and of the climbs' first designs: twice them)."""
 ROW_ROUNDS = 5
-"""Rounds of each row's climb from the drive's estimate (it may move 7.5 cm)."""
+"""Rounds of each row's climb from the drive's estimate (from 8 cm steps: it may move 15 cm)."""
 DZ_MAX = 0.1
 """Largest change of the camera's height searched, m."""
 MARGIN = 0.15
@@ -203,25 +203,33 @@ def _climb(
     """Climb a quadratic model of `score` (candidates (M, 3) -> (F, M)) from `start`.
 
     Only the `free` parameters move, by a central composite design of half-widths `step`
-    (halved each round) kept inside `bounds`. Returns the estimate and, for the jackknife,
-    the last round's maxima with each stretch of the frames left out.
+    (halved each round) kept inside `bounds`. A last design of half-widths `STEP` around
+    the result gives the estimate (its fitted maximum) and the jackknife's: the maxima with
+    each stretch of the frames left out. Label changes of a few millimetres are below the
+    coarse grid's resolution, so the last design is not shrunk with the climb.
     """
     unit = design(len(free))
-    x, h = start.copy(), step[free].copy()
     lower, upper = bounds[0][free], bounds[1][free]
-    jack: list[F64] = []
-    for r in range(rounds):
-        centre = x.copy()
-        centre[free] = np.clip(x[free], lower + h, upper - h)  # every design point valid
+
+    def centred(x: F64, h: F64) -> F64:
+        c = x.copy()
+        c[free] = np.clip(x[free], lower + h, upper - h)  # every design point valid
+        return c
+
+    x, h = start.copy(), step[free].copy()
+    for _ in range(rounds):
+        centre = centred(x, h)
         per_frame = score(np.stack([place(centre, free, u * h) for u in unit]))
-        if r == rounds - 1:
-            jack = [
-                place(centre, free, h * quadratic_max(unit, per_frame[keep].mean(0), limit=4.0))
-                for keep in _left_out(len(per_frame))
-            ]
         x = place(centre, free, h * quadratic_max(unit, per_frame.mean(axis=0)))
         h = 0.5 * h
-    return x, jack
+    h = np.asarray(STEP)[free]
+    centre = centred(x, h)
+    per_frame = score(np.stack([place(centre, free, u * h) for u in unit]))
+    jack = [
+        place(centre, free, h * quadratic_max(unit, per_frame[keep].mean(0), limit=4.0))
+        for keep in _left_out(len(per_frame))
+    ]
+    return place(centre, free, h * quadratic_max(unit, per_frame.mean(axis=0))), jack
 
 
 def _estimate(x: F64, jack: list[F64], frames: int) -> CanopyEstimate:
@@ -239,7 +247,7 @@ def fit_canopy(
     width: float,
     *,
     shape: str = "mound",
-    camera_height: bool = True,
+    camera_height: bool = False,
     margin: float = MARGIN,
     min_frames: int = MIN_FRAMES,
     advance: Callable[[int], None] | None = None,
@@ -290,7 +298,7 @@ def fit_canopy(
     again = scores.fit_evidence(x, margin)
     used = [k for k in used if k in again] or again
     step(2)
-    x, jack = _climb(lambda c: scores.frame_scores(c, used), x, free, bounds, 3, first)
+    x, jack = _climb(lambda c: scores.frame_scores(c, used), x, free, bounds, 2, first)
     flat, after = scores.frame_scores(np.array([[0.0, width, 0.0], x]), used).mean(axis=0)
     drive = _estimate(x, jack, len(used))
     step(2)
@@ -324,6 +332,6 @@ def _row_fits(
         def score(c: F64, frames: list[int] = frames, cols: list[int] = cols) -> F64:
             return scores.frame_scores(c, frames, cols, start)
 
-        x, jack = _climb(score, start, np.arange(2), bounds, ROW_ROUNDS, 2 * step)
+        x, jack = _climb(score, start, np.arange(2), bounds, ROW_ROUNDS, 4 * step)
         out[rid] = _estimate(x, jack, len(frames))
     return out

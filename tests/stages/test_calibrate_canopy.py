@@ -1,0 +1,156 @@
+"""calibrate --canopy on small rendered drives of known canopy height and crop width."""
+
+import json
+import math
+import shutil
+
+import pytest
+from click.testing import CliRunner
+
+from autolabel.cli import main
+from autolabel.dataset import Dataset
+from autolabel.errors import RefineError
+from autolabel.stages.calibrate import calibrate_dataset
+from autolabel.stages.calibrate_canopy import significant
+from autolabel.synth.record import SynthConfig, write_synthetic
+from autolabel.synth.scene import FieldScene
+from autolabel.synth.world import World
+
+WIDTH = 0.6125
+
+
+def invoke(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def drive(tmp, world):
+    """A noise-free 12-frame drive at 320x240 px, extracted, mapped and projected."""
+    config = SynthConfig(
+        frames=12,
+        fps=1.0,  # frames 0.5 m apart see different plants
+        width=320,
+        height=240,
+        position_noise=0.0,
+        heading_noise=0.0,
+        survey_noise=0.0,
+        camera_xyz=(0.3, 0.0, 1.0),
+        camera_rpy=(0.0, math.radians(22.5), 0.0),
+        scene=FieldScene(rows=3, crop_width=WIDTH, world=world),
+    )
+    rec = write_synthetic(tmp / "synthetic", config)
+    (tmp / "options.toml").write_text('[pipeline]\nstages = ["extract", "fieldmap", "project"]\n')
+    ds = tmp / "dataset"
+    options = ["--options", tmp / "options.toml", "-q", "-j", "1"]
+    result = invoke("run", rec.rig, rec.recording, "-o", ds, *options)
+    assert result.exit_code == 0, result.output
+    return ds
+
+
+@pytest.fixture(scope="module")
+def standing(tmp_path_factory):
+    """Rows of straight-edged 0.3 m mounds on flat ground: the canopy model's own world."""
+    return drive(tmp_path_factory.mktemp("canopy"), World(canopy_height_m=0.3))
+
+
+@pytest.fixture(scope="module")
+def flat(tmp_path_factory):
+    """Flat strips of plants that cover them (the ideal scene's plants are clumps on soil, a
+    narrower crop than its strips; 5 mm wheel tracks make it paint the rows as outlines)."""
+    return drive(tmp_path_factory.mktemp("flat"), World(rut_depth_m=0.005))
+
+
+def copy(src, tmp_path):
+    dst = tmp_path / "ds"
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_calibrate_canopy_recovers_a_mounds_height_and_width(standing, tmp_path):
+    ds = copy(standing, tmp_path)
+    result = invoke("calibrate", ds, "--canopy", "--canopy-mount", "measured", "--seed", "1")
+    assert result.exit_code == 0, result.output
+    assert "calibrate: canopy (mound, " in result.output
+    record = json.loads((ds / "calibration.json").read_text())
+    h, sh = record["canopy_height_m"], record["canopy_height_uncertainty_m"]
+    w, sw = record["crop_width_m"], record["crop_width_uncertainty_m"]
+    assert abs(h - 0.3) < max(0.03, 3 * sh)
+    assert abs(w - WIDTH) < max(0.02, 3 * sw)
+    assert 0 < sh < 0.05 and 0 < sw < 0.05
+    assert record["canopy_significant"] == ["canopy_height_m"]
+    assert record["canopy_mount"] == "measured"
+    assert record["canopy_score_after"] > record["canopy_score_flat"]
+    rows = record["canopy_rows"]
+    assert len(rows["row"]) >= 2
+    for key in ("canopy_height_m", "canopy_height_uncertainty_m", "crop_width_m", "frames"):
+        assert len(rows[key]) == len(rows["row"])
+    for rh, rw in zip(rows["canopy_height_m"], rows["crop_width_m"], strict=True):
+        assert abs(rh - 0.3) < 0.06 and abs(rw - WIDTH) < 0.04
+    # The labeller's box stands lower than the mound it stands for: a box's edges are full height.
+    box = record["labeller"]
+    assert box["shape"] == "box"
+    assert 0.03 < box["canopy_height_m"] < h
+
+
+def test_calibrate_canopy_finds_flat_strips_flat(flat, tmp_path):
+    ds = copy(flat, tmp_path)
+    result = invoke("calibrate", ds, "--canopy")
+    assert result.exit_code == 0, result.output
+    assert "no significant canopy or crop-width change" in result.output
+    record = json.loads((ds / "calibration.json").read_text())
+    assert record["canopy_height_m"] < 0.03
+    assert abs(record["crop_width_m"] - WIDTH) < 0.02
+    assert record["labeller"]["significant"] == []
+    assert record["canopy_mount"] == "calibrated"
+
+
+def test_apply_records_the_canopy_and_marks_labels_stale(standing, tmp_path):
+    ds = copy(standing, tmp_path)
+    record = calibrate_dataset(ds, canopy=True, canopy_mount="measured", apply=True)
+    assert "canopy_height_m" in record["canopy_applied"]
+    manifest = Dataset(ds).manifest()
+    field = manifest["rig"]["field"]
+    assert field["canopy_height_m"] == record["labeller"]["canopy_height_m"] > 0
+    assert field["calibration"]["shape"] == "box"
+    assert manifest["stages"]["project"]["complete"] is False
+    assert manifest["stages"]["project"]["stale"] in ("canopy calibrated", "camera mount calibrated")
+    assert manifest["stages"]["calibrate"]["complete"] is True
+    # A re-run of project refuses until --overwrite, then labels with the canopy.
+    result = invoke("project", ds, "-q", "-j", "1")
+    assert result.exit_code != 0
+    result = invoke("project", ds, "-q", "-j", "1", "--overwrite")
+    assert result.exit_code == 0, result.output
+    params = Dataset(ds).stage_params("project")
+    assert params["canopy_height_m"] == pytest.approx(field["canopy_height_m"])
+
+
+def test_apply_without_a_significant_canopy_leaves_the_rig(flat, tmp_path):
+    ds = copy(flat, tmp_path)
+    before = Dataset(ds).manifest()["rig"]["field"]
+    record = calibrate_dataset(ds, canopy=True, apply=True)
+    assert record["canopy_applied"] == []
+    assert Dataset(ds).manifest()["rig"]["field"] == before
+
+
+def test_too_few_frames_is_a_one_line_error(standing, tmp_path):
+    ds = copy(standing, tmp_path)
+    result = invoke("calibrate", ds, "--canopy", "--frames", "3")
+    assert result.exit_code != 0
+    assert "Traceback" not in result.output
+    assert "frames" in result.output and len(result.output.strip().splitlines()) == 1
+
+
+def test_an_unknown_canopy_mount_is_refused(standing):
+    with pytest.raises(RefineError, match="unknown canopy mount 'true'"):
+        calibrate_dataset(standing, canopy=True, canopy_mount="true")
+
+
+def test_significance_is_two_sigma_from_flat_and_from_the_maps_width():
+    est = {
+        "canopy_height_m": 0.05,
+        "canopy_height_uncertainty_m": 0.02,
+        "crop_width_m": 0.65,
+        "crop_width_uncertainty_m": 0.02,
+    }
+    assert significant(est, 0.6125) == ["canopy_height_m"]
+    assert significant({**est, "crop_width_m": 0.70}, 0.6125) == ["canopy_height_m", "crop_width_m"]
+    assert significant({**est, "canopy_height_m": 0.03}, 0.6125) == []
