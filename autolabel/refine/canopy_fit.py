@@ -16,10 +16,10 @@ agreement over the frames. Each row of the field seen in `min_frames` frames is 
 alone: its H and W move while the other rows stand at the drive's estimate (a taller row
 hides its neighbours, so the rows' parts of the agreement are not independent). The
 camera's height can be fitted with them (`camera_height`); by default the mount stays at
-the value given (see docs/refine.md for why). The uncertainty is the block jackknife of the mount's
-(`refine.calibrate`): the last round's quadratic maximum with each of 8 stretches of the drive
-left out, free to extrapolate 4 half-widths (so a flat field's estimate, clipped at 0, still
-has a spread).
+the value given (see docs/refine.md for why). The uncertainty is the block jackknife of the
+mount's (`refine.calibrate`) on a last design of `STEP` half-widths: its quadratic maximum
+with each of 8 stretches of the drive left out, free to extrapolate 4 half-widths (so a flat
+field's estimate, clipped at 0, still has a spread), and `SYSTEMATIC` in quadrature.
 """
 
 from __future__ import annotations
@@ -53,6 +53,10 @@ STEP = (0.02, 0.02, 0.01)
 its jackknife (and of the climbs' first designs: twice them)."""
 ROW_ROUNDS = 5
 """Rounds of each row's climb from the drive's estimate (from 8 cm steps: it may move 15 cm)."""
+SYSTEMATIC = (0.01, 0.01, 0.004)
+"""Error (m) of H, W and the camera height that no spread over frames shows, combined with
+the jackknife's in quadrature: about the largest left on the small noise-free test drives
+(a 1 cm box on flat strips); as the mount's `SYSTEMATIC`, a real crop's may be larger."""
 DZ_MAX = 0.1
 """Largest change of the camera's height searched, m."""
 MARGIN = 0.15
@@ -236,6 +240,7 @@ def _estimate(x: F64, jack: list[F64], frames: int) -> CanopyEstimate:
     e = np.array(jack)
     g = len(e)
     se = np.sqrt((g - 1) / g * ((e - e.mean(axis=0)) ** 2).sum(axis=0)) if g > 1 else 0 * x
+    se = np.hypot(se, SYSTEMATIC)
     h, w, dz = (float(v) for v in x)
     return CanopyEstimate(max(0.0, h), float(se[0]), w, float(se[1]), frames, dz, float(se[2]))
 

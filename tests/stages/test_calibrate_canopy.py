@@ -75,7 +75,8 @@ def test_calibrate_canopy_recovers_a_mounds_height_and_width(standing, tmp_path)
     w, sw = record["crop_width_m"], record["crop_width_uncertainty_m"]
     assert abs(h - 0.3) < max(0.03, 3 * sh)
     assert abs(w - WIDTH) < max(0.02, 3 * sw)
-    assert 0 < sh < 0.05 and 0 < sw < 0.05
+    assert 0.01 <= sh < 0.05
+    assert 0.01 <= sw < 0.05
     assert record["canopy_significant"] == ["canopy_height_m"]
     assert record["canopy_mount"] == "measured"
     assert record["canopy_score_after"] > record["canopy_score_flat"]
@@ -84,7 +85,8 @@ def test_calibrate_canopy_recovers_a_mounds_height_and_width(standing, tmp_path)
     for key in ("canopy_height_m", "canopy_height_uncertainty_m", "crop_width_m", "frames"):
         assert len(rows[key]) == len(rows["row"])
     for rh, rw in zip(rows["canopy_height_m"], rows["crop_width_m"], strict=True):
-        assert abs(rh - 0.3) < 0.06 and abs(rw - WIDTH) < 0.04
+        assert abs(rh - 0.3) < 0.06
+        assert abs(rw - WIDTH) < 0.04
     # The labeller's box stands lower than the mound it stands for: a box's edges are full height.
     box = record["labeller"]
     assert box["shape"] == "box"
@@ -112,7 +114,8 @@ def test_apply_records_the_canopy_and_marks_labels_stale(standing, tmp_path):
     assert field["canopy_height_m"] == record["labeller"]["canopy_height_m"] > 0
     assert field["calibration"]["shape"] == "box"
     assert manifest["stages"]["project"]["complete"] is False
-    assert manifest["stages"]["project"]["stale"] in ("canopy calibrated", "camera mount calibrated")
+    stale = manifest["stages"]["project"]["stale"]
+    assert stale in ("canopy calibrated", "camera mount calibrated")
     assert manifest["stages"]["calibrate"]["complete"] is True
     # A re-run of project refuses until --overwrite, then labels with the canopy.
     result = invoke("project", ds, "-q", "-j", "1")
@@ -136,7 +139,9 @@ def test_too_few_frames_is_a_one_line_error(standing, tmp_path):
     result = invoke("calibrate", ds, "--canopy", "--frames", "3")
     assert result.exit_code != 0
     assert "Traceback" not in result.output
-    assert "frames" in result.output and len(result.output.strip().splitlines()) == 1
+    errors = [line for line in result.output.splitlines() if "error" in line]
+    assert len(errors) == 1
+    assert "only 3 of 3 frames" in errors[0]
 
 
 def test_an_unknown_canopy_mount_is_refused(standing):
