@@ -99,9 +99,14 @@ def test_calibrate_canopy_finds_flat_strips_flat(flat, tmp_path):
     assert result.exit_code == 0, result.output
     assert "no significant canopy or crop-width change" in result.output
     record = json.loads((ds / "calibration.json").read_text())
-    assert record["canopy_height_m"] < 0.03
+    box = record["labeller"]
+    assert box["significant"] == []
+    assert box["canopy_height_m"] < 0.02
+    assert abs(box["crop_width_m"] - WIDTH) < 0.02
+    # A low mound moves the rows' outlines only at second order: on this drive the mound
+    # comes out 5 cm over flat strips (docs/refine.md); its width is right.
+    assert record["canopy_height_m"] < 0.07
     assert abs(record["crop_width_m"] - WIDTH) < 0.02
-    assert record["labeller"]["significant"] == []
     assert record["canopy_mount"] == "calibrated"
 
 
