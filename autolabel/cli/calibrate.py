@@ -9,9 +9,11 @@ import click
 
 from autolabel.cli.common import frame_total, progress, say
 from autolabel.cli.options import field_option, output_option, quiet_option
+from autolabel.field.terrain_fit import GROUNDS
 from autolabel.refine.cues import Cue
 from autolabel.stages.calibrate import SIGNIFICANT_SIGMA, calibrate_dataset, rig_snippet
 from autolabel.stages.calibrate_canopy import canopy_summary
+from autolabel.stages.scene import SceneOptions
 
 
 @click.command()
@@ -35,7 +37,13 @@ from autolabel.stages.calibrate_canopy import canopy_summary
 @click.option(
     "--lateral", is_flag=True, help="Also fit the lateral mount offset (else it stays fixed)."
 )
-@field_option("Field map GeoJSON or centreline survey (default: the fieldmap stage's).")
+@field_option("Field map GeoJSON or centreline survey (default: the project stage's).")
+@click.option(
+    "--ground",
+    type=click.Choice(GROUNDS),
+    default=None,
+    help="What the rays meet: plane, track or survey (default: the project stage's, else plane).",
+)
 @click.option(
     "--apply",
     is_flag=True,
@@ -65,6 +73,7 @@ def calibrate(
     seed: int,
     lateral: bool,
     field: Path | None,
+    ground: str | None,
     apply: bool,
     canopy: bool,
     canopy_mount: str,
@@ -92,7 +101,7 @@ def calibrate(
             frames=n,
             seed=seed,
             lateral=lateral,
-            field=field,
+            scene=SceneOptions(field=field, ground=ground),
             apply=apply,
             output=output,
             advance=advance,
