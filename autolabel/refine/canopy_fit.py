@@ -20,6 +20,9 @@ the value given (see docs/refine.md for why). The uncertainty is the block jackk
 mount's (`refine.calibrate`) on a last design of `STEP` half-widths: its quadratic maximum
 with each of 8 stretches of the drive left out, free to extrapolate 4 half-widths (so a flat
 field's estimate, clipped at 0, still has a spread), and `SYSTEMATIC` in quadrature.
+
+Long because the scored frames (`_Scores`: evidence, batched candidate labels) and the
+climbs over them (the drive's, each row's) change together.
 """
 
 from __future__ import annotations
