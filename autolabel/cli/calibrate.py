@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -11,6 +12,7 @@ from autolabel.cli.options import field_option, output_option, quiet_option
 from autolabel.field.terrain_fit import GROUNDS
 from autolabel.refine.cues import Cue
 from autolabel.stages.calibrate import SIGNIFICANT_SIGMA, calibrate_dataset, rig_snippet
+from autolabel.stages.calibrate_canopy import canopy_summary
 from autolabel.stages.scene import SceneOptions
 
 
@@ -47,6 +49,20 @@ from autolabel.stages.scene import SceneOptions
     is_flag=True,
     help="Record the corrected mount in dataset.json; project and views must then re-run.",
 )
+@click.option(
+    "--canopy/--no-canopy",
+    default=False,
+    show_default=True,
+    help="Also fit the crop rows' canopy height and crop width, overall and per row "
+    "(about doubles the time).",
+)
+@click.option(
+    "--canopy-mount",
+    type=click.Choice(["calibrated", "measured"]),
+    default="calibrated",
+    show_default=True,
+    help="The mount the canopy is fitted at: the corrected one, or the dataset's own.",
+)
 @output_option("calibration.json to write (default: DATASET/calibration.json; .toml beside it).")
 @quiet_option
 def calibrate(
@@ -59,6 +75,8 @@ def calibrate(
     field: Path | None,
     ground: str | None,
     apply: bool,
+    canopy: bool,
+    canopy_mount: str,
     output: Path | None,
     quiet: bool,
 ) -> None:
@@ -66,14 +84,16 @@ def calibrate(
 
     Writes calibration.json (the corrected mount, the change, its uncertainty, the
     agreement before and after) and, when a correction exceeds 2 sigma of its uncertainty, a
-    [camera] rig snippet beside it (else it says to keep the mount).
+    [camera] rig snippet beside it (else it says to keep the mount). With --canopy it also
+    fits the canopy height and crop width (overall and per row, each with its
+    uncertainty); --apply records a significant one in dataset.json's rig field.
     """
     n = None if all_frames else frames
     total = frame_total(dataset)
     if total is not None and n is not None:
         total = min(total, n)
     with progress(
-        None if total is None else total + 10, "calibrate", quiet, unit="step"
+        None if total is None else total + 10 + 10 * canopy, "calibrate", quiet, unit="step"
     ) as advance:
         record = calibrate_dataset(
             dataset,
@@ -85,6 +105,8 @@ def calibrate(
             apply=apply,
             output=output,
             advance=advance,
+            canopy=canopy,
+            canopy_mount=canopy_mount,
         )
     d, u = record["delta"], record["uncertainty"]
     say(
@@ -104,9 +126,17 @@ def calibrate(
     elif not quiet:
         click.echo(f"calibrate: a real change of {', '.join(record['significant'])}:")
         click.echo(rig_snippet(record), nl=False)
+    if canopy:
+        say_canopy(quiet, record)
     if apply:
         say(
             quiet,
             "calibrate: applied; re-run 'autolabel project' and 'autolabel views' with "
             "--overwrite to label with the corrected mount",
         )
+
+
+def say_canopy(quiet: bool, record: dict[str, Any]) -> None:
+    """Print the canopy fit's summary lines."""
+    for line in canopy_summary(record):
+        say(quiet, line)

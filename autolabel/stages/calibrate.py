@@ -32,8 +32,10 @@ from autolabel.errors import RefineError
 from autolabel.field.ground import tilted
 from autolabel.label.draw import to_bgr8
 from autolabel.refine.agreement import SampleGrid
-from autolabel.refine.calibrate import PARAMS, CalibrationFrame, calibrate_mount
+from autolabel.refine.calibrate import PARAMS, CalibrationFrame, calibrate_mount, corrected_mount
+from autolabel.refine.canopy_rows import drive_canopy
 from autolabel.refine.cues import Cue
+from autolabel.stages.calibrate_canopy import apply_canopy, canopy_record, check_canopy_mount
 from autolabel.stages.runtime import check_sizes
 from autolabel.stages.scene import Scene, SceneOptions
 from autolabel.transform import Rigid
@@ -79,6 +81,8 @@ def calibrate_dataset(
     output: str | Path | None = None,
     samples: int = CALIBRATION_SAMPLES,
     advance: Callable[[int], None] | None = None,
+    canopy: bool = False,
+    canopy_mount: str = "calibrated",
 ) -> dict[str, Any]:
     """Estimate the camera-mount correction of a dataset from its frames' crop evidence.
 
@@ -95,7 +99,13 @@ def calibrate_dataset(
         output: Where to write calibration.json (default: in the dataset).
         samples: Coarse pixels per frame the sample grid aims for; its block size is recorded
             (`block_px`).
-        advance: Progress callback: one unit per frame read, then ten for the search.
+        advance: Progress callback: one unit per frame read, then ten for the search (and
+            ten for the canopy fit).
+        canopy: Also fit the canopy height and crop width (`refine.canopy_rows`;
+            `stages.calibrate_canopy`).
+        canopy_mount: The mount the canopy is fitted at: `calibrated` (the corrected one)
+            or `measured` (the dataset's, for a mount known better than a flat-strip fit
+            over a tall crop gives it).
 
     Returns:
         The calibration record (what calibration.json holds).
@@ -104,6 +114,7 @@ def calibrate_dataset(
         RefineError: too few frames with separable crop and lane, or a flat optimum.
     """
     cue = cue or Cue()
+    check_canopy_mount(canopy_mount)
     step = advance or (lambda n: None)
     ds = Dataset(dataset)
     remove_temporaries(ds.root, recursive=False)  # of a killed run's record or manifest write
@@ -169,6 +180,20 @@ def calibrate_dataset(
         "ground": world.ground,
     }
     record["significant"] = significant(record)
+    # The canopy height and crop width, at the corrected mount (stages/calibrate_canopy.py).
+    if canopy:
+        fits = drive_canopy(
+            grid,
+            fmap,
+            [items[k] for k in result.used],
+            [(poses.x[rows[k]], poses.y[rows[k]], poses.yaw[rows[k]]) for k in result.used],
+            corrected_mount(xyz, rpy, d if canopy_mount == "calibrated" else np.zeros(5)),
+            cue,
+            extent=world.extent,
+            window=world.window,
+            advance=step,
+        )
+        record.update(canopy_record(fits, fmap.crop_width, canopy_mount))
     out = Path(output) if output else ds.path(OUTPUT)
     write_json(out, record)
     if record["significant"]:
@@ -177,6 +202,7 @@ def calibrate_dataset(
         out.with_suffix(".toml").unlink(missing_ok=True)  # an earlier run's snippet
     if apply:
         apply_calibration(ds, record, out)
+        record["canopy_applied"] = apply_canopy(ds, record) if canopy else []
     return record
 
 
