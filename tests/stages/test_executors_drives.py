@@ -87,7 +87,7 @@ def _contents(root: Path):
         name = str(p.relative_to(root))
         if p.suffix == ".parquet":
             tables[name] = [_nan_equal(row) for row in pq.read_table(p).to_pylist()]
-        elif p.suffix == ".png" and p.name != "field.png":  # the pixels: the compression may vary
+        elif p.suffix == ".png":  # the pixels: the deflate stream may vary (seen: one byte)
             image = read_png(p)
             files[name] = hashlib.sha256(image.tobytes() + str(image.shape).encode()).hexdigest()
         elif "cache" not in p.parts:
