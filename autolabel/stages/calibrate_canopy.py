@@ -4,9 +4,10 @@ The record holds the mound fit (the plants' physical height and width: `canopy_h
 `crop_width_m`, each with its `_uncertainty_m`, and per row in `canopy_rows`) and the box fit
 (`labeller`: the `canopy_height_m` and crop width for which the labeller's box canopy,
 `label.canopy`, best matches the image). `--apply` records the box fit in dataset.json's
-`rig.field` (what the project stage reads) when it is significant: the canopy height when
-it exceeds `SIGNIFICANT_SIGMA` of its uncertainty, the crop width when it differs from the
-map's by that much; the stages that label with them are then marked stale.
+`rig.field` (what the project stage reads; the fit itself under `canopy_calibration`) when it
+is significant: the canopy height when it exceeds `SIGNIFICANT_SIGMA` of its uncertainty, the
+crop width when it differs from the map's by that much; the stages that label with them are
+then marked stale.
 """
 
 from __future__ import annotations
@@ -105,14 +106,14 @@ def apply_canopy(ds: Dataset, record: dict[str, Any]) -> list[str]:
     if "crop_width_m" in fit["significant"]:
         field["crop_width_m"] = fit["crop_width_m"]
         stale = WIDTH_STALE
-    field["calibration"] = {k: fit[k] for k in fit if k != "significant"}
-    rig["field"] = field
+    rig["field"] = field  # only keys the rig's [field] knows: the dataset's rig copy stays valid
+    applied = {k: fit[k] for k in fit if k != "significant"}
     stages = dict(manifest.get("stages") or {})
     for name in stale:
         if name in stages:
             why = "canopy calibrated" if name != "fieldmap" else "crop width calibrated"
             stages[name] = {**stages[name], "complete": False, "stale": why}
-    ds.update_manifest(rig=rig, stages=stages)
+    ds.update_manifest(rig=rig, stages=stages, canopy_calibration=applied)
     return list(fit["significant"])
 
 

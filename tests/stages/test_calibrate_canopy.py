@@ -10,6 +10,7 @@ from click.testing import CliRunner
 from autolabel.cli import main
 from autolabel.dataset import Dataset
 from autolabel.errors import RefineError
+from autolabel.rig import parse_field
 from autolabel.stages.calibrate import calibrate_dataset
 from autolabel.stages.calibrate_canopy import significant
 from autolabel.synth.record import SynthConfig, write_synthetic
@@ -117,7 +118,9 @@ def test_apply_records_the_canopy_and_marks_labels_stale(standing, tmp_path):
     manifest = Dataset(ds).manifest()
     field = manifest["rig"]["field"]
     assert field["canopy_height_m"] == record["labeller"]["canopy_height_m"] > 0
-    assert field["calibration"]["shape"] == "box"
+    assert manifest["canopy_calibration"]["shape"] == "box"
+    # The dataset's copy of the rig stays a rig (a raw survey's map is built from it).
+    assert parse_field(manifest["rig"], "the copy").canopy_height == field["canopy_height_m"]
     assert manifest["stages"]["project"]["complete"] is False
     stale = manifest["stages"]["project"]["stale"]
     assert stale in ("canopy calibrated", "camera mount calibrated")
