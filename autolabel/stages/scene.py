@@ -117,7 +117,8 @@ class Scene:
 
         Raises:
             error: no field map (when needed), an unknown geometry or ground, a look-ahead
-                not above 0, a negative canopy height, or no usable camera.
+                not above 0, or a negative canopy height.
+            ProjectError: no usable camera entry in dataset.json (`runtime.dataset_camera`).
         """
         ds = dataset if isinstance(dataset, Dataset) else Dataset(dataset)
         given = (options or SceneOptions()).given()
