@@ -134,7 +134,7 @@ def calibrate_dataset(
             table.column("recording").to_pylist(), table.column("frame_id").to_pylist(), strict=True
         )
     ]
-    terrains = world.grounds(table, poses).terrains
+    terrains = world.grounds(table, poses).terrains  # None: the plane (or a fallback to it)
     items = []
     for i in rows:
         x, y, yaw = poses.x[i], poses.y[i], poses.yaw[i]
@@ -178,6 +178,8 @@ def calibrate_dataset(
         "geometry": world.geometry,
         "attitude": world.attitude,
         "ground": world.ground,
+        # frames on the `--ground` surface; the rest fell back to the plane (`stages.grounds`)
+        "ground_frames": sum(terrains[rows[k]] is not None for k in result.used),
     }
     record["significant"] = significant(record)
     # The canopy height and crop width, at the corrected mount (stages/calibrate_canopy.py).

@@ -66,6 +66,7 @@ def test_calibrate_recovers_a_perturbed_mount_and_apply_relabels(synthetic, tmp_
     assert record["seed"] == 3
     assert record["block_px"] == 3  # 480x360 over about 20 000 blocks
     assert record["method"] == "balance"  # the map's raster ground
+    assert (record["ground"], record["ground_frames"]) == ("plane", 0)  # the project's ground
     assert record["score_after"] > record["score_before"]
     xyz, rpy = record["camera"]["xyz"], record["camera"]["rpy_deg"]
     true_rpy = np.degrees(config.camera_rpy)
