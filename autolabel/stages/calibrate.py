@@ -37,7 +37,7 @@ from autolabel.refine.canopy_rows import drive_canopy
 from autolabel.refine.cues import Cue
 from autolabel.stages.calibrate_canopy import apply_canopy, canopy_record, check_canopy_mount
 from autolabel.stages.runtime import check_sizes
-from autolabel.stages.scene import Scene, SceneOptions
+from autolabel.stages.scene import Scene, SceneOptions, followed
 from autolabel.transform import Rigid
 
 STAGE = "calibrate"
@@ -63,10 +63,7 @@ def _scene(ds: Dataset, options: SceneOptions | None) -> Scene:
 
     Before the project stage has run: what it would use by default, else what is given.
     """
-    fieldmap_stage = ds.stage_params("fieldmap")
-    follows = {k: fieldmap_stage.get(k) for k in ("field", "window_m")}
-    follows |= {k: v for k, v in ds.stage_params("project").items() if v is not None}
-    return Scene.resolve(ds, options, follows=follows, error=RefineError)
+    return Scene.resolve(ds, options, follows=followed(ds), error=RefineError)
 
 
 def calibrate_dataset(

@@ -74,7 +74,7 @@ from autolabel.stages.runtime import (
     row_pose_columns,
     run_tasks,
 )
-from autolabel.stages.scene import Scene, SceneOptions
+from autolabel.stages.scene import Scene, SceneOptions, followed
 from autolabel.stages.tables import cached_projector
 from autolabel.transform import Rigid, camera_mount
 
@@ -372,10 +372,9 @@ def plan_project(
     ds = Dataset(dataset)
     manifest = ds.manifest()
     step = advance or (lambda n: None)
-    fieldmap_stage = ds.stage_params("fieldmap")
     last = ds.last_params(STAGE)  # also after an upstream --overwrite cleared the stage
     # The field map: the fieldmap stage's, else the one this stage last used.
-    follows = {k: fieldmap_stage.get(k) for k in ("field", "window_m")}
+    follows = followed(ds, project=False)
     world = Scene.resolve(ds, scene, follows=follows, own=last, error=ProjectError)
     if refine is None and last.get("refine"):
         refine = DriveRefine(**last["refine"])

@@ -68,6 +68,19 @@ class SceneOptions:
         }
 
 
+def followed(ds: Dataset, *, project: bool = True) -> dict[str, Any]:
+    """Return the recorded parameters a stage's scene follows (`Scene.resolve`'s `follows`).
+
+    The fieldmap stage's map and window; for the stages after the project stage (`project`),
+    overlaid by the parameters that stage recorded.
+    """
+    fieldmap_stage = ds.stage_params("fieldmap")
+    out = {k: fieldmap_stage.get(k) for k in ("field", "window_m")}
+    if project:
+        out |= {k: v for k, v in ds.stage_params("project").items() if v is not None}
+    return out
+
+
 SCENE_OPTIONS = tuple(f.name for f in dataclasses.fields(SceneOptions))
 """The settings `SceneOptions` holds, by name (the pipeline tables' keys that go into it)."""
 

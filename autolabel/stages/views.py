@@ -55,7 +55,7 @@ from autolabel.stages.runtime import (
     run_tasks,
 )
 from autolabel.stages.sampling import Sampling
-from autolabel.stages.scene import Scene, SceneOptions
+from autolabel.stages.scene import Scene, SceneOptions, followed
 from autolabel.stages.tables import cached_stereo_table
 from autolabel.transform import Rigid
 
@@ -372,9 +372,7 @@ def plan_views(
             f"{ds.root}: re-running an earlier stage cleared the project stage, whose field "
             "map, geometry and attitude the views follow; run 'autolabel project' first"
         )
-    fieldmap_stage = ds.stage_params("fieldmap")
-    follows = {k: fieldmap_stage.get(k) for k in ("field", "window_m")}
-    follows |= {k: v for k, v in ds.stage_params("project").items() if v is not None}
+    follows = followed(ds)
     world = Scene.resolve(ds, scene, follows=follows, own=own, error=ViewError, need_field=False)
     field = world.field
     if sampling is None:
