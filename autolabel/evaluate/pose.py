@@ -190,7 +190,7 @@ class PoseFitter:
         best = (0.0, 0.0)
         lat, head = self.search.lateral, self.search.heading
         agreement = math.nan
-        ground_hits = self._ground(tilt, centre, clip_extent, level_terrain(ground))
+        ground_hits = self._ground(tilt, centre, clip_extent, level_terrain(ground.terrain, T))
         for i, (level, steps) in enumerate(zip(self._levels, self.search.steps, strict=True)):
             points, want, const, total = self._footprint(level, ground_hits[i], flat)
             d = best[0] + np.linspace(-lat, lat, steps)

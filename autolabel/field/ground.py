@@ -163,15 +163,14 @@ def tilted(
     return terrain, Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [roll, pitch, 0.0])
 
 
-def level_terrain(ground: Ground) -> Terrain | None:
-    """Return a ground's terrain in the planar base frame (origin at the base's foot, x ahead).
+def level_terrain(terrain: Terrain | None, T_ground_base: Rigid) -> Terrain | None:
+    """Return a ground-frame terrain in the planar base frame (origin at the base's foot, x ahead).
 
     The frame the refinement and the pose fit cast rays in; candidate poses move the hits.
+    `T_ground_base` places the base in the terrain's ground frame (its heading is what counts).
     """
-    if ground.terrain is None:
+    if terrain is None:
         return None
-    R = ground.T_ground_base.rotation
+    R = T_ground_base.rotation
     heading = math.atan2(R[1, 0], R[0, 0])
-    return dataclasses.replace(
-        ground.terrain, origin=(0.0, 0.0), heading=ground.terrain.heading - heading
-    )
+    return dataclasses.replace(terrain, origin=(0.0, 0.0), heading=terrain.heading - heading)

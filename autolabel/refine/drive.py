@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from autolabel.camera.base import CameraModel
 from autolabel.errors import RefineError
 from autolabel.field.fieldmap import FieldMap
-from autolabel.field.ground import Ground, level_terrain, tilted
+from autolabel.field.ground import level_terrain, tilted
 from autolabel.field.terrain import Terrain
 from autolabel.refine.cues import Cue
 from autolabel.refine.search import REFINED, PoseFit, SearchBox, refine_image
@@ -141,8 +141,7 @@ def refine_frame(
         plant = cue.mask_image(task.frame_id, (camera.width, camera.height))
     box = settings.box(task.horizontal_std)
     bgr = np.asarray(image, dtype=np.uint8)
-    if terrain is not None:
-        terrain = level_terrain(Ground(T_ground_level, ground.labeller, terrain))
+    terrain = level_terrain(terrain, T_ground_level)
     labeller = ground.labeller
     return refine_image(bgr, camera, level, T_ground_level, labeller, cue, box, plant, terrain)
 

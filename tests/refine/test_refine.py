@@ -177,7 +177,12 @@ def test_a_frame_on_a_hill_is_refined_on_its_terrain():
         placed_ground = placed(Ground(planar_pose(0.0, *start), ROWS), surface, start[1], None)
         tilt = planar_pose(0.0, *start).inverse() @ placed_ground.T_ground_base
         ground = FrameGround.of(
-            grid, tilt @ MOUNT, planar_pose(0.0, *start), ROWS, box, level_terrain(placed_ground)
+            grid,
+            tilt @ MOUNT,
+            planar_pose(0.0, *start),
+            ROWS,
+            box,
+            level_terrain(placed_ground.terrain, placed_ground.T_ground_base),
         )
         fits[name] = refine_pose(grid.coarse(image), grid, ground, Cue("learned"), box)
     fit = fits["terrain"]
