@@ -8,8 +8,7 @@ from typing import Any
 import click
 
 from autolabel.cli.common import frame_total, progress, say
-from autolabel.cli.options import field_option, output_option, quiet_option
-from autolabel.field.terrain_fit import GROUNDS
+from autolabel.cli.options import field_option, ground_option, output_option, quiet_option
 from autolabel.refine.cues import Cue
 from autolabel.stages.calibrate import SIGNIFICANT_SIGMA, calibrate_dataset, rig_snippet
 from autolabel.stages.calibrate_canopy import canopy_summary
@@ -38,11 +37,8 @@ from autolabel.stages.scene import SceneOptions
     "--lateral", is_flag=True, help="Also fit the lateral mount offset (else it stays fixed)."
 )
 @field_option("Field map GeoJSON or centreline survey (default: the project stage's).")
-@click.option(
-    "--ground",
-    type=click.Choice(GROUNDS),
-    default=None,
-    help="What the rays meet: plane, track or survey (default: the project stage's, else plane).",
+@ground_option(
+    "What the rays meet: plane, track or survey (default: the project stage's, else plane)."
 )
 @click.option(
     "--apply",

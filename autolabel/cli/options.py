@@ -15,6 +15,7 @@ import click
 
 from autolabel import png
 from autolabel.errors import ExtractError
+from autolabel.field.terrain_fit import GROUNDS
 from autolabel.stages.executors import EXECUTORS, use_executor
 from autolabel.stages.extract.frames import parse_time_bound
 
@@ -144,6 +145,11 @@ def output_option(help: str, *, folder: bool = False, required: bool = False) ->
 def rig_option(help: str) -> Decorator:
     """Add `--rig RIG.toml`."""
     return click.option("--rig", type=FILE, default=None, help=help)
+
+
+def ground_option(help: str) -> Decorator:
+    """Add `--ground plane|track|survey`: the surface the rays meet (`stages.grounds`)."""
+    return click.option("--ground", type=click.Choice(GROUNDS), default=None, help=help)
 
 
 def field_option(help: str) -> Decorator:

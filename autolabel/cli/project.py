@@ -20,6 +20,7 @@ from autolabel.cli.options import (
     extent_option,
     field_option,
     geometry_option,
+    ground_option,
     jobs_option,
     output_option,
     overwrite_option,
@@ -28,7 +29,6 @@ from autolabel.cli.options import (
     row_options,
 )
 from autolabel.errors import ProjectError
-from autolabel.field.terrain_fit import GROUNDS
 from autolabel.refine.boundary import DEFAULT_BAND, FAR_FIELD, MODES, UNCERTAIN
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
@@ -75,13 +75,10 @@ def _flag(name: str) -> str:
     default=None,
     help="Apply the measured roll and pitch (default: as last run, else a level robot).",
 )
-@click.option(
-    "--ground",
-    type=click.Choice(GROUNDS),
-    default=None,
-    help="What the rays meet: plane (under the robot), track (the drive's own later heights "
+@ground_option(
+    "What the rays meet: plane (under the robot), track (the drive's own later heights "
     "and roll ahead; a frame near a drive's end or a turn falls back to the plane) or survey "
-    "(the surveyed heights) (default: as last run, else plane).",
+    "(the surveyed heights) (default: as last run, else plane)."
 )
 @click.option(
     "--canopy-height",
