@@ -171,7 +171,7 @@ def fits_worker(dataset: str, pred: str) -> None:
     The fits alone (Table III's search on the dataset's curved map), without the scoring
     or the reading of the masks.
     """
-    from autolabel.dataset import Dataset
+    from autolabel.dataset import Dataset, FramePoses
     from autolabel.evaluate.formats.png import read_index_mask
     from autolabel.evaluate.geometry import DatasetGeometry
 
@@ -181,14 +181,19 @@ def fits_worker(dataset: str, pred: str) -> None:
     table = ds.read(FRAMES)
     ids = table.column("frame_id").to_pylist()
     masks = [read_index_mask(Path(pred) / f"{i}.png") for i in ids]
-    poses = geometry.poses(table)  # each frame's pose with the ground the project gave it
+    if hasattr(geometry, "poses"):  # each frame's pose with the ground the project gave it
+        poses = geometry.poses(table)
+    else:  # a baseline from before the scene (24ef76d and older): plain pose tuples
+        p = FramePoses.of(table)
+        poses = [tuple(map(float, q)) for q in zip(p.x, p.y, p.yaw, p.roll, p.pitch, strict=True)]
 
     def fit_all():
         return [geometry.fit(fitter, m, q) for m, q in zip(masks, poses, strict=True)]
 
     ms = best_ms(fit_all, repeat=3, number=1) / len(masks)
     fits = [(f.lateral, f.heading, f.agreement) for f in fit_all()]
-    print(json.dumps({"ms": ms, "fits": fits, "geometry": geometry.scene.geometry}))
+    kind = geometry.scene.geometry if hasattr(geometry, "scene") else geometry.geometry
+    print(json.dumps({"ms": ms, "fits": fits, "geometry": kind}))
 
 
 def run_in(
