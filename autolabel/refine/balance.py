@@ -159,15 +159,20 @@ def balance_sums(codes: NDArray[np.uint8], evidence: F32, frame: BalanceFrame) -
     return signed.astype(np.float64), total.astype(np.float64)
 
 
-def gauss_newton_step(unit: F64, signed: F64, total: F64, limit: float = 2.0) -> F64:
+def gauss_newton_step(
+    unit: F64, signed: F64, total: F64, target: F64 | None = None, limit: float = 2.0
+) -> F64:
     """Return the step (design units) that zeroes the groups' balances, mass-weighted.
 
     `signed` and `total` (M, G) are the summed groups at the M design points `unit` (M, p).
     A linear model of each group's balance over the design is solved for its least-squares
-    zero; the step is clipped to `limit` design half-widths.
+    zero; the step is clipped to `limit` design half-widths. `target` (M, G): balances the
+    groups should have at each design point instead of zero (a standing canopy's own).
     """
     ok = total[0] > 0
     b = signed[:, ok] / np.maximum(total[:, ok], 1e-300)
+    if target is not None:
+        b = b - target[:, ok]
     x = np.hstack([np.ones((len(unit), 1)), unit])
     coef = np.linalg.lstsq(x, b, rcond=None)[0]
     b0, jac = coef[0], coef[1:].T

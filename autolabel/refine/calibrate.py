@@ -40,6 +40,14 @@ from autolabel.transform import Rigid, camera_mount
 
 F64 = NDArray[np.float64]
 
+CanopyModel = Callable[
+    [int, Sequence[Rigid], NDArray[np.float32]], tuple[NDArray[np.uint8], NDArray[np.bool_]]
+]
+"""(frame index, M mounts `T_base_camera`, (N, 3) optical rays) -> (M, N) balance codes of the
+rays' ground points over the rows' whole periods (`refine.balance.half_rows`' coding) and
+whether each ray sees crop under a standing canopy (`refine.canopy_joint`): the balances the
+mount search then zeroes are the image's less those the canopy itself shows."""
+
 PARAMS = ("roll", "pitch", "yaw", "z", "y")
 """Mount corrections: REP 103 angles of the camera body (rad) and its base-frame z, y (m)."""
 BOX = (math.radians(3.0), math.radians(3.0), math.radians(3.0), 0.10, 0.10)
@@ -113,9 +121,10 @@ class _Problem:
         cue: Cue,
         margin: float = 0.0,
         spacing: float | None = None,
+        canopy: CanopyModel | None = None,
     ) -> None:
         self.grid, self.frames, self.mount, self.box, self.free = grid, frames, mount, box, free
-        self.cue = cue
+        self.cue, self.canopy = cue, canopy
         self.margin = margin
         # Score only the cores of crop and lane: the labelled crop width is a convention the
         # plants need not fill, and scoring the edges biases height by centimetres.
@@ -248,20 +257,36 @@ class _Problem:
         """Return the mean agreement over `frames` of each mount correction."""
         return np.asarray(self.frame_scores(deltas, frames).mean(axis=0), dtype=np.float64)
 
-    def balance_sums(self, deltas: Sequence[F64], frames: Sequence[int]) -> tuple[F64, F64]:
-        """Return (F, M, G) signed and total evidence per frame, correction and group."""
+    def balance_sums(
+        self, deltas: Sequence[F64], frames: Sequence[int]
+    ) -> tuple[F64, F64, F64 | None, F64 | None]:
+        """Return (F, M, G) signed and total evidence per frame, correction and group.
+
+        With a canopy model, the groups are the rows' whole periods (a standing row's crop
+        in the image reaches beyond its flat strip), and the signed and total of the evidence
+        the canopy itself shows at each candidate (crop and not crop at the frame's mean
+        evidence of each, at the first candidate) come too; else None for those.
+        """
         assert self.balance is not None
         mounts = [self.mount(d) for d in deltas]
-        signed, total = [], []
+        signed, total, m_signed, m_total = [], [], [], []
         for k in frames:
             bf, e = self.balance[k], self.full[k]
             assert e is not None
-            codes = self._labels(k, bf.rays, bf.pixels, deltas, bf.halves, mounts)
             ev = np.clip(e[bf.pixels], np.float32(0.02), np.float32(0.98))
+            if self.canopy is None:
+                codes = self._labels(k, bf.rays, bf.pixels, deltas, bf.halves, mounts)
+            else:
+                codes, crop = self.canopy(k, mounts, bf.rays)
+                s, t = balance_sums(codes, _seen(crop, codes, ev), bf)
+                m_signed.append(s)
+                m_total.append(t)
             s, t = balance_sums(codes, ev, bf)
             signed.append(s)
             total.append(t)
-        return np.stack(signed), np.stack(total)
+        if self.canopy is None:
+            return np.stack(signed), np.stack(total), None, None
+        return np.stack(signed), np.stack(total), np.stack(m_signed), np.stack(m_total)
 
     def settle(
         self, start: F64, frames: Sequence[int], scale: float, rounds: int
@@ -278,12 +303,11 @@ class _Problem:
         jack: list[F64] = []
         for r in range(rounds):
             h = scale * np.asarray(self.box)[free]
-            signed, total = self.balance_sums([place(x, free, u * h) for u in unit], frames)
+            sums = self.balance_sums([place(x, free, u * h) for u in unit], frames)
             if r == rounds - 1:
                 for keep in _left_out(len(frames)):
-                    step = gauss_newton_step(unit, signed[keep].sum(0), total[keep].sum(0))
-                    jack.append(place(x, free, h * step))
-            x = place(x, free, h * gauss_newton_step(unit, signed.sum(0), total.sum(0)))
+                    jack.append(place(x, free, h * _solve(unit, sums, keep)))
+            x = place(x, free, h * _solve(unit, sums, slice(None)))
             scale *= 0.5
         box = np.asarray(self.box)
         return np.clip(x, -box, box), jack
@@ -320,6 +344,36 @@ class _Problem:
         return np.clip(x, -box, box), jack
 
 
+def _seen(crop: NDArray[np.bool_], codes: NDArray[np.uint8], ev: F32) -> F32:
+    """Return (M, N) evidence a canopy's crop rays would give, at the image's own levels.
+
+    The levels are the mean evidence, over the first candidate's crop bands, of the rays it
+    sees crop and of the others: the image's balances are diluted by its imperfect evidence
+    (soil in the plants, leaves on the soil), and the canopy's must be diluted alike.
+    """
+    band = codes[0] > 0
+    levels = []
+    for sel, default in ((band & crop[0], 0.98), (band & ~crop[0], 0.02)):
+        levels.append(np.float32(ev[sel].mean()) if sel.any() else np.float32(default))
+    return np.where(crop, levels[0], levels[1]).astype(np.float32)
+
+
+def _solve(
+    unit: F64, sums: tuple[F64, F64, F64 | None, F64 | None], keep: Sequence[int] | slice
+) -> F64:
+    """Return the Gauss-Newton step of the balances of the frames `keep` (`balance_sums`)."""
+    signed, total, m_signed, m_total = sums
+    target = None
+    if m_signed is not None and m_total is not None:
+        target = _ratio(m_signed[keep].sum(0), m_total[keep].sum(0))
+    return gauss_newton_step(unit, signed[keep].sum(0), total[keep].sum(0), target)
+
+
+def _ratio(signed: F64, total: F64) -> F64:
+    """Return (M, G) balances, 0 for groups without evidence."""
+    return np.asarray(np.where(total > 0, signed / np.maximum(total, 1e-300), 0.0), np.float64)
+
+
 def _left_out(n: int) -> list[list[int]]:
     """Return the frames (of `n`, drive order) kept as each of `BLOCKS` stretches is left out."""
     blocks = min(BLOCKS, n)
@@ -340,6 +394,8 @@ def calibrate_mount(
     min_frames: int = MIN_FRAMES,
     spacing: float | None = None,
     advance: Callable[[int], None] | None = None,
+    canopy: CanopyModel | None = None,
+    start: Sequence[float] | None = None,
 ) -> Calibration:
     """Return the mount correction that best fits the frames' evidence.
 
@@ -356,6 +412,10 @@ def calibrate_mount(
         spacing: The lane spacing (m): with it, and raster grounds, the last rounds zero the
             rows' balances (`refine.balance`) instead of climbing the agreement.
         advance: Progress callback: one unit per step of ten.
+        canopy: A standing canopy (`refine.canopy_joint`): the balances zeroed are the
+            image's less the canopy's own at each candidate (raster grounds with `spacing`
+            only; the agreement's climb ignores it).
+        start: A correction to start from (a previous search's), searched from a finer step.
 
     Raises:
         RefineError: when too few frames show the crop, or the optimum is flat.
@@ -363,8 +423,8 @@ def calibrate_mount(
     step = advance or (lambda n: None)
     free = (True, True, True, True, lateral)
     mount = lambda d: corrected_mount(xyz, rpy, d)  # noqa: E731
-    problem = _Problem(grid, frames, mount, box, free, cue, margin, spacing)
-    x = np.zeros(5)
+    problem = _Problem(grid, frames, mount, box, free, cue, margin, spacing, canopy)
+    x = np.zeros(5) if start is None else np.asarray(start, dtype=np.float64)
     problem.fit_evidence(x)
     step(1)
     used = problem.usable()
@@ -374,10 +434,12 @@ def calibrate_mount(
             f"{cue} (need {min_frames}); give more frames, frames with vegetation, or another "
             "--cue"
         )
+    # From a previous search's correction, its last (finer) rounds are enough.
+    coarse, rounds = (0.5, 5) if start is None else (1 / 8, 2)
     if problem.balance is None:
-        x, _ = problem.climb(x, used, 0.5, 5)
+        x, _ = problem.climb(x, used, coarse, rounds)
     else:
-        x, _ = problem.settle(x, used, 0.5, 5)
+        x, _ = problem.settle(x, used, coarse, rounds)
     step(4)
     problem.fit_evidence(x)
     used = [k for k in used if k in problem.usable()] or problem.usable()

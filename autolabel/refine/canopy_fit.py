@@ -259,6 +259,8 @@ def fit_canopy(
     margin: float = MARGIN,
     min_frames: int = MIN_FRAMES,
     advance: Callable[[int], None] | None = None,
+    start: tuple[float, float] | None = None,
+    rows: bool = True,
 ) -> CanopyFit:
     """Return the canopy height and crop width that best explain the frames' evidence.
 
@@ -273,6 +275,8 @@ def fit_canopy(
         margin: Distance of the evidence's interiors from the strips' edges, m.
         min_frames: Frames showing crop and lane apart that the drive, and each row, needs.
         advance: Progress callback: one unit per step of ten.
+        start: (H, W) to climb from (a fit at a nearby mount's) instead of the first grid.
+        rows: Also fit each row alone (else `rows` is empty).
 
     Raises:
         RefineError: when too few frames show the crop and lane apart.
@@ -295,10 +299,13 @@ def fit_canopy(
         np.array([0.0, WIDTHS[0] * width, -DZ_MAX]),
         np.array([top, min(WIDTHS[1] * width, 0.95 * spacing), DZ_MAX]),
     )
-    hs, ws = (np.linspace(bounds[0][i], bounds[1][i], GRID[i]) for i in range(2))
-    hw = np.stack(np.meshgrid(hs, ws, indexing="ij"), axis=-1).reshape(-1, 2)
-    cands = np.hstack([hw, np.zeros((len(hw), 1))])
-    x = cands[int(np.argmax(scores.frame_scores(cands, used).mean(axis=0)))]
+    if start is None:
+        hs, ws = (np.linspace(bounds[0][i], bounds[1][i], GRID[i]) for i in range(2))
+        hw = np.stack(np.meshgrid(hs, ws, indexing="ij"), axis=-1).reshape(-1, 2)
+        cands = np.hstack([hw, np.zeros((len(hw), 1))])
+        x = cands[int(np.argmax(scores.frame_scores(cands, used).mean(axis=0)))]
+    else:
+        x = np.clip(np.array([start[0], start[1], 0.0]), bounds[0], bounds[1])
     step(3)
     free = np.arange(3 if camera_height else 2)
     first = np.asarray(STEP)
@@ -310,9 +317,9 @@ def fit_canopy(
     flat, after = scores.frame_scores(np.array([[0.0, width, 0.0], x]), used).mean(axis=0)
     drive = _estimate(x, jack, len(used))
     step(2)
-    rows = _row_fits(scores, used, x, bounds, first, min_frames)
+    fits = _row_fits(scores, used, x, bounds, first, min_frames) if rows else {}
     step(2)
-    return CanopyFit(shape, drive, rows, float(flat), float(after), tuple(used))
+    return CanopyFit(shape, drive, fits, float(flat), float(after), tuple(used))
 
 
 def _row_fits(

@@ -53,6 +53,35 @@ def frame_rows(
     return ground.T_ground_base, ids, bend
 
 
+RowFrame = tuple[Rigid, tuple[int, ...], float]
+"""A base's pose in its row frame, the row ids of rows -n .. n and their bend (`frame_rows`)."""
+
+
+def drive_rows(
+    fmap: FieldMap, bases: Sequence[tuple[float, float, float]], extent: float, window: float
+) -> list[RowFrame]:
+    """Return `frame_rows` of bases (x, y, yaw)."""
+    return [frame_rows(fmap, x, y, yaw, extent, window) for x, y, yaw in bases]
+
+
+def canopy_frames(
+    grid: SampleGrid,
+    fmap: FieldMap,
+    frames: Sequence[CalibrationFrame],
+    rows: Sequence[RowFrame],
+    mount: Rigid,
+    extent: float,
+) -> list[CanopyFrame]:
+    """Return calibration frames, their rays at `mount`, as the canopy fit takes them."""
+    items = []
+    for f, (T_row_base, ids, bend) in zip(frames, rows, strict=True):
+        rays, pixels = row_rays(
+            grid, T_row_base @ f.tilt @ mount, fmap.lane_spacing, fmap.rows_each_side, extent, bend
+        )
+        items.append(CanopyFrame(f.image, rays, pixels, ids, f.plant_mask))
+    return items
+
+
 def drive_canopy(
     grid: SampleGrid,
     fmap: FieldMap,
@@ -64,19 +93,17 @@ def drive_canopy(
     extent: float,
     window: float,
     advance: Callable[[int], None] | None = None,
+    rows: Sequence[RowFrame] | None = None,
 ) -> dict[str, CanopyFit]:
     """Return the canopy fits (`mound`, `box`) of calibration frames at bases (x, y, yaw).
+
+    `rows`: the bases' `drive_rows`, when the caller has them.
 
     Raises:
         RefineError: when too few frames show the crop and lane apart.
     """
-    items = []
-    for f, (x, y, yaw) in zip(frames, bases, strict=True):
-        T_row_base, ids, bend = frame_rows(fmap, x, y, yaw, extent, window)
-        rays, pixels = row_rays(
-            grid, T_row_base @ f.tilt @ mount, fmap.lane_spacing, fmap.rows_each_side, extent, bend
-        )
-        items.append(CanopyFrame(f.image, rays, pixels, ids, f.plant_mask))
+    rows = rows if rows is not None else drive_rows(fmap, bases, extent, window)
+    items = canopy_frames(grid, fmap, frames, rows, mount, extent)
     step = advance or (lambda n: None)
     half = lambda n: step(n // 2)  # noqa: E731
     return {

@@ -33,9 +33,15 @@ from autolabel.field.ground import tilted
 from autolabel.label.draw import to_bgr8
 from autolabel.refine.agreement import SampleGrid
 from autolabel.refine.calibrate import PARAMS, CalibrationFrame, calibrate_mount, corrected_mount
+from autolabel.refine.canopy_joint import joint_calibration
 from autolabel.refine.canopy_rows import drive_canopy
 from autolabel.refine.cues import Cue
-from autolabel.stages.calibrate_canopy import apply_canopy, canopy_record, check_canopy_mount
+from autolabel.stages.calibrate_canopy import (
+    apply_canopy,
+    canopy_record,
+    check_canopy_mount,
+    joint_record,
+)
 from autolabel.stages.runtime import check_sizes
 from autolabel.stages.scene import Scene, SceneOptions, followed
 from autolabel.transform import Rigid
@@ -154,6 +160,24 @@ def calibrate_dataset(
     result = calibrate_mount(
         grid, items, xyz, rpy, cue, lateral=lateral, spacing=fmap.lane_spacing, advance=step
     )
+    bases = [(poses.x[i], poses.y[i], poses.yaw[i]) for i in rows]
+    joint = None
+    if canopy and canopy_mount == "calibrated":  # the mount labelled with the canopy
+        joint = joint_calibration(
+            grid,
+            fmap,
+            items,
+            bases,
+            xyz,
+            rpy,
+            cue,
+            extent=world.extent,
+            window=world.window,
+            lateral=lateral,
+            flat=result,
+            advance=step,
+        )
+        result = joint.calibration
     d = result.delta
     new_xyz = [xyz[0], xyz[1] + d[4], xyz[2] + d[3]]
     new_rpy = [math.degrees(a + b) for a, b in zip(rpy, d[:3], strict=True)]
@@ -179,14 +203,18 @@ def calibrate_dataset(
         "ground_frames": sum(terrains[rows[k]] is not None for k in result.used),
     }
     record["significant"] = significant(record)
-    # The canopy height and crop width, at the corrected mount (stages/calibrate_canopy.py).
-    if canopy:
+    # The canopy height and crop width (stages/calibrate_canopy.py): fitted with the mount,
+    # or at the measured mount (whose calibration above is then the flat strips').
+    if joint is not None:
+        record.update(canopy_record(joint.fits, fmap.crop_width, canopy_mount))
+        record.update(joint_record(joint, _named))
+    elif canopy:
         fits = drive_canopy(
             grid,
             fmap,
             [items[k] for k in result.used],
-            [(poses.x[rows[k]], poses.y[rows[k]], poses.yaw[rows[k]]) for k in result.used],
-            corrected_mount(xyz, rpy, d if canopy_mount == "calibrated" else np.zeros(5)),
+            [bases[k] for k in result.used],
+            corrected_mount(xyz, rpy, np.zeros(5)),
             cue,
             extent=world.extent,
             window=world.window,

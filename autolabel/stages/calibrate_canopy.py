@@ -12,11 +12,13 @@ then marked stale.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from autolabel.dataset import Dataset
 from autolabel.errors import RefineError
 from autolabel.refine.canopy_fit import CanopyEstimate, CanopyFit
+from autolabel.refine.canopy_joint import JointFit
 
 SIGNIFICANT_SIGMA = 2.0
 """As the mount's: an estimate counts as a change beyond this many of its sigmas."""
@@ -86,6 +88,27 @@ def canopy_record(
     }
     record["canopy_significant"] = significant(record, map_width)
     return record
+
+
+def joint_record(joint: JointFit, named: Callable[[tuple[float, ...]], Any]) -> dict[str, Any]:
+    """Return calibration.json's record of the mount fitted with the canopy.
+
+    `delta_flat`: the flat-strip search's correction the loop started from; `canopy_rounds`:
+    each round's mount and the canopy (mound, drive) fitted at it. `named`: a correction as
+    calibration.json writes it.
+    """
+    return {
+        "delta_flat": named(joint.flat.delta),
+        "canopy_rounds": [
+            {
+                "delta": named(r.delta),
+                "canopy_height_m": round(r.height, 4),
+                "crop_width_m": round(r.width, 4),
+            }
+            for r in joint.rounds
+        ],
+        "canopy_converged": joint.converged,
+    }
 
 
 def apply_canopy(ds: Dataset, record: dict[str, Any]) -> list[str]:

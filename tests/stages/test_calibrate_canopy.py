@@ -167,3 +167,42 @@ def test_significance_is_two_sigma_from_flat_and_from_the_maps_width():
     assert significant(est, 0.6125) == ["canopy_height_m"]
     assert significant({**est, "crop_width_m": 0.70}, 0.6125) == ["canopy_height_m", "crop_width_m"]
     assert significant({**est, "canopy_height_m": 0.03}, 0.6125) == []
+
+
+def test_the_mount_fitted_with_the_canopy_recovers_height_width_and_mount(standing, tmp_path):
+    # Over flat strips the mount search reads the standing rows as a lower camera; labelled
+    # with the canopy it comes back to the true (measured) mount, and the canopy with it.
+    ds = copy(standing, tmp_path)
+    record = calibrate_dataset(ds, canopy=True, seed=1)
+    assert record["canopy_mount"] == "calibrated"
+    flat_z, joint_z = record["delta_flat"]["z_m"], record["delta"]["z_m"]
+    assert flat_z < -0.01  # the flat strips' mount starts off
+    assert abs(joint_z) < 0.5 * abs(flat_z)
+    assert abs(joint_z) < 0.01
+    assert abs(record["delta"]["pitch_deg"]) < 0.3
+    assert abs(record["canopy_height_m"] - 0.3) < 0.03
+    assert abs(record["crop_width_m"] - WIDTH) < 0.02
+    assert record["canopy_significant"] == ["canopy_height_m"]
+    rounds = record["canopy_rounds"]
+    assert 1 <= len(rounds) <= 3
+    assert rounds[0]["delta"] == record["delta_flat"]
+    assert rounds[0]["canopy_height_m"] < record["canopy_height_m"]
+
+
+def test_the_mount_fitted_with_a_flat_canopy_stays_the_flat_strips_one(flat, tmp_path):
+    ds = copy(flat, tmp_path)
+    record = calibrate_dataset(ds, canopy=True)
+    assert "canopy_height_m" not in record["canopy_significant"]
+    for name in ("z_m", "pitch_deg", "roll_deg"):
+        assert abs(record["delta"][name] - record["delta_flat"][name]) < 2 * max(
+            record["uncertainty"][name], 0.002
+        )
+
+
+def test_the_plain_mount_search_is_untouched_by_the_canopy_option(flat, tmp_path):
+    # Without --canopy, or with the canopy at the measured mount, the mount is the flat strips'.
+    ds = copy(flat, tmp_path)
+    plain = calibrate_dataset(ds)
+    measured = calibrate_dataset(ds, canopy=True, canopy_mount="measured")
+    assert plain["delta"] == measured["delta"]
+    assert "delta_flat" not in plain and "canopy_rounds" not in measured
