@@ -141,12 +141,14 @@ def main() -> None:
                     print(
                         f"    round {i}: mount dz {rd['delta']['z_m'] * 100:+.1f} cm, pitch "
                         f"{rd['delta']['pitch_deg']:+.3f} deg; mound H {rd['canopy_height_m']:.3f}"
-                        f", W {rd['crop_width_m']:.3f}"
+                        f", W {rd['crop_width_m']:.3f}; rows' W {rd.get('row_crop_width_m')}"
                     )
                 if "canopy_rounds" in r:
-                    print(f"    converged {r['canopy_converged']}; final pitch "
-                          f"{r['delta']['pitch_deg']:+.3f} deg +- {r['uncertainty']['pitch_deg']:.3f}"
-                          f", dz +- {r['uncertainty']['z_m'] * 100:.1f} cm")
+                    print(
+                        f"    converged {r['canopy_converged']}; final pitch "
+                        f"{r['delta']['pitch_deg']:+.3f} deg +- {r['uncertainty']['pitch_deg']:.3f}"
+                        f", dz +- {r['uncertainty']['z_m'] * 100:.1f} cm"
+                    )
                 cr = r["canopy_rows"]
                 for i, rid in enumerate(cr["row"]):
                     print(

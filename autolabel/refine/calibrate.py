@@ -347,14 +347,16 @@ class _Problem:
 def _seen(crop: NDArray[np.bool_], codes: NDArray[np.uint8], ev: F32) -> F32:
     """Return (M, N) evidence a canopy's crop rays would give, at the image's own levels.
 
-    The levels are the mean evidence, over the first candidate's crop bands, of the rays it
+    The levels are the median evidence, over the first candidate's coded rays, of those it
     sees crop and of the others: the image's balances are diluted by its imperfect evidence
-    (soil in the plants, leaves on the soil), and the canopy's must be diluted alike.
+    (soil in the plants, leaves on the soil), and the canopy's must be diluted alike. Medians,
+    so that where the canopy and the image disagree (a row wider than the canopy fitted) the
+    levels stay those of crop and of soil.
     """
     band = codes[0] > 0
     levels = []
     for sel, default in ((band & crop[0], 0.98), (band & ~crop[0], 0.02)):
-        levels.append(np.float32(ev[sel].mean()) if sel.any() else np.float32(default))
+        levels.append(np.float32(np.median(ev[sel])) if sel.any() else np.float32(default))
     return np.where(crop, levels[0], levels[1]).astype(np.float32)
 
 

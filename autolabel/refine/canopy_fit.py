@@ -261,6 +261,7 @@ def fit_canopy(
     advance: Callable[[int], None] | None = None,
     start: tuple[float, float] | None = None,
     rows: bool = True,
+    row_height: bool = True,
 ) -> CanopyFit:
     """Return the canopy height and crop width that best explain the frames' evidence.
 
@@ -277,6 +278,8 @@ def fit_canopy(
         advance: Progress callback: one unit per step of ten.
         start: (H, W) to climb from (a fit at a nearby mount's) instead of the first grid.
         rows: Also fit each row alone (else `rows` is empty).
+        row_height: Each row's fit moves its height too (else only its width, the height
+            held at the drive's).
 
     Raises:
         RefineError: when too few frames show the crop and lane apart.
@@ -317,7 +320,8 @@ def fit_canopy(
     flat, after = scores.frame_scores(np.array([[0.0, width, 0.0], x]), used).mean(axis=0)
     drive = _estimate(x, jack, len(used))
     step(2)
-    fits = _row_fits(scores, used, x, bounds, first, min_frames) if rows else {}
+    free_row = np.arange(2) if row_height else np.array([1])
+    fits = _row_fits(scores, used, x, bounds, first, min_frames, free_row) if rows else {}
     step(2)
     return CanopyFit(shape, drive, fits, float(flat), float(after), tuple(used))
 
@@ -329,8 +333,12 @@ def _row_fits(
     bounds: tuple[F64, F64],
     step: F64,
     min_frames: int,
+    free: NDArray[np.intp],
 ) -> dict[int, CanopyEstimate]:
-    """Return each field row's (H, W), climbed on its own part of the agreement (dz held)."""
+    """Return each field row's (H, W), climbed on its own part of the agreement (dz held).
+
+    `free`: which of H, W move (0, 1).
+    """
     seen: dict[int, list[tuple[int, int]]] = {}
     for k in used:
         f = scores.frames[k]
@@ -347,6 +355,6 @@ def _row_fits(
         def score(c: F64, frames: list[int] = frames, cols: list[int] = cols) -> F64:
             return scores.frame_scores(c, frames, cols, start)
 
-        x, jack = _climb(score, start, np.arange(2), bounds, ROW_ROUNDS, 4 * step)
+        x, jack = _climb(score, start, free, bounds, ROW_ROUNDS, 4 * step)
         out[rid] = _estimate(x, jack, len(frames))
     return out

@@ -54,6 +54,9 @@ class JointRound:
     delta: tuple[float, ...]
     height: float
     width: float
+    row_widths: dict[int, float]
+    """Each field row's width, its height held at the drive's (the mount's balances need the
+    side rows' own: a side row's near foot is where its strip starts)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,22 +78,26 @@ def canopy_model(
     height: float,
     width: float,
     extent: float,
+    row_widths: dict[int, float] | None = None,
     shape: str = "mound",
 ) -> CanopyModel:
     """Return a frame's balance codes and crop rays under candidate mounts, for a canopy (H, W).
 
-    A ray's code is the row period its ground point lies in (|y - y_k| <= spacing / 2 in the
-    bent row frame, rows -n .. n, in the look-ahead) and the half of it, coded as
-    `refine.balance.half_rows` codes a flat strip's halves: the whole period, because a
-    standing row's near side and top show beyond its strip, where a strip's balance is blind.
+    `row_widths`: widths of field rows (by id) that differ from `width`. A ray's code is the
+    row period its ground point lies in (|y - y_k| <= spacing / 2 in the bent row frame,
+    rows -n .. n, in the look-ahead) and the half of it, coded as `refine.balance.half_rows`
+    codes a flat strip's halves: the whole period, because a standing row's near side and top
+    show beyond its strip, where a strip's balance is blind.
     """
-    hs, ws = np.array([height]), np.array([width])
     s, n = fmap.lane_spacing, fmap.rows_each_side
+    widths = row_widths or {}
+    hs = np.array([height])
 
     def seen(
         k: int, mounts: Sequence[Rigid], rays: NDArray[np.float32]
     ) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
-        T_row_base, _, bend = rows[k]
+        T_row_base, ids, bend = rows[k]
+        ws = np.array([[width, *(widths.get(i, width) for i in ids), width]])
         pre = T_row_base @ frames[k].tilt
         codes = np.zeros((len(mounts), len(rays)), dtype=np.uint8)
         crop = np.zeros((len(mounts), len(rays)), dtype=np.bool_)
@@ -165,10 +172,12 @@ def joint_calibration(
         items = canopy_frames(
             grid, fmap, [frames[k] for k in used], [rows[k] for k in used], mount, extent
         )
-        fit = fit_canopy(grid, items, cue, fmap.crop_width, start=start, rows=False).drive
+        drive = fit_canopy(grid, items, cue, fmap.crop_width, start=start, row_height=False)
+        fit = drive.drive
         start = (fit.height, fit.width)
-        rounds.append(JointRound(cal.delta, fit.height, fit.width))
-        model = canopy_model(fmap, frames, rows, fit.height, fit.width, extent)
+        widths = {r: e.width for r, e in drive.rows.items()}
+        rounds.append(JointRound(cal.delta, fit.height, fit.width, widths))
+        model = canopy_model(fmap, frames, rows, fit.height, fit.width, extent, widths)
         new = calibrate_mount(
             grid,
             frames,

@@ -104,6 +104,7 @@ def joint_record(joint: JointFit, named: Callable[[tuple[float, ...]], Any]) -> 
                 "delta": named(r.delta),
                 "canopy_height_m": round(r.height, 4),
                 "crop_width_m": round(r.width, 4),
+                "row_crop_width_m": {str(k): round(w, 4) for k, w in sorted(r.row_widths.items())},
             }
             for r in joint.rounds
         ],

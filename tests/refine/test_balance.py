@@ -110,6 +110,21 @@ def test_gauss_newton_step_finds_the_zero_of_linear_balances():
     assert np.abs(gauss_newton_step(unit, 0 * signed, total)).max() == pytest.approx(0.0)
 
 
+def test_gauss_newton_step_zeroes_the_balances_less_a_target():
+    # A canopy's own balances as the target: the step is the zero of (image - target).
+    unit = design(2)
+    b0, jac = np.array([0.1, -0.2, 0.05]), np.array([[1.0, 0.5], [0.0, 2.0], [1.0, -1.0]])
+    t0, tjac = np.array([0.04, -0.1, 0.0]), np.array([[0.2, 0.0], [0.0, 0.5], [0.1, 0.1]])
+    total = np.full((len(unit), 3), 2.0)
+    signed = (b0 + unit @ jac.T) * total
+    target = t0 + unit @ tjac.T
+    want = np.linalg.lstsq(jac - tjac, -(b0 - t0), rcond=None)[0]
+    np.testing.assert_allclose(gauss_newton_step(unit, signed, total, target), np.clip(want, -2, 2))
+    # The image's balances equal to the target: no step.
+    step = gauss_newton_step(unit, target * total, total, target)
+    assert np.abs(step).max() == pytest.approx(0.0, abs=1e-12)
+
+
 def test_row_numbers_switch_a_quarter_spacing_out():
     # 0.3125 m (a quarter of 1.25) from the base the next row's number begins.
     got = row_numbers(np.array([0.31, 0.32, -0.32, 1.55, 1.57, -1.57, 2.8]), SPACING)

@@ -1,0 +1,74 @@
+"""The canopy model the mount search labels with: its balance codes and crop rays."""
+
+import math
+
+import numpy as np
+
+from autolabel.field.ground import CROP
+from autolabel.refine.balance import MAX_ROW
+from autolabel.refine.calibrate import CalibrationFrame
+from autolabel.refine.canopy_joint import TOLERANCE, _settled, canopy_model
+from autolabel.refine.canopy_model import RowRays
+from autolabel.transform import Rigid, camera_mount
+
+SPACING, ROWS, EXTENT, WIDTH = 1.25, 1, 5.0, 0.6
+
+
+class _Map:
+    """The two things of a field map the model reads."""
+
+    lane_spacing = SPACING
+    rows_each_side = ROWS
+
+
+def optical_rays(n=4000, seed=3):
+    rng = np.random.default_rng(seed)
+    d = np.c_[rng.uniform(-1.2, 1.2, n), rng.uniform(-0.2, 0.9, n), np.ones(n)]
+    return (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+
+
+def test_codes_are_the_ground_points_row_period_and_half():
+    # A base 0.1 m left of its row, turned 2 deg, the camera rolled and pitched.
+    T_row_base = Rigid.from_xyz_rpy([0.0, 0.1, 0.0], [0.0, 0.0, math.radians(2.0)])
+    frame = CalibrationFrame(np.zeros((2, 2, 3), np.uint8), Rigid(), Rigid(), None)  # type: ignore[arg-type]
+    bend = 0.01
+    model = canopy_model(_Map(), [frame], [(T_row_base, (3, 1, 2), bend)], 0.3, WIDTH, EXTENT)
+    mount = camera_mount([0.3, 0.05, 1.0], [math.radians(1.0), math.radians(22.5), 0.0])
+    rays = optical_rays()
+    codes, crop = model(0, [mount], rays)
+    T = T_row_base @ mount
+    d = rays.astype(np.float64) @ T.rotation.T
+    o = T.translation
+    t = -o[2] / d[:, 2]
+    x, y = o[0] + t * d[:, 0], o[1] + t * d[:, 1]
+    yb = y - 0.5 * bend * x * x
+    k = np.floor(yb / SPACING + 0.5)
+    ok = (d[:, 2] < 0) & (x >= 0) & (x <= EXTENT) & (np.abs(k) <= ROWS)
+    want = np.where(ok, 1 + 2 * (k + MAX_ROW) + (yb > k * SPACING), 0)
+    assert (codes[0] == want).mean() > 0.999  # rounding at a period's edge in float32
+    assert len(np.unique(want[ok])) == 6  # three rows, two halves each
+    rr = RowRays(o, d.astype(np.float32), SPACING, ROWS, EXTENT, bend)
+    np.testing.assert_array_equal(crop[0], rr.labels(np.array([0.3]), np.array([WIDTH]))[0][0] == CROP)
+
+
+def test_a_wider_side_row_moves_its_near_foot_only_on_that_side():
+    T_row_base = Rigid()
+    frame = CalibrationFrame(np.zeros((2, 2, 3), np.uint8), Rigid(), Rigid(), None)  # type: ignore[arg-type]
+    mount = camera_mount([0.3, 0.0, 1.0], [0.0, math.radians(22.5), 0.0])
+    rays = optical_rays()
+    ids = (7, 8, 9)  # right, under, left
+    same = canopy_model(_Map(), [frame], [(T_row_base, ids, 0.0)], 0.3, WIDTH, EXTENT)
+    wide = canopy_model(
+        _Map(), [frame], [(T_row_base, ids, 0.0)], 0.3, WIDTH, EXTENT, {9: WIDTH + 0.1}
+    )
+    (c0, a), (_, b) = same(0, [mount], rays), wide(0, [mount], rays)
+    left = c0[0] >= 1 + 2 * (1 + MAX_ROW)
+    assert (a[0] != b[0]).any()
+    assert not (a[0] != b[0])[~left & (c0[0] > 0)].any()  # only row 9's period changed
+    assert b[0].sum() > a[0].sum()
+
+
+def test_the_loop_stops_when_a_round_moves_the_mount_less_than_the_tolerance():
+    a = (0.0, 0.0, 0.0, -0.02, 0.0)
+    assert _settled(a, (0.0, 0.0, 0.0, -0.02 + 0.9 * TOLERANCE[3], 0.0))
+    assert not _settled(a, (0.0, 1.1 * TOLERANCE[1], 0.0, -0.02, 0.0))
