@@ -398,6 +398,7 @@ def calibrate_mount(
     advance: Callable[[int], None] | None = None,
     canopy: CanopyModel | None = None,
     start: Sequence[float] | None = None,
+    height: bool = True,
 ) -> Calibration:
     """Return the mount correction that best fits the frames' evidence.
 
@@ -418,12 +419,15 @@ def calibrate_mount(
             image's less the canopy's own at each candidate (raster grounds with `spacing`
             only; the agreement's climb ignores it).
         start: A correction to start from (a previous search's), searched from a finer step.
+        height: Fit the camera's height (else it stays the measured one, as a fixed lateral
+            offset does: over a standing canopy the crop's outlines cannot tell the camera's
+            height from the canopy's, docs/refine.md).
 
     Raises:
         RefineError: when too few frames show the crop, or the optimum is flat.
     """
     step = advance or (lambda n: None)
-    free = (True, True, True, True, lateral)
+    free = (True, True, True, height, lateral)
     mount = lambda d: corrected_mount(xyz, rpy, d)  # noqa: E731
     problem = _Problem(grid, frames, mount, box, free, cue, margin, spacing, canopy)
     x = np.zeros(5) if start is None else np.asarray(start, dtype=np.float64)
@@ -452,7 +456,8 @@ def calibrate_mount(
         x, jack = problem.settle(x, used, 1 / 16, 3)
     step(4)
     before, after = problem.scores([np.zeros(5), x], used)
-    _check_flat(problem, x, used, free)
+    if canopy is None:  # the flat strips' agreement judges flat strips (the caller's first search)
+        _check_flat(problem, x, used, free)
     step(2)
     e = np.array(jack)
     g = len(e)

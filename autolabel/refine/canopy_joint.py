@@ -69,6 +69,8 @@ class JointFit:
     fits: dict[str, CanopyFit]
     rounds: tuple[JointRound, ...]
     converged: bool
+    height: bool = False
+    """Whether the camera's height was fitted (else held at the measured one)."""
 
 
 def canopy_model(
@@ -137,6 +139,7 @@ def joint_calibration(
     extent: float,
     window: float,
     lateral: bool = False,
+    height: bool = False,
     flat: Calibration | None = None,
     advance: Callable[[int], None] | None = None,
 ) -> JointFit:
@@ -153,6 +156,8 @@ def joint_calibration(
         extent: The look-ahead, m.
         window: The map's row-direction window, m.
         lateral: Also fit the lateral mount offset.
+        height: Also fit the camera's height (the crop's outlines hardly tell it from the
+            canopy's on rows of unequal widths; docs/refine.md).
         flat: The flat-strip mount search's result, when the caller has it.
         advance: Progress callback: one unit per step of ten (after `flat`'s ten).
 
@@ -162,7 +167,9 @@ def joint_calibration(
     step = advance or (lambda n: None)
     spacing = fmap.lane_spacing
     if flat is None:
-        flat = calibrate_mount(grid, frames, xyz, rpy, cue, lateral=lateral, spacing=spacing)
+        flat = calibrate_mount(
+            grid, frames, xyz, rpy, cue, lateral=lateral, spacing=spacing, height=height
+        )
     rows = drive_rows(fmap, bases, extent, window)
     cal, rounds, converged = flat, [], False
     start: tuple[float, float] | None = None
@@ -188,6 +195,7 @@ def joint_calibration(
             spacing=spacing,
             canopy=model,
             start=cal.delta,
+            height=height,
         )
         step(2)
         converged = _settled(new.delta, cal.delta)
@@ -208,4 +216,4 @@ def joint_calibration(
         rows=[rows[k] for k in used],
     )
     step(4)
-    return JointFit(cal, flat, fits, tuple(rounds), converged)
+    return JointFit(cal, flat, fits, tuple(rounds), converged, height)

@@ -157,13 +157,22 @@ def calibrate_dataset(
             )
         )
         step(1)
+    joint = canopy and canopy_mount == "calibrated"
     result = calibrate_mount(
-        grid, items, xyz, rpy, cue, lateral=lateral, spacing=fmap.lane_spacing, advance=step
+        grid,
+        items,
+        xyz,
+        rpy,
+        cue,
+        lateral=lateral,
+        spacing=fmap.lane_spacing,
+        advance=step,
+        height=not joint,  # over a standing canopy the camera's height stays the measured one
     )
     bases = [(poses.x[i], poses.y[i], poses.yaw[i]) for i in rows]
-    joint = None
-    if canopy and canopy_mount == "calibrated":  # the mount labelled with the canopy
-        joint = joint_calibration(
+    fit = None
+    if joint:  # the mount's angles labelled with the canopy, alternating with its fit
+        fit = joint_calibration(
             grid,
             fmap,
             items,
@@ -177,7 +186,7 @@ def calibrate_dataset(
             flat=result,
             advance=step,
         )
-        result = joint.calibration
+        result = fit.calibration
     d = result.delta
     new_xyz = [xyz[0], xyz[1] + d[4], xyz[2] + d[3]]
     new_rpy = [math.degrees(a + b) for a, b in zip(rpy, d[:3], strict=True)]
@@ -205,9 +214,9 @@ def calibrate_dataset(
     record["significant"] = significant(record)
     # The canopy height and crop width (stages/calibrate_canopy.py): fitted with the mount,
     # or at the measured mount (whose calibration above is then the flat strips').
-    if joint is not None:
-        record.update(canopy_record(joint.fits, fmap.crop_width, canopy_mount))
-        record.update(joint_record(joint, _named))
+    if fit is not None:
+        record.update(canopy_record(fit.fits, fmap.crop_width, canopy_mount))
+        record.update(joint_record(fit, _named))
     elif canopy:
         fits = drive_canopy(
             grid,

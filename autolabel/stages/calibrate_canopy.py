@@ -109,6 +109,7 @@ def joint_record(joint: JointFit, named: Callable[[tuple[float, ...]], Any]) -> 
             for r in joint.rounds
         ],
         "canopy_converged": joint.converged,
+        "canopy_mount_height": "fitted" if joint.height else "measured",
     }
 
 

@@ -48,7 +48,9 @@ def test_codes_are_the_ground_points_row_period_and_half():
     assert (codes[0] == want).mean() > 0.999  # rounding at a period's edge in float32
     assert len(np.unique(want[ok])) == 6  # three rows, two halves each
     rr = RowRays(o, d.astype(np.float32), SPACING, ROWS, EXTENT, bend)
-    np.testing.assert_array_equal(crop[0], rr.labels(np.array([0.3]), np.array([WIDTH]))[0][0] == CROP)
+    np.testing.assert_array_equal(
+        crop[0], rr.labels(np.array([0.3]), np.array([WIDTH]))[0][0] == CROP
+    )
 
 
 def test_a_wider_side_row_moves_its_near_foot_only_on_that_side():

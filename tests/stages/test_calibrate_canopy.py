@@ -205,4 +205,5 @@ def test_the_plain_mount_search_is_untouched_by_the_canopy_option(flat, tmp_path
     plain = calibrate_dataset(ds)
     measured = calibrate_dataset(ds, canopy=True, canopy_mount="measured")
     assert plain["delta"] == measured["delta"]
-    assert "delta_flat" not in plain and "canopy_rounds" not in measured
+    assert "delta_flat" not in plain
+    assert "canopy_rounds" not in measured
