@@ -399,6 +399,7 @@ def calibrate_mount(
     canopy: CanopyModel | None = None,
     start: Sequence[float] | None = None,
     height: bool = True,
+    check: bool = True,
 ) -> Calibration:
     """Return the mount correction that best fits the frames' evidence.
 
@@ -422,6 +423,8 @@ def calibrate_mount(
         height: Fit the camera's height (else it stays the measured one, as a fixed lateral
             offset does: over a standing canopy the crop's outlines cannot tell the camera's
             height from the canopy's, docs/refine.md).
+        check: Refuse an optimum the flat strips' agreement hardly prefers (`_check_flat`);
+            over a standing canopy their agreement is not the one to judge by.
 
     Raises:
         RefineError: when too few frames show the crop, or the optimum is flat.
@@ -456,7 +459,7 @@ def calibrate_mount(
         x, jack = problem.settle(x, used, 1 / 16, 3)
     step(4)
     before, after = problem.scores([np.zeros(5), x], used)
-    if canopy is None:  # the flat strips' agreement judges flat strips (the caller's first search)
+    if check:
         _check_flat(problem, x, used, free)
     step(2)
     e = np.array(jack)

@@ -158,7 +158,9 @@ def joint_calibration(
         lateral: Also fit the lateral mount offset.
         height: Also fit the camera's height (the crop's outlines hardly tell it from the
             canopy's on rows of unequal widths; docs/refine.md).
-        flat: The flat-strip mount search's result, when the caller has it.
+        flat: The flat-strip mount search's result, when the caller has it (made with
+            `height` and without the flat check: the flat strips' agreement misjudges a
+            standing canopy).
         advance: Progress callback: one unit per step of ten (after `flat`'s ten).
 
     Raises:
@@ -168,7 +170,15 @@ def joint_calibration(
     spacing = fmap.lane_spacing
     if flat is None:
         flat = calibrate_mount(
-            grid, frames, xyz, rpy, cue, lateral=lateral, spacing=spacing, height=height
+            grid,
+            frames,
+            xyz,
+            rpy,
+            cue,
+            lateral=lateral,
+            spacing=spacing,
+            height=height,
+            check=False,
         )
     rows = drive_rows(fmap, bases, extent, window)
     cal, rounds, converged = flat, [], False
@@ -196,6 +206,7 @@ def joint_calibration(
             canopy=model,
             start=cal.delta,
             height=height,
+            check=False,
         )
         step(2)
         converged = _settled(new.delta, cal.delta)

@@ -168,6 +168,7 @@ def calibrate_dataset(
         spacing=fmap.lane_spacing,
         advance=step,
         height=not joint,  # over a standing canopy the camera's height stays the measured one
+        check=not joint,
     )
     bases = [(poses.x[i], poses.y[i], poses.yaw[i]) for i in rows]
     fit = None

@@ -169,24 +169,33 @@ def test_significance_is_two_sigma_from_flat_and_from_the_maps_width():
     assert significant({**est, "canopy_height_m": 0.03}, 0.6125) == []
 
 
-def test_the_mount_fitted_with_the_canopy_recovers_height_width_and_mount(standing, tmp_path):
-    # Over flat strips the mount search reads the standing rows as a lower camera; labelled
-    # with the canopy it comes back to the true (measured) mount, and the canopy with it.
+def off_mount(ds, droll_deg, dpitch_deg):
+    """Make the dataset's recorded mount's angles wrong (the drive was rendered at 0, 22.5 deg)."""
+    camera = dict(Dataset(ds).manifest()["camera"])
+    r, p, y = camera["rpy_deg"]
+    camera["rpy_deg"] = [r + droll_deg, p + dpitch_deg, y]
+    Dataset(ds).update_manifest(camera=camera)
+
+
+def test_the_mount_fitted_with_the_canopy_recovers_height_width_and_angles(standing, tmp_path):
+    # The mount's angles start off; its height is the true one (over a standing canopy it is
+    # held: the outlines cannot tell it from the canopy's). The angles come back, and the
+    # canopy with them, from the joint rounds.
     ds = copy(standing, tmp_path)
+    off_mount(ds, -0.8, 1.2)
     record = calibrate_dataset(ds, canopy=True, seed=1)
     assert record["canopy_mount"] == "calibrated"
-    flat_z, joint_z = record["delta_flat"]["z_m"], record["delta"]["z_m"]
-    assert flat_z < -0.01  # the flat strips' mount starts off
-    assert abs(joint_z) < 0.5 * abs(flat_z)
-    assert abs(joint_z) < 0.01
-    assert abs(record["delta"]["pitch_deg"]) < 0.3
+    assert record["canopy_mount_height"] == "measured"
+    assert record["delta"]["z_m"] == 0.0
+    assert abs(record["delta"]["roll_deg"] - 0.8) < 0.4
+    assert abs(record["delta"]["pitch_deg"] + 1.2) < 0.4
     assert abs(record["canopy_height_m"] - 0.3) < 0.03
     assert abs(record["crop_width_m"] - WIDTH) < 0.02
     assert record["canopy_significant"] == ["canopy_height_m"]
     rounds = record["canopy_rounds"]
     assert 1 <= len(rounds) <= 3
     assert rounds[0]["delta"] == record["delta_flat"]
-    assert rounds[0]["canopy_height_m"] < record["canopy_height_m"]
+    assert set(rounds[0]["row_crop_width_m"]) <= {str(r) for r in record["canopy_rows"]["row"]}
 
 
 def test_the_mount_fitted_with_a_flat_canopy_stays_the_flat_strips_one(flat, tmp_path):
