@@ -50,14 +50,15 @@ from autolabel.stages.scene import SceneOptions
     default=False,
     show_default=True,
     help="Also fit the crop rows' canopy height and crop width, overall and per row "
-    "(about doubles the time).",
+    "(about 20x the mount search's time).",
 )
 @click.option(
     "--canopy-mount",
     type=click.Choice(["calibrated", "measured"]),
     default="calibrated",
     show_default=True,
-    help="The mount the canopy is fitted at: the corrected one, or the dataset's own.",
+    help="The mount the canopy is fitted at: calibrated (its angles fitted with the canopy, "
+    "in rounds; the camera's height held at the dataset's) or the dataset's own.",
 )
 @output_option("calibration.json to write (default: DATASET/calibration.json; .toml beside it).")
 @quiet_option

@@ -201,7 +201,11 @@ def test_the_mount_fitted_with_the_canopy_recovers_height_width_and_angles(stand
 def test_the_mount_fitted_with_a_flat_canopy_stays_the_flat_strips_one(flat, tmp_path):
     ds = copy(flat, tmp_path)
     record = calibrate_dataset(ds, canopy=True)
-    assert "canopy_height_m" not in record["canopy_significant"]
+    # The box (what --apply records) finds no canopy; the mound comes out low (a low mound
+    # moves the outlines only at second order: see the flat-strips test above).
+    assert record["labeller"]["significant"] == []
+    assert record["canopy_height_m"] < 0.07
+    assert record["canopy_converged"]
     for name in ("z_m", "pitch_deg", "roll_deg"):
         assert abs(record["delta"][name] - record["delta_flat"][name]) < 2 * max(
             record["uncertainty"][name], 0.002
