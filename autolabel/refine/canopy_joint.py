@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -167,19 +168,22 @@ def joint_calibration(
         RefineError: too few frames with separable crop and lane, or a flat optimum.
     """
     step = advance or (lambda n: None)
-    spacing = fmap.lane_spacing
-    if flat is None:
-        flat = calibrate_mount(
+
+    def search(**kw: Any) -> Calibration:
+        return calibrate_mount(
             grid,
             frames,
             xyz,
             rpy,
             cue,
             lateral=lateral,
-            spacing=spacing,
+            spacing=fmap.lane_spacing,
             height=height,
             check=False,
+            **kw,
         )
+
+    flat = flat or search()
     rows = drive_rows(fmap, bases, extent, window)
     cal, rounds, converged = flat, [], False
     start: tuple[float, float] | None = None
@@ -195,19 +199,7 @@ def joint_calibration(
         widths = {r: e.width for r, e in drive.rows.items()}
         rounds.append(JointRound(cal.delta, fit.height, fit.width, widths))
         model = canopy_model(fmap, frames, rows, fit.height, fit.width, extent, widths)
-        new = calibrate_mount(
-            grid,
-            frames,
-            xyz,
-            rpy,
-            cue,
-            lateral=lateral,
-            spacing=spacing,
-            canopy=model,
-            start=cal.delta,
-            height=height,
-            check=False,
-        )
+        new = search(canopy=model, start=cal.delta)
         step(2)
         converged = _settled(new.delta, cal.delta)
         cal = new
