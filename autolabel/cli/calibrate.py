@@ -50,7 +50,7 @@ from autolabel.stages.scene import SceneOptions
     default=False,
     show_default=True,
     help="Also fit the crop rows' canopy height and crop width, overall and per row "
-    "(about 20x the mount search's time).",
+    "(20-25x the mount search's time).",
 )
 @click.option(
     "--canopy-mount",

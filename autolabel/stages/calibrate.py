@@ -106,9 +106,10 @@ def calibrate_dataset(
             ten for the canopy fit).
         canopy: Also fit the canopy height and crop width (`refine.canopy_rows`;
             `stages.calibrate_canopy`).
-        canopy_mount: The mount the canopy is fitted at: `calibrated` (the corrected one)
-            or `measured` (the dataset's, for a mount known better than a flat-strip fit
-            over a tall crop gives it).
+        canopy_mount: The mount the canopy is fitted at: `calibrated` (its angles fitted
+            with the canopy in rounds, `refine.canopy_joint`, its height held at the
+            dataset's: over a standing crop the outlines cannot tell the two heights apart)
+            or `measured` (the dataset's; the mount search is then the flat strips' alone).
 
     Returns:
         The calibration record (what calibration.json holds).
