@@ -1,18 +1,21 @@
 """The mount and the canopy fitted together: the mount search labels with the canopy fitted.
 
 The mount search (`refine.calibrate`) zeroes the rows' balances of crop evidence about their
-centrelines on the ground. A standing canopy unbalances them by itself: a row beside the
-robot shows its near side from its foot up and its top farther out than a flat strip would,
-which reads as a camera some centimetres lower; the canopy fit held at that mount then
-finds a lower canopy. So the two alternate: the mount search over flat strips, then rounds of
-the canopy fit (a mound, `refine.canopy_fit`, the drive's H and W, climbed from the previous
-round's) at the current mount and the mount search again from there, its balances now the
-image's less those the fitted canopy itself shows at each candidate mount (`canopy_model`,
-the evidence levels the image's own). The loop stops when a round moves the mount less than
-`TOLERANCE` (or after `MAX_ROUNDS`); the final fits (mound with its rows, and the box) are
-made at the last mount. Each round's mount error shrinks by about the product of the two
-sensitivities (the mount's height moves ~0.16 of a canopy height error, the canopy ~1.5 of
-a mount height error: a factor of about 4 a round), see docs/refine.md.
+centrelines on the ground. A standing canopy unbalances them by itself, and worse, a standing
+side row fills its flat strip from its near foot to beyond its far edge, so a strip's balance
+goes blind to it: over flat strips the search reads the canopy as a camera some centimetres
+lower, and the canopy fit held there finds a lower canopy. So the two alternate: the mount
+search over flat strips (round 0), then rounds of the canopy fit (a mound, `refine.canopy_fit`:
+the drive's H and W, then each field row's W, climbed from the previous round's) at the current
+mount and the mount search again from there, its balances grouped over the rows' whole periods
+and now the image's less those the fitted canopy itself shows at each candidate mount
+(`canopy_model`, at the image's own evidence levels). The loop stops when a round moves the
+mount less than `TOLERANCE` (or after `MAX_ROUNDS`); the final fits (mound with its rows, and
+the box) are made at the last mount.
+
+The camera's height is held by default: with each row's width free, the outlines give one
+relation between the camera's height and the canopy's, and the rounds with the height free
+drift down with every round on the realistic demo (docs/refine.md).
 """
 
 from __future__ import annotations
