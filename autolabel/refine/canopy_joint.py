@@ -165,7 +165,8 @@ def joint_calibration(
         flat: The flat-strip mount search's result, when the caller has it (made with
             `height` and without the flat check: the flat strips' agreement misjudges a
             standing canopy).
-        advance: Progress callback: one unit per step of ten (after `flat`'s ten).
+        advance: Progress callback: one unit per step of ten (ten for `flat` when made
+            here, then ten for the rounds and the final fits).
 
     Raises:
         RefineError: too few frames with separable crop and lane, or a flat optimum.
@@ -186,7 +187,7 @@ def joint_calibration(
             **kw,
         )
 
-    flat = flat or search()
+    flat = flat or search(advance=step)
     rows = drive_rows(fmap, bases, extent, window)
     cal, rounds, converged = flat, [], False
     start: tuple[float, float] | None = None

@@ -158,22 +158,9 @@ def calibrate_dataset(
             )
         )
         step(1)
-    joint = canopy and canopy_mount == "calibrated"
-    result = calibrate_mount(
-        grid,
-        items,
-        xyz,
-        rpy,
-        cue,
-        lateral=lateral,
-        spacing=fmap.lane_spacing,
-        advance=step,
-        height=not joint,  # over a standing canopy the camera's height stays the measured one
-        check=not joint,
-    )
     bases = [(poses.x[i], poses.y[i], poses.yaw[i]) for i in rows]
-    fit = None
-    if joint:  # the mount's angles labelled with the canopy, alternating with its fit
+    fit, ahead, window = None, world.extent, world.window
+    if canopy and canopy_mount == "calibrated":  # the angles and the canopy in rounds
         fit = joint_calibration(
             grid,
             fmap,
@@ -182,13 +169,16 @@ def calibrate_dataset(
             xyz,
             rpy,
             cue,
-            extent=world.extent,
-            window=world.window,
-            lateral=lateral,
-            flat=result,
+            extent=ahead,
+            window=window,
             advance=step,
+            lateral=lateral,
         )
         result = fit.calibration
+    else:
+        result = calibrate_mount(
+            grid, items, xyz, rpy, cue, lateral=lateral, spacing=fmap.lane_spacing, advance=step
+        )
     d = result.delta
     new_xyz = [xyz[0], xyz[1] + d[4], xyz[2] + d[3]]
     new_rpy = [math.degrees(a + b) for a, b in zip(rpy, d[:3], strict=True)]
@@ -227,8 +217,8 @@ def calibrate_dataset(
             [bases[k] for k in result.used],
             corrected_mount(xyz, rpy, np.zeros(5)),
             cue,
-            extent=world.extent,
-            window=world.window,
+            extent=ahead,
+            window=window,
             advance=step,
         )
         record.update(canopy_record(fits, fmap.crop_width, canopy_mount))
