@@ -78,6 +78,9 @@ class RasterLabeller:
     fine: NDArray[np.uint8] | None = None
     """The same drawing `FINE` times finer (cells `resolution / FINE`): the first lookup, whose
     thinner edge band leaves fewer points to the exact test."""
+    parts: tuple[tuple[int, BaseGeometry], ...] = ()
+    """The clipped (label, polygon)s it labels (local frame), in drawing order: what a standing
+    canopy's exact test meets (`autolabel.label.canopy`)."""
 
     @classmethod
     def clipped(
@@ -154,7 +157,21 @@ class RasterLabeller:
                 return np.rint(u).astype(np.int32), np.rint(v).astype(np.int32)
 
             sides = EdgeSides.draw(segments, labels, grid.shape, to_pixels, thin, SHIFT)
-        return cls(grid, x0, y0, resolution, yaw, at, labels, index, near, inside, sides, fine)
+        return cls(
+            grid,
+            x0,
+            y0,
+            resolution,
+            yaw,
+            at,
+            labels,
+            index,
+            near,
+            inside,
+            sides,
+            fine,
+            tuple(clipped),
+        )
 
     def grid_only(self, grid: NDArray[np.uint8] | None = None) -> RasterLabeller:
         """Return this labeller (or one of another grid in its frame) whose edge cells are 0."""

@@ -115,6 +115,11 @@ class WindowedRaster(RasterLabeller):
         """The frame's own raster in the base frame, drawn on first use."""
         return RasterLabeller.clipped(self._polygons, self._ahead, self._resolution)
 
+    @cached_property
+    def clipped_parts(self) -> tuple[tuple[int, BaseGeometry], ...]:
+        """The polygons clipped to the look-ahead box, as the frame's raster holds them."""
+        return tuple(self._ahead.clip(self._polygons))
+
     def _shapely(self, xy: F64, tol: float | None = None) -> Labels:
         """Return the reference ids of ground points: shapely on the polygons clipped to the box.
 
@@ -158,6 +163,7 @@ class WindowedRaster(RasterLabeller):
     inside = property(lambda self: self.frame_raster.inside)
     sides = property(lambda self: self.frame_raster.sides)
     fine = property(lambda self: self.frame_raster.fine)
+    parts = property(lambda self: self.clipped_parts)
 
     def _cut_slack(self, tol: float) -> Callable[[F64, F64, F64, F64], F64]:
         """Return the slack per local-frame segment: `tol` unless it lies well inside the box.

@@ -33,7 +33,7 @@ from autolabel.field.maplabel import RasterLabeller
 from autolabel.field.newton import Scratch
 from autolabel.field.offsets import LevelOffsets
 from autolabel.field.terrain import Terrain
-from autolabel.label.canopy import canopy_labels
+from autolabel.label.canopy import Layer, canopy_labels
 from autolabel.transform import Rigid, rot_z
 
 F32 = NDArray[np.float32]
@@ -166,7 +166,7 @@ class Projector:
         labeller: GroundLabeller,
         out: Mask | None = None,
         terrain: Terrain | None = None,
-        canopy: float = 0.0,
+        canopy: float | Layer = 0.0,
     ) -> Mask:
         """Return the (H, W) uint8 mask of a camera pose over a labeller's ground.
 
@@ -177,8 +177,9 @@ class Projector:
             out: Optional C-contiguous (H, W) uint8 array to fill (it is cleared first).
             terrain: The ground surface, when it is not the plane z = 0: each ray meets it
                 exactly (`Terrain.intersect`) and the labeller labels the hit's (x, y).
-            canopy: Height (m) of the crop rows' canopy above the ground: a ray meeting a
-                crop row's volume first is crop of it (`autolabel.label.canopy`).
+            canopy: Height (m) of the crop rows' canopy above the ground, or a `Layer` of
+                heights per row: a ray meeting a crop row's volume first is crop of it
+                (`autolabel.label.canopy`).
 
         Raises:
             ProjectError: for a camera below the ground, or an `out` of another shape, type
@@ -199,11 +200,12 @@ class Projector:
         if terrain is not None and _is_flat(terrain):
             terrain = None
         o = T_ground_camera.translation
-        if canopy > 0:
-            if not h > canopy:
+        top = canopy.top if isinstance(canopy, Layer) else canopy
+        if top > 0:
+            if not h > top:
                 raise ProjectError(
                     f"the camera is {h:.3f} m above the ground, not above the canopy "
-                    f"({canopy:.3f} m high); check the canopy height"
+                    f"({top:.3f} m high); check the canopy height"
                 )
             self._label_canopy(T_ground_camera, labeller, mask, terrain, canopy)
             return mask
@@ -239,7 +241,7 @@ class Projector:
         labeller: GroundLabeller,
         mask: Mask,
         terrain: Terrain | None,
-        canopy: float,
+        canopy: float | Layer,
     ) -> None:
         """Fill `mask` with the labels of rays over standing crop rows."""
         o = T_ground_camera.translation

@@ -10,8 +10,8 @@ must carry the mask's label exactly (the true edge passes within half a pixel of
   survey points 0.25 m apart: 0.25 px at worst; 0.66 px at 1920x1200 — the polyline's
   0.5 mm sagitta, a property of the survey's spacing, not of the labeller).
 - A standing canopy (`autolabel.label.canopy`): exact for straight rows (one division per
-  ray); for the curved map it is sampled at 12 points of each ray's stretch through the
-  canopy layer, which misses the edge by more than 0.5 px (see the xfail below).
+  ray) and for the curved map (each ray's straight ground track against the crop polygons'
+  edges); the 12 samples per ray the curved map had before miss the edge by more than 0.5 px.
 """
 
 import math
@@ -137,16 +137,26 @@ def test_a_canopy_over_straight_rows_is_exact():
     assert len(wrong) == 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="the curved map's canopy is sampled at 12 points a ray (autolabel/label/canopy.py, "
-    "another part of issue 27): at 320x240, 1 of 12 differing pixels lies over 0.5 px from "
-    "the marched edge; at 640x480 23 of 47 (all within 2 px)",
-)
-def test_a_canopy_over_the_curved_map_is_within_half_a_pixel():
+class Sampled:
+    """A labeller behind the plain protocol: the canopy is sampled along each ray's stretch."""
+
+    def __init__(self, labeller):
+        self.label = labeller.label
+
+
+@pytest.mark.parametrize("resolution", [0.01, None], ids=["raster", "shapely"])
+def test_a_canopy_over_the_curved_map_is_within_half_a_pixel(resolution):
     camera = OcamCamera.fit_equidistant(320, 240, 190.0)
-    _, ground = on_the_arc()
-    wrong, far = canopy_misses(camera, ground.T_ground_base @ MOUNT, ground.labeller, 0.3)
-    assert len(wrong) > 0
+    base, _ = on_the_arc()
+    ground = ARC.ground(*base, 0.8, geometry="map", extent=5.0, resolution=resolution)
+    T = ground.T_ground_base @ MOUNT
+    wrong, far = canopy_misses(camera, T, ground.labeller, 0.3)
     assert not far.any()
+    assert len(wrong) < 1e-3 * camera.width * camera.height  # few differ from the march at all
+    flat = label_image(camera, T, ground.labeller)
+    standing = projector_for(camera, T.rotation).label(T, ground.labeller, canopy=0.3)
+    assert np.count_nonzero(standing == CROP) > 1.15 * np.count_nonzero(flat == CROP)
+    # The check can fail: the 12 samples a ray the labeller had before miss the edge.
+    if resolution is not None:
+        _, far = canopy_misses(camera, T, Sampled(ground.labeller), 0.3)
+        assert far.any()

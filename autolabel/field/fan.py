@@ -1,0 +1,115 @@
+"""Which rays from one point meet a set of segments within a stretch of each ray.
+
+A camera's rays all leave its position, so the ground track of every ray (its (x, y) as it
+runs through a layer over the ground, on the plane or on a terrain) lies on a half-line out
+of the camera's foot. The segments such a track can meet are those whose azimuth range, seen
+from the foot, holds the ray's azimuth: `Fan` buckets segments (`autolabel.field.crossing`'s
+`Segments`) by that range, as `SegmentIndex` buckets them by y, so each ray is tested only
+against the few segments in its direction, all rays at once. The test solves the track's
+line against each candidate segment in float64: a ray meets segment s where its parameter t
+lies in [t0, t1] (t0 per ray and per polygon: a canopy layer's top may differ per row) and
+the crossing lies on the segment (its ends included).
+
+The canopy labeller (`autolabel.label.canopy`) asks this of the crop polygons' edges: a track
+that starts outside every crop polygon enters one exactly where it first meets an edge.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autolabel.field.crossing import Index, Segments
+
+F64 = NDArray[np.float64]
+Floats = NDArray[np.floating]
+BUCKETS = 2048
+"""Azimuth buckets over the full turn (0.18 degrees each)."""
+CHUNK = 1 << 18
+"""Rays tested together: bounds the (ray, segment) pairs' temporaries."""
+
+
+@dataclass(frozen=True, eq=False)
+class Fan:
+    """Segments relative to a centre, bucketed by the azimuth range they cover from it."""
+
+    x1: F64
+    y1: F64
+    x2: F64
+    y2: F64
+    part: Index
+    """(S,) the polygon each segment bounds."""
+    starts: Index
+    """(BUCKETS + 1,) CSR offsets into `entries` per azimuth bucket."""
+    entries: Index
+
+    @classmethod
+    def of(cls, segs: Segments, centre: tuple[float, float]) -> Fan:
+        """Bucket `segs` (their frame) by azimuth seen from `centre` (same frame)."""
+        x1, y1 = segs.x1 - centre[0], segs.y1 - centre[1]
+        x2, y2 = segs.x2 - centre[0], segs.y2 - centre[1]
+        a1, a2 = np.arctan2(y1, x1), np.arctan2(y2, x2)
+        lo, hi = np.minimum(a1, a2), np.maximum(a1, a2)
+        # The shorter way round: a segment whose ends lie more than half a turn apart in
+        # azimuth crosses the cut at +-pi (a segment through the centre: both ways, all of it).
+        wraps = hi - lo > math.pi
+        through = np.abs(x1 * y2 - y1 * x2) <= 1e-12 * (np.hypot(x1, y1) + np.hypot(x2, y2)) ** 2
+        through &= x1 * x2 + y1 * y2 <= 0
+        w = 2.0 * math.pi / BUCKETS
+        first = np.floor((lo + math.pi) / w).astype(np.intp) - 1
+        last = np.floor((hi + math.pi) / w).astype(np.intp) + 1
+        # A wrapping segment covers [hi, pi] and [-pi, lo]: buckets last - 2 .. first + 2 + B.
+        first, last = np.where(wraps, last - 2, first), np.where(wraps, first + 2 + BUCKETS, last)
+        first = np.where(through, 0, first)
+        last = np.where(through, BUCKETS - 1, last)
+        n = last - first + 1
+        seg = np.repeat(np.arange(len(x1)), n)
+        bucket = (np.arange(len(seg)) - np.repeat(np.cumsum(n) - n, n) + first[seg]) % BUCKETS
+        order = np.argsort(bucket, kind="stable")
+        starts = np.zeros(BUCKETS + 1, np.intp)
+        np.cumsum(np.bincount(bucket, minlength=BUCKETS), out=starts[1:])
+        return cls(x1, y1, x2, y2, segs.part, starts, seg[order])
+
+    def meets(
+        self, dx: Floats, dy: Floats, t0: Floats, level: Index, t1: Floats
+    ) -> NDArray[np.bool_]:
+        """Return whether each ray's track meets a segment for t in [t0, t1].
+
+        Args:
+            dx: (N,) the rays' x per unit of t (from the centre).
+            dy: (N,) their y.
+            t0: (L, N) where each ray's stretch starts, per level of `level`.
+            level: (K,) the row of `t0` that holds the start for each polygon.
+            t1: (N,) where each stretch ends.
+        """
+        out = np.zeros(len(dx), np.bool_)
+        if not len(self.entries):
+            return out
+        with np.errstate(invalid="ignore"):
+            go = np.flatnonzero(np.isfinite(t1) & (t1 >= t0.min(0)))
+        w = 2.0 * math.pi / BUCKETS
+        ex, ey = self.x2 - self.x1, self.y2 - self.y1
+        lev = level[self.part]
+        for at in range(0, len(go), CHUNK):
+            ray = go[at : at + CHUNK]
+            rx, ry = dx[ray].astype(np.float64), dy[ray].astype(np.float64)
+            b = np.floor((np.arctan2(ry, rx) + math.pi) / w).astype(np.intp)
+            b = np.clip(b, 0, BUCKETS - 1)
+            start, n = self.starts[b], self.starts[b + 1] - self.starts[b]
+            pair = np.repeat(np.arange(len(ray)), n)
+            seg = self.entries[np.arange(len(pair)) - np.repeat(np.cumsum(n) - n, n) + start[pair]]
+            px, py = rx[pair], ry[pair]
+            sx, sy, wx, wy = ex[seg], ey[seg], self.x1[seg], self.y1[seg]
+            # centre + t (px, py) = (wx, wy) + u (sx, sy): Cramer's rule.
+            with np.errstate(invalid="ignore", divide="ignore"):
+                den = px * sy - py * sx
+                u = (wx * py - wy * px) / den
+                t = (wx * sy - wy * sx) / den
+                hit = (u >= 0.0) & (u <= 1.0)
+                hit &= t <= t1[ray][pair]
+                hit &= t >= t0[lev[seg], ray[pair]]
+            out[ray[pair[hit]]] = True
+        return out
