@@ -8,10 +8,12 @@ the plane, by CPU time, interleaved. Then the curved map (`--geometry map`, what
 with a survey): a frame's ground plus its mask through the map's shared windows, by CPU
 time against the straight-row frame in the same run (one base, and a drive whose windows
 are drawn as it goes), against the per-frame raster it replaced, and against exact shapely
-for every point, checked label-for-label against the latter. Last, what `--boundary image`
+for every point, checked label-for-label against the latter. Then a 0.3 m canopy over the
+curved map and over straight rows, against the flat frame. Last, what `--boundary image`
 adds to a frame.
 
     python benchmarks/bench_project.py
+    python benchmarks/bench_project.py --canopy-only   # just the canopy cases (also on main)
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
     os.environ[_var] = "1"
 
+import sys  # noqa: E402
 import time  # noqa: E402
 
 import cv2  # noqa: E402
@@ -95,6 +98,11 @@ def naive_per_pixel(camera, T, pixels):
 
 def main():
     camera = OcamCamera.fit_equidistant(W, H, 190.0)
+    if "--canopy-only" in sys.argv[1:]:
+        projector = Projector(RayGrid.of(camera), MOUNT)
+        terrains(projector, poses(8, True))
+        canopies(projector)
+        return
     t = time.perf_counter()
     grid = RayGrid.of(camera)
     t_grid = time.perf_counter() - t
@@ -134,6 +142,7 @@ def main():
     )
     print(f"  speed-up vs plain vectorised:     {ms_ref / ms_level:8.1f}x level")
     curved(projector)
+    canopies(projector)
     boundary(projector, camera, level)
 
 
@@ -298,6 +307,41 @@ def curved(projector):
         f"  curved map, shapely every point:    {ms_shapely:8.2f} ms/frame (wall)  "
         f"(identical labels: {same})"
     )
+
+
+def canopies(projector):
+    """Time a 0.3 m canopy over the curved map and over straight rows (level, CPU ms).
+
+    One base on the arc, eight headings (the map's window drawn once), frame = ground + mask,
+    three interleaved rounds; each ratio is against the flat frame of the same geometry.
+    """
+    cpu = time.process_time
+    fmap = arc_map()
+    phi = -np.pi / 2 + 0.9
+    base = 15.0 * np.array([np.cos(phi), np.sin(phi)])
+    rng = np.random.default_rng(2)
+    yaws = [phi + np.pi / 2 + rng.uniform(-0.15, 0.15) for _ in range(8)]
+    it = iter(yaws * 10000)
+
+    def frame(geometry, canopy):
+        ground = fmap.ground(*base, next(it), geometry=geometry, extent=5.0)
+        return projector.label(ground.T_ground_base @ MOUNT, ground.labeller, canopy=canopy)
+
+    cases = {
+        "curved map, flat": ("map", 0.0),
+        "curved map, 0.3 m canopy": ("map", 0.3),
+        "straight rows, flat": ("local", 0.0),
+        "straight rows, 0.3 m canopy": ("local", 0.3),
+    }
+    ms = {name: [] for name in cases}
+    for _ in range(3):
+        for name, (geometry, canopy) in cases.items():
+            ms[name].append(best_ms_cpu(lambda g=geometry, c=canopy: frame(g, c), cpu))
+    print("a 0.3 m canopy, level pose, one base, 8 headings, frame = ground + mask, CPU ms")
+    for name in cases:
+        flat = ms[name.split(",")[0] + ", flat"]
+        ratio = [m / f for m, f in zip(ms[name], flat, strict=True)]
+        print(f"  {name + ':':33s} {_span(ms[name])} ms/frame  ({_span(ratio)}x flat)")
 
 
 def paired_drive(frame, drive, clock):

@@ -54,6 +54,26 @@ _SINGLE_ONLY = (
 )
 
 
+def parse_row_heights(values: tuple[str, ...]) -> dict[int, float] | None:
+    """Parse `--canopy-row ROW=M` values into {row id: height m} (None: none given)."""
+    if not values:
+        return None
+    out = {}
+    for text in values:
+        row, _, height = text.partition("=")
+        try:
+            rid, h = int(row), float(height)
+        except ValueError:
+            rid, h = 0, math.nan
+        if not 0 <= h < math.inf:
+            raise click.BadParameter(
+                f"{text!r}: give a field row id and a height >= 0 in metres, e.g. 3=0.25",
+                param_hint="--canopy-row",
+            )
+        out[rid] = h
+    return out
+
+
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
@@ -87,6 +107,15 @@ def _flag(name: str) -> str:
     metavar="M",
     help="Crop rows stand M metres high: a ray meeting a row's canopy (top or side) before "
     "the ground is crop (default: as last run, else the rig's [field] canopy_height_m, else 0).",
+)
+@click.option(
+    "--canopy-row",
+    "canopy_heights",
+    multiple=True,
+    callback=lambda _ctx, _param, value: parse_row_heights(value),
+    metavar="ROW=M",
+    help="Field row ROW's canopy stands M metres high (repeat per row; the rows not given: "
+    "--canopy-height) (default: as last run, else the rig's [field] canopy_heights).",
 )
 @click.option(
     "--overlay",
@@ -258,7 +287,8 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 f"{counts.boundary_fallback} kept the strips (classes did not separate)",
             )
         return
-    for k in ("field", "attitude", "overwrite", "refine_window", "ground", "canopy_height"):
+    dataset_only = ("field", "attitude", "overwrite", "refine_window", "ground")
+    for k in (*dataset_only, "canopy_height", "canopy_heights"):
         if options[k] is not None and options[k] is not False:
             raise ProjectError(f"{_flag(k)} is for a dataset; TARGET {target} is one image")
     missing = [_flag(k) for k in _SINGLE if options[k] is None]

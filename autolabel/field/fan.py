@@ -88,28 +88,62 @@ class Fan:
         out = np.zeros(len(dx), np.bool_)
         if not len(self.entries):
             return out
-        with np.errstate(invalid="ignore"):
-            go = np.flatnonzero(np.isfinite(t1) & (t1 >= t0.min(0)))
         w = 2.0 * math.pi / BUCKETS
         ex, ey = self.x2 - self.x1, self.y2 - self.y1
+        # centre + t (px, py) = (x1, y1) + u (ex, ey): t = cross / den, with a cross per segment.
+        cross = self.x1 * ey - self.y1 * ex
         lev = level[self.part]
+        near, far = self._reach()
+        start = np.minimum.reduce(t0) if len(t0) > 1 else t0[0]
+        with np.errstate(invalid="ignore"):
+            r = np.hypot(dx, dy)
+            b = np.floor((np.arctan2(dy, dx).astype(np.float64) + math.pi) / w).astype(np.intp)
+            np.clip(b, 0, BUCKETS - 1, out=b)
+            # Only stretches that reach into the radii their direction's segments span.
+            go = np.flatnonzero((t1 * r >= near[b]) & (start * r <= far[b]) & (t1 >= start))
+        # In the rays' precision: segment ends relative to the centre are metres, so float32
+        # places a crossing within a micrometre or so.
+        f = dx.dtype
+        sx, sy, wx, wy, cr = (a.astype(f) for a in (ex, ey, self.x1, self.y1, cross))
         for at in range(0, len(go), CHUNK):
             ray = go[at : at + CHUNK]
-            rx, ry = dx[ray].astype(np.float64), dy[ray].astype(np.float64)
-            b = np.floor((np.arctan2(ry, rx) + math.pi) / w).astype(np.intp)
-            b = np.clip(b, 0, BUCKETS - 1)
-            start, n = self.starts[b], self.starts[b + 1] - self.starts[b]
+            rb = b[ray]
+            first, n = self.starts[rb], self.starts[rb + 1] - self.starts[rb]
             pair = np.repeat(np.arange(len(ray)), n)
-            seg = self.entries[np.arange(len(pair)) - np.repeat(np.cumsum(n) - n, n) + start[pair]]
-            px, py = rx[pair], ry[pair]
-            sx, sy, wx, wy = ex[seg], ey[seg], self.x1[seg], self.y1[seg]
-            # centre + t (px, py) = (wx, wy) + u (sx, sy): Cramer's rule.
-            with np.errstate(invalid="ignore", divide="ignore"):
-                den = px * sy - py * sx
-                u = (wx * py - wy * px) / den
-                t = (wx * sy - wy * sx) / den
-                hit = (u >= 0.0) & (u <= 1.0)
-                hit &= t <= t1[ray][pair]
-                hit &= t >= t0[lev[seg], ray[pair]]
+            offset = np.repeat(first - (np.cumsum(n) - n), n)
+            offset += np.arange(len(pair))
+            seg = self.entries[offset]
+            px, py = dx[ray][pair], dy[ray][pair]
+            den = px * sy[seg]
+            den -= py * sx[seg]
+            u = wx[seg] * py
+            u -= wy[seg] * px
+            c = cr[seg]
+            flip = den < 0
+            np.negative(u, out=u, where=flip)
+            np.negative(c, out=c, where=flip)
+            np.abs(den, out=den)
+            # 0 <= u <= 1 and t0 <= t <= t1, all times |den|.
+            hit = (u >= 0) & (u <= den)
+            lo = t0[lev[seg], ray[pair]] if len(t0) > 1 else t0[0][ray][pair]
+            hit &= c >= lo * den
+            hit &= c <= t1[ray][pair] * den
             out[ray[pair[hit]]] = True
         return out
+
+    def _reach(self) -> tuple[F64, F64]:
+        """Return per bucket the least and greatest distance from the centre of its segments."""
+        x1, y1, x2, y2 = self.x1, self.y1, self.x2, self.y2
+        ex, ey = x2 - x1, y2 - y1
+        length2 = ex * ex + ey * ey
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = np.clip(-(x1 * ex + y1 * ey) / length2, 0.0, 1.0)
+        closest = np.hypot(x1 + u * ex, y1 + u * ey)
+        farthest = np.maximum(np.hypot(x1, y1), np.hypot(x2, y2))
+        bucket = np.repeat(np.arange(BUCKETS), np.diff(self.starts))
+        near = np.full(BUCKETS, np.inf)
+        far = np.full(BUCKETS, -np.inf)
+        np.minimum.at(near, bucket, closest[self.entries])
+        np.maximum.at(far, bucket, farthest[self.entries])
+        # Rounding of the radii (the test itself is exact): a millimetre either way.
+        return near - 1e-3, far + 1e-3

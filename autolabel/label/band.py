@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from autolabel.errors import ProjectError
 from autolabel.field.ground import CROP, IGNORE, LANE, GroundLabeller, Labels
 from autolabel.field.terrain import Terrain
+from autolabel.label.canopy import Layer
 from autolabel.label.project import Mask, Projector
 from autolabel.transform import Rigid
 
@@ -74,7 +75,7 @@ def apply_band(
     T_ground_camera: Rigid,
     labeller: GroundLabeller,
     terrain: Terrain | None = None,
-    canopy: float = 0.0,
+    canopy: float | Layer = 0.0,
 ) -> Mask:
     """Return `mask` with its ignore band set to `IGNORE` (a new array; on `terrain`)."""
     out = mask.copy()

@@ -149,9 +149,11 @@ def canopy_labels(
                 arrays = [a.astype(np.float64) for a in arrays]
             if layer.uniform:
                 return _straight(labeller, ox, oy, arrays[0], arrays[1], arrays[3], arrays[2])
-            return _straight_rows(labeller, ox, oy, *arrays[:3], arrays[3:], levels)
+            return _straight_rows(
+                labeller, ox, oy, arrays[0], arrays[1], arrays[2], arrays[3:], levels
+            )
         ground = _ground_labels(labeller, ox, oy, rx, ry, t_g)
-        parts = _crop_parts(labeller)
+        parts = crop_parts(labeller)
         if parts is None:
             return _sampled(labeller, ox, oy, rx, ry, tops[0], t_g, ground)
         polys, at = parts
@@ -169,7 +171,7 @@ def canopy_labels(
     return out
 
 
-def _crop_parts(labeller: GroundLabeller) -> tuple[list[BaseGeometry], tuple[float, float]] | None:
+def crop_parts(labeller: GroundLabeller) -> tuple[list[BaseGeometry], tuple[float, float]] | None:
     """Return a curved-map labeller's crop polygons (local frame) and its origin, or None."""
     if isinstance(labeller, (PolygonLabeller, WindowedRaster)) or (
         isinstance(labeller, RasterLabeller) and labeller.index is not None

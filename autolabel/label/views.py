@@ -29,6 +29,7 @@ from autolabel.camera.pinhole import PinholeCamera
 from autolabel.errors import CameraError, ViewError
 from autolabel.field.ground import GroundLabeller
 from autolabel.field.terrain import Terrain
+from autolabel.label.canopy import Layer
 from autolabel.label.project import Mask, Projector, RayGrid
 from autolabel.transform import BODY_TO_OPTICAL, Rigid, rpy_to_matrix, wrap_angle
 
@@ -238,7 +239,7 @@ class ViewCutter:
         labeller: GroundLabeller,
         valid: NDArray[np.bool_] | None = None,
         terrain: Terrain | None = None,
-        canopy: float = 0.0,
+        canopy: float | Layer = 0.0,
     ) -> Mask:
         """Return the view's own (H, W) label mask; 0 where `valid` (the fisheye sees) is False.
 

@@ -74,7 +74,7 @@ from autolabel.stages.runtime import (
     row_pose_columns,
     run_tasks,
 )
-from autolabel.stages.scene import Scene, SceneOptions, followed
+from autolabel.stages.scene import Scene, SceneOptions, followed, frame_canopy
 from autolabel.stages.tables import cached_projector
 from autolabel.transform import Rigid, camera_mount
 
@@ -132,7 +132,7 @@ def frame_mask(
     """
     ground = ground or ground_for(fmap, pose, params)
     T = ground.T_ground_base @ T_base_camera
-    canopy = float(params.get("canopy_height_m", 0.0))
+    canopy = frame_canopy(fmap, pose, ground, params)
     mask = projector.label(T, ground.labeller, terrain=ground.terrain, canopy=canopy)
     if params.get("ignore_band"):
         band = Band(**params["ignore_band"])

@@ -15,6 +15,7 @@ stage's own last one.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,8 @@ from autolabel.errors import AutolabelError
 from autolabel.field.fieldmap import DEFAULT_WINDOW, FieldMap
 from autolabel.field.ground import Ground
 from autolabel.field.terrain_fit import GROUNDS
+from autolabel.label.canopy import Layer
+from autolabel.label.rowheights import RowHeights, frame_layer, recorded, row_heights
 from autolabel.stages.grounds import FrameGrounds, frame_grounds
 from autolabel.stages.runtime import (
     Pose,
@@ -58,6 +61,8 @@ class SceneOptions:
     """`plane`, `track` or `survey` (`stages.grounds`)."""
     canopy_height: float | None = None
     """Height of the crop rows' canopy, m (0: flat strips)."""
+    canopy_heights: Mapping[int, float] | None = None
+    """Canopy height per field row id, m (rows not listed: `canopy_height`)."""
 
     def given(self) -> dict[str, Any]:
         """Return the settings given (not None), by name."""
@@ -104,6 +109,8 @@ class Scene:
     """The field map's row-pose window, m."""
     ground: str
     canopy_height: float
+    canopy_rows: RowHeights = ()
+    """(field row id, height m) of the rows whose canopy is not `canopy_height` high."""
     _cache: dict[str, Any] = dataclasses.field(default_factory=dict, repr=False, compare=False)
     """The field map once built."""
 
@@ -130,7 +137,7 @@ class Scene:
 
         Raises:
             error: no field map (when needed), an unknown geometry or ground, a look-ahead
-                not above 0, or a negative canopy height.
+                not above 0, or a negative canopy height (of any row).
             ProjectError: no usable camera entry in dataset.json (`runtime.dataset_camera`).
         """
         ds = dataset if isinstance(dataset, Dataset) else Dataset(dataset)
@@ -167,6 +174,11 @@ class Scene:
         )
         if not 0 <= canopy < np.inf:
             raise error(f"canopy height {canopy} m: give 0 or more (--canopy-height)")
+        table = pick("canopy_heights_m", "canopy_heights", rig_field.get("canopy_heights"))
+        try:
+            per_row = row_heights(table, "canopy heights per row ([field] canopy_heights)")
+        except ValueError as err:
+            raise error(str(err)) from None
         camera, mount, entry = dataset_camera(ds)
         return cls(
             ds,
@@ -180,6 +192,7 @@ class Scene:
             float(follows.get("window_m") or own.get("window_m") or DEFAULT_WINDOW),
             ground,
             canopy,
+            per_row,
         )
 
     @classmethod
@@ -212,6 +225,8 @@ class Scene:
             out["ground"] = self.ground
         if self.canopy_height > 0:
             out["canopy_height_m"] = self.canopy_height
+        if self.canopy_rows:
+            out["canopy_heights_m"] = recorded(self.canopy_rows)
         return out
 
     def params(self) -> dict[str, Any]:
@@ -248,3 +263,16 @@ class Scene:
     def ground_for(self, pose: Pose) -> Ground:
         """Return the ground a frame's camera sees at `pose` (its terrain, if any)."""
         return ground_for(self.fmap, pose, self.ground_params)
+
+
+def frame_canopy(
+    fmap: FieldMap, pose: Pose, ground: Ground, params: dict[str, Any]
+) -> float | Layer:
+    """Return the canopy a frame is labelled with, from a stage's recorded `ground_params`.
+
+    The single height, or with per-row heights a `Layer` of the frame's labeller's rows.
+    """
+    height = float(params.get("canopy_height_m", 0.0))
+    rows = row_heights(params.get("canopy_heights_m"), "canopy_heights_m")
+    base = (float(pose.x), float(pose.y), float(pose.yaw))
+    return frame_layer(fmap, ground, base, height, rows, float(params["window_m"]))

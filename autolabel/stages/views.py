@@ -55,7 +55,7 @@ from autolabel.stages.runtime import (
     run_tasks,
 )
 from autolabel.stages.sampling import Sampling
-from autolabel.stages.scene import Scene, SceneOptions, followed
+from autolabel.stages.scene import Scene, SceneOptions, followed, frame_canopy
 from autolabel.stages.tables import cached_stereo_table
 from autolabel.transform import Rigid
 
@@ -182,7 +182,9 @@ def frame_views(
                 mask = cut_mask(_project_mask(task.source), maps, valid)
                 write_png(mask_path, mask)
             else:
-                canopy = float(state.params.get("canopy_height_m", 0.0))
+                assert task.pose is not None  # (a frame with a ground has a pose and a map)
+                assert state.fmap is not None
+                canopy = frame_canopy(state.fmap, task.pose, ground, state.params)
                 mask = cutter.mask(
                     view, ground.T_ground_base, ground.labeller, valid, ground.terrain, canopy
                 )
