@@ -121,6 +121,8 @@ class FieldDefaults:
     the width itself (a spacing given elsewhere then scales the default width, not this one)."""
     canopy_height: float = 0.0
     """Height of the crop rows' canopy above the ground, metres (0: flat strips)."""
+    canopy_heights: tuple[tuple[int, float], ...] = ()
+    """(field row id, canopy height m) of the rows not `canopy_height` high, by row id."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -393,8 +395,21 @@ def parse_field(data: dict[str, Any], where: str = "rig") -> FieldDefaults:
     canopy = fd.num("canopy_height_m", defaults.canopy_height)
     if canopy < 0:
         raise fd.error("canopy_height_m", f"must be >= 0, got {canopy!r}")
+    per_row = []
+    table = fd.get("canopy_heights", {})
+    if not isinstance(table, dict):
+        raise fd.error("canopy_heights", f"expected a table of row id = height (m), got {table!r}")
+    for key, value in table.items():
+        if not key.lstrip("-").isdigit():
+            raise fd.error("canopy_heights", f"row id {key!r} is not a whole number")
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        if not ok or not 0 <= value < math.inf:
+            raise fd.error("canopy_heights", f"row {key}: expected a height >= 0 m, got {value!r}")
+        per_row.append((int(key), float(value)))
     crop_fraction = None if given else 0.49
-    field_defaults = FieldDefaults(spacing, width, rows, extent, crop_fraction, canopy)
+    field_defaults = FieldDefaults(
+        spacing, width, rows, extent, crop_fraction, canopy, tuple(sorted(per_row))
+    )
     fd.check_unknown()
     return field_defaults
 

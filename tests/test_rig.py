@@ -131,7 +131,8 @@ BAD_RIGS = [
     (CAM + "[gnss]\nantenna = [0, 0, 1]\n",
      "[gnss].antenna: unknown key; did you mean antenna_xyz?"),
     (CAM + "[field]\nspacing = 1\n",
-     "[field].spacing: unknown key; known keys: canopy_height_m, crop_width_m, extent_m, "
+     "[field].spacing: unknown key; known keys: canopy_height_m, canopy_heights, crop_width_m, "
+     "extent_m, "
      "lane_spacing_m, rows_each_side"),
 ]  # fmt: skip
 

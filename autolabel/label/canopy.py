@@ -311,7 +311,7 @@ def _straight_rows(
                 edge = m - step * f(half)
                 t = t_top + (edge - ya) * f(s) / ry
                 t = np.where(on_top & (i == 0), t_top, t)
-                k = np.clip(m + n, 0, 2 * n).astype(np.intp)
+                k = np.clip(np.nan_to_num(m + n), 0, 2 * n).astype(np.intp)
                 mine = np.where(np.abs(m) <= n, table[k] == j, j == 0)
                 take = mine & np.isfinite(t) & (t <= t_g) & (t < best)
                 best[take] = t[take]

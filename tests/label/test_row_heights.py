@@ -1,0 +1,177 @@
+"""Canopy heights per field row: masks against an independent ray march, records, staleness."""
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from field_synth import FRAME, arc_xy, centreline
+from projection_fixtures import make_dataset, survey_path
+
+from autolabel.camera.base import pixel_grid
+from autolabel.camera.ocam import OcamCamera
+from autolabel.dataset import Dataset, read_png
+from autolabel.errors import ProjectError
+from autolabel.field.fieldmap import FieldMap
+from autolabel.field.ground import CROP, LANE, StraightRows
+from autolabel.field.terrain import Terrain
+from autolabel.label.canopy import Layer
+from autolabel.label.project import Projector
+from autolabel.label.rowheights import frame_layer, row_heights, straight_row_ids
+from autolabel.stages.project import project_dataset
+from autolabel.stages.scene import SceneOptions
+from autolabel.transform import Rigid, camera_mount
+
+MOUNT = camera_mount([0.4, 0.033, 0.9], np.radians([0.0, 22.0, 0.0]))
+ROWS = StraightRows(1.25, 0.6, 1, 5.0)
+CAMERA = OcamCamera.fit_equidistant(160, 120, 190.0)
+HILL = Terrain((0.0, 0.1), 0.0, (0.0, 0.06, -0.015, 0.001), (0.03, 0.005), (-1.0, 6.0))
+ARC = FieldMap.build(
+    [centreline(1, arc_xy(15.0, 1.6, (5.0, 40.0)))], FRAME, lane_spacing=1.25, crop_width=0.6
+)
+
+
+def rays_of(T):
+    rays = CAMERA.pixel_to_ray(pixel_grid(CAMERA.width, CAMERA.height)) @ T.rotation.T
+    return rays, T.translation
+
+
+def march(T, terrain, crop_row, label, height, step=0.004, reach=14.0):
+    """Labels by marching float64 rays: the first crop row volume met, else the ground's label.
+
+    `crop_row(x, y)`: the crop row (an id, or a large sentinel for none) under ground points;
+    `label(x, y)`: their ground labels, and whether that row is labelled (`label == CROP`);
+    `height(rows)`: each row's canopy height.
+    """
+    rays, o = rays_of(T)
+    out = np.zeros(len(rays), np.uint8)
+    open_ = np.isfinite(rays[:, 0]) & (rays[:, 2] < 0.25)
+    for k in range(1, int(reach / step)):
+        idx = np.flatnonzero(open_)
+        if not idx.size:
+            break
+        p = o + (k * step) * rays[idx]
+        g = np.zeros(len(p)) if terrain is None else terrain.height_at(p[:, 0], p[:, 1])
+        above = p[:, 2] - g
+        row = crop_row(p[:, 0], p[:, 1])
+        inside = (row != NONE) & (above >= 0) & (above <= height(row))
+        under = above < 0
+        ids = label(p[:, 0], p[:, 1])
+        out[idx[inside]] = np.where(ids[inside] == CROP, CROP, 0)
+        out[idx[under & ~inside]] = ids[under & ~inside]
+        open_[idx[inside | under]] = False
+    return out.reshape(CAMERA.height, CAMERA.width)
+
+
+NONE = 1 << 30
+
+
+@pytest.mark.parametrize("terrain", [None, HILL], ids=["plane", "hill"])
+def test_straight_rows_of_two_heights_match_the_march(terrain):
+    T = Rigid.from_xyz_rpy([0.0, 0.15, 0.0], [0.02, -0.01, math.radians(5.0)]) @ MOUNT
+    layer = Layer(0.15, (0.05, 0.35, 0.15))  # rows -1, 0, 1; the field's others 0.15
+    s, half = ROWS.lane_spacing, 0.5 * ROWS.crop_width
+
+    def crop_row(x, y):
+        m = np.rint(y / s)
+        return np.where(np.abs(y - m * s) <= half, m, NONE).astype(np.int64)
+
+    def label(x, y):
+        return ROWS.label(np.column_stack([x, y]))
+
+    def height(m):
+        return np.select([m == -1, m == 0], [0.05, 0.35], 0.15)
+
+    projector = Projector(CAMERA, MOUNT)
+    mask = projector.label(T, ROWS, terrain=terrain, canopy=layer)
+    want = march(T, terrain, crop_row, label, height)
+    assert np.mean(mask == want) >= 0.997
+    # Each row's own height shows: neither single height gives these labels.
+    for single in (0.05, 0.15, 0.35):
+        other = projector.label(T, ROWS, terrain=terrain, canopy=single)
+        assert np.mean(other == want) < np.mean(mask == want) - 0.005
+    assert np.count_nonzero(want == LANE) > 300
+
+
+def test_curved_map_rows_of_two_heights_match_the_march():
+    phi = -np.pi / 2 + 0.8
+    base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
+    yaw = phi + np.pi / 2
+    ground = ARC.ground(*base, yaw, geometry="map", extent=5.0)
+    T = ground.T_ground_base @ MOUNT
+    surveyed = next(r.id for r in ARC.rows if r.surveyed)
+    left = next(r.id for r in ARC.rows if not r.surveyed)
+    heights = {surveyed: 0.35, left: 0.05}
+    layer = frame_layer(ARC, ground, (*base, yaw), 0.2, tuple(heights.items()), 2.0)
+    assert isinstance(layer, Layer)
+    assert sorted(layer.rows) == [0.05, 0.2, 0.35]  # the three rows the labeller holds
+    crops = [g for g in ARC.regions if g.label == CROP]
+
+    def crop_row(x, y):
+        # Volumes stand only where the labeller labels crop (its look-ahead's rows).
+        out = np.full(len(x), NONE, np.int64)
+        for g in crops:
+            out[shapely.contains_xy(g.polygon, x + base[0], y + base[1])] = g.rows[0]
+        out[label(x, y) != CROP] = NONE
+        return out
+
+    def label(x, y):
+        return ground.labeller.label(np.column_stack([x, y]))
+
+    def height(rows):
+        return np.array([heights.get(int(r), 0.2) for r in rows])
+
+    mask = Projector(CAMERA, MOUNT).label(T, ground.labeller, canopy=layer)
+    want = march(T, None, crop_row, label, height)
+    assert np.mean(mask == want) >= 0.997
+    for single in (0.05, 0.2, 0.35):
+        other = Projector(CAMERA, MOUNT).label(T, ground.labeller, canopy=single)
+        assert np.mean(other == want) < np.mean(mask == want) - 0.002
+
+
+def test_straight_rows_are_named_as_the_map_names_them():
+    phi = -np.pi / 2 + 0.8
+    base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
+    ids = straight_row_ids(ARC, (*base, phi + np.pi / 2), 1, 2.0)
+    surveyed = next(r.id for r in ARC.rows if r.surveyed)
+    assert ids[1] == surveyed
+    # Row +1 lies left of the direction of travel: nearer the arc's centre (it turns left).
+    left = ARC.row(ids[2]).line
+    d_left = np.hypot(*(left - [5.0, 40.0]).T).mean()
+    d_right = np.hypot(*(ARC.row(ids[0]).line - [5.0, 40.0]).T).mean()
+    assert d_left < 15.0 < d_right
+    # Turned round, the same rows swap sides.
+    assert straight_row_ids(ARC, (*base, phi - np.pi / 2), 1, 2.0) == ids[::-1]
+
+
+def test_row_heights_tables_are_checked():
+    assert row_heights({"3": 0.25, 1: 0}, "x") == ((1, 0.0), (3, 0.25))
+    assert row_heights(None, "x") == ()
+    for bad, msg in (({"a": 1}, "row id 'a'"), ({"2": -1}, "give 0 or more"), (3, "a table")):
+        with pytest.raises(ValueError, match=msg):
+            row_heights(bad, "[field] canopy_heights")
+
+
+def test_per_row_heights_are_recorded_and_make_masks_stale(tmp_path):
+    root = make_dataset(tmp_path / "ds")
+    field = survey_path(root)
+    scene = SceneOptions(field=field, geometry="local", canopy_height=0.1)
+    project_dataset(root, scene=scene)
+    before = {p.name: read_png(p) for p in sorted((root / "masks").rglob("*.png"))}
+    tall = SceneOptions(field=field, geometry="local", canopy_height=0.1, canopy_heights={0: 0.3})
+    with pytest.raises(ProjectError, match="canopy"):
+        project_dataset(root, scene=tall)
+    project_dataset(root, scene=tall, overwrite=True)
+    params = Dataset(root).stage("project")["params"]
+    assert params["canopy_heights_m"] == {"0": 0.3}
+    assert params["canopy_height_m"] == 0.1
+    after = {p.name: read_png(p) for p in sorted((root / "masks").rglob("*.png"))}
+    assert before.keys() == after.keys()
+    grown = [
+        np.count_nonzero(after[k] == CROP) > np.count_nonzero(before[k] == CROP) for k in after
+    ]
+    assert all(grown)
+    # A plain re-run keeps the recorded heights; a bad table is a one-line error.
+    assert project_dataset(root).projected == 0
+    with pytest.raises(ProjectError, match="row 0: height -1"):
+        project_dataset(root, scene=SceneOptions(canopy_heights={0: -1.0}), overwrite=True)
