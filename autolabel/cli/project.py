@@ -29,6 +29,7 @@ from autolabel.cli.options import (
     row_options,
 )
 from autolabel.errors import ProjectError
+from autolabel.label.rowheights import row_heights
 from autolabel.refine.boundary import DEFAULT_BAND, FAR_FIELD, MODES, UNCERTAIN
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
@@ -54,24 +55,14 @@ _SINGLE_ONLY = (
 )
 
 
-def parse_row_heights(values: tuple[str, ...]) -> dict[int, float] | None:
-    """Parse `--canopy-row ROW=M` values into {row id: height m} (None: none given)."""
-    if not values:
+def _row_heights(value: str | None) -> dict[int, float] | None:
+    """Parse `--canopy-heights ROW=M,...` into {row id: height m} (None: not given)."""
+    if value is None:
         return None
-    out = {}
-    for text in values:
-        row, _, height = text.partition("=")
-        try:
-            rid, h = int(row), float(height)
-        except ValueError:
-            rid, h = 0, math.nan
-        if not 0 <= h < math.inf:
-            raise click.BadParameter(
-                f"{text!r}: give a field row id and a height >= 0 in metres, e.g. 3=0.25",
-                param_hint="--canopy-row",
-            )
-        out[rid] = h
-    return out
+    try:
+        return dict(row_heights(value, "--canopy-heights"))
+    except ValueError as err:
+        raise click.BadParameter(str(err).removeprefix("--canopy-heights: ")) from None
 
 
 def _flag(name: str) -> str:
@@ -109,13 +100,12 @@ def _flag(name: str) -> str:
     "the ground is crop (default: as last run, else the rig's [field] canopy_height_m, else 0).",
 )
 @click.option(
-    "--canopy-row",
-    "canopy_heights",
-    multiple=True,
-    callback=lambda _ctx, _param, value: parse_row_heights(value),
-    metavar="ROW=M",
-    help="Field row ROW's canopy stands M metres high (repeat per row; the rows not given: "
-    "--canopy-height) (default: as last run, else the rig's [field] canopy_heights).",
+    "--canopy-heights",
+    default=None,
+    callback=lambda _ctx, _param, value: _row_heights(value),
+    metavar="ROW=M,...",
+    help="Canopy height per field row id, e.g. 3=0.25,4=0.3 (m; the rows not given stand "
+    "--canopy-height high) (default: as last run, else the rig's [field] canopy_heights).",
 )
 @click.option(
     "--overlay",

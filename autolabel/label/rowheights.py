@@ -1,7 +1,7 @@
 """Canopy heights per field row, as one frame's labeller holds its rows (`canopy.Layer`).
 
-A user gives heights by field row id (`[field] canopy_heights`, `--canopy-row ROW=M`); the
-rows not listed stand the single height (`canopy_height_m`). A frame's labeller knows its
+A user gives heights by field row id (`[field] canopy_heights`, `--canopy-heights ROW=M,...`);
+the rows not listed stand the single height (`canopy_height_m`). A frame's labeller knows its
 rows differently: straight rows as -n .. n around the row under the robot, a curved-map
 labeller as its crop polygons. `frame_layer` names the field row of each: for straight rows
 the map's row nearest each row's position abeam of the base (as the canopy fit names them,
@@ -26,13 +26,19 @@ RowHeights = tuple[tuple[int, float], ...]
 """(field row id, canopy height m) pairs, sorted by row id."""
 
 
-def row_heights(table: Mapping[Any, Any] | None, where: str) -> RowHeights:
+def row_heights(table: Mapping[Any, Any] | str | None, where: str) -> RowHeights:
     """Return a {row id: height (m)} table as sorted pairs, or raise ValueError naming `where`.
 
-    Row ids may be given as strings (TOML and JSON keys are); heights are finite and >= 0.
+    Row ids may be given as strings (TOML and JSON keys are); heights are finite and >= 0. A
+    string is the command line's form, `ROW=M,ROW=M`.
     """
     if table is None:
         return ()
+    if isinstance(table, str):
+        pairs = [item.partition("=") for item in table.split(",") if item.strip()]
+        if not pairs or any(not sep for _, sep, _ in pairs):
+            raise ValueError(f"{where}: {table!r}: give ROW=M pairs, e.g. 3=0.25,4=0.3")
+        table = {row.strip(): _number(h, where) for row, _, h in pairs}
     if not isinstance(table, Mapping):
         raise ValueError(f"{where}: expected a table of row id = height (m), got {table!r}")
     out: dict[int, float] = {}
@@ -47,6 +53,13 @@ def row_heights(table: Mapping[Any, Any] | None, where: str) -> RowHeights:
             raise ValueError(f"{where}: row {row}: height {value} m: give 0 or more")
         out[row] = float(value)
     return tuple(sorted(out.items()))
+
+
+def _number(text: str, where: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"{where}: height {text.strip()!r} is not a number (m)") from None
 
 
 def recorded(rows: RowHeights) -> dict[str, float]:

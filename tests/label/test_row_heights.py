@@ -146,8 +146,16 @@ def test_straight_rows_are_named_as_the_map_names_them():
 
 def test_row_heights_tables_are_checked():
     assert row_heights({"3": 0.25, 1: 0}, "x") == ((1, 0.0), (3, 0.25))
+    assert row_heights("3=0.25, 1=0", "x") == ((1, 0.0), (3, 0.25))
     assert row_heights(None, "x") == ()
-    for bad, msg in (({"a": 1}, "row id 'a'"), ({"2": -1}, "give 0 or more"), (3, "a table")):
+    bad_tables = (
+        ({"a": 1}, "row id 'a'"),
+        ({"2": -1}, "give 0 or more"),
+        (3, "a table"),
+        ("3:0.2", "ROW=M pairs"),
+        ("3=tall", "'tall' is not a number"),
+    )
+    for bad, msg in bad_tables:
         with pytest.raises(ValueError, match=msg):
             row_heights(bad, "[field] canopy_heights")
 
@@ -175,3 +183,20 @@ def test_per_row_heights_are_recorded_and_make_masks_stale(tmp_path):
     assert project_dataset(root).projected == 0
     with pytest.raises(ProjectError, match="row 0: height -1"):
         project_dataset(root, scene=SceneOptions(canopy_heights={0: -1.0}), overwrite=True)
+
+
+def test_the_command_line_takes_heights_per_row(tmp_path):
+    from click.testing import CliRunner
+
+    from autolabel.cli import main
+
+    root = make_dataset(tmp_path / "ds")
+    args = ["project", str(root), "--field", str(survey_path(root)), "--geometry", "local"]
+    result = CliRunner().invoke(main, [*args, "--canopy-heights", "0=0.2", "-q"])
+    assert result.exit_code == 0, result.output
+    assert Dataset(root).stage("project")["params"]["canopy_heights_m"] == {"0": 0.2}
+    bad = CliRunner().invoke(main, [*args, "--canopy-heights", "0=-2", "--overwrite"])
+    assert bad.exit_code == 2
+    assert "--canopy-heights" in bad.output
+    assert "row 0: height -2.0 m: give 0 or more" in bad.output
+    assert "Traceback" not in bad.output
