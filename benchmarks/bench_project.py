@@ -227,6 +227,16 @@ def boundary(projector, camera, level):
     print(f"  moved {out.moved:.1%} of crop and lane, separation {out.separation:.2f}")
 
 
+def one_base():
+    """The arc's map, a base on it (its angle and position), the rng and eight headings."""
+    fmap = arc_map()
+    phi = -np.pi / 2 + 0.9
+    base = 15.0 * np.array([np.cos(phi), np.sin(phi)])
+    rng = np.random.default_rng(2)
+    yaws = [phi + np.pi / 2 + rng.uniform(-0.15, 0.15) for _ in range(8)]
+    return fmap, phi, base, rng, yaws
+
+
 def curved(projector):
     """Time a curved-map frame (ground + mask) against the straight-row frame.
 
@@ -237,11 +247,7 @@ def curved(projector):
     leaves the last one; that cost is in the figure).
     """
     cpu = time.process_time
-    fmap = arc_map()
-    phi = -np.pi / 2 + 0.9
-    base = 15.0 * np.array([np.cos(phi), np.sin(phi)])
-    rng = np.random.default_rng(2)
-    yaws = [phi + np.pi / 2 + rng.uniform(-0.15, 0.15) for _ in range(8)]
+    fmap, phi, base, rng, yaws = one_base()
 
     def frame(geometry, yaw, resolution=0.01, at=base, field=fmap):
         ground = field.ground(*at, yaw, geometry=geometry, extent=5.0, resolution=resolution)
@@ -316,11 +322,7 @@ def canopies(projector):
     three interleaved rounds; each ratio is against the flat frame of the same geometry.
     """
     cpu = time.process_time
-    fmap = arc_map()
-    phi = -np.pi / 2 + 0.9
-    base = 15.0 * np.array([np.cos(phi), np.sin(phi)])
-    rng = np.random.default_rng(2)
-    yaws = [phi + np.pi / 2 + rng.uniform(-0.15, 0.15) for _ in range(8)]
+    fmap, _, base, _, yaws = one_base()
     it = iter(yaws * 10000)
 
     def frame(geometry, canopy):
