@@ -200,3 +200,25 @@ def test_the_command_line_takes_heights_per_row(tmp_path):
     assert "--canopy-heights" in bad.output
     assert "row 0: height -2.0 m: give 0 or more" in bad.output
     assert "Traceback" not in bad.output
+
+
+def test_views_label_with_the_recorded_heights_per_row(tmp_path):
+    from autolabel.stages.sampling import Sampling
+    from autolabel.stages.views import views_dataset
+
+    sampling = Sampling(yaw_deg=(0.0,), pitch_deg=(30.0,), fov_deg=70, width=64, height=48)
+    crop = {}
+    for name, rows in (("single", None), ("per_row", {0: 0.35})):
+        root = make_dataset(tmp_path / name)
+        scene = SceneOptions(
+            field=survey_path(root), geometry="local", canopy_height=0.05, canopy_heights=rows
+        )
+        project_dataset(root, scene=scene)
+        views_dataset(root, sampling=sampling)
+        params = Dataset(root).stage("views")["params"]
+        assert params.get("canopy_heights_m") == (None if rows is None else {"0": 0.35})
+        masks = [read_png(p) for p in sorted((root / "views" / "masks").rglob("*.png"))]
+        crop[name] = [np.mean(m == CROP) for m in masks]
+    assert len(crop["single"]) == len(crop["per_row"]) >= 3
+    # The surveyed row (id 0, under the robot) stands taller: the views see more crop.
+    assert np.mean(crop["per_row"]) > 1.05 * np.mean(crop["single"])
