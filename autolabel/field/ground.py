@@ -67,6 +67,23 @@ class StraightRows:
         return label_rows(self, x, y, np.empty_like(x), bools)
 
 
+@dataclass(frozen=True, slots=True)
+class Shifted:
+    """A labeller asked about points moved by (dx, dy) in its ground frame (the ignore band's).
+
+    A standing canopy over it is the labeller's seen from a camera moved by (dx, dy) over the
+    same ground (`autolabel.label.canopy`).
+    """
+
+    labeller: GroundLabeller
+    dx: float
+    dy: float
+
+    def label(self, xy: NDArray[np.float64]) -> Labels:
+        """Return the labels of the shifted points."""
+        return self.labeller.label(xy + np.array([self.dx, self.dy]))
+
+
 def label_rows(
     rows: StraightRows,
     x: NDArray[np.floating],

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.errors import ProjectError
-from autolabel.field.ground import CROP, IGNORE, LANE, GroundLabeller, Labels
+from autolabel.field.ground import CROP, IGNORE, LANE, GroundLabeller, Shifted
 from autolabel.field.terrain import Terrain
 from autolabel.label.canopy import Layer
 from autolabel.label.project import Mask, Projector
@@ -49,19 +49,6 @@ class Band:
         return {"width": self.width, "unit": self.unit}
 
 
-@dataclass(frozen=True, slots=True)
-class _Shifted:
-    """A labeller asked about points moved by (dx, dy) in its ground frame."""
-
-    labeller: GroundLabeller
-    dx: float
-    dy: float
-
-    def label(self, xy: NDArray[np.float64]) -> Labels:
-        """Return the labels of the shifted points."""
-        return self.labeller.label(xy + np.array([self.dx, self.dy]))
-
-
 def _boundary(mask: Mask, other: Mask) -> NDArray[np.bool_]:
     """Return pixels labelled crop in one mask and lane in the other, or the reverse."""
     near = ((mask == CROP) & (other == LANE)) | ((mask == LANE) & (other == CROP))
@@ -89,7 +76,7 @@ def apply_band(
         near = np.zeros(mask.shape, dtype=np.bool_)
         w = band.width
         for dx, dy in ((w, 0.0), (-w, 0.0), (0.0, w), (0.0, -w)):
-            shifted = _Shifted(labeller, dx, dy)
+            shifted = Shifted(labeller, dx, dy)
             near |= _boundary(
                 mask, projector.label(T_ground_camera, shifted, None, terrain, canopy)
             )

@@ -30,7 +30,7 @@ from shapely.geometry.base import BaseGeometry
 
 from autolabel.field.crossing import Segments
 from autolabel.field.fan import Fan
-from autolabel.field.ground import CROP, GroundLabeller, Labels, StraightRows
+from autolabel.field.ground import CROP, GroundLabeller, Labels, Shifted, StraightRows
 from autolabel.field.maplabel import RasterLabeller
 from autolabel.field.newton import Scratch
 from autolabel.field.polylabel import PolygonLabeller
@@ -135,7 +135,9 @@ def canopy_labels(
     layer = canopy if isinstance(canopy, Layer) else Layer(float(canopy))
     heights, levels = layer.levels()
     tops, t_g = layer_tops(origin, rx, ry, rz, terrain, heights, scratch)
-    ox, oy = float(origin[0]), float(origin[1])
+    labeller, (sx, sy) = _unshifted(labeller, layer)
+    # Where the labeller is asked from: the camera, moved by a shifted labeller's shift.
+    ox, oy = float(origin[0]) + sx, float(origin[1]) + sy
     with np.errstate(invalid="ignore"):
         if isinstance(labeller, StraightRows):
             arrays: list[Floats] = [rx, ry, t_g, *tops]
@@ -163,6 +165,24 @@ def canopy_labels(
     out = ground
     out[met] = CROP
     return out
+
+
+def _unshifted(
+    labeller: GroundLabeller, layer: Layer
+) -> tuple[GroundLabeller, tuple[float, float]]:
+    """Return the labeller a `Shifted` one wraps and its shift, when its canopy is exact.
+
+    A shifted labeller's canopy is the wrapped one's from a camera moved by the shift (the
+    rays' hits stay where they are): exact for a curved-map labeller, and for straight rows of
+    differing heights. Straight rows of one height keep the samples they always had (their
+    masks stay as they were); other labellers are left as they are.
+    """
+    if isinstance(labeller, Shifted):
+        inner = labeller.labeller
+        straight = isinstance(inner, StraightRows)
+        if (straight and not layer.uniform) or (not straight and crop_parts(inner) is not None):
+            return inner, (float(labeller.dx), float(labeller.dy))
+    return labeller, (0.0, 0.0)
 
 
 def crop_parts(labeller: GroundLabeller) -> tuple[list[BaseGeometry], tuple[float, float]] | None:

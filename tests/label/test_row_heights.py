@@ -222,3 +222,27 @@ def test_views_label_with_the_recorded_heights_per_row(tmp_path):
     assert len(crop["single"]) == len(crop["per_row"]) >= 3
     # The surveyed row (id 0, under the robot) stands taller: the views see more crop.
     assert np.mean(crop["per_row"]) > 1.05 * np.mean(crop["single"])
+
+
+def test_a_shifted_labellers_canopy_is_the_labellers_from_a_moved_camera():
+    """The ignore band's shifted labellers get the exact canopy, and each row's height."""
+    from autolabel.field.ground import Shifted
+
+    phi = -np.pi / 2 + 0.8
+    base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
+    yaw = phi + np.pi / 2
+    ground = ARC.ground(*base, yaw, geometry="map", extent=5.0)
+    T = ground.T_ground_base @ MOUNT
+    surveyed = next(r.id for r in ARC.rows if r.surveyed)
+    layer = frame_layer(ARC, ground, (*base, yaw), 0.1, ((surveyed, 0.3),), 2.0)
+    projector = Projector(CAMERA, MOUNT)
+    d = (0.04, -0.03)
+    moved = Rigid.from_xyz_rpy([*d, 0.0], [0.0, 0.0, 0.0]) @ T
+    for canopy in (0.3, layer):
+        shifted = projector.label(T, Shifted(ground.labeller, *d), canopy=canopy)
+        np.testing.assert_array_equal(
+            shifted, projector.label(moved, ground.labeller, canopy=canopy)
+        )
+    rows = Layer(0.1, (0.05, 0.3, 0.1))
+    shifted = projector.label(T, Shifted(ROWS, *d), canopy=rows)
+    np.testing.assert_array_equal(shifted, projector.label(moved, ROWS, canopy=rows))
