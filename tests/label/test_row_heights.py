@@ -246,3 +246,88 @@ def test_a_shifted_labellers_canopy_is_the_labellers_from_a_moved_camera():
     rows = Layer(0.1, (0.05, 0.3, 0.1))
     shifted = projector.label(T, Shifted(ROWS, *d), canopy=rows)
     np.testing.assert_array_equal(shifted, projector.label(moved, ROWS, canopy=rows))
+
+
+def marched_rows(T, uv, volume, steps):
+    """Labels of pixels (N, 2) by marching the layer under the tallest row's top in `steps`.
+
+    `volume(x, y, above)`: for ground-frame points at `above` m over the plane, the label of
+    the row volume holding them (CROP, or 0 for a row not labelled) or -1 (none); the ground
+    point's label otherwise (`volume` at above = -1 gives it).
+    """
+    d = CAMERA.pixel_to_ray(uv) @ T.rotation.T
+    o = T.translation
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t_g = np.where(d[:, 2] < 0, -o[2] / d[:, 2], np.nan)
+        t_top = np.where(d[:, 2] < 0, -(o[2] - 0.35) / d[:, 2], np.nan)
+    end = np.minimum(t_g, t_top + 20.0)
+    out = volume(o[0] + t_g * d[:, 0], o[1] + t_g * d[:, 1], np.full(len(uv), -1.0))
+    hit = np.zeros(len(uv), np.bool_)
+    for k in range(steps + 1):
+        t = t_top + (end - t_top) * (k / steps)
+        got = volume(o[0] + t * d[:, 0], o[1] + t * d[:, 1], o[2] + t * d[:, 2])
+        new = (got >= 0) & ~hit
+        out[new] = got[new]
+        hit |= new
+    return out.astype(np.uint8)
+
+
+def row_misses(T, labeller, layer, volume):
+    """Pixels of the mask over 0.5 px from the marched edge (as test_label_accuracy's)."""
+    from test_label_accuracy import far_from_the_edge
+
+    mask = Projector(CAMERA, MOUNT).label(T, labeller, canopy=layer).reshape(-1)
+    uv = pixel_grid(CAMERA.width, CAMERA.height)
+    wrong = np.flatnonzero(marched_rows(T, uv, volume, 400) != mask)
+    wrong = wrong[marched_rows(T, uv[wrong], volume, 4000) != mask[wrong]]
+    far = far_from_the_edge(uv[wrong], mask[wrong], lambda p: marched_rows(T, p, volume, 4000))
+    return mask, wrong, far
+
+
+def test_straight_rows_of_differing_heights_are_within_half_a_pixel():
+    T = Rigid.from_xyz_rpy([0.0, 0.15, 0.0], [0.0, 0.0, math.radians(5.0)]) @ MOUNT
+    layer = Layer(0.15, (0.05, 0.35, 0.15))
+    s, half = ROWS.lane_spacing, 0.5 * ROWS.crop_width
+
+    def volume(x, y, above):
+        ground = ROWS.label(np.column_stack([x, y])).astype(np.int64)
+        m = np.rint(y / s)
+        h = np.select([m == -1, m == 0], [0.05, 0.35], 0.15)
+        inside = (np.abs(y - m * s) <= half) & (above >= 0) & (above <= h)
+        labelled = (np.abs(m) <= 1) & (x >= 0) & (x <= ROWS.extent)
+        out = np.where(inside, np.where(labelled, CROP, 0), -1)
+        return np.where(above < 0, ground, out)
+
+    mask, wrong, far = row_misses(T, ROWS, layer, volume)
+    assert not far.any()
+    assert len(wrong) < 1e-3 * len(mask)
+    # The check can fail: one height for every row misses the edges by more than 0.5 px.
+    assert row_misses(T, ROWS, 0.15, volume)[2].any()
+
+
+def test_curved_map_rows_of_differing_heights_are_within_half_a_pixel():
+    phi = -np.pi / 2 + 0.8
+    base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
+    yaw = phi + np.pi / 2
+    ground = ARC.ground(*base, yaw, geometry="map", extent=5.0)
+    T = ground.T_ground_base @ MOUNT
+    surveyed = next(r.id for r in ARC.rows if r.surveyed)
+    left = next(r.id for r in ARC.rows if not r.surveyed)
+    heights = {surveyed: 0.35, left: 0.05}
+    layer = frame_layer(ARC, ground, (*base, yaw), 0.2, tuple(heights.items()), 2.0)
+    crops = [g for g in ARC.regions if g.label == CROP]
+
+    def volume(x, y, above):
+        ground_ids = ground.labeller.label(np.column_stack([x, y])).astype(np.int64)
+        h = np.full(len(x), -1.0)
+        for g in crops:
+            h[shapely.contains_xy(g.polygon, x + base[0], y + base[1])] = heights.get(
+                g.rows[0], 0.2
+            )
+        inside = (ground_ids == CROP) & (above >= 0) & (above <= h)
+        return np.where(above < 0, ground_ids, np.where(inside, CROP, -1))
+
+    mask, wrong, far = row_misses(T, ground.labeller, layer, volume)
+    assert not far.any()
+    assert len(wrong) < 1e-3 * len(mask)
+    assert row_misses(T, ground.labeller, 0.2, volume)[2].any()
