@@ -93,7 +93,8 @@ def test_straight_rows_of_two_heights_match_the_march(terrain):
     assert np.count_nonzero(want == LANE) > 300
 
 
-def test_curved_map_rows_of_two_heights_match_the_march():
+@pytest.mark.parametrize("terrain", [None, HILL], ids=["plane", "hill"])
+def test_curved_map_rows_of_two_heights_match_the_march(terrain):
     phi = -np.pi / 2 + 0.8
     base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
     yaw = phi + np.pi / 2
@@ -121,11 +122,12 @@ def test_curved_map_rows_of_two_heights_match_the_march():
     def height(rows):
         return np.array([heights.get(int(r), 0.2) for r in rows])
 
-    mask = Projector(CAMERA, MOUNT).label(T, ground.labeller, canopy=layer)
-    want = march(T, None, crop_row, label, height)
+    projector = Projector(CAMERA, MOUNT)
+    mask = projector.label(T, ground.labeller, terrain=terrain, canopy=layer)
+    want = march(T, terrain, crop_row, label, height)
     assert np.mean(mask == want) >= 0.997
     for single in (0.05, 0.2, 0.35):
-        other = Projector(CAMERA, MOUNT).label(T, ground.labeller, canopy=single)
+        other = projector.label(T, ground.labeller, terrain=terrain, canopy=single)
         assert np.mean(other == want) < np.mean(mask == want) - 0.002
 
 
