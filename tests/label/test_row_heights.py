@@ -64,6 +64,21 @@ def march(T, terrain, crop_row, label, height, step=0.004, reach=14.0):
 
 
 NONE = 1 << 30
+PHI = -np.pi / 2 + 0.8
+BASE = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(PHI), np.sin(PHI)])
+"""A base on the arc's surveyed row, heading along it (yaw PHI + pi / 2)."""
+SURVEYED = next(r.id for r in ARC.rows if r.surveyed)
+LEFT = next(r.id for r in ARC.rows if not r.surveyed)
+HEIGHTS = {SURVEYED: 0.35, LEFT: 0.05}
+"""Two rows of their own heights; the third stands the single height, 0.2 m."""
+
+
+def on_the_arc(heights=HEIGHTS, height=0.2):
+    """The base's yaw, its curved-map ground, camera pose and the frame's canopy layer."""
+    yaw = PHI + np.pi / 2
+    ground = ARC.ground(*BASE, yaw, geometry="map", extent=5.0)
+    layer = frame_layer(ARC, ground, (*BASE, yaw), height, tuple(heights.items()), 2.0)
+    return yaw, ground, ground.T_ground_base @ MOUNT, layer
 
 
 @pytest.mark.parametrize("terrain", [None, HILL], ids=["plane", "hill"])
@@ -95,15 +110,8 @@ def test_straight_rows_of_two_heights_match_the_march(terrain):
 
 @pytest.mark.parametrize("terrain", [None, HILL], ids=["plane", "hill"])
 def test_curved_map_rows_of_two_heights_match_the_march(terrain):
-    phi = -np.pi / 2 + 0.8
-    base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
-    yaw = phi + np.pi / 2
-    ground = ARC.ground(*base, yaw, geometry="map", extent=5.0)
-    T = ground.T_ground_base @ MOUNT
-    surveyed = next(r.id for r in ARC.rows if r.surveyed)
-    left = next(r.id for r in ARC.rows if not r.surveyed)
-    heights = {surveyed: 0.35, left: 0.05}
-    layer = frame_layer(ARC, ground, (*base, yaw), 0.2, tuple(heights.items()), 2.0)
+    _, ground, T, layer = on_the_arc()
+    base, heights = BASE, HEIGHTS
     assert isinstance(layer, Layer)
     assert sorted(layer.rows) == [0.05, 0.2, 0.35]  # the three rows the labeller holds
     crops = [g for g in ARC.regions if g.label == CROP]
@@ -132,18 +140,15 @@ def test_curved_map_rows_of_two_heights_match_the_march(terrain):
 
 
 def test_straight_rows_are_named_as_the_map_names_them():
-    phi = -np.pi / 2 + 0.8
-    base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
-    ids = straight_row_ids(ARC, (*base, phi + np.pi / 2), 1, 2.0)
-    surveyed = next(r.id for r in ARC.rows if r.surveyed)
-    assert ids[1] == surveyed
+    ids = straight_row_ids(ARC, (*BASE, PHI + np.pi / 2), 1, 2.0)
+    assert ids[1] == SURVEYED
     # Row +1 lies left of the direction of travel: nearer the arc's centre (it turns left).
     left = ARC.row(ids[2]).line
     d_left = np.hypot(*(left - [5.0, 40.0]).T).mean()
     d_right = np.hypot(*(ARC.row(ids[0]).line - [5.0, 40.0]).T).mean()
     assert d_left < 15.0 < d_right
     # Turned round, the same rows swap sides.
-    assert straight_row_ids(ARC, (*base, phi - np.pi / 2), 1, 2.0) == ids[::-1]
+    assert straight_row_ids(ARC, (*BASE, PHI - np.pi / 2), 1, 2.0) == ids[::-1]
 
 
 def test_row_heights_tables_are_checked():
@@ -230,13 +235,7 @@ def test_a_shifted_labellers_canopy_is_the_labellers_from_a_moved_camera():
     """The ignore band's shifted labellers get the exact canopy, and each row's height."""
     from autolabel.field.ground import Shifted
 
-    phi = -np.pi / 2 + 0.8
-    base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
-    yaw = phi + np.pi / 2
-    ground = ARC.ground(*base, yaw, geometry="map", extent=5.0)
-    T = ground.T_ground_base @ MOUNT
-    surveyed = next(r.id for r in ARC.rows if r.surveyed)
-    layer = frame_layer(ARC, ground, (*base, yaw), 0.1, ((surveyed, 0.3),), 2.0)
+    _, ground, T, layer = on_the_arc({SURVEYED: 0.3}, 0.1)
     projector = Projector(CAMERA, MOUNT)
     d = (0.04, -0.03)
     moved = Rigid.from_xyz_rpy([*d, 0.0], [0.0, 0.0, 0.0]) @ T
@@ -308,15 +307,8 @@ def test_straight_rows_of_differing_heights_are_within_half_a_pixel():
 
 
 def test_curved_map_rows_of_differing_heights_are_within_half_a_pixel():
-    phi = -np.pi / 2 + 0.8
-    base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
-    yaw = phi + np.pi / 2
-    ground = ARC.ground(*base, yaw, geometry="map", extent=5.0)
-    T = ground.T_ground_base @ MOUNT
-    surveyed = next(r.id for r in ARC.rows if r.surveyed)
-    left = next(r.id for r in ARC.rows if not r.surveyed)
-    heights = {surveyed: 0.35, left: 0.05}
-    layer = frame_layer(ARC, ground, (*base, yaw), 0.2, tuple(heights.items()), 2.0)
+    _, ground, T, layer = on_the_arc()
+    base, heights = BASE, HEIGHTS
     crops = [g for g in ARC.regions if g.label == CROP]
 
     def volume(x, y, above):
