@@ -29,6 +29,7 @@ from autolabel.cli.options import (
     row_options,
 )
 from autolabel.errors import ProjectError
+from autolabel.label.rowheights import row_heights
 from autolabel.refine.boundary import DEFAULT_BAND, FAR_FIELD, MODES, UNCERTAIN
 from autolabel.refine.cues import Cue
 from autolabel.refine.drive import DriveRefine
@@ -52,6 +53,16 @@ _SINGLE_ONLY = (
     "rows_each_side",
     "output",
 )
+
+
+def _row_heights(value: str | None) -> dict[int, float] | None:
+    """Parse `--canopy-heights ROW=M,...` into {row id: height m} (None: not given)."""
+    if value is None:
+        return None
+    try:
+        return dict(row_heights(value, "--canopy-heights"))
+    except ValueError as err:
+        raise click.BadParameter(str(err).removeprefix("--canopy-heights: ")) from None
 
 
 def _flag(name: str) -> str:
@@ -87,6 +98,14 @@ def _flag(name: str) -> str:
     metavar="M",
     help="Crop rows stand M metres high: a ray meeting a row's canopy (top or side) before "
     "the ground is crop (default: as last run, else the rig's [field] canopy_height_m, else 0).",
+)
+@click.option(
+    "--canopy-heights",
+    default=None,
+    callback=lambda _ctx, _param, value: _row_heights(value),
+    metavar="ROW=M,...",
+    help="Canopy height per field row id, e.g. 3=0.25,4=0.3 (m; the rows not given stand "
+    "--canopy-height high) (default: as last run, else the rig's [field] canopy_heights).",
 )
 @click.option(
     "--overlay",
@@ -258,7 +277,8 @@ def project(target: Path, quiet: bool, jobs: int | None, **options: Any) -> None
                 f"{counts.boundary_fallback} kept the strips (classes did not separate)",
             )
         return
-    for k in ("field", "attitude", "overwrite", "refine_window", "ground", "canopy_height"):
+    dataset_only = ("field", "attitude", "overwrite", "refine_window", "ground")
+    for k in (*dataset_only, "canopy_height", "canopy_heights"):
         if options[k] is not None and options[k] is not False:
             raise ProjectError(f"{_flag(k)} is for a dataset; TARGET {target} is one image")
     missing = [_flag(k) for k in _SINGLE if options[k] is None]
