@@ -1,143 +1,236 @@
-"""Vectorised Newton steps on per-ray polynomials, and the work arrays they reuse.
+"""Where rays meet a smooth ground: a compiled Newton solve per ray, and reusable work arrays.
 
-Every ray has its own polynomial F(t) (ascending coefficients: a scalar, then one array
-entry per ray); `newton` runs Newton's method on all of them at once from a start per ray,
-dropping each ray from the later steps once it has settled. `Scratch` holds the full-size
-temporaries between frames (see there why). Used by `autolabel.field.terrain`.
+Each ray has its own polynomial F(t) (see `autolabel.field.terrain`), whose coefficients are
+linear in the ray's ground-frame (x, y) times a power of its rate along the row. `first_hits`
+forms them and solves F = 0 per ray in one compiled pass (numba): the coefficients, the start
+(the tangent plane's hit), the Newton steps and the span test stay in registers, where numpy
+spent some 90 passes over whole arrays on them. The pass runs a fixed `STEPS` Newton steps
+on every ray without a branch, so the compiler vectorises it across rays; the rays it leaves
+unsettled (grazing rays past a crest, rays the tangent plane misses, a polynomial of a degree
+above `DEGREE`) take a second, per-ray loop: up to `FAST_STEPS` Newton steps from the start,
+then a bracketed Newton (bisection where a step leaves the bracket) unless a bound on F shows
+the ray stays above the ground over the span. Arithmetic is float64 whatever the rays' type.
+
+The kernels compile on first use and are cached on disk (`cache=True`: beside this file, or
+in the user's cache directory when that is not writable; `NUMBA_CACHE_DIR` overrides).
+`Scratch` holds full-size output arrays between frames (see there why).
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 Floats = NDArray[np.floating]
 
 TOLERANCE = 1e-6
-"""Newton stops when no ray's hit moves by more than this fraction of its distance (or of
-1 ray length, nearer): 10 um at 10 m, a few float32 steps."""
-ASYMPTOTIC = 1e-3
-"""A relative step at most this is taken to be in Newton's quadratic convergence."""
+"""A ray has settled when its last Newton step moved it by at most this fraction of its
+distance (or of 1 ray length, nearer): 10 um at 10 m."""
+STEPS = 3
+"""Newton steps of the vectorised pass, on every ray (the third shows the second settled)."""
 FAST_STEPS = 6
-"""Plain Newton steps over every ray before the bracketed finish of the rays still moving."""
+"""Plain Newton steps of an unsettled ray before its bracketed finish."""
+DEGREE = 4
+"""Highest degree of F the vectorised pass takes (its coefficients padded with zeros)."""
+PROBES = 4
+"""Samples along a ray's stretch over the span that look for a dip under a crest."""
+SAFE_STEPS = 40
+"""Bracketed steps at most; a ray still moving after them is a miss (background)."""
+FAR_T = 1e6
+"""The ray parameter standing in for 'never leaves the span' (a ray along its width)."""
 
 
-def newton(coef: list[Floats], t: Floats, work: Scratch) -> NDArray[np.bool_]:
-    """Run plain Newton steps on every ray in place; return where each one has settled.
+def first_hits(
+    rx: Floats,
+    ry: Floats,
+    rz: Floats,
+    axis: tuple[float, float],
+    weights: NDArray[np.float64],
+    constants: NDArray[np.float64],
+    s0: float,
+    span: tuple[float, float],
+    out: Floats,
+) -> Floats:
+    """Return in `out` (L, N) each ray's first t with F = 0 in the span, per constant (NaN: none).
 
-    A ray has settled when its last step moved it by at most `TOLERANCE` of its distance, or
-    when the next step would, by the quadratic convergence of its last two steps (so most
-    rays stop after two steps; the later ones run on the others only). A linear F (a plane)
-    is solved by its start: no step.
+    Args:
+        rx, ry, rz: (N,) ray directions in the ground frame (float32 or float64).
+        axis: (cos, sin) of the row direction s in the ground frame.
+        weights: (D + 1, 2): F's t^k coefficient is ``-rs^(k-1) (w_k0 x + w_k1 y)`` for k >= 1
+            (plus rz for k = 1), rs = cos x + sin y the ray's rate along s; row 0 is unused.
+        constants: (L,) F's constant term, one per surface (a canopy's top, the ground).
+        s0: The origin's s, m.
+        span: (s_lo, s_hi) where the surface holds, m.
+        out: (L, N) array of the rays' dtype to fill.
     """
-    f = t.dtype.type
-    settled = work.take("settled", t, np.bool_)
-    if len(coef) == 2:
-        return np.isfinite(t, out=settled)
-    settled[...] = False
-    active: NDArray[np.intp] | None = None  # the rays of `sub` and `tt`; None: all
-    sub, tt, prev = coef, t, t
-    for k in range(FAST_STEPS):
-        if active is None:  # the whole array: into the scratch's buffers
-            step, slope = work.take(f"step{k}", t), work.take("slope", t)
-            eval_poly(sub, tt, step, slope)
-        else:
-            step, slope = eval_poly(sub, tt)
-        step /= slope
-        tt -= step
-        if active is not None:
-            t[active] = tt
-        if k == 0:
-            prev = step  # (relative to the distance when it is needed, below)
-            continue
-        np.abs(step, out=step)
-        np.maximum(tt, f(1.0), out=slope)
-        step /= slope  # this step, relative to the distance
-        if active is None:
-            np.less_equal(step, f(TOLERANCE), out=settled)
-        else:
-            settled[active] = step <= f(TOLERANCE)
-        moving = np.flatnonzero(step > f(TOLERANCE))  # NaN: neither (no root ahead)
-        # Quadratic convergence: the next step is about step^3 / prev^2.
-        d, p = step[moving], prev[moving]
-        if k == 1:
-            p = np.abs(p) / slope[moving]
-        close = (d <= f(ASYMPTOTIC)) & (d * d * d <= f(TOLERANCE) * p * p)
-        settled[moving[close] if active is None else active[moving[close]]] = True
-        keep = moving[~close]
-        if not keep.size:
-            break
-        active = keep if active is None else active[keep]
-        sub = [c if np.ndim(c) == 0 else c[keep] for c in sub]
-        tt, prev = tt[keep], d[~close]
-    return settled
-
-
-def eval_poly(
-    coef: list[Floats], t: Floats, value: Floats | None = None, slope: Floats | None = None
-) -> tuple[Floats, Floats]:
-    """Return F(t) and F'(t) of per-ray ascending coefficients (Horner; into the buffers).
-
-    `coef` has at least two terms; only the first may be a scalar.
-    """
-    value = np.multiply(coef[-1], t, out=value)
-    value += coef[-2]
-    if len(coef) == 2:
-        if slope is None:
-            return value, np.array(np.broadcast_to(coef[-1], t.shape))
-        slope[...] = coef[-1]
-        return value, slope
-    slope = np.multiply(coef[-1], t, out=slope)
-    slope += value
-    for i, c in enumerate(coef[-3::-1]):
-        if i:
-            slope *= t
-            slope += value
-        value *= t
-        value += c
-    return value, slope
-
-
-def combine(x: Floats, y: Floats, a: float, b: float, out: Floats, tmp: Floats) -> Floats:
-    """Return a x + b y in `out` (a zero factor costs nothing; `tmp` is overwritten)."""
-    f = x.dtype.type
-    if b == 0.0:
-        return np.multiply(x, f(a), out=out)
-    np.multiply(y, f(b), out=out)
-    if a != 0.0:
-        out += np.multiply(x, f(a), out=tmp)
+    rays = [np.ascontiguousarray(r) for r in (rx, ry, rz)]
+    w = np.zeros((max(len(weights), DEGREE + 1), 2))
+    w[: len(weights)] = weights
+    fast = len(weights) <= DEGREE + 1
+    _KERNEL(*rays, axis[0], axis[1], w, np.asarray(constants, np.float64), s0, *span, fast, out)
     return out
 
 
-def stays_above(coef: list[Floats], rate: Floats, lo: float, hi: float) -> NDArray[np.bool_]:
-    """True for rays whose F cannot reach 0 before they leave the interval [lo, hi] ahead.
+def _solve_all(
+    x: Floats,
+    y: Floats,
+    z: Floats,
+    cs: float,
+    sn: float,
+    w: NDArray[np.float64],
+    constants: NDArray[np.float64],
+    s0: float,
+    lo: float,
+    hi: float,
+    fast: bool,
+    out: Floats,
+) -> None:
+    """The kernel of `first_hits`: per constant, a vectorised pass, then the loose rays."""
+    n = len(x)
+    coef = np.empty(len(w))
+    # The vectorised pass's scalars, in the rays' type (float32 rays: twice the lanes).
+    par = np.empty(24, x.dtype)
+    par[0], par[1] = cs, sn
+    par[2:10] = w[1:5].ravel()
+    par[11:17] = s0 - 0.5 * (lo + hi), 0.5 * (hi - lo), hi - s0, lo - s0, TOLERANCE, FAR_T
+    par[17:] = 0.0, 1.0, 2.0, 3.0, 4.0, np.nan, -1.0
+    for j in range(len(constants)):
+        c0 = constants[j]
+        row = out[j]
+        if fast:
+            par[10] = c0
+            _vector_pass(x, y, z, par, row)
+        for i in range(n):
+            if fast and not row[i] < 0.0:
+                continue
+            rs = cs * x[i] + sn * y[i]
+            coef[0] = c0
+            coef[1] = z[i] - (w[1, 0] * x[i] + w[1, 1] * y[i])
+            power = 1.0
+            for k in range(2, len(w)):
+                power *= rs
+                coef[k] = -power * (w[k, 0] * x[i] + w[k, 1] * y[i])
+            row[i] = _one_ray(coef, rs, z[i], s0, lo, hi)
 
-    Each ray's coordinate moves by `rate` per unit of t from 0 (inside the interval); for
-    0 <= t <= T (where it leaves), F(t) >= c0 + sum over k of min(c_k, 0) T^k: if that is
-    above 0, the ray has no root there.
-    """
-    f = rate.dtype.type
-    ahead = np.where(rate > 0, f(hi), f(lo))
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        reach = np.abs(ahead / rate)
-        reach[~np.isfinite(reach)] = f(1e6)
-        bound = np.zeros_like(rate)
-        power = np.ones_like(rate)
-        for c in coef[1:]:
-            power *= reach
-            bound += np.minimum(c, f(0.0)) * power
-        bound += coef[0]
-    return bound > 0
+
+def _vector_pass(x: Floats, y: Floats, z: Floats, k: Floats, row: Floats) -> None:
+    """`STEPS` Newton steps on every ray, no branch: each ray's t, NaN, or -1 (loose)."""
+    p1, q1, p2, q2, p3, q3, p4, q4 = k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9]
+    cs, sn = k[0], k[1]
+    c0, off, half, ahead, behind, tol, far = k[10], k[11], k[12], k[13], k[14], k[15], k[16]
+    zero, one, two, three, four = k[17], k[18], k[19], k[20], k[21]
+    nan, loose = k[22], k[23]
+    for i in range(len(x)):
+        rs = cs * x[i] + sn * y[i]
+        c1 = z[i] - (p1 * x[i] + q1 * y[i])
+        c2 = -rs * (p2 * x[i] + q2 * y[i])
+        c3 = -rs * rs * (p3 * x[i] + q3 * y[i])
+        c4 = -rs * rs * rs * (p4 * x[i] + q4 * y[i])
+        t = -c0 / c1 if c1 < zero else nan
+        step = zero
+        for _ in range(STEPS):
+            value = (((c4 * t + c3) * t + c2) * t + c1) * t + c0
+            slope = ((four * c4 * t + three * c3) * t + two * c2) * t + c1
+            step = value / slope
+            t -= step
+        settled = (abs(step) <= tol * max(t, one)) and t > zero
+        inside = abs(off + rs * t) <= half
+        # Not settled: F's lowest bound over the ray's stretch ahead in the span; above 0,
+        # the ray stays above the ground (a miss), else it is loose (-1, for the loop after).
+        reach = abs((ahead if rs > zero else behind) / rs)
+        reach = reach if reach < far else far
+        low = min(c3, zero) + reach * min(c4, zero)
+        low = min(c1, zero) + reach * (min(c2, zero) + reach * low)
+        miss = c0 + reach * low > zero
+        row[i] = (t if inside else nan) if settled else (nan if miss else loose)
+
+
+def _one_ray(coef: NDArray[np.float64], rs: float, rz: float, s0: float, lo: float, hi: float) -> float:
+    """Return one ray's first root of F in the span: Newton, then bracketed (see the module)."""
+    t = -coef[0] / coef[1] if coef[1] < 0.0 else np.nan
+    if not math.isnan(t):
+        for k in range(FAST_STEPS):
+            value, slope = _poly(coef, t)
+            step = value / slope
+            t -= step
+            if abs(step) <= TOLERANCE * max(t, 1.0):
+                if t > 0.0:
+                    return t if lo <= s0 + rs * t <= hi else np.nan
+                break
+            if math.isnan(t):
+                break
+    if not math.isfinite(rz):
+        return np.nan
+    t_a, t_b = (lo - s0) / rs, (hi - s0) / rs
+    t_end = t_b if rs > 0.0 else t_a
+    if not math.isfinite(t_end):
+        t_end = FAR_T
+    t_start = t_a if rs > 0.0 else t_b
+    if not (t_start >= 0.0 and math.isfinite(t_start)):
+        t_start = 0.0
+    if not t_end > t_start:
+        return np.nan  # the ray never runs over the span ahead
+    # F at most its positive part of the constant plus its negative terms: above 0 over the
+    # whole stretch, the ray cannot reach the ground.
+    bound, power = coef[0], 1.0
+    for k in range(1, len(coef)):
+        power *= t_end
+        bound += min(coef[k], 0.0) * power
+    if bound > 0.0 or not _poly(coef, t_start)[0] > 0.0:
+        return np.nan
+    # Above the ground at the end of its stretch, a ray may have dipped under a crest on the
+    # way: the first of a few samples below the ground brackets that dip.
+    t_hi = t_end if _poly(coef, t_end)[0] < 0.0 else np.nan
+    for m in range(PROBES, 0, -1):
+        probe = t_start + (m / (PROBES + 1)) * (t_end - t_start)
+        if _poly(coef, probe)[0] < 0.0:
+            t_hi = probe
+    if math.isnan(t_hi):
+        return np.nan
+    t_lo = t_start
+    t = 0.5 * (t_lo + t_hi)
+    for _ in range(SAFE_STEPS):
+        value, slope = _poly(coef, t)
+        if value > 0.0:
+            t_lo = t
+        else:
+            t_hi = t
+        new = t - value / slope
+        if not (t_lo <= new <= t_hi):
+            new = 0.5 * (t_lo + t_hi)
+        moved = abs(new - t) > TOLERANCE * max(new, 1.0)
+        t = new
+        if not moved:
+            break
+    return t if abs(_poly(coef, t)[0]) <= 1e-4 else np.nan
+
+
+def _poly(coef: NDArray[np.float64], t: float) -> tuple[float, float]:
+    """Return F(t) and F'(t) (Horner) of ascending coefficients."""
+    value, slope = coef[-1], 0.0
+    for k in range(len(coef) - 2, -1, -1):
+        slope = slope * t + value
+        value = value * t + coef[k]
+    return value, slope
+
+
+_jit: Any = numba.njit(cache=True, nogil=True, error_model="numpy")
+_poly = _jit(_poly)
+_one_ray = _jit(_one_ray)
+_vector_pass = _jit(_vector_pass)
+_KERNEL: Any = _jit(_solve_all)
 
 
 class Scratch:
-    """Work arrays reused by name, so repeated frames do not allocate their temporaries anew.
+    """Work arrays reused by name, so repeated frames do not allocate their outputs anew.
 
-    A frame's temporaries are tens of megabytes; allocated each frame, the allocator may give
-    them back to the system between frames and every page faults in again (in the project
-    stage, 6,700-9,500 minor faults a terrain frame). Not thread-safe: one per projector.
+    A frame's arrays are megabytes; allocated each frame, the allocator may give them back to
+    the system between frames and every page faults in again (in the project stage, 6,700-9,500
+    minor faults a terrain frame before). Not thread-safe: one per projector.
     """
 
     def __init__(self) -> None:
@@ -151,3 +244,11 @@ class Scratch:
         if held is None or held.dtype != kind or len(held) < n:
             held = self._arrays[name] = np.empty(n, kind)
         return held[:n]
+
+    def take2(self, name: str, rows: int, like: NDArray[Any]) -> NDArray[Any]:
+        """Return the (uninitialised) (rows, len(like)) array `name` of `like`'s dtype."""
+        n = len(like)
+        held = self._arrays.get(name)
+        if held is None or held.dtype != like.dtype or held.size < rows * n:
+            held = self._arrays[name] = np.empty(rows * n, like.dtype)
+        return held[: rows * n].reshape(rows, n)
