@@ -45,91 +45,131 @@ FAR_T = 1e6
 
 
 def first_hits(
-    rx: Floats,
-    ry: Floats,
-    rz: Floats,
+    rays: tuple[Floats, Floats, Floats],
+    rotation: NDArray[np.float64],
     axis: tuple[float, float],
     weights: NDArray[np.float64],
     constants: NDArray[np.float64],
     s0: float,
     span: tuple[float, float],
     out: Floats,
-) -> Floats:
-    """Return in `out` (L, N) each ray's first t with F = 0 in the span, per constant (NaN: none).
+    offsets: tuple[Floats, Floats],
+) -> None:
+    """Fill `out` (L, N) with each ray's first t where F = 0 in the span (NaN: none).
 
     Args:
-        rx, ry, rz: (N,) ray directions in the ground frame (float32 or float64).
+        rays: (N,) x, y, z of the ray directions in some frame (float32 or float64, all one).
+        rotation: (3, 3) rotation of that frame into the ground frame (its rows give the
+            ground-frame components): the terrain's frame is not the rays' (free: it is
+            folded into the coefficients' weights).
         axis: (cos, sin) of the row direction s in the ground frame.
         weights: (D + 1, 2): F's t^k coefficient is ``-rs^(k-1) (w_k0 x + w_k1 y)`` for k >= 1
-            (plus rz for k = 1), rs = cos x + sin y the ray's rate along s; row 0 is unused.
+            (plus z for k = 1), of the ground-frame ray (x, y, z), rs = cos x + sin y its
+            rate along s; row 0 is unused.
         constants: (L,) F's constant term, one per surface (a canopy's top, the ground).
         s0: The origin's s, m.
         span: (s_lo, s_hi) where the surface holds, m.
-        out: (L, N) array of the rays' dtype to fill.
+        out: (L, N) of the rays' dtype.
+        offsets: (N,) x and y to fill with the first surface's hits' ground-frame offsets
+            from the origin (t times the ray's).
     """
-    rays = [np.ascontiguousarray(r) for r in (rx, ry, rz)]
-    w = np.zeros((max(len(weights), DEGREE + 1), 2))
-    w[: len(weights)] = weights
+    r = np.asarray(rotation, np.float64)
+    # Per ray: rs, then F's t^k weights (k = 1 .. D, at least DEGREE), then ground x and y.
+    frame = np.zeros((max(len(weights), DEGREE + 1) + 2, 3))
+    frame[0] = axis[0] * r[0] + axis[1] * r[1]
+    for k in range(1, len(weights)):
+        frame[k] = weights[k, 0] * r[0] + weights[k, 1] * r[1]
+    frame[1] -= r[2]
+    frame[-2:] = r[:2]
     fast = len(weights) <= DEGREE + 1
-    _KERNEL(*rays, axis[0], axis[1], w, np.asarray(constants, np.float64), s0, *span, fast, out)
-    return out
+    _KERNEL(*rays, frame, np.asarray(constants, np.float64), s0, *span, fast, out, *offsets)
 
 
 def _solve_all(
     x: Floats,
     y: Floats,
     z: Floats,
-    cs: float,
-    sn: float,
-    w: NDArray[np.float64],
+    frame: NDArray[np.float64],
     constants: NDArray[np.float64],
     s0: float,
     lo: float,
     hi: float,
     fast: bool,
     out: Floats,
+    gx: Floats,
+    gy: Floats,
 ) -> None:
-    """The kernel of `first_hits`: per constant, a vectorised pass, then the loose rays."""
-    n = len(x)
-    coef = np.empty(len(w))
+    """The kernel of `first_hits`: per constant, a vectorised pass, then the loose rays.
+
+    `frame` rows: the rays' rs weights, F's t^k weights for k = 1 .. D, the ground x and y.
+    """
+    degree = len(frame) - 3
+    coef = np.empty(degree + 1)
     # The vectorised pass's scalars, in the rays' type (float32 rays: twice the lanes).
-    par = np.empty(24, x.dtype)
-    par[0], par[1] = cs, sn
-    par[2:10] = w[1:5].ravel()
-    par[11:17] = s0 - 0.5 * (lo + hi), 0.5 * (hi - lo), hi - s0, lo - s0, TOLERANCE, FAR_T
-    par[17:] = 0.0, 1.0, 2.0, 3.0, 4.0, np.nan, -1.0
-    for j in range(len(constants)):
+    par = np.empty(35, x.dtype)
+    par[:15] = frame[:5].ravel()
+    par[15:21] = frame[-2:].ravel()
+    par[22:28] = s0 - 0.5 * (lo + hi), 0.5 * (hi - lo), hi - s0, lo - s0, TOLERANCE, FAR_T
+    par[28:] = 0.0, 1.0, 2.0, 3.0, 4.0, np.nan, -1.0
+    for j in range(len(constants) - 1, -1, -1):  # the first last: its offsets stay
         c0 = constants[j]
         row = out[j]
         if fast:
-            par[10] = c0
-            _vector_pass(x, y, z, par, row)
-        for i in range(n):
-            if fast and not row[i] < 0.0:
-                continue
-            rs = cs * x[i] + sn * y[i]
-            coef[0] = c0
-            coef[1] = z[i] - (w[1, 0] * x[i] + w[1, 1] * y[i])
-            power = 1.0
-            for k in range(2, len(w)):
-                power *= rs
-                coef[k] = -power * (w[k, 0] * x[i] + w[k, 1] * y[i])
-            row[i] = _one_ray(coef, rs, z[i], s0, lo, hi)
+            par[21] = c0
+            _vector_pass(x, y, z, par, row, gx, gy)
+        _loose_pass(x, y, z, frame, c0, s0, lo, hi, not fast, coef, row, gx, gy)
 
 
-def _vector_pass(x: Floats, y: Floats, z: Floats, k: Floats, row: Floats) -> None:
-    """`STEPS` Newton steps on every ray, no branch: each ray's t, NaN, or -1 (loose)."""
-    p1, q1, p2, q2, p3, q3, p4, q4 = k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9]
-    cs, sn = k[0], k[1]
-    c0, off, half, ahead, behind, tol, far = k[10], k[11], k[12], k[13], k[14], k[15], k[16]
-    zero, one, two, three, four = k[17], k[18], k[19], k[20], k[21]
-    nan, loose = k[22], k[23]
+def _loose_pass(
+    x: Floats,
+    y: Floats,
+    z: Floats,
+    frame: NDArray[np.float64],
+    c0: float,
+    s0: float,
+    lo: float,
+    hi: float,
+    every: bool,
+    coef: NDArray[np.float64],
+    row: Floats,
+    gx: Floats,
+    gy: Floats,
+) -> None:
+    """Solve the loose rays (t = -1; `every`: all rays) one by one (`_one_ray`)."""
+    for i in np.arange(len(x)) if every else np.flatnonzero(row < 0.0):
+        rs = frame[0, 0] * x[i] + frame[0, 1] * y[i] + frame[0, 2] * z[i]
+        coef[0] = c0
+        power = -1.0
+        for k in range(1, len(coef)):
+            coef[k] = power * (frame[k, 0] * x[i] + frame[k, 1] * y[i] + frame[k, 2] * z[i])
+            power *= rs
+        t = _one_ray(coef, rs, s0, lo, hi)
+        row[i] = t
+        gx[i] = t * (frame[-2, 0] * x[i] + frame[-2, 1] * y[i] + frame[-2, 2] * z[i])
+        gy[i] = t * (frame[-1, 0] * x[i] + frame[-1, 1] * y[i] + frame[-1, 2] * z[i])
+
+
+def _vector_pass(
+    x: Floats, y: Floats, z: Floats, k: Floats, row: Floats, gx: Floats, gy: Floats
+) -> None:
+    """`STEPS` Newton steps on every ray, no branch: each ray's t, NaN, or -1 (loose).
+
+    Also each hit's ground-frame offsets from the origin into `gx`, `gy` (no branch either:
+    a conditional store kept the compiler from vectorising the loop).
+    """
+    a0, a1, a2 = k[0], k[1], k[2]
+    u0, u1, u2, v0, v1, v2 = k[3], k[4], k[5], k[6], k[7], k[8]
+    w0, w1, w2, q0, q1, q2 = k[9], k[10], k[11], k[12], k[13], k[14]
+    e0, e1, e2, f0, f1, f2 = k[15], k[16], k[17], k[18], k[19], k[20]
+    c0, off, half, ahead, behind, tol, far = k[21], k[22], k[23], k[24], k[25], k[26], k[27]
+    zero, one, two, three, four, nan, loose = k[28], k[29], k[30], k[31], k[32], k[33], k[34]
     for i in range(len(x)):
-        rs = cs * x[i] + sn * y[i]
-        c1 = z[i] - (p1 * x[i] + q1 * y[i])
-        c2 = -rs * (p2 * x[i] + q2 * y[i])
-        c3 = -rs * rs * (p3 * x[i] + q3 * y[i])
-        c4 = -rs * rs * rs * (p4 * x[i] + q4 * y[i])
+        xi, yi, zi = x[i], y[i], z[i]
+        rs = a0 * xi + a1 * yi + a2 * zi
+        c1 = -(u0 * xi + u1 * yi + u2 * zi)
+        c2 = -rs * (v0 * xi + v1 * yi + v2 * zi)
+        c3 = -rs * rs * (w0 * xi + w1 * yi + w2 * zi)
+        c4 = -rs * rs * rs * (q0 * xi + q1 * yi + q2 * zi)
         t = -c0 / c1 if c1 < zero else nan
         step = zero
         for _ in range(STEPS):
@@ -146,10 +186,13 @@ def _vector_pass(x: Floats, y: Floats, z: Floats, k: Floats, row: Floats) -> Non
         low = min(c3, zero) + reach * min(c4, zero)
         low = min(c1, zero) + reach * (min(c2, zero) + reach * low)
         miss = c0 + reach * low > zero
-        row[i] = (t if inside else nan) if settled else (nan if miss else loose)
+        t = (t if inside else nan) if settled else (nan if miss else loose)
+        row[i] = t
+        gx[i] = t * (e0 * xi + e1 * yi + e2 * zi)
+        gy[i] = t * (f0 * xi + f1 * yi + f2 * zi)
 
 
-def _one_ray(coef: NDArray[np.float64], rs: float, rz: float, s0: float, lo: float, hi: float) -> float:
+def _one_ray(coef: NDArray[np.float64], rs: float, s0: float, lo: float, hi: float) -> float:
     """Return one ray's first root of F in the span: Newton, then bracketed (see the module)."""
     t = -coef[0] / coef[1] if coef[1] < 0.0 else np.nan
     if not math.isnan(t):
@@ -163,8 +206,8 @@ def _one_ray(coef: NDArray[np.float64], rs: float, rz: float, s0: float, lo: flo
                 break
             if math.isnan(t):
                 break
-    if not math.isfinite(rz):
-        return np.nan
+    if not math.isfinite(coef[1]):
+        return np.nan  # a NaN ray (outside the lens)
     t_a, t_b = (lo - s0) / rs, (hi - s0) / rs
     t_end = t_b if rs > 0.0 else t_a
     if not math.isfinite(t_end):
@@ -222,6 +265,7 @@ _jit: Any = numba.njit(cache=True, nogil=True, error_model="numpy")
 _poly = _jit(_poly)
 _one_ray = _jit(_one_ray)
 _vector_pass = _jit(_vector_pass)
+_loose_pass = _jit(_loose_pass)
 _KERNEL: Any = _jit(_solve_all)
 
 

@@ -128,6 +128,41 @@ class Terrain:
         it: one kernel call, two solutions).
         """
         work = scratch or Scratch()
+        rays = _rays(rx, ry, rz)
+        out = work.take2("t", len(lifts), rays[0])
+        offsets = work.take2("offsets", 2, rays[0])
+        self._solve(origin, rays, np.eye(3), lifts, out, (offsets[0], offsets[1]))
+        return list(out)
+
+    def hit_offsets(
+        self,
+        origin: F64,
+        rotation: F64,
+        rays: tuple[Floats, Floats, Floats],
+        out: tuple[Floats, Floats],
+        scratch: Scratch | None = None,
+    ) -> tuple[Floats, Floats]:
+        """Fill `out` (of the rays' type) with each ray's hit (x, y) less the origin's (NaN:
+        none in the span).
+
+        The rays (N,) are given in another frame, which `rotation` (3, 3) turns into the
+        ground frame (the projector's reference frame: the rotation costs nothing here).
+        """
+        work = scratch or Scratch()
+        rays = _rays(*rays)
+        self._solve(origin, rays, rotation, (0.0,), work.take2("t", 1, rays[0]), out)
+        return out
+
+    def _solve(
+        self,
+        origin: F64,
+        rays: tuple[Floats, Floats, Floats],
+        rotation: F64,
+        lifts: tuple[float, ...],
+        out: Floats,
+        offsets: tuple[Floats, Floats],
+    ) -> None:
+        """Form the rays' polynomials from the Taylor coefficients at the origin; solve."""
         cs, sn = self._axes()
         ox, oy, oz = (float(v) for v in origin)
         s0 = cs * (ox - self.origin[0]) + sn * (oy - self.origin[1])
@@ -145,12 +180,15 @@ class Terrain:
             weights[k] = (a * cs - b * sn, a * sn + b * cs)
         base = oz - hk[0] - ck[0] * l0
         constants = np.array([base - lift for lift in lifts])
-        single = all(np.asarray(r).dtype == np.float32 for r in (rx, ry, rz))
-        kind = np.float32 if single else np.float64
-        rays = [np.ascontiguousarray(r, kind) for r in (rx, ry, rz)]
-        out = work.take2("t", len(lifts), rays[0])
-        first_hits(*rays, (cs, sn), weights, constants, s0, self.span, out)
-        return list(out)
+        first_hits(rays, rotation, (cs, sn), weights, constants, s0, self.span, out, offsets)
+
+
+def _rays(rx: Floats, ry: Floats, rz: Floats) -> tuple[Floats, Floats, Floats]:
+    """Return the ray components as contiguous arrays of one type (float32 if all are)."""
+    single = all(np.asarray(r).dtype == np.float32 for r in (rx, ry, rz))
+    kind = np.float32 if single else np.float64
+    x, y, z = (np.ascontiguousarray(r, kind) for r in (rx, ry, rz))
+    return x, y, z
 
 
 def _at(coef: list[float], k: int) -> float:

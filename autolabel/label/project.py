@@ -217,7 +217,7 @@ class Projector:
         up = R_ground_ref[2]
         tilt = float(np.sqrt(max(0.0, 2.0 - 2.0 * up[2])))  # |up - e_z| = 2 sin(tilt / 2)
         if terrain is not None:
-            n, (dx, dy) = self._tilted(R_ground_ref, h, tilt, o, terrain)
+            n, (dx, dy) = self._terrain_offsets(R_ground_ref, tilt, o, terrain)
         elif tilt <= _LEVEL_TOL:
             o = T_ground_camera.translation
             if isinstance(labeller, RasterLabeller) and max(abs(o[0]), abs(o[1])) <= _FAR:
@@ -275,17 +275,30 @@ class Projector:
         return n, (dx, dy)
 
     def _tilted(
-        self,
-        R_ground_ref: F64,
-        h: float,
-        tilt: float,
-        origin: F64,
-        terrain: Terrain | None = None,
+        self, R_ground_ref: F64, h: float, tilt: float, origin: F64
     ) -> tuple[int, tuple[F32, F32]]:
         """Return ground offsets of every candidate ray rotated in full (NaN: no hit)."""
-        n, (dx, dy, dz) = self._tilted_rays(R_ground_ref, tilt, terrain)
-        self._to_ground(dx, dy, dz, h, origin, terrain)
+        n, (dx, dy, dz) = self._tilted_rays(R_ground_ref, tilt, None)
+        self._to_ground(dx, dy, dz, h, origin)
         return n, (dx, dy)
+
+    def _terrain_offsets(
+        self, R_ground_ref: F64, tilt: float, origin: F64, terrain: Terrain
+    ) -> tuple[int, tuple[F32, F32]]:
+        """Return the terrain hits' offsets of the candidate rays (NaN: no hit).
+
+        The rays stay in the reference frame: the terrain's kernel folds the rotation into
+        each ray's polynomial (`Terrain.hit_offsets`), so they are never rotated here.
+        """
+        n = self._candidates(tilt + terrain.rise())
+        rays = (self._rays[0][:n], self._rays[1][:n], self._rays[2][:n])
+        out = (self._f[0][:n], self._f[1][:n])
+        terrain.hit_offsets(origin, R_ground_ref, rays, out, self._scratch)
+        return n, out
+
+    def _candidates(self, bound: float) -> int:
+        """Return how many of the sorted rays have a reference z below `bound` (+ 1e-6)."""
+        return int(self._band_end[np.searchsorted(_BAND_EDGES, bound + 1e-6, side="left")])
 
     def _tilted_rays(
         self, R_ground_ref: F64, tilt: float, terrain: Terrain | None
@@ -293,8 +306,7 @@ class Projector:
         """Return the ground-frame rays (x, y, z) of every ray that can meet the ground."""
         # A ray reaches the ground only if its ground z < 0 (< the terrain's rise); ground z
         # differs from the reference z by at most |up - e_z|, so rays above that never can.
-        bound = tilt + (0.0 if terrain is None else terrain.rise())
-        n = int(self._band_end[np.searchsorted(_BAND_EDGES, bound + 1e-6, side="left")])
+        n = self._candidates(tilt + (0.0 if terrain is None else terrain.rise()))
         x, y, z = (r[:n] for r in self._rays)
         dz, dx, dy, tmp = (f[:n] for f in self._f)
         for out, row in ((dz, R_ground_ref[2]), (dx, R_ground_ref[0]), (dy, R_ground_ref[1])):
