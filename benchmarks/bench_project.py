@@ -21,6 +21,9 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
     os.environ[_var] = "1"
 
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 
 import cv2  # noqa: E402
@@ -95,6 +98,10 @@ def naive_per_pixel(camera, T, pixels):
 
 def main():
     camera = OcamCamera.fit_equidistant(W, H, 190.0)
+    if "--terrain" in sys.argv[1:]:
+        terrains(Projector(RayGrid.of(camera), MOUNT), poses(8, True))
+        first_call()
+        return
     t = time.perf_counter()
     grid = RayGrid.of(camera)
     t_grid = time.perf_counter() - t
@@ -172,6 +179,30 @@ def terrains(projector, tilted):
         ratio = [m / p for m, p in zip(ms[name], ms["plane"], strict=True)]
         print(f"  {name + ':':33s} {_span(ms[name])} ms/frame  ({_span(ratio)}x the plane)")
     return min(ms["hill"]), min(ms["hill, 0.3 m canopy"])
+
+
+FIRST = """
+import time
+t = time.process_time()
+import numpy as np
+from autolabel.field.terrain import Terrain
+rays = np.random.default_rng(0).normal(size=(3, 1000)).astype(np.float32)
+Terrain.plane(0.01).intersect(np.array([0.0, 0.0, 0.9]), *rays)
+print(time.process_time() - t)
+"""
+
+
+def first_call():
+    """CPU s of a fresh process's first terrain hit: compiling the kernel, then from the cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        cpu = [
+            float(subprocess.run([sys.executable, "-c", FIRST], env=env, capture_output=True,
+                                 text=True, check=True).stdout)
+            for _ in range(3)
+        ]  # fmt: skip
+    print("the terrain kernel's first call in a fresh process (import, compile or load), CPU s:")
+    print(f"  empty cache (compiles, float32 rays): {cpu[0]:5.2f} s; cached: {cpu[1]:.2f}, {cpu[2]:.2f} s")
 
 
 def painted(mask, seed=0):

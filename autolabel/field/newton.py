@@ -18,10 +18,10 @@ in the user's cache directory when that is not writable; `NUMBA_CACHE_DIR` overr
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -82,7 +82,7 @@ def first_hits(
     frame[1] -= r[2]
     frame[-2:] = r[:2]
     fast = len(weights) <= DEGREE + 1
-    _KERNEL(*rays, frame, np.asarray(constants, np.float64), s0, *span, fast, out, *offsets)
+    _compiled()(*rays, frame, np.asarray(constants, np.float64), s0, *span, fast, out, *offsets)
 
 
 def _solve_all(
@@ -196,7 +196,7 @@ def _one_ray(coef: NDArray[np.float64], rs: float, s0: float, lo: float, hi: flo
     """Return one ray's first root of F in the span: Newton, then bracketed (see the module)."""
     t = -coef[0] / coef[1] if coef[1] < 0.0 else np.nan
     if not math.isnan(t):
-        for k in range(FAST_STEPS):
+        for _ in range(FAST_STEPS):
             value, slope = _poly(coef, t)
             step = value / slope
             t -= step
@@ -261,12 +261,20 @@ def _poly(coef: NDArray[np.float64], t: float) -> tuple[float, float]:
     return value, slope
 
 
-_jit: Any = numba.njit(cache=True, nogil=True, error_model="numpy")
-_poly = _jit(_poly)
-_one_ray = _jit(_one_ray)
-_vector_pass = _jit(_vector_pass)
-_loose_pass = _jit(_loose_pass)
-_KERNEL: Any = _jit(_solve_all)
+@functools.cache
+def _compiled() -> Any:
+    """Return the compiled kernel, its helpers compiled first (numba is imported here).
+
+    numba costs a process 0.3-0.4 s CPU to import: only processes that meet a terrain pay
+    it. The helpers are rebound to their compiled versions, which the kernel calls by name.
+    """
+    import numba
+
+    jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+    names = globals()
+    for name in ("_poly", "_one_ray", "_vector_pass", "_loose_pass"):
+        names[name] = jit(names[name])
+    return jit(_solve_all)
 
 
 class Scratch:

@@ -29,6 +29,7 @@ from autolabel.field.newton import Scratch, first_hits
 F64 = NDArray[np.float64]
 Floats = NDArray[np.floating]
 
+
 @dataclass(frozen=True)
 class Terrain:
     """A smooth ground ``z = h(s) + c(s) l`` in a frame's ground frame (see the module).
@@ -142,11 +143,11 @@ class Terrain:
         out: tuple[Floats, Floats],
         scratch: Scratch | None = None,
     ) -> tuple[Floats, Floats]:
-        """Fill `out` (of the rays' type) with each ray's hit (x, y) less the origin's (NaN:
-        none in the span).
+        """Fill `out` with each ray's hit (x, y) less the origin's (NaN: none in the span).
 
         The rays (N,) are given in another frame, which `rotation` (3, 3) turns into the
-        ground frame (the projector's reference frame: the rotation costs nothing here).
+        ground frame (the projector's reference frame: the rotation costs nothing here);
+        `out` is of their type (float32 if all three are).
         """
         work = scratch or Scratch()
         rays = _rays(*rays)
@@ -188,7 +189,7 @@ def _rays(rx: Floats, ry: Floats, rz: Floats) -> tuple[Floats, Floats, Floats]:
     single = all(np.asarray(r).dtype == np.float32 for r in (rx, ry, rz))
     kind = np.float32 if single else np.float64
     x, y, z = (np.ascontiguousarray(r, kind) for r in (rx, ry, rz))
-    return x, y, z
+    return x, y, z  # type: ignore[return-value]
 
 
 def _at(coef: list[float], k: int) -> float:

@@ -141,6 +141,46 @@ def test_rays_up_a_valley_meet_ground_the_tangent_plane_misses():
     np.testing.assert_allclose(got, want, atol=1e-5, equal_nan=True)
 
 
+def test_hits_of_rays_in_another_frame_are_the_rotated_rays_hits():
+    # The projector hands the kernel its reference-frame rays and the rotation into the
+    # ground frame (folded into the coefficients): the same hits as rotating them first.
+    R = Rigid.from_xyz_rpy([0, 0, 0], [0.07, -0.05, 0.4]).rotation
+    ground = ahead_rays(5, 2000)
+    ref = ground @ R  # each row r_ref = R^T r_ground
+    origin = np.array([0.5, -0.1, 0.9])
+    want = march(HILLY, origin, ground)
+    near = np.isfinite(want) & in_span(HILLY, origin, ground, np.nan_to_num(want))
+    for dtype, tol in ((np.float64, 1e-9), (np.float32, 1e-5)):
+        parts = tuple(ref[:, i].astype(dtype) for i in range(3))
+        out = (np.empty(len(ref), dtype), np.empty(len(ref), dtype))
+        HILLY.hit_offsets(origin, R, parts, out)
+        t = HILLY.intersect(origin, *(ground[:, i] for i in range(3)))
+        np.testing.assert_allclose(out[0], t * ground[:, 0], atol=tol, equal_nan=True)
+        np.testing.assert_allclose(out[1], t * ground[:, 1], atol=tol, equal_nan=True)
+        assert np.isfinite(out[0][near]).mean() >= 0.999
+        ok = near & np.isfinite(out[0])
+        assert np.abs(out[0][ok] - want[ok] * ground[ok, 0]).max() < 1e-4
+
+
+def test_a_surface_of_high_degree_is_met_where_a_ray_march_does():
+    # A quintic profile and a quadratic cross-slope: F of degree 5, above the vectorised
+    # pass's, so every ray takes the per-ray Newton and bracketed path.
+    wavy = Terrain(
+        (0.2, -0.3), math.radians(-15.0), (0.0, 0.05, -0.01, 0.002, -2e-4, 6e-6), (0.02, 0.0, 5e-4),
+        (-1.0, 6.0),
+    )  # fmt: skip
+    rays = ahead_rays(13, 2000)
+    origin = np.array([0.5, -0.1, 0.9])
+    want = march(wavy, origin, rays)
+    got = wavy.intersect(origin, *(rays[:, i].astype(np.float32) for i in range(3)))
+    near = np.isfinite(want) & in_span(wavy, origin, rays, np.nan_to_num(want))
+    assert near.sum() > 1000
+    assert np.isfinite(got[near]).mean() >= 0.999
+    near &= np.isfinite(got)
+    assert np.abs(got[near] - want[near]).max() < 1e-4
+    assert np.isnan(got[~(np.isfinite(want) & in_span(wavy, origin, rays, np.nan_to_num(want)))]).all()
+
+
 def test_a_sloped_plane_is_met_where_the_plane_formula_says():
     plane = Terrain.plane(slope=0.05, cross=-0.03)
     rng = np.random.default_rng(3)
