@@ -196,13 +196,14 @@ def first_call():
     """CPU s of a fresh process's first terrain hit: compiling the kernel, then from the cache."""
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        run = [sys.executable, "-c", FIRST]
         cpu = [
-            float(subprocess.run([sys.executable, "-c", FIRST], env=env, capture_output=True,
-                                 text=True, check=True).stdout)
+            float(subprocess.run(run, env=env, capture_output=True, text=True, check=True).stdout)
             for _ in range(3)
-        ]  # fmt: skip
+        ]
     print("the terrain kernel's first call in a fresh process (import, compile or load), CPU s:")
-    print(f"  empty cache (compiles, float32 rays): {cpu[0]:5.2f} s; cached: {cpu[1]:.2f}, {cpu[2]:.2f} s")
+    print(f"  empty cache (compiles, float32 rays): {cpu[0]:5.2f} s")
+    print(f"  cached (loads):                        {cpu[1]:5.2f} s, {cpu[2]:.2f} s")
 
 
 def painted(mask, seed=0):

@@ -173,12 +173,12 @@ def test_a_surface_of_high_degree_is_met_where_a_ray_march_does():
     origin = np.array([0.5, -0.1, 0.9])
     want = march(wavy, origin, rays)
     got = wavy.intersect(origin, *(rays[:, i].astype(np.float32) for i in range(3)))
-    near = np.isfinite(want) & in_span(wavy, origin, rays, np.nan_to_num(want))
-    assert near.sum() > 1000
-    assert np.isfinite(got[near]).mean() >= 0.999
-    near &= np.isfinite(got)
+    hits = np.isfinite(want) & in_span(wavy, origin, rays, np.nan_to_num(want))
+    assert hits.sum() > 1000
+    assert np.isfinite(got[hits]).mean() >= 0.999
+    near = hits & np.isfinite(got)
     assert np.abs(got[near] - want[near]).max() < 1e-4
-    assert np.isnan(got[~(np.isfinite(want) & in_span(wavy, origin, rays, np.nan_to_num(want)))]).all()
+    assert np.isnan(got[~hits]).all()
 
 
 def test_a_sloped_plane_is_met_where_the_plane_formula_says():
