@@ -166,6 +166,7 @@ def terrains(projector, tilted):
         "hill": {"terrain": HILL},
         "gentle": {"terrain": GENTLE},
         "hill, 0.3 m canopy": {"terrain": HILL, "canopy": 0.3},
+        "plane, 0.3 m canopy": {"canopy": 0.3},
     }
     ms = {name: [] for name in cases}
     for _ in range(3):
