@@ -9,7 +9,8 @@ on every ray without a branch, so the compiler vectorises it across rays; the ra
 unsettled (grazing rays past a crest, rays the tangent plane misses, a polynomial of a degree
 above `DEGREE`) take a second, per-ray loop: up to `FAST_STEPS` Newton steps from the start,
 then a bracketed Newton (bisection where a step leaves the bracket) unless a bound on F shows
-the ray stays above the ground over the span. Arithmetic is float64 whatever the rays' type.
+the ray stays above the ground over the span. The vectorised pass computes in the rays' type
+(float32 rays: 16 lanes of AVX-512), the per-ray loop in float64.
 
 The kernels compile on first use and are cached on disk (`cache=True`: beside this file, or
 in the user's cache directory when that is not writable; `NUMBA_CACHE_DIR` overrides).
