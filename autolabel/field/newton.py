@@ -1,20 +1,15 @@
 """Where rays meet a smooth ground: a compiled Newton solve per ray, and reusable work arrays.
 
-Each ray has its own polynomial F(t) (see `autolabel.field.terrain`), whose coefficients are
-linear in the ray's ground-frame (x, y) times a power of its rate along the row. `first_hits`
-forms them and solves F = 0 per ray in one compiled pass (numba): the coefficients, the start
-(the tangent plane's hit), the Newton steps and the span test stay in registers, where numpy
-spent some 90 passes over whole arrays on them. The pass runs a fixed `STEPS` Newton steps
-on every ray without a branch, so the compiler vectorises it across rays; the rays it leaves
-unsettled (grazing rays past a crest, rays the tangent plane misses, a polynomial of a degree
-above `DEGREE`) take a second, per-ray loop: up to `FAST_STEPS` Newton steps from the start,
-then a bracketed Newton (bisection where a step leaves the bracket) unless a bound on F shows
-the ray stays above the ground over the span. The vectorised pass computes in the rays' type
-(float32 rays: 16 lanes of AVX-512), the per-ray loop in float64.
-
-The kernels compile on first use and are cached on disk (`cache=True`: beside this file, or
-in the user's cache directory when that is not writable; `NUMBA_CACHE_DIR` overrides).
-`Scratch` holds full-size output arrays between frames (see there why).
+Each ray's F(t) (see `autolabel.field.terrain`) has coefficients linear in its components
+times a power of its rate along the row. `first_hits` forms and solves them per ray in one
+compiled pass (numba), in registers (numpy spent some 90 passes over whole arrays): `STEPS`
+Newton steps from the tangent plane's hit on every ray, without a branch, so the compiler
+vectorises it (in the rays' type: float32 rays take 16 lanes of AVX-512). The rays it leaves
+unsettled (grazing a crest, missed by the tangent plane, or F of a degree above `DEGREE`)
+take a per-ray loop in float64: `FAST_STEPS` Newton steps, then a bracketed Newton, unless a
+bound on F shows the ray stays above the ground over the span. Compiled on first use and
+cached on disk (`cache=True`: beside this file, else in the user's cache directory;
+`NUMBA_CACHE_DIR` overrides). `Scratch` keeps full-size outputs between frames.
 """
 
 from __future__ import annotations
@@ -27,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 Floats = NDArray[np.floating]
+F64 = NDArray[np.float64]
 
 TOLERANCE = 1e-6
 """A ray has settled when its last Newton step moved it by at most this fraction of its
@@ -47,10 +43,10 @@ FAR_T = 1e6
 
 def first_hits(
     rays: tuple[Floats, Floats, Floats],
-    rotation: NDArray[np.float64],
+    rotation: F64,
     axis: tuple[float, float],
-    weights: NDArray[np.float64],
-    constants: NDArray[np.float64],
+    weights: F64,
+    constants: F64,
     s0: float,
     span: tuple[float, float],
     out: Floats,
@@ -60,9 +56,7 @@ def first_hits(
 
     Args:
         rays: (N,) x, y, z of the ray directions in some frame (float32 or float64, all one).
-        rotation: (3, 3) rotation of that frame into the ground frame (its rows give the
-            ground-frame components): the terrain's frame is not the rays' (free: it is
-            folded into the coefficients' weights).
+        rotation: (3, 3) from that frame into the ground frame (folded into the weights).
         axis: (cos, sin) of the row direction s in the ground frame.
         weights: (D + 1, 2): F's t^k coefficient is ``-rs^(k-1) (w_k0 x + w_k1 y)`` for k >= 1
             (plus z for k = 1), of the ground-frame ray (x, y, z), rs = cos x + sin y its
@@ -90,8 +84,8 @@ def _solve_all(
     x: Floats,
     y: Floats,
     z: Floats,
-    frame: NDArray[np.float64],
-    constants: NDArray[np.float64],
+    frame: F64,
+    constants: F64,
     s0: float,
     lo: float,
     hi: float,
@@ -125,13 +119,13 @@ def _loose_pass(
     x: Floats,
     y: Floats,
     z: Floats,
-    frame: NDArray[np.float64],
+    frame: F64,
     c0: float,
     s0: float,
     lo: float,
     hi: float,
     every: bool,
-    coef: NDArray[np.float64],
+    coef: F64,
     row: Floats,
     gx: Floats,
     gy: Floats,
@@ -153,10 +147,9 @@ def _loose_pass(
 def _vector_pass(
     x: Floats, y: Floats, z: Floats, k: Floats, row: Floats, gx: Floats, gy: Floats
 ) -> None:
-    """`STEPS` Newton steps on every ray, no branch: each ray's t, NaN, or -1 (loose).
+    """`STEPS` Newton steps on every ray: t, NaN, or -1 (loose); the hits' offsets into gx, gy.
 
-    Also each hit's ground-frame offsets from the origin into `gx`, `gy` (no branch either:
-    a conditional store kept the compiler from vectorising the loop).
+    No branch: a conditional store of the offsets kept the compiler from vectorising it.
     """
     a0, a1, a2 = k[0], k[1], k[2]
     u0, u1, u2, v0, v1, v2 = k[3], k[4], k[5], k[6], k[7], k[8]
