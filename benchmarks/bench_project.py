@@ -14,6 +14,8 @@ adds to a frame.
 
     python benchmarks/bench_project.py
     python benchmarks/bench_project.py --canopy-only   # just the canopy cases (also on main)
+    python benchmarks/bench_project.py --terrain       # the terrain cases, and the terrain
+                                                       # kernel's first call in a fresh process
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
     os.environ[_var] = "1"
 
+import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 
 import cv2  # noqa: E402
@@ -98,6 +102,10 @@ def naive_per_pixel(camera, T, pixels):
 
 def main():
     camera = OcamCamera.fit_equidistant(W, H, 190.0)
+    if "--terrain" in sys.argv[1:]:
+        terrains(Projector(RayGrid.of(camera), MOUNT), poses(8, True))
+        first_call()
+        return
     if "--canopy-only" in sys.argv[1:]:
         projector = Projector(RayGrid.of(camera), MOUNT)
         terrains(projector, poses(8, True))
@@ -168,6 +176,7 @@ def terrains(projector, tilted):
         "hill": {"terrain": HILL},
         "gentle": {"terrain": GENTLE},
         "hill, 0.3 m canopy": {"terrain": HILL, "canopy": 0.3},
+        "plane, 0.3 m canopy": {"canopy": 0.3},
     }
     ms = {name: [] for name in cases}
     for _ in range(3):
@@ -181,6 +190,31 @@ def terrains(projector, tilted):
         ratio = [m / p for m, p in zip(ms[name], ms["plane"], strict=True)]
         print(f"  {name + ':':33s} {_span(ms[name])} ms/frame  ({_span(ratio)}x the plane)")
     return min(ms["hill"]), min(ms["hill, 0.3 m canopy"])
+
+
+FIRST = """
+import time
+t = time.process_time()
+import numpy as np
+from autolabel.field.terrain import Terrain
+rays = np.random.default_rng(0).normal(size=(3, 1000)).astype(np.float32)
+Terrain.plane(0.01).intersect(np.array([0.0, 0.0, 0.9]), *rays)
+print(time.process_time() - t)
+"""
+
+
+def first_call():
+    """CPU s of a fresh process's first terrain hit: compiling the kernel, then from the cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        run = [sys.executable, "-c", FIRST]
+        cpu = [
+            float(subprocess.run(run, env=env, capture_output=True, text=True, check=True).stdout)
+            for _ in range(3)
+        ]
+    print("the terrain kernel's first call in a fresh process (import, compile or load), CPU s:")
+    print(f"  empty cache (compiles, float32 rays): {cpu[0]:5.2f} s")
+    print(f"  cached (loads):                        {cpu[1]:5.2f} s, {cpu[2]:.2f} s")
 
 
 def painted(mask, seed=0):
