@@ -259,6 +259,9 @@ def fit_canopy(
     margin: float = MARGIN,
     min_frames: int = MIN_FRAMES,
     advance: Callable[[int], None] | None = None,
+    start: tuple[float, float] | None = None,
+    rows: bool = True,
+    row_height: bool = True,
 ) -> CanopyFit:
     """Return the canopy height and crop width that best explain the frames' evidence.
 
@@ -273,6 +276,10 @@ def fit_canopy(
         margin: Distance of the evidence's interiors from the strips' edges, m.
         min_frames: Frames showing crop and lane apart that the drive, and each row, needs.
         advance: Progress callback: one unit per step of ten.
+        start: (H, W) to climb from (a fit at a nearby mount's) instead of the first grid.
+        rows: Also fit each row alone (else `rows` is empty).
+        row_height: Each row's fit moves its height too (else only its width, the height
+            held at the drive's).
 
     Raises:
         RefineError: when too few frames show the crop and lane apart.
@@ -295,10 +302,13 @@ def fit_canopy(
         np.array([0.0, WIDTHS[0] * width, -DZ_MAX]),
         np.array([top, min(WIDTHS[1] * width, 0.95 * spacing), DZ_MAX]),
     )
-    hs, ws = (np.linspace(bounds[0][i], bounds[1][i], GRID[i]) for i in range(2))
-    hw = np.stack(np.meshgrid(hs, ws, indexing="ij"), axis=-1).reshape(-1, 2)
-    cands = np.hstack([hw, np.zeros((len(hw), 1))])
-    x = cands[int(np.argmax(scores.frame_scores(cands, used).mean(axis=0)))]
+    if start is None:
+        hs, ws = (np.linspace(bounds[0][i], bounds[1][i], GRID[i]) for i in range(2))
+        hw = np.stack(np.meshgrid(hs, ws, indexing="ij"), axis=-1).reshape(-1, 2)
+        cands = np.hstack([hw, np.zeros((len(hw), 1))])
+        x = cands[int(np.argmax(scores.frame_scores(cands, used).mean(axis=0)))]
+    else:
+        x = np.clip(np.array([start[0], start[1], 0.0]), bounds[0], bounds[1])
     step(3)
     free = np.arange(3 if camera_height else 2)
     first = np.asarray(STEP)
@@ -310,9 +320,10 @@ def fit_canopy(
     flat, after = scores.frame_scores(np.array([[0.0, width, 0.0], x]), used).mean(axis=0)
     drive = _estimate(x, jack, len(used))
     step(2)
-    rows = _row_fits(scores, used, x, bounds, first, min_frames)
+    free_row = np.arange(2) if row_height else np.array([1])
+    fits = _row_fits(scores, used, x, bounds, first, min_frames, free_row) if rows else {}
     step(2)
-    return CanopyFit(shape, drive, rows, float(flat), float(after), tuple(used))
+    return CanopyFit(shape, drive, fits, float(flat), float(after), tuple(used))
 
 
 def _row_fits(
@@ -322,8 +333,12 @@ def _row_fits(
     bounds: tuple[F64, F64],
     step: F64,
     min_frames: int,
+    free: NDArray[np.intp],
 ) -> dict[int, CanopyEstimate]:
-    """Return each field row's (H, W), climbed on its own part of the agreement (dz held)."""
+    """Return each field row's (H, W), climbed on its own part of the agreement (dz held).
+
+    `free`: which of H, W move (0, 1).
+    """
     seen: dict[int, list[tuple[int, int]]] = {}
     for k in used:
         f = scores.frames[k]
@@ -340,6 +355,6 @@ def _row_fits(
         def score(c: F64, frames: list[int] = frames, cols: list[int] = cols) -> F64:
             return scores.frame_scores(c, frames, cols, start)
 
-        x, jack = _climb(score, start, np.arange(2), bounds, ROW_ROUNDS, 4 * step)
+        x, jack = _climb(score, start, free, bounds, ROW_ROUNDS, 4 * step)
         out[rid] = _estimate(x, jack, len(frames))
     return out

@@ -33,9 +33,15 @@ from autolabel.field.ground import tilted
 from autolabel.label.draw import to_bgr8
 from autolabel.refine.agreement import SampleGrid
 from autolabel.refine.calibrate import PARAMS, CalibrationFrame, calibrate_mount, corrected_mount
+from autolabel.refine.canopy_joint import joint_calibration
 from autolabel.refine.canopy_rows import drive_canopy
 from autolabel.refine.cues import Cue
-from autolabel.stages.calibrate_canopy import apply_canopy, canopy_record, check_canopy_mount
+from autolabel.stages.calibrate_canopy import (
+    apply_canopy,
+    canopy_record,
+    check_canopy_mount,
+    joint_record,
+)
 from autolabel.stages.runtime import check_sizes
 from autolabel.stages.scene import Scene, SceneOptions, followed
 from autolabel.transform import Rigid
@@ -100,9 +106,10 @@ def calibrate_dataset(
             ten for the canopy fit).
         canopy: Also fit the canopy height and crop width (`refine.canopy_rows`;
             `stages.calibrate_canopy`).
-        canopy_mount: The mount the canopy is fitted at: `calibrated` (the corrected one)
-            or `measured` (the dataset's, for a mount known better than a flat-strip fit
-            over a tall crop gives it).
+        canopy_mount: The mount the canopy is fitted at: `calibrated` (its angles fitted
+            with the canopy in rounds, `refine.canopy_joint`, its height held at the
+            dataset's: over a standing crop the outlines cannot tell the two heights apart)
+            or `measured` (the dataset's; the mount search is then the flat strips' alone).
 
     Returns:
         The calibration record (what calibration.json holds).
@@ -151,9 +158,27 @@ def calibrate_dataset(
             )
         )
         step(1)
-    result = calibrate_mount(
-        grid, items, xyz, rpy, cue, lateral=lateral, spacing=fmap.lane_spacing, advance=step
-    )
+    bases = [(poses.x[i], poses.y[i], poses.yaw[i]) for i in rows]
+    fit, ahead, window = None, world.extent, world.window
+    if canopy and canopy_mount == "calibrated":  # the angles and the canopy in rounds
+        fit = joint_calibration(
+            grid,
+            fmap,
+            items,
+            bases,
+            xyz,
+            rpy,
+            cue,
+            extent=ahead,
+            window=window,
+            advance=step,
+            lateral=lateral,
+        )
+        result = fit.calibration
+    else:
+        result = calibrate_mount(
+            grid, items, xyz, rpy, cue, lateral=lateral, spacing=fmap.lane_spacing, advance=step
+        )
     d = result.delta
     new_xyz = [xyz[0], xyz[1] + d[4], xyz[2] + d[3]]
     new_rpy = [math.degrees(a + b) for a, b in zip(rpy, d[:3], strict=True)]
@@ -179,17 +204,21 @@ def calibrate_dataset(
         "ground_frames": sum(terrains[rows[k]] is not None for k in result.used),
     }
     record["significant"] = significant(record)
-    # The canopy height and crop width, at the corrected mount (stages/calibrate_canopy.py).
-    if canopy:
+    # The canopy height and crop width (stages/calibrate_canopy.py): fitted with the mount,
+    # or at the measured mount (whose calibration above is then the flat strips').
+    if fit is not None:
+        record.update(canopy_record(fit.fits, fmap.crop_width, canopy_mount))
+        record.update(joint_record(fit, _named))
+    elif canopy:
         fits = drive_canopy(
             grid,
             fmap,
             [items[k] for k in result.used],
-            [(poses.x[rows[k]], poses.y[rows[k]], poses.yaw[rows[k]]) for k in result.used],
-            corrected_mount(xyz, rpy, d if canopy_mount == "calibrated" else np.zeros(5)),
+            [bases[k] for k in result.used],
+            corrected_mount(xyz, rpy, np.zeros(5)),
             cue,
-            extent=world.extent,
-            window=world.window,
+            extent=ahead,
+            window=window,
             advance=step,
         )
         record.update(canopy_record(fits, fmap.crop_width, canopy_mount))

@@ -167,3 +167,56 @@ def test_significance_is_two_sigma_from_flat_and_from_the_maps_width():
     assert significant(est, 0.6125) == ["canopy_height_m"]
     assert significant({**est, "crop_width_m": 0.70}, 0.6125) == ["canopy_height_m", "crop_width_m"]
     assert significant({**est, "canopy_height_m": 0.03}, 0.6125) == []
+
+
+def off_mount(ds, droll_deg, dpitch_deg):
+    """Make the dataset's recorded mount's angles wrong (the drive was rendered at 0, 22.5 deg)."""
+    camera = dict(Dataset(ds).manifest()["camera"])
+    r, p, y = camera["rpy_deg"]
+    camera["rpy_deg"] = [r + droll_deg, p + dpitch_deg, y]
+    Dataset(ds).update_manifest(camera=camera)
+
+
+def test_the_mount_fitted_with_the_canopy_recovers_height_width_and_angles(standing, tmp_path):
+    # The mount's angles start off; its height is the true one (over a standing canopy it is
+    # held: the outlines cannot tell it from the canopy's). The angles come back, and the
+    # canopy with them, from the joint rounds.
+    ds = copy(standing, tmp_path)
+    off_mount(ds, -0.8, 1.2)
+    record = calibrate_dataset(ds, canopy=True, seed=1)
+    assert record["canopy_mount"] == "calibrated"
+    assert record["canopy_mount_height"] == "measured"
+    assert record["delta"]["z_m"] == 0.0
+    assert abs(record["delta"]["roll_deg"] - 0.8) < 0.4
+    assert abs(record["delta"]["pitch_deg"] + 1.2) < 0.4
+    assert abs(record["canopy_height_m"] - 0.3) < 0.03
+    assert abs(record["crop_width_m"] - WIDTH) < 0.02
+    assert record["canopy_significant"] == ["canopy_height_m"]
+    rounds = record["canopy_rounds"]
+    assert 1 <= len(rounds) <= 3
+    assert rounds[0]["delta"] == record["delta_flat"]
+    assert set(rounds[0]["row_crop_width_m"]) <= {str(r) for r in record["canopy_rows"]["row"]}
+
+
+def test_the_mount_fitted_with_a_flat_canopy_stays_the_flat_strips_one(flat, tmp_path):
+    ds = copy(flat, tmp_path)
+    record = calibrate_dataset(ds, canopy=True)
+    # The box (what --apply records) finds no canopy; the mound comes out low (a low mound
+    # moves the outlines only at second order: see the flat-strips test above).
+    assert record["labeller"]["significant"] == []
+    assert record["canopy_height_m"] < 0.07
+    assert record["canopy_converged"]
+    for name in ("z_m", "pitch_deg", "roll_deg"):
+        assert abs(record["delta"][name] - record["delta_flat"][name]) < 2 * max(
+            record["uncertainty"][name], 0.002
+        )
+
+
+def test_the_plain_mount_search_is_untouched_by_the_canopy_option(flat, tmp_path):
+    # Without --canopy, or with the canopy at the measured mount, the mount is the flat strips'.
+    ds = copy(flat, tmp_path)
+    plain = calibrate_dataset(ds)
+    measured = calibrate_dataset(ds, canopy=True, canopy_mount="measured")
+    assert plain["delta"] == measured["delta"]
+    assert "delta_flat" not in plain
+    assert "canopy_rounds" not in measured
