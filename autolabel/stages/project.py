@@ -415,6 +415,13 @@ def plan_project(
     poses = FramePoses.of(table)
     check_track(fmap, poses.x, poses.y, f"the track of {ds.root}")
     check_sizes(table, camera, ProjectError)
+    unknown = sorted({row for row, _ in world.canopy_rows} - set(fmap.row_ids))
+    if unknown:
+        raise ProjectError(
+            f"canopy heights per row: row {unknown[0]} is not a row of {world.field} (its rows: "
+            f"{min(fmap.row_ids)}..{max(fmap.row_ids)}); fix --canopy-heights or [field] "
+            "canopy_heights"
+        )
     grounds = world.grounds(table, poses)
     ds.set_stage(STAGE, {"params": params, "complete": False})
     for folder in ("masks", "overlays", "cache/refine", "cache/boundary"):

@@ -207,6 +207,11 @@ def test_the_command_line_takes_heights_per_row(tmp_path):
     assert "--canopy-heights" in bad.output
     assert "row 0: height -2.0 m: give 0 or more" in bad.output
     assert "Traceback" not in bad.output
+    # A row the map does not have (a typo) is an error, not a height that labels nothing.
+    typo = CliRunner().invoke(main, [*args, "--canopy-heights", "40=0.2", "--overwrite"])
+    assert typo.exit_code == 1, typo.output
+    assert "row 40 is not a row of" in typo.output
+    assert "Traceback" not in typo.output
 
 
 def test_views_label_with_the_recorded_heights_per_row(tmp_path):
