@@ -46,6 +46,7 @@ from autolabel.recording.drive import group_drives
 from autolabel.recording.msgdefs import types_from_dir
 from autolabel.recording.reader import RecordingReader, group_recordings
 from autolabel.rig import GnssRig, Rig
+from autolabel.stages.executors import current as current_executor
 from autolabel.stages.executors import spreads
 from autolabel.stages.extract import drive, windows
 from autolabel.stages.extract.drive import DriveTask, one_recording
@@ -208,7 +209,7 @@ def extract(
         return _extract(ds, groups, inputs, params, rig, gnss_rig, options, extra_types,
                         resumed, complete, command_line, advance, jobs, window_s)  # fmt: skip
     except BaseException:
-        if fresh:
+        if fresh and current_executor().kind != "dask":
             _discard_if_empty(root)
         raise
 
@@ -217,7 +218,10 @@ def _discard_if_empty(root: Path) -> None:
     """Remove a dataset folder this run made when it failed before writing any frame.
 
     So a failed command leaves nothing behind (no folder holding only dataset.json); once a
-    frame exists the folder stays, and a re-run resumes it.
+    frame exists the folder stays, and a re-run resumes it. Not on Dask: its workers are
+    stopped only when the command's cluster closes, after this, and a task still running
+    would write its frames into a folder whose dataset.json was gone (a folder a re-run
+    refuses as not a dataset); the folder stays, and a re-run starts it afresh.
     """
     frames = root / "frames"
     if frames.is_dir() and any(p.is_file() for p in frames.rglob("*")):
