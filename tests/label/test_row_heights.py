@@ -330,3 +330,29 @@ def test_curved_map_rows_of_differing_heights_are_within_half_a_pixel():
     assert not far.any()
     assert len(wrong) < 1e-3 * len(mask)
     assert row_misses(T, ground.labeller, 0.2, volume)[2].any()
+
+
+def test_run_takes_heights_per_row_from_the_pipeline_table(tmp_path):
+    """`[pipeline.project] canopy-heights` reaches the project stage through `autolabel run`."""
+    from click.testing import CliRunner
+
+    from autolabel.cli import main
+    from autolabel.stages.scene import Scene, followed
+    from autolabel.synth.record import SynthConfig, write_synthetic
+
+    rec = write_synthetic(tmp_path / "synth", SynthConfig(frames=3, width=160, height=120))
+    ds = tmp_path / "ds"
+    args = ["run", str(rec.rig), str(rec.recording), "-o", str(ds), "-q", "-j", "1"]
+    first = tmp_path / "first.toml"
+    first.write_text('[pipeline]\nstages = ["extract", "fieldmap"]\n')
+    assert CliRunner().invoke(main, [*args, "--options", str(first)]).exit_code == 0
+    scene = Scene.resolve(ds, follows=followed(Dataset(ds), project=False), error=ProjectError)
+    row = scene.fmap.row_ids[0]
+    options = tmp_path / "options.toml"
+    options.write_text(
+        '[pipeline]\nstages = ["extract", "fieldmap", "project"]\n'
+        f"[pipeline.project]\ncanopy-heights = {{ {row} = 0.2 }}\n"
+    )
+    result = CliRunner().invoke(main, [*args, "--options", str(options)])
+    assert result.exit_code == 0, result.output
+    assert Dataset(ds).stage("project")["params"]["canopy_heights_m"] == {str(row): 0.2}
