@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.field.ground import CROP
-from autolabel.field.maplabel import RasterLabeller
+from autolabel.field.maplabel import FINE, RasterLabeller
 from autolabel.field.terrain import Terrain
 from autolabel.refine.agreement import level_points
 from autolabel.transform import Rigid
@@ -58,19 +58,32 @@ def half_rows(labeller: RasterLabeller, spacing: float) -> RasterLabeller:
     Code 1 + 2 (row + MAX_ROW) + (1 on the half left of the centreline, 0 right). The halves
     split each band across the raster's y axis (the base's left), at its midpoint; cells on
     the midpoint are 0. Edge cells count as background, as in `fast_labeller`.
+
+    A map raster with a `FINE` drawing is split on every other cell of it (cells of half the
+    raster's), so the midpoints are placed to a quarter of its cells: the balance changes sign
+    there, and the raster's 1 cm cells placed them only to 5 mm, which a mount roll of 0.3 deg
+    moves the rows by (the search followed those steps by up to 0.5 deg; docs/refine.md).
     """
-    crop = labeller.grid == CROP
+    grid, res, x0, y0 = labeller.grid, labeller.resolution, labeller.x0, labeller.y0
+    if labeller.fine is not None:
+        step = max(1, FINE // 2)
+        fine = res / FINE
+        # Cell (i, j) of the subsample is centred on fine cell (step i + step / 2, ...).
+        grid, res = labeller.fine[step // 2 :: step, step // 2 :: step], step * fine
+        shift = (step // 2 + 0.5) * fine - 0.5 * res
+        x0, y0 = x0 + shift, y0 + shift
+    crop = grid == CROP
     h = crop.shape[0]
     i = np.arange(h)[:, None]
     below = np.maximum.accumulate(np.where(~crop, i, -1), axis=0)
     above = np.flip(np.minimum.accumulate(np.flip(np.where(~crop, i, h), 0), axis=0), 0)
     d_lo, d_hi = i - below, above - i
-    res = labeller.resolution
-    centre = labeller.y0 + (i + 0.5) * res + 0.5 * (d_hi - d_lo) * res
+    centre = y0 + (i + 0.5) * res + 0.5 * (d_hi - d_lo) * res
     row = row_numbers(np.broadcast_to(centre, crop.shape).astype(np.float64), spacing)
     code = 1 + 2 * (row + MAX_ROW) + (d_lo > d_hi)
     keep = crop & (d_lo != d_hi)
-    return labeller.grid_only(np.where(keep, code, 0).astype(np.uint8))
+    codes = np.where(keep, code, 0).astype(np.uint8)
+    return RasterLabeller(codes, x0, y0, res, labeller.yaw, labeller.origin)
 
 
 def ground_areas(points: F64, shape: tuple[int, int], index: NDArray[np.intp]) -> F64:

@@ -56,12 +56,17 @@ PROBE = (math.radians(1.0), math.radians(1.0), math.radians(1.0), 0.05, 0.05)
 """Steps at which a usable optimum must lose agreement (else it is flat)."""
 MIN_DROP = 0.001
 """Agreement a parameter must lose at +-PROBE from the optimum."""
+MIN_BALANCE = 0.01
+"""Rms change of the rows' balances a parameter must make at +-PROBE (`_check_balances`)."""
 MIN_FRAMES = 5
 BLOCKS = 8
 """Stretches of the drive the jackknife leaves out one at a time."""
-SYSTEMATIC = (math.radians(0.05), math.radians(0.12), math.radians(0.06), 0.004, 0.01)
+SYSTEMATIC = (math.radians(0.15), math.radians(0.12), math.radians(0.06), 0.008, 0.01)
 """Error per `PARAMS` that no spread over frames shows: about the largest error left on the
-demo (50-200 frames of the noise-free drive, mount perturbed; docs/refine.md)."""
+demo (50-200 frames of the noise-free drive, mount perturbed), and roll and height as they
+came out at the true mount of the ideal scene (80 frames, measured or true poses, learned or
+true-mask cues; a 10-frame drive) once the balance's halves were placed to 1.25 mm
+(docs/refine.md)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,8 +150,9 @@ class _Problem:
         self.full: list[F32 | None] = [None] * len(frames)
         self.separation = np.zeros(len(frames))
         self.balance: list[BalanceFrame] | None = None
-        fulls = [fast_labeller(f.labeller) for f in frames]
-        if spacing and all(isinstance(lab, RasterLabeller) for lab in fulls):
+        # The map's rasters whole (their fine drawing places the rows' midlines).
+        rasters = [f.labeller for f in frames if isinstance(f.labeller, RasterLabeller)]
+        if spacing and len(rasters) == len(frames):
             ref = mount(np.zeros(5))
             self.balance = [
                 balance_frame(
@@ -159,8 +165,7 @@ class _Problem:
                     f.T_ground_level,
                     f.terrain,
                 )
-                for f, lab in zip(frames, fulls, strict=True)
-                if isinstance(lab, RasterLabeller)
+                for f, lab in zip(frames, rasters, strict=True)
             ]
 
     def _corners(self, scale: float, centre: F64) -> list[F64]:
@@ -484,7 +489,16 @@ def _with(x: F64, i: int, v: float) -> F64:
 
 
 def _check_flat(problem: _Problem, x: F64, used: Sequence[int], free: Sequence[bool]) -> None:
-    """Refuse an optimum the agreement hardly prefers in some free parameter."""
+    """Refuse an optimum the score hardly prefers in some free parameter.
+
+    With the balances (`method` balance), what counts is theirs: a parameter the balances
+    hardly change with cannot be fixed by zeroing them (the agreement over the cores may be
+    all but flat in roll then: 1 deg moves the rows by 2 cm, inside the cores' 15 cm margins).
+    Else the agreement must drop by `MIN_DROP` either way.
+    """
+    if problem.balance is not None:
+        _check_balances(problem, x, used, free)
+        return
     at = float(problem.scores([x], used)[0])
     for i, (p, f) in enumerate(zip(PROBE, free, strict=True)):
         if not f:
@@ -497,4 +511,29 @@ def _check_flat(problem: _Problem, x: F64, used: Sequence[int], free: Sequence[b
                 f"flat optimum: the agreement changes by only {drop:.4f} with {PARAMS[i]} "
                 f"+-{unit}; the frames cannot fix it (use frames with clear rows, or keep "
                 "the measured mount)"
+            )
+
+
+def _check_balances(problem: _Problem, x: F64, used: Sequence[int], free: Sequence[bool]) -> None:
+    """Refuse an optimum whose balances hardly change at +-PROBE of some free parameter.
+
+    The change is half the difference of the groups' balances between the two probes, their
+    mass-weighted rms over the groups both probes see: 0.03-0.24 on the demo's drives (the
+    smallest: roll on 12 frames of 320x240), under `MIN_BALANCE` when no row shows it.
+    """
+    for i, (p, f) in enumerate(zip(PROBE, free, strict=True)):
+        if not f:
+            continue
+        sums = problem.balance_sums([_with(x, i, x[i] - p), _with(x, i, x[i] + p)], used)
+        signed, total = sums[0].sum(axis=0), sums[1].sum(axis=0)
+        seen = (total > 0).all(axis=0)
+        b = signed[:, seen] / total[:, seen]
+        w = total[:, seen].mean(axis=0)
+        change = 0.5 * math.sqrt(float((w * (b[1] - b[0]) ** 2).sum() / max(w.sum(), 1e-300)))
+        if change < MIN_BALANCE:
+            unit = f"{math.degrees(p):g} deg" if i < 3 else f"{p * 100:g} cm"
+            raise RefineError(
+                f"flat optimum: the rows' balances change by only {change:.4f} with "
+                f"{PARAMS[i]} +-{unit}; the frames cannot fix it (use frames with clear rows, "
+                "or keep the measured mount)"
             )

@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 
@@ -228,3 +230,33 @@ def test_gauss_newton_step_weighs_groups_by_mass_and_clips():
     step = gauss_newton_step(unit, far, total)
     assert np.abs(step).max() == pytest.approx(2.0)
     np.testing.assert_allclose(step, np.clip(30 * want, -2, 2), rtol=1e-9)
+
+
+def test_half_rows_of_a_map_raster_place_the_midlines_by_its_fine_drawing():
+    """Slanted strips on 1 cm cells: halves split (and leave out) within 4 mm of the centreline."""
+    import shapely
+
+    from autolabel.field.polylabel import LookAhead
+
+    yaw = math.radians(3.0)  # the rows turned against the raster: their midline staircases
+    c, s = math.cos(yaw), math.sin(yaw)
+    polys = []
+    for k in (-1, 0, 1):
+        strip = shapely.box(-1.0, k * SPACING - WIDTH / 2, 7.0, k * SPACING + WIDTH / 2)
+        polys.append((CROP, shapely.affinity.rotate(strip, yaw, origin=(0, 0), use_radians=True)))
+    raster = RasterLabeller.clipped(polys, LookAhead((0.0, 0.0), 0.0, 5.0), RES)
+    halves = half_rows(raster, SPACING)
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0.5, 4.5, 200_000)
+    row = rng.integers(-1, 2, x.size)
+    off = rng.uniform(-0.01, 0.01, x.size)  # across the row, from its centreline
+    pts = np.stack([c * x - s * (row * SPACING + off), s * x + c * (row * SPACING + off)], 1)
+    codes = halves.label(pts).astype(int)
+    coded = codes > 0
+    left = (codes - 1) % 2 == 1
+    wrong = coded & (left != (off > 0))
+    assert np.abs(off[wrong]).max() < 0.002  # 1 cm cells alone: up to 5 mm
+    assert np.all((codes[coded] - 1) // 2 - MAX_ROW == row[coded])
+    # The cells on a midline are on neither half: 5 mm cells, the midline placed to 1.25 mm,
+    # leave out 3.75 mm at most either side (the raster's 1 cm cells alone: 1 cm).
+    assert np.abs(off[~coded]).max() < 0.004

@@ -281,6 +281,8 @@ def test_significant_is_a_correction_beyond_two_sigma():
 class _Bowl:
     """An agreement falling off quadratically from 0, by `drop` at +-PROBE, but in `flat`."""
 
+    balance = None  # the agreement's climb (no balances)
+
     def __init__(self, flat=None, drop=0.01):
         self.flat, self.drop = flat, drop
 
@@ -293,6 +295,45 @@ class _Bowl:
         if self.flat is not None:
             w[self.flat] = 0.0
         return [0.9 - float(np.sum(w * np.asarray(x) ** 2)) for x in xs]
+
+
+class _Tilts:
+    """Balances of 3 groups linear in the correction, `rate` per PROBE, but none in `flat`."""
+
+    balance = ()  # the balances' rounds
+
+    def __init__(self, flat=None, rate=0.05):
+        self.flat, self.rate = flat, rate
+
+    def balance_sums(self, xs, used):
+        import numpy as np
+
+        from autolabel.refine.calibrate import PROBE
+
+        slope = self.rate / np.asarray(PROBE) * np.array([[1.0], [-0.5], [2.0]])  # (G, 5)
+        if self.flat is not None:
+            slope[:, self.flat] = 0.0
+        total = np.full((1, len(xs), 3), 40.0)
+        signed = total * np.stack([slope @ np.asarray(x) for x in xs])[None]
+        return signed, total, None, None
+
+
+def test_a_flat_optimum_of_the_balances_is_refused_naming_the_parameter():
+    import numpy as np
+
+    from autolabel.errors import RefineError
+    from autolabel.refine.calibrate import MIN_BALANCE, PARAMS, _check_flat
+
+    free = [True] * 5
+    _check_flat(_Tilts(), np.zeros(5), [0], free)  # every parameter moves the balances
+    with pytest.raises(RefineError, match=rf"balances change by only 0.0000 with {PARAMS[0]}"):
+        _check_flat(_Tilts(flat=0), np.zeros(5), [0], free)
+    _check_flat(_Tilts(flat=0), np.zeros(5), [0], [False, True, True, True, True])
+    # The rms change over the groups (weights equal): rate * rms(1, 0.5, 2) at +-PROBE.
+    rms = float(np.sqrt(np.mean(np.square([1.0, 0.5, 2.0]))))
+    _check_flat(_Tilts(rate=1.1 * MIN_BALANCE / rms), np.zeros(5), [0], free)
+    with pytest.raises(RefineError, match="flat optimum"):
+        _check_flat(_Tilts(rate=0.9 * MIN_BALANCE / rms), np.zeros(5), [0], free)
 
 
 def test_a_flat_optimum_is_refused_naming_the_parameter():
