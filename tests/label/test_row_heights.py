@@ -278,13 +278,19 @@ def marched_rows(T, uv, volume, steps):
     return out.astype(np.uint8)
 
 
-def row_misses(T, labeller, layer, volume):
-    """Pixels of the mask over 0.5 px from the marched edge (as test_label_accuracy's)."""
+def row_misses(T, labeller, layer, volume, sample=None):
+    """Pixels of the mask over 0.5 px from the marched edge (as test_label_accuracy's).
+
+    `sample`: march finely only about that many of the pixels the coarse march finds wrong
+    (spread over them), for a check that some are far (each costs thousands of steps).
+    """
     from test_label_accuracy import far_from_the_edge
 
     mask = Projector(CAMERA, MOUNT).label(T, labeller, canopy=layer).reshape(-1)
     uv = pixel_grid(CAMERA.width, CAMERA.height)
     wrong = np.flatnonzero(marched_rows(T, uv, volume, 400) != mask)
+    if sample is not None:
+        wrong = wrong[:: max(1, len(wrong) // sample)]
     wrong = wrong[marched_rows(T, uv[wrong], volume, 4000) != mask[wrong]]
     far = far_from_the_edge(uv[wrong], mask[wrong], lambda p: marched_rows(T, p, volume, 4000))
     return mask, wrong, far
@@ -308,7 +314,7 @@ def test_straight_rows_of_differing_heights_are_within_half_a_pixel():
     assert not far.any()
     assert len(wrong) < 1e-3 * len(mask)
     # The check can fail: one height for every row misses the edges by more than 0.5 px.
-    assert row_misses(T, ROWS, 0.15, volume)[2].any()
+    assert row_misses(T, ROWS, 0.15, volume, sample=100)[2].any()
 
 
 def test_curved_map_rows_of_differing_heights_are_within_half_a_pixel():
@@ -329,7 +335,7 @@ def test_curved_map_rows_of_differing_heights_are_within_half_a_pixel():
     mask, wrong, far = row_misses(T, ground.labeller, layer, volume)
     assert not far.any()
     assert len(wrong) < 1e-3 * len(mask)
-    assert row_misses(T, ground.labeller, 0.2, volume)[2].any()
+    assert row_misses(T, ground.labeller, 0.2, volume, sample=100)[2].any()
 
 
 def test_run_takes_heights_per_row_from_the_pipeline_table(tmp_path):
