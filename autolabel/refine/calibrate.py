@@ -506,12 +506,7 @@ def _check_flat(problem: _Problem, x: F64, used: Sequence[int], free: Sequence[b
         lo, hi = problem.scores([_with(x, i, x[i] - p), _with(x, i, x[i] + p)], used)
         drop = at - 0.5 * (lo + hi)
         if drop < MIN_DROP:
-            unit = f"{math.degrees(p):g} deg" if i < 3 else f"{p * 100:g} cm"
-            raise RefineError(
-                f"flat optimum: the agreement changes by only {drop:.4f} with {PARAMS[i]} "
-                f"+-{unit}; the frames cannot fix it (use frames with clear rows, or keep "
-                "the measured mount)"
-            )
+            raise _flat("the agreement changes", drop, i)
 
 
 def _check_balances(problem: _Problem, x: F64, used: Sequence[int], free: Sequence[bool]) -> None:
@@ -531,9 +526,14 @@ def _check_balances(problem: _Problem, x: F64, used: Sequence[int], free: Sequen
         w = total[:, seen].mean(axis=0)
         change = 0.5 * math.sqrt(float((w * (b[1] - b[0]) ** 2).sum() / max(w.sum(), 1e-300)))
         if change < MIN_BALANCE:
-            unit = f"{math.degrees(p):g} deg" if i < 3 else f"{p * 100:g} cm"
-            raise RefineError(
-                f"flat optimum: the rows' balances change by only {change:.4f} with "
-                f"{PARAMS[i]} +-{unit}; the frames cannot fix it (use frames with clear rows, "
-                "or keep the measured mount)"
-            )
+            raise _flat("the rows' balances change", change, i)
+
+
+def _flat(score: str, change: float, i: int) -> RefineError:
+    """Return the refusal of an optimum whose `score` (and its verb) moves by only `change`."""
+    p = PROBE[i]
+    unit = f"{math.degrees(p):g} deg" if i < 3 else f"{p * 100:g} cm"
+    return RefineError(
+        f"flat optimum: {score} by only {change:.4f} with {PARAMS[i]} +-{unit}; the "
+        "frames cannot fix it (use frames with clear rows, or keep the measured mount)"
+    )
