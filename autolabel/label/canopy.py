@@ -134,20 +134,30 @@ def canopy_labels(
     """
     layer = canopy if isinstance(canopy, Layer) else Layer(float(canopy))
     heights, levels = layer.levels()
-    tops, t_g = layer_tops(origin, rx, ry, rz, terrain, heights, scratch)
     labeller, (sx, sy) = _unshifted(labeller, layer)
     # Where the labeller is asked from: the camera, moved by a shifted labeller's shift.
     ox, oy = float(origin[0]) + sx, float(origin[1]) + sy
+    far = max(abs(ox), abs(oy)) > FAR  # far from the rows' origin: float64
+    if isinstance(labeller, StraightRows) and layer.uniform and not far:
+        # The layer's hits go to the compiled labeller as they are solved (or, on the
+        # plane, as the heights they come from).
+        h = float(origin[2])
+        hits: tuple[Floats, Floats] | tuple[float, float] = (h - heights[0], h)
+        if terrain is not None:
+            lifts = (0.0, heights[0])
+            t_g, t_top = terrain.intersect_lifted(origin, rx, ry, rz, lifts, scratch)
+            hits = (t_top, t_g)
+        return straight(labeller, ox, oy, rx, ry, rz, hits)
+    tops, t_g = layer_tops(origin, rx, ry, rz, terrain, heights, scratch)
     with np.errstate(invalid="ignore"):
         if isinstance(labeller, StraightRows):
-            arrays: list[Floats] = [rx, ry, t_g, *tops]
-            if max(abs(ox), abs(oy)) > FAR:  # far from the rows' origin: float64
+            arrays: list[Floats] = [rx, ry, rz, t_g, *tops]
+            if far:
                 arrays = [a.astype(np.float64) for a in arrays]
+            x, y, z, g, *t = arrays
             if layer.uniform:
-                return straight(labeller, ox, oy, arrays[0], arrays[1], arrays[3], arrays[2])
-            return straight_rows(
-                labeller, ox, oy, arrays[0], arrays[1], arrays[2], arrays[3:], levels
-            )
+                return straight(labeller, ox, oy, x, y, z, (t[0], g))
+            return straight_rows(labeller, ox, oy, x, y, g, t, levels)
         ground = _ground_labels(labeller, ox, oy, rx, ry, t_g)
         parts = crop_parts(labeller)
         if parts is None:

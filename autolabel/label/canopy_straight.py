@@ -8,56 +8,102 @@ beyond the look-ahead, hide what lies behind them as background).
 
 from __future__ import annotations
 
+import functools
+import math
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.field.ground import BACKGROUND, CROP, Labels, StraightRows, label_rows
+from autolabel.field.ground import BACKGROUND, CROP, LANE, Labels, StraightRows
 
 Floats = NDArray[np.floating]
 
 
 def straight(
-    rows: StraightRows, ox: float, oy: float, rx: Floats, ry: Floats, t_top: Floats, t_g: Floats
+    rows: StraightRows,
+    ox: float,
+    oy: float,
+    rx: Floats,
+    ry: Floats,
+    rz: Floats,
+    hits: tuple[Floats, Floats] | tuple[float, float],
 ) -> Labels:
     """The exact first canopy met over straight rows (every row of the field stands).
 
     In the rays' precision (float32): the row frame's lateral offsets are metres, so a
     float32 lateral position is within a micrometre; x is compared relative to the camera.
+    One compiled pass over the rays (`_straight_pass`), from where they meet the layer:
+    `hits` (t_top, t_g) as a terrain's kernel solved them (`Terrain.intersect_lifted`, the
+    top and the ground), tidied as `layer_tops` tidies them; or, on the plane, the camera's
+    heights (m) above the top and above the ground, which each ray's z turns into its t.
     """
     f = rx.dtype.type
     s = rows.lane_spacing
     half = 0.5 * rows.crop_width / s  # in units of the spacing
-    n = len(rx)
-    ground = np.empty(n, np.uint8)
-    with np.errstate(invalid="ignore"):
-        # The ground point's label (no canopy met): the labeller's, in place on copies.
-        gx, gy = rx * t_g, ry * t_g
-        gx += f(ox)
-        gy += f(oy)
-        gx[~np.isfinite(t_g)] = np.nan
-        ground[:] = label_rows(rows, gx, gy, np.empty_like(gx), _bools(n))
-        ya = t_top * ry
-        ya *= f(1.0 / s)
-        ya += f(oy / s)
-        strip = np.rint(ya)
-        on_top = np.abs(ya - strip) <= f(half)
-        # Off the top: the gap between rows m and m + 1; moving left meets m + 1's near
-        # edge at (m + 1) - half, moving right m's at m + half.
-        left = ry > 0
-        off = ~on_top
-        gap = np.floor(ya[off]) + left[off]
-        strip[off] = gap
-        edge = np.where(left[off], gap - f(half), gap + f(half))
-        t_hit = t_top.copy()
-        t_hit[off] += (edge - ya[off]) * f(s) / ry[off]
-    meets = np.isfinite(t_hit) & (t_hit <= t_g)
-    x = t_hit * rx
-    labelled = (np.abs(strip) <= rows.rows_each_side) & (x >= f(-ox)) & (x <= f(rows.extent - ox))
-    labelled &= meets
-    out = ground
-    out[meets] = BACKGROUND
-    out[labelled] = CROP
+    w, k = 0.5 * rows.crop_width, rows.rows_each_side
+    top, ground = hits
+    plane = isinstance(top, float)
+    h_top, h = (-top, -ground) if plane else (0.0, 0.0)  # type: ignore[operator]
+    t_top, t_g = (rz, rz) if plane else (top, ground)
+    par = (ox, oy, 1.0 / s, oy / s, half, s, -ox, rows.extent - ox, k * s + w, k * s, w / s)
+    par += (rows.extent, k, h_top, h, 0.0, 1.0, np.nan, np.inf)
+    out = np.empty(len(rx), np.uint8)
+    _compiled()(rx, ry, rz, t_top, t_g, plane, np.array(par, f), out)
     return out
+
+
+def _straight_pass(
+    rx: Floats,
+    ry: Floats,
+    rz: Floats,
+    t_top: Floats,
+    t_g: Floats,
+    plane: bool,
+    k: Floats,
+    out: Labels,
+) -> None:
+    """The kernel of `straight`: per ray, its ground point's label, then the canopy met first.
+
+    Operation for operation the whole-array form's (`layer_tops`, `label_rows` and the
+    canopy's crossing), in the rays' type, so the labels are the same to the bit.
+    """
+    ox, oy, inv_s, oy_s, half, s, x_lo, x_hi = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7]
+    inside_y, lane_y, crop_y, extent, n, h_top, h = k[8], k[9], k[10], k[11], k[12], k[13], k[14]
+    zero, one, nan, inf = k[15], k[16], k[17], k[18]
+    for i in range(len(rx)):
+        xi, yi, zi = rx[i], ry[i], rz[i]
+        if plane:
+            top = h_top / zi if zi < zero else nan
+            g = h / zi if zi < zero else nan
+        else:
+            # A ray that meets the ground went through the top first (the camera is above
+            # it); one that meets the top but not the ground within the span stays in the layer.
+            top, g = t_top[i], t_g[i]
+            top = top if (math.isfinite(top) and not top > g) else g
+            g = inf if (math.isfinite(top) and math.isnan(g)) else g
+        # The ground point's label, if no canopy is met (`label_rows`).
+        gx = xi * g + ox if math.isfinite(g) else nan
+        gy = abs(yi * g + oy) if math.isfinite(g) else nan
+        ahead = gx >= zero and gx <= extent
+        u = gy * inv_s
+        crop = abs(u - np.rint(u)) <= crop_y
+        ground = CROP if (gy <= inside_y and crop and ahead) else BACKGROUND
+        ground = LANE if (gy < lane_y and not crop and ahead) else ground
+        # The canopy: on top of strip m, or off it in the gap between rows m and m + 1:
+        # moving left meets m + 1's near edge at (m + 1) - half, moving right m's at m + half.
+        ya = top * yi * inv_s + oy_s
+        strip = np.rint(ya)
+        on_top = abs(ya - strip) <= half
+        left = yi > zero
+        gap = np.floor(ya) + (one if left else zero)
+        edge = gap - half if left else gap + half
+        t_hit = top if on_top else top + (edge - ya) * s / yi
+        strip = strip if on_top else gap
+        meets = math.isfinite(t_hit) and t_hit <= g
+        x = t_hit * xi
+        labelled = abs(strip) <= n and x >= x_lo and x <= x_hi
+        out[i] = (CROP if labelled else BACKGROUND) if meets else ground
 
 
 def straight_rows(
@@ -113,6 +159,9 @@ def straight_rows(
     return ground
 
 
-def _bools(n: int) -> list[NDArray[np.bool_]]:
-    """Return the five work buffers `label_rows` takes."""
-    return [np.empty(n, dtype=np.bool_) for _ in range(5)]
+@functools.cache
+def _compiled() -> Any:
+    """Return `_straight_pass` compiled: numba imported here, cached on disk as newton's."""
+    import numba
+
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(_straight_pass)
