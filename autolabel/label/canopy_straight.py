@@ -44,10 +44,11 @@ def straight(
     w, k = 0.5 * rows.crop_width, rows.rows_each_side
     top, ground = hits
     plane = isinstance(top, float)
-    h_top, h = (-top, -ground) if plane else (0.0, 0.0)  # type: ignore[operator]
+    # On the plane the kernel divides the heights by each ray's z (its t_top, t_g: unused).
+    heights = (-float(top), -float(ground)) if plane else (0.0, 0.0)
     t_top, t_g = (rz, rz) if plane else (top, ground)
-    par = (ox, oy, 1.0 / s, oy / s, half, s, -ox, rows.extent - ox, k * s + w, k * s, w / s)
-    par += (rows.extent, k, h_top, h, 0.0, 1.0, np.nan, np.inf)
+    par = [ox, oy, 1.0 / s, oy / s, half, s, -ox, rows.extent - ox, k * s + w, k * s, w / s]
+    par += [rows.extent, k, *heights, 0.0, 1.0, np.nan, np.inf]
     out = np.empty(len(rx), np.uint8)
     _compiled()(rx, ry, rz, t_top, t_g, plane, np.array(par, f), out)
     return out
