@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from autolabel.field.newton import Scratch, first_hits
+from autolabel.field.newton import first_hits
+from autolabel.field.scratch import Scratch
 
 F64 = NDArray[np.float64]
 Floats = NDArray[np.floating]
@@ -132,7 +133,7 @@ class Terrain:
         rays = _rays(rx, ry, rz)
         out = work.take2("t", len(lifts), rays[0])
         offsets = work.take2("offsets", 2, rays[0])
-        self._solve(origin, rays, np.eye(3), lifts, out, (offsets[0], offsets[1]))
+        self._solve(origin, rays, np.eye(3), lifts, out, (offsets[0], offsets[1]), keep=False)
         return list(out)
 
     def hit_offsets(
@@ -162,6 +163,7 @@ class Terrain:
         lifts: tuple[float, ...],
         out: Floats,
         offsets: tuple[Floats, Floats],
+        keep: bool = True,
     ) -> None:
         """Form the rays' polynomials from the Taylor coefficients at the origin; solve."""
         cs, sn = self._axes()
@@ -181,7 +183,7 @@ class Terrain:
             weights[k] = (a * cs - b * sn, a * sn + b * cs)
         base = oz - hk[0] - ck[0] * l0
         constants = np.array([base - lift for lift in lifts])
-        first_hits(rays, rotation, (cs, sn), weights, constants, s0, self.span, out, offsets)
+        first_hits(rays, rotation, (cs, sn), weights, constants, s0, self.span, out, offsets, keep)
 
 
 def _rays(rx: Floats, ry: Floats, rz: Floats) -> tuple[Floats, Floats, Floats]:

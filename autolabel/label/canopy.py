@@ -32,8 +32,8 @@ from autolabel.field.crossing import Segments
 from autolabel.field.fan import Fan
 from autolabel.field.ground import CROP, GroundLabeller, Labels, Shifted, StraightRows
 from autolabel.field.maplabel import RasterLabeller
-from autolabel.field.newton import Scratch
 from autolabel.field.polylabel import PolygonLabeller
+from autolabel.field.scratch import Scratch
 from autolabel.field.terrain import Terrain
 from autolabel.field.windowed import WindowedRaster
 from autolabel.label.canopy_straight import straight, straight_rows

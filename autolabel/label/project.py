@@ -30,8 +30,8 @@ from autolabel.camera.base import CameraModel, LinearIntrinsics, pixel_grid
 from autolabel.errors import ProjectError
 from autolabel.field.ground import IGNORE, LANE, GroundLabeller, Labels, StraightRows, label_rows
 from autolabel.field.maplabel import RasterLabeller
-from autolabel.field.newton import Scratch
 from autolabel.field.offsets import LevelOffsets
+from autolabel.field.scratch import Scratch
 from autolabel.field.terrain import Terrain
 from autolabel.label.canopy import Layer, canopy_labels
 from autolabel.transform import Rigid, rot_z

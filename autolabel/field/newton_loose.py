@@ -1,0 +1,209 @@
+"""The rays `autolabel.field.newton`'s vectorised pass leaves loose, solved in float64.
+
+A loose ray (grazing a crest, missed by the tangent plane) takes `FAST_STEPS` Newton steps
+from the tangent plane's hit, stopping at the first step that settles; one that does not
+settle ahead of the camera takes a bracketed Newton, unless a bound on F shows it stays
+above the ground over the span. The loose rays of an F of degree `DEGREE` at most take their
+Newton steps together (`_fast_steps`: a fixed count, a settled ray frozen, no branch, so the
+compiler vectorises it), the few left one by one (`_bracketed`); each ray's arithmetic is
+the one-by-one loop's (`_one_ray`), step for step. Compiled by `newton` (numba).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+Floats = NDArray[np.floating]
+F64 = NDArray[np.float64]
+
+TOLERANCE = 1e-6
+"""A ray has settled when its last Newton step moved it by at most this fraction of its
+distance (or of 1 ray length, nearer): 10 um at 10 m."""
+FAST_STEPS = 6
+"""Plain Newton steps of an unsettled ray before its bracketed finish."""
+DEGREE = 4
+"""Highest degree of F the vectorised pass takes (its coefficients padded with zeros)."""
+PROBES = 4
+"""Samples along a ray's stretch over the span that look for a dip under a crest."""
+SAFE_STEPS = 40
+"""Bracketed steps at most; a ray still moving after them is a miss (background)."""
+FAR_T = 1e6
+"""The ray parameter standing in for 'never leaves the span' (a ray along its width)."""
+
+
+def loose_pass(
+    x: Floats,
+    y: Floats,
+    z: Floats,
+    frame: F64,
+    c0: float,
+    s0: float,
+    lo: float,
+    hi: float,
+    every: bool,
+    coef: F64,
+    row: Floats,
+    gx: Floats,
+    gy: Floats,
+) -> None:
+    """Solve the loose rays (t = -1; `every`: all rays, of any degree), their offsets too."""
+    rays = np.arange(len(x)) if every else np.flatnonzero(row < 0.0)
+    t = np.empty(len(rays))
+    done = np.zeros(len(rays), np.bool_)
+    if not every:  # F of degree DEGREE: the Newton steps of all loose rays at once
+        _fast_steps(x, y, z, frame, c0, s0, lo, hi, rays, t, done)
+    for j in range(len(rays)):
+        i = rays[j]
+        if not done[j]:
+            rs = _coefficients(x[i], y[i], z[i], frame, c0, coef)
+            t[j] = _one_ray(coef, rs, s0, lo, hi) if every else _bracketed(coef, rs, s0, lo, hi)
+        row[i] = t[j]
+        gx[i] = t[j] * (frame[-2, 0] * x[i] + frame[-2, 1] * y[i] + frame[-2, 2] * z[i])
+        gy[i] = t[j] * (frame[-1, 0] * x[i] + frame[-1, 1] * y[i] + frame[-1, 2] * z[i])
+
+
+def _coefficients(xi: float, yi: float, zi: float, frame: F64, c0: float, coef: F64) -> float:
+    """Fill `coef` with one ray's F (ascending) and return its rate along the row."""
+    rs = frame[0, 0] * xi + frame[0, 1] * yi + frame[0, 2] * zi
+    coef[0] = c0
+    power = -1.0
+    for k in range(1, len(coef)):
+        coef[k] = power * (frame[k, 0] * xi + frame[k, 1] * yi + frame[k, 2] * zi)
+        power *= rs
+    return rs
+
+
+def _fast_steps(
+    x: Floats,
+    y: Floats,
+    z: Floats,
+    frame: F64,
+    c0: float,
+    s0: float,
+    lo: float,
+    hi: float,
+    rays: NDArray[np.intp],
+    t: F64,
+    done: NDArray[np.bool_],
+) -> None:
+    """`_one_ray`'s Newton steps on rays of a degree-4 F: `done` where they decide the ray.
+
+    Every ray takes all `FAST_STEPS`; one that settled (or left the numbers) keeps its t.
+    """
+    for j in range(len(rays)):
+        i = rays[j]
+        xi, yi, zi = x[i], y[i], z[i]
+        rs = frame[0, 0] * xi + frame[0, 1] * yi + frame[0, 2] * zi
+        power = -1.0
+        c1 = power * (frame[1, 0] * xi + frame[1, 1] * yi + frame[1, 2] * zi)
+        power *= rs
+        c2 = power * (frame[2, 0] * xi + frame[2, 1] * yi + frame[2, 2] * zi)
+        power *= rs
+        c3 = power * (frame[3, 0] * xi + frame[3, 1] * yi + frame[3, 2] * zi)
+        power *= rs
+        c4 = power * (frame[4, 0] * xi + frame[4, 1] * yi + frame[4, 2] * zi)
+        now = -c0 / c1 if c1 < 0.0 else np.nan
+        going = not math.isnan(now)
+        found, hit = False, np.nan
+        for _ in range(FAST_STEPS):
+            # `_poly` of the five coefficients, operation for operation.
+            value, slope = c4, 0.0
+            slope = slope * now + value
+            value = value * now + c3
+            slope = slope * now + value
+            value = value * now + c2
+            slope = slope * now + value
+            value = value * now + c1
+            slope = slope * now + value
+            value = value * now + c0
+            step = value / slope
+            new = now - step
+            settled = abs(step) <= TOLERANCE * max(new, 1.0)
+            ahead = going and settled and new > 0.0
+            hit = (new if lo <= s0 + rs * new <= hi else np.nan) if ahead else hit
+            found = found or ahead
+            now = new if going else now
+            going = going and not settled and not math.isnan(new)
+        t[j] = hit
+        done[j] = found
+
+
+def _one_ray(coef: NDArray[np.float64], rs: float, s0: float, lo: float, hi: float) -> float:
+    """Return one ray's first root of F in the span: Newton, then bracketed (see the module)."""
+    t = -coef[0] / coef[1] if coef[1] < 0.0 else np.nan
+    if not math.isnan(t):
+        for _ in range(FAST_STEPS):
+            value, slope = _poly(coef, t)
+            step = value / slope
+            t -= step
+            if abs(step) <= TOLERANCE * max(t, 1.0):
+                if t > 0.0:
+                    return t if lo <= s0 + rs * t <= hi else np.nan
+                break
+            if math.isnan(t):
+                break
+    return _bracketed(coef, rs, s0, lo, hi)
+
+
+def _bracketed(coef: NDArray[np.float64], rs: float, s0: float, lo: float, hi: float) -> float:
+    """Return the first root of F in the span of a ray Newton did not settle ahead (or NaN)."""
+    if not math.isfinite(coef[1]):
+        return np.nan  # a NaN ray (outside the lens)
+    t_a, t_b = (lo - s0) / rs, (hi - s0) / rs
+    t_end = t_b if rs > 0.0 else t_a
+    if not math.isfinite(t_end):
+        t_end = FAR_T
+    t_start = t_a if rs > 0.0 else t_b
+    if not (t_start >= 0.0 and math.isfinite(t_start)):
+        t_start = 0.0
+    if not t_end > t_start:
+        return np.nan  # the ray never runs over the span ahead
+    # F at most its positive part of the constant plus its negative terms: above 0 over the
+    # whole stretch, the ray cannot reach the ground.
+    bound, power = coef[0], 1.0
+    for k in range(1, len(coef)):
+        power *= t_end
+        bound += min(coef[k], 0.0) * power
+    if bound > 0.0 or not _poly(coef, t_start)[0] > 0.0:
+        return np.nan
+    # Above the ground at the end of its stretch, a ray may have dipped under a crest on the
+    # way: the first of a few samples below the ground brackets that dip.
+    t_hi = t_end if _poly(coef, t_end)[0] < 0.0 else np.nan
+    for m in range(PROBES, 0, -1):
+        probe = t_start + (m / (PROBES + 1)) * (t_end - t_start)
+        if _poly(coef, probe)[0] < 0.0:
+            t_hi = probe
+    if math.isnan(t_hi):
+        return np.nan
+    t_lo = t_start
+    t = 0.5 * (t_lo + t_hi)
+    for _ in range(SAFE_STEPS):
+        value, slope = _poly(coef, t)
+        if value > 0.0:
+            t_lo = t
+        else:
+            t_hi = t
+        new = t - value / slope
+        if not (t_lo <= new <= t_hi):
+            new = 0.5 * (t_lo + t_hi)
+        moved = abs(new - t) > TOLERANCE * max(new, 1.0)
+        t = new
+        if not moved:
+            break
+    return t if abs(_poly(coef, t)[0]) <= 1e-4 else np.nan
+
+
+def _poly(coef: NDArray[np.float64], t: float) -> tuple[float, float]:
+    """Return F(t) and F'(t) (Horner) of ascending coefficients."""
+    value, slope = coef[-1], 0.0
+    for k in range(len(coef) - 2, -1, -1):
+        slope = slope * t + value
+        value = value * t + coef[k]
+    return value, slope
+
+
+COMPILED = ("_poly", "_bracketed", "_one_ray", "_coefficients", "_fast_steps", "loose_pass")
+"""The functions `newton` compiles, helpers first (each calls the others by name)."""
