@@ -95,16 +95,16 @@ def _solve_all(
     degree = len(frame) - 3
     coef = np.empty(degree + 1)
     # The vectorised pass's scalars, in the rays' type (float32 rays: twice the lanes).
-    par = np.empty(35, x.dtype)
+    par = np.empty(36, x.dtype)
     par[:15] = frame[:5].ravel()
     par[15:21] = frame[-2:].ravel()
     par[22:28] = s0 - 0.5 * (lo + hi), 0.5 * (hi - lo), hi - s0, lo - s0, TOLERANCE, FAR_T
-    par[28:] = 0.0, 1.0, 2.0, 3.0, 4.0, np.nan, -1.0
+    par[28:35] = 0.0, 1.0, 2.0, 3.0, 4.0, np.nan, -1.0
     j = len(constants) - 1
     while j >= 0:  # the first last: its offsets stay
         if fast and not keep and j >= 1:
-            par[21] = constants[j - 1]
-            _pair_pass(x, y, z, par, x.dtype.type(constants[j]), out[j - 1], out[j])
+            par[21], par[35] = constants[j - 1], constants[j]
+            _pair_pass(x, y, z, par, out[j - 1], out[j])
             j -= 2
         else:
             par[21] = constants[j]
@@ -122,27 +122,36 @@ def _vector_pass(
 
     No branch: a conditional store of the offsets kept the compiler from vectorising it.
     """
-    e0, e1, e2, f0, f1, f2 = k[15], k[16], k[17], k[18], k[19], k[20]
+    p = _scalars(k)  # in registers: the stores below might alias k
+    e0, e1, e2, f0, f1, f2 = p[15], p[16], p[17], p[18], p[19], p[20]
     for i in range(len(x)):
         xi, yi, zi = x[i], y[i], z[i]
-        rs, c1, c2, c3, c4, reach, low = _coefficients(xi, yi, zi, k)
-        t = _settle(k[21], rs, c1, c2, c3, c4, reach, low, k)
+        rs, c1, c2, c3, c4, reach, low = _terms(xi, yi, zi, p)
+        t = _settle(p[21], rs, c1, c2, c3, c4, reach, low, p)
         row[i] = t
         gx[i] = t * (e0 * xi + e1 * yi + e2 * zi)
         gy[i] = t * (f0 * xi + f1 * yi + f2 * zi)
 
 
-def _pair_pass(
-    x: Floats, y: Floats, z: Floats, k: Floats, c0: Floats, first: Floats, second: Floats
-) -> None:
-    """`_vector_pass` (without the offsets) of two surfaces, F's constants k[21] and `c0`."""
+def _pair_pass(x: Floats, y: Floats, z: Floats, k: Floats, first: Floats, second: Floats) -> None:
+    """`_vector_pass` (without the offsets) of two surfaces, F's constants k[21] and k[35]."""
+    p = _scalars(k)
     for i in range(len(x)):
-        rs, c1, c2, c3, c4, reach, low = _coefficients(x[i], y[i], z[i], k)
-        first[i] = _settle(k[21], rs, c1, c2, c3, c4, reach, low, k)
-        second[i] = _settle(c0, rs, c1, c2, c3, c4, reach, low, k)
+        rs, c1, c2, c3, c4, reach, low = _terms(x[i], y[i], z[i], p)
+        first[i] = _settle(p[21], rs, c1, c2, c3, c4, reach, low, p)
+        second[i] = _settle(p[35], rs, c1, c2, c3, c4, reach, low, p)
 
 
-def _coefficients(xi: Floats, yi: Floats, zi: Floats, k: Floats) -> tuple[Floats, ...]:
+def _scalars(k: Floats) -> tuple[float, ...]:
+    """Return the passes' 36 scalars (see `_solve_all`) as a tuple."""
+    return (
+        k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11], k[12],
+        k[13], k[14], k[15], k[16], k[17], k[18], k[19], k[20], k[21], k[22], k[23], k[24],
+        k[25], k[26], k[27], k[28], k[29], k[30], k[31], k[32], k[33], k[34], k[35],
+    )  # fmt: skip
+
+
+def _terms(xi: float, yi: float, zi: float, k: tuple[float, ...]) -> tuple[float, ...]:
     """Return a ray's rate along the row, F's t^k coefficients (k = 1 .. 4), and a bound.
 
     The bound: the ray's reach ahead in the span, and F's lowest part less its constant
@@ -165,16 +174,16 @@ def _coefficients(xi: Floats, yi: Floats, zi: Floats, k: Floats) -> tuple[Floats
 
 
 def _settle(
-    c0: Floats,
-    rs: Floats,
-    c1: Floats,
-    c2: Floats,
-    c3: Floats,
-    c4: Floats,
-    reach: Floats,
-    low: Floats,
-    k: Floats,
-) -> Floats:
+    c0: float,
+    rs: float,
+    c1: float,
+    c2: float,
+    c3: float,
+    c4: float,
+    reach: float,
+    low: float,
+    k: tuple[float, ...],
+) -> float:
     """Return one ray's t after `STEPS` Newton steps on F: t, NaN (a miss) or -1 (loose)."""
     off, half, tol = k[22], k[23], k[26]
     zero, one, two, three, four, nan, loose = k[28], k[29], k[30], k[31], k[32], k[33], k[34]
@@ -204,11 +213,17 @@ def _compiled() -> Any:
 
     global loose_pass
     jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+    # The per-ray helpers inlined into the passes, so the compiler vectorises them.
+    inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
     loose = vars(newton_loose)
+    for name in newton_loose.INLINED:
+        loose[name] = inline(loose[name])
     for name in newton_loose.COMPILED:
         loose[name] = jit(loose[name])
     loose_pass = loose["loose_pass"]
     names = globals()
-    for name in ("_coefficients", "_settle", "_vector_pass", "_pair_pass"):
+    for name in ("_scalars", "_terms", "_settle"):
+        names[name] = inline(names[name])
+    for name in ("_vector_pass", "_pair_pass"):
         names[name] = jit(names[name])
     return jit(_solve_all)

@@ -18,6 +18,8 @@ from numpy.typing import NDArray
 
 Floats = NDArray[np.floating]
 F64 = NDArray[np.float64]
+Coefficients = F64 | tuple[float, ...]
+"""F's coefficients, ascending: an array, or a tuple in registers (`_fast_steps`)."""
 
 TOLERANCE = 1e-6
 """A ray has settled when its last Newton step moved it by at most this fraction of its
@@ -52,14 +54,15 @@ def loose_pass(
     """Solve the loose rays (t = -1; `every`: all rays, of any degree), their offsets too."""
     rays = np.arange(len(x)) if every else np.flatnonzero(row < 0.0)
     t = np.empty(len(rays))
+    start = np.empty(len(rays))
     done = np.zeros(len(rays), np.bool_)
-    if not every:  # F of degree DEGREE: the Newton steps of all loose rays at once
-        _fast_steps(x, y, z, frame, c0, s0, lo, hi, rays, t, done)
+    if not every:  # F of degree DEGREE: all loose rays at once but for their bracketed finish
+        _fast_steps(x, y, z, frame, c0, s0, lo, hi, rays, t, start, done)
     for j in range(len(rays)):
         i = rays[j]
         if not done[j]:
             rs = _coefficients(x[i], y[i], z[i], frame, c0, coef)
-            t[j] = _one_ray(coef, rs, s0, lo, hi) if every else _bracketed(coef, rs, s0, lo, hi)
+            t[j] = _one_ray(coef, rs, s0, lo, hi) if every else _safe(coef, start[j], t[j])
         row[i] = t[j]
         gx[i] = t[j] * (frame[-2, 0] * x[i] + frame[-2, 1] * y[i] + frame[-2, 2] * z[i])
         gy[i] = t[j] * (frame[-1, 0] * x[i] + frame[-1, 1] * y[i] + frame[-1, 2] * z[i])
@@ -73,7 +76,7 @@ def _coefficients(xi: float, yi: float, zi: float, frame: F64, c0: float, coef: 
     for k in range(1, len(coef)):
         coef[k] = power * (frame[k, 0] * xi + frame[k, 1] * yi + frame[k, 2] * zi)
         power *= rs
-    return rs
+    return float(rs)
 
 
 def _fast_steps(
@@ -87,51 +90,56 @@ def _fast_steps(
     hi: float,
     rays: NDArray[np.intp],
     t: F64,
+    start: F64,
     done: NDArray[np.bool_],
 ) -> None:
-    """`_one_ray`'s Newton steps on rays of a degree-4 F: `done` where they decide the ray.
+    """`_one_ray` on rays of a degree-4 F but for the bracketed steps: t where it is `done`.
 
-    Every ray takes all `FAST_STEPS`; one that settled (or left the numbers) keeps its t.
+    Every ray takes all `FAST_STEPS` (one that settled, or left the numbers, keeps its t)
+    and has its stretch probed (`_stretch`); a ray neither settles nor shows to miss is left
+    with its bracket (start, t).
     """
+    # In registers: the stores to t might alias the frame.
+    a0, a1, a2 = frame[0, 0], frame[0, 1], frame[0, 2]
+    u0, u1, u2 = frame[1, 0], frame[1, 1], frame[1, 2]
+    v0, v1, v2 = frame[2, 0], frame[2, 1], frame[2, 2]
+    w0, w1, w2 = frame[3, 0], frame[3, 1], frame[3, 2]
+    q0, q1, q2 = frame[4, 0], frame[4, 1], frame[4, 2]
+    xs, ys, zs = x[rays], y[rays], z[rays]  # contiguous: the compiler vectorises no gather
     for j in range(len(rays)):
-        i = rays[j]
-        xi, yi, zi = x[i], y[i], z[i]
-        rs = frame[0, 0] * xi + frame[0, 1] * yi + frame[0, 2] * zi
+        xi, yi, zi = xs[j], ys[j], zs[j]
+        rs = a0 * xi + a1 * yi + a2 * zi
         power = -1.0
-        c1 = power * (frame[1, 0] * xi + frame[1, 1] * yi + frame[1, 2] * zi)
+        c1 = power * (u0 * xi + u1 * yi + u2 * zi)
         power *= rs
-        c2 = power * (frame[2, 0] * xi + frame[2, 1] * yi + frame[2, 2] * zi)
+        c2 = power * (v0 * xi + v1 * yi + v2 * zi)
         power *= rs
-        c3 = power * (frame[3, 0] * xi + frame[3, 1] * yi + frame[3, 2] * zi)
+        c3 = power * (w0 * xi + w1 * yi + w2 * zi)
         power *= rs
-        c4 = power * (frame[4, 0] * xi + frame[4, 1] * yi + frame[4, 2] * zi)
+        c4 = power * (q0 * xi + q1 * yi + q2 * zi)
+        coef = (c0, c1, c2, c3, c4)
         now = -c0 / c1 if c1 < 0.0 else np.nan
         going = not math.isnan(now)
         found, hit = False, np.nan
         for _ in range(FAST_STEPS):
-            # `_poly` of the five coefficients, operation for operation.
-            value, slope = c4, 0.0
-            slope = slope * now + value
-            value = value * now + c3
-            slope = slope * now + value
-            value = value * now + c2
-            slope = slope * now + value
-            value = value * now + c1
-            slope = slope * now + value
-            value = value * now + c0
+            value, slope = _poly(coef, now)
             step = value / slope
             new = now - step
+            # Bitwise, not `and`: no branch for the compiler to keep.
             settled = abs(step) <= TOLERANCE * max(new, 1.0)
-            ahead = going and settled and new > 0.0
-            hit = (new if lo <= s0 + rs * new <= hi else np.nan) if ahead else hit
-            found = found or ahead
+            ahead = going & settled & (new > 0.0)
+            s = s0 + rs * new
+            hit = (new if (lo <= s) & (s <= hi) else np.nan) if ahead else hit
+            found = found | ahead
             now = new if going else now
-            going = going and not settled and not math.isnan(new)
-        t[j] = hit
-        done[j] = found
+            going = going & (not settled) & (not math.isnan(new))
+        t_start, t_hi = _stretch(coef, rs, s0, lo, hi)
+        t[j] = hit if found else t_hi
+        start[j] = t_start
+        done[j] = found | math.isnan(t_hi)
 
 
-def _one_ray(coef: NDArray[np.float64], rs: float, s0: float, lo: float, hi: float) -> float:
+def _one_ray(coef: Coefficients, rs: float, s0: float, lo: float, hi: float) -> float:
     """Return one ray's first root of F in the span: Newton, then bracketed (see the module)."""
     t = -coef[0] / coef[1] if coef[1] < 0.0 else np.nan
     if not math.isnan(t):
@@ -148,37 +156,42 @@ def _one_ray(coef: NDArray[np.float64], rs: float, s0: float, lo: float, hi: flo
     return _bracketed(coef, rs, s0, lo, hi)
 
 
-def _bracketed(coef: NDArray[np.float64], rs: float, s0: float, lo: float, hi: float) -> float:
+def _bracketed(coef: Coefficients, rs: float, s0: float, lo: float, hi: float) -> float:
     """Return the first root of F in the span of a ray Newton did not settle ahead (or NaN)."""
-    if not math.isfinite(coef[1]):
-        return np.nan  # a NaN ray (outside the lens)
+    t_start, t_hi = _stretch(coef, rs, s0, lo, hi)
+    return np.nan if math.isnan(t_hi) else _safe(coef, t_start, t_hi)
+
+
+def _stretch(coef: Coefficients, rs: float, s0: float, lo: float, hi: float) -> tuple[float, float]:
+    """Return where a ray's stretch over the span starts, and a t below the ground on it.
+
+    NaN for the latter where there is none: the ray stays above the ground (or is a NaN ray,
+    outside the lens, or never runs over the span ahead). No branch (`_fast_steps`).
+    """
     t_a, t_b = (lo - s0) / rs, (hi - s0) / rs
     t_end = t_b if rs > 0.0 else t_a
-    if not math.isfinite(t_end):
-        t_end = FAR_T
+    t_end = t_end if math.isfinite(t_end) else FAR_T
     t_start = t_a if rs > 0.0 else t_b
-    if not (t_start >= 0.0 and math.isfinite(t_start)):
-        t_start = 0.0
-    if not t_end > t_start:
-        return np.nan  # the ray never runs over the span ahead
+    t_start = t_start if (t_start >= 0.0) & math.isfinite(t_start) else 0.0
     # F at most its positive part of the constant plus its negative terms: above 0 over the
     # whole stretch, the ray cannot reach the ground.
     bound, power = coef[0], 1.0
     for k in range(1, len(coef)):
         power *= t_end
         bound += min(coef[k], 0.0) * power
-    if bound > 0.0 or not _poly(coef, t_start)[0] > 0.0:
-        return np.nan
     # Above the ground at the end of its stretch, a ray may have dipped under a crest on the
     # way: the first of a few samples below the ground brackets that dip.
     t_hi = t_end if _poly(coef, t_end)[0] < 0.0 else np.nan
     for m in range(PROBES, 0, -1):
         probe = t_start + (m / (PROBES + 1)) * (t_end - t_start)
-        if _poly(coef, probe)[0] < 0.0:
-            t_hi = probe
-    if math.isnan(t_hi):
-        return np.nan
-    t_lo = t_start
+        t_hi = probe if _poly(coef, probe)[0] < 0.0 else t_hi
+    open_ = math.isfinite(coef[1]) & (t_end > t_start) & (not bound > 0.0)
+    open_ = open_ & (_poly(coef, t_start)[0] > 0.0)
+    return t_start, (t_hi if open_ else np.nan)
+
+
+def _safe(coef: Coefficients, t_lo: float, t_hi: float) -> float:
+    """Return the root of F between t_lo (above the ground) and t_hi (below): bracketed Newton."""
     t = 0.5 * (t_lo + t_hi)
     for _ in range(SAFE_STEPS):
         value, slope = _poly(coef, t)
@@ -196,7 +209,7 @@ def _bracketed(coef: NDArray[np.float64], rs: float, s0: float, lo: float, hi: f
     return t if abs(_poly(coef, t)[0]) <= 1e-4 else np.nan
 
 
-def _poly(coef: NDArray[np.float64], t: float) -> tuple[float, float]:
+def _poly(coef: Coefficients, t: float) -> tuple[float, float]:
     """Return F(t) and F'(t) (Horner) of ascending coefficients."""
     value, slope = coef[-1], 0.0
     for k in range(len(coef) - 2, -1, -1):
@@ -205,5 +218,7 @@ def _poly(coef: NDArray[np.float64], t: float) -> tuple[float, float]:
     return value, slope
 
 
-COMPILED = ("_poly", "_bracketed", "_one_ray", "_coefficients", "_fast_steps", "loose_pass")
-"""The functions `newton` compiles, helpers first (each calls the others by name)."""
+INLINED = ("_poly", "_stretch")
+"""The helpers `newton` compiles inlined into their callers (the vectorised loop's)."""
+COMPILED = ("_safe", "_bracketed", "_one_ray", "_coefficients", "_fast_steps", "loose_pass")
+"""The functions `newton` compiles after them (each calls the others by name)."""
