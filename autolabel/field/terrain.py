@@ -200,12 +200,19 @@ def _at(coef: list[float], k: int) -> float:
 
 
 def _taylor(coef: tuple[float, ...], at: float) -> list[float]:
-    """Return the ascending coefficients of p(at + u) in u."""
-    p = np.polynomial.Polynomial(coef)
+    """Return the ascending coefficients of p(at + u) in u.
+
+    In plain floats (numpy's polynomials cost a frame some 0.1 ms), operation for operation
+    numpy's `polyval` of each derivative (`polyder`) divided by k!.
+    """
+    c = [float(v) for v in coef]
     out, k_fact = [], 1.0
     for k in range(len(coef)):
-        out.append(float(p(at)) / k_fact)
-        p = p.deriv()
+        value = c[-1] + at * 0
+        for i in range(2, len(c) + 1):
+            value = c[-i] + value * at
+        out.append(value / k_fact)
+        c = [j * c[j] for j in range(1, len(c))] or [0.0]
         k_fact *= k + 1
     return out
 
