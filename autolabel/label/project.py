@@ -34,6 +34,7 @@ from autolabel.field.offsets import LevelOffsets
 from autolabel.field.scratch import Scratch
 from autolabel.field.terrain import Terrain
 from autolabel.label.canopy import Layer, canopy_labels
+from autolabel.label.rotate import rotate
 from autolabel.transform import Rigid, rot_z
 
 F32 = NDArray[np.float32]
@@ -253,7 +254,7 @@ class Projector:
             return
         R_ground_ref = T_ground_camera.rotation @ self.R_ref_camera.T
         tilt = float(np.sqrt(max(0.0, 2.0 - 2.0 * R_ground_ref[2, 2])))
-        n, rays = self._tilted_rays(R_ground_ref, tilt, terrain)
+        n, rays = self._tilted_rays(R_ground_ref, tilt, terrain, compiled=True)
         labels = canopy_labels(labeller, o, *rays, terrain, canopy, self._scratch)
         mask.reshape(-1)[self._index[:n]] = labels
 
@@ -303,14 +304,21 @@ class Projector:
         return int(self._band_end[np.searchsorted(_BAND_EDGES, bound + 1e-6, side="left")])
 
     def _tilted_rays(
-        self, R_ground_ref: F64, tilt: float, terrain: Terrain | None
+        self, R_ground_ref: F64, tilt: float, terrain: Terrain | None, compiled: bool = False
     ) -> tuple[int, tuple[F32, F32, F32]]:
-        """Return the ground-frame rays (x, y, z) of every ray that can meet the ground."""
+        """Return the ground-frame rays (x, y, z) of every ray that can meet the ground.
+
+        `compiled`: in one compiled pass (`autolabel.label.rotate`; the same bits), as the
+        canopy's labels are (numba is imported then).
+        """
         # A ray reaches the ground only if its ground z < 0 (< the terrain's rise); ground z
         # differs from the reference z by at most |up - e_z|, so rays above that never can.
         n = self._candidates(tilt + (0.0 if terrain is None else terrain.rise()))
         x, y, z = (r[:n] for r in self._rays)
         dz, dx, dy, tmp = (f[:n] for f in self._f)
+        if compiled:
+            rotate((x, y, z), R_ground_ref, (dx, dy, dz))
+            return n, (dx, dy, dz)
         for out, row in ((dz, R_ground_ref[2]), (dx, R_ground_ref[0]), (dy, R_ground_ref[1])):
             np.multiply(x, np.float32(row[0]), out=out)
             np.multiply(y, np.float32(row[1]), out=tmp)
