@@ -34,7 +34,7 @@ from autolabel.field.offsets import LevelOffsets
 from autolabel.field.scratch import Scratch
 from autolabel.field.terrain import Terrain
 from autolabel.label.canopy import Layer, canopy_labels
-from autolabel.label.rotate import rotate
+from autolabel.label.passes import put, rotate
 from autolabel.transform import Rigid, rot_z
 
 F32 = NDArray[np.float32]
@@ -256,7 +256,7 @@ class Projector:
         tilt = float(np.sqrt(max(0.0, 2.0 - 2.0 * R_ground_ref[2, 2])))
         n, rays = self._tilted_rays(R_ground_ref, tilt, terrain, compiled=True)
         labels = canopy_labels(labeller, o, *rays, terrain, canopy, self._scratch)
-        mask.reshape(-1)[self._index[:n]] = labels
+        put(mask, self._index[:n], labels)
 
     def _level_offsets(self, R_ground_ref: F64, h: float) -> tuple[int, LevelOffsets]:
         """Return the stored footprint and the rotation `_level` would turn it by."""
@@ -308,7 +308,7 @@ class Projector:
     ) -> tuple[int, tuple[F32, F32, F32]]:
         """Return the ground-frame rays (x, y, z) of every ray that can meet the ground.
 
-        `compiled`: in one compiled pass (`autolabel.label.rotate`; the same bits), as the
+        `compiled`: in one compiled pass (`autolabel.label.passes`; the same bits), as the
         canopy's labels are (numba is imported then).
         """
         # A ray reaches the ground only if its ground z < 0 (< the terrain's rise); ground z

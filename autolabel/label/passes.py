@@ -1,10 +1,11 @@
-"""Rays turned into another frame in one compiled pass (numba), to the bit numpy's way.
+"""Compiled passes (numba) over a canopy frame's candidate rays: turned, and labels put.
 
 `Projector._tilted_rays` forms each ground-frame component of the candidate rays as three
 products summed left to right in the rays' type (five whole-array passes a component);
 `rotate` does the same per ray in registers, one pass over the rays: the same operations,
-so the same bits (numba contracts no multiply-add unless asked). Cached on disk as the
-terrain's kernel (`autolabel.field.newton`).
+so the same bits (numba contracts no multiply-add unless asked). `put` writes the rays'
+labels to their pixels, as numpy's fancy assignment does, in a third of its time. Cached on
+disk as the terrain's kernel (`autolabel.field.newton`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,20 @@ def rotate(
 ) -> None:
     """Fill `out` (x, y, z) with `rotation` (3, 3) times the rays (x, y, z), in their type."""
     x = rays[0]
-    _compiled()(*rays, np.asarray(rotation).astype(x.dtype).ravel(), *out)
+    _compiled()[0](*rays, np.asarray(rotation).astype(x.dtype).ravel(), *out)
+
+
+def put(mask: NDArray[np.uint8], index: NDArray[np.integer], labels: NDArray[np.uint8]) -> None:
+    """Set ``mask.reshape(-1)[index] = labels`` (`mask` C-contiguous, indices in range)."""
+    _compiled()[1](mask.reshape(-1), index, labels)
+
+
+def _put_pass(
+    flat: NDArray[np.uint8], index: NDArray[np.integer], labels: NDArray[np.uint8]
+) -> None:
+    """The kernel of `put`."""
+    for i in range(len(index)):
+        flat[index[i]] = labels[i]
 
 
 def _rotate_pass(
@@ -39,8 +53,9 @@ def _rotate_pass(
 
 
 @functools.cache
-def _compiled() -> Any:
-    """Return `_rotate_pass` compiled: numba imported here, cached on disk as newton's."""
+def _compiled() -> tuple[Any, Any]:
+    """Return the kernels compiled: numba imported here, cached on disk as newton's."""
     import numba
 
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(_rotate_pass)
+    jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+    return jit(_rotate_pass), jit(_put_pass)
