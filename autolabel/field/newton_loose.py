@@ -34,6 +34,8 @@ SAFE_STEPS = 40
 """Bracketed steps at most; a ray still moving after them is a miss (background)."""
 FAR_T = 1e6
 """The ray parameter standing in for 'never leaves the span' (a ray along its width)."""
+BLOCK = 256
+"""Rays tested together for a loose one among them (`_loose`)."""
 
 
 def loose_pass(
@@ -52,7 +54,7 @@ def loose_pass(
     gy: Floats,
 ) -> None:
     """Solve the loose rays (t = -1; `every`: all rays, of any degree), their offsets too."""
-    rays = np.arange(len(x)) if every else np.flatnonzero(row < 0.0)
+    rays = np.arange(len(x)) if every else _loose(row)
     t = np.empty(len(rays))
     start = np.empty(len(rays))
     done = np.zeros(len(rays), np.bool_)
@@ -66,6 +68,35 @@ def loose_pass(
         row[i] = t[j]
         gx[i] = t[j] * (frame[-2, 0] * x[i] + frame[-2, 1] * y[i] + frame[-2, 2] * z[i])
         gy[i] = t[j] * (frame[-1, 0] * x[i] + frame[-1, 1] * y[i] + frame[-1, 2] * z[i])
+
+
+def _loose(row: Floats) -> NDArray[np.intp]:
+    """Return ``np.flatnonzero(row < 0)``, looking only into the blocks that hold one.
+
+    The loose rays are few and, the rays sorted by how steeply they look down, clustered:
+    a vectorised test per block of `BLOCK` rays finds the blocks (numba's flatnonzero took
+    0.4 ms over a frame's rays).
+    """
+    n = len(row)
+    full = n // BLOCK
+    counts = np.empty(full + 1, np.int64)
+    for b in range(full):
+        count = 0
+        for k in range(BLOCK):  # a fixed count: the compiler vectorises it
+            count += row[b * BLOCK + k] < 0.0
+        counts[b] = count
+    count = 0
+    for i in range(full * BLOCK, n):
+        count += row[i] < 0.0
+    counts[full] = count
+    out = np.empty(counts.sum(), np.intp)
+    j = 0
+    for b in np.flatnonzero(counts):
+        for i in range(b * BLOCK, min(n, b * BLOCK + BLOCK)):
+            if row[i] < 0.0:
+                out[j] = i
+                j += 1
+    return out
 
 
 def _coefficients(xi: float, yi: float, zi: float, frame: F64, c0: float, coef: F64) -> float:
@@ -220,5 +251,6 @@ def _poly(coef: Coefficients, t: float) -> tuple[float, float]:
 
 INLINED = ("_poly", "_stretch")
 """The helpers `newton` compiles inlined into their callers (the vectorised loop's)."""
-COMPILED = ("_safe", "_bracketed", "_one_ray", "_coefficients", "_fast_steps", "loose_pass")
+COMPILED = ("_safe", "_bracketed", "_one_ray", "_coefficients", "_fast_steps", "_loose")
+COMPILED += ("loose_pass",)
 """The functions `newton` compiles after them (each calls the others by name)."""
