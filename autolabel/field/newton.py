@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.field import newton_loose
-from autolabel.field.newton_loose import DEGREE, FAR_T, TOLERANCE, loose_pass
+from autolabel.field.newton_loose import DEGREE, FAR_T, TOLERANCE
 
 Floats = NDArray[np.floating]
 F64 = NDArray[np.float64]
@@ -70,7 +70,7 @@ def first_hits(
     frame[-2:] = r[:2]
     fast = len(weights) <= DEGREE + 1
     c = np.asarray(constants, np.float64)
-    _compiled()(*rays, frame, c, s0, *span, fast, keep, out, *offsets)
+    _solve_all(*rays, frame, c, s0, *span, fast, keep, out, *offsets)
 
 
 def _solve_all(
@@ -88,12 +88,13 @@ def _solve_all(
     gx: Floats,
     gy: Floats,
 ) -> None:
-    """The kernel of `first_hits`: the vectorised passes, then each surface's loose rays.
+    """Run the vectorised passes, then each surface's loose rays (`newton_loose`).
 
     `frame` rows: the rays' rs weights, F's t^k weights for k = 1 .. D, the ground x and y.
+    Each pass is called from here (a compiled caller made the pair's pass a quarter slower).
     """
-    degree = len(frame) - 3
-    coef = np.empty(degree + 1)
+    vector, pair, loose = _compiled()
+    coef = np.empty(len(frame) - 2)
     # The vectorised pass's scalars, in the rays' type (float32 rays: twice the lanes).
     par = np.empty(36, x.dtype)
     par[:15] = frame[:5].ravel()
@@ -104,15 +105,16 @@ def _solve_all(
     while j >= 0:  # the first last: its offsets stay
         if fast and not keep and j >= 1:
             par[21], par[35] = constants[j - 1], constants[j]
-            _pair_pass(x, y, z, par, out[j - 1], out[j])
+            pair(x, y, z, par, out[j - 1], out[j])
             j -= 2
         else:
             par[21] = constants[j]
             if fast:
-                _vector_pass(x, y, z, par, out[j], gx, gy)
+                vector(x, y, z, par, out[j], gx, gy)
             j -= 1
     for j in range(len(constants) - 1, -1, -1):
-        loose_pass(x, y, z, frame, constants[j], s0, lo, hi, not fast, coef, out[j], gx, gy)
+        c0 = float(constants[j])
+        loose(x, y, z, frame, c0, s0, lo, hi, not fast, coef, out[j], gx, gy)
 
 
 def _vector_pass(
@@ -203,15 +205,15 @@ def _settle(
 
 
 @functools.cache
-def _compiled() -> Any:
-    """Return the compiled kernel, its helpers compiled first (numba is imported here).
+def _compiled() -> tuple[Any, Any, Any]:
+    """Return the compiled passes (vector, pair, loose), helpers compiled first.
 
-    numba costs a process 0.3-0.4 s CPU to import: only processes that meet a terrain pay
-    it. The helpers are rebound to their compiled versions, which the kernel calls by name.
+    numba is imported here: it costs a process 0.3-0.4 s CPU to import, and only processes
+    that meet a terrain pay it. The helpers are rebound to their compiled versions, which
+    the passes call by name.
     """
     import numba
 
-    global loose_pass
     jit = numba.njit(cache=True, nogil=True, error_model="numpy")
     # The per-ray helpers inlined into the passes, so the compiler vectorises them.
     inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -220,10 +222,7 @@ def _compiled() -> Any:
         loose[name] = inline(loose[name])
     for name in newton_loose.COMPILED:
         loose[name] = jit(loose[name])
-    loose_pass = loose["loose_pass"]
     names = globals()
     for name in ("_scalars", "_terms", "_settle"):
         names[name] = inline(names[name])
-    for name in ("_vector_pass", "_pair_pass"):
-        names[name] = jit(names[name])
-    return jit(_solve_all)
+    return jit(_vector_pass), jit(_pair_pass), loose["loose_pass"]

@@ -85,14 +85,14 @@ def _loose(row: Floats) -> NDArray[np.intp]:
         for k in range(BLOCK):  # a fixed count: the compiler vectorises it
             count += row[b * BLOCK + k] < 0.0
         counts[b] = count
-    count = 0
+    tail = 0
     for i in range(full * BLOCK, n):
-        count += row[i] < 0.0
-    counts[full] = count
+        tail += row[i] < 0.0
+    counts[full] = tail
     out = np.empty(counts.sum(), np.intp)
     j = 0
-    for b in np.flatnonzero(counts):
-        for i in range(b * BLOCK, min(n, b * BLOCK + BLOCK)):
+    for m in np.flatnonzero(counts):
+        for i in range(m * BLOCK, min(n, m * BLOCK + BLOCK)):
             if row[i] < 0.0:
                 out[j] = i
                 j += 1
@@ -251,6 +251,6 @@ def _poly(coef: Coefficients, t: float) -> tuple[float, float]:
 
 INLINED = ("_poly", "_stretch")
 """The helpers `newton` compiles inlined into their callers (the vectorised loop's)."""
-COMPILED = ("_safe", "_bracketed", "_one_ray", "_coefficients", "_fast_steps", "_loose")
-COMPILED += ("loose_pass",)
+COMPILED: tuple[str, ...] = ("_safe", "_bracketed", "_one_ray", "_coefficients", "_fast_steps")
+COMPILED += ("_loose", "loose_pass")
 """The functions `newton` compiles after them (each calls the others by name)."""
