@@ -92,7 +92,8 @@ def _loose(row: Floats) -> NDArray[np.intp]:
     out = np.empty(counts.sum(), np.intp)
     j = 0
     for m in np.flatnonzero(counts):
-        for i in range(m * BLOCK, min(n, m * BLOCK + BLOCK)):
+        first = int(m) * BLOCK
+        for i in range(first, min(n, first + BLOCK)):
             if row[i] < 0.0:
                 out[j] = i
                 j += 1
