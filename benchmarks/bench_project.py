@@ -166,8 +166,8 @@ def terrains(projector, tilted):
     """Time tilted masks on the plane, on terrains and with a canopy: CPU ms, interleaved.
 
     Three rounds of best of 5 x 8 frames each, the plane first in each round, so the
-    track/plane ratio of a round is measured at one machine load. Returns the best track
-    and canopy times on the steep hill.
+    track/plane ratio of a round is measured at one machine load (and the hill with a
+    canopy against the plane with it). Returns the best track and canopy times on the hill.
     """
     cpu = time.process_time
     it = iter(tilted * 10000)
@@ -189,6 +189,10 @@ def terrains(projector, tilted):
     for name in list(cases)[1:]:
         ratio = [m / p for m, p in zip(ms[name], ms["plane"], strict=True)]
         print(f"  {name + ':':33s} {_span(ms[name])} ms/frame  ({_span(ratio)}x the plane)")
+    # The ground's own cost under a canopy: the hill against the plane with the same canopy.
+    pair = zip(ms["hill, 0.3 m canopy"], ms["plane, 0.3 m canopy"], strict=True)
+    ratio = [m / p for m, p in pair]
+    print(f"  hill, 0.3 m canopy / plane, same canopy:  {_span(ratio)}x")
     return min(ms["hill"]), min(ms["hill, 0.3 m canopy"])
 
 
