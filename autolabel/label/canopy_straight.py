@@ -73,8 +73,9 @@ def _straight_pass(
     inside_y, lane_y, crop_y, extent, n, h_top, h = k[8], k[9], k[10], k[11], k[12], k[13], k[14]
     zero, one, nan, inf = k[15], k[16], k[17], k[18]
     for i in range(len(rx)):
-        xi, yi, zi = rx[i], ry[i], rz[i]
+        xi, yi = rx[i], ry[i]
         if plane:
+            zi = rz[i]  # read only here: a terrain's hits are given
             top = h_top / zi if zi < zero else nan
             g = h / zi if zi < zero else nan
         else:
