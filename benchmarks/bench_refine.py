@@ -13,7 +13,10 @@
     python benchmarks/bench_refine.py --calibration-only CLEAN_DEMO [--size WxH] [--block PX]
 
 CLEAN_DEMO and NOISY_DEMO are folders `autolabel demo OUT --no-noise` and `autolabel demo
-OUT` wrote (made here, with --frames 200 and 100, when missing). With `--baseline SRC` (a
+OUT` wrote (made here, with --frames 200 and 100, when missing). `--scene
+ideal|realistic|hilly` (any command) is the scene a missing folder is rendered with: `ideal`
+by default, the labeller's own model, which every figure here had before the realistic scene
+became the demo's default on 25 December. With `--baseline SRC` (a
 source tree of another version, e.g. `git archive main | tar -x -C SRC`), the speed part is
 also run on that version, alternately with this one, in the same run
 (`--speed-only` runs only the speed part, `--refine-only NOISY_DEMO` only the third, which
@@ -61,8 +64,11 @@ def autolabel_cmd() -> list[str]:
 
 
 def demo(folder: Path, *args: str) -> Path:
+    """Return `folder`, where `autolabel demo` wrote the scene `--scene` (default ideal)."""
+    scene = sys.argv[sys.argv.index("--scene") + 1] if "--scene" in sys.argv else "ideal"
     if not (folder / "dataset" / "dataset.json").is_file():
         cmd = [*autolabel_cmd(), "demo", str(folder), "--no-video", "-j", "1", "-q", *args]
+        cmd += ["--scene", scene]
         subprocess.run(cmd, check=True)
     return folder
 

@@ -1,0 +1,125 @@
+"""What the track and survey grounds recover of the terrain's cost, against a scene's truth.
+
+The hilly demo's terrain costs its strip labels little in a drive's mean IoU, because its
+outlines and canopy dominate (docs/project.md). This isolates the terrain: the demo's drive
+over straight-edged strips on the hilly scene's terrain alone (its grade, cross-slope, bumps
+and wheel ruts; no canopy, no ragged outlines), and over the same field made flat
+(`World.with_terrain_grade(0)`: no grade, cross-slope or bumps; the ruts stay). Each is
+rendered by `autolabel demo`'s pipeline into OUT/<name> (reused when there), its dataset
+labelled on the plane (the demo's labels, `--attitude`) and on copies with `--ground track`
+and `--ground survey`, and every labelling scored against the scene's truth masks. Printed:
+the frames' mean of mean IoU (crop, lane), over the frames the track ground reaches (the
+others fall back to the plane near the drive's end) and over all. `--world hilly` runs the
+whole hilly scene instead (outlines and canopy too); `--no-noise` sets the sensor noise to 0.
+
+    python benchmarks/bench_ground_gain.py OUT [--frames 80] [--world terrain|hilly] [--no-noise]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import shutil  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pyarrow.parquet as pq  # noqa: E402
+
+from autolabel.evaluate.run import evaluate_dataset  # noqa: E402
+from autolabel.stages.project import project_dataset  # noqa: E402
+from autolabel.stages.scene import SceneOptions  # noqa: E402
+from autolabel.synth.demo import run_demo  # noqa: E402
+from autolabel.synth.record import SynthConfig  # noqa: E402
+from autolabel.synth.scene import FieldScene  # noqa: E402
+from autolabel.synth.world import SCENES, World  # noqa: E402
+
+TERRAIN = ("grade_pct", "grade_length_m", "cross_slope_pct", "bumps_m", "rut_depth_m")
+
+
+def worlds(which: str) -> dict[str, World]:
+    """Return the scene and its flat twin."""
+    hilly = SCENES["hilly"]
+    world = hilly if which == "hilly" else World(**{k: getattr(hilly, k) for k in TERRAIN})
+    return {which: world, f"{which}, made flat": world.with_terrain_grade(0.0)}
+
+
+def config(world: World, frames: int, noise: bool) -> SynthConfig:
+    """Return the demo's drive over `world`, with the default sensor noise or none."""
+    base = SynthConfig()
+    scale = 1.0 if noise else 0.0
+    return SynthConfig(
+        frames=frames,
+        scene=FieldScene(world=world),
+        position_noise=scale * base.position_noise,
+        heading_noise=scale * base.heading_noise,
+        survey_noise=scale * base.survey_noise,
+    )
+
+
+def scores(dataset: Path, truth: Path, report: Path) -> dict[str, float]:
+    """Return each frame's mean of crop and lane IoU against the truth masks."""
+    shutil.rmtree(report, ignore_errors=True)
+    evaluate_dataset(dataset, report, labels=truth)
+    t = pq.read_table(report / "evaluation.parquet").to_pydict()
+    return {
+        f: 0.5 * (c + lane)
+        for f, c, lane in zip(t["frame_id"], t["iou_crop"], t["iou_lane"], strict=True)
+    }
+
+
+def labelled(demo: Path, ground: str, jobs: int) -> Path:
+    """Return a copy of the demo's dataset labelled on `ground` (the dataset itself: plane)."""
+    if ground == "plane":
+        return demo / "dataset"
+    copy = demo / f"dataset_{ground}"
+    shutil.rmtree(copy, ignore_errors=True)
+    shutil.copytree(demo / "dataset", copy)
+    project_dataset(copy, SceneOptions(ground=ground), jobs=jobs, overwrite=True)
+    return copy
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--frames", type=int, default=80)
+    parser.add_argument("--world", choices=("terrain", "hilly"), default="terrain")
+    parser.add_argument("--no-noise", action="store_true")
+    parser.add_argument("--jobs", type=int, default=1)
+    args = parser.parse_args()
+    print(f"load average {os.getloadavg()[0]:.1f}, {time.strftime('%Y-%m-%d %H:%M')} UTC")
+    results: dict[str, dict[str, dict[str, float]]] = {}
+    reached: set[str] = set()
+    for name, world in worlds(args.world).items():
+        demo = args.out / name.replace(", made ", "_").replace(" ", "_")
+        t = time.process_time()
+        run_demo(demo, config(world, args.frames, not args.no_noise), jobs=args.jobs, video=None)
+        grounds = ("plane",) if "flat" in name else ("plane", "track", "survey")
+        results[name] = {}
+        for ground in grounds:
+            ds = labelled(demo, ground, args.jobs)
+            truth = demo / "truth" / "masks"
+            results[name][ground] = scores(ds, truth, demo / f"report_{ground}")
+            if ground == "track":
+                fr = pq.read_table(ds / "frames.parquet").to_pydict()
+                pairs = zip(fr["frame_id"], fr["ground"], strict=True)
+                reached = {f for f, g in pairs if g == ground}
+        print(f"{name}: {time.process_time() - t:.0f} s CPU in this process", flush=True)
+    every = set(next(iter(results.values()))["plane"])
+    noise = "no" if args.no_noise else "default"
+    print(f"\n{args.frames} frames, {noise} noise; mean IoU (crop, lane) of the frames")
+    print(f"| labels | the {len(reached)} frames the track reaches | all {len(every)} frames |")
+    print("|---|---|---|")
+    for name, by_ground in results.items():
+        for ground, per_frame in by_ground.items():
+            near = np.mean([per_frame[f] for f in reached]) if reached else float("nan")
+            every_mean = np.mean(list(per_frame.values()))
+            print(f"| {name}, `--ground {ground}` | {near:.4f} | {every_mean:.4f} |")
+
+
+if __name__ == "__main__":
+    main()
