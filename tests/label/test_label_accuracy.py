@@ -74,13 +74,15 @@ def marched_canopy(camera, T, uv, labeller, height, steps):
         t_top = np.where(d[:, 2] < 0, -(o[2] - height) / d[:, 2], np.nan)
     end = np.minimum(t_g, t_top + 20.0)
     out = labeller.label(np.column_stack([o[0] + t_g * d[:, 0], o[1] + t_g * d[:, 1]]))
-    hit = np.zeros(len(uv), np.bool_)
+    open_ = np.flatnonzero(np.isfinite(t_top))  # rays not yet in a crop volume
     for k in range(steps + 1):
-        t = t_top + (end - t_top) * (k / steps)
-        crop = labeller.label(np.column_stack([o[0] + t * d[:, 0], o[1] + t * d[:, 1]])) == CROP
-        crop &= ~hit
-        out[crop] = CROP
-        hit |= crop
+        if not open_.size:
+            break
+        t = t_top[open_] + (end[open_] - t_top[open_]) * (k / steps)
+        p = np.column_stack([o[0] + t * d[open_, 0], o[1] + t * d[open_, 1]])
+        crop = labeller.label(p) == CROP
+        out[open_[crop]] = CROP
+        open_ = open_[~crop]
     return out
 
 

@@ -36,12 +36,13 @@ def rays_of(T):
     return rays, T.translation
 
 
-def march(T, terrain, crop_row, label, height, step=0.004, reach=14.0):
+def march(T, terrain, crop_row, label, height, top, step=0.004, reach=14.0):
     """Labels by marching float64 rays: the first crop row volume met, else the ground's label.
 
     `crop_row(x, y)`: the crop row (an id, or a large sentinel for none) under ground points;
     `label(x, y)`: their ground labels, and whether that row is labelled (`label == CROP`);
-    `height(rows)`: each row's canopy height.
+    `height(rows)`: each row's canopy height, none above `top` (points higher over the
+    ground can meet nothing, so only the others are looked up).
     """
     rays, o = rays_of(T)
     out = np.zeros(len(rays), np.uint8)
@@ -53,6 +54,8 @@ def march(T, terrain, crop_row, label, height, step=0.004, reach=14.0):
         p = o + (k * step) * rays[idx]
         g = np.zeros(len(p)) if terrain is None else terrain.height_at(p[:, 0], p[:, 1])
         above = p[:, 2] - g
+        low = np.flatnonzero(above <= top)
+        idx, p, above = idx[low], p[low], above[low]
         row = crop_row(p[:, 0], p[:, 1])
         inside = (row != NONE) & (above >= 0) & (above <= height(row))
         under = above < 0
@@ -99,7 +102,7 @@ def test_straight_rows_of_two_heights_match_the_march(terrain):
 
     projector = Projector(CAMERA, MOUNT)
     mask = projector.label(T, ROWS, terrain=terrain, canopy=layer)
-    want = march(T, terrain, crop_row, label, height)
+    want = march(T, terrain, crop_row, label, height, top=0.35)
     assert np.mean(mask == want) >= 0.997
     # Each row's own height shows: neither single height gives these labels.
     for single in (0.05, 0.15, 0.35):
@@ -119,9 +122,11 @@ def test_curved_map_rows_of_two_heights_match_the_march(terrain):
     def crop_row(x, y):
         # Volumes stand only where the labeller labels crop (its look-ahead's rows).
         out = np.full(len(x), NONE, np.int64)
+        crop = np.flatnonzero(label(x, y) == CROP)
         for g in crops:
-            out[shapely.contains_xy(g.polygon, x + base[0], y + base[1])] = g.rows[0]
-        out[label(x, y) != CROP] = NONE
+            out[crop[shapely.contains_xy(g.polygon, x[crop] + base[0], y[crop] + base[1])]] = (
+                g.rows[0]
+            )
         return out
 
     def label(x, y):
@@ -132,7 +137,7 @@ def test_curved_map_rows_of_two_heights_match_the_march(terrain):
 
     projector = Projector(CAMERA, MOUNT)
     mask = projector.label(T, ground.labeller, terrain=terrain, canopy=layer)
-    want = march(T, terrain, crop_row, label, height)
+    want = march(T, terrain, crop_row, label, height, top=0.35)
     assert np.mean(mask == want) >= 0.997
     for single in (0.05, 0.2, 0.35):
         other = projector.label(T, ground.labeller, terrain=terrain, canopy=single)
@@ -268,13 +273,15 @@ def marched_rows(T, uv, volume, steps):
         t_top = np.where(d[:, 2] < 0, -(o[2] - 0.35) / d[:, 2], np.nan)
     end = np.minimum(t_g, t_top + 20.0)
     out = volume(o[0] + t_g * d[:, 0], o[1] + t_g * d[:, 1], np.full(len(uv), -1.0))
-    hit = np.zeros(len(uv), np.bool_)
+    open_ = np.flatnonzero(np.isfinite(t_top))  # rays not yet in a row volume
     for k in range(steps + 1):
-        t = t_top + (end - t_top) * (k / steps)
-        got = volume(o[0] + t * d[:, 0], o[1] + t * d[:, 1], o[2] + t * d[:, 2])
-        new = (got >= 0) & ~hit
-        out[new] = got[new]
-        hit |= new
+        if not open_.size:
+            break
+        t = t_top[open_] + (end[open_] - t_top[open_]) * (k / steps)
+        p = o + t[:, None] * d[open_]
+        got = volume(p[:, 0], p[:, 1], p[:, 2])
+        out[open_[got >= 0]] = got[got >= 0]
+        open_ = open_[got < 0]
     return out.astype(np.uint8)
 
 
@@ -325,10 +332,10 @@ def test_curved_map_rows_of_differing_heights_are_within_half_a_pixel():
     def volume(x, y, above):
         ground_ids = ground.labeller.label(np.column_stack([x, y])).astype(np.int64)
         h = np.full(len(x), -1.0)
+        maybe = np.flatnonzero((ground_ids == CROP) & (above >= 0))  # h matters only there
         for g in crops:
-            h[shapely.contains_xy(g.polygon, x + base[0], y + base[1])] = heights.get(
-                g.rows[0], 0.2
-            )
+            within = shapely.contains_xy(g.polygon, x[maybe] + base[0], y[maybe] + base[1])
+            h[maybe[within]] = heights.get(g.rows[0], 0.2)
         inside = (ground_ids == CROP) & (above >= 0) & (above <= h)
         return np.where(above < 0, ground_ids, np.where(inside, CROP, -1))
 
