@@ -60,17 +60,26 @@ def first_hits(
             from the origin (t times the ray's).
         keep: False: `offsets` are work space only (the surfaces are solved in pairs).
     """
+    frame = ray_frame(rotation, axis, weights)
+    fast = len(weights) <= DEGREE + 1
+    c = np.asarray(constants, np.float64)
+    _solve_all(*rays, frame, c, s0, *span, fast, keep, out, *offsets)
+
+
+def ray_frame(rotation: F64, axis: tuple[float, float], weights: F64) -> F64:
+    """Return the weights per ray component (`first_hits`'s args) the passes take (D + 3, 3).
+
+    Rows: the rays' rate along s, F's t^k weights (k = 1 .. D, D at least `DEGREE`), the
+    ground x and y.
+    """
     r = np.asarray(rotation, np.float64)
-    # Per ray: rs, then F's t^k weights (k = 1 .. D, at least DEGREE), then ground x and y.
     frame = np.zeros((max(len(weights), DEGREE + 1) + 2, 3))
     frame[0] = axis[0] * r[0] + axis[1] * r[1]
     for k in range(1, len(weights)):
         frame[k] = weights[k, 0] * r[0] + weights[k, 1] * r[1]
     frame[1] -= r[2]
     frame[-2:] = r[:2]
-    fast = len(weights) <= DEGREE + 1
-    c = np.asarray(constants, np.float64)
-    _solve_all(*rays, frame, c, s0, *span, fast, keep, out, *offsets)
+    return frame
 
 
 def _solve_all(

@@ -166,6 +166,16 @@ class Terrain:
         keep: bool = True,
     ) -> None:
         """Form the rays' polynomials from the Taylor coefficients at the origin; solve."""
+        axis, weights, base, s0 = self.polynomial(origin)
+        constants = np.array([base - lift for lift in lifts])
+        first_hits(rays, rotation, axis, weights, constants, s0, self.span, out, offsets, keep)
+
+    def polynomial(self, origin: F64) -> tuple[tuple[float, float], F64, float, float]:
+        """Return the row axis, the weights of F's t^k terms, F's constant and the origin's s.
+
+        See `autolabel.field.newton.first_hits` for the weights (D + 1, 2); the constant is
+        the origin's height over the ground.
+        """
         cs, sn = self._axes()
         ox, oy, oz = (float(v) for v in origin)
         s0 = cs * (ox - self.origin[0]) + sn * (oy - self.origin[1])
@@ -181,9 +191,7 @@ class Terrain:
         for k in range(1, degree + 1):
             a, b = _at(hk, k) + _at(ck, k) * l0, _at(ck, k - 1)
             weights[k] = (a * cs - b * sn, a * sn + b * cs)
-        base = oz - hk[0] - ck[0] * l0
-        constants = np.array([base - lift for lift in lifts])
-        first_hits(rays, rotation, (cs, sn), weights, constants, s0, self.span, out, offsets, keep)
+        return (cs, sn), weights, oz - hk[0] - ck[0] * l0, s0
 
 
 def _rays(rx: Floats, ry: Floats, rz: Floats) -> tuple[Floats, Floats, Floats]:
