@@ -16,8 +16,10 @@ that starts outside every crop polygon enters one exactly where it first meets a
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,8 +30,6 @@ F64 = NDArray[np.float64]
 Floats = NDArray[np.floating]
 BUCKETS = 2048
 """Azimuth buckets over the full turn (0.18 degrees each)."""
-CHUNK = 1 << 18
-"""Rays tested together: bounds the (ray, segment) pairs' temporaries."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,47 +88,22 @@ class Fan:
         out = np.zeros(len(dx), np.bool_)
         if not len(self.entries):
             return out
-        w = 2.0 * math.pi / BUCKETS
         ex, ey = self.x2 - self.x1, self.y2 - self.y1
         # centre + t (px, py) = (x1, y1) + u (ex, ey): t = cross / den, with a cross per segment.
         cross = self.x1 * ey - self.y1 * ex
         lev = level[self.part]
         near, far = self._reach()
-        start = np.minimum.reduce(t0) if len(t0) > 1 else t0[0]
-        with np.errstate(invalid="ignore"):
-            r = np.hypot(dx, dy)
-            b = np.floor((np.arctan2(dy, dx).astype(np.float64) + math.pi) / w).astype(np.intp)
-            np.clip(b, 0, BUCKETS - 1, out=b)
-            # Only stretches that reach into the radii their direction's segments span.
-            go = np.flatnonzero((t1 * r >= near[b]) & (start * r <= far[b]) & (t1 >= start))
         # In the rays' precision: segment ends relative to the centre are metres, so float32
         # places a crossing within a micrometre or so.
         f = dx.dtype
         sx, sy, wx, wy, cr = (a.astype(f) for a in (ex, ey, self.x1, self.y1, cross))
-        for at in range(0, len(go), CHUNK):
-            ray = go[at : at + CHUNK]
-            rb = b[ray]
-            first, n = self.starts[rb], self.starts[rb + 1] - self.starts[rb]
-            pair = np.repeat(np.arange(len(ray)), n)
-            offset = np.repeat(first - (np.cumsum(n) - n), n)
-            offset += np.arange(len(pair))
-            seg = self.entries[offset]
-            px, py = dx[ray][pair], dy[ray][pair]
-            den = px * sy[seg]
-            den -= py * sx[seg]
-            u = wx[seg] * py
-            u -= wy[seg] * px
-            c = cr[seg]
-            flip = den < 0
-            np.negative(u, out=u, where=flip)
-            np.negative(c, out=c, where=flip)
-            np.abs(den, out=den)
-            # 0 <= u <= 1 and t0 <= t <= t1, all times |den|.
-            hit = (u >= 0) & (u <= den)
-            lo = t0[lev[seg], ray[pair]] if len(t0) > 1 else t0[0][ray][pair]
-            hit &= c >= lo * den
-            hit &= c <= t1[ray][pair] * den
-            out[ray[pair[hit]]] = True
+        w = 2.0 * math.pi / BUCKETS
+        with np.errstate(invalid="ignore"):
+            r = np.hypot(dx, dy)
+            b = np.floor((np.arctan2(dy, dx).astype(np.float64) + math.pi) / w).astype(np.intp)
+            np.clip(b, 0, BUCKETS - 1, out=b)
+        segs = (self.starts, self.entries, sx, sy, wx, wy, cr)
+        _compiled()(dx, dy, r, b, np.ascontiguousarray(t0), t1, lev, near, far, *segs, out)
         return out
 
     def _reach(self) -> tuple[F64, F64]:
@@ -147,3 +122,59 @@ class Fan:
         np.maximum.at(far, bucket, farthest[self.entries])
         # Rounding of the radii (the test itself is exact): a millimetre either way.
         return near - 1e-3, far + 1e-3
+
+
+def _meets_pass(
+    dx: Floats,
+    dy: Floats,
+    radius: Floats,
+    bucket: Index,
+    t0: Floats,
+    t1: Floats,
+    lev: Index,
+    near: F64,
+    far: F64,
+    starts: Index,
+    entries: Index,
+    sx: Floats,
+    sy: Floats,
+    wx: Floats,
+    wy: Floats,
+    cr: Floats,
+    out: NDArray[np.bool_],
+) -> None:
+    """The kernel of `Fan.meets`: per ray, its bucket's segments until one is met.
+
+    A ray (its track's length per unit of t, its azimuth's bucket) is looked at only if its
+    stretch reaches into the radii its direction's segments span. Per (ray, segment), in the
+    rays' type: the track meets the segment where 0 <= u <= 1 and t0 <= t <= t1, all times
+    |den| (the whole-array form's operations).
+    """
+    zero = sx.dtype.type(0.0)
+    for ray in range(len(dx)):
+        px, py, end, r, b = dx[ray], dy[ray], t1[ray], radius[ray], bucket[ray]
+        start = t0[0, ray]
+        for level in range(1, len(t0)):  # np.minimum's: NaN if any is
+            v = t0[level, ray]
+            start = v if (v < start or math.isnan(v)) else start
+        if not (end * r >= near[b] and start * r <= far[b] and end >= start):
+            continue
+        for e in range(starts[b], starts[b + 1]):
+            seg = entries[e]
+            den = px * sy[seg] - py * sx[seg]
+            u = wx[seg] * py - wy[seg] * px
+            c = cr[seg]
+            if den < zero:
+                den, u, c = -den, -u, -c
+            lo = t0[lev[seg], ray] if len(t0) > 1 else start
+            if u >= zero and u <= den and c >= lo * den and c <= end * den:
+                out[ray] = True
+                break
+
+
+@functools.cache
+def _compiled() -> Any:
+    """Return `_meets_pass` compiled: numba imported here, cached on disk as newton's."""
+    import numba
+
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(_meets_pass)
