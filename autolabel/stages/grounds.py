@@ -53,6 +53,13 @@ class FrameGrounds:
         return sum(n is not None for n in self.notes)
 
 
+TRACK_STD_M = 0.05
+"""Largest horizontal standard deviation (m) of a fix whose height the track ground takes. RTK
+fixed solutions report 1-3 cm; float and SBAS ones wander in height by decimetres to metres
+within seconds (a real SBAS drive's profiles reached 0.6 m at 5 m ahead, median), which the
+profile's F test cannot tell from terrain."""
+
+
 def check_ground(ground: str) -> str:
     """Return a valid ground name or raise a one-line error."""
     if ground not in GROUNDS:
@@ -92,11 +99,12 @@ def frame_grounds(
             for i, h in zip(idx, heading, strict=True)
         ]
     else:
-        tracks, position = _drive_tracks(table, poses)
-        fits = [
-            track_terrain(tracks[position[int(i)][0]], position[int(i)][1], float(h), extent)
-            for i, h in zip(idx, heading, strict=True)
-        ]
+        coarse = _coarse_heights(table)
+        tracks, position = _drive_tracks(table, poses, coarse)
+        fits = []
+        for i, h in zip(idx, heading, strict=True):
+            why, (rec, k) = coarse[i], position[int(i)]
+            fits.append(Fallback(why) if why else track_terrain(tracks[rec], k, float(h), extent))
     for i, fit in zip(idx, fits, strict=True):
         if isinstance(fit, Fallback):
             kinds[i], notes[i] = "plane", fit.reason
@@ -116,13 +124,33 @@ def _survey_heights(fmap: FieldMap, where: str) -> SurveyHeights:
     return SurveyHeights.of([fmap.frame.to_local(c.lat, c.lon, c.alt) for c in rows])
 
 
+def _coarse_heights(table: pa.Table) -> list[str | None]:
+    """Return, per frame, why its fix's height is too coarse for a track ground (None: fine).
+
+    The horizontal standard deviation decides where the receiver gives one (at most
+    `TRACK_STD_M`), else the fix status (2, GBAS: usually RTK); a table without them passes.
+    """
+    std = float_column(table, "horizontal_std_m")
+    status = float_column(table, "fix_status")
+    need = f"the track ground takes heights only from RTK-grade fixes (std <= {TRACK_STD_M} m)"
+    out: list[str | None] = [None] * table.num_rows
+    for i in np.flatnonzero(std > TRACK_STD_M):
+        out[i] = f"its fix's horizontal std is {std[i]:.2f} m: {need}"
+    for i in np.flatnonzero(np.isnan(std) & (status < 2)):
+        out[i] = f"its fix has status {int(status[i])}, not 2 (RTK), and no std: {need}"
+    return out
+
+
 def _drive_tracks(
-    table: pa.Table, poses: FramePoses
+    table: pa.Table, poses: FramePoses, coarse: list[str | None]
 ) -> tuple[dict[str, DriveTrack], dict[int, tuple[str, int]]]:
-    """Return each recording's track of posed frames (time order) and where each frame is."""
+    """Return each recording's track of posed frames (time order) and where each frame is.
+
+    Frames whose height is `coarse` (a reason) are left out of the tracks.
+    """
     recordings = table.column("recording").to_pylist()
     stamps = table.column("stamp_ns").to_numpy(zero_copy_only=False)
-    z = float_column(table, "z_m")
+    z = np.where([c is None for c in coarse], float_column(table, "z_m"), np.nan)
     roll = np.radians(float_column(table, "roll_deg"))
     pitch = np.radians(float_column(table, "pitch_deg"))
     by: dict[str, list[int]] = {}

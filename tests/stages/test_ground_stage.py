@@ -4,6 +4,8 @@ import dataclasses
 import math
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 from projection_fixtures import FRAME, RPY_DEG, XYZ, make_dataset, row_point, survey_path
 
@@ -158,6 +160,60 @@ def test_a_drive_that_turns_off_the_row_falls_back(tmp_path):
     assert rows[0]["ground"] == "track"  # 0 m: the turn comes after 6 m > 4.5 m
     assert rows[15]["ground"] == "plane"  # 3 m: the row ends 3 m ahead
     assert "turns off the row" in rows[15]["ground_note"]
+
+
+def test_fixes_coarser_than_rtk_give_no_track_height(tmp_path):
+    # The hilly drive, its fixes RTK but for two stretches: a float solution's std, and a
+    # receiver without covariance whose status is SBAS. Those frames take the plane.
+    poses = drive()
+    root = make_dataset(tmp_path / "ds", poses=poses, base_z=true_height)
+    table = pq.read_table(root / "frames.parquet")
+    along = np.array([p[0] for p in poses])
+    std = np.where((along >= 3.0) & (along < 4.0), 0.30, 0.02)
+    std[(along >= 8.0) & (along < 9.0)] = np.nan
+    status = np.where(np.isnan(std), 1, 2).astype(np.int8)
+    table = table.append_column("fix_status", pa.array(status))
+    table = table.append_column("horizontal_std_m", pa.array(std))
+    pq.write_table(table, root / "frames.parquet")
+    project_dataset(
+        root, scene=SceneOptions(field=survey_path(root), geometry="local", ground="track")
+    )
+    rows = _frames(root)
+    by_along = {p[0]: r for p, r in zip(poses, rows, strict=True)}
+    assert "horizontal std is 0.30 m" in by_along[3.4]["ground_note"]
+    assert "status 1, not 2 (RTK), and no std" in by_along[8.4]["ground_note"]
+    assert by_along[2.0]["ground"] == by_along[9.6]["ground"] == "track"
+    # A frame before a coarse stretch still gets a surface from the fixes beyond it.
+    assert by_along[1.0]["ground"] == "track"
+
+
+def test_a_real_sbas_drives_heights_would_be_false_terrain(shared_data, tmp_path):
+    """Why the track ground takes only RTK-grade heights: a real SBAS drive's profiles."""
+    from click.testing import CliRunner
+
+    from autolabel.cli import main
+    from autolabel.field.terrain_fit import DriveTrack, Fallback, track_terrain
+    from autolabel.stages.grounds import _coarse_heights
+
+    bag = shared_data / "bags" / "husky_gnss_imu.bag"
+    args = ["extract", str(bag), "-o", str(tmp_path / "h"), "--track-only", "--heading-topic"]
+    assert CliRunner().invoke(main, [*args, "none", "-q"]).exit_code == 0
+    fixes = pq.read_table(tmp_path / "h" / "gnss.parquet").to_pandas()
+    fixes = fixes[(fixes["kind"] == "fix") & fixes["base_x_m"].notna()].sort_values("stamp_ns")
+    x, y, z = (fixes[f"base_{k}_m"].to_numpy() for k in "xyz")
+    nan = np.full(len(x), np.nan)
+    track = DriveTrack.of(x, y, z, nan, nan)
+    ahead = []
+    for i in range(0, len(x) - 5, 5):
+        dx, dy = x[i + 5] - x[i], y[i + 5] - y[i]
+        if math.hypot(dx, dy) > 0.2:
+            fit = track_terrain(track, i, math.atan2(dy, dx), 5.0)
+            if not isinstance(fit, Fallback):
+                ahead.append(abs(np.polynomial.polynomial.polyval(5.0, fit.height) - fit.height[0]))
+    assert len(ahead) >= 10
+    assert np.median(ahead) > 0.2  # decimetres of "terrain" 5 m ahead: the fixes' wander
+    table = pa.table({k: pa.array(fixes[k].to_numpy()) for k in ("fix_status", "horizontal_std_m")})
+    assert all(_coarse_heights(table))
 
 
 def test_a_flat_track_labels_as_the_plane(tmp_path):
