@@ -5,10 +5,11 @@ runs through a layer over the ground, on the plane or on a terrain) lies on a ha
 of the camera's foot. The segments such a track can meet are those whose azimuth range, seen
 from the foot, holds the ray's azimuth: `Fan` buckets segments (`autolabel.field.crossing`'s
 `Segments`) by that range, as `SegmentIndex` buckets them by y, so each ray is tested only
-against the few segments in its direction, all rays at once. The test solves the track's
-line against each candidate segment in float64: a ray meets segment s where its parameter t
-lies in [t0, t1] (t0 per ray and per polygon: a canopy layer's top may differ per row) and
-the crossing lies on the segment (its ends included).
+against the few segments in its direction. The test solves the track's line against each
+candidate segment in the rays' precision, one compiled pass per ray (numba) that stops at
+the first segment met: a ray meets segment s where its parameter t lies in [t0, t1] (t0 per
+ray and per polygon: a canopy layer's top may differ per row) and the crossing lies on the
+segment (its ends included).
 
 The canopy labeller (`autolabel.label.canopy`) asks this of the crop polygons' edges: a track
 that starts outside every crop polygon enters one exactly where it first meets an edge.
