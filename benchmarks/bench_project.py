@@ -14,7 +14,8 @@ adds to a frame.
 
     python benchmarks/bench_project.py
     python benchmarks/bench_project.py --canopy-only   # just the canopy cases (also on main)
-    python benchmarks/bench_project.py --terrain       # the terrain cases, and the terrain
+    python benchmarks/bench_project.py --terrain       # the terrain cases (straight rows, then
+                                                       # the curved map), and the terrain
                                                        # kernel's first call in a fresh process
 """
 
@@ -103,7 +104,9 @@ def naive_per_pixel(camera, T, pixels):
 def main():
     camera = OcamCamera.fit_equidistant(W, H, 190.0)
     if "--terrain" in sys.argv[1:]:
-        terrains(Projector(RayGrid.of(camera), MOUNT), poses(8, True))
+        projector = Projector(RayGrid.of(camera), MOUNT)
+        terrains(projector, poses(8, True))
+        curved_terrains(projector)
         first_call()
         return
     if "--canopy-only" in sys.argv[1:]:
@@ -194,6 +197,43 @@ def terrains(projector, tilted):
     ratio = [m / p for m, p in pair]
     print(f"  hill, 0.3 m canopy / plane, same canopy:  {_span(ratio)}x")
     return min(ms["hill"]), min(ms["hill, 0.3 m canopy"])
+
+
+def curved_terrains(projector):
+    """Time the curved map (what `run` with a survey labels) tilted, on the hill, with a canopy.
+
+    One base on the arc, eight headings and eight small tilts (roll, pitch within 0.05 rad),
+    frame = ground + mask, CPU ms, three interleaved rounds; ratios against the tilted flat
+    frame of the same round, and the hill with a canopy against the plane with it.
+    """
+    cpu = time.process_time
+    fmap, _, base, _, yaws = one_base()
+    tilts = np.random.default_rng(3).uniform(-0.05, 0.05, (8, 2))
+    it = iter(list(zip(yaws, tilts, strict=True)) * 10000)
+
+    def frame(canopy, terrain):
+        yaw, (roll, pitch) = next(it)
+        ground = fmap.ground(*base, yaw, geometry="map", extent=5.0)
+        T = ground.T_ground_base @ Rigid.from_xyz_rpy([0, 0, 0], [roll, pitch, 0.0]) @ MOUNT
+        return projector.label(T, ground.labeller, canopy=canopy, terrain=terrain)
+
+    cases = {
+        "plane": (0.0, None),
+        "hill": (0.0, HILL),
+        "hill, 0.3 m canopy": (0.3, HILL),
+        "plane, 0.3 m canopy": (0.3, None),
+    }
+    ms = {name: [] for name in cases}
+    for _ in range(3):
+        for name, (canopy, terrain) in cases.items():
+            ms[name].append(best_ms_cpu(lambda c=canopy, t=terrain: frame(c, t), cpu))
+    print("curved map, tilted poses, frame = ground + mask, one core, CPU ms, 3 rounds")
+    print(f"  plane (--attitude):                {_span(ms['plane'])} ms/frame")
+    for name in list(cases)[1:]:
+        ratio = [m / p for m, p in zip(ms[name], ms["plane"], strict=True)]
+        print(f"  {name + ':':33s} {_span(ms[name])} ms/frame  ({_span(ratio)}x the plane)")
+    pair = zip(ms["hill, 0.3 m canopy"], ms["plane, 0.3 m canopy"], strict=True)
+    print(f"  hill, 0.3 m canopy / plane, same canopy:  {_span([m / p for m, p in pair])}x")
 
 
 FIRST = """
