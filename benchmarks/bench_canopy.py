@@ -11,8 +11,10 @@ mean traced width (left minus right outline, plants' leaves included, gaps left 
 the arc lengths the frames see (first base to 5 m past the last).
 
     python benchmarks/bench_canopy.py DEMO [DEMO ...] [--frames 80] [--make H ...]
+        [--mounts calibrated,measured] [--ground plane|track|survey]
 
-`--make H ...` renders the missing DEMO folders with those canopy heights (one per DEMO).
+`--make H ...` renders the missing DEMO folders with those canopy heights (one per DEMO);
+`--ground` calibrates on that ground (default: the project stage's, the plane on a demo).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import pyarrow.parquet as pq  # noqa: E402
 from autolabel.dataset import Dataset  # noqa: E402
 from autolabel.stages.calibrate import calibrate_dataset  # noqa: E402
 from autolabel.stages.runtime import dataset_field  # noqa: E402
+from autolabel.stages.scene import SceneOptions  # noqa: E402
 from autolabel.synth.raycast import outlines_of  # noqa: E402
 from autolabel.synth.scene import FieldScene  # noqa: E402
 from autolabel.synth.world import World  # noqa: E402
@@ -74,12 +77,15 @@ def map_rows(demo: Path) -> dict[int, int]:
     return {r.id: r.offset for r in fmap.rows}
 
 
-def run(demo: Path, frames: int, mount: str, tmp: Path) -> tuple[dict, float]:  # type: ignore[type-arg]
+def run(
+    demo: Path, frames: int, mount: str, tmp: Path, ground: str | None = None
+) -> tuple[dict, float]:  # type: ignore[type-arg]
     ds = tmp / f"{demo.name}-{mount}"
     shutil.rmtree(ds, ignore_errors=True)
     shutil.copytree(demo / "dataset", ds)
     t = time.process_time()
-    record = calibrate_dataset(ds, frames=frames, canopy=True, canopy_mount=mount)
+    scene = SceneOptions(ground=ground) if ground else None
+    record = calibrate_dataset(ds, frames=frames, canopy=True, canopy_mount=mount, scene=scene)
     return record, time.process_time() - t
 
 
@@ -89,6 +95,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=80)
     ap.add_argument("--make", nargs="*", type=float, default=[])
     ap.add_argument("--mounts", default="calibrated,measured")
+    ap.add_argument("--ground", choices=("plane", "track", "survey"), default=None)
     args = ap.parse_args()
     for demo, height in zip(args.demos, args.make, strict=False):
         if not (demo / "dataset").is_dir():
@@ -125,10 +132,11 @@ def main() -> None:
             print(f"{demo}: canopy {h_true:.3f} m; true mean widths {rows} (mean {w_true:.3f})")
             print(f"  map rows (id: k): {map_rows(demo)}")
             for mount in args.mounts.split(","):
-                r, cpu = run(demo, args.frames, mount, Path(t))
+                r, cpu = run(demo, args.frames, mount, Path(t), args.ground)
                 box, dz = r["labeller"], r["delta"]["z_m"] * 100
                 print(
-                    f"  mount {mount:10s} cpu {cpu:5.0f} s  mount dz {dz:+.1f} cm; mound H "
+                    f"  mount {mount:10s} ground {r['ground']} ({r['ground_frames']} frames) "
+                    f"cpu {cpu:5.0f} s  mount dz {dz:+.1f} cm; mound H "
                     f"{r['canopy_height_m']:.3f} +- {r['canopy_height_uncertainty_m']:.3f} "
                     f"(err {r['canopy_height_m'] - h_true:+.3f})"
                     f", W {r['crop_width_m']:.3f} +- {r['crop_width_uncertainty_m']:.3f} "

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from autolabel.errors import RefineError
 from autolabel.field.ground import CROP, LANE
+from autolabel.field.terrain import Terrain
 from autolabel.refine.agreement import SampleGrid, agreement
 from autolabel.refine.calibrate import MIN_FRAMES, _left_out
 from autolabel.refine.canopy_model import RowRays
@@ -114,22 +115,30 @@ def row_rays(
     rows_each_side: int,
     extent: float,
     curvature: float = 0.0,
+    terrain: Terrain | None = None,
 ) -> tuple[RowRays, NDArray[np.intp]]:
     """Return a frame's rays in its row frame and their coarse pixels.
 
     Only rays that can meet a labelled row's volume or ground are kept: they come down to
-    the tallest canopy searched inside the look-ahead and the rows labelled (others are
-    background for every candidate, and add 0 to every agreement).
+    the tallest canopy searched (over the highest ground of the `terrain` there) inside the
+    look-ahead and the rows labelled (others are background for every candidate, and add 0
+    to every agreement).
     """
     dirs = grid.rays @ T_row_camera.rotation.T
     o = T_row_camera.translation
+    reach = (rows_each_side + 1) * spacing
+    level = min(H_MAX, o[2] - 0.1)
+    if terrain is not None:
+        gx, gy = np.meshgrid(np.linspace(0, extent + 0.1, 24), np.linspace(-reach, reach, 9))
+        level = min(H_MAX + max(0.0, float(terrain.height_at(gx, gy).max())), o[2] - 0.1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t_top = np.where(dirs[:, 2] < -1e-6, (min(H_MAX, o[2] - 0.1) - o[2]) / dirs[:, 2], np.nan)
+        t_top = np.where(dirs[:, 2] < -1e-6, (level - o[2]) / dirs[:, 2], np.nan)
     x, y = o[0] + t_top * dirs[:, 0], o[1] + t_top * dirs[:, 1]
     bend = 0.5 * curvature * x * x
-    keep = (x <= extent + 0.1) & (np.abs(y - bend) <= (rows_each_side + 1) * spacing)
+    keep = (x <= extent + 0.1) & (np.abs(y - bend) <= reach)
     kept = dirs[keep].astype(np.float32)
-    return RowRays(o.copy(), kept, spacing, rows_each_side, extent, curvature), grid.index[keep]
+    rays = RowRays(o.copy(), kept, spacing, rows_each_side, extent, curvature, terrain)
+    return rays, grid.index[keep]
 
 
 class _Scores:

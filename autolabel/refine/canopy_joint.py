@@ -41,7 +41,13 @@ from autolabel.refine.calibrate import (
 )
 from autolabel.refine.canopy_fit import CanopyFit, fit_canopy
 from autolabel.refine.canopy_model import RowRays
-from autolabel.refine.canopy_rows import RowFrame, canopy_frames, drive_canopy, drive_rows
+from autolabel.refine.canopy_rows import (
+    RowFrame,
+    canopy_frames,
+    drive_canopy,
+    drive_rows,
+    row_terrain,
+)
 from autolabel.refine.cues import Cue
 from autolabel.transform import Rigid
 
@@ -93,7 +99,8 @@ def canopy_model(
     row period its ground point lies in (|y - y_k| <= spacing / 2 in the bent row frame,
     rows -n .. n, in the look-ahead) and the half of it, coded as `refine.balance.half_rows`
     codes a flat strip's halves: the whole period, because a standing row's near side and top
-    show beyond its strip, where a strip's balance is blind.
+    show beyond its strip, where a strip's balance is blind. A frame with a terrain has its
+    rows stand on it, and its ground points are its terrain's.
     """
     s, n = fmap.lane_spacing, fmap.rows_each_side
     widths = row_widths or {}
@@ -104,17 +111,23 @@ def canopy_model(
     ) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
         T_row_base, ids, bend = rows[k]
         ws = np.array([[width, *(widths.get(i, width) for i in ids), width]])
-        pre = T_row_base @ frames[k].tilt
+        f = frames[k]
+        pre = T_row_base @ f.tilt
+        terrain = row_terrain(f.terrain, f.T_ground_level, T_row_base)
         codes = np.zeros((len(mounts), len(rays)), dtype=np.uint8)
         crop = np.zeros((len(mounts), len(rays)), dtype=np.bool_)
         for j, m in enumerate(mounts):
             T = pre @ m
             dirs = rays @ T.rotation.T.astype(np.float32)
             o = T.translation
-            row_rays = RowRays(o.copy(), dirs, s, n, extent, bend)
+            row_rays = RowRays(o.copy(), dirs, s, n, extent, bend, terrain)
             crop[j] = row_rays.labels(hs, ws, shape)[0][0] == CROP
             with np.errstate(divide="ignore", invalid="ignore"):
-                t = np.where(dirs[:, 2] < -1e-6, -o[2] / dirs[:, 2], np.nan)
+                if terrain is None:
+                    t = np.where(dirs[:, 2] < -1e-6, -o[2] / dirs[:, 2], np.nan)
+                else:  # the ground points on the frame's terrain
+                    t_g = row_rays.ground_t()[0]
+                    t = np.where(np.isfinite(t_g), t_g, np.nan)
                 x, y = o[0] + t * dirs[:, 0], o[1] + t * dirs[:, 1]
                 yb = y - 0.5 * bend * x * x
                 row = np.rint(yb / s)

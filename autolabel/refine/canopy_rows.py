@@ -3,7 +3,8 @@
 `drive_canopy` places every calibration frame's camera (the calibrated mount, the measured
 attitude when the labels use it) in the row frame at the frame's recorded pose (the field
 map's `local` ground: origin on the nearest centreline abeam of the base, x along travel),
-names the field rows beside it (the map's row nearest each row position) and measures the
+puts the frame's terrain there when it has one (the rows then stand on it), names the field
+rows beside it (the map's row nearest each row position) and measures the
 rows' curvature over the look-ahead from the map's row direction, then fits the canopy
 (`refine.canopy_fit`) as a mound (the physical height) and as a box (what the labeller's
 `canopy_height_m` draws, `label.canopy`).
@@ -13,10 +14,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from autolabel.field.fieldmap import FieldMap
+from autolabel.field.terrain import Terrain
 from autolabel.refine.agreement import SampleGrid
 from autolabel.refine.calibrate import CalibrationFrame
 from autolabel.refine.canopy_fit import CanopyFit, CanopyFrame, fit_canopy, row_rays
@@ -64,6 +67,24 @@ def drive_rows(
     return [frame_rows(fmap, x, y, yaw, extent, window) for x, y, yaw in bases]
 
 
+def row_terrain(
+    terrain: Terrain | None, T_ground_level: Rigid, T_row_base: Rigid
+) -> Terrain | None:
+    """Return a frame's terrain (in the labeller's ground frame, at the base) in its row frame.
+
+    Both frames have z = 0 at the base's ground point; only the base's place and heading differ.
+    """
+    if terrain is None:
+        return None
+    o = T_row_base.translation
+    turn = _heading(T_row_base) - _heading(T_ground_level)
+    return replace(terrain, origin=(float(o[0]), float(o[1])), heading=terrain.heading + turn)
+
+
+def _heading(T: Rigid) -> float:
+    return math.atan2(float(T.rotation[1, 0]), float(T.rotation[0, 0]))
+
+
 def canopy_frames(
     grid: SampleGrid,
     fmap: FieldMap,
@@ -72,11 +93,20 @@ def canopy_frames(
     mount: Rigid,
     extent: float,
 ) -> list[CanopyFrame]:
-    """Return calibration frames, their rays at `mount`, as the canopy fit takes them."""
+    """Return calibration frames, their rays at `mount`, as the canopy fit takes them.
+
+    A frame with a terrain (`--ground track` or `survey`) has its rows stand on it.
+    """
     items = []
     for f, (T_row_base, ids, bend) in zip(frames, rows, strict=True):
         rays, pixels = row_rays(
-            grid, T_row_base @ f.tilt @ mount, fmap.lane_spacing, fmap.rows_each_side, extent, bend
+            grid,
+            T_row_base @ f.tilt @ mount,
+            fmap.lane_spacing,
+            fmap.rows_each_side,
+            extent,
+            bend,
+            row_terrain(f.terrain, f.T_ground_level, T_row_base),
         )
         items.append(CanopyFrame(f.image, rays, pixels, ids, f.plant_mask))
     return items
