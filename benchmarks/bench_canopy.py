@@ -8,13 +8,17 @@ prints the time, the mount's height change, and the canopy's estimates (mound: t
 height and width; box: the labeller's) against the truth: the scene's canopy height (the
 plants' height in a row's middle before the +-12 % bushiness and the gaps) and each row's
 mean traced width (left minus right outline, plants' leaves included, gaps left out) over
-the arc lengths the frames see (first base to 5 m past the last).
+the arc lengths the frames see (first base to 5 m past the last), and as the frames see them
+(`seen_widths`: each base's look-ahead weighted per view angle along the row, which is where
+a side row's pixels are: near the robot).
 
     python benchmarks/bench_canopy.py DEMO [DEMO ...] [--frames 80] [--make H ...]
-        [--mounts calibrated,measured] [--ground plane|track|survey]
+        [--mounts calibrated,measured] [--ground plane|track|survey] [--cue CUE]
 
 `--make H ...` renders the missing DEMO folders with those canopy heights (one per DEMO);
-`--ground` calibrates on that ground (default: the project stage's, the plane on a demo).
+`--ground` calibrates on that ground (default: the project stage's, the plane on a demo);
+`--cue` is calibrate's (`masks:DIR` with the scene's true plant masks tells the colour
+evidence's part from the model's).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ import numpy as np  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 
 from autolabel.dataset import Dataset  # noqa: E402
+from autolabel.refine.cues import Cue  # noqa: E402
 from autolabel.stages.calibrate import calibrate_dataset  # noqa: E402
 from autolabel.stages.runtime import dataset_field  # noqa: E402
 from autolabel.stages.scene import SceneOptions  # noqa: E402
@@ -68,6 +73,31 @@ def true_widths(demo: Path) -> dict[int, float]:
     return out
 
 
+def seen_widths(demo: Path, camera_height: float = 1.0) -> dict[int, float]:
+    """Return each row k's traced width weighted as the frames see it: per angle along the row.
+
+    A fisheye samples view angles about evenly, so each base's view of row k (at lateral
+    y_k = k * spacing, the camera `camera_height` above the ground) weights the row's width x
+    metres ahead by the angle it subtends there, D / (D^2 + x^2) with D = hypot(height, y_k),
+    over the look-ahead; the bases' views are averaged (gaps left out, as `true_widths`).
+    """
+    truth = json.loads((demo / "truth" / "truth.json").read_text())
+    scene = scene_of(truth)
+    poses = pq.read_table(demo / "truth" / "poses.parquet")
+    s, _ = scene.to_row(np.asarray(poses["x_m"]), np.asarray(poses["y_m"]))
+    ahead = np.arange(0.0, float(truth["extent"]), 0.01)
+    out = {}
+    for k in range(-int(truth["rows_each_side"]), int(truth["rows_each_side"]) + 1):
+        d = float(np.hypot(camera_height, k * float(truth["scene"]["lane_spacing"])))
+        weight = np.tile(d / (d * d + ahead**2), len(s))
+        arc = (s[:, None] + ahead[None]).ravel()
+        right, left, _ = outlines_of(scene).at(np.full(len(arc), k), arc)
+        w = left - right
+        ok = w > 0.05
+        out[k] = float(np.sum(w[ok] * weight[ok]) / np.sum(weight[ok]))
+    return out
+
+
 def map_rows(demo: Path) -> dict[int, int]:
     """Return the dataset field map's row ids and their lane offsets from the surveyed row."""
     ds = Dataset(demo / "dataset")
@@ -78,14 +108,16 @@ def map_rows(demo: Path) -> dict[int, int]:
 
 
 def run(
-    demo: Path, frames: int, mount: str, tmp: Path, ground: str | None = None
+    demo: Path, frames: int, mount: str, tmp: Path, ground: str | None = None, cue: str = "learned"
 ) -> tuple[dict, float]:  # type: ignore[type-arg]
     ds = tmp / f"{demo.name}-{mount}"
     shutil.rmtree(ds, ignore_errors=True)
     shutil.copytree(demo / "dataset", ds)
     t = time.process_time()
     scene = SceneOptions(ground=ground) if ground else None
-    record = calibrate_dataset(ds, frames=frames, canopy=True, canopy_mount=mount, scene=scene)
+    record = calibrate_dataset(
+        ds, frames=frames, canopy=True, canopy_mount=mount, scene=scene, cue=Cue.parse(cue)
+    )
     return record, time.process_time() - t
 
 
@@ -96,6 +128,7 @@ def main() -> None:
     ap.add_argument("--make", nargs="*", type=float, default=[])
     ap.add_argument("--mounts", default="calibrated,measured")
     ap.add_argument("--ground", choices=("plane", "track", "survey"), default=None)
+    ap.add_argument("--cue", default="learned", help="calibrate's --cue (masks:DIR: plant masks)")
     args = ap.parse_args()
     for demo, height in zip(args.demos, args.make, strict=False):
         if not (demo / "dataset").is_dir():
@@ -130,9 +163,11 @@ def main() -> None:
             w_true = float(np.mean(list(widths.values())))
             rows = ", ".join(f"k={k}: {w:.3f}" for k, w in widths.items())
             print(f"{demo}: canopy {h_true:.3f} m; true mean widths {rows} (mean {w_true:.3f})")
+            seen = ", ".join(f"k={k}: {w:.3f}" for k, w in seen_widths(demo).items())
+            print(f"  widths as seen (weighted per view angle along the row): {seen}")
             print(f"  map rows (id: k): {map_rows(demo)}")
             for mount in args.mounts.split(","):
-                r, cpu = run(demo, args.frames, mount, Path(t), args.ground)
+                r, cpu = run(demo, args.frames, mount, Path(t), args.ground, args.cue)
                 box, dz = r["labeller"], r["delta"]["z_m"] * 100
                 print(
                     f"  mount {mount:10s} ground {r['ground']} ({r['ground_frames']} frames) "

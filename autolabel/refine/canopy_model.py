@@ -40,7 +40,7 @@ FLAT = 1e-4
 """Canopy heights (m) below this are labelled as flat strips."""
 NO_ROW = np.int8(-128)
 """Row index of pixels that are not crop."""
-PASSES = 2
+PASSES = 1
 """Re-linearisations of a row's volume over a terrain at the entry found (`_terrain_hit`)."""
 
 
@@ -79,7 +79,8 @@ class RowRays:
         ox, oy, _ = (np.float32(v) for v in self.origin)
         dx, dy = self.dirs[None, :, 0], self.dirs[None, :, 1]
         c = np.float32(self.curvature)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # inf: rays that meet no ground (up, or beyond a terrain's span)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             t_g = self.ground_t()  # (1, N)
             if self.terrain is None:
                 x_ref = np.broadcast_to(ox + t_g * dx, (len(h), self.dirs.shape[0]))
@@ -93,10 +94,10 @@ class RowRays:
             inside = hit & (np.abs(k_hit) <= self.rows_each_side) & (x_hit >= 0)
             inside &= x_hit <= self.extent
             ground = self._ground(ox + t_g * dx, oy + t_g * dy, a, c)
+            # Crop not met in a volume: flat strips (or a ray grazing a volume's foot).
+            nearest = self._nearest(oy + t_g * dy, ox + t_g * dx, c)
         out = np.where(hit, np.uint8(BACKGROUND), ground)
         out[inside] = CROP
-        # Crop not met in a volume: flat strips (or a ray grazing a volume's foot).
-        nearest = self._nearest(oy + t_g * dy, ox + t_g * dx, c)
         rows = np.where(inside, k_hit, np.where(out == CROP, nearest, NO_ROW))
         return out.astype(np.uint8), rows.astype(np.int8)
 

@@ -164,7 +164,9 @@ def test_box_rows_on_a_terrain_label_as_the_labellers_canopy():
     f32 = [d[:, i].astype(np.float32) for i in range(3)]
     for height, width in [(0.3, 0.6), (0.12, 0.5)]:
         labels, _ = rr.labels(np.array([height]), np.array([width]), "box")
-        ref = canopy_labels(StraightRows(SPACING, width, ROWS, EXTENT), origin, *f32, TERRAIN, height)
+        ref = canopy_labels(
+            StraightRows(SPACING, width, ROWS, EXTENT), origin, *f32, TERRAIN, height
+        )
         assert (labels[0] == ref).mean() > 0.999
         assert (labels[0] == CROP).sum() > 1000
 
