@@ -14,9 +14,11 @@ a side row's pixels are: near the robot).
 
     python benchmarks/bench_canopy.py DEMO [DEMO ...] [--frames 80] [--make H ...]
         [--mounts calibrated,measured] [--ground plane|track|survey] [--cue CUE]
+    python benchmarks/bench_canopy.py --labels
 
 `--make H ...` renders the missing DEMO folders with those canopy heights (one per DEMO);
 `--ground` calibrates on that ground (default: the project stage's, the plane on a demo);
+`--labels` times the canopy model's labelling alone, on the plane and on a terrain;
 `--cue` is calibrate's (`masks:DIR` with the scene's true plant masks tells the colour
 evidence's part from the model's).
 """
@@ -41,6 +43,8 @@ import numpy as np  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 
 from autolabel.dataset import Dataset  # noqa: E402
+from autolabel.field.terrain import Terrain  # noqa: E402
+from autolabel.refine.canopy_model import RowRays  # noqa: E402
 from autolabel.refine.cues import Cue  # noqa: E402
 from autolabel.stages.calibrate import calibrate_dataset  # noqa: E402
 from autolabel.stages.runtime import dataset_field  # noqa: E402
@@ -121,15 +125,40 @@ def run(
     return record, time.process_time() - t
 
 
+def bench_labels(repeat: int = 5) -> None:
+    """Time `RowRays.labels` (10 candidates, 15,000 rays) on the plane and on a terrain."""
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=(15000, 3))
+    d[:, 0] = np.abs(d[:, 0]) * 2.0
+    d[:, 2] = -np.abs(d[:, 2]) - 0.05
+    d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+    terrain = Terrain((0.3, -0.2), 0.15, (0.0, 0.02, -0.004, 0.0004), (0.03, 0.003), (-4.0, 15.0))
+    hs, ws = np.linspace(0.0, 0.3, 10), np.linspace(0.5, 0.7, 10)
+    origin = np.array([0.2, -0.07, 1.0])
+    for name, ground in (("plane", None), ("terrain", terrain)):
+        rays = RowRays(origin, d, 1.25, 1, 5.0, 0.01, ground)
+        rays.labels(hs, ws)
+        t = time.process_time()
+        for _ in range(repeat):
+            rays.labels(hs, ws)
+        ms = (time.process_time() - t) / repeat * 1000
+        print(f"  RowRays.labels on the {name}: {ms:.1f} ms CPU (10 candidates, 15,000 rays)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("demos", nargs="+", type=Path)
+    ap.add_argument("demos", nargs="*", type=Path)
+    ap.add_argument("--labels", action="store_true", help="time the canopy model's labels only")
     ap.add_argument("--frames", type=int, default=80)
     ap.add_argument("--make", nargs="*", type=float, default=[])
     ap.add_argument("--mounts", default="calibrated,measured")
     ap.add_argument("--ground", choices=("plane", "track", "survey"), default=None)
     ap.add_argument("--cue", default="learned", help="calibrate's --cue (masks:DIR: plant masks)")
     args = ap.parse_args()
+    if args.labels:
+        print(f"load {os.getloadavg()[0]:.2f}; {time.strftime('%Y-%m-%d %H:%M')}")
+        bench_labels()
+        return
     for demo, height in zip(args.demos, args.make, strict=False):
         if not (demo / "dataset").is_dir():
             subprocess.run(
