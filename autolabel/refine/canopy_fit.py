@@ -5,7 +5,8 @@ robot show their near side from its foot up, and every row's top comes nearer th
 so the canopy height H and the crop width W are both told apart by the rows' edges (the near
 edge of a side row fixes W, the rows' other edges fix H). Each frame's rays, at the
 calibrated mount and the frame's recorded pose in its row frame, are labelled for candidate
-(H, W) by `refine.canopy_model` (a mound or a box over each row) and scored by the agreement
+(H, W) by `refine.canopy_model` (a mound or a box over each row, standing on the frame's
+ground: the plane, or its terrain) and scored by the agreement
 (`refine.agreement`) with the frame's evidence; the evidence (`refine.cues`, unsmoothed) is
 fitted on the confident interiors of the flat strips (crop `margin` narrower, lane `margin`
 clear), then again around the first estimate.

@@ -18,6 +18,13 @@ volume met decides: crop of that row when it is labelled (|k| <= rows_each_side)
 lies in the look-ahead, else background; a ray meeting none labels as its ground point does
 (`StraightRows`). Besides the labels, the index k of the row a crop pixel belongs to is
 returned, so the agreement can be split by row.
+
+On a frame's terrain (`RowRays.terrain`: `--ground track` or `survey`) the rows stand on it,
+their heights measured vertically above it: a ray's ground point is its exact hit, and each
+row's volume is met by the same closed forms with the ray's height above the terrain
+linearised along it too, at a reference point of that row's own (where the ray crosses the
+row's middle, then the entry found: `PASSES`), so the error is second order in the distance
+from it, as the bend's.
 """
 
 from __future__ import annotations
