@@ -19,6 +19,28 @@ def rays(n=6000, seed=1):
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def walk(p, z, g, height, width, shape, curvature):
+    """The label and row of one ray through points p (z above the ground) to its ground point g."""
+    lat = p[:, 1] - 0.5 * curvature * p[:, 0] ** 2
+    k = np.rint(lat / SPACING)
+    u = (lat - k * SPACING) / (0.5 * width)
+    top = height * np.sqrt(np.clip(1 - u * u, 0, 1)) if shape == "mound" else height
+    inside = (np.abs(u) <= 1) & (z <= top) & (np.abs(k) <= ROWS + 1)
+    if height > 0 and inside.any():
+        j = int(np.argmax(inside))
+        if abs(k[j]) <= ROWS and 0 <= p[j, 0] <= EXTENT:
+            return CROP, int(k[j])
+        return BACKGROUND, NO_ROW
+    lat_g = g[1] - 0.5 * curvature * g[0] ** 2
+    kg = np.rint(lat_g / SPACING)
+    ahead = 0 <= g[0] <= EXTENT
+    if ahead and abs(lat_g - kg * SPACING) <= 0.5 * width and abs(kg) <= ROWS:
+        return CROP, int(kg)
+    if ahead and abs(lat_g) < ROWS * SPACING:
+        return LANE, NO_ROW
+    return 0, NO_ROW
+
+
 def march(origin, d, height, width, shape, curvature=0.0, step=0.002):
     """Labels by walking each ray in 2 mm steps: the first point inside a row volume decides."""
     out = np.zeros(len(d), np.uint8)
@@ -27,26 +49,7 @@ def march(origin, d, height, width, shape, curvature=0.0, step=0.002):
         t_g = -origin[2] / di[2]
         t = np.arange(max(0.0, (origin[2] - height - 0.01) / -di[2]), t_g, step)
         p = origin + t[:, None] * di
-        lat = p[:, 1] - 0.5 * curvature * p[:, 0] ** 2
-        k = np.rint(lat / SPACING)
-        u = (lat - k * SPACING) / (0.5 * width)
-        top = height * np.sqrt(np.clip(1 - u * u, 0, 1)) if shape == "mound" else height
-        inside = (np.abs(u) <= 1) & (p[:, 2] <= top) & (np.abs(k) <= ROWS + 1)
-        if height > 0 and inside.any():
-            j = int(np.argmax(inside))
-            if abs(k[j]) <= ROWS and 0 <= p[j, 0] <= EXTENT:
-                out[i], rows[i] = CROP, int(k[j])
-            else:
-                out[i] = BACKGROUND
-            continue
-        g = origin + t_g * di
-        lat_g = g[1] - 0.5 * curvature * g[0] ** 2
-        kg = np.rint(lat_g / SPACING)
-        ahead = 0 <= g[0] <= EXTENT
-        if ahead and abs(lat_g - kg * SPACING) <= 0.5 * width and abs(kg) <= ROWS:
-            out[i], rows[i] = CROP, int(kg)
-        elif ahead and abs(lat_g) < ROWS * SPACING:
-            out[i] = LANE
+        out[i], rows[i] = walk(p, p[:, 2], origin + t_g * di, height, width, shape, curvature)
     return out, rows
 
 
@@ -114,29 +117,9 @@ def terrain_march(origin, d, height, width, shape, terrain, curvature=0.0, step=
         p = origin + t[:, None] * di
         z = p[:, 2] - terrain.height_at(p[:, 0], p[:, 1])
         below = np.flatnonzero(z <= 0)
-        if not len(below):
-            continue  # no ground within 14 m: beyond the look-ahead, background
-        j_g = below[0]
-        p, z = p[: j_g + 1], z[: j_g + 1]
-        lat = p[:, 1] - 0.5 * curvature * p[:, 0] ** 2
-        k = np.rint(lat / SPACING)
-        u = (lat - k * SPACING) / (0.5 * width)
-        top = height * np.sqrt(np.clip(1 - u * u, 0, 1)) if shape == "mound" else height
-        inside = (np.abs(u) <= 1) & (z <= top) & (np.abs(k) <= ROWS + 1)
-        if inside.any():
-            j = int(np.argmax(inside))
-            if abs(k[j]) <= ROWS and 0 <= p[j, 0] <= EXTENT:
-                out[i], rows[i] = CROP, int(k[j])
-            else:
-                out[i] = BACKGROUND
-            continue
-        g, lat_g = p[-1], lat[-1]
-        kg = np.rint(lat_g / SPACING)
-        ahead = 0 <= g[0] <= EXTENT
-        if ahead and abs(lat_g - kg * SPACING) <= 0.5 * width and abs(kg) <= ROWS:
-            out[i], rows[i] = CROP, int(kg)
-        elif ahead and abs(lat_g) < ROWS * SPACING:
-            out[i] = LANE
+        if len(below):  # else no ground within 14 m: beyond the look-ahead, background
+            j = below[0]
+            out[i], rows[i] = walk(p[: j + 1], z[: j + 1], p[j], height, width, shape, curvature)
     return out, rows
 
 
