@@ -70,13 +70,15 @@ def drive_rows(
 def row_terrain(
     terrain: Terrain | None, T_ground_level: Rigid, T_row_base: Rigid
 ) -> Terrain | None:
-    """Return a frame's terrain (in the labeller's ground frame, at the base) in its row frame.
+    """Return a frame's terrain (in the labeller's ground frame) in its row frame.
 
-    Both frames have z = 0 at the base's ground point; only the base's place and heading differ.
+    Both frames are level with z = 0 at the base's ground point: the surface keeps its
+    heights, its origin and heading move as the base does from one frame to the other.
     """
     if terrain is None:
         return None
-    o = T_row_base.translation
+    T_row_ground = T_row_base @ T_ground_level.inverse()
+    o = T_row_ground.apply([terrain.origin[0], terrain.origin[1], 0.0])
     turn = _heading(T_row_base) - _heading(T_ground_level)
     return replace(terrain, origin=(float(o[0]), float(o[1])), heading=terrain.heading + turn)
 

@@ -85,7 +85,12 @@ def test_on_a_terrain_the_codes_are_its_ground_points_and_the_rows_stand_on_it()
     T_ground_level = Rigid.from_xyz_rpy([12.0, -3.0, 0.0], [0.0, 0.0, math.radians(40.0)])
     # Rising 3 % along a heading 3 deg off the base's, curving over, 4 % across (rising left).
     heading = math.radians(43.0)
-    terrain = Terrain((12.0, -3.0), heading, (0.0, 0.03, -0.005), (0.04,), (-5.0, 15.0))
+    # Its origin 0.4 m behind and 0.1 m right of the base, 1 cm below it.
+    origin = (
+        12.0 - 0.4 * math.cos(heading) + 0.1 * math.sin(heading),
+        -3.0 - 0.4 * math.sin(heading) - 0.1 * math.cos(heading),
+    )
+    terrain = Terrain(origin, heading, (-0.01, 0.03, -0.005), (0.04,), (-5.0, 15.0))
     image = np.zeros((2, 2, 3), np.uint8)
     frame = CalibrationFrame(image, Rigid(), T_ground_level, None, None, terrain)  # type: ignore[arg-type]
     rows = [(T_row_base, (3, 1, 2), 0.01)]
