@@ -188,15 +188,19 @@ def terrains(projector, tilted):
                 timing.best_ms(lambda kw=kw: projector.label(next(it), ROWS, **kw), 5, 8, clock=cpu)
             )
     print("--ground track, tilted poses, one core, CPU ms, 3 interleaved rounds (target: <= 1.5x)")
-    print(f"  plane (--attitude):               {_span(ms['plane'])} ms/frame")
-    for name in list(cases)[1:]:
+    _against_plane(ms)
+    return min(ms["hill"]), min(ms["hill, 0.3 m canopy"])
+
+
+def _against_plane(ms):
+    """Print each case's rounds and their ratios to the plane's, and hill to plane, canopied."""
+    print(f"  plane (--attitude):                {_span(ms['plane'])} ms/frame")
+    for name in list(ms)[1:]:
         ratio = [m / p for m, p in zip(ms[name], ms["plane"], strict=True)]
         print(f"  {name + ':':33s} {_span(ms[name])} ms/frame  ({_span(ratio)}x the plane)")
     # The ground's own cost under a canopy: the hill against the plane with the same canopy.
     pair = zip(ms["hill, 0.3 m canopy"], ms["plane, 0.3 m canopy"], strict=True)
-    ratio = [m / p for m, p in pair]
-    print(f"  hill, 0.3 m canopy / plane, same canopy:  {_span(ratio)}x")
-    return min(ms["hill"]), min(ms["hill, 0.3 m canopy"])
+    print(f"  hill, 0.3 m canopy / plane, same canopy:  {_span([m / p for m, p in pair])}x")
 
 
 def curved_terrains(projector):
@@ -228,12 +232,7 @@ def curved_terrains(projector):
         for name, (canopy, terrain) in cases.items():
             ms[name].append(best_ms_cpu(lambda c=canopy, t=terrain: frame(c, t), cpu))
     print("curved map, tilted poses, frame = ground + mask, one core, CPU ms, 3 rounds")
-    print(f"  plane (--attitude):                {_span(ms['plane'])} ms/frame")
-    for name in list(cases)[1:]:
-        ratio = [m / p for m, p in zip(ms[name], ms["plane"], strict=True)]
-        print(f"  {name + ':':33s} {_span(ms[name])} ms/frame  ({_span(ratio)}x the plane)")
-    pair = zip(ms["hill, 0.3 m canopy"], ms["plane, 0.3 m canopy"], strict=True)
-    print(f"  hill, 0.3 m canopy / plane, same canopy:  {_span([m / p for m, p in pair])}x")
+    _against_plane(ms)
 
 
 FIRST = """
