@@ -75,7 +75,13 @@ class Fan:
         return cls(x1, y1, x2, y2, segs.part, starts, seg[order])
 
     def meets(
-        self, dx: Floats, dy: Floats, t0: Floats, level: Index, t1: Floats
+        self,
+        dx: Floats,
+        dy: Floats,
+        t0: Floats,
+        level: Index,
+        t1: Floats,
+        skip: NDArray[np.bool_] | None = None,
     ) -> NDArray[np.bool_]:
         """Return whether each ray's track meets a segment for t in [t0, t1].
 
@@ -85,8 +91,10 @@ class Fan:
             t0: (L, N) where each ray's stretch starts, per level of `level`.
             level: (K,) the row of `t0` that holds the start for each polygon.
             t1: (N,) where each stretch ends.
+            skip: (N,) rays whose answer the caller does not need (False for them).
         """
         out = np.zeros(len(dx), np.bool_)
+        skip = out if skip is None else skip
         if not len(self.entries):
             return out
         ex, ey = self.x2 - self.x1, self.y2 - self.y1
@@ -104,7 +112,8 @@ class Fan:
             b = np.floor((np.arctan2(dy, dx).astype(np.float64) + math.pi) / w).astype(np.intp)
             np.clip(b, 0, BUCKETS - 1, out=b)
         segs = (self.starts, self.entries, sx, sy, wx, wy, cr)
-        _compiled()(dx, dy, r, b, np.ascontiguousarray(t0), t1, lev, near, far, *segs, out)
+        t0 = np.ascontiguousarray(t0)
+        _compiled()(dx, dy, r, b, t0, t1, skip, lev, near, far, *segs, out)
         return out
 
     def _reach(self) -> tuple[F64, F64]:
@@ -132,6 +141,7 @@ def _meets_pass(
     bucket: Index,
     t0: Floats,
     t1: Floats,
+    skip: NDArray[np.bool_],
     lev: Index,
     near: F64,
     far: F64,
@@ -153,6 +163,8 @@ def _meets_pass(
     """
     zero = sx.dtype.type(0.0)
     for ray in range(len(dx)):
+        if skip[ray]:
+            continue
         px, py, end, r, b = dx[ray], dy[ray], t1[ray], radius[ray], bucket[ray]
         start = t0[0, ray]
         for level in range(1, len(t0)):  # np.minimum's: NaN if any is

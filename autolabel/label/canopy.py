@@ -171,7 +171,8 @@ def canopy_labels(
         end = np.minimum(t_g, np.fmax.reduce(tops) + f(REACH))
         fan = Fan.of(Segments.of_polygons(polys), (ox + at[0], oy + at[1]))
         level = np.array(levels if layer.rows else [0] * len(polys), np.intp)
-        met = fan.meets(rx, ry, np.stack(tops), level, end)
+        # A ray whose ground point is crop is crop whatever it meets first.
+        met = fan.meets(rx, ry, np.stack(tops), level, end, skip=ground == CROP)
     out = ground
     out[met] = CROP
     return out
