@@ -29,13 +29,12 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
+from bench_scenes import _config as config  # noqa: E402  (the demo's drive, its noise or none)
 
 from autolabel.evaluate.run import evaluate_dataset  # noqa: E402
 from autolabel.stages.project import project_dataset  # noqa: E402
 from autolabel.stages.scene import SceneOptions  # noqa: E402
 from autolabel.synth.demo import run_demo  # noqa: E402
-from autolabel.synth.record import SynthConfig  # noqa: E402
-from autolabel.synth.scene import FieldScene  # noqa: E402
 from autolabel.synth.world import SCENES, World  # noqa: E402
 
 TERRAIN = ("grade_pct", "grade_length_m", "cross_slope_pct", "bumps_m", "rut_depth_m")
@@ -46,19 +45,6 @@ def worlds(which: str) -> dict[str, World]:
     hilly = SCENES["hilly"]
     world = hilly if which == "hilly" else World(**{k: getattr(hilly, k) for k in TERRAIN})
     return {which: world, f"{which}, made flat": world.with_terrain_grade(0.0)}
-
-
-def config(world: World, frames: int, noise: bool) -> SynthConfig:
-    """Return the demo's drive over `world`, with the default sensor noise or none."""
-    base = SynthConfig()
-    scale = 1.0 if noise else 0.0
-    return SynthConfig(
-        frames=frames,
-        scene=FieldScene(world=world),
-        position_noise=scale * base.position_noise,
-        heading_noise=scale * base.heading_noise,
-        survey_noise=scale * base.survey_noise,
-    )
 
 
 def scores(dataset: Path, truth: Path, report: Path) -> dict[str, float]:
