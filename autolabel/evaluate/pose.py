@@ -44,7 +44,7 @@ from autolabel.field.ground import (
     label_rows,
     level_terrain,
 )
-from autolabel.field.terrain import Terrain
+from autolabel.field.terrain import Terrain, ground_t
 from autolabel.transform import Rigid, rot_z
 
 F64 = NDArray[np.float64]
@@ -226,11 +226,8 @@ class PoseFitter:
         out = []
         for level in self._levels:
             d = tilt @ level.rays
-            with np.errstate(divide="ignore", invalid="ignore"):
-                if terrain is None:
-                    lam = np.where(d[2] < 0, -centre[2] / d[2], np.nan)  # NaN: misses it
-                else:
-                    lam = np.asarray(terrain.intersect(centre, d[0], d[1], d[2]), np.float64)
+            lam = ground_t(terrain, centre, d[0], d[1], d[2])  # NaN: misses it
+            with np.errstate(invalid="ignore"):
                 x = centre[0] + lam * d[0]
                 y = centre[1] + lam * d[1]
                 hit = np.isfinite(lam)

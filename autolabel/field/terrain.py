@@ -194,6 +194,19 @@ class Terrain:
         return (cs, sn), weights, oz - hk[0] - ck[0] * l0, s0
 
 
+def ground_t(terrain: Terrain | None, origin: F64, rx: F64, ry: F64, rz: F64) -> F64:
+    """Return each ray's parameter t at the ground, float64 (NaN: none).
+
+    The ground is `terrain`, or the plane z = 0 when it is None (rays not pointing down by
+    more than 1e-9 miss it); `origin` above it, the rays (N,) as `Terrain.intersect` takes
+    them.
+    """
+    if terrain is not None:
+        return np.asarray(terrain.intersect(origin, rx, ry, rz), np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.asarray(rz) < -1e-9, -origin[2] / np.asarray(rz), np.nan)
+
+
 def _rays(rx: Floats, ry: Floats, rz: Floats) -> tuple[Floats, Floats, Floats]:
     """Return the ray components as contiguous arrays of one type (float32 if all are)."""
     single = all(np.asarray(r).dtype == np.float32 for r in (rx, ry, rz))

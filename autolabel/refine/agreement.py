@@ -25,7 +25,7 @@ from autolabel.camera.base import CameraModel
 from autolabel.errors import RefineError
 from autolabel.field.ground import CROP, LANE, GroundLabeller, StraightRows
 from autolabel.field.maplabel import RasterLabeller
-from autolabel.field.terrain import Terrain
+from autolabel.field.terrain import Terrain, ground_t
 from autolabel.transform import Rigid
 
 F32 = NDArray[np.float32]
@@ -97,11 +97,7 @@ def level_points(rays: F64, T_level_camera: Rigid, terrain: Terrain | None = Non
     """
     d = rays @ T_level_camera.rotation.T
     o = T_level_camera.translation
-    with np.errstate(divide="ignore", invalid="ignore"):
-        if terrain is None:
-            lam = np.where(d[:, 2] < -1e-9, -o[2] / d[:, 2], np.nan)
-        else:
-            lam = np.asarray(terrain.intersect(o, d[:, 0], d[:, 1], d[:, 2]), np.float64)
+    lam = ground_t(terrain, o, d[:, 0], d[:, 1], d[:, 2])
     return o[:2] + lam[:, None] * d[:, :2]
 
 

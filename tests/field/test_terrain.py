@@ -9,7 +9,7 @@ from autolabel.camera.base import pixel_grid
 from autolabel.camera.ocam import OcamCamera
 from autolabel.camera.pinhole import PinholeCamera
 from autolabel.field.ground import BACKGROUND, CROP, LANE, StraightRows, planar_pose
-from autolabel.field.terrain import Terrain
+from autolabel.field.terrain import Terrain, ground_t
 from autolabel.label.project import Projector
 from autolabel.transform import Rigid, camera_mount
 
@@ -240,3 +240,19 @@ def test_a_flat_terrain_labels_as_the_plane():
     level = Terrain((0.0, 0.0), 0.3, (0.0, 1e-12), (0.0,), (-3.0, 8.0))
     assert np.mean(projector.label(T, ROWS, terrain=level) == plane) >= 0.9999
     np.testing.assert_array_equal(projector.label(T, ROWS, terrain=Terrain.plane()), plane)
+
+
+def test_ground_t_is_the_plane_or_the_terrain():
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(500, 3))
+    d[:5, 2] = (0.0, 1e-12, -1e-12, 0.3, -0.3)  # level, barely up, barely down, up, down
+    origin = np.array([0.2, -0.1, 0.9])
+    t = ground_t(None, origin, d[:, 0], d[:, 1], d[:, 2])
+    down = d[:, 2] < -1e-9
+    np.testing.assert_allclose(origin[2] + t[down] * d[down, 2], 0.0, atol=1e-12)
+    assert np.isnan(t[~down]).all()
+    assert down.sum() > 200
+    want = np.asarray(HILLY.intersect(origin, d[:, 0], d[:, 1], d[:, 2]), np.float64)
+    np.testing.assert_array_equal(ground_t(HILLY, origin, d[:, 0], d[:, 1], d[:, 2]), want)
+    assert np.isfinite(want).any()
+    assert not np.allclose(want[down], t[down], equal_nan=True)
