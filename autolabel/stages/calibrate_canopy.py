@@ -3,15 +3,17 @@
 The record holds the mound fit (the plants' physical height and width: `canopy_height_m`,
 `crop_width_m`, each with its `_uncertainty_m`, and per row in `canopy_rows`) and the box fit
 (`labeller`: the `canopy_height_m` and crop width for which the labeller's box canopy,
-`label.canopy`, best matches the image). `--apply` records the box fit in dataset.json's
-`rig.field` (what the project stage reads; the fit itself under `canopy_calibration`) when it
-is significant: the canopy height when it exceeds `SIGNIFICANT_SIGMA` of its uncertainty, the
-crop width when it differs from the map's by that much; the stages that label with them are
-then marked stale.
+`label.canopy`, best matches the image; per row in its `rows`). `--apply` records the box fit
+in dataset.json's `rig.field` (what the project stage reads; the fit itself under
+`canopy_calibration`) when it is significant: the canopy height when it exceeds
+`SIGNIFICANT_SIGMA` of its uncertainty, the crop width when it differs from the map's by that
+much, and a row's own height (`canopy_heights`) when it differs from the drive's by that
+many of their combined uncertainties; the stages that label with them are then marked stale.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -71,6 +73,7 @@ def canopy_record(
         "score_after": round(box.score_after, 5),
     }
     labeller["significant"] = significant(labeller, map_width)
+    labeller["rows"] = _rows(box)
     record: dict[str, Any] = {
         "canopy_shape": mound.shape,
         **_estimate(mound.drive),
@@ -88,6 +91,29 @@ def canopy_record(
     }
     record["canopy_significant"] = significant(record, map_width)
     return record
+
+
+def _rows(fit: CanopyFit) -> dict[str, Any]:
+    """Return a fit's per-row estimates as columns, and the rows whose height is their own.
+
+    A row's height is its own when it differs from the drive's by more than
+    `SIGNIFICANT_SIGMA` of the two uncertainties combined (`own_height`).
+    """
+    rows = sorted(fit.rows)
+    per_row = [_estimate(fit.rows[r]) for r in rows]
+    d = fit.drive
+    own = [
+        r
+        for r in rows
+        if abs(fit.rows[r].height - d.height)
+        > SIGNIFICANT_SIGMA * math.hypot(fit.rows[r].height_se, d.height_se)
+    ]
+    return {
+        "row": rows,
+        **{k: [e[k] for e in per_row] for k in _estimate(d)},
+        "frames": [fit.rows[r].frames for r in rows],
+        "own_height": own,
+    }
 
 
 def joint_record(joint: JointFit, named: Callable[[tuple[float, ...]], Any]) -> dict[str, Any]:
@@ -119,7 +145,13 @@ def apply_canopy(ds: Dataset, record: dict[str, Any]) -> list[str]:
     Returns what was recorded; the stages that label with it are marked stale.
     """
     fit = record.get("labeller")
-    if not fit or not fit["significant"]:
+    rows = (fit or {}).get("rows") or {}
+    own = {
+        str(r): h
+        for r, h in zip(rows.get("row", []), rows.get("canopy_height_m", []), strict=True)
+        if r in rows.get("own_height", [])
+    }
+    if not fit or not (fit["significant"] or own):
         return []
     manifest = ds.manifest()
     rig = dict(manifest.get("rig") or {})
@@ -127,6 +159,9 @@ def apply_canopy(ds: Dataset, record: dict[str, Any]) -> list[str]:
     stale: tuple[str, ...] = ()
     if "canopy_height_m" in fit["significant"]:
         field["canopy_height_m"] = fit["canopy_height_m"]
+        stale = CANOPY_STALE
+    if own:
+        field["canopy_heights"] = own
         stale = CANOPY_STALE
     if "crop_width_m" in fit["significant"]:
         field["crop_width_m"] = fit["crop_width_m"]
@@ -139,7 +174,7 @@ def apply_canopy(ds: Dataset, record: dict[str, Any]) -> list[str]:
             why = "canopy calibrated" if name != "fieldmap" else "crop width calibrated"
             stages[name] = {**stages[name], "complete": False, "stale": why}
     ds.update_manifest(rig=rig, stages=stages, canopy_calibration=applied)
-    return list(fit["significant"])
+    return list(fit["significant"]) + (["canopy_heights"] if own else [])
 
 
 def canopy_summary(record: dict[str, Any]) -> list[str]:
@@ -155,7 +190,20 @@ def canopy_summary(record: dict[str, Any]) -> list[str]:
         f"{box['canopy_height_m'] * 100:.1f} (+-{box['canopy_height_uncertainty_m'] * 100:.1f}) cm,"
         f" {box['crop_width_m'] * 100:.1f} (+-{box['crop_width_uncertainty_m'] * 100:.1f}) cm"
     ]
-    if not box["significant"]:
+    rows = box.get("rows") or {}
+    own = [
+        f"{r} = {h * 100:.1f} (+-{se * 100:.1f})"
+        for r, h, se in zip(
+            rows.get("row", []),
+            rows.get("canopy_height_m", []),
+            rows.get("canopy_height_uncertainty_m", []),
+            strict=True,
+        )
+        if r in rows.get("own_height", [])
+    ]
+    if own:
+        lines.append(f"calibrate: rows of their own box height (cm): {', '.join(own)}")
+    if not box["significant"] and not own:
         lines.append(
             "calibrate: no significant canopy or crop-width change: keep the flat strips "
             f"(both within {SIGNIFICANT_SIGMA:g} sigma of 0 and of the map's width)"

@@ -141,7 +141,11 @@ class Outlines:
         l_half = np.clip(sides[1] * gap, 0.0, lim)
         c = np.clip(centre, k * lane_spacing - lim + r_half, k * lane_spacing + lim - l_half)
         bushy = 1 + 0.12 * np.clip(smooth_noise(rng, n, s, 0.6), -2, 2)
-        height = world.canopy_height_m * gap * bushy
+        tall = np.full((n, 1), world.canopy_height_m)
+        for row, h in world.row_heights_m:
+            if abs(row) <= rows:
+                tall[row + rows] = h
+        height = tall * gap * bushy
         return cls(float(s[0]), rows, lane_spacing, row_length, c - r_half, c + l_half, height)
 
     def at(self, k: NDArray[np.int64], s: F64) -> tuple[F64, F64, F64]:

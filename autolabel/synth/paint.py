@@ -57,7 +57,7 @@ def field_colour(scene: FieldScene, hits: Hits, met: NDArray[np.bool_]) -> F64:
     # Leaves: a coarse shade pattern, darker low in the canopy, straw through small holes.
     _, _, height = outlines.at(k, s)
     rel = np.ones_like(s)
-    if scene.world.canopy_height_m > 0:
+    if scene.world.standing:
         z = hits.xyz[met, 2]
         ground = terrain_of(scene).height(s, lat)
         with np.errstate(invalid="ignore", divide="ignore"):

@@ -134,7 +134,7 @@ def _cast_chunk(
     f0 = above(everyone[:1], np.zeros(1))[0]
     if f0 <= 0:
         raise ValueError(f"camera below the ground at {origin.round(3).tolist()}")
-    top = float(np.nanmax(outlines.height)) if scene.world.canopy_height_m else 0.0
+    top = float(np.nanmax(outlines.height)) if scene.world.standing else 0.0
     lo, f_lo = np.zeros(n), np.full(n, np.inf)
     hi, f_hi = np.full(n, np.nan), np.full(n, np.nan)
     t_lo, t_flo = np.zeros(n), np.full(n, np.inf)  # the bracket of the plants' top height

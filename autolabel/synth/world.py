@@ -47,6 +47,9 @@ class World:
     """Depth of a dent, m."""
     canopy_height_m: float = 0.0
     """Height of the plants above the ground at the row's middle, m (0: flat plants)."""
+    row_heights_m: tuple[tuple[int, float], ...] = ()
+    """Rows of their own height, (k, m): k the row's index in the scene (0 the surveyed row,
+    centred at lat = k lane spacings); the others stand `canopy_height_m` tall."""
     canopy_shape: str = "mound"
     """`mound` (rounded, elliptic cross-section) or `box` (flat top, vertical sides)."""
     grade_pct: float = 0.0
@@ -76,6 +79,10 @@ class World:
         for name in ("ragged_length_m", "leaf_spacing_m", "width_length_m", "gap_length_m"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        rows = tuple((int(k), float(h)) for k, h in self.row_heights_m)  # JSON gives lists
+        object.__setattr__(self, "row_heights_m", rows)
+        if any(not h >= 0 for _, h in rows):
+            raise ValueError(f"row_heights_m must be >= 0, got {self.row_heights_m}")
         if self.grade_length_m <= 0 or self.track_m <= 0 or self.wheelbase_m <= 0:
             raise ValueError("grade_length_m, track_m and wheelbase_m must be > 0")
         if self.width_variation >= 0.5 or self.row_width_spread >= 0.5 or self.weed_cover > 0.5:
@@ -100,12 +107,17 @@ class World:
         return not (self.grade_pct or self.cross_slope_pct or self.bumps_m)
 
     @property
+    def standing(self) -> bool:
+        """Whether any plants stand above the ground (a canopy height, or a row's own)."""
+        return self.canopy_height_m > 0 or any(h > 0 for _, h in self.row_heights_m)
+
+    @property
     def ideal(self) -> bool:
         """Whether this is the labeller's own model: strips on flat ground, flat plants."""
         return (
             self.strips
             and self.flat
-            and not self.canopy_height_m
+            and not self.standing
             and not self.rut_depth_m
             and not self.weed_cover
         )

@@ -134,6 +134,29 @@ def test_apply_records_the_canopy_and_marks_labels_stale(standing, tmp_path):
     assert params["canopy_height_m"] == pytest.approx(field["canopy_height_m"])
 
 
+def test_a_row_of_its_own_height_is_applied_per_row(tmp_path):
+    # Box rows 0.15 m tall but one beside the robot, 0.35 m: its own height goes to the rig's
+    # [field] canopy_heights, and project labels with it.
+    world = World(canopy_height_m=0.15, canopy_shape="box", row_heights_m=((1, 0.35),))
+    ds = drive(tmp_path, world)
+    record = calibrate_dataset(ds, canopy=True, canopy_mount="measured", apply=True)
+    rows = record["labeller"]["rows"]
+    assert len(rows["own_height"]) == 1, rows
+    tall = rows["own_height"][0]
+    h = dict(zip(rows["row"], rows["canopy_height_m"], strict=True))
+    assert abs(h[tall] - 0.35) < 0.05
+    assert all(abs(v - 0.15) < 0.05 for r, v in h.items() if r != tall)
+    assert "canopy_heights" in record["canopy_applied"]
+    field = Dataset(ds).manifest()["rig"]["field"]
+    assert field["canopy_heights"] == {str(tall): h[tall]}
+    assert parse_field(Dataset(ds).manifest()["rig"], "the copy").canopy_heights == (
+        (tall, h[tall]),
+    )
+    result = invoke("project", ds, "-q", "-j", "1", "--overwrite")
+    assert result.exit_code == 0, result.output
+    assert Dataset(ds).stage_params("project")["canopy_heights_m"] == {str(tall): h[tall]}
+
+
 def test_apply_without_a_significant_canopy_leaves_the_rig(flat, tmp_path):
     ds = copy(flat, tmp_path)
     before = Dataset(ds).manifest()["rig"]["field"]
