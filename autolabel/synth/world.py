@@ -49,7 +49,7 @@ class World:
     """Height of the plants above the ground at the row's middle, m (0: flat plants)."""
     row_heights_m: tuple[tuple[int, float], ...] = ()
     """Rows of their own height, (k, m): k the row's index in the scene (0 the surveyed row,
-    centred at lat = k lane spacings); the others stand `canopy_height_m` tall."""
+    positive to its left: lat = k lane spacings); the others stand `canopy_height_m` tall."""
     canopy_shape: str = "mound"
     """`mound` (rounded, elliptic cross-section) or `box` (flat top, vertical sides)."""
     grade_pct: float = 0.0
