@@ -8,7 +8,8 @@ in dataset.json's `rig.field` (what the project stage reads; the fit itself unde
 `canopy_calibration`) when it is significant: the canopy height when it exceeds
 `SIGNIFICANT_SIGMA` of its uncertainty, the crop width when it differs from the map's by that
 much, and a row's own height (`canopy_heights`) when it differs from the drive's by that
-many of their combined uncertainties; the stages that label with them are then marked stale.
+many of their combined uncertainties and the rows' systematic spread; the stages that label
+with them are then marked stale.
 """
 
 from __future__ import annotations
@@ -28,6 +29,12 @@ CANOPY_STALE = ("project", "views", "preview")
 """Stages whose labels depend on the canopy height."""
 WIDTH_STALE = ("fieldmap", *CANOPY_STALE)
 """And on the crop width: the dataset's field map holds it."""
+ROW_SYSTEMATIC_M = 0.03
+"""Error (m) of a row's box height against the drive's that no spread over frames shows,
+combined in quadrature with both uncertainties: where every row stands as tall, the realistic
+and hilly demo scenes (40 and 80 frames, true mount) put one row 4.4 and 4.7 cm off the
+drive's height, 2.5 and 2.0 of their combined sigmas (1.3 and 1.2 with this). From two scenes: a
+real crop's may be larger."""
 
 
 def _estimate(e: CanopyEstimate) -> dict[str, Any]:
@@ -97,7 +104,8 @@ def _rows(fit: CanopyFit) -> dict[str, Any]:
     """Return a fit's per-row estimates as columns, and the rows whose height is their own.
 
     A row's height is its own when it differs from the drive's by more than
-    `SIGNIFICANT_SIGMA` of the two uncertainties combined (`own_height`).
+    `SIGNIFICANT_SIGMA` of the two uncertainties and `ROW_SYSTEMATIC_M` combined
+    (`own_height`).
     """
     rows = sorted(fit.rows)
     per_row = [_estimate(fit.rows[r]) for r in rows]
@@ -106,7 +114,7 @@ def _rows(fit: CanopyFit) -> dict[str, Any]:
         r
         for r in rows
         if abs(fit.rows[r].height - d.height)
-        > SIGNIFICANT_SIGMA * math.hypot(fit.rows[r].height_se, d.height_se)
+        > SIGNIFICANT_SIGMA * math.hypot(fit.rows[r].height_se, d.height_se, ROW_SYSTEMATIC_M)
     ]
     return {
         "row": rows,
