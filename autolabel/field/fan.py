@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.field.crossing import Index, Segments
+from autolabel.field.newton import compile_kernel
 
 F64 = NDArray[np.float64]
 Floats = NDArray[np.floating]
@@ -187,7 +188,5 @@ def _meets_pass(
 
 @functools.cache
 def _compiled() -> Any:
-    """Return `_meets_pass` compiled: numba imported here, cached on disk as newton's."""
-    import numba
-
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(_meets_pass)
+    """Return `_meets_pass` compiled (`autolabel.field.newton.compile_kernel`)."""
+    return compile_kernel(_meets_pass)

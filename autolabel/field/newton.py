@@ -213,6 +213,20 @@ def _settle(
     return (t if inside else nan) if settled else (nan if miss else loose)
 
 
+def compile_kernel(fn: Any, *, inline: bool = False) -> Any:
+    """Return `fn` compiled by numba as every kernel of the project is (numba imported here).
+
+    Cached on disk beside its module (else in ~/.cache/numba), without the GIL, with numpy's
+    float semantics (a division by 0 is inf, not an error); `inline`: inlined into its
+    compiled callers.
+    """
+    import numba
+
+    if inline:
+        return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(fn)
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+
+
 @functools.cache
 def _compiled() -> tuple[Any, Any, Any]:
     """Return the compiled passes (vector, pair, loose), helpers compiled first.
@@ -221,17 +235,13 @@ def _compiled() -> tuple[Any, Any, Any]:
     that meet a terrain pay it. The helpers are rebound to their compiled versions, which
     the passes call by name.
     """
-    import numba
-
-    jit = numba.njit(cache=True, nogil=True, error_model="numpy")
     # The per-ray helpers inlined into the passes, so the compiler vectorises them.
-    inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
     loose = vars(newton_loose)
     for name in newton_loose.INLINED:
-        loose[name] = inline(loose[name])
+        loose[name] = compile_kernel(loose[name], inline=True)
     for name in newton_loose.COMPILED:
-        loose[name] = jit(loose[name])
+        loose[name] = compile_kernel(loose[name])
     names = globals()
     for name in ("_scalars", "_terms", "_settle"):
-        names[name] = inline(names[name])
-    return jit(_vector_pass), jit(_pair_pass), loose["loose_pass"]
+        names[name] = compile_kernel(names[name], inline=True)
+    return compile_kernel(_vector_pass), compile_kernel(_pair_pass), loose["loose_pass"]

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autolabel.field.ground import BACKGROUND, CROP, LANE, Labels, StraightRows
+from autolabel.field.newton import compile_kernel
 
 Floats = NDArray[np.floating]
 
@@ -163,7 +164,5 @@ def straight_rows(
 
 @functools.cache
 def _compiled() -> Any:
-    """Return `_straight_pass` compiled: numba imported here, cached on disk as newton's."""
-    import numba
-
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(_straight_pass)
+    """Return `_straight_pass` compiled (`autolabel.field.newton.compile_kernel`)."""
+    return compile_kernel(_straight_pass)

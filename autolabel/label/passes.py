@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from autolabel.field.newton import compile_kernel
+
 Floats = NDArray[np.floating]
 
 
@@ -54,8 +56,5 @@ def _rotate_pass(
 
 @functools.cache
 def _compiled() -> tuple[Any, Any]:
-    """Return the kernels compiled: numba imported here, cached on disk as newton's."""
-    import numba
-
-    jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-    return jit(_rotate_pass), jit(_put_pass)
+    """Return the kernels compiled (`autolabel.field.newton.compile_kernel`)."""
+    return compile_kernel(_rotate_pass), compile_kernel(_put_pass)
