@@ -124,6 +124,18 @@ def _rows(fit: CanopyFit) -> dict[str, Any]:
     }
 
 
+def _own_heights(fit: dict[str, Any] | None) -> list[tuple[int, float, float]]:
+    """Return (row, box height, its uncertainty) of a record's rows of their own height."""
+    rows = (fit or {}).get("rows") or {}
+    columns = zip(
+        rows.get("row", []),
+        rows.get("canopy_height_m", []),
+        rows.get("canopy_height_uncertainty_m", []),
+        strict=True,
+    )
+    return [c for c in columns if c[0] in rows.get("own_height", [])]
+
+
 def joint_record(joint: JointFit, named: Callable[[tuple[float, ...]], Any]) -> dict[str, Any]:
     """Return calibration.json's record of the mount fitted with the canopy.
 
@@ -153,12 +165,7 @@ def apply_canopy(ds: Dataset, record: dict[str, Any]) -> list[str]:
     Returns what was recorded; the stages that label with it are marked stale.
     """
     fit = record.get("labeller")
-    rows = (fit or {}).get("rows") or {}
-    own = {
-        str(r): h
-        for r, h in zip(rows.get("row", []), rows.get("canopy_height_m", []), strict=True)
-        if r in rows.get("own_height", [])
-    }
+    own = {str(r): h for r, h, _ in _own_heights(fit)}
     if not fit or not (fit["significant"] or own):
         return []
     manifest = ds.manifest()
@@ -198,17 +205,7 @@ def canopy_summary(record: dict[str, Any]) -> list[str]:
         f"{box['canopy_height_m'] * 100:.1f} (+-{box['canopy_height_uncertainty_m'] * 100:.1f}) cm,"
         f" {box['crop_width_m'] * 100:.1f} (+-{box['crop_width_uncertainty_m'] * 100:.1f}) cm"
     ]
-    rows = box.get("rows") or {}
-    own = [
-        f"{r} = {h * 100:.1f} (+-{se * 100:.1f})"
-        for r, h, se in zip(
-            rows.get("row", []),
-            rows.get("canopy_height_m", []),
-            rows.get("canopy_height_uncertainty_m", []),
-            strict=True,
-        )
-        if r in rows.get("own_height", [])
-    ]
+    own = [f"{r} = {h * 100:.1f} (+-{se * 100:.1f})" for r, h, se in _own_heights(box)]
     if own:
         lines.append(f"calibrate: rows of their own box height (cm): {', '.join(own)}")
     if not box["significant"] and not own:
