@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import secrets
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -79,6 +80,47 @@ def remove_temporaries(folder: str | Path, *, recursive: bool = True) -> int:
 
 
 def write_bytes(path: str | Path, data: bytes) -> None:
-    """Write `data` to `path` atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
+    """Write `data` to `path` atomically.
+
+    What `atomic_path` does, in four system calls (create, write, close, rename): the
+    temporary is created with the ordinary mode (no chmod) and written through the descriptor
+    that created it (no reopen), and the folder is made only when the create finds none.
+    Masks and views are most of a dataset's writes; the general path spent three times the
+    CPU on each (bench_e2e).
+    """
+    target = Path(path)
+    with _naming(target):
+        fd, tmp = _create(target)
+        try:
+            try:
+                view = memoryview(data).cast("B")
+                while view:
+                    view = view[os.write(fd, view) :]
+            finally:
+                os.close(fd)
+            tmp.replace(target)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+
+
+_CREATE = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+
+
+def _create(target: Path) -> tuple[int, Path]:
+    """Create and open a new temporary `.<name>.<random>.tmp` beside `target` (folder made).
+
+    Its mode is 0o666 less the umask, as an ordinary open() gives; a taken name is redrawn.
+    """
+    made = False
+    while True:
+        tmp = target.parent / f".{target.name}.{secrets.token_hex(4)}.tmp"
+        try:
+            return os.open(tmp, _CREATE, 0o666), tmp
+        except FileExistsError:
+            continue
+        except OSError as err:  # named after its random temporary: name the file written
+            if made or not isinstance(err, FileNotFoundError):
+                raise OSError(err.errno, err.strerror or str(err), str(target)) from err
+            target.parent.mkdir(parents=True, exist_ok=True)
+            made = True

@@ -43,6 +43,25 @@ def test_atomic_write_has_ordinary_mode(tmp_path):
     assert stat.S_IMODE((tmp_path / "x.bin").stat().st_mode) == 0o644
 
 
+def test_write_bytes_makes_its_folder_replaces_and_cleans_up(tmp_path):
+    target = tmp_path / "a" / "b" / "x.bin"
+    write_bytes(target, b"first")  # the folders are made
+    write_bytes(target, memoryview(b"second, longer"))
+    assert target.read_bytes() == b"second, longer"
+    with pytest.raises(TypeError):
+        write_bytes(target, [1, 2, 3])  # type: ignore[arg-type]  # fails after the create
+    assert target.read_bytes() == b"second, longer"
+    assert sorted(p.name for p in target.parent.iterdir()) == ["x.bin"]
+
+
+def test_write_bytes_names_the_target_when_it_cannot_create(tmp_path):
+    (tmp_path / "file").write_bytes(b"")
+    with pytest.raises(OSError) as err:
+        write_bytes(tmp_path / "file" / "x.bin", b"abc")  # a file where a folder should be
+    assert err.value.filename in (str(tmp_path / "file" / "x.bin"), str(tmp_path / "file"))
+    assert not list(tmp_path.glob("**/*.tmp"))
+
+
 def test_png_round_trip_keeps_depth(tmp_path):
     grey16 = np.arange(12, dtype=np.uint16).reshape(3, 4) * 5000
     write_png(tmp_path / "g.png", grey16)
