@@ -136,7 +136,7 @@ class WindowedRaster(RasterLabeller):
         lo_x, lo_y, hi_x, hi_y = lx.min() - r, ly.min() - r, lx.max() + r, ly.max() + r
         geoms = np.empty(len(self._polygons), dtype=object)
         geoms[:] = [g for _, g in self._polygons]
-        reach = 2.0 * (tolerance(self._ahead, self._polygons) if tol is None else tol)
+        reach = 2.0 * (float(self._tolerances.max()) if tol is None else tol)
         close = shapely.dwithin(geoms[:, None], shapely.points(lx, ly)[None, :], reach).any(1)
         near = []
         for (label, g), keep in zip(self._polygons, close.tolist(), strict=True):
@@ -191,6 +191,18 @@ class WindowedRaster(RasterLabeller):
         """Return uint8 ids (N,) of ground-frame points (N, 2), from the frame's own raster."""
         return self.frame_raster.label(xy)
 
+    @cached_property
+    def _tolerances(self) -> F64:
+        """`label_tolerances` of the look-ahead and polygons (the same for every lookup)."""
+        return label_tolerances(self._ahead, self._polygons)
+
+    @cached_property
+    def _box_grid(self) -> NDArray[np.uint8]:
+        """`_boxed` of the window, drawn once: a frame's mask and its views all look it up."""
+        grid = self._boxed(self.window.raster)
+        grid.flags.writeable = False
+        return grid
+
     def _boxed(self, w: RasterLabeller) -> NDArray[np.uint8]:
         """Return the window's grid with this frame's look-ahead box drawn into it.
 
@@ -231,7 +243,7 @@ class WindowedRaster(RasterLabeller):
         ahead, w = self._ahead, self.window.raster
         ox, oy = float(origin[0]), float(origin[1])
         bx, by = ahead.origin
-        grid = self._boxed(w)
+        grid = self._box_grid
         wo = (ox + bx - w.origin[0], oy + by - w.origin[1])
         out = RasterLabeller(grid, w.x0, w.y0, w.resolution, w.yaw).lookup(wo, offsets)
         edge = np.flatnonzero(out >= BOX)
@@ -295,7 +307,7 @@ class WindowedRaster(RasterLabeller):
         gy = dy.astype(np.float64) + origin[1]
         labels = fine.copy()
         bad = np.zeros(len(gx), np.bool_)
-        tols = label_tolerances(ahead, self._polygons)
+        tols = self._tolerances
         tol = float(tols.max())
         box = np.flatnonzero(boxed)
         c, s, e, h = math.cos(ahead.yaw), math.sin(ahead.yaw), ahead.extent, ahead.half_width
