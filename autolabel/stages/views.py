@@ -166,7 +166,8 @@ def frame_views(
     rows = []
     for k, (view, (image_path, mask_path)) in enumerate(zip(views, task.outputs, strict=True)):
         maps, valid = cutter.map(view)
-        if not valid.any():
+        seen = np.count_nonzero(valid)  # (mean() of a bool array sums it as float64)
+        if not seen:
             raise ViewError(
                 f"view yaw {math.degrees(view.yaw):g}, pitch {math.degrees(view.pitch):g}, "
                 f"roll {math.degrees(view.roll):g} deg sees nothing of the fisheye image; "
@@ -209,7 +210,7 @@ def frame_views(
                 "background_fraction": fractions[0],
                 "crop_fraction": fractions[1],
                 "lane_fraction": fractions[2],
-                "valid_fraction": float(valid.mean()),
+                "valid_fraction": seen / valid.size,
                 "has_mask": fractions[0] is not None,
             }
         )
