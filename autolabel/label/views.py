@@ -44,6 +44,8 @@ _TOUCHED = -1000.0
 _OUTSIDE = 0.9999 * _SENTINEL
 """A sampled table value below this came from sentinel nodes only."""
 _MAX_TABLE = 2048
+_TABLE_BLOCK = 1 << 17
+"""Table nodes computed at a time."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,15 +110,19 @@ class StereoTable:
         self.size = n
         self.scale = (n - 1) / (2 * self.extent)
         t = np.linspace(-self.extent, self.extent, n)
-        p, q = np.meshgrid(t, t)
-        s2 = p * p + q * q
-        d2 = (1 + s2).reshape(-1)
-        nodes = np.empty((n * n, 3))
-        for i, a in enumerate((2 * p, 2 * q, 1 - s2)):
-            np.divide(a.reshape(-1), d2, out=nodes[:, i])
-        uv = camera.ray_to_pixel(nodes)
-        uv[~np.isfinite(uv).all(axis=1)] = _SENTINEL
-        self.table: F32 = uv.reshape(n, n, 2).astype(np.float32)
+        self.table: F32 = np.empty((n, n, 2), np.float32)
+        # In blocks of rows: the nodes' temporaries stay small (fresh memory is costly).
+        rows = max(1, _TABLE_BLOCK // n)
+        for top in range(0, n, rows):
+            p, q = np.meshgrid(t, t[top : top + rows])
+            s2 = p * p + q * q
+            d2 = (1 + s2).reshape(-1)
+            nodes = np.empty((d2.size, 3))
+            for i, a in enumerate((2 * p, 2 * q, 1 - s2)):
+                np.divide(a.reshape(-1), d2, out=nodes[:, i])
+            uv = camera.ray_to_pixel(nodes)
+            uv[~np.isfinite(uv).all(axis=1)] = _SENTINEL
+            self.table[top : top + rows] = uv.reshape(-1, n, 2)
 
     @classmethod
     def from_table(cls, camera: CameraModel, table: F32, extent: float) -> StereoTable:
