@@ -56,9 +56,9 @@ def test_write_bytes_makes_its_folder_replaces_and_cleans_up(tmp_path):
 
 def test_write_bytes_names_the_target_when_it_cannot_create(tmp_path):
     (tmp_path / "file").write_bytes(b"")
-    with pytest.raises(OSError) as err:
+    with pytest.raises(NotADirectoryError) as err:
         write_bytes(tmp_path / "file" / "x.bin", b"abc")  # a file where a folder should be
-    assert err.value.filename in (str(tmp_path / "file" / "x.bin"), str(tmp_path / "file"))
+    assert err.value.filename == str(tmp_path / "file" / "x.bin")
     assert not list(tmp_path.glob("**/*.tmp"))
 
 

@@ -132,6 +132,30 @@ def test_the_frame_raster_is_drawn_only_when_asked_and_pickles():
     np.testing.assert_array_equal(got, shapely_labels(exact.parts, points))
 
 
+def test_one_labeller_asked_again_draws_its_box_once_and_labels_as_a_fresh_one():
+    # A frame's mask and its views ask one labeller in turn: the box grid it draws on the
+    # first lookup is kept, and every later lookup labels as a labeller never asked before.
+    base, yaw = arc_pose(0.75, 0.04)
+    ground = ARC.ground(*base, yaw, geometry="map", extent=5.0)
+    raster = ground.labeller
+    assert isinstance(raster, WindowedRaster)
+    exact = ARC.ground(*base, yaw, geometry="map", extent=5.0, resolution=None).labeller
+    rng = np.random.default_rng(11)
+    for k in range(3):
+        world = edge_points([g for _, g in exact.parts], rng, 3000)
+        fresh = WindowedRaster(raster._polygons, raster._ahead, raster._resolution, raster.window)
+        assert "_box_grid" not in vars(fresh)
+        got, points = offsets_labels(raster, base, world)
+        np.testing.assert_array_equal(got, offsets_labels(fresh, base, world)[0])
+        np.testing.assert_array_equal(got, shapely_labels(exact.parts, points))
+        assert "_box_grid" in vars(raster)
+        if k == 0:
+            drawn = raster._box_grid
+        assert raster._box_grid is drawn  # drawn once
+        np.testing.assert_array_equal(drawn, raster._boxed(raster.window.raster))
+    assert not drawn.flags.writeable
+
+
 def test_windows_are_kept_per_map_and_polygon_set():
     polys = ARC._nearby(1, 0.0)
     assert windows_for(ARC, polys, 0.01) is windows_for(ARC, polys, 0.01)

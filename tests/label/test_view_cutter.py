@@ -168,6 +168,28 @@ def test_angle_class():
     assert angle_class(math.nan, (-5, 5)) is None
 
 
+def test_table_nodes_are_the_inverse_stereographic_rays_whatever_the_blocks(
+    fisheye, table, monkeypatch
+):
+    import autolabel.label.views as views
+
+    # Node (i, j) holds the pixel of the ray at (p, q) = (t[j], t[i]), computed in one go.
+    t = np.linspace(-table.extent, table.extent, table.size)
+    p, q = np.meshgrid(t, t)
+    s2 = p * p + q * q
+    rays = np.stack([2 * p, 2 * q, 1 - s2], axis=-1).reshape(-1, 3) / (1 + s2).reshape(-1, 1)
+    uv = fisheye.ray_to_pixel(rays)
+    uv[~np.isfinite(uv).all(axis=1)] = -1.0e6
+    want = uv.reshape(table.size, table.size, 2).astype(np.float32)
+    assert (want[..., 0] == -1.0e6).any()
+    assert (want[..., 0] > 0).any()
+    np.testing.assert_array_equal(table.table, want)
+    monkeypatch.setattr(views, "_TABLE_BLOCK", 3 * table.size + 5)  # 3 rows a block, a rest
+    small = StereoTable(fisheye)
+    assert (small.extent, small.size) == (table.extent, table.size)
+    np.testing.assert_array_equal(small.table, want)
+
+
 def test_table_validity_matches_exact(fisheye, table):
     a = ViewCutter(fisheye, MOUNT, 120, 90, math.radians(120), table=table)
     b = ViewCutter(fisheye, MOUNT, 120, 90, math.radians(120), exact=True)
