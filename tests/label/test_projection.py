@@ -195,3 +195,40 @@ def test_a_level_frame_hands_raster_labellers_its_footprint_with_the_same_offset
         mask = projector.label(T, raster)
         np.testing.assert_array_equal(mask, projector.label(T, exact))
         assert {BACKGROUND, CROP, LANE} <= set(np.unique(mask).tolist())
+
+
+def test_a_tilted_frame_labels_alike_whatever_its_blocks(fisheye, monkeypatch):
+    # A tilted frame's rays are rotated and put on the ground block by block, and a raster's
+    # long lookups go block by block: any block sizes give the one-pass masks, bit for bit,
+    # and they are shapely's.
+    from field_synth import FRAME, arc_xy, centreline
+
+    import autolabel.field.maplabel as maplabel
+    import autolabel.label.project as project
+    from autolabel.field.fieldmap import FieldMap
+    from autolabel.field.maplabel import RasterLabeller
+
+    fmap = FieldMap.build(
+        [centreline(1, arc_xy(15.0, 1.6, (5.0, 40.0)))], FRAME, lane_spacing=1.25, crop_width=0.6
+    )
+    projector = Projector(RayGrid.of(fisheye), MOUNT)
+    phi = -np.pi / 2 + 0.8
+    base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
+    yaw = phi + np.pi / 2 + 0.07
+    T = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [0.04, -0.03, yaw]) @ MOUNT
+    raster = fmap.ground(*base, yaw, geometry="map", extent=5.0).labeller
+    exact = fmap.ground(*base, yaw, geometry="map", extent=5.0, resolution=None).labeller
+    assert isinstance(raster, RasterLabeller)
+    masks = []
+    for rays, points in (
+        (1 << 30, 1 << 30),
+        (1001, 5003),
+        (project._BLOCK, maplabel._LOOKUP_BLOCK),
+    ):
+        monkeypatch.setattr(project, "_BLOCK", rays)
+        monkeypatch.setattr(maplabel, "_LOOKUP_BLOCK", points)
+        masks.append(projector.label(T, raster))
+    assert {BACKGROUND, CROP, LANE} <= set(np.unique(masks[0]).tolist())
+    for mask in masks[1:]:
+        np.testing.assert_array_equal(mask, masks[0])
+    np.testing.assert_array_equal(masks[0], projector.label(T, exact))
