@@ -46,9 +46,6 @@ _OUTSIDE = 0.9999 * _SENTINEL
 _MAX_TABLE = 2048
 _TABLE_BLOCK = 1 << 17
 """Table nodes computed at a time."""
-_MAP_BLOCK = 1 << 15
-"""View pixels a map forms at a time."""
-"""Table nodes computed at a time."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,45 +186,27 @@ class ViewCutter:
         Pixels the fisheye does not image map far outside the frame (and are not valid).
         """
         R = self.T_base_camera.rotation.T @ self.T_base_view(view).rotation
+        x, y, z = self._rays(R, self._work)
         if self.table is None:
-            x, y, z = self._rays(R, self._work)
             exact = self._exact(x, y, z)
             return exact, exact[..., 0] > _TOUCHED
         t = self.table
-        w, h = self.camera.width, self.camera.height
-        cols, rows = zip(
-            *(
-                (c.astype(np.float32), r.astype(np.float32))
-                for c, r in self._linear.ray_terms(R, w, h)
-            ),
-            strict=True,
+        d = np.add(
+            self._linear.ray_norm(self.camera.width, self.camera.height), z, out=z
+        )  # |r| + z: (x, y) / d is stereographic
+        np.divide(np.float32(t.scale), d, out=d)
+        half = np.float32(0.5 * (t.size - 1))
+        for a in (x, y):
+            a *= d
+            a += half
+        maps: F32 = cv2.remap(  # type: ignore[assignment]
+            t.table,
+            x,
+            y,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(_SENTINEL, _SENTINEL, 0.0, 0.0),
         )
-        norm = self._linear.ray_norm(w, h)
-        scale, half = np.float32(t.scale), np.float32(0.5 * (t.size - 1))
-        maps: F32 = np.empty((h, w, 2), np.float32)
-        # Block by block of rows (each pixel's operations the same: the same bits), so the
-        # rays of a block stay in the cache from their forming to the table's remap.
-        step = max(1, _MAP_BLOCK // w)
-        for a in range(0, h, step):
-            b = min(h, a + step)
-            x, y, z = (
-                np.add(r[a:b, None], c[None, :], out=o[: b - a])
-                for r, c, o in zip(rows, cols, self._work, strict=True)
-            )
-            d = np.add(norm[a:b], z, out=z)  # |r| + z: (x, y) / d is stereographic
-            np.divide(scale, d, out=d)
-            for k in (x, y):
-                k *= d
-                k += half
-            cv2.remap(
-                t.table,
-                x,
-                y,
-                cv2.INTER_LINEAR,
-                dst=maps[a:b],
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=(_SENTINEL, _SENTINEL, 0.0, 0.0),
-            )
         if float(maps.min()) >= _TOUCHED:  # the common case: every pixel inside the circle
             return maps, np.ones(maps.shape[:2], dtype=np.bool_)
         touched = maps[..., 0] < _TOUCHED

@@ -198,12 +198,10 @@ def test_a_level_frame_hands_raster_labellers_its_footprint_with_the_same_offset
 
 
 def test_a_tilted_frame_labels_alike_whatever_its_blocks(fisheye, monkeypatch):
-    # A tilted frame's rays are rotated and put on the ground block by block, and a raster's
-    # long lookups go block by block: any block sizes give the one-pass masks, bit for bit,
-    # and they are shapely's.
+    # A tilted frame's rays are rotated and put on the ground block by block: any block
+    # size gives the one-pass masks, bit for bit, and they are shapely's.
     from field_synth import FRAME, arc_xy, centreline
 
-    import autolabel.field.maplabel as maplabel
     import autolabel.label.project as project
     from autolabel.field.fieldmap import FieldMap
     from autolabel.field.maplabel import RasterLabeller
@@ -220,13 +218,8 @@ def test_a_tilted_frame_labels_alike_whatever_its_blocks(fisheye, monkeypatch):
     exact = fmap.ground(*base, yaw, geometry="map", extent=5.0, resolution=None).labeller
     assert isinstance(raster, RasterLabeller)
     masks = []
-    for rays, points in (
-        (1 << 30, 1 << 30),
-        (1001, 5003),
-        (project._BLOCK, maplabel._LOOKUP_BLOCK),
-    ):
+    for rays in (1 << 30, 1001, project._BLOCK):  # one pass, many blocks and a rest, as run
         monkeypatch.setattr(project, "_BLOCK", rays)
-        monkeypatch.setattr(maplabel, "_LOOKUP_BLOCK", points)
         masks.append(projector.label(T, raster))
     assert {BACKGROUND, CROP, LANE} <= set(np.unique(masks[0]).tolist())
     for mask in masks[1:]:

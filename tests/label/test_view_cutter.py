@@ -190,21 +190,6 @@ def test_table_nodes_are_the_inverse_stereographic_rays_whatever_the_blocks(
     np.testing.assert_array_equal(small.table, want)
 
 
-def test_a_view_maps_alike_whatever_its_blocks(fisheye, table, monkeypatch):
-    import autolabel.label.views as views
-
-    # A view wide enough to reach past the image circle: the edge's exact pixels too.
-    view = View(math.radians(80), math.radians(-10), 0.0)
-    got = []
-    for block in (1 << 30, 1, 7 * 120 + 5):  # one pass, a row a block, 7 rows and a rest
-        monkeypatch.setattr(views, "_MAP_BLOCK", block)
-        got.append(ViewCutter(fisheye, MOUNT, 120, 90, math.radians(120), table=table).map(view))
-    assert 0.2 < got[0][1].mean() < 0.95
-    for maps, valid in got[1:]:
-        np.testing.assert_array_equal(maps, got[0][0])
-        np.testing.assert_array_equal(valid, got[0][1])
-
-
 def test_table_validity_matches_exact(fisheye, table):
     a = ViewCutter(fisheye, MOUNT, 120, 90, math.radians(120), table=table)
     b = ViewCutter(fisheye, MOUNT, 120, 90, math.radians(120), exact=True)
