@@ -225,9 +225,22 @@ class RasterLabeller:
         # remap's nearest lookup rounds: cell j covers [j, j + 1) once shifted by half a cell.
         cu = (c * ox + s * oy - self.x0) * inv - 0.5
         cv = (c * oy - s * ox - self.y0) * inv - 0.5
-        u = offsets.affine(c * inv, s * inv, cu)
-        v = offsets.affine(-s * inv, c * inv, cv)
-        return _remap(grid, u, v)
+        coefficients = ((c * inv, s * inv, cu), (-s * inv, c * inv, cv))
+        n = _count(offsets)
+        if n <= _LOOKUP_BLOCK:
+            u, v = (offsets.affine(*k) for k in coefficients)
+            return _remap(grid, u, v)
+        # Block by block (each point's operations the same: the same bits). The grid
+        # coordinates of a block are small arrays the allocator hands back block after
+        # block, where two of the whole frame's size were fresh memory at every lookup:
+        # ~9 ms instead of ~13 for a 1920x1200 frame's mask, ~6 instead of ~11 for three
+        # 640x480 views' (bench_e2e's frames, fresh processes).
+        out = np.empty(n, np.uint8)
+        for a in range(0, n, _LOOKUP_BLOCK):
+            part = _part(offsets, a, min(n, a + _LOOKUP_BLOCK))
+            u, v = (part.affine(*k) for k in coefficients)
+            out[a : a + len(u)] = _remap(grid, u, v)
+        return out
 
     def label_offsets(self, origin: tuple[float, float], dx: F32, dy: F32) -> Labels:
         """Return the ids of ground points `origin + (dx, dy)` given as float32 offsets.
@@ -323,6 +336,20 @@ def _bits(values: NDArray[np.uint8], k: int) -> NDArray[np.bool_]:
 
 _REMAP_COLS = 16384
 """cv2.remap takes maps narrower than 32767 columns: long point lists go in rows of this."""
+_LOOKUP_BLOCK = 4 * _REMAP_COLS
+"""Points a long lookup takes at a time."""
+
+
+def _count(offsets: Offsets | LevelOffsets) -> int:
+    """Return how many points `offsets` holds."""
+    return len(offsets.dx) if isinstance(offsets, Offsets) else len(offsets.a)
+
+
+def _part(offsets: Offsets | LevelOffsets, a: int, b: int) -> Offsets | LevelOffsets:
+    """Return points a to b of `offsets` (views, not copies)."""
+    if isinstance(offsets, Offsets):
+        return Offsets(offsets.dx[a:b], offsets.dy[a:b])
+    return LevelOffsets(offsets.a[a:b], offsets.b[a:b], offsets.c, offsets.s)
 
 
 def _remap(grid: NDArray[np.uint8], u: F32, v: F32) -> NDArray[np.uint8]:

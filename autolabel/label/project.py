@@ -49,8 +49,6 @@ _ROW_BLOCK = 64
 _LEVEL_TOL = 1e-9
 """A ground frame whose up axis is this close to the reference up counts as level."""
 _FAR = 1000.0
-_BLOCK = 1 << 15
-"""Rays a tilted frame's rotation and ground hit take at a time (their blocks stay cached)."""
 """Beyond this distance (m) of the camera from the ground origin, coordinates go float64."""
 
 
@@ -282,36 +280,9 @@ class Projector:
     def _tilted(
         self, R_ground_ref: F64, h: float, tilt: float, origin: F64
     ) -> tuple[int, tuple[F32, F32]]:
-        """Return ground offsets of every candidate ray rotated in full (NaN: no hit).
-
-        `_tilted_rays` then `_to_ground`, block by block of `_BLOCK` rays: each ray's
-        operations are the same (the same bits), on blocks the cache holds.
-        """
-        n = self._candidates(tilt)
-        dz, dx, dy = (f[:n] for f in self._f[:3])
-        rows = [
-            (out, [np.float32(r) for r in R_ground_ref[i]])
-            for out, i in ((dz, 2), (dx, 0), (dy, 1))
-        ]
-        tmp, miss = self._f[3][:_BLOCK], self._b[0][:_BLOCK]
-        scale = np.float32(-h)
-        for a in range(0, n, _BLOCK):
-            b = min(n, a + _BLOCK)
-            x, y, z = (r[a:b] for r in self._rays)
-            t = tmp[: b - a]
-            for out, (r0, r1, r2) in rows:
-                o = out[a:b]
-                np.multiply(x, r0, out=o)
-                np.multiply(y, r1, out=t)
-                o += t
-                np.multiply(z, r2, out=t)
-                o += t
-            zz, m = dz[a:b], miss[: b - a]
-            np.greater_equal(zz, np.float32(0.0), out=m)
-            np.copyto(zz, np.float32(np.nan), where=m)
-            np.divide(scale, zz, out=zz)
-            dx[a:b] *= zz
-            dy[a:b] *= zz
+        """Return ground offsets of every candidate ray rotated in full (NaN: no hit)."""
+        n, (dx, dy, dz) = self._tilted_rays(R_ground_ref, tilt, None)
+        self._to_ground(dx, dy, dz, h, origin)
         return n, (dx, dy)
 
     def _terrain_offsets(

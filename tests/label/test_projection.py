@@ -197,12 +197,12 @@ def test_a_level_frame_hands_raster_labellers_its_footprint_with_the_same_offset
         assert {BACKGROUND, CROP, LANE} <= set(np.unique(mask).tolist())
 
 
-def test_a_tilted_frame_labels_alike_whatever_its_blocks(fisheye, monkeypatch):
-    # A tilted frame's rays are rotated and put on the ground block by block: any block
-    # size gives the one-pass masks, bit for bit, and they are shapely's.
+def test_a_frame_labels_alike_whatever_its_lookup_blocks(fisheye, monkeypatch):
+    # A raster's long lookups go block by block: any block size gives the one-pass masks,
+    # bit for bit, and they are shapely's (a tilted frame and a level one).
     from field_synth import FRAME, arc_xy, centreline
 
-    import autolabel.label.project as project
+    import autolabel.field.maplabel as maplabel
     from autolabel.field.fieldmap import FieldMap
     from autolabel.field.maplabel import RasterLabeller
 
@@ -213,15 +213,16 @@ def test_a_tilted_frame_labels_alike_whatever_its_blocks(fisheye, monkeypatch):
     phi = -np.pi / 2 + 0.8
     base = np.array([5.0, 40.0]) + 15.0 * np.array([np.cos(phi), np.sin(phi)])
     yaw = phi + np.pi / 2 + 0.07
-    T = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], [0.04, -0.03, yaw]) @ MOUNT
     raster = fmap.ground(*base, yaw, geometry="map", extent=5.0).labeller
     exact = fmap.ground(*base, yaw, geometry="map", extent=5.0, resolution=None).labeller
     assert isinstance(raster, RasterLabeller)
-    masks = []
-    for rays in (1 << 30, 1001, project._BLOCK):  # one pass, many blocks and a rest, as run
-        monkeypatch.setattr(project, "_BLOCK", rays)
-        masks.append(projector.label(T, raster))
-    assert {BACKGROUND, CROP, LANE} <= set(np.unique(masks[0]).tolist())
-    for mask in masks[1:]:
-        np.testing.assert_array_equal(mask, masks[0])
-    np.testing.assert_array_equal(masks[0], projector.label(T, exact))
+    for rpy in ([0.04, -0.03, yaw], [0.0, 0.0, yaw]):  # tilted (Offsets), level (LevelOffsets)
+        T = Rigid.from_xyz_rpy([0.0, 0.0, 0.0], rpy) @ MOUNT
+        masks = []
+        for points in (1 << 30, 5003, maplabel._LOOKUP_BLOCK):  # one pass, blocks and a rest
+            monkeypatch.setattr(maplabel, "_LOOKUP_BLOCK", points)
+            masks.append(projector.label(T, raster))
+        assert {BACKGROUND, CROP, LANE} <= set(np.unique(masks[0]).tolist())
+        for mask in masks[1:]:
+            np.testing.assert_array_equal(mask, masks[0])
+        np.testing.assert_array_equal(masks[0], projector.label(T, exact))
