@@ -85,8 +85,10 @@ def write_bytes(path: str | Path, data: bytes) -> None:
     What `atomic_path` does, in four system calls (create, write, close, rename): the
     temporary is created with the ordinary mode (no chmod) and written through the descriptor
     that created it (no reopen), and the folder is made only when the create finds none.
-    Masks and views are most of a dataset's writes; the general path spent three times the
-    CPU on each (bench_e2e).
+    Masks and views are most of a dataset's writes; the general path spent about twice the
+    CPU on each. Neither path syncs to disk: a killed process leaves the target whole or
+    absent; a power cut may lose writes of the last seconds (ext4's flush at the close of a
+    truncated file, which the reopen set off, made that less likely, never certain).
     """
     target = Path(path)
     with _naming(target):
