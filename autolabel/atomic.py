@@ -87,8 +87,9 @@ def write_bytes(path: str | Path, data: bytes) -> None:
     that created it (no reopen), and the folder is made only when the create finds none.
     Masks and views are most of a dataset's writes; the general path spent about twice the
     CPU on each. Neither path syncs to disk: a killed process leaves the target whole or
-    absent; a power cut may lose writes of the last seconds (ext4's flush at the close of a
-    truncated file, which the reopen set off, made that less likely, never certain).
+    absent; a power cut may lose the last seconds' writes, with either (ext4 starts writing
+    a file out at the close that follows a truncation, as the old reopen's was, which may
+    have narrowed that window; it never closed it).
     """
     target = Path(path)
     with _naming(target):
