@@ -209,6 +209,16 @@ def main() -> None:
                     f"agreement flat {r['canopy_score_flat']:.4f} mound "
                     f"{r['canopy_score_after']:.4f} box {box['score_after']:.4f}"
                 )
+                print(
+                    f"    held camera height +- {r['camera_height_sd_m'] * 100:.1f} cm: mound "
+                    f"dH/dz {r['canopy_height_per_camera_height']:+.2f}, dW/dz "
+                    f"{r['crop_width_per_camera_height']:+.2f}; H +- fit "
+                    f"{r['canopy_height_uncertainty_fit_m']:.3f}, camera "
+                    f"{r['canopy_height_uncertainty_camera_m']:.3f}; significant "
+                    f"{r['canopy_significant']}; box dH/dz "
+                    f"{box['canopy_height_per_camera_height']:+.2f}, dW/dz "
+                    f"{box['crop_width_per_camera_height']:+.2f}, significant {box['significant']}"
+                )
                 for i, rd in enumerate(r.get("canopy_rounds", [])):
                     print(
                         f"    round {i}: mount dz {rd['delta']['z_m'] * 100:+.1f} cm, pitch "
@@ -226,7 +236,9 @@ def main() -> None:
                     print(
                         f"    row {rid}: H {cr['canopy_height_m'][i]:.3f} +- "
                         f"{cr['canopy_height_uncertainty_m'][i]:.3f}, W {cr['crop_width_m'][i]:.3f}"
-                        f" +- {cr['crop_width_uncertainty_m'][i]:.3f}"
+                        f" +- {cr['crop_width_uncertainty_m'][i]:.3f}; dH/dz "
+                        f"{cr['canopy_height_per_camera_height'][i]:+.2f}, dW/dz "
+                        f"{cr['crop_width_per_camera_height'][i]:+.2f}"
                     )
 
 

@@ -9,6 +9,7 @@ import click
 
 from autolabel.cli.common import frame_total, progress, say
 from autolabel.cli.options import field_option, ground_option, output_option, quiet_option
+from autolabel.refine.canopy_error import CAMERA_HEIGHT_SD
 from autolabel.refine.cues import Cue
 from autolabel.stages.calibrate import SIGNIFICANT_SIGMA, calibrate_dataset, rig_snippet
 from autolabel.stages.calibrate_canopy import canopy_summary
@@ -60,6 +61,16 @@ from autolabel.stages.scene import SceneOptions
     help="The mount the canopy is fitted at: calibrated (its angles fitted with the canopy, "
     "in rounds; the camera's height held at the dataset's) or the dataset's own.",
 )
+@click.option(
+    "--camera-height-sd",
+    type=click.FloatRange(0.0, 1.0),
+    default=CAMERA_HEIGHT_SD,
+    show_default=True,
+    metavar="M",
+    help="Standard deviation (m) of the dataset's camera height above the ground the rows "
+    "stand on (a tape measure, ruts): --canopy holds the height, so it enters the canopy's "
+    "uncertainties.",
+)
 @output_option("calibration.json to write (default: DATASET/calibration.json; .toml beside it).")
 @quiet_option
 def calibrate(
@@ -74,6 +85,7 @@ def calibrate(
     apply: bool,
     canopy: bool,
     canopy_mount: str,
+    camera_height_sd: float,
     output: Path | None,
     quiet: bool,
 ) -> None:
@@ -104,6 +116,7 @@ def calibrate(
             advance=advance,
             canopy=canopy,
             canopy_mount=canopy_mount,
+            camera_height_sd=camera_height_sd,
         )
     d, u = record["delta"], record["uncertainty"]
     say(

@@ -20,7 +20,11 @@ camera's height can be fitted with them (`camera_height`); by default the mount 
 the value given (see docs/refine.md for why). The uncertainty is the block jackknife of the
 mount's (`refine.calibrate`) on a last design of `STEP` half-widths: its quadratic maximum
 with each of 8 stretches of the drive left out, free to extrapolate 4 half-widths (so a flat
-field's estimate, clipped at 0, still has a spread), and `SYSTEMATIC` in quadrature.
+field's estimate, clipped at 0, still has a spread), and `SYSTEMATIC` in quadrature
+(`refine.canopy_error`). With the camera's height held, the last design is also scored with
+the camera `LIFT` lower and higher: how far the estimate moves per metre of camera height
+(`canopy_error.held_sensitivity`), which a stated error of the height turns into the part of
+the uncertainty the frames cannot show.
 
 Long because the scored frames (`_Scores`: evidence, batched candidate labels) and the
 climbs over them (the drive's, each row's) change together.
@@ -39,6 +43,7 @@ from autolabel.field.ground import CROP, LANE
 from autolabel.field.terrain import Terrain
 from autolabel.refine.agreement import SampleGrid, agreement
 from autolabel.refine.calibrate import MIN_FRAMES, _left_out
+from autolabel.refine.canopy_error import LIFT, CanopyEstimate, estimate, held_sensitivity
 from autolabel.refine.canopy_model import RowRays
 from autolabel.refine.cues import F32, Cue, evidence
 from autolabel.refine.quadratic import design, place, quadratic_max
@@ -58,10 +63,6 @@ STEP = (0.02, 0.02, 0.01)
 its jackknife (and of the climbs' first designs: twice them)."""
 ROW_ROUNDS = 5
 """Rounds of each row's climb from the drive's estimate (from 8 cm steps: it may move 15 cm)."""
-SYSTEMATIC = (0.01, 0.01, 0.004)
-"""Error (m) of H, W and the camera height that no spread over frames shows, combined with
-the jackknife's in quadrature: about the largest left on the small noise-free test drives
-(a 1 cm box on flat strips); as the mount's `SYSTEMATIC`, a real crop's may be larger."""
 DZ_MAX = 0.1
 """Largest change of the camera's height searched, m."""
 MARGIN = 0.15
@@ -79,21 +80,6 @@ class CanopyFrame:
     row_ids: tuple[int, ...]
     """Field row id of each relative row -n .. n (-1: none)."""
     plant_mask: F32 | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class CanopyEstimate:
-    """A canopy height and crop width, with their standard errors (block jackknife)."""
-
-    height: float
-    height_se: float
-    width: float
-    width_se: float
-    frames: int
-    """Frames whose evidence went into it."""
-    dz: float = 0.0
-    """Change of the camera's height fitted with them, m (0: held)."""
-    dz_se: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -216,14 +202,18 @@ def _climb(
     bounds: tuple[F64, F64],
     rounds: int,
     step: F64,
-) -> tuple[F64, list[F64]]:
+    lift: bool = False,
+) -> tuple[F64, list[F64], F64 | None]:
     """Climb a quadratic model of `score` (candidates (M, 3) -> (F, M)) from `start`.
 
     Only the `free` parameters move, by a central composite design of half-widths `step`
     (halved each round) kept inside `bounds`. A last design of half-widths `STEP` around
     the result gives the estimate (its fitted maximum) and the jackknife's: the maxima with
     each stretch of the frames left out. Label changes of a few millimetres are below the
-    coarse grid's resolution, so the last design is not shrunk with the climb.
+    coarse grid's resolution, so the last design is not shrunk with the climb. With `lift`
+    (the camera's height held), the last design is scored again with the camera `LIFT`
+    lower and higher, and the third value is the estimate's change per metre of camera
+    height (`held_sensitivity`; else None).
     """
     unit = design(len(free))
     lower, upper = bounds[0][free], bounds[1][free]
@@ -241,21 +231,19 @@ def _climb(
         h = 0.5 * h
     h = np.asarray(STEP)[free]
     centre = centred(x, h)
-    per_frame = score(np.stack([place(centre, free, u * h) for u in unit]))
+    cands = np.stack([place(centre, free, u * h) for u in unit])
+    lifts = (-LIFT, LIFT) if lift else ()
+    scored = score(np.vstack([cands, *(cands + np.array([0.0, 0.0, d]) for d in lifts)]))
+    per_frame = scored[:, : len(unit)]
     jack = [
         place(centre, free, h * quadratic_max(unit, per_frame[keep].mean(0), limit=4.0))
         for keep in _left_out(len(per_frame))
     ]
-    return place(centre, free, h * quadratic_max(unit, per_frame.mean(axis=0))), jack
-
-
-def _estimate(x: F64, jack: list[F64], frames: int) -> CanopyEstimate:
-    e = np.array(jack)
-    g = len(e)
-    se = np.sqrt((g - 1) / g * ((e - e.mean(axis=0)) ** 2).sum(axis=0)) if g > 1 else 0 * x
-    se = np.hypot(se, SYSTEMATIC)
-    h, w, dz = (float(v) for v in x)
-    return CanopyEstimate(max(0.0, h), float(se[0]), w, float(se[1]), frames, dz, float(se[2]))
+    best = place(centre, free, h * quadratic_max(unit, per_frame.mean(axis=0)))
+    if not lift:
+        return best, jack, None
+    levels = scored.mean(axis=0).reshape(3, len(unit))[[1, 0, 2]]  # lower, held, higher
+    return best, jack, place(np.zeros(3), free, h * held_sensitivity(unit, levels) / LIFT)
 
 
 def fit_canopy(
@@ -272,6 +260,7 @@ def fit_canopy(
     start: tuple[float, float] | None = None,
     rows: bool = True,
     row_height: bool = True,
+    sensitivity: bool = True,
 ) -> CanopyFit:
     """Return the canopy height and crop width that best explain the frames' evidence.
 
@@ -290,6 +279,9 @@ def fit_canopy(
         rows: Also fit each row alone (else `rows` is empty).
         row_height: Each row's fit moves its height too (else only its width, the height
             held at the drive's).
+        sensitivity: With the camera's height held, measure each estimate's change per
+            metre of it (`CanopyEstimate.height_dz`, `width_dz`; else 0): the last designs
+            are scored at two more camera heights.
 
     Raises:
         RefineError: when too few frames show the crop and lane apart.
@@ -322,16 +314,17 @@ def fit_canopy(
     step(3)
     free = np.arange(3 if camera_height else 2)
     first = np.asarray(STEP)
-    x, _ = _climb(lambda c: scores.frame_scores(c, used), x, free, bounds, 4, 2 * first)
+    x, _, _ = _climb(lambda c: scores.frame_scores(c, used), x, free, bounds, 4, 2 * first)
     again = scores.fit_evidence(x, margin)
     used = [k for k in used if k in again] or again
     step(2)
-    x, jack = _climb(lambda c: scores.frame_scores(c, used), x, free, bounds, 2, first)
+    lift = sensitivity and not camera_height
+    x, jack, dxdz = _climb(lambda c: scores.frame_scores(c, used), x, free, bounds, 2, first, lift)
     flat, after = scores.frame_scores(np.array([[0.0, width, 0.0], x]), used).mean(axis=0)
-    drive = _estimate(x, jack, len(used))
+    drive = estimate(x, jack, len(used), dxdz)
     step(2)
     free_row = np.arange(2) if row_height else np.array([1])
-    fits = _row_fits(scores, used, x, bounds, first, min_frames, free_row) if rows else {}
+    fits = _row_fits(scores, used, x, bounds, first, min_frames, free_row, lift) if rows else {}
     step(2)
     return CanopyFit(shape, drive, fits, float(flat), float(after), tuple(used))
 
@@ -344,10 +337,12 @@ def _row_fits(
     step: F64,
     min_frames: int,
     free: NDArray[np.intp],
+    lift: bool,
 ) -> dict[int, CanopyEstimate]:
     """Return each field row's (H, W), climbed on its own part of the agreement (dz held).
 
-    `free`: which of H, W move (0, 1).
+    `free`: which of H, W move (0, 1); `lift`: measure their sensitivity to the camera height
+    (the other rows held at `start`'s).
     """
     seen: dict[int, list[tuple[int, int]]] = {}
     for k in used:
@@ -365,6 +360,6 @@ def _row_fits(
         def score(c: F64, frames: list[int] = frames, cols: list[int] = cols) -> F64:
             return scores.frame_scores(c, frames, cols, start)
 
-        x, jack = _climb(score, start, free, bounds, ROW_ROUNDS, 4 * step)
-        out[rid] = _estimate(x, jack, len(frames))
+        x, jack, dxdz = _climb(score, start, free, bounds, ROW_ROUNDS, 4 * step, lift)
+        out[rid] = estimate(x, jack, len(frames), dxdz)
     return out

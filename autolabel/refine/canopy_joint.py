@@ -210,7 +210,9 @@ def joint_calibration(
         items = canopy_frames(
             grid, fmap, [frames[k] for k in used], [rows[k] for k in used], mount, extent
         )
-        drive = fit_canopy(grid, items, cue, fmap.crop_width, start=start, row_height=False)
+        drive = fit_canopy(
+            grid, items, cue, fmap.crop_width, start=start, row_height=False, sensitivity=False
+        )
         fit = drive.drive
         start = (fit.height, fit.width)
         widths = {r: e.width for r, e in drive.rows.items()}

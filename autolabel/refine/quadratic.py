@@ -31,17 +31,25 @@ def place(x: F64, free: NDArray[np.intp], step: F64) -> F64:
     return y
 
 
-def quadratic_max(unit: F64, scores: F64, limit: float = 1.0) -> F64:
-    """Return the maximum, within `limit` times the design's cube, of a fitted quadratic."""
+def quadratic_fit(unit: F64, scores: F64) -> tuple[F64, F64, F64]:
+    """Return the least-squares quadratic through scores at points `unit` (M, p).
+
+    As (coefficients, gradient at 0, Hessian): the coefficients are `fitted`'s.
+    """
     p = unit.shape[1]
     iu = np.triu_indices(p)
     quad = unit[:, iu[0]] * unit[:, iu[1]]
     design = np.hstack([np.ones((len(unit), 1)), unit, quad])
     coef = np.asarray(np.linalg.lstsq(design, scores, rcond=None)[0], dtype=np.float64)
-    g = coef[1 : 1 + p]
     h = np.zeros((p, p))
     h[iu] = coef[1 + p :]
-    hess = h + h.T  # d2/dx2 of sum_ij h_ij x_i x_j (i <= j)
+    return coef, coef[1 : 1 + p], h + h.T  # d2/dx2 of sum_ij h_ij x_i x_j (i <= j)
+
+
+def quadratic_max(unit: F64, scores: F64, limit: float = 1.0) -> F64:
+    """Return the maximum, within `limit` times the design's cube, of a fitted quadratic."""
+    p = unit.shape[1]
+    coef, g, hess = quadratic_fit(unit, scores)
     best = unit[int(np.argmax(scores))]
     if np.all(np.linalg.eigvalsh(hess) < 0):
         peak = np.asarray(np.linalg.solve(hess, -g), dtype=np.float64)

@@ -33,12 +33,14 @@ from autolabel.field.ground import tilted
 from autolabel.label.draw import to_bgr8
 from autolabel.refine.agreement import SampleGrid
 from autolabel.refine.calibrate import PARAMS, CalibrationFrame, calibrate_mount, corrected_mount
+from autolabel.refine.canopy_error import CAMERA_HEIGHT_SD
 from autolabel.refine.canopy_joint import joint_calibration
 from autolabel.refine.canopy_rows import drive_canopy
 from autolabel.refine.cues import Cue
 from autolabel.stages.calibrate_canopy import (
     apply_canopy,
     canopy_record,
+    check_camera_height_sd,
     check_canopy_mount,
     joint_record,
 )
@@ -86,6 +88,7 @@ def calibrate_dataset(
     advance: Callable[[int], None] | None = None,
     canopy: bool = False,
     canopy_mount: str = "calibrated",
+    camera_height_sd: float = CAMERA_HEIGHT_SD,
 ) -> dict[str, Any]:
     """Estimate the camera-mount correction of a dataset from its frames' crop evidence.
 
@@ -110,6 +113,9 @@ def calibrate_dataset(
             with the canopy in rounds, `refine.canopy_joint`, its height held at the
             dataset's: over a standing crop the outlines cannot tell the two heights apart)
             or `measured` (the dataset's; the mount search is then the flat strips' alone).
+        camera_height_sd: Standard deviation (m) of the dataset's camera height above the
+            ground the rows stand on: the canopy fit holds the height, so its error goes
+            into the canopy's uncertainties (`refine.canopy_error`).
 
     Returns:
         The calibration record (what calibration.json holds).
@@ -119,6 +125,7 @@ def calibrate_dataset(
     """
     cue = cue or Cue()
     check_canopy_mount(canopy_mount)
+    check_camera_height_sd(camera_height_sd)
     step = advance or (lambda n: None)
     ds = Dataset(dataset)
     remove_temporaries(ds.root, recursive=False)  # of a killed run's record or manifest write
@@ -207,7 +214,7 @@ def calibrate_dataset(
     # The canopy height and crop width (stages/calibrate_canopy.py): fitted with the mount,
     # or at the measured mount (whose calibration above is then the flat strips').
     if fit is not None:
-        record.update(canopy_record(fit.fits, fmap.crop_width, canopy_mount))
+        record.update(canopy_record(fit.fits, fmap.crop_width, canopy_mount, camera_height_sd))
         record.update(joint_record(fit, _named))
     elif canopy:
         fits = drive_canopy(
@@ -221,7 +228,7 @@ def calibrate_dataset(
             window=window,
             advance=step,
         )
-        record.update(canopy_record(fits, fmap.crop_width, canopy_mount))
+        record.update(canopy_record(fits, fmap.crop_width, canopy_mount, camera_height_sd))
     out = Path(output) if output else ds.path(OUTPUT)
     write_json(out, record)
     if record["significant"]:

@@ -3,7 +3,10 @@
 The record holds the mound fit (the plants' physical height and width: `canopy_height_m`,
 `crop_width_m`, each with its `_uncertainty_m`, and per row in `canopy_rows`) and the box fit
 (`labeller`: the `canopy_height_m` and crop width for which the labeller's box canopy,
-`label.canopy`, best matches the image; per row in its `rows`). `--apply` records the box fit
+`label.canopy`, best matches the image; per row in its `rows`). Each uncertainty combines the
+fit's own (`_uncertainty_fit_m`: the frames' spread and a systematic part) with the held camera
+height's: its stated standard deviation (`camera_height_sd_m`) times the estimate's change per
+metre of it (`_per_camera_height`), in quadrature. `--apply` records the box fit
 in dataset.json's `rig.field` (what the project stage reads; the fit itself under
 `canopy_calibration`) when it is significant: the canopy height when it exceeds
 `SIGNIFICANT_SIGMA` of its uncertainty, the crop width when it differs from the map's by that
@@ -20,7 +23,8 @@ from typing import Any
 
 from autolabel.dataset import Dataset
 from autolabel.errors import RefineError
-from autolabel.refine.canopy_fit import CanopyEstimate, CanopyFit
+from autolabel.refine.canopy_error import CAMERA_HEIGHT_SD, CanopyEstimate
+from autolabel.refine.canopy_fit import CanopyFit
 from autolabel.refine.canopy_joint import JointFit
 
 SIGNIFICANT_SIGMA = 2.0
@@ -37,12 +41,19 @@ drive's height, 2.5 and 2.0 of their combined sigmas (1.3 and 1.2 with this). Fr
 real crop's may be larger."""
 
 
-def _estimate(e: CanopyEstimate) -> dict[str, Any]:
+def _estimate(e: CanopyEstimate, camera_sd: float) -> dict[str, Any]:
+    """Return an estimate's fields: the uncertainties with the camera height's (`camera_sd`)."""
     return {
         "canopy_height_m": round(e.height, 4),
-        "canopy_height_uncertainty_m": round(e.height_se, 4),
+        "canopy_height_uncertainty_m": round(e.height_sigma(camera_sd), 4),
         "crop_width_m": round(e.width, 4),
-        "crop_width_uncertainty_m": round(e.width_se, 4),
+        "crop_width_uncertainty_m": round(e.width_sigma(camera_sd), 4),
+        "canopy_height_uncertainty_fit_m": round(e.height_se, 4),
+        "crop_width_uncertainty_fit_m": round(e.width_se, 4),
+        "canopy_height_per_camera_height": round(e.height_dz, 3),
+        "crop_width_per_camera_height": round(e.width_dz, 3),
+        "canopy_height_uncertainty_camera_m": round(abs(e.height_dz) * camera_sd, 4),
+        "crop_width_uncertainty_camera_m": round(abs(e.width_dz) * camera_sd, 4),
     }
 
 
@@ -67,27 +78,41 @@ def check_canopy_mount(mount: str) -> str:
     return mount
 
 
+def check_camera_height_sd(sd: float) -> float:
+    """Return a valid standard deviation of the camera height (m) or raise a one-line error."""
+    if not (math.isfinite(sd) and 0.0 <= sd <= 1.0):
+        raise RefineError(f"camera height std {sd!r} m: give 0-1 m (a tape measure: about 0.01)")
+    return sd
+
+
 def canopy_record(
-    fits: dict[str, CanopyFit], map_width: float, mount: str = "calibrated"
+    fits: dict[str, CanopyFit],
+    map_width: float,
+    mount: str = "calibrated",
+    camera_sd: float = CAMERA_HEIGHT_SD,
 ) -> dict[str, Any]:
-    """Return calibration.json's canopy fields of the mound and box fits."""
+    """Return calibration.json's canopy fields of the mound and box fits.
+
+    `camera_sd`: the standard deviation of the held camera height above the rows' ground, m.
+    """
     mound, box = fits["mound"], fits["box"]
     rows = sorted(mound.rows)
-    per_row = [_estimate(mound.rows[r]) for r in rows]
+    per_row = [_estimate(mound.rows[r], camera_sd) for r in rows]
     labeller = {
         "shape": "box",
-        **_estimate(box.drive),
+        **_estimate(box.drive, camera_sd),
         "score_after": round(box.score_after, 5),
     }
     labeller["significant"] = significant(labeller, map_width)
-    labeller["rows"] = _rows(box)
+    labeller["rows"] = _rows(box, camera_sd)
     record: dict[str, Any] = {
         "canopy_shape": mound.shape,
-        **_estimate(mound.drive),
+        **_estimate(mound.drive, camera_sd),
+        "camera_height_sd_m": camera_sd,
         "crop_width_map_m": round(map_width, 4),
         "canopy_rows": {
             "row": rows,
-            **{k: [e[k] for e in per_row] for k in _estimate(mound.drive)},
+            **{k: [e[k] for e in per_row] for k in _estimate(mound.drive, camera_sd)},
             "frames": [mound.rows[r].frames for r in rows],
         },
         "canopy_score_flat": round(mound.score_flat, 5),
@@ -100,25 +125,29 @@ def canopy_record(
     return record
 
 
-def _rows(fit: CanopyFit) -> dict[str, Any]:
+def _rows(fit: CanopyFit, camera_sd: float) -> dict[str, Any]:
     """Return a fit's per-row estimates as columns, and the rows whose height is their own.
 
     A row's height is its own when it differs from the drive's by more than
-    `SIGNIFICANT_SIGMA` of the two uncertainties and `ROW_SYSTEMATIC_M` combined
-    (`own_height`).
+    `SIGNIFICANT_SIGMA` of the two fits' uncertainties, the camera height's error on their
+    difference (both move with it) and `ROW_SYSTEMATIC_M` combined (`own_height`).
     """
     rows = sorted(fit.rows)
-    per_row = [_estimate(fit.rows[r]) for r in rows]
+    per_row = [_estimate(fit.rows[r], camera_sd) for r in rows]
     d = fit.drive
+
+    def sigma(e: CanopyEstimate) -> float:
+        camera = (e.height_dz - d.height_dz) * camera_sd
+        return math.hypot(e.height_se, d.height_se, camera, ROW_SYSTEMATIC_M)
+
     own = [
         r
         for r in rows
-        if abs(fit.rows[r].height - d.height)
-        > SIGNIFICANT_SIGMA * math.hypot(fit.rows[r].height_se, d.height_se, ROW_SYSTEMATIC_M)
+        if abs(fit.rows[r].height - d.height) > SIGNIFICANT_SIGMA * sigma(fit.rows[r])
     ]
     return {
         "row": rows,
-        **{k: [e[k] for e in per_row] for k in _estimate(d)},
+        **{k: [e[k] for e in per_row] for k in _estimate(d, camera_sd)},
         "frames": [fit.rows[r].frames for r in rows],
         "own_height": own,
     }
@@ -205,6 +234,12 @@ def canopy_summary(record: dict[str, Any]) -> list[str]:
         f"{box['canopy_height_m'] * 100:.1f} (+-{box['canopy_height_uncertainty_m'] * 100:.1f}) cm,"
         f" {box['crop_width_m'] * 100:.1f} (+-{box['crop_width_uncertainty_m'] * 100:.1f}) cm"
     ]
+    if "camera_height_sd_m" in r:
+        lines.append(
+            f"calibrate: the camera height, held, known to +-{r['camera_height_sd_m'] * 100:.1f}"
+            f" cm: the canopy height moves {r['canopy_height_per_camera_height']:+.2f} and the "
+            f"width {r['crop_width_per_camera_height']:+.2f} cm per cm of it (in the +- above)"
+        )
     own = [f"{r} = {h * 100:.1f} (+-{se * 100:.1f})" for r, h, se in _own_heights(box)]
     if own:
         lines.append(f"calibrate: rows of their own box height (cm): {', '.join(own)}")
