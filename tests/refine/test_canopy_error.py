@@ -1,5 +1,6 @@
 """The canopy estimate's uncertainty: the held camera height's sensitivity and its part."""
 
+import itertools
 import math
 
 import numpy as np
@@ -54,7 +55,7 @@ def test_the_camera_heights_part_is_added_in_quadrature_and_grows_with_its_std()
     assert e.width_sigma(0.01) == pytest.approx(math.hypot(e.width_se, 0.005))
     sds = [0.0, 0.005, 0.01, 0.02]
     sigmas = [e.height_sigma(s) for s in sds]
-    assert all(a < b for a, b in zip(sigmas, sigmas[1:], strict=False))
+    assert all(a < b for a, b in itertools.pairwise(sigmas))
 
 
 def fits(height, se, dz):
@@ -83,6 +84,5 @@ def test_a_low_canopy_within_the_camera_heights_reach_is_not_significant():
     # A row and the drive move together with the camera height: only their sensitivities'
     # difference (0.5 cm per cm) counts against a row's own height (8 cm off here).
     assert held["labeller"]["rows"]["own_height"] == [3]
-    assert canopy_record(fits(0.035, 0.01, 2.5), 0.6125, camera_sd=0.05)["labeller"]["rows"][
-        "own_height"
-    ] == []
+    looser = canopy_record(fits(0.035, 0.01, 2.5), 0.6125, camera_sd=0.05)
+    assert looser["labeller"]["rows"]["own_height"] == []

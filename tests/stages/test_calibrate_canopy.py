@@ -66,18 +66,30 @@ def copy(src, tmp_path):
     return dst
 
 
-def test_calibrate_canopy_recovers_a_mounds_height_and_width(standing, tmp_path):
-    ds = copy(standing, tmp_path)
+@pytest.fixture(scope="module")
+def measured(standing, tmp_path_factory):
+    """calibrate --canopy at the measured (true) mount on the standing drive: output, record."""
+    ds = copy(standing, tmp_path_factory.mktemp("measured"))
     result = invoke("calibrate", ds, "--canopy", "--canopy-mount", "measured", "--seed", "1")
     assert result.exit_code == 0, result.output
-    assert "calibrate: canopy (mound, " in result.output
-    record = json.loads((ds / "calibration.json").read_text())
+    return result.output, json.loads((ds / "calibration.json").read_text())
+
+
+def test_calibrate_canopy_recovers_a_mounds_height_and_width(measured):
+    output, record = measured
+    assert "calibrate: canopy (mound, " in output
+    assert "the camera height, held, known to +-1.0 cm" in output
     h, sh = record["canopy_height_m"], record["canopy_height_uncertainty_m"]
     w, sw = record["crop_width_m"], record["crop_width_uncertainty_m"]
     assert abs(h - 0.3) < max(0.03, 3 * sh)
     assert abs(w - WIDTH) < max(0.02, 3 * sw)
     assert 0.01 <= sh < 0.05
     assert 0.01 <= sw < 0.05
+    # The held camera height's part (1 cm std by default) in quadrature with the fit's.
+    assert record["camera_height_sd_m"] == 0.01
+    fit, per = record["canopy_height_uncertainty_fit_m"], record["canopy_height_per_camera_height"]
+    assert sh == pytest.approx(math.hypot(fit, 0.01 * per), abs=2e-4)
+    assert sh > fit
     assert record["canopy_significant"] == ["canopy_height_m"]
     assert record["canopy_mount"] == "measured"
     assert record["canopy_score_after"] > record["canopy_score_flat"]
@@ -163,6 +175,44 @@ def test_apply_without_a_significant_canopy_leaves_the_rig(flat, tmp_path):
     record = calibrate_dataset(ds, canopy=True, apply=True)
     assert record["canopy_applied"] == []
     assert Dataset(ds).manifest()["rig"]["field"] == before
+
+
+def raise_camera(ds, dz):
+    """Make the dataset's recorded camera `dz` m higher than the drive was rendered at."""
+    camera = dict(Dataset(ds).manifest()["camera"])
+    x, y, z = camera["xyz"]
+    camera["xyz"] = [x, y, z + dz]
+    Dataset(ds).update_manifest(camera=camera)
+
+
+def test_the_sensitivity_to_the_camera_height_is_a_refits(standing, measured, tmp_path):
+    # The whole fit again (grid, climbs, evidence) with the camera held 2 cm higher and 2 cm
+    # lower: the change of its estimates per metre against the sensitivity the one fit
+    # measured on its last design (on this drive 21-27 % apart: the refit's climbs move the
+    # evidence and the design with it; a factor 2 or a sign would be far outside).
+    _, record = measured
+    refits = []
+    for i, dz in enumerate((0.02, -0.02)):
+        ds = copy(standing, tmp_path / str(i))
+        raise_camera(ds, dz)
+        refits.append(calibrate_dataset(ds, canopy=True, canopy_mount="measured", seed=1))
+    up, down = refits
+    for fit in (lambda r: r, lambda r: r["labeller"]):
+        dh = (fit(up)["canopy_height_m"] - fit(down)["canopy_height_m"]) / 0.04
+        assert dh > 1.0  # a camera held higher sees a taller canopy
+        assert fit(record)["canopy_height_per_camera_height"] == pytest.approx(dh, rel=0.35)
+    box = lambda r: r["labeller"]  # noqa: E731
+    dw = (box(up)["crop_width_m"] - box(down)["crop_width_m"]) / 0.04
+    assert dw < -0.5  # and a narrower box
+    assert box(record)["crop_width_per_camera_height"] == pytest.approx(dw, rel=0.35)
+
+
+def test_a_bad_camera_height_std_is_refused(standing):
+    result = invoke("calibrate", standing, "--canopy", "--camera-height-sd", "-0.01")
+    assert result.exit_code != 0
+    assert "--camera-height-sd" in result.output
+    with pytest.raises(RefineError, match="camera height std nan m"):
+        calibrate_dataset(standing, canopy=True, camera_height_sd=float("nan"))
 
 
 def test_too_few_frames_is_a_one_line_error(standing, tmp_path):
