@@ -7,6 +7,9 @@ It writes `calibration.json` and `calibration.toml` (a `[camera]` rig snippet) a
 `--apply` records the corrected mount in dataset.json's `camera` (the measured one stays in
 `camera.measured`), so later project and views runs use it; stages that ran with the old
 mount are marked incomplete and refuse to resume until re-run with `--overwrite`.
+
+Long because the frames' reading, the record and applying it are one pass over the dataset
+(the canopy's part of the record is `stages.calibrate_canopy`'s).
 """
 
 from __future__ import annotations
