@@ -9,20 +9,8 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-
-
-def _file_mode() -> int:
-    """The mode an ordinary open() gives a new file under this process's umask."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-# Read once: setting the umask to read it races with threads that create files meanwhile.
-_MODE = _file_mode()
 
 
 @contextlib.contextmanager
@@ -34,18 +22,11 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """
     target = Path(path)
     with _naming(target):
-        target.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        except OSError as err:  # named after its random temporary: name the file written
-            raise OSError(err.errno, err.strerror or str(err), str(target)) from err
+        fd, tmp_path = _create(target)
         os.close(fd)
-    tmp_path = Path(tmp)
     try:
         with _naming(target):
             yield tmp_path
-            # mkstemp creates the file 0600; give it the mode an ordinary open() would.
-            tmp_path.chmod(_MODE)
             tmp_path.replace(target)
     finally:
         tmp_path.unlink(missing_ok=True)
@@ -83,8 +64,7 @@ def write_bytes(path: str | Path, data: bytes) -> None:
     """Write `data` to `path` atomically.
 
     What `atomic_path` does, in four system calls (create, write, close, rename): the
-    temporary is created with the ordinary mode (no chmod) and written through the descriptor
-    that created it (no reopen), and the folder is made only when the create finds none.
+    temporary is written through the descriptor that created it (no reopen).
     Masks and views are most of a dataset's writes; the general path spent about twice the
     CPU on each. Neither path syncs to disk: a killed process leaves the target whole or
     absent; a power cut may lose the last seconds' writes, with either (ext4 starts writing
