@@ -226,7 +226,7 @@ class RasterLabeller:
         cu = (c * ox + s * oy - self.x0) * inv - 0.5
         cv = (c * oy - s * ox - self.y0) * inv - 0.5
         coefficients = ((c * inv, s * inv, cu), (-s * inv, c * inv, cv))
-        n = _count(offsets)
+        n = offsets.size
         if n <= _LOOKUP_BLOCK:
             u, v = (offsets.affine(*k) for k in coefficients)
             return _remap(grid, u, v)
@@ -237,7 +237,7 @@ class RasterLabeller:
         # 640x480 views' (bench_e2e's frames, fresh processes).
         out = np.empty(n, np.uint8)
         for a in range(0, n, _LOOKUP_BLOCK):
-            part = _part(offsets, a, min(n, a + _LOOKUP_BLOCK))
+            part = offsets.part(a, min(n, a + _LOOKUP_BLOCK))
             u, v = (part.affine(*k) for k in coefficients)
             out[a : a + len(u)] = _remap(grid, u, v)
         return out
@@ -338,18 +338,6 @@ _REMAP_COLS = 16384
 """cv2.remap takes maps narrower than 32767 columns: long point lists go in rows of this."""
 _LOOKUP_BLOCK = 4 * _REMAP_COLS
 """Points a long lookup takes at a time."""
-
-
-def _count(offsets: Offsets | LevelOffsets) -> int:
-    """Return how many points `offsets` holds."""
-    return len(offsets.dx) if isinstance(offsets, Offsets) else len(offsets.a)
-
-
-def _part(offsets: Offsets | LevelOffsets, a: int, b: int) -> Offsets | LevelOffsets:
-    """Return points a to b of `offsets` (views, not copies)."""
-    if isinstance(offsets, Offsets):
-        return Offsets(offsets.dx[a:b], offsets.dy[a:b])
-    return LevelOffsets(offsets.a[a:b], offsets.b[a:b], offsets.c, offsets.s)
 
 
 def _remap(grid: NDArray[np.uint8], u: F32, v: F32) -> NDArray[np.uint8]:

@@ -32,6 +32,15 @@ class Offsets:
         """Return `p dx + q dy + r` (N,) in float32."""
         return np.asarray(cv2.addWeighted(self.dx, p, self.dy, q, r), np.float32).reshape(-1)
 
+    @property
+    def size(self) -> int:
+        """How many points these are."""
+        return len(self.dx)
+
+    def part(self, a: int, b: int) -> Offsets:
+        """Return points a to b (views, not copies)."""
+        return Offsets(self.dx[a:b], self.dy[a:b])
+
     def take(self, index: Index) -> tuple[F32, F32]:
         """Return the offsets (dx, dy) of the points `index`."""
         return self.dx[index], self.dy[index]
@@ -55,6 +64,15 @@ class LevelOffsets:
         c, s = float(self.c), float(self.s)
         out = cv2.addWeighted(self.a, p * c + q * s, self.b, q * c - p * s, r)
         return np.asarray(out, np.float32).reshape(-1)
+
+    @property
+    def size(self) -> int:
+        """How many points these are."""
+        return len(self.a)
+
+    def part(self, a: int, b: int) -> LevelOffsets:
+        """Return points a to b (views, not copies)."""
+        return LevelOffsets(self.a[a:b], self.b[a:b], self.c, self.s)
 
     def take(self, index: Index) -> tuple[F32, F32]:
         """Return the offsets (dx, dy) of the points `index`, as the projector forms them."""
