@@ -21,15 +21,16 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     raised again naming `path`, so the user learns where it happened.
     """
     target = Path(path)
-    with _naming(target):
-        fd, tmp_path = _create(target)
-        os.close(fd)
-    try:
+    tmp_path: Path | None = None
+    try:  # made inside: a Ctrl-C that lands on the close must not leave the temporary behind
         with _naming(target):
+            fd, tmp_path = _create(target)
+            os.close(fd)
             yield tmp_path
             tmp_path.replace(target)
     finally:
-        tmp_path.unlink(missing_ok=True)
+        if tmp_path is not None:
+            tmp_path.unlink(missing_ok=True)
 
 
 @contextlib.contextmanager
@@ -72,9 +73,10 @@ def write_bytes(path: str | Path, data: bytes) -> None:
     have narrowed that window; it never closed it).
     """
     target = Path(path)
-    with _naming(target):
-        fd, tmp = _create(target)
-        try:
+    tmp: Path | None = None
+    try:
+        with _naming(target):
+            fd, tmp = _create(target)
             try:
                 view = memoryview(data).cast("B")
                 while view:
@@ -82,9 +84,10 @@ def write_bytes(path: str | Path, data: bytes) -> None:
             finally:
                 os.close(fd)
             tmp.replace(target)
-        except BaseException:
+    except BaseException:
+        if tmp is not None:
             tmp.unlink(missing_ok=True)
-            raise
+        raise
 
 
 _CREATE = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)

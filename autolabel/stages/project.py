@@ -424,7 +424,7 @@ def plan_project(
         )
     grounds = world.grounds(table, poses)
     ds.set_stage(STAGE, {"params": params, "complete": False})
-    for folder in ("masks", "overlays", "cache/refine", "cache/boundary"):
+    for folder in ("masks", "overlays", "cache"):  # the camera tables' cache too
         remove_temporaries(ds.path(folder))
     x, y, yaw, roll, pitch = poses.x, poses.y, poses.yaw, poses.roll, poses.pitch
     posed = poses.posed

@@ -443,7 +443,8 @@ def plan_views(
     ds.set_stage(STAGE, {"params": params, "complete": False})
     if redo:  # views of other parameters (perhaps more per frame) must not linger beside these
         shutil.rmtree(ds.path("views"), ignore_errors=True)
-    remove_temporaries(ds.path("views"))
+    for folder in ("views", "cache"):  # a cut-short write of the stereo table's cache too
+        remove_temporaries(ds.path(folder))
     initargs = (ds.root, camera, mount, sampling, fmap, params)
     return ViewsPlan(
         ds, table, params, inputs, tasks, sampling, heading, posed, fmap is not None, initargs

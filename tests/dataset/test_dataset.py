@@ -62,6 +62,29 @@ def test_write_bytes_names_the_target_when_it_cannot_create(tmp_path):
     assert not list(tmp_path.glob("**/*.tmp"))
 
 
+def _write_with_atomic_path(target):
+    with atomic_path(target) as tmp:
+        tmp.write_bytes(b"never")
+
+
+@pytest.mark.parametrize(
+    "write", [_write_with_atomic_path, lambda target: write_bytes(target, b"never")]
+)
+def test_a_ctrl_c_on_the_temporarys_close_leaves_nothing(tmp_path, monkeypatch, write):
+    """The close right after the create is where a Ctrl-C landed in CI: the temporary goes."""
+    close = os.close
+
+    def close_then_interrupt(fd):
+        close(fd)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "close", close_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        write(tmp_path / "x.npy")
+    monkeypatch.undo()
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_png_round_trip_keeps_depth(tmp_path):
     grey16 = np.arange(12, dtype=np.uint16).reshape(3, 4) * 5000
     write_png(tmp_path / "g.png", grey16)

@@ -18,6 +18,7 @@ from autolabel.stages.extract import ExtractOptions, extract
 from autolabel.stages.fieldmap import make_fieldmap
 from autolabel.stages.project import project_dataset
 from autolabel.stages.scene import SceneOptions
+from autolabel.stages.views import views_dataset
 
 
 @pytest.fixture
@@ -137,6 +138,31 @@ def test_resuming_extract_sweeps_its_temporaries(tmp_path):
         p.write_bytes(b"cut short")
     extract([path], out, rig(tmp_path), ExtractOptions())
     assert not any(p.exists() for p in stale)
+
+
+def test_resuming_project_and_views_sweeps_the_camera_tables_cache(labelled):
+    """A write of the tables' cache cut short (a Ctrl-C as the workers start) is swept."""
+    views_dataset(labelled)
+    cache = labelled / "cache"
+    stale = [
+        next(cache.glob("projector-*")) / ".band_end.npy.472c87e8.tmp",
+        next(cache.glob("stereo-*")) / ".table.npy.0a1b2c3d.tmp",
+    ]
+    for p in stale:
+        p.write_bytes(b"cut short")
+    ds = Dataset(labelled)
+    ds.set_stage("project", {**ds.stage("project"), "complete": False})  # as a Ctrl-C leaves it
+    project_dataset(labelled, overlay=True)
+    assert not stale[0].exists()
+    stale[0].write_bytes(b"cut short")
+    ds.set_stage("views", {**ds.stage("views"), "complete": False})
+    views_dataset(labelled)
+    assert not any(p.exists() for p in stale)
+    assert sorted(p.name for p in next(cache.glob("stereo-*")).iterdir()) == [
+        "done",
+        "extent.npy",
+        "table.npy",
+    ]
 
 
 @pytest.mark.parametrize(("name", "plot"), [("field.kml", None), ("field.geojson", "plot.jpg")])
