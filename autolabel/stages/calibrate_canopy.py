@@ -96,8 +96,6 @@ def canopy_record(
     `camera_sd`: the standard deviation of the held camera height above the rows' ground, m.
     """
     mound, box = fits["mound"], fits["box"]
-    rows = sorted(mound.rows)
-    per_row = [_estimate(mound.rows[r], camera_sd) for r in rows]
     labeller = {
         "shape": "box",
         **_estimate(box.drive, camera_sd),
@@ -110,11 +108,7 @@ def canopy_record(
         **_estimate(mound.drive, camera_sd),
         "camera_height_sd_m": camera_sd,
         "crop_width_map_m": round(map_width, 4),
-        "canopy_rows": {
-            "row": rows,
-            **{k: [e[k] for e in per_row] for k in _estimate(mound.drive, camera_sd)},
-            "frames": [mound.rows[r].frames for r in rows],
-        },
+        "canopy_rows": _columns(mound, camera_sd),
         "canopy_score_flat": round(mound.score_flat, 5),
         "canopy_score_after": round(mound.score_after, 5),
         "canopy_frames": mound.drive.frames,
@@ -125,6 +119,17 @@ def canopy_record(
     return record
 
 
+def _columns(fit: CanopyFit, camera_sd: float) -> dict[str, Any]:
+    """Return a fit's per-row estimates as columns: row, each `_estimate` field, frames."""
+    rows = sorted(fit.rows)
+    per_row = [_estimate(fit.rows[r], camera_sd) for r in rows]
+    return {
+        "row": rows,
+        **{k: [e[k] for e in per_row] for k in _estimate(fit.drive, camera_sd)},
+        "frames": [fit.rows[r].frames for r in rows],
+    }
+
+
 def _rows(fit: CanopyFit, camera_sd: float) -> dict[str, Any]:
     """Return a fit's per-row estimates as columns, and the rows whose height is their own.
 
@@ -132,8 +137,6 @@ def _rows(fit: CanopyFit, camera_sd: float) -> dict[str, Any]:
     `SIGNIFICANT_SIGMA` of the two fits' uncertainties, the camera height's error on their
     difference (both move with it) and `ROW_SYSTEMATIC_M` combined (`own_height`).
     """
-    rows = sorted(fit.rows)
-    per_row = [_estimate(fit.rows[r], camera_sd) for r in rows]
     d = fit.drive
 
     def sigma(e: CanopyEstimate) -> float:
@@ -142,15 +145,10 @@ def _rows(fit: CanopyFit, camera_sd: float) -> dict[str, Any]:
 
     own = [
         r
-        for r in rows
+        for r in sorted(fit.rows)
         if abs(fit.rows[r].height - d.height) > SIGNIFICANT_SIGMA * sigma(fit.rows[r])
     ]
-    return {
-        "row": rows,
-        **{k: [e[k] for e in per_row] for k in _estimate(d, camera_sd)},
-        "frames": [fit.rows[r].frames for r in rows],
-        "own_height": own,
-    }
+    return {**_columns(fit, camera_sd), "own_height": own}
 
 
 def _own_heights(fit: dict[str, Any] | None) -> list[tuple[int, float, float]]:
