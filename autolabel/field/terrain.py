@@ -194,7 +194,7 @@ class Terrain:
         return (cs, sn), weights, oz - hk[0] - ck[0] * l0, s0
 
 
-def ground_t(terrain: Terrain | None, origin: F64, rx: F64, ry: F64, rz: F64) -> F64:
+def ground_t(terrain: Terrain | None, origin: F64, rx: Floats, ry: Floats, rz: Floats) -> F64:
     """Return each ray's parameter t at the ground, float64 (NaN: none).
 
     The ground is `terrain`, or the plane z = 0 when it is None (rays not pointing down by

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from autolabel.field.fieldmap import FieldMap
 from autolabel.field.ground import CROP
+from autolabel.field.terrain import ground_t
 from autolabel.refine.agreement import SampleGrid
 from autolabel.refine.balance import MAX_ROW
 from autolabel.refine.calibrate import (
@@ -122,12 +123,8 @@ def canopy_model(
             o = T.translation
             row_rays = RowRays(o.copy(), dirs, s, n, extent, bend, terrain)
             crop[j] = row_rays.labels(hs, ws, shape)[0][0] == CROP
-            with np.errstate(divide="ignore", invalid="ignore"):
-                if terrain is None:
-                    t = np.where(dirs[:, 2] < -1e-6, -o[2] / dirs[:, 2], np.nan)
-                else:  # the ground points on the frame's terrain
-                    t_g = row_rays.ground_t()[0]
-                    t = np.where(np.isfinite(t_g), t_g, np.nan)
+            t = ground_t(terrain, o, dirs[:, 0], dirs[:, 1], dirs[:, 2])  # NaN: none
+            with np.errstate(invalid="ignore"):
                 x, y = o[0] + t * dirs[:, 0], o[1] + t * dirs[:, 1]
                 yb = y - 0.5 * bend * x * x
                 row = np.rint(yb / s)
